@@ -1,0 +1,409 @@
+"""The public, ROS-free API of sprbm_sim (documented in the README)."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .closure import closure_kernel, independent_map_kernel, solve_closure_kernel
+from .dynamics import articulated_kernel, bias_kernel, mass_matrix_kernel
+from .kinematics import (FREE, REVOLUTE, SPHERICAL, body_jacobian_columns, body_twists,
+                         forward_kinematics, support_matrix)
+from .model import ModelError
+from .plant import ClosureError, Plant, make_workspace
+from .spatial import quat_to_rot
+
+
+# -- configuration helpers ---------------------------------------------------------------
+
+def neutral_configuration(model):
+    """Bus at the origin with identity attitude, every angle 0, every quaternion identity."""
+    q = np.zeros(model.nq)
+    for i in range(model.nb):
+        qi = model.q_idx[i]
+        if model.jtype[i] == FREE:
+            q[qi + 3] = 1.0
+        elif model.jtype[i] == SPHERICAL:
+            q[qi] = 1.0
+    return q
+
+
+def set_joint(model, q, name, value):
+    i = model.body(name)
+    qi, t = model.q_idx[i], model.jtype[i]
+    if t == REVOLUTE:
+        q[qi] = float(value)
+    elif t == SPHERICAL:
+        Q = np.asarray(value, dtype=float)
+        q[qi:qi + 4] = Q / np.linalg.norm(Q)
+    else:
+        raise ValueError("set the bus pose with set_bus_pose")
+    return q
+
+
+def set_bus_pose(model, q, position, quaternion):
+    qi = model.q_idx[0]
+    q[qi:qi + 3] = position
+    Q = np.asarray(quaternion, dtype=float)
+    q[qi + 3:qi + 7] = Q / np.linalg.norm(Q)
+    return q
+
+
+def reference_configuration(model):
+    """The assembled configuration stored in the model file (bus at the origin)."""
+    if not model.reference:
+        raise ModelError(f"{model.path}: reference_state: missing (needed to find the assembly branch)")
+    q = neutral_configuration(model)
+    for name, val in model.reference.items():
+        set_joint(model, q, name, val)
+    return solve_closure(model, q)
+
+
+# -- kinematics ----------------------------------------------------------------------------
+
+class _Scratch:
+    """Workspace cache per model (the Data of the Model/Data split)."""
+    _by_model = {}
+
+    @classmethod
+    def get(cls, model):
+        hit = cls._by_model.get(id(model))
+        if hit is None or hit[0] is not model:
+            hit = (model, make_workspace(model), support_matrix(model))
+            cls._by_model[id(model)] = hit
+        return hit[1], hit[2]
+
+
+def _check_q(model, q):
+    q = np.asarray(q, dtype=float)
+    if q.shape != (model.nq,):
+        raise ValueError(f"q: expected {model.nq} configuration coordinates, got shape {q.shape}")
+    if not np.all(np.isfinite(q)):
+        raise ValueError("q: non-finite value")
+    return q
+
+
+def _check_v(model, v):
+    v = np.asarray(v, dtype=float)
+    if v.shape != (model.nv,):
+        raise ValueError(f"v: expected {model.nv} generalized speeds (Eqs. 1-2), got shape {v.shape}")
+    if not np.all(np.isfinite(v)):
+        raise ValueError("v: non-finite value")
+    return v
+
+
+def kinematics(model, q):
+    """Body poses: (R (nb,3,3) body->inertial, p (nb,3) origins, X (nb,6,6) of Eq. (8))."""
+    q = _check_q(model, q)
+    ws, _ = _Scratch.get(model)
+    forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
+    return ws["R"].copy(), ws["p"].copy(), ws["X"].copy()
+
+
+def body_velocities(model, q, v):
+    """Body twists V_j (Eq. 8) and nonlinear accelerations V_jt (Eq. 13), body frames."""
+    q, v = _check_q(model, q), _check_v(model, v)
+    ws, _ = _Scratch.get(model)
+    forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
+    body_twists(model.kd, ws["X"], v, ws["V"], ws["V_t"])
+    return ws["V"].copy(), ws["V_t"].copy()
+
+
+def _cut_frames(model, q):
+    R, p, _ = kinematics(model, q)
+    out = []
+    for c in range(model.nc):
+        a, b = model.cut_a[c], model.cut_b[c]
+        out.append((R[a] @ model.cut_R_a[c], p[a] + R[a] @ model.cut_p_a[c],
+                    R[b] @ model.cut_R_b[c], p[b] + R[b] @ model.cut_p_b[c]))
+    return out
+
+
+def joint_angle(model, q, name):
+    """A revolute joint's angle in the paper's convention (Table II): a tree joint's coordinate,
+    or a cut joint's angle (side b relative to side a about the axis, in [0, 2 pi))."""
+    q = _check_q(model, q)
+    name = str(name).lstrip("#")
+    if name in model.cut_names:
+        c = model.cut_names.index(name)
+        Ra, _, Rb, _ = _cut_frames(model, q)[c]
+        n = model.cut_axis[c]
+        t1 = model.cut_t[c, 0]
+        Rrel = Ra.T @ Rb
+        u = Rrel @ t1
+        return float(np.mod(np.arctan2(np.cross(t1, u) @ n, t1 @ u), 2 * np.pi))
+    i = model.body(name)
+    if model.jtype[i] != REVOLUTE:
+        raise ValueError(f"joint {name!r} is not revolute")
+    return float(q[model.q_idx[i]])
+
+
+def joint_rate(model, q, v, name):
+    name = str(name).lstrip("#")
+    v = _check_v(model, v)
+    if name in model.cut_names:
+        c = model.cut_names.index(name)
+        _, _, J_axis = _closure(model, q)
+        return float(J_axis[c] @ v)
+    i = model.body(name)
+    return float(v[model.v_idx[i]])
+
+
+# -- dynamics ------------------------------------------------------------------------------
+
+def mass_matrix(model, q):
+    """M of Eq. (14), (25, 25), velocity order of Eqs. (1)-(2)."""
+    q = _check_q(model, q)
+    ws, _ = _Scratch.get(model)
+    forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
+    mass_matrix_kernel(model.kd, ws["X"], ws["M"])
+    return ws["M"].copy()
+
+
+def bias_force(model, q, v, f_ext=None):
+    """F_t of Eq. (14) (25,): Coriolis/centrifugal generalized forces (zero gravity), minus
+    the generalized forces of optional external body wrenches f_ext (nb, 6)."""
+    q, v = _check_q(model, q), _check_v(model, v)
+    ws, _ = _Scratch.get(model)
+    forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
+    body_twists(model.kd, ws["X"], v, ws["V"], ws["V_t"])
+    f = np.zeros((model.nb, 6)) if f_ext is None else np.asarray(f_ext, dtype=float)
+    h = np.zeros(model.nv)
+    bias_kernel(model.kd, ws["X"], ws["V"], ws["V_t"], f, h)
+    return h
+
+
+@dataclass
+class Articulated:
+    qdd: np.ndarray     # accelerations of Eq. (23)
+    I_1: np.ndarray     # (nb, 6, 6) articulated inertias of Eq. (25)
+    F_TX: np.ndarray    # (nb, 6) articulated nonlinear wrenches of Eq. (25)
+
+
+def articulated_dynamics(model, q, v, F_A, f_ext=None):
+    """The open tree's accelerations by the recursion of Eqs. (15)-(25)."""
+    q, v = _check_q(model, q), _check_v(model, v)
+    F_A = np.asarray(F_A, dtype=float)
+    ws, _ = _Scratch.get(model)
+    forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
+    body_twists(model.kd, ws["X"], v, ws["V"], ws["V_t"])
+    f = np.zeros((model.nb, 6)) if f_ext is None else np.asarray(f_ext, dtype=float)
+    qdd = np.zeros(model.nv)
+    I_1 = np.zeros((model.nb, 6, 6))
+    F_TX = np.zeros((model.nb, 6))
+    articulated_kernel(model.kd, ws["X"], ws["V"], ws["V_t"], F_A, f, qdd, I_1, F_TX)
+    return Articulated(qdd, I_1, F_TX)
+
+
+def system_momentum(model, q, v):
+    """(6,) total linear momentum and angular momentum about the inertial origin, inertial frame."""
+    q, v = _check_q(model, q), _check_v(model, v)
+    R, p, _ = kinematics(model, q)
+    V, _ = body_velocities(model, q, v)
+    lin = np.zeros(3)
+    ang = np.zeros(3)
+    for i in range(model.nb):
+        h = model.I_body[i] @ V[i]         # [angular about O_i; linear], body frame
+        li = R[i] @ h[3:]
+        lin += li
+        ang += R[i] @ h[:3] + np.cross(p[i], li)
+    return np.concatenate([lin, ang])
+
+
+def kinetic_energy(model, q, v):
+    v = _check_v(model, v)
+    return 0.5 * float(v @ mass_matrix(model, q) @ v)
+
+
+# -- closure -------------------------------------------------------------------------------
+
+def _closure(model, q):
+    q = _check_q(model, q)
+    ws, sup = _Scratch.get(model)
+    forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
+    body_jacobian_columns(model.kd, q, ws["R"], ws["p"], ws["W"], ws["L"])
+    closure_kernel(model.kd, ws["R"], ws["p"], ws["W"], ws["L"], sup, ws["J"], ws["e"], ws["J_axis"])
+    return ws["e"].copy(), ws["J"].copy(), ws["J_axis"].copy()
+
+
+def closure_residual(model, q):
+    """(15,) position-level closure equations at C1-C3 (zero when the loops are closed)."""
+    return _closure(model, q)[0]
+
+
+def closure_jacobian(model, q):
+    """(15, 25) velocity-level closure equations: J v = 0 on the constrained motion."""
+    return _closure(model, q)[1]
+
+
+def closure_rank(model, q, tol=1e-8):
+    s = np.linalg.svd(closure_jacobian(model, q), compute_uv=False)
+    return int(np.sum(s > tol * s[0])), s
+
+
+def independent_map(model, q):
+    """G (25 x 11): v = G q_I (Eq. 27, bus speeds included); rows of q_I are identity."""
+    _, J, _ = _closure(model, q)
+    G = np.zeros((model.nv, len(model.independent_v)))
+    independent_map_kernel(J, model.independent_v, model.dependent_v, G)
+    return G
+
+
+def G_thetaI(model, q):
+    """q_theta = G_thetaI q_thetaI of Eq. (27): the 19 joint rates from the 5 independent
+    joint rates (bus speeds excluded; they do not enter the closure)."""
+    G = independent_map(model, q)
+    return G[6:, 6:]
+
+
+def velocity_from_independent(model, q, qI_dot):
+    qI_dot = np.asarray(qI_dot, dtype=float)
+    n = len(model.independent_v)
+    if qI_dot.shape != (n,):
+        raise ValueError(f"qI_dot: expected the {n} independent speeds of Eq. (3), got shape {qI_dot.shape}")
+    return independent_map(model, q) @ qI_dot
+
+
+def solve_closure(model, q, tol=1e-12, max_iter=50):
+    """Close the loops: Newton on the dependent coordinates, independent ones held.
+    Raises ClosureError when no closed configuration is found near q (for instance a loop
+    whose geometry is not a mobile Bricard) or SingularConfigurationError."""
+    from .plant import SingularConfigurationError
+    q = _check_q(model, q).copy()
+    ws, sup = _Scratch.get(model)
+    it, res, sig = solve_closure_kernel(model.kd, sup, model.dependent_v, q, tol, max_iter,
+                                        ws["R"], ws["p"], ws["Rrel"], ws["X"], ws["W"], ws["L"],
+                                        ws["J"], ws["e"], ws["J_axis"])
+    if sig < 1e-10:
+        raise SingularConfigurationError(0.0, f"dependent block is singular (sigma_min {sig:.2e})")
+    if res > max(tol, 1e-10):
+        raise ClosureError(0.0, f"the loops do not close near this configuration: residual {res:.3e} "
+                           f"after {it} Newton steps (least-squares minimum); is the loop a mobile Bricard?")
+    for i in range(model.nb):
+        if model.jtype[i] == SPHERICAL:
+            qi = model.q_idx[i]
+            q[qi:qi + 4] /= np.linalg.norm(q[qi:qi + 4])
+    return q
+
+
+def independent_values(model, q):
+    """The independent joint angles of Eq. (3) (bus excluded), in model.independent order."""
+    return np.array([q[model.q_idx[model.body(n)]] for n in model.independent[1:]])
+
+
+def move_independent(model, q, target, steps=40):
+    """Continuation from closed configuration q to the independent joint values ``target``
+    (dict joint -> angle), re-closing at every step, so the assembly branch is kept."""
+    q = solve_closure(model, q)
+    start = {n: q[model.q_idx[model.body(n)]] for n in target}
+    for s in np.linspace(0.0, 1.0, steps + 1)[1:]:
+        for n, val in target.items():
+            q[model.q_idx[model.body(n)]] = (1 - s) * start[n] + s * float(val)
+        q = solve_closure(model, q)
+    return q
+
+
+def table2_state(model, name, bus_position=(0.0, 0.0, 0.0), bus_quaternion=(1.0, 0.0, 0.0, 0.0)):
+    """The closed configuration (29,) at a Table II state: "flexion", "max_extension_1",
+    "max_extension_2" (or any state of the model file's ``states``)."""
+    if name not in model.states:
+        raise KeyError(f"unknown state {name!r}; known: {', '.join(model.states)}")
+    q = reference_configuration(model)
+    q = move_independent(model, q, model.states[name])
+    return set_bus_pose(model, q, bus_position, bus_quaternion)
+
+
+# -- simulation ----------------------------------------------------------------------------
+
+@dataclass
+class Run:
+    t: np.ndarray            # (N,)
+    q: np.ndarray            # (N, 29)
+    v: np.ndarray            # (N, 25)
+    ft_wrenches: np.ndarray  # (N, 3, 6) F/T readings at C1-C3 (see Plant.cut_wrenches)
+    residual: np.ndarray     # (N,) closure residual
+
+
+def _input(value, n, name):
+    if value is None:
+        return lambda t, q, v: np.zeros(n)
+    if callable(value):
+        return value
+    arr = np.asarray(value, dtype=float).reshape(-1)
+    if arr.shape != (n,):
+        raise ValueError(f"{name}: expected {n} numbers, got shape {arr.shape}")
+    return lambda t, q, v: arr
+
+
+def simulate(model, q, v, t_end, dt=1e-3, motor_torques=None, bus_wrench=None, disturbance=None,
+             record_every=1, method="rk4", rtol=1e-11, atol=1e-12):
+    """Integrate the closed-loop plant from (q, v) for t_end seconds by RK4.
+
+    motor_torques (7), bus_wrench (6) and disturbance (6): constant arrays or functions
+    f(t, q, v). Motor torques and the bus wrench are sampled at the start of each step and
+    held (a digital controller); the disturbance is sampled at the RK4 stage times.
+    v is the full velocity (25); only its independent part (Eq. 3) is used, the rest follows.
+    method="solve_ivp" is the reference mode: each step is integrated by scipy's DOP853 at
+    rtol/atol (same held inputs; the disturbance is then evaluated continuously)."""
+    if method not in ("rk4", "solve_ivp"):
+        raise ValueError(f"method must be 'rk4' or 'solve_ivp', got {method!r}")
+    if not (np.isfinite(t_end) and t_end >= 0):
+        raise ValueError(f"t_end must be a non-negative number, got {t_end}")
+    if not (np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a positive number, got {dt}")
+    v = _check_v(model, v)
+    plant = Plant(model, q, v[model.independent_v])
+    nm = len(model.motors)
+    fu, fb, fd = _input(motor_torques, nm, "motor_torques"), _input(bus_wrench, 6, "bus_wrench"), \
+        _input(disturbance, 6, "disturbance")
+    n_steps = int(round(t_end / dt))
+    T, Q, Vs, FT, RES = [], [], [], [], []
+
+    def record():
+        T.append(plant.t)
+        Q.append(plant.q.copy())
+        Vs.append(plant.v)
+        FT.append(plant.cut_wrenches())
+        RES.append(plant.residual)
+
+    plant.u_M = np.asarray(fu(plant.t, plant.q, plant.v), dtype=float)
+    plant.evaluate(fd(plant.t, plant.q, plant.v))
+    record()
+    for k in range(n_steps):
+        qk, vk = plant.q.copy(), plant.v
+        u = fu(plant.t, qk, vk)
+        w = fb(plant.t, qk, vk)
+        if method == "rk4":
+            plant.step(dt, u, w, lambda t: fd(t, qk, vk))
+        else:
+            _reference_step(plant, dt, u, w, lambda t: fd(t, qk, vk), rtol, atol)
+        if (k + 1) % record_every == 0 or k == n_steps - 1:
+            record()
+    return Run(np.array(T), np.array(Q), np.array(Vs), np.array(FT), np.array(RES))
+
+
+def _reference_step(plant, dt, u_M, bus_wrench, dist_fn, rtol, atol):
+    from scipy.integrate import solve_ivp
+    from .kinematics import normalize_quaternions
+    nq = plant.model.nq
+    plant.u_M = np.asarray(u_M, dtype=float)
+    plant.bus_wrench = np.asarray(bus_wrench, dtype=float)
+    guess = plant.q.copy()
+
+    def f(t, y):
+        q = y[:nq].copy()
+        normalize_quaternions(plant.kd, q)
+        q[plant.model.dependent_q] = guess[plant.model.dependent_q]
+        qdot, a, _ = plant.derivative(q, y[nq:], dist_fn(t))
+        return np.concatenate([qdot, a])
+
+    y0 = np.concatenate([plant.q, plant.qI_dot])
+    sol = solve_ivp(f, (plant.t, plant.t + dt), y0, method="DOP853", rtol=rtol, atol=atol)
+    if not sol.success:
+        raise RuntimeError(f"solve_ivp failed at t = {plant.t:.6f}: {sol.message}")
+    q = sol.y[:nq, -1].copy()
+    normalize_quaternions(plant.kd, q)
+    plant.q = q
+    plant.qI_dot = sol.y[nq:, -1].copy()
+    plant.t += dt
+    plant.evaluate(dist_fn(plant.t))

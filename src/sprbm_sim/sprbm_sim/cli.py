@@ -1,0 +1,114 @@
+"""sprbm-sim: command line of the model and plant.
+
+  sprbm-sim table2 [--config FILE]          Table II: our dependent joints beside the paper's
+  sprbm-sim check [--config FILE]           validate a model file (exit 1 with a one-line error)
+  sprbm-sim simulate [--duration S] [--dt S] [--state NAME] --out FILE.npz
+                                            a free motion of the plant (open loop), time series
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+import numpy as np
+
+
+def _fail(msg):
+    print(f"sprbm-sim: error: {msg}", file=sys.stderr)
+    return 1
+
+
+def table2_rows(model):
+    """Our dependent joints at each Table II state beside the paper's (list of dicts)."""
+    from . import api
+    rows = []
+    for name in model.states:
+        q = api.table2_state(model, name)
+        th2 = [api.joint_angle(model, q, j) for j in ("12", "22", "32")]
+        C = [api.joint_angle(model, q, c) for c in model.cut_names]
+        Q = [q[model.q_idx[model.body(b)]:model.q_idx[model.body(b)] + 4].tolist() for b in ("12A", "22A", "32A")]
+        rank, s = api.closure_rank(model, q)
+        paper = model.paper_dependent.get(name, {})
+        rows.append(dict(state=name, independent=model.states[name], theta_i2=th2,
+                         paper_theta_i2=paper.get("theta_i2"), C=C, Q_iA=Q, paper_Q_iA=paper.get("Q_iA"),
+                         rank=rank, sigma_14=float(s[13]), residual=float(np.abs(api.closure_residual(model, q)).max())))
+    return rows
+
+
+def format_table2(rows):
+    out = ["Table II: dependent joints solved from the independent ones (ours) beside the paper's",
+           "",
+           "| state | theta_11,21,31 | theta_12B | theta_i2 ours | theta_i2 paper | diff | C1-C3 (ours) | rank J | residual |",
+           "|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        th = r["theta_i2"]
+        p = r["paper_theta_i2"]
+        diff = max(abs(t - p) for t in th) if p is not None else float("nan")
+        out.append(f"| {r['state']} | {r['independent']['11']:.4f} | {r['independent']['12B']:.4f} | "
+                   f"{th[0]:.4f} {th[1]:.4f} {th[2]:.4f} | {p if p is not None else '-'} | {diff:.1e} | "
+                   f"{r['C'][0]:.4f} {r['C'][1]:.4f} {r['C'][2]:.4f} | {r['rank']} | {r['residual']:.1e} |")
+    out += ["", "Spherical-joint quaternions Q_iA (w, x, y, z; iA relative to i2; equal on the three legs):", ""]
+    for r in rows:
+        q = r["Q_iA"][0]
+        pq = r["paper_Q_iA"]
+        norm = float(np.linalg.norm(pq)) if pq else float("nan")
+        out.append(f"- {r['state']}: ours [{', '.join(f'{x:.4f}' for x in q)}]; paper {pq} (|Q| = {norm:.3f})")
+    out += ["", "The quaternions are not expected to match: the paper's frames for Q_iA are not given and",
+            "its third quaternion is not of unit norm (see README, 'What does not match')."]
+    return "\n".join(out)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="sprbm-sim", description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    for name in ("table2", "check", "simulate"):
+        p = sub.add_parser(name)
+        p.add_argument("--config", default=None, help="model file (default: the packaged SPRBM)")
+        p.add_argument("--scale", type=float, default=1.0, help="mass/inertia scale")
+        if name == "simulate":
+            p.add_argument("--duration", type=float, default=1.0)
+            p.add_argument("--dt", type=float, default=1e-3)
+            p.add_argument("--state", default="max_extension_1")
+            p.add_argument("--out", required=True)
+    args = ap.parse_args(argv)
+    from .model import ModelError, load_model
+    from .plant import SimulationError
+    try:
+        model = load_model(args.config, scale=args.scale)
+        if args.cmd == "check":
+            print(f"{model.path}: ok ({model.nb} bodies, {model.nv} speeds, {model.nc} cut joints)")
+            return 0
+        if args.cmd == "table2":
+            print(format_table2(table2_rows(model)))
+            return 0
+        if args.cmd == "simulate":
+            return _simulate(model, args)
+    except ModelError as exc:
+        return _fail(str(exc))
+    except (SimulationError, KeyError, ValueError, OSError) as exc:
+        return _fail(str(exc).strip("'\""))
+    return 0
+
+
+def _simulate(model, args):
+    from . import api
+    if not (args.dt > 0 and np.isfinite(args.dt)):
+        return _fail(f"--dt must be positive, got {args.dt}")
+    if not (args.duration >= 0):
+        return _fail(f"--duration must be non-negative, got {args.duration}")
+    out_dir = os.path.dirname(os.path.abspath(args.out))
+    if not os.path.isdir(out_dir) or not os.access(out_dir, os.W_OK):
+        return _fail(f"cannot write {args.out}: folder {out_dir} does not exist or is not writable")
+    q = api.table2_state(model, args.state)
+    v = np.zeros(model.nv)
+    # a gentle open-loop torque on #1 and the C motors, to show the recoil of the free bus
+    u = lambda t, q, v: np.array([0.02 * np.sin(2 * np.pi * t), 0, 0, 0, 0.01, 0.01, 0.01])
+    run = api.simulate(model, q, v, args.duration, dt=args.dt, motor_torques=u)
+    np.savez(args.out, t=run.t, q=run.q, v=run.v, ft_wrenches=run.ft_wrenches, residual=run.residual)
+    print(f"wrote {args.out}: {len(run.t)} samples, max closure residual {run.residual.max():.2e}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

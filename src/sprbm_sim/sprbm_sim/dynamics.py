@@ -1,0 +1,106 @@
+"""Open-tree dynamics: Eq. (14) M q'' = F_A - F_t, and the paper's recursive form, Eqs. (15)-(25).
+
+``mass_matrix_kernel`` (composite bodies) and ``bias_kernel`` (Newton-Euler with zero joint
+accelerations) give M and F_t of Eq. (14). ``articulated_kernel`` is the recursion of
+Eqs. (15)-(25) as the paper writes it, the one the recursive controller uses: the end->root
+pass builds I_1j (articulated inertia) and F_TXj (articulated nonlinear wrench) with the
+projector Gamma_qj, the root->end pass gives the joint accelerations of Eq. (23).
+
+Two readings of the printed equations, needed for the recursion to be the exact dynamics
+(checked against M^-1 (F_A - F_t) to 1e-10 in the tests):
+- In Eq. (25) the child's term is I_1,o(jm) (its articulated inertia), printed I_o(jm); for an
+  end body (Eqs. 16-22) the two coincide.
+- The child's wrench is carried inward as r~°(Gamma_q I_1) r~°^T, i.e. the projector acts on
+  the child's articulated inertia from the left, as in Eq. (20) (Gamma_q F_TX + ...).
+"""
+import numpy as np
+
+from ._jit import njit
+from .kinematics import _crf_mul, joint_subspace
+
+
+@njit
+def mass_matrix_kernel(kd, X, M):
+    """M of Eq. (14) by composite rigid bodies (order of Eqs. 1-2)."""
+    parent, v_idx, I_body = kd[0], kd[3], kd[7]
+    nb = parent.shape[0]
+    Ic = I_body.copy()
+    for i in range(nb - 1, 0, -1):
+        lam = parent[i]
+        Ic[lam] += X[i].T @ Ic[i] @ X[i]
+    M[:, :] = 0.0
+    S = np.zeros((6, 6))
+    Sj = np.zeros((6, 6))
+    for i in range(nb):
+        ni = joint_subspace(kd, i, S)
+        vi = v_idx[i]
+        F = Ic[i] @ S[:, :ni]
+        M[vi:vi + ni, vi:vi + ni] = S[:, :ni].T @ F
+        j = i
+        while parent[j] >= 0:
+            F = X[j].T @ F
+            j = parent[j]
+            nj = joint_subspace(kd, j, Sj)
+            vj = v_idx[j]
+            blk = Sj[:, :nj].T @ F
+            M[vj:vj + nj, vi:vi + ni] = blk
+            M[vi:vi + ni, vj:vj + nj] = blk.T
+
+
+@njit
+def bias_kernel(kd, X, V, V_t, f_ext, h):
+    """F_t of Eq. (14): the generalized inertial force at zero joint accelerations,
+    sum of X_j = V_j x* I_j V_j and I_j V_jt (Eq. 13), minus external wrenches f_ext
+    (body frame, at the body origin)."""
+    parent, v_idx, I_body = kd[0], kd[3], kd[7]
+    nb = parent.shape[0]
+    f = np.empty((nb, 6))
+    for i in range(nb):
+        IV = I_body[i] @ V[i]
+        f[i] = I_body[i] @ V_t[i] + _crf_mul(V[i], IV) - f_ext[i]
+    S = np.zeros((6, 6))
+    for i in range(nb - 1, -1, -1):
+        n = joint_subspace(kd, i, S)
+        vi = v_idx[i]
+        h[vi:vi + n] = S[:, :n].T @ f[i]
+        lam = parent[i]
+        if lam >= 0:
+            f[lam] += X[i].T @ f[i]
+
+
+@njit
+def articulated_kernel(kd, X, V, V_t, F_A, f_ext, qdd, I_1, F_TX):
+    """Eqs. (15)-(25). End->root: I_1j and F_TXj (Eq. 25); root->end: Eq. (23).
+
+    F_A: generalized active forces (order of Eqs. 1-2); f_ext: external wrench on each body
+    at its origin in its frame (for a cut end body, the measured cut wrench of Eq. 17).
+    Writes the accelerations qdd and leaves I_1, F_TX for inspection."""
+    parent, v_idx, I_body = kd[0], kd[3], kd[7]
+    nb = parent.shape[0]
+    S = np.zeros((6, 6))
+    for j in range(nb):
+        I_1[j] = I_body[j]
+        # X_j + I_j V_jt of Eqs. (17)/(25); an external wrench enters with the opposite sign
+        F_TX[j] = _crf_mul(V[j], I_body[j] @ V[j]) + I_body[j] @ V_t[j] - f_ext[j]
+    for o in range(nb - 1, 0, -1):
+        n = joint_subspace(kd, o, S)
+        G = S[:, :n]
+        vo = v_idx[o]
+        IG = I_1[o] @ G
+        I_q = G.T @ IG                                   # Eq. (24) / (19)
+        I_q_inv = np.linalg.inv(I_q)
+        Gamma_q = np.eye(6) - IG @ I_q_inv @ G.T         # Eq. (20)
+        j = parent[o]
+        I_1[j] += X[o].T @ (Gamma_q @ I_1[o]) @ X[o]     # Eq. (25), first line
+        F_TX[j] += X[o].T @ (Gamma_q @ F_TX[o] + IG @ (I_q_inv @ F_A[vo:vo + n]))  # Eq. (25)
+    Vdot0 = np.zeros((nb, 6))
+    for j in range(nb):
+        n = joint_subspace(kd, j, S)
+        G = S[:, :n]
+        vj = v_idx[j]
+        lam = parent[j]
+        a_in = np.zeros(6) if lam < 0 else X[j] @ Vdot0[lam]
+        I_q = G.T @ I_1[j] @ G
+        rhs = F_A[vj:vj + n] - G.T @ (I_1[j] @ a_in + F_TX[j])   # Eq. (23)
+        qdd[vj:vj + n] = np.linalg.solve(I_q, rhs)
+        Vdot0[j] = a_in + G @ qdd[vj:vj + n]                       # Eq. (12)

@@ -1,0 +1,230 @@
+"""Recursive kinematics of the open tree, Eqs. (7)-(13), as numba kernels.
+
+Every kernel takes ``kd`` (the model's arrays, ``Model.kd``) and writes into preallocated
+arrays. Body-frame quantities use the paper's [omega; v] ordering (Appendix A).
+Configuration q (29): bus position (inertial) and unit quaternion [w, x, y, z], the revolute
+angles, the spherical quaternions (child relative to parent), in body order. Velocity (25):
+bus [v_b; omega_b] in the bus frame (Eq. 1), then the joint rates of Eq. (2).
+"""
+import numpy as np
+
+from ._jit import njit
+from .spatial import axis_angle, quat_to_rot, skew
+
+FREE, REVOLUTE, SPHERICAL = 0, 1, 2
+
+
+@njit
+def joint_subspace(kd, i, S):
+    """Gamma_T of body i's inboard joint (Eq. 59) into S[:, :nv_i]; returns nv_i."""
+    jtype, axis = kd[1], kd[6]
+    S[:, :] = 0.0
+    t = jtype[i]
+    if t == FREE:
+        # q_b = [v_b; omega_b] (Eq. 1) against a twist [omega; v]: a permutation.
+        for k in range(3):
+            S[3 + k, k] = 1.0
+            S[k, 3 + k] = 1.0
+        return 6
+    if t == REVOLUTE:
+        S[0, 0] = axis[i, 0]
+        S[1, 0] = axis[i, 1]
+        S[2, 0] = axis[i, 2]
+        return 1
+    for k in range(3):
+        S[k, k] = 1.0
+    return 3
+
+
+@njit
+def forward_kinematics(kd, q, R, p, Rrel, X):
+    """Body poses: R[i] (body to inertial), p[i] (origin, inertial), Rrel[i] (body i in its
+    parent's frame, A_{c(j),j}) and X[i] = A_bar^T r~^T of Eq. (8) (parent twist to body i)."""
+    parent, jtype, q_idx, R_place, p_place, axis = kd[0], kd[1], kd[2], kd[4], kd[5], kd[6]
+    nb = parent.shape[0]
+    for i in range(nb):
+        qi = q_idx[i]
+        t = jtype[i]
+        if t == FREE:
+            R[i] = quat_to_rot(q[qi + 3:qi + 7])
+            p[i] = q[qi:qi + 3]
+            Rrel[i] = R[i]
+            X[i] = np.eye(6)
+            continue
+        if t == REVOLUTE:
+            Rj = axis_angle(axis[i], q[qi])
+        else:
+            Rj = quat_to_rot(q[qi:qi + 4])
+        Rrel[i] = R_place[i] @ Rj
+        lam = parent[i]
+        R[i] = R[lam] @ Rrel[i]
+        p[i] = p[lam] + R[lam] @ p_place[i]
+        E = Rrel[i].T
+        X[i, :3, :3] = E
+        X[i, 3:, 3:] = E
+        X[i, :3, 3:] = 0.0
+        X[i, 3:, :3] = -E @ skew(p_place[i])
+
+
+@njit
+def body_twists(kd, X, v, V, V_t):
+    """Eq. (8) forward: V_j = X_j V_c(j) + Gamma_Tj q_j, and the nonlinear acceleration part
+    V_t of Eq. (13) (the body accelerations when every joint acceleration is zero)."""
+    parent, v_idx = kd[0], kd[3]
+    nb = parent.shape[0]
+    S = np.zeros((6, 6))
+    for i in range(nb):
+        n = joint_subspace(kd, i, S)
+        vi = v_idx[i]
+        vJ = S[:, :n] @ v[vi:vi + n]
+        lam = parent[i]
+        if lam < 0:
+            V[i] = vJ
+            V_t[i] = 0.0
+        else:
+            V[i] = X[i] @ V[lam] + vJ
+            # Eq. (13): (A^T r~^T)' V_c(j) expressed as the spatial cross product V_j x (Gamma q)
+            V_t[i] = X[i] @ V_t[lam] + _crm_mul(V[i], vJ)
+
+
+@njit
+def _crm_mul(V, u):
+    """V x u for twists: [w x u_w; w x u_v + v x u_w]."""
+    out = np.empty(6)
+    w0, w1, w2, v0, v1, v2 = V[0], V[1], V[2], V[3], V[4], V[5]
+    out[0] = w1 * u[2] - w2 * u[1]
+    out[1] = w2 * u[0] - w0 * u[2]
+    out[2] = w0 * u[1] - w1 * u[0]
+    out[3] = w1 * u[5] - w2 * u[4] + v1 * u[2] - v2 * u[1]
+    out[4] = w2 * u[3] - w0 * u[5] + v2 * u[0] - v0 * u[2]
+    out[5] = w0 * u[4] - w1 * u[3] + v0 * u[1] - v1 * u[0]
+    return out
+
+
+@njit
+def _crf_mul(V, f):
+    """V x* f for wrenches: [w x n + v x f; w x f]."""
+    out = np.empty(6)
+    w0, w1, w2, v0, v1, v2 = V[0], V[1], V[2], V[3], V[4], V[5]
+    out[0] = w1 * f[2] - w2 * f[1] + v1 * f[5] - v2 * f[4]
+    out[1] = w2 * f[0] - w0 * f[2] + v2 * f[3] - v0 * f[5]
+    out[2] = w0 * f[1] - w1 * f[0] + v0 * f[4] - v1 * f[3]
+    out[3] = w1 * f[5] - w2 * f[4]
+    out[4] = w2 * f[3] - w0 * f[5]
+    out[5] = w0 * f[4] - w1 * f[3]
+    return out
+
+
+@njit
+def body_jacobian_columns(kd, q, R, p, W, L):
+    """Per velocity coordinate k: inertial angular direction W[k] and linear term L[k] such
+    that the inertial velocity of a point P of any body it moves is (L[k] + W[k] x P) q_k.
+    The columns of J_Vj of Eq. (9), in inertial coordinates."""
+    parent, jtype, v_idx, axis = kd[0], kd[1], kd[3], kd[6]
+    nb = parent.shape[0]
+    for i in range(nb):
+        vi = v_idx[i]
+        t = jtype[i]
+        if t == FREE:
+            for k in range(3):
+                W[vi + k] = 0.0
+                L[vi + k] = R[i][:, k]
+                w = R[i][:, k]
+                W[vi + 3 + k] = w
+                L[vi + 3 + k] = np.cross(p[i], w)
+        elif t == REVOLUTE:
+            w = R[i] @ axis[i]
+            W[vi] = w
+            L[vi] = np.cross(p[i], w)
+        else:
+            for k in range(3):
+                w = R[i][:, k].copy()
+                W[vi + k] = w
+                L[vi + k] = np.cross(p[i], w)
+
+
+def support_matrix(model):
+    """support[i, k] is True when velocity coordinate k moves body i (k on the path root->i)."""
+    sup = np.zeros((model.nb, model.nv), dtype=np.bool_)
+    for i in range(model.nb):
+        j = i
+        while j >= 0:
+            sup[i, model.v_idx[j]:model.v_idx[j] + model.nv_of(j)] = True
+            j = model.parent[j]
+    return sup
+
+
+@njit
+def integrate_config(kd, q, dv, out):
+    """out = q (+) dv: revolute angles add, quaternions turn by exp(dv) in the child frame
+    (the bus: position by R_b dv_lin, attitude by exp(dv_ang) in the bus frame)."""
+    parent, jtype, q_idx, v_idx = kd[0], kd[1], kd[2], kd[3]
+    out[:] = q
+    for i in range(parent.shape[0]):
+        qi, vi, t = q_idx[i], v_idx[i], jtype[i]
+        if t == REVOLUTE:
+            out[qi] = q[qi] + dv[vi]
+        elif t == SPHERICAL:
+            out[qi:qi + 4] = _quat_step(q[qi:qi + 4], dv[vi:vi + 3])
+        else:
+            Rb = quat_to_rot(q[qi + 3:qi + 7])
+            out[qi:qi + 3] = q[qi:qi + 3] + Rb @ dv[vi:vi + 3]
+            out[qi + 3:qi + 7] = _quat_step(q[qi + 3:qi + 7], dv[vi + 3:vi + 6])
+
+
+@njit
+def _quat_step(Q, phi):
+    from_phi = np.empty(4)
+    angle = np.sqrt(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2)
+    if angle < 1e-12:
+        from_phi[0] = 1.0
+        from_phi[1:] = 0.5 * phi
+    else:
+        s = np.sin(0.5 * angle) / angle
+        from_phi[0] = np.cos(0.5 * angle)
+        from_phi[1:] = s * phi
+    r = np.empty(4)
+    a, b = Q, from_phi
+    r[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3]
+    r[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2]
+    r[2] = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1]
+    r[3] = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]
+    return r / np.sqrt(np.sum(r * r))
+
+
+@njit
+def config_rate(kd, q, v, qdot):
+    """Time derivative of the configuration vector for velocity v (quaternion kinematics
+    Q' = Q (x) [0, w/2] with w in the child/bus frame; bus position rate R_b v_b)."""
+    parent, jtype, q_idx, v_idx = kd[0], kd[1], kd[2], kd[3]
+    for i in range(parent.shape[0]):
+        qi, vi, t = q_idx[i], v_idx[i], jtype[i]
+        if t == REVOLUTE:
+            qdot[qi] = v[vi]
+        elif t == SPHERICAL:
+            qdot[qi:qi + 4] = _quat_rate(q[qi:qi + 4], v[vi:vi + 3])
+        else:
+            Rb = quat_to_rot(q[qi + 3:qi + 7])
+            qdot[qi:qi + 3] = Rb @ v[vi:vi + 3]
+            qdot[qi + 3:qi + 7] = _quat_rate(q[qi + 3:qi + 7], v[vi + 3:vi + 6])
+
+
+@njit
+def _quat_rate(Q, w):
+    r = np.empty(4)
+    r[0] = 0.5 * (-Q[1] * w[0] - Q[2] * w[1] - Q[3] * w[2])
+    r[1] = 0.5 * (Q[0] * w[0] + Q[2] * w[2] - Q[3] * w[1])
+    r[2] = 0.5 * (Q[0] * w[1] - Q[1] * w[2] + Q[3] * w[0])
+    r[3] = 0.5 * (Q[0] * w[2] + Q[1] * w[1] - Q[2] * w[0])
+    return r
+
+
+@njit
+def normalize_quaternions(kd, q):
+    jtype, q_idx = kd[1], kd[2]
+    for i in range(jtype.shape[0]):
+        qi = q_idx[i]
+        if jtype[i] == SPHERICAL:
+            q[qi:qi + 4] /= np.sqrt(np.sum(q[qi:qi + 4] ** 2))
+        elif jtype[i] == FREE:
+            q[qi + 3:qi + 7] /= np.sqrt(np.sum(q[qi + 3:qi + 7] ** 2))

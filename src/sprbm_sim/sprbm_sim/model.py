@@ -1,0 +1,374 @@
+"""The immutable SPRBM model (Pinocchio's Model): topology, joints, placements, inertias.
+
+Read from a YAML file (default: ``models/sprbm.yaml``) and validated; every error names the
+file and the key. Algorithms never change a Model; they take it plus a workspace.
+"""
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass, field
+
+import numpy as np
+import yaml
+
+from . import spatial
+
+DEFAULT_MODEL = os.path.join(os.path.dirname(__file__), "models", "sprbm.yaml")
+
+FREE, REVOLUTE, SPHERICAL = 0, 1, 2
+_JOINT_TYPES = {"free": FREE, "revolute": REVOLUTE, "spherical": SPHERICAL}
+_NQ = {FREE: 7, REVOLUTE: 1, SPHERICAL: 4}
+_NV = {FREE: 6, REVOLUTE: 1, SPHERICAL: 3}
+
+
+class ModelError(ValueError):
+    """A model file that cannot be used; the message names the file and the key."""
+
+
+@dataclass(frozen=True)
+class Model:
+    """Topology and parameters, as plain arrays (numba kernels read ``kd``)."""
+
+    path: str
+    scale: float
+    body_names: tuple
+    joint_names: tuple          # name of each body's inboard joint ("#1", "S1", ...)
+    parent: np.ndarray          # (nb,) parent body index, -1 for the root
+    jtype: np.ndarray           # (nb,) FREE / REVOLUTE / SPHERICAL
+    q_idx: np.ndarray           # (nb,) first configuration coordinate of the inboard joint
+    v_idx: np.ndarray           # (nb,) first velocity coordinate (order of Eqs. 1-2)
+    R_place: np.ndarray         # (nb, 3, 3) joint frame in the parent frame (rotation)
+    p_place: np.ndarray         # (nb, 3)    joint frame origin in the parent frame
+    axis: np.ndarray            # (nb, 3)    revolute axis in the joint frame (unit)
+    mass: np.ndarray            # (nb,)
+    com: np.ndarray             # (nb, 3) centre of mass in the body frame
+    J_C: np.ndarray             # (nb, 3, 3) inertia about the centre of mass, body frame
+    I_body: np.ndarray          # (nb, 6, 6) I_j of Eq. (56), about the body origin
+    cut_names: tuple
+    cut_a: np.ndarray           # (nc,) body on side a of each cut joint
+    cut_b: np.ndarray           # (nc,)
+    cut_R_a: np.ndarray         # (nc, 3, 3) cut frame on body a
+    cut_p_a: np.ndarray         # (nc, 3)
+    cut_R_b: np.ndarray         # (nc, 3, 3) cut frame on body b
+    cut_p_b: np.ndarray         # (nc, 3)
+    cut_axis: np.ndarray        # (nc, 3) joint axis in the cut frames
+    cut_t: np.ndarray           # (nc, 2, 3) the two directions perpendicular to the axis
+    motors: tuple               # names of the driven joints, in the order of u_M (Eq. 5)
+    ft_sensors: tuple           # cut joints carrying six-axis F/T sensors
+    independent: tuple          # bodies whose inboard joint coordinates are independent (Eq. 3)
+    states: dict                # named states: {name: {joint: value}} (Table II)
+    paper_dependent: dict       # Table II's dependent values, for reports
+    reference: dict             # one assembled configuration: {joint: value}
+    shapes: dict                # body name -> drawing hints (not used by the physics)
+    raw: dict = field(repr=False, default_factory=dict)
+
+    # -- sizes -------------------------------------------------------------------------
+    @property
+    def nb(self):
+        return len(self.body_names)
+
+    @property
+    def nq(self):
+        return int(sum(_NQ[int(t)] for t in self.jtype))
+
+    @property
+    def nv(self):
+        return int(sum(_NV[int(t)] for t in self.jtype))
+
+    @property
+    def nc(self):
+        return len(self.cut_names)
+
+    def body(self, name):
+        try:
+            return self.body_names.index(str(name))
+        except ValueError:
+            raise KeyError(f"unknown body {name!r}; bodies: {', '.join(self.body_names)}") from None
+
+    def nv_of(self, i):
+        return _NV[int(self.jtype[i])]
+
+    def nq_of(self, i):
+        return _NQ[int(self.jtype[i])]
+
+    @property
+    def independent_v(self):
+        """Velocity indices of the independent speeds q_I of Eq. (3) (11 for the SPRBM)."""
+        idx = []
+        for name in self.independent:
+            i = self.body(name)
+            idx.extend(range(self.v_idx[i], self.v_idx[i] + self.nv_of(i)))
+        return np.array(idx, dtype=np.int64)
+
+    @property
+    def dependent_v(self):
+        """Velocity indices of the dependent speeds q_D of Eq. (4) (14 for the SPRBM)."""
+        ind = set(self.independent_v.tolist())
+        return np.array([k for k in range(self.nv) if k not in ind], dtype=np.int64)
+
+    @property
+    def dependent_q(self):
+        """Configuration indices of the dependent joints (re-solved by the closure)."""
+        ind = set(self.independent)
+        idx = []
+        for i, name in enumerate(self.body_names):
+            if name not in ind:
+                idx.extend(range(self.q_idx[i], self.q_idx[i] + self.nq_of(i)))
+        return np.array(idx, dtype=np.int64)
+
+    @property
+    def kd(self):
+        """The arrays the numba kernels take, as one tuple (see kinematics.py)."""
+        return _kernel_data(self)
+
+
+_KD_CACHE = {}
+
+
+def _kernel_data(m):
+    key = id(m)
+    hit = _KD_CACHE.get(key)
+    if hit is not None and hit[0] is m:
+        return hit[1]
+    kd = (m.parent.astype(np.int64), m.jtype.astype(np.int64), m.q_idx.astype(np.int64),
+          m.v_idx.astype(np.int64), m.R_place, m.p_place, m.axis, m.I_body,
+          m.cut_a.astype(np.int64), m.cut_b.astype(np.int64), m.cut_R_a, m.cut_p_a,
+          m.cut_R_b, m.cut_p_b, m.cut_axis, m.cut_t)
+    _KD_CACHE[key] = (m, kd)
+    return kd
+
+
+# -- loading and validation ---------------------------------------------------------------
+
+def _err(path, key, msg):
+    return ModelError(f"{path}: {key}: {msg}")
+
+
+def _vec(path, key, value, n):
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise _err(path, key, f"expected {n} numbers, got {value!r}") from None
+    if arr.shape != (n,):
+        raise _err(path, key, f"expected {n} numbers, got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise _err(path, key, f"non-finite number in {value!r}")
+    return arr
+
+
+def _num(path, key, value):
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _err(path, key, f"expected a number, got {value!r}")
+    if not math.isfinite(value):
+        raise _err(path, key, f"non-finite number {value!r}")
+    return float(value)
+
+
+def _need(path, d, key, where):
+    if not isinstance(d, dict) or key not in d:
+        raise _err(path, f"{where}.{key}" if where else key, "missing key")
+    return d[key]
+
+
+def _origin(path, key, d):
+    if d is None:
+        return np.eye(3), np.zeros(3)
+    if not isinstance(d, dict):
+        raise _err(path, key, f"expected a mapping with xyz and rpy, got {d!r}")
+    unknown = set(d) - {"xyz", "rpy"}
+    if unknown:
+        raise _err(path, key, f"unknown key(s) {sorted(unknown)}; expected xyz, rpy")
+    xyz = _vec(path, f"{key}.xyz", d.get("xyz", [0, 0, 0]), 3)
+    rpy = _vec(path, f"{key}.rpy", d.get("rpy", [0, 0, 0]), 3)
+    return spatial.rpy_to_rot(rpy), xyz
+
+
+def _inertia(path, key, value):
+    arr = np.asarray(value, dtype=float) if value is not None else None
+    if arr is None or arr.shape not in ((3,), (3, 3)):
+        raise _err(path, key, f"expected 3 principal moments or a 3x3 matrix, got {value!r}")
+    if not np.all(np.isfinite(arr)):
+        raise _err(path, key, "non-finite number")
+    J = np.diag(arr) if arr.shape == (3,) else arr
+    if not np.allclose(J, J.T, atol=1e-12):
+        raise _err(path, key, "inertia matrix is not symmetric")
+    ev = np.linalg.eigvalsh(J)
+    if ev.min() <= 0:
+        raise _err(path, key, f"inertia is not positive definite (eigenvalues {ev.round(6).tolist()})")
+    # triangle inequality of a rigid body's principal moments
+    if ev[0] + ev[1] < ev[2] * (1 - 1e-9):
+        raise _err(path, key, f"principal moments {ev.round(6).tolist()} violate the triangle inequality")
+    return J
+
+
+def load_model(path=None, scale=1.0):
+    """Load and validate a model file. ``scale`` multiplies every mass and inertia
+    (the controllers' nominal model is ``scale=5/6``, Section V)."""
+    path = os.fspath(path) if path is not None else DEFAULT_MODEL
+    try:
+        with open(path) as fh:
+            raw = yaml.safe_load(fh)
+    except FileNotFoundError:
+        raise ModelError(f"{path}: file not found") from None
+    except OSError as exc:
+        raise ModelError(f"{path}: cannot read: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise ModelError(f"{path}: not valid YAML: {str(exc).splitlines()[0]}") from None
+    if not isinstance(raw, dict):
+        raise ModelError(f"{path}: expected a mapping at the top level")
+    scale = _num(path, "scale", scale)
+    if scale <= 0:
+        raise ModelError(f"{path}: scale: must be positive, got {scale}")
+    return _build(path, raw, scale)
+
+
+def _build(path, raw, scale):
+    bodies = _need(path, raw, "bodies", "")
+    if not isinstance(bodies, list) or not bodies:
+        raise _err(path, "bodies", "expected a non-empty list")
+    names, jnames = [], []
+    parent, jtype, q_idx, v_idx = [], [], [], []
+    R_place, p_place, axis, mass, com, J_C, I_body = [], [], [], [], [], [], []
+    shapes = {}
+    nq = nv = 0
+    for k, b in enumerate(bodies):
+        where = f"bodies[{k}]"
+        name = str(_need(path, b, "name", where))
+        where = f"bodies[{name}]"
+        if name in names:
+            raise _err(path, f"{where}.name", "duplicate body name")
+        par = b.get("parent")
+        joint = _need(path, b, "joint", where)
+        jt = _need(path, joint, "type", f"{where}.joint")
+        if jt not in _JOINT_TYPES:
+            raise _err(path, f"{where}.joint.type", f"unknown joint type {jt!r}; expected one of {sorted(_JOINT_TYPES)}")
+        jt = _JOINT_TYPES[jt]
+        if par is None:
+            if k != 0:
+                raise _err(path, f"{where}.parent", "only the first body may be the root (parent: null)")
+            if jt != FREE:
+                raise _err(path, f"{where}.joint.type", "the root body must have a free joint (free-floating bus)")
+            pidx = -1
+        else:
+            par = str(par)
+            if par not in names:
+                if any(str(bb.get("name")) == par for bb in bodies if isinstance(bb, dict)):
+                    raise _err(path, f"{where}.parent", f"parent {par!r} is listed after its child "
+                               "(bodies must be in tree order; a cycle also ends here)")
+                raise _err(path, f"{where}.parent", f"unknown parent body {par!r}")
+            if par == name:
+                raise _err(path, f"{where}.parent", "a body cannot be its own parent (cycle)")
+            if jt == FREE:
+                raise _err(path, f"{where}.joint.type", "only the root may have a free joint")
+            pidx = names.index(par)
+        Rp, pp = _origin(path, f"{where}.joint.origin", joint.get("origin"))
+        ax = np.zeros(3)
+        if jt == REVOLUTE:
+            ax = _vec(path, f"{where}.joint.axis", _need(path, joint, "axis", f"{where}.joint"), 3)
+            if np.linalg.norm(ax) < 1e-9:
+                raise _err(path, f"{where}.joint.axis", "zero axis")
+            ax = ax / np.linalg.norm(ax)
+        m = _num(path, f"{where}.mass", _need(path, b, "mass", where))
+        if m <= 0:
+            raise _err(path, f"{where}.mass", f"must be positive, got {m}")
+        c = _vec(path, f"{where}.com", _need(path, b, "com", where), 3)
+        J = _inertia(path, f"{where}.inertia", _need(path, b, "inertia", where))
+        m, J = m * scale, J * scale
+        names.append(name)
+        jnames.append(str(joint.get("name", name)))
+        parent.append(pidx)
+        jtype.append(jt)
+        q_idx.append(nq)
+        v_idx.append(nv)
+        nq += _NQ[jt]
+        nv += _NV[jt]
+        R_place.append(Rp)
+        p_place.append(pp)
+        axis.append(ax)
+        mass.append(m)
+        com.append(c)
+        J_C.append(J)
+        I_body.append(spatial.inertia_at_origin(m, c, J))
+        shapes[name] = b.get("shape", {})
+
+    cuts = raw.get("cut_joints", []) or []
+    if not isinstance(cuts, list):
+        raise _err(path, "cut_joints", "expected a list")
+    cut_names, ca, cb, cRa, cpa, cRb, cpb, cax, ct = [], [], [], [], [], [], [], [], []
+    for k, c in enumerate(cuts):
+        where = f"cut_joints[{k}]"
+        cname = str(_need(path, c, "name", where))
+        where = f"cut_joints[{cname}]"
+        if _need(path, c, "type", where) != "revolute":
+            raise _err(path, f"{where}.type", "only revolute cut joints are supported")
+        for side, store_b, store_R, store_p in (("a", ca, cRa, cpa), ("b", cb, cRb, cpb)):
+            bname = str(_need(path, c, f"body_{side}", where))
+            if bname not in names:
+                raise _err(path, f"{where}.body_{side}", f"unknown body {bname!r}")
+            store_b.append(names.index(bname))
+            R, p = _origin(path, f"{where}.origin_{side}", c.get(f"origin_{side}"))
+            store_R.append(R)
+            store_p.append(p)
+        if ca[-1] == cb[-1]:
+            raise _err(path, where, "body_a and body_b are the same body")
+        ax = _vec(path, f"{where}.axis", _need(path, c, "axis", where), 3)
+        if np.linalg.norm(ax) < 1e-9:
+            raise _err(path, f"{where}.axis", "zero axis")
+        ax = ax / np.linalg.norm(ax)
+        t1, t2 = spatial.perpendicular_basis(ax)
+        cut_names.append(cname)
+        cax.append(ax)
+        ct.append(np.array([t1, t2]))
+
+    joint_set = set(names) | set(cut_names)
+
+    def _names_list(key, allowed, what):
+        val = raw.get(key, [])
+        if not isinstance(val, list):
+            raise _err(path, key, "expected a list")
+        out = []
+        for v in val:
+            if str(v) not in allowed:
+                raise _err(path, key, f"unknown {what} {v!r}")
+            out.append(str(v))
+        return tuple(out)
+
+    motors = _names_list("motors", joint_set, "joint")
+    ft = _names_list("ft_sensors", set(cut_names), "cut joint")
+    independent = _names_list("independent", set(names), "body")
+    states = raw.get("states", {}) or {}
+    for sname, st in states.items():
+        if not isinstance(st, dict):
+            raise _err(path, f"states.{sname}", "expected a mapping joint -> angle")
+        for j, val in st.items():
+            if str(j) not in names:
+                raise _err(path, f"states.{sname}.{j}", "unknown joint")
+            _num(path, f"states.{sname}.{j}", val)
+    reference = raw.get("reference_state", {}) or {}
+    for j, val in reference.items():
+        if str(j) not in names:
+            raise _err(path, f"reference_state.{j}", "unknown joint")
+        i = names.index(str(j))
+        n = _NQ[jtype[i]]
+        if n == 1:
+            _num(path, f"reference_state.{j}", val)
+        else:
+            _vec(path, f"reference_state.{j}", val, n)
+
+    as_arr = lambda x, shape: np.array(x, dtype=float).reshape(shape)
+    nc = len(cut_names)
+    return Model(
+        path=path, scale=scale, body_names=tuple(names), joint_names=tuple(jnames),
+        parent=np.array(parent, dtype=np.int64), jtype=np.array(jtype, dtype=np.int64),
+        q_idx=np.array(q_idx, dtype=np.int64), v_idx=np.array(v_idx, dtype=np.int64),
+        R_place=np.array(R_place), p_place=np.array(p_place), axis=np.array(axis),
+        mass=np.array(mass), com=np.array(com), J_C=np.array(J_C), I_body=np.array(I_body),
+        cut_names=tuple(cut_names), cut_a=np.array(ca, dtype=np.int64), cut_b=np.array(cb, dtype=np.int64),
+        cut_R_a=as_arr(cRa, (nc, 3, 3)), cut_p_a=as_arr(cpa, (nc, 3)),
+        cut_R_b=as_arr(cRb, (nc, 3, 3)), cut_p_b=as_arr(cpb, (nc, 3)),
+        cut_axis=as_arr(cax, (nc, 3)), cut_t=as_arr(ct, (nc, 2, 3)),
+        motors=motors, ft_sensors=ft, independent=independent,
+        states={str(k): {str(j): float(v) for j, v in st.items()} for k, st in states.items()},
+        paper_dependent=raw.get("paper_dependent", {}) or {},
+        reference={str(k): v for k, v in reference.items()}, shapes=shapes, raw=raw)

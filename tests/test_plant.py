@@ -1,0 +1,76 @@
+"""The closed-loop free-floating plant: conservation laws, drift, integrators, failures."""
+import numpy as np
+import pytest
+
+import sprbm_sim as ss
+
+U_INTERNAL = np.array([0.01, -0.02, 0.015, 0.01, 0.005, -0.004, 0.003])
+
+
+def _start(model, q, seed, scale=0.05):
+    rng = np.random.default_rng(seed)
+    return ss.velocity_from_independent(model, q, scale * rng.standard_normal(11))
+
+
+@pytest.mark.parametrize("u_M", [None, U_INTERNAL], ids=["no torques", "internal motor torques"])
+def test_momentum_is_conserved(model, ext1, u_M):
+    v0 = _start(model, ext1, 13)
+    run = ss.simulate(model, ext1, v0, 2.0, motor_torques=u_M, record_every=500)
+    p = np.array([ss.system_momentum(model, q, v) for q, v in zip(run.q, run.v)])
+    scale = np.abs(p[0]).max()
+    assert scale > 1e-2
+    assert np.abs(p - p[0]).max() / scale < 1e-9
+    assert run.residual.max() < 1e-9
+    if u_M is not None:   # the torques did something
+        assert np.abs(run.q[-1] - ss.simulate(model, ext1, v0, 2.0, record_every=2000).q[-1]).max() > 1e-3
+
+
+def test_energy_is_conserved_without_torques(model, ext1):
+    v0 = _start(model, ext1, 14, scale=0.1)
+    run = ss.simulate(model, ext1, v0, 2.0, record_every=250)
+    E = np.array([ss.kinetic_energy(model, q, v) for q, v in zip(run.q, run.v)])
+    assert np.abs(E - E[0]).max() / E[0] < 1e-7
+
+
+def test_rk4_agrees_with_solve_ivp(model, ext1):
+    v0 = _start(model, ext1, 15, scale=0.2)
+    dist = lambda t, q, v: np.array([5e-3 * np.sin(np.pi * t)] * 3 + [1e-3 * np.sin(2 * np.pi * t)] * 3)
+    rk = ss.simulate(model, ext1, v0, 1.0, dt=1e-3, motor_torques=U_INTERNAL, disturbance=dist, record_every=1000)
+    ref = ss.simulate(model, ext1, v0, 1.0, dt=0.05, motor_torques=U_INTERNAL, disturbance=dist,
+                      method="solve_ivp")
+    assert np.abs(rk.q[-1] - ref.q[-1]).max() < 1e-6
+    assert np.abs(rk.v[-1] - ref.v[-1]).max() < 1e-6
+    assert np.abs(rk.q[-1] - ext1).max() > 1e-2      # it moved
+
+
+def test_cut_wrench_reading_contains_the_motor_torque(model, ext1):
+    plant = ss.Plant(model, ext1)
+    plant.step(1e-3, u_M=U_INTERNAL)
+    W = plant.cut_wrenches()
+    assert W.shape == (3, 6)
+    for c in range(3):
+        axis = model.cut_axis[c]
+        assert np.isclose(W[c, :3] @ axis, U_INTERNAL[4 + c])
+    # the constraint part satisfies M v' + F_t = tau + J^T lambda
+    lam = plant.constraint_multipliers()
+    ws = plant.ws
+    assert np.allclose(ws["M"] @ ws["vdot"] + ws["h"], ws["tau"] + ws["J"].T @ lam, atol=1e-10)
+
+
+def test_failures_are_reported_with_time_and_reason(model, ext1, flexion):
+    plant = ss.Plant(model, ext1)
+    with pytest.raises(ValueError, match="u_M"):
+        plant.step(1e-3, u_M=np.zeros(5))
+    with pytest.raises(ValueError, match="dt"):
+        plant.step(-1e-3)
+    plant.qI_dot[3] = np.nan
+    with pytest.raises(ss.NonFiniteStateError) as exc:
+        plant.step(1e-3)
+    assert "t = 0.000000 s" in str(exc.value)
+    # drive theta_12B into the singularity near 4.37 rad where the S centres meet on the axis
+    q = ss.set_joint(model, flexion.copy(), "12B", 4.0226)
+    vI = np.zeros(11)
+    vI[10] = 2.0
+    with pytest.raises(ss.SimulationError) as exc:
+        ss.simulate(model, q, ss.velocity_from_independent(model, q, vI), 1.0)
+    assert exc.value.t > 0 and ("singular" in exc.value.reason or "closure" in exc.value.reason)

@@ -1,0 +1,69 @@
+"""Eq. (5): the five independent-joint torques u_I to the seven motors u_M, G_IM u_M = u_I.
+
+G_IM (5 x 7) is derived from the kinematics: a motor's torque is a generalized force B_k u_k
+(a tree motor on its own coordinate; a C motor as a torque pair across its cut joint, i.e. along
+the rate of the cut angle), and its effect on the independent coordinates is G^T B_k (Eq. 27's
+G, virtual work). The C motors act on theta_12B only (dtheta_C/dtheta_12B, -0.85 at flexion to
+-1 at maximum extension 1), so the minimum-norm solution u_M = G_IM^+ u_I splits the theta_12B
+torque evenly over the C motors that work.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+import sprbm_sim as ss
+from sprbm_sim.plant import motor_map
+
+
+class AllocationError(ValueError):
+    pass
+
+
+def motor_columns(model, q):
+    """B (nv x n_motors): the generalized force of a unit torque of each motor at q."""
+    _, _, J_axis = ss.api._closure(model, q)
+    mv, mc = motor_map(model)
+    B = np.zeros((model.nv, len(model.motors)))
+    for k in range(len(model.motors)):
+        if mv[k] >= 0:
+            B[mv[k], k] = 1.0
+        else:
+            B[:, k] = J_axis[mc[k]]
+    return B
+
+
+def G_IM(model, q, G=None):
+    """(5 x 7) of Eq. (5) at configuration q (independent joints in the order of Eq. 3)."""
+    G = ss.independent_map(model, q) if G is None else G
+    return (G.T @ motor_columns(model, q))[6:, :]
+
+
+class Allocator:
+    """u_M = G_IM^+ u_I over the working motors; failed motors get zero torque."""
+
+    def __init__(self, model, failed=()):
+        self.model = model
+        self.set_failed(failed)
+
+    def set_failed(self, failed):
+        failed = tuple(str(f).lstrip("#") for f in (failed or ()))
+        unknown = [f for f in failed if f not in self.model.motors]
+        if unknown:
+            raise AllocationError(f"unknown motor(s) {', '.join(unknown)}; motors are {', '.join(self.model.motors)}")
+        self.failed = failed
+        self.alive = np.array([m not in failed for m in self.model.motors])
+
+    def matrix(self, q, G=None):
+        return G_IM(self.model, q, G)
+
+    def allocate(self, q, u_I, G=None):
+        A = self.matrix(q, G)
+        A_alive = A[:, self.alive]
+        s = np.linalg.svd(A_alive, compute_uv=False)
+        if len(s) < A.shape[0] or s[-1] < 1e-9 * max(s[0], 1.0):
+            lost = [self.model.independent[1 + i] for i in range(A.shape[0]) if np.abs(A_alive[i]).max() < 1e-12]
+            raise AllocationError(
+                f"motors {', '.join(self.failed)} failed: independent joint(s) {', '.join(lost) or '?'} unactuated")
+        u_M = np.zeros(len(self.model.motors))
+        u_M[self.alive] = np.linalg.pinv(A_alive) @ np.asarray(u_I, dtype=float)
+        return u_M

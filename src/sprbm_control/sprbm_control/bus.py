@@ -1,0 +1,87 @@
+"""Finite-time position and attitude control of the bus, Eqs. (44)-(45).
+
+Frames: v_b, omega_b in the bus frame (Eq. 1); A_e,b the bus attitude (bus -> inertial);
+A_e,d the desired attitude; Omega_d, Omega_d' the desired angular velocity and acceleration in
+the desired frame. The paper writes omega_e = omega_b - A_b,e Omega_d, but its F_tb carries
+J_b0 A_d,b^T omega_d', i.e. Omega_d in the desired frame; we map it with A_d,b^T = A_b,d (the two
+readings coincide for the paper's pitch-only manoeuvre, whose axis both frames share).
+m_b0, J_b0 are the nominal mass and inertia of the bus itself (Table I times the mass ratio);
+the arm's reaction is part of the disturbance d_b.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .laws import f_ds, sig
+
+
+def vee(S):
+    return np.array([S[2, 1], S[0, 2], S[1, 0]])
+
+
+def skew(w):
+    return np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+
+
+def attitude_error(A_ed, A_eb):
+    """Psi_e of Eq. (44) and T_Psi (Psi_e' = T_Psi omega_e), with A_d,b = A_e,d^T A_e,b."""
+    A_db = A_ed.T @ A_eb
+    tr = np.trace(A_db)
+    if tr <= -1.0 + 1e-9:
+        raise ValueError("attitude error of 180 deg: Psi_e is undefined there")
+    k = 1.0 / (2.0 * np.sqrt(1.0 + tr))
+    Psi = k * vee(A_db - A_db.T)
+    T_Psi = k * (np.trace(A_db.T) * np.eye(3) - A_db.T + 2.0 * np.outer(Psi, Psi))
+    return Psi, T_Psi, A_db
+
+
+@dataclass(frozen=True)
+class BusGains:
+    """Section V: K_b1 = 1e-4 I6, K_b2 = diag(20,20,20,30,30,30), beta_b = 10 I6, gamma_b = 0.8,
+    Delta_sig = lambda_sig = 0.001."""
+    K_b1: np.ndarray = field(default_factory=lambda: np.full(6, 1e-4))
+    K_b2: np.ndarray = field(default_factory=lambda: np.array([20.0, 20, 20, 30, 30, 30]))
+    beta_b: np.ndarray = field(default_factory=lambda: np.full(6, 10.0))
+    gamma_b: float = 0.8
+    lam_sig: float = 1e-3
+    delta_sig: float = 1e-3
+
+
+class BusController:
+    """u_b of Eq. (45), [force; torque] in the bus frame."""
+
+    def __init__(self, m_b0, J_b0, gains: BusGains | None = None):
+        self.m_b0 = float(m_b0)
+        self.J_b0 = np.asarray(J_b0, dtype=float)
+        self.g = gains or BusGains()
+        self.M_b = np.zeros((6, 6))
+        self.M_b[:3, :3] = self.m_b0 * np.eye(3)
+        self.M_b[3:, 3:] = self.J_b0
+
+    @classmethod
+    def from_model(cls, model_nominal, gains: BusGains | None = None):
+        return cls(model_nominal.mass[0], model_nominal.J_C[0], gains)
+
+    def update(self, r_b, A_eb, v_b, w_b, desired):
+        """desired = (A_ed, Omega_d, Omega_d', r_d, V_d, V_d') (DesiredTrajectory.bus)."""
+        A_ed, Om_d, Om_d_dot, r_d, V_d, V_d_dot = desired
+        g = self.g
+        Psi, T_Psi, A_db = attitude_error(A_ed, A_eb)
+        A_be = A_eb.T
+        x1 = np.concatenate([r_b - r_d, Psi])                               # Eq. (44)
+        w_d_b = A_db.T @ Om_d                                               # Omega_d in the bus frame
+        x2 = np.concatenate([v_b - A_be @ V_d, w_b - w_d_b])
+        T_b = np.zeros((6, 6))
+        T_b[:3, :3] = A_eb
+        T_b[3:, 3:] = T_Psi
+        w_e = x2[3:]
+        F_tb = np.concatenate([
+            -self.m_b0 * (A_be @ V_d_dot + np.cross(w_b, v_b) - np.cross(w_b, A_be @ V_d)),
+            -np.cross(w_b, self.J_b0 @ w_b) - self.J_b0 @ np.cross(w_b, w_e) - self.J_b0 @ (A_db.T @ Om_d_dot)])
+        x1_dot = T_b @ x2
+        s = x2 + g.beta_b * sig(x1, g.gamma_b)                              # Eq. (45)
+        u_b = (-F_tb - g.K_b1 * np.sign(s) - g.K_b2 * s
+               - g.gamma_b * self.M_b @ (g.beta_b * f_ds(x1, g.lam_sig, g.delta_sig) ** (g.gamma_b - 1) * x1_dot))
+        return u_b

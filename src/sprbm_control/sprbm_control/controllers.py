@@ -1,0 +1,189 @@
+"""The joint-space controllers of Sections IV-V on the five independent joints
+(theta_1, theta_11, theta_21, theta_31, theta_12B):
+
+- ``rft``: recursive decentralized finite-time control, Eqs. (31)-(43), law (40);
+- ``rpd``: recursive decentralized PD, Eq. (50);
+- ``cft``: centralized finite-time, Eqs. (46)-(47);
+- ``dft``: decentralized finite-time, Eqs. (48)-(49).
+
+Each takes a Measurement (the measured joint states, the F/T readings at C1-C3, the bus state)
+and the desired motion, and returns u_I (5). The recursive ones are five Subsystem objects run
+in the order of the paper's two passes, exactly as the node graph runs them across processes.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+import sprbm_sim as ss
+from sprbm_sim.api import _closure
+
+from .laws import FiniteTimeGains, PDGains, finite_time_acceleration
+from .recursion import Inbound, Subsystem, constraint_part, cut_body_wrenches
+from .trajectory import _constraint_bias
+
+JOINTS = ("1", "11", "21", "31", "12B")
+
+
+@dataclass
+class Measurement:
+    """What the controllers get at a control step (Section II-B): joint states (measured at the
+    driven joints, the others computed from them by kinematics), the six-axis F/T readings at
+    C1-C3 ([moment; force], side a's cut frame), and the bus state."""
+    k: int
+    t: float
+    q: np.ndarray          # (29,)
+    v: np.ndarray          # (25,)
+    ft: np.ndarray         # (3, 6)
+
+
+@dataclass
+class Desired:
+    q: np.ndarray          # (29,) desired configuration (closed)
+    v: np.ndarray          # (25,)
+    a: np.ndarray          # (25,) desired accelerations; bus entries: the bus's desired q_b'
+
+
+def independent_errors(model, meas, des):
+    """x1 = theta_I - theta_d,I, x2 = q_I - q_d,I (Section III-C), order of JOINTS."""
+    iq = [model.q_idx[model.body(j)] for j in JOINTS]
+    iv = [model.v_idx[model.body(j)] for j in JOINTS]
+    return meas.q[iq] - des.q[iq], meas.v[iv] - des.v[iv], des.a[iv]
+
+
+class RecursiveController:
+    """RFT (law "ft", Eq. 40) or RPD (law "pd", Eq. 50) over the five subsystems."""
+
+    def __init__(self, model_nominal, law="ft", ft_gains=None, pd_gains=None):
+        self.model = model_nominal
+        self.law = law
+        self.ftg = ft_gains or FiniteTimeGains.paper()
+        self.pdg = pd_gains or PDGains.paper()
+        self.subs = {j: Subsystem(model_nominal, j) for j in JOINTS}
+        owner = {}
+        for j, s in self.subs.items():
+            for b in s.bodies:
+                owner[int(b)] = j
+        self.owner = owner
+        self.parent_sub = {j: owner.get(s.parent_body) for j, s in self.subs.items()}   # None: the bus
+        self.children = {j: [c for c in JOINTS if self.parent_sub[c] == j] for j in JOINTS}
+        self.inbound_order = [j for j in JOINTS]          # #1 first, #12B after #11
+        self.inbound_order.sort(key=lambda j: self._depth(j))
+        self.outbound_order = list(reversed(self.inbound_order))
+
+    def _depth(self, j):
+        d = 0
+        while self.parent_sub[j] is not None:
+            j = self.parent_sub[j]
+            d += 1
+        return d
+
+    def joint_law(self, idx, x1, x2, qdd_d):
+        g = self.ftg
+        if self.law == "ft":
+            a_cmd = finite_time_acceleration(x1, x2, qdd_d, g, idx)
+            return lambda I_q0, F_Tx, q_rd: I_q0 * a_cmd + F_Tx + q_rd               # Eq. (40)
+        KP, KD = self.pdg.K_P[idx], self.pdg.K_D[idx]
+        # Eq. (50), "+ q_d" read as the feedforward acceleration scaled by the nominal inertia
+        return lambda I_q0, F_Tx, q_rd: F_Tx + q_rd + I_q0 * qdd_d - KP * x1 - KD * x2
+
+    def update(self, meas: Measurement, des: Desired):
+        m = self.model
+        x1, x2, qdd_d = independent_errors(m, meas, des)
+        # the bus (root): measured twist, V_t = 0, desired acceleration from the bus trajectory
+        Vb = np.concatenate([meas.v[3:6], meas.v[0:3]])
+        Vd0b = np.concatenate([des.a[3:6], des.a[0:3]])
+        msgs = {None: Inbound(Vb, np.zeros(6), Vd0b)}
+        for j in self.inbound_order:                                     # root -> end
+            s, ps = self.subs[j], self.parent_sub[j]
+            msg = msgs[None] if ps is None else self.subs[ps].message_for(s.parent_body)
+            s.inbound(meas.q, meas.v, des.a, msg)
+        cut_angles = [ss.joint_angle(m, meas.q, c) for c in m.cut_names]
+        wrenches = cut_body_wrenches(m, constraint_part(m, meas.ft), cut_angles)
+        out, u = {}, {}
+        for j in self.outbound_order:                                    # end -> root
+            s = self.subs[j]
+            i = JOINTS.index(j)
+            children = [(self.subs[c].parent_body, out[c]) for c in self.children[j]]
+            u[j], out[j] = s.outbound(wrenches, children, self.joint_law(i, x1[i], x2[i], qdd_d[i]))
+        self.root_message = out["1"]
+        return np.array([u[j] for j in JOINTS])
+
+
+class ReducedModel:
+    """M_theta10 and F_t,theta1 of Eq. (46): the closed-loop system's dynamics in the independent
+    coordinates, from the nominal model: G^T M G, G^T (F_t + M c)."""
+
+    def __init__(self, model_nominal):
+        self.model = model_nominal
+
+    def terms(self, q, v):
+        m = self.model
+        G = ss.independent_map(m, q)
+        M = ss.mass_matrix(m, q)
+        h = ss.bias_force(m, q, v)
+        gam = _constraint_bias(m, q, v)
+        JD = _closure(m, q)[1][:, m.dependent_v]
+        c = np.zeros(m.nv)
+        c[m.dependent_v] = -np.linalg.lstsq(JD, gam, rcond=None)[0]
+        Mr = G.T @ M @ G
+        F = G.T @ (h + M @ c)
+        return Mr, F, G
+
+
+class CentralizedController:
+    """CFT, Eqs. (46)-(47): u = M_theta10 (commanded acceleration) + F_t,theta1; the bus is taken
+    to follow its desired acceleration (its deviation is part of d_theta1)."""
+
+    def __init__(self, model_nominal, ft_gains=None):
+        self.model = model_nominal
+        self.red = ReducedModel(model_nominal)
+        self.g = ft_gains or FiniteTimeGains.paper()
+
+    def update(self, meas: Measurement, des: Desired):
+        x1, x2, qdd_d = independent_errors(self.model, meas, des)
+        Mr, F, _ = self.red.terms(meas.q, meas.v)
+        qdd_b = des.a[:6]
+        a_cmd = finite_time_acceleration(x1, x2, qdd_d, self.g)
+        return Mr[6:, 6:] @ a_cmd + Mr[6:, :6] @ qdd_b + F[6:]              # Eq. (47)
+
+
+class DecentralizedController:
+    """DFT, Eqs. (48)-(49): each joint with its own diagonal inertia M_theta10,ii and its own
+    nonlinear term F*_t,theta1,i (the part of F_t,theta1 due to its own speed alone); every
+    coupling between joints is left to the disturbance d*."""
+
+    def __init__(self, model_nominal, ft_gains=None):
+        self.model = model_nominal
+        self.red = ReducedModel(model_nominal)
+        self.g = ft_gains or FiniteTimeGains.paper()
+
+    def update(self, meas: Measurement, des: Desired):
+        m = self.model
+        x1, x2, qdd_d = independent_errors(m, meas, des)
+        Mr, _, G = self.red.terms(meas.q, meas.v)
+        u = np.zeros(5)
+        a_cmd = finite_time_acceleration(x1, x2, qdd_d, self.g)
+        for i in range(5):
+            vI = np.zeros(11)
+            vI[6 + i] = meas.v[m.independent_v[6 + i]]
+            _, F_i, _ = self.red.terms(meas.q, G @ vI)
+            u[i] = Mr[6 + i, 6 + i] * a_cmd[i] + F_i[6 + i]                    # Eq. (49)
+        return u
+
+
+CONTROLLERS = ("cft", "dft", "rpd", "rft")
+
+
+def make_controller(name, model_nominal):
+    name = str(name).lower()
+    if name == "rft":
+        return RecursiveController(model_nominal, "ft")
+    if name == "rpd":
+        return RecursiveController(model_nominal, "pd")
+    if name == "cft":
+        return CentralizedController(model_nominal)
+    if name == "dft":
+        return DecentralizedController(model_nominal)
+    raise ValueError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}")

@@ -1,0 +1,63 @@
+"""The finite-time and PD laws of Sections IV-V, per independent joint (scalars or arrays).
+
+Readings of the printed equations (control-notes 6), chosen so that the proof of Section IV holds:
+- Eq. (32) gives the virtual control both terms, alpha_z = -K_a1 x1 - K_a2 sig(x1)^nu, and the
+  CFT/DFT laws (47)/(49) use the same alpha_z (Eq. (47) prints only the sig term and writes nu_z
+  for nu_alpha); the bounds (35)-(38) need the linear term.
+- Eq. (43): near x1 = 0 the threshold f_ds replaces |x1| only inside the derivative of
+  sig(x1)^nu, where |x1|^(nu-1) would be infinite; alpha_z itself keeps sig(x1)^nu.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def sig(x, nu):
+    """sig(x)^nu = sgn(x) |x|^nu, Eq. (33)."""
+    return np.sign(x) * np.abs(x) ** nu
+
+
+def f_ds(x, lam=1e-3, delta=1e-3):
+    """Eq. (43): |x| where |x| >= lambda_sig, else |Delta_sig|."""
+    ax = np.abs(x)
+    return np.where(ax >= lam, ax, abs(delta))
+
+
+@dataclass(frozen=True)
+class FiniteTimeGains:
+    """Section V: K_a1 = K_a2 = 15, nu = 0.8, K_z1 = diag(1.2, 1, 1, 1, 1), K_z2 = 1e-4."""
+    K_a1: np.ndarray = None
+    K_a2: np.ndarray = None
+    nu: float = 0.8
+    K_z1: np.ndarray = None
+    K_z2: np.ndarray = None
+    lam_sig: float = 1e-3
+    delta_sig: float = 1e-3
+
+    @staticmethod
+    def paper(n=5):
+        return FiniteTimeGains(K_a1=np.full(n, 15.0), K_a2=np.full(n, 15.0), nu=0.8,
+                               K_z1=np.array([1.2, 1.0, 1.0, 1.0, 1.0])[:n], K_z2=np.full(n, 1e-4))
+
+
+def finite_time_acceleration(x1, x2, qdd_d, g: FiniteTimeGains, idx=slice(None)):
+    """The bracket of Eq. (40) (and of (47), (49)): the commanded joint acceleration
+    q_d'' + alpha_z' - x1 - K_z1 sig(z2)^nu - K_z2 sgn(z2), with z2 = x2 - alpha_z (Eq. 31)."""
+    Ka1, Ka2, Kz1, Kz2 = g.K_a1[idx], g.K_a2[idx], g.K_z1[idx], g.K_z2[idx]
+    alpha = -Ka1 * x1 - Ka2 * sig(x1, g.nu)                                    # Eq. (32)
+    z2 = x2 - alpha                                                            # Eq. (31)
+    alpha_dot = -Ka1 * x2 - Ka2 * g.nu * f_ds(x1, g.lam_sig, g.delta_sig) ** (g.nu - 1) * x2  # Eq. (43)
+    return qdd_d + alpha_dot - x1 - Kz1 * sig(z2, g.nu) - Kz2 * np.sign(z2)  # Eq. (40) bracket
+
+
+@dataclass(frozen=True)
+class PDGains:
+    """Eq. (50): K_P = [30, 10, 10, 10, 30], K_D = [20, 6, 6, 6, 15]."""
+    K_P: np.ndarray = None
+    K_D: np.ndarray = None
+
+    @staticmethod
+    def paper():
+        return PDGains(K_P=np.array([30.0, 10, 10, 10, 30]), K_D=np.array([20.0, 6, 6, 6, 15]))

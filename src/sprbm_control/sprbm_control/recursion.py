@@ -1,0 +1,223 @@
+"""One subsystem's share of the recursion of Eqs. (25) and (28), as the joint controllers run it.
+
+A subsystem is an independent joint and the links it carries (control-notes 5):
+  #1: link 1;  #11: 11, 12, 12A;  #21: 21, 22, 22A, 22B;  #31: 31, 32, 32A, 32B;  #12B: 12B.
+The passive joints inside a subsystem (#i2, S_i, #22B, #32B) are projected out by Gamma_q, as in
+the articulated-body algorithm. One control step is two passes (control-notes 4):
+
+- inbound, root -> end (``inbound``): from the parent body's measured twist V, nonlinear
+  acceleration V_t (Eq. 13) and desired linear-part acceleration V_0,d (Eq. 12 with the desired
+  joint accelerations), the same for the subsystem's own bodies; what its children need is the
+  triple of their attach body. This carries the paper's "relative motion states at the joints".
+- outbound, end -> root (``outbound``): the articulated inertia I_1 and nonlinear wrench F_TX of
+  the subsystem's links (Eq. 25; the cut end bodies carry the measured C1-C3 wrench, Eq. 17), the
+  control torque of its joint from the law, and the contribution handed to the parent,
+  r~° (Gamma_q I_1) r~°^T and r~° (Gamma_q F_TX + I_1 Gamma_T I_q^-1 u). This carries the
+  "geometry and mass parameters" (articulated inertia) and the "control torques".
+
+Everything is computed with the controller's nominal model (masses x 5/6 in the paper).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from sprbm_sim._jit import njit
+from sprbm_sim.kinematics import _crf_mul, _crm_mul, joint_subspace
+from sprbm_sim.spatial import axis_angle, quat_to_rot, skew
+
+DEFAULT_SPLIT = {
+    "1": ("1",),
+    "11": ("11", "12", "12A"),
+    "21": ("21", "22", "22A", "22B"),
+    "31": ("31", "32", "32A", "32B"),
+    "12B": ("12B",),
+}
+
+
+@njit
+def local_transforms(kd, bodies, q, X):
+    """X_j of Eq. (8) for the subsystem's bodies, from their own joint coordinates only."""
+    jtype, q_idx, R_place, p_place, axis = kd[1], kd[2], kd[4], kd[5], kd[6]
+    for j in bodies:
+        qi = q_idx[j]
+        if jtype[j] == 1:
+            Rj = axis_angle(axis[j], q[qi])
+        else:
+            Rj = quat_to_rot(q[qi:qi + 4])
+        E = (R_place[j] @ Rj).T
+        X[j, :3, :3] = E
+        X[j, 3:, 3:] = E
+        X[j, :3, 3:] = 0.0
+        X[j, 3:, :3] = -E @ skew(p_place[j])
+
+
+@njit
+def inbound_kernel(kd, bodies, X, v, qdd_d, V, V_t, Vd0):
+    """Root -> end over the subsystem's bodies (tree order); the parent entries of the first
+    body must hold the inbound message. Eqs. (8), (12), (13)."""
+    parent, v_idx = kd[0], kd[3]
+    S = np.zeros((6, 6))
+    for j in bodies:
+        n = joint_subspace(kd, j, S)
+        vi = v_idx[j]
+        vJ = S[:, :n] @ v[vi:vi + n]
+        lam = parent[j]
+        V[j] = X[j] @ V[lam] + vJ                                   # Eq. (8)
+        V_t[j] = X[j] @ V_t[lam] + _crm_mul(V[j], vJ)               # Eq. (13)
+        Vd0[j] = X[j] @ Vd0[lam] + S[:, :n] @ qdd_d[vi:vi + n]      # Eq. (12), desired
+
+
+@njit
+def outbound_kernel(kd, bodies, X, V, V_t, f_ext, I_1, F_TX):
+    """End -> root inside the subsystem, Eq. (25). On entry I_1[j], F_TX[j] hold the children's
+    contributions (from other subsystems); on exit the top body's entries are complete.
+    Passive joints inside (F_A = 0) are projected out with Gamma_q (Eq. 20)."""
+    parent, I_body = kd[0], kd[7]
+    for j in bodies:
+        I_1[j] += I_body[j]
+        F_TX[j] += _crf_mul(V[j], I_body[j] @ V[j]) + I_body[j] @ V_t[j] - f_ext[j]   # X_j + I_j V_jt
+    S = np.zeros((6, 6))
+    for k in range(len(bodies) - 1, 0, -1):
+        o = bodies[k]
+        n = joint_subspace(kd, o, S)
+        G = np.ascontiguousarray(S[:, :n])
+        IG = I_1[o] @ G
+        I_q_inv = np.linalg.inv(G.T @ IG)                           # Eq. (19)/(24)
+        Gamma_q = np.eye(6) - IG @ I_q_inv @ G.T                    # Eq. (20)
+        j = parent[o]
+        I_1[j] += X[o].T @ (Gamma_q @ I_1[o]) @ X[o]                # Eq. (25)
+        F_TX[j] += X[o].T @ (Gamma_q @ F_TX[o])                     # Eq. (25), F_A = 0 (passive)
+
+
+@njit
+def joint_terms(kd, j, X, I_1, F_TX, Vd0_parent):
+    """At the subsystem's own (revolute) joint: I_q0 (Eq. 24), F_Tx = Gamma_T^T F_TX (Eq. 28)
+    and the desired-acceleration coupling q_d^rd = Gamma_T^T I_1 r~°^T V_0,d(parent) (Eq. 28)."""
+    s = np.zeros(6)
+    s[:3] = kd[6][j]
+    Is = I_1[j] @ s
+    return s @ Is, s @ F_TX[j], Is @ (X[j] @ Vd0_parent)
+
+
+@njit
+def contribution_kernel(kd, j, X, I_1, F_TX, u):
+    """What the subsystem hands to its parent's body (Eq. 25 with F_A = u at its joint)."""
+    s = np.zeros(6)
+    s[:3] = kd[6][j]
+    Is = I_1[j] @ s
+    I_q = s @ Is
+    Gamma_q = np.eye(6) - np.outer(Is, s) / I_q
+    I_c = X[j].T @ (Gamma_q @ I_1[j]) @ X[j]
+    F_c = X[j].T @ (Gamma_q @ F_TX[j] + Is * (u / I_q))
+    return I_c, F_c
+
+
+def cut_body_wrenches(model, W, cut_angles):
+    """The cut-joint wrenches as external wrenches on the end bodies (Eq. 17), body frame at the
+    body origin: side b gets W (side a's action on it), side a gets -W.
+    W: (nc, 6) [moment; force] in side a's cut frame; cut_angles: (nc,) paper angles."""
+    out = {}
+    for c in range(model.nc):
+        n = model.cut_axis[c]
+        R_ab = axis_angle(n, float(cut_angles[c]))            # cut frame b in cut frame a
+        for side, sign, R_place, p_place, body in (
+                ("a", -1.0, model.cut_R_a[c], model.cut_p_a[c], model.cut_a[c]),
+                ("b", 1.0, model.cut_R_b[c], model.cut_p_b[c], model.cut_b[c])):
+            Rw = R_place if side == "a" else R_place @ R_ab.T
+            m = Rw @ (sign * W[c, :3])
+            f = Rw @ (sign * W[c, 3:])
+            w = np.concatenate([m + np.cross(p_place, f), f])
+            out[int(body)] = out.get(int(body), np.zeros(6)) + w
+    return out
+
+
+def constraint_part(model, W):
+    """The F/T reading minus its component about the joint axis (the motor's torque): the five
+    Gamma_S directions the paper's Eq. (17) uses (control-notes 2)."""
+    W = np.array(W, dtype=float)
+    for c in range(model.nc):
+        n = model.cut_axis[c]
+        W[c, :3] -= (W[c, :3] @ n) * n
+    return W
+
+
+@dataclass
+class Inbound:
+    """Root -> end message: the attach body's V, V_t and V_0,d, in that body's frame."""
+    V: np.ndarray
+    V_t: np.ndarray
+    Vd0: np.ndarray
+
+
+@dataclass
+class Outbound:
+    """End -> root message: contribution to the parent body's I_1 and F_TX, and the torque."""
+    I_1: np.ndarray
+    F_TX: np.ndarray
+    torque: float
+
+
+class Subsystem:
+    """The links of one independent joint and their terms of the recursion (nominal model)."""
+
+    def __init__(self, model_nominal, joint, bodies=None):
+        m = model_nominal
+        self.model = m
+        self.joint = str(joint)
+        names = DEFAULT_SPLIT[self.joint] if bodies is None else tuple(bodies)
+        self.body_names = names
+        self.bodies = np.array([m.body(n) for n in names], dtype=np.int64)
+        self.top = int(self.bodies[0])
+        if m.body_names[self.top] != self.joint:
+            raise ValueError(f"subsystem {joint}: its first body must be the joint's own link")
+        if m.jtype[self.top] != 1:
+            raise ValueError(f"subsystem {joint}: the controlled joint must be revolute")
+        self.parent_body = int(m.parent[self.top])
+        members = set(self.bodies.tolist())
+        for b in self.bodies[1:]:
+            if int(m.parent[b]) not in members:
+                raise ValueError(f"subsystem {joint}: body {m.body_names[b]} is not connected inside it")
+        self.cut_bodies = [b for b in self.bodies if b in set(m.cut_a.tolist()) | set(m.cut_b.tolist())]
+        nb = m.nb
+        self.X = np.zeros((nb, 6, 6))
+        self.V = np.zeros((nb, 6))
+        self.V_t = np.zeros((nb, 6))
+        self.Vd0 = np.zeros((nb, 6))
+        self.I_1 = np.zeros((nb, 6, 6))
+        self.F_TX = np.zeros((nb, 6))
+        self.f_ext = np.zeros((nb, 6))
+        self.kd = m.kd
+
+    def attach_bodies(self):
+        """Bodies of this subsystem that other subsystems hang from."""
+        return set(self.bodies.tolist())
+
+    def inbound(self, q, v, qdd_d, msg: Inbound):
+        """Root -> end pass over this subsystem's links; returns the triple of every own body."""
+        p = self.parent_body
+        self.V[p], self.V_t[p], self.Vd0[p] = msg.V, msg.V_t, msg.Vd0
+        local_transforms(self.kd, self.bodies, q, self.X)
+        inbound_kernel(self.kd, self.bodies, self.X, v, qdd_d, self.V, self.V_t, self.Vd0)
+
+    def message_for(self, body):
+        b = int(body)
+        return Inbound(self.V[b].copy(), self.V_t[b].copy(), self.Vd0[b].copy())
+
+    def outbound(self, body_wrenches, children, law):
+        """End -> root: Eq. (25) over the links, then u = law(I_q0, F_Tx, q_d^rd) at the joint.
+        children: list of (attach body index, Outbound). Returns (u, Outbound for the parent)."""
+        for b in self.bodies:
+            self.I_1[b] = 0.0
+            self.F_TX[b] = 0.0
+            self.f_ext[b] = body_wrenches.get(int(b), 0.0)
+        for body, msg in children:
+            self.I_1[body] += msg.I_1
+            self.F_TX[body] += msg.F_TX
+        outbound_kernel(self.kd, self.bodies, self.X, self.V, self.V_t, self.f_ext, self.I_1, self.F_TX)
+        I_q0, F_Tx, q_rd = joint_terms(self.kd, self.top, self.X, self.I_1, self.F_TX, self.Vd0[self.parent_body])
+        u = float(law(I_q0, F_Tx, q_rd))
+        I_c, F_c = contribution_kernel(self.kd, self.top, self.X, self.I_1, self.F_TX, u)
+        self.last = dict(I_q0=I_q0, F_Tx=F_Tx, q_rd=q_rd, u=u)
+        return u, Outbound(I_c, F_c, u)

@@ -1,0 +1,211 @@
+"""Desired trajectories (Section V): the 4-3-.-3-4 polynomial planner and the scenario.
+
+A 4-3-.-3-4 trajectory has a quartic first and last segment and cubic segments between, with
+position, velocity and acceleration continuous at every knot and zero velocity and acceleration at
+both ends (Fig. 7). The paper does not give its via points: here the knots are equally spaced in
+time and the via positions lie on the smooth step x0 + (x1 - x0) s(t/T), s = 10t^3 - 15t^4 + 6t^5,
+which the planner then interpolates (documented choice; n_segments=5 by default).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+class Poly434:
+    """One scalar 4-3-.-3-4 trajectory from x0 at t0 to x1 at t0 + T, held outside."""
+
+    def __init__(self, x0, x1, T, t0=0.0, n_segments=5, vias=None):
+        if not T > 0:
+            raise ValueError(f"duration must be positive, got {T}")
+        if n_segments < 2:
+            raise ValueError("a 4-3-.-3-4 trajectory needs at least 2 segments")
+        self.x0, self.x1, self.T, self.t0, self.n = float(x0), float(x1), float(T), float(t0), int(n_segments)
+        knots = np.linspace(0.0, T, self.n + 1)
+        if vias is None:
+            tau = knots / T
+            s = 10 * tau ** 3 - 15 * tau ** 4 + 6 * tau ** 5
+            pos = self.x0 + (self.x1 - self.x0) * s
+        else:
+            pos = np.concatenate([[x0], np.asarray(vias, dtype=float), [x1]])
+            if pos.shape != (self.n + 1,):
+                raise ValueError(f"expected {self.n - 1} via points")
+        self.knots = knots
+        self.coef = self._solve(knots, pos)
+
+    def _degrees(self):
+        return [4] + [3] * (self.n - 2) + [4]
+
+    def _solve(self, knots, pos):
+        deg = self._degrees()
+        off = np.cumsum([0] + [d + 1 for d in deg])
+        N = off[-1]
+        A = np.zeros((N, N))
+        b = np.zeros(N)
+        row = 0
+
+        def basis(d, t, der):
+            out = np.zeros(d + 1)
+            for k in range(der, d + 1):
+                c = 1.0
+                for m in range(der):
+                    c *= k - m
+                out[k] = c * t ** (k - der)
+            return out
+
+        for s, d in enumerate(deg):
+            h = knots[s + 1] - knots[s]
+            A[row, off[s]:off[s + 1]] = basis(d, 0.0, 0)      # local time from the segment start
+            b[row] = pos[s]
+            row += 1
+            A[row, off[s]:off[s + 1]] = basis(d, h, 0)
+            b[row] = pos[s + 1]
+            row += 1
+        for s in range(self.n - 1):
+            h = knots[s + 1] - knots[s]
+            for der in (1, 2):
+                A[row, off[s]:off[s + 1]] = basis(deg[s], h, der)
+                A[row, off[s + 1]:off[s + 2]] = -basis(deg[s + 1], 0.0, der)
+                row += 1
+        for der in (1, 2):
+            A[row, off[0]:off[1]] = basis(deg[0], 0.0, der)
+            row += 1
+            h = knots[-1] - knots[-2]
+            A[row, off[-2]:off[-1]] = basis(deg[-1], h, der)
+            row += 1
+        assert row == N
+        sol = np.linalg.solve(A, b)
+        return [sol[off[s]:off[s + 1]] for s in range(self.n)]
+
+    def __call__(self, t):
+        """(position, velocity, acceleration) at time t."""
+        tl = float(t) - self.t0
+        if tl <= 0:
+            return self.x0, 0.0, 0.0
+        if tl >= self.T:
+            return self.x1, 0.0, 0.0
+        s = min(int(np.searchsorted(self.knots, tl, side="right")) - 1, self.n - 1)
+        c = self.coef[s]
+        u = tl - self.knots[s]
+        p = sum(c[k] * u ** k for k in range(len(c)))
+        v = sum(k * c[k] * u ** (k - 1) for k in range(1, len(c)))
+        a = sum(k * (k - 1) * c[k] * u ** (k - 2) for k in range(2, len(c)))
+        return p, v, a
+
+
+@dataclass
+class Scenario:
+    """The paper's scenario (Section V); every field has the paper's value as default."""
+
+    start_state: str = "flexion"
+    end_state: str = "max_extension_1"
+    theta1_end: float = -0.2618
+    attitude_start: tuple = (0.0, 0.2618, 0.0)   # Euler [roll, pitch, yaw], R = Rz Ry Rx
+    attitude_end: tuple = (0.0, 0.0, 0.0)
+    t_track: float = 10.0                        # tracking stage 0-10 s
+    duration: float = 20.0                       # then the stable stage to 20 s
+    dt: float = 1e-3
+    mass_ratio: float = 5.0 / 6.0                # controllers' masses / Table I (diss-rate)
+    disturbance_force: float = 5e-3              # N, times sin(pi t), each translational DOF
+    disturbance_torque: float = 1e-3             # N m, times sin(2 pi t), each rotational DOF
+    n_segments: int = 5
+    independent_joints: tuple = field(default=("1", "11", "21", "31", "12B"))
+
+    def disturbance(self, t):
+        """d_b on the bus, [force; torque] in the bus frame."""
+        f = self.disturbance_force * np.sin(np.pi * t)
+        n = self.disturbance_torque * np.sin(2 * np.pi * t)
+        return np.array([f, f, f, n, n, n])
+
+
+class DesiredTrajectory:
+    """The desired motion of every joint and of the bus, at the control instants.
+
+    Independent joints and the bus pitch follow Poly434 profiles; the dependent joints follow
+    from the closure at each instant (Section V: "desired dependent joints from the closure"),
+    with their speeds from Eq. (27) and their accelerations from J v' + J' v = 0."""
+
+    def __init__(self, model, scenario: Scenario):
+        import sprbm_sim as ss
+        self.model, self.sc = model, scenario
+        start, end = model.states[scenario.start_state], model.states[scenario.end_state]
+        self.profiles = []
+        for j in scenario.independent_joints:
+            x1 = scenario.theta1_end if j == "1" else end[j]
+            self.profiles.append(Poly434(start[j], x1, scenario.t_track, n_segments=scenario.n_segments))
+        self.att = [Poly434(a0, a1, scenario.t_track, n_segments=scenario.n_segments)
+                    for a0, a1 in zip(scenario.attitude_start, scenario.attitude_end)]
+        self.q0 = ss.table2_state(model, scenario.start_state)
+        n = int(round(scenario.duration / scenario.dt)) + 1
+        self.t = np.arange(n) * scenario.dt
+        self._build(ss)
+
+    def independent(self, t):
+        """(theta_d, theta_d', theta_d'') of the five independent joints at time t."""
+        out = np.array([p(t) for p in self.profiles])
+        return out[:, 0], out[:, 1], out[:, 2]
+
+    def bus(self, t):
+        """Desired bus attitude matrix A_e,d, angular velocity and acceleration (desired frame),
+        position, velocity and acceleration (inertial)."""
+        from sprbm_sim.spatial import euler_zyx_to_rot
+        e = np.array([p(t) for p in self.att])
+        A_ed = euler_zyx_to_rot(e[:, 0])
+        # only a pitch moves in the paper's scenario; general Euler rates would need the
+        # kinematic map, which we apply for the single-axis case it covers exactly
+        if np.any(np.abs(e[[0, 2], 1]) > 0):
+            raise NotImplementedError("desired attitude: only pitch-only profiles are supported")
+        Om = np.array([0.0, e[1, 1], 0.0])
+        Om_dot = np.array([0.0, e[1, 2], 0.0])
+        return A_ed, Om, Om_dot, np.zeros(3), np.zeros(3), np.zeros(3)
+
+    def _build(self, ss):
+        from sprbm_sim.api import _closure
+        m = self.model
+        n = len(self.t)
+        ind_q = [m.q_idx[m.body(j)] for j in self.sc.independent_joints]
+        ind_v = [m.v_idx[m.body(j)] for j in self.sc.independent_joints]
+        self.q = np.zeros((n, m.nq))
+        self.v = np.zeros((n, m.nv))
+        self.a = np.zeros((n, m.nv))
+        q = self.q0.copy()
+        k_end = int(round(self.sc.t_track / self.sc.dt))
+        for k, t in enumerate(self.t):
+            if k > k_end:                        # stable stage: hold
+                self.q[k] = self.q[k_end]
+                continue
+            th, thd, thdd = self.independent(t)
+            q[ind_q] = th
+            q = ss.solve_closure(m, q)
+            G = ss.independent_map(m, q)
+            vI = np.zeros(G.shape[1])
+            aI = np.zeros(G.shape[1])
+            vI[6:] = thd
+            aI[6:] = thdd
+            v = G @ vI
+            # dependent accelerations: J_D a_D = -J_I a_I - J' v
+            gam = _constraint_bias(m, q, v)
+            J = _closure(m, q)[1]
+            JD = J[:, m.dependent_v]
+            cD = -np.linalg.lstsq(JD, gam, rcond=None)[0]
+            a = G @ aI
+            a[m.dependent_v] += cD
+            self.q[k], self.v[k], self.a[k] = q, v, a
+
+    def at(self, k):
+        """Desired (q, v, v') at control step k (held after the end)."""
+        k = min(k, len(self.t) - 1)
+        return self.q[k], self.v[k], self.a[k]
+
+
+def _constraint_bias(model, q, v):
+    from sprbm_sim.api import _Scratch
+    from sprbm_sim.closure import closure_bias_kernel
+    from sprbm_sim.kinematics import body_twists, forward_kinematics
+    ws, _ = _Scratch.get(model)
+    forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
+    body_twists(model.kd, ws["X"], v, ws["V"], ws["V_t"])
+    gam = np.zeros(5 * model.nc)
+    closure_bias_kernel(model.kd, ws["R"], ws["p"], ws["V"], ws["V_t"], gam)
+    return gam

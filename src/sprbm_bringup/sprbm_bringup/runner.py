@@ -14,7 +14,7 @@ import numpy as np
 import sprbm_sim as ss
 from sprbm_control.allocation import Allocator
 from sprbm_control.bus import BusController
-from sprbm_control.controllers import Desired, Measurement, make_controller
+from sprbm_control.controllers import JOINTS, Desired, Measurement, make_controller
 from sprbm_control.trajectory import DesiredTrajectory, Scenario
 
 DIVERGED_ANGLE = 1.0      # rad: an independent-joint error past this is a divergence
@@ -33,6 +33,8 @@ class RunResult:
     u_b: np.ndarray           # (N, 6) bus wrench
     bus_err: np.ndarray       # (N, 6) bus position error (m) and attitude error Psi_e
     ctrl_time: np.ndarray     # (N,) joint controller + allocation compute time per step, s
+    q: np.ndarray = None      # (N, 29) plant configuration at each control instant
+    v: np.ndarray = None      # (N, 25)
     wall_time: float = 0.0
     diverged_at: float | None = None
     failure: str = ""
@@ -54,60 +56,81 @@ def desired_trajectory(model, scenario):
     return _TRAJ_CACHE[key]
 
 
+def bus_motion_of(traj):
+    """The desired bus acceleration q_b' = [v_b'; omega_b'] (bus frame) for the bus-held plant."""
+    def f(t):
+        _, _, Om_dot, _, _, V_d_dot = traj.bus(t)
+        return np.concatenate([V_d_dot, Om_dot])
+    return f
+
+
+def make_stack(controller, sc, model, failed_motors=(), controller_obj=None):
+    """The controllers' side of the loop: (nominal model, joint controller, bus law, allocator)."""
+    nominal = ss.load_model(model.path, scale=sc.mass_ratio)
+    ctrl = controller_obj or make_controller(controller, nominal, failed_motors)
+    return nominal, ctrl, BusController.from_model(nominal), Allocator(nominal, failed_motors)
+
+
+def control_step(k, sc, traj, plant, ctrl, bus, alloc):
+    """One control step's computation from the plant's sensors: (u_M, u_I, u_b, compute time,
+    desired). The same data flow as the node graph."""
+    from sprbm_sim.spatial import quat_to_rot
+    t = k * sc.dt
+    q, v = plant.q, plant.v
+    meas = Measurement(k, t, q.copy(), v, plant.cut_wrenches())
+    qd, vd, ad = traj.at(k)
+    bus_des = traj.bus(t)
+    ad = ad.copy()
+    ad[3:6] = bus_des[2]       # the bus's desired q_b' (pitch-only: the same in both frames)
+    des = Desired(qd, vd, ad)
+    u_b = bus.update(q[:3], quat_to_rot(q[3:7]), v[:3], v[3:6], bus_des)
+    t0 = time.perf_counter()
+    u_I = ctrl.update(meas, des, u_b)
+    u_M = ctrl.motor_torques if getattr(ctrl, "returns_motor_torques", False) else alloc.allocate(q, u_I)
+    return u_M, u_I, u_b, time.perf_counter() - t0, des, bus_des
+
+
 def run(controller="rft", scenario: Scenario | None = None, model=None, failed_motors=(), progress=None,
-        controller_obj=None):
+        controller_obj=None, bus_held=False):
     """Run the scenario with one controller; returns a RunResult (a divergence ends the run early
-    and is recorded, not raised)."""
+    and is recorded, not raised). bus_held: the diagnostic plant whose bus follows its desired
+    motion exactly."""
     sc = scenario or Scenario()
     if not (sc.dt > 0):
         raise ValueError(f"dt must be positive, got {sc.dt}")
     if not (sc.duration > 0):
         raise ValueError(f"duration must be positive, got {sc.duration}")
     model = model or ss.load_model()
-    nominal = ss.load_model(model.path, scale=sc.mass_ratio)
     traj = desired_trajectory(model, sc)
-    ctrl = controller_obj or make_controller(controller, nominal)
-    bus = BusController.from_model(nominal)
-    alloc = Allocator(nominal, failed_motors)
+    nominal, ctrl, bus, alloc = make_stack(controller, sc, model, failed_motors, controller_obj)
     from sprbm_sim.spatial import euler_zyx_to_rot, rot_to_quat
     q0 = ss.set_bus_pose(model, traj.q0.copy(), (0, 0, 0), rot_to_quat(euler_zyx_to_rot(sc.attitude_start)))
-    plant = ss.Plant(model, q0)
+    plant = ss.Plant(model, q0, bus_motion=bus_motion_of(traj) if bus_held else None)
     n = int(round(sc.duration / sc.dt))
     rec = {k: np.full((n + 1, d), np.nan) for k, d in
-           (("x1", 5), ("x2", 5), ("u_I", 5), ("u_M", 7), ("u_b", 6), ("bus_err", 6))}
+           (("x1", 5), ("x2", 5), ("u_I", 5), ("u_M", 7), ("u_b", 6), ("bus_err", 6), ("q", model.nq), ("v", model.nv))}
     ctrl_time = np.zeros(n + 1)
     t_arr = np.arange(n + 1) * sc.dt
     diverged, failure = None, ""
     wall0 = time.perf_counter()
     from sprbm_control.bus import attitude_error
     from sprbm_sim.spatial import quat_to_rot
+    iq = [model.q_idx[model.body(j)] for j in JOINTS]
+    iv = [model.v_idx[model.body(j)] for j in JOINTS]
     last = n
     for k in range(n + 1):
-        t = k * sc.dt
         q, v = plant.q, plant.v
-        meas = Measurement(k, t, q.copy(), v, plant.cut_wrenches())
-        qd, vd, ad = traj.at(k)
-        A_ed, Om, Om_dot, r_d, V_d, V_d_dot = bus_des = traj.bus(t)
-        ad = ad.copy()
-        ad[3:6] = Om_dot           # the bus's desired q_b' (pitch-only: the same in both frames)
-        des = Desired(qd, vd, ad)
-        A_eb = quat_to_rot(q[3:7])
-        u_b = bus.update(q[:3], A_eb, v[:3], v[3:6], bus_des)
-        t0 = time.perf_counter()
-        u_I = ctrl.update(meas, des)
-        u_M = alloc.allocate(q, u_I)
-        ctrl_time[k] = time.perf_counter() - t0
-        iq = [model.q_idx[model.body(j)] for j in ("1", "11", "21", "31", "12B")]
-        iv = [model.v_idx[model.body(j)] for j in ("1", "11", "21", "31", "12B")]
-        rec["x1"][k] = q[iq] - qd[iq]
-        rec["x2"][k] = v[iv] - vd[iv]
+        u_M, u_I, u_b, ctrl_time[k], des, bus_des = control_step(k, sc, traj, plant, ctrl, bus, alloc)
+        rec["x1"][k] = q[iq] - des.q[iq]
+        rec["x2"][k] = v[iv] - des.v[iv]
         rec["u_I"][k], rec["u_M"][k], rec["u_b"][k] = u_I, u_M, u_b
-        rec["bus_err"][k, :3] = q[:3] - r_d
-        rec["bus_err"][k, 3:] = attitude_error(A_ed, A_eb)[0]
+        rec["q"][k], rec["v"][k] = q, v
+        rec["bus_err"][k, :3] = q[:3] - bus_des[3]
+        rec["bus_err"][k, 3:] = attitude_error(bus_des[0], quat_to_rot(q[3:7]))[0]
         bad = (not np.all(np.isfinite(u_M))) or np.abs(rec["x1"][k]).max() > DIVERGED_ANGLE \
             or np.abs(u_M).max() > DIVERGED_TORQUE
         if bad:
-            diverged, failure, last = t, "error or torque past the divergence bound", k
+            diverged, failure, last = k * sc.dt, "error or torque past the divergence bound", k
             break
         if progress is not None:
             progress(k, n)
@@ -121,4 +144,5 @@ def run(controller="rft", scenario: Scenario | None = None, model=None, failed_m
     wall = time.perf_counter() - wall0
     sl = slice(0, last + 1)
     return RunResult(controller, sc, t_arr[sl], rec["x1"][sl], rec["x2"][sl], rec["u_I"][sl], rec["u_M"][sl],
-                     rec["u_b"][sl], rec["bus_err"][sl], ctrl_time[sl], wall, diverged, failure)
+                     rec["u_b"][sl], rec["bus_err"][sl], ctrl_time[sl], rec["q"][sl], rec["v"][sl], wall,
+                     diverged, failure)

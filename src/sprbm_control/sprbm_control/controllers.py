@@ -20,7 +20,8 @@ import sprbm_sim as ss
 from sprbm_sim.api import _closure
 
 from .laws import FiniteTimeGains, PDGains, finite_time_acceleration
-from .recursion import Inbound, Subsystem, constraint_part, cut_body_wrenches
+from .recursion import (BusRoot, Inbound, Subsystem, constraint_part, cut_body_wrenches, hybrid_backward,
+                        hybrid_forward, motor_body_wrenches)
 from .trajectory import _constraint_bias
 
 JOINTS = ("1", "11", "21", "31", "12B")
@@ -88,7 +89,7 @@ class RecursiveController:
         # Eq. (50), "+ q_d" read as the feedforward acceleration scaled by the nominal inertia
         return lambda I_q0, F_Tx, q_rd: F_Tx + q_rd + I_q0 * qdd_d - KP * x1 - KD * x2
 
-    def update(self, meas: Measurement, des: Desired):
+    def update(self, meas: Measurement, des: Desired, u_b=None):
         m = self.model
         x1, x2, qdd_d = independent_errors(m, meas, des)
         # the bus (root): measured twist, V_t = 0, desired acceleration from the bus trajectory
@@ -141,7 +142,7 @@ class CentralizedController:
         self.red = ReducedModel(model_nominal)
         self.g = ft_gains or FiniteTimeGains.paper()
 
-    def update(self, meas: Measurement, des: Desired):
+    def update(self, meas: Measurement, des: Desired, u_b=None):
         x1, x2, qdd_d = independent_errors(self.model, meas, des)
         Mr, F, _ = self.red.terms(meas.q, meas.v)
         qdd_b = des.a[:6]
@@ -159,7 +160,7 @@ class DecentralizedController:
         self.red = ReducedModel(model_nominal)
         self.g = ft_gains or FiniteTimeGains.paper()
 
-    def update(self, meas: Measurement, des: Desired):
+    def update(self, meas: Measurement, des: Desired, u_b=None):
         m = self.model
         x1, x2, qdd_d = independent_errors(m, meas, des)
         Mr, _, G = self.red.terms(meas.q, meas.v)
@@ -173,14 +174,95 @@ class DecentralizedController:
         return u
 
 
-CONTROLLERS = ("cft", "dft", "rpd", "rft")
+class BusRootedRecursiveController(RecursiveController):
+    """The stable recursive controllers ``rft`` and ``rpd`` (README, "Stable recursive
+    controllers"): the same subsystems, laws and messages' content as the paper's, with the bus as
+    the root subsystem and the C motors where they act (recursion.py, bus-rooted recursion).
+    Returns u_I (the equivalent independent-joint torques, G_IM u_M) and sets ``motor_torques``
+    (u_M), which it computes itself: u_C is common to the working C motors."""
+
+    returns_motor_torques = True
+
+    def __init__(self, model_nominal, law="ft", failed_motors=(), ft_gains=None, pd_gains=None):
+        super().__init__(model_nominal, law, ft_gains, pd_gains)
+        self.root = BusRoot(model_nominal)
+        self.set_failed(failed_motors)
+
+    def set_failed(self, failed):
+        m = self.model
+        failed = tuple(str(f).lstrip("#") for f in (failed or ()))
+        unknown = [f for f in failed if f not in m.motors]
+        if unknown:
+            raise ValueError(f"unknown motor(s) {', '.join(unknown)}; motors are {', '.join(m.motors)}")
+        self.failed = failed
+        self.alive_cuts = np.array([c not in failed for c in m.cut_names])
+        if not self.alive_cuts.any():
+            raise ValueError("all three C motors failed: theta_12B is unactuated")
+        if any(j in failed for j in JOINTS[:4]):
+            raise ValueError("a failed motor at #1, #11, #21 or #31 leaves its joint unactuated")
+        self.motor_w = motor_body_wrenches(m, self.alive_cuts)
+
+    def qdd_law(self, i, x1, x2, qdd_d):
+        if self.law == "ft":
+            a = finite_time_acceleration(x1, x2, qdd_d, self.ftg, i)
+            return lambda I_q0: a
+        KP, KD = self.pdg.K_P[i], self.pdg.K_D[i]
+        return lambda I_q0: qdd_d - (KP * x1 + KD * x2) / I_q0          # Eq. (50) at acceleration level
+
+    def update(self, meas: Measurement, des: Desired, u_b=None):
+        m = self.model
+        if u_b is None:
+            raise ValueError("the bus-rooted recursion needs the bus wrench u_b of this step")
+        x1, x2, qdd_d = independent_errors(m, meas, des)
+        Vb = np.concatenate([meas.v[3:6], meas.v[0:3]])
+        zero = np.zeros(6)
+        msgs = {None: Inbound(Vb, zero, zero)}
+        for j in self.inbound_order:                                     # pass 1, root -> end: twists
+            s, ps = self.subs[j], self.parent_sub[j]
+            msg = msgs[None] if ps is None else self.subs[ps].message_for(s.parent_body)
+            s.inbound(meas.q, meas.v, des.a, msg)
+        cut_angles = [ss.joint_angle(m, meas.q, c) for c in m.cut_names]
+        wrenches = cut_body_wrenches(m, constraint_part(m, meas.ft), cut_angles)
+        out = {}
+        for j in self.outbound_order:                                    # pass 2, end -> root
+            s = self.subs[j]
+            i = JOINTS.index(j)
+            children = [(self.subs[c].parent_body, out[c]) for c in self.children[j]]
+            out[j] = hybrid_backward(s, wrenches, self.motor_w, children,
+                                     self.qdd_law(i, x1[i], x2[i], qdd_d[i]), active=(j != "12B"))
+        a_b = self.root.accelerations(Vb, np.asarray(u_b, dtype=float), [out["1"]])
+        res = {}
+        for j in self.inbound_order:                                     # pass 3, root -> end
+            s, ps = self.subs[j], self.parent_sub[j]
+            a_par = a_b if ps is None else (self.subs[ps].a0[s.parent_body], self.subs[ps].a1[s.parent_body])
+            res[j] = hybrid_forward(s, a_par)
+        alpha, beta = res["12B"]
+        self.beta = beta
+        u_C = (self.subs["12B"].qdd_cmd - alpha) / beta
+        u = {j: res[j][0] + u_C * res[j][1] for j in JOINTS[:4]}
+        u_M = np.zeros(len(m.motors))
+        for k, name in enumerate(m.motors):
+            if name in u:
+                u_M[k] = u[name]
+            elif name in m.cut_names and self.alive_cuts[m.cut_names.index(name)]:
+                u_M[k] = u_C
+        self.motor_torques = u_M
+        from .allocation import G_IM
+        return G_IM(m, meas.q) @ u_M
 
 
-def make_controller(name, model_nominal):
+CONTROLLERS = ("cft", "dft", "rpd", "rft", "rpd-paper", "rft-paper")
+
+
+def make_controller(name, model_nominal, failed_motors=()):
     name = str(name).lower()
     if name == "rft":
-        return RecursiveController(model_nominal, "ft")
+        return BusRootedRecursiveController(model_nominal, "ft", failed_motors)
     if name == "rpd":
+        return BusRootedRecursiveController(model_nominal, "pd", failed_motors)
+    if name == "rft-paper":
+        return RecursiveController(model_nominal, "ft")
+    if name == "rpd-paper":
         return RecursiveController(model_nominal, "pd")
     if name == "cft":
         return CentralizedController(model_nominal)

@@ -221,3 +221,186 @@ class Subsystem:
         I_c, F_c = contribution_kernel(self.kd, self.top, self.X, self.I_1, self.F_TX, u)
         self.last = dict(I_q0=I_q0, F_Tx=F_Tx, q_rd=q_rd, u=u)
         return u, Outbound(I_c, F_c, u)
+
+
+# --- the bus-rooted recursion with the C motors where they act (issue 7, README "Stable
+#     recursive controllers") ---------------------------------------------------------------
+#
+# Same subsystems and the same Eq. (25) backward pass, with two changes justified against the
+# paper's equations:
+# 1. The bus is the root subsystem. A controlled joint is "locked" to its commanded acceleration
+#    in the backward pass (its subtree's inertia passes unprojected, its bias carries
+#    I_1 Gamma_T q_cmd), the bus's articulated equation I_1b V_b' = u_b - F_TXb gives the bus's
+#    predicted recoil, and a root -> end pass carries the predicted accelerations; the coupling
+#    term of Eq. (28) uses them instead of the desired ones (which assume the bus follows its
+#    desired motion). Each joint torque is then Gamma_T^T (I_1 V' + F_TX) at its joint.
+# 2. #12B is passive, as it is in the hardware: the C motors' torque pairs u_C (common to the
+#    working motors, the minimum-norm split of Eq. 5) enter as external wrenches on the cut end
+#    bodies, so F_TX and the accelerations are affine in u_C, carried as two parts (F0, F1),
+#    (a0, a1); at #12B the predicted acceleration alpha + beta u_C is set equal to the commanded
+#    one, which fixes u_C; every torque is u0 + u_C u1.
+
+
+@njit
+def hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1):
+    parent, I_body = kd[0], kd[7]
+    for j in bodies:
+        I_1[j] += I_body[j]
+        F0[j] += _crf_mul(V[j], I_body[j] @ V[j]) + I_body[j] @ V_t[j] - f_ext[j]
+        F1[j] += -motor_w[j]
+    S = np.zeros((6, 6))
+    for k in range(len(bodies) - 1, 0, -1):
+        o = bodies[k]
+        n = joint_subspace(kd, o, S)
+        G = np.ascontiguousarray(S[:, :n])
+        IG = I_1[o] @ G
+        Gamma_q = np.eye(6) - IG @ np.linalg.inv(G.T @ IG) @ G.T            # Eq. (20)
+        j = parent[o]
+        I_1[j] += X[o].T @ (Gamma_q @ I_1[o]) @ X[o]                        # Eq. (25)
+        F0[j] += X[o].T @ (Gamma_q @ F0[o])
+        F1[j] += X[o].T @ (Gamma_q @ F1[o])
+
+
+@njit
+def hybrid_contribution_kernel(kd, j, X, I_1, F0, F1, qdd_cmd, active):
+    s = np.zeros(6)
+    s[:3] = kd[6][j]
+    if active:
+        I_c = X[j].T @ I_1[j] @ X[j]
+        F0_c = X[j].T @ (F0[j] + I_1[j] @ s * qdd_cmd)
+        F1_c = X[j].T @ F1[j]
+    else:
+        Is = I_1[j] @ s
+        Gamma_q = np.eye(6) - np.outer(Is, s) / (s @ Is)
+        I_c = X[j].T @ (Gamma_q @ I_1[j]) @ X[j]
+        F0_c = X[j].T @ (Gamma_q @ F0[j])
+        F1_c = X[j].T @ (Gamma_q @ F1[j])
+    return I_c, F0_c, F1_c
+
+
+@njit
+def hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd, active):
+    """Root -> end: predicted accelerations (affine in u_C). For an active top joint returns its
+    torque (u0, u1); for a passive one its predicted acceleration (alpha, beta)."""
+    parent = kd[0]
+    S = np.zeros((6, 6))
+    t = bodies[0]
+    s = np.zeros(6)
+    s[:3] = kd[6][t]
+    p = parent[t]
+    b0 = X[t] @ a0[p]
+    b1 = X[t] @ a1[p]
+    if active:
+        a0[t] = b0 + s * qdd_cmd
+        a1[t] = b1
+        r0 = s @ (I_1[t] @ a0[t] + F0[t])
+        r1 = s @ (I_1[t] @ a1[t] + F1[t])
+    else:
+        Iq = s @ I_1[t] @ s
+        r0 = -(s @ (I_1[t] @ b0 + F0[t])) / Iq
+        r1 = -(s @ (I_1[t] @ b1 + F1[t])) / Iq
+        a0[t] = b0 + s * r0
+        a1[t] = b1 + s * r1
+    for k in range(1, len(bodies)):
+        o = bodies[k]
+        n = joint_subspace(kd, o, S)
+        G = np.ascontiguousarray(S[:, :n])
+        lam = parent[o]
+        c0 = X[o] @ a0[lam]
+        c1 = X[o] @ a1[lam]
+        Iq_inv = np.linalg.inv(G.T @ I_1[o] @ G)
+        q0 = -Iq_inv @ (G.T @ (I_1[o] @ c0 + F0[o]))                         # Eq. (23), F_A = 0
+        q1 = -Iq_inv @ (G.T @ (I_1[o] @ c1 + F1[o]))
+        a0[o] = c0 + G @ q0
+        a1[o] = c1 + G @ q1
+    return r0, r1
+
+
+def motor_body_wrenches(model, alive_cuts):
+    """Wrench on each cut end body per unit C-motor torque (+axis on side b, -axis on side a),
+    body frame at its origin, for the working C motors."""
+    out = {}
+    for c in range(model.nc):
+        if not alive_cuts[c]:
+            continue
+        n = model.cut_axis[c]
+        for sign, R_place, body in ((-1.0, model.cut_R_a[c], model.cut_a[c]), (1.0, model.cut_R_b[c], model.cut_b[c])):
+            w = np.zeros(6)
+            w[:3] = sign * (R_place @ n)
+            out[int(body)] = out.get(int(body), np.zeros(6)) + w
+    return out
+
+
+@dataclass
+class HybridOutbound:
+    I_1: np.ndarray
+    F0: np.ndarray
+    F1: np.ndarray
+
+
+def _hybrid_arrays(sub):
+    nb = sub.model.nb
+    sub.F0 = np.zeros((nb, 6))
+    sub.F1 = np.zeros((nb, 6))
+    sub.a0 = np.zeros((nb, 6))
+    sub.a1 = np.zeros((nb, 6))
+    sub.motor_w = np.zeros((nb, 6))
+
+
+def hybrid_backward(sub, body_wrenches, motor_wrenches, children, qdd_cmd_of, active):
+    """The subsystem's backward pass; qdd_cmd_of(I_q0) gives its commanded acceleration."""
+    if not hasattr(sub, "F0"):
+        _hybrid_arrays(sub)
+    for b in sub.bodies:
+        sub.I_1[b] = 0.0
+        sub.F0[b] = 0.0
+        sub.F1[b] = 0.0
+        sub.f_ext[b] = body_wrenches.get(int(b), 0.0)
+        sub.motor_w[b] = motor_wrenches.get(int(b), 0.0)
+    for body, msg in children:
+        sub.I_1[body] += msg.I_1
+        sub.F0[body] += msg.F0
+        sub.F1[body] += msg.F1
+    hybrid_backward_kernel(sub.kd, sub.bodies, sub.X, sub.V, sub.V_t, sub.f_ext, sub.motor_w, sub.I_1, sub.F0, sub.F1)
+    s = np.zeros(6)
+    s[:3] = sub.model.axis[sub.top]
+    sub.I_q0 = float(s @ sub.I_1[sub.top] @ s)
+    sub.qdd_cmd = float(qdd_cmd_of(sub.I_q0))
+    sub.active = bool(active)
+    I_c, F0_c, F1_c = hybrid_contribution_kernel(sub.kd, sub.top, sub.X, sub.I_1, sub.F0, sub.F1, sub.qdd_cmd, sub.active)
+    return HybridOutbound(I_c, F0_c, F1_c)
+
+
+def hybrid_forward(sub, a_parent):
+    """a_parent = (a0, a1) of the parent body; returns (u0, u1) or (alpha, beta)."""
+    p = sub.parent_body
+    sub.a0[p], sub.a1[p] = a_parent
+    return hybrid_forward_kernel(sub.kd, sub.bodies, sub.X, sub.I_1, sub.F0, sub.F1, sub.a0, sub.a1,
+                                 sub.qdd_cmd, sub.active)
+
+
+class BusRoot:
+    """The bus as the root subsystem: I_1b V_b' = u_b - F_TXb (Eq. 21 at the root)."""
+
+    def __init__(self, model_nominal):
+        self.model = model_nominal
+        self.I_b = model_nominal.I_body[0]
+
+    def accelerations(self, V_b, u_b, children):
+        """V_b: measured bus twist [w; v]; u_b: bus wrench [force; torque] (generalized, Eq. 45)."""
+        I = self.I_b.copy()
+        F0 = _crf_np(V_b, self.I_b @ V_b)
+        F1 = np.zeros(6)
+        for msg in children:
+            I += msg.I_1
+            F0 += msg.F0
+            F1 += msg.F1
+        W = np.concatenate([u_b[3:], u_b[:3]])
+        self.I_1 = I
+        a0 = np.linalg.solve(I, W - F0)
+        a1 = -np.linalg.solve(I, F1)
+        return a0, a1
+
+
+def _crf_np(V, f):
+    return _crf_mul(np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(f, dtype=np.float64))

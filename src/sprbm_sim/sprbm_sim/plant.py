@@ -90,11 +90,13 @@ def generalized_force(J_axis, motor_v, motor_c, u_M, bus_wrench, dist, tau):
 
 
 @njit
-def rhs_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, dist,
+def rhs_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, dist, bus_held, a_bus,
                R, p, Rrel, X, W, L, J, e, J_axis, G, V, V_t, gam, M, h, f_ext, v, vdot,
                qdot, tau):
     """One evaluation of the constrained dynamics. q is updated in place (dependent
-    coordinates re-solved); returns (status, vI', closure residual, sigma_min)."""
+    coordinates re-solved); returns (status, vI', closure residual, sigma_min).
+    bus_held: the bus's accelerations are prescribed (a_bus, its q_b'), a diagnostic plant in
+    which the bus follows its desired motion exactly whatever the arm does."""
     nI = ind.shape[0]
     out = np.zeros(nI)
     for k in range(q.shape[0]):
@@ -122,7 +124,11 @@ def rhs_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, 
         c[dep[k]] = cD[k]
     Mr = G.T @ M @ G
     rhs = G.T @ (tau - h - M @ c)
-    out = np.linalg.solve(Mr, rhs)
+    if bus_held:
+        out[:6] = a_bus
+        out[6:] = np.linalg.solve(np.ascontiguousarray(Mr[6:, 6:]), rhs[6:] - Mr[6:, :6] @ a_bus)
+    else:
+        out = np.linalg.solve(Mr, rhs)
     vdot[:] = G @ out + c
     config_rate(kd, q, v, qdot)
     for k in range(nI):
@@ -133,6 +139,7 @@ def rhs_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, 
 
 @njit
 def rk4_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, d0, dmid, d1, dt,
+               bus_held, ab0, abm, ab1,
                R, p, Rrel, X, W, L, J, e, J_axis, G, V, V_t, gam, M, h, f_ext, v, vdot, qdot, tau):
     """One RK4 step of length dt with u_M and the bus wrench held (zero-order hold) and the
     disturbance sampled at the stage times. Updates q and vI in place; returns (status,
@@ -152,9 +159,10 @@ def rk4_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, 
             normalize_quaternions(kd, qs)
             vs[:] = v0 + coef[s] * dt * kv[s - 1]
         dist = d0 if s == 0 else (dmid if s < 3 else d1)
+        a_bus = ab0 if s == 0 else (abm if s < 3 else ab1)
         st, a, res, sig = rhs_kernel(kd, support, ind, dep, motor_v, motor_c, qs, vs, u_M, bus_wrench,
-                                     dist, R, p, Rrel, X, W, L, J, e, J_axis, G, V, V_t, gam, M, h,
-                                     f_ext, v, vdot, qdot, tau)
+                                     dist, bus_held, a_bus, R, p, Rrel, X, W, L, J, e, J_axis, G, V, V_t,
+                                     gam, M, h, f_ext, v, vdot, qdot, tau)
         if st != ST_OK:
             return st, res, sig
         kq[s] = qdot
@@ -180,7 +188,7 @@ class Plant:
     State: ``q`` (29: configuration, dependent part kept closed) and ``qI_dot`` (11: the
     independent speeds of Eq. 3). ``v`` (25) is the full velocity of Eqs. (1)-(2)."""
 
-    def __init__(self, model, q, qI_dot=None, t=0.0):
+    def __init__(self, model, q, qI_dot=None, t=0.0, bus_motion=None):
         self.model = model
         self.kd = model.kd
         self.support = support_matrix(model)
@@ -200,6 +208,8 @@ class Plant:
         self.residual = 0.0
         self.sigma_min = 0.0
         self._qI_ddot = np.zeros(len(self.ind))
+        # diagnostic: bus_motion(t) -> the bus's prescribed q_b' (6); None: free-floating
+        self.bus_motion = bus_motion
         self.evaluate()
 
     # -- core ---------------------------------------------------------------------------
@@ -208,6 +218,11 @@ class Plant:
         return (w["R"], w["p"], w["Rrel"], w["X"], w["W"], w["L"], w["J"], w["e"], w["J_axis"],
                 w["G"], w["V"], w["V_t"], w["gam"], w["M"], w["h"], w["f_ext"], w["v"], w["vdot"],
                 w["qdot"], w["tau"])
+
+    def _bus_args(self, t):
+        if self.bus_motion is None:
+            return False, np.zeros(6)
+        return True, np.asarray(self.bus_motion(t), dtype=float)
 
     def _check(self, st, res, sig):
         if st == ST_OK:
@@ -223,7 +238,8 @@ class Plant:
         """Re-solve the closure at the current state and fill the workspace (M, G, v, v', ...)."""
         dist = _as_wrench(disturbance, "disturbance")
         st, a, res, sig = rhs_kernel(self.kd, self.support, self.ind, self.dep, self.motor_v, self.motor_c,
-                                     self.q, self.qI_dot, self.u_M, self.bus_wrench, dist, *self._ws_args())
+                                     self.q, self.qI_dot, self.u_M, self.bus_wrench, dist, *self._bus_args(self.t),
+                                     *self._ws_args())
         self._check(st, res, sig)
         self.residual, self.sigma_min = res, sig
         self._qI_ddot = a
@@ -242,9 +258,12 @@ class Plant:
             d0, dm, d1 = (_as_wrench(disturbance(self.t + c * dt), "disturbance") for c in (0.0, 0.5, 1.0))
         else:
             d0 = dm = d1 = _as_wrench(disturbance, "disturbance")
+        held, ab0 = self._bus_args(self.t)
+        _, abm = self._bus_args(self.t + 0.5 * dt)
+        _, ab1 = self._bus_args(self.t + dt)
         st, res, sig = rk4_kernel(self.kd, self.support, self.ind, self.dep, self.motor_v, self.motor_c,
                                   self.q, self.qI_dot, self.u_M, self.bus_wrench, d0, dm, d1, float(dt),
-                                  *self._ws_args())
+                                  held, ab0, abm, ab1, *self._ws_args())
         self._check(st, res, sig)
         self.t += dt
         self.evaluate(d1)
@@ -256,7 +275,8 @@ class Plant:
         vs = np.array(qI_dot, dtype=float).copy()
         dist = _as_wrench(disturbance, "disturbance")
         st, a, res, sig = rhs_kernel(self.kd, self.support, self.ind, self.dep, self.motor_v, self.motor_c,
-                                     qs, vs, self.u_M, self.bus_wrench, dist, *self._ws_args())
+                                     qs, vs, self.u_M, self.bus_wrench, dist, *self._bus_args(self.t),
+                                     *self._ws_args())
         self._check(st, res, sig)
         qdot = self.ws["qdot"].copy()
         self.evaluate()  # restore the workspace to the plant's own state

@@ -1,0 +1,66 @@
+"""Short closed-loop runs per controller, the paper's instability and its fix (issue 7)."""
+import numpy as np
+import pytest
+
+import sprbm_sim as ss
+from sprbm_bringup.diagnostics import jacobian_of_map, loop_gain_along, spectral_radius
+from sprbm_bringup.runner import run
+from sprbm_control.trajectory import Scenario
+
+
+@pytest.fixture(scope="module")
+def short():
+    return Scenario(duration=0.3)
+
+
+@pytest.mark.parametrize("name", ["cft", "rft", "rpd", "rft-paper", "rpd-paper"])
+def test_short_run_stays_bounded(model, short, name):
+    res = run(name, short, model)
+    assert res.diverged_at is None, res.failure
+    assert np.abs(res.x1).max() < 5e-3
+    # the paper's readings have large transients at flexion (control-notes 8); ours stay small
+    assert np.abs(res.u_M).max() < (10.0 if name.endswith("-paper") else 1.0)
+    assert np.all(np.isfinite(res.u_M))
+
+
+def test_dft_diverges_at_1khz(model, short):
+    """control-notes 8: at flexion the diagonal overstates the symmetric mode's inertia and the
+    finite-time rate term's per-step gain is far above 2."""
+    res = run("dft", short, model)
+    assert res.diverged_at is not None and res.diverged_at < 0.05
+
+
+def test_failed_motor_is_survived(model, short):
+    res = run("rft", short, model, failed_motors=("C2",))
+    assert res.diverged_at is None and np.abs(res.x1).max() < 5e-3
+    assert np.all(res.u_M[:, model.motors.index("C2")] == 0.0)
+
+
+def test_rft_from_flexion_on_the_free_bus(model):
+    """3 s from flexion (the worst-conditioned part of the scenario), free-floating bus."""
+    res = run("rft", Scenario(duration=3.0), model)
+    assert res.diverged_at is None
+    assert np.abs(res.u_M).max() < 1.0
+    assert np.abs(res.x1).max() < 1e-3
+
+
+def test_diagnostic_on_a_known_map():
+    A = np.array([[0.5, 2.0, 0.0], [0.0, -1.2, 0.3], [0.0, 0.0, 0.9]])   # eigenvalues 0.5, -1.2, 0.9
+    J = jacobian_of_map(lambda u: A @ u + np.array([1.0, 2.0, 3.0]) + 0.0 * np.sin(u), np.ones(3))
+    assert np.allclose(J, A, atol=1e-8)
+    assert abs(spectral_radius(J) - 1.2) < 1e-8
+    J = jacobian_of_map(lambda u: 0.5 * u ** 2, np.array([3.0]))
+    assert abs(spectral_radius(J) - 3.0) < 1e-6
+
+
+def test_loop_gain_at_flexion(model):
+    """The finding (control-notes 8) and the fix: above 1 for the paper's RFT on the free bus,
+    below 1 with the bus held, and below 1 for the bus-rooted rft."""
+    sc = Scenario(duration=0.05)
+    ref = run("cft", sc, model)
+    g_paper = loop_gain_along(model, sc, "rft-paper", ref, [0.02])[0, 1]
+    g_held = loop_gain_along(model, sc, "rft-paper", ref, [0.02], bus_held=True)[0, 1]
+    g_fixed = loop_gain_along(model, sc, "rft", ref, [0.02])[0, 1]
+    assert g_paper > 1.005
+    assert g_held < 1.0
+    assert g_fixed < 1.0

@@ -1,0 +1,138 @@
+"""Sections IV-V laws against cases worked by hand; the trajectory; the bus law; allocation."""
+import numpy as np
+import pytest
+
+import sprbm_sim as ss
+from sprbm_control.allocation import AllocationError, Allocator, G_IM, motor_columns
+from sprbm_control.bus import BusController, attitude_error
+from sprbm_control.laws import FiniteTimeGains, f_ds, finite_time_acceleration, sig
+from sprbm_control.trajectory import Poly434
+from sprbm_sim.spatial import axis_angle
+
+
+def test_sig_and_threshold():
+    assert np.allclose(sig(np.array([-4.0, 0.0, 9.0]), 0.5), [-2.0, 0.0, 3.0])
+    assert np.allclose(f_ds(np.array([0.5, -2e-3, 1e-4, 0.0])), [0.5, 2e-3, 1e-3, 1e-3])
+
+
+def _double_integrator(x0, gains, T, dt=1e-4):
+    x, v = np.array([x0]), np.array([0.0])
+    xs, Vd = [], []
+    for _ in range(int(T / dt)):
+        a = finite_time_acceleration(x, v, np.zeros(1), gains)
+        v = v + dt * a
+        x = x + dt * v
+        alpha = -gains.K_a1 * x - gains.K_a2 * sig(x, gains.nu)
+        xs.append(abs(x[0]))
+        Vd.append(0.5 * x[0] ** 2 + 0.5 * (v[0] - alpha[0]) ** 2)
+    return np.array(xs), np.array(Vd)
+
+
+def test_finite_time_law_on_a_double_integrator():
+    """x'' = a_cmd (a unit-inertia joint with the paper's gains): V_d of Section IV decreases, and
+    x1 reaches the lambda_sig neighbourhood in finite time (4.1 s from 0.3 rad) and stays in it."""
+    g = FiniteTimeGains.paper(1)
+    xs, Vd = _double_integrator(0.3, g, 8.0)
+    hit = int(np.argmax(xs < g.lam_sig))
+    assert xs[hit] < g.lam_sig and hit * 1e-4 < 5.0
+    assert np.all(xs[hit:] < g.lam_sig)
+    assert xs[-1] < 1e-9
+    outside = xs >= g.lam_sig
+    assert np.all(np.diff(Vd[outside]) <= 1e-12)
+
+
+def test_finite_time_law_settles_faster_from_small_errors():
+    """The finite-time bound T <= V0^(1-p) / (c (1-p)) shrinks with the initial error: from
+    0.01 rad the neighbourhood is reached in well under half the time needed from 0.3 rad."""
+    g = FiniteTimeGains.paper(1)
+    t_big = np.argmax(_double_integrator(0.3, g, 6.0)[0] < g.lam_sig)
+    t_small = np.argmax(_double_integrator(0.01, g, 6.0)[0] < g.lam_sig)
+    assert 0 < t_small < 0.5 * t_big
+
+
+def test_pd_on_a_known_system():
+    """Eq. (50) at acceleration level on I q'' = u: K_P = 30, K_D = 20 with I = 1 gives the
+    characteristic roots of s^2 + 20 s + 30 (both real, slowest -1.633)."""
+    x, v, dt, I = 1.0, 0.0, 1e-4, 1.0
+    for _ in range(int(3.0 / dt)):
+        u = -30 * x - 20 * v
+        v += dt * u / I
+        x += dt * v
+    slow = -10 + np.sqrt(70)
+    assert abs(x - np.exp(slow * 3.0) * 1.0 * (10 + np.sqrt(70)) / (2 * np.sqrt(70))) < 2e-3
+
+
+def test_poly434_continuity_and_end_conditions():
+    p = Poly434(4.0226, 2.0534, 10.0, n_segments=5)
+    assert p(0.0) == (4.0226, 0.0, 0.0) and p(10.0) == (2.0534, 0.0, 0.0)
+    for kt in p.knots[1:-1]:
+        before, after = np.array(p(kt - 1e-9)), np.array(p(kt + 1e-9))
+        assert np.allclose(before, after, atol=1e-6)
+    x0, v0, a0 = p(1e-9)
+    x1, v1, a1 = p(10 - 1e-9)
+    assert abs(v0) < 1e-6 and abs(a0) < 1e-6 and abs(v1) < 1e-6 and abs(a1) < 1e-6
+    # the velocity is the derivative of the position everywhere
+    t = np.linspace(0.1, 9.9, 50)
+    for tt in t:
+        assert abs((p(tt + 1e-6)[0] - p(tt - 1e-6)[0]) / 2e-6 - p(tt)[1]) < 1e-6
+        assert abs((p(tt + 1e-6)[1] - p(tt - 1e-6)[1]) / 2e-6 - p(tt)[2]) < 1e-5
+    # quartic ends, cubic middle
+    assert [len(c) for c in p.coef] == [5, 4, 4, 4, 5]
+
+
+def test_attitude_error_properties():
+    R = axis_angle(np.array([0.0, 1.0, 0.0]), 0.4)
+    Psi, T, _ = attitude_error(R, R)
+    assert np.allclose(Psi, 0) and np.allclose(T, 0.5 * np.eye(3))
+    phi = np.array([1e-4, -2e-4, 3e-4])
+    Psi, _, _ = attitude_error(np.eye(3), axis_angle(phi / np.linalg.norm(phi), np.linalg.norm(phi)))
+    assert np.allclose(Psi, phi / 2, rtol=1e-6)          # small-angle limit: half the rotation vector
+    # Psi' = T_Psi omega_e (Eq. 44), by finite differences
+    A_ed = axis_angle(np.array([0, 1.0, 0]), 0.2)
+    A_eb = axis_angle(np.array([0.3, 0.5, 0.8]) / np.linalg.norm([0.3, 0.5, 0.8]), 0.7)
+    w = np.array([0.1, -0.2, 0.3])
+    dt = 1e-6
+    Psi0, T0, _ = attitude_error(A_ed, A_eb)
+    Psi1, _, _ = attitude_error(A_ed, A_eb @ axis_angle(w / np.linalg.norm(w), np.linalg.norm(w) * dt))
+    assert np.allclose((Psi1 - Psi0) / dt, T0 @ w, atol=1e-5)
+
+
+def test_bus_law_drives_a_rigid_bus_to_its_target():
+    """Eq. (45) on the bus alone (exact inertia): position and attitude errors vanish."""
+    bus = BusController(12.5, np.diag([1.2, 1.2, 0.8]))
+    r, R, v, w, dt = np.array([0.05, -0.02, 0.01]), axis_angle(np.array([0, 1.0, 0]), 0.2), np.zeros(3), np.zeros(3), 1e-3
+    des = (np.eye(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3))
+    J = np.diag([1.2, 1.2, 0.8])
+    for _ in range(4000):
+        u = bus.update(r, R, v, w, des)
+        vdot = u[:3] / 12.5 - np.cross(w, v)
+        wdot = np.linalg.solve(J, u[3:] - np.cross(w, J @ w))
+        r = r + dt * (R @ v)
+        v = v + dt * vdot
+        R = R @ axis_angle(w / (np.linalg.norm(w) + 1e-300), np.linalg.norm(w) * dt) if np.linalg.norm(w) > 0 else R
+        w = w + dt * wdot
+    assert np.abs(r).max() < 1e-3 and np.abs(attitude_error(np.eye(3), R)[0]).max() < 1e-4
+
+
+def test_allocation_without_and_with_failures(model, flexion):
+    A = G_IM(model, flexion)
+    assert A.shape == (5, 7)
+    assert np.allclose(A[:4, :4], np.eye(4)) and np.allclose(A[:4, 4:], 0) and np.allclose(A[4, :4], 0)
+    g = A[4, 4]
+    assert np.allclose(A[4, 4:], g) and -0.9 < g < -0.8        # dtheta_C / dtheta_12B at flexion
+    G = ss.independent_map(model, flexion)
+    B = motor_columns(model, flexion)
+    u_I = np.array([0.02, 0.15, -0.11, 0.11, 0.17])
+    for failed in ((), ("C2",), ("C1", "C3")):
+        alloc = Allocator(model, failed)
+        u_M = alloc.allocate(flexion, u_I)
+        for f in failed:
+            assert u_M[model.motors.index(f)] == 0.0
+        # the generalized forces on the independent joints equal u_I (virtual work through G)
+        assert np.allclose((G.T @ B @ u_M)[6:], u_I, atol=1e-12)
+        alive = [u_M[model.motors.index(c)] for c in model.cut_names if c not in failed]
+        assert np.allclose(alive, alive[0])                       # shared evenly
+    with pytest.raises(AllocationError, match="12B"):
+        Allocator(model, ("C1", "C2", "C3")).allocate(flexion, u_I)
+    with pytest.raises(AllocationError, match="unknown motor"):
+        Allocator(model, ("C4",))

@@ -1,0 +1,40 @@
+"""The subsystem recursion (Eqs. 25, 28) is the exact inverse dynamics of the open tree when its
+commanded accelerations are the true ones; the paper's and the bus-rooted passes agree with it."""
+import numpy as np
+
+import sprbm_sim as ss
+from conftest import random_configuration
+from sprbm_control.controllers import JOINTS, RecursiveController
+from sprbm_control.recursion import Inbound
+
+
+def test_recursion_reproduces_applied_torques(model):
+    rng = np.random.default_rng(3)
+    q = random_configuration(model, rng)
+    v = rng.standard_normal(model.nv)
+    tau = np.zeros(model.nv)
+    for j in JOINTS:
+        tau[model.v_idx[model.body(j)]] = rng.standard_normal()
+    tau[:6] = rng.standard_normal(6)
+    f_ext = np.zeros((model.nb, 6))
+    for b in set(model.cut_a.tolist()) | set(model.cut_b.tolist()):
+        f_ext[b] = rng.standard_normal(6)
+    qdd = ss.articulated_dynamics(model, q, v, tau, f_ext).qdd
+    rc = RecursiveController(model)
+    Vb = np.concatenate([v[3:6], v[0:3]])
+    Vd0b = np.concatenate([qdd[3:6], qdd[0:3]])
+    for j in rc.inbound_order:
+        s, ps = rc.subs[j], rc.parent_sub[j]
+        msg = Inbound(Vb, np.zeros(6), Vd0b) if ps is None else rc.subs[ps].message_for(s.parent_body)
+        s.inbound(q, v, qdd, msg)
+    wr = {b: f_ext[b] for b in range(model.nb) if np.any(f_ext[b])}
+    out, u = {}, {}
+    for j in rc.outbound_order:
+        s = rc.subs[j]
+        i = model.v_idx[model.body(j)]
+        ch = [(rc.subs[c].parent_body, out[c]) for c in rc.children[j]]
+        u[j], out[j] = s.outbound(wr, ch, lambda Iq, F, qrd, a=qdd[i]: Iq * a + F + qrd)
+    for j in JOINTS:
+        assert abs(u[j] - tau[model.v_idx[model.body(j)]]) < 1e-10
+    # the schedule: #12B before #11, the legs before #1
+    assert rc.outbound_order.index("12B") < rc.outbound_order.index("11") < rc.outbound_order.index("1")

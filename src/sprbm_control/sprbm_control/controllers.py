@@ -174,81 +174,59 @@ class DecentralizedController:
         return u
 
 
-class BusRootedRecursiveController(RecursiveController):
+class BusRootedRecursiveController:
     """The stable recursive controllers ``rft`` and ``rpd`` (README, "Stable recursive
-    controllers"): the same subsystems, laws and messages' content as the paper's, with the bus as
-    the root subsystem and the C motors where they act (recursion.py, bus-rooted recursion).
-    Returns u_I (the equivalent independent-joint torques, G_IM u_M) and sets ``motor_torques``
-    (u_M), which it computes itself: u_C is common to the working C motors."""
+    controllers"): the same subsystems, laws and communicated quantities as the paper's, with the
+    bus as the root subsystem and the C motors where they act. It runs the per-process cores of
+    distributed.py in the graph's order. Returns u_I (the equivalent independent-joint torques,
+    G_IM u_M) and sets ``motor_torques`` (u_M): u_C is common to the working C motors."""
 
     returns_motor_torques = True
 
     def __init__(self, model_nominal, law="ft", failed_motors=(), ft_gains=None, pd_gains=None):
-        super().__init__(model_nominal, law, ft_gains, pd_gains)
-        self.root = BusRoot(model_nominal)
+        from .distributed import BusRootCore, JointCore
+        self.model = model_nominal
+        self.law = law
+        self.cores = {j: JointCore(model_nominal, j, law, failed_motors, ft_gains, pd_gains) for j in JOINTS}
+        self.root = BusRootCore(model_nominal)
         self.set_failed(failed_motors)
+        order = []
+        frontier = [j for j in JOINTS if self.cores[j].parent is None]
+        while frontier:
+            order += frontier
+            frontier = [c for j in frontier for c in self.cores[j].children]
+        self.inbound_order, self.outbound_order = order, list(reversed(order))
 
     def set_failed(self, failed):
-        m = self.model
-        failed = tuple(str(f).lstrip("#") for f in (failed or ()))
-        unknown = [f for f in failed if f not in m.motors]
-        if unknown:
-            raise ValueError(f"unknown motor(s) {', '.join(unknown)}; motors are {', '.join(m.motors)}")
-        self.failed = failed
-        self.alive_cuts = np.array([c not in failed for c in m.cut_names])
-        if not self.alive_cuts.any():
-            raise ValueError("all three C motors failed: theta_12B is unactuated")
-        if any(j in failed for j in JOINTS[:4]):
-            raise ValueError("a failed motor at #1, #11, #21 or #31 leaves its joint unactuated")
-        self.motor_w = motor_body_wrenches(m, self.alive_cuts)
-
-    def qdd_law(self, i, x1, x2, qdd_d):
-        if self.law == "ft":
-            a = finite_time_acceleration(x1, x2, qdd_d, self.ftg, i)
-            return lambda I_q0: a
-        KP, KD = self.pdg.K_P[i], self.pdg.K_D[i]
-        return lambda I_q0: qdd_d - (KP * x1 + KD * x2) / I_q0          # Eq. (50) at acceleration level
+        from .distributed import alive_cut_mask
+        self.failed, self.alive_cuts = alive_cut_mask(self.model, failed)
+        for c in self.cores.values():
+            c.set_failed(self.failed)
 
     def update(self, meas: Measurement, des: Desired, u_b=None):
+        from .allocation import G_IM
+        from .distributed import combine_torques
         m = self.model
         if u_b is None:
             raise ValueError("the bus-rooted recursion needs the bus wrench u_b of this step")
-        x1, x2, qdd_d = independent_errors(m, meas, des)
-        Vb = np.concatenate([meas.v[3:6], meas.v[0:3]])
-        zero = np.zeros(6)
-        msgs = {None: Inbound(Vb, zero, zero)}
-        for j in self.inbound_order:                                     # pass 1, root -> end: twists
-            s, ps = self.subs[j], self.parent_sub[j]
-            msg = msgs[None] if ps is None else self.subs[ps].message_for(s.parent_body)
-            s.inbound(meas.q, meas.v, des.a, msg)
-        cut_angles = [ss.joint_angle(m, meas.q, c) for c in m.cut_names]
-        wrenches = cut_body_wrenches(m, constraint_part(m, meas.ft), cut_angles)
-        out = {}
+        x_in = {}
+        for j in self.inbound_order:                                     # pass 1, root -> end
+            core = self.cores[j]
+            core.measure(meas.q, meas.v, meas.ft, (des.q[core.qi], des.v[core.vi], des.a[core.vi]))
+            V, V_t = self.root.twist(meas.v) if core.parent is None else x_in[j]
+            x_in.update(core.inbound(V, V_t))
+        back = {}
         for j in self.outbound_order:                                    # pass 2, end -> root
-            s = self.subs[j]
-            i = JOINTS.index(j)
-            children = [(self.subs[c].parent_body, out[c]) for c in self.children[j]]
-            out[j] = hybrid_backward(s, wrenches, self.motor_w, children,
-                                     self.qdd_law(i, x1[i], x2[i], qdd_d[i]), active=(j != "12B"))
-        a_b = self.root.accelerations(Vb, np.asarray(u_b, dtype=float), [out["1"]])
-        res = {}
+            back[j] = self.cores[j].backward(back)
+        root = next(j for j in JOINTS if self.cores[j].parent is None)
+        fwd = {root: self.root.accelerations(meas.v, u_b, back[root])}
+        parts = {}
         for j in self.inbound_order:                                     # pass 3, root -> end
-            s, ps = self.subs[j], self.parent_sub[j]
-            a_par = a_b if ps is None else (self.subs[ps].a0[s.parent_body], self.subs[ps].a1[s.parent_body])
-            res[j] = hybrid_forward(s, a_par)
-        alpha, beta = res["12B"]
-        self.beta = beta
-        u_C = (self.subs["12B"].qdd_cmd - alpha) / beta
-        u = {j: res[j][0] + u_C * res[j][1] for j in JOINTS[:4]}
-        u_M = np.zeros(len(m.motors))
-        for k, name in enumerate(m.motors):
-            if name in u:
-                u_M[k] = u[name]
-            elif name in m.cut_names and self.alive_cuts[m.cut_names.index(name)]:
-                u_M[k] = u_C
-        self.motor_torques = u_M
-        from .allocation import G_IM
-        return G_IM(m, meas.q) @ u_M
+            msgs, parts[j] = self.cores[j].forward(*fwd[j])
+            fwd.update(msgs)
+        self.beta = self.cores["12B"].beta
+        self.motor_torques = combine_torques(m, parts, self.failed)
+        return G_IM(m, meas.q) @ self.motor_torques
 
 
 CONTROLLERS = ("cft", "dft", "rpd", "rft", "rpd-paper", "rft-paper")

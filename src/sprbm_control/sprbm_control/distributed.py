@@ -1,0 +1,162 @@
+"""The bus-rooted recursive controller split into what each process of the node graph runs.
+
+ROS-free: a JointCore is one independent joint's controller, a BusRootCore the bus node's share
+of the recursion, combine_torques the allocator's last step. The offline controller
+(controllers.BusRootedRecursiveController) runs these same objects in sequence; the nodes run them
+across processes, turning each call's inputs and outputs into messages. One control step k:
+
+  pass 1, root -> end (twists):   bus state -> #1 -> #11, #21, #31;  #11 -> #12B
+  pass 2, end -> root (Eq. 25):   #12B -> #11;  #11, #21, #31 -> #1;  #1 -> bus
+  pass 3, root -> end (accels):   bus -> #1 -> #11, #21, #31;  #11 -> #12B
+  torques:                        #1, #11, #21, #31: (u0, u1); #12B: u_C  -> allocator -> u_M
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .laws import FiniteTimeGains, PDGains, finite_time_acceleration
+from .recursion import (DEFAULT_SPLIT, BusRoot, HybridOutbound, Inbound, Subsystem, constraint_part,
+                        cut_body_wrenches, hybrid_backward, hybrid_forward, motor_body_wrenches)
+
+JOINTS = ("1", "11", "21", "31", "12B")
+PASSIVE = "12B"          # its torque is delivered by the C motors (u_C), not by a motor at #12B
+
+
+def topology(model, split=None):
+    """(parent joint or None for the bus, children joints) of every subsystem."""
+    split = split or DEFAULT_SPLIT
+    owner = {}
+    for j, bodies in split.items():
+        for b in bodies:
+            owner[model.body(b)] = j
+    parent = {j: owner.get(int(model.parent[model.body(j)])) for j in JOINTS}
+    children = {j: [c for c in JOINTS if parent[c] == j] for j in JOINTS}
+    return parent, children
+
+
+def alive_cut_mask(model, failed):
+    failed = tuple(str(f).lstrip("#") for f in (failed or ()))
+    unknown = [f for f in failed if f not in model.motors]
+    if unknown:
+        raise ValueError(f"unknown motor(s) {', '.join(unknown)}; motors are {', '.join(model.motors)}")
+    alive = np.array([c not in failed for c in model.cut_names])
+    if not alive.any():
+        raise ValueError("all three C motors failed: theta_12B is unactuated")
+    if any(j in failed for j in JOINTS[:4]):
+        raise ValueError("a failed motor at #1, #11, #21 or #31 leaves its joint unactuated")
+    return failed, alive
+
+
+class JointCore:
+    """One independent joint's controller: its subsystem, its law, its share of the passes."""
+
+    def __init__(self, model_nominal, joint, law="ft", failed_motors=(), ft_gains=None, pd_gains=None):
+        m = model_nominal
+        if joint not in JOINTS:
+            raise ValueError(f"unknown joint {joint!r}; choose one of {', '.join(JOINTS)}")
+        if law not in ("ft", "pd"):
+            raise ValueError(f"unknown law {law!r}: 'ft' (RFT, Eq. 40) or 'pd' (RPD, Eq. 50)")
+        self.model, self.joint, self.law = m, joint, law
+        self.index = JOINTS.index(joint)
+        self.sub = Subsystem(m, joint)
+        self.parent, children = topology(m)
+        self.parent, self.children = self.parent[joint], children[joint]
+        self.ftg = ft_gains or FiniteTimeGains.paper()
+        self.pdg = pd_gains or PDGains.paper()
+        self.qi = m.q_idx[m.body(joint)]
+        self.vi = m.v_idx[m.body(joint)]
+        my_bodies = set(self.sub.bodies.tolist())
+        self.cuts = [c for c in range(m.nc) if m.cut_a[c] in my_bodies or m.cut_b[c] in my_bodies]
+        self.set_failed(failed_motors)
+
+    def set_failed(self, failed):
+        _, alive = alive_cut_mask(self.model, failed)
+        self.motor_w = motor_body_wrenches(self.model, alive)
+
+    def child_attach_body(self, child_core_or_joint):
+        j = child_core_or_joint if isinstance(child_core_or_joint, str) else child_core_or_joint.joint
+        return int(self.model.parent[self.model.body(j)])
+
+    # pass 1 ---------------------------------------------------------------------------------
+    def measure(self, q, v, ft, desired):
+        """q (29), v (25): joint states; ft (nc, 6): F/T readings (only this subsystem's cut joints
+        are used); desired = (theta_d, theta_d', theta_d'') of this joint."""
+        self.q, self.v = q, v
+        th_d, thd_d, thdd_d = desired
+        self.x1 = q[self.qi] - th_d
+        self.x2 = v[self.vi] - thd_d
+        self.qdd_d = thdd_d
+        m = self.model
+        angles = np.zeros(m.nc)
+        W = np.zeros((m.nc, 6))
+        from sprbm_sim.api import joint_angle
+        for c in self.cuts:
+            angles[c] = joint_angle(m, q, m.cut_names[c])
+            W[c] = ft[c]
+        mine = set(self.sub.bodies.tolist())
+        self.wrenches = {b: w for b, w in cut_body_wrenches(m, constraint_part(m, W), angles).items() if b in mine}
+
+    def inbound(self, V_parent, V_t_parent):
+        """Pass 1 at this joint; returns {child joint: (V, V_t)} of each child's attach body."""
+        zero = np.zeros(6)
+        self.sub.inbound(self.q, self.v, np.zeros(self.model.nv), Inbound(V_parent, V_t_parent, zero))
+        return {c: (self.sub.V[self.child_attach_body(c)].copy(), self.sub.V_t[self.child_attach_body(c)].copy())
+                for c in self.children}
+
+    # pass 2 ---------------------------------------------------------------------------------
+    def _qdd_law(self):
+        i = self.index
+        if self.law == "ft":
+            a = float(finite_time_acceleration(self.x1, self.x2, self.qdd_d, self.ftg, i))   # Eq. (40)
+            return lambda I_q0: a
+        KP, KD = self.pdg.K_P[i], self.pdg.K_D[i]
+        x1, x2, qdd_d = self.x1, self.x2, self.qdd_d
+        return lambda I_q0: qdd_d - (KP * x1 + KD * x2) / I_q0                        # Eq. (50)
+
+    def backward(self, child_msgs):
+        """Pass 2: child_msgs {child joint: HybridOutbound}; returns this joint's HybridOutbound."""
+        children = [(self.child_attach_body(c), child_msgs[c]) for c in self.children]
+        return hybrid_backward(self.sub, self.wrenches, self.motor_w, children, self._qdd_law(),
+                               active=(self.joint != PASSIVE))
+
+    # pass 3 ---------------------------------------------------------------------------------
+    def forward(self, a0_parent, a1_parent):
+        """Pass 3: returns ({child joint: (a0, a1)}, torque part) where the torque part is
+        (u0, u1) (u = u0 + u_C u1) for a motor joint, or (u_C, 0) for #12B."""
+        r0, r1 = hybrid_forward(self.sub, (a0_parent, a1_parent))
+        out = {c: (self.sub.a0[self.child_attach_body(c)].copy(), self.sub.a1[self.child_attach_body(c)].copy())
+               for c in self.children}
+        if self.joint == PASSIVE:
+            self.beta = r1
+            return out, ((self.sub.qdd_cmd - r0) / r1, 0.0)
+        return out, (r0, r1)
+
+
+class BusRootCore:
+    """The bus node's share: the bus twist for pass 1, the root of pass 2, the start of pass 3."""
+
+    def __init__(self, model_nominal):
+        self.root = BusRoot(model_nominal)
+
+    @staticmethod
+    def twist(v):
+        """The bus's measured twist [omega; v] (bus frame) and its V_t (zero at the root)."""
+        return np.concatenate([v[3:6], v[0:3]]), np.zeros(6)
+
+    def accelerations(self, v, u_b, msg_from_1: HybridOutbound):
+        return self.root.accelerations(self.twist(v)[0], np.asarray(u_b, dtype=float), [msg_from_1])
+
+
+def combine_torques(model, parts, failed_motors=()):
+    """The allocator's step for the bus-rooted controller: u_M from the joints' torque parts.
+    parts: {joint: (u0, u1)} for #1, #11, #21, #31 and {"12B": (u_C, 0)}."""
+    _, alive = alive_cut_mask(model, failed_motors)
+    u_C = parts[PASSIVE][0]
+    u_M = np.zeros(len(model.motors))
+    for k, name in enumerate(model.motors):
+        if name in parts:
+            u0, u1 = parts[name]
+            u_M[k] = u0 + u_C * u1
+        elif name in model.cut_names and alive[model.cut_names.index(name)]:
+            u_M[k] = u_C
+    return u_M

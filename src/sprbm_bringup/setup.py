@@ -15,5 +15,5 @@ setup(
     zip_safe=False,
     description="Experiments, reports, recording and launch-free start of the SPRBM graph",
     license="Apache-2.0",
-    entry_points={"console_scripts": ['sprbm-experiment = sprbm_bringup.experiment:main', 'sprbm-bag-report = sprbm_bringup.bag_report:main', 'recorder = sprbm_bringup.recorder:main']},
+    entry_points={"console_scripts": ['sprbm-experiment = sprbm_bringup.experiment:main', 'sprbm-bag-report = sprbm_bringup.bag_report:main', 'recorder = sprbm_bringup.recorder:main', 'sprbm-graph-composed = sprbm_bringup.composed:main']},
 )

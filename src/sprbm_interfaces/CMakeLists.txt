@@ -7,9 +7,11 @@ find_package(std_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/MotorTorques.msg"
-  "msg/JointTorques.msg"
+  "msg/JointTorque.msg"
   "msg/InboundRecursion.msg"
   "msg/OutboundRecursion.msg"
+  "msg/ForwardRecursion.msg"
+  "msg/MechanismState.msg"
   "msg/SubsystemParameters.msg"
   DEPENDENCIES std_msgs
 )

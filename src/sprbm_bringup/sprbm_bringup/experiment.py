@@ -50,7 +50,7 @@ def _scenario(args, mass_ratio=None):
     r = args.mass_ratio if mass_ratio is None else mass_ratio
     if not (r > 0):
         raise UsageError(f"--mass-ratio must be positive, got {r}")
-    return Scenario(dt=args.dt, duration=args.duration, mass_ratio=r, t_track=min(10.0, args.duration))
+    return Scenario(dt=args.dt, duration=args.duration, mass_ratio=r)
 
 
 def _failed(text, model):
@@ -197,7 +197,7 @@ def _mc_one(job):
     from . import report
     from .runner import run
     model = ss.load_model(config)
-    sc = Scenario(dt=dt, duration=duration, mass_ratio=ratio, t_track=min(10.0, duration))
+    sc = Scenario(dt=dt, duration=duration, mass_ratio=ratio)
     res = run(ctrl, sc, model)
     m = report.metrics(res)
     m.update(index=idx, diss_rate=ratio, controller=ctrl)

@@ -126,7 +126,7 @@ class DesiredTrajectory:
     from the closure at each instant (Section V: "desired dependent joints from the closure"),
     with their speeds from Eq. (27) and their accelerations from J v' + J' v = 0."""
 
-    def __init__(self, model, scenario: Scenario):
+    def __init__(self, model, scenario: Scenario, table=True):
         import sprbm_sim as ss
         self.model, self.sc = model, scenario
         start, end = model.states[scenario.start_state], model.states[scenario.end_state]
@@ -139,7 +139,10 @@ class DesiredTrajectory:
         self.q0 = ss.table2_state(model, scenario.start_state)
         n = int(round(scenario.duration / scenario.dt)) + 1
         self.t = np.arange(n) * scenario.dt
-        self._build(ss)
+        self.ind_q = np.array([model.q_idx[model.body(j)] for j in scenario.independent_joints])
+        self.ind_v = np.array([model.v_idx[model.body(j)] for j in scenario.independent_joints])
+        if table:
+            self._build(ss)
 
     def independent(self, t):
         """(theta_d, theta_d', theta_d'') of the five independent joints at time t."""
@@ -192,6 +195,18 @@ class DesiredTrajectory:
             a = G @ aI
             a[m.dependent_v] += cD
             self.q[k], self.v[k], self.a[k] = q, v, a
+
+    def sparse_at(self, k):
+        """Desired (q, v, v') at step k with only what the controllers read filled: the five
+        independent joints and the bus's desired q_b' (no closure solve; the node graph's path)."""
+        t = min(k, len(self.t) - 1) * self.sc.dt
+        th, thd, thdd = self.independent(t)
+        q = np.zeros(self.model.nq)
+        v = np.zeros(self.model.nv)
+        a = np.zeros(self.model.nv)
+        q[self.ind_q], v[self.ind_v], a[self.ind_v] = th, thd, thdd
+        a[3:6] = self.bus(t)[2]
+        return q, v, a
 
     def at(self, k):
         """Desired (q, v, v') at control step k (held after the end)."""

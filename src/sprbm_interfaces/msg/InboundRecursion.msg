@@ -1,10 +1,8 @@
-# Root -> end message of one control step (the coupling pass, Eq. 28): the desired motion of
-# the sender's outboard body, so that the receiver can form its coupling term q_d^rd.
+# Pass 1, root -> end: the motion of the sender's body that the receiver hangs from.
 # Paper: "relative motion states at the joints" (communicated information).
-std_msgs/Header header
-uint64 step
-string from_joint            # e.g. "1"
-string to_joint              # e.g. "11"
-float64[6] vdot0_desired     # desired linear-part acceleration V_0 of the sender's body at the
-                             # receiver's joint, [angular; linear], receiver's joint frame
-float64[6] twist             # measured twist V of that body, same frame
+std_msgs/Header header       # stamp: simulation time of control step `step`
+uint64 step                  # control-step index k
+string from_joint            # "bus", "1" or "11"
+string to_joint              # "1", "11", "21", "31" or "12B"
+float64[6] twist             # V of the attach body, [omega; v], its own frame (Eq. 8)
+float64[6] accel_nonlinear   # V_t of the attach body (Eq. 13), same frame

@@ -1,0 +1,103 @@
+"""sprbm-bag-report BAG --out DIR: Table III's row, figures and time series from a recorded bag
+(the same metrics and figures as the offline experiment), computed from what the graph sent.
+
+  sprbm-bag-report BAG --out DIR [--controller NAME]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import warnings
+
+import numpy as np
+
+warnings.filterwarnings("ignore", module="numba")
+
+
+def read_bag(path):
+    """{topic: [(step or None, message)]} from a rosbag2 folder (MCAP or sqlite3)."""
+    from rosbags.rosbag2 import Reader
+    from .recorder import typestore
+    ts = typestore()
+    out = {}
+    with Reader(path) as reader:
+        for conn, _, raw in reader.messages():
+            msg = ts.deserialize_cdr(raw, conn.msgtype)
+            out.setdefault(conn.topic, []).append(msg)
+    return out
+
+
+def load_run(path, controller="rft"):
+    """Rebuild a RunResult from the bag: joint errors from the mechanism states against the
+    scenario's desired motion, torques from the allocator's messages."""
+    import sprbm_sim as ss
+    from sprbm_sim import topics as T
+    from sprbm_control.bus import attitude_error
+    from sprbm_control.trajectory import DesiredTrajectory, Scenario
+    from sprbm_sim.spatial import quat_to_rot
+    from .runner import RunResult
+    msgs = read_bag(path)
+    mech = {int(m.step): m for m in msgs.get(T.MECHANISM, [])}
+    tau = {int(m.step): m for m in msgs.get(T.MOTOR_TORQUES, [])}
+    if not mech:
+        raise ValueError(f"{path}: no {T.MECHANISM} messages")
+    steps = sorted(mech)
+    k0, k1 = steps[0], steps[-1]
+    t_of = lambda m: m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
+    dt = (t_of(mech[k1]) - t_of(mech[k0])) / (k1 - k0) if k1 > k0 else 1e-3
+    model = ss.load_model()
+    sc = Scenario(dt=dt, duration=k1 * dt)
+    traj = DesiredTrajectory(model, sc, table=False)
+    joints = ("1", "11", "21", "31", "12B")
+    iq = [model.q_idx[model.body(j)] for j in joints]
+    iv = [model.v_idx[model.body(j)] for j in joints]
+    n = len(steps)
+    x1, x2, u_M, bus = np.zeros((n, 5)), np.zeros((n, 5)), np.full((n, 7), np.nan), np.zeros((n, 6))
+    from sprbm_control.allocation import G_IM
+    u_I = np.full((n, 5), np.nan)
+    for r, k in enumerate(steps):
+        q, v = np.array(mech[k].q), np.array(mech[k].v)
+        qd, vd, _ = traj.sparse_at(k)
+        x1[r], x2[r] = q[iq] - qd[iq], v[iv] - vd[iv]
+        A_ed = traj.bus(k * dt)[0]
+        bus[r, :3] = q[:3]
+        bus[r, 3:] = attitude_error(A_ed, quat_to_rot(q[3:7]))[0]
+        if k in tau:
+            u_M[r] = tau[k].torque
+            u_I[r] = G_IM(model, q) @ u_M[r]
+    res = RunResult(controller, sc, np.array(steps) * dt, x1, x2, u_I, u_M, np.zeros((n, 6)), bus, np.zeros(n))
+    counts = {t: len(v) for t, v in msgs.items()}
+    return res, counts, traj
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="sprbm-bag-report")
+    ap.add_argument("bag")
+    ap.add_argument("--out", required=True)
+    ap.add_argument("--controller", default="rft")
+    args = ap.parse_args(argv)
+    from . import report
+    if not os.path.isdir(args.bag) or not os.path.exists(os.path.join(args.bag, "metadata.yaml")):
+        print(f"sprbm-bag-report: error: {args.bag} is not a rosbag2 folder (no metadata.yaml)", file=sys.stderr)
+        return 2
+    try:
+        os.makedirs(args.out, exist_ok=True)
+        res, counts, traj = load_run(args.bag, args.controller)
+    except (OSError, ValueError) as exc:
+        print(f"sprbm-bag-report: error: {exc}", file=sys.stderr)
+        return 2
+    m = report.metrics(res)
+    m.update(source=os.path.abspath(args.bag), messages=counts)
+    report.write_report({args.controller: m}, args.out,
+                        [f"Source: the bag {os.path.abspath(args.bag)} ({sum(counts.values())} messages on "
+                         f"{len(counts)} topics); controller time is not in a bag (see the offline report)."])
+    report.save_timeseries(res, args.out)
+    report.figures({args.controller: res}, traj, args.out)
+    print(f"{args.controller} (from bag): tracking {m['tracking_angle_err']:.2e} rad, stable {m['stable_angle_err']:.2e} rad; "
+          f"wrote {os.path.join(args.out, 'report.md')}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,90 @@
+"""The graph composed in one process (the ROS 2 idea of composition): the same node classes in
+one executor. Used by `start_graph.sh --composed` and by the in-process tests.
+
+  sprbm-graph-composed --controller rft --duration 0.5 [--bag DIR] [--failed-motors C2]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, timeout=2.0, marker_rate=0.0):
+    from sprbm_control.nodes import AllocatorNode, BusControllerNode, CentralizedControllerNode, JointControllerNode
+    from sprbm_sim.node import SimulatorNode
+    common = dict(duration=float(duration), dt=float(dt))
+    law = dict(law=controller)
+    failed = list(failed) or [""]
+    nodes = []
+    if controller == "cft":
+        nodes.append(CentralizedControllerNode(**common))
+    else:
+        for j in ("1", "11", "21", "31", "12B"):
+            nodes.append(JointControllerNode(joint=j, failed_motors=failed, **common, **law))
+    nodes.append(BusControllerNode(**common, **law))
+    nodes.append(AllocatorNode(failed_motors=failed, **common, **law))
+    if bag:
+        from .recorder import RecorderNode
+        nodes.append(RecorderNode(bag_path=bag))
+    expected = [n.get_name() for n in nodes]
+    sim = SimulatorNode(expected_nodes=expected, command_timeout=float(timeout), marker_rate=float(marker_rate), **common)
+    return sim, nodes
+
+
+def run_composed(sim, nodes, wall_limit=None):
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    ex = EventsExecutor()
+    for n in [sim] + nodes:
+        ex.add_node(n)
+    t0 = time.monotonic()
+    try:
+        while rclpy.ok() and not sim.finished:
+            ex.spin_once(timeout_sec=0.05)
+            if wall_limit is not None and time.monotonic() - t0 > wall_limit:
+                raise TimeoutError(f"composed graph did not finish within {wall_limit} s (at step {sim.k})")
+    finally:
+        for n in nodes:
+            close = getattr(n, "close", None)
+            if close:
+                close()
+        ex.shutdown(timeout_sec=1.0)
+    return sim.exit_code
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="sprbm-graph-composed")
+    ap.add_argument("--controller", default="rft", choices=("rft", "rpd", "dft", "cft"))
+    ap.add_argument("--duration", type=float, default=20.0)
+    ap.add_argument("--dt", type=float, default=1e-3)
+    ap.add_argument("--bag", default=None)
+    ap.add_argument("--failed-motors", default="")
+    ap.add_argument("--timeout", type=float, default=2.0)
+    args = ap.parse_args(argv)
+    import rclpy
+    from sprbm_sim.node import ParameterError
+    rclpy.init()
+    try:
+        sim, nodes = build_nodes(args.controller, args.duration, args.dt,
+                                 [f for f in args.failed_motors.split(",") if f], args.bag, args.timeout)
+        t0 = time.monotonic()
+        rc = run_composed(sim, nodes)
+        wall = time.monotonic() - t0
+        print(f"composed graph: {sim.k} steps in {wall:.1f} s, real-time factor {sim.k * args.dt / wall:.3f}")
+        return rc
+    except ParameterError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    finally:
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,93 @@
+"""recorder: writes every topic of the graph to a rosbag2 bag (MCAP, with metadata.yaml) through
+the rosbags library, from raw (serialized) subscriptions, so the bytes are the DDS payloads.
+
+The writer is closed on SIGINT/SIGTERM and at the end, so an interrupted run still leaves a
+readable bag with every message received until then; a crash of another node does not stop it.
+"""
+from __future__ import annotations
+
+import glob
+import importlib
+import os
+import sys
+import time
+
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+
+from sprbm_sim import topics as T
+from sprbm_sim.node import DATA_QOS, LATCHED_QOS, ParameterError, Readiness, declare, spin_node
+
+
+def msg_class(type_name):
+    pkg, _, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def typestore():
+    """The Jazzy typestore plus our interfaces, registered from the installed .msg files."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    ts = get_typestore(Stores.ROS2_JAZZY)
+    found = {}
+    roots = [sys.prefix] + [p for p in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep) if p]
+    for root in roots:
+        for path in sorted(glob.glob(os.path.join(root, "share", "sprbm_interfaces", "msg", "*.msg"))):
+            name = os.path.splitext(os.path.basename(path))[0]
+            with open(path) as fh:
+                found.update(get_types_from_msg(fh.read(), f"sprbm_interfaces/msg/{name}"))
+        if found:
+            break
+    if not found:
+        here = os.path.join(os.path.dirname(__file__), "..", "..", "sprbm_interfaces", "msg")
+        for path in sorted(glob.glob(os.path.join(here, "*.msg"))):
+            name = os.path.splitext(os.path.basename(path))[0]
+            with open(path) as fh:
+                found.update(get_types_from_msg(fh.read(), f"sprbm_interfaces/msg/{name}"))
+    ts.register(found)
+    return ts
+
+
+class RecorderNode(Node):
+    def __init__(self, name="recorder", **overrides):
+        super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        from rosbags.rosbag2 import StoragePlugin, Writer
+        self.path = declare(self, "bag_path", "", lambda p: bool(p), "a folder that does not exist yet")
+        if os.path.exists(self.path):
+            raise ParameterError(f"parameter 'bag_path': {self.path} exists already (rosbag2 writes a new folder)")
+        parent = os.path.dirname(os.path.abspath(self.path))
+        if not os.path.isdir(parent) or not os.access(parent, os.W_OK):
+            raise ParameterError(f"parameter 'bag_path': folder {parent} does not exist or is not writable")
+        self.ts = typestore()
+        self.writer = Writer(self.path, version=9, storage_plugin=StoragePlugin.MCAP)
+        self.writer.open()
+        self.conns = {}
+        self.counts = {}
+        subs = []
+        for topic, tname in T.all_topics() + [(T.FAILED_MOTORS, "std_msgs/msg/String"), (T.READY, "std_msgs/msg/String")]:
+            self.conns[topic] = self.writer.add_connection(topic, tname, typestore=self.ts)
+            qos = LATCHED_QOS if topic in (T.FAILED_MOTORS, T.READY) else DATA_QOS
+            sub = self.create_subscription(msg_class(tname), topic, lambda data, topic=topic: self._on(topic, data),
+                                           qos, raw=True)
+            if topic in (T.MECHANISM, T.MOTOR_TORQUES):
+                subs.append(sub)
+        self.closed = False
+        self.ready = Readiness(self, [], subs)
+
+    def _on(self, topic, data):
+        if self.closed:
+            return
+        self.writer.write(self.conns[topic], time.time_ns(), data)
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def close(self):
+        if not self.closed:
+            self.closed = True
+            self.writer.close()
+
+
+def main(args=None):
+    return spin_node(lambda: RecorderNode(), args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

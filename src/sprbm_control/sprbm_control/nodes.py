@@ -1,0 +1,435 @@
+"""The controllers' nodes (the package's only rclpy import): thin adapters between messages and
+the ROS-free cores of distributed.py / controllers.py. README, "The node graph".
+
+joint_controller (parameter joint: 1, 11, 21, 31 or 12B; law: rft | rpd | dft)
+bus_controller   (Eqs. 44-45, and the root of the bus-rooted recursion for rft / rpd)
+allocator        (combine u0 + u_C u1 for rft / rpd, Eq. (5) for dft / cft; failed_motors
+                  can change at run time and is announced on /sprbm/failed_motors)
+centralized_controller (cft in one node, in place of the five)
+"""
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rcl_interfaces.msg import SetParametersResult
+
+from sprbm_sim import topics as T
+from sprbm_sim.node import (DATA_QOS, LATCHED_QOS, Diagnostics, ParameterError, Readiness, declare, finite,
+                            spin_node, stamp_of, step_of)
+
+LAWS = ("rft", "rpd", "dft", "cft")
+
+
+def _common(node, need_law=True):
+    """Parameters shared by the controllers' nodes, validated at start."""
+    import os
+    import sprbm_sim as ss
+    from sprbm_control.trajectory import DesiredTrajectory, Scenario
+    dt = declare(node, "dt", 1e-3, lambda x: x > 0, "a positive step in seconds")
+    duration = declare(node, "duration", 20.0, lambda x: x > 0, "positive seconds")
+    ratio = declare(node, "mass_ratio", 5.0 / 6.0, lambda x: x > 0, "positive")
+    model_file = declare(node, "model_file", "", lambda p: p == "" or os.path.isfile(p), "no such file")
+    law = declare(node, "law", "rft", lambda x: x in LAWS, f"one of {', '.join(LAWS)}") if need_law else None
+    failed = [f for f in declare(node, "failed_motors", [""]) if f]
+    model = ss.load_model(model_file or None)
+    nominal = ss.load_model(model_file or None, scale=ratio)
+    unknown = [f for f in failed if f.lstrip("#") not in model.motors]
+    if unknown:
+        raise ParameterError(f"parameter 'failed_motors': unknown motor {unknown[0]!r}")
+    sc = Scenario(dt=dt, duration=duration, mass_ratio=ratio)
+    traj = DesiredTrajectory(model, sc, table=False)
+    return dict(dt=dt, model=model, nominal=nominal, law=law, failed=failed, sc=sc, traj=traj)
+
+
+def _ft_array(msgs, nc):
+    W = np.zeros((nc, 6))
+    for c, w in msgs.items():
+        W[c] = [w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z,
+                w.wrench.force.x, w.wrench.force.y, w.wrench.force.z]
+    return W
+
+
+class _StepBuffer:
+    """Inputs of the current step, keyed by kind; older steps are stale, newer ones wait."""
+
+    def __init__(self):
+        self.k = -1
+        self.data = {}
+        self.future = {}
+
+    def put(self, k, kind, value):
+        """Returns 'stale', 'now' or 'later'."""
+        if k < self.k:
+            return "stale"
+        if k > self.k:
+            self.future.setdefault(k, {})[kind] = value
+            return "later"
+        self.data[kind] = value
+        return "now"
+
+    def start(self, k):
+        self.k = k
+        self.data = self.future.pop(k, {})
+        self.future = {s: d for s, d in self.future.items() if s > k}
+
+
+class JointControllerNode(Node):
+    def __init__(self, name=None, **overrides):
+        joint = str(overrides.get("joint", "")) if overrides else ""
+        super().__init__(name or (f"joint_controller_{joint}" if joint else "joint_controller"),
+                         parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        from sprbm_control.distributed import JointCore
+        from sprbm_interfaces.msg import (ForwardRecursion, InboundRecursion, JointTorque, MechanismState,
+                                          OutboundRecursion)
+        from geometry_msgs.msg import WrenchStamped
+        from std_msgs.msg import String
+        self.joint = declare(self, "joint", "", lambda j: j in T.JOINTS, f"one of {', '.join(T.JOINTS)}", as_str=True)
+        c = _common(self)
+        if c["law"] == "cft":
+            raise ParameterError("law 'cft' runs in the centralized_controller node, not in a joint controller")
+        self.dt, self.model, self.law, self.traj = c["dt"], c["model"], c["law"], c["traj"]
+        m = c["nominal"]
+        self.nominal = m
+        self.diag = Diagnostics(self, self.get_name())
+        self.buf = _StepBuffer()
+        self.done = set()
+        self.recursive = self.law in ("rft", "rpd")
+        pubs, subs = [], []
+        self.sub_mech = self.create_subscription(MechanismState, T.MECHANISM, self._on_mech, DATA_QOS)
+        subs.append(self.sub_mech)
+        self.pub_tau = self.create_publisher(JointTorque, T.JOINT_TORQUE, DATA_QOS)
+        pubs.append(self.pub_tau)
+        if self.recursive:
+            self.core = JointCore(m, self.joint, "ft" if self.law == "rft" else "pd", c["failed"])
+            for ci in self.core.cuts:
+                cut = self.model.cut_names[ci]
+                subs.append(self.create_subscription(WrenchStamped, T.ft(cut),
+                                                     lambda msg, ci=ci: self._on_ft(ci, msg), DATA_QOS))
+            if self.core.parent is not None:
+                subs.append(self.create_subscription(InboundRecursion, T.inbound(self.joint), self._on_in, DATA_QOS))
+            subs.append(self.create_subscription(ForwardRecursion, T.forward(self.joint), self._on_fwd, DATA_QOS))
+            if self.core.children:
+                subs.append(self.create_subscription(OutboundRecursion, T.outbound(self.joint), self._on_out, DATA_QOS))
+            self.pub_in = {ch: self.create_publisher(InboundRecursion, T.inbound(ch), DATA_QOS) for ch in self.core.children}
+            self.pub_fwd = {ch: self.create_publisher(ForwardRecursion, T.forward(ch), DATA_QOS) for ch in self.core.children}
+            self.pub_out = self.create_publisher(OutboundRecursion, T.outbound(self.core.parent), DATA_QOS)
+            pubs += list(self.pub_in.values()) + list(self.pub_fwd.values()) + [self.pub_out]
+            self.sub_failed = self.create_subscription(String, T.FAILED_MOTORS, self._on_failed, LATCHED_QOS)
+        else:
+            from sprbm_control.controllers import DecentralizedController
+            self.dft = DecentralizedController(m)
+        self.ready = Readiness(self, pubs, subs)
+
+    # -- inputs -----------------------------------------------------------------------------
+    def _accept(self, k, kind, value):
+        r = self.buf.put(k, kind, value)
+        if r == "stale":
+            self.diag.report("stale message", f"{kind} for step {k} at step {self.buf.k}: dropped")
+        elif r == "now":
+            self.update()
+
+    def _on_mech(self, msg):
+        if not finite(msg.q, msg.v, sizes=(self.model.nq, self.model.nv)):
+            self.diag.report("bad message", f"mechanism state for step {msg.step}: wrong size or non-finite, dropped")
+            return
+        k = int(msg.step)
+        if k < self.buf.k:
+            self.diag.report("stale message", f"mechanism state for step {k} at step {self.buf.k}: dropped")
+            return
+        if k > self.buf.k:
+            self.buf.start(k)
+            self.done = set()
+        self.buf.data["mech"] = (np.array(msg.q), np.array(msg.v))
+        self.update()
+
+    def _on_ft(self, ci, msg):
+        w = msg.wrench
+        if not finite([w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z]):
+            self.diag.report("bad message", "F/T wrench non-finite, dropped")
+            return
+        self._accept(step_of(msg.header.stamp, self.dt), f"ft{ci}", msg)
+
+    def _on_in(self, msg):
+        if not finite(msg.twist, msg.accel_nonlinear, sizes=(6, 6)):
+            self.diag.report("bad message", f"inbound for step {msg.step}: wrong size or non-finite, dropped")
+            return
+        self._accept(int(msg.step), "in", (np.array(msg.twist), np.array(msg.accel_nonlinear)))
+
+    def _on_out(self, msg):
+        from sprbm_control.recursion import HybridOutbound
+        if msg.from_joint not in self.core.children or not finite(msg.i_1, msg.f_tx, msg.f_tx_per_uc, sizes=(36, 6, 6)):
+            self.diag.report("bad message", f"outbound for step {msg.step} from {msg.from_joint!r}: rejected")
+            return
+        self._accept(int(msg.step), f"out{msg.from_joint}",
+                     HybridOutbound(np.array(msg.i_1).reshape(6, 6), np.array(msg.f_tx), np.array(msg.f_tx_per_uc)))
+
+    def _on_fwd(self, msg):
+        if not finite(msg.accel, msg.accel_per_uc, sizes=(6, 6)):
+            self.diag.report("bad message", f"forward for step {msg.step}: wrong size or non-finite, dropped")
+            return
+        self._accept(int(msg.step), "fwd", (np.array(msg.accel), np.array(msg.accel_per_uc)))
+
+    def _on_failed(self, msg):
+        failed = [f for f in msg.data.split(",") if f]
+        try:
+            self.core.set_failed(failed)
+            self.get_logger().info(f"failed motors now: {failed or 'none'}")
+        except ValueError as exc:
+            self.diag.report("bad message", f"failed motors {msg.data!r}: {exc}")
+
+    # -- one control step, as far as the inputs allow -----------------------------------------
+    def update(self):
+        d, k = self.buf.data, self.buf.k
+        if "mech" not in d:
+            return
+        from sprbm_interfaces.msg import ForwardRecursion, InboundRecursion, JointTorque, OutboundRecursion
+        st = stamp_of(k, self.dt)
+        q, v = d["mech"]
+        if not self.recursive:
+            if "dft" in self.done:
+                return
+            from sprbm_control.controllers import Desired, Measurement
+            des = Desired(*self.traj.sparse_at(k))
+            u = self.dft.update(Measurement(k, k * self.dt, q, v, np.zeros((3, 6))), des)
+            self.pub_tau.publish(JointTorque(header=_hdr(st), step=k, joint=self.joint,
+                                             torque=float(u[T.JOINTS.index(self.joint)]), torque_per_uc=0.0))
+            self.done.add("dft")
+            return
+        core = self.core
+        if "p1" not in self.done:
+            if not all(f"ft{ci}" in d for ci in core.cuts) or (core.parent is not None and "in" not in d):
+                return
+            qd, vd, ad = self.traj.sparse_at(k)
+            ft = _ft_array({ci: d[f"ft{ci}"] for ci in core.cuts}, self.model.nc)
+            core.measure(q, v, ft, (qd[core.qi], vd[core.vi], ad[core.vi]))
+            from sprbm_control.distributed import BusRootCore
+            V, V_t = BusRootCore.twist(v) if core.parent is None else d["in"]
+            for ch, (Vc, Vtc) in core.inbound(V, V_t).items():
+                self.pub_in[ch].publish(InboundRecursion(header=_hdr(st), step=k, from_joint=self.joint, to_joint=ch,
+                                                         twist=Vc.tolist(), accel_nonlinear=Vtc.tolist()))
+            self.done.add("p1")
+        if "p2" not in self.done:
+            if not all(f"out{ch}" in d for ch in core.children):
+                return
+            o = core.backward({ch: d[f"out{ch}"] for ch in core.children})
+            self.pub_out.publish(OutboundRecursion(header=_hdr(st), step=k, from_joint=self.joint,
+                                                   to_joint=core.parent or "bus", i_1=o.I_1.ravel().tolist(),
+                                                   f_tx=o.F0.tolist(), f_tx_per_uc=o.F1.tolist()))
+            self.done.add("p2")
+        if "p3" not in self.done:
+            if "fwd" not in d:
+                return
+            msgs, (u0, u1) = core.forward(*d["fwd"])
+            for ch, (a0, a1) in msgs.items():
+                self.pub_fwd[ch].publish(ForwardRecursion(header=_hdr(st), step=k, from_joint=self.joint, to_joint=ch,
+                                                          accel=a0.tolist(), accel_per_uc=a1.tolist()))
+            self.pub_tau.publish(JointTorque(header=_hdr(st), step=k, joint=self.joint, torque=float(u0),
+                                             torque_per_uc=float(u1)))
+            self.done.add("p3")
+
+
+def _hdr(stamp):
+    from std_msgs.msg import Header
+    return Header(stamp=stamp)
+
+
+class BusControllerNode(Node):
+    """Eqs. (44)-(45) on the bus state; for rft / rpd also the root of the recursion (pass 2 ->
+    pass 3): the bus's articulated equation with this step's u_b."""
+
+    def __init__(self, name="bus_controller", **overrides):
+        super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        from geometry_msgs.msg import WrenchStamped
+        from sprbm_interfaces.msg import ForwardRecursion, MechanismState, OutboundRecursion
+        from sprbm_control.bus import BusController
+        from sprbm_control.distributed import BusRootCore
+        c = _common(self)
+        self.dt, self.model, self.law, self.traj = c["dt"], c["model"], c["law"], c["traj"]
+        self.bus = BusController.from_model(c["nominal"])
+        self.root = BusRootCore(c["nominal"])
+        self.recursive = self.law in ("rft", "rpd")
+        self.diag = Diagnostics(self, name)
+        self.buf = _StepBuffer()
+        self.u_b = None
+        subs = [self.create_subscription(MechanismState, T.MECHANISM, self._on_mech, DATA_QOS)]
+        self.pub_wb = self.create_publisher(WrenchStamped, T.BUS_WRENCH, DATA_QOS)
+        pubs = [self.pub_wb]
+        if self.recursive:
+            subs.append(self.create_subscription(OutboundRecursion, T.outbound("bus"), self._on_out, DATA_QOS))
+            self.pub_fwd = self.create_publisher(ForwardRecursion, T.forward("1"), DATA_QOS)
+            pubs.append(self.pub_fwd)
+        self.ready = Readiness(self, pubs, subs)
+        self.sent_fwd = -1
+
+    def _on_mech(self, msg):
+        from geometry_msgs.msg import WrenchStamped
+        from sprbm_sim.spatial import quat_to_rot
+        if not finite(msg.q, msg.v, sizes=(self.model.nq, self.model.nv)):
+            self.diag.report("bad message", f"mechanism state for step {msg.step}: rejected")
+            return
+        k = int(msg.step)
+        if k <= self.buf.k:
+            self.diag.report("stale message", f"mechanism state for step {k} at step {self.buf.k}: dropped")
+            return
+        self.buf.start(k)
+        q, v = np.array(msg.q), np.array(msg.v)
+        self.v = v
+        self.u_b = self.bus.update(q[:3], quat_to_rot(q[3:7]), v[:3], v[3:6], self.traj.bus(k * self.dt))
+        w = WrenchStamped()
+        w.header.stamp = stamp_of(k, self.dt)
+        w.header.frame_id = "b"
+        w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = self.u_b[:3]
+        w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z = self.u_b[3:]
+        self.pub_wb.publish(w)
+        self.update()
+
+    def _on_out(self, msg):
+        from sprbm_control.recursion import HybridOutbound
+        if not finite(msg.i_1, msg.f_tx, msg.f_tx_per_uc, sizes=(36, 6, 6)):
+            self.diag.report("bad message", f"outbound for step {msg.step}: rejected")
+            return
+        r = self.buf.put(int(msg.step), "out", HybridOutbound(np.array(msg.i_1).reshape(6, 6), np.array(msg.f_tx),
+                                                               np.array(msg.f_tx_per_uc)))
+        if r == "stale":
+            self.diag.report("stale message", f"outbound for step {msg.step} at step {self.buf.k}: dropped")
+        elif r == "now":
+            self.update()
+
+    def update(self):
+        from sprbm_interfaces.msg import ForwardRecursion
+        k = self.buf.k
+        if not self.recursive or "out" not in self.buf.data or self.sent_fwd == k or self.u_b is None:
+            return
+        a0, a1 = self.root.accelerations(self.v, self.u_b, self.buf.data["out"])
+        self.pub_fwd.publish(ForwardRecursion(header=_hdr(stamp_of(k, self.dt)), step=k, from_joint="bus",
+                                              to_joint="1", accel=a0.tolist(), accel_per_uc=a1.tolist()))
+        self.sent_fwd = k
+
+
+class AllocatorNode(Node):
+    def __init__(self, name="allocator", **overrides):
+        super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        from std_msgs.msg import String
+        from sprbm_interfaces.msg import JointTorque, MechanismState, MotorTorques
+        from sprbm_control.allocation import Allocator
+        c = _common(self)
+        self.dt, self.model, self.law = c["dt"], c["model"], c["law"]
+        self.failed = list(c["failed"])
+        self.alloc = Allocator(c["nominal"], self.failed)
+        self.diag = Diagnostics(self, name)
+        self.buf = _StepBuffer()
+        self.sent = -1
+        subs = [self.create_subscription(JointTorque, T.JOINT_TORQUE, self._on_tau, DATA_QOS)]
+        if self.law in ("dft", "cft"):
+            subs.append(self.create_subscription(MechanismState, T.MECHANISM, self._on_mech, DATA_QOS))
+        self.pub = self.create_publisher(MotorTorques, T.MOTOR_TORQUES, DATA_QOS)
+        self.pub_failed = self.create_publisher(String, T.FAILED_MOTORS, LATCHED_QOS)
+        self.pub_failed.publish(String(data=",".join(self.failed)))
+        self.add_on_set_parameters_callback(self._on_params)
+        self.ready = Readiness(self, [self.pub], subs)
+
+    def _on_params(self, params):
+        from std_msgs.msg import String
+        for p in params:
+            if p.name == "failed_motors":
+                failed = [f for f in p.value if f]
+                try:
+                    self.alloc.set_failed(failed)
+                    from sprbm_control.distributed import alive_cut_mask
+                    alive_cut_mask(self.model, failed)
+                except ValueError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
+                self.failed = failed
+                self.pub_failed.publish(String(data=",".join(failed)))
+                self.get_logger().info(f"failed motors now: {failed or 'none'}")
+        return SetParametersResult(successful=True)
+
+    def _put(self, k, kind, value):
+        if k > self.buf.k:
+            self.buf.start(k)
+        if self.buf.put(k, kind, value) == "stale":
+            self.diag.report("stale message", f"{kind} for step {k} at step {self.buf.k}: dropped")
+        else:
+            self.update()
+
+    def _on_mech(self, msg):
+        if not finite(msg.q, sizes=(self.model.nq,)):
+            self.diag.report("bad message", f"mechanism state for step {msg.step}: rejected")
+            return
+        self._put(int(msg.step), "q", np.array(msg.q))
+
+    def _on_tau(self, msg):
+        if msg.joint not in T.JOINTS or not finite([msg.torque, msg.torque_per_uc]):
+            self.diag.report("bad message", f"joint torque for step {msg.step} from {msg.joint!r}: rejected")
+            return
+        self._put(int(msg.step), msg.joint, (float(msg.torque), float(msg.torque_per_uc)))
+
+    def update(self):
+        from sprbm_interfaces.msg import MotorTorques
+        d, k = self.buf.data, self.buf.k
+        if self.sent == k or not all(j in d for j in T.JOINTS):
+            return
+        if self.law in ("rft", "rpd"):
+            from sprbm_control.distributed import combine_torques
+            u_M = combine_torques(self.model, {j: d[j] for j in T.JOINTS}, self.failed)
+        else:
+            if "q" not in d:
+                return
+            u_M = self.alloc.allocate(d["q"], np.array([d[j][0] for j in T.JOINTS]))
+        self.pub.publish(MotorTorques(header=_hdr(stamp_of(k, self.dt)), step=k, names=list(self.model.motors),
+                                      torque=u_M.tolist(), failed=list(self.failed)))
+        self.sent = k
+
+
+class CentralizedControllerNode(Node):
+    """CFT (Eqs. 46-47) in one node, in place of the five joint controllers."""
+
+    def __init__(self, name="centralized_controller", **overrides):
+        super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        from sprbm_interfaces.msg import JointTorque, MechanismState
+        from sprbm_control.controllers import CentralizedController
+        c = _common(self, need_law=False)
+        self.dt, self.model, self.traj = c["dt"], c["model"], c["traj"]
+        self.ctrl = CentralizedController(c["nominal"])
+        self.diag = Diagnostics(self, name)
+        self.last = -1
+        sub = self.create_subscription(MechanismState, T.MECHANISM, self._on_mech, DATA_QOS)
+        self.pub = self.create_publisher(JointTorque, T.JOINT_TORQUE, DATA_QOS)
+        self.ready = Readiness(self, [self.pub], [sub])
+
+    def _on_mech(self, msg):
+        from sprbm_interfaces.msg import JointTorque
+        from sprbm_control.controllers import Desired, Measurement
+        k = int(msg.step)
+        if k <= self.last or not finite(msg.q, msg.v, sizes=(self.model.nq, self.model.nv)):
+            self.diag.report("bad message", f"mechanism state for step {k}: stale or malformed, dropped")
+            return
+        self.last = k
+        q, v = np.array(msg.q), np.array(msg.v)
+        u = self.ctrl.update(Measurement(k, k * self.dt, q, v, np.zeros((3, 6))), Desired(*self.traj.sparse_at(k)))
+        st = stamp_of(k, self.dt)
+        for i, j in enumerate(T.JOINTS):
+            self.pub.publish(JointTorque(header=_hdr(st), step=k, joint=j, torque=float(u[i]), torque_per_uc=0.0))
+
+
+def joint_controller_main(args=None):
+    return spin_node(lambda: JointControllerNode(), args)
+
+
+def bus_controller_main(args=None):
+    return spin_node(lambda: BusControllerNode(), args)
+
+
+def allocator_main(args=None):
+    return spin_node(lambda: AllocatorNode(), args)
+
+
+def centralized_controller_main(args=None):
+    return spin_node(lambda: CentralizedControllerNode(), args)
+
+
+if __name__ == "__main__":
+    sys.exit(joint_controller_main())

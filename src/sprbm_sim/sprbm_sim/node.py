@@ -1,0 +1,345 @@
+"""The simulator node (the package's only rclpy import) and the helpers every node shares.
+
+simulator: owns the plant. Publishes /clock, the encoders, the mechanism state, the bus state and
+the F/T wrenches at C1-C3 for step k, then waits for that step's motor torques and bus wrench
+(lockstep: the run is deterministic however fast the machine is) and integrates one step. A
+command later than `command_timeout` (wall seconds) triggers the safe policy: every motor at zero
+torque for that step, the bus wrench kept if it arrived (else zero); the fault goes to
+/diagnostics and the run goes on. A command for an older step is discarded and counted.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import sys
+import time
+
+import numpy as np
+
+if os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") != "LOCALHOST":
+    # DDS must never leave loopback on these machines (README, "Network rule")
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+import rclpy  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+
+from . import topics as T  # noqa: E402
+
+# Data flows in lockstep, one message per topic per step; reliable so that a lost sample is
+# retransmitted by DDS rather than costing a timeout; depth 20 absorbs a slow subscriber.
+DATA_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=20,
+                      durability=DurabilityPolicy.VOLATILE)
+# Announcements that late joiners (a restarted controller, the recorder) must still get.
+LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=50,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+class ParameterError(ValueError):
+    pass
+
+
+def declare(node, name, default, check=None, what="", as_str=False):
+    """Declare a typed parameter and validate it; a bad value raises ParameterError (one line).
+    as_str: accept any scalar and read it as text (joint:=1 arrives as an integer)."""
+    from rclpy.exceptions import InvalidParameterTypeException
+    try:
+        if as_str:
+            from rcl_interfaces.msg import ParameterDescriptor
+            p = node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
+            val = "" if p.value is None else str(p.value)
+        else:
+            p = node.declare_parameter(name, default)
+            val = p.value
+    except InvalidParameterTypeException as exc:
+        raise ParameterError(f"parameter {name!r}: wrong type ({str(exc).split(':')[0]})") from None
+    if check is not None and not check(val):
+        raise ParameterError(f"parameter {name!r} = {val!r} is invalid{': ' + what if what else ''}")
+    return val
+
+
+def stamp_of(k, dt):
+    """Exact stamp of step k (standard messages carry the step index as stamp / dt)."""
+    ns = int(round(k * dt * 1e9))
+    from builtin_interfaces.msg import Time
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def step_of(stamp, dt):
+    return int(round((stamp.sec + stamp.nanosec * 1e-9) / dt))
+
+
+def finite(*arrays, sizes=None):
+    for k, a in enumerate(arrays):
+        a = np.asarray(a, dtype=float)
+        if sizes is not None and a.size != sizes[k]:
+            return False
+        if not np.all(np.isfinite(a)):
+            return False
+    return True
+
+
+class Diagnostics:
+    """Counts and publishes faults on /diagnostics (diagnostic_msgs/DiagnosticArray)."""
+
+    def __init__(self, node, name):
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.node, self.name = node, name
+        self.pub = node.create_publisher(DiagnosticArray, T.DIAGNOSTICS, DATA_QOS)
+        self.counts = {}
+
+    def report(self, kind, message, level=1, stamp=None):
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        st = DiagnosticStatus(level=bytes([level]), name=f"{self.name}: {kind}", message=message,
+                              hardware_id=self.name,
+                              values=[KeyValue(key=k, value=str(v)) for k, v in sorted(self.counts.items())])
+        arr = DiagnosticArray(status=[st])
+        if stamp is not None:
+            arr.header.stamp = stamp
+        self.pub.publish(arr)
+        self.node.get_logger().warn(f"{kind}: {message}", throttle_duration_sec=1.0)
+
+
+class Readiness:
+    """A node is ready once each of its publishers has a subscriber and each subscription a
+    publisher (discovery can take 2-3 s here); it then says so on /sprbm/ready (latched)."""
+
+    def __init__(self, node, pubs, subs, name=None):
+        from std_msgs.msg import String
+        self.node, self.pubs, self.subs = node, pubs, subs
+        self.name = name or node.get_name()
+        self.pub = node.create_publisher(String, T.READY, LATCHED_QOS)
+        self.done = False
+        self.timer = node.create_timer(0.05, self._check)
+
+    def _check(self):
+        if self.done:
+            return
+        if all(p.get_subscription_count() > 0 for p in self.pubs) and \
+                all(self.node.count_publishers(s.topic_name) > 0 for s in self.subs):
+            from std_msgs.msg import String
+            self.pub.publish(String(data=self.name))
+            self.done = True
+            self.timer.cancel()
+
+
+def spin_node(node_factory, args=None):
+    """Run one node until it finishes, SIGINT or SIGTERM; exit status 0, or 2 on a bad parameter."""
+    rclpy.init(args=args if args is not None else sys.argv)
+    node = None
+    try:
+        try:
+            node = node_factory()
+        except ParameterError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        except Exception:
+            if not rclpy.ok():                  # interrupted while starting
+                return 130
+            raise
+        from rclpy.experimental import EventsExecutor
+        ex = EventsExecutor()
+        ex.add_node(node)
+        stop = {"flag": False}
+
+        def on_term(*_):
+            stop["flag"] = True
+        signal.signal(signal.SIGTERM, on_term)
+        from rclpy.executors import ExternalShutdownException
+        try:
+            while rclpy.ok() and not stop["flag"] and not getattr(node, "finished", False):
+                ex.spin_once(timeout_sec=0.1)
+        except ExternalShutdownException:       # SIGINT: rclpy shut the context down
+            return 0
+        return int(getattr(node, "exit_code", 0))
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        if node is not None:
+            close = getattr(node, "close", None)
+            if close:
+                close()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+# -- the simulator ---------------------------------------------------------------------------
+
+class SimulatorNode(Node):
+    """Owns the plant; lockstep with the controllers (module docstring)."""
+
+    def __init__(self, name="simulator", **overrides):
+        super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        import sprbm_sim as ss
+        from sprbm_control.trajectory import Scenario
+        from geometry_msgs.msg import WrenchStamped
+        from nav_msgs.msg import Odometry
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+        from sprbm_interfaces.msg import MechanismState, MotorTorques
+        self.dt = declare(self, "dt", 1e-3, lambda x: x > 0, "a positive step in seconds")
+        self.duration = declare(self, "duration", 20.0, lambda x: x > 0, "positive seconds")
+        self.timeout = declare(self, "command_timeout", 2.0, lambda x: x > 0, "positive wall seconds")
+        self.expected = declare(self, "expected_nodes", [""], None)
+        self.model_file = declare(self, "model_file", "", lambda p: p == "" or os.path.isfile(p), "no such file")
+        self.marker_rate = declare(self, "marker_rate", 50.0, lambda x: x >= 0, "Hz of simulated time, 0 = off")
+        self.expected = [e for e in self.expected if e]
+        self.model = ss.load_model(self.model_file or None)
+        self.sc = Scenario(dt=self.dt, duration=self.duration)
+        from sprbm_control.trajectory import DesiredTrajectory
+        from sprbm_sim.spatial import euler_zyx_to_rot, rot_to_quat
+        q0 = ss.table2_state(self.model, self.sc.start_state)
+        q0 = ss.set_bus_pose(self.model, q0, (0, 0, 0), rot_to_quat(euler_zyx_to_rot(self.sc.attitude_start)))
+        self.plant = ss.Plant(self.model, q0)
+        self.k = 0
+        self.n_steps = int(round(self.duration / self.dt))
+        self.pub_clock = self.create_publisher(Clock, T.CLOCK, DATA_QOS)
+        self.pub_enc = self.create_publisher(JointState, T.ENCODERS, DATA_QOS)
+        self.pub_mech = self.create_publisher(MechanismState, T.MECHANISM, DATA_QOS)
+        self.pub_bus = self.create_publisher(Odometry, T.BUS_STATE, DATA_QOS)
+        self.pub_ft = [self.create_publisher(WrenchStamped, T.ft(c), DATA_QOS) for c in self.model.cut_names]
+        self.sub_tau = self.create_subscription(MotorTorques, T.MOTOR_TORQUES, self._on_torques, DATA_QOS)
+        self.sub_wb = self.create_subscription(WrenchStamped, T.BUS_WRENCH, self._on_bus_wrench, DATA_QOS)
+        from std_msgs.msg import String
+        self.sub_ready = self.create_subscription(String, T.READY, self._on_ready, LATCHED_QOS)
+        self.diag = Diagnostics(self, name)
+        self.ready_nodes = set()
+        self.started = False
+        self.finished = False
+        self.exit_code = 0
+        self.u_M = None
+        self.u_b = None
+        self.t_published = None
+        self.markers = None
+        if self.marker_rate > 0:
+            try:
+                from .markers import MarkerPublisher
+                self.markers = MarkerPublisher(self, self.model, self.marker_rate, self.dt)
+            except ImportError:
+                self.markers = None
+        self.step_wall = []
+        self.history = []          # (k, u_M, u_b) applied at each step
+        self.timer = self.create_timer(0.01, self._tick)
+
+    # -- lockstep -------------------------------------------------------------------------
+    def _on_ready(self, msg):
+        self.ready_nodes.add(msg.data)
+
+    def _tick(self):
+        if not self.started:
+            if set(self.expected) <= self.ready_nodes and all(
+                    p.get_subscription_count() > 0 for p in (self.pub_mech,)) and \
+                    (not self.expected or self.count_publishers(T.MOTOR_TORQUES) > 0):
+                self.started = True
+                self.get_logger().info(f"all of {sorted(self.expected)} ready: starting")
+                self.publish_step()
+            return
+        if self.finished or self.t_published is None:
+            return
+        if time.monotonic() - self.t_published > self.timeout:
+            missing = [n for n, v in (("motor torques", self.u_M), ("bus wrench", self.u_b)) if v is None]
+            self.diag.report("command timeout", f"step {self.k}: no {' and no '.join(missing)} after "
+                             f"{self.timeout:g} s; safe policy: motors at zero torque"
+                             + (", bus wrench kept" if self.u_b is not None else ", bus wrench zero"),
+                             level=2, stamp=stamp_of(self.k, self.dt))
+            self.u_M = np.zeros(len(self.model.motors))
+            if self.u_b is None:
+                self.u_b = np.zeros(6)
+            self.update()
+
+    def _on_torques(self, msg):
+        k = int(msg.step)
+        if k != self.k or self.u_M is not None:
+            self.diag.report("stale command", f"motor torques for step {k} at step {self.k}: discarded")
+            return
+        if not finite(msg.torque, sizes=(len(self.model.motors),)):
+            self.diag.report("bad message", f"motor torques for step {k}: wrong size or non-finite, dropped")
+            return
+        self.u_M = np.array(msg.torque, dtype=float)
+        self._maybe_step()
+
+    def _on_bus_wrench(self, msg):
+        k = step_of(msg.header.stamp, self.dt)
+        if k != self.k or self.u_b is not None:
+            self.diag.report("stale command", f"bus wrench for step {k} at step {self.k}: discarded")
+            return
+        w = [msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z,
+             msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z]
+        if not finite(w):
+            self.diag.report("bad message", f"bus wrench for step {k}: non-finite, dropped")
+            return
+        self.u_b = np.array(w)
+        self._maybe_step()
+
+    def _maybe_step(self):
+        if self.u_M is not None and self.u_b is not None:
+            self.update()
+
+    def update(self):
+        """One cycle: integrate step k with its commands, then publish step k+1 (or finish)."""
+        import sprbm_sim as ss
+        self.step_wall.append(time.monotonic() - self.t_published)
+        self.history.append((self.k, self.u_M.copy(), self.u_b.copy()))
+        try:
+            self.plant.step(self.dt, self.u_M, self.u_b, disturbance=self.sc.disturbance)
+        except ss.SimulationError as exc:
+            self.diag.report("plant failure", str(exc), level=2)
+            self.get_logger().error(str(exc))
+            self.finished, self.exit_code = True, 1
+            return
+        self.k += 1
+        if self.k > self.n_steps:
+            self.finished = True
+            return
+        self.publish_step()
+
+    def publish_step(self):
+        from geometry_msgs.msg import WrenchStamped
+        from nav_msgs.msg import Odometry
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+        from sprbm_interfaces.msg import MechanismState
+        m, p = self.model, self.plant
+        st = stamp_of(self.k, self.dt)
+        self.u_M = self.u_b = None
+        q, v = p.q, p.v
+        self.pub_clock.publish(Clock(clock=st))
+        ang, rate = p.encoders()
+        js = JointState(name=list(m.motors), position=ang.tolist(), velocity=rate.tolist())
+        js.header.stamp = st
+        self.pub_enc.publish(js)
+        od = Odometry()
+        od.header.stamp = st
+        od.header.frame_id = "world"
+        od.child_frame_id = "b"
+        od.pose.pose.position.x, od.pose.pose.position.y, od.pose.pose.position.z = q[:3]
+        od.pose.pose.orientation.w, od.pose.pose.orientation.x, od.pose.pose.orientation.y, \
+            od.pose.pose.orientation.z = q[3:7]
+        od.twist.twist.linear.x, od.twist.twist.linear.y, od.twist.twist.linear.z = v[:3]
+        od.twist.twist.angular.x, od.twist.twist.angular.y, od.twist.twist.angular.z = v[3:6]
+        self.pub_bus.publish(od)
+        W = p.cut_wrenches()
+        for c, pub in enumerate(self.pub_ft):
+            w = WrenchStamped()
+            w.header.stamp = st
+            w.header.frame_id = f"{m.cut_names[c]}_a"
+            w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z = W[c, :3]
+            w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = W[c, 3:]
+            pub.publish(w)
+        if self.markers is not None:
+            self.markers.maybe_publish(self.k, q, st)
+        ms = MechanismState(step=self.k, q=q.tolist(), v=v.tolist())
+        ms.header.stamp = st
+        self.t_published = time.monotonic()
+        self.pub_mech.publish(ms)      # last: the controllers start on it
+
+
+def main(args=None):
+    return spin_node(lambda: SimulatorNode(), args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -74,14 +74,15 @@ def write_report(results, out_dir, extra_notes=()):
              "|---|---|---|---|---|---|---|---|---|---|"]
     rows4 = ["| controller | controller time, whole run (s) | per step (µs) | paper (s) | wall time (s) | step dt (s) |",
              "|---|---|---|---|---|---|"]
-    for name, r in results.items():
+    runs = {n: r for n, r in results.items() if isinstance(r, dict) and "tracking_angle_err" in r}
+    for name, r in runs.items():
         p = PAPER_TABLE_III.get(paper_key(name), (None,) * 4)
         status = "ok" if r["diverged_at"] is None else f"diverged at {r['diverged_at']:.3f} s ({r['failure']})"
         rows3.append(f"| {name} | {_fmt(r['tracking_angle_err'])} | {_fmt(p[0])} | {_fmt(r['tracking_rate_err'])} | {_fmt(p[1])} | "
                      f"{_fmt(r['stable_angle_err'])} | {_fmt(p[2])} | {_fmt(r['stable_rate_err'])} | {_fmt(p[3])} | {status} |")
         rows4.append(f"| {name} | {r['controller_time_s']:.2f} | {r['controller_step_us']:.0f} | "
                      f"{PAPER_TABLE_IV.get(paper_key(name), float('nan')):.2f} | {r['wall_time_s']:.1f} | {r['dt']:g} |")
-    any_r = next(iter(results.values()))
+    any_r = next(iter(runs.values()))
     text = ["# SPRBM: the paper's experiment (Section V), reproduced", "",
             f"Model: the default SPRBM (README, 'The model file'); plant with Table I masses, controllers "
             f"with masses × {any_r['mass_ratio']:.4g}; RK4 plant and zero-order-hold control at the step dt "
@@ -96,7 +97,7 @@ def write_report(results, out_dir, extra_notes=()):
             "excluded), summed over the run. Our figures are Python/numba on this machine; the paper's "
             "environment is not given.", "", *rows4, "",
             "## Which of the paper's orderings hold", ""]
-    comp = {("rft" if k == "rft" else k): v for k, v in results.items() if k in ("cft", "dft", "rpd", "rft")}
+    comp = {k: v for k, v in runs.items() if k in ("cft", "dft", "rpd", "rft")}
     text += orderings(comp) or ["- Not all four controllers ran; no ordering to check."]
     text += ["", *extra_notes]
     with open(os.path.join(out_dir, "report.md"), "w") as fh:

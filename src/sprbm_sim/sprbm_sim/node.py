@@ -283,6 +283,9 @@ class SimulatorNode(Node):
         import sprbm_sim as ss
         self.step_wall.append(time.monotonic() - self.t_published)
         self.history.append((self.k, self.u_M.copy(), self.u_b.copy()))
+        if self.k >= self.n_steps:          # the last state's commands are recorded, not applied
+            self.finished = True
+            return
         try:
             self.plant.step(self.dt, self.u_M, self.u_b, disturbance=self.sc.disturbance)
         except ss.SimulationError as exc:
@@ -291,9 +294,6 @@ class SimulatorNode(Node):
             self.finished, self.exit_code = True, 1
             return
         self.k += 1
-        if self.k > self.n_steps:
-            self.finished = True
-            return
         self.publish_step()
 
     def publish_step(self):

@@ -1,0 +1,70 @@
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+_domains = itertools.count(20 + os.getpid() % 30)
+BIN = os.path.join(os.path.dirname(sys.executable))
+
+
+@pytest.fixture
+def ros_domain(monkeypatch):
+    """A ROS_DOMAIN_ID of the test's own, DDS on loopback."""
+    dom = str(next(_domains))
+    monkeypatch.setenv("ROS_DOMAIN_ID", dom)
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return dom
+
+
+@pytest.fixture
+def rclpy_context(ros_domain):
+    import rclpy
+    rclpy.init()
+    try:
+        yield
+    finally:
+        if rclpy.ok():
+            rclpy.shutdown()
+
+
+class Procs:
+    """Processes a test starts; every one is stopped by PID at the end, also on failure."""
+
+    def __init__(self, logdir):
+        self.logdir = logdir
+        self.p = {}
+
+    def start(self, name, argv):
+        log = open(os.path.join(self.logdir, f"{name}.log"), "w")
+        self.p[name] = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy())
+        return self.p[name]
+
+    def kill(self, name, sig=signal.SIGKILL):
+        proc = self.p[name]
+        proc.send_signal(sig)
+        proc.wait(timeout=10)
+
+    def stop_all(self):
+        for proc in self.p.values():
+            if proc.poll() is None:
+                proc.send_signal(signal.SIGINT)
+        deadline = time.monotonic() + 10
+        for proc in self.p.values():
+            try:
+                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+@pytest.fixture
+def procs(tmp_path):
+    pr = Procs(str(tmp_path))
+    try:
+        yield pr
+    finally:
+        pr.stop_all()

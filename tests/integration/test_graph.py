@@ -1,0 +1,183 @@
+"""The node graph: in one executor, as separate processes, and under faults (issue 4)."""
+import os
+import signal
+import subprocess
+import time
+
+import numpy as np
+import pytest
+
+import sprbm_sim as ss
+from sprbm_bringup.runner import run
+from sprbm_control.trajectory import Scenario
+from sprbm_sim import topics as T
+from conftest import BIN
+
+SCRIPT = os.path.join(os.path.dirname(__file__), "..", "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")
+PER_STEP = [T.CLOCK, T.ENCODERS, T.MECHANISM, T.BUS_STATE, T.BUS_WRENCH, T.MOTOR_TORQUES,
+            T.ft("C1"), T.ft("C2"), T.ft("C3"), T.inbound("11"), T.inbound("12B"), T.outbound("bus"),
+            T.outbound("11"), T.forward("1"), T.forward("12B")]
+
+
+@pytest.fixture(scope="module")
+def offline_half_second():
+    return run("rft", Scenario(duration=0.5), ss.load_model())
+
+
+def test_in_process_graph_equals_offline_rft(rclpy_context, offline_half_second):
+    from sprbm_bringup.composed import build_nodes, run_composed
+    sim, nodes = build_nodes("rft", duration=0.5)
+    try:
+        assert run_composed(sim, nodes, wall_limit=300) == 0
+        u_graph = np.array([h[1] for h in sim.history])
+        u_b = np.array([h[2] for h in sim.history])
+        off = offline_half_second
+        assert len(u_graph) == 501 == len(off.u_M)          # steps 0..500, as offline
+        assert np.abs(u_graph - off.u_M).max() < 1e-9
+        assert np.abs(u_b - off.u_b).max() < 1e-9
+        assert not sim.diag.counts
+    finally:
+        for n in [sim] + nodes:
+            n.destroy_node()
+
+
+def test_malformed_messages_are_rejected_and_counted(rclpy_context):
+    import rclpy
+    from sprbm_bringup.composed import build_nodes
+    from rclpy.experimental import EventsExecutor
+    from sprbm_interfaces.msg import JointTorque, MechanismState, MotorTorques
+    from sprbm_sim.node import DATA_QOS
+    sim, nodes = build_nodes("rft", duration=0.3)
+    bad = rclpy.create_node("bad_publisher")
+    pub_mech = bad.create_publisher(MechanismState, T.MECHANISM, DATA_QOS)
+    pub_tau = bad.create_publisher(JointTorque, T.JOINT_TORQUE, DATA_QOS)
+    pub_m = bad.create_publisher(MotorTorques, T.MOTOR_TORQUES, DATA_QOS)
+    ex = EventsExecutor()
+    for n in [sim, bad] + nodes:
+        ex.add_node(n)
+    sent = False
+    try:
+        t0 = time.monotonic()
+        while not sim.finished and time.monotonic() - t0 < 120:
+            ex.spin_once(timeout_sec=0.05)
+            if sim.k >= 100 and not sent:
+                q = np.full(29, np.nan)
+                pub_mech.publish(MechanismState(step=sim.k + 1, q=q.tolist(), v=[0.0] * 25))     # NaN
+                pub_mech.publish(MechanismState(step=sim.k + 1, q=[0.0] * 5, v=[0.0] * 25))      # wrong size
+                pub_tau.publish(JointTorque(step=2, joint="11", torque=1.0))                     # stale step
+                pub_tau.publish(JointTorque(step=sim.k, joint="99", torque=1.0))                 # unknown joint
+                pub_m.publish(MotorTorques(step=3, torque=[0.0] * 7))                            # stale step
+                sent = True
+        assert sim.finished and sim.exit_code == 0 and sent
+        jc = next(n for n in nodes if n.get_name() == "joint_controller_11")
+        alloc = next(n for n in nodes if n.get_name() == "allocator")
+        assert jc.diag.counts.get("bad message", 0) >= 2
+        assert alloc.diag.counts.get("stale message", 0) >= 1 and alloc.diag.counts.get("bad message", 0) >= 1
+        assert sim.diag.counts.get("stale command", 0) >= 1
+        assert "command timeout" not in sim.diag.counts
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        for n in [sim, bad] + nodes:
+            n.destroy_node()
+
+
+def test_start_graph_multiprocess_with_bag(ros_domain, tmp_path, offline_half_second):
+    from sprbm_bringup.bag_report import read_bag
+    bag = tmp_path / "bag"
+    r = subprocess.run(["bash", SCRIPT, "--duration", "0.2", "--bag", str(bag), "--log-dir", str(tmp_path / "logs")],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr + r.stdout
+    assert (bag / "metadata.yaml").exists()
+    msgs = read_bag(str(bag))
+    for topic in PER_STEP:
+        assert len(msgs[topic]) == 201, topic                  # steps 0..200, one message each
+    steps = [int(m.step) for m in msgs[T.MOTOR_TORQUES]]
+    assert steps == list(range(201))
+    u = np.array([m.torque for m in msgs[T.MOTOR_TORQUES]])
+    assert np.abs(u - offline_half_second.u_M[:201]).max() < 1e-9
+    # every process stopped
+    out = subprocess.run(["pgrep", "-f", f"bag_path:={bag}"], capture_output=True, text=True)
+    assert out.stdout.strip() == ""
+
+
+def test_start_graph_rejects_bad_options(ros_domain, tmp_path):
+    for args in (["--controller", "xyz"], ["--duration", "-1"], ["--bogus"]):
+        r = subprocess.run(["bash", SCRIPT] + args, capture_output=True, text=True, timeout=30)
+        assert r.returncode == 2 and "error" in r.stderr
+
+
+def test_bad_parameter_is_a_one_line_error(ros_domain):
+    r = subprocess.run([os.path.join(BIN, "joint_controller"), "--ros-args", "-p", "joint:=42"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "joint" in r.stderr and "Traceback" not in r.stderr
+    r = subprocess.run([os.path.join(BIN, "simulator"), "--ros-args", "-p", "command_timeout:=-1.0"],
+                       capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "command_timeout" in r.stderr
+
+
+def _graph_argv(duration, timeout, bag):
+    common = ["-p", f"duration:={duration}"]
+    out = [("recorder", [os.path.join(BIN, "recorder"), "--ros-args", "-p", f"bag_path:={bag}"]),
+           ("allocator", [os.path.join(BIN, "allocator"), "--ros-args"] + common),
+           ("bus_controller", [os.path.join(BIN, "bus_controller"), "--ros-args"] + common)]
+    for j in ("1", "11", "21", "31", "12B"):
+        out.append((f"joint_controller_{j}", [os.path.join(BIN, "joint_controller"), "--ros-args", "-r",
+                                               f"__node:=joint_controller_{j}", "-p", f"joint:={j}"] + common))
+    names = [n for n, _ in out]
+    out.append(("simulator", [os.path.join(BIN, "simulator"), "--ros-args"] + common +
+                ["-p", f"command_timeout:={timeout}", "-p", f"expected_nodes:=[{','.join(repr(n) for n in names)}]"]))
+    return out
+
+
+def test_killed_controller_safe_policy_and_rejoin(rclpy_context, procs, tmp_path):
+    """#21 killed mid-run: the simulator times out, applies the safe policy and says so on
+    /diagnostics; the other nodes keep running; restarted, #21 rejoins and control resumes."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from diagnostic_msgs.msg import DiagnosticArray
+    from sprbm_interfaces.msg import MotorTorques
+    from sprbm_sim.node import DATA_QOS
+    from sprbm_bringup.bag_report import read_bag
+    bag = tmp_path / "bag"
+    argv = dict(_graph_argv(3.0, 0.3, bag))
+    for name, cmd in argv.items():
+        procs.start(name, cmd)
+    watch = rclpy.create_node("watcher")
+    seen = {"step": -1, "timeouts": 0, "torque_steps": []}
+
+    def on_diag(msg):
+        for st in msg.status:
+            if "command timeout" in st.name:
+                seen["timeouts"] += 1
+    watch.create_subscription(DiagnosticArray, T.DIAGNOSTICS, on_diag, DATA_QOS)
+    watch.create_subscription(MotorTorques, T.MOTOR_TORQUES, lambda m: seen["torque_steps"].append(int(m.step)), DATA_QOS)
+    ex = EventsExecutor()
+    ex.add_node(watch)
+
+    def spin_until(cond, limit):
+        t0 = time.monotonic()
+        while not cond():
+            ex.spin_once(timeout_sec=0.05)
+            if time.monotonic() - t0 > limit:
+                return False
+        return True
+    try:
+        assert spin_until(lambda: len(seen["torque_steps"]) > 150, 120), "graph did not start"
+        procs.kill("joint_controller_21")
+        killed_at = seen["torque_steps"][-1]
+        assert spin_until(lambda: seen["timeouts"] >= 3, 60), "no timeout reported"
+        alive = [n for n, p in procs.p.items() if p.poll() is None]
+        assert set(alive) == set(argv) - {"joint_controller_21"}
+        procs.start("joint_controller_21", argv["joint_controller_21"])
+        n_before = len(seen["torque_steps"])
+        assert spin_until(lambda: len(seen["torque_steps"]) > n_before + 100, 120), "control did not resume"
+        resumed = [s for s in seen["torque_steps"] if s > killed_at]
+        assert len(resumed) > 100
+        procs.kill("simulator", signal.SIGINT)
+        procs.kill("recorder", signal.SIGINT)
+        msgs = read_bag(str(bag))
+        assert any("command timeout" in st.name for m in msgs[T.DIAGNOSTICS] for st in m.status)
+        assert len(msgs[T.MECHANISM]) > killed_at + 100
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        watch.destroy_node()

@@ -8,7 +8,7 @@ export ROS_DOMAIN_ID ?= 37
 export MPLBACKEND := Agg
 OUT ?= out
 
-.PHONY: all setup run paper test test-all bench clean
+.PHONY: all setup run paper montecarlo test bench clean
 
 all: run
 
@@ -28,11 +28,24 @@ $(VENV)/.interfaces: $(VENV)/.deps $(wildcard src/sprbm_interfaces/msg/*.msg) sr
 
 setup: $(VENV)/.pkgs $(VENV)/.interfaces
 
-# The main job.
+# The main job: the node graph (one process per node) on the paper's scenario with RFT, recorded
+# as a rosbag2 bag, and its report. Each run gets a folder of its own under $(OUT); nothing is
+# overwritten. DURATION=2 make run for a short one.
+DURATION ?= 20
 run: setup
-	$(VENV)/bin/sprbm-sim table2 | tee $(OUT)-table2.md
-	@mkdir -p $(OUT)
-	$(VENV)/bin/sprbm-sim simulate --duration 2.0 --out $(OUT)/free_motion.npz
+	@set -e; stamp=$$(date +%Y%m%d-%H%M%S); dir=$(OUT)/run-$$stamp; mkdir -p $$dir; \
+	$(VENV)/bin/sprbm-sim table2 > $$dir/table2.md; cat $$dir/table2.md; \
+	bash src/sprbm_bringup/scripts/start_graph.sh --controller rft --duration $(DURATION) --bag $$dir/bag --log-dir $$dir/logs; \
+	$(VENV)/bin/sprbm-bag-report $$dir/bag --out $$dir/report; \
+	ln -sfn run-$$stamp $(OUT)/latest; echo "main job done: $$dir (also $(OUT)/latest)"
+
+# The offline comparison of all controllers (Tables III-IV, Figs. 7-15, stability study).
+paper: setup
+	$(VENV)/bin/sprbm-experiment paper --out $(OUT)/paper
+
+# The 300-run Monte Carlo (resumable: make montecarlo again continues it).
+montecarlo: setup
+	$(VENV)/bin/sprbm-experiment montecarlo --runs 300 --seed 0 --out $(OUT)/montecarlo --resume
 
 # The default test run (well under 10 minutes on 2 cores).
 test: setup
@@ -42,5 +55,5 @@ bench: setup
 	$(PY) tools/bench.py --out bench.json
 
 clean:
-	rm -rf $(VENV) build out out-table2.md bench.json .pytest_cache
+	rm -rf $(VENV) build bench.json .pytest_cache
 	find . -name __pycache__ -type d -prune -exec rm -rf {} +

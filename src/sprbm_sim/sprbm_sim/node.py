@@ -45,10 +45,16 @@ def declare(node, name, default, check=None, what="", as_str=False):
     as_str: accept any scalar and read it as text (joint:=1 arrives as an integer)."""
     from rclpy.exceptions import InvalidParameterTypeException
     try:
-        if as_str:
+        if as_str or isinstance(default, float):
             from rcl_interfaces.msg import ParameterDescriptor
             p = node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
-            val = "" if p.value is None else str(p.value)
+            val = p.value
+            if as_str:
+                val = "" if val is None else str(val)
+            elif isinstance(val, bool) or not isinstance(val, (int, float)):
+                raise ParameterError(f"parameter {name!r} = {val!r}: expected a number")
+            else:
+                val = float(val)      # duration:=2 arrives as an integer
         else:
             p = node.declare_parameter(name, default)
             val = p.value

@@ -54,6 +54,7 @@ def load_run(path, controller="rft"):
     iv = [model.v_idx[model.body(j)] for j in joints]
     n = len(steps)
     x1, x2, u_M, bus = np.zeros((n, 5)), np.zeros((n, 5)), np.full((n, 7), np.nan), np.zeros((n, 6))
+    Q = np.array([mech[k].q for k in steps])
     from sprbm_control.allocation import G_IM
     u_I = np.full((n, 5), np.nan)
     for r, k in enumerate(steps):
@@ -66,9 +67,14 @@ def load_run(path, controller="rft"):
         if k in tau:
             u_M[r] = tau[k].torque
             u_I[r] = G_IM(model, q) @ u_M[r]
-    res = RunResult(controller, sc, np.array(steps) * dt, x1, x2, u_I, u_M, np.zeros((n, 6)), bus, np.zeros(n))
+    res = RunResult(controller, sc, np.array(steps) * dt, x1, x2, u_I, u_M, np.zeros((n, 6)), bus, np.zeros(n), Q)
     counts = {t: len(v) for t, v in msgs.items()}
     return res, counts, traj
+
+
+def ss_model():
+    import sprbm_sim as ss
+    return ss.load_model()
 
 
 def main(argv=None):
@@ -94,6 +100,7 @@ def main(argv=None):
                          f"{len(counts)} topics); controller time is not in a bag (see the offline report)."])
     report.save_timeseries(res, args.out)
     report.figures({args.controller: res}, traj, args.out)
+    report.animation(ss_model(), res, args.out)
     print(f"{args.controller} (from bag): tracking {m['tracking_angle_err']:.2e} rad, stable {m['stable_angle_err']:.2e} rad; "
           f"wrote {os.path.join(args.out, 'report.md')}")
     return 0

@@ -117,6 +117,8 @@ def cmd_paper(args):
     report.write_report(results, out, notes)
     if not args.no_figures:
         report.figures(runs, desired_trajectory(model, sc), out)
+        for n in [x for x in ("rft",) if x in runs] if not args.animate_all else list(runs):
+            report.animation(model, runs[n], out)
     print(f"wrote {os.path.join(out, 'report.md')}, results.json, time series" + ("" if args.no_figures else " and figures"))
     return 0
 
@@ -316,6 +318,7 @@ def main(argv=None):
     p.add_argument("--failed-motors", default="", help="comma-separated, e.g. C2 or C2,C3")
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--quick", action="store_true", help="skip the stability study (bus-held runs, loop gain, DFT rates)")
+    p.add_argument("--animate-all", action="store_true", help="an animation of every run (default: rft only)")
     m = sub.add_parser("montecarlo", help="the 300-run Monte Carlo over the mass ratio")
     m.add_argument("--out", required=True)
     m.add_argument("--runs", type=int, default=300)

@@ -162,3 +162,12 @@ def _save(fig, out_dir, name):
     fig.savefig(path, dpi=90)
     plt.close(fig)
     return path
+
+
+def animation(model, res, out_dir, fps=8, max_frames=96):
+    """A GIF of the run (a few MB for 20 s), time and stage in the corner."""
+    from sprbm_sim.render import animate
+    if res.q is None or not len(res.q):
+        return None
+    return animate(model, res.t, res.q, os.path.join(out_dir, f"animation_{res.controller}.gif"),
+                   stage_end=res.scenario.t_track, fps=fps, max_frames=max_frames)

@@ -4,6 +4,10 @@
   sprbm-sim check [--config FILE]           validate a model file (exit 1 with a one-line error)
   sprbm-sim simulate [--duration S] [--dt S] [--state NAME] --out FILE.npz
                                             a free motion of the plant (open loop), time series
+  sprbm-sim show --state NAME | --all [--config FILE] --out F.png
+                                            3D picture of a Table II state (--all: Fig. 6 layout)
+  sprbm-sim export --mjcf F.xml [--config FILE]
+                                            the model as MuJoCo MJCF
 """
 from __future__ import annotations
 
@@ -62,7 +66,7 @@ def format_table2(rows):
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="sprbm-sim", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
-    for name in ("table2", "check", "simulate"):
+    for name in ("table2", "check", "simulate", "show", "export"):
         p = sub.add_parser(name)
         p.add_argument("--config", default=None, help="model file (default: the packaged SPRBM)")
         p.add_argument("--scale", type=float, default=1.0, help="mass/inertia scale")
@@ -71,6 +75,12 @@ def main(argv=None):
             p.add_argument("--dt", type=float, default=1e-3)
             p.add_argument("--state", default="max_extension_1")
             p.add_argument("--out", required=True)
+        if name == "show":
+            p.add_argument("--state", default=None)
+            p.add_argument("--all", action="store_true")
+            p.add_argument("--out", required=True)
+        if name == "export":
+            p.add_argument("--mjcf", required=True)
     args = ap.parse_args(argv)
     from .model import ModelError, load_model
     from .plant import SimulationError
@@ -84,10 +94,44 @@ def main(argv=None):
             return 0
         if args.cmd == "simulate":
             return _simulate(model, args)
+        if args.cmd == "show":
+            return _show(model, args)
+        if args.cmd == "export":
+            return _export(model, args)
     except ModelError as exc:
         return _fail(str(exc))
     except (SimulationError, KeyError, ValueError, OSError) as exc:
         return _fail(str(exc).strip("'\""))
+    return 0
+
+
+def _writable(path):
+    out_dir = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(out_dir) or not os.access(out_dir, os.W_OK):
+        raise OSError(f"cannot write {path}: folder {out_dir} does not exist or is not writable")
+
+
+def _show(model, args):
+    from . import api, render
+    if not args.all and not args.state:
+        return _fail("show: give --state NAME or --all")
+    names = list(model.states) if args.all else [args.state]
+    for n in names:
+        if n not in model.states:
+            return _fail(f"unknown state {n!r}; known: {', '.join(model.states)}")
+    _writable(args.out)
+    qs = [api.table2_state(model, n) for n in names]
+    render.picture(model, qs, args.out, titles=[n.replace("_", " ") for n in names])
+    print(f"wrote {args.out}")
+    return 0
+
+
+def _export(model, args):
+    from .mjcf import to_mjcf
+    _writable(args.mjcf)
+    with open(args.mjcf, "w") as fh:
+        fh.write(to_mjcf(model))
+    print(f"wrote {args.mjcf}")
     return 0
 
 

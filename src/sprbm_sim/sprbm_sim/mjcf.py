@@ -1,0 +1,100 @@
+"""Export the model as MuJoCo MJCF: a free joint for the bus, hinge and ball joints, inertias at
+the body frames' centres of mass, the three cut revolute joints as equality constraints (two
+site-based `connect`s along each C axis, 0.05 m apart), zero gravity.
+
+Coordinate mapping (README, "MJCF export"): MuJoCo orders qpos/qvel depth-first through the body
+tree (ours: Eq. (2) order, see dfs_order); its free joint's linear velocity is in the world frame
+(ours: bus frame), its angular velocity in the body frame (ours too); quaternions are w-first in
+both. Hinge angles and ball quaternions are the same numbers as ours.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .spatial import rot_to_quat
+
+CONNECT_SPACING = 0.05
+
+
+def dfs_order(model):
+    children = {i: [j for j in range(model.nb) if model.parent[j] == i] for i in range(model.nb)}
+    order, stack = [], [0]
+    while stack:
+        i = stack.pop()
+        order.append(i)
+        stack.extend(reversed(children[i]))
+    return order
+
+
+def _f(v):
+    return " ".join(f"{float(x):.17g}" for x in np.ravel(v))
+
+
+def to_mjcf(model, timestep=1e-3):
+    children = {i: [j for j in range(model.nb) if model.parent[j] == i] for i in range(model.nb)}
+    sites = {i: [] for i in range(model.nb)}
+    eqs = []
+    for c in range(model.nc):
+        name = model.cut_names[c]
+        for side, body, R, p in (("a", model.cut_a[c], model.cut_R_a[c], model.cut_p_a[c]),
+                                 ("b", model.cut_b[c], model.cut_R_b[c], model.cut_p_b[c])):
+            n = R @ model.cut_axis[c]
+            for k in (0, 1):
+                sites[int(body)].append((f"{name}_{side}{k}", p + k * CONNECT_SPACING * n))
+        for k in (0, 1):
+            eqs.append(f'    <connect name="{name}_{k}" site1="{name}_a{k}" site2="{name}_b{k}"/>')
+    lines = [f'<mujoco model="{model.raw.get("name", "sprbm")}">',
+             '  <compiler angle="radian" inertiafromgeom="false"/>',
+             f'  <option gravity="0 0 0" timestep="{timestep:g}" integrator="RK4"/>',
+             '  <default><geom contype="0" conaffinity="0"/></default>',
+             "  <worldbody>"]
+
+    def body(i, depth):
+        ind = "  " * depth
+        name = model.body_names[i]
+        if model.parent[i] < 0:
+            lines.append(f'{ind}<body name="{name}" pos="0 0 0">')
+            lines.append(f'{ind}  <freejoint name="{model.joint_names[i]}"/>')
+        else:
+            q = rot_to_quat(model.R_place[i])
+            lines.append(f'{ind}<body name="{name}" pos="{_f(model.p_place[i])}" quat="{_f(q)}">')
+            jn = model.joint_names[i]
+            if model.jtype[i] == 1:
+                lines.append(f'{ind}  <joint name="{jn}" type="hinge" axis="{_f(model.axis[i])}"/>')
+            else:
+                lines.append(f'{ind}  <joint name="{jn}" type="ball"/>')
+        J = model.J_C[i]
+        lines.append(f'{ind}  <inertial pos="{_f(model.com[i])}" mass="{model.mass[i]:.17g}" '
+                     f'fullinertia="{_f([J[0, 0], J[1, 1], J[2, 2], J[0, 1], J[0, 2], J[1, 2]])}"/>')
+        shape = model.shapes.get(name) or {}
+        if "box" in shape:
+            lines.append(f'{ind}  <geom type="box" size="{_f(np.asarray(shape["box"]) / 2)}"/>')
+        if "cylinder" in shape:
+            cyl = shape["cylinder"]
+            a = np.asarray(cyl.get("from", [0, 0, 0]), dtype=float)
+            ax = np.asarray(cyl.get("axis", [0, 0, 1]), dtype=float)
+            b = a + float(cyl["length"]) * ax / np.linalg.norm(ax)
+            lines.append(f'{ind}  <geom type="cylinder" size="{cyl["radius"]}" fromto="{_f(a)} {_f(b)}"/>')
+        for sname, sp in sites[i]:
+            lines.append(f'{ind}  <site name="{sname}" pos="{_f(sp)}" size="0.01"/>')
+        for j in children[i]:
+            body(j, depth + 1)
+        lines.append(f"{ind}</body>")
+
+    body(0, 2)
+    lines += ["  </worldbody>", "  <equality>"] + eqs + ["  </equality>", "</mujoco>"]
+    return "\n".join(lines) + "\n"
+
+
+def velocity_map(model, q):
+    """T with qvel_mujoco = T v (ours), and the permutation of configuration coordinates."""
+    from .spatial import quat_to_rot
+    order = dfs_order(model)
+    vperm = np.concatenate([np.arange(model.v_idx[i], model.v_idx[i] + model.nv_of(i)) for i in order])
+    qperm = np.concatenate([np.arange(model.q_idx[i], model.q_idx[i] + model.nq_of(i)) for i in order])
+    T = np.zeros((model.nv, model.nv))
+    for r, c in enumerate(vperm):
+        T[r, c] = 1.0
+    R = quat_to_rot(q[3:7])
+    T[:3, :3] = R                       # free joint: world-frame linear velocity
+    return T, qperm

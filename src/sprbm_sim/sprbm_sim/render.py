@@ -1,0 +1,109 @@
+"""Headless pictures and animations of the SPRBM (matplotlib Agg; Pillow for GIF, ffmpeg for MP4
+when it is on the PATH)."""
+from __future__ import annotations
+
+import shutil
+
+import numpy as np
+
+from . import drawing
+
+VIEW = dict(elev=18, azim=-60)     # a fixed camera that shows the Bricard opening
+
+
+def _mpl():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _cylinder(ax, a, b, r, color, n=12):
+    d = b - a
+    L = np.linalg.norm(d)
+    if L < 1e-12:
+        return
+    z = d / L
+    x = np.cross(z, [1, 0, 0]) if abs(z[0]) < 0.9 else np.cross(z, [0, 1, 0])
+    x /= np.linalg.norm(x)
+    y = np.cross(z, x)
+    th = np.linspace(0, 2 * np.pi, n)
+    s = np.array([0.0, 1.0])
+    TH, S = np.meshgrid(th, s)
+    P = a[:, None, None] + r * (np.cos(TH) * x[:, None, None] + np.sin(TH) * y[:, None, None]) + S * d[:, None, None]
+    ax.plot_surface(P[0], P[1], P[2], color=color, linewidth=0, shade=True, alpha=0.95)
+
+
+def draw(ax, model, q, title=None, labels=True):
+    """Draw one configuration on a 3D axis; returns the joint points it drew (for tests)."""
+    colors = {"1": "#888888"}
+    corners, edges = drawing.bus_box(model, q)
+    for i, j in edges:
+        ax.plot(*np.array([corners[i], corners[j]]).T, color="#4060a0", lw=1.2)
+    for name, a, b, r in drawing.link_cylinders(model, q):
+        c = colors.get(name, "#d08030" if name.endswith(("A", "B")) else "#50a050")
+        _cylinder(ax, a, b, r, c)
+    pts = drawing.joint_points(model, q)
+    P = np.array(list(pts.values()))
+    ax.scatter(P[:, 0], P[:, 1], P[:, 2], color="k", s=8, depthshade=False)
+    cuts = drawing.cut_points(model, q)
+    for name, (pa, pb) in cuts.items():
+        ax.scatter(*pa, color="red", s=25, depthshade=False)
+        ax.scatter(*pb, color="red", s=25, marker="x", depthshade=False)
+        if labels:
+            ax.text(*(pa + [0, 0, 0.03]), name, color="red", fontsize=8)
+    if labels:
+        for s in ("S1", "S2", "S3"):
+            ax.text(*(pts[s] + [0, 0, 0.03]), s, color="purple", fontsize=8)
+    allp = np.vstack([corners, P] + [np.array([a, b]) for _, a, b, _ in drawing.link_cylinders(model, q)])
+    c = 0.5 * (allp.max(0) + allp.min(0))
+    half = 0.5 * (allp.max(0) - allp.min(0)).max() * 1.05
+    ax.set_xlim(c[0] - half, c[0] + half)
+    ax.set_ylim(c[1] - half, c[1] + half)
+    ax.set_zlim(c[2] - half, c[2] + half)
+    ax.set_box_aspect((1, 1, 1))                  # equal axis scales
+    ax.view_init(**VIEW)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
+    if title:
+        ax.set_title(title)
+    return pts, cuts
+
+
+def picture(model, states, out, titles=None):
+    """One PNG with one panel per configuration (the Fig. 6 layout for the Table II states)."""
+    plt = _mpl()
+    fig = plt.figure(figsize=(4.2 * len(states), 4.4))
+    for k, q in enumerate(states):
+        ax = fig.add_subplot(1, len(states), k + 1, projection="3d")
+        draw(ax, model, q, titles[k] if titles else None)
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return out
+
+
+def animate(model, t, Q, out, stage_end=10.0, fps=10, max_frames=120):
+    """GIF (or MP4 when out ends in .mp4 and ffmpeg exists) of a run, time and stage in the corner."""
+    plt = _mpl()
+    from matplotlib import animation
+    idx = np.unique(np.linspace(0, len(t) - 1, min(max_frames, len(t))).astype(int))
+    fig = plt.figure(figsize=(4.8, 4.8))
+    ax = fig.add_subplot(111, projection="3d")
+
+    def frame(k):
+        ax.cla()
+        i = idx[k]
+        draw(ax, model, Q[i], labels=False)
+        stage = "tracking stage" if t[i] <= stage_end else "stable stage"
+        ax.text2D(0.02, 0.95, f"t = {t[i]:5.2f} s  {stage}", transform=ax.transAxes, fontsize=9)
+        return []
+    if str(out).endswith(".mp4") and shutil.which("ffmpeg"):
+        writer = animation.FFMpegWriter(fps=fps)
+    else:
+        writer = animation.PillowWriter(fps=fps)
+    anim = animation.FuncAnimation(fig, frame, frames=len(idx), blit=False)
+    anim.save(out, writer=writer, dpi=70)
+    plt.close(fig)
+    return out

@@ -77,7 +77,7 @@ def control_step(k, sc, traj, plant, ctrl, bus, alloc):
     from sprbm_sim.spatial import quat_to_rot
     t = k * sc.dt
     q, v = plant.q, plant.v
-    meas = Measurement(k, t, q.copy(), v, plant.cut_wrenches())
+    meas = Measurement(k, t, q.copy(), v, plant.cut_wrenches(), plant.cut_angles(), plant.independent_forces)
     qd, vd, ad = traj.at(k)
     bus_des = traj.bus(t)
     ad = ad.copy()

@@ -14,27 +14,58 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .laws import f_ds, sig
+from sprbm_sim._jit import njit
 
 
+@njit
 def vee(S):
     return np.array([S[2, 1], S[0, 2], S[1, 0]])
 
 
-def skew(w):
-    return np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
-
-
+@njit
 def attitude_error(A_ed, A_eb):
     """Psi_e of Eq. (44) and T_Psi (Psi_e' = T_Psi omega_e), with A_d,b = A_e,d^T A_e,b."""
     A_db = A_ed.T @ A_eb
-    tr = np.trace(A_db)
+    tr = A_db[0, 0] + A_db[1, 1] + A_db[2, 2]
     if tr <= -1.0 + 1e-9:
         raise ValueError("attitude error of 180 deg: Psi_e is undefined there")
     k = 1.0 / (2.0 * np.sqrt(1.0 + tr))
     Psi = k * vee(A_db - A_db.T)
-    T_Psi = k * (np.trace(A_db.T) * np.eye(3) - A_db.T + 2.0 * np.outer(Psi, Psi))
+    T_Psi = k * (tr * np.eye(3) - A_db.T + 2.0 * np.outer(Psi, Psi))
     return Psi, T_Psi, A_db
+
+
+@njit
+def _sig(x, nu):
+    return np.sign(x) * np.abs(x) ** nu
+
+
+@njit
+def _f_ds(x, lam, delta):
+    ax = np.abs(x)
+    out = np.empty_like(ax)
+    for k in range(ax.shape[0]):
+        out[k] = ax[k] if ax[k] >= lam else abs(delta)
+    return out
+
+
+@njit
+def bus_law(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig,
+            r_b, A_eb, v_b, w_b, A_ed, Om_d, Om_d_dot, r_d, V_d, V_d_dot):
+    """u_b of Eq. (45) with the error model of Eq. (44)."""
+    Psi, T_Psi, A_db = attitude_error(A_ed, A_eb)
+    A_be = A_eb.T
+    x1 = np.concatenate((r_b - r_d, Psi))                               # Eq. (44)
+    w_d_b = A_db.T @ Om_d                                               # Omega_d in the bus frame
+    x2 = np.concatenate((v_b - A_be @ V_d, w_b - w_d_b))
+    w_e = x2[3:]
+    F_tb = np.concatenate((
+        -m_b0 * (A_be @ V_d_dot + np.cross(w_b, v_b) - np.cross(w_b, A_be @ V_d)),
+        -np.cross(w_b, J_b0 @ w_b) - J_b0 @ np.cross(w_b, w_e) - J_b0 @ (A_db.T @ Om_d_dot)))
+    x1_dot = np.concatenate((A_eb @ x2[:3], T_Psi @ x2[3:]))             # T_b x2
+    s = x2 + beta_b * _sig(x1, gamma_b)                                  # Eq. (45)
+    return (-F_tb - K_b1 * np.sign(s) - K_b2 * s
+            - gamma_b * M_b @ (beta_b * _f_ds(x1, lam_sig, delta_sig) ** (gamma_b - 1) * x1_dot))
 
 
 @dataclass(frozen=True)
@@ -66,22 +97,9 @@ class BusController:
 
     def update(self, r_b, A_eb, v_b, w_b, desired):
         """desired = (A_ed, Omega_d, Omega_d', r_d, V_d, V_d') (DesiredTrajectory.bus)."""
-        A_ed, Om_d, Om_d_dot, r_d, V_d, V_d_dot = desired
+        A_ed, Om_d, Om_d_dot, r_d, V_d, V_d_dot = (np.ascontiguousarray(x, dtype=np.float64) for x in desired)
         g = self.g
-        Psi, T_Psi, A_db = attitude_error(A_ed, A_eb)
-        A_be = A_eb.T
-        x1 = np.concatenate([r_b - r_d, Psi])                               # Eq. (44)
-        w_d_b = A_db.T @ Om_d                                               # Omega_d in the bus frame
-        x2 = np.concatenate([v_b - A_be @ V_d, w_b - w_d_b])
-        T_b = np.zeros((6, 6))
-        T_b[:3, :3] = A_eb
-        T_b[3:, 3:] = T_Psi
-        w_e = x2[3:]
-        F_tb = np.concatenate([
-            -self.m_b0 * (A_be @ V_d_dot + np.cross(w_b, v_b) - np.cross(w_b, A_be @ V_d)),
-            -np.cross(w_b, self.J_b0 @ w_b) - self.J_b0 @ np.cross(w_b, w_e) - self.J_b0 @ (A_db.T @ Om_d_dot)])
-        x1_dot = T_b @ x2
-        s = x2 + g.beta_b * sig(x1, g.gamma_b)                              # Eq. (45)
-        u_b = (-F_tb - g.K_b1 * np.sign(s) - g.K_b2 * s
-               - g.gamma_b * self.M_b @ (g.beta_b * f_ds(x1, g.lam_sig, g.delta_sig) ** (g.gamma_b - 1) * x1_dot))
-        return u_b
+        f = lambda x: np.ascontiguousarray(x, dtype=np.float64)
+        return bus_law(self.m_b0, self.J_b0, self.M_b, f(g.K_b1), f(g.K_b2), f(g.beta_b), float(g.gamma_b),
+                       float(g.lam_sig), float(g.delta_sig), f(r_b), f(A_eb), f(v_b), f(w_b),
+                       A_ed, Om_d, Om_d_dot, r_d, V_d, V_d_dot)

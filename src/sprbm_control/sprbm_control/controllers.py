@@ -37,6 +37,8 @@ class Measurement:
     q: np.ndarray          # (29,)
     v: np.ndarray          # (25,)
     ft: np.ndarray         # (3, 6)
+    cut_angles: np.ndarray = None   # (3,) C1-C3 encoder angles (from q by kinematics when None)
+    independent_forces: object = None  # u_M -> u_I (Eq. 5) at this state, for reporting u_I
 
 
 @dataclass
@@ -100,7 +102,8 @@ class RecursiveController:
             s, ps = self.subs[j], self.parent_sub[j]
             msg = msgs[None] if ps is None else self.subs[ps].message_for(s.parent_body)
             s.inbound(meas.q, meas.v, des.a, msg)
-        cut_angles = [ss.joint_angle(m, meas.q, c) for c in m.cut_names]
+        from .distributed import cut_angles_of
+        cut_angles = cut_angles_of(m, meas.q) if meas.cut_angles is None else meas.cut_angles
         wrenches = cut_body_wrenches(m, constraint_part(m, meas.ft), cut_angles)
         out, u = {}, {}
         for j in self.outbound_order:                                    # end -> root
@@ -212,7 +215,7 @@ class BusRootedRecursiveController:
         x_in = {}
         for j in self.inbound_order:                                     # pass 1, root -> end
             core = self.cores[j]
-            core.measure(meas.q, meas.v, meas.ft, (des.q[core.qi], des.v[core.vi], des.a[core.vi]))
+            core.measure(meas.q, meas.v, meas.ft, (des.q[core.qi], des.v[core.vi], des.a[core.vi]), meas.cut_angles)
             V, V_t = self.root.twist(meas.v) if core.parent is None else x_in[j]
             x_in.update(core.inbound(V, V_t))
         back = {}
@@ -226,6 +229,8 @@ class BusRootedRecursiveController:
             fwd.update(msgs)
         self.beta = self.cores["12B"].beta
         self.motor_torques = combine_torques(m, parts, self.failed)
+        if meas.independent_forces is not None:        # the runner's cheap G_IM (plant workspace)
+            return meas.independent_forces(self.motor_torques)
         return G_IM(m, meas.q) @ self.motor_torques
 
 

@@ -78,23 +78,23 @@ class JointCore:
         return int(self.model.parent[self.model.body(j)])
 
     # pass 1 ---------------------------------------------------------------------------------
-    def measure(self, q, v, ft, desired):
+    def measure(self, q, v, ft, desired, cut_angles=None):
         """q (29), v (25): joint states; ft (nc, 6): F/T readings (only this subsystem's cut joints
-        are used); desired = (theta_d, theta_d', theta_d'') of this joint."""
+        are used); desired = (theta_d, theta_d', theta_d'') of this joint; cut_angles: the C1-C3
+        encoder angles (computed from q by kinematics when not given)."""
         self.q, self.v = q, v
         th_d, thd_d, thdd_d = desired
         self.x1 = q[self.qi] - th_d
         self.x2 = v[self.vi] - thd_d
         self.qdd_d = thdd_d
         m = self.model
-        angles = np.zeros(m.nc)
+        if cut_angles is None:
+            cut_angles = cut_angles_of(m, q)
         W = np.zeros((m.nc, 6))
-        from sprbm_sim.api import joint_angle
         for c in self.cuts:
-            angles[c] = joint_angle(m, q, m.cut_names[c])
             W[c] = ft[c]
         mine = set(self.sub.bodies.tolist())
-        self.wrenches = {b: w for b, w in cut_body_wrenches(m, constraint_part(m, W), angles).items() if b in mine}
+        self.wrenches = {b: w for b, w in cut_body_wrenches(m, constraint_part(m, W), cut_angles).items() if b in mine}
 
     def inbound(self, V_parent, V_t_parent):
         """Pass 1 at this joint; returns {child joint: (V, V_t)} of each child's attach body."""
@@ -130,6 +130,18 @@ class JointCore:
             self.beta = r1
             return out, ((self.sub.qdd_cmd - r0) / r1, 0.0)
         return out, (r0, r1)
+
+
+def cut_angles_of(model, q):
+    """The C1-C3 angles from the joint states by one kinematics pass."""
+    from sprbm_sim.api import _Scratch
+    from sprbm_sim.closure import cut_angles_kernel
+    from sprbm_sim.kinematics import forward_kinematics
+    ws, _ = _Scratch.get(model)
+    forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
+    out = np.zeros(model.nc)
+    cut_angles_kernel(model.kd, ws["R"], out)
+    return out
 
 
 class BusRootCore:

@@ -116,21 +116,28 @@ def contribution_kernel(kd, j, X, I_1, F_TX, u):
 
 def cut_body_wrenches(model, W, cut_angles):
     """The cut-joint wrenches as external wrenches on the end bodies (Eq. 17), body frame at the
-    body origin: side b gets W (side a's action on it), side a gets -W.
+    body origin: side b gets W (side a's action on it), side a gets -W. Returns {body: wrench}.
     W: (nc, 6) [moment; force] in side a's cut frame; cut_angles: (nc,) paper angles."""
-    out = {}
-    for c in range(model.nc):
-        n = model.cut_axis[c]
-        R_ab = axis_angle(n, float(cut_angles[c]))            # cut frame b in cut frame a
-        for side, sign, R_place, p_place, body in (
-                ("a", -1.0, model.cut_R_a[c], model.cut_p_a[c], model.cut_a[c]),
-                ("b", 1.0, model.cut_R_b[c], model.cut_p_b[c], model.cut_b[c])):
-            Rw = R_place if side == "a" else R_place @ R_ab.T
+    out = np.zeros((model.nb, 6))
+    _cut_body_wrenches_kernel(model.kd, np.ascontiguousarray(W, dtype=np.float64),
+                              np.ascontiguousarray(cut_angles, dtype=np.float64), out)
+    return {int(b): out[b] for b in set(model.cut_a.tolist()) | set(model.cut_b.tolist())}
+
+
+@njit
+def _cut_body_wrenches_kernel(kd, W, cut_angles, out):
+    cut_a, cut_b, cut_R_a, cut_p_a, cut_R_b, cut_p_b, cut_axis = kd[8], kd[9], kd[10], kd[11], kd[12], kd[13], kd[14]
+    for c in range(cut_a.shape[0]):
+        R_ab = axis_angle(cut_axis[c], cut_angles[c])            # cut frame b in cut frame a
+        for side in range(2):
+            if side == 0:
+                sign, Rw, pp, body = -1.0, cut_R_a[c], cut_p_a[c], cut_a[c]
+            else:
+                sign, Rw, pp, body = 1.0, cut_R_b[c] @ R_ab.T, cut_p_b[c], cut_b[c]
             m = Rw @ (sign * W[c, :3])
             f = Rw @ (sign * W[c, 3:])
-            w = np.concatenate([m + np.cross(p_place, f), f])
-            out[int(body)] = out.get(int(body), np.zeros(6)) + w
-    return out
+            out[body, :3] += m + np.cross(pp, f)
+            out[body, 3:] += f
 
 
 def constraint_part(model, W):

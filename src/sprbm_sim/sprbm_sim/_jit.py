@@ -1,6 +1,37 @@
 """numba's njit with on-disk caching, or a no-op where numba is missing or disabled.
 
-NUMBA_DISABLE_JIT=1 runs every kernel as plain Python (slow, for debugging)."""
+numba's cache does not notice when a kernel's callee in another file changes, so the cache lives
+in a folder keyed by a hash of every kernel source file (sprbm_sim and sprbm_control): changed
+code can never run stale machine code. NUMBA_CACHE_DIR set by the user wins.
+NUMBA_DISABLE_JIT=1 runs every kernel as plain Python (slow, for debugging).
+"""
+import glob
+import hashlib
+import importlib.util
+import os
+
+
+def _kernel_cache_dir():
+    h = hashlib.sha256()
+    here = os.path.dirname(os.path.abspath(__file__))
+    folders = [here]
+    spec = importlib.util.find_spec("sprbm_control")
+    if spec is not None and spec.submodule_search_locations:
+        folders += list(spec.submodule_search_locations)
+    for folder in folders:
+        for path in sorted(glob.glob(os.path.join(folder, "*.py"))):
+            with open(path, "rb") as fh:
+                h.update(os.path.basename(path).encode() + fh.read())
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return os.path.join(base, "sprbm-numba", h.hexdigest()[:16])
+
+
+if "NUMBA_CACHE_DIR" not in os.environ:
+    try:
+        os.environ["NUMBA_CACHE_DIR"] = _kernel_cache_dir()
+    except OSError:  # pragma: no cover - unreadable sources: numba's default cache
+        pass
+
 try:
     from numba import njit as _njit
 

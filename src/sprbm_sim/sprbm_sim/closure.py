@@ -12,6 +12,7 @@ at the joint with respect to body a's, projected on Gamma_S (Eq. 59): [t1.w, t2.
 import numpy as np
 
 from ._jit import njit
+from .fastmath import cross3, dot3, mm3, mtv3, mv3
 from .kinematics import body_jacobian_columns, forward_kinematics, integrate_config
 
 
@@ -23,49 +24,88 @@ def closure_kernel(kd, R, p, W, L, support, J, e, J_axis):
         kd[8], kd[9], kd[10], kd[11], kd[12], kd[13], kd[14], kd[15])
     nc = cut_a.shape[0]
     nv = W.shape[0]
+    Rca = np.empty((3, 3))
+    Rcb = np.empty((3, 3))
+    Pa = np.empty(3)
+    Pb = np.empty(3)
+    t3 = np.empty(3)
+    nbw = np.empty(3)
+    nba = np.empty(3)
+    cr = np.empty(3)
+    t1w = np.empty(3)
+    t2w = np.empty(3)
+    nw = np.empty(3)
+    vP = np.empty(3)
+    vPa = np.empty(3)
     for c in range(nc):
         a, b = cut_a[c], cut_b[c]
-        Rca = R[a] @ cut_R_a[c]
-        Pa = p[a] + R[a] @ cut_p_a[c]
-        Rcb = R[b] @ cut_R_b[c]
-        Pb = p[b] + R[b] @ cut_p_b[c]
+        mm3(R[a], cut_R_a[c], Rca)
+        mv3(R[a], cut_p_a[c], t3)
+        for k in range(3):
+            Pa[k] = p[a, k] + t3[k]
+        mm3(R[b], cut_R_b[c], Rcb)
+        mv3(R[b], cut_p_b[c], t3)
+        for k in range(3):
+            Pb[k] = p[b, k] + t3[k]
         n = cut_axis[c]
         t1 = cut_t[c, 0]
         t2 = cut_t[c, 1]
-        nb_in_a = Rca.T @ (Rcb @ n)
-        cr = np.cross(n, nb_in_a)
+        mv3(Rcb, n, nbw)
+        mtv3(Rca, nbw, nba)
+        cross3(n, nba, cr)
         r = 5 * c
-        e[r] = cr @ t1
-        e[r + 1] = cr @ t2
-        e[r + 2:r + 5] = Rca.T @ (Pb - Pa)
-        t1w = Rca @ t1
-        t2w = Rca @ t2
-        nw = Rca @ n
+        e[r] = dot3(cr, t1)
+        e[r + 1] = dot3(cr, t2)
+        for k in range(3):
+            t3[k] = Pb[k] - Pa[k]
+        mtv3(Rca, t3, vPa)
+        e[r + 2] = vPa[0]
+        e[r + 3] = vPa[1]
+        e[r + 4] = vPa[2]
+        mv3(Rca, t1, t1w)
+        mv3(Rca, t2, t2w)
+        mv3(Rca, n, nw)
         for k in range(nv):
             sb = support[b, k]
             sa = support[a, k]
             if sb == sa:
-                J[r:r + 5, k] = 0.0
+                for rr in range(5):
+                    J[r + rr, k] = 0.0
                 J_axis[c, k] = 0.0
                 continue
             sgn = 1.0 if sb else -1.0
             w = W[k]
-            vP = L[k] + np.cross(w, Pa)
-            J[r, k] = sgn * (t1w @ w)
-            J[r + 1, k] = sgn * (t2w @ w)
-            J[r + 2:r + 5, k] = sgn * (Rca.T @ vP)
-            J_axis[c, k] = sgn * (nw @ w)
+            cross3(w, Pa, t3)
+            for kk in range(3):
+                vP[kk] = L[k, kk] + t3[kk]
+            mtv3(Rca, vP, vPa)
+            J[r, k] = sgn * dot3(t1w, w)
+            J[r + 1, k] = sgn * dot3(t2w, w)
+            J[r + 2, k] = sgn * vPa[0]
+            J[r + 3, k] = sgn * vPa[1]
+            J[r + 4, k] = sgn * vPa[2]
+            J_axis[c, k] = sgn * dot3(nw, w)
 
 
-@njit
-def _point_motion(R, p, V, V_t, P):
+@njit(inline="always")
+def _point_motion(R, p, V, V_t, P, vel_w, acc_w, w_w, al_w, r, tmp, tmp2):
     """Inertial velocity and (zero-joint-acceleration) acceleration of the material point of a
-    body at inertial position P, and the body's angular velocity and acceleration."""
-    r = R.T @ (P - p)
-    w = V[:3]
-    vel = V[3:] + np.cross(w, r)
-    acc = V_t[3:] + np.cross(V_t[:3], r) + np.cross(w, vel)
-    return R @ vel, R @ acc, R @ w, R @ V_t[:3]
+    body at inertial position P, and the body's angular velocity and acceleration (into the
+    given arrays)."""
+    for k in range(3):
+        tmp[k] = P[k] - p[k]
+    mtv3(R, tmp, r)
+    cross3(V[:3], r, tmp)
+    for k in range(3):
+        tmp[k] += V[3 + k]                 # vel (body)
+    mv3(R, tmp, vel_w)
+    cross3(V[:3], tmp, tmp2)               # w x vel
+    cross3(V_t[:3], r, tmp)                # alpha x r
+    for k in range(3):
+        tmp[k] += V_t[3 + k] + tmp2[k]
+    mv3(R, tmp, acc_w)
+    mv3(R, V[:3], w_w)
+    mv3(R, V_t[:3], al_w)
 
 
 @njit
@@ -73,60 +113,81 @@ def closure_bias_kernel(kd, R, p, V, V_t, gam):
     """gamma = J' v, the velocity-product part of the constraint acceleration (for
     J v' + gamma = 0), valid on the constraint manifold (J v = 0)."""
     cut_a, cut_b, cut_R_a, cut_p_a, cut_t = kd[8], kd[9], kd[10], kd[11], kd[15]
+    Rca = np.empty((3, 3))
+    Pa = np.empty(3)
+    va, aa, wa, ala = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    vb, ab, wb, alb = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    r, tmp, tmp2, tw, d = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
     for c in range(cut_a.shape[0]):
         a, b = cut_a[c], cut_b[c]
-        Rca = R[a] @ cut_R_a[c]
-        Pa = p[a] + R[a] @ cut_p_a[c]
-        _, acc_a, w_a, al_a = _point_motion(R[a], p[a], V[a], V_t[a], Pa)
-        _, acc_b, w_b, al_b = _point_motion(R[b], p[b], V[b], V_t[b], Pa)
-        r = 5 * c
+        mm3(R[a], cut_R_a[c], Rca)
+        mv3(R[a], cut_p_a[c], tmp)
+        for k in range(3):
+            Pa[k] = p[a, k] + tmp[k]
+        _point_motion(R[a], p[a], V[a], V_t[a], Pa, va, aa, wa, ala, r, tmp, tmp2)
+        _point_motion(R[b], p[b], V[b], V_t[b], Pa, vb, ab, wb, alb, r, tmp, tmp2)
+        row = 5 * c
         for k in range(2):
-            tw = Rca @ cut_t[c, k]
-            gam[r + k] = tw @ (al_b - al_a) + np.cross(w_a, tw) @ (w_b - w_a)
-        gam[r + 2:r + 5] = Rca.T @ (acc_b - acc_a)
+            mv3(Rca, cut_t[c, k], tw)
+            cross3(wa, tw, tmp)
+            g = 0.0
+            for kk in range(3):
+                g += tw[kk] * (alb[kk] - ala[kk]) + tmp[kk] * (wb[kk] - wa[kk])
+            gam[row + k] = g
+        for k in range(3):
+            d[k] = ab[k] - aa[k]
+        mtv3(Rca, d, tmp)
+        gam[row + 2] = tmp[0]
+        gam[row + 3] = tmp[1]
+        gam[row + 4] = tmp[2]
+
+
+@njit
+def _closure_at(kd, support, q, R, p, Rrel, X, W, L, J, e, J_axis):
+    forward_kinematics(kd, q, R, p, Rrel, X)
+    body_jacobian_columns(kd, q, R, p, W, L)
+    closure_kernel(kd, R, p, W, L, support, J, e, J_axis)
+    return np.max(np.abs(e))
 
 
 @njit
 def solve_closure_kernel(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e, J_axis):
     """Newton on the dependent coordinates with the independent ones held: least squares
-    (J_D^T J_D) dx = -J_D^T e, with a backtracking line search. Returns (iterations,
+    (J_D^T J_D) dx = -J_D^T e, with a backtracking line search; one kinematics pass per
+    iteration. On return the workspace holds the kinematics at q. Returns (iterations,
     max |e|, smallest singular value of J_D)."""
     nv = W.shape[0]
     nd = dep.shape[0]
     qn = q.copy()
     dv = np.zeros(nv)
-    res = 1e300
-    sig_min = 0.0
-    for it in range(max_iter + 1):
-        forward_kinematics(kd, q, R, p, Rrel, X)
-        body_jacobian_columns(kd, q, R, p, W, L)
-        closure_kernel(kd, R, p, W, L, support, J, e, J_axis)
-        res = np.max(np.abs(e))
-        JD = np.empty((e.shape[0], nd))
+    JD = np.empty((e.shape[0], nd))
+    res = _closure_at(kd, support, q, R, p, Rrel, X, W, L, J, e, J_axis)
+    it = 0
+    while res >= tol and it < max_iter:
         for k in range(nd):
             JD[:, k] = J[:, dep[k]]
         N = JD.T @ JD
-        ev = np.linalg.eigvalsh(N)
-        sig_min = np.sqrt(max(ev[0], 0.0))
-        if res < tol or it == max_iter:
-            return it, res, sig_min
-        if sig_min < 1e-10:
-            return it, res, sig_min
         dx = -np.linalg.solve(N, JD.T @ e)
         step = 1.0
-        for _ in range(30):
+        while True:
             dv[:] = 0.0
             for k in range(nd):
                 dv[dep[k]] = step * dx[k]
             integrate_config(kd, q, dv, qn)
-            forward_kinematics(kd, qn, R, p, Rrel, X)
-            body_jacobian_columns(kd, qn, R, p, W, L)
-            closure_kernel(kd, R, p, W, L, support, J, e, J_axis)
-            if np.max(np.abs(e)) < res or step < 1e-6:
+            res_new = _closure_at(kd, support, qn, R, p, Rrel, X, W, L, J, e, J_axis)
+            if res_new < res or step < 1e-6:
                 break
             step *= 0.5
         q[:] = qn
-    return max_iter, res, sig_min
+        it += 1
+        if res_new >= res:       # no progress: a least-squares minimum, not a closed loop
+            res = res_new
+            break
+        res = res_new
+    for k in range(nd):
+        JD[:, k] = J[:, dep[k]]
+    ev = np.linalg.eigvalsh(JD.T @ JD)
+    return it, res, np.sqrt(max(ev[0], 0.0))
 
 
 @njit
@@ -149,3 +210,29 @@ def independent_map_kernel(J, ind, dep, G):
     for k in range(nd):
         G[dep[k], :] = GD[k]
     return JD
+
+
+@njit
+def cut_angles_kernel(kd, R, out):
+    """Each cut joint's angle (side b's cut frame relative to side a's, about the axis, in
+    [0, 2 pi)) from the body rotations of a forward-kinematics pass."""
+    cut_a, cut_b, cut_R_a, cut_R_b, cut_axis, cut_t = kd[8], kd[9], kd[10], kd[12], kd[14], kd[15]
+    for c in range(cut_a.shape[0]):
+        Rrel = (R[cut_a[c]] @ cut_R_a[c]).T @ (R[cut_b[c]] @ cut_R_b[c])
+        t1 = cut_t[c, 0]
+        u = Rrel @ t1
+        ang = np.arctan2(np.cross(t1, u) @ cut_axis[c], t1 @ u)
+        out[c] = ang % (2 * np.pi)
+
+
+@njit
+def min_norm_multipliers(J, b):
+    """The minimum-norm lambda with J^T lambda = b (b in the range of J^T): through the
+    eigen-decomposition of J J^T, dropping the Bricard's redundant direction."""
+    A = J @ J.T
+    w, V = np.linalg.eigh(A)
+    y = V.T @ (J @ b)
+    tol = 1e-10 * w[-1]
+    for k in range(w.shape[0]):
+        y[k] = y[k] / w[k] if w[k] > tol else 0.0
+    return V @ y

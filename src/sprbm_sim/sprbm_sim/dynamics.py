@@ -16,6 +16,7 @@ Two readings of the printed equations, needed for the recursion to be the exact 
 import numpy as np
 
 from ._jit import njit
+from .fastmath import mtv6, mv6, xt_i_x_add
 from .kinematics import _crf_mul, joint_subspace
 
 
@@ -25,26 +26,48 @@ def mass_matrix_kernel(kd, X, M):
     parent, v_idx, I_body = kd[0], kd[3], kd[7]
     nb = parent.shape[0]
     Ic = I_body.copy()
+    tmp = np.empty((6, 6))
     for i in range(nb - 1, 0, -1):
-        lam = parent[i]
-        Ic[lam] += X[i].T @ Ic[i] @ X[i]
+        xt_i_x_add(X[i], Ic[i], tmp, Ic[parent[i]])
     M[:, :] = 0.0
     S = np.zeros((6, 6))
     Sj = np.zeros((6, 6))
+    F = np.empty((6, 6))
+    F2 = np.empty((6, 6))
     for i in range(nb):
         ni = joint_subspace(kd, i, S)
         vi = v_idx[i]
-        F = Ic[i] @ S[:, :ni]
-        M[vi:vi + ni, vi:vi + ni] = S[:, :ni].T @ F
+        for r in range(6):
+            for c in range(ni):
+                acc = 0.0
+                for k in range(6):
+                    acc += Ic[i, r, k] * S[k, c]
+                F[r, c] = acc
+        for r in range(ni):
+            for c in range(ni):
+                acc = 0.0
+                for k in range(6):
+                    acc += S[k, r] * F[k, c]
+                M[vi + r, vi + c] = acc
         j = i
         while parent[j] >= 0:
-            F = X[j].T @ F
+            for r in range(6):                        # F = X_j^T F
+                for c in range(ni):
+                    acc = 0.0
+                    for k in range(6):
+                        acc += X[j, k, r] * F[k, c]
+                    F2[r, c] = acc
+            F[:, :ni] = F2[:, :ni]
             j = parent[j]
             nj = joint_subspace(kd, j, Sj)
             vj = v_idx[j]
-            blk = Sj[:, :nj].T @ F
-            M[vj:vj + nj, vi:vi + ni] = blk
-            M[vi:vi + ni, vj:vj + nj] = blk.T
+            for r in range(nj):
+                for c in range(ni):
+                    acc = 0.0
+                    for k in range(6):
+                        acc += Sj[k, r] * F[k, c]
+                    M[vj + r, vi + c] = acc
+                    M[vi + c, vj + r] = acc
 
 
 @njit
@@ -55,17 +78,29 @@ def bias_kernel(kd, X, V, V_t, f_ext, h):
     parent, v_idx, I_body = kd[0], kd[3], kd[7]
     nb = parent.shape[0]
     f = np.empty((nb, 6))
+    IV = np.empty(6)
+    IA = np.empty(6)
+    tmp = np.empty(6)
     for i in range(nb):
-        IV = I_body[i] @ V[i]
-        f[i] = I_body[i] @ V_t[i] + _crf_mul(V[i], IV) - f_ext[i]
+        mv6(I_body[i], V[i], IV)
+        mv6(I_body[i], V_t[i], IA)
+        g = _crf_mul(V[i], IV)
+        for k in range(6):
+            f[i, k] = IA[k] + g[k] - f_ext[i, k]
     S = np.zeros((6, 6))
     for i in range(nb - 1, -1, -1):
         n = joint_subspace(kd, i, S)
         vi = v_idx[i]
-        h[vi:vi + n] = S[:, :n].T @ f[i]
+        for c in range(n):
+            acc = 0.0
+            for k in range(6):
+                acc += S[k, c] * f[i, k]
+            h[vi + c] = acc
         lam = parent[i]
         if lam >= 0:
-            f[lam] += X[i].T @ f[i]
+            mtv6(X[i], f[i], tmp)
+            for k in range(6):
+                f[lam, k] += tmp[k]
 
 
 @njit

@@ -9,6 +9,7 @@ bus [v_b; omega_b] in the bus frame (Eq. 1), then the joint rates of Eq. (2).
 import numpy as np
 
 from ._jit import njit
+from .fastmath import axis_angle_into, cross3, mm3, mv3, quat_rot_into
 from .spatial import axis_angle, quat_to_rot, skew
 
 FREE, REVOLUTE, SPHERICAL = 0, 1, 2
@@ -42,49 +43,89 @@ def forward_kinematics(kd, q, R, p, Rrel, X):
     parent's frame, A_{c(j),j}) and X[i] = A_bar^T r~^T of Eq. (8) (parent twist to body i)."""
     parent, jtype, q_idx, R_place, p_place, axis = kd[0], kd[1], kd[2], kd[4], kd[5], kd[6]
     nb = parent.shape[0]
+    Rj = np.empty((3, 3))
+    tmp = np.empty(3)
     for i in range(nb):
         qi = q_idx[i]
         t = jtype[i]
         if t == FREE:
-            R[i] = quat_to_rot(q[qi + 3:qi + 7])
+            quat_rot_into(q[qi + 3:qi + 7], R[i])
             p[i] = q[qi:qi + 3]
             Rrel[i] = R[i]
-            X[i] = np.eye(6)
+            X[i] = 0.0
+            for k in range(6):
+                X[i, k, k] = 1.0
             continue
         if t == REVOLUTE:
-            Rj = axis_angle(axis[i], q[qi])
+            axis_angle_into(axis[i], q[qi], Rj)
         else:
-            Rj = quat_to_rot(q[qi:qi + 4])
-        Rrel[i] = R_place[i] @ Rj
+            quat_rot_into(q[qi:qi + 4], Rj)
+        mm3(R_place[i], Rj, Rrel[i])
         lam = parent[i]
-        R[i] = R[lam] @ Rrel[i]
-        p[i] = p[lam] + R[lam] @ p_place[i]
-        E = Rrel[i].T
-        X[i, :3, :3] = E
-        X[i, 3:, 3:] = E
-        X[i, :3, 3:] = 0.0
-        X[i, 3:, :3] = -E @ skew(p_place[i])
+        mm3(R[lam], Rrel[i], R[i])
+        mv3(R[lam], p_place[i], tmp)
+        for k in range(3):
+            p[i, k] = p[lam, k] + tmp[k]
+        r = p_place[i]
+        for a in range(3):
+            for b in range(3):
+                E_ab = Rrel[i, b, a]                   # E = Rrel^T
+                X[i, a, b] = E_ab
+                X[i, 3 + a, 3 + b] = E_ab
+                X[i, a, 3 + b] = 0.0
+        # lower-left block: -E r^x, column b of r^x is e_b x r negated: (r^x)[:, b] = r x e_b
+        for a in range(3):
+            E0, E1, E2 = Rrel[i, 0, a], Rrel[i, 1, a], Rrel[i, 2, a]
+            X[i, 3 + a, 0] = -(E1 * r[2] - E2 * r[1])
+            X[i, 3 + a, 1] = -(E2 * r[0] - E0 * r[2])
+            X[i, 3 + a, 2] = -(E0 * r[1] - E1 * r[0])
 
 
 @njit
 def body_twists(kd, X, v, V, V_t):
     """Eq. (8) forward: V_j = X_j V_c(j) + Gamma_Tj q_j, and the nonlinear acceleration part
     V_t of Eq. (13) (the body accelerations when every joint acceleration is zero)."""
-    parent, v_idx = kd[0], kd[3]
+    parent, jtype, v_idx, axis = kd[0], kd[1], kd[3], kd[6]
     nb = parent.shape[0]
-    S = np.zeros((6, 6))
+    vJ = np.empty(6)
     for i in range(nb):
-        n = joint_subspace(kd, i, S)
         vi = v_idx[i]
-        vJ = S[:, :n] @ v[vi:vi + n]
+        t = jtype[i]
+        for k in range(6):
+            vJ[k] = 0.0
+        if t == FREE:                      # q_b = [v_b; omega_b] against [omega; v]
+            for k in range(3):
+                vJ[k] = v[vi + 3 + k]
+                vJ[3 + k] = v[vi + k]
+        elif t == REVOLUTE:
+            for k in range(3):
+                vJ[k] = axis[i, k] * v[vi]
+        else:
+            for k in range(3):
+                vJ[k] = v[vi + k]
         lam = parent[i]
         if lam < 0:
-            V[i] = vJ
-            V_t[i] = 0.0
+            for k in range(6):
+                V[i, k] = vJ[k]
+                V_t[i, k] = 0.0
         else:
-            V[i] = X[i] @ V[lam] + vJ
+            Xi = X[i]
+            for r in range(6):
+                acc = vJ[r]
+                acc2 = 0.0
+                for k in range(6):
+                    acc += Xi[r, k] * V[lam, k]
+                    acc2 += Xi[r, k] * V_t[lam, k]
+                V[i, r] = acc
+                V_t[i, r] = acc2
             # Eq. (13): (A^T r~^T)' V_c(j) expressed as the spatial cross product V_j x (Gamma q)
-            V_t[i] = X[i] @ V_t[lam] + _crm_mul(V[i], vJ)
+            w0, w1, w2, u0, u1, u2 = V[i, 0], V[i, 1], V[i, 2], V[i, 3], V[i, 4], V[i, 5]
+            V_t[i, 0] += w1 * vJ[2] - w2 * vJ[1]
+            V_t[i, 1] += w2 * vJ[0] - w0 * vJ[2]
+            V_t[i, 2] += w0 * vJ[1] - w1 * vJ[0]
+            V_t[i, 3] += w1 * vJ[5] - w2 * vJ[4] + u1 * vJ[2] - u2 * vJ[1]
+            V_t[i, 4] += w2 * vJ[3] - w0 * vJ[5] + u2 * vJ[0] - u0 * vJ[2]
+            V_t[i, 5] += w0 * vJ[4] - w1 * vJ[3] + u0 * vJ[1] - u1 * vJ[0]
 
 
 @njit
@@ -127,20 +168,19 @@ def body_jacobian_columns(kd, q, R, p, W, L):
         t = jtype[i]
         if t == FREE:
             for k in range(3):
-                W[vi + k] = 0.0
-                L[vi + k] = R[i][:, k]
-                w = R[i][:, k]
-                W[vi + 3 + k] = w
-                L[vi + 3 + k] = np.cross(p[i], w)
+                for c in range(3):
+                    W[vi + k, c] = 0.0
+                    L[vi + k, c] = R[i, c, k]
+                    W[vi + 3 + k, c] = R[i, c, k]
+                cross3(p[i], W[vi + 3 + k], L[vi + 3 + k])
         elif t == REVOLUTE:
-            w = R[i] @ axis[i]
-            W[vi] = w
-            L[vi] = np.cross(p[i], w)
+            mv3(R[i], axis[i], W[vi])
+            cross3(p[i], W[vi], L[vi])
         else:
             for k in range(3):
-                w = R[i][:, k].copy()
-                W[vi + k] = w
-                L[vi + k] = np.cross(p[i], w)
+                for c in range(3):
+                    W[vi + k, c] = R[i, c, k]
+                cross3(p[i], W[vi + k], L[vi + k])
 
 
 def support_matrix(model):

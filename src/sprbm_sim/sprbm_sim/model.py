@@ -8,6 +8,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 import yaml
@@ -68,11 +69,11 @@ class Model:
     def nb(self):
         return len(self.body_names)
 
-    @property
+    @cached_property
     def nq(self):
         return int(sum(_NQ[int(t)] for t in self.jtype))
 
-    @property
+    @cached_property
     def nv(self):
         return int(sum(_NV[int(t)] for t in self.jtype))
 
@@ -92,7 +93,7 @@ class Model:
     def nq_of(self, i):
         return _NQ[int(self.jtype[i])]
 
-    @property
+    @cached_property
     def independent_v(self):
         """Velocity indices of the independent speeds q_I of Eq. (3) (11 for the SPRBM)."""
         idx = []
@@ -101,13 +102,13 @@ class Model:
             idx.extend(range(self.v_idx[i], self.v_idx[i] + self.nv_of(i)))
         return np.array(idx, dtype=np.int64)
 
-    @property
+    @cached_property
     def dependent_v(self):
         """Velocity indices of the dependent speeds q_D of Eq. (4) (14 for the SPRBM)."""
         ind = set(self.independent_v.tolist())
         return np.array([k for k in range(self.nv) if k not in ind], dtype=np.int64)
 
-    @property
+    @cached_property
     def dependent_q(self):
         """Configuration indices of the dependent joints (re-solved by the closure)."""
         ind = set(self.independent)

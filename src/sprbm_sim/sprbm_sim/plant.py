@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 
 from ._jit import njit
-from .closure import (closure_bias_kernel, closure_kernel, independent_map_kernel,
-                      solve_closure_kernel)
+from .closure import (closure_bias_kernel, closure_kernel, cut_angles_kernel, independent_map_kernel,
+                      min_norm_multipliers, solve_closure_kernel)
 from .dynamics import bias_kernel, mass_matrix_kernel
 from .kinematics import (body_jacobian_columns, body_twists, config_rate, forward_kinematics,
                          normalize_quaternions, support_matrix)
@@ -297,9 +297,7 @@ class Plant:
         constraint part (Gamma_S directions, the minimum-norm solution where the Bricard's
         redundancy leaves it open) plus the motor torque about the joint axis."""
         m = self.model
-        w = self.ws
-        J, M, h, tau = w["J"], w["M"], w["h"], w["tau"]
-        lam = np.linalg.lstsq(J.T, M @ w["vdot"] + h - tau, rcond=1e-10)[0]
+        lam = self.constraint_multipliers()
         out = np.zeros((m.nc, 6))
         for c in range(m.nc):
             t1, t2 = m.cut_t[c]
@@ -311,8 +309,23 @@ class Plant:
         return out
 
     def constraint_multipliers(self):
+        """The 15 closure multipliers (minimum norm): M v' + F_t = tau + J^T lambda."""
         w = self.ws
-        return np.linalg.lstsq(w["J"].T, w["M"] @ w["vdot"] + w["h"] - w["tau"], rcond=1e-10)[0]
+        return min_norm_multipliers(w["J"], w["M"] @ w["vdot"] + w["h"] - w["tau"])
+
+    def cut_angles(self):
+        """The C1-C3 encoder angles (paper convention) at the current state."""
+        out = np.zeros(self.model.nc)
+        cut_angles_kernel(self.kd, self.ws["R"], out)
+        return out
+
+    def independent_forces(self, u_M):
+        """u_I = G_IM u_M (Eq. 5) at the current state, from the plant's own G and cut axes."""
+        w = self.ws
+        tau = np.zeros(self.model.nv)
+        generalized_force(w["J_axis"], self.motor_v, self.motor_c, np.asarray(u_M, dtype=float),
+                          np.zeros(6), np.zeros(6), tau)
+        return (w["G"].T @ tau)[6:]
 
     def encoders(self):
         """Angle and rate at each driven joint (order of u_M)."""

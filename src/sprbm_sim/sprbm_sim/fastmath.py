@@ -1,0 +1,102 @@
+"""Allocation-free small-matrix helpers for the hot kernels (3x3, 6x6, 6-vectors). numba turns
+every `@` on a small array into a heap allocation; these write into arrays the caller owns."""
+import numpy as np
+
+from ._jit import njit
+
+
+@njit(inline="always")
+def mm3(A, B, out):
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = A[i, 0] * B[0, j] + A[i, 1] * B[1, j] + A[i, 2] * B[2, j]
+
+
+@njit(inline="always")
+def mv3(A, x, out):
+    for i in range(3):
+        out[i] = A[i, 0] * x[0] + A[i, 1] * x[1] + A[i, 2] * x[2]
+
+
+@njit(inline="always")
+def mtv3(A, x, out):
+    for i in range(3):
+        out[i] = A[0, i] * x[0] + A[1, i] * x[1] + A[2, i] * x[2]
+
+
+@njit(inline="always")
+def cross3(a, b, out):
+    out[0] = a[1] * b[2] - a[2] * b[1]
+    out[1] = a[2] * b[0] - a[0] * b[2]
+    out[2] = a[0] * b[1] - a[1] * b[0]
+
+
+@njit(inline="always")
+def dot3(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@njit(inline="always")
+def axis_angle_into(axis, th, out):
+    c = np.cos(th)
+    s = np.sin(th)
+    C = 1.0 - c
+    x, y, z = axis[0], axis[1], axis[2]
+    out[0, 0] = c + x * x * C
+    out[0, 1] = x * y * C - z * s
+    out[0, 2] = x * z * C + y * s
+    out[1, 0] = y * x * C + z * s
+    out[1, 1] = c + y * y * C
+    out[1, 2] = y * z * C - x * s
+    out[2, 0] = z * x * C - y * s
+    out[2, 1] = z * y * C + x * s
+    out[2, 2] = c + z * z * C
+
+
+@njit(inline="always")
+def quat_rot_into(Q, out):
+    w, x, y, z = Q[0], Q[1], Q[2], Q[3]
+    out[0, 0] = 1 - 2 * (y * y + z * z)
+    out[0, 1] = 2 * (x * y - w * z)
+    out[0, 2] = 2 * (x * z + w * y)
+    out[1, 0] = 2 * (x * y + w * z)
+    out[1, 1] = 1 - 2 * (x * x + z * z)
+    out[1, 2] = 2 * (y * z - w * x)
+    out[2, 0] = 2 * (x * z - w * y)
+    out[2, 1] = 2 * (y * z + w * x)
+    out[2, 2] = 1 - 2 * (x * x + y * y)
+
+
+@njit(inline="always")
+def mv6(A, x, out):
+    for i in range(6):
+        acc = 0.0
+        for k in range(6):
+            acc += A[i, k] * x[k]
+        out[i] = acc
+
+
+@njit(inline="always")
+def mtv6(A, x, out):
+    for i in range(6):
+        acc = 0.0
+        for k in range(6):
+            acc += A[k, i] * x[k]
+        out[i] = acc
+
+
+@njit(inline="always")
+def xt_i_x_add(X, I, tmp, out):
+    """out += X^T I X for 6x6 matrices (tmp: 6x6 scratch)."""
+    for i in range(6):
+        for j in range(6):
+            acc = 0.0
+            for k in range(6):
+                acc += I[i, k] * X[k, j]
+            tmp[i, j] = acc
+    for i in range(6):
+        for j in range(6):
+            acc = 0.0
+            for k in range(6):
+                acc += X[k, i] * tmp[k, j]
+            out[i, j] += acc

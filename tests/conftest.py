@@ -28,16 +28,3 @@ def flexion(model):
 @pytest.fixture(scope="session")
 def ext1(model):
     return ss.table2_state(model, "max_extension_1")
-
-
-def random_configuration(model, rng, base=None, spread=0.4):
-    """A random (open-tree) configuration: every angle perturbed, quaternions kept unit."""
-    q = ss.neutral_configuration(model) if base is None else base.copy()
-    q = q + spread * rng.standard_normal(model.nq)
-    for i in range(model.nb):
-        qi = model.q_idx[i]
-        if model.jtype[i] == 2:
-            q[qi:qi + 4] /= np.linalg.norm(q[qi:qi + 4])
-        elif model.jtype[i] == 0:
-            q[qi + 3:qi + 7] /= np.linalg.norm(q[qi + 3:qi + 7])
-    return q

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 import sprbm_sim as ss
-from conftest import random_configuration
+from helpers import random_configuration
 
 
 @pytest.fixture(scope="module")

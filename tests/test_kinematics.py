@@ -3,7 +3,7 @@ import numpy as np
 
 import sprbm_sim as ss
 from sprbm_sim.kinematics import integrate_config
-from conftest import random_configuration
+from helpers import random_configuration
 
 
 def _pose_rate(model, q, v, eps=1e-6):

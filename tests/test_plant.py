@@ -74,3 +74,17 @@ def test_failures_are_reported_with_time_and_reason(model, ext1, flexion):
     with pytest.raises(ss.SimulationError) as exc:
         ss.simulate(model, q, ss.velocity_from_independent(model, q, vI), 1.0)
     assert exc.value.t > 0 and ("singular" in exc.value.reason or "closure" in exc.value.reason)
+
+
+def test_fast_sensor_kernels_match_the_reference_path(model, flexion):
+    """The plant's compiled cut angles and minimum-norm multipliers against the slow path."""
+    plant = ss.Plant(model, flexion)
+    plant.step(1e-3, u_M=U_INTERNAL)
+    ref = [ss.joint_angle(model, plant.q, c) for c in model.cut_names]
+    assert np.allclose(plant.cut_angles(), ref, atol=1e-12)
+    ws = plant.ws
+    b = ws["M"] @ ws["vdot"] + ws["h"] - ws["tau"]
+    lam_ref = np.linalg.lstsq(ws["J"].T, b, rcond=1e-10)[0]
+    assert np.allclose(plant.constraint_multipliers(), lam_ref, atol=1e-10)
+    from sprbm_control.allocation import G_IM
+    assert np.allclose(plant.independent_forces(U_INTERNAL), G_IM(model, plant.q) @ U_INTERNAL, atol=1e-12)

@@ -3,7 +3,7 @@ commanded accelerations are the true ones; the paper's and the bus-rooted passes
 import numpy as np
 
 import sprbm_sim as ss
-from conftest import random_configuration
+from helpers import random_configuration
 from sprbm_control.controllers import JOINTS, RecursiveController
 from sprbm_control.recursion import Inbound
 

@@ -8,7 +8,7 @@ import pytest
 
 import sprbm_sim as ss
 from sprbm_sim import drawing, render
-from conftest import random_configuration
+from helpers import random_configuration
 
 
 def test_drawn_joint_points_are_the_kinematics_joint_positions(model, flexion):

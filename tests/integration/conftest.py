@@ -8,7 +8,6 @@ import time
 import pytest
 
 _domains = itertools.count(20 + os.getpid() % 30)
-BIN = os.path.join(os.path.dirname(sys.executable))
 
 
 @pytest.fixture

@@ -2,6 +2,7 @@
 import os
 import signal
 import subprocess
+import sys
 import time
 
 import numpy as np
@@ -11,8 +12,8 @@ import sprbm_sim as ss
 from sprbm_bringup.runner import run
 from sprbm_control.trajectory import Scenario
 from sprbm_sim import topics as T
-from conftest import BIN
 
+BIN = os.path.dirname(sys.executable)
 SCRIPT = os.path.join(os.path.dirname(__file__), "..", "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")
 PER_STEP = [T.CLOCK, T.ENCODERS, T.MECHANISM, T.BUS_STATE, T.BUS_WRENCH, T.MOTOR_TORQUES,
             T.ft("C1"), T.ft("C2"), T.ft("C3"), T.inbound("11"), T.inbound("12B"), T.outbound("bus"),

@@ -3,10 +3,10 @@
 # every process by PID (at the end, on error and on Ctrl-C), exit non-zero if any node failed.
 #
 #   start_graph.sh [--controller rft|rpd|dft|cft] [--duration S] [--dt S] [--bag DIR]
-#                  [--failed-motors LIST] [--timeout S] [--composed] [--log-dir DIR]
+#                  [--failed-motors LIST] [--timeout S] [--composed] [--log-dir DIR] [--stats-file F]
 set -uo pipefail
 
-controller=rft duration=20 dt=0.001 bag="" failed="" timeout=2.0 composed=0 logdir=""
+controller=rft duration=20 dt=0.001 bag="" failed="" timeout=2.0 composed=0 logdir="" stats=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --controller) controller="$2"; shift 2 ;;
@@ -17,6 +17,7 @@ while [ $# -gt 0 ]; do
     --timeout) timeout="$2"; shift 2 ;;
     --composed) composed=1; shift ;;
     --log-dir) logdir="$2"; shift 2 ;;
+    --stats-file) stats="$2"; shift 2 ;;
     -h|--help) sed -n '2,7p' "$0"; exit 0 ;;
     *) echo "start_graph.sh: error: unknown option $1" >&2; exit 2 ;;
   esac
@@ -65,6 +66,7 @@ if [ $composed = 1 ]; then
   args=(--controller "$controller" --duration "$duration" --dt "$dt" --timeout "$timeout")
   [ -n "$bag" ] && args+=(--bag "$bag")
   [ -n "$failed" ] && args+=(--failed-motors "$failed")
+  [ -n "$stats" ] && args+=(--stats-file "$stats")
   start composed "$bin/sprbm-graph-composed" "${args[@]}"
   sim_pid=${pids[0]}
 else
@@ -85,7 +87,9 @@ else
     done
   fi
   list=$(printf '"%s",' "${expected[@]}"); list="[${list%,}]"
-  start simulator "$bin/simulator" --ros-args "${common[@]}" -p "command_timeout:=$timeout" -p "expected_nodes:=$list"
+  simargs=(-p "command_timeout:=$timeout" -p "expected_nodes:=$list")
+  [ -n "$stats" ] && simargs+=(-p "stats_file:=$stats")
+  start simulator "$bin/simulator" --ros-args "${common[@]}" "${simargs[@]}"
   sim_pid=${pids[${#pids[@]}-1]}
 fi
 echo "start_graph.sh: ${#pids[@]} process(es), domain $ROS_DOMAIN_ID, logs in $logdir"

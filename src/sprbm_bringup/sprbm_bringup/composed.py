@@ -64,6 +64,7 @@ def main(argv=None):
     ap.add_argument("--bag", default=None)
     ap.add_argument("--failed-motors", default="")
     ap.add_argument("--timeout", type=float, default=2.0)
+    ap.add_argument("--stats-file", default="")
     args = ap.parse_args(argv)
     import rclpy
     from sprbm_sim.node import ParameterError
@@ -74,7 +75,13 @@ def main(argv=None):
         t0 = time.monotonic()
         rc = run_composed(sim, nodes)
         wall = time.monotonic() - t0
-        print(f"composed graph: {sim.k} steps in {wall:.1f} s, real-time factor {sim.k * args.dt / wall:.3f}")
+        st = sim.stats()
+        print(f"composed graph: {sim.k} steps in {wall:.1f} s, real-time factor {st['rtf']:.3f}, "
+              f"step p50 {st['step_p50_ms']:.2f} ms, p99 {st['step_p99_ms']:.2f} ms")
+        if args.stats_file:
+            import json
+            with open(args.stats_file, "w") as fh:
+                json.dump(st, fh)
         return rc
     except ParameterError as exc:
         print(f"error: {exc}", file=sys.stderr)

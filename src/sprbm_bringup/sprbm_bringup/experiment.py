@@ -143,7 +143,10 @@ def _stability_study(model, sc, names, runs, results, out):
         print(f"{key}: tracking {results[key]['tracking_angle_err']:.2e} rad", flush=True)
     ref = runs.get("cft") or next((r for r in runs.values() if r.diverged_at is None), None)
     if ref is not None:
-        times = np.arange(0.02, sc.duration, max(0.5, sc.duration / 40))
+        # the tracking stage only: near the equilibrium of the stable stage the K_z2 sgn(z2) term
+        # makes the one-step map non-differentiable and a finite difference reads its jump as a gain
+        t_end = min(sc.duration, sc.t_track)
+        times = np.arange(0.02, t_end, max(0.25, t_end / 40))
         curves = {}
         for n in names:
             curves[n] = loop_gain_along(model, sc, n, ref, times)
@@ -151,7 +154,8 @@ def _stability_study(model, sc, names, runs, results, out):
             curves[n + " (bus held)"] = loop_gain_along(model, sc, n, ref, times, bus_held=True)
         _plot_loop_gain(curves, out)
         notes += ["", "Loop gain: spectral radius of du_k/du_(k-1) through the plant and the sensors "
-                  f"(finite differences), at the states of the `{ref.controller}` run (`loop_gain.png`):", "",
+                  f"(finite differences), at the states of the `{ref.controller}` run over the tracking stage "
+                  "(`loop_gain.png`; in the stable stage the sgn(z2) term makes the map non-differentiable):", "",
                   "| controller | max | at t (s) | min |", "|---|---|---|---|"]
         for n, c in curves.items():
             if len(c):

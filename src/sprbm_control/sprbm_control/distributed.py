@@ -172,3 +172,19 @@ def combine_torques(model, parts, failed_motors=()):
         elif name in model.cut_names and alive[model.cut_names.index(name)]:
             u_M[k] = u_C
     return u_M
+
+
+def warm_up(model_nominal, law="ft"):
+    """Run every kernel a controller node uses once (JIT compile or cache load), so that no node
+    declares itself ready and then stalls the first control step."""
+    import sprbm_sim as ss
+    from .bus import BusController
+    from .controllers import BusRootedRecursiveController, Desired, Measurement
+    q = ss.table2_state(model_nominal, "flexion")
+    v = np.zeros(model_nominal.nv)
+    ctrl = BusRootedRecursiveController(model_nominal, law)
+    des = Desired(q, v, np.zeros(model_nominal.nv))
+    eye = np.eye(3)
+    z = np.zeros(3)
+    u_b = BusController.from_model(model_nominal).update(z, eye, z, z, (eye, z, z, z, z, z))
+    ctrl.update(Measurement(0, 0.0, q, v, np.zeros((model_nominal.nc, 6))), des, u_b)

@@ -41,6 +41,8 @@ def _common(node, need_law=True):
         raise ParameterError(f"parameter 'failed_motors': unknown motor {unknown[0]!r}")
     sc = Scenario(dt=dt, duration=duration, mass_ratio=ratio)
     traj = DesiredTrajectory(model, sc, table=False)
+    from sprbm_control.distributed import warm_up
+    warm_up(nominal, "pd" if law == "rpd" else "ft")
     return dict(dt=dt, model=model, nominal=nominal, law=law, failed=failed, sc=sc, traj=traj)
 
 

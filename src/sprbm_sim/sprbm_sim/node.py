@@ -164,6 +164,9 @@ def spin_node(node_factory, args=None):
         return 0
     finally:
         if node is not None:
+            import resource
+            print(f"{node.get_name()}: peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB",
+                  file=sys.stderr, flush=True)
             close = getattr(node, "close", None)
             if close:
                 close()
@@ -192,6 +195,7 @@ class SimulatorNode(Node):
         self.expected = declare(self, "expected_nodes", [""], None)
         self.model_file = declare(self, "model_file", "", lambda p: p == "" or os.path.isfile(p), "no such file")
         self.marker_rate = declare(self, "marker_rate", 50.0, lambda x: x >= 0, "Hz of simulated time, 0 = off")
+        self.stats_file = declare(self, "stats_file", "", None)
         self.expected = [e for e in self.expected if e]
         self.model = ss.load_model(self.model_file or None)
         self.sc = Scenario(dt=self.dt, duration=self.duration)
@@ -199,6 +203,10 @@ class SimulatorNode(Node):
         from sprbm_sim.spatial import euler_zyx_to_rot, rot_to_quat
         q0 = ss.table2_state(self.model, self.sc.start_state)
         q0 = ss.set_bus_pose(self.model, q0, (0, 0, 0), rot_to_quat(euler_zyx_to_rot(self.sc.attitude_start)))
+        warm = ss.Plant(self.model, q0)             # JIT warm-up before the readiness handshake
+        warm.step(self.dt, np.zeros(len(self.model.motors)), np.zeros(6), self.sc.disturbance)
+        warm.cut_wrenches()
+        warm.encoders()
         self.plant = ss.Plant(self.model, q0)
         self.k = 0
         self.n_steps = int(round(self.duration / self.dt))
@@ -240,6 +248,7 @@ class SimulatorNode(Node):
                     p.get_subscription_count() > 0 for p in (self.pub_mech,)) and \
                     (not self.expected or self.count_publishers(T.MOTOR_TORQUES) > 0):
                 self.started = True
+                self.t_start = time.monotonic()
                 self.get_logger().info(f"all of {sorted(self.expected)} ready: starting")
                 self.publish_step()
             return
@@ -291,6 +300,7 @@ class SimulatorNode(Node):
         self.history.append((self.k, self.u_M.copy(), self.u_b.copy()))
         if self.k >= self.n_steps:          # the last state's commands are recorded, not applied
             self.finished = True
+            self._write_stats()
             return
         try:
             self.plant.step(self.dt, self.u_M, self.u_b, disturbance=self.sc.disturbance)
@@ -301,6 +311,25 @@ class SimulatorNode(Node):
             return
         self.k += 1
         self.publish_step()
+
+    def stats(self):
+        """Real-time factor and per-step latency (publish of step k to its last command)."""
+        wall = time.monotonic() - getattr(self, "t_start", time.monotonic())
+        lat = np.array(self.step_wall) * 1e3
+        return dict(steps=len(self.step_wall), sim_time_s=self.k * self.dt, wall_s=wall,
+                    rtf=(self.k * self.dt / wall) if wall > 0 else float("nan"),
+                    step_p50_ms=float(np.percentile(lat, 50)) if len(lat) else float("nan"),
+                    step_p99_ms=float(np.percentile(lat, 99)) if len(lat) else float("nan"),
+                    timeouts=self.diag.counts.get("command timeout", 0))
+
+    def _write_stats(self):
+        st = self.stats()
+        self.get_logger().info("stats: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
+                                                     for k, v in st.items()))
+        if self.stats_file:
+            import json
+            with open(self.stats_file, "w") as fh:
+                json.dump(st, fh)
 
     def publish_step(self):
         from geometry_msgs.msg import WrenchStamped

@@ -81,36 +81,132 @@ def bench_pinocchio(model):
     return aba_us, cd_us
 
 
+def bench_paper_runs(model, duration):
+    """Whole offline runs (plant + bus law + controller + allocation, 1 kHz, RK4)."""
+    from sprbm_bringup.report import metrics
+    from sprbm_bringup.runner import desired_trajectory, run
+    from sprbm_control.trajectory import Scenario
+    sc = Scenario(duration=duration)
+    desired_trajectory(model, sc)                      # built once, shared (not in the figures)
+    out = {}
+    for name in ("rft", "cft", "rpd", "dft"):
+        run(name, Scenario(duration=0.01), model)      # warm-up
+        res = run(name, sc, model)
+        m = metrics(res)
+        out[name] = dict(wall_s=res.wall_time, controller_step_us=m["controller_step_us"],
+                         diverged_at=res.diverged_at, steps=len(res.t))
+    return out
+
+
+def bench_montecarlo(sample, workers):
+    """Wall time of `sample` Monte Carlo runs through the CLI, projected to 300."""
+    import subprocess
+    import tempfile
+    d = tempfile.mkdtemp(prefix="sprbm-mc-")
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-m", "sprbm_bringup.experiment", "montecarlo", "--runs", str(sample),
+                    "--workers", str(workers), "--out", d], check=True, capture_output=True)
+    wall = time.perf_counter() - t0
+    return wall, wall * 300 / sample
+
+
+def bench_graph(duration, controller, composed):
+    import subprocess
+    import tempfile
+    script = os.path.join(os.path.dirname(__file__), "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")
+    d = tempfile.mkdtemp(prefix="sprbm-graph-")
+    stats = os.path.join(d, "stats.json")
+    args = ["bash", script, "--controller", controller, "--duration", str(duration), "--stats-file", stats,
+            "--log-dir", os.path.join(d, "logs")] + (["--composed"] if composed else [])
+    subprocess.run(args, check=True, capture_output=True, env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
+    with open(stats) as fh:
+        st = json.load(fh)
+    rss = {}
+    import glob
+    import re
+    for log in glob.glob(os.path.join(d, "logs", "*.log")):
+        for line in open(log):
+            mm = re.match(r"(\S+): peak RSS (\d+) MB", line.strip())
+            if mm:
+                rss[mm.group(1)] = int(mm.group(2))
+    st["peak_rss_mb"] = rss
+    return st
+
+
+TARGETS = {"plant_fd_over_constraint_fd": "<= 2", "paper_run_wall_s.rft": "<= 1.0 s", "controller_step_us.rft": "<= 20 us",
+           "cft_over_rft": ">= 2", "montecarlo_300_wall_s": "<= 300 s", "graph_rtf": ">= 0.5",
+           "composed_rtf": ">= 2.0", "composed_step_p99_ms": "< 1 ms", "peak_rss_mb": "< 500 MB"}
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default="bench.json")
+    ap.add_argument("--run-duration", type=float, default=20.0, help="simulated seconds of each offline run")
+    ap.add_argument("--graph-duration", type=float, default=3.0)
+    ap.add_argument("--mc-sample", type=int, default=20, help="Monte Carlo runs measured (projected to 300)")
+    ap.add_argument("--skip", default="", help="comma-separated: runs,montecarlo,graph")
     args = ap.parse_args(argv)
+    os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    os.environ.setdefault("ROS_DOMAIN_ID", str(60 + os.getpid() % 30))
+    skip = set(filter(None, args.skip.split(",")))
     model = ss.load_model()
     t0 = time.perf_counter()
     bench_plant(model)                      # warm-up: JIT compile (or load the cache)
     warm = time.perf_counter() - t0
     fd_us, step_us = bench_plant(model)
     aba_us, cd_us = bench_pinocchio(model)
-    res = dict(plant_fd_us=fd_us, plant_rk4_step_us=step_us, projected_20s_run_s=step_us * 20000 * 1e-6,
-               pinocchio_aba_us=aba_us, pinocchio_constraint_fd_us=cd_us,
-               plant_fd_over_constraint_fd=(fd_us / cd_us) if cd_us else None,
-               jit_warmup_s=warm, peak_rss_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
-    rows = [("plant forward dynamics (closed loop, one call)", f"{fd_us:.1f} us"),
-            ("plant RK4 step (4 calls + projection)", f"{step_us:.1f} us"),
-            ("projected 20 s run at 1 kHz (plant only)", f"{res['projected_20s_run_s']:.2f} s"),
-            ("Pinocchio aba, open tree", f"{aba_us:.1f} us" if aba_us else "n/a"),
-            ("Pinocchio constraintDynamics, 6 point contacts", f"{cd_us:.1f} us" if cd_us else "n/a"),
-            ("ratio plant / constraintDynamics", f"{res['plant_fd_over_constraint_fd']:.1f}x" if cd_us else "n/a"),
-            ("JIT warm-up (cold compile or cache load)", f"{warm:.1f} s"),
-            ("peak RSS", f"{res['peak_rss_mb']:.0f} MB")]
+    res = dict(plant_fd_us=fd_us, plant_rk4_step_us=step_us, pinocchio_aba_us=aba_us,
+               pinocchio_constraint_fd_us=cd_us, plant_fd_over_constraint_fd=(fd_us / cd_us) if cd_us else None,
+               jit_warmup_s=warm)
+    rows = [("plant forward dynamics (closed loop, one call)", f"{fd_us:.1f} us", ""),
+            ("plant RK4 step (4 calls + projection)", f"{step_us:.1f} us", ""),
+            ("Pinocchio aba, open tree", f"{aba_us:.1f} us" if aba_us else "n/a", ""),
+            ("Pinocchio constraintDynamics, 6 point contacts", f"{cd_us:.1f} us" if cd_us else "n/a", ""),
+            ("ratio plant / constraintDynamics", f"{res['plant_fd_over_constraint_fd']:.2f}x" if cd_us else "n/a", "<= 2x")]
+    if "runs" not in skip:
+        runs = bench_paper_runs(model, args.run_duration)
+        res["paper_run_wall_s"] = {k: v["wall_s"] for k, v in runs.items()}
+        res["controller_step_us"] = {k: v["controller_step_us"] for k, v in runs.items()}
+        res["paper_run_diverged_at"] = {k: v["diverged_at"] for k, v in runs.items()}
+        for k, v in runs.items():
+            note = "" if v["diverged_at"] is None else f" (diverged at {v['diverged_at']:.3f} s)"
+            rows.append((f"offline run {args.run_duration:g} s, {k}: wall", f"{v['wall_s']:.2f} s{note}", "<= 1.0 s" if k == "rft" else ""))
+            rows.append((f"controller per step, {k}", f"{v['controller_step_us']:.0f} us", "<= 20 us" if k == "rft" else ""))
+        res["cft_over_rft"] = res["controller_step_us"]["cft"] / res["controller_step_us"]["rft"]
+        order = sorted(("dft", "rpd", "rft", "cft"), key=lambda k: res["controller_step_us"][k])
+        rows.append(("controller time ratio CFT / RFT", f"{res['cft_over_rft']:.2f}", ">= 2"))
+        rows.append(("controller time order (fastest first)", " < ".join(order).upper(), "DFT < RPD < RFT < CFT"))
+    if "montecarlo" not in skip:
+        wall, proj = bench_montecarlo(args.mc_sample, max(1, os.cpu_count() or 1))
+        res["montecarlo_sample_runs"] = args.mc_sample
+        res["montecarlo_sample_wall_s"] = wall
+        res["montecarlo_300_wall_s"] = proj
+        rows.append((f"Monte Carlo 300 runs (projected from {args.mc_sample})", f"{proj:.0f} s", "<= 300 s"))
+    if "graph" not in skip:
+        for key, ctrl, comp in (("graph", "rft", False), ("graph_cft", "cft", False), ("composed", "rft", True),
+                                ("composed_cft", "cft", True)):
+            st = bench_graph(args.graph_duration, ctrl, comp)
+            res[f"{key}_rtf"], res[f"{key}_step_p50_ms"], res[f"{key}_step_p99_ms"] = st["rtf"], st["step_p50_ms"], st["step_p99_ms"]
+            res[f"{key}_timeouts"] = st["timeouts"]
+            res[f"{key}_peak_rss_mb"] = st["peak_rss_mb"]
+            tgt = {"graph": ">= 0.5", "composed": ">= 2.0"}.get(key, "")
+            rows.append((f"{key.replace('_', ' ')} ({ctrl}{', one process' if comp else ', one process per node'}): real-time factor",
+                         f"{st['rtf']:.3f}", tgt))
+            rows.append((f"{key.replace('_', ' ')}: step latency p50 / p99", f"{st['step_p50_ms']:.2f} / {st['step_p99_ms']:.2f} ms",
+                         "p99 < 1 ms" if key == "composed" else ""))
+        rows.append(("graph processes: peak RSS", ", ".join(f"{k} {v}" for k, v in sorted(res["graph_peak_rss_mb"].items())) + " MB", ""))
+    res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    rows.append(("peak RSS of this process (offline runs)", f"{res['peak_rss_mb']:.0f} MB", "< 500 MB"))
+    rows.append(("JIT warm-up (cold compile or cache load)", f"{warm:.1f} s", ""))
     w = max(len(r[0]) for r in rows)
-    print("| figure | value |\n|---|---|")
-    for name, val in rows:
-        print(f"| {name.ljust(w)} | {val} |")
+    print("| figure | measured | target |\n|---|---|---|")
+    for name, val, tgt in rows:
+        print(f"| {name.ljust(w)} | {val} | {tgt} |")
     with open(args.out, "w") as fh:
         json.dump(res, fh, indent=2)
     print(f"wrote {args.out}")
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -243,6 +243,12 @@ def cmd_montecarlo(args):
                     except json.JSONDecodeError:
                         continue            # a line cut by an interruption is redone
                     done[rec["index"]] = rec
+        # keep only complete records, so that appending cannot glue onto a cut line
+        tmp = path + ".tmp"
+        with open(tmp, "w") as fh:
+            for i in sorted(done):
+                fh.write(json.dumps(done[i]) + "\n")
+        os.replace(tmp, path)
     elif os.path.exists(path):
         os.remove(path)
     with open(meta_path, "w") as fh:

@@ -16,7 +16,7 @@ import numpy as np
 
 from .laws import FiniteTimeGains, PDGains, finite_time_acceleration
 from .recursion import (DEFAULT_SPLIT, BusRoot, HybridOutbound, Inbound, Subsystem, constraint_part,
-                        cut_body_wrenches, hybrid_backward, hybrid_forward, motor_body_wrenches)
+                        cut_body_wrenches_array, hybrid_backward, hybrid_forward, motor_body_wrenches)
 
 JOINTS = ("1", "11", "21", "31", "12B")
 PASSIVE = "12B"          # its torque is delivered by the C motors (u_C), not by a motor at #12B
@@ -71,7 +71,9 @@ class JointCore:
 
     def set_failed(self, failed):
         _, alive = alive_cut_mask(self.model, failed)
-        self.motor_w = motor_body_wrenches(self.model, alive)
+        self.motor_w = np.zeros((self.model.nb, 6))
+        for b, w in motor_body_wrenches(self.model, alive).items():
+            self.motor_w[b] = w
 
     def child_attach_body(self, child_core_or_joint):
         j = child_core_or_joint if isinstance(child_core_or_joint, str) else child_core_or_joint.joint
@@ -91,10 +93,10 @@ class JointCore:
         if cut_angles is None:
             cut_angles = cut_angles_of(m, q)
         W = np.zeros((m.nc, 6))
-        for c in self.cuts:
-            W[c] = ft[c]
-        mine = set(self.sub.bodies.tolist())
-        self.wrenches = {b: w for b, w in cut_body_wrenches(m, constraint_part(m, W), cut_angles).items() if b in mine}
+        W[self.cuts] = np.asarray(ft)[self.cuts]
+        all_w = cut_body_wrenches_array(m, constraint_part(m, W), cut_angles)
+        self.wrenches = np.zeros((m.nb, 6))
+        self.wrenches[self.sub.bodies] = all_w[self.sub.bodies]      # only this subsystem's links
 
     def inbound(self, V_parent, V_t_parent):
         """Pass 1 at this joint; returns {child joint: (V, V_t)} of each child's attach body."""

@@ -24,6 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sprbm_sim._jit import njit
+from sprbm_sim.fastmath import mtv6, mv6, xt_i_x_add
 from sprbm_sim.kinematics import _crf_mul, _crm_mul, joint_subspace
 from sprbm_sim.spatial import axis_angle, quat_to_rot, skew
 
@@ -114,13 +115,19 @@ def contribution_kernel(kd, j, X, I_1, F_TX, u):
     return I_c, F_c
 
 
-def cut_body_wrenches(model, W, cut_angles):
+def cut_body_wrenches_array(model, W, cut_angles):
     """The cut-joint wrenches as external wrenches on the end bodies (Eq. 17), body frame at the
-    body origin: side b gets W (side a's action on it), side a gets -W. Returns {body: wrench}.
+    body origin, (nb, 6): side b gets W (side a's action on it), side a gets -W.
     W: (nc, 6) [moment; force] in side a's cut frame; cut_angles: (nc,) paper angles."""
     out = np.zeros((model.nb, 6))
     _cut_body_wrenches_kernel(model.kd, np.ascontiguousarray(W, dtype=np.float64),
                               np.ascontiguousarray(cut_angles, dtype=np.float64), out)
+    return out
+
+
+def cut_body_wrenches(model, W, cut_angles):
+    """As cut_body_wrenches_array, as {body: wrench} for the cut end bodies."""
+    out = cut_body_wrenches_array(model, W, cut_angles)
     return {int(b): out[b] for b in set(model.cut_a.tolist()) | set(model.cut_b.tolist())}
 
 
@@ -144,9 +151,8 @@ def constraint_part(model, W):
     """The F/T reading minus its component about the joint axis (the motor's torque): the five
     Gamma_S directions the paper's Eq. (17) uses (control-notes 2)."""
     W = np.array(W, dtype=float)
-    for c in range(model.nc):
-        n = model.cut_axis[c]
-        W[c, :3] -= (W[c, :3] @ n) * n
+    n = model.cut_axis
+    W[:, :3] -= np.sum(W[:, :3] * n, axis=1)[:, None] * n
     return W
 
 
@@ -248,40 +254,127 @@ class Subsystem:
 #    one, which fixes u_C; every torque is u0 + u_C u1.
 
 
+@njit(inline="always")
+def _inv3(A, out):
+    a, b, c = A[0, 0], A[0, 1], A[0, 2]
+    d, e, f = A[1, 0], A[1, 1], A[1, 2]
+    g, h, k = A[2, 0], A[2, 1], A[2, 2]
+    det = a * (e * k - f * h) - b * (d * k - f * g) + c * (d * h - e * g)
+    out[0, 0] = (e * k - f * h) / det
+    out[0, 1] = (c * h - b * k) / det
+    out[0, 2] = (b * f - c * e) / det
+    out[1, 0] = (f * g - d * k) / det
+    out[1, 1] = (a * k - c * g) / det
+    out[1, 2] = (c * d - a * f) / det
+    out[2, 0] = (d * h - e * g) / det
+    out[2, 1] = (b * g - a * h) / det
+    out[2, 2] = (a * e - b * d) / det
+
+
+@njit(inline="always")
+def _project(kd, o, I, PI, IS, Iqi):
+    """PI = Gamma_q I (Eq. 20) for body o's joint; IS = I Gamma_T (6 x n), Iqi = I_q^-1; returns n."""
+    jtype, axis = kd[1], kd[6]
+    if jtype[o] == 1:
+        for r in range(6):
+            IS[r, 0] = I[r, 0] * axis[o, 0] + I[r, 1] * axis[o, 1] + I[r, 2] * axis[o, 2]
+        Iq = IS[0, 0] * axis[o, 0] + IS[1, 0] * axis[o, 1] + IS[2, 0] * axis[o, 2]
+        Iqi[0, 0] = 1.0 / Iq
+        for r in range(6):
+            for c in range(6):
+                PI[r, c] = I[r, c] - IS[r, 0] * IS[c, 0] / Iq      # I symmetric: Gamma_T^T I = IS^T
+        return 1
+    for r in range(6):
+        for c in range(3):
+            IS[r, c] = I[r, c]
+    _inv3(I[:3, :3], Iqi)
+    for r in range(6):
+        for c in range(6):
+            acc = 0.0
+            for a in range(3):
+                for b in range(3):
+                    acc += IS[r, a] * Iqi[a, b] * IS[c, b]
+            PI[r, c] = I[r, c] - acc
+    return 3
+
+
+@njit(inline="always")
+def _project_vec(n, IS, Iqi, kd, o, F, out):
+    """out = Gamma_q F = F - I Gamma_T I_q^-1 Gamma_T^T F."""
+    axis = kd[6]
+    if n == 1:
+        sF = axis[o, 0] * F[0] + axis[o, 1] * F[1] + axis[o, 2] * F[2]
+        for r in range(6):
+            out[r] = F[r] - IS[r, 0] * Iqi[0, 0] * sF
+    else:
+        for r in range(6):
+            acc = 0.0
+            for a in range(3):
+                for b in range(3):
+                    acc += IS[r, a] * Iqi[a, b] * F[b]
+            out[r] = F[r] - acc
+
+
 @njit
 def hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1):
     parent, I_body = kd[0], kd[7]
+    IV = np.empty(6)
+    IA = np.empty(6)
     for j in bodies:
-        I_1[j] += I_body[j]
-        F0[j] += _crf_mul(V[j], I_body[j] @ V[j]) + I_body[j] @ V_t[j] - f_ext[j]
-        F1[j] += -motor_w[j]
-    S = np.zeros((6, 6))
+        for r in range(6):
+            for c in range(6):
+                I_1[j, r, c] += I_body[j, r, c]
+        mv6(I_body[j], V[j], IV)
+        mv6(I_body[j], V_t[j], IA)
+        g = _crf_mul(V[j], IV)
+        for r in range(6):
+            F0[j, r] += g[r] + IA[r] - f_ext[j, r]
+            F1[j, r] += -motor_w[j, r]
+    PI = np.empty((6, 6))
+    IS = np.empty((6, 3))
+    Iqi = np.empty((3, 3))
+    tmp = np.empty((6, 6))
+    pf = np.empty(6)
+    xf = np.empty(6)
     for k in range(len(bodies) - 1, 0, -1):
         o = bodies[k]
-        n = joint_subspace(kd, o, S)
-        G = np.ascontiguousarray(S[:, :n])
-        IG = I_1[o] @ G
-        Gamma_q = np.eye(6) - IG @ np.linalg.inv(G.T @ IG) @ G.T            # Eq. (20)
+        n = _project(kd, o, I_1[o], PI, IS, Iqi)                      # Eq. (20)
         j = parent[o]
-        I_1[j] += X[o].T @ (Gamma_q @ I_1[o]) @ X[o]                        # Eq. (25)
-        F0[j] += X[o].T @ (Gamma_q @ F0[o])
-        F1[j] += X[o].T @ (Gamma_q @ F1[o])
+        xt_i_x_add(X[o], PI, tmp, I_1[j])                              # Eq. (25)
+        _project_vec(n, IS, Iqi, kd, o, F0[o], pf)
+        mtv6(X[o], pf, xf)
+        for r in range(6):
+            F0[j, r] += xf[r]
+        _project_vec(n, IS, Iqi, kd, o, F1[o], pf)
+        mtv6(X[o], pf, xf)
+        for r in range(6):
+            F1[j, r] += xf[r]
 
 
 @njit
 def hybrid_contribution_kernel(kd, j, X, I_1, F0, F1, qdd_cmd, active):
-    s = np.zeros(6)
-    s[:3] = kd[6][j]
+    I_c = np.zeros((6, 6))
+    F0_c = np.empty(6)
+    F1_c = np.empty(6)
+    tmp = np.empty((6, 6))
+    v = np.empty(6)
+    axis = kd[6]
     if active:
-        I_c = X[j].T @ I_1[j] @ X[j]
-        F0_c = X[j].T @ (F0[j] + I_1[j] @ s * qdd_cmd)
-        F1_c = X[j].T @ F1[j]
+        xt_i_x_add(X[j], I_1[j], tmp, I_c)
+        for r in range(6):
+            v[r] = F0[j, r] + (I_1[j, r, 0] * axis[j, 0] + I_1[j, r, 1] * axis[j, 1] + I_1[j, r, 2] * axis[j, 2]) * qdd_cmd
+        mtv6(X[j], v, F0_c)
+        mtv6(X[j], F1[j], F1_c)
     else:
-        Is = I_1[j] @ s
-        Gamma_q = np.eye(6) - np.outer(Is, s) / (s @ Is)
-        I_c = X[j].T @ (Gamma_q @ I_1[j]) @ X[j]
-        F0_c = X[j].T @ (Gamma_q @ F0[j])
-        F1_c = X[j].T @ (Gamma_q @ F1[j])
+        PI = np.empty((6, 6))
+        IS = np.empty((6, 3))
+        Iqi = np.empty((3, 3))
+        n = _project(kd, j, I_1[j], PI, IS, Iqi)
+        xt_i_x_add(X[j], PI, tmp, I_c)
+        _project_vec(n, IS, Iqi, kd, j, F0[j], v)
+        mtv6(X[j], v, F0_c)
+        _project_vec(n, IS, Iqi, kd, j, F1[j], v)
+        mtv6(X[j], v, F1_c)
     return I_c, F0_c, F1_c
 
 
@@ -289,37 +382,82 @@ def hybrid_contribution_kernel(kd, j, X, I_1, F0, F1, qdd_cmd, active):
 def hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd, active):
     """Root -> end: predicted accelerations (affine in u_C). For an active top joint returns its
     torque (u0, u1); for a passive one its predicted acceleration (alpha, beta)."""
-    parent = kd[0]
-    S = np.zeros((6, 6))
+    parent, jtype, axis = kd[0], kd[1], kd[6]
     t = bodies[0]
-    s = np.zeros(6)
-    s[:3] = kd[6][t]
     p = parent[t]
-    b0 = X[t] @ a0[p]
-    b1 = X[t] @ a1[p]
+    b0 = np.empty(6)
+    b1 = np.empty(6)
+    h0 = np.empty(6)
+    h1 = np.empty(6)
+    mv6(X[t], a0[p], b0)
+    mv6(X[t], a1[p], b1)
+    s0, s1, s2 = axis[t, 0], axis[t, 1], axis[t, 2]
     if active:
-        a0[t] = b0 + s * qdd_cmd
-        a1[t] = b1
-        r0 = s @ (I_1[t] @ a0[t] + F0[t])
-        r1 = s @ (I_1[t] @ a1[t] + F1[t])
+        for r in range(6):
+            a0[t, r] = b0[r]
+            a1[t, r] = b1[r]
+        a0[t, 0] += s0 * qdd_cmd
+        a0[t, 1] += s1 * qdd_cmd
+        a0[t, 2] += s2 * qdd_cmd
+        mv6(I_1[t], a0[t], h0)
+        mv6(I_1[t], a1[t], h1)
+        r0 = s0 * (h0[0] + F0[t, 0]) + s1 * (h0[1] + F0[t, 1]) + s2 * (h0[2] + F0[t, 2])
+        r1 = s0 * (h1[0] + F1[t, 0]) + s1 * (h1[1] + F1[t, 1]) + s2 * (h1[2] + F1[t, 2])
     else:
-        Iq = s @ I_1[t] @ s
-        r0 = -(s @ (I_1[t] @ b0 + F0[t])) / Iq
-        r1 = -(s @ (I_1[t] @ b1 + F1[t])) / Iq
-        a0[t] = b0 + s * r0
-        a1[t] = b1 + s * r1
+        mv6(I_1[t], b0, h0)
+        mv6(I_1[t], b1, h1)
+        Iq = 0.0
+        for a in range(3):
+            for b in range(3):
+                Iq += axis[t, a] * I_1[t, a, b] * axis[t, b]
+        r0 = -(s0 * (h0[0] + F0[t, 0]) + s1 * (h0[1] + F0[t, 1]) + s2 * (h0[2] + F0[t, 2])) / Iq
+        r1 = -(s0 * (h1[0] + F1[t, 0]) + s1 * (h1[1] + F1[t, 1]) + s2 * (h1[2] + F1[t, 2])) / Iq
+        for r in range(6):
+            a0[t, r] = b0[r]
+            a1[t, r] = b1[r]
+        a0[t, 0] += s0 * r0
+        a0[t, 1] += s1 * r0
+        a0[t, 2] += s2 * r0
+        a1[t, 0] += s0 * r1
+        a1[t, 1] += s1 * r1
+        a1[t, 2] += s2 * r1
+    Iqi = np.empty((3, 3))
+    qa = np.empty(3)
+    qb = np.empty(3)
     for k in range(1, len(bodies)):
         o = bodies[k]
-        n = joint_subspace(kd, o, S)
-        G = np.ascontiguousarray(S[:, :n])
         lam = parent[o]
-        c0 = X[o] @ a0[lam]
-        c1 = X[o] @ a1[lam]
-        Iq_inv = np.linalg.inv(G.T @ I_1[o] @ G)
-        q0 = -Iq_inv @ (G.T @ (I_1[o] @ c0 + F0[o]))                         # Eq. (23), F_A = 0
-        q1 = -Iq_inv @ (G.T @ (I_1[o] @ c1 + F1[o]))
-        a0[o] = c0 + G @ q0
-        a1[o] = c1 + G @ q1
+        mv6(X[o], a0[lam], b0)
+        mv6(X[o], a1[lam], b1)
+        mv6(I_1[o], b0, h0)
+        mv6(I_1[o], b1, h1)
+        for r in range(6):
+            h0[r] += F0[o, r]
+            h1[r] += F1[o, r]
+        if jtype[o] == 1:                                          # Eq. (23), F_A = 0
+            Iq = 0.0
+            for a in range(3):
+                for b in range(3):
+                    Iq += axis[o, a] * I_1[o, a, b] * axis[o, b]
+            q0 = -(axis[o, 0] * h0[0] + axis[o, 1] * h0[1] + axis[o, 2] * h0[2]) / Iq
+            q1 = -(axis[o, 0] * h1[0] + axis[o, 1] * h1[1] + axis[o, 2] * h1[2]) / Iq
+            for r in range(6):
+                a0[o, r] = b0[r]
+                a1[o, r] = b1[r]
+            for a in range(3):
+                a0[o, a] += axis[o, a] * q0
+                a1[o, a] += axis[o, a] * q1
+        else:
+            _inv3(I_1[o, :3, :3], Iqi)
+            for a in range(3):
+                qa[a] = -(Iqi[a, 0] * h0[0] + Iqi[a, 1] * h0[1] + Iqi[a, 2] * h0[2])
+                qb[a] = -(Iqi[a, 0] * h1[0] + Iqi[a, 1] * h1[1] + Iqi[a, 2] * h1[2])
+            for r in range(6):
+                a0[o, r] = b0[r]
+                a1[o, r] = b1[r]
+            for a in range(3):
+                a0[o, a] += qa[a]
+                a1[o, a] += qb[a]
     return r0, r1
 
 
@@ -354,24 +492,54 @@ def _hybrid_arrays(sub):
     sub.motor_w = np.zeros((nb, 6))
 
 
+@njit
+def _hybrid_prepare(bodies, f_ext_all, motor_all, child_bodies, child_I, child_F0, child_F1, I_1, F0, F1, f_ext, motor_w):
+    for b in bodies:
+        I_1[b] = 0.0
+        F0[b] = 0.0
+        F1[b] = 0.0
+        f_ext[b] = f_ext_all[b]
+        motor_w[b] = motor_all[b]
+    for k in range(child_bodies.shape[0]):
+        b = child_bodies[k]
+        I_1[b] += child_I[k]
+        F0[b] += child_F0[k]
+        F1[b] += child_F1[k]
+
+
+@njit
+def _joint_inertia(kd, j, I_1):
+    s = np.zeros(6)
+    s[:3] = kd[6][j]
+    return s @ I_1[j] @ s
+
+
 def hybrid_backward(sub, body_wrenches, motor_wrenches, children, qdd_cmd_of, active):
-    """The subsystem's backward pass; qdd_cmd_of(I_q0) gives its commanded acceleration."""
+    """The subsystem's backward pass; qdd_cmd_of(I_q0) gives its commanded acceleration.
+    body_wrenches, motor_wrenches: (nb, 6) arrays (or {body: wrench}); children: list of
+    (attach body, HybridOutbound)."""
     if not hasattr(sub, "F0"):
         _hybrid_arrays(sub)
-    for b in sub.bodies:
-        sub.I_1[b] = 0.0
-        sub.F0[b] = 0.0
-        sub.F1[b] = 0.0
-        sub.f_ext[b] = body_wrenches.get(int(b), 0.0)
-        sub.motor_w[b] = motor_wrenches.get(int(b), 0.0)
-    for body, msg in children:
-        sub.I_1[body] += msg.I_1
-        sub.F0[body] += msg.F0
-        sub.F1[body] += msg.F1
+    nb = sub.model.nb
+    if isinstance(body_wrenches, dict):
+        arr = np.zeros((nb, 6))
+        for b, w in body_wrenches.items():
+            arr[b] = w
+        body_wrenches = arr
+    if isinstance(motor_wrenches, dict):
+        arr = np.zeros((nb, 6))
+        for b, w in motor_wrenches.items():
+            arr[b] = w
+        motor_wrenches = arr
+    nch = len(children)
+    cb = np.array([b for b, _ in children], dtype=np.int64)
+    cI = np.array([m.I_1 for _, m in children]) if nch else np.zeros((0, 6, 6))
+    cF0 = np.array([m.F0 for _, m in children]) if nch else np.zeros((0, 6))
+    cF1 = np.array([m.F1 for _, m in children]) if nch else np.zeros((0, 6))
+    _hybrid_prepare(sub.bodies, body_wrenches, motor_wrenches, cb, cI, cF0, cF1, sub.I_1, sub.F0, sub.F1,
+                    sub.f_ext, sub.motor_w)
     hybrid_backward_kernel(sub.kd, sub.bodies, sub.X, sub.V, sub.V_t, sub.f_ext, sub.motor_w, sub.I_1, sub.F0, sub.F1)
-    s = np.zeros(6)
-    s[:3] = sub.model.axis[sub.top]
-    sub.I_q0 = float(s @ sub.I_1[sub.top] @ s)
+    sub.I_q0 = float(_joint_inertia(sub.kd, sub.top, sub.I_1))
     sub.qdd_cmd = float(qdd_cmd_of(sub.I_q0))
     sub.active = bool(active)
     I_c, F0_c, F1_c = hybrid_contribution_kernel(sub.kd, sub.top, sub.X, sub.I_1, sub.F0, sub.F1, sub.qdd_cmd, sub.active)

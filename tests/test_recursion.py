@@ -38,3 +38,25 @@ def test_recursion_reproduces_applied_torques(model):
         assert abs(u[j] - tau[model.v_idx[model.body(j)]]) < 1e-10
     # the schedule: #12B before #11, the legs before #1
     assert rc.outbound_order.index("12B") < rc.outbound_order.index("11") < rc.outbound_order.index("1")
+
+
+def test_fused_step_equals_the_per_process_cores(model):
+    """The offline runner's one-call recursion and the graph's per-process cores (same kernels,
+    same order) give the same motor torques, for both laws and with a failed C motor."""
+    from sprbm_control.controllers import BusRootedRecursiveController, Desired, Measurement
+    from helpers import random_configuration
+    rng = np.random.default_rng(31)
+    nominal = ss.load_model(scale=5 / 6)
+    q = ss.table2_state(model, "flexion")
+    plant = ss.Plant(model, q, 0.02 * rng.standard_normal(11))
+    plant.step(1e-3, u_M=0.01 * rng.standard_normal(7))
+    meas = Measurement(1, 1e-3, plant.q, plant.v, plant.cut_wrenches(), plant.cut_angles())
+    des = Desired(q, np.zeros(25), 0.1 * rng.standard_normal(25))
+    u_b = 0.01 * rng.standard_normal(6)
+    for law, failed in (("ft", ()), ("pd", ()), ("ft", ("C2",))):
+        a = BusRootedRecursiveController(nominal, law, failed, fused=True)
+        b = BusRootedRecursiveController(nominal, law, failed, fused=False)
+        a.update(meas, des, u_b)
+        b.update(meas, des, u_b)
+        assert np.abs(a.motor_torques - b.motor_torques).max() < 1e-12
+        assert np.abs(a.motor_torques).max() > 1e-4

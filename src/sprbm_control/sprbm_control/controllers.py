@@ -186,10 +186,11 @@ class BusRootedRecursiveController:
 
     returns_motor_torques = True
 
-    def __init__(self, model_nominal, law="ft", failed_motors=(), ft_gains=None, pd_gains=None):
+    def __init__(self, model_nominal, law="ft", failed_motors=(), ft_gains=None, pd_gains=None, fused=True):
         from .distributed import BusRootCore, JointCore
         self.model = model_nominal
         self.law = law
+        self.fused = fused
         self.cores = {j: JointCore(model_nominal, j, law, failed_motors, ft_gains, pd_gains) for j in JOINTS}
         self.root = BusRootCore(model_nominal)
         self.set_failed(failed_motors)
@@ -199,6 +200,35 @@ class BusRootedRecursiveController:
             order += frontier
             frontier = [c for j in frontier for c in self.cores[j].children]
         self.inbound_order, self.outbound_order = order, list(reversed(order))
+        self._fused_tables()
+
+    def _fused_tables(self):
+        """The subsystem layout as arrays for fused_bus_rooted_kernel (same cores, same order)."""
+        m = self.model
+        n = len(JOINTS)
+        L = max(len(self.cores[j].sub.bodies) for j in JOINTS)
+        self.f_bodies = np.zeros((n, L), dtype=np.int64)
+        self.f_len = np.zeros(n, dtype=np.int64)
+        for i, j in enumerate(JOINTS):
+            b = self.cores[j].sub.bodies
+            self.f_bodies[i, :len(b)] = b
+            self.f_len[i] = len(b)
+        self.f_order = np.array([JOINTS.index(j) for j in self.inbound_order], dtype=np.int64)
+        self.f_parent = np.array([self.cores[j].sub.parent_body for j in JOINTS], dtype=np.int64)
+        self.f_qi = np.array([self.cores[j].qi for j in JOINTS], dtype=np.int64)
+        self.f_vi = np.array([self.cores[j].vi for j in JOINTS], dtype=np.int64)
+        self.f_active = np.array([j != "12B" for j in JOINTS])
+        self.f_pd = np.array([self.law == "pd"] * n)
+        g, pdg = self.cores["1"].ftg, self.cores["1"].pdg
+        self.f_gains = np.zeros((n, 7))
+        for i in range(n):
+            if self.law == "pd":
+                self.f_gains[i, :2] = pdg.K_P[i], pdg.K_D[i]
+            else:
+                self.f_gains[i] = (g.K_a1[i], g.K_a2[i], g.nu, g.K_z1[i], g.K_z2[i], g.lam_sig, g.delta_sig)
+        nb = m.nb
+        self.f_ws = tuple(np.zeros(s) for s in ((nb, 6, 6), (nb, 6), (nb, 6), (nb, 6, 6), (nb, 6), (nb, 6), (nb, 6), (nb, 6), (nb, 6)))
+        self.f_parts = np.zeros((n, 2))
 
     def set_failed(self, failed):
         from .distributed import alive_cut_mask
@@ -212,6 +242,31 @@ class BusRootedRecursiveController:
         m = self.model
         if u_b is None:
             raise ValueError("the bus-rooted recursion needs the bus wrench u_b of this step")
+        if self.fused:
+            parts = self._update_fused(meas, des, u_b)
+        else:
+            parts = self._update_cores(meas, des, u_b)
+        self.motor_torques = combine_torques(m, parts, self.failed)
+        if meas.independent_forces is not None:        # the runner's cheap G_IM (plant workspace)
+            return meas.independent_forces(self.motor_torques)
+        return G_IM(m, meas.q) @ self.motor_torques
+
+    def _update_fused(self, meas, des, u_b):
+        from .distributed import cut_angles_of
+        from .recursion import fused_bus_rooted_kernel
+        m = self.model
+        f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
+        angles = cut_angles_of(m, meas.q) if meas.cut_angles is None else meas.cut_angles
+        fused_bus_rooted_kernel(m.kd, self.f_bodies, self.f_len, self.f_order, self.f_parent, self.f_active,
+                                self.f_qi, self.f_vi, self.f_pd, self.f_gains, f(meas.q), f(meas.v), f(meas.ft),
+                                f(angles), f(des.q), f(des.v), f(des.a), self.cores["1"].motor_w, f(u_b),
+                                m.I_body[0], *self.f_ws, self.f_parts)
+        p = self.f_parts
+        return {"1": (p[0, 0], p[0, 1]), "11": (p[1, 0], p[1, 1]), "21": (p[2, 0], p[2, 1]),
+                "31": (p[3, 0], p[3, 1]), "12B": (p[4, 0], p[4, 1])}
+
+    def _update_cores(self, meas, des, u_b):
+        m = self.model
         x_in = {}
         for j in self.inbound_order:                                     # pass 1, root -> end
             core = self.cores[j]
@@ -228,10 +283,7 @@ class BusRootedRecursiveController:
             msgs, parts[j] = self.cores[j].forward(*fwd[j])
             fwd.update(msgs)
         self.beta = self.cores["12B"].beta
-        self.motor_torques = combine_torques(m, parts, self.failed)
-        if meas.independent_forces is not None:        # the runner's cheap G_IM (plant workspace)
-            return meas.independent_forces(self.motor_torques)
-        return G_IM(m, meas.q) @ self.motor_torques
+        return parts
 
 
 CONTROLLERS = ("cft", "dft", "rpd", "rft", "rpd-paper", "rft-paper")

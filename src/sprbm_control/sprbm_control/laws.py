@@ -13,6 +13,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sprbm_sim._jit import njit
+
 
 def sig(x, nu):
     """sig(x)^nu = sgn(x) |x|^nu, Eq. (33)."""
@@ -50,6 +52,17 @@ def finite_time_acceleration(x1, x2, qdd_d, g: FiniteTimeGains, idx=slice(None))
     z2 = x2 - alpha                                                            # Eq. (31)
     alpha_dot = -Ka1 * x2 - Ka2 * g.nu * f_ds(x1, g.lam_sig, g.delta_sig) ** (g.nu - 1) * x2  # Eq. (43)
     return qdd_d + alpha_dot - x1 - Kz1 * sig(z2, g.nu) - Kz2 * np.sign(z2)  # Eq. (40) bracket
+
+
+@njit
+def ft_acceleration_scalar(x1, x2, qdd_d, K_a1, K_a2, nu, K_z1, K_z2, lam_sig, delta_sig):
+    """finite_time_acceleration for one joint (compiled; the fused recursion uses it)."""
+    s1 = np.sign(x1) * abs(x1) ** nu
+    alpha = -K_a1 * x1 - K_a2 * s1                                            # Eq. (32)
+    z2 = x2 - alpha                                                           # Eq. (31)
+    fd = abs(x1) if abs(x1) >= lam_sig else abs(delta_sig)                    # Eq. (43)
+    alpha_dot = -K_a1 * x2 - K_a2 * nu * fd ** (nu - 1) * x2
+    return qdd_d + alpha_dot - x1 - K_z1 * np.sign(z2) * abs(z2) ** nu - K_z2 * np.sign(z2)   # Eq. (40)
 
 
 @dataclass(frozen=True)

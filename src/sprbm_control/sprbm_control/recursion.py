@@ -24,9 +24,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sprbm_sim._jit import njit
-from sprbm_sim.fastmath import mtv6, mv6, xt_i_x_add
+from sprbm_sim.fastmath import axis_angle_into, mm3, mtv6, mv6, quat_rot_into, xt_i_x_add
 from sprbm_sim.kinematics import _crf_mul, _crm_mul, joint_subspace
 from sprbm_sim.spatial import axis_angle, quat_to_rot, skew
+
+from .laws import ft_acceleration_scalar
 
 DEFAULT_SPLIT = {
     "1": ("1",),
@@ -41,33 +43,64 @@ DEFAULT_SPLIT = {
 def local_transforms(kd, bodies, q, X):
     """X_j of Eq. (8) for the subsystem's bodies, from their own joint coordinates only."""
     jtype, q_idx, R_place, p_place, axis = kd[1], kd[2], kd[4], kd[5], kd[6]
+    Rj = np.empty((3, 3))
+    Rr = np.empty((3, 3))
     for j in bodies:
         qi = q_idx[j]
         if jtype[j] == 1:
-            Rj = axis_angle(axis[j], q[qi])
+            axis_angle_into(axis[j], q[qi], Rj)
         else:
-            Rj = quat_to_rot(q[qi:qi + 4])
-        E = (R_place[j] @ Rj).T
-        X[j, :3, :3] = E
-        X[j, 3:, 3:] = E
-        X[j, :3, 3:] = 0.0
-        X[j, 3:, :3] = -E @ skew(p_place[j])
+            quat_rot_into(q[qi:qi + 4], Rj)
+        mm3(R_place[j], Rj, Rr)
+        r = p_place[j]
+        for a in range(3):
+            for b in range(3):
+                X[j, a, b] = Rr[b, a]
+                X[j, 3 + a, 3 + b] = Rr[b, a]
+                X[j, a, 3 + b] = 0.0
+        for a in range(3):
+            E0, E1, E2 = Rr[0, a], Rr[1, a], Rr[2, a]
+            X[j, 3 + a, 0] = -(E1 * r[2] - E2 * r[1])
+            X[j, 3 + a, 1] = -(E2 * r[0] - E0 * r[2])
+            X[j, 3 + a, 2] = -(E0 * r[1] - E1 * r[0])
 
 
 @njit
 def inbound_kernel(kd, bodies, X, v, qdd_d, V, V_t, Vd0):
     """Root -> end over the subsystem's bodies (tree order); the parent entries of the first
     body must hold the inbound message. Eqs. (8), (12), (13)."""
-    parent, v_idx = kd[0], kd[3]
-    S = np.zeros((6, 6))
+    parent, jtype, v_idx, axis = kd[0], kd[1], kd[3], kd[6]
+    vJ = np.empty(6)
+    aJ = np.empty(6)
     for j in bodies:
-        n = joint_subspace(kd, j, S)
         vi = v_idx[j]
-        vJ = S[:, :n] @ v[vi:vi + n]
+        for k in range(6):
+            vJ[k] = 0.0
+            aJ[k] = 0.0
+        if jtype[j] == 1:
+            for k in range(3):
+                vJ[k] = axis[j, k] * v[vi]
+                aJ[k] = axis[j, k] * qdd_d[vi]
+        else:
+            for k in range(3):
+                vJ[k] = v[vi + k]
+                aJ[k] = qdd_d[vi + k]
         lam = parent[j]
-        V[j] = X[j] @ V[lam] + vJ                                   # Eq. (8)
-        V_t[j] = X[j] @ V_t[lam] + _crm_mul(V[j], vJ)               # Eq. (13)
-        Vd0[j] = X[j] @ Vd0[lam] + S[:, :n] @ qdd_d[vi:vi + n]      # Eq. (12), desired
+        Xj = X[j]
+        for r in range(6):
+            acc = vJ[r]
+            acc2 = 0.0
+            acc3 = aJ[r]
+            for k in range(6):
+                acc += Xj[r, k] * V[lam, k]                          # Eq. (8)
+                acc2 += Xj[r, k] * V_t[lam, k]
+                acc3 += Xj[r, k] * Vd0[lam, k]                       # Eq. (12), desired
+            V[j, r] = acc
+            V_t[j, r] = acc2
+            Vd0[j, r] = acc3
+        c = _crm_mul(V[j], vJ)                                       # Eq. (13)
+        for r in range(6):
+            V_t[j, r] += c[r]
 
 
 @njit
@@ -579,3 +612,88 @@ class BusRoot:
 
 def _crf_np(V, f):
     return _crf_mul(np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(f, dtype=np.float64))
+
+
+# --- the whole bus-rooted step in one compiled call (offline runner) ------------------------
+#
+# The same per-body kernels as the per-process cores (distributed.py), run in the node graph's
+# order: pass 1 root -> end, pass 2 end -> root, the bus root, pass 3 root -> end. The offline
+# runner uses it because it removes the Python cost of ~50 small calls per step; the graph test
+# checks that both orchestrations give the same torques.
+
+@njit
+def fused_bus_rooted_kernel(kd, sub_bodies, sub_len, sub_order, sub_parent_body, sub_active, sub_qi, sub_vi,
+                            sub_law_pd, gains, q, v, ft, cut_angles, qd, vd, ad, motor_w, u_b, I_b,
+                            X, V, V_t, I_1, F0, F1, a0, a1, f_ext, out_parts):
+    """out_parts[s] = (u0, u1) of subsystem s (for the passive one: (u_C, 0)). ft: the F/T
+    readings (nc, 6); the constraint part (Gamma_S directions) is taken here (control-notes 2)."""
+    ns = sub_len.shape[0]
+    nb = X.shape[0]
+    cut_axis = kd[14]
+    W = ft.copy()
+    for c in range(W.shape[0]):                  # constraint part: drop the motor's own torque
+        mn = W[c, 0] * cut_axis[c, 0] + W[c, 1] * cut_axis[c, 1] + W[c, 2] * cut_axis[c, 2]
+        for k in range(3):
+            W[c, k] -= mn * cut_axis[c, k]
+    f_ext[:, :] = 0.0
+    _cut_body_wrenches_kernel(kd, W, cut_angles, f_ext)
+    x1 = np.empty(ns)
+    x2 = np.empty(ns)
+    qdd_d = np.empty(ns)
+    for s in range(ns):
+        x1[s] = q[sub_qi[s]] - qd[sub_qi[s]]
+        x2[s] = v[sub_vi[s]] - vd[sub_vi[s]]
+        qdd_d[s] = ad[sub_vi[s]]
+    # pass 1, root -> end: twists
+    V[0, :3] = v[3:6]
+    V[0, 3:] = v[0:3]
+    V_t[0] = 0.0
+    for k in range(ns):
+        s = sub_order[k]
+        bodies = sub_bodies[s, :sub_len[s]]
+        local_transforms(kd, bodies, q, X)
+        inbound_kernel(kd, bodies, X, v, np.zeros(v.shape[0]), V, V_t, a0)
+    # pass 2, end -> root
+    for j in range(nb):
+        I_1[j] = 0.0
+        F0[j] = 0.0
+        F1[j] = 0.0
+    qdd_cmd = np.zeros(ns)
+    for kk in range(ns - 1, -1, -1):
+        s = sub_order[kk]
+        bodies = sub_bodies[s, :sub_len[s]]
+        hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1)
+        t = bodies[0]
+        sax = np.zeros(6)
+        sax[:3] = kd[6][t]
+        I_q0 = sax @ I_1[t] @ sax
+        g = gains[s]
+        if sub_law_pd[s]:
+            qdd_cmd[s] = qdd_d[s] - (g[0] * x1[s] + g[1] * x2[s]) / I_q0           # Eq. (50)
+        else:
+            qdd_cmd[s] = ft_acceleration_scalar(x1[s], x2[s], qdd_d[s], g[0], g[1], g[2], g[3], g[4], g[5], g[6])
+        I_c, F0_c, F1_c = hybrid_contribution_kernel(kd, t, X, I_1, F0, F1, qdd_cmd[s], sub_active[s])
+        pb = sub_parent_body[s]
+        if pb > 0:
+            I_1[pb] += I_c
+            F0[pb] += F0_c
+            F1[pb] += F1_c
+        else:                                    # the bus root: I_1b V_b' = u_b - F_TXb
+            Ib = I_b + I_c
+            F0b = _crf_mul(V[0], I_b @ V[0]) + F0_c
+            W = np.empty(6)
+            W[:3] = u_b[3:]
+            W[3:] = u_b[:3]
+            a0[0] = np.linalg.solve(Ib, W - F0b)
+            a1[0] = -np.linalg.solve(Ib, F1_c)
+    # pass 3, root -> end
+    for k in range(ns):
+        s = sub_order[k]
+        bodies = sub_bodies[s, :sub_len[s]]
+        r0, r1 = hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd[s], sub_active[s])
+        if sub_active[s]:
+            out_parts[s, 0] = r0
+            out_parts[s, 1] = r1
+        else:
+            out_parts[s, 0] = (qdd_cmd[s] - r0) / r1
+            out_parts[s, 1] = 0.0

@@ -13,22 +13,12 @@ import pinocchio as pin
 from sprbm_sim.kinematics import FREE, REVOLUTE, SPHERICAL
 
 
-def dfs_order(model):
-    children = {i: [j for j in range(model.nb) if model.parent[j] == i] for i in range(model.nb)}
-    order, stack = [], [0]
-    while stack:
-        i = stack.pop()
-        order.append(i)
-        stack.extend(reversed(children[i]))
-    return order
-
-
 class PinTree:
     """Pinocchio model of our open tree, with the coordinate maps."""
 
     def __init__(self, model):
         self.model = model
-        self.order = dfs_order(model)
+        self.order = list(model.depth_first)
         self.pm = build(model, self.order)
         self.vperm = np.concatenate([np.arange(model.v_idx[i], model.v_idx[i] + model.nv_of(i)) for i in self.order])
         self.qperm = np.concatenate([np.arange(model.q_idx[i], model.q_idx[i] + model.nq_of(i)) for i in self.order])

@@ -3,7 +3,7 @@ the body frames' centres of mass, the three cut revolute joints as equality cons
 site-based `connect`s along each C axis, 0.05 m apart), zero gravity.
 
 Coordinate mapping (README, "MJCF export"): MuJoCo orders qpos/qvel depth-first through the body
-tree (ours: Eq. (2) order, see dfs_order); its free joint's linear velocity is in the world frame
+tree (ours: Eq. (2) order, see Model.depth_first); its free joint's linear velocity is in the world frame
 (ours: bus frame), its angular velocity in the body frame (ours too); quaternions are w-first in
 both. Hinge angles and ball quaternions are the same numbers as ours.
 """
@@ -14,16 +14,6 @@ import numpy as np
 from .spatial import rot_to_quat
 
 CONNECT_SPACING = 0.05
-
-
-def dfs_order(model):
-    children = {i: [j for j in range(model.nb) if model.parent[j] == i] for i in range(model.nb)}
-    order, stack = [], [0]
-    while stack:
-        i = stack.pop()
-        order.append(i)
-        stack.extend(reversed(children[i]))
-    return order
 
 
 def _f(v):
@@ -89,7 +79,7 @@ def to_mjcf(model, timestep=1e-3):
 def velocity_map(model, q):
     """T with qvel_mujoco = T v (ours), and the permutation of configuration coordinates."""
     from .spatial import quat_to_rot
-    order = dfs_order(model)
+    order = model.depth_first
     vperm = np.concatenate([np.arange(model.v_idx[i], model.v_idx[i] + model.nv_of(i)) for i in order])
     qperm = np.concatenate([np.arange(model.q_idx[i], model.q_idx[i] + model.nq_of(i)) for i in order])
     T = np.zeros((model.nv, model.nv))

@@ -118,6 +118,17 @@ class Model:
                 idx.extend(range(self.q_idx[i], self.q_idx[i] + self.nq_of(i)))
         return np.array(idx, dtype=np.int64)
 
+    @cached_property
+    def depth_first(self):
+        """Body indices in depth-first order (the order Pinocchio's CRBA and MuJoCo's qvel use)."""
+        children = {i: [j for j in range(self.nb) if self.parent[j] == i] for i in range(self.nb)}
+        order, stack = [], [0]
+        while stack:
+            i = stack.pop()
+            order.append(i)
+            stack.extend(reversed(children[i]))
+        return tuple(order)
+
     @property
     def kd(self):
         """The arrays the numba kernels take, as one tuple (see kinematics.py)."""

@@ -7,6 +7,7 @@ with numba (``njit``); the kernels in kinematics/dynamics call them in loops.
 import numpy as np
 
 from ._jit import njit
+from .fastmath import axis_angle_into, quat_rot_into
 
 
 @njit
@@ -129,23 +130,15 @@ def perpendicular_basis(n):
 @njit
 def axis_angle(axis, theta):
     """Rotation matrix of angle theta about a unit axis (Rodrigues)."""
-    K = skew(axis)
-    return np.eye(3) + np.sin(theta) * K + (1.0 - np.cos(theta)) * (K @ K)
+    R = np.empty((3, 3))
+    axis_angle_into(axis, theta, R)
+    return R
 
 
 @njit
 def quat_to_rot(Q):
-    w, x, y, z = Q[0], Q[1], Q[2], Q[3]
     R = np.empty((3, 3))
-    R[0, 0] = 1 - 2 * (y * y + z * z)
-    R[0, 1] = 2 * (x * y - w * z)
-    R[0, 2] = 2 * (x * z + w * y)
-    R[1, 0] = 2 * (x * y + w * z)
-    R[1, 1] = 1 - 2 * (x * x + z * z)
-    R[1, 2] = 2 * (y * z - w * x)
-    R[2, 0] = 2 * (x * z - w * y)
-    R[2, 1] = 2 * (y * z + w * x)
-    R[2, 2] = 1 - 2 * (x * x + y * y)
+    quat_rot_into(Q, R)
     return R
 
 

@@ -117,23 +117,26 @@ class RecursiveController:
 
 class ReducedModel:
     """M_theta10 and F_t,theta1 of Eq. (46): the closed-loop system's dynamics in the independent
-    coordinates, from the nominal model: G^T M G, G^T (F_t + M c)."""
+    coordinates, from the nominal model: G^T M G, G^T (F_t + M c) (one compiled call)."""
 
     def __init__(self, model_nominal):
+        from sprbm_sim.kinematics import support_matrix
+        from sprbm_sim.plant import make_workspace
         self.model = model_nominal
+        self.ws = make_workspace(model_nominal)
+        self.support = support_matrix(model_nominal)
+        nI = len(model_nominal.independent_v)
+        self.Mr = np.zeros((nI, nI))
+        self.F = np.zeros(nI)
 
     def terms(self, q, v):
-        m = self.model
-        G = ss.independent_map(m, q)
-        M = ss.mass_matrix(m, q)
-        h = ss.bias_force(m, q, v)
-        gam = _constraint_bias(m, q, v)
-        JD = _closure(m, q)[1][:, m.dependent_v]
-        c = np.zeros(m.nv)
-        c[m.dependent_v] = -np.linalg.lstsq(JD, gam, rcond=None)[0]
-        Mr = G.T @ M @ G
-        F = G.T @ (h + M @ c)
-        return Mr, F, G
+        from sprbm_sim.plant import reduced_terms_kernel
+        m, w = self.model, self.ws
+        reduced_terms_kernel(m.kd, self.support, m.independent_v, m.dependent_v,
+                             np.ascontiguousarray(q, dtype=np.float64), np.ascontiguousarray(v, dtype=np.float64),
+                             w["R"], w["p"], w["Rrel"], w["X"], w["W"], w["L"], w["J"], w["e"], w["J_axis"], w["G"],
+                             w["V"], w["V_t"], w["gam"], w["M"], w["h"], w["f_ext"], self.Mr, self.F)
+        return self.Mr.copy(), self.F.copy(), w["G"].copy()
 
 
 class CentralizedController:

@@ -138,6 +138,29 @@ def rhs_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, 
 
 
 @njit
+def reduced_terms_kernel(kd, support, ind, dep, q, v, R, p, Rrel, X, W, L, J, e, J_axis, G, V, V_t, gam, M, h,
+                         f_ext, Mr, F):
+    """The closed-loop dynamics in the independent coordinates at a closed configuration q and
+    velocity v (Eq. 46's M_theta10 and F_t,theta1 for the whole system): Mr = G^T M G and
+    F = G^T (F_t + M c), c the velocity-product part of the dependent accelerations."""
+    forward_kinematics(kd, q, R, p, Rrel, X)
+    body_jacobian_columns(kd, q, R, p, W, L)
+    closure_kernel(kd, R, p, W, L, support, J, e, J_axis)
+    JD = independent_map_kernel(J, ind, dep, G)
+    body_twists(kd, X, v, V, V_t)
+    closure_bias_kernel(kd, R, p, V, V_t, gam)
+    mass_matrix_kernel(kd, X, M)
+    f_ext[:, :] = 0.0
+    bias_kernel(kd, X, V, V_t, f_ext, h)
+    c = np.zeros(v.shape[0])
+    cD = -np.linalg.solve(JD.T @ JD, JD.T @ gam)
+    for k in range(dep.shape[0]):
+        c[dep[k]] = cD[k]
+    Mr[:, :] = G.T @ M @ G
+    F[:] = G.T @ (h + M @ c)
+
+
+@njit
 def rk4_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, d0, dmid, d1, dt,
                bus_held, ab0, abm, ab1,
                R, p, Rrel, X, W, L, J, e, J_axis, G, V, V_t, gam, M, h, f_ext, v, vdot, qdot, tau):

@@ -93,6 +93,7 @@ def test_start_graph_multiprocess_with_bag(ros_domain, tmp_path, offline_half_se
     for topic in PER_STEP:
         assert len(msgs[topic]) == 201, topic                  # steps 0..200, one message each
     assert len(msgs[T.MARKERS]) == 11                       # 50 Hz of simulated time: every 20th step
+    assert sorted(m.joint for m in msgs[T.PARAMS]) == sorted(["1", "11", "21", "31", "12B"])
     steps = [int(m.step) for m in msgs[T.MOTOR_TORQUES]]
     assert steps == list(range(201))
     u = np.array([m.torque for m in msgs[T.MOTOR_TORQUES]])

@@ -184,7 +184,9 @@ def warm_up(model_nominal, law="ft"):
     from .controllers import BusRootedRecursiveController, Desired, Measurement
     q = ss.table2_state(model_nominal, "flexion")
     v = np.zeros(model_nominal.nv)
-    ctrl = BusRootedRecursiveController(model_nominal, law)
+    from .controllers import ReducedModel
+    ReducedModel(model_nominal).terms(q, v)                     # dft, cft
+    ctrl = BusRootedRecursiveController(model_nominal, law, fused=False)   # the nodes' per-core path
     des = Desired(q, v, np.zeros(model_nominal.nv))
     eye = np.eye(3)
     z = np.zeros(3)

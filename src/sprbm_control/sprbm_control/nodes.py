@@ -123,7 +123,19 @@ class JointControllerNode(Node):
         else:
             from sprbm_control.controllers import DecentralizedController
             self.dft = DecentralizedController(m)
+        self._announce_parameters(m)
         self.ready = Readiness(self, pubs, subs)
+
+    def _announce_parameters(self, m):
+        """The subsystem's geometry and mass parameters, once, latched (communicated information)."""
+        from sprbm_control.recursion import DEFAULT_SPLIT
+        from sprbm_interfaces.msg import SubsystemParameters
+        bodies = list(DEFAULT_SPLIT[self.joint])
+        idx = [m.body(b) for b in bodies]
+        self.pub_params = self.create_publisher(SubsystemParameters, T.PARAMS, LATCHED_QOS)
+        self.pub_params.publish(SubsystemParameters(
+            joint=self.joint, bodies=bodies, mass=[float(m.mass[i]) for i in idx],
+            com=[float(x) for i in idx for x in m.com[i]], inertia=[float(x) for i in idx for x in m.J_C[i].ravel()]))
 
     # -- inputs -----------------------------------------------------------------------------
     def _accept(self, k, kind, value):

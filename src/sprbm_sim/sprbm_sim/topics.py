@@ -42,7 +42,7 @@ def all_topics():
          (ENCODERS, "sensor_msgs/msg/JointState"), (MECHANISM, "sprbm_interfaces/msg/MechanismState"),
          (BUS_STATE, "nav_msgs/msg/Odometry"), (BUS_WRENCH, "geometry_msgs/msg/WrenchStamped"),
          (MOTOR_TORQUES, "sprbm_interfaces/msg/MotorTorques"), (JOINT_TORQUE, "sprbm_interfaces/msg/JointTorque"),
-         (MARKERS, "visualization_msgs/msg/MarkerArray")]
+         (MARKERS, "visualization_msgs/msg/MarkerArray"), (PARAMS, "sprbm_interfaces/msg/SubsystemParameters")]
     t += [(ft(c), "geometry_msgs/msg/WrenchStamped") for c in CUTS]
     t += [(inbound(j), "sprbm_interfaces/msg/InboundRecursion") for j in ("11", "21", "31", "12B")]
     t += [(outbound(j), "sprbm_interfaces/msg/OutboundRecursion") for j in ("bus", "1", "11")]

@@ -88,3 +88,12 @@ def test_fast_sensor_kernels_match_the_reference_path(model, flexion):
     assert np.allclose(plant.constraint_multipliers(), lam_ref, atol=1e-10)
     from sprbm_control.allocation import G_IM
     assert np.allclose(plant.independent_forces(U_INTERNAL), G_IM(model, plant.q) @ U_INTERNAL, atol=1e-12)
+
+
+def test_encoders_match_the_api(model, ext1):
+    plant = ss.Plant(model, ext1, 0.05 * np.random.default_rng(2).standard_normal(11))
+    plant.step(1e-3, u_M=U_INTERNAL)
+    ang, rate = plant.encoders()
+    for k, name in enumerate(model.motors):
+        assert np.isclose(ang[k], ss.joint_angle(model, plant.q, name), atol=1e-12)
+        assert np.isclose(rate[k], ss.joint_rate(model, plant.q, plant.v, name), atol=1e-12)

@@ -351,10 +351,18 @@ class Plant:
         return (w["G"].T @ tau)[6:]
 
     def encoders(self):
-        """Angle and rate at each driven joint (order of u_M)."""
-        from .api import joint_angle, joint_rate
-        ang = np.array([joint_angle(self.model, self.q, n) for n in self.model.motors])
-        rate = np.array([joint_rate(self.model, self.q, self.ws["v"], n) for n in self.model.motors])
+        """Angle and rate at each driven joint (order of u_M), from the current workspace."""
+        cut = self.cut_angles()
+        v = self.ws["v"]
+        ang = np.empty(len(self.model.motors))
+        rate = np.empty(len(self.model.motors))
+        for k in range(len(self.model.motors)):
+            if self.motor_v[k] >= 0:
+                ang[k] = self.q[self.model.q_idx[self.model.body(self.model.motors[k])]]
+                rate[k] = v[self.motor_v[k]]
+            else:
+                ang[k] = cut[self.motor_c[k]]
+                rate[k] = self.ws["J_axis"][self.motor_c[k]] @ v
         return ang, rate
 
     @property

@@ -19,9 +19,21 @@ class AllocationError(ValueError):
     pass
 
 
-def motor_columns(model, q):
+def _closure_terms(model, q):
+    """(G, J_axis) at q in one compiled pass."""
+    from sprbm_sim.api import _Scratch
+    from sprbm_sim.closure import _closure_at, independent_map_kernel
+    ws, sup = _Scratch.get(model)
+    _closure_at(model.kd, sup, np.ascontiguousarray(q, dtype=np.float64), ws["R"], ws["p"], ws["Rrel"], ws["X"],
+                ws["W"], ws["L"], ws["J"], ws["e"], ws["J_axis"])
+    independent_map_kernel(ws["J"], model.independent_v, model.dependent_v, ws["G"])
+    return ws["G"], ws["J_axis"]
+
+
+def motor_columns(model, q, J_axis=None):
     """B (nv x n_motors): the generalized force of a unit torque of each motor at q."""
-    _, _, J_axis = ss.api._closure(model, q)
+    if J_axis is None:
+        J_axis = _closure_terms(model, q)[1]
     mv, mc = motor_map(model)
     B = np.zeros((model.nv, len(model.motors)))
     for k in range(len(model.motors)):
@@ -34,8 +46,9 @@ def motor_columns(model, q):
 
 def G_IM(model, q, G=None):
     """(5 x 7) of Eq. (5) at configuration q (independent joints in the order of Eq. 3)."""
-    G = ss.independent_map(model, q) if G is None else G
-    return (G.T @ motor_columns(model, q))[6:, :]
+    G_q, J_axis = _closure_terms(model, q)
+    G = G_q if G is None else G
+    return (G.T @ motor_columns(model, q, J_axis))[6:, :]
 
 
 class Allocator:

@@ -16,6 +16,8 @@ import numpy as np
 
 from sprbm_sim._jit import njit
 
+from .laws import f_ds, sig
+
 
 @njit
 def vee(S):
@@ -36,20 +38,6 @@ def attitude_error(A_ed, A_eb):
 
 
 @njit
-def _sig(x, nu):
-    return np.sign(x) * np.abs(x) ** nu
-
-
-@njit
-def _f_ds(x, lam, delta):
-    ax = np.abs(x)
-    out = np.empty_like(ax)
-    for k in range(ax.shape[0]):
-        out[k] = ax[k] if ax[k] >= lam else abs(delta)
-    return out
-
-
-@njit
 def bus_law(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig,
             r_b, A_eb, v_b, w_b, A_ed, Om_d, Om_d_dot, r_d, V_d, V_d_dot):
     """u_b of Eq. (45) with the error model of Eq. (44)."""
@@ -63,9 +51,9 @@ def bus_law(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig,
         -m_b0 * (A_be @ V_d_dot + np.cross(w_b, v_b) - np.cross(w_b, A_be @ V_d)),
         -np.cross(w_b, J_b0 @ w_b) - J_b0 @ np.cross(w_b, w_e) - J_b0 @ (A_db.T @ Om_d_dot)))
     x1_dot = np.concatenate((A_eb @ x2[:3], T_Psi @ x2[3:]))             # T_b x2
-    s = x2 + beta_b * _sig(x1, gamma_b)                                  # Eq. (45)
+    s = x2 + beta_b * sig(x1, gamma_b)                                  # Eq. (45)
     return (-F_tb - K_b1 * np.sign(s) - K_b2 * s
-            - gamma_b * M_b @ (beta_b * _f_ds(x1, lam_sig, delta_sig) ** (gamma_b - 1) * x1_dot))
+            - gamma_b * M_b @ (beta_b * f_ds(x1, lam_sig, delta_sig) ** (gamma_b - 1) * x1_dot))
 
 
 @dataclass(frozen=True)

@@ -16,15 +16,20 @@ import numpy as np
 from sprbm_sim._jit import njit
 
 
+@njit
 def sig(x, nu):
-    """sig(x)^nu = sgn(x) |x|^nu, Eq. (33)."""
+    """sig(x)^nu = sgn(x) |x|^nu, Eq. (33), elementwise."""
     return np.sign(x) * np.abs(x) ** nu
 
 
+@njit
 def f_ds(x, lam=1e-3, delta=1e-3):
-    """Eq. (43): |x| where |x| >= lambda_sig, else |Delta_sig|."""
+    """Eq. (43): |x| where |x| >= lambda_sig, else |Delta_sig| (elementwise on an array)."""
     ax = np.abs(x)
-    return np.where(ax >= lam, ax, abs(delta))
+    out = np.empty_like(ax)
+    for k in range(ax.shape[0]):
+        out[k] = ax[k] if ax[k] >= lam else abs(delta)
+    return out
 
 
 @dataclass(frozen=True)
@@ -46,12 +51,13 @@ class FiniteTimeGains:
 
 def finite_time_acceleration(x1, x2, qdd_d, g: FiniteTimeGains, idx=slice(None)):
     """The bracket of Eq. (40) (and of (47), (49)): the commanded joint acceleration
-    q_d'' + alpha_z' - x1 - K_z1 sig(z2)^nu - K_z2 sgn(z2), with z2 = x2 - alpha_z (Eq. 31)."""
-    Ka1, Ka2, Kz1, Kz2 = g.K_a1[idx], g.K_a2[idx], g.K_z1[idx], g.K_z2[idx]
-    alpha = -Ka1 * x1 - Ka2 * sig(x1, g.nu)                                    # Eq. (32)
-    z2 = x2 - alpha                                                            # Eq. (31)
-    alpha_dot = -Ka1 * x2 - Ka2 * g.nu * f_ds(x1, g.lam_sig, g.delta_sig) ** (g.nu - 1) * x2  # Eq. (43)
-    return qdd_d + alpha_dot - x1 - Kz1 * sig(z2, g.nu) - Kz2 * np.sign(z2)  # Eq. (40) bracket
+    q_d'' + alpha_z' - x1 - K_z1 sig(z2)^nu - K_z2 sgn(z2), with z2 = x2 - alpha_z (Eq. 31), for
+    the joints idx (an index: a scalar; a slice or nothing: an array)."""
+    Ka1, Ka2, Kz1, Kz2 = (np.atleast_1d(np.asarray(a)[idx]) for a in (g.K_a1, g.K_a2, g.K_z1, g.K_z2))
+    x1, x2, qdd_d = (np.broadcast_to(np.atleast_1d(np.asarray(a, dtype=float)), Ka1.shape) for a in (x1, x2, qdd_d))
+    out = np.array([ft_acceleration_scalar(x1[k], x2[k], qdd_d[k], Ka1[k], Ka2[k], g.nu, Kz1[k], Kz2[k],
+                                           g.lam_sig, g.delta_sig) for k in range(len(Ka1))])
+    return out[0] if isinstance(idx, (int, np.integer)) else out
 
 
 @njit

@@ -549,21 +549,10 @@ def _joint_inertia(kd, j, I_1):
 
 def hybrid_backward(sub, body_wrenches, motor_wrenches, children, qdd_cmd_of, active):
     """The subsystem's backward pass; qdd_cmd_of(I_q0) gives its commanded acceleration.
-    body_wrenches, motor_wrenches: (nb, 6) arrays (or {body: wrench}); children: list of
-    (attach body, HybridOutbound)."""
+    body_wrenches, motor_wrenches: (nb, 6) arrays; children: list of (attach body,
+    HybridOutbound)."""
     if not hasattr(sub, "F0"):
         _hybrid_arrays(sub)
-    nb = sub.model.nb
-    if isinstance(body_wrenches, dict):
-        arr = np.zeros((nb, 6))
-        for b, w in body_wrenches.items():
-            arr[b] = w
-        body_wrenches = arr
-    if isinstance(motor_wrenches, dict):
-        arr = np.zeros((nb, 6))
-        for b, w in motor_wrenches.items():
-            arr[b] = w
-        motor_wrenches = arr
     nch = len(children)
     cb = np.array([b for b, _ in children], dtype=np.int64)
     cI = np.array([m.I_1 for _, m in children]) if nch else np.zeros((0, 6, 6))

@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sprbm_sim._jit import njit
-from sprbm_sim.fastmath import axis_angle_into, mm3, mtv6, mv6, quat_rot_into, xt_i_x_add
+from sprbm_sim.fastmath import axis_angle_into, mm3, motion_transform_into, mtv6, mv6, quat_rot_into, xt_i_x_add
 from sprbm_sim.kinematics import _crf_mul, _crm_mul, joint_subspace
 from sprbm_sim.spatial import axis_angle, quat_to_rot, skew
 
@@ -52,17 +52,7 @@ def local_transforms(kd, bodies, q, X):
         else:
             quat_rot_into(q[qi:qi + 4], Rj)
         mm3(R_place[j], Rj, Rr)
-        r = p_place[j]
-        for a in range(3):
-            for b in range(3):
-                X[j, a, b] = Rr[b, a]
-                X[j, 3 + a, 3 + b] = Rr[b, a]
-                X[j, a, 3 + b] = 0.0
-        for a in range(3):
-            E0, E1, E2 = Rr[0, a], Rr[1, a], Rr[2, a]
-            X[j, 3 + a, 0] = -(E1 * r[2] - E2 * r[1])
-            X[j, 3 + a, 1] = -(E2 * r[0] - E0 * r[2])
-            X[j, 3 + a, 2] = -(E0 * r[1] - E1 * r[0])
+        motion_transform_into(Rr, p_place[j], X[j])
 
 
 @njit
@@ -235,10 +225,6 @@ class Subsystem:
         self.F_TX = np.zeros((nb, 6))
         self.f_ext = np.zeros((nb, 6))
         self.kd = m.kd
-
-    def attach_bodies(self):
-        """Bodies of this subsystem that other subsystems hang from."""
-        return set(self.bodies.tolist())
 
     def inbound(self, q, v, qdd_d, msg: Inbound):
         """Root -> end pass over this subsystem's links; returns the triple of every own body."""

@@ -100,3 +100,19 @@ def xt_i_x_add(X, I, tmp, out):
             for k in range(6):
                 acc += X[k, i] * tmp[k, j]
             out[i, j] += acc
+
+
+@njit(inline="always")
+def motion_transform_into(Rrel, r, X):
+    """X = A_bar^T r~^T of Eq. (8) = [[E, 0], [-E r^x, E]] with E = Rrel^T (Rrel: the child's
+    frame in its parent's; r: the child's origin in the parent's frame)."""
+    for a in range(3):
+        for b in range(3):
+            X[a, b] = Rrel[b, a]
+            X[3 + a, 3 + b] = Rrel[b, a]
+            X[a, 3 + b] = 0.0
+    for a in range(3):
+        E0, E1, E2 = Rrel[0, a], Rrel[1, a], Rrel[2, a]
+        X[3 + a, 0] = -(E1 * r[2] - E2 * r[1])
+        X[3 + a, 1] = -(E2 * r[0] - E0 * r[2])
+        X[3 + a, 2] = -(E0 * r[1] - E1 * r[0])

@@ -9,7 +9,7 @@ bus [v_b; omega_b] in the bus frame (Eq. 1), then the joint rates of Eq. (2).
 import numpy as np
 
 from ._jit import njit
-from .fastmath import axis_angle_into, cross3, mm3, mv3, quat_rot_into
+from .fastmath import axis_angle_into, cross3, mm3, motion_transform_into, mv3, quat_rot_into
 from .spatial import axis_angle, quat_to_rot, skew
 
 FREE, REVOLUTE, SPHERICAL = 0, 1, 2
@@ -66,19 +66,7 @@ def forward_kinematics(kd, q, R, p, Rrel, X):
         mv3(R[lam], p_place[i], tmp)
         for k in range(3):
             p[i, k] = p[lam, k] + tmp[k]
-        r = p_place[i]
-        for a in range(3):
-            for b in range(3):
-                E_ab = Rrel[i, b, a]                   # E = Rrel^T
-                X[i, a, b] = E_ab
-                X[i, 3 + a, 3 + b] = E_ab
-                X[i, a, 3 + b] = 0.0
-        # lower-left block: -E r^x, column b of r^x is e_b x r negated: (r^x)[:, b] = r x e_b
-        for a in range(3):
-            E0, E1, E2 = Rrel[i, 0, a], Rrel[i, 1, a], Rrel[i, 2, a]
-            X[i, 3 + a, 0] = -(E1 * r[2] - E2 * r[1])
-            X[i, 3 + a, 1] = -(E2 * r[0] - E0 * r[2])
-            X[i, 3 + a, 2] = -(E0 * r[1] - E1 * r[0])
+        motion_transform_into(Rrel[i], p_place[i], X[i])
 
 
 @njit

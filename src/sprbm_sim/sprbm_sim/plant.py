@@ -112,18 +112,11 @@ def rhs_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, 
         return ST_CLOSURE, out, res, sig
     JD = independent_map_kernel(J, ind, dep, G)
     v[:] = G @ vI
-    body_twists(kd, X, v, V, V_t)
-    closure_bias_kernel(kd, R, p, V, V_t, gam)
-    mass_matrix_kernel(kd, X, M)
-    f_ext[:, :] = 0.0
-    bias_kernel(kd, X, V, V_t, f_ext, h)
+    Mr = np.empty((nI, nI))
+    F = np.empty(nI)
+    c = _reduced_dynamics(kd, dep, JD, G, R, p, X, v, V, V_t, gam, M, h, f_ext, Mr, F)
     generalized_force(J_axis, motor_v, motor_c, u_M, bus_wrench, dist, tau)
-    c = np.zeros(v.shape[0])
-    cD = -np.linalg.solve(JD.T @ JD, JD.T @ gam)
-    for k in range(dep.shape[0]):
-        c[dep[k]] = cD[k]
-    Mr = G.T @ M @ G
-    rhs = G.T @ (tau - h - M @ c)
+    rhs = G.T @ tau - F
     if bus_held:
         out[:6] = a_bus
         out[6:] = np.linalg.solve(np.ascontiguousarray(Mr[6:, 6:]), rhs[6:] - Mr[6:, :6] @ a_bus)
@@ -138,15 +131,9 @@ def rhs_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, 
 
 
 @njit
-def reduced_terms_kernel(kd, support, ind, dep, q, v, R, p, Rrel, X, W, L, J, e, J_axis, G, V, V_t, gam, M, h,
-                         f_ext, Mr, F):
-    """The closed-loop dynamics in the independent coordinates at a closed configuration q and
-    velocity v (Eq. 46's M_theta10 and F_t,theta1 for the whole system): Mr = G^T M G and
-    F = G^T (F_t + M c), c the velocity-product part of the dependent accelerations."""
-    forward_kinematics(kd, q, R, p, Rrel, X)
-    body_jacobian_columns(kd, q, R, p, W, L)
-    closure_kernel(kd, R, p, W, L, support, J, e, J_axis)
-    JD = independent_map_kernel(J, ind, dep, G)
+def _reduced_dynamics(kd, dep, JD, G, R, p, X, v, V, V_t, gam, M, h, f_ext, Mr, F):
+    """From the closure's G onwards: Mr = G^T M G, F = G^T (F_t + M c); returns c, the
+    velocity-product part of the dependent accelerations (J v' + J' v = 0)."""
     body_twists(kd, X, v, V, V_t)
     closure_bias_kernel(kd, R, p, V, V_t, gam)
     mass_matrix_kernel(kd, X, M)
@@ -158,6 +145,20 @@ def reduced_terms_kernel(kd, support, ind, dep, q, v, R, p, Rrel, X, W, L, J, e,
         c[dep[k]] = cD[k]
     Mr[:, :] = G.T @ M @ G
     F[:] = G.T @ (h + M @ c)
+    return c
+
+
+@njit
+def reduced_terms_kernel(kd, support, ind, dep, q, v, R, p, Rrel, X, W, L, J, e, J_axis, G, V, V_t, gam, M, h,
+                         f_ext, Mr, F):
+    """The closed-loop dynamics in the independent coordinates at a closed configuration q and
+    velocity v (Eq. 46's M_theta10 and F_t,theta1 for the whole system): Mr = G^T M G and
+    F = G^T (F_t + M c), c the velocity-product part of the dependent accelerations."""
+    forward_kinematics(kd, q, R, p, Rrel, X)
+    body_jacobian_columns(kd, q, R, p, W, L)
+    closure_kernel(kd, R, p, W, L, support, J, e, J_axis)
+    JD = independent_map_kernel(J, ind, dep, G)
+    _reduced_dynamics(kd, dep, JD, G, R, p, X, v, V, V_t, gam, M, h, f_ext, Mr, F)
 
 
 @njit

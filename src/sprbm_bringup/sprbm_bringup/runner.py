@@ -90,11 +90,28 @@ def control_step(k, sc, traj, plant, ctrl, bus, alloc):
     return u_M, u_I, u_b, time.perf_counter() - t0, des, bus_des
 
 
+def _compiled_kind(controller, ctrl, bus_held, compiled):
+    """Which branch of closed_loop_kernel runs this controller, or None for the Python loop."""
+    from sprbm_control.controllers import BusRootedRecursiveController, CentralizedController, DecentralizedController
+
+    from .closed_loop import CENTRALIZED, DECENTRALIZED, RECURSIVE
+    if not compiled or bus_held:
+        return None
+    if type(ctrl) is BusRootedRecursiveController and ctrl.fused:
+        return RECURSIVE
+    if type(ctrl) is CentralizedController:
+        return CENTRALIZED
+    if type(ctrl) is DecentralizedController:
+        return DECENTRALIZED
+    return None
+
+
 def run(controller="rft", scenario: Scenario | None = None, model=None, failed_motors=(), progress=None,
-        controller_obj=None, bus_held=False):
+        controller_obj=None, bus_held=False, compiled=True):
     """Run the scenario with one controller; returns a RunResult (a divergence ends the run early
     and is recorded, not raised). bus_held: the diagnostic plant whose bus follows its desired
-    motion exactly."""
+    motion exactly. compiled: the whole loop in one compiled call (closed_loop.py) for rft, rpd,
+    cft and dft; False, or any other controller, runs the Python loop (the reference)."""
     sc = scenario or Scenario()
     if not (sc.dt > 0):
         raise ValueError(f"dt must be positive, got {sc.dt}")
@@ -118,6 +135,28 @@ def run(controller="rft", scenario: Scenario | None = None, model=None, failed_m
     iq = [model.q_idx[model.body(j)] for j in JOINTS]
     iv = [model.v_idx[model.body(j)] for j in JOINTS]
     last = n
+    kind = _compiled_kind(controller, ctrl, bus_held, compiled)
+    if kind is not None:
+        from .closed_loop import END_ALLOCATION, END_DIVERGED, END_PLANT, run_compiled
+        rec["t"] = t_arr
+        rec["cycles"] = np.zeros(n + 1, dtype=np.int64)
+        end, last, st, res, sig, ctrl_time, wall = run_compiled(ctrl, kind, sc, traj, plant, bus, alloc, iq, iv, rec,
+                                                                (DIVERGED_ANGLE, DIVERGED_TORQUE))
+        if end == END_DIVERGED:
+            diverged, failure = last * sc.dt, "error or torque past the divergence bound"
+        elif end == END_PLANT:
+            try:
+                plant._check(st, res, sig)          # the same error text as the Python loop's
+            except ss.SimulationError as e:
+                diverged, failure = last * sc.dt, e.reason
+        elif end == END_ALLOCATION:
+            diverged, failure = last * sc.dt, "allocation: the working motors no longer span the joints"
+        if progress is not None:
+            progress(last, n)
+        sl = slice(0, last + 1)
+        return RunResult(controller, sc, t_arr[sl], rec["x1"][sl], rec["x2"][sl], rec["u_I"][sl], rec["u_M"][sl],
+                         rec["u_b"][sl], rec["bus_err"][sl], ctrl_time[sl], rec["q"][sl], rec["v"][sl], wall,
+                         diverged, failure)
     for k in range(n + 1):
         q, v = plant.q, plant.v
         u_M, u_I, u_b, ctrl_time[k], des, bus_des = control_step(k, sc, traj, plant, ctrl, bus, alloc)

@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 
 import sprbm_sim as ss
+from sprbm_sim._jit import njit
 from sprbm_sim.plant import motor_map
 
 
@@ -48,7 +49,45 @@ def G_IM(model, q, G=None):
     """(5 x 7) of Eq. (5) at configuration q (independent joints in the order of Eq. 3)."""
     G_q, J_axis = _closure_terms(model, q)
     G = G_q if G is None else G
-    return (G.T @ motor_columns(model, q, J_axis))[6:, :]
+    out = np.zeros((len(model.independent_v) - 6, len(model.motors)))
+    G_IM_kernel(np.ascontiguousarray(G), J_axis, *motor_map(model), out)
+    return out
+
+
+@njit
+def G_IM_kernel(G, J_axis, motor_v, motor_c, out):
+    """Eq. (5)'s G_IM = (G^T B)[6:] with B the generalized force of a unit torque of each motor:
+    a tree motor on its own coordinate, a C motor along the rate of its cut angle (J_axis)."""
+    nv, nI = G.shape
+    for k in range(motor_v.shape[0]):
+        for i in range(6, nI):
+            if motor_v[k] >= 0:
+                out[i - 6, k] = G[motor_v[k], i]
+            else:
+                acc = 0.0
+                for r in range(nv):
+                    acc += G[r, i] * J_axis[motor_c[k], r]
+                out[i - 6, k] = acc
+
+
+@njit
+def allocate_kernel(A, alive, u_I, u_M):
+    """u_M = A_alive^+ u_I over the working motors (failed ones get 0). Returns False when the
+    working motors no longer span the five independent joints."""
+    idx = np.nonzero(alive)[0]
+    A_alive = np.empty((A.shape[0], idx.shape[0]))
+    for c in range(idx.shape[0]):
+        A_alive[:, c] = A[:, idx[c]]
+    if idx.shape[0] < A.shape[0]:
+        return False
+    U, s, Vt = np.linalg.svd(A_alive, full_matrices=False)
+    if s[-1] < 1e-9 * max(s[0], 1.0):
+        return False
+    x = Vt.T @ ((U.T @ u_I) / s)             # the pseudoinverse, full row rank
+    u_M[:] = 0.0
+    for c in range(idx.shape[0]):
+        u_M[idx[c]] = x[c]
+    return True
 
 
 class Allocator:
@@ -71,12 +110,10 @@ class Allocator:
 
     def allocate(self, q, u_I, G=None):
         A = self.matrix(q, G)
-        A_alive = A[:, self.alive]
-        s = np.linalg.svd(A_alive, compute_uv=False)
-        if len(s) < A.shape[0] or s[-1] < 1e-9 * max(s[0], 1.0):
+        u_M = np.zeros(len(self.model.motors))
+        if not allocate_kernel(A, self.alive, np.asarray(u_I, dtype=float), u_M):
+            A_alive = A[:, self.alive]
             lost = [self.model.independent[1 + i] for i in range(A.shape[0]) if np.abs(A_alive[i]).max() < 1e-12]
             raise AllocationError(
                 f"motors {', '.join(self.failed)} failed: independent joint(s) {', '.join(lost) or '?'} unactuated")
-        u_M = np.zeros(len(self.model.motors))
-        u_M[self.alive] = np.linalg.pinv(A_alive) @ np.asarray(u_I, dtype=float)
         return u_M

@@ -17,7 +17,9 @@ from dataclasses import dataclass
 import numpy as np
 
 import sprbm_sim as ss
+from sprbm_sim._jit import njit
 from sprbm_sim.api import _closure
+from sprbm_sim.plant import reduced_terms_kernel
 
 from .laws import FiniteTimeGains, PDGains, finite_time_acceleration
 from .recursion import (BusRoot, Inbound, Subsystem, constraint_part, cut_body_wrenches, hybrid_backward,
@@ -121,22 +123,56 @@ class ReducedModel:
 
     def __init__(self, model_nominal):
         from sprbm_sim.kinematics import support_matrix
-        from sprbm_sim.plant import make_workspace
+        from sprbm_sim.plant import make_data
         self.model = model_nominal
-        self.ws = make_workspace(model_nominal)
+        self.data = make_data(model_nominal)
         self.support = support_matrix(model_nominal)
-        nI = len(model_nominal.independent_v)
-        self.Mr = np.zeros((nI, nI))
-        self.F = np.zeros(nI)
 
     def terms(self, q, v):
-        from sprbm_sim.plant import reduced_terms_kernel
-        m, w = self.model, self.ws
-        reduced_terms_kernel(m.kd, self.support, m.independent_v, m.dependent_v,
-                             np.ascontiguousarray(q, dtype=np.float64), np.ascontiguousarray(v, dtype=np.float64),
-                             w["R"], w["p"], w["Rrel"], w["X"], w["W"], w["L"], w["J"], w["e"], w["J_axis"], w["G"],
-                             w["V"], w["V_t"], w["gam"], w["M"], w["h"], w["f_ext"], self.Mr, self.F)
-        return self.Mr.copy(), self.F.copy(), w["G"].copy()
+        from sprbm_sim.plant import ST_OK
+        m, d = self.model, self.data
+        st = reduced_terms_kernel(m.kd, self.support, m.independent_v, m.dependent_v,
+                                  np.ascontiguousarray(q, dtype=np.float64), np.ascontiguousarray(v, dtype=np.float64), d)
+        if st != ST_OK:
+            raise ValueError(f"the nominal model's reduced dynamics failed at this state (status {st})")
+        return d.Mr.copy(), d.F.copy(), d.G.copy()
+
+
+@njit
+def cft_kernel(Mr, F, a_cmd, qdd_b, out):
+    """Eq. (47): u = M_theta10 (commanded acceleration) + the bus's coupling + F_t,theta1."""
+    n = out.shape[0]
+    for i in range(n):
+        acc = F[6 + i]
+        for k in range(n):
+            acc += Mr[6 + i, 6 + k] * a_cmd[k]
+        for k in range(6):
+            acc += Mr[6 + i, k] * qdd_b[k]
+        out[i] = acc
+
+
+@njit
+def dft_kernel(kd, support, ind, dep, q, v, d, a_cmd, out):
+    """Eq. (49): u_i = M_theta10,ii (commanded acceleration)_i + F*_t,theta1,i, where F*_i is
+    F_t,theta1's i-th entry at the speeds of joint i alone (v = G e_i q_i). Returns a status."""
+    st = reduced_terms_kernel(kd, support, ind, dep, q, v, d)
+    if st != 0:
+        return st
+    n = out.shape[0]
+    M_ii = np.empty(n)
+    for i in range(n):
+        M_ii[i] = d.Mr[6 + i, 6 + i]
+    G = d.G.copy()
+    v_i = np.empty(v.shape[0])
+    for i in range(n):
+        qi = v[ind[6 + i]]
+        for r in range(v.shape[0]):
+            v_i[r] = G[r, 6 + i] * qi
+        st = reduced_terms_kernel(kd, support, ind, dep, q, v_i, d)
+        if st != 0:
+            return st
+        out[i] = M_ii[i] * a_cmd[i] + d.F[6 + i]
+    return 0
 
 
 class CentralizedController:
@@ -151,9 +187,10 @@ class CentralizedController:
     def update(self, meas: Measurement, des: Desired, u_b=None):
         x1, x2, qdd_d = independent_errors(self.model, meas, des)
         Mr, F, _ = self.red.terms(meas.q, meas.v)
-        qdd_b = des.a[:6]
         a_cmd = finite_time_acceleration(x1, x2, qdd_d, self.g)
-        return Mr[6:, 6:] @ a_cmd + Mr[6:, :6] @ qdd_b + F[6:]              # Eq. (47)
+        u = np.zeros(5)
+        cft_kernel(Mr, F, a_cmd, np.ascontiguousarray(des.a[:6]), u)
+        return u
 
 
 class DecentralizedController:
@@ -167,16 +204,14 @@ class DecentralizedController:
         self.g = ft_gains or FiniteTimeGains.paper()
 
     def update(self, meas: Measurement, des: Desired, u_b=None):
-        m = self.model
+        m, red = self.model, self.red
         x1, x2, qdd_d = independent_errors(m, meas, des)
-        Mr, _, G = self.red.terms(meas.q, meas.v)
-        u = np.zeros(5)
         a_cmd = finite_time_acceleration(x1, x2, qdd_d, self.g)
-        for i in range(5):
-            vI = np.zeros(11)
-            vI[6 + i] = meas.v[m.independent_v[6 + i]]
-            _, F_i, _ = self.red.terms(meas.q, G @ vI)
-            u[i] = Mr[6 + i, 6 + i] * a_cmd[i] + F_i[6 + i]                    # Eq. (49)
+        u = np.zeros(5)
+        st = dft_kernel(m.kd, red.support, m.independent_v, m.dependent_v, np.ascontiguousarray(meas.q, dtype=float),
+                        np.ascontiguousarray(meas.v, dtype=float), red.data, a_cmd, u)
+        if st != 0:
+            raise ValueError(f"the nominal model's reduced dynamics failed at this state (status {st})")
         return u
 
 

@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from sprbm_sim._jit import njit
+
 from .laws import FiniteTimeGains, PDGains, finite_time_acceleration
 from .recursion import (DEFAULT_SPLIT, BusRoot, HybridOutbound, Inbound, Subsystem, constraint_part,
                         cut_body_wrenches_array, hybrid_backward, hybrid_forward, motor_body_wrenches)
@@ -161,18 +163,35 @@ class BusRootCore:
         return self.root.accelerations(self.twist(v)[0], np.asarray(u_b, dtype=float), [msg_from_1])
 
 
+def motor_sources(model):
+    """For each motor of u_M: the index of its joint in JOINTS (-1 for a C motor), and its cut
+    index (-1 for a tree motor); the tables of combine_torques_kernel."""
+    part = np.array([JOINTS.index(n) if n in JOINTS else -1 for n in model.motors], dtype=np.int64)
+    cut = np.array([model.cut_names.index(n) if n in model.cut_names else -1 for n in model.motors], dtype=np.int64)
+    return part, cut
+
+
+@njit
+def combine_torques_kernel(parts, motor_part, motor_cut, alive_cuts, u_M):
+    """u_M from the joints' torque parts (rows in the order of JOINTS; the passive #12B's row
+    is (u_C, 0)): a tree motor gives u0 + u_C u1, a working C motor u_C, a failed one 0."""
+    u_C = parts[parts.shape[0] - 1, 0]
+    for k in range(u_M.shape[0]):
+        if motor_part[k] >= 0:
+            u_M[k] = parts[motor_part[k], 0] + u_C * parts[motor_part[k], 1]
+        elif alive_cuts[motor_cut[k]]:
+            u_M[k] = u_C
+        else:
+            u_M[k] = 0.0
+
+
 def combine_torques(model, parts, failed_motors=()):
     """The allocator's step for the bus-rooted controller: u_M from the joints' torque parts.
     parts: {joint: (u0, u1)} for #1, #11, #21, #31 and {"12B": (u_C, 0)}."""
     _, alive = alive_cut_mask(model, failed_motors)
-    u_C = parts[PASSIVE][0]
+    table = np.array([parts[j] for j in JOINTS], dtype=float)
     u_M = np.zeros(len(model.motors))
-    for k, name in enumerate(model.motors):
-        if name in parts:
-            u0, u1 = parts[name]
-            u_M[k] = u0 + u_C * u1
-        elif name in model.cut_names and alive[model.cut_names.index(name)]:
-            u_M[k] = u_C
+    combine_torques_kernel(table, *motor_sources(model), alive, u_M)
     return u_M
 
 

@@ -71,6 +71,24 @@ def ft_acceleration_scalar(x1, x2, qdd_d, K_a1, K_a2, nu, K_z1, K_z2, lam_sig, d
     return qdd_d + alpha_dot - x1 - K_z1 * np.sign(z2) * abs(z2) ** nu - K_z2 * np.sign(z2)   # Eq. (40)
 
 
+def gain_table(ft_gains: FiniteTimeGains, n=5):
+    """The finite-time gains as one (n, 7) array for the compiled loops:
+    (K_a1, K_a2, nu, K_z1, K_z2, lambda_sig, Delta_sig) per joint."""
+    g = ft_gains
+    out = np.zeros((n, 7))
+    for i in range(n):
+        out[i] = (g.K_a1[i], g.K_a2[i], g.nu, g.K_z1[i], g.K_z2[i], g.lam_sig, g.delta_sig)
+    return out
+
+
+@njit
+def ft_acceleration_table(x1, x2, qdd_d, gains, out):
+    """The bracket of Eq. (40) for every joint, gains from gain_table (compiled loops)."""
+    for i in range(out.shape[0]):
+        g = gains[i]
+        out[i] = ft_acceleration_scalar(x1[i], x2[i], qdd_d[i], g[0], g[1], g[2], g[3], g[4], g[5], g[6])
+
+
 @dataclass(frozen=True)
 class PDGains:
     """Eq. (50): K_P = [30, 10, 10, 10, 30], K_D = [20, 6, 6, 6, 15]."""

@@ -24,7 +24,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sprbm_sim._jit import njit
-from sprbm_sim.fastmath import axis_angle_into, mm3, motion_transform_into, mtv6, mv6, quat_rot_into, xt_i_x_add
+from sprbm_sim.fastmath import (axis_angle_into, cholesky_into, cholesky_solve_into, mm3, motion_transform_into, mtv6,
+                               mv3, mv6, quat_rot_into, xt_i_x_add)
 from sprbm_sim.kinematics import _crf_mul, _crm_mul, joint_subspace
 from sprbm_sim.spatial import axis_angle, quat_to_rot, skew
 
@@ -157,17 +158,32 @@ def cut_body_wrenches(model, W, cut_angles):
 @njit
 def _cut_body_wrenches_kernel(kd, W, cut_angles, out):
     cut_a, cut_b, cut_R_a, cut_p_a, cut_R_b, cut_p_b, cut_axis = kd[8], kd[9], kd[10], kd[11], kd[12], kd[13], kd[14]
+    R_ab = np.empty((3, 3))
+    Rw = np.empty((3, 3))
+    mw = np.empty(3)
+    fw = np.empty(3)
     for c in range(cut_a.shape[0]):
-        R_ab = axis_angle(cut_axis[c], cut_angles[c])            # cut frame b in cut frame a
+        axis_angle_into(cut_axis[c], cut_angles[c], R_ab)         # cut frame b in cut frame a
         for side in range(2):
             if side == 0:
-                sign, Rw, pp, body = -1.0, cut_R_a[c], cut_p_a[c], cut_a[c]
+                sign, pp, body = -1.0, cut_p_a[c], cut_a[c]
+                Rw[:, :] = cut_R_a[c]
             else:
-                sign, Rw, pp, body = 1.0, cut_R_b[c] @ R_ab.T, cut_p_b[c], cut_b[c]
-            m = Rw @ (sign * W[c, :3])
-            f = Rw @ (sign * W[c, 3:])
-            out[body, :3] += m + np.cross(pp, f)
-            out[body, 3:] += f
+                sign, pp, body = 1.0, cut_p_b[c], cut_b[c]
+                for i in range(3):                                 # cut_R_b R_ab^T
+                    for j in range(3):
+                        Rw[i, j] = (cut_R_b[c, i, 0] * R_ab[j, 0] + cut_R_b[c, i, 1] * R_ab[j, 1]
+                                    + cut_R_b[c, i, 2] * R_ab[j, 2])
+            mv3(Rw, W[c, :3], mw)
+            mv3(Rw, W[c, 3:], fw)
+            for i in range(3):
+                mw[i] *= sign
+                fw[i] *= sign
+            out[body, 0] += mw[0] + pp[1] * fw[2] - pp[2] * fw[1]
+            out[body, 1] += mw[1] + pp[2] * fw[0] - pp[0] * fw[2]
+            out[body, 2] += mw[2] + pp[0] * fw[1] - pp[1] * fw[0]
+            for i in range(3):
+                out[body, 3 + i] += fw[i]
 
 
 def constraint_part(model, W):
@@ -623,25 +639,28 @@ def fused_bus_rooted_kernel(kd, sub_bodies, sub_len, sub_order, sub_parent_body,
     V[0, :3] = v[3:6]
     V[0, 3:] = v[0:3]
     V_t[0] = 0.0
+    no_qdd = np.zeros(v.shape[0])
     for k in range(ns):
         s = sub_order[k]
         bodies = sub_bodies[s, :sub_len[s]]
         local_transforms(kd, bodies, q, X)
-        inbound_kernel(kd, bodies, X, v, np.zeros(v.shape[0]), V, V_t, a0)
+        inbound_kernel(kd, bodies, X, v, no_qdd, V, V_t, a0)
     # pass 2, end -> root
     for j in range(nb):
         I_1[j] = 0.0
         F0[j] = 0.0
         F1[j] = 0.0
     qdd_cmd = np.zeros(ns)
+    axis = kd[6]
     for kk in range(ns - 1, -1, -1):
         s = sub_order[kk]
         bodies = sub_bodies[s, :sub_len[s]]
         hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1)
         t = bodies[0]
-        sax = np.zeros(6)
-        sax[:3] = kd[6][t]
-        I_q0 = sax @ I_1[t] @ sax
+        I_q0 = 0.0
+        for a in range(3):
+            for b in range(3):
+                I_q0 += axis[t, a] * I_1[t, a, b] * axis[t, b]
         g = gains[s]
         if sub_law_pd[s]:
             qdd_cmd[s] = qdd_d[s] - (g[0] * x1[s] + g[1] * x2[s]) / I_q0           # Eq. (50)
@@ -655,12 +674,19 @@ def fused_bus_rooted_kernel(kd, sub_bodies, sub_len, sub_order, sub_parent_body,
             F1[pb] += F1_c
         else:                                    # the bus root: I_1b V_b' = u_b - F_TXb
             Ib = I_b + I_c
-            F0b = _crf_mul(V[0], I_b @ V[0]) + F0_c
-            W = np.empty(6)
-            W[:3] = u_b[3:]
-            W[3:] = u_b[:3]
-            a0[0] = np.linalg.solve(Ib, W - F0b)
-            a1[0] = -np.linalg.solve(Ib, F1_c)
+            IV = np.empty(6)
+            mv6(I_b, V[0], IV)
+            F0b = _crf_mul(V[0], IV)
+            Wb = np.empty(6)
+            for r in range(3):
+                Wb[r] = u_b[3 + r] - F0b[r] - F0_c[r]
+                Wb[3 + r] = u_b[r] - F0b[3 + r] - F0_c[3 + r]
+            Lb = np.empty((6, 6))
+            cholesky_into(Ib, Lb)                # the bus's articulated inertia is SPD
+            cholesky_solve_into(Lb, Wb, a0[0])
+            for r in range(6):
+                F1_c[r] = -F1_c[r]
+            cholesky_solve_into(Lb, F1_c, a1[0])
     # pass 3, root -> end
     for k in range(ns):
         s = sub_order[k]

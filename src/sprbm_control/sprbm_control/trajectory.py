@@ -78,6 +78,24 @@ class Poly434:
         sol = np.linalg.solve(A, b)
         return [sol[off[s]:off[s + 1]] for s in range(self.n)]
 
+    def table(self, ts):
+        """(position, velocity, acceleration) arrays at the times ts (vectorized __call__)."""
+        tl = np.asarray(ts, dtype=float) - self.t0
+        seg = np.clip(np.searchsorted(self.knots, tl, side="right") - 1, 0, self.n - 1)
+        u = tl - self.knots[seg]
+        p, v, a = np.zeros_like(u), np.zeros_like(u), np.zeros_like(u)
+        for s, c in enumerate(self.coef):
+            m = seg == s
+            us = u[m]
+            p[m] = sum(c[k] * us ** k for k in range(len(c)))
+            v[m] = sum(k * c[k] * us ** (k - 1) for k in range(1, len(c)))
+            a[m] = sum(k * (k - 1) * c[k] * us ** (k - 2) for k in range(2, len(c)))
+        before, after = tl <= 0, tl >= self.T
+        p[before], p[after] = self.x0, self.x1
+        v[before | after] = 0.0
+        a[before | after] = 0.0
+        return p, v, a
+
     def __call__(self, t):
         """(position, velocity, acceleration) at time t."""
         tl = float(t) - self.t0
@@ -162,6 +180,21 @@ class DesiredTrajectory:
         Om = np.array([0.0, e[1, 1], 0.0])
         Om_dot = np.array([0.0, e[1, 2], 0.0])
         return A_ed, Om, Om_dot, np.zeros(3), np.zeros(3), np.zeros(3)
+
+    def bus_table(self):
+        """DesiredTrajectory.bus at every control instant, as arrays (A_ed (n, 3, 3), Omega_d,
+        Omega_d', r_d, V_d, V_d' (n, 3)); built once."""
+        if getattr(self, "_bus_table", None) is None:
+            from sprbm_sim.spatial import rpy_to_rot_many       # euler_zyx_to_rot's product
+            e = [p.table(self.t) for p in self.att]
+            if np.any(e[0][1] != 0) or np.any(e[2][1] != 0):
+                raise NotImplementedError("desired attitude: only pitch-only profiles are supported")
+            n = len(self.t)
+            A = rpy_to_rot_many(e[0][0], e[1][0], e[2][0])
+            Om, Om_dot, z = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
+            Om[:, 1], Om_dot[:, 1] = e[1][1], e[1][2]
+            self._bus_table = (np.ascontiguousarray(A), Om, Om_dot, z, z.copy(), z.copy())
+        return self._bus_table
 
     def _build(self, ss):
         from sprbm_sim.api import _closure

@@ -45,3 +45,27 @@ except ImportError:  # pragma: no cover - numba is pinned in requirements.txt
         if fn is None:
             return lambda f: f
         return fn
+
+
+def _make_cycle_counter():
+    """cycle_counter(): the CPU's constant-rate time-stamp counter, readable inside compiled
+    code (numba has no clock) and cacheable (an LLVM intrinsic, not a ctypes pointer). Calibrate
+    its rate against time.perf_counter over a run."""
+    try:
+        from llvmlite import ir
+        from numba.core import cgutils, types
+        from numba.extending import intrinsic
+    except ImportError:  # pragma: no cover
+        return lambda: 0
+
+    @intrinsic
+    def cycle_counter(typingctx):
+        def codegen(context, builder, signature, args):
+            fnty = ir.FunctionType(ir.IntType(64), [])
+            fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.readcyclecounter")
+            return builder.call(fn, [])
+        return types.int64(), codegen
+    return cycle_counter
+
+
+cycle_counter = _make_cycle_counter()

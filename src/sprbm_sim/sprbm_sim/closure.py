@@ -12,7 +12,7 @@ at the joint with respect to body a's, projected on Gamma_S (Eq. 59): [t1.w, t2.
 import numpy as np
 
 from ._jit import njit
-from .fastmath import cross3, dot3, mm3, mtv3, mv3
+from .fastmath import cholesky_into, cholesky_solve_into, cross3, dot3, mm3, mtv3, mv3
 from .kinematics import body_jacobian_columns, forward_kinematics, integrate_config
 
 
@@ -151,23 +151,52 @@ def _closure_at(kd, support, q, R, p, Rrel, X, W, L, J, e, J_axis):
 
 
 @njit
-def solve_closure_kernel(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e, J_axis):
+def factor_dependent(J, dep, JD, N, LN):
+    """JD = J[:, dep] (15 x 14), N = JD^T JD and its Cholesky factor LN: the normal equations
+    of every least-squares solve with the dependent block. Returns the smallest pivot, <= 0
+    when JD has lost column rank."""
+    nd = dep.shape[0]
+    nr = J.shape[0]
+    for k in range(nd):
+        for r in range(nr):
+            JD[r, k] = J[r, dep[k]]
+    for a in range(nd):
+        for b in range(a + 1):
+            acc = 0.0
+            for r in range(nr):
+                acc += JD[r, a] * JD[r, b]
+            N[a, b] = acc
+            N[b, a] = acc
+    return cholesky_into(N, LN)
+
+
+@njit
+def dependent_solve(JD, LN, rhs, out, tmp):
+    """out = -(JD^T JD)^-1 JD^T rhs: the least-squares dependent part for a constraint
+    right-hand side (the 15th, redundant row is consistent)."""
+    nd = JD.shape[1]
+    for k in range(nd):
+        acc = 0.0
+        for r in range(JD.shape[0]):
+            acc += JD[r, k] * rhs[r]
+        tmp[k] = -acc
+    cholesky_solve_into(LN, tmp, out)
+
+
+@njit
+def newton_closure(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e, J_axis,
+                   JD, N, LN, qn, dv, dx, tmp):
     """Newton on the dependent coordinates with the independent ones held: least squares
     (J_D^T J_D) dx = -J_D^T e, with a backtracking line search; one kinematics pass per
-    iteration. On return the workspace holds the kinematics at q. Returns (iterations,
-    max |e|, smallest singular value of J_D)."""
-    nv = W.shape[0]
+    iteration, no allocation. On return the workspace holds the kinematics and J at q (not
+    yet factored). Returns (iterations, max |e|); iterations -1: J_D lost rank."""
     nd = dep.shape[0]
-    qn = q.copy()
-    dv = np.zeros(nv)
-    JD = np.empty((e.shape[0], nd))
     res = _closure_at(kd, support, q, R, p, Rrel, X, W, L, J, e, J_axis)
     it = 0
     while res >= tol and it < max_iter:
-        for k in range(nd):
-            JD[:, k] = J[:, dep[k]]
-        N = JD.T @ JD
-        dx = -np.linalg.solve(N, JD.T @ e)
+        if factor_dependent(J, dep, JD, N, LN) <= 0.0:
+            return -1, res
+        dependent_solve(JD, LN, e, dx, tmp)
         step = 1.0
         while True:
             dv[:] = 0.0
@@ -184,31 +213,61 @@ def solve_closure_kernel(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L
             res = res_new
             break
         res = res_new
-    for k in range(nd):
-        JD[:, k] = J[:, dep[k]]
-    ev = np.linalg.eigvalsh(JD.T @ JD)
+    return it, res
+
+
+@njit
+def closure_scratch(q, J, dep):
+    nd = dep.shape[0]
+    return (np.empty((J.shape[0], nd)), np.empty((nd, nd)), np.zeros((nd, nd)), np.empty_like(q),
+            np.zeros(J.shape[1]), np.empty(nd), np.empty(nd))
+
+
+@njit
+def solve_closure_kernel(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e, J_axis):
+    """newton_closure with its own scratch, for one-off calls. Returns (iterations, max |e|,
+    smallest singular value of J_D at the final q)."""
+    JD, N, LN, qn, dv, dx, tmp = closure_scratch(q, J, dep)
+    it, res = newton_closure(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e, J_axis,
+                             JD, N, LN, qn, dv, dx, tmp)
+    factor_dependent(J, dep, JD, N, LN)
+    ev = np.linalg.eigvalsh(N)
     return it, res, np.sqrt(max(ev[0], 0.0))
 
 
 @njit
-def independent_map_kernel(J, ind, dep, G):
-    """G (nv x nI) with v = G q_I (Eq. 27 with the bus included): the dependent rows solve
-    J_D q_D = -J_I q_I in the least-squares sense (J_D has full column rank, the 15th row is
-    the Bricard's redundant constraint and is consistent)."""
+def independent_map_factored(J, ind, dep, JD, LN, G, col, tmp):
+    """G (nv x nI) with v = G q_I (Eq. 27 with the bus included), from the factored dependent
+    block: its dependent rows solve J_D q_D = -J_I q_I in the least-squares sense."""
     nd = dep.shape[0]
-    ni = ind.shape[0]
-    JD = np.empty((J.shape[0], nd))
-    JI = np.empty((J.shape[0], ni))
-    for k in range(nd):
-        JD[:, k] = J[:, dep[k]]
-    for k in range(ni):
-        JI[:, k] = J[:, ind[k]]
-    GD = -np.linalg.solve(JD.T @ JD, JD.T @ JI)
+    nr = J.shape[0]
     G[:, :] = 0.0
-    for k in range(ni):
+    for k in range(ind.shape[0]):
         G[ind[k], k] = 1.0
-    for k in range(nd):
-        G[dep[k], :] = GD[k]
+        ik = ind[k]
+        moves_loops = False      # the bus and #1 move both sides of every cut: zero columns
+        for r in range(nr):
+            if J[r, ik] != 0.0:
+                moves_loops = True
+                break
+        if not moves_loops:
+            continue
+        for a in range(nd):
+            acc = 0.0
+            for r in range(nr):
+                acc += JD[r, a] * J[r, ik]
+            tmp[a] = -acc
+        cholesky_solve_into(LN, tmp, col)
+        for r in range(nd):
+            G[dep[r], k] = col[r]
+
+
+@njit
+def independent_map_kernel(J, ind, dep, G):
+    """independent_map_factored with its own scratch; returns J_D."""
+    JD, N, LN, _, _, dx, tmp = closure_scratch(np.empty(1), J, dep)
+    factor_dependent(J, dep, JD, N, LN)
+    independent_map_factored(J, ind, dep, JD, LN, G, dx, tmp)
     return JD
 
 

@@ -17,57 +17,79 @@ import numpy as np
 
 from ._jit import njit
 from .fastmath import mtv6, mv6, xt_i_x_add
-from .kinematics import _crf_mul, joint_subspace
+from .kinematics import FREE, REVOLUTE, SPHERICAL, _crf_mul, joint_subspace
+
+
+@njit(inline="always")
+def _inertia_times_subspace(jtype_i, axis_i, Ic, F):
+    """F[:, :n] = Ic Gamma_T (Eq. 59) for the joint's own subspace, without forming it; returns n."""
+    if jtype_i == REVOLUTE:
+        for r in range(6):
+            F[r, 0] = Ic[r, 0] * axis_i[0] + Ic[r, 1] * axis_i[1] + Ic[r, 2] * axis_i[2]
+        return 1
+    if jtype_i == SPHERICAL:
+        for r in range(6):
+            for c in range(3):
+                F[r, c] = Ic[r, c]
+        return 3
+    for r in range(6):                      # FREE: q_b = [v_b; omega_b] against [omega; v]
+        for c in range(3):
+            F[r, c] = Ic[r, 3 + c]
+            F[r, 3 + c] = Ic[r, c]
+    return 6
+
+
+@njit(inline="always")
+def _subspace_t_times(jtype_j, axis_j, F, n, M, vj, vi):
+    """M[vj + r, vi + c] = M[vi + c, vj + r] = (Gamma_T,j^T F)[r, c] for the n columns of F."""
+    for c in range(n):
+        if jtype_j == REVOLUTE:
+            acc = axis_j[0] * F[0, c] + axis_j[1] * F[1, c] + axis_j[2] * F[2, c]
+            M[vj, vi + c] = acc
+            M[vi + c, vj] = acc
+        elif jtype_j == SPHERICAL:
+            for r in range(3):
+                M[vj + r, vi + c] = F[r, c]
+                M[vi + c, vj + r] = F[r, c]
+        else:
+            for r in range(3):
+                M[vj + r, vi + c] = F[3 + r, c]
+                M[vi + c, vj + r] = F[3 + r, c]
+                M[vj + 3 + r, vi + c] = F[r, c]
+                M[vi + c, vj + 3 + r] = F[r, c]
 
 
 @njit
 def mass_matrix_kernel(kd, X, M):
-    """M of Eq. (14) by composite rigid bodies (order of Eqs. 1-2)."""
-    parent, v_idx, I_body = kd[0], kd[3], kd[7]
+    """M of Eq. (14) by composite rigid bodies (order of Eqs. 1-2): the composite inertias
+    end -> root, then each joint's column F = I_c Gamma_T carried to the root by X^T."""
+    parent, jtype, v_idx, axis, I_body = kd[0], kd[1], kd[3], kd[6], kd[7]
     nb = parent.shape[0]
     Ic = I_body.copy()
     tmp = np.empty((6, 6))
     for i in range(nb - 1, 0, -1):
         xt_i_x_add(X[i], Ic[i], tmp, Ic[parent[i]])
-    M[:, :] = 0.0
-    S = np.zeros((6, 6))
-    Sj = np.zeros((6, 6))
+    M[:, :] = 0.0                # entries between joints on different branches stay zero
     F = np.empty((6, 6))
     F2 = np.empty((6, 6))
     for i in range(nb):
-        ni = joint_subspace(kd, i, S)
+        ni = _inertia_times_subspace(jtype[i], axis[i], Ic[i], F)
         vi = v_idx[i]
-        for r in range(6):
-            for c in range(ni):
-                acc = 0.0
-                for k in range(6):
-                    acc += Ic[i, r, k] * S[k, c]
-                F[r, c] = acc
-        for r in range(ni):
-            for c in range(ni):
-                acc = 0.0
-                for k in range(6):
-                    acc += S[k, r] * F[k, c]
-                M[vi + r, vi + c] = acc
+        _subspace_t_times(jtype[i], axis[i], F, ni, M, vi, vi)
         j = i
         while parent[j] >= 0:
+            Xj = X[j]
             for r in range(6):                        # F = X_j^T F
                 for c in range(ni):
                     acc = 0.0
                     for k in range(6):
-                        acc += X[j, k, r] * F[k, c]
+                        acc += Xj[k, r] * F[k, c]
                     F2[r, c] = acc
-            F[:, :ni] = F2[:, :ni]
-            j = parent[j]
-            nj = joint_subspace(kd, j, Sj)
-            vj = v_idx[j]
-            for r in range(nj):
+            for r in range(6):
                 for c in range(ni):
-                    acc = 0.0
-                    for k in range(6):
-                        acc += Sj[k, r] * F[k, c]
-                    M[vj + r, vi + c] = acc
-                    M[vi + c, vj + r] = acc
+                    F[r, c] = F2[r, c]
+            j = parent[j]
+            _subspace_t_times(jtype[j], axis[j], F, ni, M, v_idx[j], vi)
 
 
 @njit

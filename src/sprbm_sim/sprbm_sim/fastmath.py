@@ -116,3 +116,71 @@ def motion_transform_into(Rrel, r, X):
         X[3 + a, 0] = -(E1 * r[2] - E2 * r[1])
         X[3 + a, 1] = -(E2 * r[0] - E0 * r[2])
         X[3 + a, 2] = -(E0 * r[1] - E1 * r[0])
+
+
+# -- small dense SPD systems (the closure's normal equations, the reduced mass matrix) ----------
+# numba's np.linalg.solve allocates and goes through LAPACK's general LU; the systems here are
+# symmetric positive definite and at most 14 x 14, where a plain Cholesky is several times faster.
+
+@njit(inline="always")
+def cholesky_into(A, L):
+    """L (lower) with L L^T = A. Returns the smallest pivot L_kk^2, or -1.0 when A is not
+    positive definite (L is then incomplete)."""
+    n = A.shape[0]
+    dmin = np.inf
+    for j in range(n):
+        s = A[j, j]
+        for k in range(j):
+            s -= L[j, k] * L[j, k]
+        if not s > 0.0:
+            return -1.0
+        dmin = min(dmin, s)
+        d = np.sqrt(s)
+        L[j, j] = d
+        for i in range(j + 1, n):
+            s = A[i, j]
+            for k in range(j):
+                s -= L[i, k] * L[j, k]
+            L[i, j] = s / d
+        for i in range(j):
+            L[i, j] = 0.0
+    return dmin
+
+
+@njit(inline="always")
+def cholesky_solve_into(L, b, x):
+    """x = A^-1 b for A = L L^T (x may be b)."""
+    n = L.shape[0]
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= L[i, k] * x[k]
+        x[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = x[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * x[k]
+        x[i] = s / L[i, i]
+
+
+@njit(inline="always")
+def smallest_eigenvalue(A, L, u, y):
+    """The smallest eigenvalue of the SPD matrix A (Cholesky factor L) by inverse iteration
+    from u, which is updated in place: the caller keeps it, so that from one call to the next
+    (a slowly moving A) two iterations reach a Rayleigh quotient accurate to rounding."""
+    n = A.shape[0]
+    for _ in range(2):
+        cholesky_solve_into(L, u, y)
+        s = 0.0
+        for k in range(n):
+            s += y[k] * y[k]
+        s = 1.0 / np.sqrt(s)
+        for k in range(n):
+            u[k] = y[k] * s
+    lam = 0.0
+    for i in range(n):
+        acc = 0.0
+        for k in range(n):
+            acc += A[i, k] * u[k]
+        lam += u[i] * acc
+    return lam

@@ -11,16 +11,22 @@ cut-joint wrenches that the six-axis F/T sensors at C1-C3 read, and the encoder 
 """
 from __future__ import annotations
 
+from collections import namedtuple
+
 import numpy as np
 
 from ._jit import njit
-from .closure import (closure_bias_kernel, closure_kernel, cut_angles_kernel, independent_map_kernel,
-                      min_norm_multipliers, solve_closure_kernel)
+from .closure import (_closure_at, closure_bias_kernel, cut_angles_kernel, dependent_solve, factor_dependent,
+                      independent_map_factored, newton_closure)
 from .dynamics import bias_kernel, mass_matrix_kernel
-from .kinematics import (body_jacobian_columns, body_twists, config_rate, forward_kinematics,
-                         normalize_quaternions, support_matrix)
+from .fastmath import cholesky_into, cholesky_solve_into, smallest_eigenvalue
+from .kinematics import body_twists, config_rate, normalize_quaternions, support_matrix
 
 CLOSURE_TOL = 1e-12
+# Below this smallest singular value of the dependent block J_D the dependent speeds amplify
+# the independent ones more than ~1000-fold (the paper's scenario stays above 0.1), and a fixed
+# step can jump between assembly branches: the plant stops with SingularConfigurationError.
+SINGULAR_TOL = 1e-3
 ST_OK, ST_CLOSURE, ST_SINGULAR, ST_NONFINITE = 0, 1, 2, 3
 
 
@@ -45,18 +51,39 @@ class NonFiniteStateError(SimulationError):
     """NaN or Inf in the state."""
 
 
-def make_workspace(model):
+# Pinocchio's Data: every array an evaluation writes, preallocated once per plant. A namedtuple,
+# so that the compiled kernels read the fields by name (d.M, d.G) and Python sees the same arrays.
+DATA_FIELDS = ("R", "p", "Rrel", "X", "W", "L", "J", "e", "J_axis", "G", "V", "V_t", "gam", "M", "h",
+               "f_ext", "v", "vdot", "qdot", "tau",
+               # closure: dependent block, its normal matrix and Cholesky factor, Newton scratch
+               "JD", "N", "LN", "qn", "dv", "dx", "tmp", "col", "sv", "sy", "warm",
+               # reduced dynamics in the independent coordinates and its factor
+               "trivial", "MG", "Mr", "LM", "F", "c", "aI", "rhs",
+               # RK4
+               "q0", "v0", "qs", "vs", "kq", "kv")
+PlantData = namedtuple("PlantData", DATA_FIELDS)
+
+
+def make_data(model):
     """Preallocated arrays for the kernels (Pinocchio's Data)."""
-    nb, nv, nc = model.nb, model.nv, model.nc
+    nb, nv, nc, nq = model.nb, model.nv, model.nc, model.nq
     nI = len(model.independent_v)
-    return dict(
-        R=np.zeros((nb, 3, 3)), p=np.zeros((nb, 3)), Rrel=np.zeros((nb, 3, 3)),
-        X=np.zeros((nb, 6, 6)), W=np.zeros((nv, 3)), L=np.zeros((nv, 3)),
-        J=np.zeros((5 * nc, nv)), e=np.zeros(5 * nc), J_axis=np.zeros((nc, nv)),
-        G=np.zeros((nv, nI)), V=np.zeros((nb, 6)), V_t=np.zeros((nb, 6)),
-        gam=np.zeros(5 * nc), M=np.zeros((nv, nv)), h=np.zeros(nv), f_ext=np.zeros((nb, 6)),
-        v=np.zeros(nv), vdot=np.zeros(nv), qdot=np.zeros(model.nq), tau=np.zeros(nv),
-    )
+    nd = nv - nI
+    sv = np.ones(nd) / np.sqrt(nd)
+    shapes = dict(
+        R=(nb, 3, 3), p=(nb, 3), Rrel=(nb, 3, 3), X=(nb, 6, 6), W=(nv, 3), L=(nv, 3), J=(5 * nc, nv), e=5 * nc,
+        J_axis=(nc, nv), G=(nv, nI), V=(nb, 6), V_t=(nb, 6), gam=5 * nc, M=(nv, nv), h=nv, f_ext=(nb, 6), v=nv,
+        vdot=nv, qdot=nq, tau=nv, JD=(5 * nc, nd), N=(nd, nd), LN=(nd, nd), qn=nq, dv=nv, dx=nd, tmp=nd, col=nd,
+        sv=nd, sy=nd, warm=1, trivial=nI, MG=(nv, nI), Mr=(nI, nI), LM=(nI, nI), F=nI, c=nv, aI=nI, rhs=nI, q0=nq, v0=nI,
+        qs=nq, vs=nI, kq=(4, nq), kv=(4, nI))
+    arrays = {k: np.zeros(shapes[k]) for k in DATA_FIELDS}
+    arrays["sv"][:] = sv
+    return PlantData(**arrays)
+
+
+def make_workspace(model):
+    """The same arrays as a dict, for the one-off helpers of api.py."""
+    return make_data(model)._asdict()
 
 
 def motor_map(model):
@@ -90,111 +117,228 @@ def generalized_force(J_axis, motor_v, motor_c, u_M, bus_wrench, dist, tau):
 
 
 @njit
-def rhs_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, dist, bus_held, a_bus,
-               R, p, Rrel, X, W, L, J, e, J_axis, G, V, V_t, gam, M, h, f_ext, v, vdot,
-               qdot, tau):
-    """One evaluation of the constrained dynamics. q is updated in place (dependent
-    coordinates re-solved); returns (status, vI', closure residual, sigma_min).
+def _all_finite(x):
+    for k in range(x.shape[0]):
+        if not np.isfinite(x[k]):
+            return False
+    return True
+
+
+@njit
+def dynamics_terms(kd, support, ind, dep, q, vI, project, d):
+    """Everything of one evaluation that does not depend on the inputs, into d: the closure
+    (Newton on the dependent coordinates when project, else the kinematics at q as it is), G of
+    Eq. (27), v = G vI, M and F_t of Eq. (14), c (the velocity-product part of the dependent
+    accelerations, J v' + J' v = 0), and the reduced dynamics Mr = G^T M G (factored) and
+    F = G^T (F_t + M c). Returns (status, closure residual, sigma_min of J_D)."""
+    if not (_all_finite(q) and _all_finite(vI)):
+        return ST_NONFINITE, 0.0, 0.0
+    if project:
+        it, res = newton_closure(kd, support, dep, q, CLOSURE_TOL, 25, d.R, d.p, d.Rrel, d.X, d.W, d.L, d.J,
+                                 d.e, d.J_axis, d.JD, d.N, d.LN, d.qn, d.dv, d.dx, d.tmp)
+        if it < 0:
+            return ST_SINGULAR, res, 0.0
+    else:
+        res = _closure_at(kd, support, q, d.R, d.p, d.Rrel, d.X, d.W, d.L, d.J, d.e, d.J_axis)
+    if factor_dependent(d.J, dep, d.JD, d.N, d.LN) <= 0.0:
+        return ST_SINGULAR, res, 0.0
+    if d.warm[0] == 0.0:         # a cold start of the inverse iteration: converge it once
+        for _ in range(20):
+            smallest_eigenvalue(d.N, d.LN, d.sv, d.sy)
+        d.warm[0] = 1.0
+    sig = np.sqrt(max(smallest_eigenvalue(d.N, d.LN, d.sv, d.sy), 0.0))
+    if sig < SINGULAR_TOL:
+        return ST_SINGULAR, res, sig
+    if project and res > 1e-9:
+        return ST_CLOSURE, res, sig
+    independent_map_factored(d.J, ind, dep, d.JD, d.LN, d.G, d.col, d.tmp)
+    nv, nI = d.G.shape
+    for r in range(nv):
+        acc = 0.0
+        for k in range(nI):
+            acc += d.G[r, k] * vI[k]
+        d.v[r] = acc
+    body_twists(kd, d.X, d.v, d.V, d.V_t)
+    closure_bias_kernel(kd, d.R, d.p, d.V, d.V_t, d.gam)
+    mass_matrix_kernel(kd, d.X, d.M)
+    d.f_ext[:, :] = 0.0
+    bias_kernel(kd, d.X, d.V, d.V_t, d.f_ext, d.h)
+    dependent_solve(d.JD, d.LN, d.gam, d.col, d.tmp)
+    d.c[:] = 0.0
+    for k in range(dep.shape[0]):
+        d.c[dep[k]] = d.col[k]
+    # columns of G that are unit vectors (the bus and #1 move no loop): M G and G^T M G read M
+    for k in range(nI):
+        d.trivial[k] = 1.0
+        for r in range(dep.shape[0]):
+            if d.G[dep[r], k] != 0.0:
+                d.trivial[k] = 0.0
+                break
+    for k in range(nI):                    # MG = M G
+        if d.trivial[k] == 1.0:
+            for r in range(nv):
+                d.MG[r, k] = d.M[r, ind[k]]
+            continue
+        for r in range(nv):
+            acc = 0.0
+            for s in range(nv):
+                acc += d.M[r, s] * d.G[s, k]
+            d.MG[r, k] = acc
+    for a in range(nI):                    # Mr = G^T M G, F = G^T (F_t + M c)
+        for b in range(a + 1):
+            if d.trivial[a] == 1.0:
+                acc = d.MG[ind[a], b]
+            else:
+                acc = 0.0
+                for r in range(nv):
+                    acc += d.G[r, a] * d.MG[r, b]
+            d.Mr[a, b] = acc
+            d.Mr[b, a] = acc
+        acc = 0.0
+        for r in range(nv):
+            acc += d.G[r, a] * d.h[r] + d.MG[r, a] * d.c[r]
+        d.F[a] = acc
+    if cholesky_into(d.Mr, d.LM) <= 0.0:
+        return ST_SINGULAR, res, sig
+    config_rate(kd, q, d.v, d.qdot)
+    return ST_OK, res, sig
+
+
+@njit
+def accelerations(motor_v, motor_c, u_M, bus_wrench, dist, bus_held, a_bus, d):
+    """The input-dependent rest of an evaluation: tau of Eq. (14), then Mr q_I'' = G^T tau - F
+    into d.aI and v' = G q_I'' + c into d.vdot. Returns a status."""
+    generalized_force(d.J_axis, motor_v, motor_c, u_M, bus_wrench, dist, d.tau)
+    nv, nI = d.G.shape
+    for a in range(nI):
+        acc = -d.F[a]
+        for r in range(nv):
+            acc += d.G[r, a] * d.tau[r]
+        d.rhs[a] = acc
+    if bus_held:
+        d.aI[:6] = a_bus
+        d.aI[6:] = np.linalg.solve(np.ascontiguousarray(d.Mr[6:, 6:]), d.rhs[6:] - d.Mr[6:, :6] @ a_bus)
+    else:
+        cholesky_solve_into(d.LM, d.rhs, d.aI)
+    for r in range(nv):
+        acc = d.c[r]
+        for k in range(nI):
+            acc += d.G[r, k] * d.aI[k]
+        d.vdot[r] = acc
+    return ST_OK if _all_finite(d.aI) else ST_NONFINITE
+
+
+@njit
+def rhs_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, dist, bus_held, a_bus, d):
+    """One evaluation of the constrained dynamics at (q, vI); q is closed in place. Leaves
+    q_I'' in d.aI, v' in d.vdot, q' in d.qdot; returns (status, residual, sigma_min).
     bus_held: the bus's accelerations are prescribed (a_bus, its q_b'), a diagnostic plant in
     which the bus follows its desired motion exactly whatever the arm does."""
-    nI = ind.shape[0]
-    out = np.zeros(nI)
-    for k in range(q.shape[0]):
-        if not np.isfinite(q[k]):
-            return ST_NONFINITE, out, 0.0, 0.0
-    for k in range(nI):
-        if not np.isfinite(vI[k]):
-            return ST_NONFINITE, out, 0.0, 0.0
-    it, res, sig = solve_closure_kernel(kd, support, dep, q, CLOSURE_TOL, 25, R, p, Rrel, X, W, L, J, e, J_axis)
-    if sig < 1e-9:
-        return ST_SINGULAR, out, res, sig
-    if res > 1e-9:
-        return ST_CLOSURE, out, res, sig
-    JD = independent_map_kernel(J, ind, dep, G)
-    v[:] = G @ vI
-    Mr = np.empty((nI, nI))
-    F = np.empty(nI)
-    c = _reduced_dynamics(kd, dep, JD, G, R, p, X, v, V, V_t, gam, M, h, f_ext, Mr, F)
-    generalized_force(J_axis, motor_v, motor_c, u_M, bus_wrench, dist, tau)
-    rhs = G.T @ tau - F
-    if bus_held:
-        out[:6] = a_bus
-        out[6:] = np.linalg.solve(np.ascontiguousarray(Mr[6:, 6:]), rhs[6:] - Mr[6:, :6] @ a_bus)
-    else:
-        out = np.linalg.solve(Mr, rhs)
-    vdot[:] = G @ out + c
-    config_rate(kd, q, v, qdot)
-    for k in range(nI):
-        if not np.isfinite(out[k]):
-            return ST_NONFINITE, out, res, sig
-    return ST_OK, out, res, sig
+    st, res, sig = dynamics_terms(kd, support, ind, dep, q, vI, True, d)
+    if st != ST_OK:
+        return st, res, sig
+    return accelerations(motor_v, motor_c, u_M, bus_wrench, dist, bus_held, a_bus, d), res, sig
 
 
 @njit
-def _reduced_dynamics(kd, dep, JD, G, R, p, X, v, V, V_t, gam, M, h, f_ext, Mr, F):
-    """From the closure's G onwards: Mr = G^T M G, F = G^T (F_t + M c); returns c, the
-    velocity-product part of the dependent accelerations (J v' + J' v = 0)."""
-    body_twists(kd, X, v, V, V_t)
-    closure_bias_kernel(kd, R, p, V, V_t, gam)
-    mass_matrix_kernel(kd, X, M)
-    f_ext[:, :] = 0.0
-    bias_kernel(kd, X, V, V_t, f_ext, h)
-    c = np.zeros(v.shape[0])
-    cD = -np.linalg.solve(JD.T @ JD, JD.T @ gam)
-    for k in range(dep.shape[0]):
-        c[dep[k]] = cD[k]
-    Mr[:, :] = G.T @ M @ G
-    F[:] = G.T @ (h + M @ c)
-    return c
-
-
-@njit
-def reduced_terms_kernel(kd, support, ind, dep, q, v, R, p, Rrel, X, W, L, J, e, J_axis, G, V, V_t, gam, M, h,
-                         f_ext, Mr, F):
+def reduced_terms_kernel(kd, support, ind, dep, q, v, d):
     """The closed-loop dynamics in the independent coordinates at a closed configuration q and
-    velocity v (Eq. 46's M_theta10 and F_t,theta1 for the whole system): Mr = G^T M G and
-    F = G^T (F_t + M c), c the velocity-product part of the dependent accelerations."""
-    forward_kinematics(kd, q, R, p, Rrel, X)
-    body_jacobian_columns(kd, q, R, p, W, L)
-    closure_kernel(kd, R, p, W, L, support, J, e, J_axis)
-    JD = independent_map_kernel(J, ind, dep, G)
-    _reduced_dynamics(kd, dep, JD, G, R, p, X, v, V, V_t, gam, M, h, f_ext, Mr, F)
+    velocity v (Eq. 46's M_theta10 and F_t,theta1 for the whole system) into d.Mr and d.F, from
+    v's independent part. Returns the status."""
+    vI = np.empty(ind.shape[0])
+    for k in range(ind.shape[0]):
+        vI[k] = v[ind[k]]
+    st, _, _ = dynamics_terms(kd, support, ind, dep, q, vI, False, d)
+    return st
 
 
 @njit
 def rk4_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, d0, dmid, d1, dt,
-               bus_held, ab0, abm, ab1,
-               R, p, Rrel, X, W, L, J, e, J_axis, G, V, V_t, gam, M, h, f_ext, v, vdot, qdot, tau):
+               bus_held, ab0, abm, ab1, fresh, d):
     """One RK4 step of length dt with u_M and the bus wrench held (zero-order hold) and the
     disturbance sampled at the stage times. Updates q and vI in place; returns (status,
-    residual, sigma_min) of the last evaluation."""
-    q0 = q.copy()
-    v0 = vI.copy()
-    kq = np.zeros((4, q.shape[0]))
-    kv = np.zeros((4, vI.shape[0]))
-    qs = q.copy()
-    vs = vI.copy()
+    residual, sigma_min) of the end point.
+
+    Coordinate partitioning with projection: the stages are evaluated at the predicted
+    configuration as it is (its closure error is second order in the stage length, ~1e-9; the
+    speeds are always consistent, v = G vI), and the end point is closed by Newton. Stage 0
+    reuses d's input-independent terms when ``fresh`` (d holds the evaluation at (q, vI)). On
+    return d holds the full evaluation at the new state with the held inputs and d1: what the
+    sensors read, and a fresh stage 0 for the next step."""
+    d.q0[:] = q
+    d.v0[:] = vI
     coef = (0.0, 0.5, 0.5, 1.0)
-    res = 0.0
-    sig = 0.0
     for s in range(4):
-        if s > 0:
-            qs[:] = q0 + coef[s] * dt * kq[s - 1]
-            normalize_quaternions(kd, qs)
-            vs[:] = v0 + coef[s] * dt * kv[s - 1]
+        if s == 0:
+            if not fresh:
+                st, res, sig = dynamics_terms(kd, support, ind, dep, q, vI, True, d)
+                if st != ST_OK:
+                    return st, res, sig
+                d.q0[:] = q
+        else:
+            h = coef[s] * dt
+            for k in range(q.shape[0]):
+                d.qs[k] = d.q0[k] + h * d.kq[s - 1, k]
+            normalize_quaternions(kd, d.qs)
+            for k in range(vI.shape[0]):
+                d.vs[k] = d.v0[k] + h * d.kv[s - 1, k]
+            st, res, sig = dynamics_terms(kd, support, ind, dep, d.qs, d.vs, False, d)
+            if st != ST_OK:
+                return st, res, sig
         dist = d0 if s == 0 else (dmid if s < 3 else d1)
         a_bus = ab0 if s == 0 else (abm if s < 3 else ab1)
-        st, a, res, sig = rhs_kernel(kd, support, ind, dep, motor_v, motor_c, qs, vs, u_M, bus_wrench,
-                                     dist, bus_held, a_bus, R, p, Rrel, X, W, L, J, e, J_axis, G, V, V_t,
-                                     gam, M, h, f_ext, v, vdot, qdot, tau)
+        st = accelerations(motor_v, motor_c, u_M, bus_wrench, dist, bus_held, a_bus, d)
         if st != ST_OK:
-            return st, res, sig
-        kq[s] = qdot
-        kv[s] = a
-    q[:] = q0 + dt / 6.0 * (kq[0] + 2 * kq[1] + 2 * kq[2] + kq[3])
+            return st, 0.0, 0.0
+        d.kq[s] = d.qdot
+        d.kv[s] = d.aI
+    for k in range(q.shape[0]):
+        q[k] = d.q0[k] + dt / 6.0 * (d.kq[0, k] + 2 * d.kq[1, k] + 2 * d.kq[2, k] + d.kq[3, k])
     normalize_quaternions(kd, q)
-    vI[:] = v0 + dt / 6.0 * (kv[0] + 2 * kv[1] + 2 * kv[2] + kv[3])
-    return ST_OK, res, sig
+    for k in range(vI.shape[0]):
+        vI[k] = d.v0[k] + dt / 6.0 * (d.kv[0, k] + 2 * d.kv[1, k] + 2 * d.kv[2, k] + d.kv[3, k])
+    return rhs_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, d1, bus_held, ab1, d)
+
+
+@njit
+def constraint_multipliers_kernel(JD, LN, dep, b, out, tmp):
+    """The minimum-norm lambda with J^T lambda = b for b in the range of J^T (the constraint
+    forces): lambda lies in range(J) = range(J_D), lambda = J_D (J_D^T J_D)^-1 b_D, one solve
+    with the factor the evaluation already has (J_D has the rank of J)."""
+    for k in range(dep.shape[0]):
+        tmp[k] = b[dep[k]]
+    cholesky_solve_into(LN, tmp, tmp)
+    for r in range(JD.shape[0]):
+        acc = 0.0
+        for k in range(JD.shape[1]):
+            acc += JD[r, k] * tmp[k]
+        out[r] = acc
+
+
+@njit
+def sensor_wrenches_kernel(kd, dep, motor_c, u_M, d, out):
+    """The F/T readings at C1-C3 from the evaluation in d (see Plant.cut_wrenches) into out
+    (nc, 6): the constraint wrench [t1 l1 + t2 l2; l3..l5] plus each C motor's torque about its
+    axis."""
+    cut_axis, cut_t = kd[14], kd[15]
+    nv = d.M.shape[0]
+    b = np.empty(nv)
+    for r in range(nv):
+        acc = d.h[r] - d.tau[r]
+        for k in range(nv):
+            acc += d.M[r, k] * d.vdot[k]
+        b[r] = acc
+    lam = np.empty(d.J.shape[0])
+    constraint_multipliers_kernel(d.JD, d.LN, dep, b, lam, d.tmp)
+    for c in range(out.shape[0]):
+        for k in range(3):
+            out[c, k] = lam[5 * c] * cut_t[c, 0, k] + lam[5 * c + 1] * cut_t[c, 1, k]
+            out[c, 3 + k] = lam[5 * c + 2 + k]
+    for m in range(motor_c.shape[0]):
+        c = motor_c[m]
+        if c >= 0:
+            for k in range(3):
+                out[c, k] += u_M[m] * cut_axis[c, k]
 
 
 def _as_wrench(value, name):
@@ -219,30 +363,45 @@ class Plant:
         self.ind = model.independent_v
         self.dep = model.dependent_v
         self.motor_v, self.motor_c = motor_map(model)
-        self.ws = make_workspace(model)
-        self.q = np.array(q, dtype=float).copy()
-        if self.q.shape != (model.nq,):
-            raise ValueError(f"q: expected {model.nq} coordinates, got shape {self.q.shape}")
-        self.qI_dot = np.zeros(len(self.ind)) if qI_dot is None else np.array(qI_dot, dtype=float).copy()
-        if self.qI_dot.shape != (len(self.ind),):
-            raise ValueError(f"qI_dot: expected {len(self.ind)} independent speeds, got shape {self.qI_dot.shape}")
+        self.data = make_data(model)
+        self.ws = self.data._asdict()            # the same arrays, by name
+        q = np.array(q, dtype=float).copy()
+        if q.shape != (model.nq,):
+            raise ValueError(f"q: expected {model.nq} coordinates, got shape {q.shape}")
+        qI_dot = np.zeros(len(self.ind)) if qI_dot is None else np.array(qI_dot, dtype=float).copy()
+        if qI_dot.shape != (len(self.ind),):
+            raise ValueError(f"qI_dot: expected {len(self.ind)} independent speeds, got shape {qI_dot.shape}")
+        self._q, self._qI_dot = q, qI_dot
         self.t = float(t)
         self.u_M = np.zeros(len(model.motors))
         self.bus_wrench = np.zeros(6)
         self.residual = 0.0
         self.sigma_min = 0.0
-        self._qI_ddot = np.zeros(len(self.ind))
+        self._fresh = False           # the workspace holds the evaluation at the current state
         # diagnostic: bus_motion(t) -> the bus's prescribed q_b' (6); None: free-floating
         self.bus_motion = bus_motion
         self.evaluate()
 
-    # -- core ---------------------------------------------------------------------------
-    def _ws_args(self):
-        w = self.ws
-        return (w["R"], w["p"], w["Rrel"], w["X"], w["W"], w["L"], w["J"], w["e"], w["J_axis"],
-                w["G"], w["V"], w["V_t"], w["gam"], w["M"], w["h"], w["f_ext"], w["v"], w["vdot"],
-                w["qdot"], w["tau"])
+    # the state; setting it invalidates the workspace
+    @property
+    def q(self):
+        return self._q
 
+    @q.setter
+    def q(self, value):
+        self._q = np.array(value, dtype=float).copy()
+        self._fresh = False
+
+    @property
+    def qI_dot(self):
+        return self._qI_dot
+
+    @qI_dot.setter
+    def qI_dot(self, value):
+        self._qI_dot = np.array(value, dtype=float).copy()
+        self._fresh = False
+
+    # -- core ---------------------------------------------------------------------------
     def _bus_args(self, t):
         if self.bus_motion is None:
             return False, np.zeros(6)
@@ -251,32 +410,37 @@ class Plant:
     def _check(self, st, res, sig):
         if st == ST_OK:
             return
+        self._fresh = False
         if st == ST_NONFINITE:
             raise NonFiniteStateError(self.t, "non-finite number in the state or its derivative")
         if st == ST_SINGULAR:
             raise SingularConfigurationError(
-                self.t, f"singular configuration: smallest singular value of the dependent block {sig:.3e}")
+                self.t, f"singular configuration: smallest singular value of the dependent block {sig:.3e} "
+                f"(below {SINGULAR_TOL:g})")
         raise ClosureError(self.t, f"closure residual {res:.3e} above 1e-9 (Newton did not converge)")
 
     def evaluate(self, disturbance=None):
         """Re-solve the closure at the current state and fill the workspace (M, G, v, v', ...)."""
         dist = _as_wrench(disturbance, "disturbance")
-        st, a, res, sig = rhs_kernel(self.kd, self.support, self.ind, self.dep, self.motor_v, self.motor_c,
-                                     self.q, self.qI_dot, self.u_M, self.bus_wrench, dist, *self._bus_args(self.t),
-                                     *self._ws_args())
+        st, res, sig = rhs_kernel(self.kd, self.support, self.ind, self.dep, self.motor_v, self.motor_c,
+                                  self._q, self._qI_dot, self.u_M, self.bus_wrench, dist, *self._bus_args(self.t),
+                                  self.data)
         self._check(st, res, sig)
         self.residual, self.sigma_min = res, sig
-        self._qI_ddot = a
-        return a
+        self._fresh = True
+        return self.data.aI.copy()
 
     def step(self, dt, u_M=None, bus_wrench=None, disturbance=None):
         """Advance by dt with u_M and bus_wrench held; ``disturbance`` is a 6-vector or a
         function of t giving one (sampled at the RK4 stage times)."""
         if not (dt > 0 and np.isfinite(dt)):
             raise ValueError(f"dt must be a positive number, got {dt}")
-        self.u_M = np.zeros(len(self.model.motors)) if u_M is None else np.asarray(u_M, dtype=float).reshape(-1)
-        if self.u_M.shape != (len(self.model.motors),):
-            raise ValueError(f"u_M: expected {len(self.model.motors)} motor torques, got shape {self.u_M.shape}")
+        u_M = np.zeros(len(self.model.motors)) if u_M is None else np.asarray(u_M, dtype=float).reshape(-1)
+        if u_M.shape != (len(self.model.motors),):
+            raise ValueError(f"u_M: expected {len(self.model.motors)} motor torques, got shape {u_M.shape}")
+        if not np.all(np.isfinite(u_M)):
+            raise ValueError(f"u_M: non-finite value {u_M}")
+        self.u_M = u_M
         self.bus_wrench = _as_wrench(bus_wrench, "bus_wrench")
         if callable(disturbance):
             d0, dm, d1 = (_as_wrench(disturbance(self.t + c * dt), "disturbance") for c in (0.0, 0.5, 1.0))
@@ -286,11 +450,12 @@ class Plant:
         _, abm = self._bus_args(self.t + 0.5 * dt)
         _, ab1 = self._bus_args(self.t + dt)
         st, res, sig = rk4_kernel(self.kd, self.support, self.ind, self.dep, self.motor_v, self.motor_c,
-                                  self.q, self.qI_dot, self.u_M, self.bus_wrench, d0, dm, d1, float(dt),
-                                  held, ab0, abm, ab1, *self._ws_args())
+                                  self._q, self._qI_dot, self.u_M, self.bus_wrench, d0, dm, d1, float(dt),
+                                  held, ab0, abm, ab1, self._fresh, self.data)
         self._check(st, res, sig)
         self.t += dt
-        self.evaluate(d1)
+        self.residual, self.sigma_min = res, sig
+        self._fresh = True
 
     def derivative(self, q, qI_dot, disturbance=None):
         """(q', qI'') at an arbitrary state with the held inputs, leaving the plant's state
@@ -298,74 +463,68 @@ class Plant:
         qs = np.array(q, dtype=float).copy()
         vs = np.array(qI_dot, dtype=float).copy()
         dist = _as_wrench(disturbance, "disturbance")
-        st, a, res, sig = rhs_kernel(self.kd, self.support, self.ind, self.dep, self.motor_v, self.motor_c,
-                                     qs, vs, self.u_M, self.bus_wrench, dist, *self._bus_args(self.t),
-                                     *self._ws_args())
+        self._fresh = False
+        st, res, sig = rhs_kernel(self.kd, self.support, self.ind, self.dep, self.motor_v, self.motor_c,
+                                  qs, vs, self.u_M, self.bus_wrench, dist, *self._bus_args(self.t), self.data)
         self._check(st, res, sig)
-        qdot = self.ws["qdot"].copy()
+        qdot, a = self.data.qdot.copy(), self.data.aI.copy()
         self.evaluate()  # restore the workspace to the plant's own state
         return qdot, a, qs
 
     # -- outputs ------------------------------------------------------------------------
     @property
     def v(self):
-        return self.ws["v"].copy()
+        return self.data.v.copy()
 
     @property
     def vdot(self):
-        return self.ws["vdot"].copy()
+        return self.data.vdot.copy()
 
     def cut_wrenches(self):
         """What the six-axis F/T sensors at C1-C3 read: the wrench that side a exerts on side
         b, at the joint, in the cut frame of side a, [moment(3); force(3)], (nc, 6). It is the
         constraint part (Gamma_S directions, the minimum-norm solution where the Bricard's
         redundancy leaves it open) plus the motor torque about the joint axis."""
-        m = self.model
-        lam = self.constraint_multipliers()
-        out = np.zeros((m.nc, 6))
-        for c in range(m.nc):
-            t1, t2 = m.cut_t[c]
-            out[c, :3] = lam[5 * c] * t1 + lam[5 * c + 1] * t2
-            out[c, 3:] = lam[5 * c + 2:5 * c + 5]
-            k = m.motors.index(m.cut_names[c]) if m.cut_names[c] in m.motors else -1
-            if k >= 0:
-                out[c, :3] += self.u_M[k] * m.cut_axis[c]
+        out = np.zeros((self.model.nc, 6))
+        sensor_wrenches_kernel(self.kd, self.dep, self.motor_c, self.u_M, self.data, out)
         return out
 
     def constraint_multipliers(self):
         """The 15 closure multipliers (minimum norm): M v' + F_t = tau + J^T lambda."""
-        w = self.ws
-        return min_norm_multipliers(w["J"], w["M"] @ w["vdot"] + w["h"] - w["tau"])
+        d = self.data
+        lam = np.zeros(d.J.shape[0])
+        constraint_multipliers_kernel(d.JD, d.LN, self.dep, d.M @ d.vdot + d.h - d.tau, lam, np.zeros(len(self.dep)))
+        return lam
 
     def cut_angles(self):
         """The C1-C3 encoder angles (paper convention) at the current state."""
         out = np.zeros(self.model.nc)
-        cut_angles_kernel(self.kd, self.ws["R"], out)
+        cut_angles_kernel(self.kd, self.data.R, out)
         return out
 
     def independent_forces(self, u_M):
         """u_I = G_IM u_M (Eq. 5) at the current state, from the plant's own G and cut axes."""
-        w = self.ws
+        d = self.data
         tau = np.zeros(self.model.nv)
-        generalized_force(w["J_axis"], self.motor_v, self.motor_c, np.asarray(u_M, dtype=float),
+        generalized_force(d.J_axis, self.motor_v, self.motor_c, np.asarray(u_M, dtype=float),
                           np.zeros(6), np.zeros(6), tau)
-        return (w["G"].T @ tau)[6:]
+        return (d.G.T @ tau)[6:]
 
     def encoders(self):
         """Angle and rate at each driven joint (order of u_M), from the current workspace."""
         cut = self.cut_angles()
-        v = self.ws["v"]
+        v = self.data.v
         ang = np.empty(len(self.model.motors))
         rate = np.empty(len(self.model.motors))
         for k in range(len(self.model.motors)):
             if self.motor_v[k] >= 0:
-                ang[k] = self.q[self.model.q_idx[self.model.body(self.model.motors[k])]]
+                ang[k] = self._q[self.model.q_idx[self.model.body(self.model.motors[k])]]
                 rate[k] = v[self.motor_v[k]]
             else:
                 ang[k] = cut[self.motor_c[k]]
-                rate[k] = self.ws["J_axis"][self.motor_c[k]] @ v
+                rate[k] = self.data.J_axis[self.motor_c[k]] @ v
         return ang, rate
 
     @property
     def state(self):
-        return self.q.copy(), self.qI_dot.copy()
+        return self._q.copy(), self._qI_dot.copy()

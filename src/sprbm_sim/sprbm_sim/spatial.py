@@ -189,11 +189,17 @@ def rot_to_quat(R):
 
 def rpy_to_rot(rpy):
     """URDF roll-pitch-yaw: R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    r, p, y = rpy
-    cx, sx, cy, sy, cz, sz = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    Rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
-    Ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-    Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
+    return rpy_to_rot_many(*(np.atleast_1d(np.asarray(a, dtype=float)) for a in rpy))[0]
+
+
+def rpy_to_rot_many(roll, pitch, yaw):
+    """rpy_to_rot for arrays of angles: (n, 3, 3)."""
+    n = roll.shape[0]
+    cx, sx, cy, sy, cz, sz = np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch), np.cos(yaw), np.sin(yaw)
+    Rx, Ry, Rz = np.zeros((n, 3, 3)), np.zeros((n, 3, 3)), np.zeros((n, 3, 3))
+    Rx[:, 0, 0], Rx[:, 1, 1], Rx[:, 1, 2], Rx[:, 2, 1], Rx[:, 2, 2] = 1.0, cx, -sx, sx, cx
+    Ry[:, 1, 1], Ry[:, 0, 0], Ry[:, 0, 2], Ry[:, 2, 0], Ry[:, 2, 2] = 1.0, cy, sy, -sy, cy
+    Rz[:, 2, 2], Rz[:, 0, 0], Rz[:, 0, 1], Rz[:, 1, 0], Rz[:, 1, 1] = 1.0, cz, -sz, sz, cz
     return Rz @ Ry @ Rx
 
 

@@ -1,0 +1,188 @@
+"""The offline closed loop of runner.run as one compiled function (README, "Performance").
+
+The same step as runner.control_step and the node graph, and the same kernels: sensors
+(plant.sensor_wrenches_kernel, closure.cut_angles_kernel), the bus law (bus.bus_law, Eqs. 44-45),
+the joint controller (recursion.fused_bus_rooted_kernel for rft/rpd, controllers.cft_kernel /
+dft_kernel for CFT/DFT), the allocation (distributed.combine_torques_kernel, allocation.
+allocate_kernel, Eq. 5) and the plant's RK4 step (plant.rk4_kernel). What it removes is Python
+between them: about 0.3 ms per step. runner.run uses it for every controller it knows; the Python
+loop stays the reference (tests/test_closed_loop.py checks the two agree) and serves custom
+controller objects and the bus-held diagnostic plant.
+
+Timing inside the loop: the controller's share of each step (joint controller + allocation, as
+runner.control_step measures it) is read from the CPU's time-stamp counter and converted to seconds
+with the run's own wall clock.
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from sprbm_control.allocation import G_IM_kernel, allocate_kernel
+from sprbm_control.bus import attitude_error, bus_law
+from sprbm_control.controllers import cft_kernel, dft_kernel
+from sprbm_control.distributed import combine_torques_kernel
+from sprbm_control.laws import ft_acceleration_table
+from sprbm_control.recursion import fused_bus_rooted_kernel
+from sprbm_sim._jit import cycle_counter, njit
+from sprbm_sim.closure import cut_angles_kernel
+from sprbm_sim.plant import generalized_force, reduced_terms_kernel, rk4_kernel, sensor_wrenches_kernel
+from sprbm_sim.spatial import quat_to_rot
+
+RECURSIVE, CENTRALIZED, DECENTRALIZED = 0, 1, 2
+# end codes: 0 ran to the end; 1 divergence bound; 2 the plant stopped (sim status); 3 allocation
+END_OK, END_DIVERGED, END_PLANT, END_ALLOCATION = 0, 1, 2, 3
+
+
+@njit
+def closed_loop_kernel(kind, n, dt, iq, iv, max_angle, max_torque,
+                       # plant (true model)
+                       kd, support, ind, dep, motor_v, motor_c, q, vI, d,
+                       # desired motion and disturbance at every step (k, k + dt/2, k + dt)
+                       des_q, des_v, des_a, A_ed, Om_d, Om_dd, r_d, V_d, V_dd, dist,
+                       # bus law (nominal)
+                       m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig,
+                       # recursive controller (nominal): fused tables and workspace
+                       kdn, f_bodies, f_len, f_order, f_parent, f_active, f_qi, f_vi, f_pd, gains, motor_w,
+                       I_b, fX, fV, fV_t, fI_1, fF0, fF1, fa0, fa1, ff_ext, parts, motor_part, motor_cut, alive_cuts,
+                       # CFT / DFT (nominal reduced model) and the allocator
+                       supn, dn, alive_motors,
+                       # records
+                       x1_rec, x2_rec, uI_rec, uM_rec, ub_rec, bus_err, q_rec, v_rec, ctrl_cycles):
+    """Runs steps 0..n; returns (end code, last step, plant status, residual, sigma_min)."""
+    nc = kd[8].shape[0]
+    nm = motor_v.shape[0]
+    nj = iq.shape[0]
+    ft = np.zeros((nc, 6))
+    angles = np.zeros(nc)
+    u_M = np.zeros(nm)
+    u_I = np.zeros(nj)
+    tau = np.zeros(d.v.shape[0])
+    zero6 = np.zeros(6)
+    x1 = np.zeros(nj)
+    x2 = np.zeros(nj)
+    qdd = np.zeros(nj)
+    a_cmd = np.zeros(nj)
+    A = np.zeros((nj, nm))
+    for k in range(n + 1):
+        v = d.v
+        # sensors: encoders (q, v), F/T at C1-C3 with the inputs held over the last step
+        sensor_wrenches_kernel(kd, dep, motor_c, u_M, d, ft)
+        cut_angles_kernel(kd, d.R, angles)
+        A_eb = quat_to_rot(q[3:7])
+        u_b = bus_law(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig,
+                      q[:3].copy(), A_eb, v[:3].copy(), v[3:6].copy(), A_ed[k], Om_d[k], Om_dd[k],
+                      r_d[k], V_d[k], V_dd[k])
+        c0 = cycle_counter()
+        for i in range(nj):
+            x1[i] = q[iq[i]] - des_q[k, iq[i]]
+            x2[i] = v[iv[i]] - des_v[k, iv[i]]
+            qdd[i] = des_a[k, iv[i]]
+        if kind == RECURSIVE:
+            fused_bus_rooted_kernel(kdn, f_bodies, f_len, f_order, f_parent, f_active, f_qi, f_vi, f_pd, gains,
+                                    q, v, ft, angles, des_q[k], des_v[k], des_a[k], motor_w, u_b, I_b,
+                                    fX, fV, fV_t, fI_1, fF0, fF1, fa0, fa1, ff_ext, parts)
+            combine_torques_kernel(parts, motor_part, motor_cut, alive_cuts, u_M)
+            generalized_force(d.J_axis, motor_v, motor_c, u_M, zero6, zero6, tau)   # u_I = G_IM u_M
+            for i in range(nj):
+                acc = 0.0
+                for r in range(tau.shape[0]):
+                    acc += d.G[r, 6 + i] * tau[r]
+                u_I[i] = acc
+        else:
+            ft_acceleration_table(x1, x2, qdd, gains, a_cmd)
+            if kind == CENTRALIZED:
+                reduced_terms_kernel(kdn, supn, ind, dep, q, v, dn)
+                cft_kernel(dn.Mr, dn.F, a_cmd, des_a[k, :6], u_I)
+            else:
+                dft_kernel(kdn, supn, ind, dep, q, v, dn, a_cmd, u_I)
+            G_IM_kernel(d.G, d.J_axis, motor_v, motor_c, A)
+            if not allocate_kernel(A, alive_motors, u_I, u_M):
+                return END_ALLOCATION, k, 0, 0.0, 0.0
+        ctrl_cycles[k] = cycle_counter() - c0
+        # records
+        for i in range(nj):
+            x1_rec[k, i] = x1[i]
+            x2_rec[k, i] = x2[i]
+            uI_rec[k, i] = u_I[i]
+        uM_rec[k] = u_M
+        ub_rec[k] = u_b
+        q_rec[k] = q
+        v_rec[k] = v
+        for i in range(3):
+            bus_err[k, i] = q[i] - r_d[k, i]
+        Psi, _, _ = attitude_error(A_ed[k], A_eb)
+        bus_err[k, 3:] = Psi
+        bad = False
+        for i in range(nm):
+            if not np.isfinite(u_M[i]) or abs(u_M[i]) > max_torque:
+                bad = True
+        for i in range(nj):
+            if abs(x1[i]) > max_angle:
+                bad = True
+        if bad:
+            return END_DIVERGED, k, 0, 0.0, 0.0
+        if k == n:
+            break
+        st, res, sig = rk4_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, u_b,
+                                  dist[k, 0], dist[k, 1], dist[k, 2], dt, False, zero6, zero6, zero6, True, d)
+        if st != 0:
+            return END_PLANT, k, st, res, sig
+    return END_OK, n, 0, 0.0, 0.0
+
+
+def run_compiled(ctrl, kind, sc, traj, plant, bus, alloc, iq, iv, rec, limits):
+    """Fill rec (the runner's arrays) by closed_loop_kernel; returns (end code, last step, plant
+    status, residual, sigma_min, controller seconds per step (array), wall seconds)."""
+    from sprbm_control.distributed import motor_sources
+    m, nominal = plant.model, ctrl.model
+    n = len(rec["t"]) - 1
+    qd, vd, ad = traj.q[:n + 1], traj.v[:n + 1], traj.a[:n + 1].copy()
+    A_ed, Om, Om_dot, r_d, V_d, V_dd = (x[:n + 1] for x in traj.bus_table())
+    ad[:, 3:6] = Om_dot            # the bus's desired q_b' (pitch-only: the same in both frames)
+    ts = np.arange(n + 1) * sc.dt
+    dist = np.stack([np.asarray(sc.disturbance(ts + c * sc.dt)).T for c in (0.0, 0.5, 1.0)], axis=1)
+    g = bus.g
+    f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
+    if kind == RECURSIVE:
+        fb = (ctrl.f_bodies, ctrl.f_len, ctrl.f_order, ctrl.f_parent, ctrl.f_active, ctrl.f_qi, ctrl.f_vi, ctrl.f_pd,
+              ctrl.f_gains, ctrl.cores["1"].motor_w, nominal.I_body[0], *ctrl.f_ws, ctrl.f_parts)
+        alive_cuts = ctrl.alive_cuts
+        red = None
+    else:
+        from sprbm_control.laws import gain_table
+        i0 = np.zeros(1, dtype=np.int64)
+        b0 = np.zeros(1, dtype=np.bool_)
+        nb = nominal.nb
+        fb = (np.zeros((1, 1), dtype=np.int64), i0, i0, i0, b0, i0, i0, b0, gain_table(ctrl.g),
+              np.zeros((nb, 6)), nominal.I_body[0], np.zeros((nb, 6, 6)), *(np.zeros((nb, 6)) for _ in range(2)),
+              np.zeros((nb, 6, 6)), *(np.zeros((nb, 6)) for _ in range(5)), np.zeros((5, 2)))
+        alive_cuts = np.ones(m.nc, dtype=np.bool_)
+        red = ctrl.red
+    motor_part, motor_cut = motor_sources(m)
+    c_start = _cycles_now()
+    w0 = time.perf_counter()
+    end, last, st, res, sig = closed_loop_kernel(
+        kind, n, float(sc.dt), np.array(iq, dtype=np.int64), np.array(iv, dtype=np.int64), *limits,
+        m.kd, plant.support, plant.ind, plant.dep, plant.motor_v, plant.motor_c, plant.q, plant.qI_dot, plant.data,
+        f(qd), f(vd), f(ad), A_ed, Om, Om_dot, r_d, V_d, V_dd, f(dist),
+        bus.m_b0, bus.J_b0, bus.M_b, f(g.K_b1), f(g.K_b2), f(g.beta_b), float(g.gamma_b), float(g.lam_sig),
+        float(g.delta_sig),
+        nominal.kd, *fb, motor_part, motor_cut, alive_cuts,
+        red.support if red is not None else plant.support, red.data if red is not None else plant.data,
+        np.array(alloc.alive, dtype=np.bool_),
+        rec["x1"], rec["x2"], rec["u_I"], rec["u_M"], rec["u_b"], rec["bus_err"], rec["q"], rec["v"], rec["cycles"])
+    wall = time.perf_counter() - w0
+    cycles = _cycles_now() - c_start
+    per_cycle = wall / cycles if cycles > 0 else np.nan
+    return end, last, st, res, sig, rec["cycles"] * per_cycle, wall
+
+
+@njit
+def _cycles():
+    return cycle_counter()
+
+
+def _cycles_now():
+    return int(_cycles())

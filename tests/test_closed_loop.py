@@ -64,3 +64,26 @@ def test_loop_gain_at_flexion(model):
     assert g_paper > 1.005
     assert g_held < 1.0
     assert g_fixed < 1.0
+
+
+@pytest.mark.parametrize("name", ["rft", "rpd", "cft", "dft"])
+def test_compiled_loop_equals_the_python_loop(model, name):
+    """closed_loop.py runs the same kernels as runner.control_step without Python between them:
+    both loops must give the same run (DFT up to its divergence)."""
+    sc = Scenario(duration=0.2)
+    a = run(name, sc, model)                    # compiled
+    b = run(name, sc, model, compiled=False)    # the reference loop
+    assert len(a.t) == len(b.t)
+    assert (a.diverged_at is None) == (b.diverged_at is None)
+    if a.diverged_at is not None:
+        assert a.diverged_at == b.diverged_at and a.failure == b.failure
+    for key in ("x1", "x2", "u_I", "u_M", "u_b", "bus_err", "q", "v"):
+        x, y = getattr(a, key), getattr(b, key)
+        assert np.allclose(x, y, rtol=0, atol=1e-10 * max(1.0, np.abs(y).max())), key
+    assert np.all(a.ctrl_time > 0) and np.all(np.isfinite(a.ctrl_time))
+
+
+def test_compiled_loop_reports_a_failed_allocation(model):
+    """cft with every C motor failed cannot move theta_12B: the compiled loop stops and says so."""
+    res = run("cft", Scenario(duration=0.05), model, failed_motors=("C1", "C2", "C3"))
+    assert res.diverged_at == 0.0 and "allocation" in res.failure

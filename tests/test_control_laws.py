@@ -136,3 +136,41 @@ def test_allocation_without_and_with_failures(model, flexion):
         Allocator(model, ("C1", "C2", "C3")).allocate(flexion, u_I)
     with pytest.raises(AllocationError, match="unknown motor"):
         Allocator(model, ("C4",))
+
+
+def test_poly434_table_equals_the_scalar_profile():
+    from sprbm_control.trajectory import Poly434
+    p = Poly434(0.3, -0.7, 10.0, t0=1.0)
+    ts = np.linspace(-1.0, 13.0, 701)
+    P = p.table(ts)
+    ref = np.array([p(t) for t in ts]).T
+    assert np.allclose(np.array(P), ref, atol=1e-14)
+
+
+def test_desired_motion_table_against_the_slow_path(model):
+    """The compiled desired-motion builder (closure, Eq. 27, J v' + J' v = 0) against the
+    one-off API at sample instants, and the bus table against DesiredTrajectory.bus."""
+    import sprbm_sim as ss
+    from sprbm_sim.api import _closure
+    from sprbm_control.trajectory import DesiredTrajectory, Scenario, _constraint_bias
+    sc = Scenario(duration=11.0)
+    tr = DesiredTrajectory(model, sc)
+    for k in (0, 1, 2500, 5000, 9999, 10000, 11000):
+        t = tr.t[k]
+        th, thd, thdd = tr.independent(min(t, sc.t_track))
+        q = tr.q[max(k - 1, 0)].copy()
+        q[tr.ind_q] = th
+        q = ss.solve_closure(model, q)
+        G = ss.independent_map(model, q)
+        vI, aI = np.zeros(11), np.zeros(11)
+        vI[6:], aI[6:] = thd, thdd
+        v = G @ vI
+        JD = _closure(model, q)[1][:, model.dependent_v]
+        a = G @ aI
+        a[model.dependent_v] -= np.linalg.lstsq(JD, _constraint_bias(model, q, v), rcond=None)[0]
+        assert np.allclose(tr.q[k], q, atol=1e-10)
+        assert np.allclose(tr.v[k], v, atol=1e-10)
+        assert np.allclose(tr.a[k], a, atol=1e-9)
+        bus = tr.bus_at(k)
+        for x, y in zip(bus, tr.bus(t)):
+            assert np.allclose(x, y, atol=1e-14)

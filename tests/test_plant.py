@@ -97,3 +97,37 @@ def test_encoders_match_the_api(model, ext1):
     for k, name in enumerate(model.motors):
         assert np.isclose(ang[k], ss.joint_angle(model, plant.q, name), atol=1e-12)
         assert np.isclose(rate[k], ss.joint_rate(model, plant.q, plant.v, name), atol=1e-12)
+
+
+def test_small_dense_kernels_against_numpy():
+    """The Cholesky solves and the warm inverse iteration of fastmath.py against LAPACK."""
+    from sprbm_sim.fastmath import cholesky_into, cholesky_solve_into, smallest_eigenvalue
+    rng = np.random.default_rng(3)
+    B = rng.standard_normal((15, 14))
+    A = B.T @ B
+    L = np.zeros_like(A)
+    assert cholesky_into(A, L) > 0
+    assert np.allclose(L @ L.T, A, atol=1e-12)
+    b = rng.standard_normal(14)
+    x = np.zeros(14)
+    cholesky_solve_into(L, b, x)
+    assert np.allclose(x, np.linalg.solve(A, b), atol=1e-10)
+    u, y = np.ones(14) / np.sqrt(14), np.zeros(14)
+    for _ in range(60):
+        lam = smallest_eigenvalue(A, L, u, y)
+    assert abs(lam - np.linalg.eigvalsh(A)[0]) < 1e-10 * np.linalg.eigvalsh(A)[-1]
+    assert cholesky_into(-A, L) == -1.0                 # not positive definite: reported
+
+
+def test_sigma_min_and_multipliers_along_a_run(model, ext1):
+    """The plant's warm-started sigma_min and its one-solve multipliers, checked against SVD and
+    least squares at every step of a short drift (the fast kernels against the slow path)."""
+    plant = ss.Plant(model, ext1, 0.01 * np.random.default_rng(0).standard_normal(11))
+    for _ in range(30):
+        plant.step(1e-3, u_M=U_INTERNAL)
+        ws = plant.ws
+        JD = ws["J"][:, model.dependent_v]
+        assert abs(plant.sigma_min - np.linalg.svd(JD, compute_uv=False)[-1]) < 1e-10
+        b = ws["M"] @ ws["vdot"] + ws["h"] - ws["tau"]
+        lam_ref = np.linalg.lstsq(ws["J"].T, b, rcond=1e-10)[0]
+        assert np.allclose(plant.constraint_multipliers(), lam_ref, atol=1e-12)

@@ -94,12 +94,14 @@ def bench_paper_runs(model, duration):
         res = run(name, sc, model)
         m = metrics(res)
         out[name] = dict(wall_s=res.wall_time, controller_step_us=m["controller_step_us"],
+                         controller_step_median_us=float(np.median(res.ctrl_time) * 1e6),
                          diverged_at=res.diverged_at, steps=len(res.t))
     return out
 
 
 def bench_montecarlo(sample, workers):
-    """Wall time of `sample` Monte Carlo runs through the CLI, projected to 300."""
+    """Wall time of `sample` Monte Carlo runs through the CLI (start-up included), and the 300-run
+    figure: measured when sample is 300, else projected linearly (and said so)."""
     import subprocess
     import tempfile
     d = tempfile.mkdtemp(prefix="sprbm-mc-")
@@ -108,6 +110,20 @@ def bench_montecarlo(sample, workers):
                     "--workers", str(workers), "--out", d], check=True, capture_output=True)
     wall = time.perf_counter() - t0
     return wall, wall * 300 / sample
+
+
+def bench_offline_rss(duration):
+    """Peak RSS of a fresh process that runs the four offline runs (what `make paper` runs per
+    controller), so that the benchmark's own imports (Pinocchio) do not count."""
+    import subprocess
+    code = ("import resource, sprbm_sim as ss\n"
+            "from sprbm_bringup.runner import run\n"
+            "from sprbm_control.trajectory import Scenario\n"
+            "m = ss.load_model()\n"
+            f"[run(c, Scenario(duration={duration}), m) for c in ('rft', 'cft', 'rpd', 'dft')]\n"
+            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
+    return float(out.stdout.strip().splitlines()[-1])
 
 
 def bench_graph(duration, controller, composed):
@@ -133,17 +149,12 @@ def bench_graph(duration, controller, composed):
     return st
 
 
-TARGETS = {"plant_fd_over_constraint_fd": "<= 2", "paper_run_wall_s.rft": "<= 1.0 s", "controller_step_us.rft": "<= 20 us",
-           "cft_over_rft": ">= 2", "montecarlo_300_wall_s": "<= 300 s", "graph_rtf": ">= 0.5",
-           "composed_rtf": ">= 2.0", "composed_step_p99_ms": "< 1 ms", "peak_rss_mb": "< 500 MB"}
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default="bench.json")
     ap.add_argument("--run-duration", type=float, default=20.0, help="simulated seconds of each offline run")
     ap.add_argument("--graph-duration", type=float, default=3.0)
-    ap.add_argument("--mc-sample", type=int, default=20, help="Monte Carlo runs measured (projected to 300)")
+    ap.add_argument("--mc-sample", type=int, default=300, help="Monte Carlo runs measured (fewer: projected to 300)")
     ap.add_argument("--skip", default="", help="comma-separated: runs,montecarlo,graph")
     args = ap.parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
@@ -159,7 +170,7 @@ def main(argv=None):
                pinocchio_constraint_fd_us=cd_us, plant_fd_over_constraint_fd=(fd_us / cd_us) if cd_us else None,
                jit_warmup_s=warm)
     rows = [("plant forward dynamics (closed loop, one call)", f"{fd_us:.1f} us", ""),
-            ("plant RK4 step (4 calls + projection)", f"{step_us:.1f} us", ""),
+            ("plant RK4 step (3 stage evaluations, projection, sensor evaluation)", f"{step_us:.1f} us", ""),
             ("Pinocchio aba, open tree", f"{aba_us:.1f} us" if aba_us else "n/a", ""),
             ("Pinocchio constraintDynamics, 6 point contacts", f"{cd_us:.1f} us" if cd_us else "n/a", ""),
             ("ratio plant / constraintDynamics", f"{res['plant_fd_over_constraint_fd']:.2f}x" if cd_us else "n/a", "<= 2x")]
@@ -167,11 +178,13 @@ def main(argv=None):
         runs = bench_paper_runs(model, args.run_duration)
         res["paper_run_wall_s"] = {k: v["wall_s"] for k, v in runs.items()}
         res["controller_step_us"] = {k: v["controller_step_us"] for k, v in runs.items()}
+        res["controller_step_median_us"] = {k: v["controller_step_median_us"] for k, v in runs.items()}
         res["paper_run_diverged_at"] = {k: v["diverged_at"] for k, v in runs.items()}
         for k, v in runs.items():
             note = "" if v["diverged_at"] is None else f" (diverged at {v['diverged_at']:.3f} s)"
             rows.append((f"offline run {args.run_duration:g} s, {k}: wall", f"{v['wall_s']:.2f} s{note}", "<= 1.0 s" if k == "rft" else ""))
-            rows.append((f"controller per step, {k}", f"{v['controller_step_us']:.0f} us", "<= 20 us" if k == "rft" else ""))
+            rows.append((f"controller per step, {k} (mean / median)",
+                         f"{v['controller_step_us']:.1f} / {v['controller_step_median_us']:.1f} us", "<= 20 us" if k == "rft" else ""))
         res["cft_over_rft"] = res["controller_step_us"]["cft"] / res["controller_step_us"]["rft"]
         order = sorted(("dft", "rpd", "rft", "cft"), key=lambda k: res["controller_step_us"][k])
         rows.append(("controller time ratio CFT / RFT", f"{res['cft_over_rft']:.2f}", ">= 2"))
@@ -181,7 +194,9 @@ def main(argv=None):
         res["montecarlo_sample_runs"] = args.mc_sample
         res["montecarlo_sample_wall_s"] = wall
         res["montecarlo_300_wall_s"] = proj
-        rows.append((f"Monte Carlo 300 runs (projected from {args.mc_sample})", f"{proj:.0f} s", "<= 300 s"))
+        res["montecarlo_300_projected"] = args.mc_sample != 300
+        how = "measured" if args.mc_sample == 300 else f"projected from {args.mc_sample}, start-up included"
+        rows.append((f"Monte Carlo 300 runs, {os.cpu_count()} workers ({how})", f"{proj:.0f} s", "<= 300 s"))
     if "graph" not in skip:
         for key, ctrl, comp in (("graph", "rft", False), ("graph_cft", "cft", False), ("composed", "rft", True),
                                 ("composed_cft", "cft", True)):
@@ -195,8 +210,10 @@ def main(argv=None):
             rows.append((f"{key.replace('_', ' ')}: step latency p50 / p99", f"{st['step_p50_ms']:.2f} / {st['step_p99_ms']:.2f} ms",
                          "p99 < 1 ms" if key == "composed" else ""))
         rows.append(("graph processes: peak RSS", ", ".join(f"{k} {v}" for k, v in sorted(res["graph_peak_rss_mb"].items())) + " MB", ""))
-    res["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    rows.append(("peak RSS of this process (offline runs)", f"{res['peak_rss_mb']:.0f} MB", "< 500 MB"))
+    res["peak_rss_mb"] = bench_offline_rss(args.run_duration)
+    res["bench_process_peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    rows.append(("peak RSS, offline runs (a fresh process, the four controllers)", f"{res['peak_rss_mb']:.0f} MB", "< 500 MB"))
+    rows.append(("peak RSS of the benchmark process (with Pinocchio)", f"{res['bench_process_peak_rss_mb']:.0f} MB", ""))
     rows.append(("JIT warm-up (cold compile or cache load)", f"{warm:.1f} s", ""))
     w = max(len(r[0]) for r in rows)
     print("| figure | measured | target |\n|---|---|---|")

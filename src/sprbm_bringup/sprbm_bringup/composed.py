@@ -43,8 +43,10 @@ def run_composed(sim, nodes, wall_limit=None):
         ex.add_node(n)
     t0 = time.monotonic()
     try:
+        # spin_until_future_complete runs many callbacks per call (spin_once costs ~30 us of
+        # Python per event); a positive timeout, or it never returns (issue 5's note)
         while rclpy.ok() and not sim.finished:
-            ex.spin_once(timeout_sec=0.05)
+            ex.spin_until_future_complete(sim.done, timeout_sec=0.1)
             if wall_limit is not None and time.monotonic() - t0 > wall_limit:
                 raise TimeoutError(f"composed graph did not finish within {wall_limit} s (at step {sim.k})")
     finally:

@@ -196,13 +196,18 @@ def _plot_loop_gain(curves, out):
     plt.close(fig)
 
 
+_MC_MODELS = {}
+
+
 def _mc_one(job):
     idx, ratio, ctrl, duration, dt, config = job
     import sprbm_sim as ss
     from sprbm_control.trajectory import Scenario
     from . import report
     from .runner import run
-    model = ss.load_model(config)
+    if config not in _MC_MODELS:         # one model per worker: the desired motion is built once
+        _MC_MODELS[config] = ss.load_model(config)
+    model = _MC_MODELS[config]
     sc = Scenario(dt=dt, duration=duration, mass_ratio=ratio)
     res = run(ctrl, sc, model)
     m = report.metrics(res)

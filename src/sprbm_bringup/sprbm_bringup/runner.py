@@ -79,7 +79,7 @@ def control_step(k, sc, traj, plant, ctrl, bus, alloc):
     q, v = plant.q, plant.v
     meas = Measurement(k, t, q.copy(), v, plant.cut_wrenches(), plant.cut_angles(), plant.independent_forces)
     qd, vd, ad = traj.at(k)
-    bus_des = traj.bus(t)
+    bus_des = traj.bus_at(k)
     ad = ad.copy()
     ad[3:6] = bus_des[2]       # the bus's desired q_b' (pitch-only: the same in both frames)
     des = Desired(qd, vd, ad)

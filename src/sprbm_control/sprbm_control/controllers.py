@@ -22,7 +22,7 @@ from sprbm_sim.api import _closure
 from sprbm_sim.plant import reduced_terms_kernel
 
 from .laws import FiniteTimeGains, PDGains, finite_time_acceleration
-from .recursion import (BusRoot, Inbound, Subsystem, constraint_part, cut_body_wrenches, hybrid_backward,
+from .recursion import (BusRoot, Inbound, Subsystem, ft_body_wrenches_kernel, hybrid_backward,
                         hybrid_forward, motor_body_wrenches)
 from .trajectory import _constraint_bias
 
@@ -106,7 +106,10 @@ class RecursiveController:
             s.inbound(meas.q, meas.v, des.a, msg)
         from .distributed import cut_angles_of
         cut_angles = cut_angles_of(m, meas.q) if meas.cut_angles is None else meas.cut_angles
-        wrenches = cut_body_wrenches(m, constraint_part(m, meas.ft), cut_angles)
+        W = np.zeros((m.nb, 6))
+        ft_body_wrenches_kernel(m.kd, np.ascontiguousarray(meas.ft, dtype=np.float64),
+                                np.ascontiguousarray(cut_angles, dtype=np.float64), np.ones(m.nc, dtype=np.bool_), W)
+        wrenches = {int(b): W[b] for b in set(m.cut_a.tolist()) | set(m.cut_b.tolist())}
         out, u = {}, {}
         for j in self.outbound_order:                                    # end -> root
             s = self.subs[j]

@@ -15,10 +15,12 @@ from __future__ import annotations
 import numpy as np
 
 from sprbm_sim._jit import njit
+from sprbm_sim.closure import cut_angles_kernel
+from sprbm_sim.kinematics import forward_kinematics
 
 from .laws import FiniteTimeGains, PDGains, finite_time_acceleration
-from .recursion import (DEFAULT_SPLIT, BusRoot, HybridOutbound, Inbound, Subsystem, constraint_part,
-                        cut_body_wrenches_array, hybrid_backward, hybrid_forward, motor_body_wrenches)
+from .recursion import (DEFAULT_SPLIT, BusRoot, HybridOutbound, Inbound, Subsystem, ft_body_wrenches_kernel,
+                        hybrid_backward, hybrid_forward, motor_body_wrenches)
 
 JOINTS = ("1", "11", "21", "31", "12B")
 PASSIVE = "12B"          # its torque is delivered by the C motors (u_C), not by a motor at #12B
@@ -69,6 +71,7 @@ class JointCore:
         self.vi = m.v_idx[m.body(joint)]
         my_bodies = set(self.sub.bodies.tolist())
         self.cuts = [c for c in range(m.nc) if m.cut_a[c] in my_bodies or m.cut_b[c] in my_bodies]
+        self.cut_mask = np.array([c in self.cuts for c in range(m.nc)], dtype=np.bool_)
         self.set_failed(failed_motors)
 
     def set_failed(self, failed):
@@ -94,9 +97,9 @@ class JointCore:
         m = self.model
         if cut_angles is None:
             cut_angles = cut_angles_of(m, q)
-        W = np.zeros((m.nc, 6))
-        W[self.cuts] = np.asarray(ft)[self.cuts]
-        all_w = cut_body_wrenches_array(m, constraint_part(m, W), cut_angles)
+        all_w = np.zeros((m.nb, 6))
+        ft_body_wrenches_kernel(m.kd, np.ascontiguousarray(ft, dtype=np.float64),
+                                np.ascontiguousarray(cut_angles, dtype=np.float64), self.cut_mask, all_w)
         self.wrenches = np.zeros((m.nb, 6))
         self.wrenches[self.sub.bodies] = all_w[self.sub.bodies]      # only this subsystem's links
 
@@ -139,13 +142,16 @@ class JointCore:
 def cut_angles_of(model, q):
     """The C1-C3 angles from the joint states by one kinematics pass."""
     from sprbm_sim.api import _Scratch
-    from sprbm_sim.closure import cut_angles_kernel
-    from sprbm_sim.kinematics import forward_kinematics
     ws, _ = _Scratch.get(model)
-    forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
     out = np.zeros(model.nc)
-    cut_angles_kernel(model.kd, ws["R"], out)
+    cut_angles_from_q(model.kd, np.ascontiguousarray(q, dtype=np.float64), ws["R"], ws["p"], ws["Rrel"], ws["X"], out)
     return out
+
+
+@njit
+def cut_angles_from_q(kd, q, R, p, Rrel, X, out):
+    forward_kinematics(kd, q, R, p, Rrel, X)
+    cut_angles_kernel(kd, R, out)
 
 
 class BusRootCore:

@@ -15,6 +15,15 @@ import numpy as np
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rcl_interfaces.msg import SetParametersResult
+from geometry_msgs.msg import WrenchStamped
+from std_msgs.msg import String
+from sprbm_interfaces.msg import (ForwardRecursion, InboundRecursion, JointTorque, MechanismState, MotorTorques,
+                                  OutboundRecursion, SubsystemParameters)
+
+from sprbm_control.controllers import Desired, Measurement
+from sprbm_control.distributed import BusRootCore, combine_torques
+from sprbm_control.recursion import HybridOutbound
+from sprbm_sim.spatial import quat_to_rot
 
 from sprbm_sim import topics as T
 from sprbm_sim.node import (DATA_QOS, LATCHED_QOS, Diagnostics, ParameterError, Readiness, declare, finite,
@@ -84,10 +93,6 @@ class JointControllerNode(Node):
         super().__init__(name or (f"joint_controller_{joint}" if joint else "joint_controller"),
                          parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
         from sprbm_control.distributed import JointCore
-        from sprbm_interfaces.msg import (ForwardRecursion, InboundRecursion, JointTorque, MechanismState,
-                                          OutboundRecursion)
-        from geometry_msgs.msg import WrenchStamped
-        from std_msgs.msg import String
         self.joint = declare(self, "joint", "", lambda j: j in T.JOINTS, f"one of {', '.join(T.JOINTS)}", as_str=True)
         c = _common(self)
         if c["law"] == "cft":
@@ -129,7 +134,6 @@ class JointControllerNode(Node):
     def _announce_parameters(self, m):
         """The subsystem's geometry and mass parameters, once, latched (communicated information)."""
         from sprbm_control.recursion import DEFAULT_SPLIT
-        from sprbm_interfaces.msg import SubsystemParameters
         bodies = list(DEFAULT_SPLIT[self.joint])
         idx = [m.body(b) for b in bodies]
         self.pub_params = self.create_publisher(SubsystemParameters, T.PARAMS, LATCHED_QOS)
@@ -173,7 +177,6 @@ class JointControllerNode(Node):
         self._accept(int(msg.step), "in", (np.array(msg.twist), np.array(msg.accel_nonlinear)))
 
     def _on_out(self, msg):
-        from sprbm_control.recursion import HybridOutbound
         if msg.from_joint not in self.core.children or not finite(msg.i_1, msg.f_tx, msg.f_tx_per_uc, sizes=(36, 6, 6)):
             self.diag.report("bad message", f"outbound for step {msg.step} from {msg.from_joint!r}: rejected")
             return
@@ -199,17 +202,15 @@ class JointControllerNode(Node):
         d, k = self.buf.data, self.buf.k
         if "mech" not in d:
             return
-        from sprbm_interfaces.msg import ForwardRecursion, InboundRecursion, JointTorque, OutboundRecursion
         st = stamp_of(k, self.dt)
         q, v = d["mech"]
         if not self.recursive:
             if "dft" in self.done:
                 return
-            from sprbm_control.controllers import Desired, Measurement
             des = Desired(*self.traj.sparse_at(k))
             u = self.dft.update(Measurement(k, k * self.dt, q, v, np.zeros((3, 6))), des)
-            self.pub_tau.publish(JointTorque(header=_hdr(st), step=k, joint=self.joint,
-                                             torque=float(u[T.JOINTS.index(self.joint)]), torque_per_uc=0.0))
+            self.pub_tau.publish(_stamped(st, JointTorque(step=k, joint=self.joint,
+                                             torque=float(u[T.JOINTS.index(self.joint)]), torque_per_uc=0.0)))
             self.done.add("dft")
             return
         core = self.core
@@ -219,35 +220,36 @@ class JointControllerNode(Node):
             qd, vd, ad = self.traj.sparse_at(k)
             ft = _ft_array({ci: d[f"ft{ci}"] for ci in core.cuts}, self.model.nc)
             core.measure(q, v, ft, (qd[core.qi], vd[core.vi], ad[core.vi]))
-            from sprbm_control.distributed import BusRootCore
             V, V_t = BusRootCore.twist(v) if core.parent is None else d["in"]
             for ch, (Vc, Vtc) in core.inbound(V, V_t).items():
-                self.pub_in[ch].publish(InboundRecursion(header=_hdr(st), step=k, from_joint=self.joint, to_joint=ch,
-                                                         twist=Vc.tolist(), accel_nonlinear=Vtc.tolist()))
+                self.pub_in[ch].publish(_stamped(st, InboundRecursion(step=k, from_joint=self.joint, to_joint=ch,
+                                                         twist=Vc.tolist(), accel_nonlinear=Vtc.tolist())))
             self.done.add("p1")
         if "p2" not in self.done:
             if not all(f"out{ch}" in d for ch in core.children):
                 return
             o = core.backward({ch: d[f"out{ch}"] for ch in core.children})
-            self.pub_out.publish(OutboundRecursion(header=_hdr(st), step=k, from_joint=self.joint,
+            self.pub_out.publish(_stamped(st, OutboundRecursion(step=k, from_joint=self.joint,
                                                    to_joint=core.parent or "bus", i_1=o.I_1.ravel().tolist(),
-                                                   f_tx=o.F0.tolist(), f_tx_per_uc=o.F1.tolist()))
+                                                   f_tx=o.F0.tolist(), f_tx_per_uc=o.F1.tolist())))
             self.done.add("p2")
         if "p3" not in self.done:
             if "fwd" not in d:
                 return
             msgs, (u0, u1) = core.forward(*d["fwd"])
             for ch, (a0, a1) in msgs.items():
-                self.pub_fwd[ch].publish(ForwardRecursion(header=_hdr(st), step=k, from_joint=self.joint, to_joint=ch,
-                                                          accel=a0.tolist(), accel_per_uc=a1.tolist()))
-            self.pub_tau.publish(JointTorque(header=_hdr(st), step=k, joint=self.joint, torque=float(u0),
-                                             torque_per_uc=float(u1)))
+                self.pub_fwd[ch].publish(_stamped(st, ForwardRecursion(step=k, from_joint=self.joint, to_joint=ch,
+                                                          accel=a0.tolist(), accel_per_uc=a1.tolist())))
+            self.pub_tau.publish(_stamped(st, JointTorque(step=k, joint=self.joint, torque=float(u0),
+                                             torque_per_uc=float(u1))))
             self.done.add("p3")
 
 
-def _hdr(stamp):
-    from std_msgs.msg import Header
-    return Header(stamp=stamp)
+def _stamped(stamp, msg):
+    """Set the stamp in place: a header= argument would build a second Header (rosidl builds
+    the default one either way)."""
+    msg.header.stamp = stamp
+    return msg
 
 
 class BusControllerNode(Node):
@@ -256,10 +258,7 @@ class BusControllerNode(Node):
 
     def __init__(self, name="bus_controller", **overrides):
         super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
-        from geometry_msgs.msg import WrenchStamped
-        from sprbm_interfaces.msg import ForwardRecursion, MechanismState, OutboundRecursion
         from sprbm_control.bus import BusController
-        from sprbm_control.distributed import BusRootCore
         c = _common(self)
         self.dt, self.model, self.law, self.traj = c["dt"], c["model"], c["law"], c["traj"]
         self.bus = BusController.from_model(c["nominal"])
@@ -279,8 +278,6 @@ class BusControllerNode(Node):
         self.sent_fwd = -1
 
     def _on_mech(self, msg):
-        from geometry_msgs.msg import WrenchStamped
-        from sprbm_sim.spatial import quat_to_rot
         if not finite(msg.q, msg.v, sizes=(self.model.nq, self.model.nv)):
             self.diag.report("bad message", f"mechanism state for step {msg.step}: rejected")
             return
@@ -291,7 +288,7 @@ class BusControllerNode(Node):
         self.buf.start(k)
         q, v = np.array(msg.q), np.array(msg.v)
         self.v = v
-        self.u_b = self.bus.update(q[:3], quat_to_rot(q[3:7]), v[:3], v[3:6], self.traj.bus(k * self.dt))
+        self.u_b = self.bus.update(q[:3], quat_to_rot(q[3:7]), v[:3], v[3:6], self.traj.bus_at(k))
         w = WrenchStamped()
         w.header.stamp = stamp_of(k, self.dt)
         w.header.frame_id = "b"
@@ -301,7 +298,6 @@ class BusControllerNode(Node):
         self.update()
 
     def _on_out(self, msg):
-        from sprbm_control.recursion import HybridOutbound
         if not finite(msg.i_1, msg.f_tx, msg.f_tx_per_uc, sizes=(36, 6, 6)):
             self.diag.report("bad message", f"outbound for step {msg.step}: rejected")
             return
@@ -313,21 +309,18 @@ class BusControllerNode(Node):
             self.update()
 
     def update(self):
-        from sprbm_interfaces.msg import ForwardRecursion
         k = self.buf.k
         if not self.recursive or "out" not in self.buf.data or self.sent_fwd == k or self.u_b is None:
             return
         a0, a1 = self.root.accelerations(self.v, self.u_b, self.buf.data["out"])
-        self.pub_fwd.publish(ForwardRecursion(header=_hdr(stamp_of(k, self.dt)), step=k, from_joint="bus",
-                                              to_joint="1", accel=a0.tolist(), accel_per_uc=a1.tolist()))
+        self.pub_fwd.publish(_stamped(stamp_of(k, self.dt), ForwardRecursion(step=k, from_joint="bus",
+                                              to_joint="1", accel=a0.tolist(), accel_per_uc=a1.tolist())))
         self.sent_fwd = k
 
 
 class AllocatorNode(Node):
     def __init__(self, name="allocator", **overrides):
         super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
-        from std_msgs.msg import String
-        from sprbm_interfaces.msg import JointTorque, MechanismState, MotorTorques
         from sprbm_control.allocation import Allocator
         c = _common(self)
         self.dt, self.model, self.law = c["dt"], c["model"], c["law"]
@@ -346,7 +339,6 @@ class AllocatorNode(Node):
         self.ready = Readiness(self, [self.pub], subs)
 
     def _on_params(self, params):
-        from std_msgs.msg import String
         for p in params:
             if p.name == "failed_motors":
                 failed = [f for f in p.value if f]
@@ -382,19 +374,17 @@ class AllocatorNode(Node):
         self._put(int(msg.step), msg.joint, (float(msg.torque), float(msg.torque_per_uc)))
 
     def update(self):
-        from sprbm_interfaces.msg import MotorTorques
         d, k = self.buf.data, self.buf.k
         if self.sent == k or not all(j in d for j in T.JOINTS):
             return
         if self.law in ("rft", "rpd"):
-            from sprbm_control.distributed import combine_torques
             u_M = combine_torques(self.model, {j: d[j] for j in T.JOINTS}, self.failed)
         else:
             if "q" not in d:
                 return
             u_M = self.alloc.allocate(d["q"], np.array([d[j][0] for j in T.JOINTS]))
-        self.pub.publish(MotorTorques(header=_hdr(stamp_of(k, self.dt)), step=k, names=list(self.model.motors),
-                                      torque=u_M.tolist(), failed=list(self.failed)))
+        self.pub.publish(_stamped(stamp_of(k, self.dt), MotorTorques(step=k, names=list(self.model.motors),
+                                      torque=u_M.tolist(), failed=list(self.failed))))
         self.sent = k
 
 
@@ -403,7 +393,6 @@ class CentralizedControllerNode(Node):
 
     def __init__(self, name="centralized_controller", **overrides):
         super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
-        from sprbm_interfaces.msg import JointTorque, MechanismState
         from sprbm_control.controllers import CentralizedController
         c = _common(self, need_law=False)
         self.dt, self.model, self.traj = c["dt"], c["model"], c["traj"]
@@ -415,8 +404,6 @@ class CentralizedControllerNode(Node):
         self.ready = Readiness(self, [self.pub], [sub])
 
     def _on_mech(self, msg):
-        from sprbm_interfaces.msg import JointTorque
-        from sprbm_control.controllers import Desired, Measurement
         k = int(msg.step)
         if k <= self.last or not finite(msg.q, msg.v, sizes=(self.model.nq, self.model.nv)):
             self.diag.report("bad message", f"mechanism state for step {k}: stale or malformed, dropped")
@@ -426,7 +413,7 @@ class CentralizedControllerNode(Node):
         u = self.ctrl.update(Measurement(k, k * self.dt, q, v, np.zeros((3, 6))), Desired(*self.traj.sparse_at(k)))
         st = stamp_of(k, self.dt)
         for i, j in enumerate(T.JOINTS):
-            self.pub.publish(JointTorque(header=_hdr(st), step=k, joint=j, torque=float(u[i]), torque_per_uc=0.0))
+            self.pub.publish(_stamped(st, JointTorque(step=k, joint=j, torque=float(u[i]), torque_per_uc=0.0)))
 
 
 def joint_controller_main(args=None):

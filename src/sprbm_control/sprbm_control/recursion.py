@@ -89,9 +89,13 @@ def inbound_kernel(kd, bodies, X, v, qdd_d, V, V_t, Vd0):
             V[j, r] = acc
             V_t[j, r] = acc2
             Vd0[j, r] = acc3
-        c = _crm_mul(V[j], vJ)                                       # Eq. (13)
-        for r in range(6):
-            V_t[j, r] += c[r]
+        w0, w1, w2, u0, u1, u2 = V[j, 0], V[j, 1], V[j, 2], V[j, 3], V[j, 4], V[j, 5]
+        V_t[j, 0] += w1 * vJ[2] - w2 * vJ[1]                         # Eq. (13): V x (Gamma q)
+        V_t[j, 1] += w2 * vJ[0] - w0 * vJ[2]
+        V_t[j, 2] += w0 * vJ[1] - w1 * vJ[0]
+        V_t[j, 3] += w1 * vJ[5] - w2 * vJ[4] + u1 * vJ[2] - u2 * vJ[1]
+        V_t[j, 4] += w2 * vJ[3] - w0 * vJ[5] + u2 * vJ[0] - u0 * vJ[2]
+        V_t[j, 5] += w0 * vJ[4] - w1 * vJ[3] + u0 * vJ[1] - u1 * vJ[0]
 
 
 @njit
@@ -139,22 +143,6 @@ def contribution_kernel(kd, j, X, I_1, F_TX, u):
     return I_c, F_c
 
 
-def cut_body_wrenches_array(model, W, cut_angles):
-    """The cut-joint wrenches as external wrenches on the end bodies (Eq. 17), body frame at the
-    body origin, (nb, 6): side b gets W (side a's action on it), side a gets -W.
-    W: (nc, 6) [moment; force] in side a's cut frame; cut_angles: (nc,) paper angles."""
-    out = np.zeros((model.nb, 6))
-    _cut_body_wrenches_kernel(model.kd, np.ascontiguousarray(W, dtype=np.float64),
-                              np.ascontiguousarray(cut_angles, dtype=np.float64), out)
-    return out
-
-
-def cut_body_wrenches(model, W, cut_angles):
-    """As cut_body_wrenches_array, as {body: wrench} for the cut end bodies."""
-    out = cut_body_wrenches_array(model, W, cut_angles)
-    return {int(b): out[b] for b in set(model.cut_a.tolist()) | set(model.cut_b.tolist())}
-
-
 @njit
 def _cut_body_wrenches_kernel(kd, W, cut_angles, out):
     cut_a, cut_b, cut_R_a, cut_p_a, cut_R_b, cut_p_b, cut_axis = kd[8], kd[9], kd[10], kd[11], kd[12], kd[13], kd[14]
@@ -186,13 +174,21 @@ def _cut_body_wrenches_kernel(kd, W, cut_angles, out):
                 out[body, 3 + i] += fw[i]
 
 
-def constraint_part(model, W):
-    """The F/T reading minus its component about the joint axis (the motor's torque): the five
-    Gamma_S directions the paper's Eq. (17) uses (control-notes 2)."""
-    W = np.array(W, dtype=float)
-    n = model.cut_axis
-    W[:, :3] -= np.sum(W[:, :3] * n, axis=1)[:, None] * n
-    return W
+@njit
+def ft_body_wrenches_kernel(kd, ft, cut_angles, cut_mask, out):
+    """The F/T readings of the cuts in cut_mask as external wrenches on the cut end bodies
+    (Eq. 17), added into out (nb, 6): their constraint part only, i.e. minus the component about
+    the joint axis (the motor's own torque; the five Gamma_S directions, control-notes 2)."""
+    cut_axis = kd[14]
+    W = np.zeros(ft.shape)
+    for c in range(W.shape[0]):
+        if not cut_mask[c]:
+            continue
+        mn = ft[c, 0] * cut_axis[c, 0] + ft[c, 1] * cut_axis[c, 1] + ft[c, 2] * cut_axis[c, 2]
+        for k in range(3):
+            W[c, k] = ft[c, k] - mn * cut_axis[c, k]
+            W[c, 3 + k] = ft[c, 3 + k]
+    _cut_body_wrenches_kernel(kd, W, cut_angles, out)
 
 
 @dataclass
@@ -323,13 +319,13 @@ def _project(kd, o, I, PI, IS, Iqi):
         for c in range(3):
             IS[r, c] = I[r, c]
     _inv3(I[:3, :3], Iqi)
+    T = np.empty((6, 3))                                           # I Gamma_T I_q^-1
+    for r in range(6):
+        for b in range(3):
+            T[r, b] = IS[r, 0] * Iqi[0, b] + IS[r, 1] * Iqi[1, b] + IS[r, 2] * Iqi[2, b]
     for r in range(6):
         for c in range(6):
-            acc = 0.0
-            for a in range(3):
-                for b in range(3):
-                    acc += IS[r, a] * Iqi[a, b] * IS[c, b]
-            PI[r, c] = I[r, c] - acc
+            PI[r, c] = I[r, c] - (T[r, 0] * IS[c, 0] + T[r, 1] * IS[c, 1] + T[r, 2] * IS[c, 2])
     return 3
 
 
@@ -342,12 +338,11 @@ def _project_vec(n, IS, Iqi, kd, o, F, out):
         for r in range(6):
             out[r] = F[r] - IS[r, 0] * Iqi[0, 0] * sF
     else:
+        y0 = Iqi[0, 0] * F[0] + Iqi[0, 1] * F[1] + Iqi[0, 2] * F[2]
+        y1 = Iqi[1, 0] * F[0] + Iqi[1, 1] * F[1] + Iqi[1, 2] * F[2]
+        y2 = Iqi[2, 0] * F[0] + Iqi[2, 1] * F[1] + Iqi[2, 2] * F[2]
         for r in range(6):
-            acc = 0.0
-            for a in range(3):
-                for b in range(3):
-                    acc += IS[r, a] * Iqi[a, b] * F[b]
-            out[r] = F[r] - acc
+            out[r] = F[r] - (IS[r, 0] * y0 + IS[r, 1] * y1 + IS[r, 2] * y2)
 
 
 @njit
@@ -361,9 +356,15 @@ def hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1):
                 I_1[j, r, c] += I_body[j, r, c]
         mv6(I_body[j], V[j], IV)
         mv6(I_body[j], V_t[j], IA)
-        g = _crf_mul(V[j], IV)
+        w0, w1, w2, u0, u1, u2 = V[j, 0], V[j, 1], V[j, 2], V[j, 3], V[j, 4], V[j, 5]
+        F0[j, 0] += w1 * IV[2] - w2 * IV[1] + u1 * IV[5] - u2 * IV[4]    # V x* (I V)
+        F0[j, 1] += w2 * IV[0] - w0 * IV[2] + u2 * IV[3] - u0 * IV[5]
+        F0[j, 2] += w0 * IV[1] - w1 * IV[0] + u0 * IV[4] - u1 * IV[3]
+        F0[j, 3] += w1 * IV[5] - w2 * IV[4]
+        F0[j, 4] += w2 * IV[3] - w0 * IV[5]
+        F0[j, 5] += w0 * IV[4] - w1 * IV[3]
         for r in range(6):
-            F0[j, r] += g[r] + IA[r] - f_ext[j, r]
+            F0[j, r] += IA[r] - f_ext[j, r]
             F1[j, r] += -motor_w[j, r]
     PI = np.empty((6, 6))
     IS = np.empty((6, 3))
@@ -387,19 +388,23 @@ def hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1):
 
 
 @njit
-def hybrid_contribution_kernel(kd, j, X, I_1, F0, F1, qdd_cmd, active):
-    I_c = np.zeros((6, 6))
-    F0_c = np.empty(6)
-    F1_c = np.empty(6)
+def hybrid_contribution_kernel(kd, j, X, I_1, F0, F1, qdd_cmd, active, I_c, F0_c, F1_c):
+    """What subsystem top joint j hands to the body it hangs from (Eq. 25), added into I_c,
+    F0_c, F1_c: an active joint with its commanded acceleration, the passive one projected."""
     tmp = np.empty((6, 6))
     v = np.empty(6)
+    xf = np.empty(6)
     axis = kd[6]
     if active:
         xt_i_x_add(X[j], I_1[j], tmp, I_c)
         for r in range(6):
             v[r] = F0[j, r] + (I_1[j, r, 0] * axis[j, 0] + I_1[j, r, 1] * axis[j, 1] + I_1[j, r, 2] * axis[j, 2]) * qdd_cmd
-        mtv6(X[j], v, F0_c)
-        mtv6(X[j], F1[j], F1_c)
+        mtv6(X[j], v, xf)
+        for r in range(6):
+            F0_c[r] += xf[r]
+        mtv6(X[j], F1[j], xf)
+        for r in range(6):
+            F1_c[r] += xf[r]
     else:
         PI = np.empty((6, 6))
         IS = np.empty((6, 3))
@@ -407,10 +412,13 @@ def hybrid_contribution_kernel(kd, j, X, I_1, F0, F1, qdd_cmd, active):
         n = _project(kd, j, I_1[j], PI, IS, Iqi)
         xt_i_x_add(X[j], PI, tmp, I_c)
         _project_vec(n, IS, Iqi, kd, j, F0[j], v)
-        mtv6(X[j], v, F0_c)
+        mtv6(X[j], v, xf)
+        for r in range(6):
+            F0_c[r] += xf[r]
         _project_vec(n, IS, Iqi, kd, j, F1[j], v)
-        mtv6(X[j], v, F1_c)
-    return I_c, F0_c, F1_c
+        mtv6(X[j], v, xf)
+        for r in range(6):
+            F1_c[r] += xf[r]
 
 
 @njit
@@ -566,7 +574,8 @@ def hybrid_backward(sub, body_wrenches, motor_wrenches, children, qdd_cmd_of, ac
     sub.I_q0 = float(_joint_inertia(sub.kd, sub.top, sub.I_1))
     sub.qdd_cmd = float(qdd_cmd_of(sub.I_q0))
     sub.active = bool(active)
-    I_c, F0_c, F1_c = hybrid_contribution_kernel(sub.kd, sub.top, sub.X, sub.I_1, sub.F0, sub.F1, sub.qdd_cmd, sub.active)
+    I_c, F0_c, F1_c = np.zeros((6, 6)), np.zeros(6), np.zeros(6)
+    hybrid_contribution_kernel(sub.kd, sub.top, sub.X, sub.I_1, sub.F0, sub.F1, sub.qdd_cmd, sub.active, I_c, F0_c, F1_c)
     return HybridOutbound(I_c, F0_c, F1_c)
 
 
@@ -620,14 +629,8 @@ def fused_bus_rooted_kernel(kd, sub_bodies, sub_len, sub_order, sub_parent_body,
     readings (nc, 6); the constraint part (Gamma_S directions) is taken here (control-notes 2)."""
     ns = sub_len.shape[0]
     nb = X.shape[0]
-    cut_axis = kd[14]
-    W = ft.copy()
-    for c in range(W.shape[0]):                  # constraint part: drop the motor's own torque
-        mn = W[c, 0] * cut_axis[c, 0] + W[c, 1] * cut_axis[c, 1] + W[c, 2] * cut_axis[c, 2]
-        for k in range(3):
-            W[c, k] -= mn * cut_axis[c, k]
     f_ext[:, :] = 0.0
-    _cut_body_wrenches_kernel(kd, W, cut_angles, f_ext)
+    ft_body_wrenches_kernel(kd, ft, cut_angles, np.ones(ft.shape[0], dtype=np.bool_), f_ext)
     x1 = np.empty(ns)
     x2 = np.empty(ns)
     qdd_d = np.empty(ns)
@@ -666,13 +669,12 @@ def fused_bus_rooted_kernel(kd, sub_bodies, sub_len, sub_order, sub_parent_body,
             qdd_cmd[s] = qdd_d[s] - (g[0] * x1[s] + g[1] * x2[s]) / I_q0           # Eq. (50)
         else:
             qdd_cmd[s] = ft_acceleration_scalar(x1[s], x2[s], qdd_d[s], g[0], g[1], g[2], g[3], g[4], g[5], g[6])
-        I_c, F0_c, F1_c = hybrid_contribution_kernel(kd, t, X, I_1, F0, F1, qdd_cmd[s], sub_active[s])
         pb = sub_parent_body[s]
         if pb > 0:
-            I_1[pb] += I_c
-            F0[pb] += F0_c
-            F1[pb] += F1_c
+            hybrid_contribution_kernel(kd, t, X, I_1, F0, F1, qdd_cmd[s], sub_active[s], I_1[pb], F0[pb], F1[pb])
         else:                                    # the bus root: I_1b V_b' = u_b - F_TXb
+            I_c, F0_c, F1_c = np.zeros((6, 6)), np.zeros(6), np.zeros(6)
+            hybrid_contribution_kernel(kd, t, X, I_1, F0, F1, qdd_cmd[s], sub_active[s], I_c, F0_c, F1_c)
             Ib = I_b + I_c
             IV = np.empty(6)
             mv6(I_b, V[0], IV)

@@ -12,6 +12,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from sprbm_sim._jit import njit
+from sprbm_sim.closure import (closure_bias_kernel, dependent_solve, factor_dependent, independent_map_factored,
+                               newton_closure)
+from sprbm_sim.kinematics import body_twists
+
 
 class Poly434:
     """One scalar 4-3-.-3-4 trajectory from x0 at t0 to x1 at t0 + T, held outside."""
@@ -197,49 +202,43 @@ class DesiredTrajectory:
         return self._bus_table
 
     def _build(self, ss):
-        from sprbm_sim.api import _closure
+        from sprbm_sim.kinematics import support_matrix
+        from sprbm_sim.plant import make_data
         m = self.model
         n = len(self.t)
-        ind_q = [m.q_idx[m.body(j)] for j in self.sc.independent_joints]
-        ind_v = [m.v_idx[m.body(j)] for j in self.sc.independent_joints]
+        k_end = min(int(round(self.sc.t_track / self.sc.dt)), n - 1)
+        prof = np.array([p.table(self.t[:k_end + 1]) for p in self.profiles])          # (5, 3, k_end + 1)
         self.q = np.zeros((n, m.nq))
         self.v = np.zeros((n, m.nv))
         self.a = np.zeros((n, m.nv))
-        q = self.q0.copy()
-        k_end = int(round(self.sc.t_track / self.sc.dt))
-        for k, t in enumerate(self.t):
-            if k > k_end:                        # stable stage: hold
-                self.q[k] = self.q[k_end]
-                continue
-            th, thd, thdd = self.independent(t)
-            q[ind_q] = th
-            q = ss.solve_closure(m, q)
-            G = ss.independent_map(m, q)
-            vI = np.zeros(G.shape[1])
-            aI = np.zeros(G.shape[1])
-            vI[6:] = thd
-            aI[6:] = thdd
-            v = G @ vI
-            # dependent accelerations: J_D a_D = -J_I a_I - J' v
-            gam = _constraint_bias(m, q, v)
-            J = _closure(m, q)[1]
-            JD = J[:, m.dependent_v]
-            cD = -np.linalg.lstsq(JD, gam, rcond=None)[0]
-            a = G @ aI
-            a[m.dependent_v] += cD
-            self.q[k], self.v[k], self.a[k] = q, v, a
+        st, k = desired_motion_kernel(m.kd, support_matrix(m), m.independent_v, m.dependent_v,
+                                      self.ind_q.astype(np.int64), self.q0.copy(),
+                                      np.ascontiguousarray(prof[:, 0].T), np.ascontiguousarray(prof[:, 1].T),
+                                      np.ascontiguousarray(prof[:, 2].T), make_data(m), self.q, self.v, self.a)
+        if st != 0:
+            raise ss.ClosureError(self.t[k], f"the desired motion does not close at t = {self.t[k]:.3f} s "
+                                  f"({'singular' if st == 2 else 'no closed configuration'})")
+        self.q[k_end + 1:] = self.q[k_end]       # stable stage: hold (zero speed and acceleration)
 
     def sparse_at(self, k):
         """Desired (q, v, v') at step k with only what the controllers read filled: the five
-        independent joints and the bus's desired q_b' (no closure solve; the node graph's path)."""
-        t = min(k, len(self.t) - 1) * self.sc.dt
-        th, thd, thdd = self.independent(t)
+        independent joints and the bus's desired q_b' (no closure solve; the node graph's path).
+        From tables of the whole run, built once."""
+        if getattr(self, "_ind_table", None) is None:
+            self._ind_table = np.array([p.table(self.t) for p in self.profiles])      # (5, 3, n)
+        k = min(k, len(self.t) - 1)
         q = np.zeros(self.model.nq)
         v = np.zeros(self.model.nv)
         a = np.zeros(self.model.nv)
-        q[self.ind_q], v[self.ind_v], a[self.ind_v] = th, thd, thdd
-        a[3:6] = self.bus(t)[2]
+        tab = self._ind_table[:, :, k]
+        q[self.ind_q], v[self.ind_v], a[self.ind_v] = tab[:, 0], tab[:, 1], tab[:, 2]
+        a[3:6] = self.bus_table()[2][k]
         return q, v, a
+
+    def bus_at(self, k):
+        """DesiredTrajectory.bus at step k (held after the end), from bus_table."""
+        k = min(k, len(self.t) - 1)
+        return tuple(x[k] for x in self.bus_table())
 
     def at(self, k):
         """Desired (q, v, v') at control step k (held after the end)."""
@@ -257,3 +256,41 @@ def _constraint_bias(model, q, v):
     gam = np.zeros(5 * model.nc)
     closure_bias_kernel(model.kd, ws["R"], ws["p"], ws["V"], ws["V_t"], gam)
     return gam
+
+
+@njit
+def desired_motion_kernel(kd, support, ind, dep, ind_q, q, th, thd, thdd, d, Q, V, A):
+    """The desired motion of every joint at the instants of th (rows): the independent joints
+    from the profiles, the dependent ones from the closure (Newton from the previous instant),
+    their speeds from Eq. (27), v = G q_I, and their accelerations from J v' + J' v = 0.
+    Returns (status, row): 0 when every row closed."""
+    nI = ind.shape[0]
+    vI = np.zeros(nI)
+    aI = np.zeros(nI)
+    for k in range(th.shape[0]):
+        for i in range(ind_q.shape[0]):
+            q[ind_q[i]] = th[k, i]
+            vI[6 + i] = thd[k, i]
+            aI[6 + i] = thdd[k, i]
+        it, res = newton_closure(kd, support, dep, q, 1e-12, 50, d.R, d.p, d.Rrel, d.X, d.W, d.L, d.J, d.e,
+                                 d.J_axis, d.JD, d.N, d.LN, d.qn, d.dv, d.dx, d.tmp)
+        if it < 0 or factor_dependent(d.J, dep, d.JD, d.N, d.LN) <= 0.0:
+            return 2, k
+        if res > 1e-10:
+            return 1, k
+        independent_map_factored(d.J, ind, dep, d.JD, d.LN, d.G, d.col, d.tmp)
+        for r in range(V.shape[1]):
+            acc = 0.0
+            acc2 = 0.0
+            for c in range(nI):
+                acc += d.G[r, c] * vI[c]
+                acc2 += d.G[r, c] * aI[c]
+            V[k, r] = acc
+            A[k, r] = acc2
+        body_twists(kd, d.X, V[k], d.V, d.V_t)
+        closure_bias_kernel(kd, d.R, d.p, d.V, d.V_t, d.gam)
+        dependent_solve(d.JD, d.LN, d.gam, d.col, d.tmp)
+        for r in range(dep.shape[0]):
+            A[k, dep[r]] += d.col[r]
+        Q[k] = q
+    return 0, th.shape[0] - 1

@@ -147,7 +147,10 @@ def _closure_at(kd, support, q, R, p, Rrel, X, W, L, J, e, J_axis):
     forward_kinematics(kd, q, R, p, Rrel, X)
     body_jacobian_columns(kd, q, R, p, W, L)
     closure_kernel(kd, R, p, W, L, support, J, e, J_axis)
-    return np.max(np.abs(e))
+    res = 0.0
+    for k in range(e.shape[0]):
+        res = max(res, abs(e[k]))
+    return res
 
 
 @njit

@@ -97,7 +97,7 @@ def bias_kernel(kd, X, V, V_t, f_ext, h):
     """F_t of Eq. (14): the generalized inertial force at zero joint accelerations,
     sum of X_j = V_j x* I_j V_j and I_j V_jt (Eq. 13), minus external wrenches f_ext
     (body frame, at the body origin)."""
-    parent, v_idx, I_body = kd[0], kd[3], kd[7]
+    parent, jtype, v_idx, axis, I_body = kd[0], kd[1], kd[3], kd[6], kd[7]
     nb = parent.shape[0]
     f = np.empty((nb, 6))
     IV = np.empty(6)
@@ -106,18 +106,25 @@ def bias_kernel(kd, X, V, V_t, f_ext, h):
     for i in range(nb):
         mv6(I_body[i], V[i], IV)
         mv6(I_body[i], V_t[i], IA)
-        g = _crf_mul(V[i], IV)
-        for k in range(6):
-            f[i, k] = IA[k] + g[k] - f_ext[i, k]
-    S = np.zeros((6, 6))
+        w0, w1, w2, u0, u1, u2 = V[i, 0], V[i, 1], V[i, 2], V[i, 3], V[i, 4], V[i, 5]
+        # V x* (I V) = [w x n + v x f; w x f]
+        f[i, 0] = IA[0] + w1 * IV[2] - w2 * IV[1] + u1 * IV[5] - u2 * IV[4] - f_ext[i, 0]
+        f[i, 1] = IA[1] + w2 * IV[0] - w0 * IV[2] + u2 * IV[3] - u0 * IV[5] - f_ext[i, 1]
+        f[i, 2] = IA[2] + w0 * IV[1] - w1 * IV[0] + u0 * IV[4] - u1 * IV[3] - f_ext[i, 2]
+        f[i, 3] = IA[3] + w1 * IV[5] - w2 * IV[4] - f_ext[i, 3]
+        f[i, 4] = IA[4] + w2 * IV[3] - w0 * IV[5] - f_ext[i, 4]
+        f[i, 5] = IA[5] + w0 * IV[4] - w1 * IV[3] - f_ext[i, 5]
     for i in range(nb - 1, -1, -1):
-        n = joint_subspace(kd, i, S)
         vi = v_idx[i]
-        for c in range(n):
-            acc = 0.0
-            for k in range(6):
-                acc += S[k, c] * f[i, k]
-            h[vi + c] = acc
+        if jtype[i] == REVOLUTE:               # Gamma_T^T f (Eq. 59)
+            h[vi] = axis[i, 0] * f[i, 0] + axis[i, 1] * f[i, 1] + axis[i, 2] * f[i, 2]
+        elif jtype[i] == SPHERICAL:
+            for c in range(3):
+                h[vi + c] = f[i, c]
+        else:                                  # q_b = [v_b; omega_b] against [n; f]
+            for c in range(3):
+                h[vi + c] = f[i, 3 + c]
+                h[vi + 3 + c] = f[i, c]
         lam = parent[i]
         if lam >= 0:
             mtv6(X[i], f[i], tmp)

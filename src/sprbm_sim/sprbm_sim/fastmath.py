@@ -87,19 +87,33 @@ def mtv6(A, x, out):
 
 @njit(inline="always")
 def xt_i_x_add(X, I, tmp, out):
-    """out += X^T I X for 6x6 matrices (tmp: 6x6 scratch)."""
-    for i in range(6):
-        for j in range(6):
+    """out += X^T I X for a motion transform X = [[E, 0], [B, E]] of Eq. (8) (as built by
+    motion_transform_into) and a symmetric 6x6 I: the block structure saves a third of the
+    products (tmp: 6x6 scratch, holds I X)."""
+    for i in range(6):                       # tmp = I X: left block column I[:, :3] E + I[:, 3:] B
+        for j in range(3):
             acc = 0.0
-            for k in range(6):
-                acc += I[i, k] * X[k, j]
+            acc2 = 0.0
+            for k in range(3):
+                acc += I[i, k] * X[k, j] + I[i, 3 + k] * X[3 + k, j]
+                acc2 += I[i, 3 + k] * X[k, j]            # right block column: I[:, 3:] E
             tmp[i, j] = acc
-    for i in range(6):
+            tmp[i, 3 + j] = acc2
+    for i in range(3):
         for j in range(6):
-            acc = 0.0
-            for k in range(6):
-                acc += X[k, i] * tmp[k, j]
+            acc = 0.0                                     # top rows: E^T tmp_top + B^T tmp_bottom
+            for k in range(3):
+                acc += X[k, i] * tmp[k, j] + X[3 + k, i] * tmp[3 + k, j]
             out[i, j] += acc
+        for j in range(3, 6):                             # bottom right: E^T tmp[3:, 3:]
+            acc = 0.0
+            for k in range(3):
+                acc += X[k, i] * tmp[3 + k, j]
+            out[3 + i, j] += acc
+    for i in range(3):                                    # bottom left: the top right's transpose
+        for j in range(3):
+            out[3 + i, j] += (X[0, j] * tmp[0, 3 + i] + X[1, j] * tmp[1, 3 + i] + X[2, j] * tmp[2, 3 + i]
+                              + X[3, j] * tmp[3, 3 + i] + X[4, j] * tmp[4, 3 + i] + X[5, j] * tmp[5, 3 + i])
 
 
 @njit(inline="always")

@@ -188,36 +188,36 @@ def integrate_config(kd, q, dv, out):
     (the bus: position by R_b dv_lin, attitude by exp(dv_ang) in the bus frame)."""
     parent, jtype, q_idx, v_idx = kd[0], kd[1], kd[2], kd[3]
     out[:] = q
+    Rb = np.empty((3, 3))
     for i in range(parent.shape[0]):
         qi, vi, t = q_idx[i], v_idx[i], jtype[i]
         if t == REVOLUTE:
             out[qi] = q[qi] + dv[vi]
         elif t == SPHERICAL:
-            out[qi:qi + 4] = _quat_step(q[qi:qi + 4], dv[vi:vi + 3])
+            _quat_step_into(q[qi:qi + 4], dv[vi:vi + 3], out[qi:qi + 4])
         else:
-            Rb = quat_to_rot(q[qi + 3:qi + 7])
-            out[qi:qi + 3] = q[qi:qi + 3] + Rb @ dv[vi:vi + 3]
-            out[qi + 3:qi + 7] = _quat_step(q[qi + 3:qi + 7], dv[vi + 3:vi + 6])
+            quat_rot_into(q[qi + 3:qi + 7], Rb)
+            for k in range(3):
+                out[qi + k] = q[qi + k] + Rb[k, 0] * dv[vi] + Rb[k, 1] * dv[vi + 1] + Rb[k, 2] * dv[vi + 2]
+            _quat_step_into(q[qi + 3:qi + 7], dv[vi + 3:vi + 6], out[qi + 3:qi + 7])
 
 
-@njit
-def _quat_step(Q, phi):
-    from_phi = np.empty(4)
+@njit(inline="always")
+def _quat_step_into(Q, phi, r):
+    """r = Q (x) exp(phi / 2), normalized (r may not alias Q)."""
     angle = np.sqrt(phi[0] ** 2 + phi[1] ** 2 + phi[2] ** 2)
     if angle < 1e-12:
-        from_phi[0] = 1.0
-        from_phi[1:] = 0.5 * phi
+        b0, b1, b2, b3 = 1.0, 0.5 * phi[0], 0.5 * phi[1], 0.5 * phi[2]
     else:
         s = np.sin(0.5 * angle) / angle
-        from_phi[0] = np.cos(0.5 * angle)
-        from_phi[1:] = s * phi
-    r = np.empty(4)
-    a, b = Q, from_phi
-    r[0] = a[0] * b[0] - a[1] * b[1] - a[2] * b[2] - a[3] * b[3]
-    r[1] = a[0] * b[1] + a[1] * b[0] + a[2] * b[3] - a[3] * b[2]
-    r[2] = a[0] * b[2] - a[1] * b[3] + a[2] * b[0] + a[3] * b[1]
-    r[3] = a[0] * b[3] + a[1] * b[2] - a[2] * b[1] + a[3] * b[0]
-    return r / np.sqrt(np.sum(r * r))
+        b0, b1, b2, b3 = np.cos(0.5 * angle), s * phi[0], s * phi[1], s * phi[2]
+    a0, a1, a2, a3 = Q[0], Q[1], Q[2], Q[3]
+    r0 = a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3
+    r1 = a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2
+    r2 = a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1
+    r3 = a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0
+    n = np.sqrt(r0 * r0 + r1 * r1 + r2 * r2 + r3 * r3)
+    r[0], r[1], r[2], r[3] = r0 / n, r1 / n, r2 / n, r3 / n
 
 
 @njit
@@ -225,26 +225,26 @@ def config_rate(kd, q, v, qdot):
     """Time derivative of the configuration vector for velocity v (quaternion kinematics
     Q' = Q (x) [0, w/2] with w in the child/bus frame; bus position rate R_b v_b)."""
     parent, jtype, q_idx, v_idx = kd[0], kd[1], kd[2], kd[3]
+    Rb = np.empty((3, 3))
     for i in range(parent.shape[0]):
         qi, vi, t = q_idx[i], v_idx[i], jtype[i]
         if t == REVOLUTE:
             qdot[qi] = v[vi]
         elif t == SPHERICAL:
-            qdot[qi:qi + 4] = _quat_rate(q[qi:qi + 4], v[vi:vi + 3])
+            _quat_rate_into(q[qi:qi + 4], v[vi:vi + 3], qdot[qi:qi + 4])
         else:
-            Rb = quat_to_rot(q[qi + 3:qi + 7])
-            qdot[qi:qi + 3] = Rb @ v[vi:vi + 3]
-            qdot[qi + 3:qi + 7] = _quat_rate(q[qi + 3:qi + 7], v[vi + 3:vi + 6])
+            quat_rot_into(q[qi + 3:qi + 7], Rb)
+            for k in range(3):
+                qdot[qi + k] = Rb[k, 0] * v[vi] + Rb[k, 1] * v[vi + 1] + Rb[k, 2] * v[vi + 2]
+            _quat_rate_into(q[qi + 3:qi + 7], v[vi + 3:vi + 6], qdot[qi + 3:qi + 7])
 
 
-@njit
-def _quat_rate(Q, w):
-    r = np.empty(4)
+@njit(inline="always")
+def _quat_rate_into(Q, w, r):
     r[0] = 0.5 * (-Q[1] * w[0] - Q[2] * w[1] - Q[3] * w[2])
     r[1] = 0.5 * (Q[0] * w[0] + Q[2] * w[2] - Q[3] * w[1])
     r[2] = 0.5 * (Q[0] * w[1] - Q[1] * w[2] + Q[3] * w[0])
     r[3] = 0.5 * (Q[0] * w[2] + Q[1] * w[1] - Q[2] * w[0])
-    return r
 
 
 @njit
@@ -252,7 +252,8 @@ def normalize_quaternions(kd, q):
     jtype, q_idx = kd[1], kd[2]
     for i in range(jtype.shape[0]):
         qi = q_idx[i]
-        if jtype[i] == SPHERICAL:
-            q[qi:qi + 4] /= np.sqrt(np.sum(q[qi:qi + 4] ** 2))
-        elif jtype[i] == FREE:
-            q[qi + 3:qi + 7] /= np.sqrt(np.sum(q[qi + 3:qi + 7] ** 2))
+        if jtype[i] == SPHERICAL or jtype[i] == FREE:
+            o = qi if jtype[i] == SPHERICAL else qi + 3
+            n = np.sqrt(q[o] * q[o] + q[o + 1] * q[o + 1] + q[o + 2] * q[o + 2] + q[o + 3] * q[o + 3])
+            for k in range(4):
+                q[o + k] /= n

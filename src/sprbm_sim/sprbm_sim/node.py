@@ -9,6 +9,7 @@ torque for that step, the bus wrench kept if it arrived (else zero); the fault g
 """
 from __future__ import annotations
 
+import math
 import os
 import signal
 import sys
@@ -24,6 +25,13 @@ import rclpy  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+
+from builtin_interfaces.msg import Time  # noqa: E402
+from geometry_msgs.msg import WrenchStamped  # noqa: E402
+from nav_msgs.msg import Odometry  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+from sensor_msgs.msg import JointState  # noqa: E402
+from sprbm_interfaces.msg import MechanismState  # noqa: E402
 
 from . import topics as T  # noqa: E402
 
@@ -68,7 +76,6 @@ def declare(node, name, default, check=None, what="", as_str=False):
 def stamp_of(k, dt):
     """Exact stamp of step k (standard messages carry the step index as stamp / dt)."""
     ns = int(round(k * dt * 1e9))
-    from builtin_interfaces.msg import Time
     return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
 
 
@@ -77,11 +84,12 @@ def step_of(stamp, dt):
 
 
 def finite(*arrays, sizes=None):
+    """Every number finite (and each array of the given size). A plain sum is NaN or inf as
+    soon as one entry is, and is several times cheaper than numpy on a message's short array."""
     for k, a in enumerate(arrays):
-        a = np.asarray(a, dtype=float)
-        if sizes is not None and a.size != sizes[k]:
+        if sizes is not None and len(a) != sizes[k]:
             return False
-        if not np.all(np.isfinite(a)):
+        if not math.isfinite(sum(a)):
             return False
     return True
 
@@ -154,9 +162,11 @@ def spin_node(node_factory, args=None):
             stop["flag"] = True
         signal.signal(signal.SIGTERM, on_term)
         from rclpy.executors import ExternalShutdownException
+        from rclpy.task import Future
+        done = getattr(node, "done", None) or Future()     # only the simulator finishes by itself
         try:
             while rclpy.ok() and not stop["flag"] and not getattr(node, "finished", False):
-                ex.spin_once(timeout_sec=0.1)
+                ex.spin_until_future_complete(done, timeout_sec=0.1)
         except ExternalShutdownException:       # SIGINT: rclpy shut the context down
             return 0
         return int(getattr(node, "exit_code", 0))
@@ -222,7 +232,9 @@ class SimulatorNode(Node):
         self.diag = Diagnostics(self, name)
         self.ready_nodes = set()
         self.started = False
-        self.finished = False
+        from rclpy.task import Future
+        self.done = Future()            # completed when the run ends (executors wait on it)
+        self._finished = False
         self.exit_code = 0
         self.u_M = None
         self.u_b = None
@@ -237,6 +249,16 @@ class SimulatorNode(Node):
         self.step_wall = []
         self.history = []          # (k, u_M, u_b) applied at each step
         self.timer = self.create_timer(0.01, self._tick)
+
+    @property
+    def finished(self):
+        return self._finished
+
+    @finished.setter
+    def finished(self, value):
+        self._finished = bool(value)
+        if value and not self.done.done():
+            self.done.set_result(True)
 
     # -- lockstep -------------------------------------------------------------------------
     def _on_ready(self, msg):
@@ -332,11 +354,6 @@ class SimulatorNode(Node):
                 json.dump(st, fh)
 
     def publish_step(self):
-        from geometry_msgs.msg import WrenchStamped
-        from nav_msgs.msg import Odometry
-        from rosgraph_msgs.msg import Clock
-        from sensor_msgs.msg import JointState
-        from sprbm_interfaces.msg import MechanismState
         m, p = self.model, self.plant
         st = stamp_of(self.k, self.dt)
         self.u_M = self.u_b = None

@@ -130,7 +130,8 @@ def dynamics_terms(kd, support, ind, dep, q, vI, project, d):
     (Newton on the dependent coordinates when project, else the kinematics at q as it is), G of
     Eq. (27), v = G vI, M and F_t of Eq. (14), c (the velocity-product part of the dependent
     accelerations, J v' + J' v = 0), and the reduced dynamics Mr = G^T M G (factored) and
-    F = G^T (F_t + M c). Returns (status, closure residual, sigma_min of J_D)."""
+    F = G^T (F_t + M c). Returns (status, closure residual, sigma_min of J_D; NaN unless
+    project: the singularity check belongs to closed states)."""
     if not (_all_finite(q) and _all_finite(vI)):
         return ST_NONFINITE, 0.0, 0.0
     if project:
@@ -142,15 +143,17 @@ def dynamics_terms(kd, support, ind, dep, q, vI, project, d):
         res = _closure_at(kd, support, q, d.R, d.p, d.Rrel, d.X, d.W, d.L, d.J, d.e, d.J_axis)
     if factor_dependent(d.J, dep, d.JD, d.N, d.LN) <= 0.0:
         return ST_SINGULAR, res, 0.0
-    if d.warm[0] == 0.0:         # a cold start of the inverse iteration: converge it once
-        for _ in range(20):
-            smallest_eigenvalue(d.N, d.LN, d.sv, d.sy)
-        d.warm[0] = 1.0
-    sig = np.sqrt(max(smallest_eigenvalue(d.N, d.LN, d.sv, d.sy), 0.0))
-    if sig < SINGULAR_TOL:
-        return ST_SINGULAR, res, sig
-    if project and res > 1e-9:
-        return ST_CLOSURE, res, sig
+    sig = np.nan                 # checked where the state is closed; RK4's stages lie between
+    if project:
+        if d.warm[0] == 0.0:     # a cold start of the inverse iteration: converge it once
+            for _ in range(20):
+                smallest_eigenvalue(d.N, d.LN, d.sv, d.sy)
+            d.warm[0] = 1.0
+        sig = np.sqrt(max(smallest_eigenvalue(d.N, d.LN, d.sv, d.sy), 0.0))
+        if sig < SINGULAR_TOL:
+            return ST_SINGULAR, res, sig
+        if res > 1e-9:
+            return ST_CLOSURE, res, sig
     independent_map_factored(d.J, ind, dep, d.JD, d.LN, d.G, d.col, d.tmp)
     nv, nI = d.G.shape
     for r in range(nv):
@@ -341,6 +344,10 @@ def sensor_wrenches_kernel(kd, dep, motor_c, u_M, d, out):
                 out[c, k] += u_M[m] * cut_axis[c, k]
 
 
+_ZERO6 = np.zeros(6)
+_ZERO6.flags.writeable = False
+
+
 def _as_wrench(value, name):
     arr = np.zeros(6) if value is None else np.asarray(value, dtype=float).reshape(-1)
     if arr.shape != (6,):
@@ -404,7 +411,7 @@ class Plant:
     # -- core ---------------------------------------------------------------------------
     def _bus_args(self, t):
         if self.bus_motion is None:
-            return False, np.zeros(6)
+            return False, _ZERO6
         return True, np.asarray(self.bus_motion(t), dtype=float)
 
     def _check(self, st, res, sig):
@@ -421,10 +428,10 @@ class Plant:
 
     def evaluate(self, disturbance=None):
         """Re-solve the closure at the current state and fill the workspace (M, G, v, v', ...)."""
-        dist = _as_wrench(disturbance, "disturbance")
+        dist = _ZERO6 if disturbance is None else _as_wrench(disturbance, "disturbance")
+        held, a_bus = self._bus_args(self.t)
         st, res, sig = rhs_kernel(self.kd, self.support, self.ind, self.dep, self.motor_v, self.motor_c,
-                                  self._q, self._qI_dot, self.u_M, self.bus_wrench, dist, *self._bus_args(self.t),
-                                  self.data)
+                                  self._q, self._qI_dot, self.u_M, self.bus_wrench, dist, held, a_bus, self.data)
         self._check(st, res, sig)
         self.residual, self.sigma_min = res, sig
         self._fresh = True

@@ -114,14 +114,15 @@ def bench_montecarlo(sample, workers):
 
 def bench_offline_rss(duration):
     """Peak RSS of a fresh process that runs the four offline runs (what `make paper` runs per
-    controller), so that the benchmark's own imports (Pinocchio) do not count."""
+    controller), so that the benchmark's own imports (Pinocchio) do not count. VmHWM, not
+    ru_maxrss: Linux carries ru_maxrss across exec, so a child would report its parent's peak."""
     import subprocess
-    code = ("import resource, sprbm_sim as ss\n"
+    code = ("import sprbm_sim as ss\n"
             "from sprbm_bringup.runner import run\n"
             "from sprbm_control.trajectory import Scenario\n"
             "m = ss.load_model()\n"
             f"[run(c, Scenario(duration={duration}), m) for c in ('rft', 'cft', 'rpd', 'dft')]\n"
-            "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)\n")
+            "print([int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM')][0] / 1024)\n")
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
     return float(out.stdout.strip().splitlines()[-1])
 

@@ -214,13 +214,28 @@ def _inertia(path, key, value):
     return J
 
 
+_PARSED = {}
+
+
+def _parsed(path):
+    """The file's YAML, parsed once per (path, size, mtime): a Monte Carlo sweep loads the
+    nominal model once per run, and parsing is most of a load. A deep copy, so that _build can
+    never change the cached tree."""
+    import copy
+    st = os.stat(path)
+    key = (os.path.abspath(path), st.st_size, st.st_mtime_ns)
+    if key not in _PARSED:
+        with open(path) as fh:
+            _PARSED[key] = yaml.safe_load(fh)
+    return copy.deepcopy(_PARSED[key])
+
+
 def load_model(path=None, scale=1.0):
     """Load and validate a model file. ``scale`` multiplies every mass and inertia
     (the controllers' nominal model is ``scale=5/6``, Section V)."""
     path = os.fspath(path) if path is not None else DEFAULT_MODEL
     try:
-        with open(path) as fh:
-            raw = yaml.safe_load(fh)
+        raw = _parsed(path)
     except FileNotFoundError:
         raise ModelError(f"{path}: file not found") from None
     except OSError as exc:

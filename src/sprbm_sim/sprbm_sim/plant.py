@@ -177,15 +177,12 @@ def dynamics_terms(kd, support, ind, dep, q, vI, project, d):
             if d.G[dep[r], k] != 0.0:
                 d.trivial[k] = 0.0
                 break
-    for k in range(nI):                    # MG = M G
-        if d.trivial[k] == 1.0:
-            for r in range(nv):
-                d.MG[r, k] = d.M[r, ind[k]]
-            continue
+    for k in range(nI):                    # MG = M G; G's column k is e_ind[k] on the independent rows
         for r in range(nv):
-            acc = 0.0
-            for s in range(nv):
-                acc += d.M[r, s] * d.G[s, k]
+            acc = d.M[r, ind[k]]
+            if d.trivial[k] == 0.0:
+                for s in range(dep.shape[0]):
+                    acc += d.M[r, dep[s]] * d.G[dep[s], k]
             d.MG[r, k] = acc
     for a in range(nI):                    # Mr = G^T M G, F = G^T (F_t + M c)
         for b in range(a + 1):

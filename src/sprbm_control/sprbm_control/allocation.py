@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import numpy as np
 
-import sprbm_sim as ss
 from sprbm_sim._jit import njit
 from sprbm_sim.plant import motor_map
 

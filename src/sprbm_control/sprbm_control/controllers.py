@@ -16,15 +16,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-import sprbm_sim as ss
 from sprbm_sim._jit import njit
-from sprbm_sim.api import _closure
 from sprbm_sim.plant import reduced_terms_kernel
 
 from .laws import FiniteTimeGains, PDGains, finite_time_acceleration
-from .recursion import (BusRoot, Inbound, Subsystem, ft_body_wrenches_kernel, hybrid_backward,
-                        hybrid_forward, motor_body_wrenches)
-from .trajectory import _constraint_bias
+from .recursion import Inbound, Subsystem, ft_body_wrenches_kernel
 
 JOINTS = ("1", "11", "21", "31", "12B")
 

@@ -19,15 +19,14 @@ Everything is computed with the controller's nominal model (masses x 5/6 in the 
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from sprbm_sim._jit import njit
-from sprbm_sim.fastmath import (axis_angle_into, cholesky_into, cholesky_solve_into, mm3, motion_transform_into, mtv6,
-                               mv3, mv6, quat_rot_into, xt_i_x_add)
-from sprbm_sim.kinematics import _crf_mul, _crm_mul, joint_subspace
-from sprbm_sim.spatial import axis_angle, quat_to_rot, skew
+from sprbm_sim.fastmath import (axis_angle_into, cholesky_into, cholesky_solve_into, crf_add, crm_add, mm3,
+                               motion_transform_into, mtv6, mv3, mv6, quat_rot_into, xt_i_x_add)
+from sprbm_sim.kinematics import _crf_mul, joint_subspace
 
 from .laws import ft_acceleration_scalar
 
@@ -40,12 +39,19 @@ DEFAULT_SPLIT = {
 }
 
 
+# The passes' scratch, one (8, 6, 6) array per caller so that no pass allocates: [0] Gamma_q I,
+# [1] X^T I X's product, [2][:, :3] I Gamma_T, [3][:3, :3] I_q^-1 (rows 3-4: two 3-vectors),
+# [4], [5] rows: 6-vectors, [6][:, :3] I Gamma_T I_q^-1, [7] two 3x3 rotations.
+SCRATCH_SHAPE = (8, 6, 6)
+
+
 @njit
-def local_transforms(kd, bodies, q, X):
-    """X_j of Eq. (8) for the subsystem's bodies, from their own joint coordinates only."""
+def local_transforms(kd, bodies, q, X, S):
+    """X_j of Eq. (8) for the subsystem's bodies, from their own joint coordinates only.
+    S: the caller's (8, 6, 6) scratch (no allocation in the passes; layout in SCRATCH_SHAPE)."""
     jtype, q_idx, R_place, p_place, axis = kd[1], kd[2], kd[4], kd[5], kd[6]
-    Rj = np.empty((3, 3))
-    Rr = np.empty((3, 3))
+    Rj = S[7, :3, :3]
+    Rr = S[7, 3:, :3]
     for j in bodies:
         qi = q_idx[j]
         if jtype[j] == 1:
@@ -57,12 +63,12 @@ def local_transforms(kd, bodies, q, X):
 
 
 @njit
-def inbound_kernel(kd, bodies, X, v, qdd_d, V, V_t, Vd0):
+def inbound_kernel(kd, bodies, X, v, qdd_d, V, V_t, Vd0, S):
     """Root -> end over the subsystem's bodies (tree order); the parent entries of the first
     body must hold the inbound message. Eqs. (8), (12), (13)."""
     parent, jtype, v_idx, axis = kd[0], kd[1], kd[3], kd[6]
-    vJ = np.empty(6)
-    aJ = np.empty(6)
+    vJ = S[5, 5]
+    aJ = S[5, 4]
     for j in bodies:
         vi = v_idx[j]
         for k in range(6):
@@ -89,13 +95,7 @@ def inbound_kernel(kd, bodies, X, v, qdd_d, V, V_t, Vd0):
             V[j, r] = acc
             V_t[j, r] = acc2
             Vd0[j, r] = acc3
-        w0, w1, w2, u0, u1, u2 = V[j, 0], V[j, 1], V[j, 2], V[j, 3], V[j, 4], V[j, 5]
-        V_t[j, 0] += w1 * vJ[2] - w2 * vJ[1]                         # Eq. (13): V x (Gamma q)
-        V_t[j, 1] += w2 * vJ[0] - w0 * vJ[2]
-        V_t[j, 2] += w0 * vJ[1] - w1 * vJ[0]
-        V_t[j, 3] += w1 * vJ[5] - w2 * vJ[4] + u1 * vJ[2] - u2 * vJ[1]
-        V_t[j, 4] += w2 * vJ[3] - w0 * vJ[5] + u2 * vJ[0] - u0 * vJ[2]
-        V_t[j, 5] += w0 * vJ[4] - w1 * vJ[3] + u0 * vJ[1] - u1 * vJ[0]
+        crm_add(V[j], vJ, V_t[j])                                    # Eq. (13): V x (Gamma q)
 
 
 @njit
@@ -230,6 +230,7 @@ class Subsystem:
         self.cut_bodies = [b for b in self.bodies if b in set(m.cut_a.tolist()) | set(m.cut_b.tolist())]
         nb = m.nb
         self.X = np.zeros((nb, 6, 6))
+        self.S = np.zeros(SCRATCH_SHAPE)
         self.V = np.zeros((nb, 6))
         self.V_t = np.zeros((nb, 6))
         self.Vd0 = np.zeros((nb, 6))
@@ -242,8 +243,8 @@ class Subsystem:
         """Root -> end pass over this subsystem's links; returns the triple of every own body."""
         p = self.parent_body
         self.V[p], self.V_t[p], self.Vd0[p] = msg.V, msg.V_t, msg.Vd0
-        local_transforms(self.kd, self.bodies, q, self.X)
-        inbound_kernel(self.kd, self.bodies, self.X, v, qdd_d, self.V, self.V_t, self.Vd0)
+        local_transforms(self.kd, self.bodies, q, self.X, self.S)
+        inbound_kernel(self.kd, self.bodies, self.X, v, qdd_d, self.V, self.V_t, self.Vd0, self.S)
 
     def message_for(self, body):
         b = int(body)
@@ -303,7 +304,7 @@ def _inv3(A, out):
 
 
 @njit(inline="always")
-def _project(kd, o, I, PI, IS, Iqi):
+def _project(kd, o, I, PI, IS, Iqi, T):
     """PI = Gamma_q I (Eq. 20) for body o's joint; IS = I Gamma_T (6 x n), Iqi = I_q^-1; returns n."""
     jtype, axis = kd[1], kd[6]
     if jtype[o] == 1:
@@ -319,7 +320,7 @@ def _project(kd, o, I, PI, IS, Iqi):
         for c in range(3):
             IS[r, c] = I[r, c]
     _inv3(I[:3, :3], Iqi)
-    T = np.empty((6, 3))                                           # I Gamma_T I_q^-1
+    # T = I Gamma_T I_q^-1
     for r in range(6):
         for b in range(3):
             T[r, b] = IS[r, 0] * Iqi[0, b] + IS[r, 1] * Iqi[1, b] + IS[r, 2] * Iqi[2, b]
@@ -346,35 +347,26 @@ def _project_vec(n, IS, Iqi, kd, o, F, out):
 
 
 @njit
-def hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1):
+def hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S):
     parent, I_body = kd[0], kd[7]
-    IV = np.empty(6)
-    IA = np.empty(6)
+    IV = S[4, 0]
+    IA = S[4, 1]
     for j in bodies:
         for r in range(6):
             for c in range(6):
                 I_1[j, r, c] += I_body[j, r, c]
         mv6(I_body[j], V[j], IV)
         mv6(I_body[j], V_t[j], IA)
-        w0, w1, w2, u0, u1, u2 = V[j, 0], V[j, 1], V[j, 2], V[j, 3], V[j, 4], V[j, 5]
-        F0[j, 0] += w1 * IV[2] - w2 * IV[1] + u1 * IV[5] - u2 * IV[4]    # V x* (I V)
-        F0[j, 1] += w2 * IV[0] - w0 * IV[2] + u2 * IV[3] - u0 * IV[5]
-        F0[j, 2] += w0 * IV[1] - w1 * IV[0] + u0 * IV[4] - u1 * IV[3]
-        F0[j, 3] += w1 * IV[5] - w2 * IV[4]
-        F0[j, 4] += w2 * IV[3] - w0 * IV[5]
-        F0[j, 5] += w0 * IV[4] - w1 * IV[3]
+        crf_add(V[j], IV, F0[j])                                     # X_j = V x* (I V)
         for r in range(6):
             F0[j, r] += IA[r] - f_ext[j, r]
             F1[j, r] += -motor_w[j, r]
-    PI = np.empty((6, 6))
-    IS = np.empty((6, 3))
-    Iqi = np.empty((3, 3))
-    tmp = np.empty((6, 6))
-    pf = np.empty(6)
-    xf = np.empty(6)
+    PI, tmp, IS, Iqi, T = S[0], S[1], S[2, :, :3], S[3, :3, :3], S[6, :, :3]
+    pf = S[4, 2]
+    xf = S[4, 3]
     for k in range(len(bodies) - 1, 0, -1):
         o = bodies[k]
-        n = _project(kd, o, I_1[o], PI, IS, Iqi)                      # Eq. (20)
+        n = _project(kd, o, I_1[o], PI, IS, Iqi, T)                   # Eq. (20)
         j = parent[o]
         xt_i_x_add(X[o], PI, tmp, I_1[j])                              # Eq. (25)
         _project_vec(n, IS, Iqi, kd, o, F0[o], pf)
@@ -388,12 +380,12 @@ def hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1):
 
 
 @njit
-def hybrid_contribution_kernel(kd, j, X, I_1, F0, F1, qdd_cmd, active, I_c, F0_c, F1_c):
+def hybrid_contribution_kernel(kd, j, X, I_1, F0, F1, qdd_cmd, active, I_c, F0_c, F1_c, S):
     """What subsystem top joint j hands to the body it hangs from (Eq. 25), added into I_c,
     F0_c, F1_c: an active joint with its commanded acceleration, the passive one projected."""
-    tmp = np.empty((6, 6))
-    v = np.empty(6)
-    xf = np.empty(6)
+    tmp = S[1]
+    v = S[4, 4]
+    xf = S[4, 5]
     axis = kd[6]
     if active:
         xt_i_x_add(X[j], I_1[j], tmp, I_c)
@@ -406,10 +398,8 @@ def hybrid_contribution_kernel(kd, j, X, I_1, F0, F1, qdd_cmd, active, I_c, F0_c
         for r in range(6):
             F1_c[r] += xf[r]
     else:
-        PI = np.empty((6, 6))
-        IS = np.empty((6, 3))
-        Iqi = np.empty((3, 3))
-        n = _project(kd, j, I_1[j], PI, IS, Iqi)
+        PI, IS, Iqi, T = S[0], S[2, :, :3], S[3, :3, :3], S[6, :, :3]
+        n = _project(kd, j, I_1[j], PI, IS, Iqi, T)
         xt_i_x_add(X[j], PI, tmp, I_c)
         _project_vec(n, IS, Iqi, kd, j, F0[j], v)
         mtv6(X[j], v, xf)
@@ -422,16 +412,13 @@ def hybrid_contribution_kernel(kd, j, X, I_1, F0, F1, qdd_cmd, active, I_c, F0_c
 
 
 @njit
-def hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd, active):
+def hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd, active, S):
     """Root -> end: predicted accelerations (affine in u_C). For an active top joint returns its
     torque (u0, u1); for a passive one its predicted acceleration (alpha, beta)."""
     parent, jtype, axis = kd[0], kd[1], kd[6]
     t = bodies[0]
     p = parent[t]
-    b0 = np.empty(6)
-    b1 = np.empty(6)
-    h0 = np.empty(6)
-    h1 = np.empty(6)
+    b0, b1, h0, h1 = S[5, 0], S[5, 1], S[5, 2], S[5, 3]
     mv6(X[t], a0[p], b0)
     mv6(X[t], a1[p], b1)
     s0, s1, s2 = axis[t, 0], axis[t, 1], axis[t, 2]
@@ -464,9 +451,7 @@ def hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd, active):
         a1[t, 0] += s0 * r1
         a1[t, 1] += s1 * r1
         a1[t, 2] += s2 * r1
-    Iqi = np.empty((3, 3))
-    qa = np.empty(3)
-    qb = np.empty(3)
+    Iqi, qa, qb = S[3, :3, :3], S[3, 3, :3], S[3, 4, :3]
     for k in range(1, len(bodies)):
         o = bodies[k]
         lam = parent[o]
@@ -570,12 +555,14 @@ def hybrid_backward(sub, body_wrenches, motor_wrenches, children, qdd_cmd_of, ac
     cF1 = np.array([m.F1 for _, m in children]) if nch else np.zeros((0, 6))
     _hybrid_prepare(sub.bodies, body_wrenches, motor_wrenches, cb, cI, cF0, cF1, sub.I_1, sub.F0, sub.F1,
                     sub.f_ext, sub.motor_w)
-    hybrid_backward_kernel(sub.kd, sub.bodies, sub.X, sub.V, sub.V_t, sub.f_ext, sub.motor_w, sub.I_1, sub.F0, sub.F1)
+    hybrid_backward_kernel(sub.kd, sub.bodies, sub.X, sub.V, sub.V_t, sub.f_ext, sub.motor_w, sub.I_1, sub.F0, sub.F1,
+                           sub.S)
     sub.I_q0 = float(_joint_inertia(sub.kd, sub.top, sub.I_1))
     sub.qdd_cmd = float(qdd_cmd_of(sub.I_q0))
     sub.active = bool(active)
     I_c, F0_c, F1_c = np.zeros((6, 6)), np.zeros(6), np.zeros(6)
-    hybrid_contribution_kernel(sub.kd, sub.top, sub.X, sub.I_1, sub.F0, sub.F1, sub.qdd_cmd, sub.active, I_c, F0_c, F1_c)
+    hybrid_contribution_kernel(sub.kd, sub.top, sub.X, sub.I_1, sub.F0, sub.F1, sub.qdd_cmd, sub.active, I_c, F0_c, F1_c,
+                               sub.S)
     return HybridOutbound(I_c, F0_c, F1_c)
 
 
@@ -584,7 +571,7 @@ def hybrid_forward(sub, a_parent):
     p = sub.parent_body
     sub.a0[p], sub.a1[p] = a_parent
     return hybrid_forward_kernel(sub.kd, sub.bodies, sub.X, sub.I_1, sub.F0, sub.F1, sub.a0, sub.a1,
-                                 sub.qdd_cmd, sub.active)
+                                 sub.qdd_cmd, sub.active, sub.S)
 
 
 class BusRoot:
@@ -629,6 +616,7 @@ def fused_bus_rooted_kernel(kd, sub_bodies, sub_len, sub_order, sub_parent_body,
     readings (nc, 6); the constraint part (Gamma_S directions) is taken here (control-notes 2)."""
     ns = sub_len.shape[0]
     nb = X.shape[0]
+    S = np.zeros(SCRATCH_SHAPE)
     f_ext[:, :] = 0.0
     ft_body_wrenches_kernel(kd, ft, cut_angles, np.ones(ft.shape[0], dtype=np.bool_), f_ext)
     x1 = np.empty(ns)
@@ -646,8 +634,8 @@ def fused_bus_rooted_kernel(kd, sub_bodies, sub_len, sub_order, sub_parent_body,
     for k in range(ns):
         s = sub_order[k]
         bodies = sub_bodies[s, :sub_len[s]]
-        local_transforms(kd, bodies, q, X)
-        inbound_kernel(kd, bodies, X, v, no_qdd, V, V_t, a0)
+        local_transforms(kd, bodies, q, X, S)
+        inbound_kernel(kd, bodies, X, v, no_qdd, V, V_t, a0, S)
     # pass 2, end -> root
     for j in range(nb):
         I_1[j] = 0.0
@@ -658,7 +646,7 @@ def fused_bus_rooted_kernel(kd, sub_bodies, sub_len, sub_order, sub_parent_body,
     for kk in range(ns - 1, -1, -1):
         s = sub_order[kk]
         bodies = sub_bodies[s, :sub_len[s]]
-        hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1)
+        hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S)
         t = bodies[0]
         I_q0 = 0.0
         for a in range(3):
@@ -671,10 +659,10 @@ def fused_bus_rooted_kernel(kd, sub_bodies, sub_len, sub_order, sub_parent_body,
             qdd_cmd[s] = ft_acceleration_scalar(x1[s], x2[s], qdd_d[s], g[0], g[1], g[2], g[3], g[4], g[5], g[6])
         pb = sub_parent_body[s]
         if pb > 0:
-            hybrid_contribution_kernel(kd, t, X, I_1, F0, F1, qdd_cmd[s], sub_active[s], I_1[pb], F0[pb], F1[pb])
+            hybrid_contribution_kernel(kd, t, X, I_1, F0, F1, qdd_cmd[s], sub_active[s], I_1[pb], F0[pb], F1[pb], S)
         else:                                    # the bus root: I_1b V_b' = u_b - F_TXb
             I_c, F0_c, F1_c = np.zeros((6, 6)), np.zeros(6), np.zeros(6)
-            hybrid_contribution_kernel(kd, t, X, I_1, F0, F1, qdd_cmd[s], sub_active[s], I_c, F0_c, F1_c)
+            hybrid_contribution_kernel(kd, t, X, I_1, F0, F1, qdd_cmd[s], sub_active[s], I_c, F0_c, F1_c, S)
             Ib = I_b + I_c
             IV = np.empty(6)
             mv6(I_b, V[0], IV)
@@ -693,7 +681,7 @@ def fused_bus_rooted_kernel(kd, sub_bodies, sub_len, sub_order, sub_parent_body,
     for k in range(ns):
         s = sub_order[k]
         bodies = sub_bodies[s, :sub_len[s]]
-        r0, r1 = hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd[s], sub_active[s])
+        r0, r1 = hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd[s], sub_active[s], S)
         if sub_active[s]:
             out_parts[s, 0] = r0
             out_parts[s, 1] = r1

@@ -11,7 +11,6 @@ from .kinematics import (FREE, REVOLUTE, SPHERICAL, body_jacobian_columns, body_
                          forward_kinematics, support_matrix)
 from .model import ModelError
 from .plant import ClosureError, Plant, make_workspace
-from .spatial import quat_to_rot
 
 
 # -- configuration helpers ---------------------------------------------------------------

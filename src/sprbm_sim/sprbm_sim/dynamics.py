@@ -16,7 +16,7 @@ Two readings of the printed equations, needed for the recursion to be the exact 
 import numpy as np
 
 from ._jit import njit
-from .fastmath import mtv6, mv6, xt_i_x_add
+from .fastmath import crf_add, mtv6, mv6, xt_i_x_add
 from .kinematics import FREE, REVOLUTE, SPHERICAL, _crf_mul, joint_subspace
 
 
@@ -106,14 +106,9 @@ def bias_kernel(kd, X, V, V_t, f_ext, h):
     for i in range(nb):
         mv6(I_body[i], V[i], IV)
         mv6(I_body[i], V_t[i], IA)
-        w0, w1, w2, u0, u1, u2 = V[i, 0], V[i, 1], V[i, 2], V[i, 3], V[i, 4], V[i, 5]
-        # V x* (I V) = [w x n + v x f; w x f]
-        f[i, 0] = IA[0] + w1 * IV[2] - w2 * IV[1] + u1 * IV[5] - u2 * IV[4] - f_ext[i, 0]
-        f[i, 1] = IA[1] + w2 * IV[0] - w0 * IV[2] + u2 * IV[3] - u0 * IV[5] - f_ext[i, 1]
-        f[i, 2] = IA[2] + w0 * IV[1] - w1 * IV[0] + u0 * IV[4] - u1 * IV[3] - f_ext[i, 2]
-        f[i, 3] = IA[3] + w1 * IV[5] - w2 * IV[4] - f_ext[i, 3]
-        f[i, 4] = IA[4] + w2 * IV[3] - w0 * IV[5] - f_ext[i, 4]
-        f[i, 5] = IA[5] + w0 * IV[4] - w1 * IV[3] - f_ext[i, 5]
+        for k in range(6):
+            f[i, k] = IA[k] - f_ext[i, k]
+        crf_add(V[i], IV, f[i])                # + V x* (I V)
     for i in range(nb - 1, -1, -1):
         vi = v_idx[i]
         if jtype[i] == REVOLUTE:               # Gamma_T^T f (Eq. 59)

@@ -68,6 +68,30 @@ def quat_rot_into(Q, out):
 
 
 @njit(inline="always")
+def crm_add(V, u, out):
+    """out += V x u for twists [omega; v] (Eq. 13's velocity product): [w x u_w; w x u_v + v x u_w]."""
+    w0, w1, w2, v0, v1, v2 = V[0], V[1], V[2], V[3], V[4], V[5]
+    out[0] += w1 * u[2] - w2 * u[1]
+    out[1] += w2 * u[0] - w0 * u[2]
+    out[2] += w0 * u[1] - w1 * u[0]
+    out[3] += w1 * u[5] - w2 * u[4] + v1 * u[2] - v2 * u[1]
+    out[4] += w2 * u[3] - w0 * u[5] + v2 * u[0] - v0 * u[2]
+    out[5] += w0 * u[4] - w1 * u[3] + v0 * u[1] - v1 * u[0]
+
+
+@njit(inline="always")
+def crf_add(V, f, out):
+    """out += V x* f for a wrench f [n; f]: [w x n + v x f; w x f]."""
+    w0, w1, w2, v0, v1, v2 = V[0], V[1], V[2], V[3], V[4], V[5]
+    out[0] += w1 * f[2] - w2 * f[1] + v1 * f[5] - v2 * f[4]
+    out[1] += w2 * f[0] - w0 * f[2] + v2 * f[3] - v0 * f[5]
+    out[2] += w0 * f[1] - w1 * f[0] + v0 * f[4] - v1 * f[3]
+    out[3] += w1 * f[5] - w2 * f[4]
+    out[4] += w2 * f[3] - w0 * f[5]
+    out[5] += w0 * f[4] - w1 * f[3]
+
+
+@njit(inline="always")
 def mv6(A, x, out):
     for i in range(6):
         acc = 0.0

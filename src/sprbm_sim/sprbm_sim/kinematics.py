@@ -9,8 +9,7 @@ bus [v_b; omega_b] in the bus frame (Eq. 1), then the joint rates of Eq. (2).
 import numpy as np
 
 from ._jit import njit
-from .fastmath import axis_angle_into, cross3, mm3, motion_transform_into, mv3, quat_rot_into
-from .spatial import axis_angle, quat_to_rot, skew
+from .fastmath import axis_angle_into, crf_add, crm_add, cross3, mm3, motion_transform_into, mv3, quat_rot_into
 
 FREE, REVOLUTE, SPHERICAL = 0, 1, 2
 
@@ -107,40 +106,22 @@ def body_twists(kd, X, v, V, V_t):
                 V[i, r] = acc
                 V_t[i, r] = acc2
             # Eq. (13): (A^T r~^T)' V_c(j) expressed as the spatial cross product V_j x (Gamma q)
-            w0, w1, w2, u0, u1, u2 = V[i, 0], V[i, 1], V[i, 2], V[i, 3], V[i, 4], V[i, 5]
-            V_t[i, 0] += w1 * vJ[2] - w2 * vJ[1]
-            V_t[i, 1] += w2 * vJ[0] - w0 * vJ[2]
-            V_t[i, 2] += w0 * vJ[1] - w1 * vJ[0]
-            V_t[i, 3] += w1 * vJ[5] - w2 * vJ[4] + u1 * vJ[2] - u2 * vJ[1]
-            V_t[i, 4] += w2 * vJ[3] - w0 * vJ[5] + u2 * vJ[0] - u0 * vJ[2]
-            V_t[i, 5] += w0 * vJ[4] - w1 * vJ[3] + u0 * vJ[1] - u1 * vJ[0]
+            crm_add(V[i], vJ, V_t[i])
 
 
 @njit
 def _crm_mul(V, u):
-    """V x u for twists: [w x u_w; w x u_v + v x u_w]."""
-    out = np.empty(6)
-    w0, w1, w2, v0, v1, v2 = V[0], V[1], V[2], V[3], V[4], V[5]
-    out[0] = w1 * u[2] - w2 * u[1]
-    out[1] = w2 * u[0] - w0 * u[2]
-    out[2] = w0 * u[1] - w1 * u[0]
-    out[3] = w1 * u[5] - w2 * u[4] + v1 * u[2] - v2 * u[1]
-    out[4] = w2 * u[3] - w0 * u[5] + v2 * u[0] - v0 * u[2]
-    out[5] = w0 * u[4] - w1 * u[3] + v0 * u[1] - v1 * u[0]
+    """V x u for twists, as a new array (fastmath.crm_add)."""
+    out = np.zeros(6)
+    crm_add(V, u, out)
     return out
 
 
 @njit
 def _crf_mul(V, f):
-    """V x* f for wrenches: [w x n + v x f; w x f]."""
-    out = np.empty(6)
-    w0, w1, w2, v0, v1, v2 = V[0], V[1], V[2], V[3], V[4], V[5]
-    out[0] = w1 * f[2] - w2 * f[1] + v1 * f[5] - v2 * f[4]
-    out[1] = w2 * f[0] - w0 * f[2] + v2 * f[3] - v0 * f[5]
-    out[2] = w0 * f[1] - w1 * f[0] + v0 * f[4] - v1 * f[3]
-    out[3] = w1 * f[5] - w2 * f[4]
-    out[4] = w2 * f[3] - w0 * f[5]
-    out[5] = w0 * f[4] - w1 * f[3]
+    """V x* f for wrenches, as a new array (fastmath.crf_add)."""
+    out = np.zeros(6)
+    crf_add(V, f, out)
     return out
 
 

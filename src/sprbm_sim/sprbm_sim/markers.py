@@ -3,8 +3,6 @@ no tf2), published by the simulator at a rate of simulated time, so that a recor
 Foxglove's 3D panel shows the mechanism moving. Drawn from drawing.py, like the pictures."""
 from __future__ import annotations
 
-import numpy as np
-
 from . import drawing, topics as T
 
 

@@ -209,7 +209,6 @@ class SimulatorNode(Node):
         self.expected = [e for e in self.expected if e]
         self.model = ss.load_model(self.model_file or None)
         self.sc = Scenario(dt=self.dt, duration=self.duration)
-        from sprbm_control.trajectory import DesiredTrajectory
         from sprbm_sim.spatial import euler_zyx_to_rot, rot_to_quat
         q0 = ss.table2_state(self.model, self.sc.start_state)
         q0 = ss.set_bus_pose(self.model, q0, (0, 0, 0), rot_to_quat(euler_zyx_to_rot(self.sc.attitude_start)))

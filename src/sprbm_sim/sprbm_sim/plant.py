@@ -1,10 +1,10 @@
 """The plant: constrained forward dynamics of the closed-loop, free-floating SPRBM.
 
 The true model (Table I) is integrated in the 11 independent coordinates of Eq. (3) by
-fixed-step RK4 (default 1 ms). At every stage the 14 dependent coordinates are re-solved
-from the independent ones by the closure's Newton solver (coordinate partitioning), so the
-closure residual stays at solver tolerance (1e-12), and the dependent speeds follow from
-Eq. (27). Inputs: the seven motor torques u_M (#1, #11, #21, #31, C1, C2, C3), a bus wrench
+fixed-step RK4 (default 1 ms), by coordinate partitioning with projection: the stages are
+evaluated at the predicted configuration, and the end of every step is closed by the closure's
+Newton solver, so the closure residual at every step is at solver tolerance (1e-12); the
+dependent speeds always follow from Eq. (27) (rk4_kernel). Inputs: the seven motor torques u_M (#1, #11, #21, #31, C1, C2, C3), a bus wrench
 and a disturbance wrench on the bus (both [force; torque] in the bus frame, acting on the
 generalized speeds q_b = [v_b; omega_b] of Eq. (1)). Outputs: the state derivative, the
 cut-joint wrenches that the six-axis F/T sensors at C1-C3 read, and the encoder readings.

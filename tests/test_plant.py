@@ -131,3 +131,15 @@ def test_sigma_min_and_multipliers_along_a_run(model, ext1):
         b = ws["M"] @ ws["vdot"] + ws["h"] - ws["tau"]
         lam_ref = np.linalg.lstsq(ws["J"].T, b, rcond=1e-10)[0]
         assert np.allclose(plant.constraint_multipliers(), lam_ref, atol=1e-12)
+
+
+def test_stage_zero_reuse_notices_a_state_changed_in_place(model, ext1):
+    """RK4's first stage reuses the last evaluation only while the state is the one evaluated."""
+    a = ss.Plant(model, ext1)
+    a.step(1e-3, u_M=U_INTERNAL)
+    a.qI_dot[7] += 0.05                      # changed in place: the workspace is now stale
+    b = ss.Plant(model, a.q, a.qI_dot)
+    a.step(1e-3, u_M=U_INTERNAL)
+    b.step(1e-3, u_M=U_INTERNAL)
+    assert np.abs(a.qI_dot - b.qI_dot).max() < 1e-14
+    assert np.abs(a.q - b.q).max() < 1e-14

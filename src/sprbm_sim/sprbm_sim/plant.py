@@ -59,8 +59,8 @@ DATA_FIELDS = ("R", "p", "Rrel", "X", "W", "L", "J", "e", "J_axis", "G", "V", "V
                "JD", "N", "LN", "qn", "dv", "dx", "tmp", "col", "sv", "sy", "warm",
                # reduced dynamics in the independent coordinates and its factor
                "trivial", "MG", "Mr", "LM", "F", "c", "aI", "rhs",
-               # RK4
-               "q0", "v0", "qs", "vs", "kq", "kv")
+               # RK4; the state the workspace was last evaluated at (stage 0's reuse checks it)
+               "q0", "v0", "qs", "vs", "kq", "kv", "q_eval", "v_eval")
 PlantData = namedtuple("PlantData", DATA_FIELDS)
 
 
@@ -75,7 +75,7 @@ def make_data(model):
         J_axis=(nc, nv), G=(nv, nI), V=(nb, 6), V_t=(nb, 6), gam=5 * nc, M=(nv, nv), h=nv, f_ext=(nb, 6), v=nv,
         vdot=nv, qdot=nq, tau=nv, JD=(5 * nc, nd), N=(nd, nd), LN=(nd, nd), qn=nq, dv=nv, dx=nd, tmp=nd, col=nd,
         sv=nd, sy=nd, warm=1, trivial=nI, MG=(nv, nI), Mr=(nI, nI), LM=(nI, nI), F=nI, c=nv, aI=nI, rhs=nI, q0=nq, v0=nI,
-        qs=nq, vs=nI, kq=(4, nq), kv=(4, nI))
+        qs=nq, vs=nI, kq=(4, nq), kv=(4, nI), q_eval=nq, v_eval=nI)
     arrays = {k: np.zeros(shapes[k]) for k in DATA_FIELDS}
     arrays["sv"][:] = sv
     return PlantData(**arrays)
@@ -237,6 +237,8 @@ def rhs_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, 
     st, res, sig = dynamics_terms(kd, support, ind, dep, q, vI, True, d)
     if st != ST_OK:
         return st, res, sig
+    d.q_eval[:] = q
+    d.v_eval[:] = vI
     return accelerations(motor_v, motor_c, u_M, bus_wrench, dist, bus_held, a_bus, d), res, sig
 
 
@@ -268,6 +270,13 @@ def rk4_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, 
     d.q0[:] = q
     d.v0[:] = vI
     coef = (0.0, 0.5, 0.5, 1.0)
+    if fresh:                    # only if nobody changed the state in place since (NaN never equal)
+        for k in range(q.shape[0]):
+            if q[k] != d.q_eval[k]:
+                fresh = False
+        for k in range(vI.shape[0]):
+            if vI[k] != d.v_eval[k]:
+                fresh = False
     for s in range(4):
         if s == 0:
             if not fresh:

@@ -279,11 +279,19 @@ def cut_angles_kernel(kd, R, out):
     """Each cut joint's angle (side b's cut frame relative to side a's, about the axis, in
     [0, 2 pi)) from the body rotations of a forward-kinematics pass."""
     cut_a, cut_b, cut_R_a, cut_R_b, cut_axis, cut_t = kd[8], kd[9], kd[10], kd[12], kd[14], kd[15]
+    Ra = np.empty((3, 3))
+    Rb = np.empty((3, 3))
+    tb = np.empty(3)
+    u = np.empty(3)
+    cr = np.empty(3)
     for c in range(cut_a.shape[0]):
-        Rrel = (R[cut_a[c]] @ cut_R_a[c]).T @ (R[cut_b[c]] @ cut_R_b[c])
+        mm3(R[cut_a[c]], cut_R_a[c], Ra)
+        mm3(R[cut_b[c]], cut_R_b[c], Rb)
         t1 = cut_t[c, 0]
-        u = Rrel @ t1
-        ang = np.arctan2(np.cross(t1, u) @ cut_axis[c], t1 @ u)
+        mv3(Rb, t1, tb)                  # u = (Ra^T Rb) t1
+        mtv3(Ra, tb, u)
+        cross3(t1, u, cr)
+        ang = np.arctan2(dot3(cr, cut_axis[c]), dot3(t1, u))
         out[c] = ang % (2 * np.pi)
 
 

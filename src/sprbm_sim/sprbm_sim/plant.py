@@ -111,9 +111,12 @@ def generalized_force(J_axis, motor_v, motor_c, u_M, bus_wrench, dist, tau):
         if motor_v[k] >= 0:
             tau[motor_v[k]] += u_M[k]
         else:
-            tau += u_M[k] * J_axis[motor_c[k]]
+            row = J_axis[motor_c[k]]
+            for r in range(tau.shape[0]):
+                tau[r] += u_M[k] * row[r]
     # bus: q_b = [v_b; omega_b], so [force; torque] in the bus frame are its generalized forces
-    tau[:6] += bus_wrench + dist
+    for r in range(6):
+        tau[r] += bus_wrench[r] + dist[r]
 
 
 @njit

@@ -19,6 +19,28 @@ from sprbm_sim._jit import njit
 from .laws import f_ds, sig
 
 
+@njit(inline="always")
+def _mv(A, x):
+    """A x for a small matrix, without the BLAS call numba makes of every @."""
+    out = np.empty(A.shape[0])
+    for i in range(A.shape[0]):
+        acc = 0.0
+        for k in range(A.shape[1]):
+            acc += A[i, k] * x[k]
+        out[i] = acc
+    return out
+
+
+@njit(inline="always")
+def _mtm(A, B):
+    """A^T B for 3x3 matrices, without a BLAS call."""
+    out = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            out[i, j] = A[0, i] * B[0, j] + A[1, i] * B[1, j] + A[2, i] * B[2, j]
+    return out
+
+
 @njit
 def vee(S):
     return np.array([S[2, 1], S[0, 2], S[1, 0]])
@@ -27,7 +49,7 @@ def vee(S):
 @njit
 def attitude_error(A_ed, A_eb):
     """Psi_e of Eq. (44) and T_Psi (Psi_e' = T_Psi omega_e), with A_d,b = A_e,d^T A_e,b."""
-    A_db = A_ed.T @ A_eb
+    A_db = _mtm(A_ed, A_eb)
     tr = A_db[0, 0] + A_db[1, 1] + A_db[2, 2]
     if tr <= -1.0 + 1e-9:
         raise ValueError("attitude error of 180 deg: Psi_e is undefined there")
@@ -44,16 +66,16 @@ def bus_law(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig,
     Psi, T_Psi, A_db = attitude_error(A_ed, A_eb)
     A_be = A_eb.T
     x1 = np.concatenate((r_b - r_d, Psi))                               # Eq. (44)
-    w_d_b = A_db.T @ Om_d                                               # Omega_d in the bus frame
-    x2 = np.concatenate((v_b - A_be @ V_d, w_b - w_d_b))
+    w_d_b = _mv(A_db.T, Om_d)                                           # Omega_d in the bus frame
+    x2 = np.concatenate((v_b - _mv(A_be, V_d), w_b - w_d_b))
     w_e = x2[3:]
     F_tb = np.concatenate((
-        -m_b0 * (A_be @ V_d_dot + np.cross(w_b, v_b) - np.cross(w_b, A_be @ V_d)),
-        -np.cross(w_b, J_b0 @ w_b) - J_b0 @ np.cross(w_b, w_e) - J_b0 @ (A_db.T @ Om_d_dot)))
-    x1_dot = np.concatenate((A_eb @ x2[:3], T_Psi @ x2[3:]))             # T_b x2
+        -m_b0 * (_mv(A_be, V_d_dot) + np.cross(w_b, v_b) - np.cross(w_b, _mv(A_be, V_d))),
+        -np.cross(w_b, _mv(J_b0, w_b)) - _mv(J_b0, np.cross(w_b, w_e)) - _mv(J_b0, _mv(A_db.T, Om_d_dot))))
+    x1_dot = np.concatenate((_mv(A_eb, x2[:3]), _mv(T_Psi, x2[3:])))    # T_b x2
     s = x2 + beta_b * sig(x1, gamma_b)                                  # Eq. (45)
     return (-F_tb - K_b1 * np.sign(s) - K_b2 * s
-            - gamma_b * M_b @ (beta_b * f_ds(x1, lam_sig, delta_sig) ** (gamma_b - 1) * x1_dot))
+            - gamma_b * _mv(M_b, beta_b * f_ds(x1, lam_sig, delta_sig) ** (gamma_b - 1) * x1_dot))
 
 
 @dataclass(frozen=True)

@@ -149,7 +149,7 @@ def test_poly434_table_equals_the_scalar_profile():
 
 def test_desired_motion_table_against_the_slow_path(model):
     """The compiled desired-motion builder (closure, Eq. 27, J v' + J' v = 0) against the
-    one-off API at sample instants, and the bus table against DesiredTrajectory.bus."""
+    one-off API at sample instants, and the bus table against the scalar profiles."""
     import sprbm_sim as ss
     from sprbm_sim.api import _closure
     from sprbm_control.trajectory import DesiredTrajectory, Scenario, _constraint_bias
@@ -171,6 +171,10 @@ def test_desired_motion_table_against_the_slow_path(model):
         assert np.allclose(tr.q[k], q, atol=1e-10)
         assert np.allclose(tr.v[k], v, atol=1e-10)
         assert np.allclose(tr.a[k], a, atol=1e-9)
-        bus = tr.bus_at(k)
-        for x, y in zip(bus, tr.bus(t)):
-            assert np.allclose(x, y, atol=1e-14)
+        # the bus table against the scalar profiles and euler_zyx_to_rot
+        from sprbm_sim.spatial import euler_zyx_to_rot
+        e = np.array([p(t) for p in tr.att])
+        ref = (euler_zyx_to_rot(e[:, 0]), [0.0, e[1, 1], 0.0], [0.0, e[1, 2], 0.0], np.zeros(3), np.zeros(3),
+               np.zeros(3))
+        for x, y, z in zip(tr.bus_at(k), tr.bus(t), ref):
+            assert np.allclose(x, z, atol=1e-14) and np.allclose(y, z, atol=1e-14)

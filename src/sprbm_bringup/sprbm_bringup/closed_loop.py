@@ -126,7 +126,7 @@ def closed_loop_kernel(kind, n, dt, iq, iv, max_angle, max_torque,
         if k == n:
             break
         st, res, sig = rk4_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, u_b,
-                                  dist[k, 0], dist[k, 1], dist[k, 2], dt, False, zero6, zero6, zero6, True, d)
+                                  dist[k, 0], dist[k, 1], dist[k, 2], dt, False, zero6, zero6, zero6, d)
         if st != 0:
             return END_PLANT, k, st, res, sig
     return END_OK, n, 0, 0.0, 0.0

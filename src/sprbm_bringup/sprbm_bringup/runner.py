@@ -90,7 +90,7 @@ def control_step(k, sc, traj, plant, ctrl, bus, alloc):
     return u_M, u_I, u_b, time.perf_counter() - t0, des, bus_des
 
 
-def _compiled_kind(controller, ctrl, bus_held, compiled):
+def _compiled_kind(ctrl, bus_held, compiled):
     """Which branch of closed_loop_kernel runs this controller, or None for the Python loop."""
     from sprbm_control.controllers import BusRootedRecursiveController, CentralizedController, DecentralizedController
 
@@ -135,7 +135,7 @@ def run(controller="rft", scenario: Scenario | None = None, model=None, failed_m
     iq = [model.q_idx[model.body(j)] for j in JOINTS]
     iv = [model.v_idx[model.body(j)] for j in JOINTS]
     last = n
-    kind = _compiled_kind(controller, ctrl, bus_held, compiled)
+    kind = _compiled_kind(ctrl, bus_held, compiled)
     if kind is not None:
         from .closed_loop import END_ALLOCATION, END_DIVERGED, END_PLANT, run_compiled
         rec["t"] = t_arr

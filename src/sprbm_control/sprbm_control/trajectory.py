@@ -175,31 +175,27 @@ class DesiredTrajectory:
     def bus(self, t):
         """Desired bus attitude matrix A_e,d, angular velocity and acceleration (desired frame),
         position, velocity and acceleration (inertial)."""
-        from sprbm_sim.spatial import euler_zyx_to_rot
-        e = np.array([p(t) for p in self.att])
-        A_ed = euler_zyx_to_rot(e[:, 0])
-        # only a pitch moves in the paper's scenario; general Euler rates would need the
-        # kinematic map, which we apply for the single-axis case it covers exactly
-        if np.any(np.abs(e[[0, 2], 1]) > 0):
-            raise NotImplementedError("desired attitude: only pitch-only profiles are supported")
-        Om = np.array([0.0, e[1, 1], 0.0])
-        Om_dot = np.array([0.0, e[1, 2], 0.0])
-        return A_ed, Om, Om_dot, np.zeros(3), np.zeros(3), np.zeros(3)
+        return tuple(x[0] for x in self._bus_rows(np.array([float(t)])))
 
     def bus_table(self):
         """DesiredTrajectory.bus at every control instant, as arrays (A_ed (n, 3, 3), Omega_d,
         Omega_d', r_d, V_d, V_d' (n, 3)); built once."""
         if getattr(self, "_bus_table", None) is None:
-            from sprbm_sim.spatial import rpy_to_rot_many       # euler_zyx_to_rot's product
-            e = [p.table(self.t) for p in self.att]
-            if np.any(e[0][1] != 0) or np.any(e[2][1] != 0):
-                raise NotImplementedError("desired attitude: only pitch-only profiles are supported")
-            n = len(self.t)
-            A = rpy_to_rot_many(e[0][0], e[1][0], e[2][0])
-            Om, Om_dot, z = np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3))
-            Om[:, 1], Om_dot[:, 1] = e[1][1], e[1][2]
-            self._bus_table = (np.ascontiguousarray(A), Om, Om_dot, z, z.copy(), z.copy())
+            self._bus_table = self._bus_rows(self.t)
         return self._bus_table
+
+    def _bus_rows(self, ts):
+        from sprbm_sim.spatial import rpy_to_rot_many       # euler_zyx_to_rot's product
+        e = [p.table(ts) for p in self.att]
+        # only a pitch moves in the paper's scenario; general Euler rates would need the
+        # kinematic map, which we apply for the single-axis case it covers exactly
+        if np.any(e[0][1] != 0) or np.any(e[2][1] != 0):
+            raise NotImplementedError("desired attitude: only pitch-only profiles are supported")
+        n = len(ts)
+        A = rpy_to_rot_many(e[0][0], e[1][0], e[2][0])
+        Om, Om_dot = np.zeros((n, 3)), np.zeros((n, 3))
+        Om[:, 1], Om_dot[:, 1] = e[1][1], e[1][2]
+        return (np.ascontiguousarray(A), Om, Om_dot, np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)))
 
     def _build(self, ss):
         from sprbm_sim.kinematics import support_matrix

@@ -135,6 +135,7 @@ def dynamics_terms(kd, support, ind, dep, q, vI, project, d):
     accelerations, J v' + J' v = 0), and the reduced dynamics Mr = G^T M G (factored) and
     F = G^T (F_t + M c). Returns (status, closure residual, sigma_min of J_D; NaN unless
     project: the singularity check belongs to closed states)."""
+    d.q_eval[0] = np.nan         # d is being overwritten: it holds no closed state until success
     if not (_all_finite(q) and _all_finite(vI)):
         return ST_NONFINITE, 0.0, 0.0
     if project:
@@ -204,6 +205,9 @@ def dynamics_terms(kd, support, ind, dep, q, vI, project, d):
     if cholesky_into(d.Mr, d.LM) <= 0.0:
         return ST_SINGULAR, res, sig
     config_rate(kd, q, d.v, d.qdot)
+    if project:                  # the closed state d now describes (RK4's stage 0 may reuse it)
+        d.q_eval[:] = q
+        d.v_eval[:] = vI
     return ST_OK, res, sig
 
 
@@ -240,8 +244,6 @@ def rhs_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, 
     st, res, sig = dynamics_terms(kd, support, ind, dep, q, vI, True, d)
     if st != ST_OK:
         return st, res, sig
-    d.q_eval[:] = q
-    d.v_eval[:] = vI
     return accelerations(motor_v, motor_c, u_M, bus_wrench, dist, bus_held, a_bus, d), res, sig
 
 
@@ -259,7 +261,7 @@ def reduced_terms_kernel(kd, support, ind, dep, q, v, d):
 
 @njit
 def rk4_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, d0, dmid, d1, dt,
-               bus_held, ab0, abm, ab1, fresh, d):
+               bus_held, ab0, abm, ab1, d):
     """One RK4 step of length dt with u_M and the bus wrench held (zero-order hold) and the
     disturbance sampled at the stage times. Updates q and vI in place; returns (status,
     residual, sigma_min) of the end point.
@@ -267,19 +269,20 @@ def rk4_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, 
     Coordinate partitioning with projection: the stages are evaluated at the predicted
     configuration as it is (its closure error is second order in the stage length, ~1e-9; the
     speeds are always consistent, v = G vI), and the end point is closed by Newton. Stage 0
-    reuses d's input-independent terms when ``fresh`` (d holds the evaluation at (q, vI)). On
+    reuses d's input-independent terms when d's last closed evaluation was at (q, vI) exactly
+    (dynamics_terms records it; an in-place edit of the state or a failed evaluation voids it). On
     return d holds the full evaluation at the new state with the held inputs and d1: what the
     sensors read, and a fresh stage 0 for the next step."""
     d.q0[:] = q
     d.v0[:] = vI
     coef = (0.0, 0.5, 0.5, 1.0)
-    if fresh:                    # only if nobody changed the state in place since (NaN never equal)
-        for k in range(q.shape[0]):
-            if q[k] != d.q_eval[k]:
-                fresh = False
-        for k in range(vI.shape[0]):
-            if vI[k] != d.v_eval[k]:
-                fresh = False
+    fresh = True                 # d holds the closed evaluation at (q, vI) (NaN never equal)
+    for k in range(q.shape[0]):
+        if q[k] != d.q_eval[k]:
+            fresh = False
+    for k in range(vI.shape[0]):
+        if vI[k] != d.v_eval[k]:
+            fresh = False
     for s in range(4):
         if s == 0:
             if not fresh:
@@ -393,12 +396,11 @@ class Plant:
         self.bus_wrench = np.zeros(6)
         self.residual = 0.0
         self.sigma_min = 0.0
-        self._fresh = False           # the workspace holds the evaluation at the current state
         # diagnostic: bus_motion(t) -> the bus's prescribed q_b' (6); None: free-floating
         self.bus_motion = bus_motion
         self.evaluate()
 
-    # the state; setting it invalidates the workspace
+    # the state, kept float64 and owned by the plant (the kernels update it in place)
     @property
     def q(self):
         return self._q
@@ -406,7 +408,6 @@ class Plant:
     @q.setter
     def q(self, value):
         self._q = np.array(value, dtype=float).copy()
-        self._fresh = False
 
     @property
     def qI_dot(self):
@@ -415,7 +416,6 @@ class Plant:
     @qI_dot.setter
     def qI_dot(self, value):
         self._qI_dot = np.array(value, dtype=float).copy()
-        self._fresh = False
 
     # -- core ---------------------------------------------------------------------------
     def _bus_args(self, t):
@@ -426,7 +426,6 @@ class Plant:
     def _check(self, st, res, sig):
         if st == ST_OK:
             return
-        self._fresh = False
         if st == ST_NONFINITE:
             raise NonFiniteStateError(self.t, "non-finite number in the state or its derivative")
         if st == ST_SINGULAR:
@@ -443,7 +442,6 @@ class Plant:
                                   self._q, self._qI_dot, self.u_M, self.bus_wrench, dist, held, a_bus, self.data)
         self._check(st, res, sig)
         self.residual, self.sigma_min = res, sig
-        self._fresh = True
         return self.data.aI.copy()
 
     def step(self, dt, u_M=None, bus_wrench=None, disturbance=None):
@@ -467,11 +465,10 @@ class Plant:
         _, ab1 = self._bus_args(self.t + dt)
         st, res, sig = rk4_kernel(self.kd, self.support, self.ind, self.dep, self.motor_v, self.motor_c,
                                   self._q, self._qI_dot, self.u_M, self.bus_wrench, d0, dm, d1, float(dt),
-                                  held, ab0, abm, ab1, self._fresh, self.data)
+                                  held, ab0, abm, ab1, self.data)
         self._check(st, res, sig)
         self.t += dt
         self.residual, self.sigma_min = res, sig
-        self._fresh = True
 
     def derivative(self, q, qI_dot, disturbance=None):
         """(q', qI'') at an arbitrary state with the held inputs, leaving the plant's state
@@ -479,7 +476,6 @@ class Plant:
         qs = np.array(q, dtype=float).copy()
         vs = np.array(qI_dot, dtype=float).copy()
         dist = _as_wrench(disturbance, "disturbance")
-        self._fresh = False
         st, res, sig = rhs_kernel(self.kd, self.support, self.ind, self.dep, self.motor_v, self.motor_c,
                                   qs, vs, self.u_M, self.bus_wrench, dist, *self._bus_args(self.t), self.data)
         self._check(st, res, sig)

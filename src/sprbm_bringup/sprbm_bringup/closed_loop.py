@@ -151,13 +151,12 @@ def run_compiled(ctrl, kind, sc, traj, plant, bus, alloc, iq, iv, rec, limits):
         alive_cuts = ctrl.alive_cuts
         red = None
     else:
+        from sprbm_control.controllers import fused_workspace
         from sprbm_control.laws import gain_table
-        i0 = np.zeros(1, dtype=np.int64)
+        i0 = np.zeros(1, dtype=np.int64)     # the recursion's tables, unused by this branch
         b0 = np.zeros(1, dtype=np.bool_)
-        nb = nominal.nb
         fb = (np.zeros((1, 1), dtype=np.int64), i0, i0, i0, b0, i0, i0, b0, gain_table(ctrl.g),
-              np.zeros((nb, 6)), nominal.I_body[0], np.zeros((nb, 6, 6)), *(np.zeros((nb, 6)) for _ in range(2)),
-              np.zeros((nb, 6, 6)), *(np.zeros((nb, 6)) for _ in range(5)), np.zeros((5, 2)))
+              np.zeros((nominal.nb, 6)), nominal.I_body[0], *fused_workspace(nominal.nb), np.zeros((5, 2)))
         alive_cuts = np.ones(m.nc, dtype=np.bool_)
         red = ctrl.red
     motor_part, motor_cut = motor_sources(m)

@@ -214,6 +214,12 @@ class DecentralizedController:
         return u
 
 
+def fused_workspace(nb):
+    """fused_bus_rooted_kernel's per-body arrays: X, V, V_t, I_1, F0, F1, a0, a1, f_ext."""
+    return tuple(np.zeros(s) for s in ((nb, 6, 6), (nb, 6), (nb, 6), (nb, 6, 6), (nb, 6), (nb, 6), (nb, 6), (nb, 6),
+                                       (nb, 6)))
+
+
 class BusRootedRecursiveController:
     """The stable recursive controllers ``rft`` and ``rpd`` (README, "Stable recursive
     controllers"): the same subsystems, laws and communicated quantities as the paper's, with the
@@ -264,7 +270,7 @@ class BusRootedRecursiveController:
             else:
                 self.f_gains[i] = (g.K_a1[i], g.K_a2[i], g.nu, g.K_z1[i], g.K_z2[i], g.lam_sig, g.delta_sig)
         nb = m.nb
-        self.f_ws = tuple(np.zeros(s) for s in ((nb, 6, 6), (nb, 6), (nb, 6), (nb, 6, 6), (nb, 6), (nb, 6), (nb, 6), (nb, 6), (nb, 6)))
+        self.f_ws = fused_workspace(nb)
         self.f_parts = np.zeros((n, 2))
 
     def set_failed(self, failed):

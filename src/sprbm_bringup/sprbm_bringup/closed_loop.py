@@ -45,7 +45,7 @@ def closed_loop_kernel(kind, n, dt, iq, iv, max_angle, max_torque,
                        m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig,
                        # recursive controller (nominal): fused tables and workspace
                        kdn, f_bodies, f_len, f_order, f_parent, f_active, f_qi, f_vi, f_pd, gains, motor_w,
-                       I_b, fX, fV, fV_t, fI_1, fF0, fF1, fa0, fa1, ff_ext, parts, motor_part, motor_cut, alive_cuts,
+                       I_b, fws, parts, motor_part, motor_cut, alive_cuts,
                        # CFT / DFT (nominal reduced model) and the allocator
                        supn, dn, alive_motors,
                        # records
@@ -81,8 +81,7 @@ def closed_loop_kernel(kind, n, dt, iq, iv, max_angle, max_torque,
             qdd[i] = des_a[k, iv[i]]
         if kind == RECURSIVE:
             fused_bus_rooted_kernel(kdn, f_bodies, f_len, f_order, f_parent, f_active, f_qi, f_vi, f_pd, gains,
-                                    q, v, ft, angles, des_q[k], des_v[k], des_a[k], motor_w, u_b, I_b,
-                                    fX, fV, fV_t, fI_1, fF0, fF1, fa0, fa1, ff_ext, parts)
+                                    q, v, ft, angles, des_q[k], des_v[k], des_a[k], motor_w, u_b, I_b, *fws, parts)
             combine_torques_kernel(parts, motor_part, motor_cut, alive_cuts, u_M)
             generalized_force(d.J_axis, motor_v, motor_c, u_M, zero6, zero6, tau)   # u_I = G_IM u_M
             for i in range(nj):
@@ -147,7 +146,7 @@ def run_compiled(ctrl, kind, sc, traj, plant, bus, alloc, iq, iv, rec, limits):
     f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
     if kind == RECURSIVE:
         fb = (ctrl.f_bodies, ctrl.f_len, ctrl.f_order, ctrl.f_parent, ctrl.f_active, ctrl.f_qi, ctrl.f_vi, ctrl.f_pd,
-              ctrl.f_gains, ctrl.cores["1"].motor_w, nominal.I_body[0], *ctrl.f_ws, ctrl.f_parts)
+              ctrl.f_gains, ctrl.cores["1"].motor_w, nominal.I_body[0], ctrl.f_ws, ctrl.f_parts)
         alive_cuts = ctrl.alive_cuts
         red = None
     else:
@@ -156,7 +155,7 @@ def run_compiled(ctrl, kind, sc, traj, plant, bus, alloc, iq, iv, rec, limits):
         i0 = np.zeros(1, dtype=np.int64)     # the recursion's tables, unused by this branch
         b0 = np.zeros(1, dtype=np.bool_)
         fb = (np.zeros((1, 1), dtype=np.int64), i0, i0, i0, b0, i0, i0, b0, gain_table(ctrl.g),
-              np.zeros((nominal.nb, 6)), nominal.I_body[0], *fused_workspace(nominal.nb), np.zeros((5, 2)))
+              np.zeros((nominal.nb, 6)), nominal.I_body[0], fused_workspace(nominal), np.zeros((5, 2)))
         alive_cuts = np.ones(m.nc, dtype=np.bool_)
         red = ctrl.red
     motor_part, motor_cut = motor_sources(m)

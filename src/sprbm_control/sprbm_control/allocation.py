@@ -25,7 +25,7 @@ def _closure_terms(model, q):
     from sprbm_sim.closure import _closure_at, independent_map_kernel
     ws, sup = _Scratch.get(model)
     _closure_at(model.kd, sup, np.ascontiguousarray(q, dtype=np.float64), ws["R"], ws["p"], ws["Rrel"], ws["X"],
-                ws["W"], ws["L"], ws["J"], ws["e"], ws["J_axis"])
+                ws["W"], ws["L"], ws["J"], ws["e"], ws["J_axis"], ws["s3"])
     independent_map_kernel(ws["J"], model.independent_v, model.dependent_v, ws["G"])
     return ws["G"], ws["J_axis"]
 
@@ -53,7 +53,7 @@ def G_IM(model, q, G=None):
     return out
 
 
-@njit
+@njit(borrow=True)
 def G_IM_kernel(G, J_axis, motor_v, motor_c, out):
     """Eq. (5)'s G_IM = (G^T B)[6:] with B the generalized force of a unit torque of each motor:
     a tree motor on its own coordinate, a C motor along the rate of its cut angle (J_axis)."""

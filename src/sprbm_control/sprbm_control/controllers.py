@@ -20,7 +20,7 @@ from sprbm_sim._jit import njit
 from sprbm_sim.plant import reduced_terms_kernel
 
 from .laws import FiniteTimeGains, PDGains, finite_time_acceleration
-from .recursion import Inbound, Subsystem, ft_body_wrenches_kernel
+from .recursion import SCRATCH_SHAPE, Inbound, Subsystem, ft_body_wrenches_kernel
 
 JOINTS = ("1", "11", "21", "31", "12B")
 
@@ -104,7 +104,8 @@ class RecursiveController:
         cut_angles = cut_angles_of(m, meas.q) if meas.cut_angles is None else meas.cut_angles
         W = np.zeros((m.nb, 6))
         ft_body_wrenches_kernel(m.kd, np.ascontiguousarray(meas.ft, dtype=np.float64),
-                                np.ascontiguousarray(cut_angles, dtype=np.float64), np.ones(m.nc, dtype=np.bool_), W)
+                                np.ascontiguousarray(cut_angles, dtype=np.float64), np.ones(m.nc, dtype=np.bool_), W,
+                                np.empty((10, 3)))
         wrenches = {int(b): W[b] for b in set(m.cut_a.tolist()) | set(m.cut_b.tolist())}
         out, u = {}, {}
         for j in self.outbound_order:                                    # end -> root
@@ -137,7 +138,7 @@ class ReducedModel:
         return d.Mr.copy(), d.F.copy(), d.G.copy()
 
 
-@njit
+@njit(borrow=True)
 def cft_kernel(Mr, F, a_cmd, qdd_b, out):
     """Eq. (47): u = M_theta10 (commanded acceleration) + the bus's coupling + F_t,theta1."""
     n = out.shape[0]
@@ -214,10 +215,15 @@ class DecentralizedController:
         return u
 
 
-def fused_workspace(nb):
-    """fused_bus_rooted_kernel's per-body arrays: X, V, V_t, I_1, F0, F1, a0, a1, f_ext."""
-    return tuple(np.zeros(s) for s in ((nb, 6, 6), (nb, 6), (nb, 6), (nb, 6, 6), (nb, 6), (nb, 6), (nb, 6), (nb, 6),
-                                       (nb, 6)))
+def fused_workspace(model, n_joints=len(JOINTS)):
+    """fused_bus_rooted_kernel's workspace: the per-body arrays X, V, V_t, I_1, F0, F1, a0, a1,
+    f_ext, then its scratch (the passes' S, two 6x6 and four 6-vector blocks of the bus root, the
+    joints' x1, x2, q_d'', commanded q'', zero joint accelerations, 3-vectors) and the mask of
+    every cut (each F/T sensor is read, whichever motors work)."""
+    nb = model.nb
+    arrays = tuple(np.zeros(s) for s in ((nb, 6, 6), (nb, 6), (nb, 6), (nb, 6, 6), (nb, 6), (nb, 6), (nb, 6), (nb, 6),
+                                         (nb, 6), SCRATCH_SHAPE, (2, 6, 6), (4, 6), (4, n_joints), model.nv, (10, 3)))
+    return arrays + (np.ones(model.nc, dtype=np.bool_),)
 
 
 class BusRootedRecursiveController:
@@ -269,8 +275,7 @@ class BusRootedRecursiveController:
                 self.f_gains[i, :2] = pdg.K_P[i], pdg.K_D[i]
             else:
                 self.f_gains[i] = (g.K_a1[i], g.K_a2[i], g.nu, g.K_z1[i], g.K_z2[i], g.lam_sig, g.delta_sig)
-        nb = m.nb
-        self.f_ws = fused_workspace(nb)
+        self.f_ws = fused_workspace(m)
         self.f_parts = np.zeros((n, 2))
 
     def set_failed(self, failed):

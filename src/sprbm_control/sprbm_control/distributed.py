@@ -99,7 +99,8 @@ class JointCore:
             cut_angles = cut_angles_of(m, q)
         all_w = np.zeros((m.nb, 6))
         ft_body_wrenches_kernel(m.kd, np.ascontiguousarray(ft, dtype=np.float64),
-                                np.ascontiguousarray(cut_angles, dtype=np.float64), self.cut_mask, all_w)
+                                np.ascontiguousarray(cut_angles, dtype=np.float64), self.cut_mask, all_w,
+                                np.empty((10, 3)))
         self.wrenches = np.zeros((m.nb, 6))
         self.wrenches[self.sub.bodies] = all_w[self.sub.bodies]      # only this subsystem's links
 
@@ -177,7 +178,7 @@ def motor_sources(model):
     return part, cut
 
 
-@njit
+@njit(borrow=True)
 def combine_torques_kernel(parts, motor_part, motor_cut, alive_cuts, u_M):
     """u_M from the joints' torque parts (rows in the order of JOINTS; the passive #12B's row
     is (u_C, 0)): a tree motor gives u0 + u_C u1, a working C motor u_C, a failed one 0."""

@@ -60,7 +60,7 @@ def finite_time_acceleration(x1, x2, qdd_d, g: FiniteTimeGains, idx=slice(None))
     return out[0] if isinstance(idx, (int, np.integer)) else out
 
 
-@njit
+@njit(borrow=True)
 def ft_acceleration_scalar(x1, x2, qdd_d, K_a1, K_a2, nu, K_z1, K_z2, lam_sig, delta_sig):
     """finite_time_acceleration for one joint (compiled; the fused recursion uses it)."""
     s1 = np.sign(x1) * abs(x1) ** nu
@@ -81,7 +81,7 @@ def gain_table(ft_gains: FiniteTimeGains, n=5):
     return out
 
 
-@njit
+@njit(borrow=True)
 def ft_acceleration_table(x1, x2, qdd_d, gains, out):
     """The bracket of Eq. (40) for every joint, gains from gain_table (compiled loops)."""
     for i in range(out.shape[0]):

@@ -45,7 +45,7 @@ DEFAULT_SPLIT = {
 SCRATCH_SHAPE = (8, 6, 6)
 
 
-@njit
+@njit(borrow=True)
 def local_transforms(kd, bodies, q, X, S):
     """X_j of Eq. (8) for the subsystem's bodies, from their own joint coordinates only.
     S: the caller's (8, 6, 6) scratch (no allocation in the passes; layout in SCRATCH_SHAPE)."""
@@ -62,7 +62,7 @@ def local_transforms(kd, bodies, q, X, S):
         motion_transform_into(Rr, p_place[j], X[j])
 
 
-@njit
+@njit(borrow=True)
 def inbound_kernel(kd, bodies, X, v, qdd_d, V, V_t, Vd0, S):
     """Root -> end over the subsystem's bodies (tree order); the parent entries of the first
     body must hold the inbound message. Eqs. (8), (12), (13)."""
@@ -143,27 +143,37 @@ def contribution_kernel(kd, j, X, I_1, F_TX, u):
     return I_c, F_c
 
 
-@njit
-def _cut_body_wrenches_kernel(kd, W, cut_angles, out):
+@njit(borrow=True)
+def ft_body_wrenches_kernel(kd, ft, cut_angles, cut_mask, out, s3):
+    """The F/T readings of the cuts in cut_mask as external wrenches on the cut end bodies
+    (Eq. 17), added into out (nb, 6): their constraint part only, i.e. minus the component about
+    the joint axis (the motor's own torque; the five Gamma_S directions, control-notes 2).
+    s3: the caller's (10, 3) scratch."""
     cut_a, cut_b, cut_R_a, cut_p_a, cut_R_b, cut_p_b, cut_axis = kd[8], kd[9], kd[10], kd[11], kd[12], kd[13], kd[14]
-    R_ab = np.empty((3, 3))
-    Rw = np.empty((3, 3))
-    mw = np.empty(3)
-    fw = np.empty(3)
+    R_ab, Rw = s3[0:3], s3[3:6]
+    mw, fw, Wm, Wf = s3[6], s3[7], s3[8], s3[9]
     for c in range(cut_a.shape[0]):
+        if not cut_mask[c]:
+            continue
+        mn = ft[c, 0] * cut_axis[c, 0] + ft[c, 1] * cut_axis[c, 1] + ft[c, 2] * cut_axis[c, 2]
+        for k in range(3):
+            Wm[k] = ft[c, k] - mn * cut_axis[c, k]
+            Wf[k] = ft[c, 3 + k]
         axis_angle_into(cut_axis[c], cut_angles[c], R_ab)         # cut frame b in cut frame a
         for side in range(2):
             if side == 0:
                 sign, pp, body = -1.0, cut_p_a[c], cut_a[c]
-                Rw[:, :] = cut_R_a[c]
+                for i in range(3):
+                    for j in range(3):
+                        Rw[i, j] = cut_R_a[c, i, j]
             else:
                 sign, pp, body = 1.0, cut_p_b[c], cut_b[c]
                 for i in range(3):                                 # cut_R_b R_ab^T
                     for j in range(3):
                         Rw[i, j] = (cut_R_b[c, i, 0] * R_ab[j, 0] + cut_R_b[c, i, 1] * R_ab[j, 1]
                                     + cut_R_b[c, i, 2] * R_ab[j, 2])
-            mv3(Rw, W[c, :3], mw)
-            mv3(Rw, W[c, 3:], fw)
+            mv3(Rw, Wm, mw)
+            mv3(Rw, Wf, fw)
             for i in range(3):
                 mw[i] *= sign
                 fw[i] *= sign
@@ -172,23 +182,6 @@ def _cut_body_wrenches_kernel(kd, W, cut_angles, out):
             out[body, 2] += mw[2] + pp[0] * fw[1] - pp[1] * fw[0]
             for i in range(3):
                 out[body, 3 + i] += fw[i]
-
-
-@njit
-def ft_body_wrenches_kernel(kd, ft, cut_angles, cut_mask, out):
-    """The F/T readings of the cuts in cut_mask as external wrenches on the cut end bodies
-    (Eq. 17), added into out (nb, 6): their constraint part only, i.e. minus the component about
-    the joint axis (the motor's own torque; the five Gamma_S directions, control-notes 2)."""
-    cut_axis = kd[14]
-    W = np.zeros(ft.shape)
-    for c in range(W.shape[0]):
-        if not cut_mask[c]:
-            continue
-        mn = ft[c, 0] * cut_axis[c, 0] + ft[c, 1] * cut_axis[c, 1] + ft[c, 2] * cut_axis[c, 2]
-        for k in range(3):
-            W[c, k] = ft[c, k] - mn * cut_axis[c, k]
-            W[c, 3 + k] = ft[c, 3 + k]
-    _cut_body_wrenches_kernel(kd, W, cut_angles, out)
 
 
 @dataclass
@@ -346,7 +339,7 @@ def _project_vec(n, IS, Iqi, kd, o, F, out):
             out[r] = F[r] - (IS[r, 0] * y0 + IS[r, 1] * y1 + IS[r, 2] * y2)
 
 
-@njit
+@njit(borrow=True)
 def hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S):
     parent, I_body = kd[0], kd[7]
     IV = S[4, 0]
@@ -379,7 +372,7 @@ def hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S
             F1[j, r] += xf[r]
 
 
-@njit
+@njit(borrow=True)
 def hybrid_contribution_kernel(kd, j, X, I_1, F0, F1, qdd_cmd, active, I_c, F0_c, F1_c, S):
     """What subsystem top joint j hands to the body it hangs from (Eq. 25), added into I_c,
     F0_c, F1_c: an active joint with its commanded acceleration, the passive one projected."""
@@ -411,7 +404,7 @@ def hybrid_contribution_kernel(kd, j, X, I_1, F0, F1, qdd_cmd, active, I_c, F0_c
             F1_c[r] += xf[r]
 
 
-@njit
+@njit(borrow=True)
 def hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd, active, S):
     """Root -> end: predicted accelerations (affine in u_C). For an active top joint returns its
     torque (u0, u1); for a passive one its predicted acceleration (alpha, beta)."""
@@ -608,40 +601,37 @@ def _crf_np(V, f):
 # runner uses it because it removes the Python cost of ~50 small calls per step; the graph test
 # checks that both orchestrations give the same torques.
 
-@njit
+@njit(borrow=True)
 def fused_bus_rooted_kernel(kd, sub_bodies, sub_len, sub_order, sub_parent_body, sub_active, sub_qi, sub_vi,
                             sub_law_pd, gains, q, v, ft, cut_angles, qd, vd, ad, motor_w, u_b, I_b,
-                            X, V, V_t, I_1, F0, F1, a0, a1, f_ext, out_parts):
+                            X, V, V_t, I_1, F0, F1, a0, a1, f_ext, S, B, b6, js, zv, s3, all_cuts, out_parts):
     """out_parts[s] = (u0, u1) of subsystem s (for the passive one: (u_C, 0)). ft: the F/T
-    readings (nc, 6); the constraint part (Gamma_S directions) is taken here (control-notes 2)."""
+    readings (nc, 6); the constraint part (Gamma_S directions) is taken here (control-notes 2).
+    X .. all_cuts: the workspace of controllers.fused_workspace (it allocates nothing)."""
     ns = sub_len.shape[0]
     nb = X.shape[0]
-    S = np.zeros(SCRATCH_SHAPE)
     f_ext[:, :] = 0.0
-    ft_body_wrenches_kernel(kd, ft, cut_angles, np.ones(ft.shape[0], dtype=np.bool_), f_ext)
-    x1 = np.empty(ns)
-    x2 = np.empty(ns)
-    qdd_d = np.empty(ns)
+    ft_body_wrenches_kernel(kd, ft, cut_angles, all_cuts, f_ext, s3)
+    x1, x2, qdd_d, qdd_cmd = js[0], js[1], js[2], js[3]
     for s in range(ns):
         x1[s] = q[sub_qi[s]] - qd[sub_qi[s]]
         x2[s] = v[sub_vi[s]] - vd[sub_vi[s]]
         qdd_d[s] = ad[sub_vi[s]]
-    # pass 1, root -> end: twists
-    V[0, :3] = v[3:6]
-    V[0, 3:] = v[0:3]
+    # pass 1, root -> end: twists (zv: zero joint accelerations)
+    for k in range(3):
+        V[0, k] = v[3 + k]
+        V[0, 3 + k] = v[k]
     V_t[0] = 0.0
-    no_qdd = np.zeros(v.shape[0])
     for k in range(ns):
         s = sub_order[k]
         bodies = sub_bodies[s, :sub_len[s]]
         local_transforms(kd, bodies, q, X, S)
-        inbound_kernel(kd, bodies, X, v, no_qdd, V, V_t, a0, S)
+        inbound_kernel(kd, bodies, X, v, zv, V, V_t, a0, S)
     # pass 2, end -> root
     for j in range(nb):
         I_1[j] = 0.0
         F0[j] = 0.0
         F1[j] = 0.0
-    qdd_cmd = np.zeros(ns)
     axis = kd[6]
     for kk in range(ns - 1, -1, -1):
         s = sub_order[kk]
@@ -661,18 +651,22 @@ def fused_bus_rooted_kernel(kd, sub_bodies, sub_len, sub_order, sub_parent_body,
         if pb > 0:
             hybrid_contribution_kernel(kd, t, X, I_1, F0, F1, qdd_cmd[s], sub_active[s], I_1[pb], F0[pb], F1[pb], S)
         else:                                    # the bus root: I_1b V_b' = u_b - F_TXb
-            I_c, F0_c, F1_c = np.zeros((6, 6)), np.zeros(6), np.zeros(6)
+            I_c, Lb = B[0], B[1]
+            F0_c, F1_c, F0b, Wb = b6[0], b6[1], b6[2], b6[3]
+            I_c[:, :] = 0.0
+            F0_c[:] = 0.0
+            F1_c[:] = 0.0
             hybrid_contribution_kernel(kd, t, X, I_1, F0, F1, qdd_cmd[s], sub_active[s], I_c, F0_c, F1_c, S)
-            Ib = I_b + I_c
-            IV = np.empty(6)
-            mv6(I_b, V[0], IV)
-            F0b = _crf_mul(V[0], IV)
-            Wb = np.empty(6)
+            for r in range(6):
+                for c in range(6):
+                    I_c[r, c] += I_b[r, c]       # Ib = I_b + I_c
+            mv6(I_b, V[0], Wb)
+            F0b[:] = 0.0
+            crf_add(V[0], Wb, F0b)               # V x* (I_b V)
             for r in range(3):
                 Wb[r] = u_b[3 + r] - F0b[r] - F0_c[r]
                 Wb[3 + r] = u_b[r] - F0b[3 + r] - F0_c[3 + r]
-            Lb = np.empty((6, 6))
-            cholesky_into(Ib, Lb)                # the bus's articulated inertia is SPD
+            cholesky_into(I_c, Lb)               # the bus's articulated inertia is SPD
             cholesky_solve_into(Lb, Wb, a0[0])
             for r in range(6):
                 F1_c[r] = -F1_c[r]

@@ -250,7 +250,7 @@ def _constraint_bias(model, q, v):
     forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
     body_twists(model.kd, ws["X"], v, ws["V"], ws["V_t"])
     gam = np.zeros(5 * model.nc)
-    closure_bias_kernel(model.kd, ws["R"], ws["p"], ws["V"], ws["V_t"], gam)
+    closure_bias_kernel(model.kd, ws["R"], ws["p"], ws["V"], ws["V_t"], gam, ws["s3"])
     return gam
 
 
@@ -269,7 +269,7 @@ def desired_motion_kernel(kd, support, ind, dep, ind_q, q, th, thd, thdd, d, Q, 
             vI[6 + i] = thd[k, i]
             aI[6 + i] = thdd[k, i]
         it, res = newton_closure(kd, support, dep, q, 1e-12, 50, d.R, d.p, d.Rrel, d.X, d.W, d.L, d.J, d.e,
-                                 d.J_axis, d.JD, d.N, d.LN, d.qn, d.dv, d.dx, d.tmp)
+                                 d.J_axis, d.JD, d.N, d.LN, d.qn, d.dv, d.dx, d.tmp, d.s3)
         if it < 0 or factor_dependent(d.J, dep, d.JD, d.N, d.LN) <= 0.0:
             return 2, k
         if res > 1e-10:
@@ -284,7 +284,7 @@ def desired_motion_kernel(kd, support, ind, dep, ind_q, q, th, thd, thdd, d, Q, 
             V[k, r] = acc
             A[k, r] = acc2
         body_twists(kd, d.X, V[k], d.V, d.V_t)
-        closure_bias_kernel(kd, d.R, d.p, d.V, d.V_t, d.gam)
+        closure_bias_kernel(kd, d.R, d.p, d.V, d.V_t, d.gam, d.s3)
         dependent_solve(d.JD, d.LN, d.gam, d.col, d.tmp)
         for r in range(dep.shape[0]):
             A[k, dep[r]] += d.col[r]

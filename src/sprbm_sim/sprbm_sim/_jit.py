@@ -35,13 +35,22 @@ if "NUMBA_CACHE_DIR" not in os.environ:
 try:
     from numba import njit as _njit
 
-    def njit(fn=None, **kw):
+    def njit(fn=None, *, borrow=False, **kw):
+        """borrow=True: a kernel that allocates nothing and keeps no reference to its arguments
+        after it returns (it only reads and writes arrays its caller holds) is compiled without
+        the runtime's reference counting (numba's _nrt=False). numba otherwise increments and
+        decrements, atomically, the count of every array argument, tuple field and view at
+        every call; with the kd and PlantData tuples (16 and 51 arrays) that was most of the hot
+        kernels' time (README, "Performance"). An allocation inside such a kernel fails to
+        compile, so the promise is checked."""
         kw.setdefault("cache", True)
+        if borrow:
+            kw["_nrt"] = False
         if fn is None:
             return lambda f: _njit(**kw)(f)
         return _njit(**kw)(fn)
 except ImportError:  # pragma: no cover - numba is pinned in requirements.txt
-    def njit(fn=None, **kw):
+    def njit(fn=None, *, borrow=False, **kw):
         if fn is None:
             return lambda f: f
         return fn

@@ -155,7 +155,7 @@ def mass_matrix(model, q):
     q = _check_q(model, q)
     ws, _ = _Scratch.get(model)
     forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
-    mass_matrix_kernel(model.kd, ws["X"], ws["M"])
+    mass_matrix_kernel(model.kd, ws["X"], ws["M"], ws["Ic"])
     return ws["M"].copy()
 
 
@@ -168,7 +168,7 @@ def bias_force(model, q, v, f_ext=None):
     body_twists(model.kd, ws["X"], v, ws["V"], ws["V_t"])
     f = np.zeros((model.nb, 6)) if f_ext is None else np.asarray(f_ext, dtype=float)
     h = np.zeros(model.nv)
-    bias_kernel(model.kd, ws["X"], ws["V"], ws["V_t"], f, h)
+    bias_kernel(model.kd, ws["X"], ws["V"], ws["V_t"], f, h, ws["fb"])
     return h
 
 
@@ -221,7 +221,7 @@ def _closure(model, q):
     ws, sup = _Scratch.get(model)
     forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
     body_jacobian_columns(model.kd, q, ws["R"], ws["p"], ws["W"], ws["L"])
-    closure_kernel(model.kd, ws["R"], ws["p"], ws["W"], ws["L"], sup, ws["J"], ws["e"], ws["J_axis"])
+    closure_kernel(model.kd, ws["R"], ws["p"], ws["W"], ws["L"], sup, ws["J"], ws["e"], ws["J_axis"], ws["s3"])
     return ws["e"].copy(), ws["J"].copy(), ws["J_axis"].copy()
 
 

@@ -16,27 +16,20 @@ from .fastmath import cholesky_into, cholesky_solve_into, cross3, dot3, mm3, mtv
 from .kinematics import body_jacobian_columns, forward_kinematics, integrate_config
 
 
-@njit
-def closure_kernel(kd, R, p, W, L, support, J, e, J_axis):
+# s3: the caller's (24, 3) scratch of 3-vectors and 3x3 blocks (PlantData.s3), so that the
+# closure kernels allocate nothing and compile with borrow=True (_jit.njit).
+
+@njit(borrow=True)
+def closure_kernel(kd, R, p, W, L, support, J, e, J_axis, s3):
     """Residual e (5 nc), Jacobian J (5 nc x nv), and J_axis (nc x nv), the rate of each cut
     joint's own angle (the direction in which a cut-joint motor acts)."""
     cut_a, cut_b, cut_R_a, cut_p_a, cut_R_b, cut_p_b, cut_axis, cut_t = (
         kd[8], kd[9], kd[10], kd[11], kd[12], kd[13], kd[14], kd[15])
     nc = cut_a.shape[0]
     nv = W.shape[0]
-    Rca = np.empty((3, 3))
-    Rcb = np.empty((3, 3))
-    Pa = np.empty(3)
-    Pb = np.empty(3)
-    t3 = np.empty(3)
-    nbw = np.empty(3)
-    nba = np.empty(3)
-    cr = np.empty(3)
-    t1w = np.empty(3)
-    t2w = np.empty(3)
-    nw = np.empty(3)
-    vP = np.empty(3)
-    vPa = np.empty(3)
+    Rca, Rcb = s3[0:3], s3[3:6]
+    Pa, Pb, t3, nbw, nba, cr, t1w, t2w, nw, vP, vPa = (s3[6], s3[7], s3[8], s3[9], s3[10], s3[11], s3[12], s3[13],
+                                                         s3[14], s3[15], s3[16])
     for c in range(nc):
         a, b = cut_a[c], cut_b[c]
         mm3(R[a], cut_R_a[c], Rca)
@@ -108,16 +101,14 @@ def _point_motion(R, p, V, V_t, P, vel_w, acc_w, w_w, al_w, r, tmp, tmp2):
     mv3(R, V_t[:3], al_w)
 
 
-@njit
-def closure_bias_kernel(kd, R, p, V, V_t, gam):
+@njit(borrow=True)
+def closure_bias_kernel(kd, R, p, V, V_t, gam, s3):
     """gamma = J' v, the velocity-product part of the constraint acceleration (for
     J v' + gamma = 0), valid on the constraint manifold (J v = 0)."""
     cut_a, cut_b, cut_R_a, cut_p_a, cut_t = kd[8], kd[9], kd[10], kd[11], kd[15]
-    Rca = np.empty((3, 3))
-    Pa = np.empty(3)
-    va, aa, wa, ala = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
-    vb, ab, wb, alb = np.empty(3), np.empty(3), np.empty(3), np.empty(3)
-    r, tmp, tmp2, tw, d = np.empty(3), np.empty(3), np.empty(3), np.empty(3), np.empty(3)
+    Rca = s3[0:3]
+    Pa, va, aa, wa, ala, vb, ab, wb, alb = s3[3], s3[4], s3[5], s3[6], s3[7], s3[8], s3[9], s3[10], s3[11]
+    r, tmp, tmp2, tw, d = s3[12], s3[13], s3[14], s3[15], s3[16]
     for c in range(cut_a.shape[0]):
         a, b = cut_a[c], cut_b[c]
         mm3(R[a], cut_R_a[c], Rca)
@@ -142,18 +133,18 @@ def closure_bias_kernel(kd, R, p, V, V_t, gam):
         gam[row + 4] = tmp[2]
 
 
-@njit
-def _closure_at(kd, support, q, R, p, Rrel, X, W, L, J, e, J_axis):
+@njit(borrow=True)
+def _closure_at(kd, support, q, R, p, Rrel, X, W, L, J, e, J_axis, s3):
     forward_kinematics(kd, q, R, p, Rrel, X)
     body_jacobian_columns(kd, q, R, p, W, L)
-    closure_kernel(kd, R, p, W, L, support, J, e, J_axis)
+    closure_kernel(kd, R, p, W, L, support, J, e, J_axis, s3)
     res = 0.0
     for k in range(e.shape[0]):
         res = max(res, abs(e[k]))
     return res
 
 
-@njit
+@njit(borrow=True)
 def factor_dependent(J, dep, JD, N, LN):
     """JD = J[:, dep] (15 x 14), N = JD^T JD and its Cholesky factor LN: the normal equations
     of every least-squares solve with the dependent block. Returns the smallest pivot, <= 0
@@ -173,7 +164,7 @@ def factor_dependent(J, dep, JD, N, LN):
     return cholesky_into(N, LN)
 
 
-@njit
+@njit(borrow=True)
 def dependent_solve(JD, LN, rhs, out, tmp):
     """out = -(JD^T JD)^-1 JD^T rhs: the least-squares dependent part for a constraint
     right-hand side (the 15th, redundant row is consistent)."""
@@ -186,15 +177,15 @@ def dependent_solve(JD, LN, rhs, out, tmp):
     cholesky_solve_into(LN, tmp, out)
 
 
-@njit
+@njit(borrow=True)
 def newton_closure(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e, J_axis,
-                   JD, N, LN, qn, dv, dx, tmp):
+                   JD, N, LN, qn, dv, dx, tmp, s3):
     """Newton on the dependent coordinates with the independent ones held: least squares
     (J_D^T J_D) dx = -J_D^T e, with a backtracking line search; one kinematics pass per
     iteration, no allocation. On return the workspace holds the kinematics and J at q (not
     yet factored). Returns (iterations, max |e|); iterations -1: J_D lost rank."""
     nd = dep.shape[0]
-    res = _closure_at(kd, support, q, R, p, Rrel, X, W, L, J, e, J_axis)
+    res = _closure_at(kd, support, q, R, p, Rrel, X, W, L, J, e, J_axis, s3)
     it = 0
     while res >= tol and it < max_iter:
         if factor_dependent(J, dep, JD, N, LN) <= 0.0:
@@ -206,11 +197,12 @@ def newton_closure(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e
             for k in range(nd):
                 dv[dep[k]] = step * dx[k]
             integrate_config(kd, q, dv, qn)
-            res_new = _closure_at(kd, support, qn, R, p, Rrel, X, W, L, J, e, J_axis)
+            res_new = _closure_at(kd, support, qn, R, p, Rrel, X, W, L, J, e, J_axis, s3)
             if res_new < res or step < 1e-6:
                 break
             step *= 0.5
-        q[:] = qn
+        for k in range(q.shape[0]):
+            q[k] = qn[k]
         it += 1
         if res_new >= res:       # no progress: a least-squares minimum, not a closed loop
             res = res_new
@@ -223,22 +215,22 @@ def newton_closure(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e
 def closure_scratch(q, J, dep):
     nd = dep.shape[0]
     return (np.empty((J.shape[0], nd)), np.empty((nd, nd)), np.zeros((nd, nd)), np.empty_like(q),
-            np.zeros(J.shape[1]), np.empty(nd), np.empty(nd))
+            np.zeros(J.shape[1]), np.empty(nd), np.empty(nd), np.empty((24, 3)))
 
 
 @njit
 def solve_closure_kernel(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e, J_axis):
     """newton_closure with its own scratch, for one-off calls. Returns (iterations, max |e|,
     smallest singular value of J_D at the final q)."""
-    JD, N, LN, qn, dv, dx, tmp = closure_scratch(q, J, dep)
+    JD, N, LN, qn, dv, dx, tmp, s3 = closure_scratch(q, J, dep)
     it, res = newton_closure(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e, J_axis,
-                             JD, N, LN, qn, dv, dx, tmp)
+                             JD, N, LN, qn, dv, dx, tmp, s3)
     factor_dependent(J, dep, JD, N, LN)
     ev = np.linalg.eigvalsh(N)
     return it, res, np.sqrt(max(ev[0], 0.0))
 
 
-@njit
+@njit(borrow=True)
 def independent_map_factored(J, ind, dep, JD, LN, G, col, tmp):
     """G (nv x nI) with v = G q_I (Eq. 27 with the bus included), from the factored dependent
     block: its dependent rows solve J_D q_D = -J_I q_I in the least-squares sense."""
@@ -268,7 +260,7 @@ def independent_map_factored(J, ind, dep, JD, LN, G, col, tmp):
 @njit
 def independent_map_kernel(J, ind, dep, G):
     """independent_map_factored with its own scratch; returns J_D."""
-    JD, N, LN, _, _, dx, tmp = closure_scratch(np.empty(1), J, dep)
+    JD, N, LN, _, _, dx, tmp, _ = closure_scratch(np.empty(1), J, dep)
     factor_dependent(J, dep, JD, N, LN)
     independent_map_factored(J, ind, dep, JD, LN, G, dx, tmp)
     return JD

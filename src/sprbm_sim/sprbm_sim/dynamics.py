@@ -59,19 +59,21 @@ def _subspace_t_times(jtype_j, axis_j, F, n, M, vj, vi):
                 M[vi + c, vj + 3 + r] = F[r, c]
 
 
-@njit
-def mass_matrix_kernel(kd, X, M):
+@njit(borrow=True)
+def mass_matrix_kernel(kd, X, M, Ic):
     """M of Eq. (14) by composite rigid bodies (order of Eqs. 1-2): the composite inertias
-    end -> root, then each joint's column F = I_c Gamma_T carried to the root by X^T."""
+    end -> root, then each joint's column F = I_c Gamma_T carried to the root by X^T.
+    Ic: the caller's (nb + 3, 6, 6) scratch (the composite inertias, then three 6 x 6 blocks)."""
     parent, jtype, v_idx, axis, I_body = kd[0], kd[1], kd[3], kd[6], kd[7]
     nb = parent.shape[0]
-    Ic = I_body.copy()
-    tmp = np.empty((6, 6))
+    for i in range(nb):
+        for r in range(6):
+            for c in range(6):
+                Ic[i, r, c] = I_body[i, r, c]
+    tmp, F, F2 = Ic[nb], Ic[nb + 1], Ic[nb + 2]
     for i in range(nb - 1, 0, -1):
         xt_i_x_add(X[i], Ic[i], tmp, Ic[parent[i]])
     M[:, :] = 0.0                # entries between joints on different branches stay zero
-    F = np.empty((6, 6))
-    F2 = np.empty((6, 6))
     for i in range(nb):
         ni = _inertia_times_subspace(jtype[i], axis[i], Ic[i], F)
         vi = v_idx[i]
@@ -92,17 +94,14 @@ def mass_matrix_kernel(kd, X, M):
             _subspace_t_times(jtype[j], axis[j], F, ni, M, v_idx[j], vi)
 
 
-@njit
-def bias_kernel(kd, X, V, V_t, f_ext, h):
+@njit(borrow=True)
+def bias_kernel(kd, X, V, V_t, f_ext, h, f):
     """F_t of Eq. (14): the generalized inertial force at zero joint accelerations,
     sum of X_j = V_j x* I_j V_j and I_j V_jt (Eq. 13), minus external wrenches f_ext
-    (body frame, at the body origin)."""
+    (body frame, at the body origin). f: the caller's (nb + 3, 6) scratch."""
     parent, jtype, v_idx, axis, I_body = kd[0], kd[1], kd[3], kd[6], kd[7]
     nb = parent.shape[0]
-    f = np.empty((nb, 6))
-    IV = np.empty(6)
-    IA = np.empty(6)
-    tmp = np.empty(6)
+    IV, IA, tmp = f[nb], f[nb + 1], f[nb + 2]
     for i in range(nb):
         mv6(I_body[i], V[i], IV)
         mv6(I_body[i], V_t[i], IA)

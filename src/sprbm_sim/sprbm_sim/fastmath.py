@@ -68,6 +68,15 @@ def quat_rot_into(Q, out):
 
 
 @njit(inline="always")
+def quat_apply(Q, x0, x1, x2):
+    """R(Q) x for a unit quaternion Q = [w, x, y, z], as three scalars (no array)."""
+    w, a, b, c = Q[0], Q[1], Q[2], Q[3]
+    return ((1 - 2 * (b * b + c * c)) * x0 + 2 * (a * b - w * c) * x1 + 2 * (a * c + w * b) * x2,
+            2 * (a * b + w * c) * x0 + (1 - 2 * (a * a + c * c)) * x1 + 2 * (b * c - w * a) * x2,
+            2 * (a * c - w * b) * x0 + 2 * (b * c + w * a) * x1 + (1 - 2 * (a * a + b * b)) * x2)
+
+
+@njit(inline="always")
 def crm_add(V, u, out):
     """out += V x u for twists [omega; v] (Eq. 13's velocity product): [w x u_w; w x u_v + v x u_w]."""
     w0, w1, w2, v0, v1, v2 = V[0], V[1], V[2], V[3], V[4], V[5]

@@ -9,12 +9,12 @@ bus [v_b; omega_b] in the bus frame (Eq. 1), then the joint rates of Eq. (2).
 import numpy as np
 
 from ._jit import njit
-from .fastmath import axis_angle_into, crf_add, crm_add, cross3, mm3, motion_transform_into, mv3, quat_rot_into
+from .fastmath import axis_angle_into, crf_add, crm_add, cross3, mm3, motion_transform_into, mv3, quat_apply, quat_rot_into
 
 FREE, REVOLUTE, SPHERICAL = 0, 1, 2
 
 
-@njit
+@njit(borrow=True)
 def joint_subspace(kd, i, S):
     """Gamma_T of body i's inboard joint (Eq. 59) into S[:, :nv_i]; returns nv_i."""
     jtype, axis = kd[1], kd[6]
@@ -36,21 +36,23 @@ def joint_subspace(kd, i, S):
     return 3
 
 
-@njit
+@njit(borrow=True)
 def forward_kinematics(kd, q, R, p, Rrel, X):
     """Body poses: R[i] (body to inertial), p[i] (origin, inertial), Rrel[i] (body i in its
     parent's frame, A_{c(j),j}) and X[i] = A_bar^T r~^T of Eq. (8) (parent twist to body i)."""
     parent, jtype, q_idx, R_place, p_place, axis = kd[0], kd[1], kd[2], kd[4], kd[5], kd[6]
     nb = parent.shape[0]
-    Rj = np.empty((3, 3))
-    tmp = np.empty(3)
     for i in range(nb):
+        Rj = R[i]                # R[i] and p[i] are written last: until then, the joint's scratch
+        tmp = p[i]
         qi = q_idx[i]
         t = jtype[i]
         if t == FREE:
             quat_rot_into(q[qi + 3:qi + 7], R[i])
-            p[i] = q[qi:qi + 3]
-            Rrel[i] = R[i]
+            for a in range(3):
+                p[i, a] = q[qi + a]
+                for b in range(3):
+                    Rrel[i, a, b] = R[i, a, b]
             X[i] = 0.0
             for k in range(6):
                 X[i, k, k] = 1.0
@@ -64,32 +66,25 @@ def forward_kinematics(kd, q, R, p, Rrel, X):
         mm3(R[lam], Rrel[i], R[i])
         mv3(R[lam], p_place[i], tmp)
         for k in range(3):
-            p[i, k] = p[lam, k] + tmp[k]
+            p[i, k] += p[lam, k]
         motion_transform_into(Rrel[i], p_place[i], X[i])
 
 
-@njit
+@njit(borrow=True)
 def body_twists(kd, X, v, V, V_t):
     """Eq. (8) forward: V_j = X_j V_c(j) + Gamma_Tj q_j, and the nonlinear acceleration part
     V_t of Eq. (13) (the body accelerations when every joint acceleration is zero)."""
     parent, jtype, v_idx, axis = kd[0], kd[1], kd[3], kd[6]
     nb = parent.shape[0]
-    vJ = np.empty(6)
     for i in range(nb):
         vi = v_idx[i]
         t = jtype[i]
-        for k in range(6):
-            vJ[k] = 0.0
         if t == FREE:                      # q_b = [v_b; omega_b] against [omega; v]
-            for k in range(3):
-                vJ[k] = v[vi + 3 + k]
-                vJ[3 + k] = v[vi + k]
+            vJ = (v[vi + 3], v[vi + 4], v[vi + 5], v[vi], v[vi + 1], v[vi + 2])
         elif t == REVOLUTE:
-            for k in range(3):
-                vJ[k] = axis[i, k] * v[vi]
+            vJ = (axis[i, 0] * v[vi], axis[i, 1] * v[vi], axis[i, 2] * v[vi], 0.0, 0.0, 0.0)
         else:
-            for k in range(3):
-                vJ[k] = v[vi + k]
+            vJ = (v[vi], v[vi + 1], v[vi + 2], 0.0, 0.0, 0.0)
         lam = parent[i]
         if lam < 0:
             for k in range(6):
@@ -125,7 +120,7 @@ def _crf_mul(V, f):
     return out
 
 
-@njit
+@njit(borrow=True)
 def body_jacobian_columns(kd, q, R, p, W, L):
     """Per velocity coordinate k: inertial angular direction W[k] and linear term L[k] such
     that the inertial velocity of a point P of any body it moves is (L[k] + W[k] x P) q_k.
@@ -163,13 +158,13 @@ def support_matrix(model):
     return sup
 
 
-@njit
+@njit(borrow=True)
 def integrate_config(kd, q, dv, out):
     """out = q (+) dv: revolute angles add, quaternions turn by exp(dv) in the child frame
     (the bus: position by R_b dv_lin, attitude by exp(dv_ang) in the bus frame)."""
     parent, jtype, q_idx, v_idx = kd[0], kd[1], kd[2], kd[3]
-    out[:] = q
-    Rb = np.empty((3, 3))
+    for k in range(q.shape[0]):
+        out[k] = q[k]
     for i in range(parent.shape[0]):
         qi, vi, t = q_idx[i], v_idx[i], jtype[i]
         if t == REVOLUTE:
@@ -177,9 +172,10 @@ def integrate_config(kd, q, dv, out):
         elif t == SPHERICAL:
             _quat_step_into(q[qi:qi + 4], dv[vi:vi + 3], out[qi:qi + 4])
         else:
-            quat_rot_into(q[qi + 3:qi + 7], Rb)
-            for k in range(3):
-                out[qi + k] = q[qi + k] + Rb[k, 0] * dv[vi] + Rb[k, 1] * dv[vi + 1] + Rb[k, 2] * dv[vi + 2]
+            x0, x1, x2 = quat_apply(q[qi + 3:qi + 7], dv[vi], dv[vi + 1], dv[vi + 2])
+            out[qi] = q[qi] + x0
+            out[qi + 1] = q[qi + 1] + x1
+            out[qi + 2] = q[qi + 2] + x2
             _quat_step_into(q[qi + 3:qi + 7], dv[vi + 3:vi + 6], out[qi + 3:qi + 7])
 
 
@@ -201,12 +197,11 @@ def _quat_step_into(Q, phi, r):
     r[0], r[1], r[2], r[3] = r0 / n, r1 / n, r2 / n, r3 / n
 
 
-@njit
+@njit(borrow=True)
 def config_rate(kd, q, v, qdot):
     """Time derivative of the configuration vector for velocity v (quaternion kinematics
     Q' = Q (x) [0, w/2] with w in the child/bus frame; bus position rate R_b v_b)."""
     parent, jtype, q_idx, v_idx = kd[0], kd[1], kd[2], kd[3]
-    Rb = np.empty((3, 3))
     for i in range(parent.shape[0]):
         qi, vi, t = q_idx[i], v_idx[i], jtype[i]
         if t == REVOLUTE:
@@ -214,9 +209,7 @@ def config_rate(kd, q, v, qdot):
         elif t == SPHERICAL:
             _quat_rate_into(q[qi:qi + 4], v[vi:vi + 3], qdot[qi:qi + 4])
         else:
-            quat_rot_into(q[qi + 3:qi + 7], Rb)
-            for k in range(3):
-                qdot[qi + k] = Rb[k, 0] * v[vi] + Rb[k, 1] * v[vi + 1] + Rb[k, 2] * v[vi + 2]
+            qdot[qi], qdot[qi + 1], qdot[qi + 2] = quat_apply(q[qi + 3:qi + 7], v[vi], v[vi + 1], v[vi + 2])
             _quat_rate_into(q[qi + 3:qi + 7], v[vi + 3:vi + 6], qdot[qi + 3:qi + 7])
 
 
@@ -228,7 +221,7 @@ def _quat_rate_into(Q, w, r):
     r[3] = 0.5 * (Q[0] * w[2] + Q[1] * w[1] - Q[2] * w[0])
 
 
-@njit
+@njit(borrow=True)
 def normalize_quaternions(kd, q):
     jtype, q_idx = kd[1], kd[2]
     for i in range(jtype.shape[0]):

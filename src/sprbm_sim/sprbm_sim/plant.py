@@ -60,7 +60,9 @@ DATA_FIELDS = ("R", "p", "Rrel", "X", "W", "L", "J", "e", "J_axis", "G", "V", "V
                # reduced dynamics in the independent coordinates and its factor
                "trivial", "MG", "Mr", "LM", "F", "c", "aI", "rhs",
                # RK4; the state the workspace was last evaluated at (stage 0's reuse checks it)
-               "q0", "v0", "qs", "vs", "kq", "kv", "q_eval", "v_eval")
+               "q0", "v0", "qs", "vs", "kq", "kv", "q_eval", "v_eval",
+               # scratch of the kernels, which allocate nothing (borrow=True, _jit.njit)
+               "s3", "Ic", "fb", "LC", "rb", "vr", "bs", "lam")
 PlantData = namedtuple("PlantData", DATA_FIELDS)
 
 
@@ -75,7 +77,8 @@ def make_data(model):
         J_axis=(nc, nv), G=(nv, nI), V=(nb, 6), V_t=(nb, 6), gam=5 * nc, M=(nv, nv), h=nv, f_ext=(nb, 6), v=nv,
         vdot=nv, qdot=nq, tau=nv, JD=(5 * nc, nd), N=(nd, nd), LN=(nd, nd), qn=nq, dv=nv, dx=nd, tmp=nd, col=nd,
         sv=nd, sy=nd, warm=1, trivial=nI, MG=(nv, nI), Mr=(nI, nI), LM=(nI, nI), F=nI, c=nv, aI=nI, rhs=nI, q0=nq, v0=nI,
-        qs=nq, vs=nI, kq=(4, nq), kv=(4, nI), q_eval=nq, v_eval=nI)
+        qs=nq, vs=nI, kq=(4, nq), kv=(4, nI), q_eval=nq, v_eval=nI,
+        s3=(24, 3), Ic=(nb + 3, 6, 6), fb=(nb + 3, 6), LC=(nI - 6, nI - 6), rb=nI, vr=nI, bs=nv, lam=5 * nc)
     arrays = {k: np.zeros(shapes[k]) for k in DATA_FIELDS}
     arrays["sv"][:] = sv
     return PlantData(**arrays)
@@ -102,7 +105,7 @@ def motor_map(model):
     return np.array(mv, dtype=np.int64), np.array(mc, dtype=np.int64)
 
 
-@njit
+@njit(borrow=True)
 def generalized_force(J_axis, motor_v, motor_c, u_M, bus_wrench, dist, tau):
     """tau of Eq. (14) from the inputs: tree motors on their coordinate, cut motors through the
     rate of their cut angle (a torque pair on the two halves), bus wrenches on q_b."""
@@ -119,7 +122,7 @@ def generalized_force(J_axis, motor_v, motor_c, u_M, bus_wrench, dist, tau):
         tau[r] += bus_wrench[r] + dist[r]
 
 
-@njit
+@njit(borrow=True)
 def _all_finite(x):
     for k in range(x.shape[0]):
         if not np.isfinite(x[k]):
@@ -127,7 +130,7 @@ def _all_finite(x):
     return True
 
 
-@njit
+@njit(borrow=True)
 def dynamics_terms(kd, support, ind, dep, q, vI, project, d):
     """Everything of one evaluation that does not depend on the inputs, into d: the closure
     (Newton on the dependent coordinates when project, else the kinematics at q as it is), G of
@@ -140,11 +143,11 @@ def dynamics_terms(kd, support, ind, dep, q, vI, project, d):
         return ST_NONFINITE, 0.0, 0.0
     if project:
         it, res = newton_closure(kd, support, dep, q, CLOSURE_TOL, 25, d.R, d.p, d.Rrel, d.X, d.W, d.L, d.J,
-                                 d.e, d.J_axis, d.JD, d.N, d.LN, d.qn, d.dv, d.dx, d.tmp)
+                                 d.e, d.J_axis, d.JD, d.N, d.LN, d.qn, d.dv, d.dx, d.tmp, d.s3)
         if it < 0:
             return ST_SINGULAR, res, 0.0
     else:
-        res = _closure_at(kd, support, q, d.R, d.p, d.Rrel, d.X, d.W, d.L, d.J, d.e, d.J_axis)
+        res = _closure_at(kd, support, q, d.R, d.p, d.Rrel, d.X, d.W, d.L, d.J, d.e, d.J_axis, d.s3)
     if factor_dependent(d.J, dep, d.JD, d.N, d.LN) <= 0.0:
         return ST_SINGULAR, res, 0.0
     sig = np.nan                 # checked where the state is closed; RK4's stages lie between
@@ -166,10 +169,10 @@ def dynamics_terms(kd, support, ind, dep, q, vI, project, d):
             acc += d.G[r, k] * vI[k]
         d.v[r] = acc
     body_twists(kd, d.X, d.v, d.V, d.V_t)
-    closure_bias_kernel(kd, d.R, d.p, d.V, d.V_t, d.gam)
-    mass_matrix_kernel(kd, d.X, d.M)
+    closure_bias_kernel(kd, d.R, d.p, d.V, d.V_t, d.gam, d.s3)
+    mass_matrix_kernel(kd, d.X, d.M, d.Ic)
     d.f_ext[:, :] = 0.0
-    bias_kernel(kd, d.X, d.V, d.V_t, d.f_ext, d.h)
+    bias_kernel(kd, d.X, d.V, d.V_t, d.f_ext, d.h, d.fb)
     dependent_solve(d.JD, d.LN, d.gam, d.col, d.tmp)
     d.c[:] = 0.0
     for k in range(dep.shape[0]):
@@ -206,12 +209,14 @@ def dynamics_terms(kd, support, ind, dep, q, vI, project, d):
         return ST_SINGULAR, res, sig
     config_rate(kd, q, d.v, d.qdot)
     if project:                  # the closed state d now describes (RK4's stage 0 may reuse it)
-        d.q_eval[:] = q
-        d.v_eval[:] = vI
+        for k in range(q.shape[0]):
+            d.q_eval[k] = q[k]
+        for k in range(vI.shape[0]):
+            d.v_eval[k] = vI[k]
     return ST_OK, res, sig
 
 
-@njit
+@njit(borrow=True)
 def accelerations(motor_v, motor_c, u_M, bus_wrench, dist, bus_held, a_bus, d):
     """The input-dependent rest of an evaluation: tau of Eq. (14), then Mr q_I'' = G^T tau - F
     into d.aI and v' = G q_I'' + c into d.vdot. Returns a status."""
@@ -222,9 +227,18 @@ def accelerations(motor_v, motor_c, u_M, bus_wrench, dist, bus_held, a_bus, d):
         for r in range(nv):
             acc += d.G[r, a] * d.tau[r]
         d.rhs[a] = acc
-    if bus_held:
-        d.aI[:6] = a_bus
-        d.aI[6:] = np.linalg.solve(np.ascontiguousarray(d.Mr[6:, 6:]), d.rhs[6:] - d.Mr[6:, :6] @ a_bus)
+    if bus_held:                 # the arm's rows with the bus's accelerations given
+        for k in range(6):
+            d.aI[k] = a_bus[k]
+        n = nI - 6
+        for a in range(n):
+            acc = d.rhs[6 + a]
+            for k in range(6):
+                acc -= d.Mr[6 + a, k] * a_bus[k]
+            d.rb[a] = acc
+        if cholesky_into(d.Mr[6:, 6:], d.LC) <= 0.0:
+            return ST_SINGULAR
+        cholesky_solve_into(d.LC, d.rb[:n], d.aI[6:])
     else:
         cholesky_solve_into(d.LM, d.rhs, d.aI)
     for r in range(nv):
@@ -235,7 +249,7 @@ def accelerations(motor_v, motor_c, u_M, bus_wrench, dist, bus_held, a_bus, d):
     return ST_OK if _all_finite(d.aI) else ST_NONFINITE
 
 
-@njit
+@njit(borrow=True)
 def rhs_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, dist, bus_held, a_bus, d):
     """One evaluation of the constrained dynamics at (q, vI); q is closed in place. Leaves
     q_I'' in d.aI, v' in d.vdot, q' in d.qdot; returns (status, residual, sigma_min).
@@ -247,19 +261,18 @@ def rhs_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, 
     return accelerations(motor_v, motor_c, u_M, bus_wrench, dist, bus_held, a_bus, d), res, sig
 
 
-@njit
+@njit(borrow=True)
 def reduced_terms_kernel(kd, support, ind, dep, q, v, d):
     """The closed-loop dynamics in the independent coordinates at a closed configuration q and
     velocity v (Eq. 46's M_theta10 and F_t,theta1 for the whole system) into d.Mr and d.F, from
     v's independent part. Returns the status."""
-    vI = np.empty(ind.shape[0])
     for k in range(ind.shape[0]):
-        vI[k] = v[ind[k]]
-    st, _, _ = dynamics_terms(kd, support, ind, dep, q, vI, False, d)
+        d.vr[k] = v[ind[k]]
+    st, _, _ = dynamics_terms(kd, support, ind, dep, q, d.vr, False, d)
     return st
 
 
-@njit
+@njit(borrow=True)
 def rk4_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, d0, dmid, d1, dt,
                bus_held, ab0, abm, ab1, d):
     """One RK4 step of length dt with u_M and the bus wrench held (zero-order hold) and the
@@ -273,8 +286,10 @@ def rk4_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, 
     (dynamics_terms records it; an in-place edit of the state or a failed evaluation voids it). On
     return d holds the full evaluation at the new state with the held inputs and d1: what the
     sensors read, and a fresh stage 0 for the next step."""
-    d.q0[:] = q
-    d.v0[:] = vI
+    for k in range(q.shape[0]):
+        d.q0[k] = q[k]
+    for k in range(vI.shape[0]):
+        d.v0[k] = vI[k]
     coef = (0.0, 0.5, 0.5, 1.0)
     fresh = True                 # d holds the closed evaluation at (q, vI) (NaN never equal)
     for k in range(q.shape[0]):
@@ -289,7 +304,8 @@ def rk4_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, 
                 st, res, sig = dynamics_terms(kd, support, ind, dep, q, vI, True, d)
                 if st != ST_OK:
                     return st, res, sig
-                d.q0[:] = q
+                for k in range(q.shape[0]):
+                    d.q0[k] = q[k]
         else:
             h = coef[s] * dt
             for k in range(q.shape[0]):
@@ -305,8 +321,10 @@ def rk4_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, 
         st = accelerations(motor_v, motor_c, u_M, bus_wrench, dist, bus_held, a_bus, d)
         if st != ST_OK:
             return st, 0.0, 0.0
-        d.kq[s] = d.qdot
-        d.kv[s] = d.aI
+        for k in range(q.shape[0]):
+            d.kq[s, k] = d.qdot[k]
+        for k in range(vI.shape[0]):
+            d.kv[s, k] = d.aI[k]
     for k in range(q.shape[0]):
         q[k] = d.q0[k] + dt / 6.0 * (d.kq[0, k] + 2 * d.kq[1, k] + 2 * d.kq[2, k] + d.kq[3, k])
     normalize_quaternions(kd, q)
@@ -315,7 +333,7 @@ def rk4_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, 
     return rhs_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, d1, bus_held, ab1, d)
 
 
-@njit
+@njit(borrow=True)
 def constraint_multipliers_kernel(JD, LN, dep, b, out, tmp):
     """The minimum-norm lambda with J^T lambda = b for b in the range of J^T (the constraint
     forces): lambda lies in range(J) = range(J_D), lambda = J_D (J_D^T J_D)^-1 b_D, one solve
@@ -330,20 +348,20 @@ def constraint_multipliers_kernel(JD, LN, dep, b, out, tmp):
         out[r] = acc
 
 
-@njit
+@njit(borrow=True)
 def sensor_wrenches_kernel(kd, dep, motor_c, u_M, d, out):
     """The F/T readings at C1-C3 from the evaluation in d (see Plant.cut_wrenches) into out
     (nc, 6): the constraint wrench [t1 l1 + t2 l2; l3..l5] plus each C motor's torque about its
     axis."""
     cut_axis, cut_t = kd[14], kd[15]
     nv = d.M.shape[0]
-    b = np.empty(nv)
+    b = d.bs
     for r in range(nv):
         acc = d.h[r] - d.tau[r]
         for k in range(nv):
             acc += d.M[r, k] * d.vdot[k]
         b[r] = acc
-    lam = np.empty(d.J.shape[0])
+    lam = d.lam
     constraint_multipliers_kernel(d.JD, d.LN, dep, b, lam, d.tmp)
     for c in range(out.shape[0]):
         for k in range(3):

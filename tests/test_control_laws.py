@@ -114,6 +114,46 @@ def test_bus_law_drives_a_rigid_bus_to_its_target():
     assert np.abs(r).max() < 1e-3 and np.abs(attitude_error(np.eye(3), R)[0]).max() < 1e-4
 
 
+def _bus_law_reference(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam, delta, r_b, A_eb, v_b, w_b,
+                       A_ed, Om_d, Om_d_dot, r_d, V_d, V_d_dot):
+    """Eqs. (44)-(45) written with numpy, term by term as printed (the slow reference)."""
+    Psi, T_Psi, A_db = attitude_error(A_ed, A_eb)
+    A_be = A_eb.T
+    x1 = np.concatenate((r_b - r_d, Psi))
+    x2 = np.concatenate((v_b - A_be @ V_d, w_b - A_db.T @ Om_d))
+    w_e = x2[3:]
+    F_tb = np.concatenate((-m_b0 * (A_be @ V_d_dot + np.cross(w_b, v_b) - np.cross(w_b, A_be @ V_d)),
+                           -np.cross(w_b, J_b0 @ w_b) - J_b0 @ np.cross(w_b, w_e) - J_b0 @ (A_db.T @ Om_d_dot)))
+    x1_dot = np.concatenate((A_eb @ x2[:3], T_Psi @ x2[3:]))
+    s = x2 + beta_b * np.sign(x1) * np.abs(x1) ** gamma_b
+    fd = np.where(np.abs(x1) >= lam, np.abs(x1), abs(delta))
+    return -F_tb - K_b1 * np.sign(s) - K_b2 * s - gamma_b * M_b @ (beta_b * fd ** (gamma_b - 1) * x1_dot)
+
+
+def test_compiled_bus_law_against_the_numpy_reference():
+    """bus_law_into (allocation-free, used by the compiled loop and the bus node) equals Eq. (45)
+    written with numpy, over random states, including errors below lambda_sig."""
+    from sprbm_control.bus import BusGains, bus_law
+    rng = np.random.default_rng(7)
+    g = BusGains()
+    J = np.diag([1.2, 1.1, 0.8]) + 0.05
+    M_b = np.zeros((6, 6))
+    M_b[:3, :3], M_b[3:, 3:] = 12.5 * np.eye(3), J
+    for scale in (1.0, 1e-4):
+        for _ in range(20):
+            n1, n2 = rng.standard_normal(3), rng.standard_normal(3)
+            A_eb = axis_angle(n1 / np.linalg.norm(n1), rng.uniform(-1, 1))
+            A_ed = A_eb @ axis_angle(n2 / np.linalg.norm(n2), scale * rng.uniform(-1, 1))
+            args = (12.5, J, M_b, g.K_b1, g.K_b2, g.beta_b, g.gamma_b, g.lam_sig, g.delta_sig,
+                    scale * rng.standard_normal(3), A_eb, rng.standard_normal(3), rng.standard_normal(3), A_ed,
+                    rng.standard_normal(3), rng.standard_normal(3), np.zeros(3), rng.standard_normal(3),
+                    rng.standard_normal(3))
+            ref = _bus_law_reference(*args)
+            assert np.abs(bus_law(*args) - ref).max() < 1e-10 * max(1.0, np.abs(ref).max())
+    with pytest.raises(ValueError, match="180 deg"):
+        bus_law(*args[:10], np.diag([1.0, -1.0, -1.0]), *args[11:13], np.eye(3), *args[14:])
+
+
 def test_allocation_without_and_with_failures(model, flexion):
     A = G_IM(model, flexion)
     assert A.shape == (5, 7)

@@ -119,6 +119,26 @@ def test_small_dense_kernels_against_numpy():
     assert cholesky_into(-A, L) == -1.0                 # not positive definite: reported
 
 
+def test_spatial_inertia_transform_against_numpy():
+    """xt_i_x_add's rotate-then-shift form of X^T I X (Eq. 25's r~ I r~^T) against the 6x6
+    products, for the transforms motion_transform_into builds."""
+    from sprbm_sim.fastmath import motion_transform_into, xt_i_x_add
+    from sprbm_sim.spatial import axis_angle
+    rng = np.random.default_rng(4)
+    for _ in range(5):
+        axis = rng.standard_normal(3)
+        R = axis_angle(axis / np.linalg.norm(axis), rng.uniform(-3, 3))
+        r = rng.standard_normal(3)
+        X = np.zeros((6, 6))
+        motion_transform_into(R, r, X)
+        B = rng.standard_normal((6, 6))
+        I = B @ B.T
+        out = rng.standard_normal((6, 6))
+        ref = out + X.T @ I @ X
+        xt_i_x_add(X, r, I, np.zeros((6, 6)), out)
+        assert np.abs(out - ref).max() < 1e-12 * np.abs(ref).max()
+
+
 def test_sigma_min_and_multipliers_along_a_run(model, ext1):
     """The plant's warm-started sigma_min and its one-solve multipliers, checked against SVD and
     least squares at every step of a short drift (the fast kernels against the slow path)."""

@@ -1,7 +1,7 @@
 """The offline closed loop of runner.run as one compiled function (README, "Performance").
 
 The same step as runner.control_step and the node graph, and the same kernels: sensors
-(plant.sensor_wrenches_kernel, closure.cut_angles_kernel), the bus law (bus.bus_law, Eqs. 44-45),
+(plant.sensor_wrenches_kernel, closure.cut_angles_kernel), the bus law (bus.bus_law_into, Eqs. 44-45),
 the joint controller (recursion.fused_bus_rooted_kernel for rft/rpd, controllers.cft_kernel /
 dft_kernel for CFT/DFT), the allocation (distributed.combine_torques_kernel, allocation.
 allocate_kernel, Eq. 5) and the plant's RK4 step (plant.rk4_kernel). What it removes is Python
@@ -20,7 +20,7 @@ import time
 import numpy as np
 
 from sprbm_control.allocation import G_IM_kernel, allocate_kernel
-from sprbm_control.bus import attitude_error, bus_law
+from sprbm_control.bus import BUS_SCRATCH_SHAPE, bus_law_into
 from sprbm_control.controllers import cft_kernel, dft_kernel
 from sprbm_control.distributed import combine_torques_kernel
 from sprbm_control.laws import ft_acceleration_table
@@ -28,7 +28,7 @@ from sprbm_control.recursion import fused_bus_rooted_kernel
 from sprbm_sim._jit import cycle_counter, njit
 from sprbm_sim.closure import cut_angles_kernel
 from sprbm_sim.plant import generalized_force, reduced_terms_kernel, rk4_kernel, sensor_wrenches_kernel
-from sprbm_sim.spatial import quat_to_rot
+from sprbm_sim.fastmath import quat_rot_into
 
 RECURSIVE, CENTRALIZED, DECENTRALIZED = 0, 1, 2
 # end codes: 0 ran to the end; 1 divergence bound; 2 the plant stopped (sim status); 3 allocation
@@ -65,15 +65,18 @@ def closed_loop_kernel(kind, n, dt, iq, iv, max_angle, max_torque,
     qdd = np.zeros(nj)
     a_cmd = np.zeros(nj)
     A = np.zeros((nj, nm))
+    A_eb = np.zeros((3, 3))
+    u_b = np.zeros(6)
+    wb = np.zeros(BUS_SCRATCH_SHAPE)        # bus_law_into's scratch; its row 0 is x1 = [r_e; Psi_e]
     for k in range(n + 1):
         v = d.v
         # sensors: encoders (q, v), F/T at C1-C3 with the inputs held over the last step
         sensor_wrenches_kernel(kd, dep, motor_c, u_M, d, ft)
         cut_angles_kernel(kd, d.R, angles)
-        A_eb = quat_to_rot(q[3:7])
-        u_b = bus_law(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig,
-                      q[:3].copy(), A_eb, v[:3].copy(), v[3:6].copy(), A_ed[k], Om_d[k], Om_dd[k],
-                      r_d[k], V_d[k], V_dd[k])
+        quat_rot_into(q[3:7], A_eb)
+        if not bus_law_into(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig,
+                            q[:3], A_eb, v[:3], v[3:6], A_ed[k], Om_d[k], Om_dd[k], r_d[k], V_d[k], V_dd[k], u_b, wb):
+            raise ValueError("attitude error of 180 deg: Psi_e is undefined there")
         c0 = cycle_counter()
         for i in range(nj):
             x1[i] = q[iq[i]] - des_q[k, iq[i]]
@@ -109,10 +112,8 @@ def closed_loop_kernel(kind, n, dt, iq, iv, max_angle, max_torque,
         ub_rec[k] = u_b
         q_rec[k] = q
         v_rec[k] = v
-        for i in range(3):
-            bus_err[k, i] = q[i] - r_d[k, i]
-        Psi, _, _ = attitude_error(A_ed[k], A_eb)
-        bus_err[k, 3:] = Psi
+        for i in range(6):
+            bus_err[k, i] = wb[0, i]             # Eq. (44)'s x1 of this step
         bad = False
         for i in range(nm):
             if not np.isfinite(u_M[i]) or abs(u_M[i]) > max_torque:

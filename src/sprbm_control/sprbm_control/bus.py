@@ -16,20 +16,6 @@ import numpy as np
 
 from sprbm_sim._jit import njit
 
-from .laws import f_ds, sig
-
-
-@njit(inline="always")
-def _mv(A, x):
-    """A x for a small matrix, without the BLAS call numba makes of every @."""
-    out = np.empty(A.shape[0])
-    for i in range(A.shape[0]):
-        acc = 0.0
-        for k in range(A.shape[1]):
-            acc += A[i, k] * x[k]
-        out[i] = acc
-    return out
-
 
 @njit(inline="always")
 def _mtm(A, B):
@@ -59,23 +45,96 @@ def attitude_error(A_ed, A_eb):
     return Psi, T_Psi, A_db
 
 
-@njit
+BUS_SCRATCH_SHAPE = (10, 6)
+
+
+@njit(inline="always")
+def _mv3(A, x0, x1, x2, out):
+    for i in range(3):
+        out[i] = A[i, 0] * x0 + A[i, 1] * x1 + A[i, 2] * x2
+
+
+@njit(inline="always")
+def _mtv3(A, x, out):
+    for i in range(3):
+        out[i] = A[0, i] * x[0] + A[1, i] * x[1] + A[2, i] * x[2]
+
+
+@njit(inline="always")
+def _cross_sub(a, b, out):
+    """out -= a x b."""
+    out[0] -= a[1] * b[2] - a[2] * b[1]
+    out[1] -= a[2] * b[0] - a[0] * b[2]
+    out[2] -= a[0] * b[1] - a[1] * b[0]
+
+
+@njit(borrow=True)
+def bus_law_into(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig,
+                 r_b, A_eb, v_b, w_b, A_ed, Om_d, Om_d_dot, r_d, V_d, V_d_dot, out, w):
+    """u_b of Eq. (45) with the error model of Eq. (44) into out (6), without allocating
+    (w: BUS_SCRATCH_SHAPE scratch). Returns False at an attitude error of 180 deg, where Psi_e
+    is undefined."""
+    x1, x2, F_tb, x1_dot, y = w[0], w[1], w[2], w[3], w[4]
+    A_db, T_Psi = w[5:8, :3], w[5:8, 3:]
+    t0, t1, t2, t3 = w[8, :3], w[8, 3:], w[9, :3], w[9, 3:]
+    for i in range(3):                                                  # A_d,b = A_e,d^T A_e,b
+        for j in range(3):
+            A_db[i, j] = A_ed[0, i] * A_eb[0, j] + A_ed[1, i] * A_eb[1, j] + A_ed[2, i] * A_eb[2, j]
+    tr = A_db[0, 0] + A_db[1, 1] + A_db[2, 2]
+    if tr <= -1.0 + 1e-9:
+        return False
+    k = 1.0 / (2.0 * np.sqrt(1.0 + tr))
+    x1[3] = k * (A_db[2, 1] - A_db[1, 2])                                # Psi_e, Eq. (44)
+    x1[4] = k * (A_db[0, 2] - A_db[2, 0])
+    x1[5] = k * (A_db[1, 0] - A_db[0, 1])
+    for i in range(3):
+        for j in range(3):
+            T_Psi[i, j] = k * ((tr if i == j else 0.0) - A_db[j, i] + 2.0 * x1[3 + i] * x1[3 + j])
+        x1[i] = r_b[i] - r_d[i]
+    _mtv3(A_eb, V_d, t0)                                                # A_b,e V_d
+    _mtv3(A_db, Om_d, t1)                                               # Omega_d in the bus frame
+    for i in range(3):
+        x2[i] = v_b[i] - t0[i]
+        x2[3 + i] = w_b[i] - t1[i]
+    w_e = x2[3:]
+    _mtv3(A_eb, V_d_dot, t2)                                            # F_tb, force part
+    for i in range(3):
+        t2[i] += w_b[(i + 1) % 3] * v_b[(i + 2) % 3] - w_b[(i + 2) % 3] * v_b[(i + 1) % 3]
+    _cross_sub(w_b, t0, t2)
+    for i in range(3):
+        F_tb[i] = -m_b0 * t2[i]
+    _mv3(J_b0, w_b[0], w_b[1], w_b[2], t0)                              # torque part
+    _mtv3(A_db, Om_d_dot, t3)
+    for i in range(3):
+        t1[i] = (w_b[(i + 1) % 3] * w_e[(i + 2) % 3] - w_b[(i + 2) % 3] * w_e[(i + 1) % 3]) + t3[i]
+    _mv3(J_b0, t1[0], t1[1], t1[2], t2)
+    for i in range(3):
+        F_tb[3 + i] = -t2[i]
+    _cross_sub(w_b, t0, F_tb[3:])
+    _mv3(A_eb, x2[0], x2[1], x2[2], x1_dot[:3])                         # T_b x2
+    _mv3(T_Psi, x2[3], x2[4], x2[5], x1_dot[3:])
+    for i in range(6):
+        a = abs(x1[i])
+        s = x2[i] + beta_b[i] * np.sign(x1[i]) * a ** gamma_b            # Eq. (45)
+        fd = a if a >= lam_sig else abs(delta_sig)                      # Eq. (43)
+        y[i] = beta_b[i] * fd ** (gamma_b - 1) * x1_dot[i]
+        out[i] = -F_tb[i] - K_b1[i] * np.sign(s) - K_b2[i] * s
+    for i in range(6):
+        acc = 0.0
+        for j in range(6):
+            acc += M_b[i, j] * y[j]
+        out[i] -= gamma_b * acc
+    return True
+
+
 def bus_law(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig,
             r_b, A_eb, v_b, w_b, A_ed, Om_d, Om_d_dot, r_d, V_d, V_d_dot):
-    """u_b of Eq. (45) with the error model of Eq. (44)."""
-    Psi, T_Psi, A_db = attitude_error(A_ed, A_eb)
-    A_be = A_eb.T
-    x1 = np.concatenate((r_b - r_d, Psi))                               # Eq. (44)
-    w_d_b = _mv(A_db.T, Om_d)                                           # Omega_d in the bus frame
-    x2 = np.concatenate((v_b - _mv(A_be, V_d), w_b - w_d_b))
-    w_e = x2[3:]
-    F_tb = np.concatenate((
-        -m_b0 * (_mv(A_be, V_d_dot) + np.cross(w_b, v_b) - np.cross(w_b, _mv(A_be, V_d))),
-        -np.cross(w_b, _mv(J_b0, w_b)) - _mv(J_b0, np.cross(w_b, w_e)) - _mv(J_b0, _mv(A_db.T, Om_d_dot))))
-    x1_dot = np.concatenate((_mv(A_eb, x2[:3]), _mv(T_Psi, x2[3:])))    # T_b x2
-    s = x2 + beta_b * sig(x1, gamma_b)                                  # Eq. (45)
-    return (-F_tb - K_b1 * np.sign(s) - K_b2 * s
-            - gamma_b * _mv(M_b, beta_b * f_ds(x1, lam_sig, delta_sig) ** (gamma_b - 1) * x1_dot))
+    """u_b of Eq. (45) as a new array (bus_law_into)."""
+    out = np.zeros(6)
+    if not bus_law_into(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig, r_b, A_eb, v_b, w_b,
+                        A_ed, Om_d, Om_d_dot, r_d, V_d, V_d_dot, out, np.zeros(BUS_SCRATCH_SHAPE)):
+        raise ValueError("attitude error of 180 deg: Psi_e is undefined there")
+    return out
 
 
 @dataclass(frozen=True)

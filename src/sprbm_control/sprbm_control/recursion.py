@@ -361,7 +361,7 @@ def hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S
         o = bodies[k]
         n = _project(kd, o, I_1[o], PI, IS, Iqi, T)                   # Eq. (20)
         j = parent[o]
-        xt_i_x_add(X[o], PI, tmp, I_1[j])                              # Eq. (25)
+        xt_i_x_add(X[o], kd[5][o], PI, tmp, I_1[j])                              # Eq. (25)
         _project_vec(n, IS, Iqi, kd, o, F0[o], pf)
         mtv6(X[o], pf, xf)
         for r in range(6):
@@ -381,7 +381,7 @@ def hybrid_contribution_kernel(kd, j, X, I_1, F0, F1, qdd_cmd, active, I_c, F0_c
     xf = S[4, 5]
     axis = kd[6]
     if active:
-        xt_i_x_add(X[j], I_1[j], tmp, I_c)
+        xt_i_x_add(X[j], kd[5][j], I_1[j], tmp, I_c)
         for r in range(6):
             v[r] = F0[j, r] + (I_1[j, r, 0] * axis[j, 0] + I_1[j, r, 1] * axis[j, 1] + I_1[j, r, 2] * axis[j, 2]) * qdd_cmd
         mtv6(X[j], v, xf)
@@ -393,7 +393,7 @@ def hybrid_contribution_kernel(kd, j, X, I_1, F0, F1, qdd_cmd, active, I_c, F0_c
     else:
         PI, IS, Iqi, T = S[0], S[2, :, :3], S[3, :3, :3], S[6, :, :3]
         n = _project(kd, j, I_1[j], PI, IS, Iqi, T)
-        xt_i_x_add(X[j], PI, tmp, I_c)
+        xt_i_x_add(X[j], kd[5][j], PI, tmp, I_c)
         _project_vec(n, IS, Iqi, kd, j, F0[j], v)
         mtv6(X[j], v, xf)
         for r in range(6):

@@ -64,7 +64,7 @@ def mass_matrix_kernel(kd, X, M, Ic):
     """M of Eq. (14) by composite rigid bodies (order of Eqs. 1-2): the composite inertias
     end -> root, then each joint's column F = I_c Gamma_T carried to the root by X^T.
     Ic: the caller's (nb + 3, 6, 6) scratch (the composite inertias, then three 6 x 6 blocks)."""
-    parent, jtype, v_idx, axis, I_body = kd[0], kd[1], kd[3], kd[6], kd[7]
+    parent, jtype, v_idx, p_place, axis, I_body = kd[0], kd[1], kd[3], kd[5], kd[6], kd[7]
     nb = parent.shape[0]
     for i in range(nb):
         for r in range(6):
@@ -72,7 +72,7 @@ def mass_matrix_kernel(kd, X, M, Ic):
                 Ic[i, r, c] = I_body[i, r, c]
     tmp, F, F2 = Ic[nb], Ic[nb + 1], Ic[nb + 2]
     for i in range(nb - 1, 0, -1):
-        xt_i_x_add(X[i], Ic[i], tmp, Ic[parent[i]])
+        xt_i_x_add(X[i], p_place[i], Ic[i], tmp, Ic[parent[i]])
     M[:, :] = 0.0                # entries between joints on different branches stay zero
     for i in range(nb):
         ni = _inertia_times_subspace(jtype[i], axis[i], Ic[i], F)
@@ -81,15 +81,22 @@ def mass_matrix_kernel(kd, X, M, Ic):
         j = i
         while parent[j] >= 0:
             Xj = X[j]
-            for r in range(6):                        # F = X_j^T F
-                for c in range(ni):
-                    acc = 0.0
-                    for k in range(6):
-                        acc += Xj[k, r] * F[k, c]
-                    F2[r, c] = acc
-            for r in range(6):
-                for c in range(ni):
-                    F[r, c] = F2[r, c]
+            if ni == 1:                               # a revolute joint's column, unrolled
+                for r in range(6):
+                    F2[0, r] = (Xj[0, r] * F[0, 0] + Xj[1, r] * F[1, 0] + Xj[2, r] * F[2, 0]
+                                + Xj[3, r] * F[3, 0] + Xj[4, r] * F[4, 0] + Xj[5, r] * F[5, 0])
+                for r in range(6):
+                    F[r, 0] = F2[0, r]
+            else:
+                for r in range(6):                    # F = X_j^T F
+                    for c in range(ni):
+                        acc = 0.0
+                        for k in range(6):
+                            acc += Xj[k, r] * F[k, c]
+                        F2[r, c] = acc
+                for r in range(6):
+                    for c in range(ni):
+                        F[r, c] = F2[r, c]
             j = parent[j]
             _subspace_t_times(jtype[j], axis[j], F, ni, M, v_idx[j], vi)
 

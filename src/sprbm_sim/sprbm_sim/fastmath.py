@@ -119,34 +119,52 @@ def mtv6(A, x, out):
 
 
 @njit(inline="always")
-def xt_i_x_add(X, I, tmp, out):
-    """out += X^T I X for a motion transform X = [[E, 0], [B, E]] of Eq. (8) (as built by
-    motion_transform_into) and a symmetric 6x6 I: the block structure saves a third of the
-    products (tmp: 6x6 scratch, holds I X)."""
-    for i in range(6):                       # tmp = I X: left block column I[:, :3] E + I[:, 3:] B
-        for j in range(3):
-            acc = 0.0
-            acc2 = 0.0
-            for k in range(3):
-                acc += I[i, k] * X[k, j] + I[i, 3 + k] * X[3 + k, j]
-                acc2 += I[i, 3 + k] * X[k, j]            # right block column: I[:, 3:] E
-            tmp[i, j] = acc
-            tmp[i, 3 + j] = acc2
+def _rx_col(r, M, j):
+    """Column j of r~ M (r~ the cross-product matrix of r), as three scalars."""
+    return (r[1] * M[2, j] - r[2] * M[1, j], r[2] * M[0, j] - r[0] * M[2, j], r[0] * M[1, j] - r[1] * M[0, j])
+
+
+@njit(inline="always")
+def _m_rx(M, r, i, j):
+    """Entry (i, j) of M r~."""
+    if j == 0:
+        return M[i, 1] * r[2] - M[i, 2] * r[1]
+    if j == 1:
+        return M[i, 2] * r[0] - M[i, 0] * r[2]
+    return M[i, 0] * r[1] - M[i, 1] * r[0]
+
+
+@njit(inline="always")
+def xt_i_x_add(X, r, I, tmp, out):
+    """out += X^T I X for a motion transform X = [[E, 0], [-E r~, E]] of Eq. (8) (as built by
+    motion_transform_into from Rrel and r: E is X's top-left block) and a symmetric 6x6 I.
+    X = diag(E, E) P with P = [[1, 0], [-r~, 1]]: first the rotation J = diag(E, E)^T I diag(E, E)
+    blockwise, then the shift P^T J P, whose cross products cost two products per entry; about
+    200 products instead of 350 (tmp: 6x6 scratch)."""
+    E = X[:3, :3]
+    W = tmp[3:, :3]                      # work block
+    J11, J12, J22 = tmp[:3, :3], tmp[:3, 3:], tmp[3:, 3:]
+    for blk in range(3):                 # J11 = E^T A E, J12 = E^T C E, J22 = E^T D E
+        r0 = 0 if blk < 2 else 3
+        c0 = 0 if blk == 0 else 3
+        for i in range(3):
+            for j in range(3):
+                W[i, j] = I[r0 + i, c0] * E[0, j] + I[r0 + i, c0 + 1] * E[1, j] + I[r0 + i, c0 + 2] * E[2, j]
+        T = J11 if blk == 0 else (J12 if blk == 1 else J22)
+        for i in range(3):
+            for j in range(3):
+                T[i, j] = E[0, i] * W[0, j] + E[1, i] * W[1, j] + E[2, i] * W[2, j]
+    for j in range(3):                   # W = r~ J22
+        a, b, c = _rx_col(r, J22, j)
+        W[0, j] = a
+        W[1, j] = b
+        W[2, j] = c
     for i in range(3):
-        for j in range(6):
-            acc = 0.0                                     # top rows: E^T tmp_top + B^T tmp_bottom
-            for k in range(3):
-                acc += X[k, i] * tmp[k, j] + X[3 + k, i] * tmp[3 + k, j]
-            out[i, j] += acc
-        for j in range(3, 6):                             # bottom right: E^T tmp[3:, 3:]
-            acc = 0.0
-            for k in range(3):
-                acc += X[k, i] * tmp[3 + k, j]
-            out[3 + i, j] += acc
-    for i in range(3):                                    # bottom left: the top right's transpose
         for j in range(3):
-            out[3 + i, j] += (X[0, j] * tmp[0, 3 + i] + X[1, j] * tmp[1, 3 + i] + X[2, j] * tmp[2, 3 + i]
-                              + X[3, j] * tmp[3, 3 + i] + X[4, j] * tmp[4, 3 + i] + X[5, j] * tmp[5, 3 + i])
+            out[i, 3 + j] += J12[i, j] + W[i, j]              # J12 + r~ J22
+            out[3 + j, i] += J12[i, j] + W[i, j]
+            out[3 + i, 3 + j] += J22[i, j]
+            out[i, j] += J11[i, j] - _m_rx(J12, r, i, j) - _m_rx(J12, r, j, i) - _m_rx(W, r, i, j)
 
 
 @njit(inline="always")

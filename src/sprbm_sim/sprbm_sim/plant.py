@@ -58,7 +58,7 @@ DATA_FIELDS = ("R", "p", "Rrel", "X", "W", "L", "J", "e", "J_axis", "G", "V", "V
                # closure: dependent block, its normal matrix and Cholesky factor, Newton scratch
                "JD", "N", "LN", "qn", "dv", "dx", "tmp", "col", "sv", "sy", "warm",
                # reduced dynamics in the independent coordinates and its factor
-               "trivial", "MG", "Mr", "LM", "F", "c", "aI", "rhs",
+               "trivial", "GT", "MGT", "Mr", "LM", "F", "c", "aI", "rhs",
                # RK4; the state the workspace was last evaluated at (stage 0's reuse checks it)
                "q0", "v0", "qs", "vs", "kq", "kv", "q_eval", "v_eval",
                # scratch of the kernels, which allocate nothing (borrow=True, _jit.njit)
@@ -76,7 +76,7 @@ def make_data(model):
         R=(nb, 3, 3), p=(nb, 3), Rrel=(nb, 3, 3), X=(nb, 6, 6), W=(nv, 3), L=(nv, 3), J=(5 * nc, nv), e=5 * nc,
         J_axis=(nc, nv), G=(nv, nI), V=(nb, 6), V_t=(nb, 6), gam=5 * nc, M=(nv, nv), h=nv, f_ext=(nb, 6), v=nv,
         vdot=nv, qdot=nq, tau=nv, JD=(5 * nc, nd), N=(nd, nd), LN=(nd, nd), qn=nq, dv=nv, dx=nd, tmp=nd, col=nd,
-        sv=nd, sy=nd, warm=1, trivial=nI, MG=(nv, nI), Mr=(nI, nI), LM=(nI, nI), F=nI, c=nv, aI=nI, rhs=nI, q0=nq, v0=nI,
+        sv=nd, sy=nd, warm=1, trivial=nI, GT=(nI, nv), MGT=(nI, nv), Mr=(nI, nI), LM=(nI, nI), F=nI, c=nv, aI=nI, rhs=nI, q0=nq, v0=nI,
         qs=nq, vs=nI, kq=(4, nq), kv=(4, nI), q_eval=nq, v_eval=nI,
         s3=(24, 3), Ic=(nb + 3, 6, 6), fb=(nb + 3, 6), LC=(nI - 6, nI - 6), rb=nI, vr=nI, bs=nv, lam=5 * nc)
     arrays = {k: np.zeros(shapes[k]) for k in DATA_FIELDS}
@@ -177,33 +177,40 @@ def dynamics_terms(kd, support, ind, dep, q, vI, project, d):
     d.c[:] = 0.0
     for k in range(dep.shape[0]):
         d.c[dep[k]] = d.col[k]
-    # columns of G that are unit vectors (the bus and #1 move no loop): M G and G^T M G read M
+    # columns of G that are unit vectors (the bus and #1 move no loop): M G and G^T M G read M.
+    # G^T and (M G)^T are stored row by row, so that every product below runs along contiguous
+    # rows (M is symmetric: (M G)^T's row k is M's row ind[k] plus G-weighted rows dep[s]).
     for k in range(nI):
         d.trivial[k] = 1.0
         for r in range(dep.shape[0]):
             if d.G[dep[r], k] != 0.0:
                 d.trivial[k] = 0.0
                 break
-    for k in range(nI):                    # MG = M G; G's column k is e_ind[k] on the independent rows
         for r in range(nv):
-            acc = d.M[r, ind[k]]
-            if d.trivial[k] == 0.0:
-                for s in range(dep.shape[0]):
-                    acc += d.M[r, dep[s]] * d.G[dep[s], k]
-            d.MG[r, k] = acc
+            d.GT[k, r] = d.G[r, k]
+    for k in range(nI):                    # MGT = (M G)^T
+        ik = ind[k]
+        for r in range(nv):
+            d.MGT[k, r] = d.M[ik, r]
+        if d.trivial[k] == 0.0:
+            for s in range(dep.shape[0]):
+                g = d.G[dep[s], k]
+                ds = dep[s]
+                for r in range(nv):
+                    d.MGT[k, r] += g * d.M[ds, r]
     for a in range(nI):                    # Mr = G^T M G, F = G^T (F_t + M c)
         for b in range(a + 1):
             if d.trivial[a] == 1.0:
-                acc = d.MG[ind[a], b]
+                acc = d.MGT[b, ind[a]]
             else:
                 acc = 0.0
                 for r in range(nv):
-                    acc += d.G[r, a] * d.MG[r, b]
+                    acc += d.GT[a, r] * d.MGT[b, r]
             d.Mr[a, b] = acc
             d.Mr[b, a] = acc
         acc = 0.0
         for r in range(nv):
-            acc += d.G[r, a] * d.h[r] + d.MG[r, a] * d.c[r]
+            acc += d.GT[a, r] * d.h[r] + d.MGT[a, r] * d.c[r]
         d.F[a] = acc
     if cholesky_into(d.Mr, d.LM) <= 0.0:
         return ST_SINGULAR, res, sig
@@ -225,7 +232,7 @@ def accelerations(motor_v, motor_c, u_M, bus_wrench, dist, bus_held, a_bus, d):
     for a in range(nI):
         acc = -d.F[a]
         for r in range(nv):
-            acc += d.G[r, a] * d.tau[r]
+            acc += d.GT[a, r] * d.tau[r]
         d.rhs[a] = acc
     if bus_held:                 # the arm's rows with the bus's accelerations given
         for k in range(6):

@@ -101,13 +101,14 @@ def test_encoders_match_the_api(model, ext1):
 
 def test_small_dense_kernels_against_numpy():
     """The Cholesky solves and the warm inverse iteration of fastmath.py against LAPACK."""
-    from sprbm_sim.fastmath import cholesky_into, cholesky_solve_into, smallest_eigenvalue
+    from sprbm_sim.fastmath import cholesky_factor, cholesky_into, cholesky_solve_into, smallest_eigenvalue
     rng = np.random.default_rng(3)
     B = rng.standard_normal((15, 14))
     A = B.T @ B
     L = np.zeros_like(A)
     assert cholesky_into(A, L) > 0
-    assert np.allclose(L @ L.T, A, atol=1e-12)
+    C = cholesky_factor(L)
+    assert np.allclose(C @ C.T, A, atol=1e-12) and np.allclose(C, np.linalg.cholesky(A), atol=1e-12)
     b = rng.standard_normal(14)
     x = np.zeros(14)
     cholesky_solve_into(L, b, x)

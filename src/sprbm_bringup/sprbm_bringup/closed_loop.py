@@ -72,7 +72,7 @@ def closed_loop_kernel(kind, n, dt, iq, iv, max_angle, max_torque,
         v = d.v
         # sensors: encoders (q, v), F/T at C1-C3 with the inputs held over the last step
         sensor_wrenches_kernel(kd, dep, motor_c, u_M, d, ft)
-        cut_angles_kernel(kd, d.R, angles)
+        cut_angles_kernel(kd, d.R, angles, d.s3)
         quat_rot_into(q[3:7], A_eb)
         if not bus_law_into(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig,
                             q[:3], A_eb, v[:3], v[3:6], A_ed[k], Om_d[k], Om_dd[k], r_d[k], V_d[k], V_dd[k], u_b, wb):

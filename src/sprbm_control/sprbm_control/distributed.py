@@ -145,14 +145,15 @@ def cut_angles_of(model, q):
     from sprbm_sim.api import _Scratch
     ws, _ = _Scratch.get(model)
     out = np.zeros(model.nc)
-    cut_angles_from_q(model.kd, np.ascontiguousarray(q, dtype=np.float64), ws["R"], ws["p"], ws["Rrel"], ws["X"], out)
+    cut_angles_from_q(model.kd, np.ascontiguousarray(q, dtype=np.float64), ws["R"], ws["p"], ws["Rrel"], ws["X"], out,
+                      ws["s3"])
     return out
 
 
-@njit
-def cut_angles_from_q(kd, q, R, p, Rrel, X, out):
+@njit(borrow=True)
+def cut_angles_from_q(kd, q, R, p, Rrel, X, out, s3):
     forward_kinematics(kd, q, R, p, Rrel, X)
-    cut_angles_kernel(kd, R, out)
+    cut_angles_kernel(kd, R, out, s3)
 
 
 class BusRootCore:

@@ -266,16 +266,13 @@ def independent_map_kernel(J, ind, dep, G):
     return JD
 
 
-@njit
-def cut_angles_kernel(kd, R, out):
+@njit(borrow=True)
+def cut_angles_kernel(kd, R, out, s3):
     """Each cut joint's angle (side b's cut frame relative to side a's, about the axis, in
-    [0, 2 pi)) from the body rotations of a forward-kinematics pass."""
+    [0, 2 pi)) from the body rotations of a forward-kinematics pass (s3: (24, 3) scratch)."""
     cut_a, cut_b, cut_R_a, cut_R_b, cut_axis, cut_t = kd[8], kd[9], kd[10], kd[12], kd[14], kd[15]
-    Ra = np.empty((3, 3))
-    Rb = np.empty((3, 3))
-    tb = np.empty(3)
-    u = np.empty(3)
-    cr = np.empty(3)
+    Ra, Rb = s3[0:3], s3[3:6]
+    tb, u, cr = s3[6], s3[7], s3[8]
     for c in range(cut_a.shape[0]):
         mm3(R[cut_a[c]], cut_R_a[c], Ra)
         mm3(R[cut_b[c]], cut_R_b[c], Rb)

@@ -189,8 +189,10 @@ def motion_transform_into(Rrel, r, X):
 
 @njit(inline="always")
 def cholesky_into(A, L):
-    """L (lower) with L L^T = A. Returns the smallest pivot L_kk^2, or -1.0 when A is not
-    positive definite (L is then incomplete)."""
+    """The Cholesky factor of A = C C^T, stored as L: C's strict lower part, and on the diagonal
+    the reciprocals 1 / C_kk (the triangular solves then multiply instead of divide, which is on
+    their critical path; cholesky_factor recovers C). Returns the smallest pivot C_kk^2, or -1.0
+    when A is not positive definite (L is then incomplete)."""
     n = A.shape[0]
     dmin = np.inf
     for j in range(n):
@@ -200,13 +202,13 @@ def cholesky_into(A, L):
         if not s > 0.0:
             return -1.0
         dmin = min(dmin, s)
-        d = np.sqrt(s)
-        L[j, j] = d
+        dinv = 1.0 / np.sqrt(s)
+        L[j, j] = dinv
         for i in range(j + 1, n):
             s = A[i, j]
             for k in range(j):
                 s -= L[i, k] * L[j, k]
-            L[i, j] = s / d
+            L[i, j] = s * dinv
         for i in range(j):
             L[i, j] = 0.0
     return dmin
@@ -214,18 +216,25 @@ def cholesky_into(A, L):
 
 @njit(inline="always")
 def cholesky_solve_into(L, b, x):
-    """x = A^-1 b for A = L L^T (x may be b)."""
+    """x = A^-1 b for A factored by cholesky_into (x may be b)."""
     n = L.shape[0]
     for i in range(n):
         s = b[i]
         for k in range(i):
             s -= L[i, k] * x[k]
-        x[i] = s / L[i, i]
+        x[i] = s * L[i, i]
     for i in range(n - 1, -1, -1):
         s = x[i]
         for k in range(i + 1, n):
             s -= L[k, i] * x[k]
-        x[i] = s / L[i, i]
+        x[i] = s * L[i, i]
+
+
+def cholesky_factor(L):
+    """The lower-triangular C with C C^T = A from cholesky_into's L."""
+    C = np.tril(L, -1)
+    C[np.diag_indices_from(C)] = 1.0 / np.diag(L)
+    return C
 
 
 @njit(inline="always")

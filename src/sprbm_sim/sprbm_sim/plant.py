@@ -536,7 +536,7 @@ class Plant:
     def cut_angles(self):
         """The C1-C3 encoder angles (paper convention) at the current state."""
         out = np.zeros(self.model.nc)
-        cut_angles_kernel(self.kd, self.data.R, out)
+        cut_angles_kernel(self.kd, self.data.R, out, self.data.s3)
         return out
 
     def independent_forces(self, u_M):

@@ -121,9 +121,9 @@ def test_small_dense_kernels_against_numpy():
 
 
 def test_spatial_inertia_transform_against_numpy():
-    """xt_i_x_add's rotate-then-shift form of X^T I X (Eq. 25's r~ I r~^T) against the 6x6
-    products, for the transforms motion_transform_into builds."""
-    from sprbm_sim.fastmath import motion_transform_into, xt_i_x_add
+    """The (E, r) forms of X^T I X (Eq. 25's r~ I r~^T), X v and X^T f against the 6x6 products,
+    for the transforms motion_transform_into builds."""
+    from sprbm_sim.fastmath import motion_transform_into, x_mv_into, x_tf_into, xt_i_x_add
     from sprbm_sim.spatial import axis_angle
     rng = np.random.default_rng(4)
     for _ in range(5):
@@ -138,6 +138,13 @@ def test_spatial_inertia_transform_against_numpy():
         ref = out + X.T @ I @ X
         xt_i_x_add(X, r, I, np.zeros((6, 6)), out)
         assert np.abs(out - ref).max() < 1e-12 * np.abs(ref).max()
+        v, f, y = rng.standard_normal(6), rng.standard_normal(6), np.zeros(6)
+        x_mv_into(X, r, v, y)                                  # twists by X, wrenches by X^T
+        assert np.abs(y - X @ v).max() < 1e-13
+        x_tf_into(X, r, f, y)
+        assert np.abs(y - X.T @ f).max() < 1e-13
+        x_tf_into(X, r, f, f)                                  # in place
+        assert np.abs(f - y).max() == 0.0
 
 
 def test_sigma_min_and_multipliers_along_a_run(model, ext1):

@@ -25,7 +25,7 @@ import numpy as np
 
 from sprbm_sim._jit import njit
 from sprbm_sim.fastmath import (axis_angle_into, cholesky_into, cholesky_solve_into, crf_add, crm_add, mm3,
-                               motion_transform_into, mtv6, mv3, mv6, quat_rot_into, xt_i_x_add)
+                               motion_transform_into, mv3, mv6, quat_rot_into, x_mv_into, x_tf_into, xt_i_x_add)
 from sprbm_sim.kinematics import _crf_mul, joint_subspace
 
 from .laws import ft_acceleration_scalar
@@ -83,18 +83,13 @@ def inbound_kernel(kd, bodies, X, v, qdd_d, V, V_t, Vd0, S):
                 vJ[k] = v[vi + k]
                 aJ[k] = qdd_d[vi + k]
         lam = parent[j]
-        Xj = X[j]
+        r_j = kd[5][j]
+        x_mv_into(X[j], r_j, V[lam], V[j])                          # Eq. (8)
+        x_mv_into(X[j], r_j, V_t[lam], V_t[j])
+        x_mv_into(X[j], r_j, Vd0[lam], Vd0[j])                      # Eq. (12), desired
         for r in range(6):
-            acc = vJ[r]
-            acc2 = 0.0
-            acc3 = aJ[r]
-            for k in range(6):
-                acc += Xj[r, k] * V[lam, k]                          # Eq. (8)
-                acc2 += Xj[r, k] * V_t[lam, k]
-                acc3 += Xj[r, k] * Vd0[lam, k]                       # Eq. (12), desired
-            V[j, r] = acc
-            V_t[j, r] = acc2
-            Vd0[j, r] = acc3
+            V[j, r] += vJ[r]
+            Vd0[j, r] += aJ[r]
         crm_add(V[j], vJ, V_t[j])                                    # Eq. (13): V x (Gamma q)
 
 
@@ -363,11 +358,11 @@ def hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S
         j = parent[o]
         xt_i_x_add(X[o], kd[5][o], PI, tmp, I_1[j])                              # Eq. (25)
         _project_vec(n, IS, Iqi, kd, o, F0[o], pf)
-        mtv6(X[o], pf, xf)
+        x_tf_into(X[o], kd[5][o], pf, xf)
         for r in range(6):
             F0[j, r] += xf[r]
         _project_vec(n, IS, Iqi, kd, o, F1[o], pf)
-        mtv6(X[o], pf, xf)
+        x_tf_into(X[o], kd[5][o], pf, xf)
         for r in range(6):
             F1[j, r] += xf[r]
 
@@ -384,10 +379,10 @@ def hybrid_contribution_kernel(kd, j, X, I_1, F0, F1, qdd_cmd, active, I_c, F0_c
         xt_i_x_add(X[j], kd[5][j], I_1[j], tmp, I_c)
         for r in range(6):
             v[r] = F0[j, r] + (I_1[j, r, 0] * axis[j, 0] + I_1[j, r, 1] * axis[j, 1] + I_1[j, r, 2] * axis[j, 2]) * qdd_cmd
-        mtv6(X[j], v, xf)
+        x_tf_into(X[j], kd[5][j], v, xf)
         for r in range(6):
             F0_c[r] += xf[r]
-        mtv6(X[j], F1[j], xf)
+        x_tf_into(X[j], kd[5][j], F1[j], xf)
         for r in range(6):
             F1_c[r] += xf[r]
     else:
@@ -395,11 +390,11 @@ def hybrid_contribution_kernel(kd, j, X, I_1, F0, F1, qdd_cmd, active, I_c, F0_c
         n = _project(kd, j, I_1[j], PI, IS, Iqi, T)
         xt_i_x_add(X[j], kd[5][j], PI, tmp, I_c)
         _project_vec(n, IS, Iqi, kd, j, F0[j], v)
-        mtv6(X[j], v, xf)
+        x_tf_into(X[j], kd[5][j], v, xf)
         for r in range(6):
             F0_c[r] += xf[r]
         _project_vec(n, IS, Iqi, kd, j, F1[j], v)
-        mtv6(X[j], v, xf)
+        x_tf_into(X[j], kd[5][j], v, xf)
         for r in range(6):
             F1_c[r] += xf[r]
 
@@ -412,8 +407,8 @@ def hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd, active, S
     t = bodies[0]
     p = parent[t]
     b0, b1, h0, h1 = S[5, 0], S[5, 1], S[5, 2], S[5, 3]
-    mv6(X[t], a0[p], b0)
-    mv6(X[t], a1[p], b1)
+    x_mv_into(X[t], kd[5][t], a0[p], b0)
+    x_mv_into(X[t], kd[5][t], a1[p], b1)
     s0, s1, s2 = axis[t, 0], axis[t, 1], axis[t, 2]
     if active:
         for r in range(6):
@@ -448,8 +443,8 @@ def hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd, active, S
     for k in range(1, len(bodies)):
         o = bodies[k]
         lam = parent[o]
-        mv6(X[o], a0[lam], b0)
-        mv6(X[o], a1[lam], b1)
+        x_mv_into(X[o], kd[5][o], a0[lam], b0)
+        x_mv_into(X[o], kd[5][o], a1[lam], b1)
         mv6(I_1[o], b0, h0)
         mv6(I_1[o], b1, h1)
         for r in range(6):

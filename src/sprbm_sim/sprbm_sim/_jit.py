@@ -32,6 +32,11 @@ if "NUMBA_CACHE_DIR" not in os.environ:
     except OSError:  # pragma: no cover - unreadable sources: numba's default cache
         pass
 
+# Fused multiply-adds and reassociated sums (vectorized dot products) in the borrow kernels:
+# 6-8 % off the offline run. Not "nnan"/"ninf": the kernels test for NaN and Inf (the plant's
+# finiteness checks), which those flags would let the compiler delete.
+BORROW_FASTMATH = {"contract", "reassoc", "nsz", "arcp"}
+
 try:
     from numba import njit as _njit
 
@@ -40,12 +45,14 @@ try:
         after it returns (it only reads and writes arrays its caller holds) is compiled without
         the runtime's reference counting (numba's _nrt=False). numba otherwise increments and
         decrements, atomically, the count of every array argument, tuple field and view at
-        every call; with the kd and PlantData tuples (16 and 51 arrays) that was most of the hot
+        every call; with the kd and PlantData tuples (16 and 59 arrays) that was most of the hot
         kernels' time (README, "Performance"). An allocation inside such a kernel fails to
-        compile, so the promise is checked."""
+        compile, so the promise is checked. Such kernels (and what they call) also get
+        BORROW_FASTMATH."""
         kw.setdefault("cache", True)
         if borrow:
             kw["_nrt"] = False
+            kw.setdefault("fastmath", BORROW_FASTMATH)
         if fn is None:
             return lambda f: _njit(**kw)(f)
         return _njit(**kw)(fn)

@@ -16,7 +16,7 @@ Two readings of the printed equations, needed for the recursion to be the exact 
 import numpy as np
 
 from ._jit import njit
-from .fastmath import crf_add, mtv6, mv6, xt_i_x_add
+from .fastmath import crf_add, mv6, x_tf_into, xt_i_x_add
 from .kinematics import FREE, REVOLUTE, SPHERICAL, _crf_mul, joint_subspace
 
 
@@ -63,14 +63,14 @@ def _subspace_t_times(jtype_j, axis_j, F, n, M, vj, vi):
 def mass_matrix_kernel(kd, X, M, Ic):
     """M of Eq. (14) by composite rigid bodies (order of Eqs. 1-2): the composite inertias
     end -> root, then each joint's column F = I_c Gamma_T carried to the root by X^T.
-    Ic: the caller's (nb + 3, 6, 6) scratch (the composite inertias, then three 6 x 6 blocks)."""
+    Ic: the caller's (nb + 3, 6, 6) scratch (the composite inertias, then 6 x 6 blocks)."""
     parent, jtype, v_idx, p_place, axis, I_body = kd[0], kd[1], kd[3], kd[5], kd[6], kd[7]
     nb = parent.shape[0]
     for i in range(nb):
         for r in range(6):
             for c in range(6):
                 Ic[i, r, c] = I_body[i, r, c]
-    tmp, F, F2 = Ic[nb], Ic[nb + 1], Ic[nb + 2]
+    tmp, F = Ic[nb], Ic[nb + 1]
     for i in range(nb - 1, 0, -1):
         xt_i_x_add(X[i], p_place[i], Ic[i], tmp, Ic[parent[i]])
     M[:, :] = 0.0                # entries between joints on different branches stay zero
@@ -81,22 +81,8 @@ def mass_matrix_kernel(kd, X, M, Ic):
         j = i
         while parent[j] >= 0:
             Xj = X[j]
-            if ni == 1:                               # a revolute joint's column, unrolled
-                for r in range(6):
-                    F2[0, r] = (Xj[0, r] * F[0, 0] + Xj[1, r] * F[1, 0] + Xj[2, r] * F[2, 0]
-                                + Xj[3, r] * F[3, 0] + Xj[4, r] * F[4, 0] + Xj[5, r] * F[5, 0])
-                for r in range(6):
-                    F[r, 0] = F2[0, r]
-            else:
-                for r in range(6):                    # F = X_j^T F
-                    for c in range(ni):
-                        acc = 0.0
-                        for k in range(6):
-                            acc += Xj[k, r] * F[k, c]
-                        F2[r, c] = acc
-                for r in range(6):
-                    for c in range(ni):
-                        F[r, c] = F2[r, c]
+            for c in range(ni):                       # F = X_j^T F, column by column
+                x_tf_into(Xj, p_place[j], F[:, c], F[:, c])
             j = parent[j]
             _subspace_t_times(jtype[j], axis[j], F, ni, M, v_idx[j], vi)
 
@@ -106,7 +92,7 @@ def bias_kernel(kd, X, V, V_t, f_ext, h, f):
     """F_t of Eq. (14): the generalized inertial force at zero joint accelerations,
     sum of X_j = V_j x* I_j V_j and I_j V_jt (Eq. 13), minus external wrenches f_ext
     (body frame, at the body origin). f: the caller's (nb + 3, 6) scratch."""
-    parent, jtype, v_idx, axis, I_body = kd[0], kd[1], kd[3], kd[6], kd[7]
+    parent, jtype, v_idx, p_place, axis, I_body = kd[0], kd[1], kd[3], kd[5], kd[6], kd[7]
     nb = parent.shape[0]
     IV, IA, tmp = f[nb], f[nb + 1], f[nb + 2]
     for i in range(nb):
@@ -128,7 +114,7 @@ def bias_kernel(kd, X, V, V_t, f_ext, h, f):
                 h[vi + 3 + c] = f[i, c]
         lam = parent[i]
         if lam >= 0:
-            mtv6(X[i], f[i], tmp)
+            x_tf_into(X[i], p_place[i], f[i], tmp)
             for k in range(6):
                 f[lam, k] += tmp[k]
 

@@ -110,15 +110,6 @@ def mv6(A, x, out):
 
 
 @njit(inline="always")
-def mtv6(A, x, out):
-    for i in range(6):
-        acc = 0.0
-        for k in range(6):
-            acc += A[k, i] * x[k]
-        out[i] = acc
-
-
-@njit(inline="always")
 def _rx_col(r, M, j):
     """Column j of r~ M (r~ the cross-product matrix of r), as three scalars."""
     return (r[1] * M[2, j] - r[2] * M[1, j], r[2] * M[0, j] - r[0] * M[2, j], r[0] * M[1, j] - r[1] * M[0, j])
@@ -165,6 +156,37 @@ def xt_i_x_add(X, r, I, tmp, out):
             out[3 + j, i] += J12[i, j] + W[i, j]
             out[3 + i, 3 + j] += J22[i, j]
             out[i, j] += J11[i, j] - _m_rx(J12, r, i, j) - _m_rx(J12, r, j, i) - _m_rx(W, r, i, j)
+
+
+@njit(inline="always")
+def x_mv_into(X, r, v, out):
+    """out = X v for a motion transform X = [[E, 0], [-E r~, E]] (motion_transform_into), from E
+    (X's top-left block) and r: [E w; E (u - r x w)], 24 products instead of 36 (out may be v)."""
+    w0, w1, w2 = v[0], v[1], v[2]
+    u0 = v[3] - (r[1] * w2 - r[2] * w1)
+    u1 = v[4] - (r[2] * w0 - r[0] * w2)
+    u2 = v[5] - (r[0] * w1 - r[1] * w0)
+    for i in range(3):
+        out[i] = X[i, 0] * w0 + X[i, 1] * w1 + X[i, 2] * w2
+        out[3 + i] = X[i, 0] * u0 + X[i, 1] * u1 + X[i, 2] * u2
+
+
+@njit(inline="always")
+def x_tf_into(X, r, f, out):
+    """out = X^T f for a wrench f = [n; g] and X as in x_mv_into: [E^T n + r x (E^T g); E^T g]
+    (out may be f)."""
+    h0 = X[0, 0] * f[3] + X[1, 0] * f[4] + X[2, 0] * f[5]
+    h1 = X[0, 1] * f[3] + X[1, 1] * f[4] + X[2, 1] * f[5]
+    h2 = X[0, 2] * f[3] + X[1, 2] * f[4] + X[2, 2] * f[5]
+    n0 = X[0, 0] * f[0] + X[1, 0] * f[1] + X[2, 0] * f[2]
+    n1 = X[0, 1] * f[0] + X[1, 1] * f[1] + X[2, 1] * f[2]
+    n2 = X[0, 2] * f[0] + X[1, 2] * f[1] + X[2, 2] * f[2]
+    out[0] = n0 + r[1] * h2 - r[2] * h1
+    out[1] = n1 + r[2] * h0 - r[0] * h2
+    out[2] = n2 + r[0] * h1 - r[1] * h0
+    out[3] = h0
+    out[4] = h1
+    out[5] = h2
 
 
 @njit(inline="always")

@@ -9,7 +9,8 @@ bus [v_b; omega_b] in the bus frame (Eq. 1), then the joint rates of Eq. (2).
 import numpy as np
 
 from ._jit import njit
-from .fastmath import axis_angle_into, crf_add, crm_add, cross3, mm3, motion_transform_into, mv3, quat_apply, quat_rot_into
+from .fastmath import (axis_angle_into, crf_add, crm_add, cross3, mm3, motion_transform_into, mv3, quat_apply,
+                       quat_rot_into, x_mv_into)
 
 FREE, REVOLUTE, SPHERICAL = 0, 1, 2
 
@@ -74,7 +75,7 @@ def forward_kinematics(kd, q, R, p, Rrel, X):
 def body_twists(kd, X, v, V, V_t):
     """Eq. (8) forward: V_j = X_j V_c(j) + Gamma_Tj q_j, and the nonlinear acceleration part
     V_t of Eq. (13) (the body accelerations when every joint acceleration is zero)."""
-    parent, jtype, v_idx, axis = kd[0], kd[1], kd[3], kd[6]
+    parent, jtype, v_idx, p_place, axis = kd[0], kd[1], kd[3], kd[5], kd[6]
     nb = parent.shape[0]
     for i in range(nb):
         vi = v_idx[i]
@@ -91,15 +92,10 @@ def body_twists(kd, X, v, V, V_t):
                 V[i, k] = vJ[k]
                 V_t[i, k] = 0.0
         else:
-            Xi = X[i]
+            x_mv_into(X[i], p_place[i], V[lam], V[i])
+            x_mv_into(X[i], p_place[i], V_t[lam], V_t[i])
             for r in range(6):
-                acc = vJ[r]
-                acc2 = 0.0
-                for k in range(6):
-                    acc += Xi[r, k] * V[lam, k]
-                    acc2 += Xi[r, k] * V_t[lam, k]
-                V[i, r] = acc
-                V_t[i, r] = acc2
+                V[i, r] += vJ[r]
             # Eq. (13): (A^T r~^T)' V_c(j) expressed as the spatial cross product V_j x (Gamma q)
             crm_add(V[i], vJ, V_t[i])
 

@@ -269,12 +269,12 @@ def desired_motion_kernel(kd, support, ind, dep, ind_q, q, th, thd, thdd, d, Q, 
             vI[6 + i] = thd[k, i]
             aI[6 + i] = thdd[k, i]
         it, res = newton_closure(kd, support, dep, q, 1e-12, 50, d.R, d.p, d.Rrel, d.X, d.W, d.L, d.J, d.e,
-                                 d.J_axis, d.JD, d.N, d.LN, d.qn, d.dv, d.dx, d.tmp, d.s3)
-        if it < 0 or factor_dependent(d.J, dep, d.JD, d.N, d.LN) <= 0.0:
+                                 d.J_axis, d.JDT, d.N, d.LN, d.qn, d.dv, d.dx, d.tmp, d.s3)
+        if it < 0 or factor_dependent(d.J, dep, d.JDT, d.N, d.LN) <= 0.0:
             return 2, k
         if res > 1e-10:
             return 1, k
-        independent_map_factored(d.J, ind, dep, d.JD, d.LN, d.G, d.col, d.tmp)
+        independent_map_factored(d.J, ind, dep, d.JDT, d.LN, d.G, d.col, d.tmp)
         for r in range(V.shape[1]):
             acc = 0.0
             acc2 = 0.0
@@ -285,7 +285,7 @@ def desired_motion_kernel(kd, support, ind, dep, ind_q, q, th, thd, thdd, d, Q, 
             A[k, r] = acc2
         body_twists(kd, d.X, V[k], d.V, d.V_t)
         closure_bias_kernel(kd, d.R, d.p, d.V, d.V_t, d.gam, d.s3)
-        dependent_solve(d.JD, d.LN, d.gam, d.col, d.tmp)
+        dependent_solve(d.JDT, d.LN, d.gam, d.col, d.tmp)
         for r in range(dep.shape[0]):
             A[k, dep[r]] += d.col[r]
         Q[k] = q

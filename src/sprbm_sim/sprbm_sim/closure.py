@@ -145,41 +145,42 @@ def _closure_at(kd, support, q, R, p, Rrel, X, W, L, J, e, J_axis, s3):
 
 
 @njit(borrow=True)
-def factor_dependent(J, dep, JD, N, LN):
-    """JD = J[:, dep] (15 x 14), N = JD^T JD and its Cholesky factor LN: the normal equations
-    of every least-squares solve with the dependent block. Returns the smallest pivot, <= 0
-    when JD has lost column rank."""
+def factor_dependent(J, dep, JDT, N, LN):
+    """JDT = J[:, dep]^T (14 x 15: the dependent block J_D stored by columns, so that its
+    products run along rows), N = J_D^T J_D and its Cholesky factor LN: the normal equations of
+    every least-squares solve with the dependent block. Returns the smallest pivot, <= 0 when
+    J_D has lost column rank."""
     nd = dep.shape[0]
     nr = J.shape[0]
     for k in range(nd):
         for r in range(nr):
-            JD[r, k] = J[r, dep[k]]
+            JDT[k, r] = J[r, dep[k]]
     for a in range(nd):
         for b in range(a + 1):
             acc = 0.0
             for r in range(nr):
-                acc += JD[r, a] * JD[r, b]
+                acc += JDT[a, r] * JDT[b, r]
             N[a, b] = acc
             N[b, a] = acc
     return cholesky_into(N, LN)
 
 
 @njit(borrow=True)
-def dependent_solve(JD, LN, rhs, out, tmp):
-    """out = -(JD^T JD)^-1 JD^T rhs: the least-squares dependent part for a constraint
+def dependent_solve(JDT, LN, rhs, out, tmp):
+    """out = -(J_D^T J_D)^-1 J_D^T rhs: the least-squares dependent part for a constraint
     right-hand side (the 15th, redundant row is consistent)."""
-    nd = JD.shape[1]
+    nd = JDT.shape[0]
     for k in range(nd):
         acc = 0.0
-        for r in range(JD.shape[0]):
-            acc += JD[r, k] * rhs[r]
+        for r in range(JDT.shape[1]):
+            acc += JDT[k, r] * rhs[r]
         tmp[k] = -acc
     cholesky_solve_into(LN, tmp, out)
 
 
 @njit(borrow=True)
 def newton_closure(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e, J_axis,
-                   JD, N, LN, qn, dv, dx, tmp, s3):
+                   JDT, N, LN, qn, dv, dx, tmp, s3):
     """Newton on the dependent coordinates with the independent ones held: least squares
     (J_D^T J_D) dx = -J_D^T e, with a backtracking line search; one kinematics pass per
     iteration, no allocation. On return the workspace holds the kinematics and J at q (not
@@ -188,9 +189,9 @@ def newton_closure(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e
     res = _closure_at(kd, support, q, R, p, Rrel, X, W, L, J, e, J_axis, s3)
     it = 0
     while res >= tol and it < max_iter:
-        if factor_dependent(J, dep, JD, N, LN) <= 0.0:
+        if factor_dependent(J, dep, JDT, N, LN) <= 0.0:
             return -1, res
-        dependent_solve(JD, LN, e, dx, tmp)
+        dependent_solve(JDT, LN, e, dx, tmp)
         step = 1.0
         while True:
             dv[:] = 0.0
@@ -214,7 +215,7 @@ def newton_closure(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e
 @njit
 def closure_scratch(q, J, dep):
     nd = dep.shape[0]
-    return (np.empty((J.shape[0], nd)), np.empty((nd, nd)), np.zeros((nd, nd)), np.empty_like(q),
+    return (np.empty((nd, J.shape[0])), np.empty((nd, nd)), np.zeros((nd, nd)), np.empty_like(q),
             np.zeros(J.shape[1]), np.empty(nd), np.empty(nd), np.empty((24, 3)))
 
 
@@ -222,16 +223,16 @@ def closure_scratch(q, J, dep):
 def solve_closure_kernel(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e, J_axis):
     """newton_closure with its own scratch, for one-off calls. Returns (iterations, max |e|,
     smallest singular value of J_D at the final q)."""
-    JD, N, LN, qn, dv, dx, tmp, s3 = closure_scratch(q, J, dep)
+    JDT, N, LN, qn, dv, dx, tmp, s3 = closure_scratch(q, J, dep)
     it, res = newton_closure(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e, J_axis,
-                             JD, N, LN, qn, dv, dx, tmp, s3)
-    factor_dependent(J, dep, JD, N, LN)
+                             JDT, N, LN, qn, dv, dx, tmp, s3)
+    factor_dependent(J, dep, JDT, N, LN)
     ev = np.linalg.eigvalsh(N)
     return it, res, np.sqrt(max(ev[0], 0.0))
 
 
 @njit(borrow=True)
-def independent_map_factored(J, ind, dep, JD, LN, G, col, tmp):
+def independent_map_factored(J, ind, dep, JDT, LN, G, col, tmp):
     """G (nv x nI) with v = G q_I (Eq. 27 with the bus included), from the factored dependent
     block: its dependent rows solve J_D q_D = -J_I q_I in the least-squares sense."""
     nd = dep.shape[0]
@@ -250,7 +251,7 @@ def independent_map_factored(J, ind, dep, JD, LN, G, col, tmp):
         for a in range(nd):
             acc = 0.0
             for r in range(nr):
-                acc += JD[r, a] * J[r, ik]
+                acc += JDT[a, r] * J[r, ik]
             tmp[a] = -acc
         cholesky_solve_into(LN, tmp, col)
         for r in range(nd):
@@ -259,11 +260,10 @@ def independent_map_factored(J, ind, dep, JD, LN, G, col, tmp):
 
 @njit
 def independent_map_kernel(J, ind, dep, G):
-    """independent_map_factored with its own scratch; returns J_D."""
-    JD, N, LN, _, _, dx, tmp, _ = closure_scratch(np.empty(1), J, dep)
-    factor_dependent(J, dep, JD, N, LN)
-    independent_map_factored(J, ind, dep, JD, LN, G, dx, tmp)
-    return JD
+    """independent_map_factored with its own scratch."""
+    JDT, N, LN, _, _, dx, tmp, _ = closure_scratch(np.empty(1), J, dep)
+    factor_dependent(J, dep, JDT, N, LN)
+    independent_map_factored(J, ind, dep, JDT, LN, G, dx, tmp)
 
 
 @njit(borrow=True)

@@ -56,7 +56,7 @@ class NonFiniteStateError(SimulationError):
 DATA_FIELDS = ("R", "p", "Rrel", "X", "W", "L", "J", "e", "J_axis", "G", "V", "V_t", "gam", "M", "h",
                "f_ext", "v", "vdot", "qdot", "tau",
                # closure: dependent block, its normal matrix and Cholesky factor, Newton scratch
-               "JD", "N", "LN", "qn", "dv", "dx", "tmp", "col", "sv", "sy", "warm",
+               "JDT", "N", "LN", "qn", "dv", "dx", "tmp", "col", "sv", "sy", "warm",
                # reduced dynamics in the independent coordinates and its factor
                "trivial", "GT", "MGT", "Mr", "LM", "F", "c", "aI", "rhs",
                # RK4; the state the workspace was last evaluated at (stage 0's reuse checks it)
@@ -75,7 +75,7 @@ def make_data(model):
     shapes = dict(
         R=(nb, 3, 3), p=(nb, 3), Rrel=(nb, 3, 3), X=(nb, 6, 6), W=(nv, 3), L=(nv, 3), J=(5 * nc, nv), e=5 * nc,
         J_axis=(nc, nv), G=(nv, nI), V=(nb, 6), V_t=(nb, 6), gam=5 * nc, M=(nv, nv), h=nv, f_ext=(nb, 6), v=nv,
-        vdot=nv, qdot=nq, tau=nv, JD=(5 * nc, nd), N=(nd, nd), LN=(nd, nd), qn=nq, dv=nv, dx=nd, tmp=nd, col=nd,
+        vdot=nv, qdot=nq, tau=nv, JDT=(nd, 5 * nc), N=(nd, nd), LN=(nd, nd), qn=nq, dv=nv, dx=nd, tmp=nd, col=nd,
         sv=nd, sy=nd, warm=1, trivial=nI, GT=(nI, nv), MGT=(nI, nv), Mr=(nI, nI), LM=(nI, nI), F=nI, c=nv, aI=nI, rhs=nI, q0=nq, v0=nI,
         qs=nq, vs=nI, kq=(4, nq), kv=(4, nI), q_eval=nq, v_eval=nI,
         s3=(24, 3), Ic=(nb + 3, 6, 6), fb=(nb + 3, 6), LC=(nI - 6, nI - 6), rb=nI, vr=nI, bs=nv, lam=5 * nc)
@@ -143,12 +143,12 @@ def dynamics_terms(kd, support, ind, dep, q, vI, project, d):
         return ST_NONFINITE, 0.0, 0.0
     if project:
         it, res = newton_closure(kd, support, dep, q, CLOSURE_TOL, 25, d.R, d.p, d.Rrel, d.X, d.W, d.L, d.J,
-                                 d.e, d.J_axis, d.JD, d.N, d.LN, d.qn, d.dv, d.dx, d.tmp, d.s3)
+                                 d.e, d.J_axis, d.JDT, d.N, d.LN, d.qn, d.dv, d.dx, d.tmp, d.s3)
         if it < 0:
             return ST_SINGULAR, res, 0.0
     else:
         res = _closure_at(kd, support, q, d.R, d.p, d.Rrel, d.X, d.W, d.L, d.J, d.e, d.J_axis, d.s3)
-    if factor_dependent(d.J, dep, d.JD, d.N, d.LN) <= 0.0:
+    if factor_dependent(d.J, dep, d.JDT, d.N, d.LN) <= 0.0:
         return ST_SINGULAR, res, 0.0
     sig = np.nan                 # checked where the state is closed; RK4's stages lie between
     if project:
@@ -161,7 +161,7 @@ def dynamics_terms(kd, support, ind, dep, q, vI, project, d):
             return ST_SINGULAR, res, sig
         if res > 1e-9:
             return ST_CLOSURE, res, sig
-    independent_map_factored(d.J, ind, dep, d.JD, d.LN, d.G, d.col, d.tmp)
+    independent_map_factored(d.J, ind, dep, d.JDT, d.LN, d.G, d.col, d.tmp)
     nv, nI = d.G.shape
     for r in range(nv):
         acc = 0.0
@@ -173,7 +173,7 @@ def dynamics_terms(kd, support, ind, dep, q, vI, project, d):
     mass_matrix_kernel(kd, d.X, d.M, d.Ic)
     d.f_ext[:, :] = 0.0
     bias_kernel(kd, d.X, d.V, d.V_t, d.f_ext, d.h, d.fb)
-    dependent_solve(d.JD, d.LN, d.gam, d.col, d.tmp)
+    dependent_solve(d.JDT, d.LN, d.gam, d.col, d.tmp)
     d.c[:] = 0.0
     for k in range(dep.shape[0]):
         d.c[dep[k]] = d.col[k]
@@ -341,17 +341,17 @@ def rk4_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, 
 
 
 @njit(borrow=True)
-def constraint_multipliers_kernel(JD, LN, dep, b, out, tmp):
+def constraint_multipliers_kernel(JDT, LN, dep, b, out, tmp):
     """The minimum-norm lambda with J^T lambda = b for b in the range of J^T (the constraint
     forces): lambda lies in range(J) = range(J_D), lambda = J_D (J_D^T J_D)^-1 b_D, one solve
     with the factor the evaluation already has (J_D has the rank of J)."""
     for k in range(dep.shape[0]):
         tmp[k] = b[dep[k]]
     cholesky_solve_into(LN, tmp, tmp)
-    for r in range(JD.shape[0]):
+    for r in range(JDT.shape[1]):
         acc = 0.0
-        for k in range(JD.shape[1]):
-            acc += JD[r, k] * tmp[k]
+        for k in range(JDT.shape[0]):
+            acc += JDT[k, r] * tmp[k]
         out[r] = acc
 
 
@@ -369,7 +369,7 @@ def sensor_wrenches_kernel(kd, dep, motor_c, u_M, d, out):
             acc += d.M[r, k] * d.vdot[k]
         b[r] = acc
     lam = d.lam
-    constraint_multipliers_kernel(d.JD, d.LN, dep, b, lam, d.tmp)
+    constraint_multipliers_kernel(d.JDT, d.LN, dep, b, lam, d.tmp)
     for c in range(out.shape[0]):
         for k in range(3):
             out[c, k] = lam[5 * c] * cut_t[c, 0, k] + lam[5 * c + 1] * cut_t[c, 1, k]
@@ -530,7 +530,7 @@ class Plant:
         """The 15 closure multipliers (minimum norm): M v' + F_t = tau + J^T lambda."""
         d = self.data
         lam = np.zeros(d.J.shape[0])
-        constraint_multipliers_kernel(d.JD, d.LN, self.dep, d.M @ d.vdot + d.h - d.tau, lam, np.zeros(len(self.dep)))
+        constraint_multipliers_kernel(d.JDT, d.LN, self.dep, d.M @ d.vdot + d.h - d.tau, lam, np.zeros(len(self.dep)))
         return lam
 
     def cut_angles(self):

@@ -90,7 +90,7 @@ def closed_loop_kernel(kind, n, dt, iq, iv, max_angle, max_torque,
             for i in range(nj):
                 acc = 0.0
                 for r in range(tau.shape[0]):
-                    acc += d.G[r, 6 + i] * tau[r]
+                    acc += d.GT[6 + i, r] * tau[r]           # G^T by rows (dynamics_terms)
                 u_I[i] = acc
         else:
             ft_acceleration_table(x1, x2, qdd, gains, a_cmd)

@@ -15,6 +15,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from sprbm_sim._jit import njit
+from sprbm_sim.fastmath import mtv3, mv3
 
 
 @njit(inline="always")
@@ -49,18 +50,6 @@ BUS_SCRATCH_SHAPE = (10, 6)
 
 
 @njit(inline="always")
-def _mv3(A, x0, x1, x2, out):
-    for i in range(3):
-        out[i] = A[i, 0] * x0 + A[i, 1] * x1 + A[i, 2] * x2
-
-
-@njit(inline="always")
-def _mtv3(A, x, out):
-    for i in range(3):
-        out[i] = A[0, i] * x[0] + A[1, i] * x[1] + A[2, i] * x[2]
-
-
-@njit(inline="always")
 def _cross_sub(a, b, out):
     """out -= a x b."""
     out[0] -= a[1] * b[2] - a[2] * b[1]
@@ -91,28 +80,28 @@ def bus_law_into(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_si
         for j in range(3):
             T_Psi[i, j] = k * ((tr if i == j else 0.0) - A_db[j, i] + 2.0 * x1[3 + i] * x1[3 + j])
         x1[i] = r_b[i] - r_d[i]
-    _mtv3(A_eb, V_d, t0)                                                # A_b,e V_d
-    _mtv3(A_db, Om_d, t1)                                               # Omega_d in the bus frame
+    mtv3(A_eb, V_d, t0)                                                # A_b,e V_d
+    mtv3(A_db, Om_d, t1)                                               # Omega_d in the bus frame
     for i in range(3):
         x2[i] = v_b[i] - t0[i]
         x2[3 + i] = w_b[i] - t1[i]
     w_e = x2[3:]
-    _mtv3(A_eb, V_d_dot, t2)                                            # F_tb, force part
+    mtv3(A_eb, V_d_dot, t2)                                            # F_tb, force part
     for i in range(3):
         t2[i] += w_b[(i + 1) % 3] * v_b[(i + 2) % 3] - w_b[(i + 2) % 3] * v_b[(i + 1) % 3]
     _cross_sub(w_b, t0, t2)
     for i in range(3):
         F_tb[i] = -m_b0 * t2[i]
-    _mv3(J_b0, w_b[0], w_b[1], w_b[2], t0)                              # torque part
-    _mtv3(A_db, Om_d_dot, t3)
+    mv3(J_b0, w_b, t0)                                                 # torque part
+    mtv3(A_db, Om_d_dot, t3)
     for i in range(3):
         t1[i] = (w_b[(i + 1) % 3] * w_e[(i + 2) % 3] - w_b[(i + 2) % 3] * w_e[(i + 1) % 3]) + t3[i]
-    _mv3(J_b0, t1[0], t1[1], t1[2], t2)
+    mv3(J_b0, t1, t2)
     for i in range(3):
         F_tb[3 + i] = -t2[i]
     _cross_sub(w_b, t0, F_tb[3:])
-    _mv3(A_eb, x2[0], x2[1], x2[2], x1_dot[:3])                         # T_b x2
-    _mv3(T_Psi, x2[3], x2[4], x2[5], x1_dot[3:])
+    mv3(A_eb, x2[:3], x1_dot[:3])                                      # T_b x2
+    mv3(T_Psi, x2[3:], x1_dot[3:])
     for i in range(6):
         a = abs(x1[i])
         s = x2[i] + beta_b[i] * np.sign(x1[i]) * a ** gamma_b            # Eq. (45)

@@ -18,7 +18,7 @@ from sprbm_sim._jit import njit
 from sprbm_sim.closure import cut_angles_kernel
 from sprbm_sim.kinematics import forward_kinematics
 
-from .laws import FiniteTimeGains, PDGains, finite_time_acceleration
+from .laws import FiniteTimeGains, PDGains, ft_acceleration_scalar
 from .recursion import (DEFAULT_SPLIT, BusRoot, HybridOutbound, Inbound, Subsystem, ft_body_wrenches_kernel,
                         hybrid_backward, hybrid_forward, motor_body_wrenches)
 
@@ -72,6 +72,15 @@ class JointCore:
         my_bodies = set(self.sub.bodies.tolist())
         self.cuts = [c for c in range(m.nc) if m.cut_a[c] in my_bodies or m.cut_b[c] in my_bodies]
         self.cut_mask = np.array([c in self.cuts for c in range(m.nc)], dtype=np.bool_)
+        self.attach = {c: self.child_attach_body(c) for c in self.children}
+        g = self.ftg
+        self.ft_gains_row = (float(g.K_a1[self.index]), float(g.K_a2[self.index]), float(g.nu),
+                             float(g.K_z1[self.index]), float(g.K_z2[self.index]), float(g.lam_sig), float(g.delta_sig))
+        # the per-step arrays, allocated once (this runs at 1 kHz in each joint process)
+        self._all_w = np.zeros((m.nb, 6))
+        self.wrenches = np.zeros((m.nb, 6))
+        self._s3 = np.empty((10, 3))
+        self._no_qdd = np.zeros(m.nv)
         self.set_failed(failed_motors)
 
     def set_failed(self, failed):
@@ -97,25 +106,23 @@ class JointCore:
         m = self.model
         if cut_angles is None:
             cut_angles = cut_angles_of(m, q)
-        all_w = np.zeros((m.nb, 6))
+        all_w = self._all_w
+        all_w[:] = 0.0
         ft_body_wrenches_kernel(m.kd, np.ascontiguousarray(ft, dtype=np.float64),
-                                np.ascontiguousarray(cut_angles, dtype=np.float64), self.cut_mask, all_w,
-                                np.empty((10, 3)))
-        self.wrenches = np.zeros((m.nb, 6))
+                                np.ascontiguousarray(cut_angles, dtype=np.float64), self.cut_mask, all_w, self._s3)
+        self.wrenches[:] = 0.0
         self.wrenches[self.sub.bodies] = all_w[self.sub.bodies]      # only this subsystem's links
 
     def inbound(self, V_parent, V_t_parent):
         """Pass 1 at this joint; returns {child joint: (V, V_t)} of each child's attach body."""
-        zero = np.zeros(6)
-        self.sub.inbound(self.q, self.v, np.zeros(self.model.nv), Inbound(V_parent, V_t_parent, zero))
-        return {c: (self.sub.V[self.child_attach_body(c)].copy(), self.sub.V_t[self.child_attach_body(c)].copy())
-                for c in self.children}
+        self.sub.inbound(self.q, self.v, self._no_qdd, Inbound(V_parent, V_t_parent, self._no_qdd[:6]))
+        return {c: (self.sub.V[b].copy(), self.sub.V_t[b].copy()) for c, b in self.attach.items()}
 
     # pass 2 ---------------------------------------------------------------------------------
     def _qdd_law(self):
         i = self.index
         if self.law == "ft":
-            a = float(finite_time_acceleration(self.x1, self.x2, self.qdd_d, self.ftg, i))   # Eq. (40)
+            a = ft_acceleration_scalar(float(self.x1), float(self.x2), float(self.qdd_d), *self.ft_gains_row)  # (40)
             return lambda I_q0: a
         KP, KD = self.pdg.K_P[i], self.pdg.K_D[i]
         x1, x2, qdd_d = self.x1, self.x2, self.qdd_d
@@ -123,7 +130,7 @@ class JointCore:
 
     def backward(self, child_msgs):
         """Pass 2: child_msgs {child joint: HybridOutbound}; returns this joint's HybridOutbound."""
-        children = [(self.child_attach_body(c), child_msgs[c]) for c in self.children]
+        children = [(self.attach[c], child_msgs[c]) for c in self.children]
         return hybrid_backward(self.sub, self.wrenches, self.motor_w, children, self._qdd_law(),
                                active=(self.joint != PASSIVE))
 
@@ -132,8 +139,7 @@ class JointCore:
         """Pass 3: returns ({child joint: (a0, a1)}, torque part) where the torque part is
         (u0, u1) (u = u0 + u_C u1) for a motor joint, or (u_C, 0) for #12B."""
         r0, r1 = hybrid_forward(self.sub, (a0_parent, a1_parent))
-        out = {c: (self.sub.a0[self.child_attach_body(c)].copy(), self.sub.a1[self.child_attach_body(c)].copy())
-               for c in self.children}
+        out = {c: (self.sub.a0[b].copy(), self.sub.a1[b].copy()) for c, b in self.attach.items()}
         if self.joint == PASSIVE:
             self.beta = r1
             return out, ((self.sub.qdd_cmd - r0) / r1, 0.0)

@@ -223,15 +223,15 @@ class JointControllerNode(Node):
             V, V_t = BusRootCore.twist(v) if core.parent is None else d["in"]
             for ch, (Vc, Vtc) in core.inbound(V, V_t).items():
                 self.pub_in[ch].publish(_stamped(st, InboundRecursion(step=k, from_joint=self.joint, to_joint=ch,
-                                                         twist=Vc.tolist(), accel_nonlinear=Vtc.tolist())))
+                                                         twist=Vc, accel_nonlinear=Vtc)))
             self.done.add("p1")
         if "p2" not in self.done:
             if not all(f"out{ch}" in d for ch in core.children):
                 return
             o = core.backward({ch: d[f"out{ch}"] for ch in core.children})
             self.pub_out.publish(_stamped(st, OutboundRecursion(step=k, from_joint=self.joint,
-                                                   to_joint=core.parent or "bus", i_1=o.I_1.ravel().tolist(),
-                                                   f_tx=o.F0.tolist(), f_tx_per_uc=o.F1.tolist())))
+                                                   to_joint=core.parent or "bus", i_1=o.I_1.ravel(),
+                                                   f_tx=o.F0, f_tx_per_uc=o.F1)))
             self.done.add("p2")
         if "p3" not in self.done:
             if "fwd" not in d:
@@ -239,7 +239,7 @@ class JointControllerNode(Node):
             msgs, (u0, u1) = core.forward(*d["fwd"])
             for ch, (a0, a1) in msgs.items():
                 self.pub_fwd[ch].publish(_stamped(st, ForwardRecursion(step=k, from_joint=self.joint, to_joint=ch,
-                                                          accel=a0.tolist(), accel_per_uc=a1.tolist())))
+                                                          accel=a0, accel_per_uc=a1)))
             self.pub_tau.publish(_stamped(st, JointTorque(step=k, joint=self.joint, torque=float(u0),
                                              torque_per_uc=float(u1))))
             self.done.add("p3")
@@ -314,7 +314,7 @@ class BusControllerNode(Node):
             return
         a0, a1 = self.root.accelerations(self.v, self.u_b, self.buf.data["out"])
         self.pub_fwd.publish(_stamped(stamp_of(k, self.dt), ForwardRecursion(step=k, from_joint="bus",
-                                              to_joint="1", accel=a0.tolist(), accel_per_uc=a1.tolist())))
+                                              to_joint="1", accel=a0, accel_per_uc=a1)))
         self.sent_fwd = k
 
 

@@ -188,7 +188,10 @@ def main(argv=None):
                          f"{v['controller_step_us']:.1f} / {v['controller_step_median_us']:.1f} us", "<= 20 us" if k == "rft" else ""))
         res["cft_over_rft"] = res["controller_step_us"]["cft"] / res["controller_step_us"]["rft"]
         order = sorted(("dft", "rpd", "rft", "cft"), key=lambda k: res["controller_step_us"][k])
-        rows.append(("controller time ratio CFT / RFT", f"{res['cft_over_rft']:.2f}", ">= 2"))
+        med = res["controller_step_median_us"]
+        res["cft_over_rft_median"] = med["cft"] / med["rft"]       # steadier: a preempted step inflates a mean
+        rows.append(("controller time ratio CFT / RFT (means)", f"{res['cft_over_rft']:.2f}", ">= 2"))
+        rows.append(("controller time ratio CFT / RFT (medians)", f"{res['cft_over_rft_median']:.2f}", ""))
         rows.append(("controller time order (fastest first)", " < ".join(order).upper(), "DFT < RPD < RFT < CFT"))
     if "montecarlo" not in skip:
         wall, proj = bench_montecarlo(args.mc_sample, max(1, os.cpu_count() or 1))

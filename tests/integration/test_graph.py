@@ -42,6 +42,34 @@ def test_in_process_graph_equals_offline_rft(rclpy_context, offline_half_second)
             n.destroy_node()
 
 
+def test_a_reader_that_matches_late_still_records_every_step(rclpy_context):
+    """The data publishers keep their last RECORD_DEPTH samples (DATA_PUB_QOS): a recorder-side
+    subscription (RECORD_QOS) created after steps were published gets them all, in order, while a
+    controller-side one (DATA_QOS) gets none of the past (lockstep never sees stale steps)."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from sprbm_interfaces.msg import MechanismState
+    from sprbm_sim.node import DATA_PUB_QOS, DATA_QOS, RECORD_QOS
+    node = rclpy.create_node("late_reader_test")
+    pub = node.create_publisher(MechanismState, T.MECHANISM, DATA_PUB_QOS)
+    ex = EventsExecutor()
+    ex.add_node(node)
+    try:
+        for k in range(60):
+            pub.publish(MechanismState(step=k, q=[0.0] * 29, v=[0.0] * 25))
+        late, live = [], []
+        node.create_subscription(MechanismState, T.MECHANISM, lambda m: late.append(int(m.step)), RECORD_QOS)
+        node.create_subscription(MechanismState, T.MECHANISM, lambda m: live.append(int(m.step)), DATA_QOS)
+        deadline = time.monotonic() + 20.0
+        while len(late) < 60 and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.05)
+        assert late == list(range(60))
+        assert live == []
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+
+
 def test_malformed_messages_are_rejected_and_counted(rclpy_context):
     import rclpy
     from sprbm_bringup.composed import build_nodes

@@ -16,7 +16,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from sprbm_sim import topics as T
-from sprbm_sim.node import DATA_QOS, LATCHED_QOS, ParameterError, Readiness, declare, spin_node
+from sprbm_sim.node import LATCHED_QOS, RECORD_QOS, ParameterError, Readiness, declare, spin_node
 
 
 def msg_class(type_name):
@@ -65,7 +65,7 @@ class RecorderNode(Node):
         subs = []
         for topic, tname in T.all_topics() + [(T.FAILED_MOTORS, "std_msgs/msg/String"), (T.READY, "std_msgs/msg/String")]:
             self.conns[topic] = self.writer.add_connection(topic, tname, typestore=self.ts)
-            qos = LATCHED_QOS if topic in (T.FAILED_MOTORS, T.READY, T.PARAMS) else DATA_QOS
+            qos = LATCHED_QOS if topic in (T.FAILED_MOTORS, T.READY, T.PARAMS) else RECORD_QOS
             sub = self.create_subscription(msg_class(tname), topic, lambda data, topic=topic: self._on(topic, data),
                                            qos, raw=True)
             if topic in (T.MECHANISM, T.MOTOR_TORQUES):

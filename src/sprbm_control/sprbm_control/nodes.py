@@ -26,7 +26,7 @@ from sprbm_control.recursion import HybridOutbound
 from sprbm_sim.spatial import quat_to_rot
 
 from sprbm_sim import topics as T
-from sprbm_sim.node import (DATA_QOS, LATCHED_QOS, Diagnostics, ParameterError, Readiness, declare, finite,
+from sprbm_sim.node import (DATA_PUB_QOS, DATA_QOS, LATCHED_QOS, Diagnostics, ParameterError, Readiness, declare, finite,
                             spin_node, stamp_of, step_of)
 
 LAWS = ("rft", "rpd", "dft", "cft")
@@ -107,7 +107,7 @@ class JointControllerNode(Node):
         pubs, subs = [], []
         self.sub_mech = self.create_subscription(MechanismState, T.MECHANISM, self._on_mech, DATA_QOS)
         subs.append(self.sub_mech)
-        self.pub_tau = self.create_publisher(JointTorque, T.JOINT_TORQUE, DATA_QOS)
+        self.pub_tau = self.create_publisher(JointTorque, T.JOINT_TORQUE, DATA_PUB_QOS)
         pubs.append(self.pub_tau)
         if self.recursive:
             self.core = JointCore(m, self.joint, "ft" if self.law == "rft" else "pd", c["failed"])
@@ -120,9 +120,9 @@ class JointControllerNode(Node):
             subs.append(self.create_subscription(ForwardRecursion, T.forward(self.joint), self._on_fwd, DATA_QOS))
             if self.core.children:
                 subs.append(self.create_subscription(OutboundRecursion, T.outbound(self.joint), self._on_out, DATA_QOS))
-            self.pub_in = {ch: self.create_publisher(InboundRecursion, T.inbound(ch), DATA_QOS) for ch in self.core.children}
-            self.pub_fwd = {ch: self.create_publisher(ForwardRecursion, T.forward(ch), DATA_QOS) for ch in self.core.children}
-            self.pub_out = self.create_publisher(OutboundRecursion, T.outbound(self.core.parent), DATA_QOS)
+            self.pub_in = {ch: self.create_publisher(InboundRecursion, T.inbound(ch), DATA_PUB_QOS) for ch in self.core.children}
+            self.pub_fwd = {ch: self.create_publisher(ForwardRecursion, T.forward(ch), DATA_PUB_QOS) for ch in self.core.children}
+            self.pub_out = self.create_publisher(OutboundRecursion, T.outbound(self.core.parent), DATA_PUB_QOS)
             pubs += list(self.pub_in.values()) + list(self.pub_fwd.values()) + [self.pub_out]
             self.sub_failed = self.create_subscription(String, T.FAILED_MOTORS, self._on_failed, LATCHED_QOS)
         else:
@@ -268,11 +268,11 @@ class BusControllerNode(Node):
         self.buf = _StepBuffer()
         self.u_b = None
         subs = [self.create_subscription(MechanismState, T.MECHANISM, self._on_mech, DATA_QOS)]
-        self.pub_wb = self.create_publisher(WrenchStamped, T.BUS_WRENCH, DATA_QOS)
+        self.pub_wb = self.create_publisher(WrenchStamped, T.BUS_WRENCH, DATA_PUB_QOS)
         pubs = [self.pub_wb]
         if self.recursive:
             subs.append(self.create_subscription(OutboundRecursion, T.outbound("bus"), self._on_out, DATA_QOS))
-            self.pub_fwd = self.create_publisher(ForwardRecursion, T.forward("1"), DATA_QOS)
+            self.pub_fwd = self.create_publisher(ForwardRecursion, T.forward("1"), DATA_PUB_QOS)
             pubs.append(self.pub_fwd)
         self.ready = Readiness(self, pubs, subs)
         self.sent_fwd = -1
@@ -332,7 +332,7 @@ class AllocatorNode(Node):
         subs = [self.create_subscription(JointTorque, T.JOINT_TORQUE, self._on_tau, DATA_QOS)]
         if self.law in ("dft", "cft"):
             subs.append(self.create_subscription(MechanismState, T.MECHANISM, self._on_mech, DATA_QOS))
-        self.pub = self.create_publisher(MotorTorques, T.MOTOR_TORQUES, DATA_QOS)
+        self.pub = self.create_publisher(MotorTorques, T.MOTOR_TORQUES, DATA_PUB_QOS)
         self.pub_failed = self.create_publisher(String, T.FAILED_MOTORS, LATCHED_QOS)
         self.pub_failed.publish(String(data=",".join(self.failed)))
         self.add_on_set_parameters_callback(self._on_params)
@@ -400,7 +400,7 @@ class CentralizedControllerNode(Node):
         self.diag = Diagnostics(self, name)
         self.last = -1
         sub = self.create_subscription(MechanismState, T.MECHANISM, self._on_mech, DATA_QOS)
-        self.pub = self.create_publisher(JointTorque, T.JOINT_TORQUE, DATA_QOS)
+        self.pub = self.create_publisher(JointTorque, T.JOINT_TORQUE, DATA_PUB_QOS)
         self.ready = Readiness(self, [self.pub], [sub])
 
     def _on_mech(self, msg):

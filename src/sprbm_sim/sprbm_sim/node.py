@@ -39,6 +39,15 @@ from . import topics as T  # noqa: E402
 # retransmitted by DDS rather than costing a timeout; depth 20 absorbs a slow subscriber.
 DATA_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=20,
                       durability=DurabilityPolicy.VOLATILE)
+# The same data as published: each writer also keeps its last RECORD_DEPTH samples for a reader
+# that matches late. A node is ready once it has discovered its peers, but the recorder depends on
+# every publisher having matched it too, and under a slow start that lagged by ~100 steps (README,
+# "The node graph"). The controllers subscribe VOLATILE (DATA_QOS) and never see the history; the
+# recorder subscribes TRANSIENT_LOCAL (RECORD_QOS) and gets the samples it would have missed.
+RECORD_DEPTH = 1000
+DATA_PUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+RECORD_QOS = DATA_PUB_QOS
 # Announcements that late joiners (a restarted controller, the recorder) must still get.
 LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=50,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -100,7 +109,7 @@ class Diagnostics:
     def __init__(self, node, name):
         from diagnostic_msgs.msg import DiagnosticArray
         self.node, self.name = node, name
-        self.pub = node.create_publisher(DiagnosticArray, T.DIAGNOSTICS, DATA_QOS)
+        self.pub = node.create_publisher(DiagnosticArray, T.DIAGNOSTICS, DATA_PUB_QOS)
         self.counts = {}
 
     def report(self, kind, message, level=1, stamp=None):
@@ -219,11 +228,11 @@ class SimulatorNode(Node):
         self.plant = ss.Plant(self.model, q0)
         self.k = 0
         self.n_steps = int(round(self.duration / self.dt))
-        self.pub_clock = self.create_publisher(Clock, T.CLOCK, DATA_QOS)
-        self.pub_enc = self.create_publisher(JointState, T.ENCODERS, DATA_QOS)
-        self.pub_mech = self.create_publisher(MechanismState, T.MECHANISM, DATA_QOS)
-        self.pub_bus = self.create_publisher(Odometry, T.BUS_STATE, DATA_QOS)
-        self.pub_ft = [self.create_publisher(WrenchStamped, T.ft(c), DATA_QOS) for c in self.model.cut_names]
+        self.pub_clock = self.create_publisher(Clock, T.CLOCK, DATA_PUB_QOS)
+        self.pub_enc = self.create_publisher(JointState, T.ENCODERS, DATA_PUB_QOS)
+        self.pub_mech = self.create_publisher(MechanismState, T.MECHANISM, DATA_PUB_QOS)
+        self.pub_bus = self.create_publisher(Odometry, T.BUS_STATE, DATA_PUB_QOS)
+        self.pub_ft = [self.create_publisher(WrenchStamped, T.ft(c), DATA_PUB_QOS) for c in self.model.cut_names]
         self.sub_tau = self.create_subscription(MotorTorques, T.MOTOR_TORQUES, self._on_torques, DATA_QOS)
         self.sub_wb = self.create_subscription(WrenchStamped, T.BUS_WRENCH, self._on_bus_wrench, DATA_QOS)
         from std_msgs.msg import String

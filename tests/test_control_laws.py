@@ -117,7 +117,12 @@ def test_bus_law_drives_a_rigid_bus_to_its_target():
 def _bus_law_reference(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam, delta, r_b, A_eb, v_b, w_b,
                        A_ed, Om_d, Om_d_dot, r_d, V_d, V_d_dot):
     """Eqs. (44)-(45) written with numpy, term by term as printed (the slow reference)."""
-    Psi, T_Psi, A_db = attitude_error(A_ed, A_eb)
+    A_db = A_ed.T @ A_eb
+    tr = np.trace(A_db)
+    k = 1.0 / (2.0 * np.sqrt(1.0 + tr))
+    S = A_db - A_db.T
+    Psi = k * np.array([S[2, 1], S[0, 2], S[1, 0]])
+    T_Psi = k * (tr * np.eye(3) - A_db.T + 2.0 * np.outer(Psi, Psi))
     A_be = A_eb.T
     x1 = np.concatenate((r_b - r_d, Psi))
     x2 = np.concatenate((v_b - A_be @ V_d, w_b - A_db.T @ Om_d))

@@ -19,30 +19,31 @@ from sprbm_sim.fastmath import mtv3, mv3
 
 
 @njit(inline="always")
-def _mtm(A, B):
-    """A^T B for 3x3 matrices, without a BLAS call."""
-    out = np.empty((3, 3))
+def _attitude_error_into(A_ed, A_eb, A_db, Psi, T_Psi):
+    """Psi_e of Eq. (44) and T_Psi (Psi_e' = T_Psi omega_e), with A_d,b = A_e,d^T A_e,b, into the
+    given arrays. Returns False at an attitude error of 180 deg, where Psi_e is undefined."""
     for i in range(3):
         for j in range(3):
-            out[i, j] = A[0, i] * B[0, j] + A[1, i] * B[1, j] + A[2, i] * B[2, j]
-    return out
-
-
-@njit
-def vee(S):
-    return np.array([S[2, 1], S[0, 2], S[1, 0]])
+            A_db[i, j] = A_ed[0, i] * A_eb[0, j] + A_ed[1, i] * A_eb[1, j] + A_ed[2, i] * A_eb[2, j]
+    tr = A_db[0, 0] + A_db[1, 1] + A_db[2, 2]
+    if tr <= -1.0 + 1e-9:
+        return False
+    k = 1.0 / (2.0 * np.sqrt(1.0 + tr))
+    Psi[0] = k * (A_db[2, 1] - A_db[1, 2])
+    Psi[1] = k * (A_db[0, 2] - A_db[2, 0])
+    Psi[2] = k * (A_db[1, 0] - A_db[0, 1])
+    for i in range(3):
+        for j in range(3):
+            T_Psi[i, j] = k * ((tr if i == j else 0.0) - A_db[j, i] + 2.0 * Psi[i] * Psi[j])
+    return True
 
 
 @njit
 def attitude_error(A_ed, A_eb):
     """Psi_e of Eq. (44) and T_Psi (Psi_e' = T_Psi omega_e), with A_d,b = A_e,d^T A_e,b."""
-    A_db = _mtm(A_ed, A_eb)
-    tr = A_db[0, 0] + A_db[1, 1] + A_db[2, 2]
-    if tr <= -1.0 + 1e-9:
+    A_db, Psi, T_Psi = np.empty((3, 3)), np.empty(3), np.empty((3, 3))
+    if not _attitude_error_into(A_ed, A_eb, A_db, Psi, T_Psi):
         raise ValueError("attitude error of 180 deg: Psi_e is undefined there")
-    k = 1.0 / (2.0 * np.sqrt(1.0 + tr))
-    Psi = k * vee(A_db - A_db.T)
-    T_Psi = k * (tr * np.eye(3) - A_db.T + 2.0 * np.outer(Psi, Psi))
     return Psi, T_Psi, A_db
 
 
@@ -66,19 +67,9 @@ def bus_law_into(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_si
     x1, x2, F_tb, x1_dot, y = w[0], w[1], w[2], w[3], w[4]
     A_db, T_Psi = w[5:8, :3], w[5:8, 3:]
     t0, t1, t2, t3 = w[8, :3], w[8, 3:], w[9, :3], w[9, 3:]
-    for i in range(3):                                                  # A_d,b = A_e,d^T A_e,b
-        for j in range(3):
-            A_db[i, j] = A_ed[0, i] * A_eb[0, j] + A_ed[1, i] * A_eb[1, j] + A_ed[2, i] * A_eb[2, j]
-    tr = A_db[0, 0] + A_db[1, 1] + A_db[2, 2]
-    if tr <= -1.0 + 1e-9:
+    if not _attitude_error_into(A_ed, A_eb, A_db, x1[3:], T_Psi):      # x1 = [r_e; Psi_e], Eq. (44)
         return False
-    k = 1.0 / (2.0 * np.sqrt(1.0 + tr))
-    x1[3] = k * (A_db[2, 1] - A_db[1, 2])                                # Psi_e, Eq. (44)
-    x1[4] = k * (A_db[0, 2] - A_db[2, 0])
-    x1[5] = k * (A_db[1, 0] - A_db[0, 1])
     for i in range(3):
-        for j in range(3):
-            T_Psi[i, j] = k * ((tr if i == j else 0.0) - A_db[j, i] + 2.0 * x1[3 + i] * x1[3 + j])
         x1[i] = r_b[i] - r_d[i]
     mtv3(A_eb, V_d, t0)                                                # A_b,e V_d
     mtv3(A_db, Om_d, t1)                                               # Omega_d in the bus frame

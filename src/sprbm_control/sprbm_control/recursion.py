@@ -356,7 +356,7 @@ def hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S
         o = bodies[k]
         n = _project(kd, o, I_1[o], PI, IS, Iqi, T)                   # Eq. (20)
         j = parent[o]
-        xt_i_x_add(X[o], kd[5][o], PI, tmp, I_1[j])                              # Eq. (25)
+        xt_i_x_add(X[o], kd[5][o], PI, tmp, I_1[j])                   # Eq. (25)
         _project_vec(n, IS, Iqi, kd, o, F0[o], pf)
         x_tf_into(X[o], kd[5][o], pf, xf)
         for r in range(6):

@@ -101,14 +101,6 @@ def body_twists(kd, X, v, V, V_t):
 
 
 @njit
-def _crm_mul(V, u):
-    """V x u for twists, as a new array (fastmath.crm_add)."""
-    out = np.zeros(6)
-    crm_add(V, u, out)
-    return out
-
-
-@njit
 def _crf_mul(V, f):
     """V x* f for wrenches, as a new array (fastmath.crf_add)."""
     out = np.zeros(6)

@@ -25,9 +25,13 @@ def offline_half_second():
     return run("rft", Scenario(duration=0.5), ss.load_model())
 
 
-def test_in_process_graph_equals_offline_rft(rclpy_context, offline_half_second):
+def test_in_process_graph_equals_offline_rft(rclpy_context, offline_half_second, tmp_path):
+    """The composed graph (data topics delivered in-process) gives the offline torques, and its
+    recorder, served by the same in-process delivery, writes every step."""
+    from sprbm_bringup.bag_report import read_bag
     from sprbm_bringup.composed import build_nodes, run_composed
-    sim, nodes = build_nodes("rft", duration=0.5)
+    bag = tmp_path / "bag"
+    sim, nodes = build_nodes("rft", duration=0.5, bag=str(bag))
     try:
         assert run_composed(sim, nodes, wall_limit=300) == 0
         u_graph = np.array([h[1] for h in sim.history])
@@ -37,9 +41,15 @@ def test_in_process_graph_equals_offline_rft(rclpy_context, offline_half_second)
         assert np.abs(u_graph - off.u_M).max() < 1e-9
         assert np.abs(u_b - off.u_b).max() < 1e-9
         assert not sim.diag.counts
+        assert sim.pub_mech.hub.delivered > 501 * 30         # in-process, not through DDS
     finally:
         for n in [sim] + nodes:
             n.destroy_node()
+    msgs = read_bag(str(bag))
+    for topic in PER_STEP:
+        assert len(msgs[topic]) == 501, topic
+    assert [int(m.step) for m in msgs[T.MOTOR_TORQUES]] == list(range(501))
+    assert np.abs(np.array([m.torque for m in msgs[T.MOTOR_TORQUES]]) - off.u_M).max() < 1e-9
 
 
 def test_a_reader_that_matches_late_still_records_every_step(rclpy_context):
@@ -76,7 +86,9 @@ def test_malformed_messages_are_rejected_and_counted(rclpy_context):
     from rclpy.experimental import EventsExecutor
     from sprbm_interfaces.msg import JointTorque, MechanismState, MotorTorques
     from sprbm_sim.node import DATA_QOS
-    sim, nodes = build_nodes("rft", duration=0.3)
+    # an outside publisher reaches the nodes over DDS, as in the multi-process graph; the composed
+    # graph's in-process delivery (intra_process.py) serves in-process publishers only
+    sim, nodes = build_nodes("rft", duration=0.3, intra_process=False)
     bad = rclpy.create_node("bad_publisher")
     pub_mech = bad.create_publisher(MechanismState, T.MECHANISM, DATA_QOS)
     pub_tau = bad.create_publisher(JointTorque, T.JOINT_TORQUE, DATA_QOS)

@@ -13,26 +13,32 @@ import time
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
-def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, timeout=2.0, marker_rate=0.0):
+def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, timeout=2.0, marker_rate=0.0,
+                intra_process=True):
+    """The graph's nodes, built for one executor. intra_process: the data topics go from node to
+    node inside the process (sprbm_sim/intra_process.py), DDS only to out-of-process readers;
+    False sends everything through DDS, as the multi-process graph does."""
     from sprbm_control.nodes import AllocatorNode, BusControllerNode, CentralizedControllerNode, JointControllerNode
+    from sprbm_sim.intra_process import IntraProcess, composing
     from sprbm_sim.node import SimulatorNode
-    common = dict(duration=float(duration), dt=float(dt))
-    law = dict(law=controller)
-    failed = list(failed) or [""]
-    nodes = []
-    if controller == "cft":
-        nodes.append(CentralizedControllerNode(**common))
-    else:
-        for j in ("1", "11", "21", "31", "12B"):
-            nodes.append(JointControllerNode(joint=j, failed_motors=failed, **common, **law))
-    nodes.append(BusControllerNode(**common, **law))
-    nodes.append(AllocatorNode(failed_motors=failed, **common, **law))
-    if bag:
-        from .recorder import RecorderNode
-        nodes.append(RecorderNode(bag_path=bag))
-    expected = [n.get_name() for n in nodes]
-    sim = SimulatorNode(expected_nodes=expected, command_timeout=float(timeout), marker_rate=float(marker_rate), **common)
-    return sim, nodes
+    with composing(IntraProcess() if intra_process else None):
+        common = dict(duration=float(duration), dt=float(dt))
+        law = dict(law=controller)
+        failed = list(failed) or [""]
+        nodes = []
+        if controller == "cft":
+            nodes.append(CentralizedControllerNode(**common))
+        else:
+            for j in ("1", "11", "21", "31", "12B"):
+                nodes.append(JointControllerNode(joint=j, failed_motors=failed, **common, **law))
+        nodes.append(BusControllerNode(**common, **law))
+        nodes.append(AllocatorNode(failed_motors=failed, **common, **law))
+        if bag:
+            from .recorder import RecorderNode
+            nodes.append(RecorderNode(bag_path=bag))
+        expected = [n.get_name() for n in nodes]
+        sim = SimulatorNode(expected_nodes=expected, command_timeout=float(timeout), marker_rate=float(marker_rate), **common)
+        return sim, nodes
 
 
 def run_composed(sim, nodes, wall_limit=None):
@@ -49,6 +55,7 @@ def run_composed(sim, nodes, wall_limit=None):
             ex.spin_until_future_complete(sim.done, timeout_sec=0.1)
             if wall_limit is not None and time.monotonic() - t0 > wall_limit:
                 raise TimeoutError(f"composed graph did not finish within {wall_limit} s (at step {sim.k})")
+        _let_recorders_catch_up(ex, nodes)
     finally:
         for n in nodes:
             close = getattr(n, "close", None)
@@ -56,6 +63,22 @@ def run_composed(sim, nodes, wall_limit=None):
                 close()
         ex.shutdown(timeout_sec=1.0)
     return sim.exit_code
+
+
+def _let_recorders_catch_up(ex, nodes, quiet=0.2, limit=5.0):
+    """A recorder reads over DDS while the other nodes talk in-process, so the last steps'
+    copies can still be in flight when the simulator finishes: spin until no recorder has
+    received anything for `quiet` seconds (at most `limit`)."""
+    from rclpy.task import Future
+    recorders = [n for n in nodes if hasattr(n, "counts") and hasattr(n, "close")]
+    if not recorders:
+        return
+    total = lambda: sum(sum(r.counts.values()) for r in recorders)
+    seen, t_seen, t_end = total(), time.monotonic(), time.monotonic() + limit
+    while time.monotonic() - t_seen < quiet and time.monotonic() < t_end:
+        ex.spin_until_future_complete(Future(), timeout_sec=0.05)
+        if total() != seen:
+            seen, t_seen = total(), time.monotonic()
 
 
 def main(argv=None):

@@ -15,7 +15,7 @@ import time
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from sprbm_sim import topics as T
+from sprbm_sim import intra_process, topics as T
 from sprbm_sim.node import LATCHED_QOS, RECORD_QOS, ParameterError, Readiness, declare, spin_node
 
 
@@ -63,6 +63,9 @@ class RecorderNode(Node):
         self.conns = {}
         self.counts = {}
         subs = []
+        hub = intra_process.current()
+        if hub is not None:             # composed graph: its data topics reach DDS for this node
+            hub.dds_always = True
         for topic, tname in T.all_topics() + [(T.FAILED_MOTORS, "std_msgs/msg/String"), (T.READY, "std_msgs/msg/String")]:
             self.conns[topic] = self.writer.add_connection(topic, tname, typestore=self.ts)
             qos = LATCHED_QOS if topic in (T.FAILED_MOTORS, T.READY, T.PARAMS) else RECORD_QOS

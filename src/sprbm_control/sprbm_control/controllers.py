@@ -318,7 +318,8 @@ class BusRootedRecursiveController:
         x_in = {}
         for j in self.inbound_order:                                     # pass 1, root -> end
             core = self.cores[j]
-            core.measure(meas.q, meas.v, meas.ft, (des.q[core.qi], des.v[core.vi], des.a[core.vi]), meas.cut_angles)
+            core.measure(meas.q, meas.v, (des.q[core.qi], des.v[core.vi], des.a[core.vi]))
+            core.sense(meas.ft, meas.cut_angles)
             V, V_t = self.root.twist(meas.v) if core.parent is None else x_in[j]
             x_in.update(core.inbound(V, V_t))
         back = {}

@@ -17,6 +17,7 @@ import numpy as np
 from sprbm_sim._jit import njit
 from sprbm_sim.closure import cut_angles_kernel
 from sprbm_sim.kinematics import forward_kinematics
+from sprbm_sim.plant import make_workspace
 
 from .laws import FiniteTimeGains, PDGains, ft_acceleration_scalar
 from .recursion import (DEFAULT_SPLIT, BusRoot, HybridOutbound, Inbound, Subsystem, ft_body_wrenches_kernel,
@@ -81,6 +82,9 @@ class JointCore:
         self.wrenches = np.zeros((m.nb, 6))
         self._s3 = np.empty((10, 3))
         self._no_qdd = np.zeros(m.nv)
+        self._angles = np.zeros(m.nc)
+        ws = make_workspace(m)
+        self._kin = (ws["R"], ws["p"], ws["Rrel"], ws["X"])
         self.set_failed(failed_motors)
 
     def set_failed(self, failed):
@@ -94,23 +98,28 @@ class JointCore:
         return int(self.model.parent[self.model.body(j)])
 
     # pass 1 ---------------------------------------------------------------------------------
-    def measure(self, q, v, ft, desired, cut_angles=None):
-        """q (29), v (25): joint states; ft (nc, 6): F/T readings (only this subsystem's cut joints
-        are used); desired = (theta_d, theta_d', theta_d'') of this joint; cut_angles: the C1-C3
-        encoder angles (computed from q by kinematics when not given)."""
+    def measure(self, q, v, desired):
+        """q (29), v (25): joint states; desired = (theta_d, theta_d', theta_d'') of this joint."""
         self.q, self.v = q, v
         th_d, thd_d, thdd_d = desired
         self.x1 = q[self.qi] - th_d
         self.x2 = v[self.vi] - thd_d
         self.qdd_d = thdd_d
+
+    def sense(self, ft, cut_angles=None):
+        """ft (nc, 6): the F/T readings (only this subsystem's cut joints are read); cut_angles:
+        the C1-C3 encoder angles (from the measured q by kinematics when not given). Pass 2 needs
+        them, pass 1 does not; a subsystem without a cut joint has no F/T wrench."""
+        if not self.cuts:
+            return
         m = self.model
         if cut_angles is None:
-            cut_angles = cut_angles_of(m, q)
+            cut_angles = self._angles
+            cut_angles_from_q(m.kd, np.ascontiguousarray(self.q, dtype=np.float64), *self._kin, cut_angles, self._s3)
         all_w = self._all_w
         all_w[:] = 0.0
         ft_body_wrenches_kernel(m.kd, np.ascontiguousarray(ft, dtype=np.float64),
                                 np.ascontiguousarray(cut_angles, dtype=np.float64), self.cut_mask, all_w, self._s3)
-        self.wrenches[:] = 0.0
         self.wrenches[self.sub.bodies] = all_w[self.sub.bodies]      # only this subsystem's links
 
     def inbound(self, V_parent, V_t_parent):

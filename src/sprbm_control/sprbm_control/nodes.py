@@ -21,13 +21,13 @@ from sprbm_interfaces.msg import (ForwardRecursion, InboundRecursion, JointTorqu
                                   OutboundRecursion, SubsystemParameters)
 
 from sprbm_control.controllers import Desired, Measurement
-from sprbm_control.distributed import BusRootCore, combine_torques
+from sprbm_control.distributed import BusRootCore, alive_cut_mask, combine_torques_kernel, motor_sources
 from sprbm_control.recursion import HybridOutbound
 from sprbm_sim.spatial import quat_to_rot
 
 from sprbm_sim import topics as T
-from sprbm_sim.node import (DATA_PUB_QOS, DATA_QOS, LATCHED_QOS, Diagnostics, ParameterError, Readiness, declare, finite,
-                            spin_node, stamp_of, step_of)
+from sprbm_sim.node import (LATCHED_QOS, Diagnostics, ParameterError, Readiness, data_publisher, data_subscription,
+                            declare, finite, spin_node, stamp_of, step_of)
 
 LAWS = ("rft", "rpd", "dft", "cft")
 
@@ -55,12 +55,9 @@ def _common(node, need_law=True):
     return dict(dt=dt, model=model, nominal=nominal, law=law, failed=failed, sc=sc, traj=traj)
 
 
-def _ft_array(msgs, nc):
-    W = np.zeros((nc, 6))
-    for c, w in msgs.items():
-        W[c] = [w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z,
-                w.wrench.force.x, w.wrench.force.y, w.wrench.force.z]
-    return W
+def _ft_into(W, c, msg):
+    w = msg.wrench
+    W[c] = (w.torque.x, w.torque.y, w.torque.z, w.force.x, w.force.y, w.force.z)
 
 
 class _StepBuffer:
@@ -103,26 +100,28 @@ class JointControllerNode(Node):
         self.diag = Diagnostics(self, self.get_name())
         self.buf = _StepBuffer()
         self.done = set()
+        self._stamp = (-1, None)
         self.recursive = self.law in ("rft", "rpd")
         pubs, subs = [], []
-        self.sub_mech = self.create_subscription(MechanismState, T.MECHANISM, self._on_mech, DATA_QOS)
+        self.sub_mech = data_subscription(self, MechanismState, T.MECHANISM, self._on_mech)
         subs.append(self.sub_mech)
-        self.pub_tau = self.create_publisher(JointTorque, T.JOINT_TORQUE, DATA_PUB_QOS)
+        self.pub_tau = data_publisher(self, JointTorque, T.JOINT_TORQUE)
         pubs.append(self.pub_tau)
         if self.recursive:
             self.core = JointCore(m, self.joint, "ft" if self.law == "rft" else "pd", c["failed"])
+            self.ind_row = list(self.traj.ind_q).index(self.core.qi)      # this joint's row of the desired motion
+            self._ft = np.zeros((self.model.nc, 6))
             for ci in self.core.cuts:
                 cut = self.model.cut_names[ci]
-                subs.append(self.create_subscription(WrenchStamped, T.ft(cut),
-                                                     lambda msg, ci=ci: self._on_ft(ci, msg), DATA_QOS))
+                subs.append(data_subscription(self, WrenchStamped, T.ft(cut), lambda msg, ci=ci: self._on_ft(ci, msg)))
             if self.core.parent is not None:
-                subs.append(self.create_subscription(InboundRecursion, T.inbound(self.joint), self._on_in, DATA_QOS))
-            subs.append(self.create_subscription(ForwardRecursion, T.forward(self.joint), self._on_fwd, DATA_QOS))
+                subs.append(data_subscription(self, InboundRecursion, T.inbound(self.joint), self._on_in))
+            subs.append(data_subscription(self, ForwardRecursion, T.forward(self.joint), self._on_fwd))
             if self.core.children:
-                subs.append(self.create_subscription(OutboundRecursion, T.outbound(self.joint), self._on_out, DATA_QOS))
-            self.pub_in = {ch: self.create_publisher(InboundRecursion, T.inbound(ch), DATA_PUB_QOS) for ch in self.core.children}
-            self.pub_fwd = {ch: self.create_publisher(ForwardRecursion, T.forward(ch), DATA_PUB_QOS) for ch in self.core.children}
-            self.pub_out = self.create_publisher(OutboundRecursion, T.outbound(self.core.parent), DATA_PUB_QOS)
+                subs.append(data_subscription(self, OutboundRecursion, T.outbound(self.joint), self._on_out))
+            self.pub_in = {ch: data_publisher(self, InboundRecursion, T.inbound(ch)) for ch in self.core.children}
+            self.pub_fwd = {ch: data_publisher(self, ForwardRecursion, T.forward(ch)) for ch in self.core.children}
+            self.pub_out = data_publisher(self, OutboundRecursion, T.outbound(self.core.parent))
             pubs += list(self.pub_in.values()) + list(self.pub_fwd.values()) + [self.pub_out]
             self.sub_failed = self.create_subscription(String, T.FAILED_MOTORS, self._on_failed, LATCHED_QOS)
         else:
@@ -202,7 +201,9 @@ class JointControllerNode(Node):
         d, k = self.buf.data, self.buf.k
         if "mech" not in d:
             return
-        st = stamp_of(k, self.dt)
+        if self._stamp[0] != k:                 # one Time per step, shared by its messages
+            self._stamp = (k, stamp_of(k, self.dt))
+        st = self._stamp[1]
         q, v = d["mech"]
         if not self.recursive:
             if "dft" in self.done:
@@ -215,19 +216,20 @@ class JointControllerNode(Node):
             return
         core = self.core
         if "p1" not in self.done:
-            if not all(f"ft{ci}" in d for ci in core.cuts) or (core.parent is not None and "in" not in d):
+            if core.parent is not None and "in" not in d:
                 return
-            qd, vd, ad = self.traj.sparse_at(k)
-            ft = _ft_array({ci: d[f"ft{ci}"] for ci in core.cuts}, self.model.nc)
-            core.measure(q, v, ft, (qd[core.qi], vd[core.vi], ad[core.vi]))
+            core.measure(q, v, self.traj.independent_at(k)[self.ind_row])
             V, V_t = BusRootCore.twist(v) if core.parent is None else d["in"]
             for ch, (Vc, Vtc) in core.inbound(V, V_t).items():
                 self.pub_in[ch].publish(_stamped(st, InboundRecursion(step=k, from_joint=self.joint, to_joint=ch,
                                                          twist=Vc, accel_nonlinear=Vtc)))
             self.done.add("p1")
         if "p2" not in self.done:
-            if not all(f"out{ch}" in d for ch in core.children):
+            if not all(f"out{ch}" in d for ch in core.children) or not all(f"ft{ci}" in d for ci in core.cuts):
                 return
+            for ci in core.cuts:
+                _ft_into(self._ft, ci, d[f"ft{ci}"])
+            core.sense(self._ft)
             o = core.backward({ch: d[f"out{ch}"] for ch in core.children})
             self.pub_out.publish(_stamped(st, OutboundRecursion(step=k, from_joint=self.joint,
                                                    to_joint=core.parent or "bus", i_1=o.I_1.ravel(),
@@ -267,12 +269,12 @@ class BusControllerNode(Node):
         self.diag = Diagnostics(self, name)
         self.buf = _StepBuffer()
         self.u_b = None
-        subs = [self.create_subscription(MechanismState, T.MECHANISM, self._on_mech, DATA_QOS)]
-        self.pub_wb = self.create_publisher(WrenchStamped, T.BUS_WRENCH, DATA_PUB_QOS)
+        subs = [data_subscription(self, MechanismState, T.MECHANISM, self._on_mech)]
+        self.pub_wb = data_publisher(self, WrenchStamped, T.BUS_WRENCH)
         pubs = [self.pub_wb]
         if self.recursive:
-            subs.append(self.create_subscription(OutboundRecursion, T.outbound("bus"), self._on_out, DATA_QOS))
-            self.pub_fwd = self.create_publisher(ForwardRecursion, T.forward("1"), DATA_PUB_QOS)
+            subs.append(data_subscription(self, OutboundRecursion, T.outbound("bus"), self._on_out))
+            self.pub_fwd = data_publisher(self, ForwardRecursion, T.forward("1"))
             pubs.append(self.pub_fwd)
         self.ready = Readiness(self, pubs, subs)
         self.sent_fwd = -1
@@ -326,13 +328,15 @@ class AllocatorNode(Node):
         self.dt, self.model, self.law = c["dt"], c["model"], c["law"]
         self.failed = list(c["failed"])
         self.alloc = Allocator(c["nominal"], self.failed)
+        self.motor_sources = motor_sources(self.model)
+        self.alive_cuts = alive_cut_mask(self.model, self.failed)[1]
         self.diag = Diagnostics(self, name)
         self.buf = _StepBuffer()
         self.sent = -1
-        subs = [self.create_subscription(JointTorque, T.JOINT_TORQUE, self._on_tau, DATA_QOS)]
+        subs = [data_subscription(self, JointTorque, T.JOINT_TORQUE, self._on_tau)]
         if self.law in ("dft", "cft"):
-            subs.append(self.create_subscription(MechanismState, T.MECHANISM, self._on_mech, DATA_QOS))
-        self.pub = self.create_publisher(MotorTorques, T.MOTOR_TORQUES, DATA_PUB_QOS)
+            subs.append(data_subscription(self, MechanismState, T.MECHANISM, self._on_mech))
+        self.pub = data_publisher(self, MotorTorques, T.MOTOR_TORQUES)
         self.pub_failed = self.create_publisher(String, T.FAILED_MOTORS, LATCHED_QOS)
         self.pub_failed.publish(String(data=",".join(self.failed)))
         self.add_on_set_parameters_callback(self._on_params)
@@ -343,12 +347,11 @@ class AllocatorNode(Node):
             if p.name == "failed_motors":
                 failed = [f for f in p.value if f]
                 try:
+                    alive = alive_cut_mask(self.model, failed)[1]
                     self.alloc.set_failed(failed)
-                    from sprbm_control.distributed import alive_cut_mask
-                    alive_cut_mask(self.model, failed)
                 except ValueError as exc:
                     return SetParametersResult(successful=False, reason=str(exc))
-                self.failed = failed
+                self.failed, self.alive_cuts = failed, alive
                 self.pub_failed.publish(String(data=",".join(failed)))
                 self.get_logger().info(f"failed motors now: {failed or 'none'}")
         return SetParametersResult(successful=True)
@@ -378,7 +381,8 @@ class AllocatorNode(Node):
         if self.sent == k or not all(j in d for j in T.JOINTS):
             return
         if self.law in ("rft", "rpd"):
-            u_M = combine_torques(self.model, {j: d[j] for j in T.JOINTS}, self.failed)
+            u_M = np.zeros(len(self.model.motors))
+            combine_torques_kernel(np.array([d[j] for j in T.JOINTS]), *self.motor_sources, self.alive_cuts, u_M)
         else:
             if "q" not in d:
                 return
@@ -399,8 +403,8 @@ class CentralizedControllerNode(Node):
         self.ctrl = CentralizedController(c["nominal"])
         self.diag = Diagnostics(self, name)
         self.last = -1
-        sub = self.create_subscription(MechanismState, T.MECHANISM, self._on_mech, DATA_QOS)
-        self.pub = self.create_publisher(JointTorque, T.JOINT_TORQUE, DATA_PUB_QOS)
+        sub = data_subscription(self, MechanismState, T.MECHANISM, self._on_mech)
+        self.pub = data_publisher(self, JointTorque, T.JOINT_TORQUE)
         self.ready = Readiness(self, [self.pub], [sub])
 
     def _on_mech(self, msg):

@@ -580,9 +580,8 @@ class BusRoot:
             F1 += msg.F1
         W = np.concatenate([u_b[3:], u_b[:3]])
         self.I_1 = I
-        a0 = np.linalg.solve(I, W - F0)
-        a1 = -np.linalg.solve(I, F1)
-        return a0, a1
+        a = np.linalg.solve(I, np.column_stack((W - F0, -F1)))     # one factorization for both parts
+        return a[:, 0].copy(), a[:, 1].copy()
 
 
 def _crf_np(V, f):

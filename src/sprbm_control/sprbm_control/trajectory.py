@@ -220,16 +220,21 @@ class DesiredTrajectory:
         """Desired (q, v, v') at step k with only what the controllers read filled: the five
         independent joints and the bus's desired q_b' (no closure solve; the node graph's path).
         From tables of the whole run, built once."""
-        if getattr(self, "_ind_table", None) is None:
-            self._ind_table = np.array([p.table(self.t) for p in self.profiles])      # (5, 3, n)
         k = min(k, len(self.t) - 1)
         q = np.zeros(self.model.nq)
         v = np.zeros(self.model.nv)
         a = np.zeros(self.model.nv)
-        tab = self._ind_table[:, :, k]
+        tab = self.independent_at(k)
         q[self.ind_q], v[self.ind_v], a[self.ind_v] = tab[:, 0], tab[:, 1], tab[:, 2]
         a[3:6] = self.bus_table()[2][k]
         return q, v, a
+
+    def independent_at(self, k):
+        """(5, 3): (theta_d, theta_d', theta_d'') of each independent joint at step k (held after
+        the end), rows in the order of ind_q / ind_v. From a table of the whole run, built once."""
+        if getattr(self, "_ind_table", None) is None:
+            self._ind_table = np.array([p.table(self.t) for p in self.profiles])      # (5, 3, n)
+        return self._ind_table[:, :, min(k, len(self.t) - 1)]
 
     def bus_at(self, k):
         """DesiredTrajectory.bus at step k (held after the end), from bus_table."""

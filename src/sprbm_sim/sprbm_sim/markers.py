@@ -9,13 +9,13 @@ from . import drawing, topics as T
 class MarkerPublisher:
     def __init__(self, node, model, rate_hz, dt):
         from visualization_msgs.msg import MarkerArray
-        from .node import DATA_PUB_QOS
+        from .node import data_publisher
         self.model = model
         self.every = max(1, int(round(1.0 / (rate_hz * dt)))) if rate_hz > 0 else 0
-        self.pub = node.create_publisher(MarkerArray, T.MARKERS, DATA_PUB_QOS)
+        self.pub = data_publisher(node, MarkerArray, T.MARKERS)
 
     def maybe_publish(self, k, q, stamp):
-        if self.every and k % self.every == 0:
+        if self.every and k % self.every == 0 and wanted(self.pub):
             self.pub.publish(marker_array(self.model, q, stamp))
 
 

@@ -33,7 +33,7 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from sprbm_interfaces.msg import MechanismState  # noqa: E402
 
-from . import topics as T  # noqa: E402
+from . import intra_process, topics as T  # noqa: E402
 
 # Data flows in lockstep, one message per topic per step; reliable so that a lost sample is
 # retransmitted by DDS rather than costing a timeout; depth 20 absorbs a slow subscriber.
@@ -51,6 +51,33 @@ RECORD_QOS = DATA_PUB_QOS
 # Announcements that late joiners (a restarted controller, the recorder) must still get.
 LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=50,
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def data_publisher(node, msg_type, topic):
+    """A publisher of a data topic (DATA_PUB_QOS); in a composed graph its in-process subscribers
+    are served without DDS (intra_process.py)."""
+    hub = intra_process.current()
+    if hub is None:
+        return node.create_publisher(msg_type, topic, DATA_PUB_QOS)
+    from rclpy.event_handler import PublisherEventCallbacks
+    local = hub.publisher(node)
+    return local.bind(node.create_publisher(msg_type, topic, DATA_PUB_QOS,
+                                            event_callbacks=PublisherEventCallbacks(matched=local.on_matched)))
+
+
+def data_subscription(node, msg_type, topic, callback):
+    """A subscription to a data topic (DATA_QOS), or to the composed graph's hub."""
+    hub = intra_process.current()
+    if hub is None:
+        return node.create_subscription(msg_type, topic, callback, DATA_QOS)
+    return hub.subscription(node, topic, callback)
+
+
+def wanted(pub):
+    """Whether to build this step's message for `pub`: False only for a composed graph's topic
+    that nobody reads. A DDS publisher always publishes: its history is what a reader that
+    matches late (the recorder under a slow start) receives."""
+    return getattr(pub, "observed", True)
 
 
 class ParameterError(ValueError):
@@ -93,12 +120,13 @@ def step_of(stamp, dt):
 
 
 def finite(*arrays, sizes=None):
-    """Every number finite (and each array of the given size). A plain sum is NaN or inf as
-    soon as one entry is, and is several times cheaper than numpy on a message's short array."""
+    """Every number finite (and each array of the given size). A sum is NaN or inf as soon as
+    one entry is: Python's sum for a sequence field (array.array), ndarray.sum for a fixed-size
+    field (an ndarray, where Python's sum would build a numpy scalar per entry)."""
     for k, a in enumerate(arrays):
         if sizes is not None and len(a) != sizes[k]:
             return False
-        if not math.isfinite(sum(a)):
+        if not math.isfinite(a.sum() if isinstance(a, np.ndarray) else sum(a)):
             return False
     return True
 
@@ -228,13 +256,13 @@ class SimulatorNode(Node):
         self.plant = ss.Plant(self.model, q0)
         self.k = 0
         self.n_steps = int(round(self.duration / self.dt))
-        self.pub_clock = self.create_publisher(Clock, T.CLOCK, DATA_PUB_QOS)
-        self.pub_enc = self.create_publisher(JointState, T.ENCODERS, DATA_PUB_QOS)
-        self.pub_mech = self.create_publisher(MechanismState, T.MECHANISM, DATA_PUB_QOS)
-        self.pub_bus = self.create_publisher(Odometry, T.BUS_STATE, DATA_PUB_QOS)
-        self.pub_ft = [self.create_publisher(WrenchStamped, T.ft(c), DATA_PUB_QOS) for c in self.model.cut_names]
-        self.sub_tau = self.create_subscription(MotorTorques, T.MOTOR_TORQUES, self._on_torques, DATA_QOS)
-        self.sub_wb = self.create_subscription(WrenchStamped, T.BUS_WRENCH, self._on_bus_wrench, DATA_QOS)
+        self.pub_clock = data_publisher(self, Clock, T.CLOCK)
+        self.pub_enc = data_publisher(self, JointState, T.ENCODERS)
+        self.pub_mech = data_publisher(self, MechanismState, T.MECHANISM)
+        self.pub_bus = data_publisher(self, Odometry, T.BUS_STATE)
+        self.pub_ft = [data_publisher(self, WrenchStamped, T.ft(c)) for c in self.model.cut_names]
+        self.sub_tau = data_subscription(self, MotorTorques, T.MOTOR_TORQUES, self._on_torques)
+        self.sub_wb = data_subscription(self, WrenchStamped, T.BUS_WRENCH, self._on_bus_wrench)
         from std_msgs.msg import String
         self.sub_ready = self.create_subscription(String, T.READY, self._on_ready, LATCHED_QOS)
         self.diag = Diagnostics(self, name)
@@ -361,16 +389,8 @@ class SimulatorNode(Node):
             with open(self.stats_file, "w") as fh:
                 json.dump(st, fh)
 
-    def publish_step(self):
-        m, p = self.model, self.plant
-        st = stamp_of(self.k, self.dt)
-        self.u_M = self.u_b = None
-        q, v = p.q, p.v
-        self.pub_clock.publish(Clock(clock=st))
-        ang, rate = p.encoders()
-        js = JointState(name=list(m.motors), position=ang.tolist(), velocity=rate.tolist())
-        js.header.stamp = st
-        self.pub_enc.publish(js)
+    @staticmethod
+    def _odometry(st, q, v):
         od = Odometry()
         od.header.stamp = st
         od.header.frame_id = "world"
@@ -380,7 +400,22 @@ class SimulatorNode(Node):
             od.pose.pose.orientation.z = q[3:7]
         od.twist.twist.linear.x, od.twist.twist.linear.y, od.twist.twist.linear.z = v[:3]
         od.twist.twist.angular.x, od.twist.twist.angular.y, od.twist.twist.angular.z = v[3:6]
-        self.pub_bus.publish(od)
+        return od
+
+    def publish_step(self):
+        m, p = self.model, self.plant
+        st = stamp_of(self.k, self.dt)
+        self.u_M = self.u_b = None
+        q, v = p.q, p.v
+        if wanted(self.pub_clock):
+            self.pub_clock.publish(Clock(clock=st))
+        if wanted(self.pub_enc):
+            ang, rate = p.encoders()
+            js = JointState(name=list(m.motors), position=ang.tolist(), velocity=rate.tolist())
+            js.header.stamp = st
+            self.pub_enc.publish(js)
+        if wanted(self.pub_bus):
+            self.pub_bus.publish(self._odometry(st, q, v))
         W = p.cut_wrenches()
         for c, pub in enumerate(self.pub_ft):
             w = WrenchStamped()

@@ -9,13 +9,14 @@ from . import drawing, topics as T
 class MarkerPublisher:
     def __init__(self, node, model, rate_hz, dt):
         from visualization_msgs.msg import MarkerArray
-        from .node import data_publisher
+        from .node import data_publisher, wanted
+        self.wanted = wanted
         self.model = model
         self.every = max(1, int(round(1.0 / (rate_hz * dt)))) if rate_hz > 0 else 0
         self.pub = data_publisher(node, MarkerArray, T.MARKERS)
 
     def maybe_publish(self, k, q, stamp):
-        if self.every and k % self.every == 0 and wanted(self.pub):
+        if self.every and k % self.every == 0 and self.wanted(self.pub):
             self.pub.publish(marker_array(self.model, q, stamp))
 
 

@@ -112,15 +112,12 @@ class JointCore:
         them, pass 1 does not; a subsystem without a cut joint has no F/T wrench."""
         if not self.cuts:
             return
-        m = self.model
-        if cut_angles is None:
-            cut_angles = self._angles
-            cut_angles_from_q(m.kd, np.ascontiguousarray(self.q, dtype=np.float64), *self._kin, cut_angles, self._s3)
-        all_w = self._all_w
-        all_w[:] = 0.0
-        ft_body_wrenches_kernel(m.kd, np.ascontiguousarray(ft, dtype=np.float64),
-                                np.ascontiguousarray(cut_angles, dtype=np.float64), self.cut_mask, all_w, self._s3)
-        self.wrenches[self.sub.bodies] = all_w[self.sub.bodies]      # only this subsystem's links
+        measured = cut_angles is not None
+        if measured:
+            self._angles[:] = cut_angles
+        subsystem_ft_wrenches(self.model.kd, np.ascontiguousarray(self.q, dtype=np.float64), *self._kin, measured,
+                              self._angles, np.ascontiguousarray(ft, dtype=np.float64), self.cut_mask, self.sub.bodies,
+                              self._all_w, self.wrenches, self._s3)
 
     def inbound(self, V_parent, V_t_parent):
         """Pass 1 at this joint; returns {child joint: (V, V_t)} of each child's attach body."""
@@ -169,6 +166,19 @@ def cut_angles_of(model, q):
 def cut_angles_from_q(kd, q, R, p, Rrel, X, out, s3):
     forward_kinematics(kd, q, R, p, Rrel, X)
     cut_angles_kernel(kd, R, out, s3)
+
+
+@njit(borrow=True)
+def subsystem_ft_wrenches(kd, q, R, p, Rrel, X, angles_given, angles, ft, cut_mask, bodies, all_w, out, s3):
+    """out[b] for the subsystem's bodies b: the wrenches of its cut joints' F/T readings (the
+    constraint part, control-notes 2), at the C1-C3 angles (from q by kinematics unless given)."""
+    if not angles_given:
+        cut_angles_from_q(kd, q, R, p, Rrel, X, angles, s3)
+    all_w[:, :] = 0.0
+    ft_body_wrenches_kernel(kd, ft, angles, cut_mask, all_w, s3)
+    for b in bodies:                    # only this subsystem's links; the cut's other side is not ours
+        for r in range(6):
+            out[b, r] = all_w[b, r]
 
 
 class BusRootCore:

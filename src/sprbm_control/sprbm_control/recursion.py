@@ -570,22 +570,38 @@ class BusRoot:
         self.I_b = model_nominal.I_body[0]
 
     def accelerations(self, V_b, u_b, children):
-        """V_b: measured bus twist [w; v]; u_b: bus wrench [force; torque] (generalized, Eq. 45)."""
-        I = self.I_b.copy()
-        F0 = _crf_np(V_b, self.I_b @ V_b)
-        F1 = np.zeros(6)
+        """V_b: measured bus twist [w; v]; u_b: bus wrench [force; torque] (generalized, Eq. 45);
+        children: the HybridOutbound messages of the subsystems on the bus. Returns (a0, a1)."""
+        I_c, F0_c, F1_c = np.zeros((6, 6)), np.zeros(6), np.zeros(6)
         for msg in children:
-            I += msg.I_1
-            F0 += msg.F0
-            F1 += msg.F1
-        W = np.concatenate([u_b[3:], u_b[:3]])
-        self.I_1 = I
-        a = np.linalg.solve(I, np.column_stack((W - F0, -F1)))     # one factorization for both parts
-        return a[:, 0].copy(), a[:, 1].copy()
+            I_c += msg.I_1
+            F0_c += msg.F0
+            F1_c += msg.F1
+        a0, a1 = np.zeros(6), np.zeros(6)
+        bus_root_kernel(self.I_b, np.ascontiguousarray(V_b, dtype=np.float64), np.ascontiguousarray(u_b, dtype=np.float64),
+                        I_c, F0_c, F1_c, np.zeros((6, 6)), np.zeros(6), np.zeros(6), a0, a1)
+        return a0, a1
 
 
-def _crf_np(V, f):
-    return _crf_mul(np.ascontiguousarray(V, dtype=np.float64), np.ascontiguousarray(f, dtype=np.float64))
+@njit(borrow=True)
+def bus_root_kernel(I_b, V_b, u_b, I_c, F0_c, F1_c, Lb, F0b, Wb, a0, a1):
+    """The bus as the root: I_1b V_b' = u_b - F_TXb (Eq. 21 at the root), affine in u_C:
+    V_b' = a0 + u_C a1. I_c, F0_c, F1_c: the children's contributions, overwritten (I_c becomes
+    I_1b = I_b + I_c, Lb its Cholesky factor); F0b, Wb: scratch."""
+    for r in range(6):
+        for c in range(6):
+            I_c[r, c] += I_b[r, c]
+    mv6(I_b, V_b, Wb)
+    F0b[:] = 0.0
+    crf_add(V_b, Wb, F0b)               # V x* (I_b V)
+    for r in range(3):                  # u_b is [force; torque], spatial wrenches [moment; force]
+        Wb[r] = u_b[3 + r] - F0b[r] - F0_c[r]
+        Wb[3 + r] = u_b[r] - F0b[3 + r] - F0_c[3 + r]
+    cholesky_into(I_c, Lb)              # the bus's articulated inertia is SPD
+    cholesky_solve_into(Lb, Wb, a0)
+    for r in range(6):
+        F1_c[r] = -F1_c[r]
+    cholesky_solve_into(Lb, F1_c, a1)
 
 
 # --- the whole bus-rooted step in one compiled call (offline runner) ------------------------
@@ -644,27 +660,13 @@ def fused_bus_rooted_kernel(kd, sub_bodies, sub_len, sub_order, sub_parent_body,
         pb = sub_parent_body[s]
         if pb > 0:
             hybrid_contribution_kernel(kd, t, X, I_1, F0, F1, qdd_cmd[s], sub_active[s], I_1[pb], F0[pb], F1[pb], S)
-        else:                                    # the bus root: I_1b V_b' = u_b - F_TXb
-            I_c, Lb = B[0], B[1]
-            F0_c, F1_c, F0b, Wb = b6[0], b6[1], b6[2], b6[3]
+        else:                                    # the bus root
+            I_c, F0_c, F1_c = B[0], b6[0], b6[1]
             I_c[:, :] = 0.0
             F0_c[:] = 0.0
             F1_c[:] = 0.0
             hybrid_contribution_kernel(kd, t, X, I_1, F0, F1, qdd_cmd[s], sub_active[s], I_c, F0_c, F1_c, S)
-            for r in range(6):
-                for c in range(6):
-                    I_c[r, c] += I_b[r, c]       # Ib = I_b + I_c
-            mv6(I_b, V[0], Wb)
-            F0b[:] = 0.0
-            crf_add(V[0], Wb, F0b)               # V x* (I_b V)
-            for r in range(3):
-                Wb[r] = u_b[3 + r] - F0b[r] - F0_c[r]
-                Wb[3 + r] = u_b[r] - F0b[3 + r] - F0_c[3 + r]
-            cholesky_into(I_c, Lb)               # the bus's articulated inertia is SPD
-            cholesky_solve_into(Lb, Wb, a0[0])
-            for r in range(6):
-                F1_c[r] = -F1_c[r]
-            cholesky_solve_into(Lb, F1_c, a1[0])
+            bus_root_kernel(I_b, V[0], u_b, I_c, F0_c, F1_c, B[1], b6[2], b6[3], a0[0], a1[0])
     # pass 3, root -> end
     for k in range(ns):
         s = sub_order[k]

@@ -119,14 +119,17 @@ def step_of(stamp, dt):
     return int(round((stamp.sec + stamp.nanosec * 1e-9) / dt))
 
 
+_add = np.add.reduce
+
+
 def finite(*arrays, sizes=None):
     """Every number finite (and each array of the given size). A sum is NaN or inf as soon as
-    one entry is: Python's sum for a sequence field (array.array), ndarray.sum for a fixed-size
+    one entry is: Python's sum for a sequence field (array.array), numpy's for a fixed-size
     field (an ndarray, where Python's sum would build a numpy scalar per entry)."""
     for k, a in enumerate(arrays):
         if sizes is not None and len(a) != sizes[k]:
             return False
-        if not math.isfinite(a.sum() if isinstance(a, np.ndarray) else sum(a)):
+        if not math.isfinite(_add(a) if isinstance(a, np.ndarray) else sum(a)):
             return False
     return True
 
@@ -212,7 +215,8 @@ def spin_node(node_factory, args=None):
     finally:
         if node is not None:
             import resource
-            print(f"{node.get_name()}: peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB",
+            ru = resource.getrusage(resource.RUSAGE_SELF)
+            print(f"{node.get_name()}: peak RSS {ru.ru_maxrss / 1024:.0f} MB, CPU {ru.ru_utime + ru.ru_stime:.2f} s",
                   file=sys.stderr, flush=True)
             close = getattr(node, "close", None)
             if close:
@@ -403,11 +407,26 @@ class SimulatorNode(Node):
         return od
 
     def publish_step(self):
+        """Step k's sensors. The mechanism state goes first: the controllers start on it (pass 1
+        needs no F/T wrench), and each publish costs ~100 us of DDS work here, so whatever is
+        published before it lengthens every step's critical path."""
         m, p = self.model, self.plant
         st = stamp_of(self.k, self.dt)
         self.u_M = self.u_b = None
         q, v = p.q, p.v
-        if wanted(self.pub_clock):
+        ms = MechanismState(step=self.k, q=q.tolist(), v=v.tolist())
+        ms.header.stamp = st
+        self.t_published = time.monotonic()
+        self.pub_mech.publish(ms)
+        W = p.cut_wrenches()            # read at pass 2
+        for c, pub in enumerate(self.pub_ft):
+            w = WrenchStamped()
+            w.header.stamp = st
+            w.header.frame_id = f"{m.cut_names[c]}_a"
+            w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z = W[c, :3]
+            w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = W[c, 3:]
+            pub.publish(w)
+        if wanted(self.pub_clock):      # read by no controller: last
             self.pub_clock.publish(Clock(clock=st))
         if wanted(self.pub_enc):
             ang, rate = p.encoders()
@@ -416,20 +435,8 @@ class SimulatorNode(Node):
             self.pub_enc.publish(js)
         if wanted(self.pub_bus):
             self.pub_bus.publish(self._odometry(st, q, v))
-        W = p.cut_wrenches()
-        for c, pub in enumerate(self.pub_ft):
-            w = WrenchStamped()
-            w.header.stamp = st
-            w.header.frame_id = f"{m.cut_names[c]}_a"
-            w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z = W[c, :3]
-            w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = W[c, 3:]
-            pub.publish(w)
         if self.markers is not None:
             self.markers.maybe_publish(self.k, q, st)
-        ms = MechanismState(step=self.k, q=q.tolist(), v=v.tolist())
-        ms.header.stamp = st
-        self.t_published = time.monotonic()
-        self.pub_mech.publish(ms)      # last: the controllers start on it
 
 
 def main(args=None):

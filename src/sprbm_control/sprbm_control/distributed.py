@@ -19,7 +19,7 @@ from sprbm_sim.closure import cut_angles_kernel
 from sprbm_sim.kinematics import forward_kinematics
 from sprbm_sim.plant import make_workspace
 
-from .laws import FiniteTimeGains, PDGains, ft_acceleration_scalar
+from .laws import FiniteTimeGains, PDGains
 from .recursion import (DEFAULT_SPLIT, BusRoot, HybridOutbound, Inbound, Subsystem, ft_body_wrenches_kernel,
                         hybrid_backward, hybrid_forward, motor_body_wrenches)
 
@@ -74,9 +74,13 @@ class JointCore:
         self.cuts = [c for c in range(m.nc) if m.cut_a[c] in my_bodies or m.cut_b[c] in my_bodies]
         self.cut_mask = np.array([c in self.cuts for c in range(m.nc)], dtype=np.bool_)
         self.attach = {c: self.child_attach_body(c) for c in self.children}
-        g = self.ftg
-        self.ft_gains_row = (float(g.K_a1[self.index]), float(g.K_a2[self.index]), float(g.nu),
-                             float(g.K_z1[self.index]), float(g.K_z2[self.index]), float(g.lam_sig), float(g.delta_sig))
+        g, i = self.ftg, self.index
+        # the law's gains as the compiled pass reads them: Eq. (40)'s seven, or Eq. (50)'s K_P, K_D
+        self.gains_row = np.zeros(7)
+        if law == "pd":
+            self.gains_row[:2] = self.pdg.K_P[i], self.pdg.K_D[i]
+        else:
+            self.gains_row[:] = g.K_a1[i], g.K_a2[i], g.nu, g.K_z1[i], g.K_z2[i], g.lam_sig, g.delta_sig
         # the per-step arrays, allocated once (this runs at 1 kHz in each joint process)
         self._all_w = np.zeros((m.nb, 6))
         self.wrenches = np.zeros((m.nb, 6))
@@ -125,20 +129,11 @@ class JointCore:
         return {c: (self.sub.V[b].copy(), self.sub.V_t[b].copy()) for c, b in self.attach.items()}
 
     # pass 2 ---------------------------------------------------------------------------------
-    def _qdd_law(self):
-        i = self.index
-        if self.law == "ft":
-            a = ft_acceleration_scalar(float(self.x1), float(self.x2), float(self.qdd_d), *self.ft_gains_row)  # (40)
-            return lambda I_q0: a
-        KP, KD = self.pdg.K_P[i], self.pdg.K_D[i]
-        x1, x2, qdd_d = self.x1, self.x2, self.qdd_d
-        return lambda I_q0: qdd_d - (KP * x1 + KD * x2) / I_q0                        # Eq. (50)
-
     def backward(self, child_msgs):
         """Pass 2: child_msgs {child joint: HybridOutbound}; returns this joint's HybridOutbound."""
         children = [(self.attach[c], child_msgs[c]) for c in self.children]
-        return hybrid_backward(self.sub, self.wrenches, self.motor_w, children, self._qdd_law(),
-                               active=(self.joint != PASSIVE))
+        return hybrid_backward(self.sub, self.wrenches, self.motor_w, children, self.law == "pd", self.gains_row,
+                               self.x1, self.x2, self.qdd_d, active=(self.joint != PASSIVE))
 
     # pass 3 ---------------------------------------------------------------------------------
     def forward(self, a0_parent, a1_parent):

@@ -523,17 +523,31 @@ def _hybrid_prepare(bodies, f_ext_all, motor_all, child_bodies, child_I, child_F
         F1[b] += child_F1[k]
 
 
-@njit
-def _joint_inertia(kd, j, I_1):
-    s = np.zeros(6)
-    s[:3] = kd[6][j]
-    return s @ I_1[j] @ s
+@njit(borrow=True)
+def subsystem_backward(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S, law_pd, g, x1, x2, qdd_d, active,
+                       I_c, F0_c, F1_c):
+    """One subsystem's pass 2, shared by the fused controller and the joint nodes: Eq. (25)
+    over its links (the children's contributions already in I_1, F0, F1), its joint's law
+    (Eq. 40, or Eq. 50 when law_pd; g: the gains row), and its contribution to the parent body,
+    added to I_c, F0_c, F1_c. Returns the commanded joint acceleration."""
+    hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S)
+    t = bodies[0]
+    axis = kd[6]
+    I_q0 = 0.0
+    for a in range(3):
+        for b in range(3):
+            I_q0 += axis[t, a] * I_1[t, a, b] * axis[t, b]
+    if law_pd:
+        qdd_cmd = qdd_d - (g[0] * x1 + g[1] * x2) / I_q0                         # Eq. (50)
+    else:
+        qdd_cmd = ft_acceleration_scalar(x1, x2, qdd_d, g[0], g[1], g[2], g[3], g[4], g[5], g[6])    # Eq. (40)
+    hybrid_contribution_kernel(kd, t, X, I_1, F0, F1, qdd_cmd, active, I_c, F0_c, F1_c, S)
+    return qdd_cmd
 
 
-def hybrid_backward(sub, body_wrenches, motor_wrenches, children, qdd_cmd_of, active):
-    """The subsystem's backward pass; qdd_cmd_of(I_q0) gives its commanded acceleration.
-    body_wrenches, motor_wrenches: (nb, 6) arrays; children: list of (attach body,
-    HybridOutbound)."""
+def hybrid_backward(sub, body_wrenches, motor_wrenches, children, law_pd, gains, x1, x2, qdd_d, active):
+    """The subsystem's backward pass (subsystem_backward). body_wrenches, motor_wrenches:
+    (nb, 6) arrays; children: list of (attach body, HybridOutbound)."""
     if not hasattr(sub, "F0"):
         _hybrid_arrays(sub)
     nch = len(children)
@@ -543,14 +557,11 @@ def hybrid_backward(sub, body_wrenches, motor_wrenches, children, qdd_cmd_of, ac
     cF1 = np.array([m.F1 for _, m in children]) if nch else np.zeros((0, 6))
     _hybrid_prepare(sub.bodies, body_wrenches, motor_wrenches, cb, cI, cF0, cF1, sub.I_1, sub.F0, sub.F1,
                     sub.f_ext, sub.motor_w)
-    hybrid_backward_kernel(sub.kd, sub.bodies, sub.X, sub.V, sub.V_t, sub.f_ext, sub.motor_w, sub.I_1, sub.F0, sub.F1,
-                           sub.S)
-    sub.I_q0 = float(_joint_inertia(sub.kd, sub.top, sub.I_1))
-    sub.qdd_cmd = float(qdd_cmd_of(sub.I_q0))
-    sub.active = bool(active)
     I_c, F0_c, F1_c = np.zeros((6, 6)), np.zeros(6), np.zeros(6)
-    hybrid_contribution_kernel(sub.kd, sub.top, sub.X, sub.I_1, sub.F0, sub.F1, sub.qdd_cmd, sub.active, I_c, F0_c, F1_c,
-                               sub.S)
+    sub.active = bool(active)
+    sub.qdd_cmd = subsystem_backward(sub.kd, sub.bodies, sub.X, sub.V, sub.V_t, sub.f_ext, sub.motor_w, sub.I_1, sub.F0,
+                                     sub.F1, sub.S, bool(law_pd), gains, float(x1), float(x2), float(qdd_d), sub.active,
+                                     I_c, F0_c, F1_c)
     return HybridOutbound(I_c, F0_c, F1_c)
 
 
@@ -642,30 +653,20 @@ def fused_bus_rooted_kernel(kd, sub_bodies, sub_len, sub_order, sub_parent_body,
         I_1[j] = 0.0
         F0[j] = 0.0
         F1[j] = 0.0
-    axis = kd[6]
     for kk in range(ns - 1, -1, -1):
         s = sub_order[kk]
         bodies = sub_bodies[s, :sub_len[s]]
-        hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S)
-        t = bodies[0]
-        I_q0 = 0.0
-        for a in range(3):
-            for b in range(3):
-                I_q0 += axis[t, a] * I_1[t, a, b] * axis[t, b]
-        g = gains[s]
-        if sub_law_pd[s]:
-            qdd_cmd[s] = qdd_d[s] - (g[0] * x1[s] + g[1] * x2[s]) / I_q0           # Eq. (50)
-        else:
-            qdd_cmd[s] = ft_acceleration_scalar(x1[s], x2[s], qdd_d[s], g[0], g[1], g[2], g[3], g[4], g[5], g[6])
         pb = sub_parent_body[s]
         if pb > 0:
-            hybrid_contribution_kernel(kd, t, X, I_1, F0, F1, qdd_cmd[s], sub_active[s], I_1[pb], F0[pb], F1[pb], S)
+            qdd_cmd[s] = subsystem_backward(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S, sub_law_pd[s],
+                                            gains[s], x1[s], x2[s], qdd_d[s], sub_active[s], I_1[pb], F0[pb], F1[pb])
         else:                                    # the bus root
             I_c, F0_c, F1_c = B[0], b6[0], b6[1]
             I_c[:, :] = 0.0
             F0_c[:] = 0.0
             F1_c[:] = 0.0
-            hybrid_contribution_kernel(kd, t, X, I_1, F0, F1, qdd_cmd[s], sub_active[s], I_c, F0_c, F1_c, S)
+            qdd_cmd[s] = subsystem_backward(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S, sub_law_pd[s],
+                                            gains[s], x1[s], x2[s], qdd_d[s], sub_active[s], I_c, F0_c, F1_c)
             bus_root_kernel(I_b, V[0], u_b, I_c, F0_c, F1_c, B[1], b6[2], b6[3], a0[0], a1[0])
     # pass 3, root -> end
     for k in range(ns):

@@ -127,14 +127,14 @@ def bench_offline_rss(duration):
     return float(out.stdout.strip().splitlines()[-1])
 
 
-def bench_graph(duration, controller, composed):
+def bench_graph(duration, controller, composed, dds=False):
     import subprocess
     import tempfile
     script = os.path.join(os.path.dirname(__file__), "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")
     d = tempfile.mkdtemp(prefix="sprbm-graph-")
     stats = os.path.join(d, "stats.json")
     args = ["bash", script, "--controller", controller, "--duration", str(duration), "--stats-file", stats,
-            "--log-dir", os.path.join(d, "logs")] + (["--composed"] if composed else [])
+            "--log-dir", os.path.join(d, "logs")] + (["--composed"] if composed else []) + (["--dds"] if dds else [])
     subprocess.run(args, check=True, capture_output=True, env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
     with open(stats) as fh:
         st = json.load(fh)
@@ -202,14 +202,18 @@ def main(argv=None):
         how = "measured" if args.mc_sample == 300 else f"projected from {args.mc_sample}, start-up included"
         rows.append((f"Monte Carlo 300 runs, {os.cpu_count()} workers ({how})", f"{proj:.0f} s", "<= 300 s"))
     if "graph" not in skip:
-        for key, ctrl, comp in (("graph", "rft", False), ("graph_cft", "cft", False), ("composed", "rft", True),
-                                ("composed_cft", "cft", True)):
-            st = bench_graph(args.graph_duration, ctrl, comp)
+        # composed_dds: the composed graph with its data topics through DDS, for comparison with
+        # the in-process delivery of `composed` (intra_process.py)
+        for key, ctrl, comp, dds in (("graph", "rft", False, False), ("graph_cft", "cft", False, False),
+                                     ("composed", "rft", True, False), ("composed_cft", "cft", True, False),
+                                     ("composed_dds", "rft", True, True)):
+            st = bench_graph(args.graph_duration, ctrl, comp, dds)
             res[f"{key}_rtf"], res[f"{key}_step_p50_ms"], res[f"{key}_step_p99_ms"] = st["rtf"], st["step_p50_ms"], st["step_p99_ms"]
             res[f"{key}_timeouts"] = st["timeouts"]
             res[f"{key}_peak_rss_mb"] = st["peak_rss_mb"]
             tgt = {"graph": ">= 0.5", "composed": ">= 2.0"}.get(key, "")
-            rows.append((f"{key.replace('_', ' ')} ({ctrl}{', one process' if comp else ', one process per node'}): real-time factor",
+            how = ", one process, data through DDS" if dds else ", one process" if comp else ", one process per node"
+            rows.append((f"{key.replace('_', ' ')} ({ctrl}{how}): real-time factor",
                          f"{st['rtf']:.3f}", tgt))
             rows.append((f"{key.replace('_', ' ')}: step latency p50 / p99", f"{st['step_p50_ms']:.2f} / {st['step_p99_ms']:.2f} ms",
                          "p99 < 1 ms" if key == "composed" else ""))

@@ -144,7 +144,7 @@ def test_start_graph_multiprocess_with_bag(ros_domain, tmp_path, offline_half_se
 
 
 def test_start_graph_rejects_bad_options(ros_domain, tmp_path):
-    for args in (["--controller", "xyz"], ["--duration", "-1"], ["--bogus"]):
+    for args in (["--controller", "xyz"], ["--duration", "-1"], ["--bogus"], ["--dds"]):
         r = subprocess.run(["bash", SCRIPT] + args, capture_output=True, text=True, timeout=30)
         assert r.returncode == 2 and "error" in r.stderr
 

@@ -3,10 +3,12 @@
 # every process by PID (at the end, on error and on Ctrl-C), exit non-zero if any node failed.
 #
 #   start_graph.sh [--controller rft|rpd|dft|cft] [--duration S] [--dt S] [--bag DIR]
-#                  [--failed-motors LIST] [--timeout S] [--composed] [--log-dir DIR] [--stats-file F]
+#                  [--failed-motors LIST] [--timeout S] [--composed [--dds]] [--log-dir DIR] [--stats-file F]
+# --composed: every node in one process and executor, data topics delivered in-process;
+# --dds: ... but through DDS, as between processes
 set -uo pipefail
 
-controller=rft duration=20 dt=0.001 bag="" failed="" timeout=2.0 composed=0 logdir="" stats=""
+controller=rft duration=20 dt=0.001 bag="" failed="" timeout=2.0 composed=0 dds=0 logdir="" stats=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --controller) controller="$2"; shift 2 ;;
@@ -16,13 +18,15 @@ while [ $# -gt 0 ]; do
     --failed-motors) failed="$2"; shift 2 ;;
     --timeout) timeout="$2"; shift 2 ;;
     --composed) composed=1; shift ;;
+    --dds) dds=1; shift ;;
     --log-dir) logdir="$2"; shift 2 ;;
     --stats-file) stats="$2"; shift 2 ;;
-    -h|--help) sed -n '2,7p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,8p' "$0"; exit 0 ;;
     *) echo "start_graph.sh: error: unknown option $1" >&2; exit 2 ;;
   esac
 done
 case "$controller" in rft|rpd|dft|cft) ;; *) echo "start_graph.sh: error: unknown controller $controller" >&2; exit 2 ;; esac
+[ $dds = 1 ] && [ $composed = 0 ] && { echo "start_graph.sh: error: --dds goes with --composed (between processes DDS is the only way)" >&2; exit 2; }
 [[ "$duration" =~ ^[0-9]*\.?[0-9]+$ ]] || { echo "start_graph.sh: error: --duration must be a positive number" >&2; exit 2; }
 [[ "$dt" =~ ^[0-9]*\.?[0-9]+(e-?[0-9]+)?$ ]] || { echo "start_graph.sh: error: --dt must be a positive number" >&2; exit 2; }
 if [ -n "$bag" ] && [ -e "$bag" ]; then echo "start_graph.sh: error: bag folder $bag exists already" >&2; exit 2; fi
@@ -67,6 +71,7 @@ if [ $composed = 1 ]; then
   [ -n "$bag" ] && args+=(--bag "$bag")
   [ -n "$failed" ] && args+=(--failed-motors "$failed")
   [ -n "$stats" ] && args+=(--stats-file "$stats")
+  [ $dds = 1 ] && args+=(--dds)
   start composed "$bin/sprbm-graph-composed" "${args[@]}"
   sim_pid=${pids[0]}
 else

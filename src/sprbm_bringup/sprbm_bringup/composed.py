@@ -1,7 +1,10 @@
 """The graph composed in one process (the ROS 2 idea of composition): the same node classes in
 one executor. Used by `start_graph.sh --composed` and by the in-process tests.
 
-  sprbm-graph-composed --controller rft --duration 0.5 [--bag DIR] [--failed-motors C2]
+  sprbm-graph-composed --controller rft --duration 0.5 [--bag DIR] [--failed-motors C2] [--dds]
+
+The data topics go from node to node inside the process (sprbm_sim/intra_process.py); --dds
+sends them through DDS instead, as between processes.
 """
 from __future__ import annotations
 
@@ -90,13 +93,16 @@ def main(argv=None):
     ap.add_argument("--failed-motors", default="")
     ap.add_argument("--timeout", type=float, default=2.0)
     ap.add_argument("--stats-file", default="")
+    ap.add_argument("--dds", action="store_true",
+                    help="send the data topics through DDS as the multi-process graph does (no in-process delivery)")
     args = ap.parse_args(argv)
     import rclpy
     from sprbm_sim.node import ParameterError
     rclpy.init()
     try:
         sim, nodes = build_nodes(args.controller, args.duration, args.dt,
-                                 [f for f in args.failed_motors.split(",") if f], args.bag, args.timeout)
+                                 [f for f in args.failed_motors.split(",") if f], args.bag, args.timeout,
+                                 intra_process=not args.dds)
         t0 = time.monotonic()
         rc = run_composed(sim, nodes)
         wall = time.monotonic() - t0

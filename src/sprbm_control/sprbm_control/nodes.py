@@ -55,11 +55,6 @@ def _common(node, need_law=True):
     return dict(dt=dt, model=model, nominal=nominal, law=law, failed=failed, sc=sc, traj=traj)
 
 
-def _ft_into(W, c, msg):
-    w = msg.wrench
-    W[c] = (w.torque.x, w.torque.y, w.torque.z, w.force.x, w.force.y, w.force.z)
-
-
 class _StepBuffer:
     """Inputs of the current step, keyed by kind; older steps are stale, newer ones wait."""
 
@@ -111,6 +106,8 @@ class JointControllerNode(Node):
             self.core = JointCore(m, self.joint, "ft" if self.law == "rft" else "pd", c["failed"])
             self.ind_row = list(self.traj.ind_q).index(self.core.qi)      # this joint's row of the desired motion
             self._ft = np.zeros((self.model.nc, 6))
+            self._ft_keys = {ci: f"ft{ci}" for ci in self.core.cuts}
+            self._p2_keys = [f"out{ch}" for ch in self.core.children] + list(self._ft_keys.values())   # pass 2's inputs
             for ci in self.core.cuts:
                 cut = self.model.cut_names[ci]
                 subs.append(data_subscription(self, WrenchStamped, T.ft(cut), lambda msg, ci=ci: self._on_ft(ci, msg)))
@@ -164,10 +161,12 @@ class JointControllerNode(Node):
 
     def _on_ft(self, ci, msg):
         w = msg.wrench
-        if not finite([w.force.x, w.force.y, w.force.z, w.torque.x, w.torque.y, w.torque.z]):
+        m, f = w.torque, w.force
+        reading = (m.x, m.y, m.z, f.x, f.y, f.z)                 # [moment; force], as ft rows
+        if not finite(reading):
             self.diag.report("bad message", "F/T wrench non-finite, dropped")
             return
-        self._accept(step_of(msg.header.stamp, self.dt), f"ft{ci}", msg)
+        self._accept(step_of(msg.header.stamp, self.dt), self._ft_keys[ci], reading)
 
     def _on_in(self, msg):
         if not finite(msg.twist, msg.accel_nonlinear, sizes=(6, 6)):
@@ -225,12 +224,12 @@ class JointControllerNode(Node):
                                                          twist=Vc, accel_nonlinear=Vtc)))
             self.done.add("p1")
         if "p2" not in self.done:
-            if not all(f"out{ch}" in d for ch in core.children) or not all(f"ft{ci}" in d for ci in core.cuts):
+            if not all(key in d for key in self._p2_keys):
                 return
             for ci in core.cuts:
-                _ft_into(self._ft, ci, d[f"ft{ci}"])
+                self._ft[ci] = d[self._ft_keys[ci]]
             core.sense(self._ft)
-            o = core.backward({ch: d[f"out{ch}"] for ch in core.children})
+            o = core.backward({ch: d["out" + ch] for ch in core.children})
             self.pub_out.publish(_stamped(st, OutboundRecursion(step=k, from_joint=self.joint,
                                                    to_joint=core.parent or "bus", i_1=o.I_1.ravel(),
                                                    f_tx=o.F0, f_tx_per_uc=o.F1)))

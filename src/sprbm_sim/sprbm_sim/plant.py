@@ -11,6 +11,7 @@ cut-joint wrenches that the six-axis F/T sensors at C1-C3 read, and the encoder 
 """
 from __future__ import annotations
 
+import math
 from collections import namedtuple
 
 import numpy as np
@@ -389,7 +390,7 @@ def _as_wrench(value, name):
     arr = np.zeros(6) if value is None else np.asarray(value, dtype=float).reshape(-1)
     if arr.shape != (6,):
         raise ValueError(f"{name}: expected 6 numbers [force(3); torque(3)] in the bus frame, got shape {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if not math.isfinite(arr @ arr) and not np.all(np.isfinite(arr)):     # a finite norm: all finite
         raise ValueError(f"{name}: non-finite value {arr}")
     return arr
 

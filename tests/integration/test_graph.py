@@ -159,7 +159,7 @@ def test_bad_parameter_is_a_one_line_error(ros_domain):
 
 
 def _graph_argv(duration, timeout, bag):
-    common = ["-p", f"duration:={duration}"]
+    common = ["-p", f"duration:={duration}", "-p", "record:=true"]      # a recorder is part of it
     out = [("recorder", [os.path.join(BIN, "recorder"), "--ros-args", "-p", f"bag_path:={bag}"]),
            ("allocator", [os.path.join(BIN, "allocator"), "--ros-args"] + common),
            ("bus_controller", [os.path.join(BIN, "bus_controller"), "--ros-args"] + common)]
@@ -224,3 +224,29 @@ def test_killed_controller_safe_policy_and_rejoin(rclpy_context, procs, tmp_path
     finally:
         ex.shutdown(timeout_sec=1.0)
         watch.destroy_node()
+
+
+def test_a_recorder_says_so_when_the_publishers_keep_no_history(rclpy_context, tmp_path):
+    """Without record:=true the data publishers are volatile, which a recorder's transient-local
+    subscription cannot match: it must say so rather than write an empty bag quietly."""
+    from rclpy.experimental import EventsExecutor
+    from sprbm_bringup.recorder import RecorderNode
+    from sprbm_interfaces.msg import MechanismState
+    from sprbm_sim.node import data_publisher
+    import rclpy
+    pub_node = rclpy.create_node("volatile_publisher")
+    data_publisher(pub_node, MechanismState, T.MECHANISM)          # record defaults to false
+    rec = RecorderNode(bag_path=str(tmp_path / "bag"))
+    ex = EventsExecutor()
+    for n in (pub_node, rec):
+        ex.add_node(n)
+    try:
+        deadline = time.monotonic() + 20.0
+        while T.MECHANISM not in rec.warned and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.05)
+        assert T.MECHANISM in rec.warned
+    finally:
+        rec.close()
+        ex.shutdown(timeout_sec=1.0)
+        for n in (pub_node, rec):
+            n.destroy_node()

@@ -63,6 +63,7 @@ trap 'stop_all' EXIT
 trap 'echo "start_graph.sh: interrupted" >&2; exit 130' INT TERM
 
 common=(-p "duration:=$duration" -p "dt:=$dt")
+[ -n "$bag" ] && common+=(-p "record:=true")     # the data publishers keep a history for the recorder
 fm=()
 [ -n "$failed" ] && fm=(-p "failed_motors:=[$(echo "$failed" | sed 's/\([^,]*\)/"\1"/g')]")
 

@@ -25,7 +25,7 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
     from sprbm_sim.intra_process import IntraProcess, composing
     from sprbm_sim.node import SimulatorNode
     with composing(IntraProcess() if intra_process else None):
-        common = dict(duration=float(duration), dt=float(dt))
+        common = dict(duration=float(duration), dt=float(dt), record=bool(bag))
         law = dict(law=controller)
         failed = list(failed) or [""]
         nodes = []

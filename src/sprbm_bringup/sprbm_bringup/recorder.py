@@ -12,6 +12,7 @@ import os
 import sys
 import time
 
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
@@ -62,6 +63,7 @@ class RecorderNode(Node):
         self.writer.open()
         self.conns = {}
         self.counts = {}
+        self.warned = set()
         subs = []
         hub = intra_process.current()
         if hub is not None:             # composed graph: its data topics reach DDS for this node
@@ -70,11 +72,18 @@ class RecorderNode(Node):
             self.conns[topic] = self.writer.add_connection(topic, tname, typestore=self.ts)
             qos = LATCHED_QOS if topic in (T.FAILED_MOTORS, T.READY, T.PARAMS) else RECORD_QOS
             sub = self.create_subscription(msg_class(tname), topic, lambda data, topic=topic: self._on(topic, data),
-                                           qos, raw=True)
+                                           qos, raw=True, event_callbacks=SubscriptionEventCallbacks(
+                                               incompatible_qos=lambda _info, topic=topic: self._incompatible(topic)))
             if topic in (T.MECHANISM, T.MOTOR_TORQUES):
                 subs.append(sub)
         self.closed = False
         self.ready = Readiness(self, [], subs)
+
+    def _incompatible(self, topic):
+        if topic not in self.warned:
+            self.warned.add(topic)
+            self.get_logger().error(f"{topic}: a publisher keeps no history for a recorder (volatile), so nothing of "
+                                    "it is recorded; start the graph's nodes with record:=true (start_graph.sh --bag does)")
 
     def _on(self, topic, data):
         if self.closed:

@@ -55,7 +55,7 @@ class IntraProcess:
         self.draining = False
         self.delivered = 0
         # set by a recorder in the graph: every data message also goes to DDS, whether its reader
-        # has matched yet or not, so that the writer's history (DATA_PUB_QOS) holds what a
+        # has matched yet or not, so that the writer's history (DATA_PUB_QOS, record:=true) holds what a
         # late-matching recorder must still get, and the bag holds DDS payloads
         self.dds_always = False
 

@@ -39,11 +39,14 @@ from . import intra_process, topics as T  # noqa: E402
 # retransmitted by DDS rather than costing a timeout; depth 20 absorbs a slow subscriber.
 DATA_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=20,
                       durability=DurabilityPolicy.VOLATILE)
-# The same data as published: each writer also keeps its last RECORD_DEPTH samples for a reader
+# The data as published when the graph has a recorder (parameter record:=true, which
+# start_graph.sh --bag sets): each writer also keeps its last RECORD_DEPTH samples for a reader
 # that matches late. A node is ready once it has discovered its peers, but the recorder depends on
 # every publisher having matched it too, and under a slow start that lagged by ~100 steps (README,
 # "The node graph"). The controllers subscribe VOLATILE (DATA_QOS) and never see the history; the
 # recorder subscribes TRANSIENT_LOCAL (RECORD_QOS) and gets the samples it would have missed.
+# Without a recorder the writers publish DATA_QOS: the history costs ~20 % of the multi-process
+# graph's speed (README, "Performance").
 RECORD_DEPTH = 1000
 DATA_PUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)
@@ -53,15 +56,27 @@ LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=History
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+def recording(node):
+    """The node's `record` parameter (declared on first use): whether a recorder is part of the
+    graph, so that its data publishers keep a history for it (DATA_PUB_QOS)."""
+    if not node.has_parameter("record"):
+        node.declare_parameter("record", False)
+    value = node.get_parameter("record").value
+    if not isinstance(value, bool):
+        raise ParameterError(f"parameter 'record' = {value!r} is invalid: true or false")
+    return value
+
+
 def data_publisher(node, msg_type, topic):
-    """A publisher of a data topic (DATA_PUB_QOS); in a composed graph its in-process subscribers
-    are served without DDS (intra_process.py)."""
+    """A publisher of a data topic (DATA_PUB_QOS with a recorder in the graph, else DATA_QOS); in
+    a composed graph its in-process subscribers are served without DDS (intra_process.py)."""
+    qos = DATA_PUB_QOS if recording(node) else DATA_QOS
     hub = intra_process.current()
     if hub is None:
-        return node.create_publisher(msg_type, topic, DATA_PUB_QOS)
+        return node.create_publisher(msg_type, topic, qos)
     from rclpy.event_handler import PublisherEventCallbacks
     local = hub.publisher(node)
-    return local.bind(node.create_publisher(msg_type, topic, DATA_PUB_QOS,
+    return local.bind(node.create_publisher(msg_type, topic, qos,
                                             event_callbacks=PublisherEventCallbacks(matched=local.on_matched)))
 
 

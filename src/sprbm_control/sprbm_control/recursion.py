@@ -523,7 +523,7 @@ def _hybrid_prepare(bodies, f_ext_all, motor_all, child_bodies, child_I, child_F
         F1[b] += child_F1[k]
 
 
-@njit(borrow=True)
+@njit(borrow=True, inline="always")     # the fused kernel's inner loop calls it
 def subsystem_backward(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S, law_pd, g, x1, x2, qdd_d, active,
                        I_c, F0_c, F1_c):
     """One subsystem's pass 2, shared by the fused controller and the joint nodes: Eq. (25)
@@ -594,7 +594,7 @@ class BusRoot:
         return a0, a1
 
 
-@njit(borrow=True)
+@njit(borrow=True, inline="always")     # the fused kernel's inner loop calls it
 def bus_root_kernel(I_b, V_b, u_b, I_c, F0_c, F1_c, Lb, F0b, Wb, a0, a1):
     """The bus as the root: I_1b V_b' = u_b - F_TXb (Eq. 21 at the root), affine in u_C:
     V_b' = a0 + u_C a1. I_c, F0_c, F1_c: the children's contributions, overwritten (I_c becomes

@@ -17,7 +17,6 @@ import numpy as np
 from sprbm_sim._jit import njit
 from sprbm_sim.closure import cut_angles_kernel
 from sprbm_sim.kinematics import forward_kinematics
-from sprbm_sim.plant import make_workspace
 
 from .laws import FiniteTimeGains, PDGains
 from .recursion import (DEFAULT_SPLIT, BusRoot, HybridOutbound, Inbound, Subsystem, ft_body_wrenches_kernel,
@@ -87,8 +86,7 @@ class JointCore:
         self._s3 = np.empty((10, 3))
         self._no_qdd = np.zeros(m.nv)
         self._angles = np.zeros(m.nc)
-        ws = make_workspace(m)
-        self._kin = (ws["R"], ws["p"], ws["Rrel"], ws["X"])
+        self._kin = (np.zeros((m.nb, 3, 3)), np.zeros((m.nb, 3)), np.zeros((m.nb, 3, 3)), np.zeros((m.nb, 6, 6)))  # R, p, Rrel, X
         self.set_failed(failed_motors)
 
     def set_failed(self, failed):

@@ -59,12 +59,9 @@ LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=History
 def recording(node):
     """The node's `record` parameter (declared on first use): whether a recorder is part of the
     graph, so that its data publishers keep a history for it (DATA_PUB_QOS)."""
-    if not node.has_parameter("record"):
-        node.declare_parameter("record", False)
-    value = node.get_parameter("record").value
-    if not isinstance(value, bool):
-        raise ParameterError(f"parameter 'record' = {value!r} is invalid: true or false")
-    return value
+    if node.has_parameter("record"):
+        return node.get_parameter("record").value
+    return declare(node, "record", False)
 
 
 def data_publisher(node, msg_type, topic):

@@ -148,3 +148,48 @@ def test_a_failing_callback_leaves_the_rest_queued():
     assert got == ["a"] and node.timers[0].armed and not hub.draining
     spin(node)
     assert got == ["a", "b"]
+
+
+class Msg:
+    """Stands for a rosidl message: a header with a frame_id, and fields."""
+
+    class Header:
+        frame_id = ""
+
+    def __init__(self, **fields):
+        self.header = Msg.Header()
+        self.__dict__.update(fields)
+
+
+def test_a_loaned_message_is_filled_again_only_once_every_subscriber_has_it():
+    """Loan.take() reuses the publisher's message when the hub has handed the last one to every
+    subscriber, and builds a new one while a delivery is pending: what a subscriber was given
+    is never changed under it."""
+    from sprbm_sim.intra_process import Loan
+    hub, node = IntraProcess(), FakeNode()
+    pub, got = make(hub, node, "/loan"), []
+    hub.subscription(node, "/loan", lambda m: got.append((m, m.step)))
+    hub.subscription(node, "/loan", lambda m: got.append((m, m.step)))
+    loan = Loan(pub, Msg, frame_id="b", joint="1")
+    first = loan.take()
+    assert first.header.frame_id == "b" and first.joint == "1"
+    first.step = 0
+    pub.publish(first)
+    assert pub.busy
+    second = loan.take()                          # step 0 still queued: a new message
+    assert second is not first and second.joint == "1" and second.header.frame_id == "b"
+    second.step = 1
+    pub.publish(second)
+    spin(node)
+    assert not pub.busy
+    assert [(m is first, s) for m, s in got] == [(True, 0), (True, 0), (False, 1), (False, 1)]
+    assert loan.take() is second                  # delivered to both: reused
+
+
+def test_a_dds_publisher_lends_its_message_at_once():
+    from sprbm_sim.intra_process import Loan
+    pub = FakeDDSPublisher("/t", readers=1)       # serializes inside publish(): no `busy`
+    loan = Loan(pub, Msg)
+    m = loan.take()
+    pub.publish(m)
+    assert loan.take() is m

@@ -26,8 +26,8 @@ from sprbm_control.recursion import HybridOutbound
 from sprbm_sim.spatial import quat_to_rot
 
 from sprbm_sim import topics as T
-from sprbm_sim.node import (LATCHED_QOS, Diagnostics, ParameterError, Readiness, data_publisher, data_subscription,
-                            declare, finite, spin_node, stamp_of, step_of)
+from sprbm_sim.node import (LATCHED_QOS, Diagnostics, Loan, ParameterError, Readiness, as_sequence, data_publisher,
+                            data_subscription, declare, finite, spin_node, stamp_of, step_of)
 
 LAWS = ("rft", "rpd", "dft", "cft")
 
@@ -94,20 +94,21 @@ class JointControllerNode(Node):
         self.nominal = m
         self.diag = Diagnostics(self, self.get_name())
         self.buf = _StepBuffer()
-        self.done = set()
-        self._stamp = (-1, None)
+        self.passes = 0                         # of this step's recursion passes (1-3), done
+        self.stamp = None                       # this step's one Time, shared by its messages
         self.recursive = self.law in ("rft", "rpd")
         pubs, subs = [], []
         self.sub_mech = data_subscription(self, MechanismState, T.MECHANISM, self._on_mech)
         subs.append(self.sub_mech)
         self.pub_tau = data_publisher(self, JointTorque, T.JOINT_TORQUE)
+        self.loan_tau = Loan(self.pub_tau, JointTorque, joint=self.joint)
         pubs.append(self.pub_tau)
         if self.recursive:
             self.core = JointCore(m, self.joint, "ft" if self.law == "rft" else "pd", c["failed"])
             self.ind_row = list(self.traj.ind_q).index(self.core.qi)      # this joint's row of the desired motion
             self._ft = np.zeros((self.model.nc, 6))
             self._ft_keys = {ci: f"ft{ci}" for ci in self.core.cuts}
-            self._p2_keys = [f"out{ch}" for ch in self.core.children] + list(self._ft_keys.values())   # pass 2's inputs
+            self._p2_keys = frozenset([f"out{ch}" for ch in self.core.children] + list(self._ft_keys.values()))  # pass 2's inputs
             for ci in self.core.cuts:
                 cut = self.model.cut_names[ci]
                 subs.append(data_subscription(self, WrenchStamped, T.ft(cut), lambda msg, ci=ci: self._on_ft(ci, msg)))
@@ -119,6 +120,10 @@ class JointControllerNode(Node):
             self.pub_in = {ch: data_publisher(self, InboundRecursion, T.inbound(ch)) for ch in self.core.children}
             self.pub_fwd = {ch: data_publisher(self, ForwardRecursion, T.forward(ch)) for ch in self.core.children}
             self.pub_out = data_publisher(self, OutboundRecursion, T.outbound(self.core.parent))
+            self.loan_in = {ch: Loan(p, InboundRecursion, from_joint=self.joint, to_joint=ch) for ch, p in self.pub_in.items()}
+            self.loan_fwd = {ch: Loan(p, ForwardRecursion, from_joint=self.joint, to_joint=ch)
+                             for ch, p in self.pub_fwd.items()}
+            self.loan_out = Loan(self.pub_out, OutboundRecursion, from_joint=self.joint, to_joint=self.core.parent or "bus")
             pubs += list(self.pub_in.values()) + list(self.pub_fwd.values()) + [self.pub_out]
             self.sub_failed = self.create_subscription(String, T.FAILED_MOTORS, self._on_failed, LATCHED_QOS)
         else:
@@ -155,7 +160,7 @@ class JointControllerNode(Node):
             return
         if k > self.buf.k:
             self.buf.start(k)
-            self.done = set()
+            self.passes, self.stamp = 0, stamp_of(k, self.dt)
         self.buf.data["mech"] = (np.array(msg.q), np.array(msg.v))
         self.update()
 
@@ -198,52 +203,51 @@ class JointControllerNode(Node):
     # -- one control step, as far as the inputs allow -----------------------------------------
     def update(self):
         d, k = self.buf.data, self.buf.k
-        if "mech" not in d:
+        if self.passes == 3 or "mech" not in d:
             return
-        if self._stamp[0] != k:                 # one Time per step, shared by its messages
-            self._stamp = (k, stamp_of(k, self.dt))
-        st = self._stamp[1]
+        st = self.stamp
         q, v = d["mech"]
         if not self.recursive:
-            if "dft" in self.done:
-                return
             des = Desired(*self.traj.sparse_at(k))
             u = self.dft.update(Measurement(k, k * self.dt, q, v, np.zeros((3, 6))), des)
-            self.pub_tau.publish(_stamped(st, JointTorque(step=k, joint=self.joint,
-                                             torque=float(u[T.JOINTS.index(self.joint)]), torque_per_uc=0.0)))
-            self.done.add("dft")
+            self._publish_torque(st, k, float(u[T.JOINTS.index(self.joint)]), 0.0)
+            self.passes = 3
             return
         core = self.core
-        if "p1" not in self.done:
+        if self.passes == 0:
             if core.parent is not None and "in" not in d:
                 return
             core.measure(q, v, self.traj.independent_at(k)[self.ind_row])
             V, V_t = BusRootCore.twist(v) if core.parent is None else d["in"]
             for ch, (Vc, Vtc) in core.inbound(V, V_t).items():
-                self.pub_in[ch].publish(_stamped(st, InboundRecursion(step=k, from_joint=self.joint, to_joint=ch,
-                                                         twist=Vc, accel_nonlinear=Vtc)))
-            self.done.add("p1")
-        if "p2" not in self.done:
-            if not all(key in d for key in self._p2_keys):
+                m = self.loan_in[ch].take()
+                m.header.stamp, m.step, m.twist, m.accel_nonlinear = st, k, Vc, Vtc
+                self.pub_in[ch].publish(m)
+            self.passes = 1
+        if self.passes == 1:
+            if not d.keys() >= self._p2_keys:
                 return
             for ci in core.cuts:
                 self._ft[ci] = d[self._ft_keys[ci]]
             core.sense(self._ft)
             o = core.backward({ch: d["out" + ch] for ch in core.children})
-            self.pub_out.publish(_stamped(st, OutboundRecursion(step=k, from_joint=self.joint,
-                                                   to_joint=core.parent or "bus", i_1=o.I_1.ravel(),
-                                                   f_tx=o.F0, f_tx_per_uc=o.F1)))
-            self.done.add("p2")
-        if "p3" not in self.done:
-            if "fwd" not in d:
-                return
+            m = self.loan_out.take()
+            m.header.stamp, m.step, m.i_1, m.f_tx, m.f_tx_per_uc = st, k, o.I_1.ravel(), o.F0, o.F1
+            self.pub_out.publish(m)
+            self.passes = 2
+        if "fwd" in d:
             msgs, (u0, u1) = core.forward(*d["fwd"])
             for ch, (a0, a1) in msgs.items():
-                self.pub_fwd[ch].publish(_stamped(st, ForwardRecursion(step=k, from_joint=self.joint, to_joint=ch,
-                                                          accel=a0, accel_per_uc=a1)))
-            self.pub_tau.publish(_stamped(st, JointTorque(step=k, joint=self.joint, torque=float(u0),
-                                             torque_per_uc=float(u1))))
-            self.done.add("p3")
+                m = self.loan_fwd[ch].take()
+                m.header.stamp, m.step, m.accel, m.accel_per_uc = st, k, a0, a1
+                self.pub_fwd[ch].publish(m)
+            self._publish_torque(st, k, float(u0), float(u1))
+            self.passes = 3
+
+    def _publish_torque(self, stamp, k, torque, torque_per_uc):
+        m = self.loan_tau.take()
+        m.header.stamp, m.step, m.torque, m.torque_per_uc = stamp, k, torque, torque_per_uc
+        self.pub_tau.publish(m)
 
 
 def _stamped(stamp, msg):
@@ -267,13 +271,15 @@ class BusControllerNode(Node):
         self.recursive = self.law in ("rft", "rpd")
         self.diag = Diagnostics(self, name)
         self.buf = _StepBuffer()
-        self.u_b = None
+        self.u_b = self.stamp = None
         subs = [data_subscription(self, MechanismState, T.MECHANISM, self._on_mech)]
         self.pub_wb = data_publisher(self, WrenchStamped, T.BUS_WRENCH)
+        self.loan_wb = Loan(self.pub_wb, WrenchStamped, frame_id="b")
         pubs = [self.pub_wb]
         if self.recursive:
             subs.append(data_subscription(self, OutboundRecursion, T.outbound("bus"), self._on_out))
             self.pub_fwd = data_publisher(self, ForwardRecursion, T.forward("1"))
+            self.loan_fwd = Loan(self.pub_fwd, ForwardRecursion, from_joint="bus", to_joint="1")
             pubs.append(self.pub_fwd)
         self.ready = Readiness(self, pubs, subs)
         self.sent_fwd = -1
@@ -290,11 +296,10 @@ class BusControllerNode(Node):
         q, v = np.array(msg.q), np.array(msg.v)
         self.v = v
         self.u_b = self.bus.update(q[:3], quat_to_rot(q[3:7]), v[:3], v[3:6], self.traj.bus_at(k))
-        w = WrenchStamped()
-        w.header.stamp = stamp_of(k, self.dt)
-        w.header.frame_id = "b"
-        w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = self.u_b[:3]
-        w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z = self.u_b[3:]
+        w = self.loan_wb.take()
+        w.header.stamp = self.stamp = stamp_of(k, self.dt)
+        f, mo = w.wrench.force, w.wrench.torque
+        (f.x, f.y, f.z, mo.x, mo.y, mo.z) = self.u_b.tolist()
         self.pub_wb.publish(w)
         self.update()
 
@@ -314,8 +319,9 @@ class BusControllerNode(Node):
         if not self.recursive or "out" not in self.buf.data or self.sent_fwd == k or self.u_b is None:
             return
         a0, a1 = self.root.accelerations(self.v, self.u_b, self.buf.data["out"])
-        self.pub_fwd.publish(_stamped(stamp_of(k, self.dt), ForwardRecursion(step=k, from_joint="bus",
-                                              to_joint="1", accel=a0, accel_per_uc=a1)))
+        m = self.loan_fwd.take()
+        m.header.stamp, m.step, m.accel, m.accel_per_uc = self.stamp, k, a0, a1
+        self.pub_fwd.publish(m)
         self.sent_fwd = k
 
 
@@ -336,6 +342,7 @@ class AllocatorNode(Node):
         if self.law in ("dft", "cft"):
             subs.append(data_subscription(self, MechanismState, T.MECHANISM, self._on_mech))
         self.pub = data_publisher(self, MotorTorques, T.MOTOR_TORQUES)
+        self.loan = Loan(self.pub, MotorTorques, names=list(self.model.motors))
         self.pub_failed = self.create_publisher(String, T.FAILED_MOTORS, LATCHED_QOS)
         self.pub_failed.publish(String(data=",".join(self.failed)))
         self.add_on_set_parameters_callback(self._on_params)
@@ -386,8 +393,9 @@ class AllocatorNode(Node):
             if "q" not in d:
                 return
             u_M = self.alloc.allocate(d["q"], np.array([d[j][0] for j in T.JOINTS]))
-        self.pub.publish(_stamped(stamp_of(k, self.dt), MotorTorques(step=k, names=list(self.model.motors),
-                                      torque=u_M.tolist(), failed=list(self.failed))))
+        m = self.loan.take()
+        m.header.stamp, m.step, m.torque, m.failed = stamp_of(k, self.dt), k, as_sequence(u_M), list(self.failed)
+        self.pub.publish(m)
         self.sent = k
 
 

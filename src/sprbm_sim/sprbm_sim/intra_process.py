@@ -12,7 +12,8 @@ DDS payloads, and the writers' history covers its late match, as in the multi-pr
 
 Kept: per-publisher FIFO order, no loss (the queue is unbounded, like reliable keep-all), delivery
 by the executor and never inside publish() (no callback runs in another's middle). Different:
-a subscriber gets the publisher's object itself (it must not modify it), and an out-of-process
+a subscriber gets the publisher's object itself (it must not modify it, nor keep it or its
+sub-messages beyond its callback: a publisher may fill it again once `busy` is False), and an out-of-process
 *publisher* on a data topic does not reach the in-process subscribers (in the composed mode the
 graph's data topics only have in-process publishers). Late in-process subscribers get no history.
 
@@ -53,7 +54,9 @@ class IntraProcess:
         self.queue = deque()
         self.timer = None
         self.draining = False
-        self.delivered = 0
+        self.enqueued = 0               # queue entries so far, and of them handed to their callback:
+        self.delivered = 0              # with FIFO order, a message is out of the queue once delivered
+                                        # reaches the enqueued count just after its publish()
         # set by a recorder in the graph: every data message also goes to DDS, whether its reader
         # has matched yet or not, so that the writer's history (DATA_PUB_QOS, record:=true) holds what a
         # late-matching recorder must still get, and the bag holds DDS payloads
@@ -84,6 +87,7 @@ class IntraProcess:
         q = self.queue
         for cb in cbs:
             q.append((cb, msg))
+        self.enqueued += len(cbs)
         if not self.draining:
             self.timer.reset()
 
@@ -96,8 +100,8 @@ class IntraProcess:
                 if not q:
                     break
                 cb, msg = q.popleft()
-                cb(msg)
                 self.delivered += 1
+                cb(msg)
         finally:
             self.draining = False
             if q:
@@ -114,6 +118,7 @@ class LocalPublisher:
         self.pub = None
         self.topic_name = None
         self.external = 0
+        self.last = 0                   # the hub's enqueued count after this publisher's last message
 
     def bind(self, pub):
         self.pub, self.topic_name = pub, pub.topic_name
@@ -124,9 +129,17 @@ class LocalPublisher:
         self.external = int(info.current_count)    # the in-process subscribers have no DDS reader
 
     def publish(self, msg):
-        self.hub._deliver(self.topic_name, msg)
+        hub = self.hub
+        hub._deliver(self.topic_name, msg)
+        self.last = hub.enqueued
         if self.external > 0 or self.hub.dds_always:
             self.pub.publish(msg)
+
+    @property
+    def busy(self):
+        """Whether a subscriber has yet to get the last message (which must then not be changed:
+        sprbm_sim.node.Loan). The callback that is running has got it."""
+        return self.hub.delivered < self.last
 
     def get_subscription_count(self):
         return self.hub.local_subscribers(self.topic_name) + self.pub.get_subscription_count()
@@ -142,3 +155,34 @@ class LocalSubscription:
 
     def __init__(self, topic):
         self.topic_name = topic
+
+
+class Loan:
+    """A publisher's own message, filled and published again every step, in the way of rclcpp's
+    loaned messages: building a rosidl message costs 2.5-4.5 us (its __init__ imports and builds a
+    default Header and Time, and zero arrays), filling the fields of a kept one 0.3-1 us.
+
+    take() hands the kept message out again only once nothing can still read it: always for a DDS
+    publisher, which serializes inside publish(); for a composed graph's in-process publisher, once
+    the hub has given it to every subscriber (LocalPublisher.busy). Otherwise it
+    builds a new one and keeps that. `constant` fields (and the header's frame_id) are set once;
+    take() callers set every other field, each time. A subscriber keeps copies or the arrays the
+    setters put in (a setter replaces an array, it never writes into the old one), never the
+    message or its sub-messages."""
+
+    __slots__ = ("pub", "msg_type", "frame_id", "constant", "msg")
+
+    def __init__(self, pub, msg_type, frame_id=None, **constant):
+        self.pub, self.msg_type, self.frame_id, self.constant = pub, msg_type, frame_id, constant
+        self.msg = self._build()
+
+    def _build(self):
+        msg = self.msg_type(**self.constant)
+        if self.frame_id is not None:
+            msg.header.frame_id = self.frame_id
+        return msg
+
+    def take(self):
+        if getattr(self.pub, "busy", False):
+            self.msg = self._build()
+        return self.msg

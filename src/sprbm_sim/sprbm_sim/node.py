@@ -14,6 +14,7 @@ import os
 import signal
 import sys
 import time
+from array import array
 
 import numpy as np
 
@@ -34,6 +35,7 @@ from sensor_msgs.msg import JointState  # noqa: E402
 from sprbm_interfaces.msg import MechanismState  # noqa: E402
 
 from . import intra_process, topics as T  # noqa: E402
+from .intra_process import Loan  # noqa: E402
 
 # Data flows in lockstep, one message per topic per step; reliable so that a lost sample is
 # retransmitted by DDS rather than costing a timeout; depth 20 absorbs a slow subscriber.
@@ -90,6 +92,12 @@ def wanted(pub):
     that nobody reads. A DDS publisher always publishes: its history is what a reader that
     matches late (the recorder under a slow start) receives."""
     return getattr(pub, "observed", True)
+
+
+def as_sequence(a):
+    """A float64 array as the array.array that a rosidl float64[] field holds, copied as bytes
+    (a list would be converted number by number)."""
+    return array("d", np.ascontiguousarray(a, dtype=np.float64).tobytes())
 
 
 class ParameterError(ValueError):
@@ -277,6 +285,8 @@ class SimulatorNode(Node):
         self.pub_mech = data_publisher(self, MechanismState, T.MECHANISM)
         self.pub_bus = data_publisher(self, Odometry, T.BUS_STATE)
         self.pub_ft = [data_publisher(self, WrenchStamped, T.ft(c)) for c in self.model.cut_names]
+        self.loan_mech = Loan(self.pub_mech, MechanismState)
+        self.loan_ft = [Loan(pub, WrenchStamped, frame_id=f"{c}_a") for pub, c in zip(self.pub_ft, self.model.cut_names)]
         self.sub_tau = data_subscription(self, MotorTorques, T.MOTOR_TORQUES, self._on_torques)
         self.sub_wb = data_subscription(self, WrenchStamped, T.BUS_WRENCH, self._on_bus_wrench)
         from std_msgs.msg import String
@@ -426,17 +436,16 @@ class SimulatorNode(Node):
         st = stamp_of(self.k, self.dt)
         self.u_M = self.u_b = None
         q, v = p.q, p.v
-        ms = MechanismState(step=self.k, q=q.tolist(), v=v.tolist())
-        ms.header.stamp = st
+        ms = self.loan_mech.take()
+        ms.header.stamp, ms.step, ms.q, ms.v = st, self.k, as_sequence(q), as_sequence(v)
         self.t_published = time.monotonic()
         self.pub_mech.publish(ms)
-        W = p.cut_wrenches()            # read at pass 2
+        W = p.cut_wrenches().tolist()   # read at pass 2
         for c, pub in enumerate(self.pub_ft):
-            w = WrenchStamped()
+            w = self.loan_ft[c].take()
             w.header.stamp = st
-            w.header.frame_id = f"{m.cut_names[c]}_a"
-            w.wrench.torque.x, w.wrench.torque.y, w.wrench.torque.z = W[c, :3]
-            w.wrench.force.x, w.wrench.force.y, w.wrench.force.z = W[c, 3:]
+            mo, f = w.wrench.torque, w.wrench.force
+            (mo.x, mo.y, mo.z, f.x, f.y, f.z) = W[c]
             pub.publish(w)
         if wanted(self.pub_clock):      # read by no controller: last
             self.pub_clock.publish(Clock(clock=st))

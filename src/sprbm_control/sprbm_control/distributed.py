@@ -19,8 +19,8 @@ from sprbm_sim.closure import cut_angles_kernel
 from sprbm_sim.kinematics import forward_kinematics
 
 from .laws import FiniteTimeGains, PDGains
-from .recursion import (DEFAULT_SPLIT, BusRoot, HybridOutbound, Inbound, Subsystem, ft_body_wrenches_kernel,
-                        hybrid_backward, hybrid_forward, motor_body_wrenches)
+from .recursion import (DEFAULT_SPLIT, BusRoot, HybridBackward, HybridOutbound, Subsystem, ft_body_wrenches_kernel,
+                        hybrid_forward, motor_body_wrenches)
 
 JOINTS = ("1", "11", "21", "31", "12B")
 PASSIVE = "12B"          # its torque is delivered by the C motors (u_C), not by a motor at #12B
@@ -73,6 +73,7 @@ class JointCore:
         self.cuts = [c for c in range(m.nc) if m.cut_a[c] in my_bodies or m.cut_b[c] in my_bodies]
         self.cut_mask = np.array([c in self.cuts for c in range(m.nc)], dtype=np.bool_)
         self.attach = {c: self.child_attach_body(c) for c in self.children}
+        self._backward = HybridBackward(self.sub, [self.attach[c] for c in self.children])
         g, i = self.ftg, self.index
         # the law's gains as the compiled pass reads them: Eq. (40)'s seven, or Eq. (50)'s K_P, K_D
         self.gains_row = np.zeros(7)
@@ -123,15 +124,14 @@ class JointCore:
 
     def inbound(self, V_parent, V_t_parent):
         """Pass 1 at this joint; returns {child joint: (V, V_t)} of each child's attach body."""
-        self.sub.inbound(self.q, self.v, self._no_qdd, Inbound(V_parent, V_t_parent, self._no_qdd[:6]))
+        self.sub.inbound_arrays(self.q, self.v, self._no_qdd, V_parent, V_t_parent, self._no_qdd[:6])
         return {c: (self.sub.V[b].copy(), self.sub.V_t[b].copy()) for c, b in self.attach.items()}
 
     # pass 2 ---------------------------------------------------------------------------------
     def backward(self, child_msgs):
         """Pass 2: child_msgs {child joint: HybridOutbound}; returns this joint's HybridOutbound."""
-        children = [(self.attach[c], child_msgs[c]) for c in self.children]
-        return hybrid_backward(self.sub, self.wrenches, self.motor_w, children, self.law == "pd", self.gains_row,
-                               self.x1, self.x2, self.qdd_d, active=(self.joint != PASSIVE))
+        return self._backward(self.wrenches, self.motor_w, [child_msgs[c] for c in self.children], self.law == "pd",
+                              self.gains_row, self.x1, self.x2, self.qdd_d, active=(self.joint != PASSIVE))
 
     # pass 3 ---------------------------------------------------------------------------------
     def forward(self, a0_parent, a1_parent):

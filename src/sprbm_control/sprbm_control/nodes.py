@@ -177,20 +177,22 @@ class JointControllerNode(Node):
         if not finite(msg.twist, msg.accel_nonlinear, sizes=(6, 6)):
             self.diag.report("bad message", f"inbound for step {msg.step}: wrong size or non-finite, dropped")
             return
-        self._accept(int(msg.step), "in", (np.array(msg.twist), np.array(msg.accel_nonlinear)))
+        # a fixed-size field is an array of its own in every message (the setter and DDS build a
+        # new one; no reader writes into it): no copy
+        self._accept(int(msg.step), "in", (msg.twist, msg.accel_nonlinear))
 
     def _on_out(self, msg):
         if msg.from_joint not in self.core.children or not finite(msg.i_1, msg.f_tx, msg.f_tx_per_uc, sizes=(36, 6, 6)):
             self.diag.report("bad message", f"outbound for step {msg.step} from {msg.from_joint!r}: rejected")
             return
         self._accept(int(msg.step), f"out{msg.from_joint}",
-                     HybridOutbound(np.array(msg.i_1).reshape(6, 6), np.array(msg.f_tx), np.array(msg.f_tx_per_uc)))
+                     HybridOutbound(msg.i_1.reshape(6, 6), msg.f_tx, msg.f_tx_per_uc))
 
     def _on_fwd(self, msg):
         if not finite(msg.accel, msg.accel_per_uc, sizes=(6, 6)):
             self.diag.report("bad message", f"forward for step {msg.step}: wrong size or non-finite, dropped")
             return
-        self._accept(int(msg.step), "fwd", (np.array(msg.accel), np.array(msg.accel_per_uc)))
+        self._accept(int(msg.step), "fwd", (msg.accel, msg.accel_per_uc))
 
     def _on_failed(self, msg):
         failed = [f for f in msg.data.split(",") if f]
@@ -307,8 +309,7 @@ class BusControllerNode(Node):
         if not finite(msg.i_1, msg.f_tx, msg.f_tx_per_uc, sizes=(36, 6, 6)):
             self.diag.report("bad message", f"outbound for step {msg.step}: rejected")
             return
-        r = self.buf.put(int(msg.step), "out", HybridOutbound(np.array(msg.i_1).reshape(6, 6), np.array(msg.f_tx),
-                                                               np.array(msg.f_tx_per_uc)))
+        r = self.buf.put(int(msg.step), "out", HybridOutbound(msg.i_1.reshape(6, 6), msg.f_tx, msg.f_tx_per_uc))
         if r == "stale":
             self.diag.report("stale message", f"outbound for step {msg.step} at step {self.buf.k}: dropped")
         elif r == "now":

@@ -93,6 +93,18 @@ def inbound_kernel(kd, bodies, X, v, qdd_d, V, V_t, Vd0, S):
         crm_add(V[j], vJ, V_t[j])                                    # Eq. (13): V x (Gamma q)
 
 
+@njit(borrow=True)
+def subsystem_inbound(kd, bodies, parent_body, V_p, V_t_p, Vd0_p, q, v, qdd_d, X, V, V_t, Vd0, S):
+    """Pass 1 over a subsystem in one compiled call: the inbound message (V, V_t, V_0,d of the
+    parent body) put in place, the subsystem's X_j, then inbound_kernel."""
+    for r in range(6):
+        V[parent_body, r] = V_p[r]
+        V_t[parent_body, r] = V_t_p[r]
+        Vd0[parent_body, r] = Vd0_p[r]
+    local_transforms(kd, bodies, q, X, S)
+    inbound_kernel(kd, bodies, X, v, qdd_d, V, V_t, Vd0, S)
+
+
 @njit
 def outbound_kernel(kd, bodies, X, V, V_t, f_ext, I_1, F_TX):
     """End -> root inside the subsystem, Eq. (25). On entry I_1[j], F_TX[j] hold the children's
@@ -229,10 +241,12 @@ class Subsystem:
 
     def inbound(self, q, v, qdd_d, msg: Inbound):
         """Root -> end pass over this subsystem's links; returns the triple of every own body."""
-        p = self.parent_body
-        self.V[p], self.V_t[p], self.Vd0[p] = msg.V, msg.V_t, msg.Vd0
-        local_transforms(self.kd, self.bodies, q, self.X, self.S)
-        inbound_kernel(self.kd, self.bodies, self.X, v, qdd_d, self.V, self.V_t, self.Vd0, self.S)
+        self.inbound_arrays(q, v, qdd_d, msg.V, msg.V_t, msg.Vd0)
+
+    def inbound_arrays(self, q, v, qdd_d, V_p, V_t_p, Vd0_p):
+        """inbound() with the message's three 6-vectors as arguments (float64, contiguous)."""
+        subsystem_inbound(self.kd, self.bodies, self.parent_body, V_p, V_t_p, Vd0_p, q, v, qdd_d, self.X, self.V,
+                          self.V_t, self.Vd0, self.S)
 
     def message_for(self, body):
         b = int(body)
@@ -508,19 +522,29 @@ def _hybrid_arrays(sub):
     sub.motor_w = np.zeros((nb, 6))
 
 
-@njit
-def _hybrid_prepare(bodies, f_ext_all, motor_all, child_bodies, child_I, child_F0, child_F1, I_1, F0, F1, f_ext, motor_w):
-    for b in bodies:
-        I_1[b] = 0.0
-        F0[b] = 0.0
-        F1[b] = 0.0
-        f_ext[b] = f_ext_all[b]
-        motor_w[b] = motor_all[b]
+@njit(borrow=True)
+def subsystem_backward_with_children(kd, bodies, f_ext_all, motor_all, child_bodies, child_I, child_F0, child_F1, X, V,
+                                     V_t, f_ext, motor_w, I_1, F0, F1, S, law_pd, g, x1, x2, qdd_d, active, I_c, F0_c,
+                                     F1_c):
+    """A joint process's pass 2 in one compiled call: its links' wrenches and the children's
+    contributions (child_*[k] at body child_bodies[k]) put in place, then subsystem_backward."""
+    for b in bodies:                    # element by element: a slice copy would allocate
+        for r in range(6):
+            F0[b, r] = 0.0
+            F1[b, r] = 0.0
+            f_ext[b, r] = f_ext_all[b, r]
+            motor_w[b, r] = motor_all[b, r]
+            for c in range(6):
+                I_1[b, r, c] = 0.0
     for k in range(child_bodies.shape[0]):
         b = child_bodies[k]
-        I_1[b] += child_I[k]
-        F0[b] += child_F0[k]
-        F1[b] += child_F1[k]
+        for r in range(6):
+            F0[b, r] += child_F0[k, r]
+            F1[b, r] += child_F1[k, r]
+            for c in range(6):
+                I_1[b, r, c] += child_I[k, r, c]
+    return subsystem_backward(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S, law_pd, g, x1, x2, qdd_d, active,
+                              I_c, F0_c, F1_c)
 
 
 @njit(borrow=True, inline="always")     # the fused kernel's inner loop calls it
@@ -545,24 +569,32 @@ def subsystem_backward(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S, la
     return qdd_cmd
 
 
-def hybrid_backward(sub, body_wrenches, motor_wrenches, children, law_pd, gains, x1, x2, qdd_d, active):
-    """The subsystem's backward pass (subsystem_backward). body_wrenches, motor_wrenches:
-    (nb, 6) arrays; children: list of (attach body, HybridOutbound)."""
-    if not hasattr(sub, "F0"):
-        _hybrid_arrays(sub)
-    nch = len(children)
-    cb = np.array([b for b, _ in children], dtype=np.int64)
-    cI = np.array([m.I_1 for _, m in children]) if nch else np.zeros((0, 6, 6))
-    cF0 = np.array([m.F0 for _, m in children]) if nch else np.zeros((0, 6))
-    cF1 = np.array([m.F1 for _, m in children]) if nch else np.zeros((0, 6))
-    _hybrid_prepare(sub.bodies, body_wrenches, motor_wrenches, cb, cI, cF0, cF1, sub.I_1, sub.F0, sub.F1,
-                    sub.f_ext, sub.motor_w)
-    I_c, F0_c, F1_c = np.zeros((6, 6)), np.zeros(6), np.zeros(6)
-    sub.active = bool(active)
-    sub.qdd_cmd = subsystem_backward(sub.kd, sub.bodies, sub.X, sub.V, sub.V_t, sub.f_ext, sub.motor_w, sub.I_1, sub.F0,
-                                     sub.F1, sub.S, bool(law_pd), gains, float(x1), float(x2), float(qdd_d), sub.active,
-                                     I_c, F0_c, F1_c)
-    return HybridOutbound(I_c, F0_c, F1_c)
+class HybridBackward:
+    """A subsystem's backward pass (subsystem_backward_with_children) with its children's
+    stacks allocated once: child_bodies, the attach body of each child in the order of the
+    child messages given to __call__."""
+
+    def __init__(self, sub, child_bodies):
+        if not hasattr(sub, "F0"):
+            _hybrid_arrays(sub)
+        self.sub = sub
+        n = len(child_bodies)
+        self.cb = np.array(child_bodies, dtype=np.int64).reshape(n)
+        self.cI, self.cF0, self.cF1 = np.zeros((n, 6, 6)), np.zeros((n, 6)), np.zeros((n, 6))
+
+    def __call__(self, body_wrenches, motor_wrenches, child_msgs, law_pd, gains, x1, x2, qdd_d, active):
+        """body_wrenches, motor_wrenches: (nb, 6); child_msgs: HybridOutbound, one per child
+        body. Returns this subsystem's HybridOutbound (new arrays: a message may keep them)."""
+        sub, cI, cF0, cF1 = self.sub, self.cI, self.cF0, self.cF1
+        for k, m in enumerate(child_msgs):
+            cI[k], cF0[k], cF1[k] = m.I_1, m.F0, m.F1
+        I_c, F0_c, F1_c = np.zeros((6, 6)), np.zeros(6), np.zeros(6)
+        sub.active = bool(active)
+        sub.qdd_cmd = subsystem_backward_with_children(
+            sub.kd, sub.bodies, body_wrenches, motor_wrenches, self.cb, cI, cF0, cF1, sub.X, sub.V, sub.V_t,
+            sub.f_ext, sub.motor_w, sub.I_1, sub.F0, sub.F1, sub.S, bool(law_pd), gains, float(x1), float(x2),
+            float(qdd_d), sub.active, I_c, F0_c, F1_c)
+        return HybridOutbound(I_c, F0_c, F1_c)
 
 
 def hybrid_forward(sub, a_parent):

@@ -129,10 +129,20 @@ def declare(node, name, default, check=None, what="", as_str=False):
     return val
 
 
+_last_stamp = (None, None, None)
+
+
 def stamp_of(k, dt):
-    """Exact stamp of step k (standard messages carry the step index as stamp / dt)."""
+    """Exact stamp of step k (standard messages carry the step index as stamp / dt). The last
+    one is kept: the nodes of a composed graph stamp a step's messages with one Time (it is
+    never changed once built, so messages may share it)."""
+    global _last_stamp
+    if _last_stamp[0] == k and _last_stamp[1] == dt:
+        return _last_stamp[2]
     ns = int(round(k * dt * 1e9))
-    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    t = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    _last_stamp = (k, dt, t)
+    return t
 
 
 def step_of(stamp, dt):

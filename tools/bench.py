@@ -155,9 +155,12 @@ def main(argv=None):
     ap.add_argument("--out", default="bench.json")
     ap.add_argument("--run-duration", type=float, default=20.0, help="simulated seconds of each offline run")
     ap.add_argument("--graph-duration", type=float, default=3.0)
+    ap.add_argument("--graph-repeats", type=int, default=3, help="runs of each graph target row (the median is reported)")
     ap.add_argument("--mc-sample", type=int, default=300, help="Monte Carlo runs measured (fewer: projected to 300)")
     ap.add_argument("--skip", default="", help="comma-separated: runs,montecarlo,graph")
     args = ap.parse_args(argv)
+    if args.graph_repeats < 1:
+        ap.error(f"--graph-repeats must be at least 1, got {args.graph_repeats}")
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(60 + os.getpid() % 30))
     skip = set(filter(None, args.skip.split(",")))
@@ -207,15 +210,21 @@ def main(argv=None):
         for key, ctrl, comp, dds in (("graph", "rft", False, False), ("graph_cft", "cft", False, False),
                                      ("composed", "rft", True, False), ("composed_cft", "cft", True, False),
                                      ("composed_dds", "rft", True, True)):
-            st = bench_graph(args.graph_duration, ctrl, comp, dds)
-            res[f"{key}_rtf"], res[f"{key}_step_p50_ms"], res[f"{key}_step_p99_ms"] = st["rtf"], st["step_p50_ms"], st["step_p99_ms"]
-            res[f"{key}_timeouts"] = st["timeouts"]
-            res[f"{key}_peak_rss_mb"] = st["peak_rss_mb"]
             tgt = {"graph": ">= 0.5", "composed": ">= 2.0"}.get(key, "")
+            # the two target rows: the median of three runs (the machine's noise moves one run by
+            # up to +-40 %), with the spread beside it
+            sts = sorted((bench_graph(args.graph_duration, ctrl, comp, dds) for _ in range(args.graph_repeats if tgt else 1)),
+                         key=lambda s: s["rtf"])
+            st = sts[len(sts) // 2]
+            res[f"{key}_rtf"], res[f"{key}_step_p50_ms"], res[f"{key}_step_p99_ms"] = st["rtf"], st["step_p50_ms"], st["step_p99_ms"]
+            res[f"{key}_rtf_runs"] = [s["rtf"] for s in sts]
+            res[f"{key}_timeouts"] = sum(s["timeouts"] for s in sts)
+            res[f"{key}_peak_rss_mb"] = st["peak_rss_mb"]
             how = ", one process, data through DDS" if dds else ", one process" if comp else ", one process per node"
+            spread = f" (median of {len(sts)}: {sts[0]['rtf']:.3f}-{sts[-1]['rtf']:.3f})" if len(sts) > 1 else ""
             rows.append((f"{key.replace('_', ' ')} ({ctrl}{how}): real-time factor",
-                         f"{st['rtf']:.3f}", tgt))
-            rows.append((f"{key.replace('_', ' ')}: step latency p50 / p99", f"{st['step_p50_ms']:.2f} / {st['step_p99_ms']:.2f} ms",
+                         f"{st['rtf']:.3f}{spread}", tgt))
+            rows.append((f"{key.replace('_', ' ')}: step latency p50 / p99{' (the median run)' if spread else ''}", f"{st['step_p50_ms']:.2f} / {st['step_p99_ms']:.2f} ms",
                          "p99 < 1 ms" if key == "composed" else ""))
         rows.append(("graph processes: peak RSS", ", ".join(f"{k} {v}" for k, v in sorted(res["graph_peak_rss_mb"].items())) + " MB", ""))
     res["peak_rss_mb"] = bench_offline_rss(args.run_duration)

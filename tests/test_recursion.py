@@ -1,6 +1,7 @@
 """The subsystem recursion (Eqs. 25, 28) is the exact inverse dynamics of the open tree when its
 commanded accelerations are the true ones; the paper's and the bus-rooted passes agree with it."""
 import numpy as np
+import pytest
 
 import sprbm_sim as ss
 from helpers import random_configuration
@@ -60,3 +61,19 @@ def test_fused_step_equals_the_per_process_cores(model):
         b.update(meas, des, u_b)
         assert np.abs(a.motor_torques - b.motor_torques).max() < 1e-12
         assert np.abs(a.motor_torques).max() > 1e-4
+
+
+def test_a_backward_pass_needs_one_message_per_child(model):
+    """The joint process's pass 2 (HybridBackward) fills its children's stacks by position: a
+    missing or extra child message is an error, not a stale stack."""
+    from sprbm_control.distributed import JointCore
+    from sprbm_control.recursion import HybridOutbound
+    core = JointCore(ss.load_model(scale=5 / 6), "1")
+    assert len(core.children) == 3
+    core.measure(ss.table2_state(model, "flexion"), np.zeros(model.nv), (0.0, 0.0, 0.0))
+    core.inbound(np.zeros(6), np.zeros(6))
+    msg = HybridOutbound(np.eye(6), np.zeros(6), np.zeros(6))
+    with pytest.raises(ValueError, match="2 child messages for 3 children"):
+        core._backward(core.wrenches, core.motor_w, [msg, msg], False, core.gains_row, 0.0, 0.0, 0.0, True)
+    out = core._backward(core.wrenches, core.motor_w, [msg] * 3, False, core.gains_row, 0.0, 0.0, 0.0, True)
+    assert np.all(np.isfinite(out.I_1)) and np.abs(out.I_1).max() > 0

@@ -25,6 +25,19 @@ def offline_half_second():
     return run("rft", Scenario(duration=0.5), ss.load_model())
 
 
+def test_stamps_are_exact_and_one_per_step():
+    """stamp_of keeps the last step's Time for the next message of that step, and any other step
+    (an earlier one too, as a late or stale message needs) gets its own exact stamp."""
+    from sprbm_sim.node import stamp_of, step_of
+    a = stamp_of(1234, 1e-3)
+    assert (a.sec, a.nanosec) == (1, 234_000_000)
+    assert stamp_of(1234, 1e-3) is a
+    b = stamp_of(7, 1e-3)
+    assert (b.sec, b.nanosec) == (0, 7_000_000) and b is not a
+    assert (stamp_of(1234, 1e-3).nanosec, stamp_of(1234, 2e-3).sec) == (234_000_000, 2)
+    assert [step_of(stamp_of(k, 1e-3), 1e-3) for k in (0, 999, 1000, 20000, 5)] == [0, 999, 1000, 20000, 5]
+
+
 def test_in_process_graph_equals_offline_rft(rclpy_context, offline_half_second, tmp_path):
     """The composed graph (data topics delivered in-process) gives the offline torques, and its
     recorder, served by the same in-process delivery, writes every step."""

@@ -586,6 +586,8 @@ class HybridBackward:
         """body_wrenches, motor_wrenches: (nb, 6); child_msgs: HybridOutbound, one per child
         body. Returns this subsystem's HybridOutbound (new arrays: a message may keep them)."""
         sub, cI, cF0, cF1 = self.sub, self.cI, self.cF0, self.cF1
+        if len(child_msgs) != len(self.cb):
+            raise ValueError(f"subsystem {sub.joint}: {len(child_msgs)} child messages for {len(self.cb)} children")
         for k, m in enumerate(child_msgs):
             cI[k], cF0[k], cF1[k] = m.I_1, m.F0, m.F1
         I_c, F0_c, F1_c = np.zeros((6, 6)), np.zeros(6), np.zeros(6)

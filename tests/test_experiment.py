@@ -64,3 +64,11 @@ def test_montecarlo_is_reproducible_and_resumes(tmp_path):
         assert first[i]["diss_rate"] == again[i]["diss_rate"]
         assert first[i]["tracking_angle_err"] == again[i]["tracking_angle_err"]
     assert (b / "fig16_diss_rate.png").exists() and (b / "fig17_montecarlo.png").exists() and (b / "summary.md").exists()
+
+
+def test_errors_summary_says_when_a_run_has_no_stable_stage():
+    from sprbm_bringup.report import errors_summary
+    assert errors_summary(dict(tracking_angle_err=1e-4, stable_angle_err=2e-5)) == \
+        "tracking 1.00e-04 rad, stable 2.00e-05 rad"
+    assert errors_summary(dict(tracking_angle_err=1e-4, stable_angle_err=float("nan"))) == \
+        "tracking 1.00e-04 rad, stable none (the run ends within the tracking stage)"

@@ -101,7 +101,7 @@ def main(argv=None):
     report.save_timeseries(res, args.out)
     report.figures({args.controller: res}, traj, args.out)
     report.animation(ss_model(), res, args.out)
-    print(f"{args.controller} (from bag): tracking {m['tracking_angle_err']:.2e} rad, stable {m['stable_angle_err']:.2e} rad; "
+    print(f"{args.controller} (from bag): {report.errors_summary(m)}; "
           f"wrote {os.path.join(args.out, 'report.md')}")
     return 0
 

@@ -107,7 +107,7 @@ def cmd_paper(args):
         results[n] = report.metrics(res)
         report.save_timeseries(res, out)
         st = "ok" if res.diverged_at is None else f"diverged at {res.diverged_at:.3f} s"
-        print(f"{n}: tracking {results[n]['tracking_angle_err']:.2e} rad, stable {results[n]['stable_angle_err']:.2e} rad, "
+        print(f"{n}: {report.errors_summary(results[n])}, "
               f"controller {results[n]['controller_step_us']:.0f} us/step, wall {res.wall_time:.1f} s, {st}", flush=True)
     notes = []
     if failed:
@@ -139,7 +139,7 @@ def _stability_study(model, sc, names, runs, results, out):
         notes.append(f"- `{n}`: free bus {'ok' if free['diverged_at'] is None else 'diverged at %.3f s' % free['diverged_at']}"
                      f" (tracking {free['tracking_angle_err']:.2e} rad); bus held on its desired motion: "
                      f"{'ok' if res.diverged_at is None else 'diverged at %.3f s' % res.diverged_at}"
-                     f" (tracking {results[key]['tracking_angle_err']:.2e} rad, stable {results[key]['stable_angle_err']:.2e} rad).")
+                     f" ({report.errors_summary(results[key])}).")
         print(f"{key}: tracking {results[key]['tracking_angle_err']:.2e} rad", flush=True)
     ref = runs.get("cft") or next((r for r in runs.values() if r.diverged_at is None), None)
     if ref is not None:

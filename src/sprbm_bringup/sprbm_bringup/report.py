@@ -42,6 +42,14 @@ def save_timeseries(res, out_dir):
     return path
 
 
+def errors_summary(m):
+    """'tracking E rad, stable E rad' of metrics() for a log line; a run that ends within the
+    tracking stage has no stable-stage error."""
+    st = m["stable_angle_err"]
+    stable = f"{st:.2e} rad" if np.isfinite(st) else "none (the run ends within the tracking stage)"
+    return f"tracking {m['tracking_angle_err']:.2e} rad, stable {stable}"
+
+
 def _fmt(x):
     if x is None or (isinstance(x, float) and not np.isfinite(x)):
         return "—"

@@ -65,6 +65,24 @@ def test_in_process_graph_equals_offline_rft(rclpy_context, offline_half_second,
     assert np.abs(np.array([m.torque for m in msgs[T.MOTOR_TORQUES]]) - off.u_M).max() < 1e-9
 
 
+def test_in_process_graph_equals_offline_cft(rclpy_context):
+    """The centralized controller's node (five JointTorque messages a step, one loaned message
+    per joint) gives the offline CFT torques in the composed graph."""
+    from sprbm_bringup.composed import build_nodes, run_composed
+    off = run("cft", Scenario(duration=0.3), ss.load_model())
+    sim, nodes = build_nodes("cft", duration=0.3)
+    try:
+        assert run_composed(sim, nodes, wall_limit=300) == 0
+        u_graph = np.array([h[1] for h in sim.history])
+        assert len(u_graph) == 301 == len(off.u_M)
+        assert np.abs(u_graph - off.u_M).max() < 1e-9
+        assert np.abs(off.u_M).max() > 1e-4
+        assert not sim.diag.counts
+    finally:
+        for n in [sim] + nodes:
+            n.destroy_node()
+
+
 def test_a_reader_that_matches_late_still_records_every_step(rclpy_context):
     """The data publishers keep their last RECORD_DEPTH samples (DATA_PUB_QOS): a recorder-side
     subscription (RECORD_QOS) created after steps were published gets them all, in order, while a

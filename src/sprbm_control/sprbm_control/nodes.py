@@ -212,7 +212,7 @@ class JointControllerNode(Node):
         if not self.recursive:
             des = Desired(*self.traj.sparse_at(k))
             u = self.dft.update(Measurement(k, k * self.dt, q, v, np.zeros((3, 6))), des)
-            self._publish_torque(st, k, float(u[T.JOINTS.index(self.joint)]), 0.0)
+            publish_torque(self.loan_tau, st, k, float(u[T.JOINTS.index(self.joint)]), 0.0)
             self.passes = 3
             return
         core = self.core
@@ -243,20 +243,16 @@ class JointControllerNode(Node):
                 m = self.loan_fwd[ch].take()
                 m.header.stamp, m.step, m.accel, m.accel_per_uc = st, k, a0, a1
                 self.pub_fwd[ch].publish(m)
-            self._publish_torque(st, k, float(u0), float(u1))
+            publish_torque(self.loan_tau, st, k, float(u0), float(u1))
             self.passes = 3
 
-    def _publish_torque(self, stamp, k, torque, torque_per_uc):
-        m = self.loan_tau.take()
-        m.header.stamp, m.step, m.torque, m.torque_per_uc = stamp, k, torque, torque_per_uc
-        self.pub_tau.publish(m)
 
-
-def _stamped(stamp, msg):
-    """Set the stamp in place: a header= argument would build a second Header (rosidl builds
-    the default one either way)."""
-    msg.header.stamp = stamp
-    return msg
+def publish_torque(loan, stamp, k, torque, torque_per_uc):
+    """One JointTorque of step k, filled into `loan` (a Loan of JointTorque for one joint) and
+    published by the loan's publisher."""
+    m = loan.take()
+    m.header.stamp, m.step, m.torque, m.torque_per_uc = stamp, k, torque, torque_per_uc
+    loan.pub.publish(m)
 
 
 class BusControllerNode(Node):
@@ -413,6 +409,8 @@ class CentralizedControllerNode(Node):
         self.last = -1
         sub = data_subscription(self, MechanismState, T.MECHANISM, self._on_mech)
         self.pub = data_publisher(self, JointTorque, T.JOINT_TORQUE)
+        # one loan per joint: each is refilled a step later, once its last message is delivered
+        self.loans = [Loan(self.pub, JointTorque, joint=j) for j in T.JOINTS]
         self.ready = Readiness(self, [self.pub], [sub])
 
     def _on_mech(self, msg):
@@ -424,8 +422,8 @@ class CentralizedControllerNode(Node):
         q, v = np.array(msg.q), np.array(msg.v)
         u = self.ctrl.update(Measurement(k, k * self.dt, q, v, np.zeros((3, 6))), Desired(*self.traj.sparse_at(k)))
         st = stamp_of(k, self.dt)
-        for i, j in enumerate(T.JOINTS):
-            self.pub.publish(_stamped(st, JointTorque(step=k, joint=j, torque=float(u[i]), torque_per_uc=0.0)))
+        for i, loan in enumerate(self.loans):
+            publish_torque(loan, st, k, float(u[i]), 0.0)
 
 
 def joint_controller_main(args=None):

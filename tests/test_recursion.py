@@ -5,8 +5,10 @@ import pytest
 
 import sprbm_sim as ss
 from helpers import random_configuration
-from sprbm_control.controllers import JOINTS, RecursiveController
+from sprbm_control.controllers import RecursiveController
 from sprbm_control.recursion import Inbound
+
+JOINTS = ("1", "11", "21", "31", "12B")
 
 
 def test_recursion_reproduces_applied_torques(model):
@@ -42,17 +44,19 @@ def test_recursion_reproduces_applied_torques(model):
 
 
 def test_fused_step_equals_the_per_process_cores(model):
-    """The offline runner's one-call recursion and the graph's per-process cores (same kernels,
-    same order) give the same motor torques, for both laws and with a failed C motor."""
+    """The offline runner's one-call recursion (the five subsystems' own data stacked) and the
+    graph's per-process cores (same kernels, same order) give the same motor torques, for both
+    laws and with a failed C motor."""
     from sprbm_control.controllers import BusRootedRecursiveController, Desired, Measurement
-    from helpers import random_configuration
+    from sprbm_sim.sensors import SensorLayout
     rng = np.random.default_rng(31)
     nominal = ss.load_model(scale=5 / 6)
     q = ss.table2_state(model, "flexion")
     plant = ss.Plant(model, q, 0.02 * rng.standard_normal(11))
     plant.step(1e-3, u_M=0.01 * rng.standard_normal(7))
-    meas = Measurement(1, 1e-3, plant.q, plant.v, plant.cut_wrenches(), plant.cut_angles())
-    des = Desired(q, np.zeros(25), 0.1 * rng.standard_normal(25))
+    meas = Measurement(1, 1e-3, plant.q, plant.v, plant.cut_wrenches(), plant.cut_angles(),
+                       readings=SensorLayout(model).read(plant))
+    des = Desired(q, np.zeros(25), np.zeros(25), 0.1 * rng.standard_normal((5, 3)))
     u_b = 0.01 * rng.standard_normal(6)
     for law, failed in (("ft", ()), ("pd", ()), ("ft", ("C2",))):
         a = BusRootedRecursiveController(nominal, law, failed, fused=True)
@@ -61,19 +65,20 @@ def test_fused_step_equals_the_per_process_cores(model):
         b.update(meas, des, u_b)
         assert np.abs(a.motor_torques - b.motor_torques).max() < 1e-12
         assert np.abs(a.motor_torques).max() > 1e-4
+        if failed:
+            assert a.motor_torques[model.motors.index("C2")] == 0.0
 
 
-def test_a_backward_pass_needs_one_message_per_child(model):
-    """The joint process's pass 2 (HybridBackward) fills its children's stacks by position: a
-    missing or extra child message is an error, not a stale stack."""
-    from sprbm_control.distributed import JointCore
+def test_a_backward_pass_needs_every_childs_message(model):
+    """A joint process's pass 2 waits for each child's message: one missing is an error, not a
+    stale stack."""
+    from sprbm_control.distributed import JointCore, warm_up_core
     from sprbm_control.recursion import HybridOutbound
-    core = JointCore(ss.load_model(scale=5 / 6), "1")
-    assert len(core.children) == 3
-    core.measure(ss.table2_state(model, "flexion"), np.zeros(model.nv), (0.0, 0.0, 0.0))
-    core.inbound(np.zeros(6), np.zeros(6))
+    core = JointCore.from_model(ss.load_model(scale=5 / 6), "1")
+    assert core.children == ["11", "21", "31"]
+    warm_up_core(core)
     msg = HybridOutbound(np.eye(6), np.zeros(6), np.zeros(6))
-    with pytest.raises(ValueError, match="2 child messages for 3 children"):
-        core._backward(core.wrenches, core.motor_w, [msg, msg], False, core.gains_row, 0.0, 0.0, 0.0, True)
-    out = core._backward(core.wrenches, core.motor_w, [msg] * 3, False, core.gains_row, 0.0, 0.0, 0.0, True)
+    with pytest.raises(ValueError, match="no pass-2 message from 31"):
+        core.backward({"11": msg, "21": msg})
+    out = core.backward({c: msg for c in core.children})
     assert np.all(np.isfinite(out.I_1)) and np.abs(out.I_1).max() > 0

@@ -4,6 +4,7 @@ project(sprbm_interfaces)
 find_package(ament_cmake REQUIRED)
 find_package(rosidl_default_generators REQUIRED)
 find_package(std_msgs REQUIRED)
+find_package(sensor_msgs REQUIRED)
 
 rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/MotorTorques.msg"
@@ -13,7 +14,9 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/ForwardRecursion.msg"
   "msg/MechanismState.msg"
   "msg/SubsystemParameters.msg"
-  DEPENDENCIES std_msgs
+  "msg/SubsystemSensors.msg"
+  "msg/MotorMap.msg"
+  DEPENDENCIES std_msgs sensor_msgs
 )
 
 ament_export_dependencies(rosidl_default_runtime)

@@ -3,12 +3,13 @@
 <package format="3">
   <name>sprbm_interfaces</name>
   <version>0.1.0</version>
-  <description>Messages of the SPRBM node graph: recursion passes, torques, subsystem parameters</description>
+  <description>Messages of the SPRBM node graph: recursion passes, torques, subsystem sensors and parameters</description>
   <maintainer email="sprbm@example.org">SPRBM maintainers</maintainer>
   <license>Apache-2.0</license>
   <buildtool_depend>ament_cmake</buildtool_depend>
   <buildtool_depend>rosidl_default_generators</buildtool_depend>
   <depend>std_msgs</depend>
+  <depend>sensor_msgs</depend>
   <exec_depend>rosidl_default_runtime</exec_depend>
   <member_of_group>rosidl_interface_packages</member_of_group>
   <export>

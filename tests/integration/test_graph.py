@@ -15,9 +15,9 @@ from sprbm_sim import topics as T
 
 BIN = os.path.dirname(sys.executable)
 SCRIPT = os.path.join(os.path.dirname(__file__), "..", "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")
-PER_STEP = [T.CLOCK, T.ENCODERS, T.MECHANISM, T.BUS_STATE, T.BUS_WRENCH, T.MOTOR_TORQUES,
-            T.ft("C1"), T.ft("C2"), T.ft("C3"), T.inbound("11"), T.inbound("12B"), T.outbound("bus"),
-            T.outbound("11"), T.forward("1"), T.forward("12B")]
+PER_STEP = [T.CLOCK, T.MECHANISM, T.BUS_STATE, T.BUS_WRENCH, T.MOTOR_TORQUES] + \
+    [T.sensors(j) for j in ("1", "11", "21", "31", "12B")] + \
+    [T.inbound("11"), T.inbound("12B"), T.outbound("bus"), T.outbound("11"), T.forward("1"), T.forward("12B")]
 
 
 @pytest.fixture(scope="module")
@@ -54,7 +54,7 @@ def test_in_process_graph_equals_offline_rft(rclpy_context, offline_half_second,
         assert np.abs(u_graph - off.u_M).max() < 1e-9
         assert np.abs(u_b - off.u_b).max() < 1e-9
         assert not sim.diag.counts
-        assert sim.pub_mech.hub.delivered > 501 * 30         # in-process, not through DDS
+        assert sim.pub_mech.hub.delivered > 501 * 25         # in-process, not through DDS (28 a step)
     finally:
         for n in [sim] + nodes:
             n.destroy_node()
@@ -63,6 +63,25 @@ def test_in_process_graph_equals_offline_rft(rclpy_context, offline_half_second,
         assert len(msgs[topic]) == 501, topic
     assert [int(m.step) for m in msgs[T.MOTOR_TORQUES]] == list(range(501))
     assert np.abs(np.array([m.torque for m in msgs[T.MOTOR_TORQUES]]) - off.u_M).max() < 1e-9
+
+
+@pytest.mark.parametrize("law, dt, duration", [("rpd", 1e-3, 0.3), ("dft", 1e-4, 0.03)])
+def test_in_process_graph_equals_offline(rclpy_context, law, dt, duration):
+    """rpd, and dft at its stable rate (docs/decentralized.md): the composed graph gives the
+    offline torques at every step."""
+    from sprbm_bringup.composed import build_nodes, run_composed
+    off = run(law, Scenario(duration=duration, dt=dt), ss.load_model())
+    sim, nodes = build_nodes(law, duration=duration, dt=dt)
+    try:
+        assert run_composed(sim, nodes, wall_limit=300) == 0
+        u_graph = np.array([h[1] for h in sim.history])
+        assert len(u_graph) == len(off.u_M) == 301
+        assert np.abs(u_graph - off.u_M).max() < 1e-9
+        assert np.abs(off.u_M).max() > 1e-3
+        assert not sim.diag.counts
+    finally:
+        for n in [sim] + nodes:
+            n.destroy_node()
 
 
 def test_in_process_graph_equals_offline_cft(rclpy_context):
@@ -115,13 +134,13 @@ def test_malformed_messages_are_rejected_and_counted(rclpy_context):
     import rclpy
     from sprbm_bringup.composed import build_nodes
     from rclpy.experimental import EventsExecutor
-    from sprbm_interfaces.msg import JointTorque, MechanismState, MotorTorques
+    from sprbm_interfaces.msg import JointTorque, MotorTorques, SubsystemSensors
     from sprbm_sim.node import DATA_QOS
     # an outside publisher reaches the nodes over DDS, as in the multi-process graph; the composed
     # graph's in-process delivery (intra_process.py) serves in-process publishers only
     sim, nodes = build_nodes("rft", duration=0.3, intra_process=False)
     bad = rclpy.create_node("bad_publisher")
-    pub_mech = bad.create_publisher(MechanismState, T.MECHANISM, DATA_QOS)
+    pub_sens = bad.create_publisher(SubsystemSensors, T.sensors("11"), DATA_QOS)
     pub_tau = bad.create_publisher(JointTorque, T.JOINT_TORQUE, DATA_QOS)
     pub_m = bad.create_publisher(MotorTorques, T.MOTOR_TORQUES, DATA_QOS)
     ex = EventsExecutor()
@@ -133,9 +152,17 @@ def test_malformed_messages_are_rejected_and_counted(rclpy_context):
         while not sim.finished and time.monotonic() - t0 < 120:
             ex.spin_once(timeout_sec=0.05)
             if sim.k >= 100 and not sent:
-                q = np.full(29, np.nan)
-                pub_mech.publish(MechanismState(step=sim.k + 1, q=q.tolist(), v=[0.0] * 25))     # NaN
-                pub_mech.publish(MechanismState(step=sim.k + 1, q=[0.0] * 5, v=[0.0] * 25))      # wrong size
+                good = dict(step=sim.k + 1, subsystem="11", spherical=["S1"], ft_sensors=["C3"],
+                            orientation=[1.0, 0.0, 0.0, 0.0], angular_velocity=[0.0] * 3, ft=[0.0] * 6)
+                m = SubsystemSensors(**good)                                                     # NaN
+                m.joints.name, m.joints.position, m.joints.velocity = ["#11", "#12", "C3"], [np.nan] * 3, [0.0] * 3
+                pub_sens.publish(m)
+                m = SubsystemSensors(**good)                                                     # wrong size
+                m.joints.name, m.joints.position, m.joints.velocity = ["#11", "#12", "C3"], [0.0] * 2, [0.0] * 3
+                pub_sens.publish(m)
+                m = SubsystemSensors(**good)                                                     # not its joints
+                m.joints.name, m.joints.position, m.joints.velocity = ["#21", "#22", "C1"], [0.0] * 3, [0.0] * 3
+                pub_sens.publish(m)
                 pub_tau.publish(JointTorque(step=2, joint="11", torque=1.0))                     # stale step
                 pub_tau.publish(JointTorque(step=sim.k, joint="99", torque=1.0))                 # unknown joint
                 pub_m.publish(MotorTorques(step=3, torque=[0.0] * 7))                            # stale step
@@ -143,7 +170,7 @@ def test_malformed_messages_are_rejected_and_counted(rclpy_context):
         assert sim.finished and sim.exit_code == 0 and sent
         jc = next(n for n in nodes if n.get_name() == "joint_controller_11")
         alloc = next(n for n in nodes if n.get_name() == "allocator")
-        assert jc.diag.counts.get("bad message", 0) >= 2
+        assert jc.diag.counts.get("bad message", 0) >= 3
         assert alloc.diag.counts.get("stale message", 0) >= 1 and alloc.diag.counts.get("bad message", 0) >= 1
         assert sim.diag.counts.get("stale command", 0) >= 1
         assert "command timeout" not in sim.diag.counts
@@ -164,7 +191,7 @@ def test_start_graph_multiprocess_with_bag(ros_domain, tmp_path, offline_half_se
     for topic in PER_STEP:
         assert len(msgs[topic]) == 201, topic                  # steps 0..200, one message each
     assert len(msgs[T.MARKERS]) == 11                       # 50 Hz of simulated time: every 20th step
-    assert sorted(m.joint for m in msgs[T.PARAMS]) == sorted(["1", "11", "21", "31", "12B"])
+    assert sorted(m.joint for m in msgs[T.PARAMS]) == sorted(["1", "11", "21", "31", "12B", "bus"])
     steps = [int(m.step) for m in msgs[T.MOTOR_TORQUES]]
     assert steps == list(range(201))
     u = np.array([m.torque for m in msgs[T.MOTOR_TORQUES]])
@@ -172,6 +199,22 @@ def test_start_graph_multiprocess_with_bag(ros_domain, tmp_path, offline_half_se
     # every process stopped
     out = subprocess.run(["pgrep", "-f", f"bag_path:={bag}"], capture_output=True, text=True)
     assert out.stdout.strip() == ""
+
+
+@pytest.mark.parametrize("law, dt, duration", [("rpd", 1e-3, 0.2), ("dft", 1e-4, 0.02)])
+def test_start_graph_multiprocess_equals_offline(ros_domain, tmp_path, law, dt, duration):
+    """One process per node for rpd, and for dft at its stable rate: the recorded motor torques
+    are the offline run's at every step."""
+    from sprbm_bringup.bag_report import read_bag
+    bag = tmp_path / "bag"
+    r = subprocess.run(["bash", SCRIPT, "--controller", law, "--dt", str(dt), "--duration", str(duration),
+                        "--bag", str(bag), "--log-dir", str(tmp_path / "logs")], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr + r.stdout
+    off = run(law, Scenario(duration=duration, dt=dt), ss.load_model())
+    u = np.array([m.torque for m in read_bag(str(bag))[T.MOTOR_TORQUES]])
+    assert u.shape == off.u_M.shape == (201, 7)
+    assert np.abs(u - off.u_M).max() < 1e-9 and np.abs(off.u_M).max() > 1e-3
 
 
 def test_start_graph_rejects_bad_options(ros_domain, tmp_path):

@@ -1,13 +1,16 @@
 """The offline closed loop of runner.run as one compiled function (README, "Performance").
 
 The same step as runner.control_step and the node graph, and the same kernels: sensors
-(plant.sensor_wrenches_kernel, closure.cut_angles_kernel), the bus law (bus.bus_law_into, Eqs. 44-45),
-the joint controller (recursion.fused_bus_rooted_kernel for rft/rpd, controllers.cft_kernel /
-dft_kernel for CFT/DFT), the allocation (distributed.combine_torques_kernel, allocation.
-allocate_kernel, Eq. 5) and the plant's RK4 step (plant.rk4_kernel). What it removes is Python
-between them: about 0.3 ms per step. runner.run uses it for every controller it knows; the Python
-loop stays the reference (tests/test_closed_loop.py checks the two agree) and serves custom
-controller objects and the bus-held diagnostic plant.
+(plant.sensor_wrenches_kernel, closure.cut_angles_kernel, then sensors.gather_readings_kernel:
+each subsystem's own readings and the bus's navigation state, what the simulator publishes), the
+bus law (bus.bus_law_into, Eqs. 44-45), the joint controller (recursion.fused_bus_rooted_kernel
+for rft/rpd on the subsystems' stacked own data, dft.dft_law_kernel for DFT, controllers.cft_kernel
+/ dft.dft_coupled_kernel for CFT and the coupled DFT), the allocation (distributed.
+combine_torques_kernel, dft.allocate_from_table, allocation.allocate_kernel, Eq. 5) and the
+plant's RK4 step (plant.rk4_kernel). What it removes is Python between them: about 0.3 ms per
+step. runner.run uses it for every controller it knows; the Python loop stays the reference
+(tests/test_closed_loop.py checks the two agree) and serves custom controller objects and the
+bus-held diagnostic plant.
 
 Timing inside the loop: the controller's share of each step (joint controller + allocation, as
 runner.control_step measures it) is read from the CPU's time-stamp counter and converted to seconds
@@ -16,23 +19,47 @@ with the run's own wall clock.
 from __future__ import annotations
 
 import time
+from typing import NamedTuple
 
 import numpy as np
 
 from sprbm_control.allocation import G_IM_kernel, allocate_kernel
 from sprbm_control.bus import BUS_SCRATCH_SHAPE, bus_law_into
-from sprbm_control.controllers import cft_kernel, dft_kernel
+from sprbm_control.controllers import cft_kernel
+from sprbm_control.dft import allocate_from_table, dft_coupled_kernel, dft_law_kernel
 from sprbm_control.distributed import combine_torques_kernel
 from sprbm_control.laws import ft_acceleration_table
 from sprbm_control.recursion import fused_bus_rooted_kernel
 from sprbm_sim._jit import cycle_counter, njit
 from sprbm_sim.closure import cut_angles_kernel
-from sprbm_sim.plant import generalized_force, reduced_terms_kernel, rk4_kernel, sensor_wrenches_kernel
 from sprbm_sim.fastmath import quat_rot_into
+from sprbm_sim.plant import generalized_force, reduced_terms_kernel, rk4_kernel, sensor_wrenches_kernel
+from sprbm_sim.sensors import gather_readings_kernel
 
-RECURSIVE, CENTRALIZED, DECENTRALIZED = 0, 1, 2
+RECURSIVE, CENTRALIZED, DECENTRALIZED, DECENTRALIZED_COUPLED = 0, 1, 2, 3
 # end codes: 0 ran to the end; 1 divergence bound; 2 the plant stopped (sim status); 3 allocation
 END_OK, END_DIVERGED, END_PLANT, END_ALLOCATION = 0, 1, 2, 3
+
+
+class RecursiveArgs(NamedTuple):
+    """The bus-rooted controller's data (controllers.BusRootedRecursiveController)."""
+    st: tuple                   # the subsystems' Stack
+    law_pd: np.ndarray
+    gains: np.ndarray           # (5, 7) each joint's law row; the finite-time rows for CFT/DFT
+    motor_w: np.ndarray
+    I_b: np.ndarray
+    ws: tuple                   # FusedWorkspace
+    parts: np.ndarray
+    motor_part: np.ndarray
+    motor_cut: np.ndarray
+    alive_cuts: np.ndarray
+
+
+class ScheduleArgs(NamedTuple):
+    """The DFT's schedule (dft.DFTSchedule's M_ii, c, P)."""
+    M_ii: np.ndarray
+    c: np.ndarray
+    P: np.ndarray
 
 
 @njit
@@ -43,11 +70,11 @@ def closed_loop_kernel(kind, n, dt, iq, iv, max_angle, max_torque,
                        des_q, des_v, des_a, A_ed, Om_d, Om_dd, r_d, V_d, V_dd, dist,
                        # bus law (nominal)
                        m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig,
-                       # recursive controller (nominal): fused tables and workspace
-                       kdn, f_bodies, f_len, f_order, f_parent, f_active, f_qi, f_vi, f_pd, gains, motor_w,
-                       I_b, fws, parts, motor_part, motor_cut, alive_cuts,
-                       # CFT / DFT (nominal reduced model) and the allocator
-                       supn, dn, alive_motors,
+                       # the subsystems' sensors: where each reading comes from, the buffers, and
+                       # each joint's desired (theta, theta', theta'') at every step
+                       lay, rd, des_j,
+                       # the joint controller (nominal): recursive, DFT schedule, CFT / coupled DFT
+                       kdn, rec, sch, supn, dn, alive_motors,
                        # records
                        x1_rec, x2_rec, uI_rec, uM_rec, ub_rec, bus_err, q_rec, v_rec, ctrl_cycles):
     """Runs steps 0..n; returns (end code, last step, plant status, residual, sigma_min)."""
@@ -62,6 +89,7 @@ def closed_loop_kernel(kind, n, dt, iq, iv, max_angle, max_torque,
     zero6 = np.zeros(6)
     x1 = np.zeros(nj)
     x2 = np.zeros(nj)
+    ex1, ex2, eqd, rate = np.zeros(nj), np.zeros(nj), np.zeros(nj), np.zeros(nj)
     qdd = np.zeros(nj)
     a_cmd = np.zeros(nj)
     A = np.zeros((nj, nm))
@@ -70,12 +98,14 @@ def closed_loop_kernel(kind, n, dt, iq, iv, max_angle, max_torque,
     wb = np.zeros(BUS_SCRATCH_SHAPE)        # bus_law_into's scratch; its row 0 is x1 = [r_e; Psi_e]
     for k in range(n + 1):
         v = d.v
-        # sensors: encoders (q, v), F/T at C1-C3 with the inputs held over the last step
+        # sensors: F/T at C1-C3 with the inputs held over the last step, the C-motor encoders,
+        # then each subsystem's own readings and the bus's navigation state
         sensor_wrenches_kernel(kd, dep, motor_c, u_M, d, ft)
         cut_angles_kernel(kd, d.R, angles, d.s3)
-        quat_rot_into(q[3:7], A_eb)
-        if not bus_law_into(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig,
-                            q[:3], A_eb, v[:3], v[3:6], A_ed[k], Om_d[k], Om_dd[k], r_d[k], V_d[k], V_dd[k], u_b, wb):
+        gather_readings_kernel(lay, q, v, angles, d.J_axis, ft, rd)
+        quat_rot_into(rd.bus_q[3:7], A_eb)
+        if not bus_law_into(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig, rd.bus_q[:3], A_eb,
+                            rd.bus_v[:3], rd.bus_v[3:6], A_ed[k], Om_d[k], Om_dd[k], r_d[k], V_d[k], V_dd[k], u_b, wb):
             raise ValueError("attitude error of 180 deg: Psi_e is undefined there")
         c0 = cycle_counter()
         for i in range(nj):
@@ -83,22 +113,31 @@ def closed_loop_kernel(kind, n, dt, iq, iv, max_angle, max_torque,
             x2[i] = v[iv[i]] - des_v[k, iv[i]]
             qdd[i] = des_a[k, iv[i]]
         if kind == RECURSIVE:
-            fused_bus_rooted_kernel(kdn, f_bodies, f_len, f_order, f_parent, f_active, f_qi, f_vi, f_pd, gains,
-                                    q, v, ft, angles, des_q[k], des_v[k], des_a[k], motor_w, u_b, I_b, *fws, parts)
-            combine_torques_kernel(parts, motor_part, motor_cut, alive_cuts, u_M)
+            fused_bus_rooted_kernel(rec.st, rec.law_pd, rec.gains, rd, des_j[k], rec.motor_w, u_b, rec.I_b, rec.ws,
+                                    rec.parts)
+            combine_torques_kernel(rec.parts, rec.motor_part, rec.motor_cut, rec.alive_cuts, u_M)
             generalized_force(d.J_axis, motor_v, motor_c, u_M, zero6, zero6, tau)   # u_I = G_IM u_M
             for i in range(nj):
                 acc = 0.0
                 for r in range(tau.shape[0]):
                     acc += d.GT[6 + i, r] * tau[r]           # G^T by rows (dynamics_terms)
                 u_I[i] = acc
+        elif kind == DECENTRALIZED:
+            for i in range(nj):                  # each joint's own encoder
+                th_r = rd.q[rec.st.joint_q[i]]
+                rate[i] = rd.v[rec.st.joint_v[i]]
+                ex1[i] = th_r - des_j[k, i, 0]
+                ex2[i] = rate[i] - des_j[k, i, 1]
+                eqd[i] = des_j[k, i, 2]
+            dft_law_kernel(k, sch.M_ii, sch.c, rec.gains, ex1, ex2, eqd, rate, u_I)
+            allocate_from_table(sch.P, k, u_I, u_M)
         else:
-            ft_acceleration_table(x1, x2, qdd, gains, a_cmd)
+            ft_acceleration_table(x1, x2, qdd, rec.gains, a_cmd)
             if kind == CENTRALIZED:
                 reduced_terms_kernel(kdn, supn, ind, dep, q, v, dn)
                 cft_kernel(dn.Mr, dn.F, a_cmd, des_a[k, :6], u_I)
             else:
-                dft_kernel(kdn, supn, ind, dep, q, v, dn, a_cmd, u_I)
+                dft_coupled_kernel(kdn, supn, ind, dep, q, v, dn, a_cmd, u_I)
             G_IM_kernel(d.G, d.J_axis, motor_v, motor_c, A)
             if not allocate_kernel(A, alive_motors, u_I, u_M):
                 return END_ALLOCATION, k, 0, 0.0, 0.0
@@ -136,30 +175,30 @@ def run_compiled(ctrl, kind, sc, traj, plant, bus, alloc, iq, iv, rec, limits):
     """Fill rec (the runner's arrays) by closed_loop_kernel; returns (end code, last step, plant
     status, residual, sigma_min, controller seconds per step (array), wall seconds)."""
     from sprbm_control.distributed import motor_sources
+    from .runner import sensor_layout
     m, nominal = plant.model, ctrl.model
     n = len(rec["t"]) - 1
     qd, vd, ad = traj.q[:n + 1], traj.v[:n + 1], traj.a[:n + 1].copy()
     A_ed, Om, Om_dot, r_d, V_d, V_dd = (x[:n + 1] for x in traj.bus_table())
     ad[:, 3:6] = Om_dot            # the bus's desired q_b' (pitch-only: the same in both frames)
+    des_j = traj.independent_table()[:n + 1]
     ts = np.arange(n + 1) * sc.dt
     dist = np.stack([np.asarray(sc.disturbance(ts + c * sc.dt)).T for c in (0.0, 0.5, 1.0)], axis=1)
     g = bus.g
     f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
-    if kind == RECURSIVE:
-        fb = (ctrl.f_bodies, ctrl.f_len, ctrl.f_order, ctrl.f_parent, ctrl.f_active, ctrl.f_qi, ctrl.f_vi, ctrl.f_pd,
-              ctrl.f_gains, ctrl.cores["1"].motor_w, nominal.I_body[0], ctrl.f_ws, ctrl.f_parts)
-        alive_cuts = ctrl.alive_cuts
-        red = None
-    else:
-        from sprbm_control.controllers import fused_workspace
-        from sprbm_control.laws import gain_table
-        i0 = np.zeros(1, dtype=np.int64)     # the recursion's tables, unused by this branch
-        b0 = np.zeros(1, dtype=np.bool_)
-        fb = (np.zeros((1, 1), dtype=np.int64), i0, i0, i0, b0, i0, i0, b0, gain_table(ctrl.g),
-              np.zeros((nominal.nb, 6)), nominal.I_body[0], fused_workspace(nominal), np.zeros((5, 2)))
-        alive_cuts = np.ones(m.nc, dtype=np.bool_)
-        red = ctrl.red
     motor_part, motor_cut = motor_sources(m)
+    # the recursive branch's data; for the other controllers a stand-in of the same types
+    rc = ctrl if kind == RECURSIVE else _stand_in(nominal)
+    gains = rc.gains if kind == RECURSIVE else _ft_gains(ctrl)
+    recursive = RecursiveArgs(rc.stack, rc.law_pd, gains, rc.motor_w, rc.root.root.I_b, rc.workspace, rc.parts,
+                              motor_part, motor_cut, ctrl.alive_cuts if kind == RECURSIVE else np.ones(m.nc, dtype=np.bool_))
+    if kind == DECENTRALIZED:
+        s = ctrl.schedule
+        schedule = ScheduleArgs(s.M_ii, s.c, s.P)
+    else:
+        schedule = ScheduleArgs(np.zeros((1, 5)), np.zeros((1, 5)), np.zeros((1, len(m.motors), 5)))
+    red = getattr(ctrl, "red", None)
+    lay = sensor_layout(m)
     c_start = _cycles_now()
     w0 = time.perf_counter()
     end, last, st, res, sig = closed_loop_kernel(
@@ -168,7 +207,8 @@ def run_compiled(ctrl, kind, sc, traj, plant, bus, alloc, iq, iv, rec, limits):
         f(qd), f(vd), f(ad), A_ed, Om, Om_dot, r_d, V_d, V_dd, f(dist),
         bus.m_b0, bus.J_b0, bus.M_b, f(g.K_b1), f(g.K_b2), f(g.beta_b), float(g.gamma_b), float(g.lam_sig),
         float(g.delta_sig),
-        nominal.kd, *fb, motor_part, motor_cut, alive_cuts,
+        lay.arrays, lay.empty(), des_j,
+        nominal.kd, recursive, schedule,
         red.support if red is not None else plant.support, red.data if red is not None else plant.data,
         np.array(alloc.alive, dtype=np.bool_),
         rec["x1"], rec["x2"], rec["u_I"], rec["u_M"], rec["u_b"], rec["bus_err"], rec["q"], rec["v"], rec["cycles"])
@@ -176,6 +216,24 @@ def run_compiled(ctrl, kind, sc, traj, plant, bus, alloc, iq, iv, rec, limits):
     cycles = _cycles_now() - c_start
     per_cycle = wall / cycles if cycles > 0 else np.nan
     return end, last, st, res, sig, rec["cycles"] * per_cycle, wall
+
+
+_STAND_INS = {}
+
+
+def _stand_in(nominal):
+    """A bus-rooted controller on the nominal model, whose data fill the recursive branch's
+    arguments when another branch runs (numba types every argument)."""
+    from sprbm_control.controllers import BusRootedRecursiveController
+    hit = _STAND_INS.get(id(nominal))
+    if hit is None or hit[0] is not nominal:
+        hit = _STAND_INS[id(nominal)] = (nominal, BusRootedRecursiveController(nominal))
+    return hit[1]
+
+
+def _ft_gains(ctrl):
+    from sprbm_control.laws import gain_table
+    return gain_table(ctrl.g)
 
 
 @njit

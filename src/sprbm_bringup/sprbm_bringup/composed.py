@@ -21,9 +21,11 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
     """The graph's nodes, built for one executor. intra_process: the data topics go from node to
     node inside the process (sprbm_sim/intra_process.py), DDS only to out-of-process readers;
     False sends everything through DDS, as the multi-process graph does."""
+    import sprbm_sim as ss
     from sprbm_control.nodes import AllocatorNode, BusControllerNode, CentralizedControllerNode, JointControllerNode
     from sprbm_sim.intra_process import IntraProcess, composing
     from sprbm_sim.node import SimulatorNode
+    from sprbm_sim.topology import topology
     with composing(IntraProcess() if intra_process else None):
         common = dict(duration=float(duration), dt=float(dt), record=bool(bag))
         law = dict(law=controller)
@@ -32,7 +34,7 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
         if controller == "cft":
             nodes.append(CentralizedControllerNode(**common))
         else:
-            for j in ("1", "11", "21", "31", "12B"):
+            for j in topology(ss.load_model()).joints:
                 nodes.append(JointControllerNode(joint=j, failed_motors=failed, **common, **law))
         nodes.append(BusControllerNode(**common, **law))
         nodes.append(AllocatorNode(failed_motors=failed, **common, **law))

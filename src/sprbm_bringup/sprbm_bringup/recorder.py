@@ -52,7 +52,9 @@ class RecorderNode(Node):
     def __init__(self, name="recorder", **overrides):
         super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
         from rosbags.rosbag2 import StoragePlugin, Writer
+        import sprbm_sim as ss
         self.path = declare(self, "bag_path", "", lambda p: bool(p), "a folder that does not exist yet")
+        model_file = declare(self, "model_file", "", lambda p: p == "" or os.path.isfile(p), "no such file")
         if os.path.exists(self.path):
             raise ParameterError(f"parameter 'bag_path': {self.path} exists already (rosbag2 writes a new folder)")
         parent = os.path.dirname(os.path.abspath(self.path))
@@ -68,7 +70,8 @@ class RecorderNode(Node):
         hub = intra_process.current()
         if hub is not None:             # composed graph: its data topics reach DDS for this node
             hub.dds_always = True
-        for topic, tname in T.all_topics() + [(T.FAILED_MOTORS, "std_msgs/msg/String"), (T.READY, "std_msgs/msg/String")]:
+        topics = T.all_topics(ss.load_model(model_file or None))
+        for topic, tname in topics + [(T.FAILED_MOTORS, "std_msgs/msg/String"), (T.READY, "std_msgs/msg/String")]:
             self.conns[topic] = self.writer.add_connection(topic, tname, typestore=self.ts)
             qos = LATCHED_QOS if topic in (T.FAILED_MOTORS, T.READY, T.PARAMS) else RECORD_QOS
             sub = self.create_subscription(msg_class(tname), topic, lambda data, topic=topic: self._on(topic, data),

@@ -14,8 +14,10 @@ import numpy as np
 import sprbm_sim as ss
 from sprbm_control.allocation import Allocator
 from sprbm_control.bus import BusController
-from sprbm_control.controllers import JOINTS, Desired, Measurement, make_controller
+from sprbm_control.controllers import Desired, Measurement, make_controller
 from sprbm_control.trajectory import DesiredTrajectory, Scenario
+from sprbm_sim.sensors import SensorLayout
+from sprbm_sim.topology import topology
 
 DIVERGED_ANGLE = 1.0      # rad: an independent-joint error past this is a divergence
 DIVERGED_TORQUE = 1e3     # N m
@@ -64,26 +66,46 @@ def bus_motion_of(traj):
     return f
 
 
-def make_stack(controller, sc, model, failed_motors=(), controller_obj=None):
-    """The controllers' side of the loop: (nominal model, joint controller, bus law, allocator)."""
+def make_stack(controller, sc, model, failed_motors=(), controller_obj=None, traj=None):
+    """The controllers' side of the loop: (nominal model, joint controller, bus law, allocator).
+    A controller with a configure(trajectory) step (the DFT's schedule) is configured here,
+    before the run."""
     nominal = ss.load_model(model.path, scale=sc.mass_ratio)
     ctrl = controller_obj or make_controller(controller, nominal, failed_motors)
+    if traj is not None and hasattr(ctrl, "configure"):
+        ctrl.configure(traj)
     return nominal, ctrl, BusController.from_model(nominal), Allocator(nominal, failed_motors)
+
+
+_LAYOUTS = {}
+
+
+def sensor_layout(model):
+    """The subsystems' sensors of the (true) model, built once per model."""
+    hit = _LAYOUTS.get(id(model))
+    if hit is None or hit[0] is not model:
+        hit = _LAYOUTS[id(model)] = (model, SensorLayout(model))
+    return hit[1]
 
 
 def control_step(k, sc, traj, plant, ctrl, bus, alloc):
     """One control step's computation from the plant's sensors: (u_M, u_I, u_b, compute time,
-    desired). The same data flow as the node graph."""
+    desired). The same data flow as the node graph: the subsystems' own readings
+    (sprbm_sim.sensors, what the simulator publishes) for the decentralized controllers, the whole
+    state for a centralized one, the bus's navigation state for the bus law."""
     from sprbm_sim.spatial import quat_to_rot
     t = k * sc.dt
     q, v = plant.q, plant.v
-    meas = Measurement(k, t, q.copy(), v, plant.cut_wrenches(), plant.cut_angles(), plant.independent_forces)
+    readings = sensor_layout(plant.model).read(plant)
+    meas = Measurement(k, t, q.copy(), v, plant.cut_wrenches(), plant.cut_angles(), plant.independent_forces,
+                       readings)
     qd, vd, ad = traj.at(k)
     bus_des = traj.bus_at(k)
     ad = ad.copy()
     ad[3:6] = bus_des[2]       # the bus's desired q_b' (pitch-only: the same in both frames)
-    des = Desired(qd, vd, ad)
-    u_b = bus.update(q[:3], quat_to_rot(q[3:7]), v[:3], v[3:6], bus_des)
+    des = Desired(qd, vd, ad, traj.independent_at(k))
+    bq, bv = readings.bus_q, readings.bus_v
+    u_b = bus.update(bq[:3], quat_to_rot(bq[3:7]), bv[:3], bv[3:6], bus_des)
     t0 = time.perf_counter()
     u_I = ctrl.update(meas, des, u_b)
     u_M = ctrl.motor_torques if getattr(ctrl, "returns_motor_torques", False) else alloc.allocate(q, u_I)
@@ -92,18 +114,16 @@ def control_step(k, sc, traj, plant, ctrl, bus, alloc):
 
 def _compiled_kind(ctrl, bus_held, compiled):
     """Which branch of closed_loop_kernel runs this controller, or None for the Python loop."""
-    from sprbm_control.controllers import BusRootedRecursiveController, CentralizedController, DecentralizedController
+    from sprbm_control.controllers import BusRootedRecursiveController, CentralizedController
+    from sprbm_control.dft import DecentralizedController, DecentralizedCoupledController
 
-    from .closed_loop import CENTRALIZED, DECENTRALIZED, RECURSIVE
+    from .closed_loop import CENTRALIZED, DECENTRALIZED, DECENTRALIZED_COUPLED, RECURSIVE
     if not compiled or bus_held:
         return None
     if type(ctrl) is BusRootedRecursiveController and ctrl.fused:
         return RECURSIVE
-    if type(ctrl) is CentralizedController:
-        return CENTRALIZED
-    if type(ctrl) is DecentralizedController:
-        return DECENTRALIZED
-    return None
+    return {CentralizedController: CENTRALIZED, DecentralizedController: DECENTRALIZED,
+            DecentralizedCoupledController: DECENTRALIZED_COUPLED}.get(type(ctrl))
 
 
 def run(controller="rft", scenario: Scenario | None = None, model=None, failed_motors=(), progress=None,
@@ -119,7 +139,7 @@ def run(controller="rft", scenario: Scenario | None = None, model=None, failed_m
         raise ValueError(f"duration must be positive, got {sc.duration}")
     model = model or ss.load_model()
     traj = desired_trajectory(model, sc)
-    nominal, ctrl, bus, alloc = make_stack(controller, sc, model, failed_motors, controller_obj)
+    nominal, ctrl, bus, alloc = make_stack(controller, sc, model, failed_motors, controller_obj, traj)
     from sprbm_sim.spatial import euler_zyx_to_rot, rot_to_quat
     q0 = ss.set_bus_pose(model, traj.q0.copy(), (0, 0, 0), rot_to_quat(euler_zyx_to_rot(sc.attitude_start)))
     plant = ss.Plant(model, q0, bus_motion=bus_motion_of(traj) if bus_held else None)
@@ -132,8 +152,9 @@ def run(controller="rft", scenario: Scenario | None = None, model=None, failed_m
     wall0 = time.perf_counter()
     from sprbm_control.bus import attitude_error
     from sprbm_sim.spatial import quat_to_rot
-    iq = [model.q_idx[model.body(j)] for j in JOINTS]
-    iv = [model.v_idx[model.body(j)] for j in JOINTS]
+    joints = topology(model).joints
+    iq = [model.q_idx[model.body(j)] for j in joints]
+    iv = [model.v_idx[model.body(j)] for j in joints]
     last = n
     kind = _compiled_kind(ctrl, bus_held, compiled)
     if kind is not None:

@@ -1,11 +1,15 @@
 """The bus-rooted recursive controller split into what each process of the node graph runs.
 
-ROS-free: a JointCore is one independent joint's controller, a BusRootCore the bus node's share
-of the recursion, combine_torques the allocator's last step. The offline controller
-(controllers.BusRootedRecursiveController) runs these same objects in sequence; the nodes run them
-across processes, turning each call's inputs and outputs into messages. One control step k:
+ROS-free. A JointCore is one independent joint's controller, built from its own subsystem's
+parameters only (a sprbm_sim.subsystem.SubsystemModel, as announced on SubsystemParameters) and
+fed its own sensors' readings (sprbm_sim.sensors) and its neighbours' pass messages; a
+BusRootCore is the bus node's share of the recursion (the bus's inertia only);
+combine_torques is the allocator's last step. The offline controller
+(controllers.BusRootedRecursiveController) runs the same subsystems' data, stacked, in one
+compiled call; the nodes run the cores across processes, turning each call's inputs and outputs
+into messages. One control step k:
 
-  pass 1, root -> end (twists):   bus state -> #1 -> #11, #21, #31;  #11 -> #12B
+  pass 1, root -> end (twists):   bus navigation -> #1 -> #11, #21, #31;  #11 -> #12B
   pass 2, end -> root (Eq. 25):   #12B -> #11;  #11, #21, #31 -> #1;  #1 -> bus
   pass 3, root -> end (accels):   bus -> #1 -> #11, #21, #31;  #11 -> #12B
   torques:                        #1, #11, #21, #31: (u0, u1); #12B: u_C  -> allocator -> u_M
@@ -17,28 +21,18 @@ import numpy as np
 from sprbm_sim._jit import njit
 from sprbm_sim.closure import cut_angles_kernel
 from sprbm_sim.kinematics import forward_kinematics
+from sprbm_sim.subsystem import SubsystemError, SubsystemModel
+from sprbm_sim.topology import topology
 
-from .laws import FiniteTimeGains, PDGains
-from .recursion import (DEFAULT_SPLIT, BusRoot, HybridBackward, HybridOutbound, Subsystem, ft_body_wrenches_kernel,
-                        hybrid_forward, motor_body_wrenches)
-
-JOINTS = ("1", "11", "21", "31", "12B")
-PASSIVE = "12B"          # its torque is delivered by the C motors (u_C), not by a motor at #12B
-
-
-def topology(model, split=None):
-    """(parent joint or None for the bus, children joints) of every subsystem."""
-    split = split or DEFAULT_SPLIT
-    owner = {}
-    for j, bodies in split.items():
-        for b in bodies:
-            owner[model.body(b)] = j
-    parent = {j: owner.get(int(model.parent[model.body(j)])) for j in JOINTS}
-    children = {j: [c for c in JOINTS if parent[c] == j] for j in JOINTS}
-    return parent, children
+from .laws import FiniteTimeGains, PDGains, gain_table
+from .recursion import (SCRATCH_SHAPE, BusRoot, HybridOutbound, ft_body_wrenches_kernel, hybrid_forward_kernel,
+                        subsystem_backward_with_children, subsystem_inbound)
 
 
 def alive_cut_mask(model, failed):
+    """(failed motor names, alive mask over the cut joints) after checking `failed` against the
+    whole model (the allocator's check; a joint process checks only its own cuts)."""
+    topo = topology(model)
     failed = tuple(str(f).lstrip("#") for f in (failed or ()))
     unknown = [f for f in failed if f not in model.motors]
     if unknown:
@@ -46,103 +40,135 @@ def alive_cut_mask(model, failed):
     alive = np.array([c not in failed for c in model.cut_names])
     if not alive.any():
         raise ValueError("all three C motors failed: theta_12B is unactuated")
-    if any(j in failed for j in JOINTS[:4]):
-        raise ValueError("a failed motor at #1, #11, #21 or #31 leaves its joint unactuated")
+    lost = [j for j in topo.joints if topo.actuated[j] and j in failed]
+    if lost:
+        raise ValueError(f"a failed motor at #{', #'.join(lost)} leaves its joint unactuated")
     return failed, alive
 
 
-class JointCore:
-    """One independent joint's controller: its subsystem, its law, its share of the passes."""
+def gains_row(law, index, ft_gains=None, pd_gains=None):
+    """The law's gains as the compiled pass reads them (7): Eq. (40)'s K_a1, K_a2, nu, K_z1,
+    K_z2, lambda_sig, Delta_sig, or Eq. (50)'s K_P, K_D (then zeros). index: the joint's row."""
+    if law == "pd":
+        g = pd_gains or PDGains.paper()
+        row = np.zeros(7)
+        row[:2] = g.K_P[index], g.K_D[index]
+        return row
+    return gain_table(ft_gains or FiniteTimeGains.paper())[index].copy()
 
-    def __init__(self, model_nominal, joint, law="ft", failed_motors=(), ft_gains=None, pd_gains=None):
-        m = model_nominal
-        if joint not in JOINTS:
-            raise ValueError(f"unknown joint {joint!r}; choose one of {', '.join(JOINTS)}")
+
+class JointCore:
+    """One independent joint's controller: its subsystem's own model, its law, its share of the
+    passes. Everything it reads is its own sensors' readings and its neighbours' messages."""
+
+    def __init__(self, sub: SubsystemModel, law="ft", gains=None, failed_motors=()):
+        if not isinstance(sub, SubsystemModel):
+            raise TypeError("JointCore takes its subsystem's SubsystemModel (SubsystemModel.from_model or "
+                            "the SubsystemParameters it announces)")
         if law not in ("ft", "pd"):
             raise ValueError(f"unknown law {law!r}: 'ft' (RFT, Eq. 40) or 'pd' (RPD, Eq. 50)")
-        self.model, self.joint, self.law = m, joint, law
-        self.index = JOINTS.index(joint)
-        self.sub = Subsystem(m, joint)
-        self.parent, children = topology(m)
-        self.parent, self.children = self.parent[joint], children[joint]
-        self.ftg = ft_gains or FiniteTimeGains.paper()
-        self.pdg = pd_gains or PDGains.paper()
-        self.qi = m.q_idx[m.body(joint)]
-        self.vi = m.v_idx[m.body(joint)]
-        my_bodies = set(self.sub.bodies.tolist())
-        self.cuts = [c for c in range(m.nc) if m.cut_a[c] in my_bodies or m.cut_b[c] in my_bodies]
-        self.cut_mask = np.array([c in self.cuts for c in range(m.nc)], dtype=np.bool_)
-        self.attach = {c: self.child_attach_body(c) for c in self.children}
-        self._backward = HybridBackward(self.sub, [self.attach[c] for c in self.children])
-        g, i = self.ftg, self.index
-        # the law's gains as the compiled pass reads them: Eq. (40)'s seven, or Eq. (50)'s K_P, K_D
-        self.gains_row = np.zeros(7)
-        if law == "pd":
-            self.gains_row[:2] = self.pdg.K_P[i], self.pdg.K_D[i]
-        else:
-            self.gains_row[:] = g.K_a1[i], g.K_a2[i], g.nu, g.K_z1[i], g.K_z2[i], g.lam_sig, g.delta_sig
-        # the per-step arrays, allocated once (this runs at 1 kHz in each joint process)
-        self._all_w = np.zeros((m.nb, 6))
-        self.wrenches = np.zeros((m.nb, 6))
+        if gains is None or np.shape(gains) != (7,):
+            raise ValueError("gains: the law's row of 7 numbers (distributed.gains_row)")
+        self.sub, self.joint, self.law = sub, sub.joint, law
+        self.kd = sub.kernel_data()
+        self.parent = sub.parent_joint or None
+        self.children = list(sub.children)
+        self.active = bool(sub.actuated)
+        self.gains_row = np.ascontiguousarray(gains, dtype=np.float64)
+        self.bodies = np.arange(1, sub.n + 1, dtype=np.int64)
+        self.attach = {c: int(b) for c, b in zip(sub.children, sub.child_attach)}
+        nb = sub.n + 1
+        z = np.zeros
+        self.X, self.V, self.V_t, self.Vd0 = z((nb, 6, 6)), z((nb, 6)), z((nb, 6)), z((nb, 6))
+        self.I_1, self.F0, self.F1, self.a0, self.a1 = z((nb, 6, 6)), z((nb, 6)), z((nb, 6)), z((nb, 6)), z((nb, 6))
+        self.wrenches, self._f_work, self._m_work = z((nb, 6)), z((nb, 6)), z((nb, 6))
+        self.S = z(SCRATCH_SHAPE)
         self._s3 = np.empty((10, 3))
-        self._no_qdd = np.zeros(m.nv)
-        self._angles = np.zeros(m.nc)
-        self._kin = (np.zeros((m.nb, 3, 3)), np.zeros((m.nb, 3)), np.zeros((m.nb, 3, 3)), np.zeros((m.nb, 6, 6)))  # R, p, Rrel, X
+        self._no_qdd = z(sub.nv)
+        self._all = np.ones(len(sub.cuts), dtype=np.bool_)
+        n = len(self.children)
+        self._cb = np.array([self.attach[c] for c in self.children], dtype=np.int64).reshape(n)
+        self._cI, self._cF0, self._cF1 = z((n, 6, 6)), z((n, 6)), z((n, 6))
+        self.q = self.v = None
+        self.qdd_cmd = 0.0
         self.set_failed(failed_motors)
 
-    def set_failed(self, failed):
-        _, alive = alive_cut_mask(self.model, failed)
-        self.motor_w = np.zeros((self.model.nb, 6))
-        for b, w in motor_body_wrenches(self.model, alive).items():
-            self.motor_w[b] = w
+    @classmethod
+    def from_model(cls, model_nominal, joint, law="ft", failed_motors=(), ft_gains=None, pd_gains=None):
+        """The core of `joint` from a whole (nominal) model: its slice, then the core."""
+        sub = SubsystemModel.from_model(model_nominal, joint)
+        return cls(sub, law, gains_row(law, topology(model_nominal).index(joint), ft_gains, pd_gains), failed_motors)
 
-    def child_attach_body(self, child_core_or_joint):
-        j = child_core_or_joint if isinstance(child_core_or_joint, str) else child_core_or_joint.joint
-        return int(self.model.parent[self.model.body(j)])
+    def set_failed(self, failed):
+        """The working C motors of its own cuts (names of failed motors; others are ignored)."""
+        self.motor_w = self.sub.motor_wrenches(failed)
 
     # pass 1 ---------------------------------------------------------------------------------
     def measure(self, q, v, desired):
-        """q (29), v (25): joint states; desired = (theta_d, theta_d', theta_d'') of this joint."""
-        self.q, self.v = q, v
+        """q, v: its own joints' readings (the subsystem's reading layout); desired = (theta_d,
+        theta_d', theta_d'') of its joint."""
+        self.q = np.ascontiguousarray(q, dtype=np.float64)
+        self.v = np.ascontiguousarray(v, dtype=np.float64)
         th_d, thd_d, thdd_d = desired
-        self.x1 = q[self.qi] - th_d
-        self.x2 = v[self.vi] - thd_d
+        self.x1 = self.q[0] - th_d          # its own joint is its first link's (revolute, first)
+        self.x2 = self.v[0] - thd_d
         self.qdd_d = thdd_d
 
-    def sense(self, ft, cut_angles=None):
-        """ft (nc, 6): the F/T readings (only this subsystem's cut joints are read); cut_angles:
-        the C1-C3 encoder angles (from the measured q by kinematics when not given). Pass 2 needs
-        them, pass 1 does not; a subsystem without a cut joint has no F/T wrench."""
-        if not self.cuts:
+    def sense(self, ft, cut_angles):
+        """ft (m, 6), cut_angles (m,): the F/T readings and C-motor encoder angles of its own
+        cuts (order of sub.cuts). Pass 2 needs them, pass 1 does not."""
+        if not len(self.sub.cuts):
             return
-        measured = cut_angles is not None
-        if measured:
-            self._angles[:] = cut_angles
-        subsystem_ft_wrenches(self.model.kd, np.ascontiguousarray(self.q, dtype=np.float64), *self._kin, measured,
-                              self._angles, np.ascontiguousarray(ft, dtype=np.float64), self.cut_mask, self.sub.bodies,
-                              self._all_w, self.wrenches, self._s3)
+        ft_own_wrenches(self.kd, np.ascontiguousarray(ft, dtype=np.float64),
+                        np.ascontiguousarray(cut_angles, dtype=np.float64), self._all, self.wrenches, self._s3)
 
     def inbound(self, V_parent, V_t_parent):
-        """Pass 1 at this joint; returns {child joint: (V, V_t)} of each child's attach body."""
-        self.sub.inbound_arrays(self.q, self.v, self._no_qdd, V_parent, V_t_parent, self._no_qdd[:6])
-        return {c: (self.sub.V[b].copy(), self.sub.V_t[b].copy()) for c, b in self.attach.items()}
+        """Pass 1 at this joint; returns {child joint: (V, V_t)} of each child's attach link."""
+        f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
+        subsystem_inbound(self.kd, self.bodies, 0, f(V_parent), f(V_t_parent), _ZERO6, self.q, self.v, self._no_qdd, self.X, self.V, self.V_t, self.Vd0, self.S)
+        return {c: (self.V[b].copy(), self.V_t[b].copy()) for c, b in self.attach.items()}
 
     # pass 2 ---------------------------------------------------------------------------------
     def backward(self, child_msgs):
-        """Pass 2: child_msgs {child joint: HybridOutbound}; returns this joint's HybridOutbound."""
-        return self._backward(self.wrenches, self.motor_w, [child_msgs[c] for c in self.children], self.law == "pd",
-                              self.gains_row, self.x1, self.x2, self.qdd_d, active=(self.joint != PASSIVE))
+        """Pass 2: child_msgs {child joint: HybridOutbound}; returns this joint's HybridOutbound
+        (new arrays: a message may keep them)."""
+        missing = [c for c in self.children if c not in child_msgs]
+        if missing:
+            raise ValueError(f"subsystem {self.joint}: no pass-2 message from {', '.join(missing)}")
+        for k, c in enumerate(self.children):
+            m = child_msgs[c]
+            self._cI[k], self._cF0[k], self._cF1[k] = m.I_1, m.F0, m.F1
+        I_c, F0_c, F1_c = np.zeros((6, 6)), np.zeros(6), np.zeros(6)
+        self.qdd_cmd = subsystem_backward_with_children(
+            self.kd, self.bodies, self.wrenches, self.motor_w, self._cb, self._cI, self._cF0, self._cF1, self.X,
+            self.V, self.V_t, self._f_work, self._m_work, self.I_1, self.F0, self.F1, self.S, self.law == "pd",
+            self.gains_row, float(self.x1), float(self.x2), float(self.qdd_d), self.active, I_c, F0_c, F1_c)
+        return HybridOutbound(I_c, F0_c, F1_c)
 
     # pass 3 ---------------------------------------------------------------------------------
     def forward(self, a0_parent, a1_parent):
         """Pass 3: returns ({child joint: (a0, a1)}, torque part) where the torque part is
-        (u0, u1) (u = u0 + u_C u1) for a motor joint, or (u_C, 0) for #12B."""
-        r0, r1 = hybrid_forward(self.sub, (a0_parent, a1_parent))
-        out = {c: (self.sub.a0[b].copy(), self.sub.a1[b].copy()) for c, b in self.attach.items()}
-        if self.joint == PASSIVE:
+        (u0, u1) (u = u0 + u_C u1) for a motor joint, or (u_C, 0) for the passive #12B."""
+        self.a0[0], self.a1[0] = a0_parent, a1_parent
+        r0, r1 = hybrid_forward_kernel(self.kd, self.bodies, self.X, self.I_1, self.F0, self.F1, self.a0, self.a1,
+                                       self.qdd_cmd, self.active, self.S)
+        out = {c: (self.a0[b].copy(), self.a1[b].copy()) for c, b in self.attach.items()}
+        if not self.active:
             self.beta = r1
-            return out, ((self.sub.qdd_cmd - r0) / r1, 0.0)
+            return out, ((self.qdd_cmd - r0) / r1, 0.0)
         return out, (r0, r1)
+
+
+_ZERO6 = np.zeros(6)
+_ZERO6.flags.writeable = False
+
+
+@njit(borrow=True)
+def ft_own_wrenches(kd, ft, angles, mask, out, s3):
+    """out (n + 1, 6): the wrenches of a subsystem's own cut F/T readings on its own links (the
+    constraint part, docs/control-design.md), at the C-motor encoder angles."""
+    out[:, :] = 0.0
+    ft_body_wrenches_kernel(kd, ft, angles, mask, out, s3)
 
 
 def cut_angles_of(model, q):
@@ -161,46 +187,39 @@ def cut_angles_from_q(kd, q, R, p, Rrel, X, out, s3):
     cut_angles_kernel(kd, R, out, s3)
 
 
-@njit(borrow=True)
-def subsystem_ft_wrenches(kd, q, R, p, Rrel, X, angles_given, angles, ft, cut_mask, bodies, all_w, out, s3):
-    """out[b] for the subsystem's bodies b: the wrenches of its cut joints' F/T readings (the
-    constraint part, control-notes 2), at the C1-C3 angles (from q by kinematics unless given)."""
-    if not angles_given:
-        cut_angles_from_q(kd, q, R, p, Rrel, X, angles, s3)
-    all_w[:, :] = 0.0
-    ft_body_wrenches_kernel(kd, ft, angles, cut_mask, all_w, s3)
-    for b in bodies:                    # only this subsystem's links; the cut's other side is not ours
-        for r in range(6):
-            out[b, r] = all_w[b, r]
-
-
 class BusRootCore:
-    """The bus node's share: the bus twist for pass 1, the root of pass 2, the start of pass 3."""
+    """The bus node's share: the bus twist for pass 1, the root of pass 2, the start of pass 3.
+    It holds the bus's own parameters only (SubsystemModel "bus")."""
 
-    def __init__(self, model_nominal):
-        self.root = BusRoot(model_nominal)
+    def __init__(self, bus: SubsystemModel):
+        if not isinstance(bus, SubsystemModel) or bus.joint != "bus":
+            raise TypeError("BusRootCore takes the bus's SubsystemModel (SubsystemModel.from_model(model, 'bus'))")
+        self.bus = bus
+        self.root = BusRoot(bus.kernel_data().I_body[1])
 
     @staticmethod
-    def twist(v):
-        """The bus's measured twist [omega; v] (bus frame) and its V_t (zero at the root)."""
-        return np.concatenate([v[3:6], v[0:3]]), np.zeros(6)
+    def twist(bus_v):
+        """The bus's measured twist [omega; v] (bus frame) from its navigation state
+        [v_b; omega_b], and its V_t (zero at the root)."""
+        return np.concatenate([bus_v[3:6], bus_v[0:3]]), np.zeros(6)
 
-    def accelerations(self, v, u_b, msg_from_1: HybridOutbound):
-        return self.root.accelerations(self.twist(v)[0], np.asarray(u_b, dtype=float), [msg_from_1])
+    def accelerations(self, bus_v, u_b, msg_from_1: HybridOutbound):
+        return self.root.accelerations(self.twist(bus_v)[0], np.asarray(u_b, dtype=float), [msg_from_1])
 
 
 def motor_sources(model):
-    """For each motor of u_M: the index of its joint in JOINTS (-1 for a C motor), and its cut
-    index (-1 for a tree motor); the tables of combine_torques_kernel."""
-    part = np.array([JOINTS.index(n) if n in JOINTS else -1 for n in model.motors], dtype=np.int64)
+    """For each motor of u_M: the row of its joint among the subsystems (-1 for a C motor), and
+    its cut index (-1 for a tree motor); the tables of combine_torques_kernel."""
+    joints = topology(model).joints
+    part = np.array([joints.index(n) if n in joints else -1 for n in model.motors], dtype=np.int64)
     cut = np.array([model.cut_names.index(n) if n in model.cut_names else -1 for n in model.motors], dtype=np.int64)
     return part, cut
 
 
 @njit(borrow=True)
 def combine_torques_kernel(parts, motor_part, motor_cut, alive_cuts, u_M):
-    """u_M from the joints' torque parts (rows in the order of JOINTS; the passive #12B's row
-    is (u_C, 0)): a tree motor gives u0 + u_C u1, a working C motor u_C, a failed one 0."""
+    """u_M from the joints' torque parts (rows in the subsystems' order; the passive #12B's row,
+    the last, is (u_C, 0)): a tree motor gives u0 + u_C u1, a working C motor u_C, a failed one 0."""
     u_C = parts[parts.shape[0] - 1, 0]
     for k in range(u_M.shape[0]):
         if motor_part[k] >= 0:
@@ -215,25 +234,22 @@ def combine_torques(model, parts, failed_motors=()):
     """The allocator's step for the bus-rooted controller: u_M from the joints' torque parts.
     parts: {joint: (u0, u1)} for #1, #11, #21, #31 and {"12B": (u_C, 0)}."""
     _, alive = alive_cut_mask(model, failed_motors)
-    table = np.array([parts[j] for j in JOINTS], dtype=float)
+    table = np.array([parts[j] for j in topology(model).joints], dtype=float)
     u_M = np.zeros(len(model.motors))
     combine_torques_kernel(table, *motor_sources(model), alive, u_M)
     return u_M
 
 
-def warm_up(model_nominal, law="ft"):
-    """Run every kernel a controller node uses once (JIT compile or cache load), so that no node
-    declares itself ready and then stalls the first control step."""
-    import sprbm_sim as ss
-    from .bus import BusController
-    from .controllers import BusRootedRecursiveController, Desired, Measurement
-    q = ss.table2_state(model_nominal, "flexion")
-    v = np.zeros(model_nominal.nv)
-    from .controllers import ReducedModel
-    ReducedModel(model_nominal).terms(q, v)                     # dft, cft
-    ctrl = BusRootedRecursiveController(model_nominal, law, fused=False)   # the nodes' per-core path
-    des = Desired(q, v, np.zeros(model_nominal.nv))
-    eye = np.eye(3)
-    z = np.zeros(3)
-    u_b = BusController.from_model(model_nominal).update(z, eye, z, z, (eye, z, z, z, z, z))
-    ctrl.update(Measurement(0, 0.0, q, v, np.zeros((model_nominal.nc, 6))), des, u_b)
+def warm_up_core(core):
+    """Run a joint core's kernels once on made-up readings (JIT compile or cache load), so that
+    its node does not declare itself ready and then stall the first control step."""
+    sub = core.sub
+    q = np.zeros(sub.nq)
+    for k in range(len(sub.spherical)):
+        q[len(sub.revolute) + 4 * k] = 1.0           # identity quaternions
+    core.measure(q, np.zeros(sub.nv), (0.0, 0.0, 0.0))
+    core.sense(np.zeros((len(sub.cuts), 6)), np.zeros(len(sub.cuts)))
+    core.inbound(np.zeros(6), np.zeros(6))
+    eye = np.eye(6)
+    core.backward({c: HybridOutbound(eye.copy(), np.zeros(6), np.zeros(6)) for c in core.children})
+    core.forward(np.zeros(6), np.zeros(6))

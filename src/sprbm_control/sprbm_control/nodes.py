@@ -1,11 +1,16 @@
 """The controllers' nodes (the package's only rclpy import): thin adapters between messages and
-the ROS-free cores of distributed.py / controllers.py. README, "The node graph".
+the ROS-free cores of distributed.py, dft.py and controllers.py (docs/decentralized.md has, per
+node, what it reads and sends).
 
-joint_controller (parameter joint: 1, 11, 21, 31 or 12B; law: rft | rpd | dft)
-bus_controller   (Eqs. 44-45, and the root of the bus-rooted recursion for rft / rpd)
-allocator        (combine u0 + u_C u1 for rft / rpd, Eq. (5) for dft / cft; failed_motors
-                  can change at run time and is announced on /sprbm/failed_motors)
-centralized_controller (cft in one node, in place of the five)
+joint_controller (parameter joint: 1, 11, 21, 31 or 12B; law: rft | rpd | dft): reads its own
+                 subsystem's sensors, the bus's navigation state (#1, rft / rpd) and its
+                 neighbours' pass messages; holds its subsystem's parameters only
+bus_controller   (Eqs. 44-45 on the bus's navigation state, and the root of the bus-rooted
+                  recursion for rft / rpd)
+allocator        (combine u0 + u_C u1 for rft / rpd, Eq. (5) along the desired motion for dft,
+                  Eq. (5) with the centralized node's G_IM for cft; failed_motors can change at
+                  run time and is announced on /sprbm/failed_motors)
+centralized_controller (cft in one node, in place of the five; it alone reads the ground truth)
 """
 from __future__ import annotations
 
@@ -16,43 +21,157 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rcl_interfaces.msg import SetParametersResult
 from geometry_msgs.msg import WrenchStamped
+from nav_msgs.msg import Odometry
 from std_msgs.msg import String
-from sprbm_interfaces.msg import (ForwardRecursion, InboundRecursion, JointTorque, MechanismState, MotorTorques,
-                                  OutboundRecursion, SubsystemParameters)
+from sprbm_interfaces.msg import (ForwardRecursion, InboundRecursion, JointTorque, MechanismState, MotorMap,
+                                  MotorTorques, OutboundRecursion, SubsystemParameters, SubsystemSensors)
 
 from sprbm_control.controllers import Desired, Measurement
-from sprbm_control.distributed import BusRootCore, alive_cut_mask, combine_torques_kernel, motor_sources
+from sprbm_control.distributed import (BusRootCore, JointCore, alive_cut_mask, combine_torques_kernel, gains_row,
+                                       motor_sources, warm_up_core)
 from sprbm_control.recursion import HybridOutbound
 from sprbm_sim.spatial import quat_to_rot
+from sprbm_sim.subsystem import SubsystemError, SubsystemModel
+from sprbm_sim.topology import BUS, topology
 
-from sprbm_sim import topics as T
+from sprbm_sim import cdr, topics as T
 from sprbm_sim.node import (LATCHED_QOS, Diagnostics, Loan, ParameterError, Readiness, as_sequence, data_publisher,
-                            data_subscription, declare, finite, spin_node, stamp_of, step_of)
+                            data_subscription, declare, finite, spin_node, stamp_of)
 
-LAWS = ("rft", "rpd", "dft", "cft")
+JOINT_LAWS = ("rft", "rpd", "dft")
+LAWS = JOINT_LAWS + ("cft",)
+_PD = {"rft": "ft", "rpd": "pd"}
 
 
 def _common(node, need_law=True):
-    """Parameters shared by the controllers' nodes, validated at start."""
+    """Parameters shared by the controllers' nodes, validated at start; the nominal model (the
+    node keeps only the part it needs) and the scenario."""
     import os
     import sprbm_sim as ss
-    from sprbm_control.trajectory import DesiredTrajectory, Scenario
+    from sprbm_control.trajectory import Scenario
     dt = declare(node, "dt", 1e-3, lambda x: x > 0, "a positive step in seconds")
     duration = declare(node, "duration", 20.0, lambda x: x > 0, "positive seconds")
     ratio = declare(node, "mass_ratio", 5.0 / 6.0, lambda x: x > 0, "positive")
     model_file = declare(node, "model_file", "", lambda p: p == "" or os.path.isfile(p), "no such file")
     law = declare(node, "law", "rft", lambda x: x in LAWS, f"one of {', '.join(LAWS)}") if need_law else None
     failed = [f for f in declare(node, "failed_motors", [""]) if f]
-    model = ss.load_model(model_file or None)
     nominal = ss.load_model(model_file or None, scale=ratio)
-    unknown = [f for f in failed if f.lstrip("#") not in model.motors]
+    unknown = [f for f in failed if f.lstrip("#") not in nominal.motors]
     if unknown:
         raise ParameterError(f"parameter 'failed_motors': unknown motor {unknown[0]!r}")
     sc = Scenario(dt=dt, duration=duration, mass_ratio=ratio)
-    traj = DesiredTrajectory(model, sc, table=False)
-    from sprbm_control.distributed import warm_up
-    warm_up(nominal, "pd" if law == "rpd" else "ft")
-    return dict(dt=dt, model=model, nominal=nominal, law=law, failed=failed, sc=sc, traj=traj)
+    return dict(dt=dt, nominal=nominal, law=law, failed=failed, sc=sc)
+
+
+def _plan(nominal, sc):
+    """The mission plan (desired motion of every independent joint and of the bus), known before
+    the run; built from the model file's Table II states."""
+    from sprbm_control.trajectory import DesiredTrajectory
+    return DesiredTrajectory(nominal, sc, table=False)
+
+
+# -- SubsystemParameters <-> SubsystemModel --------------------------------------------------
+
+def parameters_message(sub: SubsystemModel):
+    """The SubsystemParameters message that announces `sub` (every field of it)."""
+    f = lambda a: as_sequence(np.asarray(a, dtype=np.float64).ravel())
+    origin = np.concatenate([sub.R_place.reshape(-1, 9), sub.p_place], axis=1)
+    cut_origin = np.concatenate([sub.cut_R.reshape(-1, 9), sub.cut_p.reshape(-1, 3)], axis=1)
+    return SubsystemParameters(
+        joint=sub.joint, actuated=bool(sub.actuated), parent_joint=sub.parent_joint, parent_body=sub.parent_body,
+        bodies=list(sub.bodies), joint_names=list(sub.joint_names),
+        joint_type=bytes(int(t) for t in sub.joint_type), parent=[int(p) for p in sub.parent], axis=f(sub.axis),
+        origin=f(origin), mass=f(sub.mass), com=f(sub.com), inertia=f(sub.J_C), children=list(sub.children),
+        child_attach=[int(a) for a in sub.child_attach], cuts=list(sub.cuts),
+        cut_side_a=[bool(a) for a in sub.cut_side_a], cut_body=[int(b) for b in sub.cut_body],
+        cut_origin=f(cut_origin), cut_axis=f(sub.cut_axis), cut_motor=[bool(m) for m in sub.cut_motor])
+
+
+def subsystem_from_message(msg) -> SubsystemModel:
+    """The SubsystemModel a SubsystemParameters message announces (SubsystemError, one line,
+    when a field has the wrong size)."""
+    n, m = len(msg.bodies), len(msg.cuts)
+    where = f"subsystem parameters of {msg.joint!r}"
+
+    def arr(name, shape, dtype=np.float64):
+        a = np.array(getattr(msg, name), dtype=dtype)
+        if a.size != int(np.prod(shape)):
+            raise SubsystemError(f"{where}: {name} has {a.size} numbers, expected {int(np.prod(shape))}")
+        return a.reshape(shape)
+    origin, cut_origin = arr("origin", (n, 12)), arr("cut_origin", (m, 12))
+    return SubsystemModel(
+        joint=str(msg.joint), actuated=bool(msg.actuated), parent_joint=str(msg.parent_joint),
+        parent_body=str(msg.parent_body), bodies=tuple(msg.bodies), joint_names=tuple(msg.joint_names),
+        joint_type=np.frombuffer(bytes(msg.joint_type), dtype=np.uint8).astype(np.int64),
+        parent=arr("parent", (n,), np.int64), axis=arr("axis", (n, 3)),
+        R_place=origin[:, :9].reshape(n, 3, 3).copy(), p_place=origin[:, 9:].copy(), mass=arr("mass", (n,)),
+        com=arr("com", (n, 3)), J_C=arr("inertia", (n, 3, 3)), children=tuple(msg.children),
+        child_attach=arr("child_attach", (len(msg.children),), np.int64), cuts=tuple(msg.cuts),
+        cut_side_a=arr("cut_side_a", (m,), bool), cut_body=arr("cut_body", (m,), np.int64),
+        cut_R=cut_origin[:, :9].reshape(m, 3, 3).copy(), cut_p=cut_origin[:, 9:].copy(),
+        cut_axis=arr("cut_axis", (m, 3)), cut_motor=arr("cut_motor", (m,), bool))
+
+
+def _announce(node, sub):
+    """Publish the subsystem's parameters once, latched; returns the message."""
+    msg = parameters_message(sub)
+    node.pub_params = node.create_publisher(SubsystemParameters, T.PARAMS, LATCHED_QOS)
+    node.pub_params.publish(msg)
+    return msg
+
+
+class SensorReader:
+    """A subsystem's SubsystemSensors message (the object, or its serialized bytes from a raw
+    subscription) as its core's arrays: (step, (q, v) in the subsystem's reading layout
+    (sprbm_sim.subsystem), the C-motor encoder angles and the F/T readings of its cuts); the
+    reading is None when the message does not fit the subsystem (names, sizes, non-finite)."""
+
+    def __init__(self, sub):
+        self.n_rev, self.n_sph, self.m = len(sub.revolute), len(sub.spherical), len(sub.cuts)
+        self.names = [sub.joint_names[k] for k in sub.revolute] + list(sub.cuts)
+        self.spherical = [sub.joint_names[k] for k in sub.spherical]
+        self.cuts = list(sub.cuts)
+
+    def read(self, msg):
+        if isinstance(msg, (bytes, bytearray, memoryview)):
+            try:
+                step, _, names, pos, vel, sph, ori, av, fts, ft = cdr.subsystem_sensors(msg)
+            except cdr.CDRError:
+                return -1, None
+        else:
+            js = msg.joints
+            step, names, sph, fts = int(msg.step), js.name, msg.spherical, msg.ft_sensors
+            pos, vel, ori, av, ft = (np.frombuffer(a) for a in (js.position, js.velocity, msg.orientation,
+                                                                 msg.angular_velocity, msg.ft))
+        nj = self.n_rev + self.m
+        if names != self.names or sph != self.spherical or fts != self.cuts or \
+                not finite(pos, vel, ori, av, ft, sizes=(nj, nj, 4 * self.n_sph, 3 * self.n_sph, 6 * self.m)):
+            return int(step), None
+        n = self.n_rev
+        q = np.concatenate((pos[:n], ori))
+        v = np.concatenate((vel[:n], av))
+        return int(step), (q, v, pos[n:].copy(), ft.reshape(self.m, 6).copy())
+
+
+def bus_state_of(od, dt):
+    """(step, bus_q (7), bus_v (6)) of a nav_msgs/Odometry (the object or its serialized bytes):
+    position, quaternion [w, x, y, z], and the twist [v_b; omega_b] in the bus frame
+    (child_frame_id b); the state is None if non-finite or unreadable."""
+    if isinstance(od, (bytes, bytearray, memoryview)):
+        try:
+            (sec, nsec), bq, bv = cdr.odometry(od)
+        except cdr.CDRError:
+            return -1, None
+    else:
+        p, o = od.pose.pose.position, od.pose.pose.orientation
+        lin, ang = od.twist.twist.linear, od.twist.twist.angular
+        sec, nsec = od.header.stamp.sec, od.header.stamp.nanosec
+        bq = np.array((p.x, p.y, p.z, o.w, o.x, o.y, o.z))
+        bv = np.array((lin.x, lin.y, lin.z, ang.x, ang.y, ang.z))
+    k = int(round((sec + nsec * 1e-9) / dt))
+    if not finite(bq, bv):
+        return k, None
+    return k, (bq, bv)
 
 
 class _StepBuffer:
@@ -80,39 +199,50 @@ class _StepBuffer:
 
 
 class JointControllerNode(Node):
+    """One independent joint's controller. It holds its own subsystem's parameters (announced on
+    /sprbm/subsystem_parameters; its core is built from that message alone) and its own joint's
+    desired motion, and reads its own sensors and its neighbours' messages, nothing else."""
+
     def __init__(self, name=None, **overrides):
         joint = str(overrides.get("joint", "")) if overrides else ""
         super().__init__(name or (f"joint_controller_{joint}" if joint else "joint_controller"),
                          parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
-        from sprbm_control.distributed import JointCore
-        self.joint = declare(self, "joint", "", lambda j: j in T.JOINTS, f"one of {', '.join(T.JOINTS)}", as_str=True)
+        self.joint = declare(self, "joint", "", None, as_str=True)
         c = _common(self)
-        if c["law"] == "cft":
-            raise ParameterError("law 'cft' runs in the centralized_controller node, not in a joint controller")
-        self.dt, self.model, self.law, self.traj = c["dt"], c["model"], c["law"], c["traj"]
-        m = c["nominal"]
-        self.nominal = m
+        joints = topology(c["nominal"]).joints
+        if self.joint not in joints:
+            raise ParameterError(f"parameter 'joint' = {self.joint!r} is invalid: one of {', '.join(joints)}")
+        if c["law"] not in JOINT_LAWS:
+            raise ParameterError(f"law {c['law']!r} runs in the centralized_controller node, not in a joint controller")
+        self.dt, self.law = c["dt"], c["law"]
+        index = joints.index(self.joint)
+        plan = _plan(c["nominal"], c["sc"])
+        # the slice of the model file this process holds, announced; the core is built from the
+        # announced message alone (no other subsystem's parameters in this process)
+        self.params = _announce(self, SubsystemModel.from_model(c["nominal"], self.joint))
+        self.sub = subsystem_from_message(self.params)
+        self.desired = np.ascontiguousarray(plan.independent_table()[:, index, :])    # (n, 3): its own joint
+        self.reader = SensorReader(self.sub)
         self.diag = Diagnostics(self, self.get_name())
         self.buf = _StepBuffer()
         self.passes = 0                         # of this step's recursion passes (1-3), done
         self.stamp = None                       # this step's one Time, shared by its messages
-        self.recursive = self.law in ("rft", "rpd")
+        self.recursive = self.law in _PD
         pubs, subs = [], []
-        self.sub_mech = data_subscription(self, MechanismState, T.MECHANISM, self._on_mech)
-        subs.append(self.sub_mech)
+        subs.append(data_subscription(self, SubsystemSensors, T.sensors(self.joint), self._on_sensors, raw=True))
         self.pub_tau = data_publisher(self, JointTorque, T.JOINT_TORQUE)
         self.loan_tau = Loan(self.pub_tau, JointTorque, joint=self.joint)
         pubs.append(self.pub_tau)
         if self.recursive:
-            self.core = JointCore(m, self.joint, "ft" if self.law == "rft" else "pd", c["failed"])
-            self.ind_row = list(self.traj.ind_q).index(self.core.qi)      # this joint's row of the desired motion
-            self._ft = np.zeros((self.model.nc, 6))
-            self._ft_keys = {ci: f"ft{ci}" for ci in self.core.cuts}
-            self._p2_keys = frozenset([f"out{ch}" for ch in self.core.children] + list(self._ft_keys.values()))  # pass 2's inputs
-            for ci in self.core.cuts:
-                cut = self.model.cut_names[ci]
-                subs.append(data_subscription(self, WrenchStamped, T.ft(cut), lambda msg, ci=ci: self._on_ft(ci, msg)))
-            if self.core.parent is not None:
+            law = _PD[self.law]
+            self.core = JointCore(self.sub, law, gains_row(law, index), c["failed"])
+            warm_up_core(self.core)
+            p2 = [f"out{ch}" for ch in self.core.children]
+            self._p1_keys = frozenset(["sens", "bus" if self.core.parent is None else "in"])
+            self._p2_keys = frozenset(p2 + ["sens"])
+            if self.core.parent is None:
+                subs.append(data_subscription(self, Odometry, T.BUS_STATE, self._on_bus, raw=True))
+            else:
                 subs.append(data_subscription(self, InboundRecursion, T.inbound(self.joint), self._on_in))
             subs.append(data_subscription(self, ForwardRecursion, T.forward(self.joint), self._on_fwd))
             if self.core.children:
@@ -123,24 +253,23 @@ class JointControllerNode(Node):
             self.loan_in = {ch: Loan(p, InboundRecursion, from_joint=self.joint, to_joint=ch) for ch, p in self.pub_in.items()}
             self.loan_fwd = {ch: Loan(p, ForwardRecursion, from_joint=self.joint, to_joint=ch)
                              for ch, p in self.pub_fwd.items()}
-            self.loan_out = Loan(self.pub_out, OutboundRecursion, from_joint=self.joint, to_joint=self.core.parent or "bus")
+            self.loan_out = Loan(self.pub_out, OutboundRecursion, from_joint=self.joint, to_joint=self.core.parent or BUS)
             pubs += list(self.pub_in.values()) + list(self.pub_fwd.values()) + [self.pub_out]
-            self.sub_failed = self.create_subscription(String, T.FAILED_MOTORS, self._on_failed, LATCHED_QOS)
+            if self.sub.cut_motor.any():        # only a subsystem with C motors on its cuts needs them
+                self.sub_failed = self.create_subscription(String, T.FAILED_MOTORS, self._on_failed, LATCHED_QOS)
         else:
-            from sprbm_control.controllers import DecentralizedController
-            self.dft = DecentralizedController(m)
-        self._announce_parameters(m)
+            from sprbm_control.dft import dft_law_kernel, dft_schedule
+            from sprbm_control.laws import FiniteTimeGains, gain_table
+            # Eq. (49)'s M_ii and F* per unit squared rate along the desired motion, tabulated
+            # before the run from the nominal model (dft.py); the process keeps its own columns
+            sched = dft_schedule(c["nominal"], _closed_plan(c["nominal"], c["sc"]).q, allocation=False)
+            self.M_ii = np.ascontiguousarray(sched.M_ii[:, index:index + 1])
+            self.c_sq = np.ascontiguousarray(sched.c[:, index:index + 1])
+            self.gains = np.ascontiguousarray(gain_table(FiniteTimeGains.paper())[index:index + 1])
+            self._law = dft_law_kernel
+            self._u = np.zeros(1)
+            self._law(0, self.M_ii, self.c_sq, self.gains, np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), self._u)
         self.ready = Readiness(self, pubs, subs)
-
-    def _announce_parameters(self, m):
-        """The subsystem's geometry and mass parameters, once, latched (communicated information)."""
-        from sprbm_control.recursion import DEFAULT_SPLIT
-        bodies = list(DEFAULT_SPLIT[self.joint])
-        idx = [m.body(b) for b in bodies]
-        self.pub_params = self.create_publisher(SubsystemParameters, T.PARAMS, LATCHED_QOS)
-        self.pub_params.publish(SubsystemParameters(
-            joint=self.joint, bodies=bodies, mass=[float(m.mass[i]) for i in idx],
-            com=[float(x) for i in idx for x in m.com[i]], inertia=[float(x) for i in idx for x in m.J_C[i].ravel()]))
 
     # -- inputs -----------------------------------------------------------------------------
     def _accept(self, k, kind, value):
@@ -150,28 +279,27 @@ class JointControllerNode(Node):
         elif r == "now":
             self.update()
 
-    def _on_mech(self, msg):
-        if not finite(msg.q, msg.v, sizes=(self.model.nq, self.model.nv)):
-            self.diag.report("bad message", f"mechanism state for step {msg.step}: wrong size or non-finite, dropped")
+    def _on_sensors(self, msg):
+        k, reading = self.reader.read(msg)
+        if reading is None:
+            self.diag.report("bad message", f"sensors for step {k}: names, sizes or values do not fit "
+                             f"subsystem {self.joint}, dropped")
             return
-        k = int(msg.step)
-        if k < self.buf.k:
-            self.diag.report("stale message", f"mechanism state for step {k} at step {self.buf.k}: dropped")
+        if k < self.buf.k or (k == self.buf.k and "sens" in self.buf.data):
+            self.diag.report("stale message", f"sensors for step {k} at step {self.buf.k}: dropped")
             return
         if k > self.buf.k:
             self.buf.start(k)
             self.passes, self.stamp = 0, stamp_of(k, self.dt)
-        self.buf.data["mech"] = (np.array(msg.q), np.array(msg.v))
+        self.buf.data["sens"] = reading
         self.update()
 
-    def _on_ft(self, ci, msg):
-        w = msg.wrench
-        m, f = w.torque, w.force
-        reading = (m.x, m.y, m.z, f.x, f.y, f.z)                 # [moment; force], as ft rows
-        if not finite(reading):
-            self.diag.report("bad message", "F/T wrench non-finite, dropped")
+    def _on_bus(self, msg):
+        k, st = bus_state_of(msg, self.dt)
+        if st is None:
+            self.diag.report("bad message", f"bus navigation state for step {k}: non-finite or unreadable, dropped")
             return
-        self._accept(step_of(msg.header.stamp, self.dt), self._ft_keys[ci], reading)
+        self._accept(k, "bus", st[1])
 
     def _on_in(self, msg):
         if not finite(msg.twist, msg.accel_nonlinear, sizes=(6, 6)):
@@ -196,31 +324,29 @@ class JointControllerNode(Node):
 
     def _on_failed(self, msg):
         failed = [f for f in msg.data.split(",") if f]
-        try:
-            self.core.set_failed(failed)
-            self.get_logger().info(f"failed motors now: {failed or 'none'}")
-        except ValueError as exc:
-            self.diag.report("bad message", f"failed motors {msg.data!r}: {exc}")
+        self.core.set_failed(failed)
+        self.get_logger().info(f"failed motors now: {failed or 'none'}")
 
     # -- one control step, as far as the inputs allow -----------------------------------------
     def update(self):
         d, k = self.buf.data, self.buf.k
-        if self.passes == 3 or "mech" not in d:
+        if self.passes == 3 or "sens" not in d:
             return
         st = self.stamp
-        q, v = d["mech"]
-        if not self.recursive:
-            des = Desired(*self.traj.sparse_at(k))
-            u = self.dft.update(Measurement(k, k * self.dt, q, v, np.zeros((3, 6))), des)
-            publish_torque(self.loan_tau, st, k, float(u[T.JOINTS.index(self.joint)]), 0.0)
+        q, v, enc, ft = d["sens"]
+        des = self.desired[min(k, len(self.desired) - 1)]
+        if not self.recursive:                  # DFT: its own encoder and its schedule only
+            self._law(k, self.M_ii, self.c_sq, self.gains, np.array([q[0] - des[0]]), np.array([v[0] - des[1]]),
+                      des[2:3], v[0:1], self._u)
+            publish_torque(self.loan_tau, st, k, float(self._u[0]), 0.0)
             self.passes = 3
             return
         core = self.core
         if self.passes == 0:
-            if core.parent is not None and "in" not in d:
+            if not d.keys() >= self._p1_keys:
                 return
-            core.measure(q, v, self.traj.independent_at(k)[self.ind_row])
-            V, V_t = BusRootCore.twist(v) if core.parent is None else d["in"]
+            core.measure(q, v, des)
+            V, V_t = BusRootCore.twist(d["bus"]) if core.parent is None else d["in"]
             for ch, (Vc, Vtc) in core.inbound(V, V_t).items():
                 m = self.loan_in[ch].take()
                 m.header.stamp, m.step, m.twist, m.accel_nonlinear = st, k, Vc, Vtc
@@ -229,9 +355,7 @@ class JointControllerNode(Node):
         if self.passes == 1:
             if not d.keys() >= self._p2_keys:
                 return
-            for ci in core.cuts:
-                self._ft[ci] = d[self._ft_keys[ci]]
-            core.sense(self._ft)
+            core.sense(ft, enc)
             o = core.backward({ch: d["out" + ch] for ch in core.children})
             m = self.loan_out.take()
             m.header.stamp, m.step, m.i_1, m.f_tx, m.f_tx_per_uc = st, k, o.I_1.ravel(), o.F0, o.F1
@@ -247,6 +371,13 @@ class JointControllerNode(Node):
             self.passes = 3
 
 
+def _closed_plan(nominal, sc):
+    """The mission plan with every joint's desired configuration (closure solved), for the
+    schedules tabulated before the run (DFT)."""
+    from sprbm_control.trajectory import DesiredTrajectory
+    return DesiredTrajectory(nominal, sc)
+
+
 def publish_torque(loan, stamp, k, torque, torque_per_uc):
     """One JointTorque of step k, filled into `loan` (a Loan of JointTorque for one joint) and
     published by the loan's publisher."""
@@ -256,44 +387,53 @@ def publish_torque(loan, stamp, k, torque, torque_per_uc):
 
 
 class BusControllerNode(Node):
-    """Eqs. (44)-(45) on the bus state; for rft / rpd also the root of the recursion (pass 2 ->
-    pass 3): the bus's articulated equation with this step's u_b."""
+    """Eqs. (44)-(45) on the bus's navigation state; for rft / rpd also the root of the
+    recursion (pass 2 -> pass 3): the bus's articulated equation with this step's u_b. It holds
+    the bus's own parameters only (nominal mass and inertia)."""
 
     def __init__(self, name="bus_controller", **overrides):
         super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
         from sprbm_control.bus import BusController
         c = _common(self)
-        self.dt, self.model, self.law, self.traj = c["dt"], c["model"], c["law"], c["traj"]
-        self.bus = BusController.from_model(c["nominal"])
-        self.root = BusRootCore(c["nominal"])
-        self.recursive = self.law in ("rft", "rpd")
+        self.dt, self.law = c["dt"], c["law"]
+        self.bus_table = _plan(c["nominal"], c["sc"]).bus_table()
+        self.params = _announce(self, SubsystemModel.from_model(c["nominal"], BUS))
+        bus = subsystem_from_message(self.params)
+        self.bus = BusController(float(bus.mass[0]), bus.J_C[0].copy())
+        self.root = BusRootCore(bus)
+        self.recursive = self.law in _PD
         self.diag = Diagnostics(self, name)
         self.buf = _StepBuffer()
         self.u_b = self.stamp = None
-        subs = [data_subscription(self, MechanismState, T.MECHANISM, self._on_mech)]
+        subs = [data_subscription(self, Odometry, T.BUS_STATE, self._on_bus, raw=True)]
         self.pub_wb = data_publisher(self, WrenchStamped, T.BUS_WRENCH)
         self.loan_wb = Loan(self.pub_wb, WrenchStamped, frame_id="b")
         pubs = [self.pub_wb]
         if self.recursive:
-            subs.append(data_subscription(self, OutboundRecursion, T.outbound("bus"), self._on_out))
-            self.pub_fwd = data_publisher(self, ForwardRecursion, T.forward("1"))
-            self.loan_fwd = Loan(self.pub_fwd, ForwardRecursion, from_joint="bus", to_joint="1")
-            pubs.append(self.pub_fwd)
+            self.children = list(bus.children)
+            subs.append(data_subscription(self, OutboundRecursion, T.outbound(BUS), self._on_out))
+            self.pub_fwd = {ch: data_publisher(self, ForwardRecursion, T.forward(ch)) for ch in self.children}
+            self.loan_fwd = {ch: Loan(p, ForwardRecursion, from_joint=BUS, to_joint=ch) for ch, p in self.pub_fwd.items()}
+            pubs += list(self.pub_fwd.values())
         self.ready = Readiness(self, pubs, subs)
         self.sent_fwd = -1
 
-    def _on_mech(self, msg):
-        if not finite(msg.q, msg.v, sizes=(self.model.nq, self.model.nv)):
-            self.diag.report("bad message", f"mechanism state for step {msg.step}: rejected")
+    def _bus_desired(self, k):
+        k = min(k, len(self.bus_table[0]) - 1)
+        return tuple(x[k] for x in self.bus_table)
+
+    def _on_bus(self, msg):
+        k, state = bus_state_of(msg, self.dt)
+        if state is None:
+            self.diag.report("bad message", f"bus navigation state for step {k}: non-finite, rejected")
             return
-        k = int(msg.step)
         if k <= self.buf.k:
-            self.diag.report("stale message", f"mechanism state for step {k} at step {self.buf.k}: dropped")
+            self.diag.report("stale message", f"bus navigation state for step {k} at step {self.buf.k}: dropped")
             return
         self.buf.start(k)
-        q, v = np.array(msg.q), np.array(msg.v)
-        self.v = v
-        self.u_b = self.bus.update(q[:3], quat_to_rot(q[3:7]), v[:3], v[3:6], self.traj.bus_at(k))
+        bq, bv = state
+        self.bus_v = bv
+        self.u_b = self.bus.update(bq[:3], quat_to_rot(bq[3:7]), bv[:3], bv[3:6], self._bus_desired(k))
         w = self.loan_wb.take()
         w.header.stamp = self.stamp = stamp_of(k, self.dt)
         f, mo = w.wrench.force, w.wrench.torque
@@ -302,44 +442,60 @@ class BusControllerNode(Node):
         self.update()
 
     def _on_out(self, msg):
-        if not finite(msg.i_1, msg.f_tx, msg.f_tx_per_uc, sizes=(36, 6, 6)):
-            self.diag.report("bad message", f"outbound for step {msg.step}: rejected")
+        if msg.from_joint not in self.children or not finite(msg.i_1, msg.f_tx, msg.f_tx_per_uc, sizes=(36, 6, 6)):
+            self.diag.report("bad message", f"outbound for step {msg.step} from {msg.from_joint!r}: rejected")
             return
-        r = self.buf.put(int(msg.step), "out", HybridOutbound(msg.i_1.reshape(6, 6), msg.f_tx, msg.f_tx_per_uc))
+        r = self.buf.put(int(msg.step), f"out{msg.from_joint}",
+                         HybridOutbound(msg.i_1.reshape(6, 6), msg.f_tx, msg.f_tx_per_uc))
         if r == "stale":
             self.diag.report("stale message", f"outbound for step {msg.step} at step {self.buf.k}: dropped")
         elif r == "now":
             self.update()
 
     def update(self):
-        k = self.buf.k
-        if not self.recursive or "out" not in self.buf.data or self.sent_fwd == k or self.u_b is None:
+        k, d = self.buf.k, self.buf.data
+        if not self.recursive or self.sent_fwd == k or self.u_b is None:
             return
-        a0, a1 = self.root.accelerations(self.v, self.u_b, self.buf.data["out"])
-        m = self.loan_fwd.take()
-        m.header.stamp, m.step, m.accel, m.accel_per_uc = self.stamp, k, a0, a1
-        self.pub_fwd.publish(m)
+        if not all(f"out{ch}" in d for ch in self.children):
+            return
+        a0, a1 = self.root.root.accelerations(BusRootCore.twist(self.bus_v)[0], self.u_b,
+                                              [d[f"out{ch}"] for ch in self.children])
+        for ch in self.children:
+            m = self.loan_fwd[ch].take()
+            m.header.stamp, m.step, m.accel, m.accel_per_uc = self.stamp, k, a0, a1
+            self.pub_fwd[ch].publish(m)
         self.sent_fwd = k
 
 
 class AllocatorNode(Node):
+    """u_I (or the recursion's torque parts) to the seven motors u_M. It reads the joints'
+    torques only (and, for cft, the centralized node's G_IM of the step)."""
+
     def __init__(self, name="allocator", **overrides):
         super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
         from sprbm_control.allocation import Allocator
         c = _common(self)
-        self.dt, self.model, self.law = c["dt"], c["model"], c["law"]
+        nominal = c["nominal"]
+        self.dt, self.law = c["dt"], c["law"]
+        self.joints = topology(nominal).joints
+        self.motors, self.cut_names = nominal.motors, nominal.cut_names
         self.failed = list(c["failed"])
-        self.alloc = Allocator(c["nominal"], self.failed)
-        self.motor_sources = motor_sources(self.model)
-        self.alive_cuts = alive_cut_mask(self.model, self.failed)[1]
+        self._model = nominal                   # the motors and cut joints, for failed_motors checks
+        self.alloc = Allocator(nominal, self.failed)
+        self.motor_sources = motor_sources(nominal)
+        self.alive_cuts = alive_cut_mask(nominal, self.failed)[1]
         self.diag = Diagnostics(self, name)
         self.buf = _StepBuffer()
         self.sent = -1
         subs = [data_subscription(self, JointTorque, T.JOINT_TORQUE, self._on_tau)]
-        if self.law in ("dft", "cft"):
-            subs.append(data_subscription(self, MechanismState, T.MECHANISM, self._on_mech))
+        if self.law == "cft":
+            subs.append(data_subscription(self, MotorMap, T.MOTOR_MAP, self._on_map))
+        if self.law == "dft":
+            from sprbm_control.dft import dft_schedule
+            # Eq. (5) along the desired motion, tabulated before the run (dft.py)
+            self.schedule = dft_schedule(nominal, _closed_plan(nominal, c["sc"]).q, self.alloc.alive)
         self.pub = data_publisher(self, MotorTorques, T.MOTOR_TORQUES)
-        self.loan = Loan(self.pub, MotorTorques, names=list(self.model.motors))
+        self.loan = Loan(self.pub, MotorTorques, names=list(self.motors))
         self.pub_failed = self.create_publisher(String, T.FAILED_MOTORS, LATCHED_QOS)
         self.pub_failed.publish(String(data=",".join(self.failed)))
         self.add_on_set_parameters_callback(self._on_params)
@@ -350,8 +506,11 @@ class AllocatorNode(Node):
             if p.name == "failed_motors":
                 failed = [f for f in p.value if f]
                 try:
-                    alive = alive_cut_mask(self.model, failed)[1]
+                    alive = alive_cut_mask(self._model, failed)[1]
                     self.alloc.set_failed(failed)
+                    if self.law == "dft":
+                        from sprbm_control.dft import with_motors
+                        self.schedule = with_motors(self.schedule, self.alloc.alive)
                 except ValueError as exc:
                     return SetParametersResult(successful=False, reason=str(exc))
                 self.failed, self.alive_cuts = failed, alive
@@ -367,29 +526,36 @@ class AllocatorNode(Node):
         else:
             self.update()
 
-    def _on_mech(self, msg):
-        if not finite(msg.q, sizes=(self.model.nq,)):
-            self.diag.report("bad message", f"mechanism state for step {msg.step}: rejected")
+    def _on_map(self, msg):
+        nj, nm = len(self.joints), len(self.motors)
+        if (msg.rows, msg.cols) != (nj, nm) or not finite(msg.matrix, sizes=(nj * nm,)):
+            self.diag.report("bad message", f"motor map for step {msg.step}: wrong size or non-finite, rejected")
             return
-        self._put(int(msg.step), "q", np.array(msg.q))
+        self._put(int(msg.step), "map", np.array(msg.matrix).reshape(nj, nm))
 
     def _on_tau(self, msg):
-        if msg.joint not in T.JOINTS or not finite([msg.torque, msg.torque_per_uc]):
+        if msg.joint not in self.joints or not finite([msg.torque, msg.torque_per_uc]):
             self.diag.report("bad message", f"joint torque for step {msg.step} from {msg.joint!r}: rejected")
             return
         self._put(int(msg.step), msg.joint, (float(msg.torque), float(msg.torque_per_uc)))
 
     def update(self):
+        from sprbm_control.allocation import allocate_kernel
         d, k = self.buf.data, self.buf.k
-        if self.sent == k or not all(j in d for j in T.JOINTS):
+        if self.sent == k or not all(j in d for j in self.joints):
             return
-        if self.law in ("rft", "rpd"):
-            u_M = np.zeros(len(self.model.motors))
-            combine_torques_kernel(np.array([d[j] for j in T.JOINTS]), *self.motor_sources, self.alive_cuts, u_M)
+        u_M = np.zeros(len(self.motors))
+        if self.law in _PD:
+            combine_torques_kernel(np.array([d[j] for j in self.joints]), *self.motor_sources, self.alive_cuts, u_M)
+        elif self.law == "dft":
+            from sprbm_control.dft import allocate_from_table
+            allocate_from_table(self.schedule.P, k, np.array([d[j][0] for j in self.joints]), u_M)
         else:
-            if "q" not in d:
+            if "map" not in d:
                 return
-            u_M = self.alloc.allocate(d["q"], np.array([d[j][0] for j in T.JOINTS]))
+            if not allocate_kernel(d["map"], self.alloc.alive, np.array([d[j][0] for j in self.joints]), u_M):
+                self.diag.report("allocation failure", f"step {k}: the working motors do not span the joints", level=2)
+                return
         m = self.loan.take()
         m.header.stamp, m.step, m.torque, m.failed = stamp_of(k, self.dt), k, as_sequence(u_M), list(self.failed)
         self.pub.publish(m)
@@ -397,31 +563,47 @@ class AllocatorNode(Node):
 
 
 class CentralizedControllerNode(Node):
-    """CFT (Eqs. 46-47) in one node, in place of the five joint controllers."""
+    """CFT (Eqs. 46-47) in one node, in place of the five joint controllers. Centralized: it
+    reads the whole state (the ground truth /sprbm/mechanism_state) and holds the whole nominal
+    model, and sends the allocator the step's G_IM of Eq. (5) with the five torques."""
 
     def __init__(self, name="centralized_controller", **overrides):
         super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
         from sprbm_control.controllers import CentralizedController
+        from sprbm_sim.plant import motor_map
         c = _common(self, need_law=False)
-        self.dt, self.model, self.traj = c["dt"], c["model"], c["traj"]
-        self.ctrl = CentralizedController(c["nominal"])
+        self.dt, self.model = c["dt"], c["nominal"]
+        self.joints = topology(self.model).joints
+        self.plan = _plan(self.model, c["sc"])
+        self.ctrl = CentralizedController(self.model)
+        self.motor_map = motor_map(self.model)
         self.diag = Diagnostics(self, name)
         self.last = -1
+        self.get_logger().info("centralized: reads the whole state (/sprbm/mechanism_state, the ground truth)")
         sub = data_subscription(self, MechanismState, T.MECHANISM, self._on_mech)
         self.pub = data_publisher(self, JointTorque, T.JOINT_TORQUE)
+        self.pub_map = data_publisher(self, MotorMap, T.MOTOR_MAP)
         # one loan per joint: each is refilled a step later, once its last message is delivered
-        self.loans = [Loan(self.pub, JointTorque, joint=j) for j in T.JOINTS]
-        self.ready = Readiness(self, [self.pub], [sub])
+        self.loans = [Loan(self.pub, JointTorque, joint=j) for j in self.joints]
+        self.loan_map = Loan(self.pub_map, MotorMap, rows=len(self.joints), cols=len(self.model.motors))
+        self._A = np.zeros((len(self.joints), len(self.model.motors)))
+        self.ready = Readiness(self, [self.pub, self.pub_map], [sub])
 
     def _on_mech(self, msg):
+        from sprbm_control.allocation import G_IM_kernel
         k = int(msg.step)
         if k <= self.last or not finite(msg.q, msg.v, sizes=(self.model.nq, self.model.nv)):
             self.diag.report("bad message", f"mechanism state for step {k}: stale or malformed, dropped")
             return
         self.last = k
         q, v = np.array(msg.q), np.array(msg.v)
-        u = self.ctrl.update(Measurement(k, k * self.dt, q, v, np.zeros((3, 6))), Desired(*self.traj.sparse_at(k)))
+        u = self.ctrl.update(Measurement(k, k * self.dt, q, v, np.zeros((3, 6))), Desired(*self.plan.sparse_at(k)))
+        d = self.ctrl.red.data                          # G and the cut-rate rows at q, from that evaluation
+        G_IM_kernel(d.G, d.J_axis, *self.motor_map, self._A)
         st = stamp_of(k, self.dt)
+        m = self.loan_map.take()
+        m.header.stamp, m.step, m.matrix = st, k, as_sequence(self._A)
+        self.pub_map.publish(m)
         for i, loan in enumerate(self.loans):
             publish_torque(loan, st, k, float(u[i]), 0.0)
 

@@ -1,25 +1,30 @@
 """One subsystem's share of the recursion of Eqs. (25) and (28), as the joint controllers run it.
 
-A subsystem is an independent joint and the links it carries (control-notes 5):
+A subsystem is an independent joint and the links it carries (sprbm_sim.topology):
   #1: link 1;  #11: 11, 12, 12A;  #21: 21, 22, 22A, 22B;  #31: 31, 32, 32A, 32B;  #12B: 12B.
 The passive joints inside a subsystem (#i2, S_i, #22B, #32B) are projected out by Gamma_q, as in
-the articulated-body algorithm. One control step is two passes (control-notes 4):
+the articulated-body algorithm. The kernels take `kd`, the arrays of Model.kd: the whole model's
+(the paper's recursion, `Subsystem`), or a subsystem's own (sprbm_sim.subsystem: body 0 is the
+body it hangs from), or several subsystems' stacked (the offline controller).
 
-- inbound, root -> end (``inbound``): from the parent body's measured twist V, nonlinear
-  acceleration V_t (Eq. 13) and desired linear-part acceleration V_0,d (Eq. 12 with the desired
-  joint accelerations), the same for the subsystem's own bodies; what its children need is the
-  triple of their attach body. This carries the paper's "relative motion states at the joints".
-- outbound, end -> root (``outbound``): the articulated inertia I_1 and nonlinear wrench F_TX of
-  the subsystem's links (Eq. 25; the cut end bodies carry the measured C1-C3 wrench, Eq. 17), the
+The paper's recursion (``Subsystem``, the ``*-paper`` controllers), two passes:
+- inbound, root -> end: from the parent body's measured twist V, nonlinear acceleration V_t
+  (Eq. 13) and desired linear-part acceleration V_0,d (Eq. 12 with the desired joint
+  accelerations), the same for the subsystem's own bodies. This carries the paper's "relative
+  motion states at the joints".
+- outbound, end -> root: the articulated inertia I_1 and nonlinear wrench F_TX of the
+  subsystem's links (Eq. 25; the cut end bodies carry the measured C1-C3 wrench, Eq. 17), the
   control torque of its joint from the law, and the contribution handed to the parent,
   r~° (Gamma_q I_1) r~°^T and r~° (Gamma_q F_TX + I_1 Gamma_T I_q^-1 u). This carries the
   "geometry and mass parameters" (articulated inertia) and the "control torques".
+The bus-rooted recursion of `rft` / `rpd` (below, "the bus-rooted recursion") adds a third pass.
 
 Everything is computed with the controller's nominal model (masses x 5/6 in the paper).
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -27,16 +32,9 @@ from sprbm_sim._jit import njit
 from sprbm_sim.fastmath import (axis_angle_into, cholesky_into, cholesky_solve_into, crf_add, crm_add, mm3,
                                motion_transform_into, mv3, mv6, quat_rot_into, x_mv_into, x_tf_into, xt_i_x_add)
 from sprbm_sim.kinematics import _crf_mul, joint_subspace
+from sprbm_sim.topology import topology
 
 from .laws import ft_acceleration_scalar
-
-DEFAULT_SPLIT = {
-    "1": ("1",),
-    "11": ("11", "12", "12A"),
-    "21": ("21", "22", "22A", "22B"),
-    "31": ("31", "32", "32A", "32B"),
-    "12B": ("12B",),
-}
 
 
 # The passes' scratch, one (8, 6, 6) array per caller so that no pass allocates: [0] Gamma_q I,
@@ -154,8 +152,9 @@ def contribution_kernel(kd, j, X, I_1, F_TX, u):
 def ft_body_wrenches_kernel(kd, ft, cut_angles, cut_mask, out, s3):
     """The F/T readings of the cuts in cut_mask as external wrenches on the cut end bodies
     (Eq. 17), added into out (nb, 6): their constraint part only, i.e. minus the component about
-    the joint axis (the motor's own torque; the five Gamma_S directions, control-notes 2).
-    s3: the caller's (10, 3) scratch."""
+    the joint axis (the motor's own torque; the five Gamma_S directions, docs/control-design.md).
+    A side whose body is -1 is not in kd (a subsystem's own kd holds one side of each of its
+    cuts). s3: the caller's (10, 3) scratch."""
     cut_a, cut_b, cut_R_a, cut_p_a, cut_R_b, cut_p_b, cut_axis = kd[8], kd[9], kd[10], kd[11], kd[12], kd[13], kd[14]
     R_ab, Rw = s3[0:3], s3[3:6]
     mw, fw, Wm, Wf = s3[6], s3[7], s3[8], s3[9]
@@ -168,6 +167,8 @@ def ft_body_wrenches_kernel(kd, ft, cut_angles, cut_mask, out, s3):
             Wf[k] = ft[c, 3 + k]
         axis_angle_into(cut_axis[c], cut_angles[c], R_ab)         # cut frame b in cut frame a
         for side in range(2):
+            if (cut_a[c] if side == 0 else cut_b[c]) < 0:
+                continue
             if side == 0:
                 sign, pp, body = -1.0, cut_p_a[c], cut_a[c]
                 for i in range(3):
@@ -214,7 +215,7 @@ class Subsystem:
         m = model_nominal
         self.model = m
         self.joint = str(joint)
-        names = DEFAULT_SPLIT[self.joint] if bodies is None else tuple(bodies)
+        names = topology(m).bodies[self.joint] if bodies is None else tuple(bodies)
         self.body_names = names
         self.bodies = np.array([m.body(n) for n in names], dtype=np.int64)
         self.top = int(self.bodies[0])
@@ -491,35 +492,12 @@ def hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd, active, S
     return r0, r1
 
 
-def motor_body_wrenches(model, alive_cuts):
-    """Wrench on each cut end body per unit C-motor torque (+axis on side b, -axis on side a),
-    body frame at its origin, for the working C motors."""
-    out = {}
-    for c in range(model.nc):
-        if not alive_cuts[c]:
-            continue
-        n = model.cut_axis[c]
-        for sign, R_place, body in ((-1.0, model.cut_R_a[c], model.cut_a[c]), (1.0, model.cut_R_b[c], model.cut_b[c])):
-            w = np.zeros(6)
-            w[:3] = sign * (R_place @ n)
-            out[int(body)] = out.get(int(body), np.zeros(6)) + w
-    return out
-
-
 @dataclass
 class HybridOutbound:
+    """Pass 2's message: a subtree as seen from the body it hangs from (Eq. 25), affine in u_C."""
     I_1: np.ndarray
     F0: np.ndarray
     F1: np.ndarray
-
-
-def _hybrid_arrays(sub):
-    nb = sub.model.nb
-    sub.F0 = np.zeros((nb, 6))
-    sub.F1 = np.zeros((nb, 6))
-    sub.a0 = np.zeros((nb, 6))
-    sub.a1 = np.zeros((nb, 6))
-    sub.motor_w = np.zeros((nb, 6))
 
 
 @njit(borrow=True)
@@ -569,50 +547,13 @@ def subsystem_backward(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S, la
     return qdd_cmd
 
 
-class HybridBackward:
-    """A subsystem's backward pass (subsystem_backward_with_children) with its children's
-    stacks allocated once: child_bodies, the attach body of each child in the order of the
-    child messages given to __call__."""
-
-    def __init__(self, sub, child_bodies):
-        if not hasattr(sub, "F0"):
-            _hybrid_arrays(sub)
-        self.sub = sub
-        n = len(child_bodies)
-        self.cb = np.array(child_bodies, dtype=np.int64).reshape(n)
-        self.cI, self.cF0, self.cF1 = np.zeros((n, 6, 6)), np.zeros((n, 6)), np.zeros((n, 6))
-
-    def __call__(self, body_wrenches, motor_wrenches, child_msgs, law_pd, gains, x1, x2, qdd_d, active):
-        """body_wrenches, motor_wrenches: (nb, 6); child_msgs: HybridOutbound, one per child
-        body. Returns this subsystem's HybridOutbound (new arrays: a message may keep them)."""
-        sub, cI, cF0, cF1 = self.sub, self.cI, self.cF0, self.cF1
-        if len(child_msgs) != len(self.cb):
-            raise ValueError(f"subsystem {sub.joint}: {len(child_msgs)} child messages for {len(self.cb)} children")
-        for k, m in enumerate(child_msgs):
-            cI[k], cF0[k], cF1[k] = m.I_1, m.F0, m.F1
-        I_c, F0_c, F1_c = np.zeros((6, 6)), np.zeros(6), np.zeros(6)
-        sub.active = bool(active)
-        sub.qdd_cmd = subsystem_backward_with_children(
-            sub.kd, sub.bodies, body_wrenches, motor_wrenches, self.cb, cI, cF0, cF1, sub.X, sub.V, sub.V_t,
-            sub.f_ext, sub.motor_w, sub.I_1, sub.F0, sub.F1, sub.S, bool(law_pd), gains, float(x1), float(x2),
-            float(qdd_d), sub.active, I_c, F0_c, F1_c)
-        return HybridOutbound(I_c, F0_c, F1_c)
-
-
-def hybrid_forward(sub, a_parent):
-    """a_parent = (a0, a1) of the parent body; returns (u0, u1) or (alpha, beta)."""
-    p = sub.parent_body
-    sub.a0[p], sub.a1[p] = a_parent
-    return hybrid_forward_kernel(sub.kd, sub.bodies, sub.X, sub.I_1, sub.F0, sub.F1, sub.a0, sub.a1,
-                                 sub.qdd_cmd, sub.active, sub.S)
-
-
 class BusRoot:
-    """The bus as the root subsystem: I_1b V_b' = u_b - F_TXb (Eq. 21 at the root)."""
+    """The bus as the root subsystem: I_1b V_b' = u_b - F_TXb (Eq. 21 at the root). I_b: the
+    bus's own spatial inertia about its origin (Eq. 56), the only parameter it needs."""
 
-    def __init__(self, model_nominal):
-        self.model = model_nominal
-        self.I_b = model_nominal.I_body[0]
+    def __init__(self, I_b):
+        self.I_b = np.ascontiguousarray(I_b, dtype=np.float64)
+        self._ws = (np.zeros((6, 6)), np.zeros(6), np.zeros(6))
 
     def accelerations(self, V_b, u_b, children):
         """V_b: measured bus twist [w; v]; u_b: bus wrench [force; torque] (generalized, Eq. 45);
@@ -624,7 +565,7 @@ class BusRoot:
             F1_c += msg.F1
         a0, a1 = np.zeros(6), np.zeros(6)
         bus_root_kernel(self.I_b, np.ascontiguousarray(V_b, dtype=np.float64), np.ascontiguousarray(u_b, dtype=np.float64),
-                        I_c, F0_c, F1_c, np.zeros((6, 6)), np.zeros(6), np.zeros(6), a0, a1)
+                        I_c, F0_c, F1_c, *self._ws, a0, a1)
         return a0, a1
 
 
@@ -651,63 +592,104 @@ def bus_root_kernel(I_b, V_b, u_b, I_c, F0_c, F1_c, Lb, F0b, Wb, a0, a1):
 
 # --- the whole bus-rooted step in one compiled call (offline runner) ------------------------
 #
-# The same per-body kernels as the per-process cores (distributed.py), run in the node graph's
-# order: pass 1 root -> end, pass 2 end -> root, the bus root, pass 3 root -> end. The offline
-# runner uses it because it removes the Python cost of ~50 small calls per step; the graph test
-# checks that both orchestrations give the same torques.
+# The five subsystems' own kernel data stacked (sprbm_sim.subsystem.stack: each keeps its body 0,
+# the body it hangs from), run in the node graph's order with the same per-body kernels as the
+# joint processes: pass 1 root -> end, pass 2 end -> root, the bus root, pass 3 root -> end; what
+# crosses from one subsystem to the next is copied from its parent's row into its body 0, as a
+# message would be. The offline runner uses it because it removes the Python cost of ~50 small
+# calls per step; the graph tests check that both orchestrations give the same torques.
+
+
+class FusedWorkspace(NamedTuple):
+    """fused_bus_rooted_kernel's arrays (nb: the stack's rows); it allocates nothing."""
+    X: np.ndarray               # (nb, 6, 6) Eq. (8)
+    V: np.ndarray               # (nb, 6) twists
+    V_t: np.ndarray             # (nb, 6) Eq. (13)
+    I_1: np.ndarray             # (nb, 6, 6) articulated inertias, Eq. (25)
+    F0: np.ndarray              # (nb, 6) articulated bias, the part without u_C
+    F1: np.ndarray              # (nb, 6) its part per unit u_C
+    a0: np.ndarray              # (nb, 6) predicted accelerations, a0 + u_C a1
+    a1: np.ndarray
+    f_ext: np.ndarray           # (nb, 6) the F/T readings as body wrenches (Eq. 17)
+    S: np.ndarray               # SCRATCH_SHAPE: the passes' scratch
+    B: np.ndarray               # (2, 6, 6) the bus root: I_1b, its Cholesky factor
+    b6: np.ndarray              # (7, 6) the bus root: F0_c, F1_c, two scratch rows, V_b, a0_b, a1_b
+    js: np.ndarray              # (4, ns) per joint: x1, x2, q_d'', commanded q''
+    zv: np.ndarray              # (nv_s,) zero joint accelerations
+    s3: np.ndarray              # (10, 3)
+    all_cuts: np.ndarray        # (ne,) True: every F/T sensor is read, whichever motors work
+
+
+def fused_workspace(st):
+    """A FusedWorkspace for the Stack st (sprbm_sim.subsystem.stack)."""
+    nb, ns = st.kd.parent.shape[0], st.n_bodies.shape[0]
+    nv, ne = int(st.v_off[-1]), int(st.e_off[-1])
+    z = np.zeros
+    return FusedWorkspace(z((nb, 6, 6)), z((nb, 6)), z((nb, 6)), z((nb, 6, 6)), z((nb, 6)), z((nb, 6)), z((nb, 6)),
+                          z((nb, 6)), z((nb, 6)), z(SCRATCH_SHAPE), z((2, 6, 6)), z((7, 6)), z((4, ns)), z(nv),
+                          z((10, 3)), np.ones(ne, dtype=np.bool_))
+
 
 @njit(borrow=True)
-def fused_bus_rooted_kernel(kd, sub_bodies, sub_len, sub_order, sub_parent_body, sub_active, sub_qi, sub_vi,
-                            sub_law_pd, gains, q, v, ft, cut_angles, qd, vd, ad, motor_w, u_b, I_b,
-                            X, V, V_t, I_1, F0, F1, a0, a1, f_ext, S, B, b6, js, zv, s3, all_cuts, out_parts):
-    """out_parts[s] = (u0, u1) of subsystem s (for the passive one: (u_C, 0)). ft: the F/T
-    readings (nc, 6); the constraint part (Gamma_S directions) is taken here (control-notes 2).
-    X .. all_cuts: the workspace of controllers.fused_workspace (it allocates nothing)."""
-    ns = sub_len.shape[0]
-    nb = X.shape[0]
-    f_ext[:, :] = 0.0
-    ft_body_wrenches_kernel(kd, ft, cut_angles, all_cuts, f_ext, s3)
-    x1, x2, qdd_d, qdd_cmd = js[0], js[1], js[2], js[3]
+def fused_bus_rooted_kernel(st, law_pd, gains, r, des, motor_w, u_b, I_b, w, out_parts):
+    """out_parts[s] = (u0, u1) of subsystem s (for the passive one: (u_C, 0)). st: the Stack;
+    law_pd (ns,): Eq. (50) instead of Eq. (40); gains (ns, 7): each law's gains row; r: the
+    stacked SensorReadings (the F/T readings' constraint part, the Gamma_S directions, is taken
+    here); des (ns, 3): each joint's desired angle, rate and acceleration; motor_w: the stacked
+    wrenches per unit u_C; I_b: the bus's spatial inertia; w: a FusedWorkspace."""
+    kd = st.kd
+    ns = st.n_bodies.shape[0]
+    X, V, V_t, I_1, F0, F1, a0, a1, S = w.X, w.V, w.V_t, w.I_1, w.F0, w.F1, w.a0, w.a1, w.S
+    w.f_ext[:, :] = 0.0
+    ft_body_wrenches_kernel(kd, r.ft, r.enc, w.all_cuts, w.f_ext, w.s3)
+    x1, x2, qdd_d, qdd_cmd = w.js[0], w.js[1], w.js[2], w.js[3]
     for s in range(ns):
-        x1[s] = q[sub_qi[s]] - qd[sub_qi[s]]
-        x2[s] = v[sub_vi[s]] - vd[sub_vi[s]]
-        qdd_d[s] = ad[sub_vi[s]]
-    # pass 1, root -> end: twists (zv: zero joint accelerations)
-    for k in range(3):
-        V[0, k] = v[3 + k]
-        V[0, 3 + k] = v[k]
-    V_t[0] = 0.0
+        x1[s] = r.q[st.joint_q[s]] - des[s, 0]
+        x2[s] = r.v[st.joint_v[s]] - des[s, 1]
+        qdd_d[s] = des[s, 2]
+    Vb, a0b, a1b = w.b6[4], w.b6[5], w.b6[6]
+    for k in range(3):                  # the bus's navigation twist, [omega; v]
+        Vb[k] = r.bus_v[3 + k]
+        Vb[3 + k] = r.bus_v[k]
+    # pass 1, root -> end: twists (zv: zero joint accelerations); a0 as V_0,d's unused scratch
     for k in range(ns):
-        s = sub_order[k]
-        bodies = sub_bodies[s, :sub_len[s]]
-        local_transforms(kd, bodies, q, X, S)
-        inbound_kernel(kd, bodies, X, v, zv, V, V_t, a0, S)
-    # pass 2, end -> root
-    for j in range(nb):
-        I_1[j] = 0.0
-        F0[j] = 0.0
-        F1[j] = 0.0
+        s = st.order[k]
+        g, pa = st.ghost[s], st.attach[s]
+        for i in range(6):
+            V[g, i] = Vb[i] if pa < 0 else V[pa, i]
+            V_t[g, i] = 0.0 if pa < 0 else V_t[pa, i]
+        bodies = st.bodies[s, :st.n_bodies[s]]
+        local_transforms(kd, bodies, r.q, X, S)
+        inbound_kernel(kd, bodies, X, r.v, w.zv, V, V_t, a0, S)
+    # pass 2, end -> root; the subsystems on the bus hand their contributions to the bus root
+    I_1[:, :, :] = 0.0
+    F0[:, :] = 0.0
+    F1[:, :] = 0.0
+    I_c, F0_c, F1_c = w.B[0], w.b6[0], w.b6[1]
+    I_c[:, :] = 0.0
+    F0_c[:] = 0.0
+    F1_c[:] = 0.0
     for kk in range(ns - 1, -1, -1):
-        s = sub_order[kk]
-        bodies = sub_bodies[s, :sub_len[s]]
-        pb = sub_parent_body[s]
-        if pb > 0:
-            qdd_cmd[s] = subsystem_backward(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S, sub_law_pd[s],
-                                            gains[s], x1[s], x2[s], qdd_d[s], sub_active[s], I_1[pb], F0[pb], F1[pb])
-        else:                                    # the bus root
-            I_c, F0_c, F1_c = B[0], b6[0], b6[1]
-            I_c[:, :] = 0.0
-            F0_c[:] = 0.0
-            F1_c[:] = 0.0
-            qdd_cmd[s] = subsystem_backward(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S, sub_law_pd[s],
-                                            gains[s], x1[s], x2[s], qdd_d[s], sub_active[s], I_c, F0_c, F1_c)
-            bus_root_kernel(I_b, V[0], u_b, I_c, F0_c, F1_c, B[1], b6[2], b6[3], a0[0], a1[0])
+        s = st.order[kk]
+        bodies = st.bodies[s, :st.n_bodies[s]]
+        pa = st.attach[s]
+        if pa >= 0:
+            qdd_cmd[s] = subsystem_backward(kd, bodies, X, V, V_t, w.f_ext, motor_w, I_1, F0, F1, S, law_pd[s],
+                                            gains[s], x1[s], x2[s], qdd_d[s], st.active[s], I_1[pa], F0[pa], F1[pa])
+        else:
+            qdd_cmd[s] = subsystem_backward(kd, bodies, X, V, V_t, w.f_ext, motor_w, I_1, F0, F1, S, law_pd[s],
+                                            gains[s], x1[s], x2[s], qdd_d[s], st.active[s], I_c, F0_c, F1_c)
+    bus_root_kernel(I_b, Vb, u_b, I_c, F0_c, F1_c, w.B[1], w.b6[2], w.b6[3], a0b, a1b)
     # pass 3, root -> end
     for k in range(ns):
-        s = sub_order[k]
-        bodies = sub_bodies[s, :sub_len[s]]
-        r0, r1 = hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd[s], sub_active[s], S)
-        if sub_active[s]:
+        s = st.order[k]
+        g, pa = st.ghost[s], st.attach[s]
+        for i in range(6):
+            a0[g, i] = a0b[i] if pa < 0 else a0[pa, i]
+            a1[g, i] = a1b[i] if pa < 0 else a1[pa, i]
+        bodies = st.bodies[s, :st.n_bodies[s]]
+        r0, r1 = hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd[s], st.active[s], S)
+        if st.active[s]:
             out_parts[s, 0] = r0
             out_parts[s, 1] = r1
         else:

@@ -229,12 +229,17 @@ class DesiredTrajectory:
         a[3:6] = self.bus_table()[2][k]
         return q, v, a
 
-    def independent_at(self, k):
-        """(5, 3): (theta_d, theta_d', theta_d'') of each independent joint at step k (held after
-        the end), rows in the order of ind_q / ind_v. From a table of the whole run, built once."""
+    def independent_table(self):
+        """(n, 5, 3): (theta_d, theta_d', theta_d'') of each independent joint at every control
+        instant, rows in the order of ind_q / ind_v; built once."""
         if getattr(self, "_ind_table", None) is None:
-            self._ind_table = np.array([p.table(self.t) for p in self.profiles])      # (5, 3, n)
-        return self._ind_table[:, :, min(k, len(self.t) - 1)]
+            tab = np.array([p.table(self.t) for p in self.profiles])                  # (5, 3, n)
+            self._ind_table = np.ascontiguousarray(tab.transpose(2, 0, 1))
+        return self._ind_table
+
+    def independent_at(self, k):
+        """(5, 3): independent_table at step k (held after the end)."""
+        return self.independent_table()[min(k, len(self.t) - 1)]
 
     def bus_at(self, k):
         """DesiredTrajectory.bus at step k (held after the end), from bus_table."""

@@ -165,21 +165,24 @@ class Loan:
     take() hands the kept message out again only once nothing can still read it: always for a DDS
     publisher, which serializes inside publish(); for a composed graph's in-process publisher, once
     the hub has given it to every subscriber (LocalPublisher.busy). Otherwise it
-    builds a new one and keeps that. `constant` fields (and the header's frame_id) are set once;
-    take() callers set every other field, each time. A subscriber keeps copies or the arrays the
+    builds a new one and keeps that. `constant` fields (and the header's frame_id) are set once,
+    and `init(msg)` sets any constant inside a sub-message (a sub-message given as a constant
+    would be shared by the messages built); take() callers set every other field, each time. A subscriber keeps copies or the arrays the
     setters put in (a setter replaces an array, it never writes into the old one), never the
     message or its sub-messages."""
 
-    __slots__ = ("pub", "msg_type", "frame_id", "constant", "msg")
+    __slots__ = ("pub", "msg_type", "frame_id", "init", "constant", "msg")
 
-    def __init__(self, pub, msg_type, frame_id=None, **constant):
-        self.pub, self.msg_type, self.frame_id, self.constant = pub, msg_type, frame_id, constant
+    def __init__(self, pub, msg_type, frame_id=None, init=None, **constant):
+        self.pub, self.msg_type, self.frame_id, self.init, self.constant = pub, msg_type, frame_id, init, constant
         self.msg = self._build()
 
     def _build(self):
         msg = self.msg_type(**self.constant)
         if self.frame_id is not None:
             msg.header.frame_id = self.frame_id
+        if self.init is not None:
+            self.init(msg)
         return msg
 
     def take(self):

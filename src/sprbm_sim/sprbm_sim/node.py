@@ -1,8 +1,10 @@
 """The simulator node (the package's only rclpy import) and the helpers every node shares.
 
-simulator: owns the plant. Publishes /clock, the encoders, the mechanism state, the bus state and
-the F/T wrenches at C1-C3 for step k, then waits for that step's motor torques and bus wrench
-(lockstep: the run is deterministic however fast the machine is) and integrates one step. A
+simulator: owns the plant. Publishes step k's sensor readings (the bus's navigation state, then
+each subsystem's own sensors on its own topic, sprbm_sim.sensors), the ground-truth mechanism
+state (for the recorder, the markers and the reports; no decentralized controller reads it) and
+/clock, then waits for that step's motor torques and bus wrench (lockstep: the run is
+deterministic however fast the machine is) and integrates one step. A
 command later than `command_timeout` (wall seconds) triggers the safe policy: every motor at zero
 torque for that step, the bus wrench kept if it arrived (else zero); the fault goes to
 /diagnostics and the run goes on. A command for an older step is discarded and counted.
@@ -31,7 +33,6 @@ from builtin_interfaces.msg import Time  # noqa: E402
 from geometry_msgs.msg import WrenchStamped  # noqa: E402
 from nav_msgs.msg import Odometry  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
-from sensor_msgs.msg import JointState  # noqa: E402
 from sprbm_interfaces.msg import MechanismState  # noqa: E402
 
 from . import intra_process, topics as T  # noqa: E402
@@ -69,29 +70,38 @@ def recording(node):
 def data_publisher(node, msg_type, topic):
     """A publisher of a data topic (DATA_PUB_QOS with a recorder in the graph, else DATA_QOS); in
     a composed graph its in-process subscribers are served without DDS (intra_process.py)."""
-    qos = DATA_PUB_QOS if recording(node) else DATA_QOS
+    record = recording(node)
+    qos = DATA_PUB_QOS if record else DATA_QOS
     hub = intra_process.current()
     if hub is None:
-        return node.create_publisher(msg_type, topic, qos)
+        pub = node.create_publisher(msg_type, topic, qos)
+        pub.keeps_history = record
+        return pub
     from rclpy.event_handler import PublisherEventCallbacks
     local = hub.publisher(node)
     return local.bind(node.create_publisher(msg_type, topic, qos,
                                             event_callbacks=PublisherEventCallbacks(matched=local.on_matched)))
 
 
-def data_subscription(node, msg_type, topic, callback):
-    """A subscription to a data topic (DATA_QOS), or to the composed graph's hub."""
+def data_subscription(node, msg_type, topic, callback, raw=False):
+    """A subscription to a data topic (DATA_QOS), or to the composed graph's hub. raw: a DDS
+    subscription hands the callback the serialized bytes (read with sprbm_sim.cdr), the hub
+    still the message object; the callback takes both."""
     hub = intra_process.current()
     if hub is None:
-        return node.create_subscription(msg_type, topic, callback, DATA_QOS)
+        return node.create_subscription(msg_type, topic, callback, DATA_QOS, raw=raw)
     return hub.subscription(node, topic, callback)
 
 
 def wanted(pub):
-    """Whether to build this step's message for `pub`: False only for a composed graph's topic
-    that nobody reads. A DDS publisher always publishes: its history is what a reader that
-    matches late (the recorder under a slow start) receives."""
-    return getattr(pub, "observed", True)
+    """Whether to build this step's message for `pub`: False for a topic that nobody reads now
+    and whose writer keeps no history. A DDS publisher with a history (record:=true) always
+    publishes: that history is what a reader that matches late (the recorder under a slow
+    start) receives; a volatile one with no reader would deliver nothing."""
+    observed = getattr(pub, "observed", None)
+    if observed is not None:
+        return observed
+    return getattr(pub, "keeps_history", True) or pub.get_subscription_count() > 0
 
 
 def as_sequence(a):
@@ -268,7 +278,6 @@ class SimulatorNode(Node):
         from geometry_msgs.msg import WrenchStamped
         from nav_msgs.msg import Odometry
         from rosgraph_msgs.msg import Clock
-        from sensor_msgs.msg import JointState
         from sprbm_interfaces.msg import MechanismState, MotorTorques
         self.dt = declare(self, "dt", 1e-3, lambda x: x > 0, "a positive step in seconds")
         self.duration = declare(self, "duration", 20.0, lambda x: x > 0, "positive seconds")
@@ -286,17 +295,26 @@ class SimulatorNode(Node):
         warm = ss.Plant(self.model, q0)             # JIT warm-up before the readiness handshake
         warm.step(self.dt, np.zeros(len(self.model.motors)), np.zeros(6), self.sc.disturbance)
         warm.cut_wrenches()
-        warm.encoders()
         self.plant = ss.Plant(self.model, q0)
         self.k = 0
         self.n_steps = int(round(self.duration / self.dt))
+        from sprbm_interfaces.msg import SubsystemSensors
+        from .sensors import SensorLayout
+        self.layout = SensorLayout(self.model)
+        self.readings = self.layout.empty()
+        self.layout.read(warm, self.readings)       # JIT warm-up of the sensors' kernel
         self.pub_clock = data_publisher(self, Clock, T.CLOCK)
-        self.pub_enc = data_publisher(self, JointState, T.ENCODERS)
-        self.pub_mech = data_publisher(self, MechanismState, T.MECHANISM)
         self.pub_bus = data_publisher(self, Odometry, T.BUS_STATE)
-        self.pub_ft = [data_publisher(self, WrenchStamped, T.ft(c)) for c in self.model.cut_names]
+        self.loan_bus = Loan(self.pub_bus, Odometry, frame_id="world", child_frame_id="b")
+        self.pub_sensors, self.loan_sensors = [], []
+        for sub in self.layout.subsystems:
+            pub = data_publisher(self, SubsystemSensors, T.sensors(sub.joint))
+            self.pub_sensors.append(pub)
+            self.loan_sensors.append(Loan(pub, SubsystemSensors, init=_sensor_names(sub), subsystem=sub.joint,
+                                          spherical=[sub.joint_names[k] for k in sub.spherical],
+                                          ft_sensors=list(sub.cuts)))
+        self.pub_mech = data_publisher(self, MechanismState, T.MECHANISM)
         self.loan_mech = Loan(self.pub_mech, MechanismState)
-        self.loan_ft = [Loan(pub, WrenchStamped, frame_id=f"{c}_a") for pub, c in zip(self.pub_ft, self.model.cut_names)]
         self.sub_tau = data_subscription(self, MotorTorques, T.MOTOR_TORQUES, self._on_torques)
         self.sub_wb = data_subscription(self, WrenchStamped, T.BUS_WRENCH, self._on_bus_wrench)
         from std_msgs.msg import String
@@ -338,8 +356,12 @@ class SimulatorNode(Node):
 
     def _tick(self):
         if not self.started:
-            if set(self.expected) <= self.ready_nodes and all(
-                    p.get_subscription_count() > 0 for p in (self.pub_mech,)) and \
+            # every reader the graph shows on an input topic matched by our writer too (a reader can
+            # discover the writer before the writer matches it, and a volatile writer would drop
+            # the first steps)
+            inputs = [self.pub_bus, self.pub_mech] + self.pub_sensors
+            if set(self.expected) <= self.ready_nodes and \
+                    all(p.get_subscription_count() >= self.count_subscribers(p.topic_name) for p in inputs) and \
                     (not self.expected or self.count_publishers(T.MOTOR_TORQUES) > 0):
                 self.started = True
                 self.t_start = time.monotonic()
@@ -425,49 +447,52 @@ class SimulatorNode(Node):
             with open(self.stats_file, "w") as fh:
                 json.dump(st, fh)
 
-    @staticmethod
-    def _odometry(st, q, v):
-        od = Odometry()
-        od.header.stamp = st
-        od.header.frame_id = "world"
-        od.child_frame_id = "b"
-        od.pose.pose.position.x, od.pose.pose.position.y, od.pose.pose.position.z = q[:3]
-        od.pose.pose.orientation.w, od.pose.pose.orientation.x, od.pose.pose.orientation.y, \
-            od.pose.pose.orientation.z = q[3:7]
-        od.twist.twist.linear.x, od.twist.twist.linear.y, od.twist.twist.linear.z = v[:3]
-        od.twist.twist.angular.x, od.twist.twist.angular.y, od.twist.twist.angular.z = v[3:6]
-        return od
-
     def publish_step(self):
-        """Step k's sensors. The mechanism state goes first: the controllers start on it (pass 1
-        needs no F/T wrench), and each publish costs ~100 us of DDS work here, so whatever is
-        published before it lengthens every step's critical path."""
-        m, p = self.model, self.plant
+        """Step k's sensors, the controllers' inputs first (each publish costs ~100 us of DDS work
+        between processes, and whatever goes before an input lengthens every step's critical
+        path): the bus's navigation state, then each subsystem's own sensors, root first; then
+        the ground truth and /clock, which no controller in the graph needs to start."""
+        p = self.plant
         st = stamp_of(self.k, self.dt)
         self.u_M = self.u_b = None
-        q, v = p.q, p.v
-        ms = self.loan_mech.take()
-        ms.header.stamp, ms.step, ms.q, ms.v = st, self.k, as_sequence(q), as_sequence(v)
         self.t_published = time.monotonic()
-        self.pub_mech.publish(ms)
-        W = p.cut_wrenches().tolist()   # read at pass 2
-        for c, pub in enumerate(self.pub_ft):
-            w = self.loan_ft[c].take()
-            w.header.stamp = st
-            mo, f = w.wrench.torque, w.wrench.force
-            (mo.x, mo.y, mo.z, f.x, f.y, f.z) = W[c]
-            pub.publish(w)
-        if wanted(self.pub_clock):      # read by no controller: last
-            self.pub_clock.publish(Clock(clock=st))
-        if wanted(self.pub_enc):
-            ang, rate = p.encoders()
-            js = JointState(name=list(m.motors), position=ang.tolist(), velocity=rate.tolist())
+        r = self.layout.read(p, self.readings)
+        od = self.loan_bus.take()
+        od.header.stamp = st
+        pos, ori = od.pose.pose.position, od.pose.pose.orientation
+        lin, ang = od.twist.twist.linear, od.twist.twist.angular
+        (pos.x, pos.y, pos.z, ori.w, ori.x, ori.y, ori.z) = r.bus_q.tolist()
+        (lin.x, lin.y, lin.z, ang.x, ang.y, ang.z) = r.bus_v.tolist()
+        self.pub_bus.publish(od)
+        for s, (sub, pub, loan) in enumerate(zip(self.layout.subsystems, self.pub_sensors, self.loan_sensors)):
+            q, v, enc, rate, ft = self.layout.slice(r, s)
+            n = len(sub.revolute)
+            m = loan.take()
+            m.header.stamp, m.step = st, self.k
+            js = m.joints
             js.header.stamp = st
-            self.pub_enc.publish(js)
-        if wanted(self.pub_bus):
-            self.pub_bus.publish(self._odometry(st, q, v))
+            js.position = as_sequence(np.concatenate((q[:n], enc)))
+            js.velocity = as_sequence(np.concatenate((v[:n], rate)))
+            m.orientation, m.angular_velocity, m.ft = as_sequence(q[n:]), as_sequence(v[n:]), as_sequence(ft)
+            pub.publish(m)
+        if wanted(self.pub_mech):
+            ms = self.loan_mech.take()
+            ms.header.stamp, ms.step, ms.q, ms.v = st, self.k, as_sequence(p.q), as_sequence(p.data.v)
+            self.pub_mech.publish(ms)
+        if wanted(self.pub_clock):
+            self.pub_clock.publish(Clock(clock=st))
         if self.markers is not None:
-            self.markers.maybe_publish(self.k, q, st)
+            self.markers.maybe_publish(self.k, p.q, st)
+
+
+def _sensor_names(sub):
+    """Loan init of a subsystem's SubsystemSensors: its JointState's names (revolute joints, then
+    the C-motor encoders of its cuts)."""
+    names = [sub.joint_names[k] for k in sub.revolute] + list(sub.cuts)
+
+    def init(msg):
+        msg.joints.name = names
+    return init
 
 
 def main(args=None):

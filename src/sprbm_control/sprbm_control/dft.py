@@ -1,0 +1,219 @@
+"""The decentralized finite-time controller (DFT) of Eqs. (48)-(49), and its coupled reading.
+
+Eq. (49): u*_i = M_theta10,ii (q_d,i'' + alpha*_z,i' - x_1,i - K_z1,i sig(z_2,i)^nu - K_z2,i
+sgn(z_2,i)) + F*_t,theta1i. "The DFT did not consider the disturbance caused by other joints":
+each joint's law may use its own state and what is known before the run, nothing of the other
+joints. Two readings of M_theta10,ii and F*_t,theta1i (docs/decentralized.md):
+
+- ``dft`` (the default, decentralized): both come from a schedule tabulated before the run from
+  the nominal model along the desired trajectory q_d(t) (DFTSchedule): M_ii(k) = M_theta10,ii(q_d),
+  and F*_i = c_i(k) theta_i'^2 with c_i the i-th entry of F_t,theta1 at q_d for a unit speed of
+  joint i alone (F_t is quadratic in the speeds, so this is exact in the joint's own measured
+  rate). A joint process then needs its own encoder and the table, no message from other joints.
+  The allocation of Eq. (5) is decentralized in the same way: G_IM along q_d, its
+  pseudoinverse over the working motors tabulated (the allocator's table).
+- ``dft-coupled`` (a named variant, offline only): both at the measured state of the whole robot,
+  from the coupled reduced model, as the reading "F* = the part of F_t due to joint i's own
+  speed" at the true configuration implies; it needs the whole state every step (six
+  reduced-model evaluations), so it is not decentralized and is not run in the node graph.
+"""
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from sprbm_sim._jit import njit
+from sprbm_sim.plant import motor_map, reduced_terms_kernel
+
+from .allocation import G_IM_kernel, allocate_kernel
+from .laws import FiniteTimeGains, finite_time_acceleration, ft_acceleration_scalar, gain_table
+
+
+class DFTSchedule(NamedTuple):
+    """What each DFT joint and the allocator know before the run, per control step k."""
+    M_ii: np.ndarray            # (n, 5) M_theta10,ii at q_d(k)
+    c: np.ndarray               # (n, 5) F*_i per unit squared rate of joint i at q_d(k)
+    A: np.ndarray               # (n, 5, 7) G_IM at q_d(k) (Eq. 5)
+    P: np.ndarray               # (n, 7, 5) its pseudoinverse over the working motors
+
+
+@njit
+def dft_schedule_kernel(kd, support, ind, dep, Q, motor_v, motor_c, d, M_ii, c, A):
+    """M_ii, c and A of DFTSchedule at the closed configurations Q (n, nq). Returns (status,
+    row): status 0 when every row evaluated."""
+    n, nj = M_ii.shape
+    nv = d.v.shape[0]
+    v = np.zeros(nv)
+    for k in range(n):
+        v[:] = 0.0
+        st = reduced_terms_kernel(kd, support, ind, dep, Q[k], v, d)
+        if st != 0:
+            return st, k
+        for i in range(nj):
+            M_ii[k, i] = d.Mr[6 + i, 6 + i]
+        G_IM_kernel(d.G, d.J_axis, motor_v, motor_c, A[k])
+        for i in range(nj):
+            v[:] = 0.0
+            v[ind[6 + i]] = 1.0
+            st = reduced_terms_kernel(kd, support, ind, dep, Q[k], v, d)
+            if st != 0:
+                return st, k
+            c[k, i] = d.F[6 + i]
+    return 0, n - 1
+
+
+@njit
+def pseudoinverse_table(A, alive, P):
+    """P[k] = A[k]^+ over the working motors (rows of failed motors zero). False when the working
+    motors no longer span the joints at some step."""
+    nj, nm = A.shape[1], A.shape[2]
+    e = np.zeros(nj)
+    u = np.zeros(nm)
+    for k in range(A.shape[0]):
+        for i in range(nj):
+            e[:] = 0.0
+            e[i] = 1.0
+            if not allocate_kernel(A[k], alive, e, u):
+                return False
+            for m in range(nm):
+                P[k, m, i] = u[m]
+    return True
+
+
+def dft_schedule(model_nominal, Q, alive=None, allocation=True):
+    """The DFTSchedule along the desired configurations Q (n, nq) of the nominal model; alive:
+    the working motors (all by default); allocation=False: without the pseudoinverse table (a
+    joint process needs only its own columns of M_ii and c). Computed once before a run."""
+    from sprbm_sim.kinematics import support_matrix
+    from sprbm_sim.plant import make_data
+    m = model_nominal
+    Q = np.ascontiguousarray(Q, dtype=np.float64)
+    n, nj, nm = Q.shape[0], len(m.independent_v) - 6, len(m.motors)
+    M_ii, c, A = np.zeros((n, nj)), np.zeros((n, nj)), np.zeros((n, nj, nm))
+    st, k = dft_schedule_kernel(m.kd, support_matrix(m), m.independent_v, m.dependent_v, Q, *motor_map(m),
+                                make_data(m), M_ii, c, A)
+    if st != 0:
+        raise ValueError(f"DFT schedule: the nominal model's reduced dynamics failed at the desired state of step {k}")
+    sched = DFTSchedule(M_ii, c, A, np.zeros((n, nm, nj)))
+    if not allocation:
+        return sched
+    return with_motors(sched, np.ones(nm, dtype=bool) if alive is None else alive)
+
+
+def with_motors(sched, alive):
+    """The schedule's pseudoinverse table for the working motors `alive` (a failed motor: its
+    row of P is zero). Raises ValueError when they no longer span the joints."""
+    P = np.zeros_like(sched.P)
+    if not pseudoinverse_table(sched.A, np.asarray(alive, dtype=np.bool_), P):
+        raise ValueError("DFT allocation: the working motors no longer span the independent joints")
+    return sched._replace(P=P)
+
+
+@njit(borrow=True)
+def dft_law_kernel(k, M_ii, c, gains, x1, x2, qdd_d, rate, out):
+    """Eq. (49) with the schedule's row k for each joint i: u_i = M_ii (the finite-time
+    acceleration of its own errors) + c_i rate_i^2."""
+    kk = min(k, M_ii.shape[0] - 1)
+    for i in range(out.shape[0]):
+        g = gains[i]
+        a = ft_acceleration_scalar(x1[i], x2[i], qdd_d[i], g[0], g[1], g[2], g[3], g[4], g[5], g[6])
+        out[i] = M_ii[kk, i] * a + c[kk, i] * rate[i] * rate[i]
+
+
+@njit(borrow=True)
+def allocate_from_table(P, k, u_I, u_M):
+    """u_M = P[k] u_I (Eq. 5 with the tabulated pseudoinverse)."""
+    kk = min(k, P.shape[0] - 1)
+    for m in range(u_M.shape[0]):
+        acc = 0.0
+        for i in range(u_I.shape[0]):
+            acc += P[kk, m, i] * u_I[i]
+        u_M[m] = acc
+
+
+class DecentralizedController:
+    """``dft``: Eq. (49) per joint from its own encoder and the schedule (module docstring);
+    u_M by the tabulated Eq. (5). configure(trajectory) tabulates the schedule before the run."""
+
+    returns_motor_torques = True
+
+    def __init__(self, model_nominal, ft_gains=None, failed_motors=()):
+        from sprbm_sim.sensors import SensorLayout
+        self.model = model_nominal
+        self.g = ft_gains or FiniteTimeGains.paper()
+        self.gains = gain_table(self.g)
+        self.layout = SensorLayout(model_nominal)
+        failed = {str(f).lstrip("#") for f in failed_motors}
+        self.alive = np.array([mo not in failed for mo in model_nominal.motors])
+        self.schedule = None
+        self._key = None
+
+    def configure(self, trajectory):
+        """Tabulate the schedule along the trajectory's desired configurations (cached)."""
+        key = id(trajectory)
+        if self._key != key:
+            self.schedule = dft_schedule(self.model, trajectory.q, self.alive)
+            self._key = key
+        return self
+
+    def update(self, meas, des, u_b=None):
+        if self.schedule is None:
+            raise RuntimeError("dft: configure(trajectory) first (the schedule is tabulated before the run)")
+        s, lay, r = self.schedule, self.layout, meas.readings
+        theta, rate = r.q[lay.joint_q], r.v[lay.joint_v]          # each joint's own encoder
+        x1, x2, qdd_d = theta - des.joints[:, 0], rate - des.joints[:, 1], des.joints[:, 2]
+        u = np.zeros(len(theta))
+        dft_law_kernel(meas.k, s.M_ii, s.c, self.gains, x1, x2, qdd_d, rate, u)
+        self.motor_torques = np.zeros(len(self.model.motors))
+        allocate_from_table(s.P, meas.k, u, self.motor_torques)
+        return u
+
+
+@njit
+def dft_coupled_kernel(kd, support, ind, dep, q, v, d, a_cmd, out):
+    """``dft-coupled``: u_i = M_theta10,ii (commanded acceleration)_i + F*_t,theta1,i at the
+    measured state, F*_i being F_t,theta1's i-th entry at the speeds of joint i alone
+    (v = G e_i q_i). Returns a status."""
+    st = reduced_terms_kernel(kd, support, ind, dep, q, v, d)
+    if st != 0:
+        return st
+    n = out.shape[0]
+    M_ii = np.empty(n)
+    for i in range(n):
+        M_ii[i] = d.Mr[6 + i, 6 + i]
+    G = d.G.copy()
+    v_i = np.empty(v.shape[0])
+    for i in range(n):
+        qi = v[ind[6 + i]]
+        for r in range(v.shape[0]):
+            v_i[r] = G[r, 6 + i] * qi
+        st = reduced_terms_kernel(kd, support, ind, dep, q, v_i, d)
+        if st != 0:
+            return st
+        out[i] = M_ii[i] * a_cmd[i] + d.F[6 + i]
+    return 0
+
+
+class DecentralizedCoupledController:
+    """``dft-coupled``: Eq. (49) with M_ii and F*_i of the coupled reduced model at the
+    measured state of the whole robot (module docstring); u_I, allocated by Eq. (5)."""
+
+    def __init__(self, model_nominal, ft_gains=None):
+        from .controllers import ReducedModel
+        self.model = model_nominal
+        self.red = ReducedModel(model_nominal)
+        self.g = ft_gains or FiniteTimeGains.paper()
+
+    def update(self, meas, des, u_b=None):
+        from .controllers import independent_errors
+        m, red = self.model, self.red
+        x1, x2, qdd_d = independent_errors(m, meas, des)
+        a_cmd = finite_time_acceleration(x1, x2, qdd_d, self.g)
+        u = np.zeros(len(x1))
+        st = dft_coupled_kernel(m.kd, red.support, m.independent_v, m.dependent_v,
+                                np.ascontiguousarray(meas.q, dtype=float), np.ascontiguousarray(meas.v, dtype=float),
+                                red.data, a_cmd, u)
+        if st != 0:
+            raise ValueError(f"the nominal model's reduced dynamics failed at this state (status {st})")
+        return u

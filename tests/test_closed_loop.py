@@ -23,11 +23,36 @@ def test_short_run_stays_bounded(model, short, name):
     assert np.all(np.isfinite(res.u_M))
 
 
-def test_dft_diverges_at_1khz(model, short):
-    """control-notes 8: at flexion the diagonal overstates the symmetric mode's inertia and the
-    finite-time rate term's per-step gain is far above 2."""
+def test_dft_tracks_the_whole_scenario_at_10khz(model):
+    """The decentralized DFT (its own encoder and a schedule tabulated before the run) at its
+    slowest stable rate (docs/decentralized.md): the whole 20 s scenario, CFT-like torques."""
+    res = run("dft", Scenario(dt=1e-4), model)
+    assert res.diverged_at is None, res.failure
+    tracking = res.t <= 10.0
+    assert np.abs(res.x1[tracking]).max() < 1e-3
+    assert np.abs(res.x1[res.t > 15.0]).max() < 1e-5
+    assert np.abs(res.u_M).max() < 1.0
+
+
+@pytest.mark.xfail(strict=True, reason="at flexion the DFT's rate feedback, scaled by the diagonal inertia, is "
+                   "unstable above dt = 0.15 ms (dft.rate_stability; docs/decentralized.md)")
+def test_dft_tracks_at_1khz(model, short):
     res = run("dft", short, model)
-    assert res.diverged_at is not None and res.diverged_at < 0.05
+    assert res.diverged_at is None
+
+
+def test_the_rate_analysis_explains_the_1khz_divergence(model):
+    """lambda_max of (Mr^-1)_II diag(M_ii) is ~200 at flexion (the diagonal overstates the
+    symmetric leg/Bricard mode's inertia), so the rate term's bound 2 / (g lambda) lies between
+    the measured stable 0.1 ms and the unstable 0.5 ms; past 3 s, 1 ms would do."""
+    from sprbm_control.dft import rate_stability
+    from sprbm_control.trajectory import DesiredTrajectory
+    traj = DesiredTrajectory(model, Scenario(duration=4.0))
+    rows, lam, dt_max = rate_stability(model, ss.load_model(scale=5 / 6), traj.q, every=1000)
+    assert 150 < lam[0] < 300 and 1e-4 < dt_max[0] < 2e-4
+    assert dt_max[rows * 1e-3 >= 3.0].min() > 1e-3
+    bad = run("dft", Scenario(duration=0.3, dt=5e-4), model)
+    assert bad.diverged_at is not None
 
 
 def test_failed_motor_is_survived(model, short):
@@ -66,7 +91,7 @@ def test_loop_gain_at_flexion(model):
     assert g_fixed < 1.0
 
 
-@pytest.mark.parametrize("name", ["rft", "rpd", "cft", "dft"])
+@pytest.mark.parametrize("name", ["rft", "rpd", "cft", "dft", "dft-coupled"])
 def test_compiled_loop_equals_the_python_loop(model, name):
     """closed_loop.py runs the same kernels as runner.control_step without Python between them:
     both loops must give the same run (DFT up to its divergence)."""

@@ -34,11 +34,14 @@ def test_each_subsystem_reads_its_own_sensors_only(model):
     for s, sub in enumerate(lay.subsystems):
         src = lay.arrays.q_src[lay.q_off[s]:lay.q_off[s + 1]]
         expect = []
-        for k in sub.revolute + sub.spherical:          # the reading layout: revolute, then spherical
+        for k in sub.revolute:                  # the reading layout: revolute, encoders, spherical
+            expect.append(model.q_idx[model.body(sub.bodies[k])])
+        expect += [-1] * len(sub.cuts)
+        for k in sub.spherical:
             b = model.body(sub.bodies[k])
-            expect += list(range(model.q_idx[b], model.q_idx[b] + model.nq_of(b)))
+            expect += list(range(model.q_idx[b], model.q_idx[b] + 4))
         assert src.tolist() == expect, sub.joint
-        own_q[sub.joint] = set(src.tolist())
+        own_q[sub.joint] = set(src.tolist()) - {-1}
         cuts = lay.arrays.e_src[lay.e_off[s]:lay.e_off[s + 1]]
         assert [model.cut_names[c] for c in cuts] == list(sub.cuts)
     assert sorted(q for qs in own_q.values() for q in qs) == list(range(7, model.nq))    # all but the bus pose
@@ -56,9 +59,10 @@ def test_readings_are_the_plants_sensors(model, flexion):
     cut_motor = {c: model.motors.index(c) for c in model.cut_names}
     ft = plant.cut_wrenches()
     for s, sub in enumerate(lay.subsystems):
-        q, v, enc, enc_rate, fts = lay.slice(r, s)
+        q, v, fts = lay.slice(r, s)
         assert q[0] == plant.q[model.q_idx[model.body(sub.joint)]]
         assert v[0] == plant.v[model.v_idx[model.body(sub.joint)]]
+        enc, enc_rate = q[sub.encoders], v[sub.encoders]
         for e, c in enumerate(sub.cuts):
             assert abs(enc[e] - ang[cut_motor[c]]) < 1e-12 and abs(enc_rate[e] - rate[cut_motor[c]]) < 1e-12
             assert np.array_equal(fts[e], ft[model.cut_names.index(c)])
@@ -112,10 +116,10 @@ def test_a_core_built_from_its_announced_parameters_alone(model, monkeypatch):
         x_in = {}
         for j in order:
             s = joints.index(j)
-            q, v, enc, _, ft = lay.slice(r, s)
+            q, v, ft = lay.slice(r, s)
             core = cores[j]
             core.measure(q, v, des[s])
-            core.sense(ft, enc)
+            core.sense(ft)
             V, V_t = root.twist(r.bus_v) if core.parent is None else x_in[j]
             out = core.inbound(V, V_t)
             for ch, (a, b) in out.items():

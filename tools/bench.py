@@ -89,11 +89,17 @@ def bench_paper_runs(model, duration):
     sc = Scenario(duration=duration)
     desired_trajectory(model, sc)                      # built once, shared (not in the figures)
     out = {}
-    for name in ("rft", "cft", "rpd", "dft"):
-        run(name, Scenario(duration=0.01), model)      # warm-up
-        res = run(name, sc, model)
+    # the DFT readings diverge at 1 kHz within a few steps from flexion (docs/decentralized.md):
+    # their cost per step is measured over as many steps at their stable rate
+    fast = Scenario(duration=duration / 10, dt=sc.dt / 10)
+    desired_trajectory(model, fast)
+    for name in ("rft", "cft", "rpd", "dft", "dft-coupled"):
+        s_run = fast if name.startswith("dft") else sc
+        run(name, Scenario(duration=0.01, dt=s_run.dt), model)      # warm-up
+        res = run(name, s_run, model)
         m = metrics(res)
         out[name] = dict(wall_s=res.wall_time, controller_step_us=m["controller_step_us"],
+                         run=f"{s_run.duration:g} s at {s_run.dt * 1e3:g} ms",
                          controller_step_median_us=float(np.median(res.ctrl_time) * 1e6),
                          diverged_at=res.diverged_at, steps=len(res.t))
     return out
@@ -121,7 +127,7 @@ def bench_offline_rss(duration):
             "from sprbm_bringup.runner import run\n"
             "from sprbm_control.trajectory import Scenario\n"
             "m = ss.load_model()\n"
-            f"[run(c, Scenario(duration={duration}), m) for c in ('rft', 'cft', 'rpd', 'dft')]\n"
+            f"[run(c, Scenario(duration={duration}), m) for c in ('rft', 'cft', 'rpd', 'dft', 'dft-coupled')]\n"
             "print([int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM')][0] / 1024)\n")
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
     return float(out.stdout.strip().splitlines()[-1])
@@ -148,6 +154,54 @@ def bench_graph(duration, controller, composed, dds=False):
                 rss[mm.group(1)] = int(mm.group(2))
     st["peak_rss_mb"] = rss
     return st
+
+
+def bench_traffic(duration, controller="rft"):
+    """Per node of the multi-process graph: the messages and bytes it receives per control step.
+    Its subscriptions are read by introspection while the graph runs, the traffic of each topic
+    from the run's bag (the serialized CDR bytes); announcements (latched, once) are left out."""
+    import subprocess
+    import tempfile
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from rosbags.rosbag2 import Reader
+    from sprbm_sim import topics as T
+    script = os.path.join(os.path.dirname(__file__), "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")
+    d = tempfile.mkdtemp(prefix="sprbm-traffic-")
+    bag = os.path.join(d, "bag")
+    graph = subprocess.Popen(["bash", script, "--controller", controller, "--duration", str(duration), "--bag", bag,
+                              "--log-dir", os.path.join(d, "logs")], stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL)
+    once = {T.FAILED_MOTORS, T.READY, T.PARAMS, T.DIAGNOSTICS}
+    rclpy.init()
+    subs = {}
+    try:
+        node = rclpy.create_node("traffic_observer")
+        ex = EventsExecutor()
+        ex.add_node(node)
+        t0 = time.monotonic()
+        while graph.poll() is None and time.monotonic() - t0 < 300:
+            ex.spin_once(timeout_sec=0.1)
+            names = [n for n in node.get_node_names() if n not in ("traffic_observer", "recorder")]
+            for n in names:
+                try:           # the union over the polls: a node's graph entries come and go one by one
+                    found = {t for t, _ in node.get_subscriber_names_and_types_by_node(n, "/")} - once
+                except Exception:
+                    continue
+                subs[n] = subs.get(n, set()) | found
+        ex.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+    finally:
+        rclpy.shutdown()
+        graph.wait()
+    count, size = {}, {}
+    with Reader(bag) as reader:
+        for conn, _, raw in reader.messages():
+            count[conn.topic] = count.get(conn.topic, 0) + 1
+            size[conn.topic] = size.get(conn.topic, 0) + len(raw)
+    steps = count.get(T.MOTOR_TORQUES, 1)
+    return {n: dict(messages=sum(count.get(t, 0) for t in ts) / steps, bytes=sum(size.get(t, 0) for t in ts) / steps,
+                    topics=sorted(ts)) for n, ts in sorted(subs.items())}
 
 
 def main(argv=None):
@@ -186,16 +240,17 @@ def main(argv=None):
         res["paper_run_diverged_at"] = {k: v["diverged_at"] for k, v in runs.items()}
         for k, v in runs.items():
             note = "" if v["diverged_at"] is None else f" (diverged at {v['diverged_at']:.3f} s)"
-            rows.append((f"offline run {args.run_duration:g} s, {k}: wall", f"{v['wall_s']:.2f} s{note}", "<= 1.0 s" if k == "rft" else ""))
+            rows.append((f"offline run {v['run']}, {k}: wall", f"{v['wall_s']:.2f} s{note}", "<= 1.0 s" if k == "rft" else ""))
             rows.append((f"controller per step, {k} (mean / median)",
                          f"{v['controller_step_us']:.1f} / {v['controller_step_median_us']:.1f} us", "<= 20 us" if k == "rft" else ""))
         res["cft_over_rft"] = res["controller_step_us"]["cft"] / res["controller_step_us"]["rft"]
-        order = sorted(("dft", "rpd", "rft", "cft"), key=lambda k: res["controller_step_us"][k])
+        order = sorted(("dft", "rpd", "rft", "cft"), key=lambda k: res["controller_step_median_us"][k])
         med = res["controller_step_median_us"]
         res["cft_over_rft_median"] = med["cft"] / med["rft"]       # steadier: a preempted step inflates a mean
         rows.append(("controller time ratio CFT / RFT (means)", f"{res['cft_over_rft']:.2f}", ">= 2"))
         rows.append(("controller time ratio CFT / RFT (medians)", f"{res['cft_over_rft_median']:.2f}", ""))
-        rows.append(("controller time order (fastest first)", " < ".join(order).upper(), "DFT < RPD < RFT < CFT"))
+        rows.append(("controller time order by medians (fastest first)", " < ".join(order).upper(),
+                     "DFT < RPD < RFT < CFT"))
     if "montecarlo" not in skip:
         wall, proj = bench_montecarlo(args.mc_sample, max(1, os.cpu_count() or 1))
         res["montecarlo_sample_runs"] = args.mc_sample
@@ -227,6 +282,10 @@ def main(argv=None):
             rows.append((f"{key.replace('_', ' ')}: step latency p50 / p99{' (the median run)' if spread else ''}", f"{st['step_p50_ms']:.2f} / {st['step_p99_ms']:.2f} ms",
                          "p99 < 1 ms" if key == "composed" else ""))
         rows.append(("graph processes: peak RSS", ", ".join(f"{k} {v}" for k, v in sorted(res["graph_peak_rss_mb"].items())) + " MB", ""))
+        traffic = bench_traffic(min(args.graph_duration, 1.0))
+        res["graph_received_per_step"] = traffic
+        for n, t in traffic.items():
+            rows.append((f"graph (rft): {n} receives per step", f"{t['messages']:.0f} messages, {t['bytes']:.0f} bytes", ""))
     res["peak_rss_mb"] = bench_offline_rss(args.run_duration)
     res["bench_process_peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     rows.append(("peak RSS, offline runs (a fresh process, the four controllers)", f"{res['peak_rss_mb']:.0f} MB", "< 500 MB"))

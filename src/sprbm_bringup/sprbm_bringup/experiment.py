@@ -19,7 +19,7 @@ import numpy as np
 
 warnings.filterwarnings("ignore", module="numba")
 
-PAPER_SET = ("cft", "dft", "rpd-paper", "rft-paper", "rpd", "rft")
+PAPER_SET = ("cft", "dft", "rpd-paper", "rft-paper", "rpd", "rft", "dft-coupled")
 
 
 class UsageError(ValueError):
@@ -162,21 +162,61 @@ def _stability_study(model, sc, names, runs, results, out):
                 i = int(np.argmax(c[:, 1]))
                 notes.append(f"| {n} | {c[i, 1]:.4f} | {c[i, 0]:.2f} | {c[:, 1].min():.4f} |")
                 results.setdefault("loop_gain", {})[n] = c.tolist()
-    if "dft" in names and results["dft"]["diverged_at"] is not None:
-        notes += ["", "DFT control rate (first 0.5 s from flexion, the worst-conditioned part):", ""]
-        slowest = None
-        for dt in (5e-4, 2e-4, 1e-4):
-            res = run("dft", replace(sc, dt=dt, duration=0.5), model)
-            ok = res.diverged_at is None
-            notes.append(f"- dt = {dt:g} s: {'runs' if ok else 'diverges at %.4f s' % res.diverged_at}"
-                         + (f", max angle error {np.abs(res.x1).max():.2e} rad" if ok else ""))
-            if ok and slowest is None:
-                slowest = dt
-        notes.append(f"- slowest rate tried at which the paper's DFT runs: "
-                     f"{'dt = %g s (%g kHz)' % (slowest, 1e-3 / slowest) if slowest else 'none of those tried'}."
-                     " The full four-way comparison at that rate is not run by default (20 s at 0.1 ms is"
-                     " 200,000 steps per controller); `--dt 1e-4` runs it.")
+    notes += _dft_rates(model, sc, [n for n in ("dft", "dft-coupled") if n in names], results)
     return notes
+
+
+DFT_TRACKS = dict(angle=1e-2, torque=1.0)     # rad, N m: "tracks" = below both over the whole run
+
+
+def _dft_rates(model, sc, names, results):
+    """The DFT readings at several control rates over the whole scenario, the slowest rate at
+    which each tracks, and the rate analysis that explains the divergence at 1 kHz (dft.py)."""
+    from dataclasses import replace
+    from sprbm_control.dft import rate_stability
+    from . import report
+    from .runner import desired_trajectory, run
+    if not names:
+        return []
+    rows, lam, dt_max = rate_stability(model, _nominal(model, sc), desired_trajectory(model, sc).q, every=100)
+    i = int(np.argmax(lam))
+    late = dt_max[rows * sc.dt >= 3.0]
+    notes = ["", "## DFT control rate", "",
+             f"Rate analysis (`dft.rate_stability`): the largest eigenvalue of (Mr^-1)_II diag(M_ii), the factor by "
+             f"which the diagonal inertia overstates what the robot presents to the joints, is {lam[i]:.0f} at "
+             f"t = {rows[i] * sc.dt:.2f} s (flexion), so the finite-time rate term (gain "
+             f"K_a1 + K_a2 nu Delta^(nu-1)) held over a period dt is stable for dt < {dt_max[i] * 1e3:.3f} ms there; "
+             + (f"from t = 3 s on the bound is above {late.min() * 1e3:.1f} ms. " if len(late) else "")
+             + "That is why both readings diverge at 1 kHz within a few steps from flexion.", "",
+             f"Whole scenario ({sc.duration:g} s) per control period; 'tracks' = the whole run with every angle error "
+             f"below {DFT_TRACKS['angle']:g} rad and every motor torque below {DFT_TRACKS['torque']:g} N m:", "",
+             "| controller | dt (ms) | result | tracking angle (rad) | stable angle (rad) | peak torque (N m) |",
+             "|---|---|---|---|---|---|"]
+    for n in names:
+        slowest = None
+        for dt in (1e-3, 5e-4, 2e-4, 1e-4):
+            res = run(n, replace(sc, dt=dt), model)
+            m = report.metrics(res)
+            peak = float(np.nanmax(np.abs(res.u_M)))
+            tracks = res.diverged_at is None and np.abs(res.x1).max() < DFT_TRACKS["angle"] and peak < DFT_TRACKS["torque"]
+            if tracks and slowest is None:
+                slowest = dt
+            status = "tracks" if tracks else ("diverges at %.4f s" % res.diverged_at if res.diverged_at is not None
+                                              else "runs, out of bounds")
+            notes.append(f"| `{n}` | {dt * 1e3:g} | {status} | {m['tracking_angle_err']:.2e} | "
+                         f"{m['stable_angle_err']:.2e} | {peak:.3g} |")
+            results.setdefault("dft_rates", {}).setdefault(n, {})[f"{dt:g}"] = dict(
+                diverged_at=res.diverged_at, tracking_angle_err=m["tracking_angle_err"],
+                stable_angle_err=m["stable_angle_err"], peak_torque=peak, tracks=bool(tracks))
+            print(f"{n} at dt = {dt:g} s: {status}", flush=True)
+        notes.append(f"| `{n}` | slowest rate that tracks: {'%g kHz' % (1e-3 / slowest) if slowest else 'none tried'} "
+                     "| | | | |")
+    return notes
+
+
+def _nominal(model, sc):
+    import sprbm_sim as ss
+    return ss.load_model(model.path, scale=sc.mass_ratio)
 
 
 def _plot_loop_gain(curves, out):

@@ -96,9 +96,11 @@ def write_report(results, out_dir, extra_notes=()):
             f"with masses × {any_r['mass_ratio']:.4g}; RK4 plant and zero-order-hold control at the step dt "
             f"below; {any_r['duration']:g} s (tracking stage 0-10 s, stable stage after); bus disturbance "
             "5e-3 sin(πt) N and 1e-3 sin(2πt) N·m on every axis.", "",
-            "Controllers: `cft`, `dft` (Eqs. 46-49), `rft-paper`, `rpd-paper` (the paper's recursion, "
-            "Eqs. 31-43 and 50, as printed), `rft`, `rpd` (the stable bus-rooted recursion with the C motors "
-            "where they act; README, 'Stable recursive controllers').", "",
+            "Controllers: `cft` (Eqs. 46-47, centralized: the whole state), `dft` (Eqs. 48-49, decentralized: "
+            "each joint's own encoder and M_ii, F* tabulated before the run along the desired motion), "
+            "`dft-coupled` (Eq. 49 with M_ii, F* of the coupled model at the measured state), `rft-paper`, "
+            "`rpd-paper` (the paper's recursion, Eqs. 31-43 and 50, as printed), `rft`, `rpd` (the stable "
+            "bus-rooted recursion with the C motors where they act; docs/decentralized.md).", "",
             "## Table III: maximum absolute error over the five independent joints", "", *rows3, "",
             "## Table IV: controller computation time", "",
             "Measured per step inside the run (joint controller + allocation; the bus law and the plant "

@@ -243,9 +243,9 @@ class BusRootedRecursiveController:
         x_in = {}
         for j in self.order:                                             # pass 1, root -> end
             core, s = self.cores[j], self.joints.index(j)
-            q, v, enc, _, ft = lay.slice(r, s)
+            q, v, ft = lay.slice(r, s)
             core.measure(q, v, des.joints[s])
-            core.sense(ft, enc)
+            core.sense(ft)
             V, V_t = self.root.twist(r.bus_v) if core.parent is None else x_in[j]
             x_in.update(core.inbound(V, V_t))
         back = {}

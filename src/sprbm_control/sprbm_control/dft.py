@@ -217,3 +217,26 @@ class DecentralizedCoupledController:
         if st != 0:
             raise ValueError(f"the nominal model's reduced dynamics failed at this state (status {st})")
         return u
+
+
+def rate_stability(model_true, model_nominal, Q, ft_gains=None, every=50):
+    """Why Eq. (49) needs a fast control rate on this robot (docs/decentralized.md). Each joint
+    scales its rate feedback by its model inertia M_ii; the robot presents the joints' torques
+    with the coupled inverse inertia (Mr^-1)_II of the true model (bus recoil included), so the
+    rate errors obey x2' = -g A x2 with A = (Mr^-1)_II diag(M_ii) and g = K_a1 + K_a2 nu
+    Delta^(nu - 1), the rate gain of the finite-time bracket at small errors. Held over a control
+    period dt (zero-order hold) that is stable for g lambda_max(A) dt < 2. At the desired
+    configurations Q[::every] returns (rows, lambda_max (n,), dt_max (n,) = 2 / (g lambda_max))."""
+    from .controllers import ReducedModel
+    g = ft_gains or FiniteTimeGains.paper()
+    rate_gain = float(np.max(g.K_a1 + g.K_a2 * g.nu * abs(g.delta_sig) ** (g.nu - 1.0)))
+    true, nom = ReducedModel(model_true), ReducedModel(model_nominal)
+    rows = np.arange(0, len(Q), every)
+    lam = np.zeros(len(rows))
+    zero = np.zeros(model_true.nv)
+    for r, k in enumerate(rows):
+        Mt = true.terms(Q[k], zero)[0]
+        Mn = nom.terms(Q[k], zero)[0]
+        A = np.linalg.inv(Mt)[6:, 6:] @ np.diag(np.diag(Mn)[6:])
+        lam[r] = np.max(np.real(np.linalg.eigvals(A)))
+    return rows, lam, 2.0 / (rate_gain * lam)

@@ -86,6 +86,7 @@ class JointCore:
         self._s3 = np.empty((10, 3))
         self._no_qdd = z(sub.nv)
         self._all = np.ones(len(sub.cuts), dtype=np.bool_)
+        self._enc = sub.encoders
         n = len(self.children)
         self._cb = np.array([self.attach[c] for c in self.children], dtype=np.int64).reshape(n)
         self._cI, self._cF0, self._cF1 = z((n, 6, 6)), z((n, 6)), z((n, 6))
@@ -105,8 +106,9 @@ class JointCore:
 
     # pass 1 ---------------------------------------------------------------------------------
     def measure(self, q, v, desired):
-        """q, v: its own joints' readings (the subsystem's reading layout); desired = (theta_d,
-        theta_d', theta_d'') of its joint."""
+        """q, v: its own sensors' readings (the subsystem's reading layout: joint angles, its cuts'
+        encoder angles, quaternions; the rates likewise); desired = (theta_d, theta_d', theta_d'')
+        of its joint."""
         self.q = np.ascontiguousarray(q, dtype=np.float64)
         self.v = np.ascontiguousarray(v, dtype=np.float64)
         th_d, thd_d, thdd_d = desired
@@ -114,13 +116,13 @@ class JointCore:
         self.x2 = self.v[0] - thd_d
         self.qdd_d = thdd_d
 
-    def sense(self, ft, cut_angles):
-        """ft (m, 6), cut_angles (m,): the F/T readings and C-motor encoder angles of its own
-        cuts (order of sub.cuts). Pass 2 needs them, pass 1 does not."""
+    def sense(self, ft):
+        """ft (m, 6): the F/T readings of its own cuts (order of sub.cuts), taken at the encoder
+        angles of this step's readings (measure). Pass 2 needs them, pass 1 does not."""
         if not len(self.sub.cuts):
             return
-        ft_own_wrenches(self.kd, np.ascontiguousarray(ft, dtype=np.float64),
-                        np.ascontiguousarray(cut_angles, dtype=np.float64), self._all, self.wrenches, self._s3)
+        ft_own_wrenches(self.kd, np.ascontiguousarray(ft, dtype=np.float64), self.q[self._enc], self._all,
+                        self.wrenches, self._s3)
 
     def inbound(self, V_parent, V_t_parent):
         """Pass 1 at this joint; returns {child joint: (V, V_t)} of each child's attach link."""
@@ -246,9 +248,9 @@ def warm_up_core(core):
     sub = core.sub
     q = np.zeros(sub.nq)
     for k in range(len(sub.spherical)):
-        q[len(sub.revolute) + 4 * k] = 1.0           # identity quaternions
+        q[len(sub.revolute) + len(sub.cuts) + 4 * k] = 1.0           # identity quaternions
     core.measure(q, np.zeros(sub.nv), (0.0, 0.0, 0.0))
-    core.sense(np.zeros((len(sub.cuts), 6)), np.zeros(len(sub.cuts)))
+    core.sense(np.zeros((len(sub.cuts), 6)))
     core.inbound(np.zeros(6), np.zeros(6))
     eye = np.eye(6)
     core.backward({c: HybridOutbound(eye.copy(), np.zeros(6), np.zeros(6)) for c in core.children})

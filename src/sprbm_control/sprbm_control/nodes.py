@@ -14,6 +14,7 @@ centralized_controller (cft in one node, in place of the five; it alone reads th
 """
 from __future__ import annotations
 
+import math
 import sys
 
 import numpy as np
@@ -123,8 +124,8 @@ def _announce(node, sub):
 class SensorReader:
     """A subsystem's SubsystemSensors message (the object, or its serialized bytes from a raw
     subscription) as its core's arrays: (step, (q, v) in the subsystem's reading layout
-    (sprbm_sim.subsystem), the C-motor encoder angles and the F/T readings of its cuts); the
-    reading is None when the message does not fit the subsystem (names, sizes, non-finite)."""
+    (sprbm_sim.subsystem: its encoders inside), and the F/T readings of its cuts); the reading is
+    None when the message does not fit the subsystem (names, sizes, non-finite)."""
 
     def __init__(self, sub):
         self.n_rev, self.n_sph, self.m = len(sub.revolute), len(sub.spherical), len(sub.cuts)
@@ -133,24 +134,34 @@ class SensorReader:
         self.cuts = list(sub.cuts)
 
     def read(self, msg):
+        nj, n3, n4, n6 = self.n_rev + self.m, 3 * self.n_sph, 4 * self.n_sph, 6 * self.m
         if isinstance(msg, (bytes, bytearray, memoryview)):
             try:
                 step, _, names, pos, vel, sph, ori, av, fts, ft = cdr.subsystem_sensors(msg)
             except cdr.CDRError:
                 return -1, None
-        else:
+            if not self._fits(names, sph, fts, pos, vel, ori, av, ft):
+                return int(step), None
+            # the subsystem's reading layout is the message's: joints, then the spherical ones
+            q, v, f = np.concatenate((pos, ori)), np.concatenate((vel, av)), ft.copy()
+            total = sum(q.tolist()) + sum(v.tolist()) + sum(f.tolist())
+        else:                                   # a message object (the composed graph's delivery)
             js = msg.joints
-            step, names, sph, fts = int(msg.step), js.name, msg.spherical, msg.ft_sensors
-            pos, vel, ori, av, ft = (np.frombuffer(a) for a in (js.position, js.velocity, msg.orientation,
-                                                                 msg.angular_velocity, msg.ft))
-        nj = self.n_rev + self.m
-        if names != self.names or sph != self.spherical or fts != self.cuts or \
-                not finite(pos, vel, ori, av, ft, sizes=(nj, nj, 4 * self.n_sph, 3 * self.n_sph, 6 * self.m)):
+            step, names, sph, fts = msg.step, js.name, msg.spherical, msg.ft_sensors
+            pos, vel, ori, av, ft = js.position, js.velocity, msg.orientation, msg.angular_velocity, msg.ft
+            if not self._fits(names, sph, fts, pos, vel, ori, av, ft):
+                return int(step), None
+            total = sum(pos) + sum(vel) + sum(ori) + sum(av) + sum(ft)
+            q, v, f = np.frombuffer(pos + ori), np.frombuffer(vel + av), np.frombuffer(ft[:])
+        if not math.isfinite(total):
             return int(step), None
-        n = self.n_rev
-        q = np.concatenate((pos[:n], ori))
-        v = np.concatenate((vel[:n], av))
-        return int(step), (q, v, pos[n:].copy(), ft.reshape(self.m, 6).copy())
+        return int(step), (q, v, f.reshape(self.m, 6))
+
+    def _fits(self, names, sph, fts, pos, vel, ori, av, ft):
+        nj = self.n_rev + self.m
+        return (names == self.names and sph == self.spherical and fts == self.cuts and len(pos) == nj
+                and len(vel) == nj and len(ori) == 4 * self.n_sph and len(av) == 3 * self.n_sph
+                and len(ft) == 6 * self.m)
 
 
 def bus_state_of(od, dt):
@@ -162,16 +173,19 @@ def bus_state_of(od, dt):
             (sec, nsec), bq, bv = cdr.odometry(od)
         except cdr.CDRError:
             return -1, None
+        total = sum(bq.tolist()) + sum(bv.tolist())
     else:
         p, o = od.pose.pose.position, od.pose.pose.orientation
         lin, ang = od.twist.twist.linear, od.twist.twist.angular
-        sec, nsec = od.header.stamp.sec, od.header.stamp.nanosec
-        bq = np.array((p.x, p.y, p.z, o.w, o.x, o.y, o.z))
-        bv = np.array((lin.x, lin.y, lin.z, ang.x, ang.y, ang.z))
+        st = od.header.stamp
+        sec, nsec = st.sec, st.nanosec
+        bq = (p.x, p.y, p.z, o.w, o.x, o.y, o.z)
+        bv = (lin.x, lin.y, lin.z, ang.x, ang.y, ang.z)
+        total = sum(bq) + sum(bv)
     k = int(round((sec + nsec * 1e-9) / dt))
-    if not finite(bq, bv):
+    if not math.isfinite(total):
         return k, None
-    return k, (bq, bv)
+    return k, (np.array(bq), np.array(bv))
 
 
 class _StepBuffer:
@@ -333,7 +347,7 @@ class JointControllerNode(Node):
         if self.passes == 3 or "sens" not in d:
             return
         st = self.stamp
-        q, v, enc, ft = d["sens"]
+        q, v, ft = d["sens"]
         des = self.desired[min(k, len(self.desired) - 1)]
         if not self.recursive:                  # DFT: its own encoder and its schedule only
             self._law(k, self.M_ii, self.c_sq, self.gains, np.array([q[0] - des[0]]), np.array([v[0] - des[1]]),
@@ -355,7 +369,7 @@ class JointControllerNode(Node):
         if self.passes == 1:
             if not d.keys() >= self._p2_keys:
                 return
-            core.sense(ft, enc)
+            core.sense(ft)
             o = core.backward({ch: d["out" + ch] for ch in core.children})
             m = self.loan_out.take()
             m.header.stamp, m.step, m.i_1, m.f_tx, m.f_tx_per_uc = st, k, o.I_1.ravel(), o.F0, o.F1
@@ -402,6 +416,10 @@ class BusControllerNode(Node):
         self.bus = BusController(float(bus.mass[0]), bus.J_C[0].copy())
         self.root = BusRootCore(bus)
         self.recursive = self.law in _PD
+        # JIT warm-up (compile or cache load) before the readiness handshake
+        eye, z = np.eye(3), np.zeros(3)
+        u_b = self.bus.update(z, eye, z, z, self._bus_desired(0))
+        self.root.accelerations(np.zeros(6), u_b, HybridOutbound(np.eye(6), np.zeros(6), np.zeros(6)))
         self.diag = Diagnostics(self, name)
         self.buf = _StepBuffer()
         self.u_b = self.stamp = None
@@ -494,12 +512,26 @@ class AllocatorNode(Node):
             from sprbm_control.dft import dft_schedule
             # Eq. (5) along the desired motion, tabulated before the run (dft.py)
             self.schedule = dft_schedule(nominal, _closed_plan(nominal, c["sc"]).q, self.alloc.alive)
+        self._warm_up()
         self.pub = data_publisher(self, MotorTorques, T.MOTOR_TORQUES)
         self.loan = Loan(self.pub, MotorTorques, names=list(self.motors))
         self.pub_failed = self.create_publisher(String, T.FAILED_MOTORS, LATCHED_QOS)
         self.pub_failed.publish(String(data=",".join(self.failed)))
         self.add_on_set_parameters_callback(self._on_params)
         self.ready = Readiness(self, [self.pub], subs)
+
+    def _warm_up(self):
+        """Run this law's allocation kernel once (JIT compile or cache load)."""
+        from sprbm_control.allocation import allocate_kernel
+        from sprbm_control.dft import allocate_from_table
+        nj, nm = len(self.joints), len(self.motors)
+        u_M = np.zeros(nm)
+        if self.law in _PD:
+            combine_torques_kernel(np.ones((nj, 2)), *self.motor_sources, self.alive_cuts, u_M)
+        elif self.law == "dft":
+            allocate_from_table(self.schedule.P, 0, np.zeros(nj), u_M)
+        else:
+            allocate_kernel(np.eye(nj, nm), np.ones(nm, dtype=np.bool_), np.zeros(nj), u_M)
 
     def _on_params(self, params):
         for p in params:
@@ -577,6 +609,8 @@ class CentralizedControllerNode(Node):
         self.plan = _plan(self.model, c["sc"])
         self.ctrl = CentralizedController(self.model)
         self.motor_map = motor_map(self.model)
+        self._A = np.zeros((len(self.joints), len(self.model.motors)))
+        self._step(0, self.plan.q0, np.zeros(self.model.nv))     # JIT warm-up before the handshake
         self.diag = Diagnostics(self, name)
         self.last = -1
         self.get_logger().info("centralized: reads the whole state (/sprbm/mechanism_state, the ground truth)")
@@ -586,20 +620,23 @@ class CentralizedControllerNode(Node):
         # one loan per joint: each is refilled a step later, once its last message is delivered
         self.loans = [Loan(self.pub, JointTorque, joint=j) for j in self.joints]
         self.loan_map = Loan(self.pub_map, MotorMap, rows=len(self.joints), cols=len(self.model.motors))
-        self._A = np.zeros((len(self.joints), len(self.model.motors)))
         self.ready = Readiness(self, [self.pub, self.pub_map], [sub])
 
-    def _on_mech(self, msg):
+    def _step(self, k, q, v):
+        """u_I of step k (Eq. 47) and, in self._A, the G_IM of Eq. (5) at q."""
         from sprbm_control.allocation import G_IM_kernel
+        u = self.ctrl.update(Measurement(k, k * self.dt, q, v, np.zeros((3, 6))), Desired(*self.plan.sparse_at(k)))
+        d = self.ctrl.red.data                          # G and the cut-rate rows at q, from that evaluation
+        G_IM_kernel(d.G, d.J_axis, *self.motor_map, self._A)
+        return u
+
+    def _on_mech(self, msg):
         k = int(msg.step)
         if k <= self.last or not finite(msg.q, msg.v, sizes=(self.model.nq, self.model.nv)):
             self.diag.report("bad message", f"mechanism state for step {k}: stale or malformed, dropped")
             return
         self.last = k
-        q, v = np.array(msg.q), np.array(msg.v)
-        u = self.ctrl.update(Measurement(k, k * self.dt, q, v, np.zeros((3, 6))), Desired(*self.plan.sparse_at(k)))
-        d = self.ctrl.red.data                          # G and the cut-rate rows at q, from that evaluation
-        G_IM_kernel(d.G, d.J_axis, *self.motor_map, self._A)
+        u = self._step(k, np.array(msg.q), np.array(msg.v))
         st = stamp_of(k, self.dt)
         m = self.loan_map.take()
         m.header.stamp, m.step, m.matrix = st, k, as_sequence(self._A)

@@ -616,6 +616,7 @@ class FusedWorkspace(NamedTuple):
     b6: np.ndarray              # (7, 6) the bus root: F0_c, F1_c, two scratch rows, V_b, a0_b, a1_b
     js: np.ndarray              # (4, ns) per joint: x1, x2, q_d'', commanded q''
     zv: np.ndarray              # (nv_s,) zero joint accelerations
+    angles: np.ndarray          # (ne,) each cut entry's encoder angle
     s3: np.ndarray              # (10, 3)
     all_cuts: np.ndarray        # (ne,) True: every F/T sensor is read, whichever motors work
 
@@ -627,7 +628,7 @@ def fused_workspace(st):
     z = np.zeros
     return FusedWorkspace(z((nb, 6, 6)), z((nb, 6)), z((nb, 6)), z((nb, 6, 6)), z((nb, 6)), z((nb, 6)), z((nb, 6)),
                           z((nb, 6)), z((nb, 6)), z(SCRATCH_SHAPE), z((2, 6, 6)), z((7, 6)), z((4, ns)), z(nv),
-                          z((10, 3)), np.ones(ne, dtype=np.bool_))
+                          z(ne), z((10, 3)), np.ones(ne, dtype=np.bool_))
 
 
 @njit(borrow=True)
@@ -641,7 +642,9 @@ def fused_bus_rooted_kernel(st, law_pd, gains, r, des, motor_w, u_b, I_b, w, out
     ns = st.n_bodies.shape[0]
     X, V, V_t, I_1, F0, F1, a0, a1, S = w.X, w.V, w.V_t, w.I_1, w.F0, w.F1, w.a0, w.a1, w.S
     w.f_ext[:, :] = 0.0
-    ft_body_wrenches_kernel(kd, r.ft, r.enc, w.all_cuts, w.f_ext, w.s3)
+    for e in range(st.cut_q.shape[0]):
+        w.angles[e] = r.q[st.cut_q[e]]
+    ft_body_wrenches_kernel(kd, r.ft, w.angles, w.all_cuts, w.f_ext, w.s3)
     x1, x2, qdd_d, qdd_cmd = w.js[0], w.js[1], w.js[2], w.js[3]
     for s in range(ns):
         x1[s] = r.q[st.joint_q[s]] - des[s, 0]

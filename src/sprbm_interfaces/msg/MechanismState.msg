@@ -1,6 +1,6 @@
-# The whole mechanism's state at one control step, as the controllers get it (Section II-B):
-# the driven joints measured by encoders, the other joints computed from them by kinematics
-# (the closure), the bus pose and twist from its navigation sensors.
+# The plant's whole exact state at one control step: the ground truth, for the recorder, the
+# markers, the reports and the centralized controller. The decentralized controllers never read
+# it: each gets its own subsystem's sensors (SubsystemSensors) and the bus's navigation state.
 std_msgs/Header header
 uint64 step
 float64[] q                  # 29 configuration coordinates (README, "Coordinates")

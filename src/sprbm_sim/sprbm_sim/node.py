@@ -159,17 +159,16 @@ def step_of(stamp, dt):
     return int(round((stamp.sec + stamp.nanosec * 1e-9) / dt))
 
 
-_add = np.add.reduce
-
-
 def finite(*arrays, sizes=None):
     """Every number finite (and each array of the given size). A sum is NaN or inf as soon as
-    one entry is: Python's sum for a sequence field (array.array), numpy's for a fixed-size
-    field (an ndarray, where Python's sum would build a numpy scalar per entry)."""
+    one entry is (or when finite entries near 1e308 overflow it, which no reading of ours
+    reaches): Python's sum, over the floats of an ndarray's tolist() (for a message's few numbers
+    4x faster than numpy's reduce; Python's sum over an ndarray itself would build a numpy scalar
+    per entry)."""
     for k, a in enumerate(arrays):
         if sizes is not None and len(a) != sizes[k]:
             return False
-        if not math.isfinite(_add(a) if isinstance(a, np.ndarray) else sum(a)):
+        if not math.isfinite(sum(a.tolist()) if isinstance(a, np.ndarray) else sum(a)):
             return False
     return True
 
@@ -313,6 +312,12 @@ class SimulatorNode(Node):
             self.loan_sensors.append(Loan(pub, SubsystemSensors, init=_sensor_names(sub), subsystem=sub.joint,
                                           spherical=[sub.joint_names[k] for k in sub.spherical],
                                           ft_sensors=list(sub.cuts)))
+        # per subsystem, the byte ranges of its message's fields in the stacked readings: the
+        # reading layout is the message's (joints, then the spherical ones; sprbm_sim.subsystem)
+        lay, f8 = self.layout, 8
+        self.sensor_slices = [(f8 * lay.q_off[s], f8 * (lay.q_off[s] + lay.n_joints[s]), f8 * lay.q_off[s + 1],
+                               f8 * lay.v_off[s], f8 * (lay.v_off[s] + lay.n_joints[s]), f8 * lay.v_off[s + 1],
+                               f8 * 6 * lay.e_off[s], f8 * 6 * lay.e_off[s + 1]) for s in range(len(lay.subsystems))]
         self.pub_mech = data_publisher(self, MechanismState, T.MECHANISM)
         self.loan_mech = Loan(self.pub_mech, MechanismState)
         self.sub_tau = data_subscription(self, MotorTorques, T.MOTOR_TORQUES, self._on_torques)
@@ -457,23 +462,24 @@ class SimulatorNode(Node):
         self.u_M = self.u_b = None
         self.t_published = time.monotonic()
         r = self.layout.read(p, self.readings)
-        od = self.loan_bus.take()
-        od.header.stamp = st
-        pos, ori = od.pose.pose.position, od.pose.pose.orientation
-        lin, ang = od.twist.twist.linear, od.twist.twist.angular
-        (pos.x, pos.y, pos.z, ori.w, ori.x, ori.y, ori.z) = r.bus_q.tolist()
-        (lin.x, lin.y, lin.z, ang.x, ang.y, ang.z) = r.bus_v.tolist()
-        self.pub_bus.publish(od)
-        for s, (sub, pub, loan) in enumerate(zip(self.layout.subsystems, self.pub_sensors, self.loan_sensors)):
-            q, v, enc, rate, ft = self.layout.slice(r, s)
-            n = len(sub.revolute)
+        if wanted(self.pub_bus):
+            od = self.loan_bus.take()
+            od.header.stamp = st
+            pos, ori = od.pose.pose.position, od.pose.pose.orientation
+            lin, ang = od.twist.twist.linear, od.twist.twist.angular
+            (pos.x, pos.y, pos.z, ori.w, ori.x, ori.y, ori.z) = r.bus_q.tolist()
+            (lin.x, lin.y, lin.z, ang.x, ang.y, ang.z) = r.bus_v.tolist()
+            self.pub_bus.publish(od)
+        qb, vb, fb = r.q.tobytes(), r.v.tobytes(), r.ft.tobytes()     # each field: a slice of these
+        for pub, loan, (q0, qn, q1, v0, vn, v1, f0, f1) in zip(self.pub_sensors, self.loan_sensors, self.sensor_slices):
+            if not wanted(pub):
+                continue
             m = loan.take()
             m.header.stamp, m.step = st, self.k
             js = m.joints
-            js.header.stamp = st
-            js.position = as_sequence(np.concatenate((q[:n], enc)))
-            js.velocity = as_sequence(np.concatenate((v[:n], rate)))
-            m.orientation, m.angular_velocity, m.ft = as_sequence(q[n:]), as_sequence(v[n:]), as_sequence(ft)
+            js.header.stamp, js.position, js.velocity = st, array("d", qb[q0:qn]), array("d", vb[v0:vn])
+            m.orientation, m.angular_velocity = array("d", qb[qn:q1]), array("d", vb[vn:v1])
+            m.ft = array("d", fb[f0:f1])
             pub.publish(m)
         if wanted(self.pub_mech):
             ms = self.loan_mech.take()

@@ -28,16 +28,16 @@ from .topology import topology
 
 class ReadingLayout(NamedTuple):
     """Where each stacked reading comes from in the plant's state (global indices)."""
-    q_src: np.ndarray           # (nq_s,) configuration coordinate of each stacked q entry
-    v_src: np.ndarray           # (nv_s,) speed of each stacked v entry
+    q_src: np.ndarray           # (nq_s,) configuration coordinate of each stacked q entry (-1: an encoder)
+    v_src: np.ndarray           # (nv_s,) speed of each stacked v entry (-1: an encoder's rate)
     e_src: np.ndarray           # (ne,) cut joint of each cut entry (encoder and F/T sensor)
+    e_q: np.ndarray             # (ne,) where the entry's encoder angle sits in the stacked q
+    e_v: np.ndarray             # (ne,) and its rate in the stacked v
 
 
 class SensorReadings(NamedTuple):
-    q: np.ndarray               # (nq_s,) joint angles, then spherical quaternions, subsystem after subsystem
-    v: np.ndarray               # (nv_s,) the rates and angular velocities
-    enc: np.ndarray             # (ne,) cut angles (C-motor encoders), per cut entry
-    enc_rate: np.ndarray        # (ne,)
+    q: np.ndarray               # (nq_s,) per subsystem: joint angles, C-motor encoder angles, quaternions
+    v: np.ndarray               # (nv_s,) the rates, the encoder rates, the angular velocities
     ft: np.ndarray              # (ne, 6) F/T readings [moment; force], per cut entry
     bus_q: np.ndarray           # (7,) bus position (inertial) and quaternion [w, x, y, z]
     bus_v: np.ndarray           # (6,) bus [v_b; omega_b], bus frame
@@ -52,31 +52,34 @@ class SensorLayout:
         self.joints = topo.joints
         self.subsystems = [SubsystemModel.from_model(model, j) for j in self.joints] if subsystems is None \
             else list(subsystems)
-        q_src, v_src, e_src = [], [], []
+        q_src, v_src, e_src, e_q, e_v = [], [], [], [], []
         self.q_off, self.v_off, self.e_off = [0], [0], [0]
+        self.n_joints = []              # per subsystem: its revolute joints and encoders, then the spherical
         for sub in self.subsystems:
             qi, vi = sub.reading_index()
-            q_local, v_local = np.zeros(sub.nq, dtype=np.int64), np.zeros(sub.nv, dtype=np.int64)
+            q_local, v_local = np.full(sub.nq, -1, dtype=np.int64), np.full(sub.nv, -1, dtype=np.int64)
             for k, name in enumerate(sub.bodies):
                 g = model.body(name)
                 q_local[qi[k]:qi[k] + model.nq_of(g)] = model.q_idx[g] + np.arange(model.nq_of(g))
                 v_local[vi[k]:vi[k] + model.nv_of(g)] = model.v_idx[g] + np.arange(model.nv_of(g))
+            e_q += (len(q_src) + sub.encoders).tolist()
+            e_v += (len(v_src) + sub.encoders).tolist()
             q_src += q_local.tolist()
             v_src += v_local.tolist()
             e_src += [model.cut_names.index(c) for c in sub.cuts]
             self.q_off.append(len(q_src))
             self.v_off.append(len(v_src))
             self.e_off.append(len(e_src))
+            self.n_joints.append(len(sub.revolute) + len(sub.cuts))
         # each subsystem's own joint: the first revolute reading of its slice
         self.joint_q = np.array(self.q_off[:-1], dtype=np.int64)
         self.joint_v = np.array(self.v_off[:-1], dtype=np.int64)
-        self.arrays = ReadingLayout(np.array(q_src, dtype=np.int64), np.array(v_src, dtype=np.int64),
-                                    np.array(e_src, dtype=np.int64))
+        i = lambda x: np.array(x, dtype=np.int64)
+        self.arrays = ReadingLayout(i(q_src), i(v_src), i(e_src), i(e_q), i(e_v))
 
     def empty(self):
-        n = lambda a: np.zeros(a.shape[0])
         a = self.arrays
-        return SensorReadings(n(a.q_src), n(a.v_src), n(a.e_src), n(a.e_src), np.zeros((a.e_src.shape[0], 6)),
+        return SensorReadings(np.zeros(a.q_src.shape[0]), np.zeros(a.v_src.shape[0]), np.zeros((a.e_src.shape[0], 6)),
                               np.zeros(7), np.zeros(6))
 
     def read(self, plant, out=None):
@@ -87,12 +90,10 @@ class SensorLayout:
         return out
 
     def slice(self, readings, s):
-        """Subsystem s's own readings: (q, v, enc, enc_rate, ft), views into `readings`."""
-        q0, q1 = self.q_off[s], self.q_off[s + 1]
-        v0, v1 = self.v_off[s], self.v_off[s + 1]
-        e0, e1 = self.e_off[s], self.e_off[s + 1]
-        return (readings.q[q0:q1], readings.v[v0:v1], readings.enc[e0:e1], readings.enc_rate[e0:e1],
-                readings.ft[e0:e1])
+        """Subsystem s's own readings: (q, v, ft), views into `readings` (its encoders inside q
+        and v: SubsystemModel.encoders)."""
+        return (readings.q[self.q_off[s]:self.q_off[s + 1]], readings.v[self.v_off[s]:self.v_off[s + 1]],
+                readings.ft[self.e_off[s]:self.e_off[s + 1]])
 
 
 @njit(borrow=True)
@@ -100,16 +101,18 @@ def gather_readings_kernel(lay, q, v, cut_angles, J_axis, ft_all, out):
     """Every subsystem's sensor readings and the bus's navigation state (module docstring) from
     the plant's q, v, its cut angles, cut-rate rows J_axis (nc, nv) and F/T readings (nc, 6)."""
     for k in range(lay.q_src.shape[0]):
-        out.q[k] = q[lay.q_src[k]]
+        if lay.q_src[k] >= 0:
+            out.q[k] = q[lay.q_src[k]]
     for k in range(lay.v_src.shape[0]):
-        out.v[k] = v[lay.v_src[k]]
+        if lay.v_src[k] >= 0:
+            out.v[k] = v[lay.v_src[k]]
     for e in range(lay.e_src.shape[0]):
         c = lay.e_src[e]
-        out.enc[e] = cut_angles[c]
+        out.q[lay.e_q[e]] = cut_angles[c]
         acc = 0.0
         for r in range(v.shape[0]):
             acc += J_axis[c, r] * v[r]
-        out.enc_rate[e] = acc
+        out.v[lay.e_v[e]] = acc
         for i in range(6):
             out.ft[e, i] = ft_all[c, i]
     for k in range(7):

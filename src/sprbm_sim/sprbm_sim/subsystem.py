@@ -10,8 +10,10 @@ Model.kd with local indices:
            acceleration are ever used, and they arrive in the parent's messages;
   body k = bodies[k - 1].
 The subsystem's sensor readings (sprbm_sim.sensors) are indexed the same way: q holds the
-revolute angles of its links (in body order), then the quaternions of its spherical joints; v
-the revolute rates, then the spherical joints' angular velocities.
+revolute angles of its links (in body order), then the C-motor encoder angles of its cuts, then
+the quaternions of its spherical joints; v the revolute rates, the cut-angle rates, then the
+spherical joints' angular velocities. (That is the order of its SubsystemSensors message:
+joints.position, then orientation; joints.velocity, then angular_velocity.)
 
 `stack` concatenates several subsystems' kernel data into one array set with body offsets (each
 keeps its own body 0): the offline controller runs the five subsystems in one compiled call on
@@ -102,19 +104,28 @@ class SubsystemModel:
 
     @property
     def nq(self):
-        return int(sum(_NQ[int(t)] for t in self.joint_type))
+        return int(sum(_NQ[int(t)] for t in self.joint_type)) + len(self.cuts)
 
     @property
     def nv(self):
-        return int(sum(_NV[int(t)] for t in self.joint_type))
+        return int(sum(_NV[int(t)] for t in self.joint_type)) + len(self.cuts)
+
+    @property
+    def encoders(self):
+        """Where its cuts' encoder angles (and rates) sit in its readings' q (and v)."""
+        return len(self.revolute) + np.arange(len(self.cuts), dtype=np.int64)
 
     def reading_index(self):
         """(q_idx, v_idx) of each link (n,) in the readings: revolute ones first, in body order,
-        then the spherical ones (module docstring)."""
+        then (after the encoders) the spherical ones (module docstring)."""
         q_idx = np.zeros(self.n, dtype=np.int64)
         v_idx = np.zeros(self.n, dtype=np.int64)
         qo = vo = 0
-        for group in (self.revolute, self.spherical, tuple(k for k in range(self.n) if self.joint_type[k] == FREE)):
+        free = tuple(k for k in range(self.n) if self.joint_type[k] == FREE)
+        for g, group in enumerate((self.revolute, self.spherical, free)):
+            if g == 1:                          # the encoders come between
+                qo += len(self.cuts)
+                vo += len(self.cuts)
             for k in group:
                 t = int(self.joint_type[k])
                 q_idx[k], v_idx[k] = qo, vo
@@ -249,6 +260,7 @@ class Stack(NamedTuple):
     active: np.ndarray          # (ns,) actuated
     joint_q: np.ndarray         # (ns,) its own joint's angle in the stacked readings' q
     joint_v: np.ndarray         # (ns,)
+    cut_q: np.ndarray           # (ne,) each cut entry's encoder angle in the stacked readings' q
     q_off: np.ndarray           # (ns + 1,) each subsystem's slice of the stacked readings
     v_off: np.ndarray
     e_off: np.ndarray           # cut entries
@@ -303,6 +315,7 @@ def stack(subsystems):
     order = np.array(sorted(range(len(subs)), key=lambda s: (depth[s], s)), dtype=np.int64)
     q_first = [kds[s].q_idx[1] + q_off[s] for s in range(len(subs))]
     v_first = [kds[s].v_idx[1] + v_off[s] for s in range(len(subs))]
+    cut_q = np.concatenate([q_off[s] + sub.encoders for s, sub in enumerate(subs)]).astype(np.int64)
     return Stack(KernelData(**fields), bodies, np.array([s.n for s in subs], dtype=np.int64), order,
                  b_off[:-1].copy(), attach, np.array([s.actuated for s in subs]),
-                 np.array(q_first, dtype=np.int64), np.array(v_first, dtype=np.int64), q_off, v_off, e_off)
+                 np.array(q_first, dtype=np.int64), np.array(v_first, dtype=np.int64), cut_q, q_off, v_off, e_off)

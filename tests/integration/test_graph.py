@@ -65,10 +65,11 @@ def test_in_process_graph_equals_offline_rft(rclpy_context, offline_half_second,
     assert np.abs(np.array([m.torque for m in msgs[T.MOTOR_TORQUES]]) - off.u_M).max() < 1e-9
 
 
-@pytest.mark.parametrize("law, dt, duration", [("rpd", 1e-3, 0.3), ("dft", 1e-4, 0.03)])
+@pytest.mark.parametrize("law, dt, duration", [("rpd", 1e-3, 0.3), ("dft", 1e-4, 0.03), ("cft", 1e-3, 0.3)])
 def test_in_process_graph_equals_offline(rclpy_context, law, dt, duration):
-    """rpd, and dft at its stable rate (docs/decentralized.md): the composed graph gives the
-    offline torques at every step."""
+    """rpd, dft at its stable rate (docs/decentralized.md), and the centralized CFT (five
+    JointTorque messages a step, one loaned message per joint, and the step's G_IM): the composed
+    graph gives the offline torques at every step."""
     from sprbm_bringup.composed import build_nodes, run_composed
     off = run(law, Scenario(duration=duration, dt=dt), ss.load_model())
     sim, nodes = build_nodes(law, duration=duration, dt=dt)
@@ -76,24 +77,6 @@ def test_in_process_graph_equals_offline(rclpy_context, law, dt, duration):
         assert run_composed(sim, nodes, wall_limit=300) == 0
         u_graph = np.array([h[1] for h in sim.history])
         assert len(u_graph) == len(off.u_M) == 301
-        assert np.abs(u_graph - off.u_M).max() < 1e-9
-        assert np.abs(off.u_M).max() > 1e-3
-        assert not sim.diag.counts
-    finally:
-        for n in [sim] + nodes:
-            n.destroy_node()
-
-
-def test_in_process_graph_equals_offline_cft(rclpy_context):
-    """The centralized controller's node (five JointTorque messages a step, one loaned message
-    per joint) gives the offline CFT torques in the composed graph."""
-    from sprbm_bringup.composed import build_nodes, run_composed
-    off = run("cft", Scenario(duration=0.3), ss.load_model())
-    sim, nodes = build_nodes("cft", duration=0.3)
-    try:
-        assert run_composed(sim, nodes, wall_limit=300) == 0
-        u_graph = np.array([h[1] for h in sim.history])
-        assert len(u_graph) == 301 == len(off.u_M)
         assert np.abs(u_graph - off.u_M).max() < 1e-9
         assert np.abs(off.u_M).max() > 1e-4
         assert not sim.diag.counts

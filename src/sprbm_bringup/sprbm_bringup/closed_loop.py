@@ -34,7 +34,7 @@ from sprbm_sim._jit import cycle_counter, njit
 from sprbm_sim.closure import cut_angles_kernel
 from sprbm_sim.fastmath import quat_rot_into
 from sprbm_sim.plant import generalized_force, reduced_terms_kernel, rk4_kernel, sensor_wrenches_kernel
-from sprbm_sim.sensors import gather_readings_kernel
+from sprbm_sim.sensors import gather_readings_kernel, layout_of
 
 RECURSIVE, CENTRALIZED, DECENTRALIZED, DECENTRALIZED_COUPLED = 0, 1, 2, 3
 # end codes: 0 ran to the end; 1 divergence bound; 2 the plant stopped (sim status); 3 allocation
@@ -175,7 +175,6 @@ def run_compiled(ctrl, kind, sc, traj, plant, bus, alloc, iq, iv, rec, limits):
     """Fill rec (the runner's arrays) by closed_loop_kernel; returns (end code, last step, plant
     status, residual, sigma_min, controller seconds per step (array), wall seconds)."""
     from sprbm_control.distributed import motor_sources
-    from .runner import sensor_layout
     m, nominal = plant.model, ctrl.model
     n = len(rec["t"]) - 1
     qd, vd, ad = traj.q[:n + 1], traj.v[:n + 1], traj.a[:n + 1].copy()
@@ -198,7 +197,7 @@ def run_compiled(ctrl, kind, sc, traj, plant, bus, alloc, iq, iv, rec, limits):
     else:
         schedule = ScheduleArgs(np.zeros((1, 5)), np.zeros((1, 5)), np.zeros((1, len(m.motors), 5)))
     red = getattr(ctrl, "red", None)
-    lay = sensor_layout(m)
+    lay = layout_of(m)
     c_start = _cycles_now()
     w0 = time.perf_counter()
     end, last, st, res, sig = closed_loop_kernel(

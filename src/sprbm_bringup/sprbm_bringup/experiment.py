@@ -85,7 +85,7 @@ class _Progress:
 
 def cmd_paper(args):
     import sprbm_sim as ss
-    from sprbm_control.controllers import CONTROLLERS
+    from sprbm_control.registry import CONTROLLERS
     from . import report
     from .runner import desired_trajectory, run
     model = ss.load_model(args.config)
@@ -256,7 +256,7 @@ def _mc_one(job):
 
 
 def cmd_montecarlo(args):
-    from sprbm_control.controllers import CONTROLLERS
+    from sprbm_control.registry import CONTROLLERS
     if args.runs < 1:
         raise UsageError(f"--runs must be at least 1, got {args.runs}")
     if args.workers < 1:

@@ -14,9 +14,10 @@ import numpy as np
 import sprbm_sim as ss
 from sprbm_control.allocation import Allocator
 from sprbm_control.bus import BusController
-from sprbm_control.controllers import Desired, Measurement, make_controller
+from sprbm_control.controllers import Desired, Measurement
+from sprbm_control.registry import make_controller
 from sprbm_control.trajectory import DesiredTrajectory, Scenario
-from sprbm_sim.sensors import SensorLayout
+from sprbm_sim.sensors import layout_of
 from sprbm_sim.topology import topology
 
 DIVERGED_ANGLE = 1.0      # rad: an independent-joint error past this is a divergence
@@ -77,17 +78,6 @@ def make_stack(controller, sc, model, failed_motors=(), controller_obj=None, tra
     return nominal, ctrl, BusController.from_model(nominal), Allocator(nominal, failed_motors)
 
 
-_LAYOUTS = {}
-
-
-def sensor_layout(model):
-    """The subsystems' sensors of the (true) model, built once per model."""
-    hit = _LAYOUTS.get(id(model))
-    if hit is None or hit[0] is not model:
-        hit = _LAYOUTS[id(model)] = (model, SensorLayout(model))
-    return hit[1]
-
-
 def control_step(k, sc, traj, plant, ctrl, bus, alloc):
     """One control step's computation from the plant's sensors: (u_M, u_I, u_b, compute time,
     desired). The same data flow as the node graph: the subsystems' own readings
@@ -96,7 +86,7 @@ def control_step(k, sc, traj, plant, ctrl, bus, alloc):
     from sprbm_sim.spatial import quat_to_rot
     t = k * sc.dt
     q, v = plant.q, plant.v
-    readings = sensor_layout(plant.model).read(plant)
+    readings = layout_of(plant.model).read(plant)
     meas = Measurement(k, t, q.copy(), v, plant.cut_wrenches(), plant.cut_angles(), plant.independent_forces,
                        readings)
     qd, vd, ad = traj.at(k)

@@ -258,26 +258,3 @@ class BusRootedRecursiveController:
             msgs, parts[j] = self.cores[j].forward(*fwd[j])
             fwd.update(msgs)
         return parts
-
-
-CONTROLLERS = ("cft", "dft", "rpd", "rft", "rpd-paper", "rft-paper", "dft-coupled")
-
-
-def make_controller(name, model_nominal, failed_motors=()):
-    from .dft import DecentralizedController, DecentralizedCoupledController
-    name = str(name).lower()
-    if name == "rft":
-        return BusRootedRecursiveController(model_nominal, "ft", failed_motors)
-    if name == "rpd":
-        return BusRootedRecursiveController(model_nominal, "pd", failed_motors)
-    if name == "rft-paper":
-        return RecursiveController(model_nominal, "ft")
-    if name == "rpd-paper":
-        return RecursiveController(model_nominal, "pd")
-    if name == "cft":
-        return CentralizedController(model_nominal)
-    if name == "dft":
-        return DecentralizedController(model_nominal, failed_motors=failed_motors)
-    if name == "dft-coupled":
-        return DecentralizedCoupledController(model_nominal)
-    raise ValueError(f"unknown controller {name!r}; choose one of {', '.join(CONTROLLERS)}")

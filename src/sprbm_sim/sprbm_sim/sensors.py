@@ -96,6 +96,17 @@ class SensorLayout:
                 readings.ft[self.e_off[s]:self.e_off[s + 1]])
 
 
+_LAYOUTS = {}
+
+
+def layout_of(model):
+    """The SensorLayout of `model`, built once per model object."""
+    hit = _LAYOUTS.get(id(model))
+    if hit is None or hit[0] is not model:
+        hit = _LAYOUTS[id(model)] = (model, SensorLayout(model))
+    return hit[1]
+
+
 @njit(borrow=True)
 def gather_readings_kernel(lay, q, v, cut_angles, J_axis, ft_all, out):
     """Every subsystem's sensor readings and the bus's navigation state (module docstring) from

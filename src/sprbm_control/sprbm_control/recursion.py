@@ -165,7 +165,8 @@ def ft_body_wrenches_kernel(kd, ft, cut_angles, cut_mask, out, s3):
         for k in range(3):
             Wm[k] = ft[c, k] - mn * cut_axis[c, k]
             Wf[k] = ft[c, 3 + k]
-        axis_angle_into(cut_axis[c], cut_angles[c], R_ab)         # cut frame b in cut frame a
+        if cut_b[c] >= 0:
+            axis_angle_into(cut_axis[c], cut_angles[c], R_ab)     # cut frame b in cut frame a
         for side in range(2):
             if (cut_a[c] if side == 0 else cut_b[c]) < 0:
                 continue
@@ -641,7 +642,15 @@ def fused_bus_rooted_kernel(st, law_pd, gains, r, des, motor_w, u_b, I_b, w, out
     kd = st.kd
     ns = st.n_bodies.shape[0]
     X, V, V_t, I_1, F0, F1, a0, a1, S = w.X, w.V, w.V_t, w.I_1, w.F0, w.F1, w.a0, w.a1, w.S
-    w.f_ext[:, :] = 0.0
+    for s in range(ns):                 # every row the passes read: the subsystems' own links
+        for i in range(st.n_bodies[s]):
+            b = st.bodies[s, i]
+            for a in range(6):
+                w.f_ext[b, a] = 0.0
+                F0[b, a] = 0.0
+                F1[b, a] = 0.0
+                for c in range(6):
+                    I_1[b, a, c] = 0.0
     for e in range(st.cut_q.shape[0]):
         w.angles[e] = r.q[st.cut_q[e]]
     ft_body_wrenches_kernel(kd, r.ft, w.angles, w.all_cuts, w.f_ext, w.s3)
@@ -665,9 +674,6 @@ def fused_bus_rooted_kernel(st, law_pd, gains, r, des, motor_w, u_b, I_b, w, out
         local_transforms(kd, bodies, r.q, X, S)
         inbound_kernel(kd, bodies, X, r.v, w.zv, V, V_t, a0, S)
     # pass 2, end -> root; the subsystems on the bus hand their contributions to the bus root
-    I_1[:, :, :] = 0.0
-    F0[:, :] = 0.0
-    F1[:, :] = 0.0
     I_c, F0_c, F1_c = w.B[0], w.b6[0], w.b6[1]
     I_c[:, :] = 0.0
     F0_c[:] = 0.0

@@ -53,6 +53,16 @@ def test_the_rate_analysis_explains_the_1khz_divergence(model):
     assert dt_max[rows * 1e-3 >= 3.0].min() > 1e-3
     bad = run("dft", Scenario(duration=0.3, dt=5e-4), model)
     assert bad.diverged_at is not None
+    # the loop gain through the real plant, sensors and controller agrees with g lambda dt
+    from sprbm_control.laws import FiniteTimeGains
+    g = FiniteTimeGains.paper()
+    rate_gain = g.K_a1[0] + g.K_a2[0] * g.nu * g.delta_sig ** (g.nu - 1)
+    for dt in (1e-3, 1e-4):
+        sc = Scenario(duration=0.03, dt=dt)
+        measured = loop_gain_along(model, sc, "dft", run("cft", sc, model), [0.02])[0, 1]
+        predicted = rate_gain * lam[0] * dt
+        assert abs(measured / predicted - 1) < 0.2
+        assert (measured > 2) == (dt == 1e-3)
 
 
 def test_failed_motor_is_survived(model, short):

@@ -1,4 +1,4 @@
-"""The offline closed loop of runner.run as one compiled function (README, "Performance").
+"""The offline closed loop of runner.run as one compiled function (docs/performance.md).
 
 The same step as runner.control_step and the node graph, and the same kernels: sensors
 (plant.sensor_wrenches_kernel, closure.cut_angles_kernel, then sensors.gather_readings_kernel:

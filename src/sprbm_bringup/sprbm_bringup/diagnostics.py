@@ -1,4 +1,4 @@
-"""The loop-gain diagnostic of issue 7: the spectral radius of the one-step map
+"""The loop-gain diagnostic (docs/control-design.md): the spectral radius of the one-step map
 u_k = C(sensors(plant(x_{k-1}, u_{k-1}))) linearized in u_{k-1}, i.e. of du_k/du_{k-1}.
 
 The F/T wrench at C1-C3 is read with the previous step's torques applied, which closes a loop
@@ -47,7 +47,7 @@ def loop_gain_along(model, sc, controller, reference, times, bus_held=False, eps
     given times (the reference run's torque as the operating point)."""
     from .runner import desired_trajectory, make_stack
     traj = desired_trajectory(model, sc)
-    stack = make_stack(controller, sc, model)
+    stack = make_stack(controller, sc, model, traj=traj)
     out = []
     for t in times:
         k = max(1, int(round(t / sc.dt)))

@@ -130,7 +130,7 @@ def _stability_study(model, sc, names, runs, results, out):
     from . import report
     from .diagnostics import loop_gain_along
     from .runner import run
-    notes = ["## Why the paper's recursive controllers diverge on the free bus (issue 7)", ""]
+    notes = ["## Why the paper's recursive controllers diverge on the free bus", ""]
     for n in [x for x in ("rft-paper", "rpd-paper") if x in names]:
         res = run(n, sc, model, bus_held=True)
         key = f"{n} (bus held)"

@@ -1,6 +1,6 @@
 """The finite-time and PD laws of Sections IV-V, per independent joint (scalars or arrays).
 
-Readings of the printed equations (control-notes 6), chosen so that the proof of Section IV holds:
+Readings of the printed equations (docs/control-design.md), chosen so that the proof of Section IV holds:
 - Eq. (32) gives the virtual control both terms, alpha_z = -K_a1 x1 - K_a2 sig(x1)^nu, and the
   CFT/DFT laws (47)/(49) use the same alpha_z (Eq. (47) prints only the sig term and writes nu_z
   for nu_alpha); the bounds (35)-(38) need the linear term.

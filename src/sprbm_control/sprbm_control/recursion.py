@@ -272,8 +272,7 @@ class Subsystem:
         return u, Outbound(I_c, F_c, u)
 
 
-# --- the bus-rooted recursion with the C motors where they act (issue 7, README "Stable
-#     recursive controllers") ---------------------------------------------------------------
+# --- the bus-rooted recursion with the C motors where they act (docs/control-design.md) ----
 #
 # Same subsystems and the same Eq. (25) backward pass, with two changes justified against the
 # paper's equations:

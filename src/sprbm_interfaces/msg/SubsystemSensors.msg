@@ -1,4 +1,4 @@
-# What the sensors on one subsystem's own links read at control step `step` (README, "Sensors").
+# What the sensors on one subsystem's own links read at control step `step` (docs/decentralized.md).
 # Published by the simulator to that subsystem's joint controller only. Paper: the measured
 # "relative motion states at the joints" and the F/T readings at the cut joints.
 std_msgs/Header header

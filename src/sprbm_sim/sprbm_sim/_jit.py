@@ -46,7 +46,7 @@ try:
         the runtime's reference counting (numba's _nrt=False). numba otherwise increments and
         decrements, atomically, the count of every array argument, tuple field and view at
         every call; with the kd and PlantData tuples (16 and 59 arrays) that was most of the hot
-        kernels' time (README, "Performance"). An allocation inside such a kernel fails to
+        kernels' time (docs/performance.md). An allocation inside such a kernel fails to
         compile, so the promise is checked. Such kernels (and what they call) also get
         BORROW_FASTMATH."""
         kw.setdefault("cache", True)

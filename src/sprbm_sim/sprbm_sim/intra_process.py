@@ -3,7 +3,7 @@ communication, which rclpy does not have.
 
 In the composed mode (sprbm_bringup.composed) every node lives in one process and one executor.
 Over DDS, each of a step's ~28 data messages would be serialized, written, taken back and
-deserialized inside that same process: about 1.3 ms of a 2.1 ms step (README, "Performance").
+deserialized inside that same process: about 1.3 ms of a 2.1 ms step (docs/performance.md).
 With an IntraProcess hub, a data publisher instead appends its message object to one FIFO queue,
 once per in-process subscription, and the executor drains that queue from a timer. DDS carries a
 copy only while an out-of-process reader is matched (ros2 topic echo, an external ros2 bag record),

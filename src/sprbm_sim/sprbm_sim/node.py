@@ -49,7 +49,7 @@ DATA_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPol
 # "The node graph"). The controllers subscribe VOLATILE (DATA_QOS) and never see the history; the
 # recorder subscribes TRANSIENT_LOCAL (RECORD_QOS) and gets the samples it would have missed.
 # Without a recorder the writers publish DATA_QOS: the history costs ~20 % of the multi-process
-# graph's speed (README, "Performance").
+# graph's speed (docs/performance.md).
 RECORD_DEPTH = 1000
 DATA_PUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
                           durability=DurabilityPolicy.TRANSIENT_LOCAL)

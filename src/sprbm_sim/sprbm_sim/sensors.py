@@ -1,4 +1,4 @@
-"""The robot's sensors, subsystem by subsystem (README, "Sensors"; docs/decentralized.md).
+"""The robot's sensors, subsystem by subsystem (docs/decentralized.md, "Sensors").
 
 Each subsystem reads the sensors on its own links, nothing else:
 - an encoder at every revolute joint of its links (angle and rate, passive joints included);

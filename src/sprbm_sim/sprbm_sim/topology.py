@@ -1,4 +1,4 @@
-"""The robot's subsystems, derived from the model file (README, "The node graph").
+"""The robot's subsystems, derived from the model file (README, "The node graph"; docs/decentralized.md).
 
 Each independent joint of Eq. (3) below the bus is the top of one subsystem: its own link and
 every link after it up to the next independent joint. For the SPRBM that is the split of the

@@ -1,5 +1,5 @@
 # The default SPRBM model: Table I of the paper (masses, inertias, sizes), the topology of its
-# Fig. 3, and the geometry the paper leaves out, reconstructed in shared/design/geometry.md and
+# Fig. 3, and the geometry the paper leaves out, reconstructed here and
 # checked against Table II (see README, "The model file").
 #
 # Conventions

@@ -156,7 +156,6 @@ class JointCore:
                                        self.qdd_cmd, self.active, self.S)
         out = {c: (self.a0[b].copy(), self.a1[b].copy()) for c, b in self.attach.items()}
         if not self.active:
-            self.beta = r1
             return out, ((self.qdd_cmd - r0) / r1, 0.0)
         return out, (r0, r1)
 

@@ -268,7 +268,6 @@ class Subsystem:
         I_q0, F_Tx, q_rd = joint_terms(self.kd, self.top, self.X, self.I_1, self.F_TX, self.Vd0[self.parent_body])
         u = float(law(I_q0, F_Tx, q_rd))
         I_c, F_c = contribution_kernel(self.kd, self.top, self.X, self.I_1, self.F_TX, u)
-        self.last = dict(I_q0=I_q0, F_Tx=F_Tx, q_rd=q_rd, u=u)
         return u, Outbound(I_c, F_c, u)
 
 

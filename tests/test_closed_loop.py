@@ -1,4 +1,4 @@
-"""Short closed-loop runs per controller, the paper's instability and its fix (issue 7)."""
+"""Short closed-loop runs per controller, the paper's instability and its fix (docs/control-design.md)."""
 import numpy as np
 import pytest
 
@@ -18,7 +18,7 @@ def test_short_run_stays_bounded(model, short, name):
     res = run(name, short, model)
     assert res.diverged_at is None, res.failure
     assert np.abs(res.x1).max() < 5e-3
-    # the paper's readings have large transients at flexion (control-notes 8); ours stay small
+    # the paper's readings have large transients at flexion (docs/control-design.md); ours stay small
     assert np.abs(res.u_M).max() < (10.0 if name.endswith("-paper") else 1.0)
     assert np.all(np.isfinite(res.u_M))
 
@@ -89,7 +89,7 @@ def test_diagnostic_on_a_known_map():
 
 
 def test_loop_gain_at_flexion(model):
-    """The finding (control-notes 8) and the fix: above 1 for the paper's RFT on the free bus,
+    """The finding (docs/control-design.md) and the fix: above 1 for the paper's RFT on the free bus,
     below 1 with the bus held, and below 1 for the bus-rooted rft."""
     sc = Scenario(duration=0.05)
     ref = run("cft", sc, model)

@@ -1,4 +1,4 @@
-"""Pictures, animations, markers and MJCF export (issue 6): the geometry behind the pictures,
+"""Pictures, animations, markers and MJCF export: the geometry behind the pictures,
 files written, and MuJoCo as an independent reader of the export."""
 import subprocess
 import sys

@@ -1,4 +1,4 @@
-"""make bench: speed figures measured side by side in one run (README, "Benchmarks").
+"""make bench: speed figures measured side by side in one run (docs/performance.md).
 
 Prints a table and writes bench.json. Cold JIT compilation happens before any timing.
 """
@@ -33,7 +33,7 @@ def _time(fn, n, repeat=5):
 
 def bench_plant(model):
     # from maximum extension 1: a free drift from flexion reaches the singular asymmetric tilt
-    # of the Bricard within a second (README, "Singularities")
+    # of the Bricard within a second (docs/model.md, "Singularities")
     q = ss.table2_state(model, "max_extension_1")
     rng = np.random.default_rng(0)
     plant = ss.Plant(model, q, 0.01 * rng.standard_normal(11))

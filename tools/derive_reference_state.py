@@ -1,5 +1,5 @@
 """Derive the model file's reference_state: the threefold-symmetric "crown" configuration at
-Table II's maximum extension 1, built from the Bricard's DH loop (shared/design/geometry.md).
+Table II's maximum extension 1, built from the Bricard's DH loop (docs/model.md, "Geometry").
 
 Run: .venv/bin/python tools/derive_reference_state.py  (prints the YAML block to paste).
 The Bricard's DH frames are built in its own frame; the loop is placed with its symmetry axis on

@@ -1,4 +1,4 @@
-"""The node graph: in one executor, as separate processes, and under faults (issue 4)."""
+"""The node graph: in one executor, as separate processes, and under faults."""
 import os
 import signal
 import subprocess

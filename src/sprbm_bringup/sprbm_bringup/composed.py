@@ -55,7 +55,7 @@ def run_composed(sim, nodes, wall_limit=None):
     t0 = time.monotonic()
     try:
         # spin_until_future_complete runs many callbacks per call (spin_once costs ~30 us of
-        # Python per event); a positive timeout, or it never returns (issue 5's note)
+        # Python per event); a positive timeout, or it never returns
         while rclpy.ok() and not sim.finished:
             ex.spin_until_future_complete(sim.done, timeout_sec=0.1)
             if wall_limit is not None and time.monotonic() - t0 > wall_limit:

@@ -92,7 +92,7 @@ def write_report(results, out_dir, extra_notes=()):
                      f"{PAPER_TABLE_IV.get(paper_key(name), float('nan')):.2f} | {r['wall_time_s']:.1f} | {r['dt']:g} |")
     any_r = next(iter(runs.values()))
     text = ["# SPRBM: the paper's experiment (Section V), reproduced", "",
-            f"Model: the default SPRBM (README, 'The model file'); plant with Table I masses, controllers "
+            f"Model: the default SPRBM (docs/model.md, 'The model file'); plant with Table I masses, controllers "
             f"with masses × {any_r['mass_ratio']:.4g}; RK4 plant and zero-order-hold control at the step dt "
             f"below; {any_r['duration']:g} s (tracking stage 0-10 s, stable stage after); bus disturbance "
             "5e-3 sin(πt) N and 1e-3 sin(2πt) N·m on every axis.", "",

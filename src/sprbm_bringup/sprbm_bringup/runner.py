@@ -1,6 +1,6 @@
 """The offline closed loop of Section V: plant + bus law + joint controller + allocation.
 
-One control step (the same data flow as the node graph, README "One control step"):
+One control step (the same data flow as the node graph, docs/decentralized.md, "What crosses each process boundary"):
 plant state -> sensors (joint states, F/T at C1-C3, bus state) -> bus law (44)-(45) and joint
 controller -> u_I -> allocation (5) -> u_M -> plant, held for one step (zero-order hold).
 """

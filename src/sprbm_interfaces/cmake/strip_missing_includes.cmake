@@ -1,5 +1,5 @@
 # Passed with -DCMAKE_PROJECT_INCLUDE= when building against the PyPI ROS 2 wheels only (see
-# README, "ROS 2 on PyPI"): their exported *__rosidl_generator_py targets list include folders
+# docs/node-graph.md, "ROS 2 on PyPI"): their exported *__rosidl_generator_py targets list include folders
 # of the machine that built the wheels, and CMake stops at generate time. At the end of the
 # configure step, drop the folders that do not exist. A normal Jazzy install never needs this.
 function(_sprbm_strip_missing_includes)

@@ -59,7 +59,7 @@ def format_table2(rows):
         norm = float(np.linalg.norm(pq)) if pq else float("nan")
         out.append(f"- {r['state']}: ours [{', '.join(f'{x:.4f}' for x in q)}]; paper {pq} (|Q| = {norm:.3f})")
     out += ["", "The quaternions are not expected to match: the paper's frames for Q_iA are not given and",
-            "its third quaternion is not of unit norm (see README, 'What does not match')."]
+            "its third quaternion is not of unit norm (docs/model.md, 'Table II')."]
     return "\n".join(out)
 
 

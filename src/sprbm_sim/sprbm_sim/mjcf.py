@@ -2,7 +2,7 @@
 the body frames' centres of mass, the three cut revolute joints as equality constraints (two
 site-based `connect`s along each C axis, 0.05 m apart), zero gravity.
 
-Coordinate mapping (README, "MJCF export"): MuJoCo orders qpos/qvel depth-first through the body
+Coordinate mapping (docs/model.md, "MJCF export"): MuJoCo orders qpos/qvel depth-first through the body
 tree (ours: Eq. (2) order, see Model.depth_first); its free joint's linear velocity is in the world frame
 (ours: bus frame), its angular velocity in the body frame (ours too); quaternions are w-first in
 both. Hinge angles and ball quaternions are the same numbers as ours.

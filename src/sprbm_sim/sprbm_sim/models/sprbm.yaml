@@ -1,6 +1,6 @@
 # The default SPRBM model: Table I of the paper (masses, inertias, sizes), the topology of its
 # Fig. 3, and the geometry the paper leaves out, reconstructed here and
-# checked against Table II (see README, "The model file").
+# checked against Table II (docs/model.md, "The model file").
 #
 # Conventions
 # - Bodies are listed in tree order, which is also the velocity order of Eqs. (1)-(2):

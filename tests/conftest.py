@@ -1,3 +1,4 @@
+import itertools
 import os
 import sys
 import warnings
@@ -28,3 +29,26 @@ def flexion(model):
 @pytest.fixture(scope="session")
 def ext1(model):
     return ss.table2_state(model, "max_extension_1")
+
+
+_domains = itertools.count(20 + os.getpid() % 30)
+
+
+@pytest.fixture
+def ros_domain(monkeypatch):
+    """A ROS_DOMAIN_ID of the test's own, DDS on loopback."""
+    dom = str(next(_domains))
+    monkeypatch.setenv("ROS_DOMAIN_ID", dom)
+    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    return dom
+
+
+@pytest.fixture
+def rclpy_context(ros_domain):
+    import rclpy
+    rclpy.init()
+    try:
+        yield
+    finally:
+        if rclpy.ok():
+            rclpy.shutdown()

@@ -45,7 +45,7 @@ def test_the_rate_analysis_explains_the_1khz_divergence(model):
     """lambda_max of (Mr^-1)_II diag(M_ii) is ~200 at flexion (the diagonal overstates the
     symmetric leg/Bricard mode's inertia), so the rate term's bound 2 / (g lambda) lies between
     the measured stable 0.1 ms and the unstable 0.5 ms; past 3 s, 1 ms would do."""
-    from sprbm_control.dft import rate_stability
+    from sprbm_control.controllers.dft import rate_stability
     from sprbm_control.trajectory import DesiredTrajectory
     traj = DesiredTrajectory(model, Scenario(duration=4.0))
     rows, lam, dt_max = rate_stability(model, ss.load_model(scale=5 / 6), traj.q, every=1000)

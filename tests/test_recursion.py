@@ -5,7 +5,7 @@ import pytest
 
 import sprbm_sim as ss
 from helpers import random_configuration
-from sprbm_control.controllers import RecursiveController
+from sprbm_control.controllers.paper import RecursiveController
 from sprbm_control.recursion import Inbound
 
 JOINTS = ("1", "11", "21", "31", "12B")
@@ -47,7 +47,8 @@ def test_fused_step_equals_the_per_process_cores(model):
     """The offline runner's one-call recursion (the five subsystems' own data stacked) and the
     graph's per-process cores (same kernels, same order) give the same motor torques, for both
     laws and with a failed C motor."""
-    from sprbm_control.controllers import BusRootedRecursiveController, Desired, Measurement
+    from sprbm_control.controllers.recursive import BusRootedRecursiveController
+    from sprbm_control.interface import Desired, Measurement
     from sprbm_sim.sensors import SensorLayout
     rng = np.random.default_rng(31)
     nominal = ss.load_model(scale=5 / 6)

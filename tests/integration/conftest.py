@@ -1,4 +1,3 @@
-import itertools
 import os
 import signal
 import subprocess
@@ -6,28 +5,6 @@ import sys
 import time
 
 import pytest
-
-_domains = itertools.count(20 + os.getpid() % 30)
-
-
-@pytest.fixture
-def ros_domain(monkeypatch):
-    """A ROS_DOMAIN_ID of the test's own, DDS on loopback."""
-    dom = str(next(_domains))
-    monkeypatch.setenv("ROS_DOMAIN_ID", dom)
-    monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    return dom
-
-
-@pytest.fixture
-def rclpy_context(ros_domain):
-    import rclpy
-    rclpy.init()
-    try:
-        yield
-    finally:
-        if rclpy.ok():
-            rclpy.shutdown()
 
 
 class Procs:

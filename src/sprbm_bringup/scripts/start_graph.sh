@@ -2,10 +2,11 @@
 # Start the SPRBM node graph without ros2 launch, run the paper's scenario to the end, stop
 # every process by PID (at the end, on error and on Ctrl-C), exit non-zero if any node failed.
 #
-#   start_graph.sh [--controller rft|rpd|dft|cft] [--duration S] [--dt S] [--bag DIR]
+#   start_graph.sh [--controller NAME] [--duration S] [--dt S] [--bag DIR]
 #                  [--failed-motors LIST] [--timeout S] [--composed [--dds]] [--log-dir DIR] [--stats-file F]
-# --composed: every node in one process and executor, data topics delivered in-process;
-# --dds: ... but through DDS, as between processes
+# NAME: a registered controller (python -m sprbm_control.registry lists them; default rft); its
+# graph kind says which nodes run. --composed: every node in one process and executor, data
+# topics delivered in-process; --dds: ... but through DDS, as between processes
 set -uo pipefail
 
 controller=rft duration=20 dt=0.001 bag="" failed="" timeout=2.0 composed=0 dds=0 logdir="" stats=""
@@ -25,7 +26,6 @@ while [ $# -gt 0 ]; do
     *) echo "start_graph.sh: error: unknown option $1" >&2; exit 2 ;;
   esac
 done
-case "$controller" in rft|rpd|dft|cft) ;; *) echo "start_graph.sh: error: unknown controller $controller" >&2; exit 2 ;; esac
 [ $dds = 1 ] && [ $composed = 0 ] && { echo "start_graph.sh: error: --dds goes with --composed (between processes DDS is the only way)" >&2; exit 2; }
 [[ "$duration" =~ ^[0-9]*\.?[0-9]+$ ]] || { echo "start_graph.sh: error: --duration must be a positive number" >&2; exit 2; }
 [[ "$dt" =~ ^[0-9]*\.?[0-9]+(e-?[0-9]+)?$ ]] || { echo "start_graph.sh: error: --dt must be a positive number" >&2; exit 2; }
@@ -39,6 +39,11 @@ here=$(cd "$(dirname "$0")" && pwd)
 top=$(cd "$here/../../.." && pwd)
 bin="${SPRBM_BIN:-$top/.venv/bin}"
 [ -x "$bin/python" ] || { echo "start_graph.sh: error: no venv at $bin (run make setup)" >&2; exit 2; }
+# the controller's graph kind (centralized, distributed, recursive) from the registry, the joint
+# processes from the model's topology
+kind=$("$bin/python" -m sprbm_control.registry "$controller" 2>&1) || { echo "start_graph.sh: $kind" >&2; exit 2; }
+[ "$kind" = offline ] && { echo "start_graph.sh: error: controller $controller runs offline only (sprbm-experiment)" >&2; exit 2; }
+joints=$("$bin/python" -m sprbm_sim.topology) || { echo "start_graph.sh: error: the model's topology: $joints" >&2; exit 2; }
 logdir="${logdir:-$(mktemp -d -t sprbm-graph-XXXXXX)}"
 mkdir -p "$logdir"
 
@@ -82,11 +87,11 @@ else
   fi
   start allocator "$bin/allocator" --ros-args "${common[@]}" -p "law:=$controller" "${fm[@]}"; expected+=(allocator)
   start bus_controller "$bin/bus_controller" --ros-args "${common[@]}" -p "law:=$controller"; expected+=(bus_controller)
-  if [ "$controller" = cft ]; then
-    start centralized_controller "$bin/centralized_controller" --ros-args "${common[@]}"
+  if [ "$kind" = centralized ]; then
+    start centralized_controller "$bin/centralized_controller" --ros-args "${common[@]}" -p "controller:=$controller" "${fm[@]}"
     expected+=(centralized_controller)
   else
-    for j in 1 11 21 31 12B; do
+    for j in $joints; do
       start "joint_controller_$j" "$bin/joint_controller" --ros-args -r "__node:=joint_controller_$j" \
         "${common[@]}" -p "joint:=$j" -p "law:=$controller" "${fm[@]}"
       expected+=("joint_controller_$j")

@@ -4,9 +4,9 @@ The same step as runner.control_step and the node graph, and the same kernels: s
 (plant.sensor_wrenches_kernel, closure.cut_angles_kernel, then sensors.gather_readings_kernel:
 each subsystem's own readings and the bus's navigation state, what the simulator publishes), the
 bus law (bus.bus_law_into, Eqs. 44-45), the joint controller (recursion.fused_bus_rooted_kernel
-for rft/rpd on the subsystems' stacked own data, dft.dft_law_kernel for DFT, controllers.cft_kernel
-/ dft.dft_coupled_kernel for CFT and the coupled DFT), the allocation (distributed.
-combine_torques_kernel, dft.allocate_from_table, allocation.allocate_kernel, Eq. 5) and the
+for rft/rpd on the subsystems' stacked own data, and the kernels of controllers/dft.py and
+controllers/cft.py), the allocation (distributed.combine_torques_kernel,
+allocation.allocate_from_table, allocation.allocate_kernel, Eq. 5) and the
 plant's RK4 step (plant.rk4_kernel). What it removes is Python between them: about 0.3 ms per
 step. runner.run uses it for every controller it knows; the Python loop stays the reference
 (tests/test_closed_loop.py checks the two agree) and serves custom controller objects and the
@@ -23,10 +23,10 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sprbm_control.allocation import G_IM_kernel, allocate_kernel
+from sprbm_control.allocation import G_IM_kernel, allocate_from_table, allocate_kernel
 from sprbm_control.bus import BUS_SCRATCH_SHAPE, bus_law_into
-from sprbm_control.controllers import cft_kernel
-from sprbm_control.dft import allocate_from_table, dft_coupled_kernel, dft_law_kernel
+from sprbm_control.controllers.cft import cft_kernel
+from sprbm_control.controllers.dft import dft_coupled_kernel, dft_law_kernel
 from sprbm_control.distributed import combine_torques_kernel
 from sprbm_control.laws import ft_acceleration_table
 from sprbm_control.recursion import fused_bus_rooted_kernel
@@ -37,6 +37,9 @@ from sprbm_sim.plant import generalized_force, reduced_terms_kernel, rk4_kernel,
 from sprbm_sim.sensors import gather_readings_kernel, layout_of
 
 RECURSIVE, CENTRALIZED, DECENTRALIZED, DECENTRALIZED_COUPLED = 0, 1, 2, 3
+# the branch of each built-in controller (its class's compiled_kind); any other runs the Python loop
+BRANCHES = {"recursive": RECURSIVE, "centralized": CENTRALIZED, "decentralized": DECENTRALIZED,
+            "decentralized_coupled": DECENTRALIZED_COUPLED}
 # end codes: 0 ran to the end; 1 divergence bound; 2 the plant stopped (sim status); 3 allocation
 END_OK, END_DIVERGED, END_PLANT, END_ALLOCATION = 0, 1, 2, 3
 
@@ -56,7 +59,7 @@ class RecursiveArgs(NamedTuple):
 
 
 class ScheduleArgs(NamedTuple):
-    """The DFT's schedule (dft.DFTSchedule's M_ii, c, P)."""
+    """The DFT's schedule (controllers.dft: M_ii, c) and its allocation table's pseudoinverse P."""
     M_ii: np.ndarray
     c: np.ndarray
     P: np.ndarray
@@ -192,8 +195,7 @@ def run_compiled(ctrl, kind, sc, traj, plant, bus, alloc, iq, iv, rec, limits):
     recursive = RecursiveArgs(rc.stack, rc.law_pd, gains, rc.motor_w, rc.root.root.I_b, rc.workspace, rc.parts,
                               motor_part, motor_cut, ctrl.alive_cuts if kind == RECURSIVE else np.ones(m.nc, dtype=np.bool_))
     if kind == DECENTRALIZED:
-        s = ctrl.schedule
-        schedule = ScheduleArgs(s.M_ii, s.c, s.P)
+        schedule = ScheduleArgs(ctrl.schedule.M_ii, ctrl.schedule.c, ctrl.allocation.P)
     else:
         schedule = ScheduleArgs(np.zeros((1, 5)), np.zeros((1, 5)), np.zeros((1, len(m.motors), 5)))
     red = getattr(ctrl, "red", None)
@@ -223,10 +225,10 @@ _STAND_INS = {}
 def _stand_in(nominal):
     """A bus-rooted controller on the nominal model, whose data fill the recursive branch's
     arguments when another branch runs (numba types every argument)."""
-    from sprbm_control.controllers import BusRootedRecursiveController
+    from sprbm_control.controllers.recursive import RFT
     hit = _STAND_INS.get(id(nominal))
     if hit is None or hit[0] is not nominal:
-        hit = _STAND_INS[id(nominal)] = (nominal, BusRootedRecursiveController(nominal))
+        hit = _STAND_INS[id(nominal)] = (nominal, RFT(nominal))
     return hit[1]
 
 

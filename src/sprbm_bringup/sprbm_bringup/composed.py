@@ -26,13 +26,17 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
     from sprbm_sim.intra_process import IntraProcess, composing
     from sprbm_sim.node import SimulatorNode
     from sprbm_sim.topology import topology
+    from sprbm_control.registry import graph_of
     with composing(IntraProcess() if intra_process else None):
         common = dict(duration=float(duration), dt=float(dt), record=bool(bag))
         law = dict(law=controller)
         failed = list(failed) or [""]
         nodes = []
-        if controller == "cft":
-            nodes.append(CentralizedControllerNode(**common))
+        kind = graph_of(controller)
+        if kind == "offline":
+            raise ValueError(f"controller {controller!r} runs offline only (sprbm-experiment), not in the graph")
+        if kind == "centralized":
+            nodes.append(CentralizedControllerNode(controller=controller, failed_motors=failed, **common))
         else:
             for j in topology(ss.load_model()).joints:
                 nodes.append(JointControllerNode(joint=j, failed_motors=failed, **common, **law))
@@ -88,7 +92,7 @@ def _let_recorders_catch_up(ex, nodes, quiet=0.2, limit=5.0):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(prog="sprbm-graph-composed")
-    ap.add_argument("--controller", default="rft", choices=("rft", "rpd", "dft", "cft"))
+    ap.add_argument("--controller", default="rft", help="a registered controller (python -m sprbm_control.registry)")
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--dt", type=float, default=1e-3)
     ap.add_argument("--bag", default=None)
@@ -116,7 +120,7 @@ def main(argv=None):
             with open(args.stats_file, "w") as fh:
                 json.dump(st, fh)
         return rc
-    except ParameterError as exc:
+    except (ParameterError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

@@ -19,7 +19,13 @@ import numpy as np
 
 warnings.filterwarnings("ignore", module="numba")
 
-PAPER_SET = ("cft", "dft", "rpd-paper", "rft-paper", "rpd", "rft", "dft-coupled")
+# `paper` runs every registered controller (sprbm_control.registry), the paper's four first
+PAPER_ORDER = ("cft", "dft", "rpd-paper", "rft-paper", "rpd", "rft")
+
+
+def paper_set():
+    from sprbm_control.registry import names
+    return tuple(n for n in PAPER_ORDER if n in names()) + tuple(n for n in names() if n not in PAPER_ORDER)
 
 
 class UsageError(ValueError):
@@ -89,7 +95,7 @@ def cmd_paper(args):
     from . import report
     from .runner import desired_trajectory, run
     model = ss.load_model(args.config)
-    names = args.controller or list(PAPER_SET)
+    names = args.controller or list(paper_set())
     for n in names:
         if n not in CONTROLLERS:
             raise UsageError(f"unknown controller {n!r}; choose from {', '.join(CONTROLLERS)}")
@@ -173,7 +179,7 @@ def _dft_rates(model, sc, names, results):
     """The DFT readings at several control rates over the whole scenario, the slowest rate at
     which each tracks, and the rate analysis that explains the divergence at 1 kHz (dft.py)."""
     from dataclasses import replace
-    from sprbm_control.dft import rate_stability
+    from sprbm_control.controllers.dft import rate_stability
     from . import report
     from .runner import desired_trajectory, run
     if not names:

@@ -14,7 +14,7 @@ import numpy as np
 import sprbm_sim as ss
 from sprbm_control.allocation import Allocator
 from sprbm_control.bus import BusController
-from sprbm_control.controllers import Desired, Measurement
+from sprbm_control.interface import Desired, Measurement
 from sprbm_control.registry import make_controller
 from sprbm_control.trajectory import DesiredTrajectory, Scenario
 from sprbm_sim.sensors import layout_of
@@ -103,17 +103,13 @@ def control_step(k, sc, traj, plant, ctrl, bus, alloc):
 
 
 def _compiled_kind(ctrl, bus_held, compiled):
-    """Which branch of closed_loop_kernel runs this controller, or None for the Python loop."""
-    from sprbm_control.controllers import BusRootedRecursiveController, CentralizedController
-    from sprbm_control.dft import DecentralizedController, DecentralizedCoupledController
-
-    from .closed_loop import CENTRALIZED, DECENTRALIZED, DECENTRALIZED_COUPLED, RECURSIVE
-    if not compiled or bus_held:
+    """Which branch of closed_loop_kernel runs this controller (its class's compiled_kind), or
+    None for the Python loop (any other controller, or the bus-held diagnostic plant)."""
+    from .closed_loop import BRANCHES
+    kind = getattr(type(ctrl), "compiled_kind", None)
+    if not compiled or bus_held or kind is None or not getattr(ctrl, "fused", True):
         return None
-    if type(ctrl) is BusRootedRecursiveController and ctrl.fused:
-        return RECURSIVE
-    return {CentralizedController: CENTRALIZED, DecentralizedController: DECENTRALIZED,
-            DecentralizedCoupledController: DECENTRALIZED_COUPLED}.get(type(ctrl))
+    return BRANCHES[kind]
 
 
 def run(controller="rft", scenario: Scenario | None = None, model=None, failed_motors=(), progress=None,

@@ -9,10 +9,12 @@ torque evenly over the C motors that work.
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from sprbm_sim._jit import njit
-from sprbm_sim.plant import motor_map
+from sprbm_sim.plant import motor_map, reduced_terms_kernel
 
 
 class AllocationError(ValueError):
@@ -116,3 +118,78 @@ class Allocator:
             raise AllocationError(
                 f"motors {', '.join(self.failed)} failed: independent joint(s) {', '.join(lost) or '?'} unactuated")
         return u_M
+
+
+# --- Eq. (5) along the desired motion: the allocation of the distributed controllers ---------
+#
+# A distributed controller's joints know nothing of the whole state, so the allocator does not
+# either: G_IM is taken at the desired configurations, tabulated before the run with its
+# pseudoinverse over the working motors (recomputed when failed_motors changes).
+
+class AllocationTable(NamedTuple):
+    A: np.ndarray               # (n, 5, 7) G_IM at the desired configuration of each step
+    P: np.ndarray               # (n, 7, 5) its pseudoinverse over the working motors
+
+
+@njit
+def g_im_along_kernel(kd, support, ind, dep, Q, motor_v, motor_c, d, A):
+    """A[k] = G_IM at the closed configurations Q[k] (the kinematics alone). Returns (status, row)."""
+    v = np.zeros(d.v.shape[0])
+    for k in range(Q.shape[0]):
+        st = reduced_terms_kernel(kd, support, ind, dep, Q[k], v, d)
+        if st != 0:
+            return st, k
+        G_IM_kernel(d.G, d.J_axis, motor_v, motor_c, A[k])
+    return 0, Q.shape[0] - 1
+
+
+@njit
+def pseudoinverse_table(A, alive, P):
+    """P[k] = A[k]^+ over the working motors (rows of failed motors zero). False when the working
+    motors no longer span the joints at some step."""
+    nj, nm = A.shape[1], A.shape[2]
+    e = np.zeros(nj)
+    u = np.zeros(nm)
+    for k in range(A.shape[0]):
+        for i in range(nj):
+            e[:] = 0.0
+            e[i] = 1.0
+            if not allocate_kernel(A[k], alive, e, u):
+                return False
+            for m in range(nm):
+                P[k, m, i] = u[m]
+    return True
+
+
+def allocation_table(model, Q, alive=None):
+    """The AllocationTable along the desired configurations Q (n, nq); alive: the working motors."""
+    from sprbm_sim.kinematics import support_matrix
+    from sprbm_sim.plant import make_data
+    Q = np.ascontiguousarray(Q, dtype=np.float64)
+    n, nj, nm = Q.shape[0], len(model.independent_v) - 6, len(model.motors)
+    A = np.zeros((n, nj, nm))
+    st, k = g_im_along_kernel(model.kd, support_matrix(model), model.independent_v, model.dependent_v, Q,
+                              *motor_map(model), make_data(model), A)
+    if st != 0:
+        raise AllocationError(f"the desired motion's kinematics failed at step {k}")
+    return with_motors(AllocationTable(A, np.zeros((n, nm, nj))), np.ones(nm, dtype=bool) if alive is None else alive)
+
+
+def with_motors(table, alive):
+    """The table's pseudoinverse for the working motors `alive`; AllocationError when they no
+    longer span the joints."""
+    P = np.zeros_like(table.P)
+    if not pseudoinverse_table(table.A, np.asarray(alive, dtype=np.bool_), P):
+        raise AllocationError("the working motors no longer span the independent joints")
+    return table._replace(P=P)
+
+
+@njit(borrow=True)
+def allocate_from_table(P, k, u_I, u_M):
+    """u_M = P[k] u_I (Eq. 5 with the tabulated pseudoinverse; held after the table's end)."""
+    kk = min(k, P.shape[0] - 1)
+    for m in range(u_M.shape[0]):
+        acc = 0.0
+        for i in range(u_I.shape[0]):
+            acc += P[kk, m, i] * u_I[i]
+        u_M[m] = acc

@@ -2,15 +2,18 @@
 the ROS-free cores of distributed.py, dft.py and controllers.py (docs/decentralized.md has, per
 node, what it reads and sends).
 
-joint_controller (parameter joint: 1, 11, 21, 31 or 12B; law: rft | rpd | dft): reads its own
-                 subsystem's sensors, the bus's navigation state (#1, rft / rpd) and its
-                 neighbours' pass messages; holds its subsystem's parameters only
+Which nodes a controller needs is its `graph` (sprbm_control.interface; the registry names it):
+joint_controller (parameter joint: 1, 11, 21, 31 or 12B; law: a recursive or distributed
+                 controller, e.g. rft, rpd, dft): reads its own subsystem's sensors, the bus's
+                 navigation state (#1, recursive) and its neighbours' pass messages; holds its
+                 subsystem's parameters only
 bus_controller   (Eqs. 44-45 on the bus's navigation state, and the root of the bus-rooted
-                  recursion for rft / rpd)
-allocator        (combine u0 + u_C u1 for rft / rpd, Eq. (5) along the desired motion for dft,
-                  Eq. (5) with the centralized node's G_IM for cft; failed_motors can change at
-                  run time and is announced on /sprbm/failed_motors)
-centralized_controller (cft in one node, in place of the five; it alone reads the ground truth)
+                  recursion for a recursive law)
+allocator        (combine u0 + u_C u1 for a recursive law, Eq. (5) along the desired motion for
+                  a distributed one, Eq. (5) with the centralized node's G_IM for a centralized
+                  one; failed_motors can change at run time and is announced on /sprbm/failed_motors)
+centralized_controller (parameter controller: a centralized one, e.g. cft, in place of the five;
+                 it alone reads the ground truth)
 """
 from __future__ import annotations
 
@@ -27,7 +30,8 @@ from std_msgs.msg import String
 from sprbm_interfaces.msg import (ForwardRecursion, InboundRecursion, JointTorque, MechanismState, MotorMap,
                                   MotorTorques, OutboundRecursion, SubsystemParameters, SubsystemSensors)
 
-from sprbm_control.controllers import Desired, Measurement
+from sprbm_control.interface import Desired, Measurement
+from sprbm_control.registry import controller_class, names as controller_names
 from sprbm_control.distributed import (BusRootCore, JointCore, alive_cut_mask, combine_torques_kernel, gains_row,
                                        motor_sources, warm_up_core)
 from sprbm_control.recursion import HybridOutbound
@@ -39,9 +43,12 @@ from sprbm_sim import cdr, topics as T
 from sprbm_sim.node import (LATCHED_QOS, Diagnostics, Loan, ParameterError, Readiness, as_sequence, data_publisher,
                             data_subscription, declare, finite, spin_node, stamp_of)
 
-JOINT_LAWS = ("rft", "rpd", "dft")
-LAWS = JOINT_LAWS + ("cft",)
-_PD = {"rft": "ft", "rpd": "pd"}
+def _graph(name):
+    """The graph kind of a registered controller (ParameterError for an unknown one)."""
+    try:
+        return controller_class(name).graph
+    except ValueError as exc:
+        raise ParameterError(f"parameter 'law' = {name!r} is invalid: {exc}") from None
 
 
 def _common(node, need_law=True):
@@ -54,14 +61,15 @@ def _common(node, need_law=True):
     duration = declare(node, "duration", 20.0, lambda x: x > 0, "positive seconds")
     ratio = declare(node, "mass_ratio", 5.0 / 6.0, lambda x: x > 0, "positive")
     model_file = declare(node, "model_file", "", lambda p: p == "" or os.path.isfile(p), "no such file")
-    law = declare(node, "law", "rft", lambda x: x in LAWS, f"one of {', '.join(LAWS)}") if need_law else None
+    law = declare(node, "law", "rft", lambda x: x in controller_names(), f"one of {', '.join(controller_names())}") \
+        if need_law else None
     failed = [f for f in declare(node, "failed_motors", [""]) if f]
     nominal = ss.load_model(model_file or None, scale=ratio)
     unknown = [f for f in failed if f.lstrip("#") not in nominal.motors]
     if unknown:
         raise ParameterError(f"parameter 'failed_motors': unknown motor {unknown[0]!r}")
     sc = Scenario(dt=dt, duration=duration, mass_ratio=ratio)
-    return dict(dt=dt, nominal=nominal, law=law, failed=failed, sc=sc)
+    return dict(dt=dt, nominal=nominal, law=law, failed=failed, sc=sc, graph=_graph(law) if law else None)
 
 
 def _plan(nominal, sc):
@@ -226,8 +234,10 @@ class JointControllerNode(Node):
         joints = topology(c["nominal"]).joints
         if self.joint not in joints:
             raise ParameterError(f"parameter 'joint' = {self.joint!r} is invalid: one of {', '.join(joints)}")
-        if c["law"] not in JOINT_LAWS:
-            raise ParameterError(f"law {c['law']!r} runs in the centralized_controller node, not in a joint controller")
+        if c["graph"] not in ("recursive", "distributed"):
+            raise ParameterError(f"law {c['law']!r} is a {c['graph']} controller: it does not run in joint "
+                                 "controllers" + (" (the centralized_controller node runs it)" if c["graph"] == "centralized"
+                                                  else ""))
         self.dt, self.law = c["dt"], c["law"]
         index = joints.index(self.joint)
         plan = _plan(c["nominal"], c["sc"])
@@ -241,14 +251,14 @@ class JointControllerNode(Node):
         self.buf = _StepBuffer()
         self.passes = 0                         # of this step's recursion passes (1-3), done
         self.stamp = None                       # this step's one Time, shared by its messages
-        self.recursive = self.law in _PD
+        self.recursive = c["graph"] == "recursive"
         pubs, subs = [], []
         subs.append(data_subscription(self, SubsystemSensors, T.sensors(self.joint), self._on_sensors, raw=True))
         self.pub_tau = data_publisher(self, JointTorque, T.JOINT_TORQUE)
         self.loan_tau = Loan(self.pub_tau, JointTorque, joint=self.joint)
         pubs.append(self.pub_tau)
         if self.recursive:
-            law = _PD[self.law]
+            law = controller_class(self.law).law
             self.core = JointCore(self.sub, law, gains_row(law, index), c["failed"])
             warm_up_core(self.core)
             p2 = [f"out{ch}" for ch in self.core.children]
@@ -272,17 +282,9 @@ class JointControllerNode(Node):
             if self.sub.cut_motor.any():        # only a subsystem with C motors on its cuts needs them
                 self.sub_failed = self.create_subscription(String, T.FAILED_MOTORS, self._on_failed, LATCHED_QOS)
         else:
-            from sprbm_control.dft import dft_law_kernel, dft_schedule
-            from sprbm_control.laws import FiniteTimeGains, gain_table
-            # Eq. (49)'s M_ii and F* per unit squared rate along the desired motion, tabulated
-            # before the run from the nominal model (dft.py); the process keeps its own columns
-            sched = dft_schedule(c["nominal"], _closed_plan(c["nominal"], c["sc"]).q, allocation=False)
-            self.M_ii = np.ascontiguousarray(sched.M_ii[:, index:index + 1])
-            self.c_sq = np.ascontiguousarray(sched.c[:, index:index + 1])
-            self.gains = np.ascontiguousarray(gain_table(FiniteTimeGains.paper())[index:index + 1])
-            self._law = dft_law_kernel
-            self._u = np.zeros(1)
-            self._law(0, self.M_ii, self.c_sq, self.gains, np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), self._u)
+            # a distributed controller's part: its own joint's law, with what it tabulates before the
+            # run from the nominal model along the desired motion (the DFT: its columns of M_ii, F*)
+            self.part = controller_class(self.law).joint_part(c["nominal"], self.joint, _closed_plan(c["nominal"], c["sc"]))
         self.ready = Readiness(self, pubs, subs)
 
     # -- inputs -----------------------------------------------------------------------------
@@ -349,10 +351,8 @@ class JointControllerNode(Node):
         st = self.stamp
         q, v, ft = d["sens"]
         des = self.desired[min(k, len(self.desired) - 1)]
-        if not self.recursive:                  # DFT: its own encoder and its schedule only
-            self._law(k, self.M_ii, self.c_sq, self.gains, np.array([q[0] - des[0]]), np.array([v[0] - des[1]]),
-                      des[2:3], v[0:1], self._u)
-            publish_torque(self.loan_tau, st, k, float(self._u[0]), 0.0)
+        if not self.recursive:                  # a distributed law: its own sensors and tables only
+            publish_torque(self.loan_tau, st, k, float(self.part.update(k, q, v, ft, des)), 0.0)
             self.passes = 3
             return
         core = self.core
@@ -415,7 +415,7 @@ class BusControllerNode(Node):
         bus = subsystem_from_message(self.params)
         self.bus = BusController(float(bus.mass[0]), bus.J_C[0].copy())
         self.root = BusRootCore(bus)
-        self.recursive = self.law in _PD
+        self.recursive = c["graph"] == "recursive"
         # JIT warm-up (compile or cache load) before the readiness handshake
         eye, z = np.eye(3), np.zeros(3)
         u_b = self.bus.update(z, eye, z, z, self._bus_desired(0))
@@ -494,7 +494,7 @@ class AllocatorNode(Node):
         from sprbm_control.allocation import Allocator
         c = _common(self)
         nominal = c["nominal"]
-        self.dt, self.law = c["dt"], c["law"]
+        self.dt, self.law, self.kind = c["dt"], c["law"], c["graph"]
         self.joints = topology(nominal).joints
         self.motors, self.cut_names = nominal.motors, nominal.cut_names
         self.failed = list(c["failed"])
@@ -506,12 +506,12 @@ class AllocatorNode(Node):
         self.buf = _StepBuffer()
         self.sent = -1
         subs = [data_subscription(self, JointTorque, T.JOINT_TORQUE, self._on_tau)]
-        if self.law == "cft":
+        if self.kind == "centralized":
             subs.append(data_subscription(self, MotorMap, T.MOTOR_MAP, self._on_map))
-        if self.law == "dft":
-            from sprbm_control.dft import dft_schedule
-            # Eq. (5) along the desired motion, tabulated before the run (dft.py)
-            self.schedule = dft_schedule(nominal, _closed_plan(nominal, c["sc"]).q, self.alloc.alive)
+        if self.kind == "distributed":
+            from sprbm_control.allocation import allocation_table
+            # Eq. (5) along the desired motion, tabulated before the run (allocation.py)
+            self.table = allocation_table(nominal, _closed_plan(nominal, c["sc"]).q, self.alloc.alive)
         self._warm_up()
         self.pub = data_publisher(self, MotorTorques, T.MOTOR_TORQUES)
         self.loan = Loan(self.pub, MotorTorques, names=list(self.motors))
@@ -522,14 +522,13 @@ class AllocatorNode(Node):
 
     def _warm_up(self):
         """Run this law's allocation kernel once (JIT compile or cache load)."""
-        from sprbm_control.allocation import allocate_kernel
-        from sprbm_control.dft import allocate_from_table
+        from sprbm_control.allocation import allocate_from_table, allocate_kernel
         nj, nm = len(self.joints), len(self.motors)
         u_M = np.zeros(nm)
-        if self.law in _PD:
+        if self.kind == "recursive":
             combine_torques_kernel(np.ones((nj, 2)), *self.motor_sources, self.alive_cuts, u_M)
-        elif self.law == "dft":
-            allocate_from_table(self.schedule.P, 0, np.zeros(nj), u_M)
+        elif self.kind == "distributed":
+            allocate_from_table(self.table.P, 0, np.zeros(nj), u_M)
         else:
             allocate_kernel(np.eye(nj, nm), np.ones(nm, dtype=np.bool_), np.zeros(nj), u_M)
 
@@ -540,9 +539,9 @@ class AllocatorNode(Node):
                 try:
                     alive = alive_cut_mask(self._model, failed)[1]
                     self.alloc.set_failed(failed)
-                    if self.law == "dft":
-                        from sprbm_control.dft import with_motors
-                        self.schedule = with_motors(self.schedule, self.alloc.alive)
+                    if self.kind == "distributed":
+                        from sprbm_control.allocation import with_motors
+                        self.table = with_motors(self.table, self.alloc.alive)
                 except ValueError as exc:
                     return SetParametersResult(successful=False, reason=str(exc))
                 self.failed, self.alive_cuts = failed, alive
@@ -577,11 +576,11 @@ class AllocatorNode(Node):
         if self.sent == k or not all(j in d for j in self.joints):
             return
         u_M = np.zeros(len(self.motors))
-        if self.law in _PD:
+        if self.kind == "recursive":
             combine_torques_kernel(np.array([d[j] for j in self.joints]), *self.motor_sources, self.alive_cuts, u_M)
-        elif self.law == "dft":
-            from sprbm_control.dft import allocate_from_table
-            allocate_from_table(self.schedule.P, k, np.array([d[j][0] for j in self.joints]), u_M)
+        elif self.kind == "distributed":
+            from sprbm_control.allocation import allocate_from_table
+            allocate_from_table(self.table.P, k, np.array([d[j][0] for j in self.joints]), u_M)
         else:
             if "map" not in d:
                 return
@@ -595,25 +594,31 @@ class AllocatorNode(Node):
 
 
 class CentralizedControllerNode(Node):
-    """CFT (Eqs. 46-47) in one node, in place of the five joint controllers. Centralized: it
-    reads the whole state (the ground truth /sprbm/mechanism_state) and holds the whole nominal
-    model, and sends the allocator the step's G_IM of Eq. (5) with the five torques."""
+    """A centralized controller (parameter controller, default cft: Eqs. 46-47) in one node, in
+    place of the five joint controllers. Centralized: it reads the whole state (the ground truth
+    /sprbm/mechanism_state) and holds the whole nominal model, and sends the allocator the step's
+    G_IM of Eq. (5) with the five torques."""
 
     def __init__(self, name="centralized_controller", **overrides):
         super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
-        from sprbm_control.controllers import CentralizedController
         from sprbm_sim.plant import motor_map
         c = _common(self, need_law=False)
+        self.controller = declare(self, "controller", "cft", lambda x: x in controller_names(),
+                                  f"one of {', '.join(controller_names())}")
+        if _graph(self.controller) != "centralized":
+            raise ParameterError(f"parameter 'controller' = {self.controller!r}: a {_graph(self.controller)} "
+                                 "controller does not run in the centralized node")
         self.dt, self.model = c["dt"], c["nominal"]
         self.joints = topology(self.model).joints
-        self.plan = _plan(self.model, c["sc"])
-        self.ctrl = CentralizedController(self.model)
+        self.plan = _closed_plan(self.model, c["sc"])
+        self.ctrl = controller_class(self.controller)(self.model, failed_motors=c["failed"]).configure(self.plan)
         self.motor_map = motor_map(self.model)
         self._A = np.zeros((len(self.joints), len(self.model.motors)))
         self._step(0, self.plan.q0, np.zeros(self.model.nv))     # JIT warm-up before the handshake
         self.diag = Diagnostics(self, name)
         self.last = -1
-        self.get_logger().info("centralized: reads the whole state (/sprbm/mechanism_state, the ground truth)")
+        self.get_logger().info(f"centralized {self.controller}: reads the whole state (/sprbm/mechanism_state, "
+                               "the ground truth)")
         sub = data_subscription(self, MechanismState, T.MECHANISM, self._on_mech)
         self.pub = data_publisher(self, JointTorque, T.JOINT_TORQUE)
         self.pub_map = data_publisher(self, MotorMap, T.MOTOR_MAP)
@@ -623,11 +628,12 @@ class CentralizedControllerNode(Node):
         self.ready = Readiness(self, [self.pub, self.pub_map], [sub])
 
     def _step(self, k, q, v):
-        """u_I of step k (Eq. 47) and, in self._A, the G_IM of Eq. (5) at q."""
-        from sprbm_control.allocation import G_IM_kernel
-        u = self.ctrl.update(Measurement(k, k * self.dt, q, v, np.zeros((3, 6))), Desired(*self.plan.sparse_at(k)))
-        d = self.ctrl.red.data                          # G and the cut-rate rows at q, from that evaluation
-        G_IM_kernel(d.G, d.J_axis, *self.motor_map, self._A)
+        """u_I of step k and, in self._A, the G_IM of Eq. (5) at q."""
+        from sprbm_control.allocation import G_IM_kernel, _closure_terms
+        des = Desired(*self.plan.sparse_at(k), self.plan.independent_at(k))
+        u = self.ctrl.update(Measurement(k, k * self.dt, q, v, np.zeros((self.model.nc, 6))), des)
+        G, J_axis = _closure_terms(self.model, q)
+        G_IM_kernel(G, J_axis, *self.motor_map, self._A)
         return u
 
     def _on_mech(self, msg):

@@ -1,7 +1,8 @@
 """numba's njit with on-disk caching, or a no-op where numba is missing or disabled.
 
 numba's cache does not notice when a kernel's callee in another file changes, so the cache lives
-in a folder keyed by a hash of every kernel source file (sprbm_sim and sprbm_control): changed
+in a folder keyed by a hash of every source file of sprbm_sim and sprbm_control (subpackages
+included, so the controllers' files too): changed
 code can never run stale machine code. NUMBA_CACHE_DIR set by the user wins.
 NUMBA_DISABLE_JIT=1 runs every kernel as plain Python (slow, for debugging).
 """
@@ -19,9 +20,9 @@ def _kernel_cache_dir():
     if spec is not None and spec.submodule_search_locations:
         folders += list(spec.submodule_search_locations)
     for folder in folders:
-        for path in sorted(glob.glob(os.path.join(folder, "*.py"))):
+        for path in sorted(glob.glob(os.path.join(folder, "**", "*.py"), recursive=True)):
             with open(path, "rb") as fh:
-                h.update(os.path.basename(path).encode() + fh.read())
+                h.update(os.path.relpath(path, folder).encode() + fh.read())
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
     return os.path.join(base, "sprbm-numba", h.hexdigest()[:16])
 

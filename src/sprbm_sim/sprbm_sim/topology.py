@@ -64,3 +64,22 @@ def topology(model) -> Topology:
     topo = Topology(joints, bodies, parent, parent_body, children, cuts, actuated, tuple(order))
     _CACHE[id(model)] = (model, topo)
     return topo
+
+
+def main(argv=None):
+    """python -m sprbm_sim.topology [MODEL_FILE]: the controlled joints, one a line (start_graph.sh
+    starts a joint process for each)."""
+    import sys
+    from .model import ModelError, load_model
+    argv = sys.argv[1:] if argv is None else argv
+    try:
+        model = load_model(argv[0] if argv else None)
+    except ModelError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print("\n".join(topology(model).joints))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

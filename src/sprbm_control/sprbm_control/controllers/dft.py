@@ -10,8 +10,7 @@ joints. Two readings of M_theta10,ii and F*_t,theta1i (docs/decentralized.md):
   and F*_i = c_i(k) theta_i'^2 with c_i the i-th entry of F_t,theta1 at q_d for a unit speed of
   joint i alone (F_t is quadratic in the speeds, so this is exact in the joint's own measured
   rate). A joint process then needs its own encoder and the table, no message from other joints.
-  The allocation of Eq. (5) is decentralized in the same way: G_IM along q_d, its
-  pseudoinverse over the working motors tabulated (the allocator's table).
+  The allocation of Eq. (5) is decentralized in the same way (allocation.allocation_table).
 - ``dft-coupled`` (a named variant, offline only): both at the measured state of the whole robot,
   from the coupled reduced model, as the reading "F* = the part of F_t due to joint i's own
   speed" at the true configuration implies; it needs the whole state every step (six
@@ -24,27 +23,26 @@ from typing import NamedTuple
 import numpy as np
 
 from sprbm_sim._jit import njit
-from sprbm_sim.plant import motor_map, reduced_terms_kernel
+from sprbm_sim.plant import reduced_terms_kernel
 
-from .allocation import G_IM_kernel, allocate_kernel
-from .laws import FiniteTimeGains, finite_time_acceleration, ft_acceleration_scalar, gain_table
+from ..allocation import allocate_from_table, allocation_table
+from ..interface import Controller, JointPart, independent_errors
+from ..laws import FiniteTimeGains, finite_time_acceleration, ft_acceleration_scalar, gain_table
+from ..reduced import ReducedModel
+from ..registry import register
 
 
 class DFTSchedule(NamedTuple):
-    """What each DFT joint and the allocator know before the run, per control step k."""
+    """What each DFT joint knows before the run, per control step k."""
     M_ii: np.ndarray            # (n, 5) M_theta10,ii at q_d(k)
     c: np.ndarray               # (n, 5) F*_i per unit squared rate of joint i at q_d(k)
-    A: np.ndarray               # (n, 5, 7) G_IM at q_d(k) (Eq. 5)
-    P: np.ndarray               # (n, 7, 5) its pseudoinverse over the working motors
 
 
 @njit
-def dft_schedule_kernel(kd, support, ind, dep, Q, motor_v, motor_c, d, M_ii, c, A):
-    """M_ii, c and A of DFTSchedule at the closed configurations Q (n, nq). Returns (status,
-    row): status 0 when every row evaluated."""
+def dft_schedule_kernel(kd, support, ind, dep, Q, d, M_ii, c):
+    """M_ii and c of DFTSchedule at the closed configurations Q (n, nq). Returns (status, row)."""
     n, nj = M_ii.shape
-    nv = d.v.shape[0]
-    v = np.zeros(nv)
+    v = np.zeros(d.v.shape[0])
     for k in range(n):
         v[:] = 0.0
         st = reduced_terms_kernel(kd, support, ind, dep, Q[k], v, d)
@@ -52,7 +50,6 @@ def dft_schedule_kernel(kd, support, ind, dep, Q, motor_v, motor_c, d, M_ii, c, 
             return st, k
         for i in range(nj):
             M_ii[k, i] = d.Mr[6 + i, 6 + i]
-        G_IM_kernel(d.G, d.J_axis, motor_v, motor_c, A[k])
         for i in range(nj):
             v[:] = 0.0
             v[ind[6 + i]] = 1.0
@@ -63,51 +60,19 @@ def dft_schedule_kernel(kd, support, ind, dep, Q, motor_v, motor_c, d, M_ii, c, 
     return 0, n - 1
 
 
-@njit
-def pseudoinverse_table(A, alive, P):
-    """P[k] = A[k]^+ over the working motors (rows of failed motors zero). False when the working
-    motors no longer span the joints at some step."""
-    nj, nm = A.shape[1], A.shape[2]
-    e = np.zeros(nj)
-    u = np.zeros(nm)
-    for k in range(A.shape[0]):
-        for i in range(nj):
-            e[:] = 0.0
-            e[i] = 1.0
-            if not allocate_kernel(A[k], alive, e, u):
-                return False
-            for m in range(nm):
-                P[k, m, i] = u[m]
-    return True
-
-
-def dft_schedule(model_nominal, Q, alive=None, allocation=True):
-    """The DFTSchedule along the desired configurations Q (n, nq) of the nominal model; alive:
-    the working motors (all by default); allocation=False: without the pseudoinverse table (a
-    joint process needs only its own columns of M_ii and c). Computed once before a run."""
+def dft_schedule(model_nominal, Q):
+    """The DFTSchedule along the desired configurations Q (n, nq) of the nominal model, computed
+    once before a run."""
     from sprbm_sim.kinematics import support_matrix
     from sprbm_sim.plant import make_data
     m = model_nominal
     Q = np.ascontiguousarray(Q, dtype=np.float64)
-    n, nj, nm = Q.shape[0], len(m.independent_v) - 6, len(m.motors)
-    M_ii, c, A = np.zeros((n, nj)), np.zeros((n, nj)), np.zeros((n, nj, nm))
-    st, k = dft_schedule_kernel(m.kd, support_matrix(m), m.independent_v, m.dependent_v, Q, *motor_map(m),
-                                make_data(m), M_ii, c, A)
+    n, nj = Q.shape[0], len(m.independent_v) - 6
+    M_ii, c = np.zeros((n, nj)), np.zeros((n, nj))
+    st, k = dft_schedule_kernel(m.kd, support_matrix(m), m.independent_v, m.dependent_v, Q, make_data(m), M_ii, c)
     if st != 0:
         raise ValueError(f"DFT schedule: the nominal model's reduced dynamics failed at the desired state of step {k}")
-    sched = DFTSchedule(M_ii, c, A, np.zeros((n, nm, nj)))
-    if not allocation:
-        return sched
-    return with_motors(sched, np.ones(nm, dtype=bool) if alive is None else alive)
-
-
-def with_motors(sched, alive):
-    """The schedule's pseudoinverse table for the working motors `alive` (a failed motor: its
-    row of P is zero). Raises ValueError when they no longer span the joints."""
-    P = np.zeros_like(sched.P)
-    if not pseudoinverse_table(sched.A, np.asarray(alive, dtype=np.bool_), P):
-        raise ValueError("DFT allocation: the working motors no longer span the independent joints")
-    return sched._replace(P=P)
+    return DFTSchedule(M_ii, c)
 
 
 @njit(borrow=True)
@@ -121,41 +86,58 @@ def dft_law_kernel(k, M_ii, c, gains, x1, x2, qdd_d, rate, out):
         out[i] = M_ii[kk, i] * a + c[kk, i] * rate[i] * rate[i]
 
 
-@njit(borrow=True)
-def allocate_from_table(P, k, u_I, u_M):
-    """u_M = P[k] u_I (Eq. 5 with the tabulated pseudoinverse)."""
-    kk = min(k, P.shape[0] - 1)
-    for m in range(u_M.shape[0]):
-        acc = 0.0
-        for i in range(u_I.shape[0]):
-            acc += P[kk, m, i] * u_I[i]
-        u_M[m] = acc
+
+class DFTJoint(JointPart):
+    """One joint's Eq. (49) in its own process: its own encoder and its columns of the schedule."""
+
+    def __init__(self, schedule, index, ft_gains=None):
+        self.M_ii = np.ascontiguousarray(schedule.M_ii[:, index:index + 1])
+        self.c = np.ascontiguousarray(schedule.c[:, index:index + 1])
+        self.gains = np.ascontiguousarray(gain_table(ft_gains or FiniteTimeGains.paper())[index:index + 1])
+        self._u = np.zeros(1)
+        self.update(0, np.zeros(1), np.zeros(1), None, np.zeros(3))          # JIT warm-up
+
+    def update(self, k, q, v, ft, desired):
+        dft_law_kernel(k, self.M_ii, self.c, self.gains, np.array([q[0] - desired[0]]),
+                       np.array([v[0] - desired[1]]), np.array([desired[2]]), v[0:1], self._u)
+        return float(self._u[0])
 
 
-class DecentralizedController:
+@register("dft")
+class DecentralizedController(Controller):
     """``dft``: Eq. (49) per joint from its own encoder and the schedule (module docstring);
-    u_M by the tabulated Eq. (5). configure(trajectory) tabulates the schedule before the run."""
+    u_M by the tabulated Eq. (5). configure(trajectory) tabulates both before the run."""
 
+    graph = "distributed"
     returns_motor_torques = True
+    compiled_kind = "decentralized"
 
-    def __init__(self, model_nominal, ft_gains=None, failed_motors=()):
+    def __init__(self, model_nominal, failed_motors=(), ft_gains=None):
         from sprbm_sim.sensors import SensorLayout
-        self.model = model_nominal
+        super().__init__(model_nominal, failed_motors)
         self.g = ft_gains or FiniteTimeGains.paper()
         self.gains = gain_table(self.g)
         self.layout = SensorLayout(model_nominal)
         failed = {str(f).lstrip("#") for f in failed_motors}
         self.alive = np.array([mo not in failed for mo in model_nominal.motors])
-        self.schedule = None
+        self.schedule = self.allocation = None
         self._key = None
 
     def configure(self, trajectory):
-        """Tabulate the schedule along the trajectory's desired configurations (cached)."""
+        """Tabulate the schedule and the allocation along the trajectory's desired
+        configurations (cached per trajectory)."""
         key = id(trajectory)
         if self._key != key:
-            self.schedule = dft_schedule(self.model, trajectory.q, self.alive)
+            self.schedule = dft_schedule(self.model, trajectory.q)
+            self.allocation = allocation_table(self.model, trajectory.q, self.alive)
             self._key = key
         return self
+
+    @staticmethod
+    def joint_part(model_nominal, joint, trajectory):
+        """The part of `joint`'s process: its columns of the schedule (computed before the run)."""
+        from sprbm_sim.topology import topology
+        return DFTJoint(dft_schedule(model_nominal, trajectory.q), topology(model_nominal).index(joint))
 
     def update(self, meas, des, u_b=None):
         if self.schedule is None:
@@ -166,7 +148,7 @@ class DecentralizedController:
         u = np.zeros(len(theta))
         dft_law_kernel(meas.k, s.M_ii, s.c, self.gains, x1, x2, qdd_d, rate, u)
         self.motor_torques = np.zeros(len(self.model.motors))
-        allocate_from_table(s.P, meas.k, u, self.motor_torques)
+        allocate_from_table(self.allocation.P, meas.k, u, self.motor_torques)
         return u
 
 
@@ -195,18 +177,20 @@ def dft_coupled_kernel(kd, support, ind, dep, q, v, d, a_cmd, out):
     return 0
 
 
-class DecentralizedCoupledController:
+@register("dft-coupled")
+class DecentralizedCoupledController(Controller):
     """``dft-coupled``: Eq. (49) with M_ii and F*_i of the coupled reduced model at the
-    measured state of the whole robot (module docstring); u_I, allocated by Eq. (5)."""
+    measured state of the whole robot (module docstring); u_I, allocated by Eq. (5). It needs
+    the whole state: in the graph it runs in the centralized node."""
 
-    def __init__(self, model_nominal, ft_gains=None):
-        from .controllers import ReducedModel
-        self.model = model_nominal
+    compiled_kind = "decentralized_coupled"
+
+    def __init__(self, model_nominal, failed_motors=(), ft_gains=None):
+        super().__init__(model_nominal, failed_motors)
         self.red = ReducedModel(model_nominal)
         self.g = ft_gains or FiniteTimeGains.paper()
 
     def update(self, meas, des, u_b=None):
-        from .controllers import independent_errors
         m, red = self.model, self.red
         x1, x2, qdd_d = independent_errors(m, meas, des)
         a_cmd = finite_time_acceleration(x1, x2, qdd_d, self.g)
@@ -227,7 +211,6 @@ def rate_stability(model_true, model_nominal, Q, ft_gains=None, every=50):
     Delta^(nu - 1), the rate gain of the finite-time bracket at small errors. Held over a control
     period dt (zero-order hold) that is stable for g lambda_max(A) dt < 2. At the desired
     configurations Q[::every] returns (rows, lambda_max (n,), dt_max (n,) = 2 / (g lambda_max))."""
-    from .controllers import ReducedModel
     g = ft_gains or FiniteTimeGains.paper()
     rate_gain = float(np.max(g.K_a1 + g.K_a2 * g.nu * abs(g.delta_sig) ** (g.nu - 1.0)))
     true, nom = ReducedModel(model_true), ReducedModel(model_nominal)

@@ -1,0 +1,93 @@
+"""``rft-paper`` and ``rpd-paper``: the paper's recursive controllers as printed, Eqs. (25),
+(28), (31)-(43) (law 40) and (50), on the whole model's kinematics (docs/control-design.md: they
+diverge on the free-floating bus)."""
+from __future__ import annotations
+
+import numpy as np
+
+from sprbm_sim.topology import topology
+
+from ..interface import Controller, Desired, Measurement, independent_errors
+from ..laws import FiniteTimeGains, PDGains, finite_time_acceleration
+from ..recursion import Inbound, Subsystem, ft_body_wrenches_kernel
+from ..registry import register
+
+
+class RecursiveController(Controller):
+    """RFT (law "ft", Eq. 40) or RPD (law "pd", Eq. 50) over the five subsystems, on the whole
+    model's kinematics and the F/T readings: offline only (the graph's centralized node reads the
+    ground truth, which has no F/T reading)."""
+
+    graph = "offline"
+
+    def __init__(self, model_nominal, law="ft", ft_gains=None, pd_gains=None, failed_motors=()):
+        super().__init__(model_nominal, failed_motors)
+        self.law = law
+        self.ftg = ft_gains or FiniteTimeGains.paper()
+        self.pdg = pd_gains or PDGains.paper()
+        self.joints = joints = topology(model_nominal).joints
+        self.subs = {j: Subsystem(model_nominal, j) for j in joints}
+        owner = {}
+        for j, s in self.subs.items():
+            for b in s.bodies:
+                owner[int(b)] = j
+        self.owner = owner
+        self.parent_sub = {j: owner.get(s.parent_body) for j, s in self.subs.items()}   # None: the bus
+        self.children = {j: [c for c in joints if self.parent_sub[c] == j] for j in joints}
+        self.inbound_order = list(joints)                 # #1 first, #12B after #11
+        self.inbound_order.sort(key=lambda j: self._depth(j))
+        self.outbound_order = list(reversed(self.inbound_order))
+
+    def _depth(self, j):
+        d = 0
+        while self.parent_sub[j] is not None:
+            j = self.parent_sub[j]
+            d += 1
+        return d
+
+    def joint_law(self, idx, x1, x2, qdd_d):
+        g = self.ftg
+        if self.law == "ft":
+            a_cmd = finite_time_acceleration(x1, x2, qdd_d, g, idx)
+            return lambda I_q0, F_Tx, q_rd: I_q0 * a_cmd + F_Tx + q_rd               # Eq. (40)
+        KP, KD = self.pdg.K_P[idx], self.pdg.K_D[idx]
+        # Eq. (50), "+ q_d" read as the feedforward acceleration scaled by the nominal inertia
+        return lambda I_q0, F_Tx, q_rd: F_Tx + q_rd + I_q0 * qdd_d - KP * x1 - KD * x2
+
+    def update(self, meas: Measurement, des: Desired, u_b=None):
+        m = self.model
+        x1, x2, qdd_d = independent_errors(m, meas, des)
+        # the bus (root): measured twist, V_t = 0, desired acceleration from the bus trajectory
+        Vb = np.concatenate([meas.v[3:6], meas.v[0:3]])
+        Vd0b = np.concatenate([des.a[3:6], des.a[0:3]])
+        msgs = {None: Inbound(Vb, np.zeros(6), Vd0b)}
+        for j in self.inbound_order:                                     # root -> end
+            s, ps = self.subs[j], self.parent_sub[j]
+            msg = msgs[None] if ps is None else self.subs[ps].message_for(s.parent_body)
+            s.inbound(meas.q, meas.v, des.a, msg)
+        from ..distributed import cut_angles_of
+        cut_angles = cut_angles_of(m, meas.q) if meas.cut_angles is None else meas.cut_angles
+        W = np.zeros((m.nb, 6))
+        ft_body_wrenches_kernel(m.kd, np.ascontiguousarray(meas.ft, dtype=np.float64),
+                                np.ascontiguousarray(cut_angles, dtype=np.float64), np.ones(m.nc, dtype=np.bool_), W,
+                                np.empty((10, 3)))
+        wrenches = {int(b): W[b] for b in set(m.cut_a.tolist()) | set(m.cut_b.tolist())}
+        out, u = {}, {}
+        for j in self.outbound_order:                                    # end -> root
+            s = self.subs[j]
+            i = self.joints.index(j)
+            children = [(self.subs[c].parent_body, out[c]) for c in self.children[j]]
+            u[j], out[j] = s.outbound(wrenches, children, self.joint_law(i, x1[i], x2[i], qdd_d[i]))
+        return np.array([u[j] for j in self.joints])
+
+
+@register("rft-paper")
+class PaperRFT(RecursiveController):
+    def __init__(self, model_nominal, failed_motors=()):
+        super().__init__(model_nominal, "ft", failed_motors=failed_motors)
+
+
+@register("rpd-paper")
+class PaperRPD(RecursiveController):
+    def __init__(self, model_nominal, failed_motors=()):
+        super().__init__(model_nominal, "pd", failed_motors=failed_motors)

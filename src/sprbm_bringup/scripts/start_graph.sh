@@ -4,12 +4,13 @@
 #
 #   start_graph.sh [--controller NAME] [--duration S] [--dt S] [--bag DIR]
 #                  [--failed-motors LIST] [--timeout S] [--composed [--dds]] [--log-dir DIR] [--stats-file F]
+#                  [--model FILE]
 # NAME: a registered controller (python -m sprbm_control.registry lists them; default rft); its
 # graph kind says which nodes run. --composed: every node in one process and executor, data
 # topics delivered in-process; --dds: ... but through DDS, as between processes
 set -uo pipefail
 
-controller=rft duration=20 dt=0.001 bag="" failed="" timeout=2.0 composed=0 dds=0 logdir="" stats=""
+controller=rft duration=20 dt=0.001 bag="" failed="" timeout=2.0 composed=0 dds=0 logdir="" stats="" model=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --controller) controller="$2"; shift 2 ;;
@@ -22,6 +23,7 @@ while [ $# -gt 0 ]; do
     --dds) dds=1; shift ;;
     --log-dir) logdir="$2"; shift 2 ;;
     --stats-file) stats="$2"; shift 2 ;;
+    --model) model="$2"; shift 2 ;;
     -h|--help) sed -n '2,8p' "$0"; exit 0 ;;
     *) echo "start_graph.sh: error: unknown option $1" >&2; exit 2 ;;
   esac
@@ -43,7 +45,9 @@ bin="${SPRBM_BIN:-$top/.venv/bin}"
 # processes from the model's topology
 kind=$("$bin/python" -m sprbm_control.registry "$controller" 2>&1) || { echo "start_graph.sh: $kind" >&2; exit 2; }
 [ "$kind" = offline ] && { echo "start_graph.sh: error: controller $controller runs offline only (sprbm-experiment)" >&2; exit 2; }
-joints=$("$bin/python" -m sprbm_sim.topology) || { echo "start_graph.sh: error: the model's topology: $joints" >&2; exit 2; }
+[ -z "$model" ] || [ -f "$model" ] || { echo "start_graph.sh: error: no model file $model" >&2; exit 2; }
+[ -z "$model" ] || model=$(cd "$(dirname "$model")" && pwd)/$(basename "$model")
+joints=$("$bin/python" -m sprbm_sim.topology ${model:+"$model"}) || { echo "start_graph.sh: error: the model's topology: $joints" >&2; exit 2; }
 logdir="${logdir:-$(mktemp -d -t sprbm-graph-XXXXXX)}"
 mkdir -p "$logdir"
 
@@ -68,6 +72,7 @@ trap 'stop_all' EXIT
 trap 'echo "start_graph.sh: interrupted" >&2; exit 130' INT TERM
 
 common=(-p "duration:=$duration" -p "dt:=$dt")
+[ -n "$model" ] && common+=(-p "model_file:=$model")
 [ -n "$bag" ] && common+=(-p "record:=true")     # the data publishers keep a history for the recorder
 fm=()
 [ -n "$failed" ] && fm=(-p "failed_motors:=[$(echo "$failed" | sed 's/\([^,]*\)/"\1"/g')]")
@@ -77,13 +82,14 @@ if [ $composed = 1 ]; then
   [ -n "$bag" ] && args+=(--bag "$bag")
   [ -n "$failed" ] && args+=(--failed-motors "$failed")
   [ -n "$stats" ] && args+=(--stats-file "$stats")
+  [ -n "$model" ] && args+=(--model "$model")
   [ $dds = 1 ] && args+=(--dds)
   start composed "$bin/sprbm-graph-composed" "${args[@]}"
   sim_pid=${pids[0]}
 else
   expected=()
   if [ -n "$bag" ]; then
-    start recorder "$bin/recorder" --ros-args -p "bag_path:=$bag"; expected+=(recorder)
+    start recorder "$bin/recorder" --ros-args -p "bag_path:=$bag" ${model:+-p "model_file:=$model"}; expected+=(recorder)
   fi
   start allocator "$bin/allocator" --ros-args "${common[@]}" -p "law:=$controller" "${fm[@]}"; expected+=(allocator)
   start bus_controller "$bin/bus_controller" --ros-args "${common[@]}" -p "law:=$controller"; expected+=(bus_controller)

@@ -1,7 +1,7 @@
 """sprbm-bag-report BAG --out DIR: Table III's row, figures and time series from a recorded bag
 (the same metrics and figures as the offline experiment), computed from what the graph sent.
 
-  sprbm-bag-report BAG --out DIR [--controller NAME]
+  sprbm-bag-report BAG --out DIR [--controller NAME] [--config MODEL_FILE]
 """
 from __future__ import annotations
 
@@ -28,7 +28,7 @@ def read_bag(path):
     return out
 
 
-def load_run(path, controller="rft"):
+def load_run(path, controller="rft", config=None):
     """Rebuild a RunResult from the bag: joint errors from the mechanism states against the
     scenario's desired motion, torques from the allocator's messages."""
     import sprbm_sim as ss
@@ -46,10 +46,11 @@ def load_run(path, controller="rft"):
     k0, k1 = steps[0], steps[-1]
     t_of = lambda m: m.header.stamp.sec + m.header.stamp.nanosec * 1e-9
     dt = (t_of(mech[k1]) - t_of(mech[k0])) / (k1 - k0) if k1 > k0 else 1e-3
-    model = ss.load_model()
+    model = ss.load_model(config)
     sc = Scenario(dt=dt, duration=k1 * dt)
     traj = DesiredTrajectory(model, sc, table=False)
-    joints = ("1", "11", "21", "31", "12B")
+    from sprbm_sim.topology import topology
+    joints = topology(model).joints
     iq = [model.q_idx[model.body(j)] for j in joints]
     iv = [model.v_idx[model.body(j)] for j in joints]
     n = len(steps)
@@ -82,6 +83,7 @@ def main(argv=None):
     ap.add_argument("bag")
     ap.add_argument("--out", required=True)
     ap.add_argument("--controller", default="rft")
+    ap.add_argument("--config", default=None, help="the model file the graph ran (default: the package's)")
     args = ap.parse_args(argv)
     from . import report
     if not os.path.isdir(args.bag) or not os.path.exists(os.path.join(args.bag, "metadata.yaml")):
@@ -89,7 +91,7 @@ def main(argv=None):
         return 2
     try:
         os.makedirs(args.out, exist_ok=True)
-        res, counts, traj = load_run(args.bag, args.controller)
+        res, counts, traj = load_run(args.bag, args.controller, args.config)
     except (OSError, ValueError) as exc:
         print(f"sprbm-bag-report: error: {exc}", file=sys.stderr)
         return 2

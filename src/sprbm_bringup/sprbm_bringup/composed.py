@@ -17,7 +17,7 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
 def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, timeout=2.0, marker_rate=0.0,
-                intra_process=True):
+                intra_process=True, model_file=""):
     """The graph's nodes, built for one executor. intra_process: the data topics go from node to
     node inside the process (sprbm_sim/intra_process.py), DDS only to out-of-process readers;
     False sends everything through DDS, as the multi-process graph does."""
@@ -28,7 +28,7 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
     from sprbm_sim.topology import topology
     from sprbm_control.registry import graph_of
     with composing(IntraProcess() if intra_process else None):
-        common = dict(duration=float(duration), dt=float(dt), record=bool(bag))
+        common = dict(duration=float(duration), dt=float(dt), record=bool(bag), model_file=str(model_file or ""))
         law = dict(law=controller)
         failed = list(failed) or [""]
         nodes = []
@@ -38,13 +38,13 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
         if kind == "centralized":
             nodes.append(CentralizedControllerNode(controller=controller, failed_motors=failed, **common))
         else:
-            for j in topology(ss.load_model()).joints:
+            for j in topology(ss.load_model(model_file or None)).joints:
                 nodes.append(JointControllerNode(joint=j, failed_motors=failed, **common, **law))
         nodes.append(BusControllerNode(**common, **law))
         nodes.append(AllocatorNode(failed_motors=failed, **common, **law))
         if bag:
             from .recorder import RecorderNode
-            nodes.append(RecorderNode(bag_path=bag))
+            nodes.append(RecorderNode(bag_path=bag, model_file=str(model_file or "")))
         expected = [n.get_name() for n in nodes]
         sim = SimulatorNode(expected_nodes=expected, command_timeout=float(timeout), marker_rate=float(marker_rate), **common)
         return sim, nodes
@@ -98,6 +98,7 @@ def main(argv=None):
     ap.add_argument("--bag", default=None)
     ap.add_argument("--failed-motors", default="")
     ap.add_argument("--timeout", type=float, default=2.0)
+    ap.add_argument("--model", default="", help="a model file (default: the package's sprbm.yaml)")
     ap.add_argument("--stats-file", default="")
     ap.add_argument("--dds", action="store_true",
                     help="send the data topics through DDS as the multi-process graph does (no in-process delivery)")
@@ -108,7 +109,7 @@ def main(argv=None):
     try:
         sim, nodes = build_nodes(args.controller, args.duration, args.dt,
                                  [f for f in args.failed_motors.split(",") if f], args.bag, args.timeout,
-                                 intra_process=not args.dds)
+                                 intra_process=not args.dds, model_file=args.model)
         t0 = time.monotonic()
         rc = run_composed(sim, nodes)
         wall = time.monotonic() - t0

@@ -8,7 +8,7 @@ which the planner then interpolates (documented choice; n_segments=5 by default)
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -133,7 +133,7 @@ class Scenario:
     disturbance_force: float = 5e-3              # N, times sin(pi t), each translational DOF
     disturbance_torque: float = 1e-3             # N m, times sin(2 pi t), each rotational DOF
     n_segments: int = 5
-    independent_joints: tuple = field(default=("1", "11", "21", "31", "12B"))
+    independent_joints: tuple = None             # the model's subsystems (sprbm_sim.topology) when None
 
     def disturbance(self, t):
         """d_b on the bus, [force; torque] in the bus frame."""
@@ -154,7 +154,9 @@ class DesiredTrajectory:
         self.model, self.sc = model, scenario
         start, end = model.states[scenario.start_state], model.states[scenario.end_state]
         self.profiles = []
-        for j in scenario.independent_joints:
+        from sprbm_sim.topology import topology
+        joints = scenario.independent_joints or topology(model).joints
+        for j in joints:
             x1 = scenario.theta1_end if j == "1" else end[j]
             self.profiles.append(Poly434(start[j], x1, scenario.t_track, n_segments=scenario.n_segments))
         self.att = [Poly434(a0, a1, scenario.t_track, n_segments=scenario.n_segments)
@@ -162,8 +164,8 @@ class DesiredTrajectory:
         self.q0 = ss.table2_state(model, scenario.start_state)
         n = int(round(scenario.duration / scenario.dt)) + 1
         self.t = np.arange(n) * scenario.dt
-        self.ind_q = np.array([model.q_idx[model.body(j)] for j in scenario.independent_joints])
-        self.ind_v = np.array([model.v_idx[model.body(j)] for j in scenario.independent_joints])
+        self.ind_q = np.array([model.q_idx[model.body(j)] for j in joints])
+        self.ind_v = np.array([model.v_idx[model.body(j)] for j in joints])
         if table:
             self._build(ss)
 

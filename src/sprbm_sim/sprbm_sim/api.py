@@ -49,9 +49,13 @@ def set_bus_pose(model, q, position, quaternion):
 
 
 def reference_configuration(model):
-    """The assembled configuration stored in the model file (bus at the origin)."""
+    """The model file's assembled configuration (bus at the origin): the crown derived from its
+    geometry (`reference_state: {crown: STATE}`, sprbm_sim/reference.py) or given joint by joint."""
     if not model.reference:
         raise ModelError(f"{model.path}: reference_state: missing (needed to find the assembly branch)")
+    if "crown" in model.reference:
+        from .reference import crown
+        return solve_closure(model, crown(model, model.reference["crown"]))
     q = neutral_configuration(model)
     for name, val in model.reference.items():
         set_joint(model, q, name, val)

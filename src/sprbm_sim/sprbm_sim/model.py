@@ -60,7 +60,7 @@ class Model:
     independent: tuple          # bodies whose inboard joint coordinates are independent (Eq. 3)
     states: dict                # named states: {name: {joint: value}} (Table II)
     paper_dependent: dict       # Table II's dependent values, for reports
-    reference: dict             # one assembled configuration: {joint: value}
+    reference: dict             # one assembled configuration: {crown: state} (derived) or {joint: value}
     shapes: dict                # body name -> drawing hints (not used by the physics)
     raw: dict = field(repr=False, default_factory=dict)
 
@@ -373,7 +373,15 @@ def _build(path, raw, scale):
                 raise _err(path, f"states.{sname}.{j}", "unknown joint")
             _num(path, f"states.{sname}.{j}", val)
     reference = raw.get("reference_state", {}) or {}
+    if not isinstance(reference, dict):
+        raise _err(path, "reference_state", "expected a mapping: {crown: STATE} or joint -> value")
+    if "crown" in reference:                # derived from the geometry (sprbm_sim/reference.py)
+        if len(reference) != 1 or str(reference["crown"]) not in states:
+            raise _err(path, "reference_state.crown", f"expected one of the states {sorted(states)}, alone")
+        reference = {"crown": str(reference["crown"])}
     for j, val in reference.items():
+        if j == "crown":
+            continue
         if str(j) not in names:
             raise _err(path, f"reference_state.{j}", "unknown joint")
         i = names.index(str(j))

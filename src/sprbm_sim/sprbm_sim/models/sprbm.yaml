@@ -169,21 +169,8 @@ paper_dependent:
   max_extension_1: {theta_i2: 5.1731, Q_iA: [0.7067, 0.6173, 0.0245, 0.3448]}
   max_extension_2: {theta_i2: 4.1101, Q_iA: [0.4885, 0.5986, 0.0663, 0.3077]}
 
-# One assembled configuration on the assembly branch of Table II (the threefold-symmetric
-# "crown" at maximum extension 1), derived by tools/derive_reference_state.py from the DH loop.
-# Other states are reached from it by continuation in the independent joints, so they stay on
-# this branch. Values are polished by the closure solver at load time.
-reference_state:
-  "1": 0.0
-  "11": -0.2894
-  "12": 5.173079238355707
-  "21": -0.2894
-  "22": 5.173079238355707
-  "31": -0.2894
-  "32": 5.173079238355707
-  12A: [0.6921648956705525, -0.23457535163999138, 0.6670640182193719, -0.1445951493009821]
-  22A: [0.6921648956705525, -0.23457535163999135, 0.6670640182193719, -0.1445951493009821]
-  32A: [0.6921648956705527, -0.23457535163999096, 0.6670640182193719, -0.14459514930098175]
-  12B: 2.053416440225624
-  22B: 2.053416440225624
-  32B: 2.053416440225624
+# The assembled configuration on the assembly branch of Table II: the threefold-symmetric
+# "crown" of the Bricard at maximum extension 1, derived at load time from this file's own
+# geometry (sprbm_sim/reference.py). Other states are reached from it by continuation in the
+# independent joints, so they stay on this branch.
+reference_state: {crown: max_extension_1}

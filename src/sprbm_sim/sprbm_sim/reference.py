@@ -1,0 +1,98 @@
+"""The assembled reference configuration, derived from the model file's own geometry
+(docs/model.md, "Geometry"): the threefold-symmetric "crown" of the Bricard loop at one state's
+independent joints. Every other state is reached from it by continuation in the independent
+joints (api.table2_state), which keeps the assembly branch of Table II.
+
+The model file asks for it with `reference_state: {crown: <state>}`. The derivation is for the
+SPRBM's family: three legs (#i1, #i2 revolute, S_i spherical) carrying a line-symmetric Bricard
+loop whose links alternate the twists +alpha (links iB) and -alpha (links iA), all of length a,
+its S centres at the #iB joints. Everything is read from the model: a and alpha from the cut
+frames, the legs' radius, height and lengths from the joint placements.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .model import ModelError
+from .spatial import rot_to_quat
+
+
+def _Rz(t):
+    c, s = np.cos(t), np.sin(t)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _Rx(t):
+    c, s = np.cos(t), np.sin(t)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def _H(R=np.eye(3), p=(0.0, 0.0, 0.0)):
+    M = np.eye(4)
+    M[:3, :3] = R
+    M[:3, 3] = p
+    return M
+
+
+def bricard_geometry(model):
+    """(a, alpha): the Bricard links' length and twist, from the first cut joint's frames (side a
+    on a link iB: Tx(a) Rx(+alpha); side b on a link iA: Tx(-a) Rx(-alpha) Rz(pi))."""
+    if model.nc == 0:
+        raise ModelError(f"{model.path}: reference_state: crown needs the Bricard's cut joints")
+    a = float(np.linalg.norm(model.cut_p_a[0]))
+    R = model.cut_R_a[0]
+    alpha = float(np.arctan2(R[2, 1], R[1, 1]))
+    return a, alpha
+
+
+def crown(model, state):
+    """The closed configuration (29) of the crown at `state`'s independent joints, bus at the
+    origin (the closure residual is at round-off; api.reference_configuration polishes it)."""
+    from . import api
+    if state not in model.states:
+        raise ModelError(f"{model.path}: reference_state.crown: unknown state {state!r}")
+    st = model.states[state]
+    a, alpha = bricard_geometry(model)
+    try:
+        p11, p12, pS = (model.p_place[model.body(b)] for b in ("11", "12", "12A"))
+    except KeyError as exc:
+        raise ModelError(f"{model.path}: reference_state: crown needs the SPRBM's legs ({exc})") from None
+    r1, h1 = float(np.hypot(p11[0], p11[1])), float(p11[2])        # #i1 on the base: radius, height
+    l1, l2 = float(np.linalg.norm(p12)), float(np.linalg.norm(pS))  # links i1, i2
+    # the crown: theta_A = theta_C, cos theta = cos alpha / (1 + cos alpha) (DH angle)
+    th_dh = np.arccos(np.cos(alpha) / (1.0 + np.cos(alpha)))
+    theta_12B = np.pi - th_dh
+    twists = [alpha, -alpha] * 3
+    F = [np.eye(4)]
+    for k in range(6):
+        F.append(F[-1] @ _H(_Rz(th_dh)) @ _H(p=(a, 0.0, 0.0)) @ _H(_Rx(twists[k])))
+    if np.abs(F[6] - np.eye(4)).max() > 1e-9:
+        raise ModelError(f"{model.path}: reference_state: the Bricard's DH loop (a = {a:g}, alpha = {alpha:g}) "
+                         "does not close as a crown")
+    S = np.array([F[0][:3, 3], F[2][:3, 3], F[4][:3, 3]])
+    c = S.mean(0)
+    n = np.cross(S[1] - S[0], S[2] - S[0])
+    n /= np.linalg.norm(n)
+    x = S[0] - c
+    rho = np.linalg.norm(x)
+    x /= rho
+    RB = np.array([x, np.cross(n, x), n])                  # Bricard coordinates -> base coordinates
+    theta_i1 = float(st["11"])
+    E = np.array([r1 + l1 * np.cos(theta_i1), h1 + l1 * np.sin(theta_i1)])
+    if l2 < abs(rho - E[0]):
+        raise ModelError(f"{model.path}: reference_state: the legs (links {l1:g}, {l2:g} m) cannot reach the "
+                         f"Bricard's S centres (radius {rho:g} m) at {state}")
+    zS = E[1] + np.sqrt(l2 ** 2 - (rho - E[0]) ** 2)
+    theta_i2 = np.mod(np.arctan2(zS - E[1], rho - E[0]) - theta_i1 - np.pi, 2 * np.pi)
+    q = api.neutral_configuration(model)
+    api.set_joint(model, q, "1", st.get("1", 0.0))
+    for leg in "123":
+        api.set_joint(model, q, leg + "1", theta_i1)
+        api.set_joint(model, q, leg + "2", theta_i2)
+        api.set_joint(model, q, leg + "2B", theta_12B)
+    R, _, _ = api.kinematics(model, q)
+    base_R = R[model.body("1")]
+    for leg, k in zip("123", (0, 2, 4)):
+        R_i2 = R[model.body(leg + "2")]
+        api.set_joint(model, q, leg + "2A", rot_to_quat(R_i2.T @ base_R @ RB @ F[k][:3, :3]))
+    return q

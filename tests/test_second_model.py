@@ -1,0 +1,66 @@
+"""A second model file (tests/data/sprbm_long_legs.yaml: other leg lengths, joint radius, masses
+and inertias) runs the experiment and the node graph with no code change: the topology, the
+reference configuration and every subsystem's parameters come from the file."""
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import sprbm_sim as ss
+from sprbm_bringup.runner import run
+from sprbm_control.trajectory import Scenario
+
+VARIANT = os.path.join(os.path.dirname(__file__), "data", "sprbm_long_legs.yaml")
+SCRIPT = os.path.join(os.path.dirname(__file__), "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")
+
+
+@pytest.fixture(scope="module")
+def variant():
+    return ss.load_model(VARIANT)
+
+
+def test_the_variant_is_another_robot(variant, model):
+    """Its Table II states close on its own geometry, with other dependent angles, and its
+    subsystems announce its own parameters."""
+    from sprbm_sim.subsystem import SubsystemModel
+    for state in ("flexion", "max_extension_1", "max_extension_2"):
+        q = ss.table2_state(variant, state)
+        assert np.abs(ss.closure_residual(variant, q)).max() < 1e-12
+        assert ss.closure_rank(variant, q)[0] == 14
+    a, b = ss.table2_state(variant, "flexion"), ss.table2_state(model, "flexion")
+    assert abs(ss.joint_angle(variant, a, "12") - ss.joint_angle(model, b, "12")) > 0.1
+    sub = SubsystemModel.from_model(variant, "11")
+    assert sub.mass.tolist() == [0.7, 0.7, 0.65] and np.allclose(sub.p_place[1], [0.52, 0, 0])
+
+
+def test_the_experiment_runs_on_the_variant(tmp_path, variant):
+    r = subprocess.run([sys.executable, "-m", "sprbm_bringup.experiment", "paper", "--out", str(tmp_path / "p"),
+                        "--config", VARIANT, "--controller", "rft", "--duration", "1.0", "--quick", "--no-figures"],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    res = json.loads((tmp_path / "p" / "results.json").read_text())["rft"]
+    offline = run("rft", Scenario(duration=1.0), variant)
+    default = run("rft", Scenario(duration=1.0), ss.load_model())
+    assert res["diverged_at"] is None and res["tracking_angle_err"] < 1e-3
+    assert abs(res["tracking_angle_err"] - np.abs(offline.x1).max()) < 1e-12
+    assert abs(res["tracking_angle_err"] - np.abs(default.x1).max()) > 1e-9     # another robot's run
+
+
+def test_the_graph_runs_on_the_variant(ros_domain, tmp_path, variant):
+    """One process per node, every node given the variant's file: the recorded motor torques are
+    the offline run's on the variant."""
+    from sprbm_bringup.bag_report import read_bag
+    from sprbm_sim import topics as T
+    bag = tmp_path / "bag"
+    r = subprocess.run(["bash", SCRIPT, "--model", VARIANT, "--duration", "0.2", "--bag", str(bag),
+                        "--log-dir", str(tmp_path / "logs")], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr + r.stdout
+    u = np.array([m.torque for m in read_bag(str(bag))[T.MOTOR_TORQUES]])
+    off = run("rft", Scenario(duration=0.2), variant)
+    assert u.shape == off.u_M.shape and np.abs(u - off.u_M).max() < 1e-9
+    msgs = read_bag(str(bag))[T.PARAMS]
+    legs = [m.mass[0] for m in msgs if m.joint in ("11", "21", "31")]   # the nominal masses, x 5/6
+    assert len(legs) == 3 and np.allclose(legs, 0.7 * 5 / 6)

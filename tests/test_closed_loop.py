@@ -5,7 +5,7 @@ import pytest
 import sprbm_sim as ss
 from sprbm_bringup.diagnostics import jacobian_of_map, loop_gain_along, spectral_radius
 from sprbm_bringup.runner import run
-from sprbm_control.trajectory import Scenario
+from sprbm_sim.scenario import Scenario
 
 
 @pytest.fixture(scope="module")

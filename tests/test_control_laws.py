@@ -5,14 +5,9 @@ import pytest
 import sprbm_sim as ss
 from sprbm_control.allocation import AllocationError, Allocator, G_IM, motor_columns
 from sprbm_control.bus import BusController, attitude_error
-from sprbm_control.laws import FiniteTimeGains, f_ds, finite_time_acceleration, sig
+from sprbm_control.laws import FiniteTimeGains, finite_time_acceleration
 from sprbm_control.trajectory import Poly434
 from sprbm_sim.spatial import axis_angle
-
-
-def test_sig_and_threshold():
-    assert np.allclose(sig(np.array([-4.0, 0.0, 9.0]), 0.5), [-2.0, 0.0, 3.0])
-    assert np.allclose(f_ds(np.array([0.5, -2e-3, 1e-4, 0.0])), [0.5, 2e-3, 1e-3, 1e-3])
 
 
 def _double_integrator(x0, gains, T, dt=1e-4):
@@ -22,7 +17,7 @@ def _double_integrator(x0, gains, T, dt=1e-4):
         a = finite_time_acceleration(x, v, np.zeros(1), gains)
         v = v + dt * a
         x = x + dt * v
-        alpha = -gains.K_a1 * x - gains.K_a2 * sig(x, gains.nu)
+        alpha = -gains.K_a1 * x - gains.K_a2 * np.sign(x) * np.abs(x) ** gains.nu     # Eq. (32)
         xs.append(abs(x[0]))
         Vd.append(0.5 * x[0] ** 2 + 0.5 * (v[0] - alpha[0]) ** 2)
     return np.array(xs), np.array(Vd)
@@ -197,7 +192,8 @@ def test_desired_motion_table_against_the_slow_path(model):
     one-off API at sample instants, and the bus table against the scalar profiles."""
     import sprbm_sim as ss
     from sprbm_sim.api import _closure
-    from sprbm_control.trajectory import DesiredTrajectory, Scenario, _constraint_bias
+    from sprbm_control.trajectory import DesiredTrajectory, _constraint_bias
+    from sprbm_sim.scenario import Scenario
     sc = Scenario(duration=11.0)
     tr = DesiredTrajectory(model, sc)
     for k in (0, 1, 2500, 5000, 9999, 10000, 11000):

@@ -9,7 +9,7 @@ import numpy as np
 import sprbm_sim as ss
 from sprbm_bringup.runner import run
 from sprbm_control.registry import graph_of, make_controller, names
-from sprbm_control.trajectory import Scenario
+from sprbm_sim.scenario import Scenario
 
 
 def test_jpd_is_registered_and_centralized():

@@ -6,7 +6,7 @@ import pytest
 import sprbm_sim as ss
 from helpers import random_configuration
 from sprbm_control.controllers.paper import RecursiveController
-from sprbm_control.recursion import Inbound
+from sprbm_control.paper_recursion import Inbound
 
 JOINTS = ("1", "11", "21", "31", "12B")
 
@@ -74,7 +74,7 @@ def test_a_backward_pass_needs_every_childs_message(model):
     """A joint process's pass 2 waits for each child's message: one missing is an error, not a
     stale stack."""
     from sprbm_control.distributed import JointCore, warm_up_core
-    from sprbm_control.recursion import HybridOutbound
+    from sprbm_control.bus_rooted import HybridOutbound
     core = JointCore.from_model(ss.load_model(scale=5 / 6), "1")
     assert core.children == ["11", "21", "31"]
     warm_up_core(core)

@@ -11,7 +11,7 @@ import pytest
 
 import sprbm_sim as ss
 from sprbm_bringup.runner import run
-from sprbm_control.trajectory import Scenario
+from sprbm_sim.scenario import Scenario
 
 VARIANT = os.path.join(os.path.dirname(__file__), "data", "sprbm_long_legs.yaml")
 SCRIPT = os.path.join(os.path.dirname(__file__), "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")

@@ -85,7 +85,7 @@ def bench_paper_runs(model, duration):
     """Whole offline runs (plant + bus law + controller + allocation, 1 kHz, RK4)."""
     from sprbm_bringup.report import metrics
     from sprbm_bringup.runner import desired_trajectory, run
-    from sprbm_control.trajectory import Scenario
+    from sprbm_sim.scenario import Scenario
     sc = Scenario(duration=duration)
     desired_trajectory(model, sc)                      # built once, shared (not in the figures)
     out = {}
@@ -125,7 +125,7 @@ def bench_offline_rss(duration):
     import subprocess
     code = ("import sprbm_sim as ss\n"
             "from sprbm_bringup.runner import run\n"
-            "from sprbm_control.trajectory import Scenario\n"
+            "from sprbm_sim.scenario import Scenario\n"
             "m = ss.load_model()\n"
             f"[run(c, Scenario(duration={duration}), m) for c in ('rft', 'cft', 'rpd', 'dft', 'dft-coupled')]\n"
             "print([int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM')][0] / 1024)\n")

@@ -10,7 +10,7 @@ import pytest
 
 import sprbm_sim as ss
 from sprbm_bringup.runner import run
-from sprbm_control.trajectory import Scenario
+from sprbm_sim.scenario import Scenario
 from sprbm_sim import topics as T
 
 BIN = os.path.dirname(sys.executable)
@@ -28,7 +28,7 @@ def offline_half_second():
 def test_stamps_are_exact_and_one_per_step():
     """stamp_of keeps the last step's Time for the next message of that step, and any other step
     (an earlier one too, as a late or stale message needs) gets its own exact stamp."""
-    from sprbm_sim.node import stamp_of, step_of
+    from sprbm_sim.ros import stamp_of, step_of
     a = stamp_of(1234, 1e-3)
     assert (a.sec, a.nanosec) == (1, 234_000_000)
     assert stamp_of(1234, 1e-3) is a
@@ -92,7 +92,7 @@ def test_a_reader_that_matches_late_still_records_every_step(rclpy_context):
     import rclpy
     from rclpy.experimental import EventsExecutor
     from sprbm_interfaces.msg import MechanismState
-    from sprbm_sim.node import DATA_PUB_QOS, DATA_QOS, RECORD_QOS
+    from sprbm_sim.ros import DATA_PUB_QOS, DATA_QOS, RECORD_QOS
     node = rclpy.create_node("late_reader_test")
     pub = node.create_publisher(MechanismState, T.MECHANISM, DATA_PUB_QOS)
     ex = EventsExecutor()
@@ -118,7 +118,7 @@ def test_malformed_messages_are_rejected_and_counted(rclpy_context):
     from sprbm_bringup.composed import build_nodes
     from rclpy.experimental import EventsExecutor
     from sprbm_interfaces.msg import JointTorque, MotorTorques, SubsystemSensors
-    from sprbm_sim.node import DATA_QOS
+    from sprbm_sim.ros import DATA_QOS
     # an outside publisher reaches the nodes over DDS, as in the multi-process graph; the composed
     # graph's in-process delivery (intra_process.py) serves in-process publishers only
     sim, nodes = build_nodes("rft", duration=0.3, intra_process=False)
@@ -236,7 +236,7 @@ def test_killed_controller_safe_policy_and_rejoin(rclpy_context, procs, tmp_path
     from rclpy.experimental import EventsExecutor
     from diagnostic_msgs.msg import DiagnosticArray
     from sprbm_interfaces.msg import MotorTorques
-    from sprbm_sim.node import DATA_QOS
+    from sprbm_sim.ros import DATA_QOS
     from sprbm_bringup.bag_report import read_bag
     bag = tmp_path / "bag"
     argv = dict(_graph_argv(3.0, 0.3, bag))
@@ -289,7 +289,7 @@ def test_a_recorder_says_so_when_the_publishers_keep_no_history(rclpy_context, t
     from rclpy.experimental import EventsExecutor
     from sprbm_bringup.recorder import RecorderNode
     from sprbm_interfaces.msg import MechanismState
-    from sprbm_sim.node import data_publisher
+    from sprbm_sim.ros import data_publisher
     import rclpy
     pub_node = rclpy.create_node("volatile_publisher")
     data_publisher(pub_node, MechanismState, T.MECHANISM)          # record defaults to false

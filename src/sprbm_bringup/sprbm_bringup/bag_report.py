@@ -34,7 +34,8 @@ def load_run(path, controller="rft", config=None):
     import sprbm_sim as ss
     from sprbm_sim import topics as T
     from sprbm_control.bus import attitude_error
-    from sprbm_control.trajectory import DesiredTrajectory, Scenario
+    from sprbm_control.trajectory import DesiredTrajectory
+    from sprbm_sim.scenario import Scenario
     from sprbm_sim.spatial import quat_to_rot
     from .runner import RunResult
     msgs = read_bag(path)

@@ -3,7 +3,7 @@
 The same step as runner.control_step and the node graph, and the same kernels: sensors
 (plant.sensor_wrenches_kernel, closure.cut_angles_kernel, then sensors.gather_readings_kernel:
 each subsystem's own readings and the bus's navigation state, what the simulator publishes), the
-bus law (bus.bus_law_into, Eqs. 44-45), the joint controller (recursion.fused_bus_rooted_kernel
+bus law (bus.bus_law_into, Eqs. 44-45), the joint controller (bus_rooted.fused_bus_rooted_kernel
 for rft/rpd on the subsystems' stacked own data, and the kernels of controllers/dft.py and
 controllers/cft.py), the allocation (distributed.combine_torques_kernel,
 allocation.allocate_from_table, allocation.allocate_kernel, Eq. 5) and the
@@ -29,7 +29,7 @@ from sprbm_control.controllers.cft import cft_kernel
 from sprbm_control.controllers.dft import dft_coupled_kernel, dft_law_kernel
 from sprbm_control.distributed import combine_torques_kernel
 from sprbm_control.laws import ft_acceleration_table
-from sprbm_control.recursion import fused_bus_rooted_kernel
+from sprbm_control.bus_rooted import fused_bus_rooted_kernel
 from sprbm_sim._jit import cycle_counter, njit
 from sprbm_sim.closure import cut_angles_kernel
 from sprbm_sim.fastmath import quat_rot_into

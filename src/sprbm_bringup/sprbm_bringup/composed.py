@@ -104,7 +104,7 @@ def main(argv=None):
                     help="send the data topics through DDS as the multi-process graph does (no in-process delivery)")
     args = ap.parse_args(argv)
     import rclpy
-    from sprbm_sim.node import ParameterError
+    from sprbm_sim.ros import ParameterError
     rclpy.init()
     try:
         sim, nodes = build_nodes(args.controller, args.duration, args.dt,

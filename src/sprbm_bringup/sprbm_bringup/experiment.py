@@ -48,7 +48,7 @@ def _out_dir(path):
 
 
 def _scenario(args, mass_ratio=None):
-    from sprbm_control.trajectory import Scenario
+    from sprbm_sim.scenario import Scenario
     if not (args.dt > 0 and np.isfinite(args.dt)):
         raise UsageError(f"--dt must be a positive number of seconds, got {args.dt}")
     if not (args.duration > 0 and np.isfinite(args.duration)):
@@ -248,7 +248,7 @@ _MC_MODELS = {}
 def _mc_one(job):
     idx, ratio, ctrl, duration, dt, config = job
     import sprbm_sim as ss
-    from sprbm_control.trajectory import Scenario
+    from sprbm_sim.scenario import Scenario
     from . import report
     from .runner import run
     if config not in _MC_MODELS:         # one model per worker: the desired motion is built once

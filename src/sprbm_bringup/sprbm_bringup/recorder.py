@@ -17,7 +17,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from sprbm_sim import intra_process, topics as T
-from sprbm_sim.node import LATCHED_QOS, RECORD_QOS, ParameterError, Readiness, declare, spin_node
+from sprbm_sim.ros import LATCHED_QOS, RECORD_QOS, ParameterError, Readiness, declare, spin_node
 
 
 def msg_class(type_name):

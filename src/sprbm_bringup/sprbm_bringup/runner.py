@@ -16,7 +16,8 @@ from sprbm_control.allocation import Allocator
 from sprbm_control.bus import BusController
 from sprbm_control.interface import Desired, Measurement
 from sprbm_control.registry import make_controller
-from sprbm_control.trajectory import DesiredTrajectory, Scenario
+from sprbm_control.trajectory import DesiredTrajectory
+from sprbm_sim.scenario import Scenario
 from sprbm_sim.sensors import layout_of
 from sprbm_sim.topology import topology
 
@@ -153,7 +154,7 @@ def run(controller="rft", scenario: Scenario | None = None, model=None, failed_m
             diverged, failure = last * sc.dt, "error or torque past the divergence bound"
         elif end == END_PLANT:
             try:
-                plant._check(st, res, sig)          # the same error text as the Python loop's
+                plant.check_status(st, res, sig)          # the same error text as the Python loop's
             except ss.SimulationError as e:
                 diverged, failure = last * sc.dt, e.reason
         elif end == END_ALLOCATION:

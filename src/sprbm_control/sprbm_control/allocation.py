@@ -23,10 +23,10 @@ class AllocationError(ValueError):
 
 def _closure_terms(model, q):
     """(G, J_axis) at q in one compiled pass."""
-    from sprbm_sim.api import _Scratch
-    from sprbm_sim.closure import _closure_at, independent_map_kernel
-    ws, sup = _Scratch.get(model)
-    _closure_at(model.kd, sup, np.ascontiguousarray(q, dtype=np.float64), ws["R"], ws["p"], ws["Rrel"], ws["X"],
+    from sprbm_sim.api import Scratch
+    from sprbm_sim.closure import closure_at, independent_map_kernel
+    ws, sup = Scratch.get(model)
+    closure_at(model.kd, sup, np.ascontiguousarray(q, dtype=np.float64), ws["R"], ws["p"], ws["Rrel"], ws["X"],
                 ws["W"], ws["L"], ws["J"], ws["e"], ws["J_axis"], ws["s3"])
     independent_map_kernel(ws["J"], model.independent_v, model.dependent_v, ws["G"])
     return ws["G"], ws["J_axis"]

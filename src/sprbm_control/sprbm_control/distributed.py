@@ -25,8 +25,8 @@ from sprbm_sim.subsystem import SubsystemError, SubsystemModel
 from sprbm_sim.topology import topology
 
 from .laws import FiniteTimeGains, PDGains, gain_table
-from .recursion import (SCRATCH_SHAPE, BusRoot, HybridOutbound, ft_body_wrenches_kernel, hybrid_forward_kernel,
-                        subsystem_backward_with_children, subsystem_inbound)
+from .bus_rooted import BusRoot, HybridOutbound, hybrid_forward_kernel, subsystem_backward_with_children
+from .recursion import SCRATCH_SHAPE, ft_body_wrenches_kernel, subsystem_inbound
 
 
 def alive_cut_mask(model, failed):
@@ -174,8 +174,8 @@ def ft_own_wrenches(kd, ft, angles, mask, out, s3):
 
 def cut_angles_of(model, q):
     """The C1-C3 angles from the joint states by one kinematics pass."""
-    from sprbm_sim.api import _Scratch
-    ws, _ = _Scratch.get(model)
+    from sprbm_sim.api import Scratch
+    ws, _ = Scratch.get(model)
     out = np.zeros(model.nc)
     cut_angles_from_q(model.kd, np.ascontiguousarray(q, dtype=np.float64), ws["R"], ws["p"], ws["Rrel"], ws["X"], out,
                       ws["s3"])

@@ -16,22 +16,6 @@ import numpy as np
 from sprbm_sim._jit import njit
 
 
-@njit
-def sig(x, nu):
-    """sig(x)^nu = sgn(x) |x|^nu, Eq. (33), elementwise."""
-    return np.sign(x) * np.abs(x) ** nu
-
-
-@njit
-def f_ds(x, lam=1e-3, delta=1e-3):
-    """Eq. (43): |x| where |x| >= lambda_sig, else |Delta_sig| (elementwise on an array)."""
-    ax = np.abs(x)
-    out = np.empty_like(ax)
-    for k in range(ax.shape[0]):
-        out[k] = ax[k] if ax[k] >= lam else abs(delta)
-    return out
-
-
 @dataclass(frozen=True)
 class FiniteTimeGains:
     """Section V: K_a1 = K_a2 = 15, nu = 0.8, K_z1 = diag(1.2, 1, 1, 1, 1), K_z2 = 1e-4."""

@@ -34,13 +34,13 @@ from sprbm_control.interface import Desired, Measurement
 from sprbm_control.registry import controller_class, names as controller_names
 from sprbm_control.distributed import (BusRootCore, JointCore, alive_cut_mask, combine_torques_kernel, gains_row,
                                        motor_sources, warm_up_core)
-from sprbm_control.recursion import HybridOutbound
+from sprbm_control.bus_rooted import HybridOutbound
 from sprbm_sim.spatial import quat_to_rot
 from sprbm_sim.subsystem import SubsystemError, SubsystemModel
 from sprbm_sim.topology import BUS, topology
 
 from sprbm_sim import cdr, topics as T
-from sprbm_sim.node import (LATCHED_QOS, Diagnostics, Loan, ParameterError, Readiness, as_sequence, data_publisher,
+from sprbm_sim.ros import (LATCHED_QOS, Diagnostics, Loan, ParameterError, Readiness, as_sequence, data_publisher,
                             data_subscription, declare, finite, spin_node, stamp_of)
 
 def _graph(name):
@@ -56,7 +56,7 @@ def _common(node, need_law=True):
     node keeps only the part it needs) and the scenario."""
     import os
     import sprbm_sim as ss
-    from sprbm_control.trajectory import Scenario
+    from sprbm_sim.scenario import Scenario
     dt = declare(node, "dt", 1e-3, lambda x: x > 0, "a positive step in seconds")
     duration = declare(node, "duration", 20.0, lambda x: x > 0, "positive seconds")
     ratio = declare(node, "mass_ratio", 5.0 / 6.0, lambda x: x > 0, "positive")

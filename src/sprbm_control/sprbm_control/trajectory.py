@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sprbm_sim._jit import njit
+from sprbm_sim.scenario import Scenario
 from sprbm_sim.closure import (closure_bias_kernel, dependent_solve, factor_dependent, independent_map_factored,
                                newton_closure)
 from sprbm_sim.kinematics import body_twists
@@ -115,31 +116,6 @@ class Poly434:
         v = sum(k * c[k] * u ** (k - 1) for k in range(1, len(c)))
         a = sum(k * (k - 1) * c[k] * u ** (k - 2) for k in range(2, len(c)))
         return p, v, a
-
-
-@dataclass
-class Scenario:
-    """The paper's scenario (Section V); every field has the paper's value as default."""
-
-    start_state: str = "flexion"
-    end_state: str = "max_extension_1"
-    theta1_end: float = -0.2618
-    attitude_start: tuple = (0.0, 0.2618, 0.0)   # Euler [roll, pitch, yaw], R = Rz Ry Rx
-    attitude_end: tuple = (0.0, 0.0, 0.0)
-    t_track: float = 10.0                        # tracking stage 0-10 s
-    duration: float = 20.0                       # then the stable stage to 20 s
-    dt: float = 1e-3
-    mass_ratio: float = 5.0 / 6.0                # controllers' masses / Table I (diss-rate)
-    disturbance_force: float = 5e-3              # N, times sin(pi t), each translational DOF
-    disturbance_torque: float = 1e-3             # N m, times sin(2 pi t), each rotational DOF
-    n_segments: int = 5
-    independent_joints: tuple = None             # the model's subsystems (sprbm_sim.topology) when None
-
-    def disturbance(self, t):
-        """d_b on the bus, [force; torque] in the bus frame."""
-        f = self.disturbance_force * np.sin(np.pi * t)
-        n = self.disturbance_torque * np.sin(2 * np.pi * t)
-        return np.array([f, f, f, n, n, n])
 
 
 class DesiredTrajectory:
@@ -255,10 +231,10 @@ class DesiredTrajectory:
 
 
 def _constraint_bias(model, q, v):
-    from sprbm_sim.api import _Scratch
+    from sprbm_sim.api import Scratch
     from sprbm_sim.closure import closure_bias_kernel
     from sprbm_sim.kinematics import body_twists, forward_kinematics
-    ws, _ = _Scratch.get(model)
+    ws, _ = Scratch.get(model)
     forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
     body_twists(model.kd, ws["X"], v, ws["V"], ws["V_t"])
     gam = np.zeros(5 * model.nc)

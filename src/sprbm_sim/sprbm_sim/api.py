@@ -10,43 +10,11 @@ from .dynamics import articulated_kernel, bias_kernel, mass_matrix_kernel
 from .kinematics import (FREE, REVOLUTE, SPHERICAL, body_jacobian_columns, body_twists,
                          forward_kinematics, support_matrix)
 from .model import ModelError
+from .configuration import neutral_configuration, set_bus_pose, set_joint  # noqa: F401  (public API)
 from .plant import ClosureError, Plant, make_workspace
 
 
-# -- configuration helpers ---------------------------------------------------------------
-
-def neutral_configuration(model):
-    """Bus at the origin with identity attitude, every angle 0, every quaternion identity."""
-    q = np.zeros(model.nq)
-    for i in range(model.nb):
-        qi = model.q_idx[i]
-        if model.jtype[i] == FREE:
-            q[qi + 3] = 1.0
-        elif model.jtype[i] == SPHERICAL:
-            q[qi] = 1.0
-    return q
-
-
-def set_joint(model, q, name, value):
-    i = model.body(name)
-    qi, t = model.q_idx[i], model.jtype[i]
-    if t == REVOLUTE:
-        q[qi] = float(value)
-    elif t == SPHERICAL:
-        Q = np.asarray(value, dtype=float)
-        q[qi:qi + 4] = Q / np.linalg.norm(Q)
-    else:
-        raise ValueError("set the bus pose with set_bus_pose")
-    return q
-
-
-def set_bus_pose(model, q, position, quaternion):
-    qi = model.q_idx[0]
-    q[qi:qi + 3] = position
-    Q = np.asarray(quaternion, dtype=float)
-    q[qi + 3:qi + 7] = Q / np.linalg.norm(Q)
-    return q
-
+# -- configuration helpers (configuration.py) ------------------------------------------
 
 def reference_configuration(model):
     """The model file's assembled configuration (bus at the origin): the crown derived from its
@@ -64,7 +32,7 @@ def reference_configuration(model):
 
 # -- kinematics ----------------------------------------------------------------------------
 
-class _Scratch:
+class Scratch:
     """Workspace cache per model (the Data of the Model/Data split)."""
     _by_model = {}
 
@@ -98,7 +66,7 @@ def _check_v(model, v):
 def kinematics(model, q):
     """Body poses: (R (nb,3,3) body->inertial, p (nb,3) origins, X (nb,6,6) of Eq. (8))."""
     q = _check_q(model, q)
-    ws, _ = _Scratch.get(model)
+    ws, _ = Scratch.get(model)
     forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
     return ws["R"].copy(), ws["p"].copy(), ws["X"].copy()
 
@@ -106,7 +74,7 @@ def kinematics(model, q):
 def body_velocities(model, q, v):
     """Body twists V_j (Eq. 8) and nonlinear accelerations V_jt (Eq. 13), body frames."""
     q, v = _check_q(model, q), _check_v(model, v)
-    ws, _ = _Scratch.get(model)
+    ws, _ = Scratch.get(model)
     forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
     body_twists(model.kd, ws["X"], v, ws["V"], ws["V_t"])
     return ws["V"].copy(), ws["V_t"].copy()
@@ -157,7 +125,7 @@ def joint_rate(model, q, v, name):
 def mass_matrix(model, q):
     """M of Eq. (14), (25, 25), velocity order of Eqs. (1)-(2)."""
     q = _check_q(model, q)
-    ws, _ = _Scratch.get(model)
+    ws, _ = Scratch.get(model)
     forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
     mass_matrix_kernel(model.kd, ws["X"], ws["M"], ws["Ic"])
     return ws["M"].copy()
@@ -167,7 +135,7 @@ def bias_force(model, q, v, f_ext=None):
     """F_t of Eq. (14) (25,): Coriolis/centrifugal generalized forces (zero gravity), minus
     the generalized forces of optional external body wrenches f_ext (nb, 6)."""
     q, v = _check_q(model, q), _check_v(model, v)
-    ws, _ = _Scratch.get(model)
+    ws, _ = Scratch.get(model)
     forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
     body_twists(model.kd, ws["X"], v, ws["V"], ws["V_t"])
     f = np.zeros((model.nb, 6)) if f_ext is None else np.asarray(f_ext, dtype=float)
@@ -187,7 +155,7 @@ def articulated_dynamics(model, q, v, F_A, f_ext=None):
     """The open tree's accelerations by the recursion of Eqs. (15)-(25)."""
     q, v = _check_q(model, q), _check_v(model, v)
     F_A = np.asarray(F_A, dtype=float)
-    ws, _ = _Scratch.get(model)
+    ws, _ = Scratch.get(model)
     forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
     body_twists(model.kd, ws["X"], v, ws["V"], ws["V_t"])
     f = np.zeros((model.nb, 6)) if f_ext is None else np.asarray(f_ext, dtype=float)
@@ -222,7 +190,7 @@ def kinetic_energy(model, q, v):
 
 def _closure(model, q):
     q = _check_q(model, q)
-    ws, sup = _Scratch.get(model)
+    ws, sup = Scratch.get(model)
     forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
     body_jacobian_columns(model.kd, q, ws["R"], ws["p"], ws["W"], ws["L"])
     closure_kernel(model.kd, ws["R"], ws["p"], ws["W"], ws["L"], sup, ws["J"], ws["e"], ws["J_axis"], ws["s3"])
@@ -273,7 +241,7 @@ def solve_closure(model, q, tol=1e-12, max_iter=50):
     whose geometry is not a mobile Bricard) or SingularConfigurationError."""
     from .plant import SingularConfigurationError
     q = _check_q(model, q).copy()
-    ws, sup = _Scratch.get(model)
+    ws, sup = Scratch.get(model)
     it, res, sig = solve_closure_kernel(model.kd, sup, model.dependent_v, q, tol, max_iter,
                                         ws["R"], ws["p"], ws["Rrel"], ws["X"], ws["W"], ws["L"],
                                         ws["J"], ws["e"], ws["J_axis"])

@@ -134,7 +134,7 @@ def closure_bias_kernel(kd, R, p, V, V_t, gam, s3):
 
 
 @njit(borrow=True)
-def _closure_at(kd, support, q, R, p, Rrel, X, W, L, J, e, J_axis, s3):
+def closure_at(kd, support, q, R, p, Rrel, X, W, L, J, e, J_axis, s3):
     forward_kinematics(kd, q, R, p, Rrel, X)
     body_jacobian_columns(kd, q, R, p, W, L)
     closure_kernel(kd, R, p, W, L, support, J, e, J_axis, s3)
@@ -186,7 +186,7 @@ def newton_closure(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e
     iteration, no allocation. On return the workspace holds the kinematics and J at q (not
     yet factored). Returns (iterations, max |e|); iterations -1: J_D lost rank."""
     nd = dep.shape[0]
-    res = _closure_at(kd, support, q, R, p, Rrel, X, W, L, J, e, J_axis, s3)
+    res = closure_at(kd, support, q, R, p, Rrel, X, W, L, J, e, J_axis, s3)
     it = 0
     while res >= tol and it < max_iter:
         if factor_dependent(J, dep, JDT, N, LN) <= 0.0:
@@ -198,7 +198,7 @@ def newton_closure(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e
             for k in range(nd):
                 dv[dep[k]] = step * dx[k]
             integrate_config(kd, q, dv, qn)
-            res_new = _closure_at(kd, support, qn, R, p, Rrel, X, W, L, J, e, J_axis, s3)
+            res_new = closure_at(kd, support, qn, R, p, Rrel, X, W, L, J, e, J_axis, s3)
             if res_new < res or step < 1e-6:
                 break
             step *= 0.5

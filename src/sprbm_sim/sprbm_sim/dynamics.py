@@ -17,7 +17,7 @@ import numpy as np
 
 from ._jit import njit
 from .fastmath import crf_add, mv6, x_tf_into, xt_i_x_add
-from .kinematics import FREE, REVOLUTE, SPHERICAL, _crf_mul, joint_subspace
+from .kinematics import FREE, REVOLUTE, SPHERICAL, crf_mul, joint_subspace
 
 
 @njit(inline="always")
@@ -132,7 +132,7 @@ def articulated_kernel(kd, X, V, V_t, F_A, f_ext, qdd, I_1, F_TX):
     for j in range(nb):
         I_1[j] = I_body[j]
         # X_j + I_j V_jt of Eqs. (17)/(25); an external wrench enters with the opposite sign
-        F_TX[j] = _crf_mul(V[j], I_body[j] @ V[j]) + I_body[j] @ V_t[j] - f_ext[j]
+        F_TX[j] = crf_mul(V[j], I_body[j] @ V[j]) + I_body[j] @ V_t[j] - f_ext[j]
     for o in range(nb - 1, 0, -1):
         n = joint_subspace(kd, o, S)
         G = S[:, :n]

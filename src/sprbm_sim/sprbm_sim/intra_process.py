@@ -18,7 +18,7 @@ sub-messages beyond its callback: a publisher may fill it again once `busy` is F
 graph's data topics only have in-process publishers). Late in-process subscribers get no history.
 
 ROS-free: the hub only calls the node's create_timer and the DDS publisher's methods
-(sprbm_sim.node.data_publisher / data_subscription build them).
+(sprbm_sim.ros.data_publisher / data_subscription build them).
 """
 from __future__ import annotations
 
@@ -138,7 +138,7 @@ class LocalPublisher:
     @property
     def busy(self):
         """Whether a subscriber has yet to get the last message (which must then not be changed:
-        sprbm_sim.node.Loan). The callback that is running has got it."""
+        sprbm_sim.intra_process.Loan). The callback that is running has got it."""
         return self.hub.delivered < self.last
 
     def get_subscription_count(self):

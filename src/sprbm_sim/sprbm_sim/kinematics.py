@@ -101,7 +101,7 @@ def body_twists(kd, X, v, V, V_t):
 
 
 @njit
-def _crf_mul(V, f):
+def crf_mul(V, f):
     """V x* f for wrenches, as a new array (fastmath.crf_add)."""
     out = np.zeros(6)
     crf_add(V, f, out)

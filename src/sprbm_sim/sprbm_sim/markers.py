@@ -9,7 +9,7 @@ from . import drawing, topics as T
 class MarkerPublisher:
     def __init__(self, node, model, rate_hz, dt):
         from visualization_msgs.msg import MarkerArray
-        from .node import data_publisher, wanted
+        from .ros import data_publisher, wanted
         self.wanted = wanted
         self.model = model
         self.every = max(1, int(round(1.0 / (rate_hz * dt)))) if rate_hz > 0 else 0

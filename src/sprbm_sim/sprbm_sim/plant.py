@@ -17,7 +17,7 @@ from collections import namedtuple
 import numpy as np
 
 from ._jit import njit
-from .closure import (_closure_at, closure_bias_kernel, cut_angles_kernel, dependent_solve, factor_dependent,
+from .closure import (closure_at, closure_bias_kernel, cut_angles_kernel, dependent_solve, factor_dependent,
                       independent_map_factored, newton_closure)
 from .dynamics import bias_kernel, mass_matrix_kernel
 from .fastmath import cholesky_into, cholesky_solve_into, smallest_eigenvalue
@@ -148,7 +148,7 @@ def dynamics_terms(kd, support, ind, dep, q, vI, project, d):
         if it < 0:
             return ST_SINGULAR, res, 0.0
     else:
-        res = _closure_at(kd, support, q, d.R, d.p, d.Rrel, d.X, d.W, d.L, d.J, d.e, d.J_axis, d.s3)
+        res = closure_at(kd, support, q, d.R, d.p, d.Rrel, d.X, d.W, d.L, d.J, d.e, d.J_axis, d.s3)
     if factor_dependent(d.J, dep, d.JDT, d.N, d.LN) <= 0.0:
         return ST_SINGULAR, res, 0.0
     sig = np.nan                 # checked where the state is closed; RK4's stages lie between
@@ -449,7 +449,8 @@ class Plant:
             return False, _ZERO6
         return True, np.asarray(self.bus_motion(t), dtype=float)
 
-    def _check(self, st, res, sig):
+    def check_status(self, st, res, sig):
+        """Raise the SimulationError that a kernel status (st, residual, sigma_min) stands for."""
         if st == ST_OK:
             return
         if st == ST_NONFINITE:
@@ -466,7 +467,7 @@ class Plant:
         held, a_bus = self._bus_args(self.t)
         st, res, sig = rhs_kernel(self.kd, self.support, self.ind, self.dep, self.motor_v, self.motor_c,
                                   self._q, self._qI_dot, self.u_M, self.bus_wrench, dist, held, a_bus, self.data)
-        self._check(st, res, sig)
+        self.check_status(st, res, sig)
         self.residual, self.sigma_min = res, sig
         return self.data.aI.copy()
 
@@ -492,7 +493,7 @@ class Plant:
         st, res, sig = rk4_kernel(self.kd, self.support, self.ind, self.dep, self.motor_v, self.motor_c,
                                   self._q, self._qI_dot, self.u_M, self.bus_wrench, d0, dm, d1, float(dt),
                                   held, ab0, abm, ab1, self.data)
-        self._check(st, res, sig)
+        self.check_status(st, res, sig)
         self.t += dt
         self.residual, self.sigma_min = res, sig
 
@@ -504,7 +505,7 @@ class Plant:
         dist = _as_wrench(disturbance, "disturbance")
         st, res, sig = rhs_kernel(self.kd, self.support, self.ind, self.dep, self.motor_v, self.motor_c,
                                   qs, vs, self.u_M, self.bus_wrench, dist, *self._bus_args(self.t), self.data)
-        self._check(st, res, sig)
+        self.check_status(st, res, sig)
         qdot, a = self.data.qdot.copy(), self.data.aI.copy()
         self.evaluate()  # restore the workspace to the plant's own state
         return qdot, a, qs

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .configuration import neutral_configuration, set_joint
+from .kinematics import forward_kinematics
 from .model import ModelError
 from .spatial import rot_to_quat
 
@@ -48,7 +50,6 @@ def bricard_geometry(model):
 def crown(model, state):
     """The closed configuration (29) of the crown at `state`'s independent joints, bus at the
     origin (the closure residual is at round-off; api.reference_configuration polishes it)."""
-    from . import api
     if state not in model.states:
         raise ModelError(f"{model.path}: reference_state.crown: unknown state {state!r}")
     st = model.states[state]
@@ -84,15 +85,17 @@ def crown(model, state):
                          f"Bricard's S centres (radius {rho:g} m) at {state}")
     zS = E[1] + np.sqrt(l2 ** 2 - (rho - E[0]) ** 2)
     theta_i2 = np.mod(np.arctan2(zS - E[1], rho - E[0]) - theta_i1 - np.pi, 2 * np.pi)
-    q = api.neutral_configuration(model)
-    api.set_joint(model, q, "1", st.get("1", 0.0))
+    q = neutral_configuration(model)
+    set_joint(model, q, "1", st.get("1", 0.0))
     for leg in "123":
-        api.set_joint(model, q, leg + "1", theta_i1)
-        api.set_joint(model, q, leg + "2", theta_i2)
-        api.set_joint(model, q, leg + "2B", theta_12B)
-    R, _, _ = api.kinematics(model, q)
+        set_joint(model, q, leg + "1", theta_i1)
+        set_joint(model, q, leg + "2", theta_i2)
+        set_joint(model, q, leg + "2B", theta_12B)
+    nb = model.nb
+    R, p, Rrel, X = np.zeros((nb, 3, 3)), np.zeros((nb, 3)), np.zeros((nb, 3, 3)), np.zeros((nb, 6, 6))
+    forward_kinematics(model.kd, q, R, p, Rrel, X)
     base_R = R[model.body("1")]
     for leg, k in zip("123", (0, 2, 4)):
         R_i2 = R[model.body(leg + "2")]
-        api.set_joint(model, q, leg + "2A", rot_to_quat(R_i2.T @ base_R @ RB @ F[k][:3, :3]))
+        set_joint(model, q, leg + "2A", rot_to_quat(R_i2.T @ base_R @ RB @ F[k][:3, :3]))
     return q

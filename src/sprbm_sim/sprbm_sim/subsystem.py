@@ -17,7 +17,7 @@ joints.position, then orientation; joints.velocity, then angular_velocity.)
 
 `stack` concatenates several subsystems' kernel data into one array set with body offsets (each
 keeps its own body 0): the offline controller runs the five subsystems in one compiled call on
-the same local data the five joint processes hold (recursion.fused_bus_rooted_kernel).
+the same local data the five joint processes hold (bus_rooted.fused_bus_rooted_kernel).
 """
 from __future__ import annotations
 

@@ -9,7 +9,8 @@ from sprbm_sim.topology import topology
 
 from ..interface import Controller, Desired, Measurement, independent_errors
 from ..laws import FiniteTimeGains, PDGains, finite_time_acceleration
-from ..recursion import Inbound, Subsystem, ft_body_wrenches_kernel
+from ..paper_recursion import Inbound, Subsystem
+from ..recursion import ft_body_wrenches_kernel
 from ..registry import register
 
 

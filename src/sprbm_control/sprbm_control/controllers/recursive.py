@@ -8,7 +8,7 @@ from sprbm_sim.subsystem import SubsystemModel, stack
 from sprbm_sim.topology import topology
 
 from ..interface import Controller, Desired, Measurement
-from ..recursion import fused_bus_rooted_kernel, fused_workspace
+from ..bus_rooted import fused_bus_rooted_kernel, fused_workspace
 from ..registry import register
 
 
@@ -17,7 +17,7 @@ class BusRootedRecursiveController(Controller):
     subsystems, laws and communicated quantities as the paper's, with the bus as the root
     subsystem and the C motors where they act. Built from the five subsystems' own models
     (SubsystemModel, what the joint processes hold), fed their own sensors' readings; fused: the
-    five stacked in one compiled call (recursion.fused_bus_rooted_kernel), else the per-process
+    five stacked in one compiled call (bus_rooted.fused_bus_rooted_kernel), else the per-process
     cores of distributed.py in the graph's order. Returns u_I (the equivalent independent-joint
     torques, G_IM u_M) and sets ``motor_torques`` (u_M): u_C is common to the working C motors."""
 

@@ -1,0 +1,252 @@
+"""What every node of the graph shares (the ROS plumbing; the physics never imports it): the
+QoS profiles, data publishers and subscriptions (DDS, or a composed graph's in-process hub),
+parameters declared and validated at start, the readiness handshake, diagnostics, exact step
+stamps, finiteness checks, and spin_node, which runs one node to its end or to SIGINT/SIGTERM.
+"""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import sys
+from array import array
+
+import numpy as np
+
+if os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") != "LOCALHOST":
+    # DDS must never leave loopback on these machines (README, "Network rule")
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+
+import rclpy  # noqa: E402
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+
+from builtin_interfaces.msg import Time  # noqa: E402
+
+from . import intra_process, topics as T  # noqa: E402
+from .intra_process import Loan  # noqa: E402,F401  (the nodes' loaned messages, one import away)
+
+# Data flows in lockstep, one message per topic per step; reliable so that a lost sample is
+# retransmitted by DDS rather than costing a timeout; depth 20 absorbs a slow subscriber.
+DATA_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=20,
+                      durability=DurabilityPolicy.VOLATILE)
+# The data as published when the graph has a recorder (parameter record:=true, which
+# start_graph.sh --bag sets): each writer also keeps its last RECORD_DEPTH samples for a reader
+# that matches late. A node is ready once it has discovered its peers, but the recorder depends on
+# every publisher having matched it too, and under a slow start that lagged by ~100 steps (README,
+# "The node graph"). The controllers subscribe VOLATILE (DATA_QOS) and never see the history; the
+# recorder subscribes TRANSIENT_LOCAL (RECORD_QOS) and gets the samples it would have missed.
+# Without a recorder the writers publish DATA_QOS: the history costs ~20 % of the multi-process
+# graph's speed (docs/performance.md).
+RECORD_DEPTH = 1000
+DATA_PUB_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=RECORD_DEPTH,
+                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
+RECORD_QOS = DATA_PUB_QOS
+# Announcements that late joiners (a restarted controller, the recorder) must still get.
+LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=50,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def recording(node):
+    """The node's `record` parameter (declared on first use): whether a recorder is part of the
+    graph, so that its data publishers keep a history for it (DATA_PUB_QOS)."""
+    if node.has_parameter("record"):
+        return node.get_parameter("record").value
+    return declare(node, "record", False)
+
+
+def data_publisher(node, msg_type, topic):
+    """A publisher of a data topic (DATA_PUB_QOS with a recorder in the graph, else DATA_QOS); in
+    a composed graph its in-process subscribers are served without DDS (intra_process.py)."""
+    record = recording(node)
+    qos = DATA_PUB_QOS if record else DATA_QOS
+    hub = intra_process.current()
+    if hub is None:
+        pub = node.create_publisher(msg_type, topic, qos)
+        pub.keeps_history = record
+        return pub
+    from rclpy.event_handler import PublisherEventCallbacks
+    local = hub.publisher(node)
+    return local.bind(node.create_publisher(msg_type, topic, qos,
+                                            event_callbacks=PublisherEventCallbacks(matched=local.on_matched)))
+
+
+def data_subscription(node, msg_type, topic, callback, raw=False):
+    """A subscription to a data topic (DATA_QOS), or to the composed graph's hub. raw: a DDS
+    subscription hands the callback the serialized bytes (read with sprbm_sim.cdr), the hub
+    still the message object; the callback takes both."""
+    hub = intra_process.current()
+    if hub is None:
+        return node.create_subscription(msg_type, topic, callback, DATA_QOS, raw=raw)
+    return hub.subscription(node, topic, callback)
+
+
+def wanted(pub):
+    """Whether to build this step's message for `pub`: False for a topic that nobody reads now
+    and whose writer keeps no history. A DDS publisher with a history (record:=true) always
+    publishes: that history is what a reader that matches late (the recorder under a slow
+    start) receives; a volatile one with no reader would deliver nothing."""
+    observed = getattr(pub, "observed", None)
+    if observed is not None:
+        return observed
+    return getattr(pub, "keeps_history", True) or pub.get_subscription_count() > 0
+
+
+def as_sequence(a):
+    """A float64 array as the array.array that a rosidl float64[] field holds, copied as bytes
+    (a list would be converted number by number)."""
+    return array("d", np.ascontiguousarray(a, dtype=np.float64).tobytes())
+
+
+class ParameterError(ValueError):
+    pass
+
+
+def declare(node, name, default, check=None, what="", as_str=False):
+    """Declare a typed parameter and validate it; a bad value raises ParameterError (one line).
+    as_str: accept any scalar and read it as text (joint:=1 arrives as an integer)."""
+    from rclpy.exceptions import InvalidParameterTypeException
+    try:
+        if as_str or isinstance(default, float):
+            from rcl_interfaces.msg import ParameterDescriptor
+            p = node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
+            val = p.value
+            if as_str:
+                val = "" if val is None else str(val)
+            elif isinstance(val, bool) or not isinstance(val, (int, float)):
+                raise ParameterError(f"parameter {name!r} = {val!r}: expected a number")
+            else:
+                val = float(val)      # duration:=2 arrives as an integer
+        else:
+            p = node.declare_parameter(name, default)
+            val = p.value
+    except InvalidParameterTypeException as exc:
+        raise ParameterError(f"parameter {name!r}: wrong type ({str(exc).split(':')[0]})") from None
+    if check is not None and not check(val):
+        raise ParameterError(f"parameter {name!r} = {val!r} is invalid{': ' + what if what else ''}")
+    return val
+
+
+_last_stamp = (None, None, None)
+
+
+def stamp_of(k, dt):
+    """Exact stamp of step k (standard messages carry the step index as stamp / dt). The last
+    one is kept: the nodes of a composed graph stamp a step's messages with one Time (it is
+    never changed once built, so messages may share it)."""
+    global _last_stamp
+    if _last_stamp[0] == k and _last_stamp[1] == dt:
+        return _last_stamp[2]
+    ns = int(round(k * dt * 1e9))
+    t = Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+    _last_stamp = (k, dt, t)
+    return t
+
+
+def step_of(stamp, dt):
+    return int(round((stamp.sec + stamp.nanosec * 1e-9) / dt))
+
+
+def finite(*arrays, sizes=None):
+    """Every number finite (and each array of the given size). A sum is NaN or inf as soon as
+    one entry is (or when finite entries near 1e308 overflow it, which no reading of ours
+    reaches): Python's sum, over the floats of an ndarray's tolist() (for a message's few numbers
+    4x faster than numpy's reduce; Python's sum over an ndarray itself would build a numpy scalar
+    per entry)."""
+    for k, a in enumerate(arrays):
+        if sizes is not None and len(a) != sizes[k]:
+            return False
+        if not math.isfinite(sum(a.tolist()) if isinstance(a, np.ndarray) else sum(a)):
+            return False
+    return True
+
+
+class Diagnostics:
+    """Counts and publishes faults on /diagnostics (diagnostic_msgs/DiagnosticArray)."""
+
+    def __init__(self, node, name):
+        from diagnostic_msgs.msg import DiagnosticArray
+        self.node, self.name = node, name
+        self.pub = node.create_publisher(DiagnosticArray, T.DIAGNOSTICS, DATA_PUB_QOS)
+        self.counts = {}
+
+    def report(self, kind, message, level=1, stamp=None):
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+        self.counts[kind] = self.counts.get(kind, 0) + 1
+        st = DiagnosticStatus(level=bytes([level]), name=f"{self.name}: {kind}", message=message,
+                              hardware_id=self.name,
+                              values=[KeyValue(key=k, value=str(v)) for k, v in sorted(self.counts.items())])
+        arr = DiagnosticArray(status=[st])
+        if stamp is not None:
+            arr.header.stamp = stamp
+        self.pub.publish(arr)
+        self.node.get_logger().warn(f"{kind}: {message}", throttle_duration_sec=1.0)
+
+
+class Readiness:
+    """A node is ready once each of its publishers has a subscriber and each subscription a
+    publisher (discovery can take 2-3 s here); it then says so on /sprbm/ready (latched)."""
+
+    def __init__(self, node, pubs, subs, name=None):
+        from std_msgs.msg import String
+        self.node, self.pubs, self.subs = node, pubs, subs
+        self.name = name or node.get_name()
+        self.pub = node.create_publisher(String, T.READY, LATCHED_QOS)
+        self.done = False
+        self.timer = node.create_timer(0.05, self._check)
+
+    def _check(self):
+        if self.done:
+            return
+        if all(p.get_subscription_count() > 0 for p in self.pubs) and \
+                all(self.node.count_publishers(s.topic_name) > 0 for s in self.subs):
+            from std_msgs.msg import String
+            self.pub.publish(String(data=self.name))
+            self.done = True
+            self.timer.cancel()
+
+
+def spin_node(node_factory, args=None):
+    """Run one node until it finishes, SIGINT or SIGTERM; exit status 0, or 2 on a bad parameter."""
+    rclpy.init(args=args if args is not None else sys.argv)
+    node = None
+    try:
+        try:
+            node = node_factory()
+        except ParameterError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return 2
+        except Exception:
+            if not rclpy.ok():                  # interrupted while starting
+                return 130
+            raise
+        from rclpy.experimental import EventsExecutor
+        ex = EventsExecutor()
+        ex.add_node(node)
+        stop = {"flag": False}
+
+        def on_term(*_):
+            stop["flag"] = True
+        signal.signal(signal.SIGTERM, on_term)
+        from rclpy.executors import ExternalShutdownException
+        from rclpy.task import Future
+        done = getattr(node, "done", None) or Future()     # only the simulator finishes by itself
+        try:
+            while rclpy.ok() and not stop["flag"] and not getattr(node, "finished", False):
+                ex.spin_until_future_complete(done, timeout_sec=0.1)
+        except ExternalShutdownException:       # SIGINT: rclpy shut the context down
+            return 0
+        return int(getattr(node, "exit_code", 0))
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        if node is not None:
+            import resource
+            ru = resource.getrusage(resource.RUSAGE_SELF)
+            print(f"{node.get_name()}: peak RSS {ru.ru_maxrss / 1024:.0f} MB, CPU {ru.ru_utime + ru.ru_stime:.2f} s",
+                  file=sys.stderr, flush=True)
+            close = getattr(node, "close", None)
+            if close:
+                close()
+            node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()

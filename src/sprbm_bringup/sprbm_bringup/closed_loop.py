@@ -65,23 +65,92 @@ class ScheduleArgs(NamedTuple):
     P: np.ndarray
 
 
+class LoopSpec(NamedTuple):
+    kind: int                   # RECURSIVE, CENTRALIZED, DECENTRALIZED or DECENTRALIZED_COUPLED
+    n: int                      # steps 0..n
+    dt: float
+    iq: np.ndarray              # the independent joints' coordinates, for the records
+    iv: np.ndarray
+    max_angle: float            # the divergence bounds (runner.DIVERGED_ANGLE, DIVERGED_TORQUE)
+    max_torque: float
+
+
+class PlantArgs(NamedTuple):
+    """The plant (true model): its kernel data, closure tables, motor map, state and PlantData."""
+    kd: tuple
+    support: np.ndarray
+    ind: np.ndarray
+    dep: np.ndarray
+    motor_v: np.ndarray
+    motor_c: np.ndarray
+    q: np.ndarray
+    vI: np.ndarray
+    d: tuple
+
+
+class DesiredArgs(NamedTuple):
+    """The desired motion at every step, and the disturbance at k, k + dt/2, k + dt."""
+    q: np.ndarray
+    v: np.ndarray
+    a: np.ndarray
+    A_ed: np.ndarray            # the bus's desired attitude, angular velocity and acceleration,
+    Om_d: np.ndarray            # position, velocity and acceleration (DesiredTrajectory.bus_table)
+    Om_dd: np.ndarray
+    r_d: np.ndarray
+    V_d: np.ndarray
+    V_dd: np.ndarray
+    dist: np.ndarray
+    joints: np.ndarray          # (n + 1, 5, 3) each joint's (theta, theta', theta'')
+
+
+class BusLawArgs(NamedTuple):
+    """Eqs. (44)-(45) with the nominal bus (bus.BusController)."""
+    m_b0: float
+    J_b0: np.ndarray
+    M_b: np.ndarray
+    K_b1: np.ndarray
+    K_b2: np.ndarray
+    beta_b: np.ndarray
+    gamma_b: float
+    lam_sig: float
+    delta_sig: float
+
+
+class ControllerArgs(NamedTuple):
+    """The joint controller on the nominal model: the recursive branch's data, the DFT's
+    schedule, the reduced model of CFT and the coupled DFT, the working motors."""
+    kd: tuple
+    rec: tuple
+    sch: tuple
+    support: np.ndarray
+    d: tuple
+    alive_motors: np.ndarray
+
+
+class Records(NamedTuple):
+    """The runner's arrays, filled step by step."""
+    x1: np.ndarray
+    x2: np.ndarray
+    u_I: np.ndarray
+    u_M: np.ndarray
+    u_b: np.ndarray
+    bus_err: np.ndarray
+    q: np.ndarray
+    v: np.ndarray
+    cycles: np.ndarray
+
+
 @njit
-def closed_loop_kernel(kind, n, dt, iq, iv, max_angle, max_torque,
-                       # plant (true model)
-                       kd, support, ind, dep, motor_v, motor_c, q, vI, d,
-                       # desired motion and disturbance at every step (k, k + dt/2, k + dt)
-                       des_q, des_v, des_a, A_ed, Om_d, Om_dd, r_d, V_d, V_dd, dist,
-                       # bus law (nominal)
-                       m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig,
-                       # the subsystems' sensors: where each reading comes from, the buffers, and
-                       # each joint's desired (theta, theta', theta'') at every step
-                       lay, rd, des_j,
-                       # the joint controller (nominal): recursive, DFT schedule, CFT / coupled DFT
-                       kdn, rec, sch, supn, dn, alive_motors,
-                       # records
-                       x1_rec, x2_rec, uI_rec, uM_rec, ub_rec, bus_err, q_rec, v_rec, ctrl_cycles):
-    """Runs steps 0..n; returns (end code, last step, plant status, residual, sigma_min)."""
-    nc = kd[8].shape[0]
+def closed_loop_kernel(spec, plant, des, bus, lay, rd, ctrl, out):
+    """Runs steps 0..n; returns (end code, last step, plant status, residual, sigma_min). lay, rd:
+    where each subsystem's reading comes from, and the readings' buffers (sprbm_sim.sensors)."""
+    kind, n, dt, iq, iv, max_angle, max_torque = spec
+    kd, support, ind, dep, motor_v, motor_c, q, vI, d = plant
+    des_q, des_v, des_a, A_ed, Om_d, Om_dd, r_d, V_d, V_dd, dist, des_j = des
+    m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig = bus
+    kdn, rec, sch, supn, dn, alive_motors = ctrl
+    x1_rec, x2_rec, uI_rec, uM_rec, ub_rec, bus_err, q_rec, v_rec, ctrl_cycles = out
+    nc = kd.cut_a.shape[0]
     nm = motor_v.shape[0]
     nj = iq.shape[0]
     ft = np.zeros((nc, 6))
@@ -203,16 +272,17 @@ def run_compiled(ctrl, kind, sc, traj, plant, bus, alloc, iq, iv, rec, limits):
     c_start = _cycles_now()
     w0 = time.perf_counter()
     end, last, st, res, sig = closed_loop_kernel(
-        kind, n, float(sc.dt), np.array(iq, dtype=np.int64), np.array(iv, dtype=np.int64), *limits,
-        m.kd, plant.support, plant.ind, plant.dep, plant.motor_v, plant.motor_c, plant.q, plant.qI_dot, plant.data,
-        f(qd), f(vd), f(ad), A_ed, Om, Om_dot, r_d, V_d, V_dd, f(dist),
-        bus.m_b0, bus.J_b0, bus.M_b, f(g.K_b1), f(g.K_b2), f(g.beta_b), float(g.gamma_b), float(g.lam_sig),
-        float(g.delta_sig),
-        lay.arrays, lay.empty(), des_j,
-        nominal.kd, recursive, schedule,
-        red.support if red is not None else plant.support, red.data if red is not None else plant.data,
-        np.array(alloc.alive, dtype=np.bool_),
-        rec["x1"], rec["x2"], rec["u_I"], rec["u_M"], rec["u_b"], rec["bus_err"], rec["q"], rec["v"], rec["cycles"])
+        LoopSpec(kind, n, float(sc.dt), np.array(iq, dtype=np.int64), np.array(iv, dtype=np.int64), *limits),
+        PlantArgs(m.kd, plant.support, plant.ind, plant.dep, plant.motor_v, plant.motor_c, plant.q, plant.qI_dot,
+                  plant.data),
+        DesiredArgs(f(qd), f(vd), f(ad), A_ed, Om, Om_dot, r_d, V_d, V_dd, f(dist), des_j),
+        BusLawArgs(bus.m_b0, bus.J_b0, bus.M_b, f(g.K_b1), f(g.K_b2), f(g.beta_b), float(g.gamma_b),
+                   float(g.lam_sig), float(g.delta_sig)),
+        lay.arrays, lay.empty(),
+        ControllerArgs(nominal.kd, recursive, schedule, red.support if red is not None else plant.support,
+                       red.data if red is not None else plant.data, np.array(alloc.alive, dtype=np.bool_)),
+        Records(rec["x1"], rec["x2"], rec["u_I"], rec["u_M"], rec["u_b"], rec["bus_err"], rec["q"], rec["v"],
+                rec["cycles"]))
     wall = time.perf_counter() - w0
     cycles = _cycles_now() - c_start
     per_cycle = wall / cycles if cycles > 0 else np.nan

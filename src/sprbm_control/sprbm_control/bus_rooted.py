@@ -54,7 +54,7 @@ def _inv3(A, out):
 @njit(inline="always")
 def _project(kd, o, I, PI, IS, Iqi, T):
     """PI = Gamma_q I (Eq. 20) for body o's joint; IS = I Gamma_T (6 x n), Iqi = I_q^-1; returns n."""
-    jtype, axis = kd[1], kd[6]
+    jtype, axis = kd.jtype, kd.axis
     if jtype[o] == 1:
         for r in range(6):
             IS[r, 0] = I[r, 0] * axis[o, 0] + I[r, 1] * axis[o, 1] + I[r, 2] * axis[o, 2]
@@ -81,7 +81,7 @@ def _project(kd, o, I, PI, IS, Iqi, T):
 @njit(inline="always")
 def _project_vec(n, IS, Iqi, kd, o, F, out):
     """out = Gamma_q F = F - I Gamma_T I_q^-1 Gamma_T^T F."""
-    axis = kd[6]
+    axis = kd.axis
     if n == 1:
         sF = axis[o, 0] * F[0] + axis[o, 1] * F[1] + axis[o, 2] * F[2]
         for r in range(6):
@@ -96,7 +96,7 @@ def _project_vec(n, IS, Iqi, kd, o, F, out):
 
 @njit(borrow=True)
 def hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S):
-    parent, I_body = kd[0], kd[7]
+    parent, I_body = kd.parent, kd.I_body
     IV = S[4, 0]
     IA = S[4, 1]
     for j in bodies:
@@ -116,13 +116,13 @@ def hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S
         o = bodies[k]
         n = _project(kd, o, I_1[o], PI, IS, Iqi, T)                   # Eq. (20)
         j = parent[o]
-        xt_i_x_add(X[o], kd[5][o], PI, tmp, I_1[j])                   # Eq. (25)
+        xt_i_x_add(X[o], kd.p_place[o], PI, tmp, I_1[j])                   # Eq. (25)
         _project_vec(n, IS, Iqi, kd, o, F0[o], pf)
-        x_tf_into(X[o], kd[5][o], pf, xf)
+        x_tf_into(X[o], kd.p_place[o], pf, xf)
         for r in range(6):
             F0[j, r] += xf[r]
         _project_vec(n, IS, Iqi, kd, o, F1[o], pf)
-        x_tf_into(X[o], kd[5][o], pf, xf)
+        x_tf_into(X[o], kd.p_place[o], pf, xf)
         for r in range(6):
             F1[j, r] += xf[r]
 
@@ -134,27 +134,27 @@ def hybrid_contribution_kernel(kd, j, X, I_1, F0, F1, qdd_cmd, active, I_c, F0_c
     tmp = S[1]
     v = S[4, 4]
     xf = S[4, 5]
-    axis = kd[6]
+    axis = kd.axis
     if active:
-        xt_i_x_add(X[j], kd[5][j], I_1[j], tmp, I_c)
+        xt_i_x_add(X[j], kd.p_place[j], I_1[j], tmp, I_c)
         for r in range(6):
             v[r] = F0[j, r] + (I_1[j, r, 0] * axis[j, 0] + I_1[j, r, 1] * axis[j, 1] + I_1[j, r, 2] * axis[j, 2]) * qdd_cmd
-        x_tf_into(X[j], kd[5][j], v, xf)
+        x_tf_into(X[j], kd.p_place[j], v, xf)
         for r in range(6):
             F0_c[r] += xf[r]
-        x_tf_into(X[j], kd[5][j], F1[j], xf)
+        x_tf_into(X[j], kd.p_place[j], F1[j], xf)
         for r in range(6):
             F1_c[r] += xf[r]
     else:
         PI, IS, Iqi, T = S[0], S[2, :, :3], S[3, :3, :3], S[6, :, :3]
         n = _project(kd, j, I_1[j], PI, IS, Iqi, T)
-        xt_i_x_add(X[j], kd[5][j], PI, tmp, I_c)
+        xt_i_x_add(X[j], kd.p_place[j], PI, tmp, I_c)
         _project_vec(n, IS, Iqi, kd, j, F0[j], v)
-        x_tf_into(X[j], kd[5][j], v, xf)
+        x_tf_into(X[j], kd.p_place[j], v, xf)
         for r in range(6):
             F0_c[r] += xf[r]
         _project_vec(n, IS, Iqi, kd, j, F1[j], v)
-        x_tf_into(X[j], kd[5][j], v, xf)
+        x_tf_into(X[j], kd.p_place[j], v, xf)
         for r in range(6):
             F1_c[r] += xf[r]
 
@@ -163,12 +163,12 @@ def hybrid_contribution_kernel(kd, j, X, I_1, F0, F1, qdd_cmd, active, I_c, F0_c
 def hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd, active, S):
     """Root -> end: predicted accelerations (affine in u_C). For an active top joint returns its
     torque (u0, u1); for a passive one its predicted acceleration (alpha, beta)."""
-    parent, jtype, axis = kd[0], kd[1], kd[6]
+    parent, jtype, axis = kd.parent, kd.jtype, kd.axis
     t = bodies[0]
     p = parent[t]
     b0, b1, h0, h1 = S[5, 0], S[5, 1], S[5, 2], S[5, 3]
-    x_mv_into(X[t], kd[5][t], a0[p], b0)
-    x_mv_into(X[t], kd[5][t], a1[p], b1)
+    x_mv_into(X[t], kd.p_place[t], a0[p], b0)
+    x_mv_into(X[t], kd.p_place[t], a1[p], b1)
     s0, s1, s2 = axis[t, 0], axis[t, 1], axis[t, 2]
     if active:
         for r in range(6):
@@ -203,8 +203,8 @@ def hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd, active, S
     for k in range(1, len(bodies)):
         o = bodies[k]
         lam = parent[o]
-        x_mv_into(X[o], kd[5][o], a0[lam], b0)
-        x_mv_into(X[o], kd[5][o], a1[lam], b1)
+        x_mv_into(X[o], kd.p_place[o], a0[lam], b0)
+        x_mv_into(X[o], kd.p_place[o], a1[lam], b1)
         mv6(I_1[o], b0, h0)
         mv6(I_1[o], b1, h1)
         for r in range(6):
@@ -279,7 +279,7 @@ def subsystem_backward(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S, la
     added to I_c, F0_c, F1_c. Returns the commanded joint acceleration."""
     hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S)
     t = bodies[0]
-    axis = kd[6]
+    axis = kd.axis
     I_q0 = 0.0
     for a in range(3):
         for b in range(3):

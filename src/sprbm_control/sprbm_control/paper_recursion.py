@@ -28,7 +28,7 @@ def outbound_kernel(kd, bodies, X, V, V_t, f_ext, I_1, F_TX):
     """End -> root inside the subsystem, Eq. (25). On entry I_1[j], F_TX[j] hold the children's
     contributions (from other subsystems); on exit the top body's entries are complete.
     Passive joints inside (F_A = 0) are projected out with Gamma_q (Eq. 20)."""
-    parent, I_body = kd[0], kd[7]
+    parent, I_body = kd.parent, kd.I_body
     for j in bodies:
         I_1[j] += I_body[j]
         F_TX[j] += crf_mul(V[j], I_body[j] @ V[j]) + I_body[j] @ V_t[j] - f_ext[j]   # X_j + I_j V_jt
@@ -50,7 +50,7 @@ def joint_terms(kd, j, X, I_1, F_TX, Vd0_parent):
     """At the subsystem's own (revolute) joint: I_q0 (Eq. 24), F_Tx = Gamma_T^T F_TX (Eq. 28)
     and the desired-acceleration coupling q_d^rd = Gamma_T^T I_1 r~°^T V_0,d(parent) (Eq. 28)."""
     s = np.zeros(6)
-    s[:3] = kd[6][j]
+    s[:3] = kd.axis[j]
     Is = I_1[j] @ s
     return s @ Is, s @ F_TX[j], Is @ (X[j] @ Vd0_parent)
 
@@ -59,7 +59,7 @@ def joint_terms(kd, j, X, I_1, F_TX, Vd0_parent):
 def contribution_kernel(kd, j, X, I_1, F_TX, u):
     """What the subsystem hands to its parent's body (Eq. 25 with F_A = u at its joint)."""
     s = np.zeros(6)
-    s[:3] = kd[6][j]
+    s[:3] = kd.axis[j]
     Is = I_1[j] @ s
     I_q = s @ Is
     Gamma_q = np.eye(6) - np.outer(Is, s) / I_q

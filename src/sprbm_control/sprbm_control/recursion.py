@@ -24,7 +24,7 @@ SCRATCH_SHAPE = (8, 6, 6)
 def local_transforms(kd, bodies, q, X, S):
     """X_j of Eq. (8) for the subsystem's bodies, from their own joint coordinates only.
     S: the caller's (8, 6, 6) scratch (no allocation in the passes; layout in SCRATCH_SHAPE)."""
-    jtype, q_idx, R_place, p_place, axis = kd[1], kd[2], kd[4], kd[5], kd[6]
+    jtype, q_idx, R_place, p_place, axis = kd.jtype, kd.q_idx, kd.R_place, kd.p_place, kd.axis
     Rj = S[7, :3, :3]
     Rr = S[7, 3:, :3]
     for j in bodies:
@@ -41,7 +41,7 @@ def local_transforms(kd, bodies, q, X, S):
 def inbound_kernel(kd, bodies, X, v, qdd_d, V, V_t, Vd0, S):
     """Root -> end over the subsystem's bodies (tree order); the parent entries of the first
     body must hold the inbound message. Eqs. (8), (12), (13)."""
-    parent, jtype, v_idx, axis = kd[0], kd[1], kd[3], kd[6]
+    parent, jtype, v_idx, axis = kd.parent, kd.jtype, kd.v_idx, kd.axis
     vJ = S[5, 5]
     aJ = S[5, 4]
     for j in bodies:
@@ -58,7 +58,7 @@ def inbound_kernel(kd, bodies, X, v, qdd_d, V, V_t, Vd0, S):
                 vJ[k] = v[vi + k]
                 aJ[k] = qdd_d[vi + k]
         lam = parent[j]
-        r_j = kd[5][j]
+        r_j = kd.p_place[j]
         x_mv_into(X[j], r_j, V[lam], V[j])                          # Eq. (8)
         x_mv_into(X[j], r_j, V_t[lam], V_t[j])
         x_mv_into(X[j], r_j, Vd0[lam], Vd0[j])                      # Eq. (12), desired
@@ -87,7 +87,7 @@ def ft_body_wrenches_kernel(kd, ft, cut_angles, cut_mask, out, s3):
     the joint axis (the motor's own torque; the five Gamma_S directions, docs/control-design.md).
     A side whose body is -1 is not in kd (a subsystem's own kd holds one side of each of its
     cuts). s3: the caller's (10, 3) scratch."""
-    cut_a, cut_b, cut_R_a, cut_p_a, cut_R_b, cut_p_b, cut_axis = kd[8], kd[9], kd[10], kd[11], kd[12], kd[13], kd[14]
+    cut_a, cut_b, cut_R_a, cut_p_a, cut_R_b, cut_p_b, cut_axis = kd.cut_a, kd.cut_b, kd.cut_R_a, kd.cut_p_a, kd.cut_R_b, kd.cut_p_b, kd.cut_axis
     R_ab, Rw = s3[0:3], s3[3:6]
     mw, fw, Wm, Wf = s3[6], s3[7], s3[8], s3[9]
     for c in range(cut_a.shape[0]):

@@ -24,7 +24,7 @@ def closure_kernel(kd, R, p, W, L, support, J, e, J_axis, s3):
     """Residual e (5 nc), Jacobian J (5 nc x nv), and J_axis (nc x nv), the rate of each cut
     joint's own angle (the direction in which a cut-joint motor acts)."""
     cut_a, cut_b, cut_R_a, cut_p_a, cut_R_b, cut_p_b, cut_axis, cut_t = (
-        kd[8], kd[9], kd[10], kd[11], kd[12], kd[13], kd[14], kd[15])
+        kd.cut_a, kd.cut_b, kd.cut_R_a, kd.cut_p_a, kd.cut_R_b, kd.cut_p_b, kd.cut_axis, kd.cut_t)
     nc = cut_a.shape[0]
     nv = W.shape[0]
     Rca, Rcb = s3[0:3], s3[3:6]
@@ -105,7 +105,7 @@ def _point_motion(R, p, V, V_t, P, vel_w, acc_w, w_w, al_w, r, tmp, tmp2):
 def closure_bias_kernel(kd, R, p, V, V_t, gam, s3):
     """gamma = J' v, the velocity-product part of the constraint acceleration (for
     J v' + gamma = 0), valid on the constraint manifold (J v = 0)."""
-    cut_a, cut_b, cut_R_a, cut_p_a, cut_t = kd[8], kd[9], kd[10], kd[11], kd[15]
+    cut_a, cut_b, cut_R_a, cut_p_a, cut_t = kd.cut_a, kd.cut_b, kd.cut_R_a, kd.cut_p_a, kd.cut_t
     Rca = s3[0:3]
     Pa, va, aa, wa, ala, vb, ab, wb, alb = s3[3], s3[4], s3[5], s3[6], s3[7], s3[8], s3[9], s3[10], s3[11]
     r, tmp, tmp2, tw, d = s3[12], s3[13], s3[14], s3[15], s3[16]
@@ -270,7 +270,7 @@ def independent_map_kernel(J, ind, dep, G):
 def cut_angles_kernel(kd, R, out, s3):
     """Each cut joint's angle (side b's cut frame relative to side a's, about the axis, in
     [0, 2 pi)) from the body rotations of a forward-kinematics pass (s3: (24, 3) scratch)."""
-    cut_a, cut_b, cut_R_a, cut_R_b, cut_axis, cut_t = kd[8], kd[9], kd[10], kd[12], kd[14], kd[15]
+    cut_a, cut_b, cut_R_a, cut_R_b, cut_axis, cut_t = kd.cut_a, kd.cut_b, kd.cut_R_a, kd.cut_R_b, kd.cut_axis, kd.cut_t
     Ra, Rb = s3[0:3], s3[3:6]
     tb, u, cr = s3[6], s3[7], s3[8]
     for c in range(cut_a.shape[0]):

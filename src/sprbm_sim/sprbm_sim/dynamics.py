@@ -64,7 +64,7 @@ def mass_matrix_kernel(kd, X, M, Ic):
     """M of Eq. (14) by composite rigid bodies (order of Eqs. 1-2): the composite inertias
     end -> root, then each joint's column F = I_c Gamma_T carried to the root by X^T.
     Ic: the caller's (nb + 3, 6, 6) scratch (the composite inertias, then 6 x 6 blocks)."""
-    parent, jtype, v_idx, p_place, axis, I_body = kd[0], kd[1], kd[3], kd[5], kd[6], kd[7]
+    parent, jtype, v_idx, p_place, axis, I_body = kd.parent, kd.jtype, kd.v_idx, kd.p_place, kd.axis, kd.I_body
     nb = parent.shape[0]
     for i in range(nb):
         for r in range(6):
@@ -92,7 +92,7 @@ def bias_kernel(kd, X, V, V_t, f_ext, h, f):
     """F_t of Eq. (14): the generalized inertial force at zero joint accelerations,
     sum of X_j = V_j x* I_j V_j and I_j V_jt (Eq. 13), minus external wrenches f_ext
     (body frame, at the body origin). f: the caller's (nb + 3, 6) scratch."""
-    parent, jtype, v_idx, p_place, axis, I_body = kd[0], kd[1], kd[3], kd[5], kd[6], kd[7]
+    parent, jtype, v_idx, p_place, axis, I_body = kd.parent, kd.jtype, kd.v_idx, kd.p_place, kd.axis, kd.I_body
     nb = parent.shape[0]
     IV, IA, tmp = f[nb], f[nb + 1], f[nb + 2]
     for i in range(nb):
@@ -126,7 +126,7 @@ def articulated_kernel(kd, X, V, V_t, F_A, f_ext, qdd, I_1, F_TX):
     F_A: generalized active forces (order of Eqs. 1-2); f_ext: external wrench on each body
     at its origin in its frame (for a cut end body, the measured cut wrench of Eq. 17).
     Writes the accelerations qdd and leaves I_1, F_TX for inspection."""
-    parent, v_idx, I_body = kd[0], kd[3], kd[7]
+    parent, v_idx, I_body = kd.parent, kd.v_idx, kd.I_body
     nb = parent.shape[0]
     S = np.zeros((6, 6))
     for j in range(nb):

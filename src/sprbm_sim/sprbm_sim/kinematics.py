@@ -18,7 +18,7 @@ FREE, REVOLUTE, SPHERICAL = 0, 1, 2
 @njit(borrow=True)
 def joint_subspace(kd, i, S):
     """Gamma_T of body i's inboard joint (Eq. 59) into S[:, :nv_i]; returns nv_i."""
-    jtype, axis = kd[1], kd[6]
+    jtype, axis = kd.jtype, kd.axis
     S[:, :] = 0.0
     t = jtype[i]
     if t == FREE:
@@ -41,7 +41,7 @@ def joint_subspace(kd, i, S):
 def forward_kinematics(kd, q, R, p, Rrel, X):
     """Body poses: R[i] (body to inertial), p[i] (origin, inertial), Rrel[i] (body i in its
     parent's frame, A_{c(j),j}) and X[i] = A_bar^T r~^T of Eq. (8) (parent twist to body i)."""
-    parent, jtype, q_idx, R_place, p_place, axis = kd[0], kd[1], kd[2], kd[4], kd[5], kd[6]
+    parent, jtype, q_idx, R_place, p_place, axis = kd.parent, kd.jtype, kd.q_idx, kd.R_place, kd.p_place, kd.axis
     nb = parent.shape[0]
     for i in range(nb):
         Rj = R[i]                # R[i] and p[i] are written last: until then, the joint's scratch
@@ -75,7 +75,7 @@ def forward_kinematics(kd, q, R, p, Rrel, X):
 def body_twists(kd, X, v, V, V_t):
     """Eq. (8) forward: V_j = X_j V_c(j) + Gamma_Tj q_j, and the nonlinear acceleration part
     V_t of Eq. (13) (the body accelerations when every joint acceleration is zero)."""
-    parent, jtype, v_idx, p_place, axis = kd[0], kd[1], kd[3], kd[5], kd[6]
+    parent, jtype, v_idx, p_place, axis = kd.parent, kd.jtype, kd.v_idx, kd.p_place, kd.axis
     nb = parent.shape[0]
     for i in range(nb):
         vi = v_idx[i]
@@ -113,7 +113,7 @@ def body_jacobian_columns(kd, q, R, p, W, L):
     """Per velocity coordinate k: inertial angular direction W[k] and linear term L[k] such
     that the inertial velocity of a point P of any body it moves is (L[k] + W[k] x P) q_k.
     The columns of J_Vj of Eq. (9), in inertial coordinates."""
-    parent, jtype, v_idx, axis = kd[0], kd[1], kd[3], kd[6]
+    parent, jtype, v_idx, axis = kd.parent, kd.jtype, kd.v_idx, kd.axis
     nb = parent.shape[0]
     for i in range(nb):
         vi = v_idx[i]
@@ -150,7 +150,7 @@ def support_matrix(model):
 def integrate_config(kd, q, dv, out):
     """out = q (+) dv: revolute angles add, quaternions turn by exp(dv) in the child frame
     (the bus: position by R_b dv_lin, attitude by exp(dv_ang) in the bus frame)."""
-    parent, jtype, q_idx, v_idx = kd[0], kd[1], kd[2], kd[3]
+    parent, jtype, q_idx, v_idx = kd.parent, kd.jtype, kd.q_idx, kd.v_idx
     for k in range(q.shape[0]):
         out[k] = q[k]
     for i in range(parent.shape[0]):
@@ -189,7 +189,7 @@ def _quat_step_into(Q, phi, r):
 def config_rate(kd, q, v, qdot):
     """Time derivative of the configuration vector for velocity v (quaternion kinematics
     Q' = Q (x) [0, w/2] with w in the child/bus frame; bus position rate R_b v_b)."""
-    parent, jtype, q_idx, v_idx = kd[0], kd[1], kd[2], kd[3]
+    parent, jtype, q_idx, v_idx = kd.parent, kd.jtype, kd.q_idx, kd.v_idx
     for i in range(parent.shape[0]):
         qi, vi, t = q_idx[i], v_idx[i], jtype[i]
         if t == REVOLUTE:
@@ -211,7 +211,7 @@ def _quat_rate_into(Q, w, r):
 
 @njit(borrow=True)
 def normalize_quaternions(kd, q):
-    jtype, q_idx = kd[1], kd[2]
+    jtype, q_idx = kd.jtype, kd.q_idx
     for i in range(jtype.shape[0]):
         qi = q_idx[i]
         if jtype[i] == SPHERICAL or jtype[i] == FREE:

@@ -9,6 +9,7 @@ import math
 import os
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import NamedTuple
 
 import numpy as np
 import yaml
@@ -21,6 +22,27 @@ FREE, REVOLUTE, SPHERICAL = 0, 1, 2
 _JOINT_TYPES = {"free": FREE, "revolute": REVOLUTE, "spherical": SPHERICAL}
 _NQ = {FREE: 7, REVOLUTE: 1, SPHERICAL: 4}
 _NV = {FREE: 6, REVOLUTE: 1, SPHERICAL: 3}
+
+
+class KernelData(NamedTuple):
+    """The arrays the kinematics and recursion kernels read (Model.kd: the whole model's; a
+    subsystem's own: sprbm_sim.subsystem), by name: kd.parent, kd.axis, ..."""
+    parent: np.ndarray          # (nb,) parent body, -1 for body 0
+    jtype: np.ndarray           # (nb,)
+    q_idx: np.ndarray           # (nb,) first coordinate of the body's joint in the readings' q
+    v_idx: np.ndarray           # (nb,) first speed in the readings' v
+    R_place: np.ndarray         # (nb, 3, 3)
+    p_place: np.ndarray         # (nb, 3)
+    axis: np.ndarray            # (nb, 3)
+    I_body: np.ndarray          # (nb, 6, 6) Eq. (56), about the body origin
+    cut_a: np.ndarray           # (ne,) body on side a of each cut entry, -1 when not one of ours
+    cut_b: np.ndarray           # (ne,) likewise side b
+    cut_R_a: np.ndarray         # (ne, 3, 3) the cut frame on side a (identity when not ours)
+    cut_p_a: np.ndarray         # (ne, 3)
+    cut_R_b: np.ndarray         # (ne, 3, 3)
+    cut_p_b: np.ndarray         # (ne, 3)
+    cut_axis: np.ndarray        # (ne, 3) the joint axis in the cut frames
+    cut_t: np.ndarray           # (ne, 2, 3) two directions perpendicular to it
 
 
 class ModelError(ValueError):
@@ -131,7 +153,7 @@ class Model:
 
     @property
     def kd(self):
-        """The arrays the numba kernels take, as one tuple (see kinematics.py)."""
+        """The arrays the numba kernels take, by name (KernelData)."""
         return _kernel_data(self)
 
 
@@ -143,10 +165,11 @@ def _kernel_data(m):
     hit = _KD_CACHE.get(key)
     if hit is not None and hit[0] is m:
         return hit[1]
-    kd = (m.parent.astype(np.int64), m.jtype.astype(np.int64), m.q_idx.astype(np.int64),
-          m.v_idx.astype(np.int64), m.R_place, m.p_place, m.axis, m.I_body,
-          m.cut_a.astype(np.int64), m.cut_b.astype(np.int64), m.cut_R_a, m.cut_p_a,
-          m.cut_R_b, m.cut_p_b, m.cut_axis, m.cut_t)
+    i = lambda a: np.ascontiguousarray(a, dtype=np.int64)
+    f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
+    kd = KernelData(i(m.parent), i(m.jtype), i(m.q_idx), i(m.v_idx), f(m.R_place), f(m.p_place), f(m.axis),
+                    f(m.I_body), i(m.cut_a), i(m.cut_b), f(m.cut_R_a), f(m.cut_p_a), f(m.cut_R_b), f(m.cut_p_b),
+                    f(m.cut_axis), f(m.cut_t))
     _KD_CACHE[key] = (m, kd)
     return kd
 

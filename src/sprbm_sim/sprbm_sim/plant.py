@@ -361,7 +361,7 @@ def sensor_wrenches_kernel(kd, dep, motor_c, u_M, d, out):
     """The F/T readings at C1-C3 from the evaluation in d (see Plant.cut_wrenches) into out
     (nc, 6): the constraint wrench [t1 l1 + t2 l2; l3..l5] plus each C motor's torque about its
     axis."""
-    cut_axis, cut_t = kd[14], kd[15]
+    cut_axis, cut_t = kd.cut_axis, kd.cut_t
     nv = d.M.shape[0]
     b = d.bs
     for r in range(nv):

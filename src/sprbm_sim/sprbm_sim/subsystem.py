@@ -27,32 +27,11 @@ from typing import NamedTuple
 import numpy as np
 
 from . import spatial
-from .model import FREE, REVOLUTE, SPHERICAL
+from .model import FREE, REVOLUTE, SPHERICAL, KernelData
 from .topology import BUS, topology
 
 _NQ = {FREE: 7, REVOLUTE: 1, SPHERICAL: 4}
 _NV = {FREE: 6, REVOLUTE: 1, SPHERICAL: 3}
-
-
-class KernelData(NamedTuple):
-    """The arrays the kinematics and recursion kernels read, in Model.kd's order (index k of a
-    kernel's kd[k] is this tuple's k-th field)."""
-    parent: np.ndarray          # (nb,) parent body, -1 for body 0
-    jtype: np.ndarray           # (nb,)
-    q_idx: np.ndarray           # (nb,) first coordinate of the body's joint in the readings' q
-    v_idx: np.ndarray           # (nb,) first speed in the readings' v
-    R_place: np.ndarray         # (nb, 3, 3)
-    p_place: np.ndarray         # (nb, 3)
-    axis: np.ndarray            # (nb, 3)
-    I_body: np.ndarray          # (nb, 6, 6) Eq. (56), about the body origin
-    cut_a: np.ndarray           # (ne,) body on side a of each cut entry, -1 when not one of ours
-    cut_b: np.ndarray           # (ne,) likewise side b
-    cut_R_a: np.ndarray         # (ne, 3, 3) the cut frame on side a (identity when not ours)
-    cut_p_a: np.ndarray         # (ne, 3)
-    cut_R_b: np.ndarray         # (ne, 3, 3)
-    cut_p_b: np.ndarray         # (ne, 3)
-    cut_axis: np.ndarray        # (ne, 3) the joint axis in the cut frames
-    cut_t: np.ndarray           # (ne, 2, 3) two directions perpendicular to it
 
 
 class SubsystemError(ValueError):

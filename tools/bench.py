@@ -93,7 +93,10 @@ def bench_paper_runs(model, duration):
     # their cost per step is measured over as many steps at their stable rate
     fast = Scenario(duration=duration / 10, dt=sc.dt / 10)
     desired_trajectory(model, fast)
-    for name in ("rft", "cft", "rpd", "dft", "dft-coupled"):
+    from sprbm_control.registry import controller_class, names
+    # every registered controller with a branch of the compiled loop (the others run the Python
+    # reference loop, whose cost is the interpreter's)
+    for name in [n for n in names() if controller_class(n).compiled_kind is not None]:
         s_run = fast if name.startswith("dft") else sc
         run(name, Scenario(duration=0.01, dt=s_run.dt), model)      # warm-up
         res = run(name, s_run, model)
@@ -127,7 +130,7 @@ def bench_offline_rss(duration):
             "from sprbm_bringup.runner import run\n"
             "from sprbm_sim.scenario import Scenario\n"
             "m = ss.load_model()\n"
-            f"[run(c, Scenario(duration={duration}), m) for c in ('rft', 'cft', 'rpd', 'dft', 'dft-coupled')]\n"
+            f"[run(c, Scenario(duration={duration}), m) for c in ('rft', 'cft', 'rpd', 'dft')]\n"
             "print([int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM')][0] / 1024)\n")
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True)
     return float(out.stdout.strip().splitlines()[-1])

@@ -21,6 +21,7 @@ import numpy as np
 from sprbm_sim._jit import njit
 from sprbm_sim.closure import cut_angles_kernel
 from sprbm_sim.kinematics import forward_kinematics
+from sprbm_sim.model import KernelData
 from sprbm_sim.subsystem import SubsystemError, SubsystemModel
 from sprbm_sim.topology import topology
 
@@ -71,6 +72,7 @@ class JointCore:
             raise ValueError("gains: the law's row of 7 numbers (distributed.gains_row)")
         self.sub, self.joint, self.law = sub, sub.joint, law
         self.kd = sub.kernel_data()
+        self._kdt = tuple(self.kd)              # what the entry points below take (a plain tuple)
         self.parent = sub.parent_joint or None
         self.children = list(sub.children)
         self.active = bool(sub.actuated)
@@ -121,13 +123,13 @@ class JointCore:
         angles of this step's readings (measure). Pass 2 needs them, pass 1 does not."""
         if not len(self.sub.cuts):
             return
-        ft_own_wrenches(self.kd, np.ascontiguousarray(ft, dtype=np.float64), self.q[self._enc], self._all,
+        ft_own_wrenches(self._kdt, np.ascontiguousarray(ft, dtype=np.float64), self.q[self._enc], self._all,
                         self.wrenches, self._s3)
 
     def inbound(self, V_parent, V_t_parent):
         """Pass 1 at this joint; returns {child joint: (V, V_t)} of each child's attach link."""
         f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
-        subsystem_inbound(self.kd, self.bodies, 0, f(V_parent), f(V_t_parent), _ZERO6, self.q, self.v, self._no_qdd, self.X, self.V, self.V_t, self.Vd0, self.S)
+        inbound_entry(self._kdt, self.bodies, 0, f(V_parent), f(V_t_parent), _ZERO6, self.q, self.v, self._no_qdd, self.X, self.V, self.V_t, self.Vd0, self.S)
         return {c: (self.V[b].copy(), self.V_t[b].copy()) for c, b in self.attach.items()}
 
     # pass 2 ---------------------------------------------------------------------------------
@@ -141,8 +143,8 @@ class JointCore:
             m = child_msgs[c]
             self._cI[k], self._cF0[k], self._cF1[k] = m.I_1, m.F0, m.F1
         I_c, F0_c, F1_c = np.zeros((6, 6)), np.zeros(6), np.zeros(6)
-        self.qdd_cmd = subsystem_backward_with_children(
-            self.kd, self.bodies, self.wrenches, self.motor_w, self._cb, self._cI, self._cF0, self._cF1, self.X,
+        self.qdd_cmd = backward_entry(
+            self._kdt, self.bodies, self.wrenches, self.motor_w, self._cb, self._cI, self._cF0, self._cF1, self.X,
             self.V, self.V_t, self._f_work, self._m_work, self.I_1, self.F0, self.F1, self.S, self.law == "pd",
             self.gains_row, float(self.x1), float(self.x2), float(self.qdd_d), self.active, I_c, F0_c, F1_c)
         return HybridOutbound(I_c, F0_c, F1_c)
@@ -152,7 +154,7 @@ class JointCore:
         """Pass 3: returns ({child joint: (a0, a1)}, torque part) where the torque part is
         (u0, u1) (u = u0 + u_C u1) for a motor joint, or (u_C, 0) for the passive #12B."""
         self.a0[0], self.a1[0] = a0_parent, a1_parent
-        r0, r1 = hybrid_forward_kernel(self.kd, self.bodies, self.X, self.I_1, self.F0, self.F1, self.a0, self.a1,
+        r0, r1 = forward_entry(self._kdt, self.bodies, self.X, self.I_1, self.F0, self.F1, self.a0, self.a1,
                                        self.qdd_cmd, self.active, self.S)
         out = {c: (self.a0[b].copy(), self.a1[b].copy()) for c, b in self.attach.items()}
         if not self.active:
@@ -164,12 +166,34 @@ _ZERO6 = np.zeros(6)
 _ZERO6.flags.writeable = False
 
 
+# A joint process's entry points into the passes' kernels. numba unboxes a NamedTuple argument (a
+# subsystem's KernelData) about twice as slowly as a plain tuple of the same arrays, and a joint
+# process makes four of these calls a step: they take the plain tuple and rebuild the named one.
+
 @njit(borrow=True)
-def ft_own_wrenches(kd, ft, angles, mask, out, s3):
+def ft_own_wrenches(kdt, ft, angles, mask, out, s3):
     """out (n + 1, 6): the wrenches of a subsystem's own cut F/T readings on its own links (the
     constraint part, docs/control-design.md), at the C-motor encoder angles."""
     out[:, :] = 0.0
-    ft_body_wrenches_kernel(kd, ft, angles, mask, out, s3)
+    ft_body_wrenches_kernel(KernelData(*kdt), ft, angles, mask, out, s3)
+
+
+@njit(borrow=True)
+def inbound_entry(kdt, bodies, parent_body, V_p, V_t_p, Vd0_p, q, v, qdd_d, X, V, V_t, Vd0, S):
+    subsystem_inbound(KernelData(*kdt), bodies, parent_body, V_p, V_t_p, Vd0_p, q, v, qdd_d, X, V, V_t, Vd0, S)
+
+
+@njit(borrow=True)
+def backward_entry(kdt, bodies, f_ext_all, motor_all, child_bodies, child_I, child_F0, child_F1, X, V, V_t, f_ext,
+                   motor_w, I_1, F0, F1, S, law_pd, g, x1, x2, qdd_d, active, I_c, F0_c, F1_c):
+    return subsystem_backward_with_children(KernelData(*kdt), bodies, f_ext_all, motor_all, child_bodies, child_I,
+                                            child_F0, child_F1, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S, law_pd, g,
+                                            x1, x2, qdd_d, active, I_c, F0_c, F1_c)
+
+
+@njit(borrow=True)
+def forward_entry(kdt, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd, active, S):
+    return hybrid_forward_kernel(KernelData(*kdt), bodies, X, I_1, F0, F1, a0, a1, qdd_cmd, active, S)
 
 
 def cut_angles_of(model, q):

@@ -22,6 +22,7 @@ from .closure import (closure_at, closure_bias_kernel, cut_angles_kernel, depend
 from .dynamics import bias_kernel, mass_matrix_kernel
 from .fastmath import cholesky_into, cholesky_solve_into, smallest_eigenvalue
 from .kinematics import body_twists, config_rate, normalize_quaternions, support_matrix
+from .model import KernelData
 
 CLOSURE_TOL = 1e-12
 # Below this smallest singular value of the dependent block J_D the dependent speeds amplify
@@ -382,6 +383,33 @@ def sensor_wrenches_kernel(kd, dep, motor_c, u_M, d, out):
                 out[c, k] += u_M[m] * cut_axis[c, k]
 
 
+# Python's entry points to the kernels the plant calls every step. numba unboxes a NamedTuple
+# argument (the model's KernelData, the PlantData) about twice as slowly as a plain tuple of the
+# same arrays, so the Plant passes plain tuples and these rebuild the named ones inside.
+
+@njit(borrow=True)
+def rhs_entry(kdt, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, dist, bus_held, a_bus, dt_):
+    return rhs_kernel(KernelData(*kdt), support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, dist, bus_held,
+                      a_bus, PlantData(*dt_))
+
+
+@njit(borrow=True)
+def rk4_entry(kdt, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, d0, dmid, d1, dt, bus_held, ab0, abm,
+              ab1, dt_):
+    return rk4_kernel(KernelData(*kdt), support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, d0, dmid, d1, dt,
+                      bus_held, ab0, abm, ab1, PlantData(*dt_))
+
+
+@njit(borrow=True)
+def sensor_wrenches_entry(kdt, dep, motor_c, u_M, dt_, out):
+    sensor_wrenches_kernel(KernelData(*kdt), dep, motor_c, u_M, PlantData(*dt_), out)
+
+
+@njit(borrow=True)
+def cut_angles_entry(kdt, R, out, s3):
+    cut_angles_kernel(KernelData(*kdt), R, out, s3)
+
+
 _ZERO6 = np.zeros(6)
 _ZERO6.flags.writeable = False
 
@@ -410,6 +438,7 @@ class Plant:
         self.motor_v, self.motor_c = motor_map(model)
         self.data = make_data(model)
         self.ws = self.data._asdict()            # the same arrays, by name
+        self._kdt, self._dt = tuple(self.kd), tuple(self.data)      # the entry points' plain tuples
         q = np.array(q, dtype=float).copy()
         if q.shape != (model.nq,):
             raise ValueError(f"q: expected {model.nq} coordinates, got shape {q.shape}")
@@ -465,8 +494,8 @@ class Plant:
         """Re-solve the closure at the current state and fill the workspace (M, G, v, v', ...)."""
         dist = _ZERO6 if disturbance is None else _as_wrench(disturbance, "disturbance")
         held, a_bus = self._bus_args(self.t)
-        st, res, sig = rhs_kernel(self.kd, self.support, self.ind, self.dep, self.motor_v, self.motor_c,
-                                  self._q, self._qI_dot, self.u_M, self.bus_wrench, dist, held, a_bus, self.data)
+        st, res, sig = rhs_entry(self._kdt, self.support, self.ind, self.dep, self.motor_v, self.motor_c,
+                                 self._q, self._qI_dot, self.u_M, self.bus_wrench, dist, held, a_bus, self._dt)
         self.check_status(st, res, sig)
         self.residual, self.sigma_min = res, sig
         return self.data.aI.copy()
@@ -490,9 +519,9 @@ class Plant:
         held, ab0 = self._bus_args(self.t)
         _, abm = self._bus_args(self.t + 0.5 * dt)
         _, ab1 = self._bus_args(self.t + dt)
-        st, res, sig = rk4_kernel(self.kd, self.support, self.ind, self.dep, self.motor_v, self.motor_c,
-                                  self._q, self._qI_dot, self.u_M, self.bus_wrench, d0, dm, d1, float(dt),
-                                  held, ab0, abm, ab1, self.data)
+        st, res, sig = rk4_entry(self._kdt, self.support, self.ind, self.dep, self.motor_v, self.motor_c,
+                                 self._q, self._qI_dot, self.u_M, self.bus_wrench, d0, dm, d1, float(dt),
+                                 held, ab0, abm, ab1, self._dt)
         self.check_status(st, res, sig)
         self.t += dt
         self.residual, self.sigma_min = res, sig
@@ -525,7 +554,7 @@ class Plant:
         constraint part (Gamma_S directions, the minimum-norm solution where the Bricard's
         redundancy leaves it open) plus the motor torque about the joint axis."""
         out = np.zeros((self.model.nc, 6))
-        sensor_wrenches_kernel(self.kd, self.dep, self.motor_c, self.u_M, self.data, out)
+        sensor_wrenches_entry(self._kdt, self.dep, self.motor_c, self.u_M, self._dt, out)
         return out
 
     def constraint_multipliers(self):
@@ -538,7 +567,7 @@ class Plant:
     def cut_angles(self):
         """The C1-C3 encoder angles (paper convention) at the current state."""
         out = np.zeros(self.model.nc)
-        cut_angles_kernel(self.kd, self.data.R, out, self.data.s3)
+        cut_angles_entry(self._kdt, self.data.R, out, self.data.s3)
         return out
 
     def independent_forces(self, u_M):

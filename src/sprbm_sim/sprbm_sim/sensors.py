@@ -76,6 +76,7 @@ class SensorLayout:
         self.joint_v = np.array(self.v_off[:-1], dtype=np.int64)
         i = lambda x: np.array(x, dtype=np.int64)
         self.arrays = ReadingLayout(i(q_src), i(v_src), i(e_src), i(e_q), i(e_v))
+        self._lay_t = tuple(self.arrays)        # gather_entry's plain tuple
 
     def empty(self):
         a = self.arrays
@@ -86,7 +87,7 @@ class SensorLayout:
         """The readings of every subsystem and of the bus at the plant's current state."""
         out = self.empty() if out is None else out
         d = plant.data
-        gather_readings_kernel(self.arrays, plant.q, d.v, plant.cut_angles(), d.J_axis, plant.cut_wrenches(), out)
+        gather_entry(self._lay_t, plant.q, d.v, plant.cut_angles(), d.J_axis, plant.cut_wrenches(), tuple(out))
         return out
 
     def slice(self, readings, s):
@@ -130,3 +131,9 @@ def gather_readings_kernel(lay, q, v, cut_angles, J_axis, ft_all, out):
         out.bus_q[k] = q[k]
     for k in range(6):
         out.bus_v[k] = v[k]
+
+
+@njit(borrow=True)
+def gather_entry(layt, q, v, cut_angles, J_axis, ft_all, outt):
+    """gather_readings_kernel from plain tuples (numba unboxes named ones about twice as slowly)."""
+    gather_readings_kernel(ReadingLayout(*layt), q, v, cut_angles, J_axis, ft_all, SensorReadings(*outt))

@@ -8,7 +8,7 @@ export ROS_DOMAIN_ID ?= 37
 export MPLBACKEND := Agg
 OUT ?= out
 
-.PHONY: all setup run paper montecarlo test bench clean
+.PHONY: all setup run paper montecarlo montecarlo-paper montecarlo-scatter test bench clean
 
 all: run
 
@@ -43,9 +43,20 @@ run: setup
 paper: setup
 	$(VENV)/bin/sprbm-experiment paper --out $(OUT)/paper
 
-# The 300-run Monte Carlo (resumable: make montecarlo again continues it).
+# The 300-run Monte Carlo over the paper's diss-rate, for rft (resumable: make montecarlo again
+# continues it); montecarlo-paper: the same draws for rft-paper too; montecarlo-scatter: with
+# every perturbation switch on (docs/experiment.md gives the ranges).
 montecarlo: setup
 	$(VENV)/bin/sprbm-experiment montecarlo --runs 300 --seed 0 --out $(OUT)/montecarlo --resume
+
+montecarlo-paper: setup
+	$(VENV)/bin/sprbm-experiment montecarlo --runs 300 --seed 0 --controller rft --controller rft-paper \
+	    --out $(OUT)/montecarlo-paper --resume
+
+montecarlo-scatter: setup
+	$(VENV)/bin/sprbm-experiment montecarlo --runs 300 --seed 0 --controller rft --controller cft \
+	    --body-scatter 0.2 --com-offset 0.005 --initial-offset 0.002 --ft-noise 1e-3 --encoder-noise 1e-5 \
+	    --out $(OUT)/montecarlo-scatter --resume
 
 # The default test run (well under 10 minutes on 2 cores).
 test: setup

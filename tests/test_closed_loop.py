@@ -8,19 +8,31 @@ from sprbm_bringup.runner import run
 from sprbm_sim.scenario import Scenario
 
 
-@pytest.fixture(scope="module")
-def short():
-    return Scenario(duration=0.3)
-
-
-@pytest.mark.parametrize("name", ["cft", "rft", "rpd", "rft-paper", "rpd-paper"])
-def test_short_run_stays_bounded(model, short, name):
-    res = run(name, short, model)
+@pytest.mark.parametrize("name", ["cft", "cft-paper", "cft-paper-free", "rft", "rpd"])
+def test_tracks_from_flexion_through_the_first_stage(model, name):
+    """3 s from flexion (the worst-conditioned part of the scenario, the largest speeds of the
+    4-3-4 plan), free-floating bus, at 1 kHz: bounded errors and torques."""
+    res = run(name, Scenario(duration=3.0), model)
     assert res.diverged_at is None, res.failure
-    assert np.abs(res.x1).max() < 5e-3
-    # the paper's readings have large transients at flexion (docs/control-design.md); ours stay small
-    assert np.abs(res.u_M).max() < (10.0 if name.endswith("-paper") else 1.0)
-    assert np.all(np.isfinite(res.u_M))
+    assert np.abs(res.x1).max() < 1e-3
+    assert np.abs(res.u_M).max() < 1.0
+
+
+@pytest.mark.xfail(strict=True, reason="the paper's recursion on the free bus: the sampled loop through the F/T "
+                   "readings has gain above 1 (test_loop_gain_at_flexion); rft-paper diverges at 2.1 s, rpd-paper "
+                   "and rpd-paper-rd at 1.19 s (docs/control-design.md)")
+@pytest.mark.parametrize("name", ["rft-paper", "rpd-paper", "rpd-paper-rd"])
+def test_paper_recursion_tracks_the_first_stage_on_the_free_bus(model, name):
+    res = run(name, Scenario(duration=3.0), model)
+    assert res.diverged_at is None, res.failure
+
+
+def test_paper_rft_runs_with_the_bus_held(model):
+    """The printed scheme's assumption restored (the bus on its desired motion, a diagnostic
+    plant): rft-paper then runs past the 2.1 s where it diverges on the free bus."""
+    res = run("rft-paper", Scenario(duration=3.0), model, bus_held=True)
+    assert res.diverged_at is None, res.failure
+    assert np.abs(res.x1).max() < 0.2
 
 
 def test_dft_tracks_the_whole_scenario_at_10khz(model):
@@ -36,9 +48,17 @@ def test_dft_tracks_the_whole_scenario_at_10khz(model):
 
 @pytest.mark.xfail(strict=True, reason="at flexion the DFT's rate feedback, scaled by the diagonal inertia, is "
                    "unstable above dt = 0.15 ms (dft.rate_stability; docs/decentralized.md)")
-def test_dft_tracks_at_1khz(model, short):
-    res = run("dft", short, model)
+@pytest.mark.parametrize("name, dt", [("dft", 1e-3), ("dft-paper", 1e-3), ("dft-paper-whole", 1e-3), ("dft", 5e-4)])
+def test_dft_tracks_at_a_slow_rate(model, name, dt):
+    res = run(name, Scenario(duration=0.3, dt=dt), model)
     assert res.diverged_at is None
+
+
+def test_dft_paper_tracks_at_10khz(model):
+    """The printed DFT at the rate the rate analysis asks for: 1 s from flexion."""
+    res = run("dft-paper", Scenario(duration=1.0, dt=1e-4), model)
+    assert res.diverged_at is None, res.failure
+    assert np.abs(res.x1).max() < 2e-3 and np.abs(res.u_M).max() < 1.0
 
 
 def test_the_rate_analysis_explains_the_1khz_divergence(model):
@@ -51,32 +71,26 @@ def test_the_rate_analysis_explains_the_1khz_divergence(model):
     rows, lam, dt_max = rate_stability(model, ss.load_model(scale=5 / 6), traj.q, every=1000)
     assert 150 < lam[0] < 300 and 1e-4 < dt_max[0] < 2e-4
     assert dt_max[rows * 1e-3 >= 3.0].min() > 1e-3
-    bad = run("dft", Scenario(duration=0.3, dt=5e-4), model)
-    assert bad.diverged_at is not None
-    # the loop gain through the real plant, sensors and controller agrees with g lambda dt
+    # the loop gain through the real plant, sensors and controller: proportional to dt and at
+    # least g lambda dt (the analysis leaves out the slope K_z1 nu |z2|^(nu-1) of sig(z2)^nu, which
+    # adds at the state: 1.39 and 1.53 times the prediction at 1 and 0.1 ms, at the cft run's 20 ms state)
     from sprbm_control.laws import FiniteTimeGains
     g = FiniteTimeGains.paper()
     rate_gain = g.K_a1[0] + g.K_a2[0] * g.nu * g.delta_sig ** (g.nu - 1)
+    measured = {}
     for dt in (1e-3, 1e-4):
         sc = Scenario(duration=0.03, dt=dt)
-        measured = loop_gain_along(model, sc, "dft", run("cft", sc, model), [0.02])[0, 1]
+        measured[dt] = loop_gain_along(model, sc, "dft", run("cft", sc, model), [0.02])[0, 1]
         predicted = rate_gain * lam[0] * dt
-        assert abs(measured / predicted - 1) < 0.2
-        assert (measured > 2) == (dt == 1e-3)
+        assert 0.9 < measured[dt] / predicted < 1.7
+    assert 8.5 < measured[1e-3] / measured[1e-4] < 11.5
+    assert measured[1e-3] > 2 * 2          # far past the bound 2 at 1 kHz
 
 
-def test_failed_motor_is_survived(model, short):
-    res = run("rft", short, model, failed_motors=("C2",))
+def test_failed_motor_is_survived(model):
+    res = run("rft", Scenario(duration=3.0), model, failed_motors=("C2",))
     assert res.diverged_at is None and np.abs(res.x1).max() < 5e-3
     assert np.all(res.u_M[:, model.motors.index("C2")] == 0.0)
-
-
-def test_rft_from_flexion_on_the_free_bus(model):
-    """3 s from flexion (the worst-conditioned part of the scenario), free-floating bus."""
-    res = run("rft", Scenario(duration=3.0), model)
-    assert res.diverged_at is None
-    assert np.abs(res.u_M).max() < 1.0
-    assert np.abs(res.x1).max() < 1e-3
 
 
 def test_diagnostic_on_a_known_map():
@@ -101,7 +115,8 @@ def test_loop_gain_at_flexion(model):
     assert g_fixed < 1.0
 
 
-@pytest.mark.parametrize("name", ["rft", "rpd", "cft", "dft", "dft-coupled"])
+@pytest.mark.parametrize("name", ["rft", "rpd", "cft", "cft-paper", "cft-paper-free", "dft", "dft-paper",
+                                  "dft-paper-whole"])
 def test_compiled_loop_equals_the_python_loop(model, name):
     """closed_loop.py runs the same kernels as runner.control_step without Python between them:
     both loops must give the same run (DFT up to its divergence)."""
@@ -122,3 +137,38 @@ def test_compiled_loop_reports_a_failed_allocation(model):
     """cft with every C motor failed cannot move theta_12B: the compiled loop stops and says so."""
     res = run("cft", Scenario(duration=0.05), model, failed_motors=("C1", "C2", "C3"))
     assert res.diverged_at == 0.0 and "allocation" in res.failure
+
+
+def test_compiled_loop_equals_the_python_loop_with_noise_and_model_errors(model):
+    """The Monte Carlo's perturbations (per-body scatter, CoM offsets, an initial offset, F/T and
+    encoder noise) reach both loops alike, and change the run."""
+    rng = np.random.default_rng(8)
+    sc = Scenario(duration=0.2, body_scale=tuple(1 + 0.2 * rng.uniform(-1, 1, model.nb)),
+                  com_offset=tuple(map(tuple, rng.uniform(-5e-3, 5e-3, (model.nb, 3)))),
+                  initial_offset=tuple(rng.uniform(-1e-3, 1e-3, 5)), ft_noise=1e-3, encoder_noise=1e-5, noise_seed=3)
+    for name in ("rft", "cft", "dft-paper"):
+        a, b = run(name, sc, model), run(name, sc, model, compiled=False)
+        clean = run(name, Scenario(duration=0.2), model)
+        assert np.allclose(a.u_M, b.u_M, rtol=0, atol=1e-9 * max(1.0, np.abs(b.u_M).max())), name
+        n = min(len(a.t), len(clean.t))
+        assert np.abs(a.u_M[:n] - clean.u_M[:n]).max() > 1e-3, name
+        assert np.abs(a.x1[0]).max() > 1e-4          # the initial offset
+
+
+def test_the_second_stage_desired_motion(model):
+    """Scenario.of_stages((1, 2)): the same planner from maximum extension 1 to maximum extension
+    2 (Table II) over 10-20 s, at rest at 10 s and from 20 s on; theta_1 held."""
+    from sprbm_bringup.runner import desired_trajectory
+    from sprbm_sim.topology import topology
+    sc = Scenario.of_stages((1, 2))
+    assert (sc.t_track, sc.duration) == (20.0, 30.0)
+    tr = desired_trajectory(model, sc)
+    joints = topology(model).joints
+    for k, state in ((10000, "max_extension_1"), (20000, "max_extension_2")):
+        th = tr.independent_at(k)
+        want = [sc.theta1_end if j == "1" else model.states[state][j] for j in joints]
+        assert np.allclose(th[:, 0], want, atol=1e-12) and np.abs(th[:, 1:]).max() < 1e-12
+    mid = tr.independent_at(15000)
+    assert np.abs(mid[1:, 1]).min() > 1e-3 and mid[0, 1] == 0.0
+    with pytest.raises(ValueError, match="stages"):
+        Scenario.of_stages((2,))

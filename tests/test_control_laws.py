@@ -45,13 +45,16 @@ def test_finite_time_law_settles_faster_from_small_errors():
     assert 0 < t_small < 0.5 * t_big
 
 
-def test_pd_on_a_known_system():
-    """Eq. (50) at acceleration level on I q'' = u: K_P = 30, K_D = 20 with I = 1 gives the
-    characteristic roots of s^2 + 20 s + 30 (both real, slowest -1.633)."""
-    x, v, dt, I = 1.0, 0.0, 1e-4, 1.0
+def test_pd_on_a_known_system(model):
+    """rpd-paper's Eq. (50) (the project's law of joint #1) on I q'' = u - F_Tx with I = I_q0 = 1:
+    K_P = 30, K_D = 20 give the characteristic roots of s^2 + 20 s + 30 (both real, slowest
+    -1.633); the law's F_Tx cancels the bias."""
+    from sprbm_control.controllers.paper import PaperRPD
+    ctrl = PaperRPD(model)
+    x, v, dt, I, F_Tx = 1.0, 0.0, 1e-4, 1.0, 0.37
     for _ in range(int(3.0 / dt)):
-        u = -30 * x - 20 * v
-        v += dt * u / I
+        u = ctrl.joint_law(0, x, v, 0.0)(I, F_Tx, 0.0)
+        v += dt * (u - F_Tx) / I
         x += dt * v
     slow = -10 + np.sqrt(70)
     assert abs(x - np.exp(slow * 3.0) * 1.0 * (10 + np.sqrt(70)) / (2 * np.sqrt(70))) < 2e-3

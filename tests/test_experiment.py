@@ -1,5 +1,6 @@
-"""sprbm-experiment: bad input, the paper command's outputs, and the Monte Carlo's resume and
-reproducibility (tiny horizons; the full runs are `make paper` / `make montecarlo`)."""
+"""sprbm-experiment: bad input, the paper command's outputs against the reference runner, and
+the Monte Carlo's resume and reproducibility (short horizons; the full runs are `make paper` /
+`make montecarlo`)."""
 import json
 import os
 import subprocess
@@ -23,21 +24,33 @@ def test_bad_input_one_line_error(tmp_path, args, words):
     assert r.returncode != 0 and words in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
 
 
-def test_paper_command_writes_report_data_and_figures(tmp_path):
+def test_paper_command_writes_report_data_and_figures(tmp_path, model):
+    """1 s from flexion with the printed and the fair CFT and rft: results.json holds the errors of
+    the same runs through the Python reference loop (runner.run(compiled=False)), and the report
+    puts both sets beside the paper's figures."""
+    import numpy as np
+    from sprbm_bringup.report import metrics
+    from sprbm_bringup.runner import run
+    from sprbm_sim.scenario import Scenario
     out = tmp_path / "paper"
-    r = subprocess.run(EXP + ["paper", "--out", str(out), "--duration", "0.05", "--controller", "cft",
-                              "--controller", "rft", "--quick"], capture_output=True, text=True, timeout=300)
+    names = ("cft-paper", "cft", "rft")
+    r = subprocess.run(EXP + ["paper", "--out", str(out), "--duration", "1.0", "--quick"]
+                       + [a for n in names for a in ("--controller", n)], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
     res = json.loads((out / "results.json").read_text())
-    for name in ("cft", "rft"):
-        for key in ("tracking_angle_err", "tracking_rate_err", "stable_angle_err", "stable_rate_err",
-                    "controller_time_s", "wall_time_s"):
-            assert key in res[name]
-        assert res[name]["diverged_at"] is None and res[name]["tracking_angle_err"] < 1e-3
+    for name in names:
+        ref = metrics(run(name, Scenario(duration=1.0), model, compiled=False))
+        for key in ("tracking_angle_err", "tracking_rate_err"):
+            assert np.isclose(res[name][key], ref[key], rtol=1e-9, atol=0), (name, key)
+        assert res[name]["diverged_at"] is None and np.isnan(res[name]["stable_angle_err"])
+        assert res[name]["tracking_angle_err"] > 1e-6
+    assert res["cft-paper"]["tracking_angle_err"] != res["cft"]["tracking_angle_err"]
     text = (out / "report.md").read_text()
-    assert "Table III" in text and "9.06e-04" in text and "Table IV" in text
-    for f in ("fig07_desired.png", "fig08_torque_cft.png", "fig15_errors_rft.png", "motors_rft.png",
-              "timeseries_rft.npz", "animation_rft.gif"):
+    assert "Table III, side by side" in text and "9.06e-04 / " in text and "Table IV" in text
+    assert "What the improved set changes" in text and "| `cft` | the bus enters" in text
+    assert "**`cft-paper`** (printed CFT)" in text
+    for f in ("fig07_desired.png", "fig08_torque_cft-paper.png", "fig08_torque_cft.png", "fig15_errors_rft.png",
+              "motors_rft.png", "timeseries_rft.npz", "animation_rft.gif"):
         assert (out / f).stat().st_size > 1000, f
 
 
@@ -72,3 +85,59 @@ def test_errors_summary_says_when_a_run_has_no_stable_stage():
         "tracking 1.00e-04 rad, stable 2.00e-05 rad"
     assert errors_summary(dict(tracking_angle_err=1e-4, stable_angle_err=float("nan"))) == \
         "tracking 1.00e-04 rad, stable none (the run ends within the tracking stage)"
+
+
+def test_montecarlo_draws_are_a_function_of_the_seed_and_the_run():
+    from sprbm_bringup.experiment import mc_draws
+    meta = dict(seed=4, body_scatter=0.2, com_offset=0.01, initial_offset=0.003)
+    a, b, c = mc_draws(meta, 3, 30), mc_draws(meta, 3, 30), mc_draws(meta, 4, 30)
+    assert a == b and a["body_scale"] != c["body_scale"]
+    import numpy as np
+    assert np.all(np.abs(np.array(a["body_scale"]) - 1) <= 0.2) and np.ptp(a["body_scale"]) > 0.1
+    assert np.abs(np.array(a["com_offset"])).max() <= 0.01 and np.array(a["com_offset"]).shape == (30, 3)
+    assert np.abs(np.array(a["initial_offset"])).max() <= 0.003
+    off = mc_draws(dict(meta, body_scatter=0.0, com_offset=0.0, initial_offset=0.0), 3, 30)
+    assert off["body_scale"] is None and off["com_offset"] is None and off["initial_offset"] is None
+
+
+def test_montecarlo_switches_change_the_runs_and_are_listed(tmp_path, model):
+    """Each switch of `montecarlo` reaches the run: per-body scatter and CoM offsets of the
+    controllers' model, the plant's initial offset, F/T and encoder noise; the summary states
+    the ranges and lists the worst runs; two controllers see the same draws."""
+    import numpy as np
+    base = ["montecarlo", "--duration", "0.3", "--seed", "2", "--workers", "1", "--runs", "1"]
+    plain, pert = tmp_path / "plain", tmp_path / "pert"
+    r = subprocess.run(EXP + base + ["--out", str(plain)], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    r = subprocess.run(EXP + base + ["--out", str(pert), "--body-scatter", "0.2", "--com-offset", "0.005",
+                                     "--initial-offset", "0.001", "--ft-noise", "1e-3", "--encoder-noise", "1e-5",
+                                     "--controller", "rft", "--controller", "cft"],
+                       capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    p0 = json.loads((plain / "runs.jsonl").read_text().splitlines()[0])
+    recs = {x["controller"]: x for x in map(json.loads, (pert / "runs.jsonl").read_text().splitlines())}
+    assert set(recs) == {"rft", "cft"}
+    assert recs["rft"]["body_scale"] == recs["cft"]["body_scale"] and len(recs["rft"]["body_scale"]) == model.nb
+    assert recs["rft"]["diss_rate"] == p0["diss_rate"]
+    assert recs["rft"]["tracking_angle_err"] > 2 * p0["tracking_angle_err"]    # the initial offset at least
+    text = (pert / "summary.md").read_text()
+    for words in ("U(0.8, 1.2)", "U(-0.005, 0.005) m", "U(-0.001, 0.001) rad", "N(0, 0.001)", "N(0, 1e-05)",
+                  "Worst runs", "## cft"):
+        assert words in text, words
+    assert (pert / "fig17_montecarlo_rft.png").exists() and (pert / "fig17_montecarlo_cft.png").exists()
+    r = subprocess.run(EXP + base + ["--out", str(tmp_path / "x"), "--body-scatter", "1.5"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "--body-scatter" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_paper_command_runs_the_second_stage(tmp_path):
+    """--stages 1,2: Fig. 6's stages 1 and 2 in a row (30 s: 20 s tracking, 10 s stable)."""
+    out = tmp_path / "s12"
+    r = subprocess.run(EXP + ["paper", "--out", str(out), "--stages", "1,2", "--controller", "rft", "--quick",
+                              "--no-figures"], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0, r.stderr
+    res = json.loads((out / "results.json").read_text())["rft"]
+    assert res["duration"] == 30.0 and res["diverged_at"] is None
+    assert 1e-6 < res["tracking_angle_err"] < 1e-3 and res["stable_angle_err"] < 1e-4
+    r = subprocess.run(EXP + ["paper", "--out", str(out), "--stages", "2"], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2 and "stages" in r.stderr and len(r.stderr.strip().splitlines()) == 1

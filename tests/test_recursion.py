@@ -11,6 +11,12 @@ from sprbm_control.paper_recursion import Inbound
 JOINTS = ("1", "11", "21", "31", "12B")
 
 
+@pytest.fixture(scope="module")
+def pin_tree(model):
+    pr = pytest.importorskip("pinocchio_ref")
+    return pr.PinTree(model)
+
+
 def test_recursion_reproduces_applied_torques(model):
     rng = np.random.default_rng(3)
     q = random_configuration(model, rng)
@@ -83,3 +89,50 @@ def test_a_backward_pass_needs_every_childs_message(model):
         core.backward({"11": msg, "21": msg})
     out = core.backward({c: msg for c in core.children})
     assert np.all(np.isfinite(out.I_1)) and np.abs(out.I_1).max() > 0
+
+
+def _bus_rooted_prediction(model, plant, qdd_true):
+    """What the bus-rooted passes (rft/rpd's fused kernel) predict at the plant's state when each
+    joint is commanded its true acceleration: (u_M, the bus's acceleration [omega'; v'] body)."""
+    from sprbm_control.controllers.recursive import RPD
+    from sprbm_control.interface import Desired, Measurement
+    from sprbm_sim.sensors import SensorLayout
+    from sprbm_sim.topology import topology
+    joints = topology(model).joints
+    iq = [model.q_idx[model.body(j)] for j in joints]
+    iv = [model.v_idx[model.body(j)] for j in joints]
+    ctrl = RPD(model)                       # x1 = x2 = 0 below: the law commands q_d'' exactly
+    r = SensorLayout(model).read(plant)
+    des = np.stack([plant.q[iq], plant.v[iv], qdd_true[iv]], axis=1)
+    meas = Measurement(0, 0.0, plant.q, plant.v, plant.cut_wrenches(), plant.cut_angles(), readings=r)
+    ctrl.update(meas, Desired(plant.q, plant.v, qdd_true, des), plant.bus_wrench)
+    w = ctrl.workspace
+    passive = [i for i, a in enumerate(ctrl.stack.active) if not a][0]
+    u_C = ctrl.parts[passive, 0]
+    return ctrl.motor_torques, w.b6[5] + u_C * w.b6[6]
+
+
+def test_bus_rooted_passes_predict_the_constrained_dynamics(model, pin_tree):
+    """The oracle for rft/rpd's recursion: at random closed states with random speeds, motor
+    torques and bus wrench, the plant's constrained forward dynamics gives q''; commanded those
+    joint accelerations, the bus-rooted passes (fed the F/T readings the plant produces with those
+    torques) must return the applied motor torques and predict the bus's true acceleration, to
+    1e-9. Pinocchio's mass matrix and bias confirm the plant's q'' (G^T (M q'' + h - tau) = 0)."""
+    from sprbm_control.trajectory import DesiredTrajectory
+    from sprbm_sim.scenario import Scenario
+    rng = np.random.default_rng(5)
+    traj = DesiredTrajectory(model, Scenario(duration=20.0))
+    c = [model.motors.index(m) for m in model.motors if m.startswith("C")]
+    for k in rng.integers(0, len(traj.q), 4):
+        plant = ss.Plant(model, traj.q[k], 0.3 * rng.standard_normal(11))
+        u_M = 0.2 * rng.standard_normal(len(model.motors))
+        u_M[c] = u_M[c[0]]                 # the bus-rooted recursion's C motors share u_C
+        plant.u_M, plant.bus_wrench = u_M, rng.standard_normal(6)
+        plant.evaluate()
+        qdd = plant.vdot
+        d = plant.data
+        res = d.G.T @ (pin_tree.mass_matrix(plant.q) @ qdd + pin_tree.bias(plant.q, plant.v) - d.tau)
+        assert np.abs(res).max() < 1e-9
+        u_pred, a_bus = _bus_rooted_prediction(model, plant, qdd)
+        assert np.abs(u_pred - u_M).max() < 1e-9, (u_pred, u_M)
+        assert np.abs(a_bus - np.concatenate([qdd[3:6], qdd[0:3]])).max() < 1e-9

@@ -37,7 +37,9 @@ ALLOWED = {
         "simulator": {f"{S}/motor_torques", f"{S}/bus_wrench", f"{S}/ready"},
     },
     "cft": {
-        "centralized_controller": {T.MECHANISM},           # the one node that may, and says so
+        # the one node that may read the ground truth, and says so; the fair cft also reads this
+        # step's bus wrench (what rft's bus root has)
+        "centralized_controller": {T.MECHANISM, f"{S}/bus_wrench"},
         "bus_controller": {f"{S}/bus_state"},
         "allocator": {f"{S}/joint_torque", T.MOTOR_MAP},
         "simulator": {f"{S}/motor_torques", f"{S}/bus_wrench", f"{S}/ready"},

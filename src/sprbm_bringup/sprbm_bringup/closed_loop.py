@@ -25,7 +25,7 @@ import numpy as np
 
 from sprbm_control.allocation import G_IM_kernel, allocate_from_table, allocate_kernel
 from sprbm_control.bus import BUS_SCRATCH_SHAPE, bus_law_into
-from sprbm_control.controllers.cft import cft_kernel
+from sprbm_control.controllers.cft import SCRATCH_SHAPE as CFT_SCRATCH, cft_kernel
 from sprbm_control.controllers.dft import dft_coupled_kernel, dft_law_kernel
 from sprbm_control.distributed import combine_torques_kernel
 from sprbm_control.laws import ft_acceleration_table
@@ -34,7 +34,7 @@ from sprbm_sim._jit import cycle_counter, njit
 from sprbm_sim.closure import cut_angles_kernel
 from sprbm_sim.fastmath import quat_rot_into
 from sprbm_sim.plant import generalized_force, reduced_terms_kernel, rk4_kernel, sensor_wrenches_kernel
-from sprbm_sim.sensors import gather_readings_kernel, layout_of
+from sprbm_sim.sensors import add_noise_kernel, gather_readings_kernel, layout_of
 
 RECURSIVE, CENTRALIZED, DECENTRALIZED, DECENTRALIZED_COUPLED = 0, 1, 2, 3
 # the branch of each built-in controller (its class's compiled_kind); any other runs the Python loop
@@ -125,6 +125,8 @@ class ControllerArgs(NamedTuple):
     support: np.ndarray
     d: tuple
     alive_motors: np.ndarray
+    cft_bus: int                # CFT: how the bus enters (controllers.cft: BUS_IGNORED, BUS_FREE, BUS_WRENCH)
+    dft_whole: bool             # dft-paper-whole: F*_i the whole i-th entry of F_t (controllers.dft)
 
 
 class Records(NamedTuple):
@@ -141,14 +143,15 @@ class Records(NamedTuple):
 
 
 @njit
-def closed_loop_kernel(spec, plant, des, bus, lay, rd, ctrl, out):
+def closed_loop_kernel(spec, plant, des, bus, lay, rd, noise, ctrl, out):
     """Runs steps 0..n; returns (end code, last step, plant status, residual, sigma_min). lay, rd:
-    where each subsystem's reading comes from, and the readings' buffers (sprbm_sim.sensors)."""
+    where each subsystem's reading comes from, and the readings' buffers; noise: the sensors'
+    SensorNoise (sprbm_sim.sensors), also on the whole state that a centralized controller reads."""
     kind, n, dt, iq, iv, max_angle, max_torque = spec
     kd, support, ind, dep, motor_v, motor_c, q, vI, d = plant
     des_q, des_v, des_a, A_ed, Om_d, Om_dd, r_d, V_d, V_dd, dist, des_j = des
     m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig = bus
-    kdn, rec, sch, supn, dn, alive_motors = ctrl
+    kdn, rec, sch, supn, dn, alive_motors, cft_bus, dft_whole = ctrl
     x1_rec, x2_rec, uI_rec, uM_rec, ub_rec, bus_err, q_rec, v_rec, ctrl_cycles = out
     nc = kd.cut_a.shape[0]
     nm = motor_v.shape[0]
@@ -167,6 +170,8 @@ def closed_loop_kernel(spec, plant, des, bus, lay, rd, ctrl, out):
     A = np.zeros((nj, nm))
     A_eb = np.zeros((3, 3))
     u_b = np.zeros(6)
+    cft_s = np.zeros(CFT_SCRATCH)
+    qm, vm = q.copy(), d.v.copy()           # the measured whole state (with the encoders' noise)
     wb = np.zeros(BUS_SCRATCH_SHAPE)        # bus_law_into's scratch; its row 0 is x1 = [r_e; Psi_e]
     for k in range(n + 1):
         v = d.v
@@ -175,6 +180,7 @@ def closed_loop_kernel(spec, plant, des, bus, lay, rd, ctrl, out):
         sensor_wrenches_kernel(kd, dep, motor_c, u_M, d, ft)
         cut_angles_kernel(kd, d.R, angles, d.s3)
         gather_readings_kernel(lay, q, v, angles, d.J_axis, ft, rd)
+        add_noise_kernel(lay, noise, k, rd)
         quat_rot_into(rd.bus_q[3:7], A_eb)
         if not bus_law_into(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig, rd.bus_q[:3], A_eb,
                             rd.bus_v[:3], rd.bus_v[3:6], A_ed[k], Om_d[k], Om_dd[k], r_d[k], V_d[k], V_dd[k], u_b, wb):
@@ -204,12 +210,19 @@ def closed_loop_kernel(spec, plant, des, bus, lay, rd, ctrl, out):
             dft_law_kernel(k, sch.M_ii, sch.c, rec.gains, ex1, ex2, eqd, rate, u_I)
             allocate_from_table(sch.P, k, u_I, u_M)
         else:
-            ft_acceleration_table(x1, x2, qdd, rec.gains, a_cmd)
+            for r in range(q.shape[0]):
+                qm[r] = q[r] + (noise.q[k, r] if noise.on else 0.0)
+            for r in range(v.shape[0]):
+                vm[r] = v[r] + (noise.v[k, r] if noise.on else 0.0)
+            for i in range(nj):
+                ex1[i] = qm[iq[i]] - des_q[k, iq[i]]
+                ex2[i] = vm[iv[i]] - des_v[k, iv[i]]
+            ft_acceleration_table(ex1, ex2, qdd, rec.gains, a_cmd)
             if kind == CENTRALIZED:
-                reduced_terms_kernel(kdn, supn, ind, dep, q, v, dn)
-                cft_kernel(dn.Mr, dn.F, a_cmd, des_a[k, :6], u_I)
+                reduced_terms_kernel(kdn, supn, ind, dep, qm, vm, dn)
+                cft_kernel(dn.Mr, dn.F, a_cmd, u_b, cft_bus, u_I, cft_s)
             else:
-                dft_coupled_kernel(kdn, supn, ind, dep, q, v, dn, a_cmd, u_I)
+                dft_coupled_kernel(kdn, supn, ind, dep, qm, vm, dn, a_cmd, dft_whole, u_I)
             G_IM_kernel(d.G, d.J_axis, motor_v, motor_c, A)
             if not allocate_kernel(A, alive_motors, u_I, u_M):
                 return END_ALLOCATION, k, 0, 0.0, 0.0
@@ -278,9 +291,10 @@ def run_compiled(ctrl, kind, sc, traj, plant, bus, alloc, iq, iv, rec, limits):
         DesiredArgs(f(qd), f(vd), f(ad), A_ed, Om, Om_dot, r_d, V_d, V_dd, f(dist), des_j),
         BusLawArgs(bus.m_b0, bus.J_b0, bus.M_b, f(g.K_b1), f(g.K_b2), f(g.beta_b), float(g.gamma_b),
                    float(g.lam_sig), float(g.delta_sig)),
-        lay.arrays, lay.empty(),
+        lay.arrays, lay.empty(), sc.sensor_noise(m, n),
         ControllerArgs(nominal.kd, recursive, schedule, red.support if red is not None else plant.support,
-                       red.data if red is not None else plant.data, np.array(alloc.alive, dtype=np.bool_)),
+                       red.data if red is not None else plant.data, np.array(alloc.alive, dtype=np.bool_),
+                       int(getattr(ctrl, "bus_mode", 0)), bool(getattr(ctrl, "whole", False))),
         Records(rec["x1"], rec["x2"], rec["u_I"], rec["u_M"], rec["u_b"], rec["bus_err"], rec["q"], rec["v"],
                 rec["cycles"]))
     wall = time.perf_counter() - w0

@@ -19,8 +19,9 @@ import numpy as np
 
 warnings.filterwarnings("ignore", module="numba")
 
-# `paper` runs every registered controller (sprbm_control.registry), the paper's four first
-PAPER_ORDER = ("cft", "dft", "rpd-paper", "rft-paper", "rpd", "rft")
+# `paper` runs every registered controller (sprbm_control.registry): the paper's four as printed,
+# the improved four, then the rest (the alternative readings, jpd, any added controller)
+PAPER_ORDER = ("cft-paper", "dft-paper", "rpd-paper", "rft-paper", "cft", "dft", "rpd", "rft")
 
 
 def paper_set():
@@ -47,16 +48,28 @@ def _out_dir(path):
     return path
 
 
+def _stages(text):
+    try:
+        return tuple(int(x) for x in str(text).split(",") if x.strip())
+    except ValueError:
+        raise UsageError(f"--stages: expected 1 or 1,2, got {text!r}") from None
+
+
 def _scenario(args, mass_ratio=None):
     from sprbm_sim.scenario import Scenario
     if not (args.dt > 0 and np.isfinite(args.dt)):
         raise UsageError(f"--dt must be a positive number of seconds, got {args.dt}")
-    if not (args.duration > 0 and np.isfinite(args.duration)):
+    if args.duration is not None and not (args.duration > 0 and np.isfinite(args.duration)):
         raise UsageError(f"--duration must be positive, got {args.duration}")
     r = args.mass_ratio if mass_ratio is None else mass_ratio
     if not (r > 0):
         raise UsageError(f"--mass-ratio must be positive, got {r}")
-    return Scenario(dt=args.dt, duration=args.duration, mass_ratio=r)
+    try:
+        sc = Scenario.of_stages(_stages(args.stages), dt=args.dt, duration=args.duration, mass_ratio=r)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    args.duration = sc.duration            # what the rest of the command (and sweep.json) uses
+    return sc
 
 
 def _failed(text, model):
@@ -137,7 +150,8 @@ def _stability_study(model, sc, names, runs, results, out):
     from .diagnostics import loop_gain_along
     from .runner import run
     notes = ["## Why the paper's recursive controllers diverge on the free bus", ""]
-    for n in [x for x in ("rft-paper", "rpd-paper") if x in names]:
+    from .report import set_members
+    for n in [x for x in ("rft-paper", "rpd-paper", "rpd-paper-rd") if x in names]:
         res = run(n, sc, model, bus_held=True)
         key = f"{n} (bus held)"
         results[key] = report.metrics(res)
@@ -154,7 +168,8 @@ def _stability_study(model, sc, names, runs, results, out):
         t_end = min(sc.duration, sc.t_track)
         times = np.arange(0.02, t_end, max(0.25, t_end / 40))
         curves = {}
-        for n in names:
+        members = set_members({n: None for n in names})       # the two sets' eight
+        for n in [x for x in names if any(x in m.values() for m in members.values())]:
             curves[n] = loop_gain_along(model, sc, n, ref, times)
         for n in [x for x in ("rft-paper",) if x in names]:
             curves[n + " (bus held)"] = loop_gain_along(model, sc, n, ref, times, bus_held=True)
@@ -168,7 +183,7 @@ def _stability_study(model, sc, names, runs, results, out):
                 i = int(np.argmax(c[:, 1]))
                 notes.append(f"| {n} | {c[i, 1]:.4f} | {c[i, 0]:.2f} | {c[:, 1].min():.4f} |")
                 results.setdefault("loop_gain", {})[n] = c.tolist()
-    notes += _dft_rates(model, sc, [n for n in ("dft", "dft-coupled") if n in names], results)
+    notes += _dft_rates(model, sc, [n for n in ("dft-paper", "dft") if n in names], results)
     return notes
 
 
@@ -245,19 +260,42 @@ def _plot_loop_gain(curves, out):
 _MC_MODELS = {}
 
 
+def mc_draws(meta, idx, nb):
+    """Run idx's perturbations, a pure function of the sweep's seed and the run's index (the same
+    on any number of workers): each body's mass/inertia factor U(1 - s, 1 + s), each body's
+    centre-of-mass offset U(-d, d) per axis (m), each independent joint's initial angle offset
+    U(-a, a) (rad), the sensor-noise seed. None for a switch that is off."""
+    rng = np.random.default_rng([meta["seed"], idx])
+    s, d, a = meta["body_scatter"], meta["com_offset"], meta["initial_offset"]
+    return dict(body_scale=(1.0 + rng.uniform(-s, s, nb)).tolist() if s > 0 else None,
+                com_offset=rng.uniform(-d, d, (nb, 3)).tolist() if d > 0 else None,
+                initial_offset=rng.uniform(-a, a, 5).tolist() if a > 0 else None,
+                noise_seed=int(rng.integers(2 ** 31)))
+
+
 def _mc_one(job):
-    idx, ratio, ctrl, duration, dt, config = job
+    idx, ratio, ctrl, meta = job
     import sprbm_sim as ss
     from sprbm_sim.scenario import Scenario
     from . import report
     from .runner import run
+    config = meta["config"]
     if config not in _MC_MODELS:         # one model per worker: the desired motion is built once
         _MC_MODELS[config] = ss.load_model(config)
     model = _MC_MODELS[config]
-    sc = Scenario(dt=dt, duration=duration, mass_ratio=ratio)
-    res = run(ctrl, sc, model)
-    m = report.metrics(res)
-    m.update(index=idx, diss_rate=ratio, controller=ctrl)
+    draw = mc_draws(meta, idx, model.nb)
+    tup = lambda x: None if x is None else tuple(map(tuple, x)) if isinstance(x[0], list) else tuple(x)
+    sc = Scenario.of_stages(meta["stages"], dt=meta["dt"], duration=meta["duration"], mass_ratio=ratio,
+                            body_scale=tup(draw["body_scale"]),
+                  com_offset=tup(draw["com_offset"]), initial_offset=tup(draw["initial_offset"]),
+                  ft_noise=meta["ft_noise"], encoder_noise=meta["encoder_noise"], noise_seed=draw["noise_seed"])
+    try:
+        m = report.metrics(run(ctrl, sc, model))
+    except (ss.SimulationError, ValueError) as exc:      # e.g. a perturbed start that does not close:
+        m = dict(tracking_angle_err=None, tracking_rate_err=None, stable_angle_err=None,   # a row, not a lost sweep
+                 stable_rate_err=None, diverged_at=0.0, failure=f"{type(exc).__name__}: {exc}", dt=sc.dt,
+                 duration=sc.duration, mass_ratio=ratio)
+    m.update(index=idx, diss_rate=ratio, controller=ctrl, **{k: v for k, v in draw.items() if v is not None})
     return m
 
 
@@ -269,14 +307,24 @@ def cmd_montecarlo(args):
         raise UsageError(f"--workers must be at least 1, got {args.workers}")
     if not (0 < args.low < args.high):
         raise UsageError(f"need 0 < --low < --high, got {args.low}, {args.high}")
-    if args.controller not in CONTROLLERS:
-        raise UsageError(f"unknown controller {args.controller!r}")
+    controllers = args.controller or ["rft"]
+    for c in controllers:
+        if c not in CONTROLLERS:
+            raise UsageError(f"unknown controller {c!r}; choose from {', '.join(CONTROLLERS)}")
+    if not (0 <= args.body_scatter < 1):
+        raise UsageError(f"--body-scatter must be in [0, 1), got {args.body_scatter}")
+    for name in ("com_offset", "initial_offset", "ft_noise", "encoder_noise"):
+        v = getattr(args, name)
+        if not (v >= 0 and np.isfinite(v)):
+            raise UsageError(f"--{name.replace('_', '-')} must be a non-negative number, got {v}")
     _scenario(args, 1.0)
     out = _out_dir(args.out)
     rates = np.random.default_rng(args.seed).uniform(args.low, args.high, args.runs)   # same seed, same sweep
     path = os.path.join(out, "runs.jsonl")
-    meta = dict(seed=args.seed, runs=args.runs, low=args.low, high=args.high, controller=args.controller,
-                duration=args.duration, dt=args.dt)
+    meta = dict(seed=args.seed, runs=args.runs, low=args.low, high=args.high, controllers=controllers,
+                duration=args.duration, dt=args.dt, stages=list(_stages(args.stages)), body_scatter=args.body_scatter, com_offset=args.com_offset,
+                initial_offset=args.initial_offset, ft_noise=args.ft_noise, encoder_noise=args.encoder_noise,
+                config=args.config)
     meta_path = os.path.join(out, "sweep.json")
     done = {}
     if args.resume and os.path.exists(path):
@@ -293,19 +341,18 @@ def cmd_montecarlo(args):
                         rec = json.loads(line)
                     except json.JSONDecodeError:
                         continue            # a line cut by an interruption is redone
-                    done[rec["index"]] = rec
+                    done[(rec["controller"], rec["index"])] = rec
         # keep only complete records, so that appending cannot glue onto a cut line
         tmp = path + ".tmp"
         with open(tmp, "w") as fh:
-            for i in sorted(done):
-                fh.write(json.dumps(done[i]) + "\n")
+            for key in sorted(done):
+                fh.write(json.dumps(done[key]) + "\n")
         os.replace(tmp, path)
     elif os.path.exists(path):
         os.remove(path)
     with open(meta_path, "w") as fh:
         json.dump(meta, fh)
-    jobs = [(i, float(rates[i]), args.controller, args.duration, args.dt, args.config)
-            for i in range(args.runs) if i not in done]
+    jobs = [(i, float(rates[i]), c, meta) for c in controllers for i in range(args.runs) if (c, i) not in done]
     print(f"montecarlo: {len(done)} runs already done, {len(jobs)} to go, {args.workers} worker(s)", flush=True)
     t0 = time.perf_counter()
     with open(path, "a") as fh:
@@ -319,52 +366,95 @@ def cmd_montecarlo(args):
             for k, rec in enumerate(it, 1):
                 fh.write(json.dumps(rec) + "\n")
                 fh.flush()
-                done[rec["index"]] = rec
+                done[(rec["controller"], rec["index"])] = rec
                 if k % max(1, len(jobs) // 20) == 0 or k == len(jobs):
                     print(f"  {k}/{len(jobs)} runs, {time.perf_counter() - t0:.0f} s", flush=True)
         finally:
             if pool is not None:
                 pool.terminate()
     wall = time.perf_counter() - t0
-    recs = [done[i] for i in sorted(done)]
-    _mc_summary(recs, out, wall, meta)
+    _mc_summary([done[k] for k in sorted(done)], out, wall, meta)
     return 0
+
+
+def _mc_ranges(meta):
+    """The sweep's perturbations in words, for the summary."""
+    out = [f"diss-rate (controller masses / Table I) ~ U({meta['low']}, {meta['high']}), one per run (Fig. 16)"]
+    if meta["body_scatter"] > 0:
+        out.append(f"each body's mass and inertia in the controllers' model × U({1 - meta['body_scatter']:g}, "
+                   f"{1 + meta['body_scatter']:g}), a factor of its own on top of the diss-rate")
+    if meta["com_offset"] > 0:
+        out.append(f"each body's centre of mass in the controllers' model moved by U(-{meta['com_offset']:g}, "
+                   f"{meta['com_offset']:g}) m per axis")
+    if meta["initial_offset"] > 0:
+        out.append(f"each independent joint's initial angle U(-{meta['initial_offset']:g}, {meta['initial_offset']:g}) rad "
+                   "off the desired start (the plant's loops closed again)")
+    if meta["ft_noise"] > 0:
+        out.append(f"F/T readings + N(0, {meta['ft_noise']:g}) N·m / N, each sensor and step")
+    if meta["encoder_noise"] > 0:
+        out.append(f"every encoder (revolute joints, C motors) + N(0, {meta['encoder_noise']:g}) rad and rad/s, "
+                   "each sensor and step (also on the state a centralized controller reads)")
+    return out
 
 
 def _mc_summary(recs, out, wall, meta):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    r = np.array([x["diss_rate"] for x in recs])
     keys = ("tracking_angle_err", "tracking_rate_err", "stable_angle_err", "stable_rate_err")
-    vals = {k: np.array([x[k] if x[k] is not None else np.nan for x in recs], dtype=float) for k in keys}
-    div = sum(1 for x in recs if x["diverged_at"] is not None)
-    fig, ax = plt.subplots(figsize=(5, 3.4))
-    ax.hist(r, bins=20)
-    ax.set(xlabel="diss-rate (controller masses / Table I)", ylabel="runs", title="Fig. 16: distribution of diss-rate")
-    fig.tight_layout()
-    fig.savefig(os.path.join(out, "fig16_diss_rate.png"), dpi=90)
-    plt.close(fig)
-    fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
-    ax[0].semilogy(r, vals["tracking_angle_err"], ".", label="tracking")
-    ax[0].semilogy(r, vals["stable_angle_err"], ".", label="stable")
-    ax[1].semilogy(r, vals["tracking_rate_err"], ".", label="tracking")
-    ax[1].semilogy(r, vals["stable_rate_err"], ".", label="stable")
-    ax[0].set(xlabel="diss-rate", ylabel="max |angle error| (rad)")
-    ax[1].set(xlabel="diss-rate", ylabel="max |rate error| (rad/s)")
-    ax[0].legend()
-    fig.suptitle(f"Fig. 17: {meta['controller']} over {len(recs)} Monte Carlo runs")
-    fig.tight_layout()
-    fig.savefig(os.path.join(out, "fig17_montecarlo.png"), dpi=90)
-    plt.close(fig)
-    lines = [f"# Monte Carlo: {len(recs)} runs of the paper's scenario with {meta['controller']}", "",
-             f"diss-rate ~ U({meta['low']}, {meta['high']}), seed {meta['seed']}; {div} diverged; "
-             f"{wall:.0f} s wall for the runs done in this call.", "",
-             "| error | min | median | max |", "|---|---|---|---|"]
-    for k in keys:
-        v = vals[k][np.isfinite(vals[k])]
-        if len(v):
-            lines.append(f"| {k} | {v.min():.2e} | {np.median(v):.2e} | {v.max():.2e} |")
+    lines = [f"# Monte Carlo: {meta['runs']} draws of the paper's scenario, {', '.join(meta['controllers'])}", "",
+             f"Seed {meta['seed']}, {meta['duration']:g} s at dt = {meta['dt']:g} s; {wall:.0f} s wall for the runs done "
+             "in this call. Perturbations (the same draws for every controller):", "",
+             *[f"- {x}" for x in _mc_ranges(meta)], ""]
+    for ctrl in meta["controllers"]:
+        rc = [x for x in recs if x["controller"] == ctrl]
+        if not rc:
+            continue
+        r = np.array([x["diss_rate"] for x in rc])
+        vals = {k: np.array([x[k] if x[k] is not None else np.nan for x in rc], dtype=float) for k in keys}
+        div = [x for x in rc if x["diverged_at"] is not None]
+        tag = "" if len(meta["controllers"]) == 1 else f"_{ctrl}"
+        fig, ax = plt.subplots(figsize=(5, 3.4))
+        ax.hist(r, bins=20)
+        ax.set(xlabel="diss-rate (controller masses / Table I)", ylabel="runs", title="Fig. 16: distribution of diss-rate")
+        fig.tight_layout()
+        fig.savefig(os.path.join(out, f"fig16_diss_rate{tag}.png"), dpi=90)
+        plt.close(fig)
+        fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
+        ok = np.array([x["diverged_at"] is None for x in rc])
+        for j, (a_key, b_key, lab) in enumerate((("tracking_angle_err", "stable_angle_err", "angle (rad)"),
+                                                 ("tracking_rate_err", "stable_rate_err", "rate (rad/s)"))):
+            ax[j].semilogy(r[ok], vals[a_key][ok], ".", label="tracking")
+            ax[j].semilogy(r[ok], vals[b_key][ok], ".", label="stable")
+            if np.any(~ok):
+                ax[j].semilogy(r[~ok], vals[a_key][~ok], "x", color="r", label="diverged (error until then)")
+            ax[j].set(xlabel="diss-rate", ylabel=f"max |{lab.split()[0]} error| {lab.split()[1]}")
+        ax[0].legend(fontsize=8)
+        fig.suptitle(f"Fig. 17: {ctrl} over {len(rc)} Monte Carlo runs")
+        fig.tight_layout()
+        fig.savefig(os.path.join(out, f"fig17_montecarlo{tag}.png"), dpi=90)
+        plt.close(fig)
+        lines += [f"## {ctrl}: {len(rc)} runs, {len(div)} diverged (figures fig16_diss_rate{tag}.png, "
+                  f"fig17_montecarlo{tag}.png)", "", "| error | min | median | 90th percentile | max |", "|---|---|---|---|---|"]
+        for k in keys:
+            v = vals[k][ok & np.isfinite(vals[k])]
+            if len(v):
+                lines.append(f"| {k} (runs that ended) | {v.min():.2e} | {np.median(v):.2e} | {np.percentile(v, 90):.2e} | {v.max():.2e} |")
+        worst = sorted(rc, key=lambda x: (x["diverged_at"] is None, -(x["tracking_angle_err"] or np.inf)))[:5]
+        lines += ["", "Worst runs (diverged first, then the largest tracking error):", "",
+                  "| run | diss-rate | result | tracking angle (rad) | body factors (min-max) | CoM offset (max, m) | initial offset (max, rad) |",
+                  "|---|---|---|---|---|---|---|"]
+        for x in worst:
+            res = "ok" if x["diverged_at"] is None else f"diverged at {x['diverged_at']:.3f} s" + \
+                (f" ({x['failure']})" if x.get("tracking_angle_err") is None else "")
+            bs = x.get("body_scale")
+            co = x.get("com_offset")
+            io = x.get("initial_offset")
+            err = x.get("tracking_angle_err")
+            lines.append(f"| {x['index']} | {x['diss_rate']:.3f} | {res} | {'—' if err is None else '%.2e' % err} | "
+                         f"{'%.3f-%.3f' % (min(bs), max(bs)) if bs else '—'} | "
+                         f"{'%.4f' % np.abs(co).max() if co else '—'} | {'%.4f' % np.abs(io).max() if io else '—'} |")
+        lines.append("")
     with open(os.path.join(out, "summary.md"), "w") as fh:
         fh.write("\n".join(lines) + "\n")
     print("\n".join(lines))
@@ -388,10 +478,20 @@ def main(argv=None):
     m.add_argument("--resume", action="store_true")
     m.add_argument("--low", type=float, default=0.5, help="diss-rate range (the paper does not print it)")
     m.add_argument("--high", type=float, default=1.5)
-    m.add_argument("--controller", default="rft")
+    m.add_argument("--controller", action="append", help="repeatable (default rft); each runs every draw")
+    m.add_argument("--body-scatter", type=float, default=0.0,
+                   help="each body's mass and inertia in the controllers' model times U(1-s, 1+s) of its own")
+    m.add_argument("--com-offset", type=float, default=0.0,
+                   help="each body's centre of mass in the controllers' model moved by U(-d, d) m per axis")
+    m.add_argument("--initial-offset", type=float, default=0.0,
+                   help="each independent joint's initial angle off the desired start by U(-a, a) rad")
+    m.add_argument("--ft-noise", type=float, default=0.0, help="F/T readings' noise, std in N·m and N")
+    m.add_argument("--encoder-noise", type=float, default=0.0, help="encoders' noise, std in rad (rad/s for rates)")
     for q in (p, m):
         q.add_argument("--dt", type=float, default=1e-3)
-        q.add_argument("--duration", type=float, default=20.0)
+        q.add_argument("--duration", type=float, default=None, help="s (default: 10 per stage + 10 stable)")
+        q.add_argument("--stages", default="1", help="Fig. 6's stages: 1 (the paper's) or 1,2 (then lowered "
+                       "to maximum extension 2)")
         q.add_argument("--config", default=None)
     p.add_argument("--mass-ratio", type=float, default=5 / 6)
     m.set_defaults(mass_ratio=5 / 6)

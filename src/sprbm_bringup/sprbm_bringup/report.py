@@ -16,10 +16,6 @@ PAPER_TABLE_IV = {"cft": 6.44, "dft": 0.54, "rpd": 2.89, "rft": 3.20}   # s, who
 JOINT_LABELS = ("θ1", "θ11", "θ21", "θ31", "θ12B")
 
 
-def paper_key(name):
-    return name.split("-")[0]
-
-
 def metrics(res):
     """Table III's columns for one run (max |error| over the five independent joints)."""
     t = res.t
@@ -31,6 +27,7 @@ def metrics(res):
     return dict(tracking_angle_err=mx(res.x1, track), tracking_rate_err=mx(res.x2, track),
                 stable_angle_err=mx(res.x1, stable), stable_rate_err=mx(res.x2, stable),
                 controller_time_s=float(np.sum(res.ctrl_time)), controller_step_us=float(np.mean(res.ctrl_time) * 1e6),
+                controller_step_median_us=float(np.median(res.ctrl_time) * 1e6),
                 wall_time_s=float(res.wall_time), diverged_at=res.diverged_at, failure=res.failure,
                 peak_motor_torque=float(np.nanmax(np.abs(res.u_M))), dt=sc.dt, duration=sc.duration,
                 mass_ratio=sc.mass_ratio)
@@ -56,60 +53,175 @@ def _fmt(x):
     return f"{x:.2e}"
 
 
-def orderings(results):
-    """Which of the paper's orderings hold, in plain words."""
+FAMILIES = ("CFT", "DFT", "RPD", "RFT")
+SETS = (("printed", "as printed (`*-paper`)"), ("improved", "improved, equal information"))
+
+
+def _info(name):
+    """(family, variant, reading, changes) of a registered controller; Nones for other keys."""
+    from sprbm_control.registry import controller_class
+    try:
+        c = controller_class(name)
+    except ValueError:
+        return None, None, "", ()
+    return c.family, c.variant, c.reading, tuple(c.changes)
+
+
+def set_members(results):
+    """{variant: {family: name}} for the runs in results (the first of each, in order)."""
+    out = {}
+    for n in results:
+        fam, var, _, _ = _info(n)
+        if fam and var in ("printed", "improved"):
+            out.setdefault(var, {}).setdefault(fam, n)
+    return out
+
+
+def _ok(r):
+    return r["diverged_at"] is None
+
+
+def orderings(results, members=None):
+    """Which of the paper's orderings hold on each set, in plain words."""
+    members = set_members(results) if members is None else members
     lines = []
-    names = [n for n in ("cft", "rft", "rpd", "dft") if n in results]
-    def ok(n):
-        return results[n]["diverged_at"] is None
-    if len(names) == 4:
-        err = {n: results[n]["tracking_angle_err"] if ok(n) else np.inf for n in names}
-        holds = err["cft"] < err["rft"] < err["rpd"] < err["dft"]
-        order = " < ".join(sorted(names, key=lambda n: err[n]))
-        lines.append(f"- Table III, paper's order CFT < RFT < RPD < DFT (tracking angle error): "
-                     f"{'holds' if holds else 'does not hold'}; ours: {order.upper()} "
-                     "(a diverged run counts as infinite error).")
-        tm = {n: results[n]["controller_step_us"] for n in names}
-        holds = tm["cft"] > tm["rft"] > tm["rpd"] > tm["dft"]
-        order = " > ".join(sorted(names, key=lambda n: -tm[n]))
-        lines.append(f"- Table IV, paper's order CFT > RFT > RPD > DFT (computation time per step): "
-                     f"{'holds' if holds else 'does not hold'}; ours: {order.upper()}.")
+    for var, label in SETS:
+        fam = members.get(var, {})
+        if len(fam) != 4:
+            lines.append(f"- {label}: not all four ran; no ordering to check.")
+            continue
+        r = {f: results[fam[f]] for f in FAMILIES}
+        err = {f: r[f]["tracking_angle_err"] if _ok(r[f]) else np.inf for f in FAMILIES}
+        holds = err["CFT"] < err["RFT"] < err["RPD"] < err["DFT"]
+        order = " < ".join(sorted(FAMILIES, key=lambda f: err[f]))
+        lines.append(f"- {label}, Table III, the paper's CFT < RFT < RPD < DFT (tracking angle error; a diverged "
+                     f"run counts as infinite): {'holds' if holds else 'does not hold'}; here {order}.")
+        tm = {f: r[f]["controller_step_median_us"] for f in FAMILIES}
+        holds = tm["CFT"] > tm["RFT"] > tm["RPD"] > tm["DFT"]
+        order = " > ".join(sorted(FAMILIES, key=lambda f: -tm[f]))
+        lines.append(f"- {label}, Table IV, the paper's CFT > RFT > RPD > DFT (controller time per step): "
+                     f"{'holds' if holds else 'does not hold'}; here {order} "
+                     f"(CFT / RFT = {tm['CFT'] / tm['RFT']:.2f}; the paper: {PAPER_TABLE_IV['cft'] / PAPER_TABLE_IV['rft']:.2f}).")
     return lines
 
 
+def _status(r):
+    return "ok" if _ok(r) else f"diverged at {r['diverged_at']:.3f} s"
+
+
+def _side_by_side(results, members):
+    cols = ["tracking angle (rad)", "tracking rate (rad/s)", "stable angle (rad)", "stable rate (rad/s)"]
+    keys = ["tracking_angle_err", "tracking_rate_err", "stable_angle_err", "stable_rate_err"]
+    rows = ["| | " + " | ".join(f"{c}: paper / printed / improved" for c in cols) + " | printed: status | improved: status |",
+            "|---|" + "---|" * (len(cols) + 2)]
+    for f in FAMILIES:
+        p = PAPER_TABLE_III[f.lower()]
+        a = results.get(members.get("printed", {}).get(f, ""), None)
+        b = results.get(members.get("improved", {}).get(f, ""), None)
+        cells = [f"{_fmt(p[i])} / {_fmt(a[k]) if a else '—'} / {_fmt(b[k]) if b else '—'}" for i, k in enumerate(keys)]
+        rows.append(f"| {f} | " + " | ".join(cells) + f" | {_status(a) if a else '—'} | {_status(b) if b else '—'} |")
+    rows4 = ["| | paper (s, whole run) | printed (µs/step, median) | improved (µs/step, median) |", "|---|---|---|---|"]
+    for f in FAMILIES:
+        a = results.get(members.get("printed", {}).get(f, ""), None)
+        b = results.get(members.get("improved", {}).get(f, ""), None)
+        rows4.append(f"| {f} | {PAPER_TABLE_IV[f.lower()]:.2f} | {a['controller_step_median_us']:.1f} | "
+                     f"{b['controller_step_median_us']:.1f} |" if a and b else f"| {f} | {PAPER_TABLE_IV[f.lower()]:.2f} | — | — |")
+    return rows, rows4
+
+
+def _readings_and_changes(names):
+    rd = ["| controller | set | reading of the printed equation |", "|---|---|---|"]
+    ch = ["| controller | what changes from the printed form | why | equation |", "|---|---|---|---|"]
+    for n in names:
+        fam, var, reading, changes = _info(n)
+        if reading:
+            rd.append(f"| `{n}` | {var} | {reading} |")
+        for what, why, eq in changes:
+            ch.append(f"| `{n}` | {what} | {why} | {eq} |")
+    return rd, ch
+
+
+def _paragraphs(results, names):
+    """One paragraph per controller: what it needed to work here (from the runs)."""
+    out = []
+    for n in names:
+        fam, var, _, changes = _info(n)
+        if fam is None or n not in results:
+            continue
+        r = results[n]
+        held = results.get(f"{n} (bus held)")
+        rates = results.get("dft_rates", {}).get(n, {})
+        s = [f"**`{n}`** ({var} {fam}): "]
+        if _ok(r):
+            s.append(f"runs the whole scenario at dt = {r['dt']:g} s, tracking {r['tracking_angle_err']:.2e} rad, "
+                     f"stable {r['stable_angle_err']:.2e} rad, peak motor torque {r['peak_motor_torque']:.3g} N·m")
+        else:
+            s.append(f"diverges at {r['diverged_at']:.3f} s at dt = {r['dt']:g} s ({r['failure']})")
+        if held:
+            s.append(f"; with the bus held on its desired motion (the printed scheme's assumption) "
+                     + (f"it runs, tracking {held['tracking_angle_err']:.2e} rad" if _ok(held)
+                        else f"it still diverges at {held['diverged_at']:.3f} s"))
+        if rates:
+            good = [k for k, v in rates.items() if v["tracks"]]
+            if good:
+                k = max(good, key=float)
+                s.append(f"; over the whole scenario it tracks from dt = {float(k) * 1e3:g} ms down (at {float(k) * 1e3:g} ms: "
+                         f"tracking {rates[k]['tracking_angle_err']:.2e} rad, stable {rates[k]['stable_angle_err']:.2e} rad, "
+                         f"peak {rates[k]['peak_torque']:.3g} N·m; the DFT control-rate section)")
+            else:
+                s.append("; it tracks at none of the control rates tried")
+        if changes:
+            s.append(f". What it needed: {len(changes)} change(s) from the printed form (table above)")
+        elif var == "printed":
+            s.append(". Nothing changed from the printed form beyond the readings above")
+        out += ["".join(s) + ".", ""]
+    return out
+
+
 def write_report(results, out_dir, extra_notes=()):
-    rows3 = ["| controller | tracking angle (rad) | paper | tracking rate (rad/s) | paper | stable angle (rad) | paper | stable rate (rad/s) | paper | status |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+    rows3 = ["| controller | set | tracking angle (rad) | paper | tracking rate (rad/s) | paper | stable angle (rad) | paper | stable rate (rad/s) | paper | status |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     rows4 = ["| controller | controller time, whole run (s) | per step (µs) | paper (s) | wall time (s) | step dt (s) |",
              "|---|---|---|---|---|---|"]
     runs = {n: r for n, r in results.items() if isinstance(r, dict) and "tracking_angle_err" in r}
     for name, r in runs.items():
-        p = PAPER_TABLE_III.get(paper_key(name), (None,) * 4)
+        fam, var, _, _ = _info(name)
+        p = PAPER_TABLE_III.get((fam or "").lower(), (None,) * 4)
         status = "ok" if r["diverged_at"] is None else f"diverged at {r['diverged_at']:.3f} s ({r['failure']})"
-        rows3.append(f"| {name} | {_fmt(r['tracking_angle_err'])} | {_fmt(p[0])} | {_fmt(r['tracking_rate_err'])} | {_fmt(p[1])} | "
+        rows3.append(f"| {name} | {var or '—'} | {_fmt(r['tracking_angle_err'])} | {_fmt(p[0])} | {_fmt(r['tracking_rate_err'])} | {_fmt(p[1])} | "
                      f"{_fmt(r['stable_angle_err'])} | {_fmt(p[2])} | {_fmt(r['stable_rate_err'])} | {_fmt(p[3])} | {status} |")
-        rows4.append(f"| {name} | {r['controller_time_s']:.2f} | {r['controller_step_us']:.0f} | "
-                     f"{PAPER_TABLE_IV.get(paper_key(name), float('nan')):.2f} | {r['wall_time_s']:.1f} | {r['dt']:g} |")
+        rows4.append(f"| {name} | {r['controller_time_s']:.2f} | {r['controller_step_us']:.1f} | "
+                     f"{PAPER_TABLE_IV.get((fam or '').lower(), float('nan')):.2f} | {r['wall_time_s']:.1f} | {r['dt']:g} |")
+    names = [n for n in runs if "(" not in n]
+    members = set_members({n: runs[n] for n in names})
+    side3, side4 = _side_by_side(runs, members)
+    readings, changes = _readings_and_changes(names)
     any_r = next(iter(runs.values()))
-    text = ["# SPRBM: the paper's experiment (Section V), reproduced", "",
+    text = ["# SPRBM: the paper's experiment (Section V), as printed and improved", "",
             f"Model: the default SPRBM (docs/model.md, 'The model file'); plant with Table I masses, controllers "
             f"with masses × {any_r['mass_ratio']:.4g}; RK4 plant and zero-order-hold control at the step dt "
             f"below; {any_r['duration']:g} s (tracking stage 0-10 s, stable stage after); bus disturbance "
             "5e-3 sin(πt) N and 1e-3 sin(2πt) N·m on every axis.", "",
-            "Controllers: `cft` (Eqs. 46-47, centralized: the whole state), `dft` (Eqs. 48-49, decentralized: "
-            "each joint's own encoder and M_ii, F* tabulated before the run along the desired motion), "
-            "`dft-coupled` (Eq. 49 with M_ii, F* of the coupled model at the measured state), `rft-paper`, "
-            "`rpd-paper` (the paper's recursion, Eqs. 31-43 and 50, as printed), `rft`, `rpd` (the stable "
-            "bus-rooted recursion with the C motors where they act; docs/decentralized.md).", "",
-            "## Table III: maximum absolute error over the five independent joints", "", *rows3, "",
-            "## Table IV: controller computation time", "",
+            "Two sets (docs/control-design.md): the paper's four controllers **as printed** (`*-paper`, Eqs. 40-50 "
+            "with only the readings the equations force, listed below; `alternative`: another reading of an "
+            "ambiguous equation, run beside it) and the **improved** four (`cft`, `dft`, `rpd`, `rft`), every change "
+            "listed below. Within the improved set the centralized `cft` and the recursive `rft`/`rpd` have the same "
+            "information (the nominal model, the state, this step's bus wrench u_b); `dft` has each joint's own "
+            "encoder and what is tabulated before the run.", "",
+            "## Table III, side by side: maximum absolute error over the five independent joints", "",
+            "Each cell: the paper's figure / ours as printed / ours improved.", "", *side3, "",
+            "## Table IV, side by side: controller computation time", "",
             "Measured per step inside the run (joint controller + allocation; the bus law and the plant "
-            "excluded), summed over the run. Our figures are Python/numba on this machine; the paper's "
-            "environment is not given.", "", *rows4, "",
-            "## Which of the paper's orderings hold", ""]
-    comp = {k: v for k, v in runs.items() if k in ("cft", "dft", "rpd", "rft")}
-    text += orderings(comp) or ["- Not all four controllers ran; no ordering to check."]
-    text += ["", *extra_notes]
+            "excluded), the median over the run's steps. Ours are numba-compiled except the `*-paper` "
+            "recursions (`rft-paper`, `rpd-paper`: Python over the whole model's kinematics, the reference "
+            "implementation), so the printed set's Table IV order compares Python with compiled code; the "
+            "paper's environment is not given, so only ratios compare.", "", *side4, "",
+            "## Which of the paper's orderings hold, on each set", ""]
+    text += orderings(runs, members)
+    text += ["", "## Readings of the printed equations", "", *readings, "",
+             "## What the improved set changes from the printed form", "", *changes, "",
+             "## What each controller needed to work here", "", *_paragraphs(results, names),
+             "## Every run", "", *rows3, "", *rows4, "", *extra_notes]
     with open(os.path.join(out_dir, "report.md"), "w") as fh:
         fh.write("\n".join(text) + "\n")
     with open(os.path.join(out_dir, "results.json"), "w") as fh:
@@ -134,9 +246,10 @@ def figures(runs, traj, out_dir):
     ax[1].set(xlabel="t (s)", ylabel="rad", title="desired bus pitch")
     fig.tight_layout()
     paths.append(_save(fig, out_dir, "fig07_desired.png"))
-    fignum = {"cft": (8, 12), "dft": (9, 13), "rpd": (10, 14), "rft": (11, 15)}
+    fignum = {"CFT": (8, 12), "DFT": (9, 13), "RPD": (10, 14), "RFT": (11, 15)}
     for name, res in runs.items():
-        a, b = fignum.get(name, (None, None))
+        fam, var, _, _ = _info(name)
+        a, b = fignum.get(fam, (None, None)) if var in ("printed", "improved") else (None, None)
         tag = f"fig{a:02d}_" if a else ""
         fig, ax = plt.subplots(figsize=(7, 3.6))
         for i, lab in enumerate(JOINT_LABELS):

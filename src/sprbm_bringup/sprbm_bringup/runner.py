@@ -54,7 +54,7 @@ _TRAJ_CACHE = {}
 
 def desired_trajectory(model, scenario):
     key = (id(model), scenario.start_state, scenario.end_state, scenario.theta1_end, scenario.t_track,
-           scenario.duration, scenario.dt, scenario.n_segments)
+           scenario.duration, scenario.dt, scenario.n_segments, tuple(scenario.stages))
     if key not in _TRAJ_CACHE:
         _TRAJ_CACHE[key] = DesiredTrajectory(model, scenario)
     return _TRAJ_CACHE[key]
@@ -72,24 +72,32 @@ def make_stack(controller, sc, model, failed_motors=(), controller_obj=None, tra
     """The controllers' side of the loop: (nominal model, joint controller, bus law, allocator).
     A controller with a configure(trajectory) step (the DFT's schedule) is configured here,
     before the run."""
-    nominal = ss.load_model(model.path, scale=sc.mass_ratio)
+    nominal = ss.load_model(model.path, scale=sc.mass_ratio, body_scale=sc.body_scale, com_offset=sc.com_offset)
     ctrl = controller_obj or make_controller(controller, nominal, failed_motors)
     if traj is not None and hasattr(ctrl, "configure"):
         ctrl.configure(traj)
     return nominal, ctrl, BusController.from_model(nominal), Allocator(nominal, failed_motors)
 
 
-def control_step(k, sc, traj, plant, ctrl, bus, alloc):
+def control_step(k, sc, traj, plant, ctrl, bus, alloc, noise=None):
     """One control step's computation from the plant's sensors: (u_M, u_I, u_b, compute time,
     desired). The same data flow as the node graph: the subsystems' own readings
     (sprbm_sim.sensors, what the simulator publishes) for the decentralized controllers, the whole
-    state for a centralized one, the bus's navigation state for the bus law."""
+    state for a centralized one, the bus's navigation state for the bus law. noise: the sensors'
+    SensorNoise (Scenario.sensor_noise), on the readings and on the whole state."""
+    from sprbm_sim.sensors import add_noise_kernel
     from sprbm_sim.spatial import quat_to_rot
     t = k * sc.dt
     q, v = plant.q, plant.v
-    readings = layout_of(plant.model).read(plant)
-    meas = Measurement(k, t, q.copy(), v, plant.cut_wrenches(), plant.cut_angles(), plant.independent_forces,
-                       readings)
+    lay = layout_of(plant.model)
+    readings = lay.read(plant)
+    ft, angles = plant.cut_wrenches(), plant.cut_angles()
+    q_m, v_m = q.copy(), v
+    if noise is not None and noise.on:
+        add_noise_kernel(lay.arrays, noise, k, readings)
+        q_m, v_m = q + noise.q[k], v + noise.v[k]
+        ft, angles = ft + noise.ft[k], angles + noise.cut[k, :, 0]
+    meas = Measurement(k, t, q_m, v_m, ft, angles, plant.independent_forces, readings)
     qd, vd, ad = traj.at(k)
     bus_des = traj.bus_at(k)
     ad = ad.copy()
@@ -129,6 +137,11 @@ def run(controller="rft", scenario: Scenario | None = None, model=None, failed_m
     nominal, ctrl, bus, alloc = make_stack(controller, sc, model, failed_motors, controller_obj, traj)
     from sprbm_sim.spatial import euler_zyx_to_rot, rot_to_quat
     q0 = ss.set_bus_pose(model, traj.q0.copy(), (0, 0, 0), rot_to_quat(euler_zyx_to_rot(sc.attitude_start)))
+    joints = topology(model).joints
+    iq = [model.q_idx[model.body(j)] for j in joints]
+    iv = [model.v_idx[model.body(j)] for j in joints]
+    if sc.initial_offset is not None:       # off the desired start; the plant closes the loops again
+        q0[iq] += np.asarray(sc.initial_offset, dtype=float)
     plant = ss.Plant(model, q0, bus_motion=bus_motion_of(traj) if bus_held else None)
     n = int(round(sc.duration / sc.dt))
     rec = {k: np.full((n + 1, d), np.nan) for k, d in
@@ -139,9 +152,6 @@ def run(controller="rft", scenario: Scenario | None = None, model=None, failed_m
     wall0 = time.perf_counter()
     from sprbm_control.bus import attitude_error
     from sprbm_sim.spatial import quat_to_rot
-    joints = topology(model).joints
-    iq = [model.q_idx[model.body(j)] for j in joints]
-    iv = [model.v_idx[model.body(j)] for j in joints]
     last = n
     kind = _compiled_kind(ctrl, bus_held, compiled)
     if kind is not None:
@@ -165,9 +175,10 @@ def run(controller="rft", scenario: Scenario | None = None, model=None, failed_m
         return RunResult(controller, sc, t_arr[sl], rec["x1"][sl], rec["x2"][sl], rec["u_I"][sl], rec["u_M"][sl],
                          rec["u_b"][sl], rec["bus_err"][sl], ctrl_time[sl], rec["q"][sl], rec["v"][sl], wall,
                          diverged, failure)
+    noise = sc.sensor_noise(model, n)
     for k in range(n + 1):
         q, v = plant.q, plant.v
-        u_M, u_I, u_b, ctrl_time[k], des, bus_des = control_step(k, sc, traj, plant, ctrl, bus, alloc)
+        u_M, u_I, u_b, ctrl_time[k], des, bus_des = control_step(k, sc, traj, plant, ctrl, bus, alloc, noise)
         rec["x1"][k] = q[iq] - des.q[iq]
         rec["x2"][k] = v[iv] - des.v[iv]
         rec["u_I"][k], rec["u_M"][k], rec["u_b"][k] = u_I, u_M, u_b

@@ -66,6 +66,15 @@ class Controller:
     graph = "centralized"
     returns_motor_torques = False       # True: update() also sets self.motor_torques (u_M)
     compiled_kind = None                # a branch of the compiled offline loop, for the built-ins
+    needs_bus_wrench = False            # True: update() needs this step's u_b (the graph waits for it)
+    # what the report says of it (sprbm_bringup/report.py): which of the paper's four it is
+    # ("CFT", "DFT", "RPD", "RFT" or None), its set ("printed": the equations as printed;
+    # "alternative": another reading of an ambiguous printed equation; "improved"), the readings
+    # of the printed equations it uses, and its changes from them as (what, why, equation)
+    family = None
+    variant = None
+    reading = ""
+    changes = ()
 
     def __init__(self, model_nominal, failed_motors=()):
         self.model = model_nominal

@@ -1,9 +1,11 @@
 """The finite-time and PD laws of Sections IV-V, per independent joint (scalars or arrays).
 
-Readings of the printed equations (docs/control-design.md), chosen so that the proof of Section IV holds:
-- Eq. (32) gives the virtual control both terms, alpha_z = -K_a1 x1 - K_a2 sig(x1)^nu, and the
-  CFT/DFT laws (47)/(49) use the same alpha_z (Eq. (47) prints only the sig term and writes nu_z
-  for nu_alpha); the bounds (35)-(38) need the linear term.
+Readings of the printed equations (docs/control-design.md):
+- Eq. (32) gives the virtual control both terms, alpha_z = -K_a1 x1 - K_a2 sig(x1)^nu (RFT,
+  Eq. 40: FiniteTimeGains.paper()). Eqs. (47) and (49) print only the sig term, alpha_z =
+  -K_alpha sig(x1)^nu (and nu_z for nu_alpha): that is K_a1 = 0, K_a2 = K_alpha
+  (FiniteTimeGains.printed(), the `cft-paper` and `dft-paper` gains); the improved `cft` and
+  `dft` keep the linear term, which the bounds (35)-(38) need.
 - Eq. (43): near x1 = 0 the threshold f_ds replaces |x1| only inside the derivative of
   sig(x1)^nu, where |x1|^(nu-1) would be infinite; alpha_z itself keeps sig(x1)^nu.
 """
@@ -31,6 +33,13 @@ class FiniteTimeGains:
     def paper(n=5):
         return FiniteTimeGains(K_a1=np.full(n, 15.0), K_a2=np.full(n, 15.0), nu=0.8,
                                K_z1=np.array([1.2, 1.0, 1.0, 1.0, 1.0])[:n], K_z2=np.full(n, 1e-4))
+
+    @staticmethod
+    def printed(n=5):
+        """Eqs. (47) and (49) as printed: alpha_z = -K_alpha sig(x1)^nu, K_alpha = 15 (no linear
+        term: K_a1 = 0), alpha_z' = -nu K_alpha f_ds(x1)^(nu-1) x1', z2 = x2 + K_alpha sig(x1)^nu."""
+        g = FiniteTimeGains.paper(n)
+        return FiniteTimeGains(K_a1=np.zeros(n), K_a2=g.K_a2, nu=g.nu, K_z1=g.K_z1, K_z2=g.K_z2)
 
 
 def finite_time_acceleration(x1, x2, qdd_d, g: FiniteTimeGains, idx=slice(None)):

@@ -41,7 +41,7 @@ from sprbm_sim.topology import BUS, topology
 
 from sprbm_sim import cdr, topics as T
 from sprbm_sim.ros import (LATCHED_QOS, Diagnostics, Loan, ParameterError, Readiness, as_sequence, data_publisher,
-                            data_subscription, declare, finite, spin_node, stamp_of)
+                            data_subscription, declare, finite, spin_node, stamp_of, step_of)
 
 def _graph(name):
     """The graph kind of a registered controller (ParameterError for an unknown one)."""
@@ -597,7 +597,9 @@ class CentralizedControllerNode(Node):
     """A centralized controller (parameter controller, default cft: Eqs. 46-47) in one node, in
     place of the five joint controllers. Centralized: it reads the whole state (the ground truth
     /sprbm/mechanism_state) and holds the whole nominal model, and sends the allocator the step's
-    G_IM of Eq. (5) with the five torques."""
+    G_IM of Eq. (5) with the five torques. A controller that needs this step's bus wrench
+    (needs_bus_wrench: the fair `cft`) steps once both the state and /sprbm/bus_wrench of the
+    step have arrived."""
 
     def __init__(self, name="centralized_controller", **overrides):
         super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
@@ -614,24 +616,31 @@ class CentralizedControllerNode(Node):
         self.ctrl = controller_class(self.controller)(self.model, failed_motors=c["failed"]).configure(self.plan)
         self.motor_map = motor_map(self.model)
         self._A = np.zeros((len(self.joints), len(self.model.motors)))
+        self.needs_u_b = bool(getattr(self.ctrl, "needs_bus_wrench", False))
         self._step(0, self.plan.q0, np.zeros(self.model.nv))     # JIT warm-up before the handshake
         self.diag = Diagnostics(self, name)
         self.last = -1
+        self.pending_state = self.pending_u_b = None        # (k, q, v), (k, u_b) of a step not yet run
         self.get_logger().info(f"centralized {self.controller}: reads the whole state (/sprbm/mechanism_state, "
-                               "the ground truth)")
+                               "the ground truth)" + (" and this step's bus wrench" if self.needs_u_b else ""))
         sub = data_subscription(self, MechanismState, T.MECHANISM, self._on_mech)
+        subs = [sub]
+        if self.needs_u_b:
+            subs.append(data_subscription(self, WrenchStamped, T.BUS_WRENCH, self._on_wrench))
         self.pub = data_publisher(self, JointTorque, T.JOINT_TORQUE)
         self.pub_map = data_publisher(self, MotorMap, T.MOTOR_MAP)
         # one loan per joint: each is refilled a step later, once its last message is delivered
         self.loans = [Loan(self.pub, JointTorque, joint=j) for j in self.joints]
         self.loan_map = Loan(self.pub_map, MotorMap, rows=len(self.joints), cols=len(self.model.motors))
-        self.ready = Readiness(self, [self.pub, self.pub_map], [sub])
+        self.ready = Readiness(self, [self.pub, self.pub_map], subs)
 
-    def _step(self, k, q, v):
+    def _step(self, k, q, v, u_b=None):
         """u_I of step k and, in self._A, the G_IM of Eq. (5) at q."""
         from sprbm_control.allocation import G_IM_kernel, _closure_terms
         des = Desired(*self.plan.sparse_at(k), self.plan.independent_at(k))
-        u = self.ctrl.update(Measurement(k, k * self.dt, q, v, np.zeros((self.model.nc, 6))), des)
+        if u_b is None and self.needs_u_b:
+            u_b = np.zeros(6)                                   # the warm-up step
+        u = self.ctrl.update(Measurement(k, k * self.dt, q, v, np.zeros((self.model.nc, 6))), des, u_b)
         G, J_axis = _closure_terms(self.model, q)
         G_IM_kernel(G, J_axis, *self.motor_map, self._A)
         return u
@@ -641,8 +650,43 @@ class CentralizedControllerNode(Node):
         if k <= self.last or not finite(msg.q, msg.v, sizes=(self.model.nq, self.model.nv)):
             self.diag.report("bad message", f"mechanism state for step {k}: stale or malformed, dropped")
             return
+        if self.needs_u_b:
+            if self.pending_state is not None and self.pending_state[0] >= k:
+                self.diag.report("bad message", f"mechanism state for step {k}: a second one, dropped")
+                return                              # the first state of a step counts, as without u_b
+            self.pending_state = (k, np.array(msg.q), np.array(msg.v))
+            self._try_step()
+            return
         self.last = k
-        u = self._step(k, np.array(msg.q), np.array(msg.v))
+        self._publish(k, self._step(k, np.array(msg.q), np.array(msg.v)))
+
+    def _on_wrench(self, msg):
+        k = step_of(msg.header.stamp, self.dt)
+        f, mo = msg.wrench.force, msg.wrench.torque
+        u_b = np.array([f.x, f.y, f.z, mo.x, mo.y, mo.z])
+        if k <= self.last or not finite(u_b):
+            self.diag.report("bad message", f"bus wrench for step {k}: stale or malformed, dropped")
+            return
+        self.pending_u_b = (k, u_b)
+        self._try_step()
+
+    def _try_step(self):
+        """Step k once its state and its bus wrench are both in (an older half is dropped)."""
+        s, w = self.pending_state, self.pending_u_b
+        if s is None or w is None:
+            return
+        if s[0] != w[0]:
+            if s[0] < w[0]:
+                self.pending_state = None
+            else:
+                self.pending_u_b = None
+            return
+        k = s[0]
+        self.pending_state = self.pending_u_b = None
+        self.last = k
+        self._publish(k, self._step(k, s[1], s[2], w[1]))
+
+    def _publish(self, k, u):
         st = stamp_of(k, self.dt)
         m = self.loan_map.take()
         m.header.stamp, m.step, m.matrix = st, k, as_sequence(self._A)

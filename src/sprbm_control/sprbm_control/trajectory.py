@@ -118,6 +118,23 @@ class Poly434:
         return p, v, a
 
 
+class Chain:
+    """Poly434 profiles one after the other (each holds its end outside its interval, and each
+    starts where the previous ends): the sum of their deviations."""
+
+    def __init__(self, profiles):
+        self.parts = list(profiles)
+
+    def table(self, ts):
+        rows = [p.table(ts) for p in self.parts]
+        pos = sum(r[0] for r in rows) - sum(p.x0 for p in self.parts[1:])
+        return pos, sum(r[1] for r in rows), sum(r[2] for r in rows)
+
+    def __call__(self, t):
+        p, v, a = self.table(np.array([float(t)]))
+        return float(p[0]), float(v[0]), float(a[0])
+
+
 class DesiredTrajectory:
     """The desired motion of every joint and of the bus, at the control instants.
 
@@ -128,14 +145,22 @@ class DesiredTrajectory:
     def __init__(self, model, scenario: Scenario, table=True):
         import sprbm_sim as ss
         self.model, self.sc = model, scenario
-        start, end = model.states[scenario.start_state], model.states[scenario.end_state]
-        self.profiles = []
+        from sprbm_sim.scenario import STAGES
         from sprbm_sim.topology import topology
         joints = scenario.independent_joints or topology(model).joints
+        stages = tuple(scenario.stages)
+        T = scenario.t_track / len(stages)           # each stage the same planner over its share
+        legs = [(STAGES[s] if len(stages) > 1 else (scenario.start_state, scenario.end_state)) for s in stages]
+        self.profiles = []
         for j in joints:
-            x1 = scenario.theta1_end if j == "1" else end[j]
-            self.profiles.append(Poly434(start[j], x1, scenario.t_track, n_segments=scenario.n_segments))
-        self.att = [Poly434(a0, a1, scenario.t_track, n_segments=scenario.n_segments)
+            parts, x = [], None
+            for i, (a, b) in enumerate(legs):
+                x0 = model.states[a][j] if x is None else x
+                x = scenario.theta1_end if j == "1" else model.states[b][j]      # theta_1 held after stage 1
+                parts.append(Poly434(x0, x, T, t0=i * T, n_segments=scenario.n_segments))
+            self.profiles.append(parts[0] if len(parts) == 1 else Chain(parts))
+        # the bus turns to its end attitude during the first stage and holds it
+        self.att = [Poly434(a0, a1, T, n_segments=scenario.n_segments)
                     for a0, a1 in zip(scenario.attitude_start, scenario.attitude_end)]
         self.q0 = ss.table2_state(model, scenario.start_state)
         n = int(round(scenario.duration / scenario.dt)) + 1

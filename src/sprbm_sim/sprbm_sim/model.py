@@ -253,9 +253,11 @@ def _parsed(path):
     return copy.deepcopy(_PARSED[key])
 
 
-def load_model(path=None, scale=1.0):
+def load_model(path=None, scale=1.0, body_scale=None, com_offset=None):
     """Load and validate a model file. ``scale`` multiplies every mass and inertia
-    (the controllers' nominal model is ``scale=5/6``, Section V)."""
+    (the controllers' nominal model is ``scale=5/6``, Section V); ``body_scale`` (nb,) multiplies
+    each body's mass and inertia by a factor of its own on top, and ``com_offset`` (nb, 3), in m,
+    moves each body's centre of mass in its frame (the Monte Carlo's model errors)."""
     path = os.fspath(path) if path is not None else DEFAULT_MODEL
     try:
         raw = _parsed(path)
@@ -270,13 +272,27 @@ def load_model(path=None, scale=1.0):
     scale = _num(path, "scale", scale)
     if scale <= 0:
         raise ModelError(f"{path}: scale: must be positive, got {scale}")
-    return _build(path, raw, scale)
+    return _build(path, raw, scale, body_scale, com_offset)
 
 
-def _build(path, raw, scale):
+def _perturbation(path, name, value, shape, n):
+    """A per-body perturbation array (n, *shape) or None, checked."""
+    if value is None:
+        return None
+    a = np.asarray(value, dtype=float)
+    if a.shape != (n, *shape) or not np.all(np.isfinite(a)):
+        raise ModelError(f"{path}: {name}: expected {(n, *shape)} finite numbers, got shape {a.shape}")
+    return a
+
+
+def _build(path, raw, scale, body_scale=None, com_offset=None):
     bodies = _need(path, raw, "bodies", "")
     if not isinstance(bodies, list) or not bodies:
         raise _err(path, "bodies", "expected a non-empty list")
+    body_scale = _perturbation(path, "body_scale", body_scale, (), len(bodies))
+    com_offset = _perturbation(path, "com_offset", com_offset, (3,), len(bodies))
+    if body_scale is not None and np.any(body_scale <= 0):
+        raise ModelError(f"{path}: body_scale: every factor must be positive")
     names, jnames = [], []
     parent, jtype, q_idx, v_idx = [], [], [], []
     R_place, p_place, axis, mass, com, J_C, I_body = [], [], [], [], [], [], []
@@ -325,6 +341,10 @@ def _build(path, raw, scale):
         c = _vec(path, f"{where}.com", _need(path, b, "com", where), 3)
         J = _inertia(path, f"{where}.inertia", _need(path, b, "inertia", where))
         m, J = m * scale, J * scale
+        if body_scale is not None:
+            m, J = m * body_scale[k], J * body_scale[k]
+        if com_offset is not None:
+            c = c + com_offset[k]
         names.append(name)
         jnames.append(str(joint.get("name", name)))
         parent.append(pidx)

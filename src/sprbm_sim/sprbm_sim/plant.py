@@ -40,6 +40,9 @@ class SimulationError(RuntimeError):
         self.t = t
         self.reason = reason
 
+    def __reduce__(self):           # picklable (a Monte Carlo worker hands it to the parent)
+        return type(self), (self.t, self.reason)
+
 
 class ClosureError(SimulationError):
     """The loops C1-C3 could not be closed at the given independent coordinates."""

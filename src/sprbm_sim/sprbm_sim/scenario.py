@@ -8,6 +8,10 @@ from dataclasses import dataclass
 import numpy as np
 
 
+# Fig. 6's stages: (from, to) of Table II; the paper runs stage 1 only
+STAGES = {1: ("flexion", "max_extension_1"), 2: ("max_extension_1", "max_extension_2")}
+
+
 @dataclass
 class Scenario:
     """The paper's scenario (Section V); every field has the paper's value as default."""
@@ -17,14 +21,39 @@ class Scenario:
     theta1_end: float = -0.2618
     attitude_start: tuple = (0.0, 0.2618, 0.0)   # Euler [roll, pitch, yaw], R = Rz Ry Rx
     attitude_end: tuple = (0.0, 0.0, 0.0)
-    t_track: float = 10.0                        # tracking stage 0-10 s
+    t_track: float = 10.0                        # tracking stage 0-10 s (with stages (1, 2): 0-20 s)
     duration: float = 20.0                       # then the stable stage to 20 s
     dt: float = 1e-3
     mass_ratio: float = 5.0 / 6.0                # controllers' masses / Table I (diss-rate)
     disturbance_force: float = 5e-3              # N, times sin(pi t), each translational DOF
     disturbance_torque: float = 1e-3             # N m, times sin(2 pi t), each rotational DOF
     n_segments: int = 5
+    stages: tuple = (1,)                         # Fig. 6's stages in a row (STAGES), t_track / len each
     independent_joints: tuple = None             # the model's subsystems (sprbm_sim.topology) when None
+    # the Monte Carlo's perturbations (sprbm-experiment montecarlo; None: none)
+    body_scale: tuple = None                     # (nb,) the nominal model's per-body mass/inertia factors
+    com_offset: tuple = None                     # (nb, 3) m, the nominal model's centre-of-mass offsets
+    initial_offset: tuple = None                 # (5,) rad, the plant's initial independent-joint angles
+    ft_noise: float = 0.0                        # std of the F/T readings' noise, N m and N
+    encoder_noise: float = 0.0                   # std of the encoders' noise, rad and rad/s
+    noise_seed: int = 0
+
+    def sensor_noise(self, model, n):
+        """The sensor noise of steps 0..n (sprbm_sim.sensors.SensorNoise), zeros when off."""
+        from .sensors import sensor_noise
+        return sensor_noise(model, n, self.ft_noise, self.encoder_noise, self.noise_seed)
+
+    @classmethod
+    def of_stages(cls, stages, dt=1e-3, duration=None, **kw):
+        """The scenario through Fig. 6's stages in a row (e.g. (1, 2)), 10 s each with the same
+        planner, then a 10 s stable stage (duration: 10 s per stage + 10 s unless given)."""
+        stages = tuple(int(x) for x in stages)
+        if not stages or stages != tuple(range(1, len(stages) + 1)) or stages[-1] not in STAGES:
+            raise ValueError(f"stages: expected 1 or 1,2 (Fig. 6's stages in order), got {','.join(map(str, stages))}")
+        t_track = 10.0 * len(stages)
+        duration = t_track + 10.0 if duration is None else duration
+        return cls(start_state=STAGES[stages[0]][0], end_state=STAGES[stages[-1]][1], t_track=t_track,
+                   duration=duration, dt=dt, stages=stages, **kw)
 
     def disturbance(self, t):
         """d_b on the bus, [force; torque] in the bus frame."""

@@ -137,3 +137,53 @@ def gather_readings_kernel(lay, q, v, cut_angles, J_axis, ft_all, out):
 def gather_entry(layt, q, v, cut_angles, J_axis, ft_all, outt):
     """gather_readings_kernel from plain tuples (numba unboxes named ones about twice as slowly)."""
     gather_readings_kernel(ReadingLayout(*layt), q, v, cut_angles, J_axis, ft_all, SensorReadings(*outt))
+
+
+class SensorNoise(NamedTuple):
+    """Seeded noise on the physical sensors, per step k (one draw per sensor, so that the two
+    subsystems that read one cut's encoder and F/T sensor see the same reading): every revolute
+    coordinate's encoder (angle, rate), every C-motor encoder (angle, rate) and F/T sensor. The
+    bus's navigation state and the spherical joints' sensors are not perturbed."""
+    q: np.ndarray               # (n + 1, nq) rad on the revolute coordinates, 0 elsewhere
+    v: np.ndarray               # (n + 1, nv) rad/s on the revolute speeds, 0 elsewhere
+    cut: np.ndarray             # (n + 1, nc, 2) the C-motor encoders' angle and rate
+    ft: np.ndarray              # (n + 1, nc, 6) the F/T readings
+    on: bool
+
+
+def sensor_noise(model, n, ft_std=0.0, encoder_std=0.0, seed=0):
+    """SensorNoise for steps 0..n: N(0, encoder_std) on the encoders, N(0, ft_std) on the F/T
+    readings, from `seed`; shapes (1, ...) of zeros when both are 0."""
+    if not (ft_std >= 0 and encoder_std >= 0):
+        raise ValueError(f"sensor noise: the standard deviations must be non-negative, got {ft_std}, {encoder_std}")
+    on = ft_std > 0 or encoder_std > 0
+    rows = n + 1 if on else 1
+    rng = np.random.default_rng(seed)
+    q, v = np.zeros((rows, model.nq)), np.zeros((rows, model.nv))
+    rev = [b for b in range(model.nb) if model.jtype[b] == 1]
+    if encoder_std > 0:
+        q[:, [model.q_idx[b] for b in rev]] = rng.normal(0.0, encoder_std, (rows, len(rev)))
+        v[:, [model.v_idx[b] for b in rev]] = rng.normal(0.0, encoder_std, (rows, len(rev)))
+    cut = rng.normal(0.0, encoder_std, (rows, model.nc, 2)) if encoder_std > 0 else np.zeros((rows, model.nc, 2))
+    ft = rng.normal(0.0, ft_std, (rows, model.nc, 6)) if ft_std > 0 else np.zeros((rows, model.nc, 6))
+    return SensorNoise(q, v, cut, ft, bool(on))
+
+
+@njit(borrow=True)
+def add_noise_kernel(lay, noise, k, out):
+    """Adds step k's sensor noise to gathered readings (each stacked reading the noise of the
+    physical sensor it comes from)."""
+    if not noise.on:
+        return
+    for i in range(lay.q_src.shape[0]):
+        if lay.q_src[i] >= 0:
+            out.q[i] += noise.q[k, lay.q_src[i]]
+    for i in range(lay.v_src.shape[0]):
+        if lay.v_src[i] >= 0:
+            out.v[i] += noise.v[k, lay.v_src[i]]
+    for e in range(lay.e_src.shape[0]):
+        c = lay.e_src[e]
+        out.q[lay.e_q[e]] += noise.cut[k, c, 0]
+        out.v[lay.e_v[e]] += noise.cut[k, c, 1]
+        for j in range(6):
+            out.ft[e, j] += noise.ft[k, c, j]

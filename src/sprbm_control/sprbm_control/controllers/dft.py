@@ -1,20 +1,24 @@
-"""The decentralized finite-time controller (DFT) of Eqs. (48)-(49), and its coupled reading.
+"""The decentralized finite-time controller (DFT) of Eqs. (48)-(49): as printed and improved.
 
-Eq. (49): u*_i = M_theta10,ii (q_d,i'' + alpha*_z,i' - x_1,i - K_z1,i sig(z_2,i)^nu - K_z2,i
-sgn(z_2,i)) + F*_t,theta1i. "The DFT did not consider the disturbance caused by other joints":
-each joint's law may use its own state and what is known before the run, nothing of the other
-joints. Two readings of M_theta10,ii and F*_t,theta1i (docs/decentralized.md):
+Eq. (49): u*_i = M_theta10,ii (q_d,i'' + alpha*_z,i' - x_1,i - K_z1,i sig(z*_2,i)^nu - K_z2,i
+sgn(z*_2,i)) + F*_t,theta1i, alpha*_z,i = -K_alpha,i sig(x_1,i)^nu. "The DFT did not consider
+the disturbance caused by other joints". Eq. (49) does not say at which state M_theta10,ii and
+F* are taken, nor what F* is beyond its star (docs/control-design.md):
 
-- ``dft`` (the default, decentralized): both come from a schedule tabulated before the run from
-  the nominal model along the desired trajectory q_d(t) (DFTSchedule): M_ii(k) = M_theta10,ii(q_d),
+- ``dft-paper`` (as printed): M_theta10,ii, the diagonal of Eq. (47)'s M_theta10, at the
+  measured state, F*_i the part of F_t,theta1,i due to joint i's own speed (the star: the
+  decentralized model's term), alpha* without a linear term (FiniteTimeGains.printed()). It
+  needs the whole state every step (six reduced-model evaluations): offline, or the graph's
+  centralized node.
+- ``dft-paper-whole`` (the alternative reading of F*): F*_i = F_t,theta1,i, the whole i-th
+  entry at the measured state (every joint's and the bus's speeds).
+- ``dft`` (improved, decentralized): both from a schedule tabulated before the run from the
+  nominal model along the desired trajectory q_d(t) (DFTSchedule): M_ii(k) = M_theta10,ii(q_d),
   and F*_i = c_i(k) theta_i'^2 with c_i the i-th entry of F_t,theta1 at q_d for a unit speed of
   joint i alone (F_t is quadratic in the speeds, so this is exact in the joint's own measured
-  rate). A joint process then needs its own encoder and the table, no message from other joints.
-  The allocation of Eq. (5) is decentralized in the same way (allocation.allocation_table).
-- ``dft-coupled`` (a named variant, offline only): both at the measured state of the whole robot,
-  from the coupled reduced model, as the reading "F* = the part of F_t due to joint i's own
-  speed" at the true configuration implies; it needs the whole state every step (six
-  reduced-model evaluations), so it is not decentralized and is not run in the node graph.
+  rate); Eq. (32)'s alpha_z with its linear term. A joint process then needs its own encoder
+  and the table, no message from other joints. The allocation of Eq. (5) is decentralized in
+  the same way (allocation.allocation_table).
 """
 from __future__ import annotations
 
@@ -105,12 +109,22 @@ class DFTJoint(JointPart):
 
 @register("dft")
 class DecentralizedController(Controller):
-    """``dft``: Eq. (49) per joint from its own encoder and the schedule (module docstring);
+    """``dft``: Eq. (49) per joint from its own encoder and the schedule, Eq. (32)'s alpha_z
+    (module docstring);
     u_M by the tabulated Eq. (5). configure(trajectory) tabulates both before the run."""
 
     graph = "distributed"
     returns_motor_torques = True
     compiled_kind = "decentralized"
+    family, variant = "DFT", "improved"
+    changes = (
+        ("alpha_z = -K_a1 x1 - K_a2 sig(x1)^nu (Eq. 32's linear term kept)",
+         "the virtual control of Eq. (32), as in RFT's Eq. (40)", "(49)"),
+        ("M_ii and F*_i = c_i theta_i'^2 tabulated before the run along the desired motion q_d(t); "
+         "Eq. (5)'s allocation tabulated the same way",
+         "decentralized information: a joint process has its own encoder, not the whole state that "
+         "M_theta10(q) needs", "(48)-(49), (5)"),
+    )
 
     def __init__(self, model_nominal, failed_motors=(), ft_gains=None):
         from sprbm_sim.sensors import SensorLayout
@@ -153,10 +167,10 @@ class DecentralizedController(Controller):
 
 
 @njit
-def dft_coupled_kernel(kd, support, ind, dep, q, v, d, a_cmd, out):
-    """``dft-coupled``: u_i = M_theta10,ii (commanded acceleration)_i + F*_t,theta1,i at the
+def dft_coupled_kernel(kd, support, ind, dep, q, v, d, a_cmd, whole, out):
+    """``dft-paper``: u_i = M_theta10,ii (commanded acceleration)_i + F*_t,theta1,i at the
     measured state, F*_i being F_t,theta1's i-th entry at the speeds of joint i alone
-    (v = G e_i q_i). Returns a status."""
+    (v = G e_i q_i); ``whole``: F*_i = F_t,theta1,i (``dft-paper-whole``). Returns a status."""
     st = reduced_terms_kernel(kd, support, ind, dep, q, v, d)
     if st != 0:
         return st
@@ -164,6 +178,10 @@ def dft_coupled_kernel(kd, support, ind, dep, q, v, d, a_cmd, out):
     M_ii = np.empty(n)
     for i in range(n):
         M_ii[i] = d.Mr[6 + i, 6 + i]
+    if whole:
+        for i in range(n):
+            out[i] = M_ii[i] * a_cmd[i] + d.F[6 + i]
+        return 0
     G = d.G.copy()
     v_i = np.empty(v.shape[0])
     for i in range(n):
@@ -177,18 +195,23 @@ def dft_coupled_kernel(kd, support, ind, dep, q, v, d, a_cmd, out):
     return 0
 
 
-@register("dft-coupled")
-class DecentralizedCoupledController(Controller):
-    """``dft-coupled``: Eq. (49) with M_ii and F*_i of the coupled reduced model at the
-    measured state of the whole robot (module docstring); u_I, allocated by Eq. (5). It needs
-    the whole state: in the graph it runs in the centralized node."""
+@register("dft-paper")
+class PaperDFT(Controller):
+    """``dft-paper``: Eq. (49) as printed, M_ii and F*_i of the reduced model at the measured
+    state of the whole robot (module docstring); u_I, allocated by Eq. (5). It needs the whole
+    state: in the graph it runs in the centralized node."""
 
     compiled_kind = "decentralized_coupled"
+    whole = False
+    family, variant = "DFT", "printed"
+    reading = ("M_theta10,ii: the diagonal of Eq. (47)'s M_theta10 at the measured state; F*_i (the star: "
+               "the decentralized model's term) the part of F_t,theta1,i due to joint i's own speed; "
+               "alpha* = -K_alpha sig(x1)^nu as printed")
 
     def __init__(self, model_nominal, failed_motors=(), ft_gains=None):
         super().__init__(model_nominal, failed_motors)
         self.red = ReducedModel(model_nominal)
-        self.g = ft_gains or FiniteTimeGains.paper()
+        self.g = ft_gains or FiniteTimeGains.printed()
 
     def update(self, meas, des, u_b=None):
         m, red = self.model, self.red
@@ -197,10 +220,20 @@ class DecentralizedCoupledController(Controller):
         u = np.zeros(len(x1))
         st = dft_coupled_kernel(m.kd, red.support, m.independent_v, m.dependent_v,
                                 np.ascontiguousarray(meas.q, dtype=float), np.ascontiguousarray(meas.v, dtype=float),
-                                red.data, a_cmd, u)
+                                red.data, a_cmd, self.whole, u)
         if st != 0:
             raise ValueError(f"the nominal model's reduced dynamics failed at this state (status {st})")
         return u
+
+
+@register("dft-paper-whole")
+class PaperDFTWhole(PaperDFT):
+    """``dft-paper-whole``: Eq. (49) with F*_i = F_t,theta1,i, the whole i-th entry at the
+    measured state (the alternative reading of the star)."""
+
+    whole = True
+    variant = "alternative"
+    reading = "F*_i read as F_t,theta1,i, the whole i-th entry at the measured state (every speed)"
 
 
 def rate_stability(model_true, model_nominal, Q, ft_gains=None, every=50):

@@ -1,6 +1,15 @@
-"""``rft-paper`` and ``rpd-paper``: the paper's recursive controllers as printed, Eqs. (25),
-(28), (31)-(43) (law 40) and (50), on the whole model's kinematics (docs/control-design.md: they
-diverge on the free-floating bus)."""
+"""``rft-paper``, ``rpd-paper`` and ``rpd-paper-rd``: the paper's recursive controllers as
+printed, Eqs. (25), (28), (31)-(43) (law 40) and (50), on the whole model's kinematics
+(docs/control-design.md: they diverge on the free-floating bus).
+
+Eq. (40): u = I_q0 (q_d'' + alpha_z' - x1 - K_z1 sig(z2)^nu - K_z2 sgn(z2)) + F_Tx + q_d''^rd.
+Eq. (50): u = F_Tx - K_P x1 - K_D x2 + q_d''. Its last term is an acceleration added to a torque;
+two readings of it, both run:
+- ``rpd-paper``: the units force a factor, the nominal inertia: + I_q0 q_d'' (the feed-forward
+  of the desired acceleration);
+- ``rpd-paper-rd``: the superscript rd was lost: + q_d''^rd, Eq. (28)'s coupling term, as in
+  Eq. (40).
+"""
 from __future__ import annotations
 
 import numpy as np
@@ -15,7 +24,7 @@ from ..registry import register
 
 
 class RecursiveController(Controller):
-    """RFT (law "ft", Eq. 40) or RPD (law "pd", Eq. 50) over the five subsystems, on the whole
+    """RFT (law "ft", Eq. 40) or RPD (law "pd" or "pd-rd", Eq. 50) over the five subsystems, on the whole
     model's kinematics and the F/T readings: offline only (the graph's centralized node reads the
     ground truth, which has no F/T reading)."""
 
@@ -23,7 +32,10 @@ class RecursiveController(Controller):
 
     def __init__(self, model_nominal, law="ft", ft_gains=None, pd_gains=None, failed_motors=()):
         super().__init__(model_nominal, failed_motors)
+        if law not in ("ft", "pd", "pd-rd"):
+            raise ValueError(f"law {law!r}: one of ft (Eq. 40), pd, pd-rd (Eq. 50's two readings)")
         self.law = law
+        self.terms = {}
         self.ftg = ft_gains or FiniteTimeGains.paper()
         self.pdg = pd_gains or PDGains.paper()
         self.joints = joints = topology(model_nominal).joints
@@ -47,13 +59,23 @@ class RecursiveController(Controller):
         return d
 
     def joint_law(self, idx, x1, x2, qdd_d):
-        g = self.ftg
+        """The law of joint idx as a function of the recursion's (I_q0, F_Tx, q_rd); each call
+        is kept in self.terms[idx] = (I_q0, F_Tx, q_rd, u) for inspection."""
         if self.law == "ft":
-            a_cmd = finite_time_acceleration(x1, x2, qdd_d, g, idx)
-            return lambda I_q0, F_Tx, q_rd: I_q0 * a_cmd + F_Tx + q_rd               # Eq. (40)
-        KP, KD = self.pdg.K_P[idx], self.pdg.K_D[idx]
-        # Eq. (50), "+ q_d" read as the feedforward acceleration scaled by the nominal inertia
-        return lambda I_q0, F_Tx, q_rd: F_Tx + q_rd + I_q0 * qdd_d - KP * x1 - KD * x2
+            a_cmd = finite_time_acceleration(x1, x2, qdd_d, self.ftg, idx)
+            law = lambda I_q0, F_Tx, q_rd: I_q0 * a_cmd + F_Tx + q_rd                # Eq. (40)
+        else:
+            KP, KD = self.pdg.K_P[idx], self.pdg.K_D[idx]
+            if self.law == "pd":        # Eq. (50), + I_q0 q_d'' (the units' reading)
+                law = lambda I_q0, F_Tx, q_rd: F_Tx - KP * x1 - KD * x2 + I_q0 * qdd_d
+            else:                       # Eq. (50), + q_d''^rd (the lost superscript's reading)
+                law = lambda I_q0, F_Tx, q_rd: F_Tx - KP * x1 - KD * x2 + q_rd
+
+        def keep(I_q0, F_Tx, q_rd):
+            u = law(I_q0, F_Tx, q_rd)
+            self.terms[idx] = (I_q0, F_Tx, q_rd, u)
+            return u
+        return keep
 
     def update(self, meas: Measurement, des: Desired, u_b=None):
         m = self.model
@@ -84,11 +106,30 @@ class RecursiveController(Controller):
 
 @register("rft-paper")
 class PaperRFT(RecursiveController):
+    family, variant = "RFT", "printed"
+    reading = ("Eq. (25): the child's term is its articulated inertia I_1 (printed I_o), projected from the "
+               "left (Gamma_q I_1); Eq. (43)'s f_ds replaces |x1| inside the derivative of sig(x1)^nu only; "
+               "the bus (the root) follows its desired acceleration, the F/T readings' constraint part on "
+               "the cut bodies (Eq. 17); u_12B at #12B, allocated by Eq. (5)")
+
     def __init__(self, model_nominal, failed_motors=()):
         super().__init__(model_nominal, "ft", failed_motors=failed_motors)
 
 
 @register("rpd-paper")
 class PaperRPD(RecursiveController):
+    family, variant = "RPD", "printed"
+    reading = ("Eq. (50)'s + q_d'' (an acceleration in a torque) times the nominal inertia I_q0, which the "
+               "units force; the recursion as rft-paper's")
+
     def __init__(self, model_nominal, failed_motors=()):
         super().__init__(model_nominal, "pd", failed_motors=failed_motors)
+
+
+@register("rpd-paper-rd")
+class PaperRPDrd(RecursiveController):
+    family, variant = "RPD", "alternative"
+    reading = "Eq. (50)'s + q_d'' read as q_d''^rd (the superscript lost), Eq. (28)'s coupling term as in Eq. (40)"
+
+    def __init__(self, model_nominal, failed_motors=()):
+        super().__init__(model_nominal, "pd-rd", failed_motors=failed_motors)

@@ -99,11 +99,26 @@ class BusRootedRecursiveController(Controller):
         return parts
 
 
+_BUS_ROOTED = (
+    ("the bus is the root subsystem: each joint held to its commanded acceleration in the end->root pass "
+     "(hybrid dynamics), the bus's I_1b V_b' = u_b - F_TXb with this step's u_b, a third root->end pass "
+     "with the predicted accelerations, which replace the desired ones in q_d''^rd",
+     "the printed scheme assumes the bus follows its desired motion; on the free bus the sampled loop "
+     "through the F/T readings has gain above 1 and rft-paper diverges (docs/control-design.md)",
+     "(21), (25), (28)"),
+    ("#12B passive, the C motors' torque pairs on the cut bodies (u_C common to the working C motors)",
+     "where the motors act in the hardware; the F/T readings then no longer feed the controller's own "
+     "output back", "(5), (17)"),
+)
+
+
 @register("rft")
 class RFT(BusRootedRecursiveController):
     """The bus-rooted recursion with the finite-time law, Eq. (40)."""
 
     law = "ft"
+    family, variant = "RFT", "improved"
+    changes = _BUS_ROOTED
 
     def __init__(self, model_nominal, failed_motors=(), **kw):
         super().__init__(model_nominal, self.law, failed_motors, **kw)
@@ -114,6 +129,11 @@ class RPD(BusRootedRecursiveController):
     """The bus-rooted recursion with the PD law, Eq. (50)."""
 
     law = "pd"
+    family, variant = "RPD", "improved"
+    changes = _BUS_ROOTED + (
+        ("u = F_Tx + q_d''^rd + I_q0 q_d'' - K_P x1 - K_D x2: both of Eq. (50)'s readings' terms",
+         "the coupling term of the model (28) that the law must cancel, and the feed-forward the units call for",
+         "(50)"),)
 
     def __init__(self, model_nominal, failed_motors=(), **kw):
         super().__init__(model_nominal, self.law, failed_motors, **kw)

@@ -63,6 +63,14 @@ def test_in_process_graph_equals_offline_rft(rclpy_context, offline_half_second,
         assert len(msgs[topic]) == 501, topic
     assert [int(m.step) for m in msgs[T.MOTOR_TORQUES]] == list(range(501))
     assert np.abs(np.array([m.torque for m in msgs[T.MOTOR_TORQUES]]) - off.u_M).max() < 1e-9
+    # the graph report from the bag: the offline run's errors; Table IV says what a bag cannot know
+    import json
+    from sprbm_bringup.bag_report import main as bag_report
+    assert bag_report([str(bag), "--out", str(tmp_path / "report")]) == 0
+    res = json.loads((tmp_path / "report" / "results.json").read_text())["rft"]
+    assert np.isclose(res["tracking_angle_err"], np.abs(off.x1).max(), rtol=1e-9)
+    text = (tmp_path / "report" / "report.md").read_text()
+    assert "| rft | not measured | not measured |" in text and "| 0.00 | 0 |" not in text
 
 
 @pytest.mark.parametrize("law, dt, duration", [("rpd", 1e-3, 0.3), ("dft", 1e-4, 0.03), ("cft", 1e-3, 0.3)])

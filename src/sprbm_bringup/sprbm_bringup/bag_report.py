@@ -97,10 +97,13 @@ def main(argv=None):
         print(f"sprbm-bag-report: error: {exc}", file=sys.stderr)
         return 2
     m = report.metrics(res)
-    m.update(source=os.path.abspath(args.bag), messages=counts)
+    # a bag holds what the nodes sent, not how long they computed: Table IV says "not measured"
+    m.update(source=os.path.abspath(args.bag), messages=counts, controller_time_s=None, controller_step_us=None,
+             controller_step_median_us=None, wall_time_s=None)
     report.write_report({args.controller: m}, args.out,
                         [f"Source: the bag {os.path.abspath(args.bag)} ({sum(counts.values())} messages on "
-                         f"{len(counts)} topics); controller time is not in a bag (see the offline report)."])
+                         f"{len(counts)} topics). Controller time is not in a bag: Table IV says 'not measured' (the "
+                         "offline report and `make bench` measure it)."])
     report.save_timeseries(res, args.out)
     report.figures({args.controller: res}, traj, args.out)
     report.animation(ss_model(), res, args.out)

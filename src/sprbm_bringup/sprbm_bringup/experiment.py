@@ -440,6 +440,10 @@ def _mc_summary(recs, out, wall, meta):
             v = vals[k][ok & np.isfinite(vals[k])]
             if len(v):
                 lines.append(f"| {k} (runs that ended) | {v.min():.2e} | {np.median(v):.2e} | {np.percentile(v, 90):.2e} | {v.max():.2e} |")
+        if div:
+            t_div = np.array([x["diverged_at"] for x in div])
+            lines += ["", f"The {len(div)} diverged runs stop at {t_div.min():.3f} / {np.median(t_div):.3f} / "
+                      f"{t_div.max():.3f} s (min / median / max)."]
         worst = sorted(rc, key=lambda x: (x["diverged_at"] is None, -(x["tracking_angle_err"] or np.inf)))[:5]
         lines += ["", "Worst runs (diverged first, then the largest tracking error):", "",
                   "| run | diss-rate | result | tracking angle (rad) | body factors (min-max) | CoM offset (max, m) | initial offset (max, rad) |",

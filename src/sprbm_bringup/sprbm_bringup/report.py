@@ -47,6 +47,13 @@ def errors_summary(m):
     return f"tracking {m['tracking_angle_err']:.2e} rad, stable {stable}"
 
 
+def _num(x, fmt):
+    """x formatted, or 'not measured' (a bag has no controller timing)."""
+    if x is None or (isinstance(x, float) and not np.isfinite(x)):
+        return "not measured"
+    return format(x, fmt)
+
+
 def _fmt(x):
     if x is None or (isinstance(x, float) and not np.isfinite(x)):
         return "—"
@@ -124,8 +131,9 @@ def _side_by_side(results, members):
     for f in FAMILIES:
         a = results.get(members.get("printed", {}).get(f, ""), None)
         b = results.get(members.get("improved", {}).get(f, ""), None)
-        rows4.append(f"| {f} | {PAPER_TABLE_IV[f.lower()]:.2f} | {a['controller_step_median_us']:.1f} | "
-                     f"{b['controller_step_median_us']:.1f} |" if a and b else f"| {f} | {PAPER_TABLE_IV[f.lower()]:.2f} | — | — |")
+        rows4.append(f"| {f} | {PAPER_TABLE_IV[f.lower()]:.2f} | "
+                     f"{_num(a['controller_step_median_us'], '.1f') if a else '—'} | "
+                     f"{_num(b['controller_step_median_us'], '.1f') if b else '—'} |")
     return rows, rows4
 
 
@@ -190,8 +198,8 @@ def write_report(results, out_dir, extra_notes=()):
         status = "ok" if r["diverged_at"] is None else f"diverged at {r['diverged_at']:.3f} s ({r['failure']})"
         rows3.append(f"| {name} | {var or '—'} | {_fmt(r['tracking_angle_err'])} | {_fmt(p[0])} | {_fmt(r['tracking_rate_err'])} | {_fmt(p[1])} | "
                      f"{_fmt(r['stable_angle_err'])} | {_fmt(p[2])} | {_fmt(r['stable_rate_err'])} | {_fmt(p[3])} | {status} |")
-        rows4.append(f"| {name} | {r['controller_time_s']:.2f} | {r['controller_step_us']:.1f} | "
-                     f"{PAPER_TABLE_IV.get((fam or '').lower(), float('nan')):.2f} | {r['wall_time_s']:.1f} | {r['dt']:g} |")
+        rows4.append(f"| {name} | {_num(r['controller_time_s'], '.2f')} | {_num(r['controller_step_us'], '.1f')} | "
+                     f"{_num(PAPER_TABLE_IV.get((fam or '').lower()), '.2f')} | {_num(r['wall_time_s'], '.1f')} | {r['dt']:g} |")
     names = [n for n in runs if "(" not in n]
     members = set_members({n: runs[n] for n in names})
     side3, side4 = _side_by_side(runs, members)

@@ -96,8 +96,13 @@ def bench_paper_runs(model, duration):
     from sprbm_control.registry import controller_class, names
     # every registered controller with a branch of the compiled loop (the others run the Python
     # reference loop, whose cost is the interpreter's)
-    for name in [n for n in names() if controller_class(n).compiled_kind is not None]:
-        s_run = fast if name.startswith("dft") else sc
+    # and the paper's recursions, which run in Python over the whole model (1 s: they diverge
+    # on the free bus at 1.2-2.1 s)
+    short = Scenario(duration=min(duration, 1.0), dt=sc.dt)
+    for name in [n for n in names() if controller_class(n).compiled_kind is not None
+                 or controller_class(n).family is not None]:
+        compiled = controller_class(name).compiled_kind is not None
+        s_run = fast if name.startswith("dft") else sc if compiled else short
         run(name, Scenario(duration=0.01, dt=s_run.dt), model)      # warm-up
         res = run(name, s_run, model)
         m = metrics(res)
@@ -109,16 +114,34 @@ def bench_paper_runs(model, duration):
 
 
 def bench_montecarlo(sample, workers):
-    """Wall time of `sample` Monte Carlo runs through the CLI (start-up included), and the 300-run
-    figure: measured when sample is 300, else projected linearly (and said so)."""
+    """Wall time of `sample` Monte Carlo runs through the CLI (start-up included), the 300-run
+    figure (measured when sample is 300, else projected linearly, and said so) and the parallel
+    efficiency: (sample x one run's wall time (the median run's) / workers) / the sweep's wall."""
+    import shutil
     import subprocess
     import tempfile
     d = tempfile.mkdtemp(prefix="sprbm-mc-")
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "sprbm_bringup.experiment", "montecarlo", "--runs", str(sample),
-                    "--workers", str(workers), "--out", d], check=True, capture_output=True)
-    wall = time.perf_counter() - t0
-    return wall, wall * 300 / sample
+    try:
+        t0 = time.perf_counter()
+        subprocess.run([sys.executable, "-m", "sprbm_bringup.experiment", "montecarlo", "--runs", str(sample),
+                        "--workers", str(workers), "--out", d], check=True, capture_output=True)
+        wall = time.perf_counter() - t0
+        with open(os.path.join(d, "runs.jsonl")) as fh:
+            one = float(np.median([json.loads(line)["wall_time_s"] for line in fh if line.strip()]))
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+    return wall, wall * 300 / sample, (sample * one / workers) / wall
+
+
+def bench_bare_node_rss():
+    """Peak RSS (MB) of a bare rclpy node in a fresh process: the anchor of the graph processes'."""
+    import subprocess
+    code = ("import rclpy\nrclpy.init()\nn = rclpy.create_node('bench_bare_node')\n"
+            "rclpy.spin_once(n, timeout_sec=0.1)\nn.destroy_node()\nrclpy.shutdown()\n"
+            "print([int(l.split()[1]) for l in open('/proc/self/status') if l.startswith('VmHWM')][0] / 1024)\n")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
+                         env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
+    return float(out.stdout.strip().splitlines()[-1])
 
 
 def bench_offline_rss(duration):
@@ -225,16 +248,26 @@ def main(argv=None):
     t0 = time.perf_counter()
     bench_plant(model)                      # warm-up: JIT compile (or load the cache)
     warm = time.perf_counter() - t0
-    fd_us, step_us = bench_plant(model)
-    aba_us, cd_us = bench_pinocchio(model)
+    # the plant against its anchor, Pinocchio's constraintDynamics, side by side three times: the
+    # ratio of each pair, its median and spread
+    pairs = []
+    for _ in range(3):
+        fd_us, step_us = bench_plant(model)
+        aba_us, cd_us = bench_pinocchio(model)
+        pairs.append((fd_us, step_us, aba_us, cd_us))
+    pairs.sort(key=lambda p: p[0] / p[3] if p[3] else 0.0)
+    fd_us, step_us, aba_us, cd_us = pairs[1]
+    ratios = [p[0] / p[3] for p in pairs] if cd_us else []
     res = dict(plant_fd_us=fd_us, plant_rk4_step_us=step_us, pinocchio_aba_us=aba_us,
                pinocchio_constraint_fd_us=cd_us, plant_fd_over_constraint_fd=(fd_us / cd_us) if cd_us else None,
+               plant_fd_over_pinocchio=(fd_us / cd_us) if cd_us else None, plant_fd_over_pinocchio_runs=ratios,
                jit_warmup_s=warm)
     rows = [("plant forward dynamics (closed loop, one call)", f"{fd_us:.1f} us", ""),
             ("plant RK4 step (3 stage evaluations, projection, sensor evaluation)", f"{step_us:.1f} us", ""),
             ("Pinocchio aba, open tree", f"{aba_us:.1f} us" if aba_us else "n/a", ""),
             ("Pinocchio constraintDynamics, 6 point contacts", f"{cd_us:.1f} us" if cd_us else "n/a", ""),
-            ("ratio plant / constraintDynamics", f"{res['plant_fd_over_constraint_fd']:.2f}x" if cd_us else "n/a", "<= 2x")]
+            ("plant_fd_over_pinocchio: plant / constraintDynamics (median of 3 pairs)",
+             f"{res['plant_fd_over_pinocchio']:.2f}x ({min(ratios):.2f}-{max(ratios):.2f})" if cd_us else "n/a", "<= 1.0")]
     if "runs" not in skip:
         runs = bench_paper_runs(model, args.run_duration)
         res["paper_run_wall_s"] = {k: v["wall_s"] for k, v in runs.items()}
@@ -249,19 +282,30 @@ def main(argv=None):
         res["cft_over_rft"] = res["controller_step_us"]["cft"] / res["controller_step_us"]["rft"]
         order = sorted(("dft", "rpd", "rft", "cft"), key=lambda k: res["controller_step_median_us"][k])
         med = res["controller_step_median_us"]
+        # Table IV's order on the printed set too (its recursions are Python, the rest compiled)
+        printed = {"DFT": "dft-paper", "RPD": "rpd-paper", "RFT": "rft-paper", "CFT": "cft-paper"}
+        if all(v in med for v in printed.values()):
+            p_order = sorted(printed, key=lambda f: med[printed[f]])
+            res["printed_order"] = " < ".join(p_order)
+            rows.append(("controller time order by medians, printed set (recursions in Python)", res["printed_order"],
+                         "DFT < RPD < RFT < CFT"))
         res["cft_over_rft_median"] = med["cft"] / med["rft"]       # steadier: a preempted step inflates a mean
         rows.append(("controller time ratio CFT / RFT (means)", f"{res['cft_over_rft']:.2f}", ">= 2"))
         rows.append(("controller time ratio CFT / RFT (medians)", f"{res['cft_over_rft_median']:.2f}", ""))
         rows.append(("controller time order by medians (fastest first)", " < ".join(order).upper(),
                      "DFT < RPD < RFT < CFT"))
     if "montecarlo" not in skip:
-        wall, proj = bench_montecarlo(args.mc_sample, max(1, os.cpu_count() or 1))
+        workers = max(1, os.cpu_count() or 1)
+        wall, proj, eff = bench_montecarlo(args.mc_sample, workers)
         res["montecarlo_sample_runs"] = args.mc_sample
         res["montecarlo_sample_wall_s"] = wall
         res["montecarlo_300_wall_s"] = proj
         res["montecarlo_300_projected"] = args.mc_sample != 300
+        res["montecarlo_parallel_efficiency"] = eff
         how = "measured" if args.mc_sample == 300 else f"projected from {args.mc_sample}, start-up included"
-        rows.append((f"Monte Carlo 300 runs, {os.cpu_count()} workers ({how})", f"{proj:.0f} s", "<= 300 s"))
+        rows.append((f"Monte Carlo 300 runs, {workers} workers ({how})", f"{proj:.0f} s", "<= 300 s"))
+        rows.append(("montecarlo_parallel_efficiency: (runs x one run's wall / workers) / the sweep's wall",
+                     f"{eff:.2f}", ">= 0.9"))
     if "graph" not in skip:
         # composed_dds: the composed graph with its data topics through DDS, for comparison with
         # the in-process delivery of `composed` (intra_process.py)
@@ -285,6 +329,12 @@ def main(argv=None):
             rows.append((f"{key.replace('_', ' ')}: step latency p50 / p99{' (the median run)' if spread else ''}", f"{st['step_p50_ms']:.2f} / {st['step_p99_ms']:.2f} ms",
                          "p99 < 1 ms" if key == "composed" else ""))
         rows.append(("graph processes: peak RSS", ", ".join(f"{k} {v}" for k, v in sorted(res["graph_peak_rss_mb"].items())) + " MB", ""))
+        bare = bench_bare_node_rss()
+        res["bare_node_peak_rss_mb"] = bare
+        if res["graph_peak_rss_mb"]:
+            res["rss_over_bare_node"] = max(res["graph_peak_rss_mb"].values()) / bare
+            rows.append(("rss_over_bare_node: the largest graph process's peak RSS / a bare rclpy node's",
+                         f"{res['rss_over_bare_node']:.2f} ({max(res['graph_peak_rss_mb'].values())} / {bare:.0f} MB)", "<= 2"))
         traffic = bench_traffic(min(args.graph_duration, 1.0))
         res["graph_received_per_step"] = traffic
         for n, t in traffic.items():

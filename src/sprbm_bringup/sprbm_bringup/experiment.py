@@ -65,11 +65,9 @@ def _scenario(args, mass_ratio=None):
     if not (r > 0):
         raise UsageError(f"--mass-ratio must be positive, got {r}")
     try:
-        sc = Scenario.of_stages(_stages(args.stages), dt=args.dt, duration=args.duration, mass_ratio=r)
+        return Scenario.of_stages(_stages(args.stages), dt=args.dt, duration=args.duration, mass_ratio=r)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    args.duration = sc.duration            # what the rest of the command (and sweep.json) uses
-    return sc
 
 
 def _failed(text, model):
@@ -284,11 +282,10 @@ def _mc_one(job):
         _MC_MODELS[config] = ss.load_model(config)
     model = _MC_MODELS[config]
     draw = mc_draws(meta, idx, model.nb)
-    tup = lambda x: None if x is None else tuple(map(tuple, x)) if isinstance(x[0], list) else tuple(x)
     sc = Scenario.of_stages(meta["stages"], dt=meta["dt"], duration=meta["duration"], mass_ratio=ratio,
-                            body_scale=tup(draw["body_scale"]),
-                  com_offset=tup(draw["com_offset"]), initial_offset=tup(draw["initial_offset"]),
-                  ft_noise=meta["ft_noise"], encoder_noise=meta["encoder_noise"], noise_seed=draw["noise_seed"])
+                            body_scale=draw["body_scale"], com_offset=draw["com_offset"],
+                            initial_offset=draw["initial_offset"], ft_noise=meta["ft_noise"],
+                            encoder_noise=meta["encoder_noise"], noise_seed=draw["noise_seed"])
     try:
         m = report.metrics(run(ctrl, sc, model))
     except (ss.SimulationError, ValueError) as exc:      # e.g. a perturbed start that does not close:
@@ -317,14 +314,14 @@ def cmd_montecarlo(args):
         v = getattr(args, name)
         if not (v >= 0 and np.isfinite(v)):
             raise UsageError(f"--{name.replace('_', '-')} must be a non-negative number, got {v}")
-    _scenario(args, 1.0)
+    sc = _scenario(args, 1.0)
     out = _out_dir(args.out)
     rates = np.random.default_rng(args.seed).uniform(args.low, args.high, args.runs)   # same seed, same sweep
     path = os.path.join(out, "runs.jsonl")
     meta = dict(seed=args.seed, runs=args.runs, low=args.low, high=args.high, controllers=controllers,
-                duration=args.duration, dt=args.dt, stages=list(_stages(args.stages)), body_scatter=args.body_scatter, com_offset=args.com_offset,
-                initial_offset=args.initial_offset, ft_noise=args.ft_noise, encoder_noise=args.encoder_noise,
-                config=args.config)
+                duration=sc.duration, dt=sc.dt, stages=list(sc.stages), body_scatter=args.body_scatter,
+                com_offset=args.com_offset, initial_offset=args.initial_offset, ft_noise=args.ft_noise,
+                encoder_noise=args.encoder_noise, config=args.config)
     meta_path = os.path.join(out, "sweep.json")
     done = {}
     if args.resume and os.path.exists(path):

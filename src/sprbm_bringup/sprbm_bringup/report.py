@@ -47,17 +47,15 @@ def errors_summary(m):
     return f"tracking {m['tracking_angle_err']:.2e} rad, stable {stable}"
 
 
-def _num(x, fmt):
-    """x formatted, or 'not measured' (a bag has no controller timing)."""
+def _num(x, fmt, missing="not measured"):
+    """x formatted, or `missing` (a bag has no controller timing; "—": no figure to give)."""
     if x is None or (isinstance(x, float) and not np.isfinite(x)):
-        return "not measured"
+        return missing
     return format(x, fmt)
 
 
 def _fmt(x):
-    if x is None or (isinstance(x, float) and not np.isfinite(x)):
-        return "—"
-    return f"{x:.2e}"
+    return _num(x, ".2e", "—")
 
 
 FAMILIES = ("CFT", "DFT", "RPD", "RFT")
@@ -199,7 +197,7 @@ def write_report(results, out_dir, extra_notes=()):
         rows3.append(f"| {name} | {var or '—'} | {_fmt(r['tracking_angle_err'])} | {_fmt(p[0])} | {_fmt(r['tracking_rate_err'])} | {_fmt(p[1])} | "
                      f"{_fmt(r['stable_angle_err'])} | {_fmt(p[2])} | {_fmt(r['stable_rate_err'])} | {_fmt(p[3])} | {status} |")
         rows4.append(f"| {name} | {_num(r['controller_time_s'], '.2f')} | {_num(r['controller_step_us'], '.1f')} | "
-                     f"{_num(PAPER_TABLE_IV.get((fam or '').lower()), '.2f')} | {_num(r['wall_time_s'], '.1f')} | {r['dt']:g} |")
+                     f"{_num(PAPER_TABLE_IV.get((fam or '').lower()), '.2f', '—')} | {_num(r['wall_time_s'], '.1f')} | {r['dt']:g} |")
     names = [n for n in runs if "(" not in n]
     members = set_members({n: runs[n] for n in names})
     side3, side4 = _side_by_side(runs, members)

@@ -90,8 +90,8 @@ def control_step(k, sc, traj, plant, ctrl, bus, alloc, noise=None):
     t = k * sc.dt
     q, v = plant.q, plant.v
     lay = layout_of(plant.model)
-    readings = lay.read(plant)
     ft, angles = plant.cut_wrenches(), plant.cut_angles()
+    readings = lay.read(plant, cut_angles=angles, cut_wrenches=ft)
     q_m, v_m = q.copy(), v
     if noise is not None and noise.on:
         add_noise_kernel(lay.arrays, noise, k, readings)

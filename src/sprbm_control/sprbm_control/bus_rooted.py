@@ -52,6 +52,16 @@ def _inv3(A, out):
 
 
 @njit(inline="always")
+def _joint_inertia(axis, I_1, o):
+    """I_q = Gamma_T^T I_1 Gamma_T of body o's revolute joint (Eqs. 19, 24)."""
+    Iq = 0.0
+    for a in range(3):
+        for b in range(3):
+            Iq += axis[o, a] * I_1[o, a, b] * axis[o, b]
+    return Iq
+
+
+@njit(inline="always")
 def _project(kd, o, I, PI, IS, Iqi, T):
     """PI = Gamma_q I (Eq. 20) for body o's joint; IS = I Gamma_T (6 x n), Iqi = I_q^-1; returns n."""
     jtype, axis = kd.jtype, kd.axis
@@ -170,10 +180,10 @@ def hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd, active, S
     x_mv_into(X[t], kd.p_place[t], a0[p], b0)
     x_mv_into(X[t], kd.p_place[t], a1[p], b1)
     s0, s1, s2 = axis[t, 0], axis[t, 1], axis[t, 2]
+    for r in range(6):                  # the parent's motion carried over; the joint's own below
+        a0[t, r] = b0[r]
+        a1[t, r] = b1[r]
     if active:
-        for r in range(6):
-            a0[t, r] = b0[r]
-            a1[t, r] = b1[r]
         a0[t, 0] += s0 * qdd_cmd
         a0[t, 1] += s1 * qdd_cmd
         a0[t, 2] += s2 * qdd_cmd
@@ -184,15 +194,9 @@ def hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd, active, S
     else:
         mv6(I_1[t], b0, h0)
         mv6(I_1[t], b1, h1)
-        Iq = 0.0
-        for a in range(3):
-            for b in range(3):
-                Iq += axis[t, a] * I_1[t, a, b] * axis[t, b]
+        Iq = _joint_inertia(axis, I_1, t)
         r0 = -(s0 * (h0[0] + F0[t, 0]) + s1 * (h0[1] + F0[t, 1]) + s2 * (h0[2] + F0[t, 2])) / Iq
         r1 = -(s0 * (h1[0] + F1[t, 0]) + s1 * (h1[1] + F1[t, 1]) + s2 * (h1[2] + F1[t, 2])) / Iq
-        for r in range(6):
-            a0[t, r] = b0[r]
-            a1[t, r] = b1[r]
         a0[t, 0] += s0 * r0
         a0[t, 1] += s1 * r0
         a0[t, 2] += s2 * r0
@@ -211,10 +215,7 @@ def hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd, active, S
             h0[r] += F0[o, r]
             h1[r] += F1[o, r]
         if jtype[o] == 1:                                          # Eq. (23), F_A = 0
-            Iq = 0.0
-            for a in range(3):
-                for b in range(3):
-                    Iq += axis[o, a] * I_1[o, a, b] * axis[o, b]
+            Iq = _joint_inertia(axis, I_1, o)
             q0 = -(axis[o, 0] * h0[0] + axis[o, 1] * h0[1] + axis[o, 2] * h0[2]) / Iq
             q1 = -(axis[o, 0] * h1[0] + axis[o, 1] * h1[1] + axis[o, 2] * h1[2]) / Iq
             for r in range(6):
@@ -279,13 +280,8 @@ def subsystem_backward(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S, la
     added to I_c, F0_c, F1_c. Returns the commanded joint acceleration."""
     hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S)
     t = bodies[0]
-    axis = kd.axis
-    I_q0 = 0.0
-    for a in range(3):
-        for b in range(3):
-            I_q0 += axis[t, a] * I_1[t, a, b] * axis[t, b]
     if law_pd:
-        qdd_cmd = qdd_d - (g[0] * x1 + g[1] * x2) / I_q0                         # Eq. (50)
+        qdd_cmd = qdd_d - (g[0] * x1 + g[1] * x2) / _joint_inertia(kd.axis, I_1, t)        # Eq. (50)
     else:
         qdd_cmd = ft_acceleration_scalar(x1, x2, qdd_d, g[0], g[1], g[2], g[3], g[4], g[5], g[6])    # Eq. (40)
     hybrid_contribution_kernel(kd, t, X, I_1, F0, F1, qdd_cmd, active, I_c, F0_c, F1_c, S)

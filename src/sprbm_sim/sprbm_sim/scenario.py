@@ -31,6 +31,7 @@ class Scenario:
     stages: tuple = (1,)                         # Fig. 6's stages in a row (STAGES), t_track / len each
     independent_joints: tuple = None             # the model's subsystems (sprbm_sim.topology) when None
     # the Monte Carlo's perturbations (sprbm-experiment montecarlo; None: none)
+    # (sequences or arrays of numbers)
     body_scale: tuple = None                     # (nb,) the nominal model's per-body mass/inertia factors
     com_offset: tuple = None                     # (nb, 3) m, the nominal model's centre-of-mass offsets
     initial_offset: tuple = None                 # (5,) rad, the plant's initial independent-joint angles

@@ -83,11 +83,14 @@ class SensorLayout:
         return SensorReadings(np.zeros(a.q_src.shape[0]), np.zeros(a.v_src.shape[0]), np.zeros((a.e_src.shape[0], 6)),
                               np.zeros(7), np.zeros(6))
 
-    def read(self, plant, out=None):
-        """The readings of every subsystem and of the bus at the plant's current state."""
+    def read(self, plant, out=None, cut_angles=None, cut_wrenches=None):
+        """The readings of every subsystem and of the bus at the plant's current state (its cut
+        angles and F/T readings, when the caller has them already)."""
         out = self.empty() if out is None else out
         d = plant.data
-        gather_entry(self._lay_t, plant.q, d.v, plant.cut_angles(), d.J_axis, plant.cut_wrenches(), tuple(out))
+        angles = plant.cut_angles() if cut_angles is None else cut_angles
+        ft = plant.cut_wrenches() if cut_wrenches is None else cut_wrenches
+        gather_entry(self._lay_t, plant.q, d.v, angles, d.J_axis, ft, tuple(out))
         return out
 
     def slice(self, readings, s):

@@ -30,8 +30,11 @@ class RecursiveController(Controller):
 
     graph = "offline"
 
-    def __init__(self, model_nominal, law="ft", ft_gains=None, pd_gains=None, failed_motors=()):
+    law = "ft"
+
+    def __init__(self, model_nominal, law=None, ft_gains=None, pd_gains=None, failed_motors=()):
         super().__init__(model_nominal, failed_motors)
+        law = law or type(self).law
         if law not in ("ft", "pd", "pd-rd"):
             raise ValueError(f"law {law!r}: one of ft (Eq. 40), pd, pd-rd (Eq. 50's two readings)")
         self.law = law
@@ -111,9 +114,7 @@ class PaperRFT(RecursiveController):
                "left (Gamma_q I_1); Eq. (43)'s f_ds replaces |x1| inside the derivative of sig(x1)^nu only; "
                "the bus (the root) follows its desired acceleration, the F/T readings' constraint part on "
                "the cut bodies (Eq. 17); u_12B at #12B, allocated by Eq. (5)")
-
-    def __init__(self, model_nominal, failed_motors=()):
-        super().__init__(model_nominal, "ft", failed_motors=failed_motors)
+    law = "ft"
 
 
 @register("rpd-paper")
@@ -121,15 +122,11 @@ class PaperRPD(RecursiveController):
     family, variant = "RPD", "printed"
     reading = ("Eq. (50)'s + q_d'' (an acceleration in a torque) times the nominal inertia I_q0, which the "
                "units force; the recursion as rft-paper's")
-
-    def __init__(self, model_nominal, failed_motors=()):
-        super().__init__(model_nominal, "pd", failed_motors=failed_motors)
+    law = "pd"
 
 
 @register("rpd-paper-rd")
 class PaperRPDrd(RecursiveController):
     family, variant = "RPD", "alternative"
     reading = "Eq. (50)'s + q_d'' read as q_d''^rd (the superscript lost), Eq. (28)'s coupling term as in Eq. (40)"
-
-    def __init__(self, model_nominal, failed_motors=()):
-        super().__init__(model_nominal, "pd-rd", failed_motors=failed_motors)
+    law = "pd-rd"

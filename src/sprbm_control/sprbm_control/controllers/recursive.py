@@ -25,11 +25,13 @@ class BusRootedRecursiveController(Controller):
     returns_motor_torques = True
     compiled_kind = "recursive"
 
-    def __init__(self, model_nominal, law="ft", failed_motors=(), ft_gains=None, pd_gains=None, fused=True):
+    law = "ft"
+
+    def __init__(self, model_nominal, law=None, failed_motors=(), ft_gains=None, pd_gains=None, fused=True):
         from ..distributed import BusRootCore, JointCore, gains_row
         super().__init__(model_nominal, failed_motors)
         m = model_nominal
-        self.law = law
+        self.law = law = law or type(self).law
         self.fused = fused
         self.joints = topology(m).joints
         self.subsystems = [SubsystemModel.from_model(m, j) for j in self.joints]
@@ -120,9 +122,6 @@ class RFT(BusRootedRecursiveController):
     family, variant = "RFT", "improved"
     changes = _BUS_ROOTED
 
-    def __init__(self, model_nominal, failed_motors=(), **kw):
-        super().__init__(model_nominal, self.law, failed_motors, **kw)
-
 
 @register("rpd")
 class RPD(BusRootedRecursiveController):
@@ -134,6 +133,3 @@ class RPD(BusRootedRecursiveController):
         ("u = F_Tx + q_d''^rd + I_q0 q_d'' - K_P x1 - K_D x2: both of Eq. (50)'s readings' terms",
          "the coupling term of the model (28) that the law must cancel, and the feed-forward the units call for",
          "(50)"),)
-
-    def __init__(self, model_nominal, failed_motors=(), **kw):
-        super().__init__(model_nominal, self.law, failed_motors, **kw)

@@ -59,6 +59,7 @@ def test_show_all_and_animation_files(tmp_path, model, ext1, flexion):
     (["show", "--state", "nope", "--out", "x.png"], "unknown state"),
     (["show", "--state", "flexion", "--out", "/nonexistent/x.png"], "cannot write"),
     (["export", "--mjcf", "/nonexistent/m.xml"], "cannot write"),
+    (["export", "--mjcf", "m.xml", "--timestep", "0"], "timestep must be a positive number"),
     (["show", "--state", "flexion", "--config", "/nonexistent.yaml", "--out", "x.png"], "file not found"),
 ])
 def test_bad_input_is_a_one_line_error(tmp_path, args, words):
@@ -103,3 +104,45 @@ def test_mjcf_export_against_mujoco(tmp_path, model):
         d.eq_active[:] = 1
         mujoco.mj_forward(mm, d)
         assert d.ne == 18 and np.abs(d.efc_pos[:d.ne]).max() < 1e-9
+
+
+def _mujoco_run(model, xml, q0, v0, run, u_M, bus_wrench):
+    """MuJoCo's run of the exported model from (q0, v0) with our inputs of `run`'s steps; the
+    largest hinge-angle gap to our run over the steps."""
+    mujoco = pytest.importorskip("mujoco")
+    from sprbm_sim.mjcf import input_table, velocity_map
+    mm = mujoco.MjModel.from_xml_string(xml)
+    d = mujoco.MjData(mm)
+    T, qperm = velocity_map(model, q0)
+    d.qpos[:] = q0[qperm]
+    d.qvel[:] = T @ v0
+    n = len(run.t)
+    qfrc, xfrc = input_table(model, mm, run.q, np.tile(u_M, (n, 1)), np.tile(bus_wrench, (n, 1)))
+    hinge = [model.q_idx[i] for i in range(model.nb) if model.jtype[i] == 1]
+    gap, q = 0.0, np.empty(model.nq)
+    for k in range(n - 1):
+        d.qfrc_applied[:] = qfrc[k]
+        d.xfrc_applied[:] = xfrc[k]
+        mujoco.mj_step(mm, d)
+        q[qperm] = d.qpos
+        gap = max(gap, np.abs(q[hinge] - run.q[k + 1][hinge]).max())
+    return gap
+
+
+@pytest.mark.parametrize("driven", [False, True])
+def test_exported_mjcf_runs_with_the_plant_for_one_second(model, driven):
+    """The default (stiff) export follows ss.simulate over 1 s at the 1 ms step: to 1e-8 rad
+    torque-free; with motor torques and a bus wrench (the cut motors' torque pair held in the
+    world frame over a step in MuJoCo, turning with the body in ours) to 1e-6 rad over a 0.37 rad
+    motion. MuJoCo's soft default constraints (stiff=False) do not."""
+    from sprbm_sim.mjcf import to_mjcf
+    q0 = ss.table2_state(model, "max_extension_1")
+    v0 = ss.Plant(model, q0, 0.01 * np.random.default_rng(3).standard_normal(11)).v.copy()
+    u = 0.02 * np.random.default_rng(4).standard_normal(7) if driven else np.zeros(7)
+    w = np.array([0.01, -0.02, 0.01, 0.003, 0.002, -0.001]) if driven else np.zeros(6)
+    run = ss.simulate(model, q0, v0, 1.0, dt=1e-3, motor_torques=u, bus_wrench=w)
+    hinge = [model.q_idx[i] for i in range(model.nb) if model.jtype[i] == 1]
+    assert np.abs(run.q[-1][hinge] - q0[hinge]).max() > (0.3 if driven else 0.03)      # it moves
+    tol = 1e-6 if driven else 1e-8
+    assert _mujoco_run(model, to_mjcf(model, 1e-3), q0, v0, run, u, w) < tol
+    assert _mujoco_run(model, to_mjcf(model, 1e-3, stiff=False), q0, v0, run, u, w) > 10 * tol

@@ -113,6 +113,47 @@ def bench_paper_runs(model, duration):
     return out
 
 
+def bench_mujoco(model, duration, repeats=3):
+    """offline_over_mujoco: the offline rft run's wall time (plant, bus law, controller and
+    allocation; the compiled loop) over MuJoCo's run of the exported model on the same steps (RK4,
+    the same dt, the stiff loop constraints, our recorded motor torques, bus wrench and
+    disturbance from a table built before the clock starts), side by side `repeats` times. Also
+    the largest hinge-angle gap between the two runs (MuJoCo is open loop on our torques)."""
+    try:
+        import mujoco
+    except ImportError:
+        return None
+    from sprbm_bringup.runner import run
+    from sprbm_sim.mjcf import input_table, to_mjcf, velocity_map
+    from sprbm_sim.scenario import Scenario
+    sc = Scenario(duration=duration)
+    mm = mujoco.MjModel.from_xml_string(to_mjcf(model, timestep=sc.dt))
+    hinge = [model.q_idx[i] for i in range(model.nb) if model.jtype[i] == 1]
+    pairs, gap = [], None
+    for _ in range(repeats):
+        res = run("rft", sc, model)
+        n = len(res.t)
+        dist = np.array([sc.disturbance(t) for t in res.t])
+        qfrc, xfrc = input_table(model, mm, res.q, res.u_M, res.u_b + dist)
+        d = mujoco.MjData(mm)
+        T, qperm = velocity_map(model, res.q[0])
+        d.qpos[:] = res.q[0][qperm]
+        d.qvel[:] = T @ res.v[0]
+        t0 = time.perf_counter()
+        for k in range(n - 1):
+            d.qfrc_applied[:] = qfrc[k]
+            d.xfrc_applied[:] = xfrc[k]
+            mujoco.mj_step(mm, d)
+        mj_wall = time.perf_counter() - t0
+        q = np.empty(model.nq)
+        q[qperm] = d.qpos
+        gap = float(np.abs(q[hinge] - res.q[-1][hinge]).max())
+        pairs.append((res.wall_time / mj_wall, res.wall_time, mj_wall))
+    pairs.sort()
+    return dict(ratio=pairs[len(pairs) // 2][0], runs=[p[0] for p in pairs], ours_s=pairs[len(pairs) // 2][1],
+                mujoco_s=pairs[len(pairs) // 2][2], steps=n - 1, final_gap_rad=gap, version=mujoco.__version__)
+
+
 def bench_montecarlo(sample, workers):
     """Wall time of `sample` Monte Carlo runs through the CLI (start-up included), the 300-run
     figure (measured when sample is 300, else projected linearly, and said so) and the parallel
@@ -159,13 +200,16 @@ def bench_offline_rss(duration):
     return float(out.stdout.strip().splitlines()[-1])
 
 
-def bench_graph(duration, controller, composed, dds=False):
+def bench_graph(duration, controller, composed, dds=False, twin=False):
+    """One run of the graph (or of its messaging-only twin, tools/graph_twin.py): the simulator's
+    stats and each process's peak RSS."""
     import subprocess
     import tempfile
     script = os.path.join(os.path.dirname(__file__), "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")
     d = tempfile.mkdtemp(prefix="sprbm-graph-")
     stats = os.path.join(d, "stats.json")
-    args = ["bash", script, "--controller", controller, "--duration", str(duration), "--stats-file", stats,
+    start = [sys.executable, os.path.join(os.path.dirname(__file__), "graph_twin.py"), "run"] if twin else ["bash", script]
+    args = start + ["--controller", controller, "--duration", str(duration), "--stats-file", stats,
             "--log-dir", os.path.join(d, "logs")] + (["--composed"] if composed else []) + (["--dds"] if dds else [])
     subprocess.run(args, check=True, capture_output=True, env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
     with open(stats) as fh:
@@ -180,6 +224,38 @@ def bench_graph(duration, controller, composed, dds=False):
                 rss[mm.group(1)] = int(mm.group(2))
     st["peak_rss_mb"] = rss
     return st
+
+
+def bench_startup(duration=0.5, controller="rft", cold=True):
+    """startup_over_compile: a cold-cache start of the multi-process graph, from the script's
+    start to the simulator's first step, over the one compilation in it (start_graph.sh compiles
+    the kernels in one process before the others start, sprbm_bringup/compile_once.py). The
+    cache is a new empty folder (XDG_CACHE_HOME, sprbm_sim/_jit.py); cold=False keeps the
+    current cache (the smoke test: no compilation, so no ratio)."""
+    import re
+    import shutil
+    import subprocess
+    import tempfile
+    script = os.path.join(os.path.dirname(__file__), "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")
+    d = tempfile.mkdtemp(prefix="sprbm-cold-")
+    stats = os.path.join(d, "stats.json")
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    if cold:
+        env.pop("NUMBA_CACHE_DIR", None)
+        env["XDG_CACHE_HOME"] = os.path.join(d, "cache")
+    try:
+        t0 = time.time()
+        out = subprocess.run(["bash", script, "--controller", controller, "--duration", str(duration), "--stats-file",
+                              stats, "--log-dir", os.path.join(d, "logs")], check=True, capture_output=True,
+                             text=True, env=env).stdout
+        with open(stats) as fh:
+            started = json.load(fh)["started_unix"]
+        found = re.search(r"kernels: compiled in ([0-9.]+) s", out)
+    finally:
+        shutil.rmtree(d, ignore_errors=True)
+    compiled = float(found.group(1)) if found else None
+    return dict(startup_s=started - t0, compile_s=compiled, cold=cold,
+                ratio=(started - t0) / compiled if compiled else None)
 
 
 def bench_traffic(duration, controller="rft"):
@@ -237,10 +313,15 @@ def main(argv=None):
     ap.add_argument("--graph-duration", type=float, default=3.0)
     ap.add_argument("--graph-repeats", type=int, default=3, help="runs of each graph target row (the median is reported)")
     ap.add_argument("--mc-sample", type=int, default=300, help="Monte Carlo runs measured (fewer: projected to 300)")
-    ap.add_argument("--skip", default="", help="comma-separated: runs,montecarlo,graph")
+    ap.add_argument("--anchor-repeats", type=int, default=3, help="pairs of each ratio against an anchor")
+    ap.add_argument("--warm-start", action="store_true",
+                    help="start the graph on the current kernel cache (no cold start, no startup_over_compile)")
+    ap.add_argument("--skip", default="", help="comma-separated: runs, montecarlo, graph, extras (the graph rows without a target, "
+                    "and the traffic count)")
     args = ap.parse_args(argv)
-    if args.graph_repeats < 1:
-        ap.error(f"--graph-repeats must be at least 1, got {args.graph_repeats}")
+    for flag in ("graph_repeats", "anchor_repeats"):
+        if getattr(args, flag) < 1:
+            ap.error(f"--{flag.replace('_', '-')} must be at least 1, got {getattr(args, flag)}")
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     os.environ.setdefault("ROS_DOMAIN_ID", str(60 + os.getpid() % 30))
     skip = set(filter(None, args.skip.split(",")))
@@ -276,9 +357,9 @@ def main(argv=None):
         res["paper_run_diverged_at"] = {k: v["diverged_at"] for k, v in runs.items()}
         for k, v in runs.items():
             note = "" if v["diverged_at"] is None else f" (diverged at {v['diverged_at']:.3f} s)"
-            rows.append((f"offline run {v['run']}, {k}: wall", f"{v['wall_s']:.2f} s{note}", "<= 1.0 s" if k == "rft" else ""))
+            rows.append((f"offline run {v['run']}, {k}: wall", f"{v['wall_s']:.2f} s{note}", ""))
             rows.append((f"controller per step, {k} (mean / median)",
-                         f"{v['controller_step_us']:.1f} / {v['controller_step_median_us']:.1f} us", "<= 20 us" if k == "rft" else ""))
+                         f"{v['controller_step_us']:.1f} / {v['controller_step_median_us']:.1f} us", ""))
         res["cft_over_rft"] = res["controller_step_us"]["cft"] / res["controller_step_us"]["rft"]
         order = sorted(("dft", "rpd", "rft", "cft"), key=lambda k: res["controller_step_median_us"][k])
         med = res["controller_step_median_us"]
@@ -290,10 +371,18 @@ def main(argv=None):
             rows.append(("controller time order by medians, printed set (recursions in Python)", res["printed_order"],
                          "DFT < RPD < RFT < CFT"))
         res["cft_over_rft_median"] = med["cft"] / med["rft"]       # steadier: a preempted step inflates a mean
-        rows.append(("controller time ratio CFT / RFT (means)", f"{res['cft_over_rft']:.2f}", ">= 2"))
-        rows.append(("controller time ratio CFT / RFT (medians)", f"{res['cft_over_rft_median']:.2f}", ""))
+        rows.append(("controller time ratio CFT / RFT (means)", f"{res['cft_over_rft']:.2f}", ""))
+        rows.append(("controller time ratio CFT / RFT (medians)", f"{res['cft_over_rft_median']:.2f}", ">= 2"))
         rows.append(("controller time order by medians (fastest first)", " < ".join(order).upper(),
                      "DFT < RPD < RFT < CFT"))
+        mj = bench_mujoco(model, args.run_duration, repeats=args.anchor_repeats)
+        if mj is not None:
+            res["offline_over_mujoco"], res["offline_over_mujoco_runs"] = mj["ratio"], mj["runs"]
+            res["mujoco_run"] = mj
+            rows.append((f"offline_over_mujoco: rft {args.run_duration:g} s run / MuJoCo {mj['version']} on the same "
+                         f"{mj['steps']} steps (median of {len(mj['runs'])} pairs)",
+                         f"{mj['ratio']:.2f} ({min(mj['runs']):.2f}-{max(mj['runs']):.2f}; {mj['ours_s']:.2f} / "
+                         f"{mj['mujoco_s']:.2f} s; end gap {mj['final_gap_rad']:.1e} rad)", "<= 1.0"))
     if "montecarlo" not in skip:
         workers = max(1, os.cpu_count() or 1)
         wall, proj, eff = bench_montecarlo(args.mc_sample, workers)
@@ -303,20 +392,29 @@ def main(argv=None):
         res["montecarlo_300_projected"] = args.mc_sample != 300
         res["montecarlo_parallel_efficiency"] = eff
         how = "measured" if args.mc_sample == 300 else f"projected from {args.mc_sample}, start-up included"
-        rows.append((f"Monte Carlo 300 runs, {workers} workers ({how})", f"{proj:.0f} s", "<= 300 s"))
+        rows.append((f"Monte Carlo 300 runs, {workers} workers ({how})", f"{proj:.0f} s", ""))
         rows.append(("montecarlo_parallel_efficiency: (runs x one run's wall / workers) / the sweep's wall",
                      f"{eff:.2f}", ">= 0.9"))
     if "graph" not in skip:
         # composed_dds: the composed graph with its data topics through DDS, for comparison with
         # the in-process delivery of `composed` (intra_process.py)
-        for key, ctrl, comp, dds in (("graph", "rft", False, False), ("graph_cft", "cft", False, False),
-                                     ("composed", "rft", True, False), ("composed_cft", "cft", True, False),
-                                     ("composed_dds", "rft", True, True)):
-            tgt = {"graph": ">= 0.5", "composed": ">= 2.0"}.get(key, "")
-            # the two target rows: the median of three runs (the machine's noise moves one run by
-            # up to +-40 %), with the spread beside it
-            sts = sorted((bench_graph(args.graph_duration, ctrl, comp, dds) for _ in range(args.graph_repeats if tgt else 1)),
-                         key=lambda s: s["rtf"])
+        configs = (("graph", "rft", False, False), ("graph_cft", "cft", False, False),
+                   ("composed", "rft", True, False), ("composed_cft", "cft", True, False),
+                   ("composed_dds", "rft", True, True))
+        for key, ctrl, comp, dds in configs:
+            if "extras" in skip and key not in ("graph", "composed"):
+                continue
+            paired = key in ("graph", "composed")
+            # the two target rows: the median of the repeats (the machine's noise moves one run by
+            # up to +-40 %), with the spread beside it; each run paired with a run of its
+            # messaging-only twin (tools/graph_twin.py), the pair's ratio the target figure
+            sts, ratios = [], []
+            for _ in range(args.graph_repeats if paired else 1):
+                sts.append(bench_graph(args.graph_duration, ctrl, comp, dds))
+                if paired:
+                    tw = bench_graph(args.graph_duration, ctrl, comp, dds, twin=True)
+                    ratios.append((sts[-1]["rtf"] / tw["rtf"], tw["rtf"]))
+            sts.sort(key=lambda s: s["rtf"])
             st = sts[len(sts) // 2]
             res[f"{key}_rtf"], res[f"{key}_step_p50_ms"], res[f"{key}_step_p99_ms"] = st["rtf"], st["step_p50_ms"], st["step_p99_ms"]
             res[f"{key}_rtf_runs"] = [s["rtf"] for s in sts]
@@ -325,23 +423,37 @@ def main(argv=None):
             how = ", one process, data through DDS" if dds else ", one process" if comp else ", one process per node"
             spread = f" (median of {len(sts)}: {sts[0]['rtf']:.3f}-{sts[-1]['rtf']:.3f})" if len(sts) > 1 else ""
             rows.append((f"{key.replace('_', ' ')} ({ctrl}{how}): real-time factor",
-                         f"{st['rtf']:.3f}{spread}", tgt))
+                         f"{st['rtf']:.3f}{spread}", ""))
+            if ratios:
+                ratios.sort()
+                mid = ratios[len(ratios) // 2]
+                res[f"{key}_over_twin"], res[f"{key}_over_twin_runs"] = mid[0], [r for r, _ in ratios]
+                res[f"{key}_twin_rtf_runs"] = [t for _, t in ratios]
+                rows.append((f"{key}_over_twin: its real-time factor / its messaging-only twin's (median of "
+                             f"{len(ratios)} pairs)", f"{mid[0]:.2f} ({ratios[0][0]:.2f}-{ratios[-1][0]:.2f}; twin "
+                             f"{mid[1]:.3f})", ">= 0.8"))
             rows.append((f"{key.replace('_', ' ')}: step latency p50 / p99{' (the median run)' if spread else ''}", f"{st['step_p50_ms']:.2f} / {st['step_p99_ms']:.2f} ms",
-                         "p99 < 1 ms" if key == "composed" else ""))
+                         ""))
         rows.append(("graph processes: peak RSS", ", ".join(f"{k} {v}" for k, v in sorted(res["graph_peak_rss_mb"].items())) + " MB", ""))
+        cold = bench_startup(cold=not args.warm_start)
+        res["startup_over_compile"], res["startup"] = cold["ratio"], cold
+        rows.append(("startup_over_compile: cold-cache graph start (first process to first step) / its one compilation",
+                     f"{cold['ratio']:.2f} ({cold['startup_s']:.0f} / {cold['compile_s']:.0f} s; one run)" if cold["ratio"]
+                     else f"not measured (warm cache: start {cold['startup_s']:.1f} s)", "<= 1.5"))
         bare = bench_bare_node_rss()
         res["bare_node_peak_rss_mb"] = bare
         if res["graph_peak_rss_mb"]:
             res["rss_over_bare_node"] = max(res["graph_peak_rss_mb"].values()) / bare
             rows.append(("rss_over_bare_node: the largest graph process's peak RSS / a bare rclpy node's",
                          f"{res['rss_over_bare_node']:.2f} ({max(res['graph_peak_rss_mb'].values())} / {bare:.0f} MB)", "<= 2"))
-        traffic = bench_traffic(min(args.graph_duration, 1.0))
-        res["graph_received_per_step"] = traffic
-        for n, t in traffic.items():
-            rows.append((f"graph (rft): {n} receives per step", f"{t['messages']:.0f} messages, {t['bytes']:.0f} bytes", ""))
+        if "extras" not in skip:
+            traffic = bench_traffic(min(args.graph_duration, 1.0))
+            res["graph_received_per_step"] = traffic
+            for n, t in traffic.items():
+                rows.append((f"graph (rft): {n} receives per step", f"{t['messages']:.0f} messages, {t['bytes']:.0f} bytes", ""))
     res["peak_rss_mb"] = bench_offline_rss(args.run_duration)
     res["bench_process_peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    rows.append(("peak RSS, offline runs (a fresh process, the four controllers)", f"{res['peak_rss_mb']:.0f} MB", "< 500 MB"))
+    rows.append(("peak RSS, offline runs (a fresh process, the four controllers)", f"{res['peak_rss_mb']:.0f} MB", ""))
     rows.append(("peak RSS of the benchmark process (with Pinocchio)", f"{res['bench_process_peak_rss_mb']:.0f} MB", ""))
     rows.append(("JIT warm-up (cold compile or cache load)", f"{warm:.1f} s", ""))
     w = max(len(r[0]) for r in rows)

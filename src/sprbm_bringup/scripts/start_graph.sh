@@ -50,6 +50,10 @@ kind=$("$bin/python" -m sprbm_control.registry "$controller" 2>&1) || { echo "st
 joints=$("$bin/python" -m sprbm_sim.topology ${model:+"$model"}) || { echo "start_graph.sh: error: the model's topology: $joints" >&2; exit 2; }
 logdir="${logdir:-$(mktemp -d -t sprbm-graph-XXXXXX)}"
 mkdir -p "$logdir"
+# the kernels compiled once, in one process, before the graph's processes load them
+# (sprbm_bringup/compile_once.py; a no-op when the cache has them)
+"$bin/python" -m sprbm_bringup.compile_once --controller "$controller" --dt "$dt" ${model:+--model "$model"} \
+  2>"$logdir/compile_once.log" || { echo "start_graph.sh: error: compiling the kernels failed (log: $logdir/compile_once.log)" >&2; tail -3 "$logdir/compile_once.log" >&2; exit 2; }
 
 pids=() names=()
 start() {  # start NAME CMD...: a process of the graph, its output in the log folder
@@ -112,8 +116,19 @@ fi
 echo "start_graph.sh: ${#pids[@]} process(es), domain $ROS_DOMAIN_ID, logs in $logdir"
 
 # Wait for the simulator (the end of the scenario); any other process that dies first is a failure.
-rc=0
+# Meanwhile, the simulator's latest progress line (every 5 s of wall time): in place on a
+# terminal, one line each otherwise.
+simlog="$logdir/simulator.log"; [ $composed = 1 ] && simlog="$logdir/composed.log"
+rc=0 shown="" tick=0
 while kill -0 "$sim_pid" 2>/dev/null; do
+  tick=$((tick + 1))
+  if [ $((tick % 10)) = 0 ]; then
+    line=$(grep -a -o 'progress: .*' "$simlog" 2>/dev/null | tail -1)
+    if [ -n "$line" ] && [ "$line" != "$shown" ]; then
+      if [ -t 1 ]; then printf '\r%s ' "$line"; else echo "$line"; fi
+      shown="$line"
+    fi
+  fi
   for i in "${!pids[@]}"; do
     if [ "${pids[$i]}" != "$sim_pid" ] && ! kill -0 "${pids[$i]}" 2>/dev/null; then
       wait "${pids[$i]}"; code=$?
@@ -129,6 +144,7 @@ if [ $rc = 0 ]; then
   wait "$sim_pid"; sim_rc=$?
   [ $sim_rc = 0 ] || { echo "start_graph.sh: simulator exited with status $sim_rc" >&2; tail -5 "$logdir/simulator.log" "$logdir/composed.log" 2>/dev/null >&2; rc=1; }
 fi
+[ -n "$shown" ] && [ -t 1 ] && echo
 stop_all
 for i in "${!pids[@]}"; do
   [ "${pids[$i]}" = "$sim_pid" ] && continue

@@ -6,7 +6,7 @@
                                             a free motion of the plant (open loop), time series
   sprbm-sim show --state NAME | --all [--config FILE] --out F.png
                                             3D picture of a Table II state (--all: Fig. 6 layout)
-  sprbm-sim export --mjcf F.xml [--config FILE]
+  sprbm-sim export --mjcf F.xml [--timestep S] [--soft] [--config FILE]
                                             the model as MuJoCo MJCF
 """
 from __future__ import annotations
@@ -81,6 +81,10 @@ def main(argv=None):
             p.add_argument("--out", required=True)
         if name == "export":
             p.add_argument("--mjcf", required=True)
+            p.add_argument("--timestep", type=float, default=1e-3,
+                           help="MuJoCo timestep, s (the stiff constraints' solref is twice it)")
+            p.add_argument("--soft", action="store_true",
+                           help="keep MuJoCo's default soft equality constraints (solref 0.02)")
     args = ap.parse_args(argv)
     from .model import ModelError, load_model
     from .plant import SimulationError
@@ -128,9 +132,10 @@ def _show(model, args):
 
 def _export(model, args):
     from .mjcf import to_mjcf
+    text = to_mjcf(model, timestep=args.timestep, stiff=not args.soft)      # bad input before the file
     _writable(args.mjcf)
     with open(args.mjcf, "w") as fh:
-        fh.write(to_mjcf(model))
+        fh.write(text)
     print(f"wrote {args.mjcf}")
     return 0
 

@@ -2,6 +2,11 @@
 the body frames' centres of mass, the three cut revolute joints as equality constraints (two
 site-based `connect`s along each C axis, 0.05 m apart), zero gravity.
 
+The equality constraints are stiff by default (docs/model.md, "MJCF export"): MuJoCo's default
+soft constraints (solref 0.02) let a torque-free run drift 5e-6 rad from the rigid loop in 1 s;
+with solref's time constant at its floor of two timesteps and solimp 0.9999 the drift is below
+1e-10 rad at the 1 ms step (tests/test_visual.py).
+
 Coordinate mapping (docs/model.md, "MJCF export"): MuJoCo orders qpos/qvel depth-first through the body
 tree (ours: Eq. (2) order, see Model.depth_first); its free joint's linear velocity is in the world frame
 (ours: bus frame), its angular velocity in the body frame (ours too); quaternions are w-first in
@@ -14,13 +19,19 @@ import numpy as np
 from .spatial import rot_to_quat
 
 CONNECT_SPACING = 0.05
+# solimp: impedance 0.9999 at zero violation and beyond; solref's time constant is set to 2 x the
+# timestep, the smallest MuJoCo accepts without disabling its refsafe check
+STIFF_SOLIMP = (0.9999, 0.9999, 0.001, 0.5, 2.0)
 
 
 def _f(v):
     return " ".join(f"{float(x):.17g}" for x in np.ravel(v))
 
 
-def to_mjcf(model, timestep=1e-3):
+def to_mjcf(model, timestep=1e-3, stiff=True):
+    """The MJCF text. stiff=False keeps MuJoCo's default soft equality constraints."""
+    if not (np.isfinite(timestep) and timestep > 0):
+        raise ValueError(f"timestep must be a positive number, got {timestep}")
     children = {i: [j for j in range(model.nb) if model.parent[j] == i] for i in range(model.nb)}
     sites = {i: [] for i in range(model.nb)}
     eqs = []
@@ -36,7 +47,11 @@ def to_mjcf(model, timestep=1e-3):
     lines = [f'<mujoco model="{model.raw.get("name", "sprbm")}">',
              '  <compiler angle="radian" inertiafromgeom="false"/>',
              f'  <option gravity="0 0 0" timestep="{timestep:g}" integrator="RK4"/>',
-             '  <default><geom contype="0" conaffinity="0"/></default>',
+             '  <default>',
+             '    <geom contype="0" conaffinity="0"/>']
+    if stiff:
+        lines.append(f'    <equality solref="{2 * timestep:.17g} 1" solimp="{_f(STIFF_SOLIMP)}"/>')
+    lines += ['  </default>',
              "  <worldbody>"]
 
     def body(i, depth):
@@ -88,3 +103,38 @@ def velocity_map(model, q):
     R = quat_to_rot(q[3:7])
     T[:3, :3] = R                       # free joint: world-frame linear velocity
     return T, qperm
+
+
+
+def input_table(model, mj_model, q, u_M, bus_wrench):
+    """Our inputs as MuJoCo's applied forces, step by step, from a recorded run (q (N, nq), u_M
+    (N, 7), bus_wrench (N, 6)): (qfrc_applied (N, nv), xfrc_applied (N, nbody, 6)) to copy into
+    MjData before each mj_step. The tree motors of u_M go on their joint's dof; each cut motor is
+    the torque pair about its C axis on the two halves (Eq. (14)'s J_axis^T u; held in the world
+    frame over the step); the bus wrench [force; torque] (bus frame) is the free joint's
+    generalized force (MuJoCo: world-frame force, body-frame torque). Frames from our kinematics."""
+    from .api import kinematics
+    n = len(q)
+    qfrc = np.zeros((n, mj_model.nv))
+    xfrc = np.zeros((n, mj_model.nbody, 6))
+    bus_dof = int(mj_model.joint(model.joint_names[0]).dofadr[0])
+    motors = []
+    for name in model.motors:
+        if name in model.cut_names:
+            c = model.cut_names.index(name)
+            motors.append((None, c, mj_model.body(model.body_names[model.cut_a[c]]).id,
+                           mj_model.body(model.body_names[model.cut_b[c]]).id))
+        else:
+            motors.append((int(mj_model.joint(model.joint_names[model.body(name)]).dofadr[0]), None, 0, 0))
+    for k in range(n):
+        R = kinematics(model, q[k])[0]
+        for j, (dof, c, a, b) in enumerate(motors):
+            if dof is not None:
+                qfrc[k, dof] += u_M[k, j]
+            else:
+                axis = R[model.cut_a[c]] @ (model.cut_R_a[c] @ model.cut_axis[c])
+                xfrc[k, b, 3:] += u_M[k, j] * axis
+                xfrc[k, a, 3:] -= u_M[k, j] * axis
+        qfrc[k, bus_dof:bus_dof + 3] += R[0] @ bus_wrench[k, :3]
+        qfrc[k, bus_dof + 3:bus_dof + 6] += bus_wrench[k, 3:6]
+    return qfrc, xfrc

@@ -47,6 +47,8 @@ class SimulatorNode(Node):
         self.model_file = declare(self, "model_file", "", lambda p: p == "" or os.path.isfile(p), "no such file")
         self.marker_rate = declare(self, "marker_rate", 50.0, lambda x: x >= 0, "Hz of simulated time, 0 = off")
         self.stats_file = declare(self, "stats_file", "", None)
+        self.progress_every = declare(self, "progress_every", 5.0, lambda x: x >= 0,
+                                      "wall seconds between progress lines, 0 = none")
         self.expected = [e for e in self.expected if e]
         self.model = ss.load_model(self.model_file or None)
         self.sc = Scenario(dt=self.dt, duration=self.duration)
@@ -131,12 +133,16 @@ class SimulatorNode(Node):
                     all(p.get_subscription_count() >= self.count_subscribers(p.topic_name) for p in inputs) and \
                     (not self.expected or self.count_publishers(T.MOTOR_TORQUES) > 0):
                 self.started = True
-                self.t_start = time.monotonic()
+                self.t_start = self.t_progress = time.monotonic()
+                self.t_start_unix = time.time()         # the bench's start-up figure
                 self.get_logger().info(f"all of {sorted(self.expected)} ready: starting")
                 self.publish_step()
             return
         if self.finished or self.t_published is None:
             return
+        if self.progress_every and time.monotonic() - self.t_progress >= self.progress_every:
+            self.t_progress = time.monotonic()
+            self.get_logger().info(self.progress())
         if time.monotonic() - self.t_published > self.timeout:
             missing = [n for n, v in (("motor torques", self.u_M), ("bus wrench", self.u_b)) if v is None]
             self.diag.report("command timeout", f"step {self.k}: no {' and no '.join(missing)} after "
@@ -203,7 +209,18 @@ class SimulatorNode(Node):
                     rtf=(self.k * self.dt / wall) if wall > 0 else float("nan"),
                     step_p50_ms=float(np.percentile(lat, 50)) if len(lat) else float("nan"),
                     step_p99_ms=float(np.percentile(lat, 99)) if len(lat) else float("nan"),
-                    timeouts=self.diag.counts.get("command timeout", 0))
+                    timeouts=self.diag.counts.get("command timeout", 0),
+                    started_unix=getattr(self, "t_start_unix", None))
+
+    def progress(self):
+        """One line: simulated time, real-time factor, ETA, timeouts so far (start_graph.sh
+        shows the latest one while the run goes on)."""
+        wall = time.monotonic() - self.t_start
+        t = self.k * self.dt
+        rtf = t / wall if wall > 0 else 0.0
+        eta = f"{(self.duration - t) / rtf:.0f} s" if rtf > 0 else "?"
+        return (f"progress: t {t:.2f} / {self.duration:g} s, real-time factor {rtf:.3f}, ETA {eta}, "
+                f"timeouts {self.diag.counts.get('command timeout', 0)}")
 
     def _write_stats(self):
         st = self.stats()

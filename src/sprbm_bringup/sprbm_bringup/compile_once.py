@@ -1,0 +1,71 @@
+"""Compile the graph's kernels once, before its processes start (start_graph.sh runs this).
+
+Every node compiles (or loads from numba's on-disk cache) the kernels it uses in its constructor.
+Started together on a cold cache, the nine processes of the multi-process graph would each
+compile the same kernels at once on two cores. This builds every node of the graph in one
+process, which fills the cache, and stops; the graph's processes then only load it.
+
+  python -m sprbm_bringup.compile_once --controller rft [--model FILE] [--dt S]
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+def _stamp(controller, model_file):
+    """A file in the kernel cache saying this graph's kernels are in it (the cache folder is
+    keyed by the sources' hash, sprbm_sim/_jit.py, so a code change starts a new one)."""
+    from sprbm_sim import _jit  # noqa: F401  (sets NUMBA_CACHE_DIR)
+    import hashlib
+    folder = os.environ.get("NUMBA_CACHE_DIR", "")
+    key = hashlib.sha256(f"{controller}|{os.path.abspath(model_file) if model_file else ''}".encode()).hexdigest()[:12]
+    return os.path.join(folder, f"graph-{key}.compiled") if folder else None
+
+
+def compile_graph(controller="rft", dt=1e-3, model_file=""):
+    """Build and destroy the graph's nodes (never spun, so nothing is announced to a peer);
+    the seconds it took."""
+    import rclpy
+    from .composed import build_nodes
+    t0 = time.monotonic()
+    rclpy.init(args=["compile_once"])
+    try:
+        sim, nodes = build_nodes(controller, duration=10 * dt, dt=dt, model_file=model_file)
+        for n in nodes + [sim]:
+            n.destroy_node()
+    finally:
+        rclpy.shutdown()
+    return time.monotonic() - t0
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m sprbm_bringup.compile_once")
+    ap.add_argument("--controller", default="rft")
+    ap.add_argument("--dt", type=float, default=1e-3)
+    ap.add_argument("--model", default="")
+    args = ap.parse_args(argv)
+    stamp = _stamp(args.controller, args.model)
+    if stamp and os.path.exists(stamp):
+        print("kernels: in the cache already")
+        return 0
+    from sprbm_sim.ros import ParameterError
+    print("kernels: compiling once for every process of the graph (a minute or two on a fresh clone)...", flush=True)
+    try:
+        took = compile_graph(args.controller, args.dt, args.model)
+    except (ParameterError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    if stamp:
+        os.makedirs(os.path.dirname(stamp), exist_ok=True)
+        open(stamp, "w").close()
+    print(f"kernels: compiled in {took:.1f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

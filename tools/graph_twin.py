@@ -1,0 +1,133 @@
+"""The messaging-only twin of the node graph (docs/performance.md, "Messaging-only twins").
+
+The twin runs the graph's own node classes, so it has the same nodes, topics, message types and
+sizes, QoS, readiness handshake, lockstep and hop order; what it leaves out is the computation:
+each node's physics and control calls (the plant's step and sensor read, the joints' recursion
+passes or distributed law, the bus law and root, the allocation kernels, the centralized law) run
+for real once, on the first step, and then return that first result. Message handling stays:
+building, publishing, receiving, parsing and checking every message. The real graph's real-time
+factor over the twin's is then the share of a step that messaging alone would take.
+
+  python tools/graph_twin.py run [start_graph.sh options]     the twin graph, e.g. --composed
+  python tools/graph_twin.py node KIND [--ros-args ...]        one twin process (run starts these)
+
+KIND: simulator, joint_controller, bus_controller, allocator, centralized_controller, composed.
+The recorder has no computation of its own and is the real one.
+"""
+from __future__ import annotations
+
+import os
+import stat
+import subprocess
+import sys
+import tempfile
+
+TOP = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
+SCRIPT = os.path.join(TOP, "src", "sprbm_bringup", "scripts", "start_graph.sh")
+KINDS = ("simulator", "joint_controller", "bus_controller", "allocator", "centralized_controller", "composed")
+
+
+def first_result(obj, *names):
+    """Replace each method `name` of obj by one that calls it once and then returns that first
+    result without calling it again (a call that fills an output argument fills it once)."""
+    for name in names:
+        real, box = getattr(obj, name), []
+
+        def cached(*args, _real=real, _box=box, **kwargs):
+            if not _box:
+                _box.append(_real(*args, **kwargs))
+            return _box[0]
+        setattr(obj, name, cached)
+
+
+def _after_init(cls, patch):
+    init = cls.__init__
+
+    def __init__(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        patch(self)
+    cls.__init__ = __init__
+
+
+def install():
+    """Turn the node classes of this process into their twins (before any node is built)."""
+    from sprbm_control import allocation, nodes
+    from sprbm_sim import node as sim_node
+
+    def simulator(n):
+        first_result(n.plant, "step")
+        first_result(n.layout, "read")
+
+    def joint(n):
+        if n.recursive:
+            first_result(n.core, "measure", "inbound", "sense", "backward", "forward")
+        else:
+            first_result(n.part, "update")
+
+    def bus(n):
+        first_result(n.bus, "update")
+        first_result(n.root.root, "accelerations")
+
+    def centralized(n):
+        first_result(n, "_step")
+
+    _after_init(sim_node.SimulatorNode, simulator)
+    _after_init(nodes.JointControllerNode, joint)
+    _after_init(nodes.BusControllerNode, bus)
+    _after_init(nodes.CentralizedControllerNode, centralized)
+    # the allocator's kernels are module functions, called from its update()
+    first_result(nodes, "combine_torques_kernel")
+    first_result(allocation, "allocate_kernel", "allocate_from_table")
+
+
+def node_main(kind, argv):
+    if kind not in KINDS:
+        print(f"graph_twin: error: unknown node kind {kind!r}; one of {', '.join(KINDS)}", file=sys.stderr)
+        return 2
+    install()
+    if kind == "simulator":
+        from sprbm_sim.node import main
+        return main([f"twin_{kind}"] + argv)
+    if kind == "composed":
+        from sprbm_bringup.composed import main
+        return main(argv)
+    from sprbm_control import nodes
+    return getattr(nodes, f"{kind}_main")([f"twin_{kind}"] + argv)
+
+
+def twin_bin(folder):
+    """A bin folder for start_graph.sh (SPRBM_BIN): python and the recorder as they are, every other
+    node as its twin."""
+    real = os.path.dirname(sys.executable)
+    scripts = {"python": f'exec "{sys.executable}" "$@"', "recorder": f'exec "{real}/recorder" "$@"',
+               "sprbm-graph-composed": f'exec "{sys.executable}" "{__file__}" node composed "$@"'}
+    for kind in KINDS[:-1]:
+        scripts[kind] = f'exec "{sys.executable}" "{__file__}" node {kind} "$@"'
+    for name, body in scripts.items():
+        path = os.path.join(folder, name)
+        with open(path, "w") as fh:
+            fh.write(f"#!/bin/sh\n{body}\n")
+        os.chmod(path, os.stat(path).st_mode | stat.S_IXUSR)
+    return folder
+
+
+def run(argv):
+    """start_graph.sh with the twin's processes; its exit status."""
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
+    with tempfile.TemporaryDirectory(prefix="sprbm-twin-bin-") as folder:
+        env["SPRBM_BIN"] = twin_bin(folder)
+        return subprocess.run(["bash", SCRIPT] + list(argv), env=env).returncode
+
+
+def main(argv=None):
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["run"]:
+        return run(argv[1:])
+    if argv[:1] == ["node"] and len(argv) >= 2:
+        return node_main(argv[1], argv[2:])
+    print(__doc__.strip().split("\n\n")[2], file=sys.stderr)
+    return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -8,7 +8,7 @@ export ROS_DOMAIN_ID ?= 37
 export MPLBACKEND := Agg
 OUT ?= out
 
-.PHONY: all setup run paper montecarlo montecarlo-paper montecarlo-scatter test bench clean
+.PHONY: all setup run paper montecarlo montecarlo-paper montecarlo-scatter test bench faults clean
 
 all: run
 
@@ -64,6 +64,10 @@ test: setup
 
 bench: setup
 	$(PY) tools/bench.py --out bench.json
+
+# The fault campaign (docs/faults.md, which it rewrites): about 10 minutes.
+faults: setup
+	$(PY) tools/faults.py --out docs/faults.md
 
 clean:
 	rm -rf $(VENV) build bench.json .pytest_cache

@@ -81,7 +81,7 @@ def bench_pinocchio(model):
     return aba_us, cd_us
 
 
-def bench_paper_runs(model, duration):
+def bench_paper_runs(model, duration, repeats=3):
     """Whole offline runs (plant + bus law + controller + allocation, 1 kHz, RK4)."""
     from sprbm_bringup.report import metrics
     from sprbm_bringup.runner import desired_trajectory, run
@@ -99,16 +99,25 @@ def bench_paper_runs(model, duration):
     # and the paper's recursions, which run in Python over the whole model (1 s: they diverge
     # on the free bus at 1.2-2.1 s)
     short = Scenario(duration=min(duration, 1.0), dt=sc.dt)
-    for name in [n for n in names() if controller_class(n).compiled_kind is not None
-                 or controller_class(n).family is not None]:
+    chosen = [n for n in names() if controller_class(n).compiled_kind is not None or controller_class(n).family is not None]
+    kinds = {}
+    for name in chosen:
         compiled = controller_class(name).compiled_kind is not None
-        s_run = fast if name.startswith("dft") else sc if compiled else short
-        run(name, Scenario(duration=0.01, dt=s_run.dt), model)      # warm-up
-        res = run(name, s_run, model)
-        m = metrics(res)
-        out[name] = dict(wall_s=res.wall_time, controller_step_us=m["controller_step_us"],
-                         run=f"{s_run.duration:g} s at {s_run.dt * 1e3:g} ms",
-                         controller_step_median_us=float(np.median(res.ctrl_time) * 1e6),
+        kinds[name] = fast if name.startswith("dft") else sc if compiled else short
+        run(name, Scenario(duration=0.01, dt=kinds[name].dt), model)      # warm-up
+    # `repeats` rounds over every controller (a slow spell of the machine hits all of them
+    # alike); per controller the run with the median per-step median is reported, with the spread
+    runs = {name: [] for name in chosen}
+    for _ in range(repeats):
+        for name in chosen:
+            res = run(name, kinds[name], model)
+            runs[name].append((float(np.median(res.ctrl_time) * 1e6), res))
+    for name in chosen:
+        rs = sorted(runs[name], key=lambda r: r[0])
+        med, res = rs[len(rs) // 2]
+        out[name] = dict(wall_s=res.wall_time, controller_step_us=metrics(res)["controller_step_us"],
+                         run=f"{kinds[name].duration:g} s at {kinds[name].dt * 1e3:g} ms",
+                         controller_step_median_us=med, controller_step_median_rounds=[r[0] for r in runs[name]],
                          diverged_at=res.diverged_at, steps=len(res.t))
     return out
 
@@ -350,7 +359,7 @@ def main(argv=None):
             ("plant_fd_over_pinocchio: plant / constraintDynamics (median of 3 pairs)",
              f"{res['plant_fd_over_pinocchio']:.2f}x ({min(ratios):.2f}-{max(ratios):.2f})" if cd_us else "n/a", "<= 1.0")]
     if "runs" not in skip:
-        runs = bench_paper_runs(model, args.run_duration)
+        runs = bench_paper_runs(model, args.run_duration, args.anchor_repeats)
         res["paper_run_wall_s"] = {k: v["wall_s"] for k, v in runs.items()}
         res["controller_step_us"] = {k: v["controller_step_us"] for k, v in runs.items()}
         res["controller_step_median_us"] = {k: v["controller_step_median_us"] for k, v in runs.items()}
@@ -368,13 +377,19 @@ def main(argv=None):
         if all(v in med for v in printed.values()):
             p_order = sorted(printed, key=lambda f: med[printed[f]])
             res["printed_order"] = " < ".join(p_order)
-            rows.append(("controller time order by medians, printed set (recursions in Python)", res["printed_order"],
-                         "DFT < RPD < RFT < CFT"))
+            rows.append(("controller time order by medians, printed set (recursions in Python)",
+                         " < ".join(f"{f} {med[printed[f]]:.1f}" for f in p_order) + " us", "DFT < RPD < RFT < CFT"))
         res["cft_over_rft_median"] = med["cft"] / med["rft"]       # steadier: a preempted step inflates a mean
+        res["cft_over_rft_runs"] = [c / r for c, r in zip(runs["cft"]["controller_step_median_rounds"],
+                                                          runs["rft"]["controller_step_median_rounds"])]
+        res["controller_step_median_rounds"] = {k: v["controller_step_median_rounds"] for k, v in runs.items()}
         rows.append(("controller time ratio CFT / RFT (means)", f"{res['cft_over_rft']:.2f}", ""))
-        rows.append(("controller time ratio CFT / RFT (medians)", f"{res['cft_over_rft_median']:.2f}", ">= 2"))
-        rows.append(("controller time order by medians (fastest first)", " < ".join(order).upper(),
-                     "DFT < RPD < RFT < CFT"))
+        cr = res["cft_over_rft_runs"]
+        rows.append((f"controller time ratio CFT / RFT (medians; {len(cr)} rounds)",
+                     f"{res['cft_over_rft_median']:.2f} ({min(cr):.2f}-{max(cr):.2f})", ">= 2"))
+        res["improved_order"] = " < ".join(order).upper()
+        rows.append(("controller time order by medians (fastest first), improved set",
+                     " < ".join(f"{k.upper()} {med[k]:.1f}" for k in order) + " us", "DFT < RPD < RFT < CFT"))
         mj = bench_mujoco(model, args.run_duration, repeats=args.anchor_repeats)
         if mj is not None:
             res["offline_over_mujoco"], res["offline_over_mujoco_runs"] = mj["ratio"], mj["runs"]

@@ -4,18 +4,13 @@
 set -euo pipefail
 top=$(cd "$(dirname "$0")/.." && pwd)
 venv="$top/.venv"
-py="$venv/bin/python"
 build="$top/build/sprbm_interfaces"
-# the ROS wheels' own environment (LD_LIBRARY_PATH, AMENT_PREFIX_PATH) for the generators
-export PATH="$venv/bin:$PATH"
-export AMENT_PREFIX_PATH="$venv${AMENT_PREFIX_PATH:+:$AMENT_PREFIX_PATH}"
-export PYTHONPATH="$("$py" -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')"
-export LD_LIBRARY_PATH="$venv/lib${LD_LIBRARY_PATH:+:$LD_LIBRARY_PATH}"
+source "$top/tools/wheels_env.sh"
 mkdir -p "$build"
 cmake -S "$top/src/sprbm_interfaces" -B "$build" \
   -DCMAKE_PREFIX_PATH="$venv" -DCMAKE_INSTALL_PREFIX="$venv" \
   -DPython3_EXECUTABLE="$py" -DBUILD_TESTING=OFF \
-  -DCMAKE_PROJECT_INCLUDE="$top/src/sprbm_interfaces/cmake/strip_missing_includes.cmake" \
+  -DCMAKE_PROJECT_INCLUDE="$strip_includes" \
   -DCMAKE_BUILD_TYPE=Release > "$build/configure.log" 2>&1 || { tail -30 "$build/configure.log"; exit 1; }
 cmake --build "$build" -j 2 > "$build/build.log" 2>&1 || { tail -30 "$build/build.log"; exit 1; }
 cmake --install "$build" > "$build/install.log" 2>&1 || { tail -30 "$build/install.log"; exit 1; }

@@ -95,20 +95,26 @@ def node_main(kind, argv):
     return getattr(nodes, f"{kind}_main")([f"twin_{kind}"] + argv)
 
 
-def twin_bin(folder):
-    """A bin folder for start_graph.sh (SPRBM_BIN): python and the recorder as they are, every other
-    node as its twin."""
+def wrapper_bin(folder, wrapped):
+    """A bin folder for start_graph.sh (SPRBM_BIN): python and every node as they are, except the
+    kinds in `wrapped` ({kind: command words before the node's own arguments})."""
     real = os.path.dirname(sys.executable)
-    scripts = {"python": f'exec "{sys.executable}" "$@"', "recorder": f'exec "{real}/recorder" "$@"',
-               "sprbm-graph-composed": f'exec "{sys.executable}" "{__file__}" node composed "$@"'}
-    for kind in KINDS[:-1]:
-        scripts[kind] = f'exec "{sys.executable}" "{__file__}" node {kind} "$@"'
+    scripts = {"python": f'exec "{sys.executable}" "$@"'}
+    for kind in KINDS[:-1] + ("recorder", "sprbm-graph-composed"):
+        head = wrapped.get("composed" if kind == "sprbm-graph-composed" else kind)
+        words = " ".join(f'"{w}"' for w in head) if head else f'"{real}/{kind}"'
+        scripts[kind] = f'exec {words} "$@"'
     for name, body in scripts.items():
         path = os.path.join(folder, name)
         with open(path, "w") as fh:
             fh.write(f"#!/bin/sh\n{body}\n")
         os.chmod(path, os.stat(path).st_mode | stat.S_IXUSR)
     return folder
+
+
+def twin_bin(folder):
+    """The twin's bin folder: the recorder as it is, every other node as its twin."""
+    return wrapper_bin(folder, {k: [sys.executable, os.path.abspath(__file__), "node", k] for k in KINDS})
 
 
 def run(argv):

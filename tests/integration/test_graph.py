@@ -315,3 +315,33 @@ def test_a_recorder_says_so_when_the_publishers_keep_no_history(rclpy_context, t
         ex.shutdown(timeout_sec=1.0)
         for n in (pub_node, rec):
             n.destroy_node()
+
+
+def _payloads(bag):
+    """{topic: [raw CDR payload, in the order written]} of a bag."""
+    from rosbags.rosbag2 import Reader
+    out = {}
+    with Reader(str(bag)) as reader:
+        for conn, _, raw in reader.messages():
+            out.setdefault(conn.topic, []).append(bytes(raw))
+    return out
+
+
+@pytest.mark.parametrize("composed", [False, True])
+def test_identical_reruns_record_identical_payloads(ros_domain, tmp_path, composed):
+    """Two lockstep runs with the same inputs record the same bytes on every topic. No field
+    carries wall-clock time (stamps are k dt; /diagnostics, which could, has nothing to say on a
+    clean run), so nothing is set aside. Compared as a multiset per topic: where several nodes
+    publish on one topic (the joint torques, the outbound messages to #1, the announcements) the
+    order in which their messages meet is DDS's, and every payload names its step and sender."""
+    bags = []
+    for n in range(2):
+        bag = tmp_path / f"bag{n}"
+        r = subprocess.run(["bash", SCRIPT, "--duration", "0.2", "--bag", str(bag), "--log-dir", str(tmp_path / f"logs{n}")]
+                           + (["--composed"] if composed else []), capture_output=True, text=True, timeout=300)
+        assert r.returncode == 0, r.stderr + r.stdout
+        bags.append(_payloads(bag))
+    a, b = bags
+    assert sorted(a) == sorted(b) and len(a[T.MOTOR_TORQUES]) == 201
+    for topic in a:
+        assert sorted(a[topic]) == sorted(b[topic]), topic

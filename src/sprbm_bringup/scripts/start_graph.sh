@@ -4,13 +4,19 @@
 #
 #   start_graph.sh [--controller NAME] [--duration S] [--dt S] [--bag DIR]
 #                  [--failed-motors LIST] [--timeout S] [--composed [--dds]] [--log-dir DIR] [--stats-file F]
-#                  [--model FILE]
+#                  [--model FILE] [--respawn] [--netns]
 # NAME: a registered controller (python -m sprbm_control.registry lists them; default rft); its
 # graph kind says which nodes run. --composed: every node in one process and executor, data
-# topics delivered in-process; --dds: ... but through DDS, as between processes
+# topics delivered in-process; --dds: ... but through DDS, as between processes. --respawn: a
+# controller, the bus controller or the allocator that dies is started again (at most 5 times
+# each; the simulator applies the safe policy meanwhile) instead of ending the run. --netns (root,
+# multi-process only): the graph spread over three hosts as a spacecraft would spread it over
+# boards: the simulator and recorder, the joint controllers, the bus controller and allocator
+# each in a network namespace of their own, joined by veth pairs to a bridge in a fourth
+# (10.213.0.0/24, no route anywhere else), DDS over UDP on that subnet only; all removed at the end
 set -uo pipefail
 
-controller=rft duration=20 dt=0.001 bag="" failed="" timeout=2.0 composed=0 dds=0 logdir="" stats="" model=""
+controller=rft duration=20 dt=0.001 bag="" failed="" timeout=2.0 composed=0 dds=0 logdir="" stats="" model="" respawn=0 netns=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --controller) controller="$2"; shift 2 ;;
@@ -24,10 +30,13 @@ while [ $# -gt 0 ]; do
     --log-dir) logdir="$2"; shift 2 ;;
     --stats-file) stats="$2"; shift 2 ;;
     --model) model="$2"; shift 2 ;;
-    -h|--help) sed -n '2,8p' "$0"; exit 0 ;;
+    --respawn) respawn=1; shift ;;
+    --netns) netns=1; shift ;;
+    -h|--help) sed -n '2,11p' "$0"; exit 0 ;;
     *) echo "start_graph.sh: error: unknown option $1" >&2; exit 2 ;;
   esac
 done
+[ $netns = 1 ] && [ $composed = 1 ] && { echo "start_graph.sh: error: --netns spreads the processes of the multi-process graph; not with --composed" >&2; exit 2; }
 [ $dds = 1 ] && [ $composed = 0 ] && { echo "start_graph.sh: error: --dds goes with --composed (between processes DDS is the only way)" >&2; exit 2; }
 [[ "$duration" =~ ^[0-9]*\.?[0-9]+$ ]] || { echo "start_graph.sh: error: --duration must be a positive number" >&2; exit 2; }
 [[ "$dt" =~ ^[0-9]*\.?[0-9]+(e-?[0-9]+)?$ ]] || { echo "start_graph.sh: error: --dt must be a positive number" >&2; exit 2; }
@@ -37,29 +46,82 @@ if [ -n "$bag" ] && [ -e "$bag" ]; then echo "start_graph.sh: error: bag folder 
 export ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( 10 + $$ % 90 ))}"
 
+# Where the nodes are: SPRBM_BIN (a folder with python and every node), else the source tree's
+# .venv (make setup), else a sourced ROS workspace (colcon build; the nodes in
+# <prefix>/lib/<package>/, as ros2 run finds them, on AMENT_PREFIX_PATH), with the python
+# they were installed for (their first line).
 here=$(cd "$(dirname "$0")" && pwd)
 top=$(cd "$here/../../.." && pwd)
-bin="${SPRBM_BIN:-$top/.venv/bin}"
-[ -x "$bin/python" ] || { echo "start_graph.sh: error: no venv at $bin (run make setup)" >&2; exit 2; }
+declare -A pkg_of=([simulator]=sprbm_sim [joint_controller]=sprbm_control [bus_controller]=sprbm_control
+  [allocator]=sprbm_control [centralized_controller]=sprbm_control [recorder]=sprbm_bringup
+  [sprbm-graph-composed]=sprbm_bringup)
+bin="${SPRBM_BIN:-}"
+[ -z "$bin" ] && [ -x "$top/.venv/bin/python" ] && [ -x "$top/.venv/bin/simulator" ] && bin="$top/.venv/bin"
+node() {  # node NAME: the path of a node's executable
+  if [ -n "$bin" ]; then echo "$bin/$1"; return; fi
+  local p prefixes
+  IFS=: read -ra prefixes <<< "${AMENT_PREFIX_PATH:-}"
+  for p in "${prefixes[@]}"; do
+    [ -x "$p/lib/${pkg_of[$1]}/$1" ] && { echo "$p/lib/${pkg_of[$1]}/$1"; return; }
+  done
+  echo "/nonexistent/$1"
+}
+if [ -n "$bin" ]; then
+  python="$bin/python"
+else
+  sim=$(node simulator)
+  [ -x "$sim" ] || { echo "start_graph.sh: error: no nodes found: no venv at $top/.venv (run make setup) and no sourced workspace with sprbm_sim on AMENT_PREFIX_PATH" >&2; exit 2; }
+  python=$(head -1 "$sim" | sed 's/^#! *//; s/ .*//')
+fi
+[ -x "$python" ] || { echo "start_graph.sh: error: no python at $python" >&2; exit 2; }
 # the controller's graph kind (centralized, distributed, recursive) from the registry, the joint
 # processes from the model's topology
-kind=$("$bin/python" -m sprbm_control.registry "$controller" 2>&1) || { echo "start_graph.sh: $kind" >&2; exit 2; }
+kind=$("$python" -m sprbm_control.registry "$controller" 2>&1) || { echo "start_graph.sh: $kind" >&2; exit 2; }
 [ "$kind" = offline ] && { echo "start_graph.sh: error: controller $controller runs offline only (sprbm-experiment)" >&2; exit 2; }
 [ -z "$model" ] || [ -f "$model" ] || { echo "start_graph.sh: error: no model file $model" >&2; exit 2; }
 [ -z "$model" ] || model=$(cd "$(dirname "$model")" && pwd)/$(basename "$model")
-joints=$("$bin/python" -m sprbm_sim.topology ${model:+"$model"}) || { echo "start_graph.sh: error: the model's topology: $joints" >&2; exit 2; }
+joints=$("$python" -m sprbm_sim.topology ${model:+"$model"}) || { echo "start_graph.sh: error: the model's topology: $joints" >&2; exit 2; }
 logdir="${logdir:-$(mktemp -d -t sprbm-graph-XXXXXX)}"
 mkdir -p "$logdir"
 # the kernels compiled once, in one process, before the graph's processes load them
 # (sprbm_bringup/compile_once.py; a no-op when the cache has them)
-"$bin/python" -m sprbm_bringup.compile_once --controller "$controller" --dt "$dt" ${model:+--model "$model"} \
+"$python" -m sprbm_bringup.compile_once --controller "$controller" --dt "$dt" ${model:+--model "$model"} \
   2>"$logdir/compile_once.log" || { echo "start_graph.sh: error: compiling the kernels failed (log: $logdir/compile_once.log)" >&2; tail -3 "$logdir/compile_once.log" >&2; exit 2; }
 
-pids=() names=()
-start() {  # start NAME CMD...: a process of the graph, its output in the log folder
+pids=() names=() cmds=() restarts=()
+host_of() {  # host_of NAME: the command words that place a node on its host (--netns), or none
+  [ $netns = 1 ] || return 0
+  local h=sim
+  case "$1" in joint_controller_*) h=joints ;; bus_controller|allocator) h=bus ;; esac
+  printf '%s\n' ip netns exec "$ns_prefix-$h" env ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET \
+    FASTDDS_BUILTIN_TRANSPORTS=UDPv4 "ROS_STATIC_PEERS=10.213.0.1;10.213.0.2;10.213.0.3"
+}
+start() {  # start NAME CMD...: a process of the graph (on its host), its output in the log folder
   local name="$1"; shift
+  local place=()
+  mapfile -t place < <(host_of "$name")
+  set -- "${place[@]}" "$@"
   "$@" > "$logdir/$name.log" 2>&1 &
-  pids+=($!); names+=("$name")
+  pids+=($!); names+=("$name"); cmds+=("$(printf '%q ' "$@")"); restarts+=(0)
+}
+ns_prefix="sprbm$$" made_ns=()
+netns_up() {  # three hosts and a bridge; addresses 10.213.0.1-3
+  local i=1 h
+  ip netns add "$ns_prefix-br" && made_ns+=("$ns_prefix-br") || return 1
+  ip -n "$ns_prefix-br" link add br0 type bridge && ip -n "$ns_prefix-br" link set br0 up || return 1
+  for h in sim joints bus; do
+    ip netns add "$ns_prefix-$h" && made_ns+=("$ns_prefix-$h") || return 1
+    ip link add "v$$$i" netns "$ns_prefix-$h" type veth peer name "p$i" netns "$ns_prefix-br" || return 1
+    ip -n "$ns_prefix-$h" addr add "10.213.0.$i/24" dev "v$$$i" && ip -n "$ns_prefix-$h" link set "v$$$i" up &&
+      ip -n "$ns_prefix-$h" link set lo up && ip -n "$ns_prefix-br" link set "p$i" master br0 &&
+      ip -n "$ns_prefix-br" link set "p$i" up || return 1
+    i=$((i + 1))
+  done
+}
+netns_down() {
+  local n
+  for n in "${made_ns[@]}"; do ip netns del "$n" 2>/dev/null; done
+  made_ns=()
 }
 stop_all() {
   local i
@@ -72,7 +134,11 @@ stop_all() {
   done
   for i in "${!pids[@]}"; do kill -KILL "${pids[$i]}" 2>/dev/null; done
 }
-trap 'stop_all' EXIT
+trap 'stop_all; netns_down' EXIT
+if [ $netns = 1 ]; then
+  netns_up || { echo "start_graph.sh: error: cannot make the network namespaces (--netns needs root and ip netns)" >&2; exit 2; }
+  echo "start_graph.sh: hosts $ns_prefix-sim (10.213.0.1: simulator, recorder), $ns_prefix-joints (10.213.0.2), $ns_prefix-bus (10.213.0.3: bus controller, allocator)"
+fi
 trap 'echo "start_graph.sh: interrupted" >&2; exit 130' INT TERM
 
 common=(-p "duration:=$duration" -p "dt:=$dt")
@@ -88,21 +154,21 @@ if [ $composed = 1 ]; then
   [ -n "$stats" ] && args+=(--stats-file "$stats")
   [ -n "$model" ] && args+=(--model "$model")
   [ $dds = 1 ] && args+=(--dds)
-  start composed "$bin/sprbm-graph-composed" "${args[@]}"
+  start composed "$(node sprbm-graph-composed)" "${args[@]}"
   sim_pid=${pids[0]}
 else
   expected=()
   if [ -n "$bag" ]; then
-    start recorder "$bin/recorder" --ros-args -p "bag_path:=$bag" ${model:+-p "model_file:=$model"}; expected+=(recorder)
+    start recorder "$(node recorder)" --ros-args -p "bag_path:=$bag" ${model:+-p "model_file:=$model"}; expected+=(recorder)
   fi
-  start allocator "$bin/allocator" --ros-args "${common[@]}" -p "law:=$controller" "${fm[@]}"; expected+=(allocator)
-  start bus_controller "$bin/bus_controller" --ros-args "${common[@]}" -p "law:=$controller"; expected+=(bus_controller)
+  start allocator "$(node allocator)" --ros-args "${common[@]}" -p "law:=$controller" "${fm[@]}"; expected+=(allocator)
+  start bus_controller "$(node bus_controller)" --ros-args "${common[@]}" -p "law:=$controller"; expected+=(bus_controller)
   if [ "$kind" = centralized ]; then
-    start centralized_controller "$bin/centralized_controller" --ros-args "${common[@]}" -p "controller:=$controller" "${fm[@]}"
+    start centralized_controller "$(node centralized_controller)" --ros-args "${common[@]}" -p "controller:=$controller" "${fm[@]}"
     expected+=(centralized_controller)
   else
     for j in $joints; do
-      start "joint_controller_$j" "$bin/joint_controller" --ros-args -r "__node:=joint_controller_$j" \
+      start "joint_controller_$j" "$(node joint_controller)" --ros-args -r "__node:=joint_controller_$j" \
         "${common[@]}" -p "joint:=$j" -p "law:=$controller" "${fm[@]}"
       expected+=("joint_controller_$j")
     done
@@ -110,7 +176,7 @@ else
   list=$(printf '"%s",' "${expected[@]}"); list="[${list%,}]"
   simargs=(-p "command_timeout:=$timeout" -p "expected_nodes:=$list")
   [ -n "$stats" ] && simargs+=(-p "stats_file:=$stats")
-  start simulator "$bin/simulator" --ros-args "${common[@]}" "${simargs[@]}"
+  start simulator "$(node simulator)" --ros-args "${common[@]}" "${simargs[@]}"
   sim_pid=${pids[${#pids[@]}-1]}
 fi
 echo "start_graph.sh: ${#pids[@]} process(es), domain $ROS_DOMAIN_ID, logs in $logdir"
@@ -132,6 +198,13 @@ while kill -0 "$sim_pid" 2>/dev/null; do
   for i in "${!pids[@]}"; do
     if [ "${pids[$i]}" != "$sim_pid" ] && ! kill -0 "${pids[$i]}" 2>/dev/null; then
       wait "${pids[$i]}"; code=$?
+      if [ $respawn = 1 ] && [ "${names[$i]}" != recorder ] && [ "${restarts[$i]}" -lt 5 ]; then
+        restarts[$i]=$(( ${restarts[$i]} + 1 ))
+        echo "start_graph.sh: ${names[$i]} exited with status $code; started again (${restarts[$i]} of 5)" >&2
+        eval "exec ${cmds[$i]}" >> "$logdir/${names[$i]}.log" 2>&1 &
+        pids[$i]=$!
+        continue
+      fi
       echo "start_graph.sh: ${names[$i]} exited early with status $code (log: $logdir/${names[$i]}.log)" >&2
       tail -3 "$logdir/${names[$i]}.log" >&2
       rc=1
@@ -153,6 +226,7 @@ for i in "${!pids[@]}"; do
     echo "start_graph.sh: ${names[$i]} exited with status $code" >&2; rc=1
   fi
 done
+netns_down
 trap - EXIT
 [ $rc = 0 ] && echo "start_graph.sh: done${bag:+, bag in $bag}"
 exit $rc

@@ -80,7 +80,8 @@ def ss_model():
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="sprbm-bag-report")
+    from sprbm_sim.cli import OneLineParser
+    ap = OneLineParser(prog="sprbm-bag-report")
     ap.add_argument("bag")
     ap.add_argument("--out", required=True)
     ap.add_argument("--controller", default="rft")

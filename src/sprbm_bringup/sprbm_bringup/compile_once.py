@@ -18,12 +18,17 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
 def _stamp(controller, model_file):
-    """A file in the kernel cache saying this graph's kernels are in it (the cache folder is
-    keyed by the sources' hash, sprbm_sim/_jit.py, so a code change starts a new one)."""
-    from sprbm_sim import _jit  # noqa: F401  (sets NUMBA_CACHE_DIR)
+    """A file in the kernel cache saying this graph's kernels are in it. The cache folder is
+    keyed by the sources' hash (sprbm_sim/_jit.py: a code change starts a new one) and numba keys
+    its entries by each source file's path, so the stamp names the packages' folders too (the
+    source tree and a colcon workspace's install/ copy share a folder, not entries)."""
     import hashlib
+    import importlib.util
+    from sprbm_sim import _jit  # noqa: F401  (sets NUMBA_CACHE_DIR)
     folder = os.environ.get("NUMBA_CACHE_DIR", "")
-    key = hashlib.sha256(f"{controller}|{os.path.abspath(model_file) if model_file else ''}".encode()).hexdigest()[:12]
+    where = [str(importlib.util.find_spec(p).submodule_search_locations) for p in ("sprbm_sim", "sprbm_control")]
+    key = hashlib.sha256("|".join([controller, os.path.abspath(model_file) if model_file else ""] + where).encode())
+    key = key.hexdigest()[:12]
     return os.path.join(folder, f"graph-{key}.compiled") if folder else None
 
 
@@ -44,11 +49,15 @@ def compile_graph(controller="rft", dt=1e-3, model_file=""):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="python -m sprbm_bringup.compile_once")
+    from sprbm_sim.cli import OneLineParser
+    ap = OneLineParser(prog="python -m sprbm_bringup.compile_once")
     ap.add_argument("--controller", default="rft")
     ap.add_argument("--dt", type=float, default=1e-3)
     ap.add_argument("--model", default="")
     args = ap.parse_args(argv)
+    if os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"):
+        print("kernels: numba is disabled (NUMBA_DISABLE_JIT), nothing to compile")
+        return 0
     stamp = _stamp(args.controller, args.model)
     if stamp and os.path.exists(stamp):
         print("kernels: in the cache already")

@@ -91,7 +91,8 @@ def _let_recorders_catch_up(ex, nodes, quiet=0.2, limit=5.0):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="sprbm-graph-composed")
+    from sprbm_sim.cli import OneLineParser
+    ap = OneLineParser(prog="sprbm-graph-composed")
     ap.add_argument("--controller", default="rft", help="a registered controller (python -m sprbm_control.registry)")
     ap.add_argument("--duration", type=float, default=20.0)
     ap.add_argument("--dt", type=float, default=1e-3)

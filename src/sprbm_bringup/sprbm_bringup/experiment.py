@@ -50,7 +50,7 @@ def _out_dir(path):
 
 def _stages(text):
     try:
-        return tuple(int(x) for x in str(text).split(",") if x.strip())
+        return tuple(int(x) for x in str(text).split(","))
     except ValueError:
         raise UsageError(f"--stages: expected 1 or 1,2, got {text!r}") from None
 
@@ -62,8 +62,8 @@ def _scenario(args, mass_ratio=None):
     if args.duration is not None and not (args.duration > 0 and np.isfinite(args.duration)):
         raise UsageError(f"--duration must be positive, got {args.duration}")
     r = args.mass_ratio if mass_ratio is None else mass_ratio
-    if not (r > 0):
-        raise UsageError(f"--mass-ratio must be positive, got {r}")
+    if not (r > 0 and np.isfinite(r)):
+        raise UsageError(f"--mass-ratio must be a positive number, got {r}")
     try:
         return Scenario.of_stages(_stages(args.stages), dt=args.dt, duration=args.duration, mass_ratio=r)
     except ValueError as exc:
@@ -73,10 +73,18 @@ def _scenario(args, mass_ratio=None):
 def _failed(text, model):
     if not text:
         return ()
-    names = tuple(s.strip().lstrip("#") for s in text.split(",") if s.strip())
+    names = tuple(s.strip().lstrip("#") for s in text.split(","))
     bad = [n for n in names if n not in model.motors]
     if bad:
         raise UsageError(f"--failed-motors: unknown motor {bad[0]!r}; motors are {', '.join(model.motors)}")
+    twice = [n for n in set(names) if names.count(n) > 1]
+    if twice:
+        raise UsageError(f"--failed-motors: motor {twice[0]!r} listed twice")
+    from sprbm_sim.topology import topology
+    n_joints = len(topology(model).joints)
+    if len(model.motors) - len(names) < n_joints:
+        raise UsageError(f"--failed-motors: {len(model.motors)} motors drive {n_joints} independent joints, so at most "
+                         f"{len(model.motors) - n_joints} may fail (Eq. 5), got {len(names)}")
     return names
 
 
@@ -302,8 +310,8 @@ def cmd_montecarlo(args):
         raise UsageError(f"--runs must be at least 1, got {args.runs}")
     if args.workers < 1:
         raise UsageError(f"--workers must be at least 1, got {args.workers}")
-    if not (0 < args.low < args.high):
-        raise UsageError(f"need 0 < --low < --high, got {args.low}, {args.high}")
+    if not (0 < args.low < args.high and np.isfinite(args.high)):
+        raise UsageError(f"need 0 < --low < --high, finite, got {args.low}, {args.high}")
     controllers = args.controller or ["rft"]
     for c in controllers:
         if c not in CONTROLLERS:
@@ -315,6 +323,8 @@ def cmd_montecarlo(args):
         if not (v >= 0 and np.isfinite(v)):
             raise UsageError(f"--{name.replace('_', '-')} must be a non-negative number, got {v}")
     sc = _scenario(args, 1.0)
+    import sprbm_sim as ss
+    ss.load_model(args.config)                  # a bad model file: one line now, not in every worker
     out = _out_dir(args.out)
     rates = np.random.default_rng(args.seed).uniform(args.low, args.high, args.runs)   # same seed, same sweep
     path = os.path.join(out, "runs.jsonl")
@@ -462,7 +472,8 @@ def _mc_summary(recs, out, wall, meta):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="sprbm-experiment", description="the paper's experiment, offline")
+    from sprbm_sim.cli import OneLineParser
+    ap = OneLineParser(prog="sprbm-experiment", description="the paper's experiment, offline")
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("paper", help="all controllers on the paper's scenario: report, figures, data")
     p.add_argument("--out", required=True)

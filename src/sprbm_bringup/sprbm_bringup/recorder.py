@@ -55,6 +55,7 @@ class RecorderNode(Node):
         import sprbm_sim as ss
         self.path = declare(self, "bag_path", "", lambda p: bool(p), "a folder that does not exist yet")
         model_file = declare(self, "model_file", "", lambda p: p == "" or os.path.isfile(p), "no such file")
+        self.flush_period = declare(self, "flush_period", 0.5, lambda x: x > 0, "positive wall seconds")
         if os.path.exists(self.path):
             raise ParameterError(f"parameter 'bag_path': {self.path} exists already (rosbag2 writes a new folder)")
         parent = os.path.dirname(os.path.abspath(self.path))
@@ -81,6 +82,26 @@ class RecorderNode(Node):
                 subs.append(sub)
         self.closed = False
         self.ready = Readiness(self, [], subs)
+        self.flushed = 0                        # messages on disk as complete chunks
+        self.create_timer(self.flush_period, self.flush)
+
+    def flush(self):
+        """Flush policy: every flush_period wall seconds the pending chunk is closed and written
+        through to the file, so a killed recorder loses at most that long of messages
+        (sprbm-bag-recover reads the complete chunks back; docs/faults.md). rosbags by itself
+        closes a chunk once it holds 1 MiB, which at this graph's ~10 kB a step is ~100 steps.
+        This reaches into rosbags' MCAP writer (pinned in requirements.txt)."""
+        storage = getattr(self.writer, "storage", None)
+        if self.closed or storage is None or not hasattr(storage, "close_chunk"):
+            return
+        if storage.chunk.msgs:
+            try:
+                storage.close_chunk()
+                storage.bio.flush()
+            except OSError as exc:
+                self._failed(exc)
+                return
+            self.flushed = sum(self.counts.values())
 
     def _incompatible(self, topic):
         if topic not in self.warned:
@@ -91,13 +112,31 @@ class RecorderNode(Node):
     def _on(self, topic, data):
         if self.closed:
             return
-        self.writer.write(self.conns[topic], time.time_ns(), data)
+        try:
+            self.writer.write(self.conns[topic], time.time_ns(), data)
+        except OSError as exc:
+            self._failed(exc)
+            return
         self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def _failed(self, exc):
+        """A write that fails (a full disk): say so once, stop recording, end the process with
+        status 1 (start_graph.sh then ends the run); what was flushed before stays recoverable."""
+        self.closed = True
+        self.exit_code = 1
+        self.finished = True
+        self.get_logger().error(f"cannot write the bag {self.path}: {exc.strerror or exc}; recording stopped after "
+                                f"{self.flushed} messages on disk (sprbm-bag-recover reads them back)")
 
     def close(self):
         if not self.closed:
             self.closed = True
             self.writer.close()
+        elif getattr(self, "exit_code", 0):             # a failed disk: the file is left as it is
+            try:
+                self.writer.storage.bio.close()
+            except OSError:
+                pass
 
 
 def main(args=None):

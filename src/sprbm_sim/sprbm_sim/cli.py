@@ -18,6 +18,13 @@ import sys
 import numpy as np
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse with a bad option reported in one line (no usage block), exit status 2."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (--help lists the options)\n")
+
+
 def _fail(msg):
     print(f"sprbm-sim: error: {msg}", file=sys.stderr)
     return 1
@@ -64,7 +71,7 @@ def format_table2(rows):
 
 
 def main(argv=None):
-    ap = argparse.ArgumentParser(prog="sprbm-sim", description=__doc__.splitlines()[0])
+    ap = OneLineParser(prog="sprbm-sim", description=__doc__.splitlines()[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
     for name in ("table2", "check", "simulate", "show", "export"):
         p = sub.add_parser(name)

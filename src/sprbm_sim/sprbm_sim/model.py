@@ -180,7 +180,13 @@ def _err(path, key, msg):
     return ModelError(f"{path}: {key}: {msg}")
 
 
+# the key the loader read last, for a value of the wrong kind that a check did not foresee (a
+# list where a name belongs): load_model names it in its one-line error
+_last_key = [""]
+
+
 def _vec(path, key, value, n):
+    _last_key[0] = key
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
@@ -193,6 +199,7 @@ def _vec(path, key, value, n):
 
 
 def _num(path, key, value):
+    _last_key[0] = key
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise _err(path, key, f"expected a number, got {value!r}")
     if not math.isfinite(value):
@@ -201,12 +208,14 @@ def _num(path, key, value):
 
 
 def _need(path, d, key, where):
+    _last_key[0] = f"{where}.{key}" if where else key
     if not isinstance(d, dict) or key not in d:
         raise _err(path, f"{where}.{key}" if where else key, "missing key")
     return d[key]
 
 
 def _origin(path, key, d):
+    _last_key[0] = key
     if d is None:
         return np.eye(3), np.zeros(3)
     if not isinstance(d, dict):
@@ -220,6 +229,7 @@ def _origin(path, key, d):
 
 
 def _inertia(path, key, value):
+    _last_key[0] = key
     arr = np.asarray(value, dtype=float) if value is not None else None
     if arr is None or arr.shape not in ((3,), (3, 3)):
         raise _err(path, key, f"expected 3 principal moments or a 3x3 matrix, got {value!r}")
@@ -272,7 +282,14 @@ def load_model(path=None, scale=1.0, body_scale=None, com_offset=None):
     scale = _num(path, "scale", scale)
     if scale <= 0:
         raise ModelError(f"{path}: scale: must be positive, got {scale}")
-    return _build(path, raw, scale, body_scale, com_offset)
+    _last_key[0] = "bodies"
+    try:
+        return _build(path, raw, scale, body_scale, com_offset)
+    except ModelError:
+        raise
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError, np.linalg.LinAlgError) as exc:
+        what = " ".join(str(exc).split()) or type(exc).__name__
+        raise ModelError(f"{path}: {_last_key[0]}: a value of the wrong kind ({what})") from None
 
 
 def _perturbation(path, name, value, shape, n):

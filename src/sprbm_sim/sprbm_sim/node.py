@@ -210,7 +210,7 @@ class SimulatorNode(Node):
                     step_p50_ms=float(np.percentile(lat, 50)) if len(lat) else float("nan"),
                     step_p99_ms=float(np.percentile(lat, 99)) if len(lat) else float("nan"),
                     timeouts=self.diag.counts.get("command timeout", 0),
-                    started_unix=getattr(self, "t_start_unix", None))
+                    started_unix=getattr(self, "t_start_unix", None), interrupted=getattr(self, "interrupted", False))
 
     def progress(self):
         """One line: simulated time, real-time factor, ETA, timeouts so far (start_graph.sh
@@ -221,6 +221,13 @@ class SimulatorNode(Node):
         eta = f"{(self.duration - t) / rtf:.0f} s" if rtf > 0 else "?"
         return (f"progress: t {t:.2f} / {self.duration:g} s, real-time factor {rtf:.3f}, ETA {eta}, "
                 f"timeouts {self.diag.counts.get('command timeout', 0)}")
+
+    def close(self):
+        """On SIGINT/SIGTERM before the end (spin_node calls this): the stats so far, marked
+        interrupted, so that a run stopped by a fault still says how far it got."""
+        if self.started and not self.finished:
+            self.interrupted = True
+            self._write_stats()
 
     def _write_stats(self):
         st = self.stats()

@@ -1,0 +1,45 @@
+"""The four packages as a real ROS 2 workspace: colcon builds them (tools/colcon_build.sh), the
+nodes are installed where ros2 run looks, and start_graph.sh, installed with sprbm_bringup, runs
+the graph from install/ on the sourced workspace, not from the source tree's .venv."""
+import os
+import shutil
+import subprocess
+import sys
+
+import pytest
+
+TOP = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
+
+
+def _sourced(ws, command, **env):
+    """`command` in bash after sourcing the workspace, in an environment without the venv's."""
+    base = dict(HOME=os.environ.get("HOME", "/tmp"), PATH="/usr/bin:/bin",
+                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=os.environ["ROS_DOMAIN_ID"], **env)
+    return subprocess.run(["bash", "-c", f"source install/setup.bash && {command}"], cwd=ws, env=base,
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_colcon_workspace_installs_and_runs_the_graph(tmp_path, ros_domain):
+    if shutil.which("colcon", path=os.path.dirname(sys.executable)) is None:
+        pytest.skip("colcon is not installed in the venv (requirements.txt has it)")
+    ws = tmp_path / "ws"
+    r = subprocess.run(["bash", os.path.join(TOP, "tools", "colcon_build.sh"), str(ws)], capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    for pkg, node in (("sprbm_sim", "simulator"), ("sprbm_control", "joint_controller"), ("sprbm_control", "allocator"),
+                      ("sprbm_control", "bus_controller"), ("sprbm_bringup", "recorder"),
+                      ("sprbm_bringup", "start_graph.sh")):
+        assert os.access(ws / "install" / pkg / "lib" / pkg / node, os.X_OK), node
+    # one node, as ros2 run would start it: it imports from install/ and validates its parameters
+    r = _sourced(ws, "install/sprbm_control/lib/sprbm_control/joint_controller --ros-args -p joint:=99")
+    assert r.returncode == 2 and "parameter 'joint'" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    py = open(ws / "install" / "sprbm_sim" / "lib" / "sprbm_sim" / "simulator").readline()[2:].strip()
+    r = _sourced(ws, f"{py} -c 'import sprbm_control.nodes as n; print(n.__file__)'")
+    assert r.stdout.strip().startswith(str(ws / "install")), r.stdout + r.stderr
+    # the script from install/ finds the nodes on the sourced workspace (numba off: the install
+    # copies' kernels would need a cold compile of their own, numba caching by source path)
+    r = _sourced(ws, f"bash install/sprbm_bringup/lib/sprbm_bringup/start_graph.sh --duration 0.02 "
+                     f"--log-dir {tmp_path / 'logs'} --bag {tmp_path / 'bag'}", NUMBA_DISABLE_JIT="1")
+    assert r.returncode == 0 and "done" in r.stdout, r.stdout + r.stderr
+    from sprbm_bringup.bag_report import read_bag
+    assert len(read_bag(str(tmp_path / "bag"))["/sprbm/motor_torques"]) == 21

@@ -8,7 +8,7 @@ export ROS_DOMAIN_ID ?= 37
 export MPLBACKEND := Agg
 OUT ?= out
 
-.PHONY: all setup run paper montecarlo montecarlo-paper montecarlo-scatter test bench faults clean
+.PHONY: all setup run paper montecarlo montecarlo-paper montecarlo-scatter test bench faults soak clean
 
 all: run
 
@@ -68,6 +68,10 @@ bench: setup
 # The fault campaign (docs/faults.md, which it rewrites): about 10 minutes.
 faults: setup
 	$(PY) tools/faults.py --out docs/faults.md
+
+# A 10-minute composed run: memory growth, timeouts, step-time percentiles (docs/faults.md).
+soak: setup
+	$(PY) tools/soak.py --out docs/faults.md
 
 clean:
 	rm -rf $(VENV) build bench.json .pytest_cache

@@ -106,8 +106,17 @@ def run_case(name, action, duration, workdir, bin_dir=None, bag_parent=None, lim
             out, err = proc.communicate(timeout=limit)
         except subprocess.TimeoutExpired:
             proc.send_signal(signal.SIGINT)
-            out, err = proc.communicate(timeout=30)
             row["stopped"] = f"the campaign stopped the script (SIGINT) after {limit} s"
+            try:
+                out, err = proc.communicate(timeout=30)
+            except subprocess.TimeoutExpired:
+                row["stopped"] += "; it did not end within 30 s of SIGINT, so the campaign killed its processes"
+                for pid in _marked(marker):
+                    try:
+                        os.kill(pid, signal.SIGKILL)
+                    except OSError:
+                        pass
+                out, err = proc.communicate(timeout=30)
         row["wall_s"] = time.monotonic() - t0
         row["status"] = proc.returncode
         row["script"] = [ln for ln in (out + err).splitlines() if ln.startswith("start_graph.sh:") and
@@ -230,6 +239,16 @@ def table(rows, duration):
     return "\n".join(lines)
 
 
+def write_section(path, tag, text):
+    """Replace what stands between `<!-- TAG: begin -->` and `<!-- TAG: end -->` in the doc."""
+    with open(path) as fh:
+        doc = fh.read()
+    begin, end = f"<!-- {tag}: begin -->", f"<!-- {tag}: end -->"
+    doc = doc[:doc.index(begin) + len(begin)] + "\n" + text + "\n" + doc[doc.index(end):]
+    with open(path, "w") as fh:
+        fh.write(doc)
+
+
 def main(argv=None):
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv[:1] == ["node"]:
@@ -280,12 +299,7 @@ def main(argv=None):
     finally:
         shutil.rmtree(work, ignore_errors=True)
     text = table(rows, args.duration)
-    with open(args.out) as fh:
-        doc = fh.read()
-    begin, end = "<!-- faults table: begin -->", "<!-- faults table: end -->"
-    doc = doc[:doc.index(begin) + len(begin)] + "\n" + text + "\n" + doc[doc.index(end):]
-    with open(args.out, "w") as fh:
-        fh.write(doc)
+    write_section(args.out, "faults table", text)
     print(text)
     return 0
 

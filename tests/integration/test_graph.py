@@ -345,3 +345,22 @@ def test_identical_reruns_record_identical_payloads(ros_domain, tmp_path, compos
     assert sorted(a) == sorted(b) and len(a[T.MOTOR_TORQUES]) == 201
     for topic in a:
         assert sorted(a[topic]) == sorted(b[topic]), topic
+
+
+@pytest.mark.parametrize("node, args, words", [
+    ("simulator", ["-p", "no_such_parameter:=1"], "unknown parameter 'no_such_parameter'"),
+    ("joint_controller", ["-p", "joint:=11", "-p", "gain:=2.0"], "unknown parameter 'gain'"),
+    ("bus_controller", ["-p", "lawz:=rft"], "unknown parameter 'lawz'"),
+    ("allocator", ["-p", "failed_motor:=[C2]"], "unknown parameter 'failed_motor'"),
+    ("recorder", ["-p", "bag_path:=/nonexistent/x/bag"], "bag_path"),
+    ("centralized_controller", ["-p", "controller:=rft"], "controller"),
+    ("simulator", ["-p", "dt:=fast"], "dt"),                                # wrong type
+    ("simulator", ["-p", "duration:=0.0"], "duration"),                     # out of range
+    ("allocator", ["-p", "failed_motors:=[X9]"], "X9"),                      # out of range
+    ("joint_controller", ["-p", "joint:=11", "-p", "law:=bogus"], "law"),
+])
+def test_every_node_rejects_bad_parameters_in_one_line(ros_domain, node, args, words):
+    """Wrong type, out of range, unknown name: exit status 2, one line naming it, no traceback."""
+    r = subprocess.run([os.path.join(BIN, node), "--ros-args"] + args, capture_output=True, text=True, timeout=300)
+    err = [ln for ln in r.stderr.strip().splitlines() if "peak RSS" not in ln]
+    assert r.returncode == 2 and len(err) == 1 and words in err[0] and "Traceback" not in r.stderr, r.stderr

@@ -105,8 +105,12 @@ class SimulatorNode(Node):
                 self.markers = MarkerPublisher(self, self.model, self.marker_rate, self.dt)
             except ImportError:
                 self.markers = None
-        self.step_wall = []
-        self.history = []          # (k, u_M, u_b) applied at each step
+        # per step, preallocated (a long run's memory stays flat, docs/faults.md "Soak"): the wall
+        # time from publishing its sensors to its last command, and the commands applied
+        nm = len(self.model.motors)
+        self.step_wall = np.full(self.n_steps + 1, np.nan)
+        self.applied = np.full((self.n_steps + 1, nm + 6), np.nan)
+        self.n_done = 0
         self.timer = self.create_timer(0.01, self._tick)
 
     @property
@@ -185,8 +189,10 @@ class SimulatorNode(Node):
     def update(self):
         """One cycle: integrate step k with its commands, then publish step k+1 (or finish)."""
         import sprbm_sim as ss
-        self.step_wall.append(time.monotonic() - self.t_published)
-        self.history.append((self.k, self.u_M.copy(), self.u_b.copy()))
+        nm = len(self.u_M)
+        self.step_wall[self.n_done] = time.monotonic() - self.t_published
+        self.applied[self.n_done, :nm], self.applied[self.n_done, nm:] = self.u_M, self.u_b
+        self.n_done += 1
         if self.k >= self.n_steps:          # the last state's commands are recorded, not applied
             self.finished = True
             self._write_stats()
@@ -201,14 +207,22 @@ class SimulatorNode(Node):
         self.k += 1
         self.publish_step()
 
+    @property
+    def history(self):
+        """[(k, u_M, u_b)] of the steps run so far."""
+        nm = len(self.model.motors)
+        return [(k, self.applied[k, :nm], self.applied[k, nm:]) for k in range(self.n_done)]
+
     def stats(self):
         """Real-time factor and per-step latency (publish of step k to its last command)."""
         wall = time.monotonic() - getattr(self, "t_start", time.monotonic())
-        lat = np.array(self.step_wall) * 1e3
-        return dict(steps=len(self.step_wall), sim_time_s=self.k * self.dt, wall_s=wall,
+        lat = self.step_wall[:self.n_done] * 1e3
+        return dict(steps=self.n_done, sim_time_s=self.k * self.dt, wall_s=wall,
                     rtf=(self.k * self.dt / wall) if wall > 0 else float("nan"),
                     step_p50_ms=float(np.percentile(lat, 50)) if len(lat) else float("nan"),
                     step_p99_ms=float(np.percentile(lat, 99)) if len(lat) else float("nan"),
+                    step_p999_ms=float(np.percentile(lat, 99.9)) if len(lat) else float("nan"),
+                    step_max_ms=float(lat.max()) if len(lat) else float("nan"),
                     timeouts=self.diag.counts.get("command timeout", 0),
                     started_unix=getattr(self, "t_start_unix", None), interrupted=getattr(self, "interrupted", False))
 

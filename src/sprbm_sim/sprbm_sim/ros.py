@@ -205,6 +205,12 @@ class Readiness:
             self.timer.cancel()
 
 
+def unknown_parameters(node):
+    """The parameters given to a node on its command line (-p name:=value) that it does not
+    declare: rclpy would keep them silently."""
+    return sorted(n for n in getattr(node, "_parameter_overrides", {}) if not node.has_parameter(n))
+
+
 def spin_node(node_factory, args=None):
     """Run one node until it finishes, SIGINT or SIGTERM; exit status 0, or 2 on a bad parameter."""
     rclpy.init(args=args if args is not None else sys.argv)
@@ -212,7 +218,14 @@ def spin_node(node_factory, args=None):
     try:
         try:
             node = node_factory()
+            unknown = unknown_parameters(node)
+            if unknown:
+                raise ParameterError(f"unknown parameter {unknown[0]!r} for node {node.get_name()} (it takes "
+                                     f"{', '.join(sorted(node._parameters))})")
         except ParameterError as exc:
+            if node is not None:
+                node.destroy_node()
+                node = None
             print(f"error: {exc}", file=sys.stderr)
             return 2
         except Exception:

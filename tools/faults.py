@@ -214,7 +214,7 @@ def slow_node_main(kind, delay_ms, argv):
     return getattr(nodes, f"{kind}_main")([f"slow_{kind}"] + argv)
 
 
-def full_disk_parent(workdir, size_kb=256):
+def full_disk_parent(workdir, size_kb=2048):
     """A small tmpfs for the bag, or None where it cannot be mounted (not root)."""
     mnt = os.path.join(workdir, "small-disk")
     os.makedirs(mnt)
@@ -272,7 +272,7 @@ def main(argv=None):
                dict(slow=("joint_controller", 2))),
               ("slow allocator (1.5 s)", nothing("a 1.5 s sleep before each update() of the allocator, past the timeout"),
                dict(slow=("allocator", 1500), limit=45)),
-              ("full disk", nothing("the bag on a 256 kB tmpfs"), dict(disk=True))]
+              ("full disk", nothing("the bag on a 2 MB tmpfs"), dict(disk=True))]
     only = set(filter(None, args.only.split(",")))
     rows = []
     try:

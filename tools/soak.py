@@ -68,11 +68,13 @@ def main(argv=None):
     with open(stats) as fh:
         st = json.load(fh)
     base = [mb for t, mb in samples if t >= args.warm_up]
-    growth = (base[-1] - base[0]) / base[0] if len(base) > 1 else float("nan")
+    # growth: the largest sample after the warm-up over the first one (the last samples fall in
+    # the shutdown, where memory is being given back)
+    growth = (max(base) - base[0]) / base[0] if len(base) > 1 else float("nan")
     text = (f"One composed `rft` run of {st['sim_time_s']:.0f} s simulated ({st['steps']} steps, "
             f"{st['wall_s'] / 60:.1f} min of wall time, real-time factor {st['rtf']:.3f}), "
             f"{time.strftime('%Y-%m-%d')}: command timeouts {st['timeouts']}; resident memory "
-            f"{base[0]:.0f} MB after {args.warm_up:.0f} s, {base[-1]:.0f} MB at the end, peak {max(mb for _, mb in samples):.0f} MB "
+            f"{base[0]:.0f} MB after {args.warm_up:.0f} s, at most {max(base):.0f} MB after that "
             f"(growth after warm-up {100 * growth:+.2f} %; target < 5 %); step time (publish of the sensors to the "
             f"last command) p50 {st['step_p50_ms']:.2f} ms, p99 {st['step_p99_ms']:.2f} ms, "
             f"p99.9 {st.get('step_p999_ms', float('nan')):.2f} ms, max {st.get('step_max_ms', float('nan')):.2f} ms.")

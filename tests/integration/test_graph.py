@@ -364,3 +364,85 @@ def test_every_node_rejects_bad_parameters_in_one_line(ros_domain, node, args, w
     r = subprocess.run([os.path.join(BIN, node), "--ros-args"] + args, capture_output=True, text=True, timeout=300)
     err = [ln for ln in r.stderr.strip().splitlines() if "peak RSS" not in ln]
     assert r.returncode == 2 and len(err) == 1 and words in err[0] and "Traceback" not in r.stderr, r.stderr
+
+
+def _hostile_variants(msg_type, k):
+    """A message type's hostile variants: every float NaN, every sequence of floats one long,
+    a stale step and a step far ahead (steps as `step` or as the header's stamp, k dt)."""
+    import math
+    from builtin_interfaces.msg import Time
+
+    def stamped(m, step):
+        if hasattr(m, "step"):
+            m.step = step
+        if hasattr(m, "header"):
+            m.header.stamp = Time(sec=int(step * 1e-3), nanosec=int(round((step * 1e-3 % 1) * 1e9)))
+        return m
+
+    def fill(m, how):
+        for name, kind in m.get_fields_and_field_types().items():
+            v = getattr(m, name)
+            if kind.startswith("double[") or kind == "sequence<double>":
+                n = len(v) if kind.startswith("double[") else 3
+                if how == "nan":
+                    setattr(m, name, [math.nan] * n)
+                elif how == "short" and kind == "sequence<double>":
+                    setattr(m, name, [0.0])
+            elif kind == "double" and how == "nan":
+                setattr(m, name, math.nan)
+            elif "/" in kind and not kind.startswith("sequence") and name != "header":
+                fill(v, how)
+        return m
+    out = {"nan": stamped(fill(msg_type(), "nan"), k + 1), "stale": stamped(msg_type(), 1),
+           "far ahead": stamped(msg_type(), k + 10 ** 6)}
+    if "sequence<double>" in str(msg_type.get_fields_and_field_types()) or "sensor_msgs/JointState" in str(
+            msg_type.get_fields_and_field_types()):
+        out["short"] = stamped(fill(msg_type(), "short"), k + 1)
+    return out
+
+
+def test_a_hostile_publisher_on_every_subscribed_topic(rclpy_context, offline_half_second):
+    """Every data topic a node subscribes to gets NaN, wrong sizes, stale steps and steps far
+    ahead from an outside publisher mid-run: all are dropped and counted and the torques are the
+    offline run's. Later, well-formed messages (zeros) for the next step on every topic: DDS
+    cannot tell them from the real ones (README, "Network rule and threat model"); they cost
+    steps of the safe policy, and the run still ends cleanly."""
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from sprbm_bringup.composed import build_nodes
+    from sprbm_sim.ros import DATA_QOS
+    import sprbm_sim as ss
+    sim, nodes = build_nodes("rft", duration=0.5, intra_process=False)
+    subscribed = {(s.topic_name, s.msg_type) for n in nodes + [sim] for s in n.subscriptions
+                  if s.topic_name.startswith("/sprbm/") and s.topic_name not in (T.READY, T.FAILED_MOTORS, T.PARAMS)}
+    bad = rclpy.create_node("hostile_publisher")
+    pubs = [(bad.create_publisher(ty, t, DATA_QOS), ty) for t, ty in sorted(subscribed, key=lambda x: x[0])]
+    ex = EventsExecutor()
+    for n in [sim, bad] + nodes:
+        ex.add_node(n)
+    sent, k_clean, t_sent = 0, None, None
+    try:
+        t0 = time.monotonic()
+        while not sim.finished and time.monotonic() - t0 < 180:
+            ex.spin_once(timeout_sec=0.05)
+            if sim.k >= 100 and not sent:
+                for pub, ty in pubs:
+                    for m in _hostile_variants(ty, sim.k).values():
+                        pub.publish(m)
+                        sent += 1
+                t_sent = time.monotonic()
+            if sent and k_clean is None and time.monotonic() - t_sent > 1.0:
+                k_clean = sim.k                 # every invalid message has been handled by now
+                dropped = sum(sum(n.diag.counts.values()) for n in nodes + [sim] if hasattr(n, "diag"))
+                timeouts = sim.diag.counts.get("command timeout", 0)
+                for pub, ty in pubs:
+                    pub.publish(ty(**({"step": sim.k + 1} if "step" in ty.get_fields_and_field_types() else {})))
+        assert sim.finished and sim.exit_code == 0 and sent >= 3 * len(pubs) and len(pubs) >= 15
+        u = np.array([h[1] for h in sim.history])[:k_clean]
+        assert np.abs(u - offline_half_second.u_M[:len(u)]).max() < 1e-9
+        assert dropped >= len(pubs) and timeouts == 0
+        assert all(len(n.buf.future) < 10 for n in nodes if hasattr(n, "buf"))
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        for n in [sim, bad] + nodes:
+            n.destroy_node()

@@ -196,6 +196,13 @@ def bus_state_of(od, dt):
     return k, (np.array(bq), np.array(bv))
 
 
+# A node's inputs may run ahead of it by a few steps in lockstep, by up to one step per command
+# timeout while it is frozen; a message further ahead than this is dropped as bad (a hostile or
+# broken publisher would otherwise move the node to a step the graph never reaches). A node
+# that has seen no step yet (started, or started again) takes whichever comes.
+AHEAD = 1000
+
+
 class _StepBuffer:
     """Inputs of the current step, keyed by kind; older steps are stale, newer ones wait."""
 
@@ -204,10 +211,15 @@ class _StepBuffer:
         self.data = {}
         self.future = {}
 
+    def too_far(self, k):
+        return self.k >= 0 and k > self.k + AHEAD
+
     def put(self, k, kind, value):
-        """Returns 'stale', 'now' or 'later'."""
+        """Returns 'stale', 'ahead' (too far), 'now' or 'later'."""
         if k < self.k:
             return "stale"
+        if self.too_far(k):
+            return "ahead"
         if k > self.k:
             self.future.setdefault(k, {})[kind] = value
             return "later"
@@ -292,6 +304,8 @@ class JointControllerNode(Node):
         r = self.buf.put(k, kind, value)
         if r == "stale":
             self.diag.report("stale message", f"{kind} for step {k} at step {self.buf.k}: dropped")
+        elif r == "ahead":
+            self.diag.report("bad message", f"{kind} for step {k} at step {self.buf.k}: too far ahead, dropped")
         elif r == "now":
             self.update()
 
@@ -303,6 +317,9 @@ class JointControllerNode(Node):
             return
         if k < self.buf.k or (k == self.buf.k and "sens" in self.buf.data):
             self.diag.report("stale message", f"sensors for step {k} at step {self.buf.k}: dropped")
+            return
+        if self.buf.too_far(k):
+            self.diag.report("bad message", f"sensors for step {k} at step {self.buf.k}: too far ahead, dropped")
             return
         if k > self.buf.k:
             self.buf.start(k)
@@ -448,6 +465,9 @@ class BusControllerNode(Node):
         if k <= self.buf.k:
             self.diag.report("stale message", f"bus navigation state for step {k} at step {self.buf.k}: dropped")
             return
+        if self.buf.too_far(k):
+            self.diag.report("bad message", f"bus navigation state for step {k} at step {self.buf.k}: too far ahead, dropped")
+            return
         self.buf.start(k)
         bq, bv = state
         self.bus_v = bv
@@ -465,8 +485,9 @@ class BusControllerNode(Node):
             return
         r = self.buf.put(int(msg.step), f"out{msg.from_joint}",
                          HybridOutbound(msg.i_1.reshape(6, 6), msg.f_tx, msg.f_tx_per_uc))
-        if r == "stale":
-            self.diag.report("stale message", f"outbound for step {msg.step} at step {self.buf.k}: dropped")
+        if r in ("stale", "ahead"):
+            self.diag.report(f"{'stale' if r == 'stale' else 'bad'} message",
+                             f"outbound for step {msg.step} at step {self.buf.k}: {'too far ahead, ' * (r == 'ahead')}dropped")
         elif r == "now":
             self.update()
 
@@ -550,6 +571,9 @@ class AllocatorNode(Node):
         return SetParametersResult(successful=True)
 
     def _put(self, k, kind, value):
+        if self.buf.too_far(k):
+            self.diag.report("bad message", f"{kind} for step {k} at step {self.buf.k}: too far ahead, dropped")
+            return
         if k > self.buf.k:
             self.buf.start(k)
         if self.buf.put(k, kind, value) == "stale":

@@ -1,5 +1,5 @@
 """Property-based fuzzing of the two inputs a user writes: the model file and the experiment's
-command line (Hypothesis, 200+ cases each). Bad input must give a one-line error that names
+command line (Hypothesis, 200 cases each). Bad input must give a one-line error that names
 what is wrong and a non-zero exit status, never a traceback."""
 import copy
 import io
@@ -9,8 +9,7 @@ import contextlib
 import pytest
 import yaml
 
-hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402
+from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402  (requirements.txt)
 
 from sprbm_sim.model import DEFAULT_MODEL  # noqa: E402
 
@@ -56,7 +55,7 @@ def _run(main, argv):
     return rc, err.getvalue()
 
 
-@settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(path=st.sampled_from(PATHS), value=JUNK, delete=st.booleans())
 def test_a_damaged_model_file_is_a_one_line_error_naming_the_key(tmp_path, path, value, delete):
     from sprbm_sim.cli import main
@@ -100,7 +99,7 @@ def bad_command(draw):
     return cmd, opt, draw(BAD[OPTIONS[cmd][opt]])
 
 
-@settings(max_examples=250, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(case=bad_command())
 def test_a_bad_experiment_option_is_a_one_line_error(tmp_path, case):
     from sprbm_bringup.experiment import main

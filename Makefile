@@ -58,7 +58,8 @@ montecarlo-scatter: setup
 	    --body-scatter 0.2 --com-offset 0.005 --initial-offset 0.002 --ft-noise 1e-3 --encoder-noise 1e-5 \
 	    --out $(OUT)/montecarlo-scatter --resume
 
-# The default test run (about 9 minutes of tests on 2 cores; the long campaigns have targets of their own).
+# The default test run (on a fresh clone, cold kernel cache: about 12 minutes on 2 cores; the long
+# campaigns have targets of their own).
 test: setup
 	$(PY) -m pytest -q tests
 

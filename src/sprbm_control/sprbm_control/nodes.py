@@ -215,11 +215,9 @@ class _StepBuffer:
         return self.k >= 0 and k > self.k + AHEAD
 
     def put(self, k, kind, value):
-        """Returns 'stale', 'ahead' (too far), 'now' or 'later'."""
+        """Returns 'stale', 'now' or 'later' (callers drop steps too far ahead first: _too_far)."""
         if k < self.k:
             return "stale"
-        if self.too_far(k):
-            return "ahead"
         if k > self.k:
             self.future.setdefault(k, {})[kind] = value
             return "later"
@@ -230,6 +228,15 @@ class _StepBuffer:
         self.k = k
         self.data = self.future.pop(k, {})
         self.future = {s: d for s, d in self.future.items() if s > k}
+
+
+def _too_far(node, what, k):
+    """Whether step k is too far ahead of the node's step buffer (AHEAD); if so, it is reported
+    on the node's diagnostics as a bad message and the caller drops it."""
+    if not node.buf.too_far(k):
+        return False
+    node.diag.report("bad message", f"{what} for step {k} at step {node.buf.k}: too far ahead, dropped")
+    return True
 
 
 class JointControllerNode(Node):
@@ -301,11 +308,11 @@ class JointControllerNode(Node):
 
     # -- inputs -----------------------------------------------------------------------------
     def _accept(self, k, kind, value):
+        if _too_far(self, kind, k):
+            return
         r = self.buf.put(k, kind, value)
         if r == "stale":
             self.diag.report("stale message", f"{kind} for step {k} at step {self.buf.k}: dropped")
-        elif r == "ahead":
-            self.diag.report("bad message", f"{kind} for step {k} at step {self.buf.k}: too far ahead, dropped")
         elif r == "now":
             self.update()
 
@@ -318,8 +325,7 @@ class JointControllerNode(Node):
         if k < self.buf.k or (k == self.buf.k and "sens" in self.buf.data):
             self.diag.report("stale message", f"sensors for step {k} at step {self.buf.k}: dropped")
             return
-        if self.buf.too_far(k):
-            self.diag.report("bad message", f"sensors for step {k} at step {self.buf.k}: too far ahead, dropped")
+        if _too_far(self, "sensors", k):
             return
         if k > self.buf.k:
             self.buf.start(k)
@@ -465,8 +471,7 @@ class BusControllerNode(Node):
         if k <= self.buf.k:
             self.diag.report("stale message", f"bus navigation state for step {k} at step {self.buf.k}: dropped")
             return
-        if self.buf.too_far(k):
-            self.diag.report("bad message", f"bus navigation state for step {k} at step {self.buf.k}: too far ahead, dropped")
+        if _too_far(self, "bus navigation state", k):
             return
         self.buf.start(k)
         bq, bv = state
@@ -483,11 +488,12 @@ class BusControllerNode(Node):
         if msg.from_joint not in self.children or not finite(msg.i_1, msg.f_tx, msg.f_tx_per_uc, sizes=(36, 6, 6)):
             self.diag.report("bad message", f"outbound for step {msg.step} from {msg.from_joint!r}: rejected")
             return
+        if _too_far(self, "outbound", int(msg.step)):
+            return
         r = self.buf.put(int(msg.step), f"out{msg.from_joint}",
                          HybridOutbound(msg.i_1.reshape(6, 6), msg.f_tx, msg.f_tx_per_uc))
-        if r in ("stale", "ahead"):
-            self.diag.report(f"{'stale' if r == 'stale' else 'bad'} message",
-                             f"outbound for step {msg.step} at step {self.buf.k}: {'too far ahead, ' * (r == 'ahead')}dropped")
+        if r == "stale":
+            self.diag.report("stale message", f"outbound for step {msg.step} at step {self.buf.k}: dropped")
         elif r == "now":
             self.update()
 
@@ -571,8 +577,7 @@ class AllocatorNode(Node):
         return SetParametersResult(successful=True)
 
     def _put(self, k, kind, value):
-        if self.buf.too_far(k):
-            self.diag.report("bad message", f"{kind} for step {k} at step {self.buf.k}: too far ahead, dropped")
+        if _too_far(self, kind, k):
             return
         if k > self.buf.k:
             self.buf.start(k)

@@ -8,7 +8,8 @@ export ROS_DOMAIN_ID ?= 37
 export MPLBACKEND := Agg
 OUT ?= out
 
-.PHONY: all setup run paper montecarlo montecarlo-paper montecarlo-scatter test bench faults soak clean
+.PHONY: all setup studies-setup test-setup run paper montecarlo montecarlo-paper montecarlo-scatter sweep-boundary \
+	tune test bench faults soak clean
 
 all: run
 
@@ -16,6 +17,15 @@ $(VENV)/.deps: requirements.txt
 	@test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
 	$(PY) -m pip install -q -r requirements.txt
+	@touch $@
+
+# the studies' engine (Dask distributed, Parquet, Optuna), and the tests' references and tools
+$(VENV)/.studies: $(VENV)/.deps requirements-studies.txt
+	$(PY) -m pip install -q -r requirements-studies.txt
+	@touch $@
+
+$(VENV)/.testdeps: $(VENV)/.studies requirements-test.txt
+	$(PY) -m pip install -q -r requirements-test.txt
 	@touch $@
 
 $(VENV)/.pkgs: $(VENV)/.deps src/sprbm_sim/setup.py src/sprbm_control/setup.py src/sprbm_bringup/setup.py
@@ -27,15 +37,19 @@ $(VENV)/.interfaces: $(VENV)/.deps $(wildcard src/sprbm_interfaces/msg/*.msg) sr
 	@touch $@
 
 setup: $(VENV)/.pkgs $(VENV)/.interfaces
+studies-setup: setup $(VENV)/.studies
+test-setup: setup $(VENV)/.testdeps
 
 # The main job: the node graph (one process per node) on the paper's scenario with RFT, recorded
 # as a rosbag2 bag, and its report. Each run gets a folder of its own under $(OUT); nothing is
-# overwritten. DURATION=2 make run for a short one.
+# overwritten. DURATION=2 make run for a short one. Table II (the dependent joints solved at its
+# states) is computed meanwhile, on the core the compilation leaves free, and shown at the end.
 DURATION ?= 20
 run: setup
 	@set -e; stamp=$$(date +%Y%m%d-%H%M%S); dir=$(OUT)/run-$$stamp; mkdir -p $$dir; \
-	$(VENV)/bin/sprbm-sim table2 > $$dir/table2.md; cat $$dir/table2.md; \
+	$(VENV)/bin/sprbm-sim table2 > $$dir/table2.md 2>&1 & t2=$$!; \
 	bash src/sprbm_bringup/scripts/start_graph.sh --controller rft --duration $(DURATION) --bag $$dir/bag --log-dir $$dir/logs; \
+	wait $$t2; cat $$dir/table2.md; \
 	$(VENV)/bin/sprbm-bag-report $$dir/bag --out $$dir/report; \
 	ln -sfn run-$$stamp $(OUT)/latest; echo "main job done: $$dir (also $(OUT)/latest)"
 
@@ -46,32 +60,40 @@ paper: setup
 # The 300-run Monte Carlo over the paper's diss-rate, for rft (resumable: make montecarlo again
 # continues it); montecarlo-paper: the same draws for rft-paper too; montecarlo-scatter: with
 # every perturbation switch on (docs/experiment.md gives the ranges).
-montecarlo: setup
+montecarlo: studies-setup
 	$(VENV)/bin/sprbm-experiment montecarlo --runs 300 --seed 0 --out $(OUT)/montecarlo --resume
 
-montecarlo-paper: setup
+montecarlo-paper: studies-setup
 	$(VENV)/bin/sprbm-experiment montecarlo --runs 300 --seed 0 --controller rft --controller rft-paper \
 	    --out $(OUT)/montecarlo-paper --resume
 
-montecarlo-scatter: setup
+montecarlo-scatter: studies-setup
 	$(VENV)/bin/sprbm-experiment montecarlo --runs 300 --seed 0 --controller rft --controller cft \
 	    --body-scatter 0.2 --com-offset 0.005 --initial-offset 0.002 --ft-noise 1e-3 --encoder-noise 1e-5 \
 	    --out $(OUT)/montecarlo-scatter --resume
 
+# The studies (docs/studies.md): the 3000-run stability boundary (control period x mass ratio,
+# four controllers; about 15 minutes on 2 cores, resumable) and a gain tuning of rft.
+sweep-boundary: studies-setup
+	$(VENV)/bin/sprbm-experiment sweep src/sprbm_bringup/studies/boundary.yaml --out $(OUT)/boundary --resume
+
+tune: studies-setup
+	$(VENV)/bin/sprbm-experiment tune --controller rft --out $(OUT)/tune-rft --trials 20 --batch 8 --resume
+
 # The default test run (on a fresh clone, cold kernel cache: about 12 minutes on 2 cores; the long
 # campaigns have targets of their own).
-test: setup
+test: test-setup
 	$(PY) -m pytest -q tests
 
-bench: setup
+bench: test-setup
 	$(PY) tools/bench.py --out bench.json
 
 # The fault campaign (docs/faults.md, which it rewrites): about 10 minutes.
-faults: setup
+faults: test-setup
 	$(PY) tools/faults.py --out docs/faults.md
 
 # A 10-minute composed run: memory growth, timeouts, step-time percentiles (docs/faults.md).
-soak: setup
+soak: test-setup
 	$(PY) tools/soak.py --out docs/faults.md
 
 clean:

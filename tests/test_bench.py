@@ -13,13 +13,13 @@ BENCH = os.path.join(os.path.dirname(__file__), "..", "tools", "bench.py")
 
 KEYS = ("plant_fd_over_pinocchio", "plant_fd_over_pinocchio_runs", "offline_over_mujoco", "offline_over_mujoco_runs",
         "cft_over_rft_median", "printed_order", "montecarlo_300_wall_s", "montecarlo_parallel_efficiency",
-        "graph_over_twin", "graph_over_twin_runs", "composed_over_twin", "composed_over_twin_runs",
+        "dask_over_multiprocessing", "graph_over_twin", "graph_over_twin_runs", "composed_over_twin", "composed_over_twin_runs",
         "rss_over_bare_node", "peak_rss_mb")
 
 
 def test_bench_smoke_writes_every_key(tmp_path, ros_domain):
     out = tmp_path / "bench.json"
-    r = subprocess.run([sys.executable, BENCH, "--out", str(out), "--run-duration", "0.05", "--mc-sample", "2",
+    r = subprocess.run([sys.executable, BENCH, "--out", str(out), "--run-duration", "0.05", "--mc-sample", "2", "--scaling-sample", "2",
                         "--anchor-repeats", "1", "--graph-duration", "0.2", "--graph-repeats", "1", "--warm-start",
                         "--skip", "extras"],
                        capture_output=True, text=True, timeout=900)
@@ -35,8 +35,10 @@ def test_bench_smoke_writes_every_key(tmp_path, ros_domain):
     assert want <= set(res["controller_step_median_us"])
     assert all(v > 0 for v in res["controller_step_median_us"].values())
     assert 0 < res["montecarlo_parallel_efficiency"] <= 1.5
+    assert set(res["montecarlo"]["engines"]) == {"dask", "processes"} and len(res["montecarlo"]["scaling"]) == 2
+    assert all(e["runs"] == 2 for e in res["montecarlo"]["engines"].values())
     assert all(k in r.stdout for k in ("plant_fd_over_pinocchio", "offline_over_mujoco", "montecarlo_parallel_efficiency",
-                                       "graph_over_twin", "composed_over_twin", "startup_over_compile"))
+                                       "dask_over_multiprocessing", "Dask scaling", "graph_over_twin", "composed_over_twin", "startup_over_compile"))
 
 
 def test_bare_node_anchor(ros_domain):

@@ -55,27 +55,26 @@ def test_paper_command_writes_report_data_and_figures(tmp_path, model):
 
 
 def test_montecarlo_is_reproducible_and_resumes(tmp_path):
+    """The Monte Carlo is a preset spec of the sweep engine: the same seed gives the same rows,
+    and a sweep made longer by --resume keeps the runs it has and adds the rest."""
+    from sprbm_bringup.study.sweep import read_rows
     a, b = tmp_path / "a", tmp_path / "b"
-    base = ["montecarlo", "--duration", "0.03", "--seed", "7", "--workers", "1"]
-    r = subprocess.run(EXP + base + ["--runs", "2", "--out", str(a)], capture_output=True, text=True, timeout=300)
+    base = ["montecarlo", "--duration", "0.03", "--seed", "7", "--workers", "1", "--engine", "processes"]
+    r = subprocess.run(EXP + base + ["--runs", "3", "--out", str(a)], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    # an interrupted sweep: 2 of 3 runs done, one line cut half-way
-    (b).mkdir()
-    lines = (a / "runs.jsonl").read_text().splitlines()
-    meta = json.loads((a / "sweep.json").read_text())
-    meta["runs"] = 3
-    (b / "sweep.json").write_text(json.dumps(meta))
-    (b / "runs.jsonl").write_text("\n".join(lines) + "\n" + lines[0][:20])
+    r = subprocess.run(EXP + base + ["--runs", "3", "--out", str(b)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr
     r = subprocess.run(EXP + base + ["--runs", "3", "--out", str(b), "--resume"], capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
-    assert "2 runs already done, 1 to go" in r.stdout
-    recs = [json.loads(x) for x in (b / "runs.jsonl").read_text().splitlines() if x.strip().startswith("{") and x.strip().endswith("}")]
-    assert sorted(x["index"] for x in recs) == [0, 1, 2]
-    first = {x["index"]: x for x in (json.loads(x) for x in lines)}
-    again = {x["index"]: x for x in recs}
-    for i in (0, 1):                                   # same seed, same diss-rate, same result
-        assert first[i]["diss_rate"] == again[i]["diss_rate"]
-        assert first[i]["tracking_angle_err"] == again[i]["tracking_angle_err"]
+    assert "3 done already, 0 to go" in r.stdout
+    ra, rb = read_rows(str(a)), read_rows(str(b))
+    assert [x["key"] for x in ra] == ["rft/0/0", "rft/0/1", "rft/0/2"] == [x["key"] for x in rb]
+    for x, y in zip(ra, rb):                          # same seed, same diss-rate, same result
+        assert x["mass_ratio"] == y["mass_ratio"] and x["tracking_angle_err"] == y["tracking_angle_err"]
+    assert len({x["mass_ratio"] for x in ra}) == 3 and all(0.5 <= x["mass_ratio"] <= 1.5 for x in ra)
+    # without --resume a folder with runs is not overwritten
+    r = subprocess.run(EXP + base + ["--runs", "3", "--out", str(b)], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 2 and "--resume" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     assert (b / "fig16_diss_rate.png").exists() and (b / "fig17_montecarlo.png").exists() and (b / "summary.md").exists()
 
 
@@ -87,16 +86,17 @@ def test_errors_summary_says_when_a_run_has_no_stable_stage():
         "tracking 1.00e-04 rad, stable none (the run ends within the tracking stage)"
 
 
-def test_montecarlo_draws_are_a_function_of_the_seed_and_the_run():
-    from sprbm_bringup.experiment import mc_draws
-    meta = dict(seed=4, body_scatter=0.2, com_offset=0.01, initial_offset=0.003)
-    a, b, c = mc_draws(meta, 3, 30), mc_draws(meta, 3, 30), mc_draws(meta, 4, 30)
+def test_perturbation_draws_are_a_function_of_the_seed_and_the_run():
+    from sprbm_bringup.study.spec import perturbations
+    p = dict(body_scatter=0.2, com_offset=0.01, initial_offset=0.003)
+    a, b, c = perturbations(p, 4, 0, 3, nb=30), perturbations(p, 4, 0, 3, nb=30), perturbations(p, 4, 0, 4, nb=30)
     assert a == b and a["body_scale"] != c["body_scale"]
+    assert perturbations(p, 4, 1, 3, nb=30)["body_scale"] != a["body_scale"]      # another grid point
     import numpy as np
     assert np.all(np.abs(np.array(a["body_scale"]) - 1) <= 0.2) and np.ptp(a["body_scale"]) > 0.1
     assert np.abs(np.array(a["com_offset"])).max() <= 0.01 and np.array(a["com_offset"]).shape == (30, 3)
     assert np.abs(np.array(a["initial_offset"])).max() <= 0.003
-    off = mc_draws(dict(meta, body_scatter=0.0, com_offset=0.0, initial_offset=0.0), 3, 30)
+    off = perturbations(dict(body_scatter=0.0, com_offset=0.0, initial_offset=0.0), 4, 0, 3, nb=30)
     assert off["body_scale"] is None and off["com_offset"] is None and off["initial_offset"] is None
 
 
@@ -105,7 +105,7 @@ def test_montecarlo_switches_change_the_runs_and_are_listed(tmp_path, model):
     controllers' model, the plant's initial offset, F/T and encoder noise; the summary states
     the ranges and lists the worst runs; two controllers see the same draws."""
     import numpy as np
-    base = ["montecarlo", "--duration", "0.3", "--seed", "2", "--workers", "1", "--runs", "1"]
+    base = ["montecarlo", "--duration", "0.3", "--seed", "2", "--workers", "1", "--runs", "1", "--engine", "processes"]
     plain, pert = tmp_path / "plain", tmp_path / "pert"
     r = subprocess.run(EXP + base + ["--out", str(plain)], capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
@@ -114,11 +114,12 @@ def test_montecarlo_switches_change_the_runs_and_are_listed(tmp_path, model):
                                      "--controller", "rft", "--controller", "cft"],
                        capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
-    p0 = json.loads((plain / "runs.jsonl").read_text().splitlines()[0])
-    recs = {x["controller"]: x for x in map(json.loads, (pert / "runs.jsonl").read_text().splitlines())}
+    from sprbm_bringup.study.sweep import read_rows
+    p0 = read_rows(str(plain))[0]
+    recs = {x["controller"]: x for x in read_rows(str(pert))}
     assert set(recs) == {"rft", "cft"}
-    assert recs["rft"]["body_scale"] == recs["cft"]["body_scale"] and len(recs["rft"]["body_scale"]) == model.nb
-    assert recs["rft"]["diss_rate"] == p0["diss_rate"]
+    assert recs["rft"]["body_scales"] == recs["cft"]["body_scales"] and len(recs["rft"]["body_scales"]) == model.nb
+    assert recs["rft"]["mass_ratio"] == p0["mass_ratio"]
     assert recs["rft"]["tracking_angle_err"] > 2 * p0["tracking_angle_err"]    # the initial offset at least
     text = (pert / "summary.md").read_text()
     for words in ("U(0.8, 1.2)", "U(-0.005, 0.005) m", "U(-0.001, 0.001) rad", "N(0, 0.001)", "N(0, 1e-05)",

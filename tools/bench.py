@@ -163,24 +163,47 @@ def bench_mujoco(model, duration, repeats=3):
                 mujoco_s=pairs[len(pairs) // 2][2], steps=n - 1, final_gap_rad=gap, version=mujoco.__version__)
 
 
-def bench_montecarlo(sample, workers):
-    """Wall time of `sample` Monte Carlo runs through the CLI (start-up included), the 300-run
-    figure (measured when sample is 300, else projected linearly, and said so) and the parallel
-    efficiency: (sample x one run's wall time (the median run's) / workers) / the sweep's wall."""
+def _mc_cli(runs, workers, engine):
+    """One Monte Carlo of `runs` runs through the CLI on `engine`: (the command's wall time,
+    start-up included, and its rows)."""
     import shutil
     import subprocess
     import tempfile
+    from sprbm_bringup.study.sweep import read_rows
     d = tempfile.mkdtemp(prefix="sprbm-mc-")
     try:
         t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-m", "sprbm_bringup.experiment", "montecarlo", "--runs", str(sample),
-                        "--workers", str(workers), "--out", d], check=True, capture_output=True)
+        subprocess.run([sys.executable, "-m", "sprbm_bringup.experiment", "montecarlo", "--runs", str(runs),
+                        "--workers", str(workers), "--engine", engine, "--out", d], check=True, capture_output=True)
         wall = time.perf_counter() - t0
-        with open(os.path.join(d, "runs.jsonl")) as fh:
-            one = float(np.median([json.loads(line)["wall_time_s"] for line in fh if line.strip()]))
+        rows = read_rows(d)
     finally:
         shutil.rmtree(d, ignore_errors=True)
-    return wall, wall * 300 / sample, (sample * one / workers) / wall
+    return wall, rows
+
+
+def bench_montecarlo(sample, workers, scaling_sample=60):
+    """The Monte Carlo on Dask (a LocalCluster of `workers` process workers) and on plain
+    multiprocessing, side by side: each command's wall time (start-up included), the 300-run
+    figure (measured when sample is 300, else projected linearly, and said so), the parallel
+    efficiency (sample x the median run's wall / workers) / the sweep's wall, the engines'
+    per-run overhead (wall x workers - the runs' own time) / runs, and the scaling: runs per
+    second on 1 and on `workers` Dask workers over `scaling_sample` runs."""
+    out = {}
+    for engine in ("processes", "dask"):
+        wall, rows = _mc_cli(sample, workers, engine)
+        own = np.array([r["wall_time_s"] for r in rows])
+        out[engine] = dict(wall_s=wall, runs=len(rows), median_run_s=float(np.median(own)),
+                           overhead_ms_per_run=(wall * workers - own.sum()) / len(rows) * 1e3)
+    d = out["dask"]
+    res = dict(engines=out, dask_over_processes=d["wall_s"] / out["processes"]["wall_s"],
+               wall_300_s=d["wall_s"] * 300 / sample, projected=sample != 300,
+               efficiency=(sample * d["median_run_s"] / workers) / d["wall_s"])
+    res["scaling"] = {}
+    for w in sorted({1, workers}):
+        wall, rows = _mc_cli(scaling_sample, w, "dask")
+        res["scaling"][w] = dict(wall_s=wall, runs_per_s=len(rows) / wall)
+    return res
 
 
 def bench_bare_node_rss():
@@ -322,6 +345,7 @@ def main(argv=None):
     ap.add_argument("--graph-duration", type=float, default=3.0)
     ap.add_argument("--graph-repeats", type=int, default=3, help="runs of each graph target row (the median is reported)")
     ap.add_argument("--mc-sample", type=int, default=300, help="Monte Carlo runs measured (fewer: projected to 300)")
+    ap.add_argument("--scaling-sample", type=int, default=60, help="Monte Carlo runs of the Dask scaling rows")
     ap.add_argument("--anchor-repeats", type=int, default=3, help="pairs of each ratio against an anchor")
     ap.add_argument("--warm-start", action="store_true",
                     help="start the graph on the current kernel cache (no cold start, no startup_over_compile)")
@@ -400,16 +424,28 @@ def main(argv=None):
                          f"{mj['mujoco_s']:.2f} s; end gap {mj['final_gap_rad']:.1e} rad)", "<= 1.0"))
     if "montecarlo" not in skip:
         workers = max(1, os.cpu_count() or 1)
-        wall, proj, eff = bench_montecarlo(args.mc_sample, workers)
+        mc = bench_montecarlo(args.mc_sample, workers, args.scaling_sample)
+        res["montecarlo"] = mc
         res["montecarlo_sample_runs"] = args.mc_sample
-        res["montecarlo_sample_wall_s"] = wall
-        res["montecarlo_300_wall_s"] = proj
-        res["montecarlo_300_projected"] = args.mc_sample != 300
-        res["montecarlo_parallel_efficiency"] = eff
+        res["montecarlo_300_wall_s"] = mc["wall_300_s"]
+        res["montecarlo_300_projected"] = mc["projected"]
+        res["montecarlo_parallel_efficiency"] = mc["efficiency"]
+        res["dask_over_multiprocessing"] = mc["dask_over_processes"]
         how = "measured" if args.mc_sample == 300 else f"projected from {args.mc_sample}, start-up included"
-        rows.append((f"Monte Carlo 300 runs, {workers} workers ({how})", f"{proj:.0f} s", ""))
+        e = mc["engines"]
+        rows.append((f"Monte Carlo 300 runs on a {workers}-worker Dask LocalCluster ({how})", f"{mc['wall_300_s']:.0f} s", ""))
         rows.append(("montecarlo_parallel_efficiency: (runs x one run's wall / workers) / the sweep's wall",
-                     f"{eff:.2f}", ">= 0.9"))
+                     f"{mc['efficiency']:.2f}", ">= 0.9"))
+        rows.append((f"dask_over_multiprocessing: the same {args.mc_sample} runs, Dask / multiprocessing, side by side",
+                     f"{mc['dask_over_processes']:.3f} ({e['dask']['wall_s']:.0f} / {e['processes']['wall_s']:.0f} s)",
+                     "<= 1.10"))
+        rows.append(("engine overhead per run ((wall x workers - the runs' time) / runs), Dask / multiprocessing",
+                     f"{e['dask']['overhead_ms_per_run']:.0f} / {e['processes']['overhead_ms_per_run']:.0f} ms", ""))
+        sc = mc["scaling"]
+        rows.append((f"Dask scaling: runs per second over {args.scaling_sample} runs, "
+                     + " / ".join(f"{w} worker(s)" for w in sc),
+                     " / ".join(f"{v['runs_per_s']:.2f}" for v in sc.values())
+                     + (f" ({sc[workers]['runs_per_s'] / sc[1]['runs_per_s']:.2f}x)" if workers in sc and workers != 1 else ""), ""))
     if "graph" not in skip:
         # composed_dds: the composed graph with its data topics through DDS, for comparison with
         # the in-process delivery of `composed` (intra_process.py)

@@ -4,9 +4,10 @@
 #
 #   start_graph.sh [--controller NAME] [--duration S] [--dt S] [--bag DIR]
 #                  [--failed-motors LIST] [--timeout S] [--composed [--dds]] [--log-dir DIR] [--stats-file F]
-#                  [--model FILE] [--respawn] [--netns]
+#                  [--model FILE] [--gains FILE] [--respawn] [--netns]
 # NAME: a registered controller (python -m sprbm_control.registry lists them; default rft); its
-# graph kind says which nodes run. --composed: every node in one process and executor, data
+# graph kind says which nodes run. --gains: the controllers' gains (a gains file, e.g. from
+# sprbm-experiment tune). --composed: every node in one process and executor, data
 # topics delivered in-process; --dds: ... but through DDS, as between processes. --respawn: a
 # controller, the bus controller or the allocator that dies is started again (at most 5 times
 # each; the simulator applies the safe policy meanwhile) instead of ending the run. --netns (root,
@@ -16,7 +17,7 @@
 # (10.213.0.0/24, no route anywhere else), DDS over UDP on that subnet only; all removed at the end
 set -uo pipefail
 
-controller=rft duration=20 dt=0.001 bag="" failed="" timeout=2.0 composed=0 dds=0 logdir="" stats="" model="" respawn=0 netns=0
+controller=rft duration=20 dt=0.001 bag="" failed="" timeout=2.0 composed=0 dds=0 logdir="" stats="" model="" gains="" respawn=0 netns=0
 while [ $# -gt 0 ]; do
   case "$1" in
     --controller) controller="$2"; shift 2 ;;
@@ -30,9 +31,10 @@ while [ $# -gt 0 ]; do
     --log-dir) logdir="$2"; shift 2 ;;
     --stats-file) stats="$2"; shift 2 ;;
     --model) model="$2"; shift 2 ;;
+    --gains) gains="$2"; shift 2 ;;
     --respawn) respawn=1; shift ;;
     --netns) netns=1; shift ;;
-    -h|--help) sed -n '2,11p' "$0"; exit 0 ;;
+    -h|--help) sed -n '2,/^set -uo/{/^#/s/^# \{0,1\}//p}' "$0"; exit 0 ;;
     *) echo "start_graph.sh: error: unknown option $1" >&2; exit 2 ;;
   esac
 done
@@ -80,6 +82,8 @@ kind=$("$python" -m sprbm_control.registry "$controller" 2>&1) || { echo "start_
 [ "$kind" = offline ] && { echo "start_graph.sh: error: controller $controller runs offline only (sprbm-experiment)" >&2; exit 2; }
 [ -z "$model" ] || [ -f "$model" ] || { echo "start_graph.sh: error: no model file $model" >&2; exit 2; }
 [ -z "$model" ] || model=$(cd "$(dirname "$model")" && pwd)/$(basename "$model")
+[ -z "$gains" ] || [ -f "$gains" ] || { echo "start_graph.sh: error: no gains file $gains" >&2; exit 2; }
+[ -z "$gains" ] || gains=$(cd "$(dirname "$gains")" && pwd)/$(basename "$gains")
 joints=$("$python" -m sprbm_sim.topology ${model:+"$model"}) || { echo "start_graph.sh: error: the model's topology: $joints" >&2; exit 2; }
 logdir="${logdir:-$(mktemp -d -t sprbm-graph-XXXXXX)}"
 mkdir -p "$logdir"
@@ -144,6 +148,8 @@ trap 'echo "start_graph.sh: interrupted" >&2; exit 130' INT TERM
 common=(-p "duration:=$duration" -p "dt:=$dt")
 [ -n "$model" ] && common+=(-p "model_file:=$model")
 [ -n "$bag" ] && common+=(-p "record:=true")     # the data publishers keep a history for the recorder
+gn=()
+[ -n "$gains" ] && gn=(-p "gains_file:=$gains")    # the controllers' nodes only
 fm=()
 [ -n "$failed" ] && fm=(-p "failed_motors:=[$(echo "$failed" | sed 's/\([^,]*\)/"\1"/g')]")
 
@@ -153,6 +159,7 @@ if [ $composed = 1 ]; then
   [ -n "$failed" ] && args+=(--failed-motors "$failed")
   [ -n "$stats" ] && args+=(--stats-file "$stats")
   [ -n "$model" ] && args+=(--model "$model")
+  [ -n "$gains" ] && args+=(--gains "$gains")
   [ $dds = 1 ] && args+=(--dds)
   start composed "$(node sprbm-graph-composed)" "${args[@]}"
   sim_pid=${pids[0]}
@@ -164,12 +171,12 @@ else
   start allocator "$(node allocator)" --ros-args "${common[@]}" -p "law:=$controller" "${fm[@]}"; expected+=(allocator)
   start bus_controller "$(node bus_controller)" --ros-args "${common[@]}" -p "law:=$controller"; expected+=(bus_controller)
   if [ "$kind" = centralized ]; then
-    start centralized_controller "$(node centralized_controller)" --ros-args "${common[@]}" -p "controller:=$controller" "${fm[@]}"
+    start centralized_controller "$(node centralized_controller)" --ros-args "${common[@]}" -p "controller:=$controller" "${fm[@]}" "${gn[@]}"
     expected+=(centralized_controller)
   else
     for j in $joints; do
       start "joint_controller_$j" "$(node joint_controller)" --ros-args -r "__node:=joint_controller_$j" \
-        "${common[@]}" -p "joint:=$j" -p "law:=$controller" "${fm[@]}"
+        "${common[@]}" -p "joint:=$j" -p "law:=$controller" "${fm[@]}" "${gn[@]}"
       expected+=("joint_controller_$j")
     done
   fi
@@ -215,7 +222,7 @@ while kill -0 "$sim_pid" 2>/dev/null; do
 done
 if [ $rc = 0 ]; then
   wait "$sim_pid"; sim_rc=$?
-  [ $sim_rc = 0 ] || { echo "start_graph.sh: simulator exited with status $sim_rc" >&2; tail -5 "$logdir/simulator.log" "$logdir/composed.log" 2>/dev/null >&2; rc=1; }
+  [ $sim_rc = 0 ] || { echo "start_graph.sh: simulator exited with status $sim_rc" >&2; tail -n 5 "$logdir/simulator.log" "$logdir/composed.log" >&2 2>/dev/null; rc=1; }
 fi
 [ -n "$shown" ] && [ -t 1 ] && echo
 stop_all

@@ -15,17 +15,27 @@ import numpy as np
 warnings.filterwarnings("ignore", module="numba")
 
 
-def read_bag(path):
-    """{topic: [(step or None, message)]} from a rosbag2 folder (MCAP or sqlite3)."""
+def read_bag(path, topics=None):
+    """{topic: [message]} from a rosbag2 folder (MCAP or sqlite3), of `topics` only (None: all)."""
     from rosbags.rosbag2 import Reader
     from .recorder import typestore
     ts = typestore()
     out = {}
     with Reader(path) as reader:
-        for conn, _, raw in reader.messages():
-            msg = ts.deserialize_cdr(raw, conn.msgtype)
-            out.setdefault(conn.topic, []).append(msg)
+        conns = [c for c in reader.connections if topics is None or c.topic in topics]
+        for conn, _, raw in reader.messages(connections=conns):
+            out.setdefault(conn.topic, []).append(ts.deserialize_cdr(raw, conn.msgtype))
     return out
+
+
+def message_counts(path):
+    """{topic: message count} of every topic in a rosbag2 folder (from its index, nothing read)."""
+    from rosbags.rosbag2 import Reader
+    counts = {}
+    with Reader(path) as reader:
+        for conn in reader.connections:
+            counts[conn.topic] = counts.get(conn.topic, 0) + conn.msgcount
+    return counts
 
 
 def load_run(path, controller="rft", config=None):
@@ -38,7 +48,8 @@ def load_run(path, controller="rft", config=None):
     from sprbm_sim.scenario import Scenario
     from sprbm_sim.spatial import quat_to_rot
     from .runner import RunResult
-    msgs = read_bag(path)
+    msgs = read_bag(path, (T.MECHANISM, T.MOTOR_TORQUES))
+    counts = message_counts(path)
     mech = {int(m.step): m for m in msgs.get(T.MECHANISM, [])}
     tau = {int(m.step): m for m in msgs.get(T.MOTOR_TORQUES, [])}
     if not mech:
@@ -59,18 +70,17 @@ def load_run(path, controller="rft", config=None):
     Q = np.array([mech[k].q for k in steps])
     from sprbm_control.allocation import G_IM
     u_I = np.full((n, 5), np.nan)
+    A_ed = traj.bus_many(np.array(steps) * dt)[0]
     for r, k in enumerate(steps):
         q, v = np.array(mech[k].q), np.array(mech[k].v)
         qd, vd, _ = traj.sparse_at(k)
         x1[r], x2[r] = q[iq] - qd[iq], v[iv] - vd[iv]
-        A_ed = traj.bus(k * dt)[0]
         bus[r, :3] = q[:3]
-        bus[r, 3:] = attitude_error(A_ed, quat_to_rot(q[3:7]))[0]
+        bus[r, 3:] = attitude_error(A_ed[r], quat_to_rot(q[3:7]))[0]
         if k in tau:
             u_M[r] = tau[k].torque
             u_I[r] = G_IM(model, q) @ u_M[r]
     res = RunResult(controller, sc, np.array(steps) * dt, x1, x2, u_I, u_M, np.zeros((n, 6)), bus, np.zeros(n), Q)
-    counts = {t: len(v) for t, v in msgs.items()}
     return res, counts, traj
 
 

@@ -17,10 +17,12 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
 def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, timeout=2.0, marker_rate=0.0,
-                intra_process=True, model_file=""):
+                intra_process=True, model_file="", gains_file="", simulator=True, controllers=True):
     """The graph's nodes, built for one executor. intra_process: the data topics go from node to
     node inside the process (sprbm_sim/intra_process.py), DDS only to out-of-process readers;
-    False sends everything through DDS, as the multi-process graph does."""
+    False sends everything through DDS, as the multi-process graph does. gains_file: the
+    controllers' gains (sprbm_control.gains). simulator=False: (None, the other nodes);
+    controllers=False: without the joint or centralized controllers (compile_once's halves)."""
     import sprbm_sim as ss
     from sprbm_control.nodes import AllocatorNode, BusControllerNode, CentralizedControllerNode, JointControllerNode
     from sprbm_sim.intra_process import IntraProcess, composing
@@ -31,21 +33,25 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
         common = dict(duration=float(duration), dt=float(dt), record=bool(bag), model_file=str(model_file or ""))
         law = dict(law=controller)
         failed = list(failed) or [""]
+        gains = dict(gains_file=str(gains_file or ""))
         nodes = []
         kind = graph_of(controller)
         if kind == "offline":
             raise ValueError(f"controller {controller!r} runs offline only (sprbm-experiment), not in the graph")
-        if kind == "centralized":
-            nodes.append(CentralizedControllerNode(controller=controller, failed_motors=failed, **common))
-        else:
+        if controllers and kind == "centralized":
+            nodes.append(CentralizedControllerNode(controller=controller, failed_motors=failed, **common, **gains))
+        elif controllers:
             for j in topology(ss.load_model(model_file or None)).joints:
-                nodes.append(JointControllerNode(joint=j, failed_motors=failed, **common, **law))
-        nodes.append(BusControllerNode(**common, **law))
-        nodes.append(AllocatorNode(failed_motors=failed, **common, **law))
+                nodes.append(JointControllerNode(joint=j, failed_motors=failed, **common, **law, **gains))
+        if simulator:
+            nodes.append(BusControllerNode(**common, **law))
+            nodes.append(AllocatorNode(failed_motors=failed, **common, **law))
         if bag:
             from .recorder import RecorderNode
             nodes.append(RecorderNode(bag_path=bag, model_file=str(model_file or "")))
         expected = [n.get_name() for n in nodes]
+        if not simulator:
+            return None, nodes
         sim = SimulatorNode(expected_nodes=expected, command_timeout=float(timeout), marker_rate=float(marker_rate), **common)
         return sim, nodes
 
@@ -101,6 +107,7 @@ def main(argv=None):
     ap.add_argument("--timeout", type=float, default=2.0)
     ap.add_argument("--model", default="", help="a model file (default: the package's sprbm.yaml)")
     ap.add_argument("--stats-file", default="")
+    ap.add_argument("--gains", default="", help="a gains file (sprbm-experiment tune writes one)")
     ap.add_argument("--dds", action="store_true",
                     help="send the data topics through DDS as the multi-process graph does (no in-process delivery)")
     args = ap.parse_args(argv)
@@ -110,7 +117,7 @@ def main(argv=None):
     try:
         sim, nodes = build_nodes(args.controller, args.duration, args.dt,
                                  [f for f in args.failed_motors.split(",") if f], args.bag, args.timeout,
-                                 intra_process=not args.dds, model_file=args.model)
+                                 intra_process=not args.dds, model_file=args.model, gains_file=args.gains)
         t0 = time.monotonic()
         rc = run_composed(sim, nodes)
         wall = time.monotonic() - t0

@@ -3,16 +3,16 @@
   sprbm-experiment paper --out DIR [--controller NAME ...] [--dt S] [--duration S]
                          [--failed-motors C2[,C3]] [--mass-ratio R] [--no-figures]
   sprbm-experiment montecarlo --out DIR [--runs 300] [--seed S] [--workers N] [--resume]
-                         [--low 0.5] [--high 1.5] [--controller rft] [--duration S]
+                         [--low 0.5] [--high 1.5] [--controller rft] [--duration S] [--scheduler ADDR]
+  sprbm-experiment sweep SPEC.yaml --out DIR [--scheduler ADDR] [--workers N] [--resume] [--keep-series]
+  sprbm-experiment sweep-report DIR
+  sprbm-experiment tune --controller rft --out DIR [--trials 20] [--batch 8] [--scheduler ADDR]
+(docs/experiment.md; the studies: docs/studies.md)
 """
 from __future__ import annotations
 
-import argparse
-import json
-import multiprocessing as mp
 import os
 import sys
-import time
 import warnings
 
 import numpy as np
@@ -108,6 +108,23 @@ class _Progress:
             self.bar.close()
 
 
+def _gains_for(path, names):
+    """The gains file's values for the controllers `names` (checked against each), None for none."""
+    from sprbm_control.gains import GainsError, controller_kwargs, load_gains
+    from sprbm_control.registry import controller_class
+    if not path:
+        return None
+    try:
+        values, made_for = load_gains(path)
+        if made_for is not None and list(names) != [made_for]:
+            raise UsageError(f"--gains: {path} holds gains for {made_for!r}; run it alone (--controller {made_for})")
+        for n in names:
+            controller_kwargs(controller_class(n), values, n)
+    except GainsError as exc:
+        raise UsageError(f"--gains: {exc}") from None
+    return values
+
+
 def cmd_paper(args):
     import sprbm_sim as ss
     from sprbm_control.registry import CONTROLLERS
@@ -119,13 +136,14 @@ def cmd_paper(args):
         if n not in CONTROLLERS:
             raise UsageError(f"unknown controller {n!r}; choose from {', '.join(CONTROLLERS)}")
     failed = _failed(args.failed_motors, model)
+    gains = _gains_for(args.gains, names)
     sc = _scenario(args)
     out = _out_dir(args.out)
     results, runs = {}, {}
     for n in names:
         bar = _Progress(n, int(round(sc.duration / sc.dt)))
         try:
-            res = run(n, sc, model, failed_motors=failed, progress=bar)
+            res = run(n, sc, model, failed_motors=failed, progress=bar, gains=gains)
         finally:
             bar.close()
         runs[n] = res
@@ -263,57 +281,21 @@ def _plot_loop_gain(curves, out):
     plt.close(fig)
 
 
-_MC_MODELS = {}
-
-
-def mc_draws(meta, idx, nb):
-    """Run idx's perturbations, a pure function of the sweep's seed and the run's index (the same
-    on any number of workers): each body's mass/inertia factor U(1 - s, 1 + s), each body's
-    centre-of-mass offset U(-d, d) per axis (m), each independent joint's initial angle offset
-    U(-a, a) (rad), the sensor-noise seed. None for a switch that is off."""
-    rng = np.random.default_rng([meta["seed"], idx])
-    s, d, a = meta["body_scatter"], meta["com_offset"], meta["initial_offset"]
-    return dict(body_scale=(1.0 + rng.uniform(-s, s, nb)).tolist() if s > 0 else None,
-                com_offset=rng.uniform(-d, d, (nb, 3)).tolist() if d > 0 else None,
-                initial_offset=rng.uniform(-a, a, 5).tolist() if a > 0 else None,
-                noise_seed=int(rng.integers(2 ** 31)))
-
-
-def _mc_one(job):
-    idx, ratio, ctrl, meta = job
-    import sprbm_sim as ss
-    from sprbm_sim.scenario import Scenario
-    from . import report
-    from .runner import run
-    config = meta["config"]
-    if config not in _MC_MODELS:         # one model per worker: the desired motion is built once
-        _MC_MODELS[config] = ss.load_model(config)
-    model = _MC_MODELS[config]
-    draw = mc_draws(meta, idx, model.nb)
-    sc = Scenario.of_stages(meta["stages"], dt=meta["dt"], duration=meta["duration"], mass_ratio=ratio,
-                            body_scale=draw["body_scale"], com_offset=draw["com_offset"],
-                            initial_offset=draw["initial_offset"], ft_noise=meta["ft_noise"],
-                            encoder_noise=meta["encoder_noise"], noise_seed=draw["noise_seed"])
-    try:
-        m = report.metrics(run(ctrl, sc, model))
-    except (ss.SimulationError, ValueError) as exc:      # e.g. a perturbed start that does not close:
-        m = dict(tracking_angle_err=None, tracking_rate_err=None, stable_angle_err=None,   # a row, not a lost sweep
-                 stable_rate_err=None, diverged_at=0.0, failure=f"{type(exc).__name__}: {exc}", dt=sc.dt,
-                 duration=sc.duration, mass_ratio=ratio)
-    m.update(index=idx, diss_rate=ratio, controller=ctrl, **{k: v for k, v in draw.items() if v is not None})
-    return m
-
-
 def cmd_montecarlo(args):
-    from sprbm_control.registry import CONTROLLERS
+    """The Monte Carlo of Figs. 16-17: a preset spec (study.sweep.montecarlo_spec) run by the
+    sweep engine, then its summary and figures."""
+    from .study.engine import EngineError
+    from .study.report import write_montecarlo
+    from .study.spec import SpecError, load_spec
+    from .study.sweep import montecarlo_spec, run_sweep
     if args.runs < 1:
         raise UsageError(f"--runs must be at least 1, got {args.runs}")
     if args.workers < 1:
         raise UsageError(f"--workers must be at least 1, got {args.workers}")
     if not (0 < args.low < args.high and np.isfinite(args.high)):
         raise UsageError(f"need 0 < --low < --high, finite, got {args.low}, {args.high}")
-    controllers = args.controller or ["rft"]
-    for c in controllers:
+    from sprbm_control.registry import CONTROLLERS
+    for c in args.controller or ["rft"]:
         if c not in CONTROLLERS:
             raise UsageError(f"unknown controller {c!r}; choose from {', '.join(CONTROLLERS)}")
     if not (0 <= args.body_scatter < 1):
@@ -323,64 +305,21 @@ def cmd_montecarlo(args):
         if not (v >= 0 and np.isfinite(v)):
             raise UsageError(f"--{name.replace('_', '-')} must be a non-negative number, got {v}")
     sc = _scenario(args, 1.0)
-    import sprbm_sim as ss
-    ss.load_model(args.config)                  # a bad model file: one line now, not in every worker
+    try:
+        spec = load_spec(montecarlo_spec(args.controller or ["rft"], args.runs, args.seed, args.low, args.high, sc.dt,
+                                         args.duration, sc.stages, args.body_scatter, args.com_offset,
+                                         args.initial_offset, args.ft_noise, args.encoder_noise, args.config))
+    except SpecError as exc:
+        raise UsageError(str(exc).split(": ", 1)[-1]) from None
     out = _out_dir(args.out)
-    rates = np.random.default_rng(args.seed).uniform(args.low, args.high, args.runs)   # same seed, same sweep
-    path = os.path.join(out, "runs.jsonl")
-    meta = dict(seed=args.seed, runs=args.runs, low=args.low, high=args.high, controllers=controllers,
-                duration=sc.duration, dt=sc.dt, stages=list(sc.stages), body_scatter=args.body_scatter,
-                com_offset=args.com_offset, initial_offset=args.initial_offset, ft_noise=args.ft_noise,
-                encoder_noise=args.encoder_noise, config=args.config)
-    meta_path = os.path.join(out, "sweep.json")
-    done = {}
-    if args.resume and os.path.exists(path):
-        if os.path.exists(meta_path):
-            with open(meta_path) as fh:
-                old = json.load(fh)
-            if old != meta:
-                raise UsageError(f"--resume: {meta_path} describes another sweep ({old}); use another --out")
-        with open(path) as fh:
-            for line in fh:
-                line = line.strip()
-                if line:
-                    try:
-                        rec = json.loads(line)
-                    except json.JSONDecodeError:
-                        continue            # a line cut by an interruption is redone
-                    done[(rec["controller"], rec["index"])] = rec
-        # keep only complete records, so that appending cannot glue onto a cut line
-        tmp = path + ".tmp"
-        with open(tmp, "w") as fh:
-            for key in sorted(done):
-                fh.write(json.dumps(done[key]) + "\n")
-        os.replace(tmp, path)
-    elif os.path.exists(path):
-        os.remove(path)
-    with open(meta_path, "w") as fh:
-        json.dump(meta, fh)
-    jobs = [(i, float(rates[i]), c, meta) for c in controllers for i in range(args.runs) if (c, i) not in done]
-    print(f"montecarlo: {len(done)} runs already done, {len(jobs)} to go, {args.workers} worker(s)", flush=True)
-    t0 = time.perf_counter()
-    with open(path, "a") as fh:
-        if args.workers == 1:
-            it = map(_mc_one, jobs)
-            pool = None
-        else:
-            pool = mp.get_context("spawn").Pool(args.workers)
-            it = pool.imap_unordered(_mc_one, jobs)
-        try:
-            for k, rec in enumerate(it, 1):
-                fh.write(json.dumps(rec) + "\n")
-                fh.flush()
-                done[(rec["controller"], rec["index"])] = rec
-                if k % max(1, len(jobs) // 20) == 0 or k == len(jobs):
-                    print(f"  {k}/{len(jobs)} runs, {time.perf_counter() - t0:.0f} s", flush=True)
-        finally:
-            if pool is not None:
-                pool.terminate()
-    wall = time.perf_counter() - t0
-    _mc_summary([done[k] for k in sorted(done)], out, wall, meta)
+    try:
+        _, _, interrupted = run_sweep(spec, out, engine=args.engine, scheduler=args.scheduler, workers=args.workers,
+                                      resume=args.resume, label="montecarlo")
+    except EngineError as exc:
+        raise UsageError(str(exc)) from None
+    if interrupted:
+        raise KeyboardInterrupt
+    write_montecarlo(out)
     return 0
 
 
@@ -404,7 +343,7 @@ def _mc_ranges(meta):
     return out
 
 
-def _mc_summary(recs, out, wall, meta):
+def _mc_summary(recs, out, wall, meta, quiet=False):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -468,7 +407,8 @@ def _mc_summary(recs, out, wall, meta):
         lines.append("")
     with open(os.path.join(out, "summary.md"), "w") as fh:
         fh.write("\n".join(lines) + "\n")
-    print("\n".join(lines))
+    if not quiet:
+        print("\n".join(lines))
 
 
 def main(argv=None):
@@ -488,6 +428,9 @@ def main(argv=None):
     m.add_argument("--seed", type=int, default=0)
     m.add_argument("--workers", type=int, default=max(1, os.cpu_count() or 1))
     m.add_argument("--resume", action="store_true")
+    m.add_argument("--scheduler", default=None, help="a Dask scheduler's address (default: a LocalCluster here)")
+    m.add_argument("--engine", default="dask", choices=("dask", "processes"),
+                   help="dask (default) or plain multiprocessing")
     m.add_argument("--low", type=float, default=0.5, help="diss-rate range (the paper does not print it)")
     m.add_argument("--high", type=float, default=1.5)
     m.add_argument("--controller", action="append", help="repeatable (default rft); each runs every draw")
@@ -506,15 +449,21 @@ def main(argv=None):
                        "to maximum extension 2)")
         q.add_argument("--config", default=None)
     p.add_argument("--mass-ratio", type=float, default=5 / 6)
+    p.add_argument("--gains", default=None, help="a gains file (sprbm-experiment tune writes one) for every controller run")
     m.set_defaults(mass_ratio=5 / 6)
+    from .study import cli as study_cli
+    study_cli.add_parsers(sub)
     args = ap.parse_args(argv)
     from sprbm_sim import ModelError
     try:
+        if args.cmd in study_cli.COMMANDS:
+            return study_cli.dispatch(args)
         return cmd_paper(args) if args.cmd == "paper" else cmd_montecarlo(args)
     except (UsageError, ModelError, ValueError) as exc:
         return _fail(str(exc))
     except KeyboardInterrupt:
-        return _fail("interrupted (finished Monte Carlo runs are kept; use --resume)")
+        print("sprbm-experiment: interrupted (finished runs are kept; run it again with --resume)", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

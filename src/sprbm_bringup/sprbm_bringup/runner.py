@@ -68,12 +68,12 @@ def bus_motion_of(traj):
     return f
 
 
-def make_stack(controller, sc, model, failed_motors=(), controller_obj=None, traj=None):
+def make_stack(controller, sc, model, failed_motors=(), controller_obj=None, traj=None, gains=None):
     """The controllers' side of the loop: (nominal model, joint controller, bus law, allocator).
     A controller with a configure(trajectory) step (the DFT's schedule) is configured here,
-    before the run."""
+    before the run. gains: {key: value} overrides of the controller's gains (sprbm_control.gains)."""
     nominal = ss.load_model(model.path, scale=sc.mass_ratio, body_scale=sc.body_scale, com_offset=sc.com_offset)
-    ctrl = controller_obj or make_controller(controller, nominal, failed_motors)
+    ctrl = controller_obj or make_controller(controller, nominal, failed_motors, gains)
     if traj is not None and hasattr(ctrl, "configure"):
         ctrl.configure(traj)
     return nominal, ctrl, BusController.from_model(nominal), Allocator(nominal, failed_motors)
@@ -122,11 +122,12 @@ def _compiled_kind(ctrl, bus_held, compiled):
 
 
 def run(controller="rft", scenario: Scenario | None = None, model=None, failed_motors=(), progress=None,
-        controller_obj=None, bus_held=False, compiled=True):
+        controller_obj=None, bus_held=False, compiled=True, gains=None):
     """Run the scenario with one controller; returns a RunResult (a divergence ends the run early
     and is recorded, not raised). bus_held: the diagnostic plant whose bus follows its desired
     motion exactly. compiled: the whole loop in one compiled call (closed_loop.py) for rft, rpd,
-    cft and dft; False, or any other controller, runs the Python loop (the reference)."""
+    cft and dft; False, or any other controller, runs the Python loop (the reference). gains:
+    {key: value} overrides of the controller's gains (sprbm_control.gains, e.g. a --gains file)."""
     sc = scenario or Scenario()
     if not (sc.dt > 0):
         raise ValueError(f"dt must be positive, got {sc.dt}")
@@ -134,7 +135,7 @@ def run(controller="rft", scenario: Scenario | None = None, model=None, failed_m
         raise ValueError(f"duration must be positive, got {sc.duration}")
     model = model or ss.load_model()
     traj = desired_trajectory(model, sc)
-    nominal, ctrl, bus, alloc = make_stack(controller, sc, model, failed_motors, controller_obj, traj)
+    nominal, ctrl, bus, alloc = make_stack(controller, sc, model, failed_motors, controller_obj, traj, gains)
     from sprbm_sim.spatial import euler_zyx_to_rot, rot_to_quat
     q0 = ss.set_bus_pose(model, traj.q0.copy(), (0, 0, 0), rot_to_quat(euler_zyx_to_rot(sc.attitude_start)))
     joints = topology(model).joints

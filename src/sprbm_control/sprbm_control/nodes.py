@@ -51,7 +51,7 @@ def _graph(name):
         raise ParameterError(f"parameter 'law' = {name!r} is invalid: {exc}") from None
 
 
-def _common(node, need_law=True):
+def _common(node, need_law=True, gains=False):
     """Parameters shared by the controllers' nodes, validated at start; the nominal model (the
     node keeps only the part it needs) and the scenario."""
     import os
@@ -69,7 +69,33 @@ def _common(node, need_law=True):
     if unknown:
         raise ParameterError(f"parameter 'failed_motors': unknown motor {unknown[0]!r}")
     sc = Scenario(dt=dt, duration=duration, mass_ratio=ratio)
-    return dict(dt=dt, nominal=nominal, law=law, failed=failed, sc=sc, graph=_graph(law) if law else None)
+    out = dict(dt=dt, nominal=nominal, law=law, failed=failed, sc=sc, graph=_graph(law) if law else None)
+    if gains:                   # the controllers' nodes: their gains (a gains file, sprbm_control.gains)
+        out["gains"] = _gains(declare(node, "gains_file", "", lambda p: p == "" or os.path.isfile(p), "no such file"))
+    return out
+
+
+def _gains(path):
+    """(values, controller named) of the gains file (sprbm_control.gains), ({}, None) for none."""
+    from .gains import GainsError, load_gains
+    if not path:
+        return {}, None
+    try:
+        return load_gains(path)
+    except GainsError as exc:
+        raise ParameterError(f"parameter 'gains_file': {exc}") from None
+
+
+def _gain_kwargs(name, gains):
+    """The constructor arguments that give controller `name` the node's gains file."""
+    from .gains import GainsError, controller_kwargs
+    values, made_for = gains
+    if made_for is not None and made_for != name:
+        raise ParameterError(f"parameter 'gains_file': the file's gains are for {made_for!r}, this node runs {name!r}")
+    try:
+        return controller_kwargs(controller_class(name), values, name)
+    except GainsError as exc:
+        raise ParameterError(f"parameter 'gains_file': {exc}") from None
 
 
 def _plan(nominal, sc):
@@ -249,7 +275,7 @@ class JointControllerNode(Node):
         super().__init__(name or (f"joint_controller_{joint}" if joint else "joint_controller"),
                          parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
         self.joint = declare(self, "joint", "", None, as_str=True)
-        c = _common(self)
+        c = _common(self, gains=True)
         joints = topology(c["nominal"]).joints
         if self.joint not in joints:
             raise ParameterError(f"parameter 'joint' = {self.joint!r} is invalid: one of {', '.join(joints)}")
@@ -278,7 +304,7 @@ class JointControllerNode(Node):
         pubs.append(self.pub_tau)
         if self.recursive:
             law = controller_class(self.law).law
-            self.core = JointCore(self.sub, law, gains_row(law, index), c["failed"])
+            self.core = JointCore(self.sub, law, gains_row(law, index, **_gain_kwargs(self.law, c["gains"])), c["failed"])
             warm_up_core(self.core)
             p2 = [f"out{ch}" for ch in self.core.children]
             self._p1_keys = frozenset(["sens", "bus" if self.core.parent is None else "in"])
@@ -303,7 +329,8 @@ class JointControllerNode(Node):
         else:
             # a distributed controller's part: its own joint's law, with what it tabulates before the
             # run from the nominal model along the desired motion (the DFT: its columns of M_ii, F*)
-            self.part = controller_class(self.law).joint_part(c["nominal"], self.joint, _closed_plan(c["nominal"], c["sc"]))
+            self.part = controller_class(self.law).joint_part(c["nominal"], self.joint, _closed_plan(c["nominal"], c["sc"]),
+                                                              **_gain_kwargs(self.law, c["gains"]))
         self.ready = Readiness(self, pubs, subs)
 
     # -- inputs -----------------------------------------------------------------------------
@@ -633,7 +660,7 @@ class CentralizedControllerNode(Node):
     def __init__(self, name="centralized_controller", **overrides):
         super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
         from sprbm_sim.plant import motor_map
-        c = _common(self, need_law=False)
+        c = _common(self, need_law=False, gains=True)
         self.controller = declare(self, "controller", "cft", lambda x: x in controller_names(),
                                   f"one of {', '.join(controller_names())}")
         if _graph(self.controller) != "centralized":
@@ -642,7 +669,8 @@ class CentralizedControllerNode(Node):
         self.dt, self.model = c["dt"], c["nominal"]
         self.joints = topology(self.model).joints
         self.plan = _closed_plan(self.model, c["sc"])
-        self.ctrl = controller_class(self.controller)(self.model, failed_motors=c["failed"]).configure(self.plan)
+        self.ctrl = controller_class(self.controller)(self.model, failed_motors=c["failed"],
+                                                      **_gain_kwargs(self.controller, c["gains"])).configure(self.plan)
         self.motor_map = motor_map(self.model)
         self._A = np.zeros((len(self.joints), len(self.model.motors)))
         self.needs_u_b = bool(getattr(self.ctrl, "needs_bus_wrench", False))

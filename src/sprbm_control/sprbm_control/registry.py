@@ -51,9 +51,12 @@ def controller_class(name):
     return _REGISTRY[key]
 
 
-def make_controller(name, model_nominal, failed_motors=()):
-    """An instance of the controller `name`, configured from the nominal model."""
-    return controller_class(name)(model_nominal, failed_motors=failed_motors)
+def make_controller(name, model_nominal, failed_motors=(), gains=None):
+    """An instance of the controller `name`, configured from the nominal model; gains: {key:
+    value} overrides of its gains (sprbm_control.gains), None for its own."""
+    from .gains import controller_kwargs
+    cls = controller_class(name)
+    return cls(model_nominal, failed_motors=failed_motors, **controller_kwargs(cls, gains, name))
 
 
 def graph_of(name):

@@ -180,6 +180,10 @@ class DesiredTrajectory:
         position, velocity and acceleration (inertial)."""
         return tuple(x[0] for x in self._bus_rows(np.array([float(t)])))
 
+    def bus_many(self, ts):
+        """DesiredTrajectory.bus at the times ts (s), as arrays (bus_table's layout)."""
+        return self._bus_rows(np.asarray(ts, dtype=float))
+
     def bus_table(self):
         """DesiredTrajectory.bus at every control instant, as arrays (A_ed (n, 3, 3), Omega_d,
         Omega_d', r_d, V_d, V_d' (n, 3)); built once."""

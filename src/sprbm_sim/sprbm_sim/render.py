@@ -100,10 +100,19 @@ def animate(model, t, Q, out, stage_end=10.0, fps=10, max_frames=120):
         ax.text2D(0.02, 0.95, f"t = {t[i]:5.2f} s  {stage}", transform=ax.transAxes, fontsize=9)
         return []
     if str(out).endswith(".mp4") and shutil.which("ffmpeg"):
-        writer = animation.FFMpegWriter(fps=fps)
+        anim = animation.FuncAnimation(fig, frame, frames=len(idx), blit=False)
+        anim.save(out, writer=animation.FFMpegWriter(fps=fps), dpi=70)
     else:
-        writer = animation.PillowWriter(fps=fps)
-    anim = animation.FuncAnimation(fig, frame, frames=len(idx), blit=False)
-    anim.save(out, writer=writer, dpi=70)
+        # a GIF: each frame drawn once at the output's resolution (matplotlib's PillowWriter draws
+        # every frame twice), then one Pillow save
+        from PIL import Image
+        fig.set_dpi(70)
+        images = []
+        for k in range(len(idx)):
+            frame(k)
+            fig.canvas.draw()
+            images.append(Image.frombuffer("RGBA", fig.canvas.get_width_height(), fig.canvas.buffer_rgba())
+                          .convert("RGB").quantize(colors=128))
+        images[0].save(out, save_all=True, append_images=images[1:], duration=int(round(1000 / fps)), loop=0)
     plt.close(fig)
     return out

@@ -148,10 +148,10 @@ class DecentralizedController(Controller):
         return self
 
     @staticmethod
-    def joint_part(model_nominal, joint, trajectory):
+    def joint_part(model_nominal, joint, trajectory, ft_gains=None):
         """The part of `joint`'s process: its columns of the schedule (computed before the run)."""
         from sprbm_sim.topology import topology
-        return DFTJoint(dft_schedule(model_nominal, trajectory.q), topology(model_nominal).index(joint))
+        return DFTJoint(dft_schedule(model_nominal, trajectory.q), topology(model_nominal).index(joint), ft_gains)
 
     def update(self, meas, des, u_b=None):
         if self.schedule is None:
@@ -211,7 +211,11 @@ class PaperDFT(Controller):
     def __init__(self, model_nominal, failed_motors=(), ft_gains=None):
         super().__init__(model_nominal, failed_motors)
         self.red = ReducedModel(model_nominal)
-        self.g = ft_gains or FiniteTimeGains.printed()
+        self.g = ft_gains or self.default_gains()
+
+    @staticmethod
+    def default_gains():
+        return FiniteTimeGains.printed()
 
     def update(self, meas, des, u_b=None):
         m, red = self.model, self.red

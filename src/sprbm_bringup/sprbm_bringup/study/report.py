@@ -1,0 +1,225 @@
+"""sprbm-experiment sweep-report DIR: a study's figures and tables from its dataset alone
+(docs/studies.md): the error against each axis, a heat map with the divergence boundary for two
+grid axes, the Monte Carlo's Figs. 16-17 when the mass ratio is drawn."""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from .sweep import read_rows
+
+LOG_AXES = ("dt", "K_a1", "K_a2", "K_z1", "K_z2", "K_P", "K_D", "ft_noise", "encoder_noise")
+
+
+def _plt():
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    return plt
+
+
+def _spec(folder):
+    import yaml
+    with open(os.path.join(folder, "spec.yaml")) as fh:
+        return yaml.safe_load(fh) or {}
+
+
+def _varied(doc):
+    """[(axis, kind)] of the spec's axes: kind 'grid' or the distribution's name."""
+    from .spec import distribution
+    return [(name, "grid" if isinstance(v, list) else distribution(v)[0]) for name, v in (doc.get("axes") or {}).items()]
+
+
+def _num(rows, k):
+    return np.array([np.nan if r.get(k) is None else r[k] for r in rows], dtype=float)
+
+
+def error_against(rows, axis, controllers, out, metric="tracking_angle_err"):
+    """error_vs_AXIS.png: `metric` of every run against the axis, per controller; diverged runs
+    as crosses at their error until the divergence (at the top when they have none)."""
+    plt = _plt()
+    fig, ax = plt.subplots(figsize=(6.4, 4))
+    top = np.nanmax([r[metric] for r in rows if r[metric] is not None and np.isfinite(r[metric])] or [1.0])
+    for i, c in enumerate(controllers):
+        rc = [r for r in rows if r["controller"] == c]
+        x, y = _num(rc, axis), _num(rc, metric)
+        div = np.array([r["diverged"] for r in rc], dtype=bool)
+        col = f"C{i}"
+        ax.plot(x[~div], y[~div], "o", ms=4, color=col, label=c, alpha=0.8)
+        if div.any():
+            yd = np.where(np.isfinite(y[div]), y[div], top * 2)
+            ax.plot(x[div], yd, "x", ms=6, color=col, label=f"{c}: diverged")
+    ax.set_yscale("log")
+    if axis in LOG_AXES:
+        ax.set_xscale("log")
+    ax.set(xlabel=axis, ylabel=f"max |{metric}|", title=f"{metric} against {axis}")
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    name = f"error_vs_{axis}.png"
+    fig.savefig(os.path.join(out, name), dpi=90)
+    plt.close(fig)
+    return name
+
+
+def cells(rows, x_axis, y_axis, x_vals, y_vals, metric="tracking_angle_err"):
+    """Per (y, x) cell over the runs there: the median of `metric` over the runs that ended, and
+    the fraction that diverged."""
+    med = np.full((len(y_vals), len(x_vals)), np.nan)
+    frac = np.full((len(y_vals), len(x_vals)), np.nan)
+    xi = {v: i for i, v in enumerate(x_vals)}
+    yi = {v: i for i, v in enumerate(y_vals)}
+    groups = {}
+    for r in rows:
+        groups.setdefault((yi[r[y_axis]], xi[r[x_axis]]), []).append(r)
+    for (j, i), rs in groups.items():
+        ok = [r[metric] for r in rs if not r["diverged"] and r[metric] is not None]
+        med[j, i] = np.median(ok) if ok else np.nan
+        frac[j, i] = np.mean([r["diverged"] for r in rs])
+    return med, frac
+
+
+def boundary_edges(frac):
+    """The cell edges between a cell where most runs diverged and one where most did not:
+    [((x0, y0), (x1, y1))] in cell-index coordinates (cell i spans i - 0.5 .. i + 0.5)."""
+    bad = frac >= 0.5
+    edges = []
+    ny, nx = bad.shape
+    for j in range(ny):
+        for i in range(nx):
+            if i + 1 < nx and bad[j, i] != bad[j, i + 1]:
+                edges.append(((i + 0.5, j - 0.5), (i + 0.5, j + 0.5)))
+            if j + 1 < ny and bad[j, i] != bad[j + 1, i]:
+                edges.append(((i - 0.5, j + 0.5), (i + 0.5, j + 0.5)))
+    return edges
+
+
+def heat_map(rows, x_axis, y_axis, doc, controllers, out, metric="tracking_angle_err"):
+    """heatmap_X_Y.png: per controller, log10 of the median `metric` per cell; the cells where
+    most runs diverged hatched grey, the divergence boundary drawn between them and the rest."""
+    plt = _plt()
+    x_vals, y_vals = list(doc["axes"][x_axis]), list(doc["axes"][y_axis])
+    n = len(controllers)
+    cols = min(n, 2)
+    fig, axs = plt.subplots((n + cols - 1) // cols, cols, figsize=(5.2 * cols, 3.9 * ((n + cols - 1) // cols)),
+                            squeeze=False)
+    vals = [r[metric] for r in rows if not r["diverged"] and r[metric] is not None and np.isfinite(r[metric])]
+    lo, hi = (np.log10(min(vals)), np.log10(max(vals))) if vals else (-6, 0)
+    summary = {}
+    for k, c in enumerate(controllers):
+        ax = axs[k // cols][k % cols]
+        med, frac = cells([r for r in rows if r["controller"] == c], x_axis, y_axis, x_vals, y_vals, metric)
+        img = ax.imshow(np.log10(med), origin="lower", aspect="auto", vmin=lo, vmax=hi, cmap="viridis")
+        bad = np.where(frac >= 0.5, 1.0, np.nan)
+        ax.imshow(bad, origin="lower", aspect="auto", cmap="Greys", vmin=0, vmax=2.5)
+        for j in range(len(y_vals)):
+            for i in range(len(x_vals)):
+                if frac[j, i] >= 0.5:
+                    ax.text(i, j, "div", ha="center", va="center", fontsize=7, color="k")
+        for (a, b) in boundary_edges(frac):
+            ax.plot([a[0], b[0]], [a[1], b[1]], color="r", lw=2.2)
+        ax.set_xticks(range(len(x_vals)), [f"{v:g}" for v in x_vals], fontsize=7, rotation=45)
+        ax.set_yticks(range(len(y_vals)), [f"{v:g}" for v in y_vals], fontsize=7)
+        ax.set(xlabel=x_axis, ylabel=y_axis, title=c)
+        fig.colorbar(img, ax=ax, label=f"log10 median {metric}")
+        summary[c] = (med, frac)
+    for k in range(n, axs.size):
+        axs[k // cols][k % cols].axis("off")
+    fig.suptitle(f"{metric}: grey = most runs diverged, red = the divergence boundary", fontsize=9)
+    fig.tight_layout()
+    name = f"heatmap_{x_axis}_{y_axis}.png"
+    fig.savefig(os.path.join(out, name), dpi=90)
+    plt.close(fig)
+    return name, summary
+
+
+def write_montecarlo(folder, out=None, rows=None, quiet=False):
+    """Figs. 16-17 and the Monte Carlo's summary.md (experiment._mc_summary) from the dataset of a
+    study whose mass ratio is drawn; in `out` (default: the study's folder)."""
+    from ..experiment import _mc_summary
+    doc = _spec(folder)
+    rows = read_rows(folder) if rows is None else rows
+    out = out or folder
+    from .spec import distribution
+    kind, args = distribution(doc["axes"]["mass_ratio"])
+    low, high = (float(a) for a in args[:2]) if kind != "choice" else (min(map(float, args)), max(map(float, args)))
+    sc = doc.get("scenario", {})
+    recs = [dict(r, index=r["draw"] + r["point"] * doc.get("runs", 1), diss_rate=r["mass_ratio"],
+                 diverged_at=r["diverged_at"] if r["diverged"] else None,
+                 tracking_angle_err=None if r["steps"] == 0 else r["tracking_angle_err"],
+                 body_scale=r["body_scales"], com_offset=r["com_offsets"], initial_offset=r["initial_offsets"])
+            for r in rows]
+    wall = _span(rows)
+    meta = dict(runs=doc.get("runs", 1), controllers=doc["controllers"], seed=doc.get("seed", 0),
+                duration=rows[0]["duration"], dt=rows[0]["dt"], low=low, high=high,
+                **{k: sc.get(k, 0.0) for k in ("body_scatter", "com_offset", "initial_offset", "ft_noise", "encoder_noise")})
+    _mc_summary(recs, out, wall, meta, quiet=quiet)
+
+
+def _span(rows):
+    t = [r["finished_unix"] for r in rows if r.get("finished_unix")]
+    w = [r["wall_time_s"] for r in rows if r.get("wall_time_s") is not None and np.isfinite(r["wall_time_s"])]
+    return (max(t) - min(t) + (np.median(w) if w else 0.0)) if t else 0.0
+
+
+def write_report(folder, out=None):
+    """The study's report (report.md and figures) in `out` (default DIR/report); its path."""
+    doc = _spec(folder)
+    rows = read_rows(folder)
+    out = out or os.path.join(folder, "report")
+    os.makedirs(out, exist_ok=True)
+    ctrls = [c for c in doc.get("controllers", []) if any(r["controller"] == c for r in rows)]
+    n_all = len(doc.get("controllers", [])) * int(np.prod([len(v) for v in (doc.get("axes") or {}).values()
+                                                            if isinstance(v, list)] or [1])) * doc.get("runs", 1)
+    lines = [f"# Study {doc.get('name') or os.path.basename(os.path.abspath(folder))}", "",
+             f"{len(rows)} of {n_all} runs in the dataset; controllers {', '.join(doc.get('controllers', []))}; "
+             f"seed {doc.get('seed', 0)}; {doc.get('runs', 1)} draw(s) per grid point.", "",
+             "Axes: " + (", ".join(f"`{a}` {'grid ' if k == 'grid' else ''}{doc['axes'][a]}" for a, k in _varied(doc))
+                         or "none") + ".",
+             "Fixed: " + ", ".join(f"`{k}` = {v}" for k, v in (doc.get("scenario") or {}).items()) + ".", "",
+             f"Time: {sum(r['wall_time_s'] for r in rows if r['wall_time_s'] == r['wall_time_s']):.0f} s of runs, "
+             f"{_span(rows):.0f} s from the first run's end to the last's (plus one run), on "
+             f"{len({r['worker'] for r in rows})} worker(s).", "",
+             "| controller | runs | diverged | failed to run | tracking angle median (rad) | 90th pct | max | "
+             "peak torque max (N m) |", "|---|---|---|---|---|---|---|---|"]
+    for c in ctrls:
+        rc = [r for r in rows if r["controller"] == c]
+        ok = np.array([r["tracking_angle_err"] for r in rc if not r["diverged"]], dtype=float)
+        nfail = sum(1 for r in rc if r["steps"] == 0)
+        pk = np.array([r["peak_motor_torque"] for r in rc if not r["diverged"]], dtype=float)
+        f = lambda a, q: f"{np.percentile(a, q):.2e}" if len(a) else "—"
+        lines.append(f"| `{c}` | {len(rc)} | {sum(r['diverged'] for r in rc) - nfail} | {nfail} | {f(ok, 50)} | "
+                     f"{f(ok, 90)} | {f(ok, 100)} | {f(pk, 100)} |")
+    figs = []
+    varied = [a for a, k in _varied(doc) if a != "failed_motors"]
+    for a in varied:
+        figs.append(error_against(rows, a, ctrls, out))
+    grids = [a for a, k in _varied(doc) if k == "grid" and a != "failed_motors"]
+    if len(grids) >= 2 and rows:
+        name, summary = heat_map(rows, grids[0], grids[1], doc, ctrls, out)
+        figs.append(name)
+        lines += ["", f"## {grids[0]} x {grids[1]}: where each controller diverges", "",
+                  f"`{name}`: the median tracking error per cell (over its draws and any other axis), the cells where "
+                  "most runs diverged in grey, the boundary in red. Per controller, the largest "
+                  f"`{grids[0]}` that still tracks at each `{grids[1]}`:", "",
+                  f"| {grids[1]} | " + " | ".join(f"`{c}`" for c in ctrls) + " |", "|---|" + "---|" * len(ctrls)]
+        xs, ys = list(doc["axes"][grids[0]]), list(doc["axes"][grids[1]])
+        for j, y in enumerate(ys):
+            cellsx = []
+            for c in ctrls:
+                frac = summary[c][1][j]
+                good = [xs[i] for i in range(len(xs)) if frac[i] < 0.5]
+                cellsx.append(f"{max(good):g}" if good else "none")
+            lines.append(f"| {y:g} | " + " | ".join(cellsx) + " |")
+    if "mass_ratio" in (doc.get("axes") or {}) and not isinstance(doc["axes"]["mass_ratio"], list) and rows:
+        write_montecarlo(folder, out, rows, quiet=True)
+        lines += ["", "Monte Carlo over the mass ratio (diss-rate): Figs. 16-17 and `summary.md` in this folder."]
+    failed = [r for r in rows if r["steps"] == 0]
+    if failed:
+        lines += ["", f"## Runs that could not be made ({len(failed)})", ""]
+        lines += [f"- `{r['key']}`: {r['failure']}" for r in failed[:10]]
+    lines += ["", "Figures: " + ", ".join(f"`{f}`" for f in figs) + "."]
+    path = os.path.join(out, "report.md")
+    with open(path, "w") as fh:
+        fh.write("\n".join(lines) + "\n")
+    return path

@@ -1,0 +1,101 @@
+"""One run of a study: a pure function of (spec, run key) that returns its row (docs/studies.md,
+"The dataset"). What the workers import; it needs the spec's normal form only (a worker on
+another machine has no spec file)."""
+from __future__ import annotations
+
+import os
+import socket
+import time
+
+import numpy as np
+
+from .spec import FAILED, PARAMS, load_spec
+
+_SPECS = {}          # per worker process: the spec (and its model) by digest, built once
+
+
+def _spec_and_model(doc):
+    import json
+    import sprbm_sim as ss
+    key = json.dumps(doc, sort_keys=True)
+    hit = _SPECS.get(key)
+    if hit is None:
+        spec = load_spec(doc)
+        hit = _SPECS[key] = (spec, ss.load_model(spec.config))
+    return hit
+
+
+def _worker():
+    try:
+        from distributed import get_worker
+        return get_worker().address
+    except (ImportError, ValueError):
+        return f"{socket.gethostname()}:{os.getpid()}"
+
+
+RESULTS = ("tracking_angle_err", "tracking_rate_err", "stable_angle_err", "stable_rate_err", "peak_motor_torque")
+
+
+def scenario_of(spec, params, draws):
+    """The run's Scenario (sprbm_sim.scenario) from its parameters and draws."""
+    from sprbm_sim.scenario import Scenario
+    base = Scenario()
+    return Scenario.of_stages(spec.stages, dt=params["dt"], duration=params["duration"],
+                              mass_ratio=params["mass_ratio"], body_scale=draws["body_scale"],
+                              com_offset=draws["com_offset"], initial_offset=draws["initial_offset"],
+                              ft_noise=params["ft_noise"], encoder_noise=params["encoder_noise"],
+                              noise_seed=draws["noise_seed"],
+                              disturbance_force=base.disturbance_force * params["disturbance"],
+                              disturbance_torque=base.disturbance_torque * params["disturbance"])
+
+
+def run_one(doc, key, keep_series=False):
+    """The row of run `key` = (controller, point, draw) of the spec `doc` (its normal form). A run
+    that diverges or raises is a row with its failure, never an exception."""
+    from sprbm_sim import SimulationError
+    from ..report import metrics
+    from ..runner import run
+    spec, model = _spec_and_model(doc)
+    controller, point, draw = key
+    params, draws = spec.parameters(key)
+    row = dict(key=f"{controller}/{point}/{draw}", controller=controller, point=int(point), draw=int(draw))
+    sc = None
+    t0 = time.perf_counter()
+    try:
+        sc = scenario_of(spec, params, draws)
+        gains = dict(spec.gains, **{k: params[k] for k in spec.param_names() if k not in PARAMS and k != FAILED})
+        failed = tuple(x for x in params[FAILED].split(",") if x)
+        res = run(controller, sc, model, failed_motors=failed, gains=gains or None)
+        m = metrics(res)
+        row.update({k: float(m[k]) for k in RESULTS}, diverged=res.diverged_at is not None,
+                   diverged_at=np.nan if res.diverged_at is None else float(res.diverged_at), failure=res.failure or "",
+                   steps=int(len(res.t)), controller_step_us=float(m["controller_step_us"]))
+        series = res.arrays() if keep_series else None
+    except (SimulationError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
+        row.update({k: np.nan for k in RESULTS}, diverged=True, diverged_at=0.0,
+                   failure=f"{type(exc).__name__}: {exc}", steps=0, controller_step_us=np.nan)
+        series = None
+    params = dict(params)
+    if params["duration"] is None:
+        params["duration"] = sc.duration if sc is not None else 10.0 * len(spec.stages) + 10.0
+    row.update(params)
+    row.update(body_scales=draws["body_scale"], com_offsets=None if draws["com_offset"] is None else
+               np.asarray(draws["com_offset"]).ravel().tolist(), initial_offsets=draws["initial_offset"],
+               noise_seed=int(draws["noise_seed"]), wall_time_s=time.perf_counter() - t0, worker=_worker(),
+               finished_unix=time.time())
+    if keep_series:
+        row["_series"] = series
+    return row
+
+
+def schema(spec):
+    """The dataset's Arrow schema (every part the same, so the parts read as one table)."""
+    import pyarrow as pa
+    f64, lst = pa.float64(), pa.list_(pa.float64())
+    fields = [("key", pa.string()), ("controller", pa.string()), ("point", pa.int64()), ("draw", pa.int64())]
+    fields += [(p, pa.string() if p == FAILED else f64) for p in spec.param_names()]
+    fields += [(k, f64) for k in RESULTS]
+    fields += [("diverged", pa.bool_()), ("diverged_at", f64), ("failure", pa.string()), ("steps", pa.int64()),
+               ("controller_step_us", f64), ("body_scales", lst), ("com_offsets", lst), ("initial_offsets", lst),
+               ("noise_seed", pa.int64()), ("wall_time_s", f64), ("worker", pa.string()), ("finished_unix", f64)]
+    return pa.schema(fields)

@@ -65,15 +65,15 @@ def reference(tmp_path_factory):
     (dict(repeat=3), "unknown key 'repeat'"),
     (dict(scenario=dict(stages=[2])), "scenario.stages: expected [1] or [1, 2]"),
 ])
-def test_a_bad_spec_is_one_line_naming_the_key_before_any_work(tmp_path, change, words):
-    doc = {**SMALL, **change}
-    if "axes" in change:
-        doc["axes"] = change["axes"]
-    spec = _write(tmp_path, doc)
-    r = subprocess.run(EXP + ["sweep", spec, "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2, r.stdout + r.stderr
-    assert words in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
-    assert "Traceback" not in r.stderr and not (tmp_path / "out").exists()      # nothing started
+def test_a_bad_spec_is_one_line_naming_the_key_before_any_work(tmp_path, capsys, change, words):
+    """sprbm-experiment sweep (its main, in this process): exit status 2, one line on stderr that
+    names the key, no output folder."""
+    from sprbm_bringup.experiment import main
+    spec = _write(tmp_path, {**SMALL, **change})
+    assert main(["sweep", spec, "--out", str(tmp_path / "out")]) == 2
+    err = capsys.readouterr().err
+    assert words in err and len(err.strip().splitlines()) == 1, err
+    assert not (tmp_path / "out").exists()                  # nothing started
 
 
 def test_a_run_is_a_pure_function_of_the_spec_and_its_key():

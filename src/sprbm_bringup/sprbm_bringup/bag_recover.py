@@ -13,7 +13,6 @@ messages again as a closed bag (MCAP with its summary, and metadata.yaml) in the
 """
 from __future__ import annotations
 
-import argparse
 import os
 import struct
 import sys

@@ -8,7 +8,6 @@ sends them through DDS instead, as between processes.
 """
 from __future__ import annotations
 
-import argparse
 import os
 import sys
 import time

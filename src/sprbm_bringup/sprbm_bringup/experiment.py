@@ -19,6 +19,8 @@ import numpy as np
 
 warnings.filterwarnings("ignore", module="numba")
 
+from .usage import UsageError, out_dir as _out_dir  # noqa: E402
+
 # `paper` runs every registered controller (sprbm_control.registry): the paper's four as printed,
 # the improved four, then the rest (the alternative readings, jpd, any added controller)
 PAPER_ORDER = ("cft-paper", "dft-paper", "rpd-paper", "rft-paper", "cft", "dft", "rpd", "rft")
@@ -29,23 +31,9 @@ def paper_set():
     return tuple(n for n in PAPER_ORDER if n in names()) + tuple(n for n in names() if n not in PAPER_ORDER)
 
 
-class UsageError(ValueError):
-    pass
-
-
 def _fail(msg):
     print(f"sprbm-experiment: error: {msg}", file=sys.stderr)
     return 2
-
-
-def _out_dir(path):
-    try:
-        os.makedirs(path, exist_ok=True)
-    except OSError as exc:
-        raise UsageError(f"cannot create output folder {path}: {exc.strerror}") from None
-    if not os.access(path, os.W_OK):
-        raise UsageError(f"output folder {path} is not writable")
-    return path
 
 
 def _stages(text):
@@ -167,9 +155,8 @@ def cmd_paper(args):
 
 
 def _stability_study(model, sc, names, runs, results, out):
-    """Issue 7: the paper's recursive controllers with the bus held, the loop-gain diagnostic
+    """The stability study: the paper's recursive controllers with the bus held, the loop-gain diagnostic
     along the scenario, and the slowest rate at which the paper's DFT runs."""
-    from dataclasses import replace
     from . import report
     from .diagnostics import loop_gain_along
     from .runner import run
@@ -321,94 +308,6 @@ def cmd_montecarlo(args):
         raise KeyboardInterrupt
     write_montecarlo(out)
     return 0
-
-
-def _mc_ranges(meta):
-    """The sweep's perturbations in words, for the summary."""
-    out = [f"diss-rate (controller masses / Table I) ~ U({meta['low']}, {meta['high']}), one per run (Fig. 16)"]
-    if meta["body_scatter"] > 0:
-        out.append(f"each body's mass and inertia in the controllers' model × U({1 - meta['body_scatter']:g}, "
-                   f"{1 + meta['body_scatter']:g}), a factor of its own on top of the diss-rate")
-    if meta["com_offset"] > 0:
-        out.append(f"each body's centre of mass in the controllers' model moved by U(-{meta['com_offset']:g}, "
-                   f"{meta['com_offset']:g}) m per axis")
-    if meta["initial_offset"] > 0:
-        out.append(f"each independent joint's initial angle U(-{meta['initial_offset']:g}, {meta['initial_offset']:g}) rad "
-                   "off the desired start (the plant's loops closed again)")
-    if meta["ft_noise"] > 0:
-        out.append(f"F/T readings + N(0, {meta['ft_noise']:g}) N·m / N, each sensor and step")
-    if meta["encoder_noise"] > 0:
-        out.append(f"every encoder (revolute joints, C motors) + N(0, {meta['encoder_noise']:g}) rad and rad/s, "
-                   "each sensor and step (also on the state a centralized controller reads)")
-    return out
-
-
-def _mc_summary(recs, out, wall, meta, quiet=False):
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-    keys = ("tracking_angle_err", "tracking_rate_err", "stable_angle_err", "stable_rate_err")
-    lines = [f"# Monte Carlo: {meta['runs']} draws of the paper's scenario, {', '.join(meta['controllers'])}", "",
-             f"Seed {meta['seed']}, {meta['duration']:g} s at dt = {meta['dt']:g} s; {wall:.0f} s wall for the runs done "
-             "in this call. Perturbations (the same draws for every controller):", "",
-             *[f"- {x}" for x in _mc_ranges(meta)], ""]
-    for ctrl in meta["controllers"]:
-        rc = [x for x in recs if x["controller"] == ctrl]
-        if not rc:
-            continue
-        r = np.array([x["diss_rate"] for x in rc])
-        vals = {k: np.array([x[k] if x[k] is not None else np.nan for x in rc], dtype=float) for k in keys}
-        div = [x for x in rc if x["diverged_at"] is not None]
-        tag = "" if len(meta["controllers"]) == 1 else f"_{ctrl}"
-        fig, ax = plt.subplots(figsize=(5, 3.4))
-        ax.hist(r, bins=20)
-        ax.set(xlabel="diss-rate (controller masses / Table I)", ylabel="runs", title="Fig. 16: distribution of diss-rate")
-        fig.tight_layout()
-        fig.savefig(os.path.join(out, f"fig16_diss_rate{tag}.png"), dpi=90)
-        plt.close(fig)
-        fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
-        ok = np.array([x["diverged_at"] is None for x in rc])
-        for j, (a_key, b_key, lab) in enumerate((("tracking_angle_err", "stable_angle_err", "angle (rad)"),
-                                                 ("tracking_rate_err", "stable_rate_err", "rate (rad/s)"))):
-            ax[j].semilogy(r[ok], vals[a_key][ok], ".", label="tracking")
-            ax[j].semilogy(r[ok], vals[b_key][ok], ".", label="stable")
-            if np.any(~ok):
-                ax[j].semilogy(r[~ok], vals[a_key][~ok], "x", color="r", label="diverged (error until then)")
-            ax[j].set(xlabel="diss-rate", ylabel=f"max |{lab.split()[0]} error| {lab.split()[1]}")
-        ax[0].legend(fontsize=8)
-        fig.suptitle(f"Fig. 17: {ctrl} over {len(rc)} Monte Carlo runs")
-        fig.tight_layout()
-        fig.savefig(os.path.join(out, f"fig17_montecarlo{tag}.png"), dpi=90)
-        plt.close(fig)
-        lines += [f"## {ctrl}: {len(rc)} runs, {len(div)} diverged (figures fig16_diss_rate{tag}.png, "
-                  f"fig17_montecarlo{tag}.png)", "", "| error | min | median | 90th percentile | max |", "|---|---|---|---|---|"]
-        for k in keys:
-            v = vals[k][ok & np.isfinite(vals[k])]
-            if len(v):
-                lines.append(f"| {k} (runs that ended) | {v.min():.2e} | {np.median(v):.2e} | {np.percentile(v, 90):.2e} | {v.max():.2e} |")
-        if div:
-            t_div = np.array([x["diverged_at"] for x in div])
-            lines += ["", f"The {len(div)} diverged runs stop at {t_div.min():.3f} / {np.median(t_div):.3f} / "
-                      f"{t_div.max():.3f} s (min / median / max)."]
-        worst = sorted(rc, key=lambda x: (x["diverged_at"] is None, -(x["tracking_angle_err"] or np.inf)))[:5]
-        lines += ["", "Worst runs (diverged first, then the largest tracking error):", "",
-                  "| run | diss-rate | result | tracking angle (rad) | body factors (min-max) | CoM offset (max, m) | initial offset (max, rad) |",
-                  "|---|---|---|---|---|---|---|"]
-        for x in worst:
-            res = "ok" if x["diverged_at"] is None else f"diverged at {x['diverged_at']:.3f} s" + \
-                (f" ({x['failure']})" if x.get("tracking_angle_err") is None else "")
-            bs = x.get("body_scale")
-            co = x.get("com_offset")
-            io = x.get("initial_offset")
-            err = x.get("tracking_angle_err")
-            lines.append(f"| {x['index']} | {x['diss_rate']:.3f} | {res} | {'—' if err is None else '%.2e' % err} | "
-                         f"{'%.3f-%.3f' % (min(bs), max(bs)) if bs else '—'} | "
-                         f"{'%.4f' % np.abs(co).max() if co else '—'} | {'%.4f' % np.abs(io).max() if io else '—'} |")
-        lines.append("")
-    with open(os.path.join(out, "summary.md"), "w") as fh:
-        fh.write("\n".join(lines) + "\n")
-    if not quiet:
-        print("\n".join(lines))
 
 
 def main(argv=None):

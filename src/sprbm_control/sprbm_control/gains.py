@@ -75,24 +75,13 @@ def check_gains(values, n=5):
 
 def load_gains(path):
     """The checked gains of a gains file ({key: value}), and the controller it names (or None)."""
-    import yaml
-    try:
-        with open(path) as fh:
-            doc = yaml.safe_load(fh)
-    except OSError as exc:
-        raise GainsError(f"gains file {path}: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise GainsError(f"gains file {path}: not YAML ({str(exc).splitlines()[0]})") from None
-    if not isinstance(doc, dict):
-        raise GainsError(f"gains file {path}: expected a mapping of gain names to values")
-    doc = dict(doc)
+    from sprbm_sim.cli import read_mapping
+    doc = dict(read_mapping(path, GainsError, "gain names to values"))
     ctrl = doc.pop("controller", None)
-    for k in ("objective", "note"):       # what `tune` writes beside the gains
-        doc.pop(k, None)
     try:
         return check_gains(doc), (None if ctrl is None else str(ctrl))
     except GainsError as exc:
-        raise GainsError(f"gains file {path}: {exc}") from None
+        raise GainsError(f"{path}: {exc}") from None
 
 
 def dump_gains(values, path, controller=None, comments=()):

@@ -25,6 +25,22 @@ class OneLineParser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message} (--help lists the options)\n")
 
 
+def read_mapping(path, error, what):
+    """The top-level mapping of the YAML file `path`, or `error` (an exception class) with one
+    line that names the file: unreadable, not YAML, or not a mapping (of `what`)."""
+    import yaml
+    try:
+        with open(path) as fh:
+            doc = yaml.safe_load(fh)
+    except OSError as exc:
+        raise error(f"{path}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise error(f"{path}: not YAML ({str(exc).splitlines()[0]})") from None
+    if not isinstance(doc, dict):
+        raise error(f"{path}: expected a mapping of {what}")
+    return doc
+
+
 def _fail(msg):
     print(f"sprbm-sim: error: {msg}", file=sys.stderr)
     return 1

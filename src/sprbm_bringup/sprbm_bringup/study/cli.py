@@ -44,7 +44,7 @@ def add_parsers(sub):
 
 
 def dispatch(args):
-    from ..experiment import UsageError
+    from ..usage import UsageError
     from .engine import EngineError
     from .spec import SpecError
     try:
@@ -59,7 +59,7 @@ def dispatch(args):
 
 
 def _check_engine(args):
-    from ..experiment import UsageError
+    from ..usage import UsageError
     if args.workers < 1:
         raise UsageError(f"--workers must be at least 1, got {args.workers}")
     if args.scheduler and args.engine != "dask":
@@ -67,13 +67,13 @@ def _check_engine(args):
 
 
 def cmd_sweep(args):
-    from ..experiment import _out_dir
+    from ..usage import out_dir
     from .report import write_report
     from .spec import load_spec
     from .sweep import run_sweep
     _check_engine(args)
     spec = load_spec(args.spec)                    # every check before any work
-    out = _out_dir(args.out)
+    out = out_dir(args.out)
     _, _, interrupted = run_sweep(spec, out, engine=args.engine, scheduler=args.scheduler, workers=args.workers,
                                   resume=args.resume, keep_series=args.keep_series)
     if interrupted:
@@ -84,7 +84,7 @@ def cmd_sweep(args):
 
 
 def cmd_report(args):
-    from ..experiment import UsageError
+    from ..usage import UsageError
     from .report import write_report
     if not os.path.isfile(os.path.join(args.folder, "spec.yaml")):
         raise UsageError(f"{args.folder}: not a study's folder (no spec.yaml)")

@@ -259,20 +259,12 @@ def _axis(name, raw, model, controllers):
 
 def load_spec(path_or_doc):
     """A checked Spec from a YAML file or its mapping; SpecError names the bad key."""
-    import yaml
+    from sprbm_sim.cli import read_mapping
     if isinstance(path_or_doc, dict):
         doc, where = path_or_doc, "spec"
     else:
         where = str(path_or_doc)
-        try:
-            with open(path_or_doc) as fh:
-                doc = yaml.safe_load(fh)
-        except OSError as exc:
-            raise SpecError(f"{where}: {exc.strerror}") from None
-        except yaml.YAMLError as exc:
-            raise SpecError(f"{where}: not YAML ({str(exc).splitlines()[0]})") from None
-    if not isinstance(doc, dict):
-        raise SpecError(f"{where}: expected a mapping (controllers, seed, runs, scenario, axes)")
+        doc = read_mapping(path_or_doc, SpecError, "controllers, seed, runs, scenario, axes")
     try:
         return _check(doc)
     except SpecError as exc:

@@ -72,7 +72,7 @@ def cmd_tune(args):
     import optuna
     from sprbm_control.gains import dump_gains, effective
     from sprbm_control.registry import controller_class, names
-    from ..experiment import UsageError, _out_dir
+    from ..usage import UsageError, out_dir
     from .engine import Engine
     from .spec import load_spec
     from .sweep import read_rows, run_sweep
@@ -92,7 +92,7 @@ def cmd_tune(args):
     if not (args.dt > 0 and np.isfinite(args.dt)) or (args.duration is not None and not args.duration > 0):
         raise UsageError("--dt and --duration must be positive numbers")
     load_spec(batch_doc(args, None, args.seed, args.batch))          # the batch checks as a spec
-    out = _out_dir(args.out)
+    out = out_dir(args.out)
     db = os.path.join(out, "optuna.db")
     if os.path.exists(db) and not args.resume:
         raise UsageError(f"{out} has a tuning study already (optuna.db): --resume continues it, or use another --out")

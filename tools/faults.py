@@ -106,9 +106,11 @@ def run_case(name, action, duration, workdir, bin_dir=None, bag_parent=None, lim
             out, err = proc.communicate(timeout=limit)
         except subprocess.TimeoutExpired:
             proc.send_signal(signal.SIGINT)
+            t_int = time.monotonic()
             row["stopped"] = f"the campaign stopped the script (SIGINT) after {limit} s"
             try:
                 out, err = proc.communicate(timeout=30)
+                row["stopped"] += f"; it ended {time.monotonic() - t_int:.1f} s later"
             except subprocess.TimeoutExpired:
                 row["stopped"] += "; it did not end within 30 s of SIGINT, so the campaign killed its processes"
                 for pid in _marked(marker):

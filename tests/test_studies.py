@@ -106,11 +106,12 @@ def test_same_seed_same_table_on_one_worker_and_two(reference, tmp_path):
 def test_an_interrupted_sweep_keeps_its_runs_and_resumes_to_the_same_table(tmp_path):
     """Ctrl-C (SIGINT) mid-sweep: exit status 130, a resumable dataset with the finished runs;
     --resume completes it to the table of an uninterrupted sweep."""
-    doc = dict(SMALL, runs=12, scenario=dict(duration=0.6), axes=dict(mass_ratio="uniform(0.5, 1.5)"))
+    doc = dict(SMALL, runs=12, scenario=dict(duration=0.6, dt=1e-4), axes=dict(mass_ratio="uniform(0.5, 1.5)"))
     spec = _write(tmp_path, doc)
     out = tmp_path / "cut"
-    p = subprocess.Popen(EXP + ["sweep", spec, "--out", str(out), "--workers", "2", "--no-report"],
-                         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # runs of ~0.4 s, a part written every 0.2 s: the interruption comes after the first part
+    p = subprocess.Popen(EXP + ["sweep", spec, "--out", str(out), "--workers", "2", "--no-report",
+                                "--flush-seconds", "0.2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         t0 = time.monotonic()
         while not list((out / "runs").glob("part-*.parquet")) and time.monotonic() - t0 < 240:
@@ -188,9 +189,14 @@ def test_a_run_that_diverges_or_raises_is_a_row(tmp_path):
     doc = dict(name="bad", controllers=["dft-paper", "rft"], seed=1, runs=1, scenario=dict(duration=0.3),
                axes=dict(failed_motors=["", "1"]))
     spec = _write(tmp_path, doc)
-    _sweep(spec, tmp_path / "o", "--workers", "1", "--engine", "processes")
+    _sweep(spec, tmp_path / "o", "--workers", "1", "--engine", "processes", "--keep-series")
     rows = {r["key"]: r for r in read_rows(str(tmp_path / "o"))}
     assert len(rows) == 4
+    for key, r in rows.items():                              # --keep-series: a run's arrays, when it ran
+        path = tmp_path / "o" / "series" / (key.replace("/", "_") + ".npz")
+        assert path.exists() == (r["steps"] > 0), key
+        if r["steps"]:
+            assert np.load(path)["u_M"].shape == (r["steps"], 7)
     div = rows["dft-paper/0/0"]                              # the printed DFT diverges at 1 kHz
     assert div["diverged"] and 0 < div["diverged_at"] < 0.3 and div["steps"] > 0 and div["failure"]
     assert not rows["rft/0/0"]["diverged"] and rows["rft/0/0"]["failure"] == ""
@@ -230,7 +236,8 @@ def test_sweep_report_rebuilds_a_heat_map_from_the_dataset_alone(tmp_path):
     text = (rep / "report.md").read_text()
     assert "## dt x mass_ratio" in text
     # rft tracks at both periods; the printed DFT only at 0.2 ms (it diverges at 1 kHz)
-    assert "| 0.8 | 0.001 | 0.0002 |" in text and "| 1.2 | 0.001 | 0.0002 |" in text, text
+    assert "| 0.8 | 0.0002, 0.001 | 0.0002 |" in text and "| 1.2 | 0.0002, 0.001 | 0.0002 |" in text, text
+    assert "| `dft-paper` | 4 | 2 | 2 | 0 |" in text, text         # runs, track, diverged, failed to run
     r = subprocess.run(EXP + ["sweep-report", str(tmp_path)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "no spec.yaml" in r.stderr
 

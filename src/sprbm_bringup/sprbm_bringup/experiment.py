@@ -198,7 +198,7 @@ def _stability_study(model, sc, names, runs, results, out):
     return notes
 
 
-DFT_TRACKS = dict(angle=1e-2, torque=1.0)     # rad, N m: "tracks" = below both over the whole run
+from .study.report import TRACKS as DFT_TRACKS  # noqa: E402  ("tracks": below both over the whole run)
 
 
 def _dft_rates(model, sc, names, results):

@@ -23,6 +23,8 @@ def add_parsers(sub):
     s.add_argument("--resume", action="store_true", help="skip the runs already in the dataset")
     s.add_argument("--keep-series", action="store_true", help="each run's time series too (DIR/series/*.npz)")
     s.add_argument("--no-report", action="store_true", help="do not write DIR/report at the end")
+    s.add_argument("--flush-seconds", type=float, default=5.0,
+                   help="the longest finished runs wait in memory before they are written (default 5)")
     _engine_args(s)
     r = sub.add_parser("sweep-report", help="a study's figures and tables from its dataset alone")
     r.add_argument("folder")
@@ -67,15 +69,17 @@ def _check_engine(args):
 
 
 def cmd_sweep(args):
-    from ..usage import out_dir
+    from ..usage import UsageError, out_dir
     from .report import write_report
     from .spec import load_spec
     from .sweep import run_sweep
     _check_engine(args)
+    if not (args.flush_seconds > 0 and args.flush_seconds < float("inf")):
+        raise UsageError(f"--flush-seconds must be a positive number, got {args.flush_seconds}")
     spec = load_spec(args.spec)                    # every check before any work
     out = out_dir(args.out)
     _, _, interrupted = run_sweep(spec, out, engine=args.engine, scheduler=args.scheduler, workers=args.workers,
-                                  resume=args.resume, keep_series=args.keep_series)
+                                  resume=args.resume, keep_series=args.keep_series, flush_s=args.flush_seconds)
     if interrupted:
         raise KeyboardInterrupt
     if not args.no_report:

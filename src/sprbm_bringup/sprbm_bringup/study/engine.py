@@ -4,7 +4,7 @@
   to loopback) or any scheduler by address (the same code on SSH, Slurm via dask-jobqueue or
   Kubernetes); "processes" is plain multiprocessing, kept for the bench's side-by-side figure.
 - Dataset: one row per run in a Parquet dataset (DIR/runs/part-*.parquet), written as results
-  arrive: a part every FLUSH_ROWS rows or FLUSH_S seconds and whenever the sweep stops, each
+  arrive: a part every FLUSH_ROWS rows or FLUSH_S seconds (--flush-seconds) and whenever the sweep stops, each
   part written whole and then renamed, so an interrupted sweep keeps every finished run (Ctrl-C:
   all of them; a SIGKILL of the client: all but the last FLUSH_S seconds') and --resume skips them.
 """
@@ -159,9 +159,9 @@ class Dataset:
     """The Parquet dataset of a study: DIR/spec.yaml (the spec's normal form), DIR/runs/*.parquet
     (one row per run), DIR/series/*.npz (--keep-series)."""
 
-    def __init__(self, folder, spec):
+    def __init__(self, folder, spec, flush_s=FLUSH_S):
         from .runs import schema
-        self.folder, self.spec = folder, spec
+        self.folder, self.spec, self.flush_s = folder, spec, float(flush_s)
         self.runs_dir = os.path.join(folder, "runs")
         self.schema = schema(spec)
         self.buffer, self.last_flush, self.parts = [], time.monotonic(), 0
@@ -219,7 +219,7 @@ class Dataset:
             os.makedirs(d, exist_ok=True)
             np.savez_compressed(os.path.join(d, row["key"].replace("/", "_") + ".npz"), **series)
         self.buffer.append(row)
-        if len(self.buffer) >= FLUSH_ROWS or time.monotonic() - self.last_flush >= FLUSH_S:
+        if len(self.buffer) >= FLUSH_ROWS or time.monotonic() - self.last_flush >= self.flush_s:
             self.flush()
 
     def flush(self):

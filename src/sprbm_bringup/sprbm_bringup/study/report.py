@@ -62,11 +62,22 @@ def error_against(rows, axis, controllers, out, metric="tracking_angle_err"):
     return name
 
 
+# a run "tracks" when it ends with every angle error and motor torque below these (also the
+# bounds of the paper experiment's DFT rate table); one that stays below the divergence bound but
+# past these is "out of bounds"
+TRACKS = dict(angle=1e-2, torque=1.0)       # rad, N m
+
+
+def tracks(r):
+    return (not r["diverged"] and r["tracking_angle_err"] is not None and r["tracking_angle_err"] < TRACKS["angle"]
+            and (r["stable_angle_err"] is None or not r["stable_angle_err"] >= TRACKS["angle"])
+            and r["peak_motor_torque"] < TRACKS["torque"])
+
+
 def cells(rows, x_axis, y_axis, x_vals, y_vals, metric="tracking_angle_err"):
-    """Per (y, x) cell over the runs there: the median of `metric` over the runs that ended, and
-    the fraction that diverged."""
-    med = np.full((len(y_vals), len(x_vals)), np.nan)
-    frac = np.full((len(y_vals), len(x_vals)), np.nan)
+    """Per (y, x) cell over the runs there: the median of `metric` over the runs that ended, the
+    fraction that do not track (diverged or out of bounds, TRACKS) and the fraction that diverged."""
+    med, bad, div = (np.full((len(y_vals), len(x_vals)), np.nan) for _ in range(3))
     xi = {v: i for i, v in enumerate(x_vals)}
     yi = {v: i for i, v in enumerate(y_vals)}
     groups = {}
@@ -75,12 +86,13 @@ def cells(rows, x_axis, y_axis, x_vals, y_vals, metric="tracking_angle_err"):
     for (j, i), rs in groups.items():
         ok = [r[metric] for r in rs if not r["diverged"] and r[metric] is not None]
         med[j, i] = np.median(ok) if ok else np.nan
-        frac[j, i] = np.mean([r["diverged"] for r in rs])
-    return med, frac
+        bad[j, i] = np.mean([not tracks(r) for r in rs])
+        div[j, i] = np.mean([r["diverged"] for r in rs])
+    return med, bad, div
 
 
 def boundary_edges(frac):
-    """The cell edges between a cell where most runs diverged and one where most did not:
+    """The cell edges between a cell where most runs fail (frac >= 0.5) and one where most do not:
     [((x0, y0), (x1, y1))] in cell-index coordinates (cell i spans i - 0.5 .. i + 0.5)."""
     bad = frac >= 0.5
     edges = []
@@ -96,36 +108,38 @@ def boundary_edges(frac):
 
 def heat_map(rows, x_axis, y_axis, doc, controllers, out, metric="tracking_angle_err"):
     """heatmap_X_Y.png: per controller, log10 of the median `metric` per cell; the cells where
-    most runs diverged hatched grey, the divergence boundary drawn between them and the rest."""
+    most runs do not track in grey ("div": most diverged, "out": out of bounds), the boundary
+    drawn between them and the rest."""
     plt = _plt()
     x_vals, y_vals = list(doc["axes"][x_axis]), list(doc["axes"][y_axis])
     n = len(controllers)
     cols = min(n, 2)
     fig, axs = plt.subplots((n + cols - 1) // cols, cols, figsize=(5.2 * cols, 3.9 * ((n + cols - 1) // cols)),
                             squeeze=False)
-    vals = [r[metric] for r in rows if not r["diverged"] and r[metric] is not None and np.isfinite(r[metric])]
+    vals = [r[metric] for r in rows if tracks(r) and r[metric] is not None and np.isfinite(r[metric])]
     lo, hi = (np.log10(min(vals)), np.log10(max(vals))) if vals else (-6, 0)
     summary = {}
     for k, c in enumerate(controllers):
         ax = axs[k // cols][k % cols]
-        med, frac = cells([r for r in rows if r["controller"] == c], x_axis, y_axis, x_vals, y_vals, metric)
-        img = ax.imshow(np.log10(med), origin="lower", aspect="auto", vmin=lo, vmax=hi, cmap="viridis")
-        bad = np.where(frac >= 0.5, 1.0, np.nan)
-        ax.imshow(bad, origin="lower", aspect="auto", cmap="Greys", vmin=0, vmax=2.5)
+        med, bad, div = cells([r for r in rows if r["controller"] == c], x_axis, y_axis, x_vals, y_vals, metric)
+        img = ax.imshow(np.log10(np.where(bad < 0.5, med, np.nan)), origin="lower", aspect="auto", vmin=lo, vmax=hi,
+                        cmap="viridis")
+        ax.imshow(np.where(bad >= 0.5, 1.0, np.nan), origin="lower", aspect="auto", cmap="Greys", vmin=0, vmax=2.5)
         for j in range(len(y_vals)):
             for i in range(len(x_vals)):
-                if frac[j, i] >= 0.5:
-                    ax.text(i, j, "div", ha="center", va="center", fontsize=7, color="k")
-        for (a, b) in boundary_edges(frac):
+                if bad[j, i] >= 0.5:
+                    ax.text(i, j, "div" if div[j, i] >= 0.5 else "out", ha="center", va="center", fontsize=7)
+        for (a, b) in boundary_edges(bad):
             ax.plot([a[0], b[0]], [a[1], b[1]], color="r", lw=2.2)
         ax.set_xticks(range(len(x_vals)), [f"{v:g}" for v in x_vals], fontsize=7, rotation=45)
         ax.set_yticks(range(len(y_vals)), [f"{v:g}" for v in y_vals], fontsize=7)
         ax.set(xlabel=x_axis, ylabel=y_axis, title=c)
         fig.colorbar(img, ax=ax, label=f"log10 median {metric}")
-        summary[c] = (med, frac)
+        summary[c] = (med, bad, div)
     for k in range(n, axs.size):
         axs[k // cols][k % cols].axis("off")
-    fig.suptitle(f"{metric}: grey = most runs diverged, red = the divergence boundary", fontsize=9)
+    fig.suptitle(f"{metric} where most runs track; grey: they diverge (div) or end out of bounds (out: angle "
+                 f">= {TRACKS['angle']:g} rad or torque >= {TRACKS['torque']:g} N m); red: the boundary", fontsize=8)
     fig.tight_layout()
     name = f"heatmap_{x_axis}_{y_axis}.png"
     fig.savefig(os.path.join(out, name), dpi=90)
@@ -176,18 +190,19 @@ def write_report(folder, out=None):
              "Axes: " + (", ".join(f"`{a}` {'grid ' if k == 'grid' else ''}{doc['axes'][a]}" for a, k in _varied(doc))
                          or "none") + ".",
              "Fixed: " + ", ".join(f"`{k}` = {v}" for k, v in (doc.get("scenario") or {}).items()) + ".", "",
-             f"Time: {sum(r['wall_time_s'] for r in rows if r['wall_time_s'] == r['wall_time_s']):.0f} s of runs, "
-             f"{_span(rows):.0f} s from the first run's end to the last's (plus one run), on "
-             f"{len({r['worker'] for r in rows})} worker(s).", "",
-             "| controller | runs | diverged | failed to run | tracking angle median (rad) | 90th pct | max | "
-             "peak torque max (N m) |", "|---|---|---|---|---|---|---|---|"]
+             f"Time: {sum(r['wall_time_s'] for r in rows if r['wall_time_s'] == r['wall_time_s']):.0f} s of runs (each "
+             f"run's own wall time, summed); the rows' finish times span {_span(rows):.0f} s (a resumed study's pause "
+             f"included); {len({r['worker'] for r in rows})} worker address(es).", "",
+             "| controller | runs | track | diverged | failed to run | tracking angle median (rad) | 90th pct | max | "
+             "peak torque max (N m) |", "|---|---|---|---|---|---|---|---|---|"]
     for c in ctrls:
         rc = [r for r in rows if r["controller"] == c]
         ok = np.array([r["tracking_angle_err"] for r in rc if not r["diverged"]], dtype=float)
         nfail = sum(1 for r in rc if r["steps"] == 0)
         pk = np.array([r["peak_motor_torque"] for r in rc if not r["diverged"]], dtype=float)
         f = lambda a, q: f"{np.percentile(a, q):.2e}" if len(a) else "—"
-        lines.append(f"| `{c}` | {len(rc)} | {sum(r['diverged'] for r in rc) - nfail} | {nfail} | {f(ok, 50)} | "
+        lines.append(f"| `{c}` | {len(rc)} | {sum(map(tracks, rc))} | {sum(r['diverged'] for r in rc) - nfail} | "
+                     f"{nfail} | {f(ok, 50)} | "
                      f"{f(ok, 90)} | {f(ok, 100)} | {f(pk, 100)} |")
     figs = []
     varied = [a for a, k in _varied(doc) if a != "failed_motors"]
@@ -197,18 +212,19 @@ def write_report(folder, out=None):
     if len(grids) >= 2 and rows:
         name, summary = heat_map(rows, grids[0], grids[1], doc, ctrls, out)
         figs.append(name)
-        lines += ["", f"## {grids[0]} x {grids[1]}: where each controller diverges", "",
-                  f"`{name}`: the median tracking error per cell (over its draws and any other axis), the cells where "
-                  "most runs diverged in grey, the boundary in red. Per controller, the largest "
-                  f"`{grids[0]}` that still tracks at each `{grids[1]}`:", "",
-                  f"| {grids[1]} | " + " | ".join(f"`{c}`" for c in ctrls) + " |", "|---|" + "---|" * len(ctrls)]
+        lines += ["", f"## {grids[0]} x {grids[1]}: where each controller tracks", "",
+                  f"`{name}`: the median tracking error per cell (over its draws and any other axis); in grey the "
+                  f"cells where most runs do not track: they diverge (`div`) or end out of bounds (`out`: an angle "
+                  f"error of {TRACKS['angle']:g} rad or a torque of {TRACKS['torque']:g} N m or more); the boundary "
+                  f"in red. Per controller, the values of `{grids[0]}` at which most runs track, at each `{grids[1]}`:",
+                  "", f"| {grids[1]} | " + " | ".join(f"`{c}`" for c in ctrls) + " |", "|---|" + "---|" * len(ctrls)]
         xs, ys = list(doc["axes"][grids[0]]), list(doc["axes"][grids[1]])
         for j, y in enumerate(ys):
             cellsx = []
             for c in ctrls:
-                frac = summary[c][1][j]
-                good = [xs[i] for i in range(len(xs)) if frac[i] < 0.5]
-                cellsx.append(f"{max(good):g}" if good else "none")
+                bad = summary[c][1][j]
+                good = [f"{xs[i]:g}" for i in range(len(xs)) if bad[i] < 0.5]
+                cellsx.append(", ".join(good) if good else "none")
             lines.append(f"| {y:g} | " + " | ".join(cellsx) + " |")
     if "mass_ratio" in (doc.get("axes") or {}) and not isinstance(doc["axes"]["mass_ratio"], list) and rows:
         write_montecarlo(folder, out, rows, quiet=True)

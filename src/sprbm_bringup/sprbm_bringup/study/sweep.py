@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from .engine import Dataset, Engine, Progress
+from .engine import FLUSH_S, Dataset, Engine, Progress
 from .runs import RESULTS, run_one
 
 
@@ -29,10 +29,11 @@ def failure_row(spec, key, exc):
 
 
 def run_sweep(spec, out, engine="dask", scheduler=None, workers=None, resume=False, keep_series=False,
-              log=print, label="sweep", client_engine=None):
+              log=print, label="sweep", client_engine=None, flush_s=FLUSH_S):
     """Run every run of `spec` not in the dataset at `out` yet; returns (rows written now, wall
-    seconds, interrupted). client_engine: an Engine to reuse (tune's trials share one)."""
-    ds = Dataset(out, spec)
+    seconds, interrupted). client_engine: an Engine to reuse (tune's trials share one); flush_s:
+    the longest the finished rows wait in memory before they are written."""
+    ds = Dataset(out, spec, flush_s)
     ds.prepare(resume)
     done = ds.done_keys() if resume else set()
     jobs = [(spec.doc, key, keep_series) for key in spec.keys() if key_str(key) not in done]

@@ -80,7 +80,7 @@ sweep-boundary: studies-setup
 tune: studies-setup
 	$(VENV)/bin/sprbm-experiment tune --controller rft --out $(OUT)/tune-rft --trials 20 --batch 8 --resume
 
-# The default test run (on a fresh clone, cold kernel cache: about 17 minutes on 2 cores; the long
+# The default test run (on a fresh clone, cold kernel cache: about 15 minutes on 2 cores; the long
 # campaigns have targets of their own).
 test: test-setup
 	$(PY) -m pytest -q tests

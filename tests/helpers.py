@@ -1,4 +1,7 @@
 """Helpers shared by the tests."""
+import os
+import subprocess
+
 import numpy as np
 
 import sprbm_sim as ss
@@ -15,3 +18,15 @@ def random_configuration(model, rng, base=None, spread=0.4):
         elif model.jtype[i] == 0:
             q[qi + 3:qi + 7] /= np.linalg.norm(q[qi + 3:qi + 7])
     return q
+
+
+def namespaces_unavailable():
+    """Why this machine cannot make network namespaces for a test ("" when it can)."""
+    if os.geteuid() != 0:
+        return "needs root (ip netns)"
+    name = f"sprbm-probe{os.getpid()}"
+    r = subprocess.run(["ip", "netns", "add", name], capture_output=True, text=True)
+    if r.returncode != 0:
+        return f"ip netns add fails here: {r.stderr.strip()}"
+    subprocess.run(["ip", "netns", "del", name], capture_output=True)
+    return ""

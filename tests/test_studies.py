@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 import yaml
 
+from helpers import namespaces_unavailable
 from sprbm_bringup.study.spec import SpecError, load_spec
 from sprbm_bringup.study.sweep import read_rows
 
@@ -235,9 +236,10 @@ def test_sweep_report_rebuilds_a_heat_map_from_the_dataset_alone(tmp_path):
     assert (rep / "heatmap_dt_mass_ratio.png").stat().st_size > 10_000
     text = (rep / "report.md").read_text()
     assert "## dt x mass_ratio" in text
-    # rft tracks at both periods; the printed DFT only at 0.2 ms (it diverges at 1 kHz)
-    assert "| 0.8 | 0.0002, 0.001 | 0.0002 |" in text and "| 1.2 | 0.0002, 0.001 | 0.0002 |" in text, text
-    assert "| `dft-paper` | 4 | 2 | 2 | 0 |" in text, text         # runs, track, diverged, failed to run
+    # rft tracks at both periods; the printed DFT diverges at 1 kHz and at 0.2 ms runs out of
+    # bounds (its torques pass 1 N m in the first steps): it tracks nowhere
+    assert "| 0.8 | 0.0002, 0.001 | none |" in text and "| 1.2 | 0.0002, 0.001 | none |" in text, text
+    assert "| `rft` | 4 | 4 | 0 | 0 |" in text and "| `dft-paper` | 4 | 0 | 2 | 0 |" in text, text  # runs, track, diverged, failed
     r = subprocess.run(EXP + ["sweep-report", str(tmp_path)], capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "no spec.yaml" in r.stderr
 
@@ -324,21 +326,10 @@ def test_tune_writes_gains_that_the_experiment_accepts(tmp_path):
 
 # -- across machines --------------------------------------------------------------------------
 
-def _can_make_namespaces():
-    if os.geteuid() != 0:
-        return "needs root (ip netns)"
-    name = f"sprbm-probe{os.getpid()}"
-    r = subprocess.run(["ip", "netns", "add", name], capture_output=True, text=True)
-    if r.returncode != 0:
-        return f"ip netns add fails here: {r.stderr.strip()}"
-    subprocess.run(["ip", "netns", "del", name], capture_output=True)
-    return ""
-
-
 def test_a_sweep_through_a_scheduler_in_another_namespace(reference, tmp_path):
     """A scheduler in one network namespace, a worker in another (a veth pair, 10.214.0.1-2), the
     sweep's client beside the scheduler: the table is the local one's; all removed afterwards."""
-    why = _can_make_namespaces()
+    why = namespaces_unavailable()
     if why:
         pytest.skip(why)
     spec, one = reference

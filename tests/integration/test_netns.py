@@ -9,22 +9,12 @@ import numpy as np
 import pytest
 
 import sprbm_sim as ss
+from helpers import namespaces_unavailable
 from sprbm_bringup.runner import run
 from sprbm_sim import topics as T
 from sprbm_sim.scenario import Scenario
 
 SCRIPT = os.path.join(os.path.dirname(__file__), "..", "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")
-
-
-def _can_make_namespaces():
-    if os.geteuid() != 0:
-        return "needs root (ip netns)"
-    name = f"sprbm-probe{os.getpid()}"
-    r = subprocess.run(["ip", "netns", "add", name], capture_output=True, text=True)
-    if r.returncode != 0:
-        return f"ip netns add fails here: {r.stderr.strip()}"
-    subprocess.run(["ip", "netns", "del", name], capture_output=True)
-    return ""
 
 
 def _host_counters():
@@ -45,7 +35,7 @@ def _namespaces():
 
 
 def test_graph_across_three_hosts_equals_offline(ros_domain, tmp_path):
-    why = _can_make_namespaces()
+    why = namespaces_unavailable()
     if why:
         pytest.skip(why)
     from sprbm_bringup.bag_report import read_bag

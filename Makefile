@@ -73,7 +73,7 @@ montecarlo-scatter: studies-setup
 	    --out $(OUT)/montecarlo-scatter --resume
 
 # The studies (docs/studies.md): the 3000-run stability boundary (control period x mass ratio,
-# four controllers; about 15 minutes on 2 cores, resumable) and a gain tuning of rft.
+# four controllers; about 40 minutes on 2 cores, resumable) and a gain tuning of rft.
 sweep-boundary: studies-setup
 	$(VENV)/bin/sprbm-experiment sweep src/sprbm_bringup/studies/boundary.yaml --out $(OUT)/boundary --resume
 

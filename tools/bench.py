@@ -243,17 +243,21 @@ def bench_graph(duration, controller, composed, dds=False, twin=False):
     start = [sys.executable, os.path.join(os.path.dirname(__file__), "graph_twin.py"), "run"] if twin else ["bash", script]
     args = start + ["--controller", controller, "--duration", str(duration), "--stats-file", stats,
             "--log-dir", os.path.join(d, "logs")] + (["--composed"] if composed else []) + (["--dds"] if dds else [])
-    subprocess.run(args, check=True, capture_output=True, env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
-    with open(stats) as fh:
-        st = json.load(fh)
-    rss = {}
     import glob
     import re
-    for log in glob.glob(os.path.join(d, "logs", "*.log")):
-        for line in open(log):
-            mm = re.match(r"(\S+): peak RSS (\d+) MB", line.strip())
-            if mm:
-                rss[mm.group(1)] = int(mm.group(2))
+    import shutil
+    try:
+        subprocess.run(args, check=True, capture_output=True, env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
+        with open(stats) as fh:
+            st = json.load(fh)
+        rss = {}
+        for log in glob.glob(os.path.join(d, "logs", "*.log")):
+            for line in open(log):
+                mm = re.match(r"(\S+): peak RSS (\d+) MB", line.strip())
+                if mm:
+                    rss[mm.group(1)] = int(mm.group(2))
+    finally:
+        shutil.rmtree(d, ignore_errors=True)           # the run's stats and logs, read
     st["peak_rss_mb"] = rss
     return st
 
@@ -328,11 +332,15 @@ def bench_traffic(duration, controller="rft"):
     finally:
         rclpy.shutdown()
         graph.wait()
+    import shutil
     count, size = {}, {}
-    with Reader(bag) as reader:
-        for conn, _, raw in reader.messages():
-            count[conn.topic] = count.get(conn.topic, 0) + 1
-            size[conn.topic] = size.get(conn.topic, 0) + len(raw)
+    try:
+        with Reader(bag) as reader:
+            for conn, _, raw in reader.messages():
+                count[conn.topic] = count.get(conn.topic, 0) + 1
+                size[conn.topic] = size.get(conn.topic, 0) + len(raw)
+    finally:
+        shutil.rmtree(d, ignore_errors=True)           # the run's bag and logs, read
     steps = count.get(T.MOTOR_TORQUES, 1)
     return {n: dict(messages=sum(count.get(t, 0) for t in ts) / steps, bytes=sum(size.get(t, 0) for t in ts) / steps,
                     topics=sorted(ts)) for n, ts in sorted(subs.items())}

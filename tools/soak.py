@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -67,6 +68,7 @@ def main(argv=None):
         return 1
     with open(stats) as fh:
         st = json.load(fh)
+    shutil.rmtree(d, ignore_errors=True)                # the runs' stats and logs, read (kept on a failure)
     base = [mb for t, mb in samples if t >= args.warm_up]
     # growth: the largest sample after the warm-up over the first one (the last samples fall in
     # the shutdown, where memory is being given back)

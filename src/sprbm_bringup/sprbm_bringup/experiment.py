@@ -19,7 +19,7 @@ import numpy as np
 
 warnings.filterwarnings("ignore", module="numba")
 
-from .usage import UsageError, out_dir as _out_dir  # noqa: E402
+from .usage import UsageError, check_failed_motors, out_dir as _out_dir  # noqa: E402
 
 # `paper` runs every registered controller (sprbm_control.registry): the paper's four as printed,
 # the improved four, then the rest (the alternative readings, jpd, any added controller)
@@ -61,19 +61,10 @@ def _scenario(args, mass_ratio=None):
 def _failed(text, model):
     if not text:
         return ()
-    names = tuple(s.strip().lstrip("#") for s in text.split(","))
-    bad = [n for n in names if n not in model.motors]
-    if bad:
-        raise UsageError(f"--failed-motors: unknown motor {bad[0]!r}; motors are {', '.join(model.motors)}")
-    twice = [n for n in set(names) if names.count(n) > 1]
-    if twice:
-        raise UsageError(f"--failed-motors: motor {twice[0]!r} listed twice")
-    from sprbm_sim.topology import topology
-    n_joints = len(topology(model).joints)
-    if len(model.motors) - len(names) < n_joints:
-        raise UsageError(f"--failed-motors: {len(model.motors)} motors drive {n_joints} independent joints, so at most "
-                         f"{len(model.motors) - n_joints} may fail (Eq. 5), got {len(names)}")
-    return names
+    try:
+        return check_failed_motors(tuple(s.strip().lstrip("#") for s in text.split(",")), model)
+    except UsageError as exc:
+        raise UsageError(f"--failed-motors: {exc}") from None
 
 
 class _Progress:

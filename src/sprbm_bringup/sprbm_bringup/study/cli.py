@@ -50,10 +50,11 @@ def dispatch(args):
     from .engine import EngineError
     from .spec import SpecError
     try:
-        if args.cmd == "sweep":
-            return cmd_sweep(args)
         if args.cmd == "sweep-report":
             return cmd_report(args)
+        _check_engine(args)
+        if args.cmd == "sweep":
+            return cmd_sweep(args)
         from .tune import cmd_tune
         return cmd_tune(args)
     except (SpecError, EngineError) as exc:
@@ -73,7 +74,6 @@ def cmd_sweep(args):
     from .report import write_report
     from .spec import load_spec
     from .sweep import run_sweep
-    _check_engine(args)
     if not (args.flush_seconds > 0 and args.flush_seconds < float("inf")):
         raise UsageError(f"--flush-seconds must be a positive number, got {args.flush_seconds}")
     spec = load_spec(args.spec)                    # every check before any work

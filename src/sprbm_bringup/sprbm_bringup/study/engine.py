@@ -35,10 +35,9 @@ class Engine:
     kind "processes": a multiprocessing pool of `workers`."""
 
     def __init__(self, kind="dask", scheduler=None, workers=None, log=print):
-        self.kind, self.log = kind, log
+        self.log = log
         self.workers = max(1, int(workers or os.cpu_count() or 1))
         self.client = self.cluster = self.pool = None
-        self.dashboard = None
         if kind == "dask":
             self._start_dask(scheduler)
         elif kind == "processes":
@@ -72,8 +71,7 @@ class Engine:
             self.log(f"dask: LocalCluster of {self.workers} process worker(s) on 127.0.0.1, scheduler "
                      f"{self.cluster.scheduler_address}")
         if self.client.dashboard_link and self._has_dashboard():
-            self.dashboard = self.client.dashboard_link
-            self.log(f"dask: dashboard at {self.dashboard}")
+            self.log(f"dask: dashboard at {self.client.dashboard_link}")
 
     def _has_dashboard(self):
         try:
@@ -164,7 +162,7 @@ class Dataset:
         self.folder, self.spec, self.flush_s = folder, spec, float(flush_s)
         self.runs_dir = os.path.join(folder, "runs")
         self.schema = schema(spec)
-        self.buffer, self.last_flush, self.parts = [], time.monotonic(), 0
+        self.buffer, self.last_flush = [], time.monotonic()
 
     # -- reading
     @staticmethod
@@ -182,6 +180,13 @@ class Dataset:
             return None
         return pa.concat_tables(tables, promote_options="default")
 
+    @staticmethod
+    def read_spec(folder):
+        """The spec's normal form in the dataset (DIR/spec.yaml, with its digest)."""
+        import yaml
+        with open(os.path.join(folder, "spec.yaml")) as fh:
+            return yaml.safe_load(fh) or {}
+
     def done_keys(self):
         t = self.read_table(self.folder)
         return set() if t is None else set(t.column("key").to_pylist())
@@ -195,9 +200,7 @@ class Dataset:
         path = os.path.join(self.folder, "spec.yaml")
         have = glob.glob(os.path.join(self.runs_dir, "part-*.parquet"))
         if os.path.exists(path):
-            import yaml
-            with open(path) as fh:
-                old = yaml.safe_load(fh) or {}
+            old = self.read_spec(self.folder)
             if old.get("digest") != self.spec.digest():
                 raise EngineError(f"{self.folder} holds another study (spec.yaml differs); use another --out")
             if have and not resume:
@@ -234,7 +237,6 @@ class Dataset:
         tmp = os.path.join(self.runs_dir, "." + name + ".tmp")
         pq.write_table(table, tmp)
         os.replace(tmp, os.path.join(self.runs_dir, name))
-        self.parts += 1
         self.buffer = []
 
 

@@ -7,6 +7,7 @@ import os
 
 import numpy as np
 
+from .engine import Dataset
 from .sweep import read_rows
 
 LOG_AXES = ("dt", "K_a1", "K_a2", "K_z1", "K_z2", "K_P", "K_D", "ft_noise", "encoder_noise")
@@ -17,12 +18,6 @@ def _plt():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     return plt
-
-
-def _spec(folder):
-    import yaml
-    with open(os.path.join(folder, "spec.yaml")) as fh:
-        return yaml.safe_load(fh) or {}
 
 
 def _varied(doc):
@@ -147,10 +142,10 @@ def heat_map(rows, x_axis, y_axis, doc, controllers, out, metric="tracking_angle
     return name, summary
 
 
-def write_montecarlo(folder, out=None, rows=None, quiet=False):
+def write_montecarlo(folder, out=None, rows=None, doc=None, quiet=False):
     """Figs. 16-17 and the Monte Carlo's summary.md (montecarlo_summary) from the dataset of a
     study whose mass ratio is drawn; in `out` (default: the study's folder)."""
-    doc = _spec(folder)
+    doc = Dataset.read_spec(folder) if doc is None else doc
     rows = read_rows(folder) if rows is None else rows
     out = out or folder
     from .spec import distribution
@@ -177,7 +172,7 @@ def _span(rows):
 
 def write_report(folder, out=None):
     """The study's report (report.md and figures) in `out` (default DIR/report); its path."""
-    doc = _spec(folder)
+    doc = Dataset.read_spec(folder)
     rows = read_rows(folder)
     out = out or os.path.join(folder, "report")
     os.makedirs(out, exist_ok=True)
@@ -227,7 +222,7 @@ def write_report(folder, out=None):
                 cellsx.append(", ".join(good) if good else "none")
             lines.append(f"| {y:g} | " + " | ".join(cellsx) + " |")
     if "mass_ratio" in (doc.get("axes") or {}) and not isinstance(doc["axes"]["mass_ratio"], list) and rows:
-        write_montecarlo(folder, out, rows, quiet=True)
+        write_montecarlo(folder, out, rows, doc, quiet=True)
         lines += ["", "Monte Carlo over the mass ratio (diss-rate): Figs. 16-17 and `summary.md` in this folder."]
     failed = [r for r in rows if r["steps"] == 0]
     if failed:

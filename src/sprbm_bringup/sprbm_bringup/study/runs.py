@@ -49,6 +49,31 @@ def scenario_of(spec, params, draws):
                               disturbance_torque=base.disturbance_torque * params["disturbance"])
 
 
+def key_str(key):
+    """A run key (controller, point, draw) as the dataset's `key` column: "controller/point/draw"."""
+    return f"{key[0]}/{key[1]}/{key[2]}"
+
+
+def row_of(spec, key, params, draws, **outcome):
+    """A dataset row: the run's key, parameters (the duration resolved as Scenario.of_stages
+    resolves it) and draws, then `outcome` (the results, or a failure's fields)."""
+    from sprbm_sim.scenario import Scenario
+    controller, point, draw = key
+    params = dict(params)
+    if params["duration"] is None:
+        params["duration"] = Scenario.of_stages(spec.stages).duration
+    return dict(key=key_str(key), controller=controller, point=int(point), draw=int(draw), **params,
+                body_scales=draws["body_scale"], initial_offsets=draws["initial_offset"],
+                com_offsets=None if draws["com_offset"] is None else np.asarray(draws["com_offset"]).ravel().tolist(),
+                noise_seed=int(draws["noise_seed"]), **outcome)
+
+
+def failed_outcome(failure):
+    """The outcome fields of a run that could not be made: no results, its failure."""
+    return dict({k: np.nan for k in RESULTS}, diverged=True, diverged_at=0.0, failure=failure, steps=0,
+                controller_step_us=np.nan)
+
+
 def run_one(doc, key, keep_series=False):
     """The row of run `key` = (controller, point, draw) of the spec `doc` (its normal form). A run
     that diverges or raises is a row with its failure, never an exception."""
@@ -56,33 +81,23 @@ def run_one(doc, key, keep_series=False):
     from ..report import metrics
     from ..runner import run
     spec, model = _spec_and_model(doc)
-    controller, point, draw = key
     params, draws = spec.parameters(key)
-    row = dict(key=f"{controller}/{point}/{draw}", controller=controller, point=int(point), draw=int(draw))
-    sc = None
     t0 = time.perf_counter()
+    series = None
     try:
         sc = scenario_of(spec, params, draws)
         gains = dict(spec.gains, **{k: params[k] for k in spec.param_names() if k not in PARAMS and k != FAILED})
         failed = tuple(x for x in params[FAILED].split(",") if x)
-        res = run(controller, sc, model, failed_motors=failed, gains=gains or None)
+        res = run(key[0], sc, model, failed_motors=failed, gains=gains or None)
         m = metrics(res)
-        row.update({k: float(m[k]) for k in RESULTS}, diverged=res.diverged_at is not None,
-                   diverged_at=np.nan if res.diverged_at is None else float(res.diverged_at), failure=res.failure or "",
-                   steps=int(len(res.t)), controller_step_us=float(m["controller_step_us"]))
+        outcome = dict({k: float(m[k]) for k in RESULTS}, diverged=res.diverged_at is not None,
+                       diverged_at=np.nan if res.diverged_at is None else float(res.diverged_at),
+                       failure=res.failure or "", steps=int(len(res.t)), controller_step_us=float(m["controller_step_us"]))
         series = res.arrays() if keep_series else None
     except (SimulationError, ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
-        row.update({k: np.nan for k in RESULTS}, diverged=True, diverged_at=0.0,
-                   failure=f"{type(exc).__name__}: {exc}", steps=0, controller_step_us=np.nan)
-        series = None
-    params = dict(params)
-    if params["duration"] is None:
-        params["duration"] = sc.duration if sc is not None else 10.0 * len(spec.stages) + 10.0
-    row.update(params)
-    row.update(body_scales=draws["body_scale"], com_offsets=None if draws["com_offset"] is None else
-               np.asarray(draws["com_offset"]).ravel().tolist(), initial_offsets=draws["initial_offset"],
-               noise_seed=int(draws["noise_seed"]), wall_time_s=time.perf_counter() - t0, worker=_worker(),
-               finished_unix=time.time())
+        outcome = failed_outcome(f"{type(exc).__name__}: {exc}")
+    row = row_of(spec, key, params, draws, **outcome, wall_time_s=time.perf_counter() - t0, worker=_worker(),
+                 finished_unix=time.time())
     if keep_series:
         row["_series"] = series
     return row

@@ -73,6 +73,8 @@ class Spec:
     stages: tuple
     config: str | None
     gains: dict                  # the spec's gains file's values ({} for none); an axis overrides them
+    nb: int                      # the model's bodies and independent joints (the draws' sizes)
+    n_joints: int
 
     @property
     def grid(self):
@@ -117,7 +119,7 @@ class Spec:
         for a in self.axes:
             if a.kind != "grid":
                 params[a.name] = _draw(a, rng)
-        return params, perturbations(params, self.seed, point, draw)
+        return params, perturbations(params, self.seed, point, draw, self.nb, self.n_joints)
 
 
 def _strides(sizes):
@@ -128,14 +130,12 @@ def _strides(sizes):
     return list(reversed(out))
 
 
-def perturbations(params, seed, point, draw, nb=None, n_joints=5):
+def perturbations(params, seed, point, draw, nb, n_joints=5):
     """The per-body and per-joint draws of a run (the Monte Carlo's switches), from their own
     stream (seed, point, draw, 1): each body's mass/inertia factor U(1 - s, 1 + s), each body's
     centre-of-mass offset U(-d, d) per axis (m), each independent joint's initial angle offset
-    U(-a, a) (rad), the sensor noise's seed."""
-    if nb is None:
-        import sprbm_sim as ss
-        nb = ss.load_model().nb
+    U(-a, a) (rad), the sensor noise's seed. nb, n_joints: the model's bodies and independent
+    joints."""
     rng = np.random.default_rng([seed, point, draw, 1])
     s, d, a = params["body_scatter"], params["com_offset"], params["initial_offset"]
     return dict(body_scale=(1.0 + rng.uniform(-s, s, nb)).tolist() if s > 0 else None,
@@ -173,7 +173,7 @@ def _number(where, x):
     return v
 
 
-def _check_value(name, where, x, model, controllers):
+def _check_value(name, where, x, model):
     """One value of parameter `name`, checked and in its normal form."""
     if name == FAILED:
         return _failed_set(where, x, model)
@@ -199,17 +199,11 @@ def _failed_set(where, x, model):
         x = ",".join(str(i) for i in x)
     if not isinstance(x, str):
         raise SpecError(f"{where}: expected motor names like \"C2\" or \"C2,C3\" (\"\" for none), got {x!r}")
-    names = tuple(s.strip().lstrip("#") for s in x.split(",") if s.strip())
-    bad = [n for n in names if n not in model.motors]
-    if bad:
-        raise SpecError(f"{where}: unknown motor {bad[0]!r}; motors are {', '.join(model.motors)}")
-    if len(set(names)) != len(names):
-        raise SpecError(f"{where}: a motor listed twice in {x!r}")
-    from sprbm_sim.topology import topology
-    spare = len(model.motors) - len(topology(model).joints)
-    if len(names) > spare:
-        raise SpecError(f"{where}: at most {spare} of the {len(model.motors)} motors may fail (Eq. 5), got {x!r}")
-    return ",".join(names)
+    from ..usage import UsageError, check_failed_motors
+    try:
+        return ",".join(check_failed_motors(tuple(s.strip().lstrip("#") for s in x.split(",") if s.strip()), model))
+    except UsageError as exc:
+        raise SpecError(f"{where}: {exc}") from None
 
 
 _DIST = re.compile(r"^\s*([a-z_]+)\s*\((.*)\)\s*$")
@@ -221,7 +215,7 @@ def distribution(text):
     return (m.group(1), [a.strip() for a in m.group(2).split(",")]) if m else None
 
 
-def _axis(name, raw, model, controllers):
+def _axis(name, raw, model):
     where = f"axes.{name}"
     if name not in PARAMS and name != FAILED and not _is_gain(name):
         raise SpecError(f"{where}: unknown axis {name!r}; axes are {', '.join(list(PARAMS) + [FAILED])} "
@@ -229,21 +223,22 @@ def _axis(name, raw, model, controllers):
     if isinstance(raw, list):
         if not raw:
             raise SpecError(f"{where}: an empty grid")
-        vals = tuple(_check_value(name, f"{where}[{i}]", x, model, controllers) for i, x in enumerate(raw))
+        vals = tuple(_check_value(name, f"{where}[{i}]", x, model) for i, x in enumerate(raw))
         if len(set(vals)) != len(vals):
             raise SpecError(f"{where}: a value listed twice")
         return Axis(name, "grid", vals)
     if isinstance(raw, str) and name != FAILED:
-        if distribution(raw) is None:
+        parsed = distribution(raw)
+        if parsed is None:
             raise SpecError(f"{where}: expected a list (a grid), a number, or a distribution "
                             f"({', '.join(d + '(...)' for d in DISTRIBUTIONS)}), got {raw!r}")
-        kind, args = distribution(raw)
+        kind, args = parsed
         if kind not in DISTRIBUTIONS:
             raise SpecError(f"{where}: unknown distribution {kind!r}; one of {', '.join(DISTRIBUTIONS)}")
         if kind == "choice":
             if not args or args == [""]:
                 raise SpecError(f"{where}: choice() needs at least one value")
-            return Axis(name, kind, tuple(_check_value(name, where, a, model, controllers) for a in args))
+            return Axis(name, kind, tuple(_check_value(name, where, a, model) for a in args))
         if len(args) != 2:
             raise SpecError(f"{where}: {kind}(low, high) takes two numbers, got {raw!r}")
         lo, hi = (_number(where, a) for a in args)
@@ -252,7 +247,7 @@ def _axis(name, raw, model, controllers):
         if kind == "loguniform" and lo <= 0:
             raise SpecError(f"{where}: loguniform(low, high) needs low > 0, got {raw!r}")
         for v in (lo, hi):
-            _check_value(name, where, v, model, controllers)       # the whole range is allowed
+            _check_value(name, where, v, model)       # the whole range is allowed
         return Axis(name, kind, (lo, hi))
     return None                      # a single value: a fixed setting
 
@@ -320,15 +315,15 @@ def _check(doc):
         if k not in PARAMS and k != FAILED and not _is_gain(k):
             raise SpecError(f"scenario.{k}: unknown setting; settings are stages, {', '.join(list(PARAMS) + [FAILED])} "
                             "and the gains")
-        fixed[k] = _check_value(k, f"scenario.{k}", v, model, ctrls)
+        fixed[k] = _check_value(k, f"scenario.{k}", v, model)
     axes = []
     for k, v in axes_doc.items():
         k = str(k)
         if k in fixed:
             raise SpecError(f"axes.{k}: also set in scenario")
-        a = _axis(k, v, model, ctrls)
+        a = _axis(k, v, model)
         if a is None:
-            fixed[k] = _check_value(k, f"axes.{k}", v, model, ctrls)
+            fixed[k] = _check_value(k, f"axes.{k}", v, model)
         else:
             axes.append(a)
     gains_file = doc.get("gains")          # a gains file, or (the normal form) its values
@@ -349,10 +344,6 @@ def _check(doc):
         except GainsError as exc:
             where = next((f"axes.{k}" for k in named if k in str(exc)), "gains")
             raise SpecError(f"{where}: {exc}") from None
-    spec = Spec(doc={}, controllers=tuple(ctrls), seed=seed, runs=runs, fixed=fixed, axes=tuple(axes),
-                stages=tuple(stages), config=config, gains=file_gains)
-    if spec.n_runs > MAX_RUNS:
-        raise SpecError(f"runs: the spec makes {spec.n_runs} runs, more than {MAX_RUNS}")
     norm = dict(controllers=list(ctrls), seed=seed, runs=runs, config=config,
                 gains={k: np.asarray(v).tolist() for k, v in file_gains.items()} or None,
                 scenario=dict(stages=list(stages), **fixed),
@@ -360,7 +351,13 @@ def _check(doc):
                       for a in axes})
     if doc.get("name") is not None:
         norm["name"] = str(doc["name"])
-    return Spec(**{**spec.__dict__, "doc": norm})
+    from sprbm_sim.topology import topology
+    spec = Spec(doc=norm, controllers=tuple(ctrls), seed=seed, runs=runs, fixed=fixed, axes=tuple(axes),
+                stages=tuple(stages), config=config, gains=file_gains, nb=model.nb,
+                n_joints=len(topology(model).joints))
+    if spec.n_runs > MAX_RUNS:
+        raise SpecError(f"runs: the spec makes {spec.n_runs} runs, more than {MAX_RUNS}")
+    return spec
 
 
 def spec_yaml(spec):

@@ -7,25 +7,14 @@ import time
 import numpy as np
 
 from .engine import FLUSH_S, Dataset, Engine, Progress
-from .runs import RESULTS, run_one
-
-
-def key_str(key):
-    return f"{key[0]}/{key[1]}/{key[2]}"
+from .runs import failed_outcome, key_str, row_of, run_one
 
 
 def failure_row(spec, key, exc):
     """The row of a run whose task itself failed (its worker lost too often, an error outside
     the run): its parameters and the failure, no results."""
-    params, draws = spec.parameters(key)
-    if params["duration"] is None:
-        params["duration"] = 10.0 * len(spec.stages) + 10.0
-    return dict(key=key_str(key), controller=key[0], point=int(key[1]), draw=int(key[2]), **params,
-                **{k: np.nan for k in RESULTS}, diverged=True, diverged_at=0.0,
-                failure=f"task failed: {type(exc).__name__}: {exc}", steps=0, controller_step_us=np.nan,
-                body_scales=draws["body_scale"], initial_offsets=draws["initial_offset"],
-                com_offsets=None if draws["com_offset"] is None else np.asarray(draws["com_offset"]).ravel().tolist(),
-                noise_seed=int(draws["noise_seed"]), wall_time_s=np.nan, worker="", finished_unix=time.time())
+    return row_of(spec, key, *spec.parameters(key), **failed_outcome(f"task failed: {type(exc).__name__}: {exc}"),
+                  wall_time_s=np.nan, worker="", finished_unix=time.time())
 
 
 def run_sweep(spec, out, engine="dask", scheduler=None, workers=None, resume=False, keep_series=False,
@@ -53,8 +42,7 @@ def run_sweep(spec, out, engine="dask", scheduler=None, workers=None, resume=Fal
             row = res if isinstance(res, dict) else failure_row(spec, job[1], res)
             ds.add(row)
             n += 1
-            prog.update(diverged=row["diverged"], failed=row["failure"].startswith("task failed") or
-                        (row["steps"] == 0 and bool(row["failure"])))
+            prog.update(diverged=row["diverged"], failed=row["steps"] == 0)
     except KeyboardInterrupt:
         interrupted = True
     finally:
@@ -73,13 +61,10 @@ def run_sweep(spec, out, engine="dask", scheduler=None, workers=None, resume=Fal
 def read_rows(folder):
     """The dataset's rows (dicts), one per run key, in key order (controller as in the spec,
     then point, then draw)."""
-    import yaml
-    import os
     t = Dataset.read_table(folder)
     if t is None:
         return []
-    with open(os.path.join(folder, "spec.yaml")) as fh:
-        doc = yaml.safe_load(fh) or {}
+    doc = Dataset.read_spec(folder)
     order = {c: i for i, c in enumerate(doc.get("controllers", []))}
     rows, seen = [], set()
     for r in t.to_pylist():

@@ -82,7 +82,7 @@ def cmd_tune(args):
     space = space_of(cls)
     if space is None:
         raise UsageError(f"--controller: {args.controller!r} takes no gains to tune")
-    for k, lo in (("trials", 1), ("batch", 1), ("validate", 1), ("workers", 1)):
+    for k, lo in (("trials", 1), ("batch", 1), ("validate", 1)):
         if getattr(args, k) < lo:
             raise UsageError(f"--{k} must be at least {lo}, got {getattr(args, k)}")
     if not (0 < args.low < args.high and np.isfinite(args.high)):

@@ -405,7 +405,7 @@ def test_a_hostile_publisher_on_every_subscribed_topic(rclpy_context, offline_ha
     """Every data topic a node subscribes to gets NaN, wrong sizes, stale steps and steps far
     ahead from an outside publisher mid-run: all are dropped and counted and the torques are the
     offline run's. Later, well-formed messages (zeros) for the next step on every topic: DDS
-    cannot tell them from the real ones (README, "Network rule and threat model"); they cost
+    cannot tell them from the real ones (docs/node-graph.md, "Threat model"); they cost
     steps of the safe policy, and the run still ends cleanly."""
     import rclpy
     from rclpy.experimental import EventsExecutor

@@ -34,6 +34,21 @@ def ext1(model):
 _domains = itertools.count(20 + os.getpid() % 30)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def kernels_compiled():
+    """The kernels compiled once, on both cores, before the first test: the whole graph's in one
+    process and the offline runner's in another (sprbm_bringup.compile_once --offline). On a cold
+    cache (a fresh clone, a source change) the tests would otherwise compile them one after the
+    other on one core, ~4 min; a warm cache is only checked."""
+    import subprocess
+    if os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"):
+        return
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(next(_domains)))
+    r = subprocess.run([sys.executable, "-m", "sprbm_bringup.compile_once", "--controller", "rft", "--offline"],
+                       capture_output=True, text=True, env=env, timeout=1200)
+    assert r.returncode == 0, r.stdout + r.stderr
+
+
 @pytest.fixture
 def ros_domain(monkeypatch):
     """A ROS_DOMAIN_ID of the test's own, DDS on loopback."""

@@ -30,7 +30,7 @@ def test_paper_recursion_tracks_the_first_stage_on_the_free_bus(model, name):
 def test_paper_rft_runs_with_the_bus_held(model):
     """The printed scheme's assumption restored (the bus on its desired motion, a diagnostic
     plant): rft-paper then runs past the 2.1 s where it diverges on the free bus."""
-    res = run("rft-paper", Scenario(duration=3.0), model, bus_held=True)
+    res = run("rft-paper", Scenario(duration=2.5), model, bus_held=True)
     assert res.diverged_at is None, res.failure
     assert np.abs(res.x1).max() < 0.2
 

@@ -201,8 +201,12 @@ def bench_montecarlo(sample, workers, scaling_sample=60):
                efficiency=(sample * d["median_run_s"] / workers) / d["wall_s"])
     res["scaling"] = {}
     for w in sorted({1, workers}):
-        wall, rows = _mc_cli(scaling_sample, w, "dask")
-        res["scaling"][w] = dict(wall_s=wall, runs_per_s=len(rows) / wall)
+        if w == workers and scaling_sample == sample:       # that command ran above
+            wall, n = d["wall_s"], d["runs"]
+        else:
+            wall, rows = _mc_cli(scaling_sample, w, "dask")
+            n = len(rows)
+        res["scaling"][w] = dict(wall_s=wall, runs_per_s=n / wall)
     return res
 
 
@@ -247,9 +251,11 @@ def bench_graph(duration, controller, composed, dds=False, twin=False):
     import re
     import shutil
     try:
+        t0 = time.time()
         subprocess.run(args, check=True, capture_output=True, env=dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST"))
         with open(stats) as fh:
             st = json.load(fh)
+        st["startup_s"] = st["started_unix"] - t0 if st.get("started_unix") else None   # script start to first step
         rss = {}
         for log in glob.glob(os.path.join(d, "logs", "*.log")):
             for line in open(log):
@@ -479,6 +485,7 @@ def main(argv=None):
             res[f"{key}_rtf_runs"] = [s["rtf"] for s in sts]
             res[f"{key}_timeouts"] = sum(s["timeouts"] for s in sts)
             res[f"{key}_peak_rss_mb"] = st["peak_rss_mb"]
+            res[f"{key}_startup_s"] = sts[0]["startup_s"]
             how = ", one process, data through DDS" if dds else ", one process" if comp else ", one process per node"
             spread = f" (median of {len(sts)}: {sts[0]['rtf']:.3f}-{sts[-1]['rtf']:.3f})" if len(sts) > 1 else ""
             rows.append((f"{key.replace('_', ' ')} ({ctrl}{how}): real-time factor",
@@ -494,7 +501,11 @@ def main(argv=None):
             rows.append((f"{key.replace('_', ' ')}: step latency p50 / p99{' (the median run)' if spread else ''}", f"{st['step_p50_ms']:.2f} / {st['step_p99_ms']:.2f} ms",
                          ""))
         rows.append(("graph processes: peak RSS", ", ".join(f"{k} {v}" for k, v in sorted(res["graph_peak_rss_mb"].items())) + " MB", ""))
-        cold = bench_startup(cold=not args.warm_start)
+        if args.warm_start:         # no compilation to compare with: the first graph run's start
+            first = res["graph_startup_s"]
+            cold = dict(startup_s=first, compile_s=None, cold=False, ratio=None)
+        else:
+            cold = bench_startup()
         res["startup_over_compile"], res["startup"] = cold["ratio"], cold
         rows.append(("startup_over_compile: cold-cache graph start (first process to first step) / its one compilation",
                      f"{cold['ratio']:.2f} ({cold['startup_s']:.0f} / {cold['compile_s']:.0f} s; one run)" if cold["ratio"]

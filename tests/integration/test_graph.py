@@ -317,6 +317,40 @@ def test_a_recorder_says_so_when_the_publishers_keep_no_history(rclpy_context, t
             n.destroy_node()
 
 
+def test_a_recorder_is_ready_once_it_has_matched_every_compatible_publisher(rclpy_context, tmp_path):
+    """The recorder says ready only when each of its readers has matched every publisher the
+    graph shows on its topic (so the first steps reach it live, not through TRANSIENT_LOCAL
+    history), and a publisher it can never match (volatile) does not hold it back."""
+    from rclpy.experimental import EventsExecutor
+    from sprbm_bringup.recorder import RecorderNode
+    from sprbm_interfaces.msg import MechanismState, MotorTorques
+    from sprbm_sim.ros import DATA_PUB_QOS, data_publisher
+    import rclpy
+    pub_node = rclpy.create_node("recorded_publishers")
+    for typ, topic in ((MechanismState, T.MECHANISM), (MotorTorques, T.MOTOR_TORQUES)):
+        pub_node.create_publisher(typ, topic, DATA_PUB_QOS)
+    volatile_node = rclpy.create_node("volatile_publisher")
+    data_publisher(volatile_node, MechanismState, T.MECHANISM)     # record defaults to false
+    rec = RecorderNode(bag_path=str(tmp_path / "bag"))
+    ex = EventsExecutor()
+    for n in (pub_node, volatile_node, rec):
+        ex.add_node(n)
+    try:
+        deadline = time.monotonic() + 20.0
+        while not rec.ready.done and time.monotonic() < deadline:
+            ex.spin_once(timeout_sec=0.05)
+        assert rec.ready.done and T.MECHANISM in rec.warned
+        mech = next(s for s in rec.all_subs if s.topic_name == T.MECHANISM)
+        assert rec.count_publishers(T.MECHANISM) == 2 and mech.get_publisher_count() == 1
+        torques = next(s for s in rec.all_subs if s.topic_name == T.MOTOR_TORQUES)
+        assert torques.get_publisher_count() == 1
+    finally:
+        rec.close()
+        ex.shutdown(timeout_sec=1.0)
+        for n in (pub_node, volatile_node, rec):
+            n.destroy_node()
+
+
 def _payloads(bag):
     """{topic: [raw CDR payload, in the order written]} of a bag."""
     from rosbags.rosbag2 import Reader

@@ -7,7 +7,10 @@ fills the cache, and stops; the graph's processes then only load it. With two co
 simulator's part (with the bus controller and the allocator) compiles in a second process
 meanwhile.
 
-  python -m sprbm_bringup.compile_once --controller rft [--model FILE] [--dt S]
+  python -m sprbm_bringup.compile_once --controller rft [--model FILE] [--dt S] [--offline]
+
+--offline adds the offline runner's kernel (closed_loop.py), compiled in the second process
+while this one builds the whole graph: the test session starts with it (tests/conftest.py).
 """
 from __future__ import annotations
 
@@ -53,20 +56,56 @@ def compile_graph(controller="rft", dt=1e-3, model_file="", part="all"):
     return time.monotonic() - t0
 
 
-def compile_split(controller, dt, model_file):
+def compile_offline(dt=1e-3, model_file=""):
+    """The offline runner's own kernel, closed_loop.py's whole loop (numba builds one version of it
+    per kind of controller it is given), by a three-step run of one controller of each kind; the
+    seconds it took. Most of its callees are the graph's kernels too."""
+    import sprbm_sim as ss
+    from sprbm_control.registry import controller_class, names
+    from sprbm_sim.scenario import Scenario
+    from .runner import run
+    t0 = time.monotonic()
+    model = ss.load_model(model_file or None)
+    kinds = {}
+    for name in names():
+        kinds.setdefault(getattr(controller_class(name), "compiled_kind", None), name)
+    for kind, name in kinds.items():
+        if kind is not None:
+            run(name, Scenario(duration=3 * dt, dt=dt), model)
+    return time.monotonic() - t0
+
+
+def compile_python_loop(dt=1e-3, model_file=""):
+    """The kernels that only runner.run's Python loop calls (the reference loop, and the printed
+    recursions'), by three steps of rft on it and of rft-paper; the seconds it took."""
+    import sprbm_sim as ss
+    from sprbm_sim.scenario import Scenario
+    from .runner import run
+    t0 = time.monotonic()
+    model = ss.load_model(model_file or None)
+    for name in ("rft", "rft-paper"):
+        run(name, Scenario(duration=3 * dt, dt=dt), model, compiled=False)
+    return time.monotonic() - t0
+
+
+def compile_split(controller, dt, model_file, offline=False):
     """compile_graph on two cores: the simulator's part in a second process while this one builds
-    the controllers' (about equal halves); the seconds it took."""
+    the controllers' (about equal halves); with offline, the offline runner's kernel in the second
+    process and the whole graph here. The seconds it took."""
     import subprocess
     t0 = time.monotonic()
-    cmd = [sys.executable, "-m", "sprbm_bringup.compile_once", "--part", "simulator", "--controller", controller,
-           "--dt", repr(dt)] + (["--model", model_file] if model_file else [])
+    cmd = [sys.executable, "-m", "sprbm_bringup.compile_once", "--part", "offline" if offline else "simulator",
+           "--controller", controller, "--dt", repr(dt)] + (["--model", model_file] if model_file else [])
     child = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
-        compile_graph(controller, dt, model_file, part="controllers")
+        compile_graph(controller, dt, model_file, part="all" if offline else "controllers")
+        if offline:
+            compile_python_loop(dt, model_file)
     finally:
         _, err = child.communicate()
     if child.returncode != 0:
-        raise ValueError(f"compiling the simulator's kernels failed: {err.strip().splitlines()[-1] if err.strip() else child.returncode}")
+        what = "offline runner's" if offline else "simulator's"
+        raise ValueError(f"compiling the {what} kernels failed: {err.strip().splitlines()[-1] if err.strip() else child.returncode}")
     return time.monotonic() - t0
 
 
@@ -76,23 +115,33 @@ def main(argv=None):
     ap.add_argument("--controller", default="rft")
     ap.add_argument("--dt", type=float, default=1e-3)
     ap.add_argument("--model", default="")
-    ap.add_argument("--part", default="", choices=("", "simulator", "controllers", "all"),
+    ap.add_argument("--part", default="", choices=("", "simulator", "controllers", "all", "offline"),
                     help="one part only, no stamp (default: all of it, on two processes when there are two cores)")
+    ap.add_argument("--offline", action="store_true",
+                    help="the offline runner's kernel too (runner.run, the experiment's runs; the tests compile it first)")
     args = ap.parse_args(argv)
+    if args.part == "offline":
+        compile_offline(args.dt, args.model)
+        return 0
     if args.part:
         compile_graph(args.controller, args.dt, args.model, args.part)
         return 0
     if os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"):
         print("kernels: numba is disabled (NUMBA_DISABLE_JIT), nothing to compile")
         return 0
-    stamp = _stamp(args.controller, args.model)
+    stamp = _stamp(args.controller + ("+offline" if args.offline else ""), args.model)
     if stamp and os.path.exists(stamp):
         print("kernels: in the cache already")
         return 0
     from sprbm_sim.ros import ParameterError
     print("kernels: compiling once for every process of the graph (a minute or two on a fresh clone)...", flush=True)
     try:
-        took = (compile_split if (os.cpu_count() or 1) >= 2 else compile_graph)(args.controller, args.dt, args.model)
+        if (os.cpu_count() or 1) >= 2:
+            took = compile_split(args.controller, args.dt, args.model, offline=args.offline)
+        else:
+            took = compile_graph(args.controller, args.dt, args.model)
+            if args.offline:
+                took += compile_offline(args.dt, args.model) + compile_python_loop(args.dt, args.model)
     except (ParameterError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -67,7 +67,7 @@ class RecorderNode(Node):
         self.conns = {}
         self.counts = {}
         self.warned = set()
-        subs = []
+        subs, self.all_subs, self.n_incompatible = [], [], {}
         hub = intra_process.current()
         if hub is not None:             # composed graph: its data topics reach DDS for this node
             hub.dds_always = True
@@ -77,11 +77,12 @@ class RecorderNode(Node):
             qos = LATCHED_QOS if topic in (T.FAILED_MOTORS, T.READY, T.PARAMS) else RECORD_QOS
             sub = self.create_subscription(msg_class(tname), topic, lambda data, topic=topic: self._on(topic, data),
                                            qos, raw=True, event_callbacks=SubscriptionEventCallbacks(
-                                               incompatible_qos=lambda _info, topic=topic: self._incompatible(topic)))
+                                               incompatible_qos=lambda info, topic=topic: self._incompatible(topic, info)))
+            self.all_subs.append(sub)
             if topic in (T.MECHANISM, T.MOTOR_TORQUES):
                 subs.append(sub)
         self.closed = False
-        self.ready = Readiness(self, [], subs)
+        self.ready = Readiness(self, [], subs, matched=self.all_subs, incompatible=self.n_incompatible)
         self.flushed = 0                        # messages on disk as complete chunks
         self.create_timer(self.flush_period, self.flush)
 
@@ -103,7 +104,8 @@ class RecorderNode(Node):
                 return
             self.flushed = sum(self.counts.values())
 
-    def _incompatible(self, topic):
+    def _incompatible(self, topic, info):
+        self.n_incompatible[topic] = int(getattr(info, "total_count", 1))   # they never match (Readiness)
         if topic not in self.warned:
             self.warned.add(topic)
             self.get_logger().error(f"{topic}: a publisher keeps no history for a recorder (volatile), so nothing of "

@@ -184,21 +184,32 @@ class Diagnostics:
 
 class Readiness:
     """A node is ready once each of its publishers has a subscriber and each subscription a
-    publisher (discovery can take 2-3 s here); it then says so on /sprbm/ready (latched)."""
+    publisher (discovery can take 2-3 s here); it then says so on /sprbm/ready (latched).
 
-    def __init__(self, node, pubs, subs, name=None):
+    `matched` subscriptions (the recorder's) must also have matched, reader side, every publisher
+    the graph shows on their topic, less those of incompatible QoS (`incompatible`, topic -> count):
+    a writer then delivers the first steps live. Without it the recorder depended on the writers'
+    TRANSIENT_LOCAL history, which Fast DDS does not always deliver to a late-joining reader
+    (eProsima/Fast-DDS#3822): a clean-clone CI run recorded 20 of 21 motor-torque messages."""
+
+    def __init__(self, node, pubs, subs, name=None, matched=(), incompatible=None):
         from std_msgs.msg import String
-        self.node, self.pubs, self.subs = node, pubs, subs
+        self.node, self.pubs, self.subs, self.matched = node, pubs, subs, matched
+        self.incompatible = incompatible if incompatible is not None else {}
         self.name = name or node.get_name()
         self.pub = node.create_publisher(String, T.READY, LATCHED_QOS)
         self.done = False
         self.timer = node.create_timer(0.05, self._check)
 
+    def _all_matched(self):
+        return all(s.get_publisher_count() + self.incompatible.get(s.topic_name, 0) >=
+                   self.node.count_publishers(s.topic_name) for s in self.matched)
+
     def _check(self):
         if self.done:
             return
         if all(p.get_subscription_count() > 0 for p in self.pubs) and \
-                all(self.node.count_publishers(s.topic_name) > 0 for s in self.subs):
+                all(self.node.count_publishers(s.topic_name) > 0 for s in self.subs) and self._all_matched():
             from std_msgs.msg import String
             self.pub.publish(String(data=self.name))
             self.done = True

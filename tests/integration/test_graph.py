@@ -214,6 +214,27 @@ def test_start_graph_rejects_bad_options(ros_domain, tmp_path):
         assert r.returncode == 2 and "error" in r.stderr
 
 
+def test_a_node_whose_teardown_hangs_still_exits_with_its_status(ros_domain):
+    """spin_node ends a process whose rclpy teardown hangs (here destroy_node never returns)
+    about 3 s after it began, with the status it was going to have and the stacks on stderr,
+    instead of waiting for start_graph.sh's SIGKILL."""
+    code = ("import sys, time\n"
+            "from rclpy.node import Node\n"
+            "from sprbm_sim.ros import spin_node\n"
+            "class Stuck(Node):\n"
+            "    finished = True\n"
+            "    exit_code = 3\n"
+            "    def destroy_node(self):\n"
+            "        time.sleep(60)\n"
+            "sys.exit(spin_node(lambda: Stuck('stuck_teardown'), []))\n")
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=30)
+    took = time.monotonic() - t0
+    assert r.returncode == 3, r.stderr
+    assert "teardown still running after 3 s: exiting with status 3" in r.stderr and "destroy_node" in r.stderr
+    assert took < 20
+
+
 def test_bad_parameter_is_a_one_line_error(ros_domain):
     r = subprocess.run([os.path.join(BIN, "joint_controller"), "--ros-args", "-p", "joint:=42"],
                        capture_output=True, text=True, timeout=60)

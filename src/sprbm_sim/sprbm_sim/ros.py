@@ -222,10 +222,33 @@ def unknown_parameters(node):
     return sorted(n for n in getattr(node, "_parameter_overrides", {}) if not node.has_parameter(n))
 
 
+def _teardown_watchdog(seconds, code):
+    """rclpy's teardown once hung a joint controller after its work was done and its stats
+    printed: start_graph.sh's 5 s grace after SIGINT ran out, SIGKILL, exit 137, a failed run
+    (a clean-clone CI run, 2026-12-17; cause not found). If the teardown takes longer than
+    `seconds`, this prints every thread's stack (to find the cause next time) and ends the
+    process with the status it was going to have."""
+    import faulthandler
+    import threading
+
+    def fire():
+        print(f"teardown still running after {seconds:g} s: exiting with status {code} (stacks below)",
+              file=sys.stderr, flush=True)
+        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+        sys.stderr.flush()
+        sys.stdout.flush()
+        os._exit(code)
+    t = threading.Timer(seconds, fire)
+    t.daemon = True
+    t.start()
+    return t
+
+
 def spin_node(node_factory, args=None):
     """Run one node until it finishes, SIGINT or SIGTERM; exit status 0, or 2 on a bad parameter."""
     rclpy.init(args=args if args is not None else sys.argv)
-    node = None
+    node = ex = None
+    code = 0
     try:
         try:
             node = node_factory()
@@ -259,7 +282,8 @@ def spin_node(node_factory, args=None):
                 ex.spin_until_future_complete(done, timeout_sec=0.1)
         except ExternalShutdownException:       # SIGINT: rclpy shut the context down
             return 0
-        return int(getattr(node, "exit_code", 0))
+        code = int(getattr(node, "exit_code", 0))
+        return code
     except KeyboardInterrupt:
         return 0
     finally:
@@ -270,7 +294,18 @@ def spin_node(node_factory, args=None):
                   file=sys.stderr, flush=True)
             close = getattr(node, "close", None)
             if close:
-                close()
+                close()                         # the node's own files (a bag, stats) first
+            watchdog = _teardown_watchdog(3.0, code)
+            if ex is not None:                  # the executor lets go of the node before it is destroyed
+                try:
+                    ex.remove_node(node)
+                    ex.shutdown(timeout_sec=1.0)
+                except Exception:               # noqa: BLE001  (a context SIGINT shut down already)
+                    pass
             node.destroy_node()
+        else:
+            watchdog = None
         if rclpy.ok():
             rclpy.shutdown()
+        if watchdog is not None:
+            watchdog.cancel()

@@ -268,12 +268,12 @@ def bench_graph(duration, controller, composed, dds=False, twin=False):
     return st
 
 
-def bench_startup(duration=0.5, controller="rft", cold=True):
+def bench_startup(duration=0.5, controller="rft"):
     """startup_over_compile: a cold-cache start of the multi-process graph, from the script's
     start to the simulator's first step, over the one compilation in it (start_graph.sh compiles
     the kernels in one process before the others start, sprbm_bringup/compile_once.py). The
-    cache is a new empty folder (XDG_CACHE_HOME, sprbm_sim/_jit.py); cold=False keeps the
-    current cache (the smoke test: no compilation, so no ratio)."""
+    cache is a new empty folder (XDG_CACHE_HOME, sprbm_sim/_jit.py). With --warm-start (the
+    smoke test) it is not run: the first graph run's start-up stands in, with no ratio."""
     import re
     import shutil
     import subprocess
@@ -281,10 +281,8 @@ def bench_startup(duration=0.5, controller="rft", cold=True):
     script = os.path.join(os.path.dirname(__file__), "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")
     d = tempfile.mkdtemp(prefix="sprbm-cold-")
     stats = os.path.join(d, "stats.json")
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
-    if cold:
-        env.pop("NUMBA_CACHE_DIR", None)
-        env["XDG_CACHE_HOME"] = os.path.join(d, "cache")
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", XDG_CACHE_HOME=os.path.join(d, "cache"))
+    env.pop("NUMBA_CACHE_DIR", None)
     try:
         t0 = time.time()
         out = subprocess.run(["bash", script, "--controller", controller, "--duration", str(duration), "--stats-file",
@@ -296,7 +294,7 @@ def bench_startup(duration=0.5, controller="rft", cold=True):
     finally:
         shutil.rmtree(d, ignore_errors=True)
     compiled = float(found.group(1)) if found else None
-    return dict(startup_s=started - t0, compile_s=compiled, cold=cold,
+    return dict(startup_s=started - t0, compile_s=compiled, cold=True,
                 ratio=(started - t0) / compiled if compiled else None)
 
 
@@ -502,8 +500,7 @@ def main(argv=None):
                          ""))
         rows.append(("graph processes: peak RSS", ", ".join(f"{k} {v}" for k, v in sorted(res["graph_peak_rss_mb"].items())) + " MB", ""))
         if args.warm_start:         # no compilation to compare with: the first graph run's start
-            first = res["graph_startup_s"]
-            cold = dict(startup_s=first, compile_s=None, cold=False, ratio=None)
+            cold = dict(startup_s=res["graph_startup_s"], compile_s=None, cold=False, ratio=None)
         else:
             cold = bench_startup()
         res["startup_over_compile"], res["startup"] = cold["ratio"], cold

@@ -56,36 +56,33 @@ def compile_graph(controller="rft", dt=1e-3, model_file="", part="all"):
     return time.monotonic() - t0
 
 
-def compile_offline(dt=1e-3, model_file=""):
-    """The offline runner's own kernel, closed_loop.py's whole loop (numba builds one version of it
-    per kind of controller it is given), by a three-step run of one controller of each kind; the
-    seconds it took. Most of its callees are the graph's kernels too."""
+def _timed_runs(cases, dt, model_file):
+    """Three steps of runner.run for each (controller, compiled) in `cases`; the seconds it took."""
     import sprbm_sim as ss
-    from sprbm_control.registry import controller_class, names
     from sprbm_sim.scenario import Scenario
     from .runner import run
     t0 = time.monotonic()
     model = ss.load_model(model_file or None)
+    for name, compiled in cases:
+        run(name, Scenario(duration=3 * dt, dt=dt), model, compiled=compiled)
+    return time.monotonic() - t0
+
+
+def compile_offline(dt=1e-3, model_file=""):
+    """The offline runner's own kernel, closed_loop.py's whole loop (numba builds one version of it
+    per kind of controller it is given), by a run of one controller of each kind; the seconds it
+    took. Most of its callees are the graph's kernels too."""
+    from sprbm_control.registry import controller_class, names
     kinds = {}
     for name in names():
         kinds.setdefault(getattr(controller_class(name), "compiled_kind", None), name)
-    for kind, name in kinds.items():
-        if kind is not None:
-            run(name, Scenario(duration=3 * dt, dt=dt), model)
-    return time.monotonic() - t0
+    return _timed_runs([(name, True) for kind, name in kinds.items() if kind is not None], dt, model_file)
 
 
 def compile_python_loop(dt=1e-3, model_file=""):
     """The kernels that only runner.run's Python loop calls (the reference loop, and the printed
-    recursions'), by three steps of rft on it and of rft-paper; the seconds it took."""
-    import sprbm_sim as ss
-    from sprbm_sim.scenario import Scenario
-    from .runner import run
-    t0 = time.monotonic()
-    model = ss.load_model(model_file or None)
-    for name in ("rft", "rft-paper"):
-        run(name, Scenario(duration=3 * dt, dt=dt), model, compiled=False)
-    return time.monotonic() - t0
+    recursions'), by runs of rft on it and of rft-paper; the seconds it took."""
+    return _timed_runs([("rft", False), ("rft-paper", False)], dt, model_file)
 
 
 def compile_split(controller, dt, model_file, offline=False):

@@ -287,6 +287,7 @@ def spin_node(node_factory, args=None):
     except KeyboardInterrupt:
         return 0
     finally:
+        watchdog = None
         if node is not None:
             import resource
             ru = resource.getrusage(resource.RUSAGE_SELF)
@@ -303,8 +304,6 @@ def spin_node(node_factory, args=None):
                 except Exception:               # noqa: BLE001  (a context SIGINT shut down already)
                     pass
             node.destroy_node()
-        else:
-            watchdog = None
         if rclpy.ok():
             rclpy.shutdown()
         if watchdog is not None:

@@ -4,6 +4,8 @@ from __future__ import annotations
 import os
 import sys
 
+from .engine import FLUSH_S
+
 COMMANDS = ("sweep", "sweep-report", "tune")
 
 
@@ -23,8 +25,8 @@ def add_parsers(sub):
     s.add_argument("--resume", action="store_true", help="skip the runs already in the dataset")
     s.add_argument("--keep-series", action="store_true", help="each run's time series too (DIR/series/*.npz)")
     s.add_argument("--no-report", action="store_true", help="do not write DIR/report at the end")
-    s.add_argument("--flush-seconds", type=float, default=5.0,
-                   help="the longest finished runs wait in memory before they are written (default 5)")
+    s.add_argument("--flush-seconds", type=float, default=FLUSH_S,
+                   help=f"the longest finished runs wait in memory before they are written (default {FLUSH_S:g})")
     _engine_args(s)
     r = sub.add_parser("sweep-report", help="a study's figures and tables from its dataset alone")
     r.add_argument("folder")

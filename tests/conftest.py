@@ -67,3 +67,8 @@ def rclpy_context(ros_domain):
     finally:
         if rclpy.ok():
             rclpy.shutdown()
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "slow: a campaign of make test-slow (the colcon workspace, the bench smoke, "
+                            "the studies' failure cases, the determinism reruns, the cross-host graph, ...)")

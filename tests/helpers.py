@@ -30,3 +30,25 @@ def namespaces_unavailable():
         return f"ip netns add fails here: {r.stderr.strip()}"
     subprocess.run(["ip", "netns", "del", name], capture_output=True)
     return ""
+
+
+def step_input_of(model, plant=None, k=0, des_q=None, des_v=None, des_a=None, joints=None, u_b=None, **given):
+    """The StepInput of a control step (sprbm_control.interface): the plant's readings at its
+    state (every subsystem's sensors, the whole state, the F/T readings and cut angles), the
+    desired motion and the bus wrench given; zeros for what is not."""
+    from sprbm_control.interface import step_input
+    inp = step_input(model)
+    f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
+    if plant is not None:
+        inp = inp._replace(readings=model.create_data().layout.read(plant), q=f(plant.q), v=f(plant.v),
+                           ft=plant.cut_wrenches(), cut_angles=plant.cut_angles())
+    fields = dict(des_q=des_q, des_v=des_v, des_a=des_a, joints=joints, u_b=u_b, **given)
+    return inp._replace(k=int(k), **{n: f(x) for n, x in fields.items() if x is not None})
+
+
+def controller_step(ctrl, inp):
+    """ctrl's one step on inp: its StepOutput (u_I, parts), fresh arrays."""
+    from sprbm_control.interface import step_output
+    out = step_output(ctrl.model)
+    ctrl.step(inp, out)
+    return out

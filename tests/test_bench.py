@@ -30,8 +30,9 @@ def test_bench_smoke_writes_every_key(tmp_path, ros_domain):
     assert "startup_over_compile" in res and res["startup"]["startup_s"] > 0
     assert len(res["plant_fd_over_pinocchio_runs"]) == 3 and len(res["graph_over_twin_runs"]) == 1
     assert res["mujoco_run"]["final_gap_rad"] < 1e-6         # MuJoCo ran the same steps as ours
+    from sprbm_control.interface import has_compiled_step
     from sprbm_control.registry import controller_class, names
-    want = {n for n in names() if controller_class(n).compiled_kind is not None or controller_class(n).family}
+    want = {n for n in names() if has_compiled_step(controller_class(n)) or controller_class(n).family}
     assert want <= set(res["controller_step_median_us"])
     assert all(v > 0 for v in res["controller_step_median_us"].values())
     assert 0 < res["montecarlo_parallel_efficiency"] <= 1.5

@@ -118,8 +118,9 @@ def test_loop_gain_at_flexion(model):
 @pytest.mark.parametrize("name", ["rft", "rpd", "cft", "cft-paper", "cft-paper-free", "dft", "dft-paper",
                                   "dft-paper-whole"])
 def test_compiled_loop_equals_the_python_loop(model, name):
-    """closed_loop.py runs the same kernels as runner.control_step without Python between them:
-    both loops must give the same run (DFT up to its divergence)."""
+    """closed_loop.closed_loop compiled (the controller's compiled step behind a function pointer)
+    and the same function run by Python (its step() from Python): the same run (DFT up to its
+    divergence)."""
     sc = Scenario(duration=0.2)
     a = run(name, sc, model)                    # compiled
     b = run(name, sc, model, compiled=False)    # the reference loop

@@ -136,7 +136,7 @@ def _bus_law_reference(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam, delta,
 def test_compiled_bus_law_against_the_numpy_reference():
     """bus_law_into (allocation-free, used by the compiled loop and the bus node) equals Eq. (45)
     written with numpy, over random states, including errors below lambda_sig."""
-    from sprbm_control.bus import BusGains, bus_law
+    from sprbm_control.bus import BusDesired, BusGains, BusLaw, BusLawState, bus_law
     rng = np.random.default_rng(7)
     g = BusGains()
     J = np.diag([1.2, 1.1, 0.8]) + 0.05
@@ -152,9 +152,11 @@ def test_compiled_bus_law_against_the_numpy_reference():
                     rng.standard_normal(3), rng.standard_normal(3), np.zeros(3), rng.standard_normal(3),
                     rng.standard_normal(3))
             ref = _bus_law_reference(*args)
-            assert np.abs(bus_law(*args) - ref).max() < 1e-10 * max(1.0, np.abs(ref).max())
+            law = BusLaw(*args[:9])
+            assert np.abs(bus_law(law, BusLawState(*args[9:13]), BusDesired(*args[13:])) - ref).max() < \
+                1e-10 * max(1.0, np.abs(ref).max())
     with pytest.raises(ValueError, match="180 deg"):
-        bus_law(*args[:10], np.diag([1.0, -1.0, -1.0]), *args[11:13], np.eye(3), *args[14:])
+        bus_law(law, BusLawState(args[9], np.diag([1.0, -1.0, -1.0]), *args[11:13]), BusDesired(np.eye(3), *args[14:]))
 
 
 def test_allocation_without_and_with_failures(model, flexion):

@@ -86,7 +86,8 @@ def test_a_core_built_from_its_announced_parameters_alone(model, monkeypatch):
     1e-12; its pass-1 twists equal the whole model's kinematics."""
     import sprbm_sim.model as sm
     from rclpy.serialization import deserialize_message, serialize_message
-    from sprbm_control.distributed import BusRootCore, JointCore, combine_torques_kernel, gains_row, motor_sources
+    from sprbm_control.allocation import allocate_into, allocation_data
+    from sprbm_control.distributed import BusRootCore, JointCore, gains_row
     from sprbm_control.nodes import parameters_message, subsystem_from_message
     from sprbm_interfaces.msg import SubsystemParameters
     ref = dict(np.load(REFERENCE))
@@ -98,7 +99,6 @@ def test_a_core_built_from_its_announced_parameters_alone(model, monkeypatch):
         lay, r = _reference_readings(model, c, ref)
         twists = ss.body_velocities(model, ref[f"c{c}_q"], ref[f"c{c}_v"])[0]
         cases.append((lay, r, twists))
-    parts_tables = motor_sources(nominal)
 
     def no_model_file(*_a, **_k):
         raise AssertionError("a joint core must not read the model file")
@@ -143,7 +143,7 @@ def test_a_core_built_from_its_announced_parameters_alone(model, monkeypatch):
         table = np.array([parts[j] for j in joints])
         assert np.abs(table - ref[f"c{c}_parts"]).max() < 1e-12
         u_M = np.zeros(7)
-        combine_torques_kernel(table, *parts_tables, np.array([n not in failed for n in model.cut_names]), u_M)
+        allocate_into(allocation_data("recursion", nominal, failed), np.zeros((5, 7)), 0, np.zeros(5), table, u_M)
         assert np.abs(u_M - ref[f"c{c}_u_M"]).max() < 1e-12 * max(1.0, np.abs(ref[f"c{c}_u_M"]).max())
         assert np.abs(ref[f"c{c}_u_M"]).max() > 0.1
     assert worst < 1e-12

@@ -57,3 +57,52 @@ def test_the_check_sees_a_missing_section(tmp_path):
     assert DOC.findall(text) == ["docs/none.md", "docs/model.md"]
     assert "coordinates" in _headings("docs/model.md")
     assert OUTSIDE.search("as in control-notes 6") and not OUTSIDE.search("docs/control-design.md")
+
+
+PATH_TOKEN = re.compile(r"(?<![\w./-])((?:[\w-]+/)+[\w.-]+\.(?:py|sh|yaml|md|png|msg|npz|txt))\b")
+PACKAGES = ("sprbm_sim", "sprbm_control", "sprbm_bringup", "sprbm_interfaces")
+
+
+def _resolves(token):
+    """Whether a path written in the docs names a file of the repository: from the top, from a
+    package's folder (sprbm_control/gains.py), or inside a package (controllers/dft.py)."""
+    candidates = [os.path.join(TOP, token)]
+    for pkg in PACKAGES:
+        candidates += [os.path.join(TOP, "src", pkg, token), os.path.join(TOP, "src", pkg, pkg, token)]
+    return any(os.path.exists(c) for c in candidates)
+
+
+def _doc_files():
+    yield os.path.join(TOP, "README.md")
+    for f in sorted(os.listdir(os.path.join(TOP, "docs"))):
+        if f.endswith(".md"):
+            yield os.path.join(TOP, "docs", f)
+
+
+def test_every_path_named_in_the_docs_exists():
+    """A file path written in README.md or docs/ (src/..., sprbm_control/gains.py,
+    controllers/dft.py, tools/bench.py) names a file that exists; out/ and other run outputs are
+    not files of the repository and are skipped."""
+    missing = []
+    for path in _doc_files():
+        text = open(path).read()
+        for token in set(PATH_TOKEN.findall(text)):
+            first = token.split("/")[0]
+            if first in ("out", "install", "build", "log") or first.isupper() or "<" in token or "*" in token:
+                continue                        # run outputs and placeholders (DIR/report.md)
+            if not _resolves(token):
+                missing.append(f"{os.path.relpath(path, TOP)}: {token}")
+    assert not missing, "\n".join(sorted(missing))
+
+
+def test_every_make_target_in_the_readme_exists():
+    makefile = open(os.path.join(TOP, "Makefile")).read()
+    targets = set(re.findall(r"^([\w-]+):", makefile, re.M))
+    # `make x` in the text, and make x at the start of a line of a code block
+    named = set(re.findall(r"(?:`|^)make ([a-z][\w-]*)", open(os.path.join(TOP, "README.md")).read(), re.M))
+    assert named and not named - targets, f"targets the README names and the Makefile lacks: {sorted(named - targets)}"
+
+
+def test_the_path_check_sees_a_missing_file():
+    assert PATH_TOKEN.findall("see sprbm_control/dft.py and docs/model.md") == ["sprbm_control/dft.py", "docs/model.md"]
+    assert not _resolves("sprbm_control/dft.py") and _resolves("controllers/dft.py") and _resolves("docs/model.md")

@@ -19,19 +19,21 @@ def test_jpd_is_registered_and_centralized():
 def test_jpd_law_at_one_state(model, flexion):
     """u_I = Mr_II (q_d'' - K_P x1 - K_D x2) + Mr_Ib q_b,d'' + F_I at a state with errors, against
     the reduced model's terms taken from the plant (the true model scaled like the nominal one)."""
-    from sprbm_control.interface import Desired, Measurement
+    from helpers import controller_step, step_input_of
+    from sprbm_sim.topology import topology
     nominal = ss.load_model(scale=5 / 6)
     ctrl = make_controller("jpd", nominal)
     rng = np.random.default_rng(2)
     plant = ss.Plant(nominal, flexion, 0.05 * rng.standard_normal(11))
     q, v = plant.q, plant.v
     qd, vd, ad = q.copy(), v.copy(), 0.1 * rng.standard_normal(nominal.nv)
-    iq = [nominal.q_idx[nominal.body(j)] for j in ("1", "11", "21", "31", "12B")]
-    iv = [nominal.v_idx[nominal.body(j)] for j in ("1", "11", "21", "31", "12B")]
+    joints = topology(nominal).joints
+    iq = [nominal.q_idx[nominal.body(j)] for j in joints]
+    iv = [nominal.v_idx[nominal.body(j)] for j in joints]
     qd[iq] -= 0.01
     vd[iv] += 0.02
-    u = ctrl.update(Measurement(0, 0.0, q, v, np.zeros((3, 6))), Desired(qd, vd, ad))
-    d = plant.data                                   # Mr, F of the plant's own evaluation at (q, v)
+    u = controller_step(ctrl, step_input_of(nominal, q=q, v=v, des_q=qd, des_v=vd, des_a=ad)).u_I
+    d = plant.ws                                     # Mr, F of the plant's own evaluation at (q, v)
     a = ad[iv] - 100.0 * 0.01 - 20.0 * (-0.02)
     expect = d.Mr[6:, 6:] @ a + d.Mr[6:, :6] @ ad[:6] + d.F[6:]
     assert np.abs(u - expect).max() < 1e-9 * np.abs(expect).max()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import sprbm_sim as ss
-from sprbm_control.interface import Desired, Measurement
+from helpers import controller_step, step_input_of
 from sprbm_control.reduced import ReducedModel
 from sprbm_control.registry import make_controller
 from sprbm_sim.topology import topology
@@ -49,7 +49,6 @@ def state(model):
     and size on both sides of lambda_sig, random speeds; the nominal model at 5/6 mass."""
     from sprbm_control.trajectory import DesiredTrajectory
     from sprbm_sim.scenario import Scenario
-    from sprbm_sim.sensors import SensorLayout
     rng = np.random.default_rng(21)
     traj = DesiredTrajectory(model, Scenario(duration=3.0))
     k = 1500
@@ -62,13 +61,12 @@ def state(model):
     qd = plant.q.copy()
     qd[iq] += np.array([2e-3, -4e-4, 3e-2, -1e-2, 5e-3])      # x1 = q - qd
     des_j = np.stack([qd[iq], traj.v[k][iv], traj.a[k][iv]], axis=1)
-    des = Desired(qd, traj.v[k], traj.a[k], des_j)
-    meas = Measurement(k, k * 1e-3, plant.q, plant.v, plant.cut_wrenches(), plant.cut_angles(),
-                       readings=SensorLayout(model).read(plant))
+    u_b = rng.standard_normal(6)
+    inp = step_input_of(model, plant, k, qd, traj.v[k], traj.a[k], des_j, u_b)
     x1 = plant.q[iq] - qd[iq]
     x2 = plant.v[iv] - traj.v[k][iv]
     nominal = ss.load_model(scale=5 / 6)
-    return dict(meas=meas, des=des, x1=x1, x2=x2, qdd=traj.a[k][iv], nominal=nominal, u_b=rng.standard_normal(6),
+    return dict(inp=inp, x1=x1, x2=x2, qdd=traj.a[k][iv], nominal=nominal, u_b=u_b,
                 terms=ReducedModel(nominal).terms(plant.q, plant.v), iv=iv)
 
 
@@ -80,7 +78,7 @@ def test_the_state_exercises_both_branches_of_f_ds(state):
 def test_cft_paper_is_eq_47_as_printed(state):
     Mr, F, _ = state["terms"]
     u_hand = Mr[6:, 6:] @ bracket_printed(state["x1"], state["x2"], state["qdd"]) + F[6:]
-    u = make_controller("cft-paper", state["nominal"]).update(state["meas"], state["des"], state["u_b"])
+    u = controller_step(make_controller("cft-paper", state["nominal"]), state["inp"]).u_I
     assert np.abs(u - u_hand).max() < 1e-12 * max(1.0, np.abs(u_hand).max())
 
 
@@ -90,7 +88,7 @@ def test_cft_paper_free_reads_m_theta10_as_the_free_floating_inertia(state):
     M_free = MII - MIb @ np.linalg.solve(Mbb, MbI)
     F_free = F[6:] - MIb @ np.linalg.solve(Mbb, F[:6])
     u_hand = M_free @ bracket_printed(state["x1"], state["x2"], state["qdd"]) + F_free
-    u = make_controller("cft-paper-free", state["nominal"]).update(state["meas"], state["des"], state["u_b"])
+    u = controller_step(make_controller("cft-paper-free", state["nominal"]), state["inp"]).u_I
     assert np.abs(u - u_hand).max() < 1e-10 * max(1.0, np.abs(u_hand).max())
 
 
@@ -100,12 +98,12 @@ def test_fair_cft_gives_the_commanded_accelerations_with_this_steps_bus_wrench(m
     printed Eq. 47, which leaves the bus's recoil in d_theta1, does not)."""
     from sprbm_control.allocation import Allocator
     x1, x2, qdd, u_b = state["x1"], state["x2"], state["qdd"], state["u_b"]
-    meas = state["meas"]
+    inp = state["inp"]
     a_cmd = bracket_eq32(x1, x2, qdd)
-    plant = ss.Plant(model, meas.q, meas.v[model.independent_v])
+    plant = ss.Plant(model, inp.q, inp.v[model.independent_v])
     for name, exact in (("cft", True), ("cft-paper", False)):
-        u_I = make_controller(name, model).update(meas, state["des"], u_b)
-        plant.u_M, plant.bus_wrench = Allocator(model).allocate(meas.q, u_I), u_b
+        u_I = controller_step(make_controller(name, model), inp).u_I
+        plant.u_M, plant.bus_wrench = Allocator(model).allocate(inp.q, u_I), u_b
         a = plant.evaluate()[6:]
         target = a_cmd if exact else bracket_printed(x1, x2, qdd)
         if exact:
@@ -119,14 +117,14 @@ def test_dft_paper_is_eq_49_at_the_measured_state(state, name, whole):
     """u*_i = M_theta10,ii (bracket)_i + F*_i, F*_i the part of F_t,theta1,i due to joint i's own
     speed (dft-paper) or the whole entry (dft-paper-whole)."""
     Mr, F, G = state["terms"]
-    meas = state["meas"]
+    inp = state["inp"]
     red = ReducedModel(state["nominal"])
-    qI = meas.v[state["nominal"].independent_v]
+    qI = inp.v[state["nominal"].independent_v]
     F_star = np.empty(5)
     for i in range(5):
-        F_star[i] = F[6 + i] if whole else red.terms(meas.q, G[:, 6 + i] * qI[6 + i])[1][6 + i]
+        F_star[i] = F[6 + i] if whole else red.terms(inp.q, G[:, 6 + i] * qI[6 + i])[1][6 + i]
     u_hand = np.diag(Mr)[6:] * bracket_printed(state["x1"], state["x2"], state["qdd"]) + F_star
-    u = make_controller(name, state["nominal"]).update(meas, state["des"])
+    u = controller_step(make_controller(name, state["nominal"]), inp).u_I
     assert np.abs(u - u_hand).max() < 1e-12 * max(1.0, np.abs(u_hand).max())
     if not whole:   # the two readings differ at this state
         assert np.abs(F_star - F[6:]).max() > 1e-6
@@ -138,7 +136,7 @@ def test_paper_recursive_laws_as_printed(state, name):
     with + I_q0 q_d'' (rpd-paper) or + q_d''^rd (rpd-paper-rd), at the recursion's own I_q0,
     F_Tx and q_d''^rd of each joint."""
     ctrl = make_controller(name, state["nominal"])
-    u = ctrl.update(state["meas"], state["des"])
+    u = controller_step(ctrl, state["inp"]).u_I
     x1, x2, qdd = state["x1"], state["x2"], state["qdd"]
     b = bracket_eq32(x1, x2, qdd)
     for i in range(5):

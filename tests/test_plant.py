@@ -54,7 +54,7 @@ def test_cut_wrench_reading_contains_the_motor_torque(model, ext1):
     # the constraint part satisfies M v' + F_t = tau + J^T lambda
     lam = plant.constraint_multipliers()
     ws = plant.ws
-    assert np.allclose(ws["M"] @ ws["vdot"] + ws["h"], ws["tau"] + ws["J"].T @ lam, atol=1e-10)
+    assert np.allclose(ws.M @ ws.vdot + ws.h, ws.tau + ws.J.T @ lam, atol=1e-10)
 
 
 def test_failures_are_reported_with_time_and_reason(model, ext1, flexion):
@@ -83,8 +83,8 @@ def test_fast_sensor_kernels_match_the_reference_path(model, flexion):
     ref = [ss.joint_angle(model, plant.q, c) for c in model.cut_names]
     assert np.allclose(plant.cut_angles(), ref, atol=1e-12)
     ws = plant.ws
-    b = ws["M"] @ ws["vdot"] + ws["h"] - ws["tau"]
-    lam_ref = np.linalg.lstsq(ws["J"].T, b, rcond=1e-10)[0]
+    b = ws.M @ ws.vdot + ws.h - ws.tau
+    lam_ref = np.linalg.lstsq(ws.J.T, b, rcond=1e-10)[0]
     assert np.allclose(plant.constraint_multipliers(), lam_ref, atol=1e-10)
     from sprbm_control.allocation import G_IM
     assert np.allclose(plant.independent_forces(U_INTERNAL), G_IM(model, plant.q) @ U_INTERNAL, atol=1e-12)
@@ -154,10 +154,10 @@ def test_sigma_min_and_multipliers_along_a_run(model, ext1):
     for _ in range(30):
         plant.step(1e-3, u_M=U_INTERNAL)
         ws = plant.ws
-        JD = ws["J"][:, model.dependent_v]
+        JD = ws.J[:, model.dependent_v]
         assert abs(plant.sigma_min - np.linalg.svd(JD, compute_uv=False)[-1]) < 1e-10
-        b = ws["M"] @ ws["vdot"] + ws["h"] - ws["tau"]
-        lam_ref = np.linalg.lstsq(ws["J"].T, b, rcond=1e-10)[0]
+        b = ws.M @ ws.vdot + ws.h - ws.tau
+        lam_ref = np.linalg.lstsq(ws.J.T, b, rcond=1e-10)[0]
         assert np.allclose(plant.constraint_multipliers(), lam_ref, atol=1e-12)
 
 

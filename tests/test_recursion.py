@@ -53,27 +53,27 @@ def test_fused_step_equals_the_per_process_cores(model):
     """The offline runner's one-call recursion (the five subsystems' own data stacked) and the
     graph's per-process cores (same kernels, same order) give the same motor torques, for both
     laws and with a failed C motor."""
+    from helpers import controller_step, step_input_of
     from sprbm_control.controllers.recursive import BusRootedRecursiveController
-    from sprbm_control.interface import Desired, Measurement
-    from sprbm_sim.sensors import SensorLayout
+    from sprbm_control.distributed import combine_torques
+    from sprbm_sim.topology import topology
     rng = np.random.default_rng(31)
     nominal = ss.load_model(scale=5 / 6)
+    joints = topology(model).joints
     q = ss.table2_state(model, "flexion")
     plant = ss.Plant(model, q, 0.02 * rng.standard_normal(11))
     plant.step(1e-3, u_M=0.01 * rng.standard_normal(7))
-    meas = Measurement(1, 1e-3, plant.q, plant.v, plant.cut_wrenches(), plant.cut_angles(),
-                       readings=SensorLayout(model).read(plant))
-    des = Desired(q, np.zeros(25), np.zeros(25), 0.1 * rng.standard_normal((5, 3)))
-    u_b = 0.01 * rng.standard_normal(6)
+    inp = step_input_of(model, plant, 1, q, np.zeros(25), np.zeros(25), 0.1 * rng.standard_normal((5, 3)),
+                        0.01 * rng.standard_normal(6))
     for law, failed in (("ft", ()), ("pd", ()), ("ft", ("C2",))):
         a = BusRootedRecursiveController(nominal, law, failed, fused=True)
         b = BusRootedRecursiveController(nominal, law, failed, fused=False)
-        a.update(meas, des, u_b)
-        b.update(meas, des, u_b)
-        assert np.abs(a.motor_torques - b.motor_torques).max() < 1e-12
-        assert np.abs(a.motor_torques).max() > 1e-4
+        pa, pb = controller_step(a, inp).parts, controller_step(b, inp).parts
+        assert np.abs(pa - pb).max() < 1e-12
+        u_a = combine_torques(nominal, dict(zip(joints, pa)), failed)
+        assert np.abs(u_a).max() > 1e-4
         if failed:
-            assert a.motor_torques[model.motors.index("C2")] == 0.0
+            assert u_a[model.motors.index("C2")] == 0.0
 
 
 def test_a_backward_pass_needs_every_childs_message(model):
@@ -94,22 +94,19 @@ def test_a_backward_pass_needs_every_childs_message(model):
 def _bus_rooted_prediction(model, plant, qdd_true):
     """What the bus-rooted passes (rft/rpd's fused kernel) predict at the plant's state when each
     joint is commanded its true acceleration: (u_M, the bus's acceleration [omega'; v'] body)."""
+    from helpers import controller_step, step_input_of
     from sprbm_control.controllers.recursive import RPD
-    from sprbm_control.interface import Desired, Measurement
-    from sprbm_sim.sensors import SensorLayout
+    from sprbm_control.distributed import combine_torques
     from sprbm_sim.topology import topology
     joints = topology(model).joints
     iq = [model.q_idx[model.body(j)] for j in joints]
     iv = [model.v_idx[model.body(j)] for j in joints]
     ctrl = RPD(model)                       # x1 = x2 = 0 below: the law commands q_d'' exactly
-    r = SensorLayout(model).read(plant)
     des = np.stack([plant.q[iq], plant.v[iv], qdd_true[iv]], axis=1)
-    meas = Measurement(0, 0.0, plant.q, plant.v, plant.cut_wrenches(), plant.cut_angles(), readings=r)
-    ctrl.update(meas, Desired(plant.q, plant.v, qdd_true, des), plant.bus_wrench)
-    w = ctrl.workspace
-    passive = [i for i, a in enumerate(ctrl.stack.active) if not a][0]
-    u_C = ctrl.parts[passive, 0]
-    return ctrl.motor_torques, w.b6[5] + u_C * w.b6[6]
+    parts = controller_step(ctrl, step_input_of(model, plant, 0, plant.q, plant.v, qdd_true, des, plant.bus_wrench)).parts
+    root = ctrl.data.ws.root
+    u_C = parts[joints.index(topology(model).passive[0]), 0]
+    return combine_torques(model, dict(zip(joints, parts))), root.a0 + u_C * root.a1
 
 
 def test_bus_rooted_passes_predict_the_constrained_dynamics(model, pin_tree):
@@ -130,7 +127,7 @@ def test_bus_rooted_passes_predict_the_constrained_dynamics(model, pin_tree):
         plant.u_M, plant.bus_wrench = u_M, rng.standard_normal(6)
         plant.evaluate()
         qdd = plant.vdot
-        d = plant.data
+        d = plant.ws
         res = d.G.T @ (pin_tree.mass_matrix(plant.q) @ qdd + pin_tree.bias(plant.q, plant.v) - d.tau)
         assert np.abs(res).max() < 1e-9
         u_pred, a_bus = _bus_rooted_prediction(model, plant, qdd)

@@ -93,16 +93,17 @@ def bench_paper_runs(model, duration, repeats=3):
     # their cost per step is measured over as many steps at their stable rate
     fast = Scenario(duration=duration / 10, dt=sc.dt / 10)
     desired_trajectory(model, fast)
+    from sprbm_control.interface import has_compiled_step
     from sprbm_control.registry import controller_class, names
-    # every registered controller with a branch of the compiled loop (the others run the Python
-    # reference loop, whose cost is the interpreter's)
+    # every registered controller with a compiled step (the others run the loop in Python, whose
+    # cost is the interpreter's)
     # and the paper's recursions, which run in Python over the whole model (1 s: they diverge
     # on the free bus at 1.2-2.1 s)
     short = Scenario(duration=min(duration, 1.0), dt=sc.dt)
-    chosen = [n for n in names() if controller_class(n).compiled_kind is not None or controller_class(n).family is not None]
+    chosen = [n for n in names() if has_compiled_step(controller_class(n)) or controller_class(n).family is not None]
     kinds = {}
     for name in chosen:
-        compiled = controller_class(name).compiled_kind is not None
+        compiled = has_compiled_step(controller_class(name))
         kinds[name] = fast if name.startswith("dft") else sc if compiled else short
         run(name, Scenario(duration=0.01, dt=kinds[name].dt), model)      # warm-up
     # `repeats` rounds over every controller (a slow spell of the machine hits all of them

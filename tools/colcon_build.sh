@@ -9,7 +9,7 @@ set -euo pipefail
 [ $# = 1 ] || { echo "usage: tools/colcon_build.sh WORKSPACE_DIR" >&2; exit 2; }
 top=$(cd "$(dirname "$0")/.." && pwd)
 venv="$top/.venv"
-[ -x "$venv/bin/colcon" ] || { echo "colcon_build.sh: error: no colcon in $venv (run make setup)" >&2; exit 2; }
+[ -x "$venv/bin/colcon" ] || { echo "colcon_build.sh: error: no colcon in $venv (run make test-setup)" >&2; exit 2; }
 source "$top/tools/wheels_env.sh"
 mkdir -p "$1"
 cd "$1"

@@ -24,7 +24,13 @@ import uuid
 TOP = os.path.abspath(os.path.join(os.path.dirname(__file__), ".."))
 SCRIPT = os.path.join(TOP, "src", "sprbm_bringup", "scripts", "start_graph.sh")
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-JOINTS = ("1", "11", "21", "31", "12B")
+def _joints():
+    import sprbm_sim as ss
+    from sprbm_sim.topology import topology
+    return topology(ss.load_model()).joints
+
+
+JOINTS = _joints()
 PROCS = ["simulator"] + [f"joint_controller_{j}" for j in JOINTS] + ["bus_controller", "allocator", "recorder"]
 
 

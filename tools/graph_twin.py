@@ -75,9 +75,8 @@ def install():
     _after_init(nodes.JointControllerNode, joint)
     _after_init(nodes.BusControllerNode, bus)
     _after_init(nodes.CentralizedControllerNode, centralized)
-    # the allocator's kernels are module functions, called from its update()
-    first_result(nodes, "combine_torques_kernel")
-    first_result(allocation, "allocate_kernel", "allocate_from_table")
+    # the allocator's kernel is a module function, looked up by its update()
+    first_result(allocation, "allocate_into")
 
 
 def node_main(kind, argv):

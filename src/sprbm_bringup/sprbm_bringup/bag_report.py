@@ -64,11 +64,12 @@ def load_run(path, controller="rft", config=None):
     joints = topology(model).joints
     iq = [model.q_idx[model.body(j)] for j in joints]
     iv = [model.v_idx[model.body(j)] for j in joints]
-    n = len(steps)
-    x1, x2, u_M, bus = np.zeros((n, 5)), np.zeros((n, 5)), np.full((n, 7), np.nan), np.zeros((n, 6))
+    n, nj, nm = len(steps), len(joints), len(model.motors)
+    x1, x2, u_M, bus = np.zeros((n, nj)), np.zeros((n, nj)), np.full((n, nm), np.nan), np.zeros((n, 6))
     Q = np.array([mech[k].q for k in steps])
     from sprbm_control.allocation import G_IM
-    u_I = np.full((n, 5), np.nan)
+    u_I = np.full((n, nj), np.nan)
+    data = model.create_data()
     A_ed = traj.bus_many(np.array(steps) * dt)[0]
     for r, k in enumerate(steps):
         q, v = np.array(mech[k].q), np.array(mech[k].v)
@@ -78,7 +79,7 @@ def load_run(path, controller="rft", config=None):
         bus[r, 3:] = attitude_error(A_ed[r], quat_to_rot(q[3:7]))[0]
         if k in tau:
             u_M[r] = tau[k].torque
-            u_I[r] = G_IM(model, q) @ u_M[r]
+            u_I[r] = G_IM(model, q, data=data) @ u_M[r]
     res = RunResult(controller, sc, np.array(steps) * dt, x1, x2, u_I, u_M, np.zeros((n, 6)), bus, np.zeros(n), Q)
     return res, counts, traj
 

@@ -1,20 +1,22 @@
-"""The offline closed loop of runner.run as one compiled function (docs/performance.md).
+"""The closed loop of Section V, one control step after another (docs/performance.md):
 
-The same step as runner.control_step and the node graph, and the same kernels: sensors
-(plant.sensor_wrenches_kernel, closure.cut_angles_kernel, then sensors.gather_readings_kernel:
-each subsystem's own readings and the bus's navigation state, what the simulator publishes), the
-bus law (bus.bus_law_into, Eqs. 44-45), the joint controller (bus_rooted.fused_bus_rooted_kernel
-for rft/rpd on the subsystems' stacked own data, and the kernels of controllers/dft.py and
-controllers/cft.py), the allocation (distributed.combine_torques_kernel,
-allocation.allocate_from_table, allocation.allocate_kernel, Eq. 5) and the
-plant's RK4 step (plant.rk4_kernel). What it removes is Python between them: about 0.3 ms per
-step. runner.run uses it for every controller it knows; the Python loop stays the reference
-(tests/test_closed_loop.py checks the two agree) and serves custom controller objects and the
-bus-held diagnostic plant.
+  plant state -> sensors (each subsystem's own readings, the bus's navigation state, the F/T
+  readings with the inputs held over the last step, sensor noise) -> bus law (44)-(45) -> the
+  controller's step (interface.StepInput -> StepOutput) -> allocation (5), by the controller's
+  declaration (allocation.allocate_into) -> the plant's RK4 step with u_M and u_b held.
 
-Timing inside the loop: the controller's share of each step (joint controller + allocation, as
-runner.control_step measures it) is read from the CPU's time-stamp counter and converted to seconds
-with the run's own wall clock.
+It is one function, closed_loop(step, cdata, lp), written once: numba compiles it for a
+controller with a compiled step (step(cdata, inp, out) passed as a first-class function of the
+one signature interface.step_signature, so the loop names no controller and reads none of its
+internals; one compiled loop per type of controller data, cached on disk), and Python runs the
+same function for a controller written in Python (step = the controller's own step method), the
+reference the tests hold the compiled loop to. Every piece of work in it is a kernel the node
+graph calls too: the simulator's sensors and RK4, the bus node's law, the controllers' steps,
+the allocator's allocate_into. runner.run builds the loop's data (Loop) and calls it in chunks,
+reporting progress between them.
+
+Timing inside the loop: the controller's share of each step (its step and the allocation) is
+read from the CPU's time-stamp counter and converted to seconds with the run's own wall clock.
 """
 from __future__ import annotations
 
@@ -23,110 +25,75 @@ from typing import NamedTuple
 
 import numpy as np
 
-from sprbm_control.allocation import G_IM_kernel, allocate_from_table, allocate_kernel
-from sprbm_control.bus import BUS_SCRATCH_SHAPE, bus_law_into
-from sprbm_control.controllers.cft import SCRATCH_SHAPE as CFT_SCRATCH, cft_kernel
-from sprbm_control.controllers.dft import dft_coupled_kernel, dft_law_kernel
-from sprbm_control.distributed import combine_torques_kernel
-from sprbm_control.laws import ft_acceleration_table
-from sprbm_control.bus_rooted import fused_bus_rooted_kernel
+from sprbm_control.allocation import MEASURED, RECURSION, G_IM_kernel, allocate_into
+from sprbm_control.bus import BusLawState, bus_law_into, bus_scratch
+from sprbm_control.interface import StepInput, StepOutput, step_signature
 from sprbm_sim._jit import cycle_counter, njit
 from sprbm_sim.closure import cut_angles_kernel
 from sprbm_sim.fastmath import quat_rot_into
-from sprbm_sim.plant import generalized_force, reduced_terms_kernel, rk4_kernel, sensor_wrenches_kernel
-from sprbm_sim.sensors import add_noise_kernel, gather_readings_kernel, layout_of
+from sprbm_sim.plant import PlantInputs, generalized_force, rk4_kernel, sensor_wrenches_kernel
+from sprbm_sim.sensors import add_noise_kernel, gather_readings_kernel
 
-RECURSIVE, CENTRALIZED, DECENTRALIZED, DECENTRALIZED_COUPLED = 0, 1, 2, 3
-# the branch of each built-in controller (its class's compiled_kind); any other runs the Python loop
-BRANCHES = {"recursive": RECURSIVE, "centralized": CENTRALIZED, "decentralized": DECENTRALIZED,
-            "decentralized_coupled": DECENTRALIZED_COUPLED}
 # end codes: 0 ran to the end; 1 divergence bound; 2 the plant stopped (sim status); 3 allocation
 END_OK, END_DIVERGED, END_PLANT, END_ALLOCATION = 0, 1, 2, 3
 
 
-class RecursiveArgs(NamedTuple):
-    """The bus-rooted controller's data (controllers.BusRootedRecursiveController)."""
-    st: tuple                   # the subsystems' Stack
-    law_pd: np.ndarray
-    gains: np.ndarray           # (5, 7) each joint's law row; the finite-time rows for CFT/DFT
-    motor_w: np.ndarray
-    I_b: np.ndarray
-    ws: tuple                   # FusedWorkspace
-    parts: np.ndarray
-    motor_part: np.ndarray
-    motor_cut: np.ndarray
-    alive_cuts: np.ndarray
-
-
-class ScheduleArgs(NamedTuple):
-    """The DFT's schedule (controllers.dft: M_ii, c) and its allocation table's pseudoinverse P."""
-    M_ii: np.ndarray
-    c: np.ndarray
-    P: np.ndarray
-
-
 class LoopSpec(NamedTuple):
-    kind: int                   # RECURSIVE, CENTRALIZED, DECENTRALIZED or DECENTRALIZED_COUPLED
-    n: int                      # steps 0..n
+    k0: int                     # this call's first step
+    k1: int                     # ... and its last (a run goes in chunks: progress between them)
+    n: int                      # the run's last step (no RK4 step after it)
     dt: float
     iq: np.ndarray              # the independent joints' coordinates, for the records
     iv: np.ndarray
     max_angle: float            # the divergence bounds (runner.DIVERGED_ANGLE, DIVERGED_TORQUE)
     max_torque: float
+    bus_held: bool              # the diagnostic plant whose bus follows its desired motion
 
 
 class PlantArgs(NamedTuple):
-    """The plant (true model): its kernel data, closure tables, motor map, state and PlantData."""
-    kd: tuple
-    support: np.ndarray
-    ind: np.ndarray
-    dep: np.ndarray
-    motor_v: np.ndarray
-    motor_c: np.ndarray
+    """The true plant: its model's side (PlantModel), its workspace and its state (in place)."""
+    pm: tuple
+    d: tuple
     q: np.ndarray
     vI: np.ndarray
-    d: tuple
 
 
 class DesiredArgs(NamedTuple):
-    """The desired motion at every step, and the disturbance at k, k + dt/2, k + dt."""
-    q: np.ndarray
-    v: np.ndarray
-    a: np.ndarray
-    A_ed: np.ndarray            # the bus's desired attitude, angular velocity and acceleration,
-    Om_d: np.ndarray            # position, velocity and acceleration (DesiredTrajectory.bus_table)
-    Om_dd: np.ndarray
-    r_d: np.ndarray
-    V_d: np.ndarray
-    V_dd: np.ndarray
-    dist: np.ndarray
-    joints: np.ndarray          # (n + 1, 5, 3) each joint's (theta, theta', theta'')
+    """The desired motion at every step, the disturbance and the bus-held plant's bus
+    accelerations at each step's start, middle and end."""
+    q: np.ndarray               # (n + 1, nq)
+    v: np.ndarray               # (n + 1, nv)
+    a: np.ndarray               # (n + 1, nv) (bus entries: its desired q_b')
+    joints: np.ndarray          # (n + 1, nj, 3) each joint's (theta, theta', theta'')
+    bus: tuple                  # (A_ed, Omega_d, Omega_d', r_d, V_d, V_d') per step (DesiredTrajectory.bus_table)
+    dist: np.ndarray            # (n + 1, 3, 6)
+    a_bus: np.ndarray           # (n + 1, 3, 6)
 
 
-class BusLawArgs(NamedTuple):
-    """Eqs. (44)-(45) with the nominal bus (bus.BusController)."""
-    m_b0: float
-    J_b0: np.ndarray
-    M_b: np.ndarray
-    K_b1: np.ndarray
-    K_b2: np.ndarray
-    beta_b: np.ndarray
-    gamma_b: float
-    lam_sig: float
-    delta_sig: float
+class SensorArgs(NamedTuple):
+    lay: tuple                  # sensors.ReadingLayout
+    rd: tuple                   # sensors.SensorReadings, filled every step
+    noise: tuple                # sensors.SensorNoise
 
 
-class ControllerArgs(NamedTuple):
-    """The joint controller on the nominal model: the recursive branch's data, the DFT's
-    schedule, the reduced model of CFT and the coupled DFT, the working motors."""
-    kd: tuple
-    rec: tuple
-    sch: tuple
-    support: np.ndarray
-    d: tuple
-    alive_motors: np.ndarray
-    cft_bus: int                # CFT: how the bus enters (controllers.cft: BUS_IGNORED, BUS_FREE, BUS_WRENCH)
-    dft_whole: bool             # dft-paper-whole: F*_i the whole i-th entry of F_t (controllers.dft)
+class Work(NamedTuple):
+    """The loop's per-step arrays."""
+    ft: np.ndarray              # (nc, 6) the F/T readings (true)
+    angles: np.ndarray          # (nc,) the cut angles (true)
+    q_m: np.ndarray             # the whole state, F/T readings and cut angles as measured (noise)
+    v_m: np.ndarray
+    ft_m: np.ndarray
+    angles_m: np.ndarray
+    u_b: np.ndarray             # (6,) this step's bus wrench
+    A_eb: np.ndarray            # (3, 3) the measured bus attitude
+    wb: tuple                   # bus.BusScratch: the bus law's scratch (its x1 is Eq. 44's error)
+    out: tuple                  # interface.StepOutput
+    u_M: np.ndarray             # (n_motors,) this step's motor torques (the last step's until allocated)
+    A: np.ndarray               # (nj, n_motors) G_IM at the state (allocation "measured")
+    tau: np.ndarray             # (nv,) the motors' generalized force (u_I of "recursion")
+    zero6: np.ndarray           # (6,) zeros (no bus wrench in tau)
+    status: np.ndarray          # (3,) int: end code, last step, plant status
+    fstatus: np.ndarray         # (2,) the plant's closure residual and sigma_min at a stop
 
 
 class Records(NamedTuple):
@@ -142,183 +109,15 @@ class Records(NamedTuple):
     cycles: np.ndarray
 
 
-@njit
-def closed_loop_kernel(spec, plant, des, bus, lay, rd, noise, ctrl, out):
-    """Runs steps 0..n; returns (end code, last step, plant status, residual, sigma_min). lay, rd:
-    where each subsystem's reading comes from, and the readings' buffers; noise: the sensors'
-    SensorNoise (sprbm_sim.sensors), also on the whole state that a centralized controller reads."""
-    kind, n, dt, iq, iv, max_angle, max_torque = spec
-    kd, support, ind, dep, motor_v, motor_c, q, vI, d = plant
-    des_q, des_v, des_a, A_ed, Om_d, Om_dd, r_d, V_d, V_dd, dist, des_j = des
-    m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig = bus
-    kdn, rec, sch, supn, dn, alive_motors, cft_bus, dft_whole = ctrl
-    x1_rec, x2_rec, uI_rec, uM_rec, ub_rec, bus_err, q_rec, v_rec, ctrl_cycles = out
-    nc = kd.cut_a.shape[0]
-    nm = motor_v.shape[0]
-    nj = iq.shape[0]
-    ft = np.zeros((nc, 6))
-    angles = np.zeros(nc)
-    u_M = np.zeros(nm)
-    u_I = np.zeros(nj)
-    tau = np.zeros(d.v.shape[0])
-    zero6 = np.zeros(6)
-    x1 = np.zeros(nj)
-    x2 = np.zeros(nj)
-    ex1, ex2, eqd, rate = np.zeros(nj), np.zeros(nj), np.zeros(nj), np.zeros(nj)
-    qdd = np.zeros(nj)
-    a_cmd = np.zeros(nj)
-    A = np.zeros((nj, nm))
-    A_eb = np.zeros((3, 3))
-    u_b = np.zeros(6)
-    cft_s = np.zeros(CFT_SCRATCH)
-    qm, vm = q.copy(), d.v.copy()           # the measured whole state (with the encoders' noise)
-    wb = np.zeros(BUS_SCRATCH_SHAPE)        # bus_law_into's scratch; its row 0 is x1 = [r_e; Psi_e]
-    for k in range(n + 1):
-        v = d.v
-        # sensors: F/T at C1-C3 with the inputs held over the last step, the C-motor encoders,
-        # then each subsystem's own readings and the bus's navigation state
-        sensor_wrenches_kernel(kd, dep, motor_c, u_M, d, ft)
-        cut_angles_kernel(kd, d.R, angles, d.s3)
-        gather_readings_kernel(lay, q, v, angles, d.J_axis, ft, rd)
-        add_noise_kernel(lay, noise, k, rd)
-        quat_rot_into(rd.bus_q[3:7], A_eb)
-        if not bus_law_into(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig, rd.bus_q[:3], A_eb,
-                            rd.bus_v[:3], rd.bus_v[3:6], A_ed[k], Om_d[k], Om_dd[k], r_d[k], V_d[k], V_dd[k], u_b, wb):
-            raise ValueError("attitude error of 180 deg: Psi_e is undefined there")
-        c0 = cycle_counter()
-        for i in range(nj):
-            x1[i] = q[iq[i]] - des_q[k, iq[i]]
-            x2[i] = v[iv[i]] - des_v[k, iv[i]]
-            qdd[i] = des_a[k, iv[i]]
-        if kind == RECURSIVE:
-            fused_bus_rooted_kernel(rec.st, rec.law_pd, rec.gains, rd, des_j[k], rec.motor_w, u_b, rec.I_b, rec.ws,
-                                    rec.parts)
-            combine_torques_kernel(rec.parts, rec.motor_part, rec.motor_cut, rec.alive_cuts, u_M)
-            generalized_force(d.J_axis, motor_v, motor_c, u_M, zero6, zero6, tau)   # u_I = G_IM u_M
-            for i in range(nj):
-                acc = 0.0
-                for r in range(tau.shape[0]):
-                    acc += d.GT[6 + i, r] * tau[r]           # G^T by rows (dynamics_terms)
-                u_I[i] = acc
-        elif kind == DECENTRALIZED:
-            for i in range(nj):                  # each joint's own encoder
-                th_r = rd.q[rec.st.joint_q[i]]
-                rate[i] = rd.v[rec.st.joint_v[i]]
-                ex1[i] = th_r - des_j[k, i, 0]
-                ex2[i] = rate[i] - des_j[k, i, 1]
-                eqd[i] = des_j[k, i, 2]
-            dft_law_kernel(k, sch.M_ii, sch.c, rec.gains, ex1, ex2, eqd, rate, u_I)
-            allocate_from_table(sch.P, k, u_I, u_M)
-        else:
-            for r in range(q.shape[0]):
-                qm[r] = q[r] + (noise.q[k, r] if noise.on else 0.0)
-            for r in range(v.shape[0]):
-                vm[r] = v[r] + (noise.v[k, r] if noise.on else 0.0)
-            for i in range(nj):
-                ex1[i] = qm[iq[i]] - des_q[k, iq[i]]
-                ex2[i] = vm[iv[i]] - des_v[k, iv[i]]
-            ft_acceleration_table(ex1, ex2, qdd, rec.gains, a_cmd)
-            if kind == CENTRALIZED:
-                reduced_terms_kernel(kdn, supn, ind, dep, qm, vm, dn)
-                cft_kernel(dn.Mr, dn.F, a_cmd, u_b, cft_bus, u_I, cft_s)
-            else:
-                dft_coupled_kernel(kdn, supn, ind, dep, qm, vm, dn, a_cmd, dft_whole, u_I)
-            G_IM_kernel(d.G, d.J_axis, motor_v, motor_c, A)
-            if not allocate_kernel(A, alive_motors, u_I, u_M):
-                return END_ALLOCATION, k, 0, 0.0, 0.0
-        ctrl_cycles[k] = cycle_counter() - c0
-        # records
-        for i in range(nj):
-            x1_rec[k, i] = x1[i]
-            x2_rec[k, i] = x2[i]
-            uI_rec[k, i] = u_I[i]
-        uM_rec[k] = u_M
-        ub_rec[k] = u_b
-        q_rec[k] = q
-        v_rec[k] = v
-        for i in range(6):
-            bus_err[k, i] = wb[0, i]             # Eq. (44)'s x1 of this step
-        bad = False
-        for i in range(nm):
-            if not np.isfinite(u_M[i]) or abs(u_M[i]) > max_torque:
-                bad = True
-        for i in range(nj):
-            if abs(x1[i]) > max_angle:
-                bad = True
-        if bad:
-            return END_DIVERGED, k, 0, 0.0, 0.0
-        if k == n:
-            break
-        st, res, sig = rk4_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, u_b,
-                                  dist[k, 0], dist[k, 1], dist[k, 2], dt, False, zero6, zero6, zero6, d)
-        if st != 0:
-            return END_PLANT, k, st, res, sig
-    return END_OK, n, 0, 0.0, 0.0
-
-
-def run_compiled(ctrl, kind, sc, traj, plant, bus, alloc, iq, iv, rec, limits):
-    """Fill rec (the runner's arrays) by closed_loop_kernel; returns (end code, last step, plant
-    status, residual, sigma_min, controller seconds per step (array), wall seconds)."""
-    from sprbm_control.distributed import motor_sources
-    m, nominal = plant.model, ctrl.model
-    n = len(rec["t"]) - 1
-    qd, vd, ad = traj.q[:n + 1], traj.v[:n + 1], traj.a[:n + 1].copy()
-    A_ed, Om, Om_dot, r_d, V_d, V_dd = (x[:n + 1] for x in traj.bus_table())
-    ad[:, 3:6] = Om_dot            # the bus's desired q_b' (pitch-only: the same in both frames)
-    des_j = traj.independent_table()[:n + 1]
-    ts = np.arange(n + 1) * sc.dt
-    dist = np.stack([np.asarray(sc.disturbance(ts + c * sc.dt)).T for c in (0.0, 0.5, 1.0)], axis=1)
-    g = bus.g
-    f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
-    motor_part, motor_cut = motor_sources(m)
-    # the recursive branch's data; for the other controllers a stand-in of the same types
-    rc = ctrl if kind == RECURSIVE else _stand_in(nominal)
-    gains = rc.gains if kind == RECURSIVE else _ft_gains(ctrl)
-    recursive = RecursiveArgs(rc.stack, rc.law_pd, gains, rc.motor_w, rc.root.root.I_b, rc.workspace, rc.parts,
-                              motor_part, motor_cut, ctrl.alive_cuts if kind == RECURSIVE else np.ones(m.nc, dtype=np.bool_))
-    if kind == DECENTRALIZED:
-        schedule = ScheduleArgs(ctrl.schedule.M_ii, ctrl.schedule.c, ctrl.allocation.P)
-    else:
-        schedule = ScheduleArgs(np.zeros((1, 5)), np.zeros((1, 5)), np.zeros((1, len(m.motors), 5)))
-    red = getattr(ctrl, "red", None)
-    lay = layout_of(m)
-    c_start = _cycles_now()
-    w0 = time.perf_counter()
-    end, last, st, res, sig = closed_loop_kernel(
-        LoopSpec(kind, n, float(sc.dt), np.array(iq, dtype=np.int64), np.array(iv, dtype=np.int64), *limits),
-        PlantArgs(m.kd, plant.support, plant.ind, plant.dep, plant.motor_v, plant.motor_c, plant.q, plant.qI_dot,
-                  plant.data),
-        DesiredArgs(f(qd), f(vd), f(ad), A_ed, Om, Om_dot, r_d, V_d, V_dd, f(dist), des_j),
-        BusLawArgs(bus.m_b0, bus.J_b0, bus.M_b, f(g.K_b1), f(g.K_b2), f(g.beta_b), float(g.gamma_b),
-                   float(g.lam_sig), float(g.delta_sig)),
-        lay.arrays, lay.empty(), sc.sensor_noise(m, n),
-        ControllerArgs(nominal.kd, recursive, schedule, red.support if red is not None else plant.support,
-                       red.data if red is not None else plant.data, np.array(alloc.alive, dtype=np.bool_),
-                       int(getattr(ctrl, "bus_mode", 0)), bool(getattr(ctrl, "whole", False))),
-        Records(rec["x1"], rec["x2"], rec["u_I"], rec["u_M"], rec["u_b"], rec["bus_err"], rec["q"], rec["v"],
-                rec["cycles"]))
-    wall = time.perf_counter() - w0
-    cycles = _cycles_now() - c_start
-    per_cycle = wall / cycles if cycles > 0 else np.nan
-    return end, last, st, res, sig, rec["cycles"] * per_cycle, wall
-
-
-_STAND_INS = {}
-
-
-def _stand_in(nominal):
-    """A bus-rooted controller on the nominal model, whose data fill the recursive branch's
-    arguments when another branch runs (numba types every argument)."""
-    from sprbm_control.controllers.recursive import RFT
-    hit = _STAND_INS.get(id(nominal))
-    if hit is None or hit[0] is not nominal:
-        hit = _STAND_INS[id(nominal)] = (nominal, RFT(nominal))
-    return hit[1]
-
-
-def _ft_gains(ctrl):
-    from sprbm_control.laws import gain_table
-    return gain_table(ctrl.g)
+class Loop(NamedTuple):
+    spec: LoopSpec
+    plant: PlantArgs
+    des: DesiredArgs
+    bus: tuple                  # bus.BusLaw: Eqs. (44)-(45) with the nominal bus
+    sens: SensorArgs
+    alloc: tuple                # allocation.AllocationData
+    work: Work
+    rec: Records
 
 
 @njit
@@ -326,5 +125,220 @@ def _cycles():
     return cycle_counter()
 
 
-def _cycles_now():
-    return int(_cycles())
+@njit(borrow=True)
+def sense_step(k, pl, sn, w):
+    """The sensors at the plant's state (its last evaluation, with the inputs held over the last
+    step): the F/T readings, the cut angles, every subsystem's readings and the bus's, the
+    noise of step k on the readings and on the measured whole state."""
+    pm, d = pl.pm, pl.d
+    sensor_wrenches_kernel(pm.kd, pm.dep, pm.motor_c, w.u_M, d, w.ft)
+    cut_angles_kernel(pm.kd, d.R, w.angles, d.s3)
+    gather_readings_kernel(sn.lay, pl.q, d.v, w.angles, d.J_axis, w.ft, sn.rd)
+    add_noise_kernel(sn.lay, sn.noise, k, sn.rd)
+    nz = sn.noise
+    for r in range(pl.q.shape[0]):
+        w.q_m[r] = pl.q[r] + (nz.q[k, r] if nz.on else 0.0)
+    for r in range(d.v.shape[0]):
+        w.v_m[r] = d.v[r] + (nz.v[k, r] if nz.on else 0.0)
+    for c in range(w.ft.shape[0]):
+        w.angles_m[c] = w.angles[c] + (nz.cut[k, c, 0] if nz.on else 0.0)
+        for i in range(6):
+            w.ft_m[c, i] = w.ft[c, i] + (nz.ft[k, c, i] if nz.on else 0.0)
+
+
+@njit(borrow=True)
+def bus_step(k, bus, rd, bus_des, w):
+    """u_b of Eq. (45) from the bus's navigation state (False at a 180 degree attitude error)."""
+    quat_rot_into(rd.bus_q[3:7], w.A_eb)
+    A_ed, Om_d, Om_dd, r_d, V_d, V_dd = bus_des
+    st = BusLawState(rd.bus_q[:3], w.A_eb, rd.bus_v[:3], rd.bus_v[3:6])
+    return bus_law_into(bus, st, (A_ed[k], Om_d[k], Om_dd[k], r_d[k], V_d[k], V_dd[k]), w.u_b, w.wb)
+
+
+@njit
+def allocate_step(k, pl, al, w):
+    """u_M by the controller's allocation (allocate_into, as the graph's allocator); for
+    "recursion" also u_I = G_IM u_M at the state, for the records. False: the working motors no
+    longer span the joints."""
+    pm, d = pl.pm, pl.d
+    if al.mode == MEASURED:             # G_IM at the (true) state
+        G_IM_kernel(d.G, d.J_axis, pm.motor_v, pm.motor_c, w.A)
+    if not allocate_into(al, w.A, k, w.out.u_I, w.out.parts, w.u_M):
+        return False
+    if al.mode == RECURSION:            # u_I = G_IM u_M (G^T by rows)
+        generalized_force(d.J_axis, pm.motor_v, pm.motor_c, w.u_M, w.zero6, w.zero6, w.tau)
+        for i in range(w.out.u_I.shape[0]):
+            acc = 0.0
+            for r in range(w.tau.shape[0]):
+                acc += d.GT[6 + i, r] * w.tau[r]
+            w.out.u_I[i] = acc
+    return True
+
+
+@njit(borrow=True)
+def record_step(k, sp, pl, des, w, rec):
+    """Step k's records; True when it is past the divergence bounds."""
+    d = pl.d
+    bad = False
+    for i in range(sp.iq.shape[0]):
+        rec.x1[k, i] = pl.q[sp.iq[i]] - des.q[k, sp.iq[i]]
+        rec.x2[k, i] = d.v[sp.iv[i]] - des.v[k, sp.iv[i]]
+        rec.u_I[k, i] = w.out.u_I[i]
+        if abs(rec.x1[k, i]) > sp.max_angle:
+            bad = True
+    for m in range(w.u_M.shape[0]):
+        rec.u_M[k, m] = w.u_M[m]
+        if not np.isfinite(w.u_M[m]) or abs(w.u_M[m]) > sp.max_torque:
+            bad = True
+    for i in range(6):
+        rec.u_b[k, i] = w.u_b[i]
+        rec.bus_err[k, i] = w.wb.x1[i]           # Eq. (44)'s x1 of this step
+    for r in range(pl.q.shape[0]):
+        rec.q[k, r] = pl.q[r]
+    for r in range(d.v.shape[0]):
+        rec.v[k, r] = d.v[r]
+    return bad
+
+
+@njit(borrow=True)
+def plant_step(k, sp, pl, des, w):
+    """The plant's RK4 step from step k to k + 1 with u_M and u_b held; (status, residual, sigma_min)."""
+    return rk4_kernel(pl.pm, pl.q, pl.vI, PlantInputs(w.u_M, w.u_b, des.dist[k], sp.bus_held, des.a_bus[k]), sp.dt, pl.d)
+
+
+# The kernels one loop step calls, in order. The compiled loop takes them as first-class functions
+# (function pointers), so that compiling it for one more controller does not compile them again.
+PARTS = (sense_step, bus_step, allocate_step, record_step, plant_step)
+
+
+def closed_loop(step, cdata, lp, sense, bus, allocate, record, plant):
+    """Steps lp.spec.k0..k1 of the closed loop (module docstring) with the controller's step
+    step(cdata, inp, out) and the loop's kernels (PARTS); returns the end code (also in
+    lp.work.status with the last step and the plant's status)."""
+    sp, pl, des, sn, al, w, rec = lp.spec, lp.plant, lp.des, lp.sens, lp.alloc, lp.work, lp.rec
+    for k in range(sp.k0, sp.k1 + 1):
+        w.status[1] = k
+        sense(k, pl, sn, w)
+        if not bus(k, lp.bus, sn.rd, des.bus, w):
+            raise ValueError("attitude error of 180 deg: Psi_e is undefined there")
+        c0 = _cycles()
+        step(cdata, StepInput(k, sn.rd, w.q_m, w.v_m, w.ft_m, w.angles_m, des.q[k], des.v[k], des.a[k], des.joints[k],
+                              w.u_b), w.out)
+        if not allocate(k, pl, al, w):
+            w.status[0] = END_ALLOCATION
+            return END_ALLOCATION
+        rec.cycles[k] = _cycles() - c0
+        if record(k, sp, pl, des, w, rec):
+            w.status[0] = END_DIVERGED
+            return END_DIVERGED
+        if k == sp.n:
+            break
+        st, res, sig = plant(k, sp, pl, des, w)
+        if st != 0:
+            w.status[0], w.status[2] = END_PLANT, st
+            w.fstatus[0], w.fstatus[1] = res, sig
+            return END_PLANT
+    w.status[0] = END_OK
+    return END_OK
+
+
+def _signatures(lp):
+    """The numba signatures of the loop's parts (PARTS) for the types of lp."""
+    from numba import typeof, types
+    sp, pl, des, sn, al, w, rec = (typeof(x) for x in (lp.spec, lp.plant, lp.des, lp.sens, lp.alloc, lp.work, lp.rec))
+    i64, b = types.int64, types.boolean
+    return (types.void(i64, pl, sn, w), b(i64, typeof(lp.bus), typeof(lp.sens.rd), typeof(lp.des.bus), w),
+            b(i64, pl, al, w), b(i64, sp, pl, des, w, rec), types.Tuple((i64, types.float64, types.float64))(i64, sp, pl, des, w))
+
+
+_COMPILED = {}          # one compiled loop per type of controller data (numba's types, not objects)
+
+
+def compiled_loop(kernel, cdata, lp, model):
+    """The compiled closed_loop for the controller step `kernel` of data `cdata`: numba compiles
+    (or loads from its cache) the loop once per type of controller data and its parts (PARTS)
+    once, each behind a function pointer, so that a new controller compiles only the loop's own
+    few lines."""
+    from numba import njit as nb_njit, typeof, types
+    sig = step_signature(cdata, model)
+    kernel.compile(sig.args)
+    part_sigs = _signatures(lp)
+    for f, ps in zip(PARTS, part_sigs):
+        f.compile(ps.args)
+    loop_t = typeof(lp)
+    key = (sig, loop_t)
+    fn = _COMPILED.get(key)
+    if fn is None:
+        fn = _COMPILED[key] = nb_njit(types.int64(types.FunctionType(sig), sig.args[0], loop_t,
+                                                  *(types.FunctionType(ps) for ps in part_sigs)), cache=True)(closed_loop)
+    return fn
+
+
+def python_step(ctrl, inp, out):
+    """A controller's own step (the Python reference, and any controller without a compiled form)."""
+    ctrl.step(inp, out)
+
+
+def run_loop(lp, model, ctrl, compiled=True, chunk=1000, progress=None):
+    """Run lp's steps in chunks (progress(k, n) between them): compiled when the controller has a
+    compiled step and `compiled`, else in Python. Returns (end code, last step, controller seconds
+    per step (array), wall seconds)."""
+    form = ctrl.compiled() if compiled else None
+    if form is not None:
+        kernel, cdata = form
+        fn = compiled_loop(kernel, cdata, lp, model)
+        call = lambda loop: fn(kernel, cdata, loop, *PARTS)
+    else:
+        call = lambda loop: closed_loop(python_step, ctrl, loop, *PARTS)
+    sp = lp.spec
+    c_start = int(_cycles())
+    w0 = time.perf_counter()
+    end, k = END_OK, sp.k0
+    while k <= sp.k1:
+        k1 = min(sp.k1, k + chunk - 1)
+        end = call(lp._replace(spec=sp._replace(k0=k, k1=k1)))
+        if progress is not None:
+            progress(int(lp.work.status[1]), sp.n)
+        if end != END_OK:
+            break
+        k = k1 + 1
+    wall = time.perf_counter() - w0
+    cycles = int(_cycles()) - c_start
+    per_cycle = wall / cycles if cycles > 0 else np.nan
+    return end, int(lp.work.status[1]), lp.rec.cycles * per_cycle, wall
+
+
+def build_loop(sc, traj, plant, nominal, bus, alloc, n, k0=0, bus_held=False, limits=(1.0, 1e3)):
+    """The Loop of a run: steps k0..n of the scenario sc with the desired motion traj, on the
+    plant (its state is updated in place), the nominal model's bus law `bus` (bus.BusController)
+    and allocation data `alloc` (allocation.allocation_data)."""
+    from sprbm_sim.topology import topology
+    m = plant.model
+    f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
+    joints = topology(m).joints
+    iq = np.array([m.q_idx[m.body(j)] for j in joints], dtype=np.int64)
+    iv = np.array([m.v_idx[m.body(j)] for j in joints], dtype=np.int64)
+    qd, vd, ad = traj.q[:n + 1], traj.v[:n + 1], traj.a[:n + 1].copy()
+    bus_tab = tuple(f(x[:n + 1]) for x in traj.bus_table())
+    ad[:, 3:6] = bus_tab[2]         # the bus's desired q_b' (pitch-only: the same in both frames)
+    ts = np.arange(n + 1) * sc.dt
+    stages = [ts + c * sc.dt for c in (0.0, 0.5, 1.0)]
+    dist = np.stack([np.asarray(sc.disturbance(t)).T for t in stages], axis=1)
+    a_bus = np.zeros((n + 1, 3, 6))
+    if bus_held:                    # the bus's desired q_b' = [V_d'; Omega_d'] at the stage times
+        for c, t in enumerate(stages):
+            rows = traj.bus_many(t)
+            a_bus[:, c, :3], a_bus[:, c, 3:] = rows[5], rows[2]
+    lay = plant.data.layout
+    nm, nj, nc = len(m.motors), len(joints), m.nc
+    z = np.zeros
+    work = Work(z((nc, 6)), z(nc), z(m.nq), z(m.nv), z((nc, 6)), z(nc), z(6), z((3, 3)), bus_scratch(),
+                StepOutput(z(nj), z((nj, 2))), f(plant.u_M).copy(), z((nj, nm)), z(m.nv), z(6),
+                np.zeros(3, dtype=np.int64), z(2))
+    rec = Records(*(np.full((n + 1, d), np.nan) for d in (nj, nj, nj, nm, 6, 6, m.nq, m.nv)),
+                  np.zeros(n + 1, dtype=np.int64))
+    return Loop(LoopSpec(int(k0), int(n), int(n), float(sc.dt), iq, iv, float(limits[0]), float(limits[1]),
+                         bool(bus_held)),
+                PlantArgs(plant.pm, plant.ws, plant.q, plant.qI_dot),
+                DesiredArgs(f(qd), f(vd), f(ad), f(traj.independent_table()[:n + 1]), bus_tab, f(dist), f(a_bus)),
+                bus.law, SensorArgs(lay.arrays, lay.empty(), sc.sensor_noise(m, n)), alloc, work, rec)

@@ -28,17 +28,18 @@ def spectral_radius(A):
 
 
 def one_step_map(model, sc, traj, stack, q, qI_dot, k, bus_held=False):
-    """u_{k-1} (7) -> u_k (7) from the plant state x_{k-1} = (q, qI_dot) at step k-1."""
+    """u_{k-1} (n_motors) -> u_k from the plant state x_{k-1} = (q, qI_dot) at step k-1: one
+    plant step with u_{k-1} and step k-1's bus wrench held, then the closed loop's control step k
+    (runner.control_step)."""
     from .runner import bus_motion_of, control_step
-    nominal, ctrl, bus, alloc = stack
     t = (k - 1) * sc.dt
     probe = ss.Plant(model, q, qI_dot, t=t, bus_motion=bus_motion_of(traj) if bus_held else None)
-    u_b = control_step(k - 1, sc, traj, probe, ctrl, bus, alloc)[2]
+    u_b = control_step(k - 1, sc, traj, probe, stack)[2]
 
     def f(u_prev):
         plant = ss.Plant(model, q, qI_dot, t=t, bus_motion=bus_motion_of(traj) if bus_held else None)
         plant.step(sc.dt, u_prev, u_b, disturbance=sc.disturbance)
-        return control_step(k, sc, traj, plant, ctrl, bus, alloc)[0]
+        return control_step(k, sc, traj, plant, stack)[0]
     return f
 
 

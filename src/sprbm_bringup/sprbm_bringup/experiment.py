@@ -53,7 +53,7 @@ def _scenario(args, mass_ratio=None):
     if not (r > 0 and np.isfinite(r)):
         raise UsageError(f"--mass-ratio must be a positive number, got {r}")
     try:
-        return Scenario.of_stages(_stages(args.stages), dt=args.dt, duration=args.duration, mass_ratio=r)
+        return Scenario.of_stages(args.stages, dt=args.dt, duration=args.duration, mass_ratio=r)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
 
@@ -72,7 +72,7 @@ class _Progress:
         try:
             from tqdm import tqdm
             self.bar = tqdm(total=total, desc=label, unit="step", mininterval=1.0, file=sys.stderr,
-                            disable=not sys.stderr.isatty() and os.environ.get("SPRBM_PROGRESS") != "1")
+                            disable=not sys.stderr.isatty() and os.environ.get("SPRBM_PROGRESS", "0") in ("", "0"))
         except ImportError:  # pragma: no cover
             self.bar = None
         self.last = 0
@@ -335,8 +335,8 @@ def main(argv=None):
     for q in (p, m):
         q.add_argument("--dt", type=float, default=1e-3)
         q.add_argument("--duration", type=float, default=None, help="s (default: 10 per stage + 10 stable)")
-        q.add_argument("--stages", default="1", help="Fig. 6's stages: 1 (the paper's) or 1,2 (then lowered "
-                       "to maximum extension 2)")
+        q.add_argument("--stages", type=_stages, default=(1,), help="Fig. 6's stages: 1 (the paper's) or 1,2 (then "
+                       "lowered to maximum extension 2)")
         q.add_argument("--config", default=None)
     p.add_argument("--mass-ratio", type=float, default=5 / 6)
     p.add_argument("--gains", default=None, help="a gains file (sprbm-experiment tune writes one) for every controller run")

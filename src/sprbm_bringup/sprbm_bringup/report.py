@@ -13,7 +13,17 @@ PAPER_TABLE_III = {   # rad, rad/s: tracking angle, tracking rate, stable angle,
     "rft": (7.23e-2, 6.37e-2, 6.38e-8, 1.85e-6),
 }
 PAPER_TABLE_IV = {"cft": 6.44, "dft": 0.54, "rpd": 2.89, "rft": 3.20}   # s, whole run
-JOINT_LABELS = ("θ1", "θ11", "θ21", "θ31", "θ12B")
+
+
+def joint_labels(model):
+    """The independent joints' labels (θ and the model's joint names), in the subsystems' order."""
+    from sprbm_sim.topology import topology
+    return tuple(f"θ{j}" for j in topology(model).joints)
+
+
+def motor_labels(model):
+    """The motors' labels: a tree joint's by its joint name (#1), a cut joint's by its own."""
+    return tuple(n if n in model.cut_names else model.joint_names[model.body(n)] for n in model.motors)
 
 
 def metrics(res):
@@ -239,12 +249,13 @@ def figures(runs, traj, out_dir):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     paths = []
+    labels, motors = joint_labels(traj.model), motor_labels(traj.model)
     # Fig. 7: desired trajectories of the independent joints and the bus pitch
     t = traj.t
     des = np.array([traj.independent(tt)[0] for tt in t[::10]])
     pitch = np.array([traj.att[1](tt)[0] for tt in t[::10]])
     fig, ax = plt.subplots(1, 2, figsize=(10, 3.6))
-    for i, lab in enumerate(JOINT_LABELS):
+    for i, lab in enumerate(labels):
         ax[0].plot(t[::10], des[:, i], label=lab)
     ax[0].set(xlabel="t (s)", ylabel="desired angle (rad)", title="Fig. 7: desired independent joints")
     ax[0].legend(fontsize=8)
@@ -258,14 +269,14 @@ def figures(runs, traj, out_dir):
         a, b = fignum.get(fam, (None, None)) if var in ("printed", "improved") else (None, None)
         tag = f"fig{a:02d}_" if a else ""
         fig, ax = plt.subplots(figsize=(7, 3.6))
-        for i, lab in enumerate(JOINT_LABELS):
+        for i, lab in enumerate(labels):
             ax.plot(res.t, res.u_I[:, i], label=lab)
         ax.set(xlabel="t (s)", ylabel="torque (N·m)", title=f"{'Fig. %d: ' % a if a else ''}control torque, independent joints ({name})")
         ax.legend(fontsize=8)
         fig.tight_layout()
         paths.append(_save(fig, out_dir, f"{tag}torque_{name}.png"))
         fig, ax = plt.subplots(1, 2, figsize=(11, 3.6))
-        for i, lab in enumerate(JOINT_LABELS):
+        for i, lab in enumerate(labels):
             ax[0].semilogy(res.t, np.abs(res.x1[:, i]) + 1e-16, label=lab)
             ax[1].semilogy(res.t, np.abs(res.x2[:, i]) + 1e-16, label=lab)
         ax[0].set(xlabel="t (s)", ylabel="|angle error| (rad)")
@@ -276,7 +287,7 @@ def figures(runs, traj, out_dir):
         tag = f"fig{b:02d}_" if b else ""
         paths.append(_save(fig, out_dir, f"{tag}errors_{name}.png"))
         fig, ax = plt.subplots(figsize=(7, 3.6))
-        for k, lab in enumerate(("#1", "#11", "#21", "#31", "C1", "C2", "C3")):
+        for k, lab in enumerate(motors):
             ax.plot(res.t, res.u_M[:, k], label=lab)
         ax.set(xlabel="t (s)", ylabel="torque (N·m)", title=f"motor torques after allocation ({name})")
         ax.legend(fontsize=8, ncol=2)

@@ -21,21 +21,21 @@ class AllocationError(ValueError):
     pass
 
 
-def _closure_terms(model, q):
-    """(G, J_axis) at q in one compiled pass."""
-    from sprbm_sim.api import Scratch
+def closure_terms(model, q, data=None):
+    """(G, J_axis) at q in one compiled pass (views of data's workspace; data: model.create_data(),
+    a new one when None)."""
     from sprbm_sim.closure import closure_at, independent_map_kernel
-    ws, sup = Scratch.get(model)
-    closure_at(model.kd, sup, np.ascontiguousarray(q, dtype=np.float64), ws["R"], ws["p"], ws["Rrel"], ws["X"],
-                ws["W"], ws["L"], ws["J"], ws["e"], ws["J_axis"], ws["s3"])
-    independent_map_kernel(ws["J"], model.independent_v, model.dependent_v, ws["G"])
-    return ws["G"], ws["J_axis"]
+    data = model.create_data() if data is None else data
+    ws = data.ws
+    closure_at(model.kd, data.support, np.ascontiguousarray(q, dtype=np.float64), ws)
+    independent_map_kernel(ws.J, model.independent_v, model.dependent_v, ws.G)
+    return ws.G, ws.J_axis
 
 
 def motor_columns(model, q, J_axis=None):
     """B (nv x n_motors): the generalized force of a unit torque of each motor at q."""
     if J_axis is None:
-        J_axis = _closure_terms(model, q)[1]
+        J_axis = closure_terms(model, q)[1]
     mv, mc = motor_map(model)
     B = np.zeros((model.nv, len(model.motors)))
     for k in range(len(model.motors)):
@@ -46,9 +46,9 @@ def motor_columns(model, q, J_axis=None):
     return B
 
 
-def G_IM(model, q, G=None):
-    """(5 x 7) of Eq. (5) at configuration q (independent joints in the order of Eq. 3)."""
-    G_q, J_axis = _closure_terms(model, q)
+def G_IM(model, q, G=None, data=None):
+    """(nj x n_motors) of Eq. (5) at configuration q (independent joints in the order of Eq. 3)."""
+    G_q, J_axis = closure_terms(model, q, data)
     G = G_q if G is None else G
     out = np.zeros((len(model.independent_v) - 6, len(model.motors)))
     G_IM_kernel(np.ascontiguousarray(G), J_axis, *motor_map(model), out)
@@ -96,6 +96,7 @@ class Allocator:
 
     def __init__(self, model, failed=()):
         self.model = model
+        self.data = model.create_data()
         self.set_failed(failed)
 
     def set_failed(self, failed):
@@ -107,7 +108,7 @@ class Allocator:
         self.alive = np.array([m not in failed for m in self.model.motors])
 
     def matrix(self, q, G=None):
-        return G_IM(self.model, q, G)
+        return G_IM(self.model, q, G, self.data)
 
     def allocate(self, q, u_I, G=None):
         A = self.matrix(q, G)
@@ -128,18 +129,18 @@ class Allocator:
 
 class AllocationTable(NamedTuple):
     A: np.ndarray               # (n, 5, 7) G_IM at the desired configuration of each step
-    P: np.ndarray               # (n, 7, 5) its pseudoinverse over the working motors
+    P: np.ndarray               # (n, n_motors, nj) its pseudoinverse over the working motors
 
 
 @njit
-def g_im_along_kernel(kd, support, ind, dep, Q, motor_v, motor_c, d, A):
+def g_im_along_kernel(pm, Q, d, A):
     """A[k] = G_IM at the closed configurations Q[k] (the kinematics alone). Returns (status, row)."""
     v = np.zeros(d.v.shape[0])
     for k in range(Q.shape[0]):
-        st = reduced_terms_kernel(kd, support, ind, dep, Q[k], v, d)
+        st = reduced_terms_kernel(pm.kd, pm.support, pm.ind, pm.dep, Q[k], v, d)
         if st != 0:
             return st, k
-        G_IM_kernel(d.G, d.J_axis, motor_v, motor_c, A[k])
+        G_IM_kernel(d.G, d.J_axis, pm.motor_v, pm.motor_c, A[k])
     return 0, Q.shape[0] - 1
 
 
@@ -163,13 +164,11 @@ def pseudoinverse_table(A, alive, P):
 
 def allocation_table(model, Q, alive=None):
     """The AllocationTable along the desired configurations Q (n, nq); alive: the working motors."""
-    from sprbm_sim.kinematics import support_matrix
-    from sprbm_sim.plant import make_data
     Q = np.ascontiguousarray(Q, dtype=np.float64)
     n, nj, nm = Q.shape[0], len(model.independent_v) - 6, len(model.motors)
     A = np.zeros((n, nj, nm))
-    st, k = g_im_along_kernel(model.kd, support_matrix(model), model.independent_v, model.dependent_v, Q,
-                              *motor_map(model), make_data(model), A)
+    data = model.create_data()
+    st, k = g_im_along_kernel(data.pm, Q, data.ws, A)
     if st != 0:
         raise AllocationError(f"the desired motion's kinematics failed at step {k}")
     return with_motors(AllocationTable(A, np.zeros((n, nm, nj))), np.ones(nm, dtype=bool) if alive is None else alive)
@@ -193,3 +192,77 @@ def allocate_from_table(P, k, u_I, u_M):
         for i in range(u_I.shape[0]):
             acc += P[kk, m, i] * u_I[i]
         u_M[m] = acc
+
+
+# --- one allocation for the offline loop and the graph's allocator ----------------------------
+#
+# A controller declares how its torques reach the motors (interface.ALLOCATIONS); allocate_into is
+# that step, called by the closed loop (sprbm_bringup/closed_loop.py) and by the allocator node
+# with the same data, so that offline and graph agree by construction.
+
+MEASURED, DESIRED, RECURSION = 0, 1, 2
+MODES = {"measured": MEASURED, "desired": DESIRED, "recursion": RECURSION}
+
+
+class AllocationData(NamedTuple):
+    """What Eq. (5) needs in each mode (allocation_data builds it from the nominal model)."""
+    mode: int                   # MEASURED, DESIRED or RECURSION
+    alive: np.ndarray           # (n_motors,) the working motors
+    P: np.ndarray               # (n, n_motors, nj) DESIRED: the pseudoinverse along the desired motion
+    motor_part: np.ndarray      # RECURSION: each motor's joint row among the subsystems (-1: a C motor)
+    motor_cut: np.ndarray       # ... and its cut joint (-1: a tree motor)
+    alive_cuts: np.ndarray      # (nc,) the cut joints whose C motor works
+    passive: int                # the row of the passive joint (its part carries u_C)
+
+
+def allocation_data(mode, model_nominal, failed_motors=(), desired_q=None, table=None):
+    """The AllocationData of `mode` ("measured", "desired", "recursion") for the nominal model
+    and the failed motors; for "desired" the desired motion desired_q (n, nq), or its
+    AllocationTable `table` (allocation_table: a change of the failed motors redoes only the
+    pseudoinverses)."""
+    from sprbm_sim.topology import topology
+    from .distributed import alive_cut_mask, motor_sources
+    if mode not in MODES:
+        raise ValueError(f"allocation {mode!r}: one of {', '.join(MODES)}")
+    m = model_nominal
+    topo = topology(m)
+    alloc = Allocator(m, failed_motors)
+    nm, nj = len(m.motors), len(topo.joints)
+    P = np.zeros((1, nm, nj))
+    if mode == "desired":
+        if table is None and desired_q is None:
+            raise ValueError("allocation 'desired' needs the desired motion (desired_q or its table)")
+        P = (allocation_table(m, desired_q, alloc.alive) if table is None else with_motors(table, alloc.alive)).P
+    part, cut = motor_sources(m)
+    alive_cuts = np.ones(m.nc, dtype=np.bool_)
+    passive = -1
+    if mode == "recursion":
+        alive_cuts = alive_cut_mask(m, alloc.failed)[1]
+        if len(topo.passive) != 1:
+            raise ValueError(f"the recursion's allocation needs one passive joint moved by the cut motors; the model "
+                             f"has {len(topo.passive)}")
+        passive = topo.joints.index(topo.passive[0])
+    return AllocationData(MODES[mode], np.array(alloc.alive, dtype=np.bool_), np.ascontiguousarray(P), part, cut,
+                          np.ascontiguousarray(alive_cuts, dtype=np.bool_), int(passive))
+
+
+@njit
+def allocate_into(al, A, k, u_I, parts, u_M):
+    """u_M of step k by the mode of al (AllocationData): MEASURED u_M = A_alive^+ u_I with A =
+    G_IM at the measured state; DESIRED u_M = P[k] u_I; RECURSION the parts combined (u0 + u_C u1
+    at a tree motor, u_C at a working C motor, 0 at a failed one). Returns False when the working
+    motors no longer span the joints (MEASURED)."""
+    if al.mode == RECURSION:
+        u_C = parts[al.passive, 0]
+        for m in range(u_M.shape[0]):
+            if al.motor_part[m] >= 0:
+                u_M[m] = parts[al.motor_part[m], 0] + u_C * parts[al.motor_part[m], 1]
+            elif al.alive_cuts[al.motor_cut[m]]:
+                u_M[m] = u_C
+            else:
+                u_M[m] = 0.0
+        return True
+    if al.mode == DESIRED:
+        allocate_from_table(al.P, k, u_I, u_M)
+        return True
+    return allocate_kernel(A, al.alive, u_I, u_M)

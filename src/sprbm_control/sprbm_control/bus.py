@@ -11,6 +11,7 @@ the arm's reaction is part of the disturbance d_b.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 
@@ -47,7 +48,55 @@ def attitude_error(A_ed, A_eb):
     return Psi, T_Psi, A_db
 
 
-BUS_SCRATCH_SHAPE = (10, 6)
+class BusLaw(NamedTuple):
+    """Eqs. (44)-(45)'s parameters: the nominal bus and the gains (BusGains)."""
+    m_b0: float
+    J_b0: np.ndarray            # (3, 3)
+    M_b: np.ndarray             # (6, 6) diag(m_b0 I3, J_b0)
+    K_b1: np.ndarray            # (6,)
+    K_b2: np.ndarray            # (6,)
+    beta_b: np.ndarray          # (6,)
+    gamma_b: float
+    lam_sig: float
+    delta_sig: float
+
+
+class BusLawState(NamedTuple):
+    """The bus's measured state (navigation sensors)."""
+    r_b: np.ndarray             # (3,) position, inertial
+    A_eb: np.ndarray            # (3, 3) attitude, bus -> inertial
+    v_b: np.ndarray             # (3,) velocity, bus frame
+    w_b: np.ndarray             # (3,) angular velocity, bus frame
+
+
+class BusDesired(NamedTuple):
+    """The bus's desired motion at a step (DesiredTrajectory.bus)."""
+    A_ed: np.ndarray            # (3, 3) attitude
+    Om_d: np.ndarray            # (3,) angular velocity and acceleration, desired frame
+    Om_d_dot: np.ndarray
+    r_d: np.ndarray             # (3,) position, velocity, acceleration, inertial
+    V_d: np.ndarray
+    V_d_dot: np.ndarray
+
+
+class BusScratch(NamedTuple):
+    """bus_law_into's arrays (it allocates nothing); x1 is Eq. (44)'s error [r_e; Psi_e]."""
+    x1: np.ndarray              # (6,)
+    x2: np.ndarray              # (6,) [v_e; omega_e]
+    F_tb: np.ndarray            # (6,) Eq. (45)'s F_tb
+    x1_dot: np.ndarray          # (6,)
+    y: np.ndarray               # (6,)
+    A_db: np.ndarray            # (3, 3) A_d,b = A_e,d^T A_e,b
+    T_Psi: np.ndarray           # (3, 3) Psi_e' = T_Psi omega_e
+    t0: np.ndarray              # (3,) work vectors
+    t1: np.ndarray
+    t2: np.ndarray
+    t3: np.ndarray
+
+
+def bus_scratch():
+    z = np.zeros
+    return BusScratch(z(6), z(6), z(6), z(6), z(6), z((3, 3)), z((3, 3)), z(3), z(3), z(3), z(3))
 
 
 @njit(inline="always")
@@ -59,14 +108,16 @@ def _cross_sub(a, b, out):
 
 
 @njit(borrow=True)
-def bus_law_into(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig,
-                 r_b, A_eb, v_b, w_b, A_ed, Om_d, Om_d_dot, r_d, V_d, V_d_dot, out, w):
-    """u_b of Eq. (45) with the error model of Eq. (44) into out (6), without allocating
-    (w: BUS_SCRATCH_SHAPE scratch). Returns False at an attitude error of 180 deg, where Psi_e
-    is undefined."""
-    x1, x2, F_tb, x1_dot, y = w[0], w[1], w[2], w[3], w[4]
-    A_db, T_Psi = w[5:8, :3], w[5:8, 3:]
-    t0, t1, t2, t3 = w[8, :3], w[8, 3:], w[9, :3], w[9, 3:]
+def bus_law_into(law, st, des, out, w):
+    """u_b of Eq. (45) with the error model of Eq. (44) into out (6), without allocating: law a
+    BusLaw, st the measured BusLawState, des the BusDesired (or a tuple of its six arrays), w a
+    BusScratch. Returns False at an attitude error of 180 deg, where Psi_e is undefined."""
+    A_ed, Om_d, Om_d_dot, r_d, V_d, V_d_dot = des
+    r_b, A_eb, v_b, w_b = st.r_b, st.A_eb, st.v_b, st.w_b
+    m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig = (law.m_b0, law.J_b0, law.M_b, law.K_b1, law.K_b2,
+                                                             law.beta_b, law.gamma_b, law.lam_sig)
+    x1, x2, F_tb, x1_dot, y, A_db, T_Psi = w.x1, w.x2, w.F_tb, w.x1_dot, w.y, w.A_db, w.T_Psi
+    t0, t1, t2, t3 = w.t0, w.t1, w.t2, w.t3
     if not _attitude_error_into(A_ed, A_eb, A_db, x1[3:], T_Psi):      # x1 = [r_e; Psi_e], Eq. (44)
         return False
     for i in range(3):
@@ -96,7 +147,7 @@ def bus_law_into(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_si
     for i in range(6):
         a = abs(x1[i])
         s = x2[i] + beta_b[i] * np.sign(x1[i]) * a ** gamma_b            # Eq. (45)
-        fd = a if a >= lam_sig else abs(delta_sig)                      # Eq. (43)
+        fd = a if a >= lam_sig else abs(law.delta_sig)                  # Eq. (43)
         y[i] = beta_b[i] * fd ** (gamma_b - 1) * x1_dot[i]
         out[i] = -F_tb[i] - K_b1[i] * np.sign(s) - K_b2[i] * s
     for i in range(6):
@@ -107,12 +158,10 @@ def bus_law_into(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_si
     return True
 
 
-def bus_law(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig,
-            r_b, A_eb, v_b, w_b, A_ed, Om_d, Om_d_dot, r_d, V_d, V_d_dot):
+def bus_law(law, st, des):
     """u_b of Eq. (45) as a new array (bus_law_into)."""
     out = np.zeros(6)
-    if not bus_law_into(m_b0, J_b0, M_b, K_b1, K_b2, beta_b, gamma_b, lam_sig, delta_sig, r_b, A_eb, v_b, w_b,
-                        A_ed, Om_d, Om_d_dot, r_d, V_d, V_d_dot, out, np.zeros(BUS_SCRATCH_SHAPE)):
+    if not bus_law_into(law, st, des, out, bus_scratch()):
         raise ValueError("attitude error of 180 deg: Psi_e is undefined there")
     return out
 
@@ -134,11 +183,14 @@ class BusController:
 
     def __init__(self, m_b0, J_b0, gains: BusGains | None = None):
         self.m_b0 = float(m_b0)
-        self.J_b0 = np.asarray(J_b0, dtype=float)
-        self.g = gains or BusGains()
+        self.J_b0 = np.ascontiguousarray(J_b0, dtype=np.float64)
+        self.g = g = gains or BusGains()
         self.M_b = np.zeros((6, 6))
         self.M_b[:3, :3] = self.m_b0 * np.eye(3)
         self.M_b[3:, 3:] = self.J_b0
+        f = lambda x: np.ascontiguousarray(x, dtype=np.float64)
+        self.law = BusLaw(self.m_b0, self.J_b0, self.M_b, f(g.K_b1), f(g.K_b2), f(g.beta_b), float(g.gamma_b),
+                          float(g.lam_sig), float(g.delta_sig))
 
     @classmethod
     def from_model(cls, model_nominal, gains: BusGains | None = None):
@@ -146,9 +198,5 @@ class BusController:
 
     def update(self, r_b, A_eb, v_b, w_b, desired):
         """desired = (A_ed, Omega_d, Omega_d', r_d, V_d, V_d') (DesiredTrajectory.bus)."""
-        A_ed, Om_d, Om_d_dot, r_d, V_d, V_d_dot = (np.ascontiguousarray(x, dtype=np.float64) for x in desired)
-        g = self.g
         f = lambda x: np.ascontiguousarray(x, dtype=np.float64)
-        return bus_law(self.m_b0, self.J_b0, self.M_b, f(g.K_b1), f(g.K_b2), f(g.beta_b), float(g.gamma_b),
-                       float(g.lam_sig), float(g.delta_sig), f(r_b), f(A_eb), f(v_b), f(w_b),
-                       A_ed, Om_d, Om_d_dot, r_d, V_d, V_d_dot)
+        return bus_law(self.law, BusLawState(f(r_b), f(A_eb), f(v_b), f(w_b)), BusDesired(*(f(x) for x in desired)))

@@ -6,7 +6,6 @@ C-motor torque u_C. The joint processes run it subsystem by subsystem (distribut
 offline controller runs the five subsystems' data stacked in one compiled call."""
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -15,7 +14,7 @@ from sprbm_sim._jit import njit
 from sprbm_sim.fastmath import cholesky_into, cholesky_solve_into, crf_add, mv6, x_mv_into, x_tf_into, xt_i_x_add
 
 from .laws import ft_acceleration_scalar
-from .recursion import SCRATCH_SHAPE, ft_body_wrenches_kernel, inbound_kernel, local_transforms
+from .recursion import FT_ROWS, PassWork, ft_body_wrenches_kernel, inbound_kernel, local_transforms, pass_slots, pass_work
 
 
 #
@@ -105,10 +104,15 @@ def _project_vec(n, IS, Iqi, kd, o, F, out):
 
 
 @njit(borrow=True)
-def hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S):
+def hybrid_backward_kernel(kd, bodies, w):
+    """End -> root over a subsystem's links (Eq. 25) in w (a PassWork): each link's own inertia
+    and bias (the F/T readings' constraint part and the C motors' wrenches per unit u_C as
+    external wrenches, Eq. 17), its passive joints projected out (Eq. 20). The children's
+    contributions are in w.I_1, w.F0, w.F1 on entry."""
     parent, I_body = kd.parent, kd.I_body
-    IV = S[4, 0]
-    IA = S[4, 1]
+    X, V, V_t, f_ext, motor_w, I_1, F0, F1 = w.X, w.V, w.V_t, w.f_ext, w.motor_w, w.I_1, w.F0, w.F1
+    sl = pass_slots(w.S)
+    IV, IA = sl.IV, sl.IA
     for j in bodies:
         for r in range(6):
             for c in range(6):
@@ -119,9 +123,7 @@ def hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S
         for r in range(6):
             F0[j, r] += IA[r] - f_ext[j, r]
             F1[j, r] += -motor_w[j, r]
-    PI, tmp, IS, Iqi, T = S[0], S[1], S[2, :, :3], S[3, :3, :3], S[6, :, :3]
-    pf = S[4, 2]
-    xf = S[4, 3]
+    PI, tmp, IS, Iqi, T, pf, xf = sl.PI, sl.prod, sl.IS, sl.Iqi, sl.T, sl.pf, sl.xf
     for k in range(len(bodies) - 1, 0, -1):
         o = bodies[k]
         n = _project(kd, o, I_1[o], PI, IS, Iqi, T)                   # Eq. (20)
@@ -137,46 +139,61 @@ def hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S
             F1[j, r] += xf[r]
 
 
+class HybridOutbound(NamedTuple):
+    """Pass 2's message: a subtree as seen from the body it hangs from (Eq. 25), affine in u_C:
+    its articulated inertia and the two parts of its bias (the kernels add into one)."""
+    I_1: np.ndarray             # (6, 6)
+    F0: np.ndarray              # (6,)
+    F1: np.ndarray              # (6,)
+
+
+def hybrid_outbound():
+    return HybridOutbound(np.zeros((6, 6)), np.zeros(6), np.zeros(6))
+
+
 @njit(borrow=True)
-def hybrid_contribution_kernel(kd, j, X, I_1, F0, F1, qdd_cmd, active, I_c, F0_c, F1_c, S):
-    """What subsystem top joint j hands to the body it hangs from (Eq. 25), added into I_c,
-    F0_c, F1_c: an active joint with its commanded acceleration, the passive one projected."""
-    tmp = S[1]
-    v = S[4, 4]
-    xf = S[4, 5]
+def hybrid_contribution_kernel(kd, j, w, qdd_cmd, active, out):
+    """What subsystem top joint j hands to the body it hangs from (Eq. 25), added into out (a
+    HybridOutbound): an active joint with its commanded acceleration, the passive one projected."""
+    X, I_1, F0, F1 = w.X, w.I_1, w.F0, w.F1
+    sl = pass_slots(w.S)
+    tmp, v, xf = sl.prod, sl.cv, sl.cx
     axis = kd.axis
     if active:
-        xt_i_x_add(X[j], kd.p_place[j], I_1[j], tmp, I_c)
+        xt_i_x_add(X[j], kd.p_place[j], I_1[j], tmp, out.I_1)
         for r in range(6):
             v[r] = F0[j, r] + (I_1[j, r, 0] * axis[j, 0] + I_1[j, r, 1] * axis[j, 1] + I_1[j, r, 2] * axis[j, 2]) * qdd_cmd
         x_tf_into(X[j], kd.p_place[j], v, xf)
         for r in range(6):
-            F0_c[r] += xf[r]
+            out.F0[r] += xf[r]
         x_tf_into(X[j], kd.p_place[j], F1[j], xf)
         for r in range(6):
-            F1_c[r] += xf[r]
+            out.F1[r] += xf[r]
     else:
-        PI, IS, Iqi, T = S[0], S[2, :, :3], S[3, :3, :3], S[6, :, :3]
+        PI, IS, Iqi, T = sl.PI, sl.IS, sl.Iqi, sl.T
         n = _project(kd, j, I_1[j], PI, IS, Iqi, T)
-        xt_i_x_add(X[j], kd.p_place[j], PI, tmp, I_c)
+        xt_i_x_add(X[j], kd.p_place[j], PI, tmp, out.I_1)
         _project_vec(n, IS, Iqi, kd, j, F0[j], v)
         x_tf_into(X[j], kd.p_place[j], v, xf)
         for r in range(6):
-            F0_c[r] += xf[r]
+            out.F0[r] += xf[r]
         _project_vec(n, IS, Iqi, kd, j, F1[j], v)
         x_tf_into(X[j], kd.p_place[j], v, xf)
         for r in range(6):
-            F1_c[r] += xf[r]
+            out.F1[r] += xf[r]
 
 
 @njit(borrow=True)
-def hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd, active, S):
-    """Root -> end: predicted accelerations (affine in u_C). For an active top joint returns its
-    torque (u0, u1); for a passive one its predicted acceleration (alpha, beta)."""
+def hybrid_forward_kernel(kd, bodies, w, qdd_cmd, active):
+    """Root -> end: predicted accelerations (affine in u_C) into w.a0, w.a1, the parent body's
+    rows holding the forward message. For an active top joint returns its torque (u0, u1); for a
+    passive one its predicted acceleration (alpha, beta)."""
     parent, jtype, axis = kd.parent, kd.jtype, kd.axis
+    X, I_1, F0, F1, a0, a1 = w.X, w.I_1, w.F0, w.F1, w.a0, w.a1
+    sl = pass_slots(w.S)
     t = bodies[0]
     p = parent[t]
-    b0, b1, h0, h1 = S[5, 0], S[5, 1], S[5, 2], S[5, 3]
+    b0, b1, h0, h1 = sl.b0, sl.b1, sl.h0, sl.h1
     x_mv_into(X[t], kd.p_place[t], a0[p], b0)
     x_mv_into(X[t], kd.p_place[t], a1[p], b1)
     s0, s1, s2 = axis[t, 0], axis[t, 1], axis[t, 2]
@@ -203,7 +220,7 @@ def hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd, active, S
         a1[t, 0] += s0 * r1
         a1[t, 1] += s1 * r1
         a1[t, 2] += s2 * r1
-    Iqi, qa, qb = S[3, :3, :3], S[3, 3, :3], S[3, 4, :3]
+    Iqi, qa, qb = sl.Iqi, sl.qa, sl.qb
     for k in range(1, len(bodies)):
         o = bodies[k]
         lam = parent[o]
@@ -238,53 +255,59 @@ def hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd, active, S
     return r0, r1
 
 
-@dataclass
-class HybridOutbound:
-    """Pass 2's message: a subtree as seen from the body it hangs from (Eq. 25), affine in u_C."""
-    I_1: np.ndarray
-    F0: np.ndarray
-    F1: np.ndarray
+class ChildPasses(NamedTuple):
+    """A joint process's children's pass-2 messages, stacked: child k hangs from body bodies[k]."""
+    bodies: np.ndarray          # (n,)
+    I_1: np.ndarray             # (n, 6, 6)
+    F0: np.ndarray              # (n, 6)
+    F1: np.ndarray              # (n, 6)
+
+
+class JointLaw(NamedTuple):
+    """One joint's law and its errors this step: Eq. (40), or Eq. (50) when pd; g: the gains row
+    (distributed.gains_row)."""
+    pd: bool
+    g: np.ndarray               # (7,)
+    x1: float
+    x2: float
+    qdd_d: float
 
 
 @njit(borrow=True)
-def subsystem_backward_with_children(kd, bodies, f_ext_all, motor_all, child_bodies, child_I, child_F0, child_F1, X, V,
-                                     V_t, f_ext, motor_w, I_1, F0, F1, S, law_pd, g, x1, x2, qdd_d, active, I_c, F0_c,
-                                     F1_c):
-    """A joint process's pass 2 in one compiled call: its links' wrenches and the children's
-    contributions (child_*[k] at body child_bodies[k]) put in place, then subsystem_backward."""
+def subsystem_backward_with_children(kd, bodies, w, ch, law, active, out):
+    """A joint process's pass 2 in one compiled call: its links' rows cleared, the children's
+    contributions (ChildPasses ch) put in place, then subsystem_backward into out."""
+    I_1, F0, F1 = w.I_1, w.F0, w.F1
     for b in bodies:                    # element by element: a slice copy would allocate
         for r in range(6):
             F0[b, r] = 0.0
             F1[b, r] = 0.0
-            f_ext[b, r] = f_ext_all[b, r]
-            motor_w[b, r] = motor_all[b, r]
             for c in range(6):
                 I_1[b, r, c] = 0.0
-    for k in range(child_bodies.shape[0]):
-        b = child_bodies[k]
+    for k in range(ch.bodies.shape[0]):
+        b = ch.bodies[k]
         for r in range(6):
-            F0[b, r] += child_F0[k, r]
-            F1[b, r] += child_F1[k, r]
+            F0[b, r] += ch.F0[k, r]
+            F1[b, r] += ch.F1[k, r]
             for c in range(6):
-                I_1[b, r, c] += child_I[k, r, c]
-    return subsystem_backward(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S, law_pd, g, x1, x2, qdd_d, active,
-                              I_c, F0_c, F1_c)
+                I_1[b, r, c] += ch.I_1[k, r, c]
+    return subsystem_backward(kd, bodies, w, law, active, out)
 
 
 @njit(borrow=True, inline="always")     # the fused kernel's inner loop calls it
-def subsystem_backward(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S, law_pd, g, x1, x2, qdd_d, active,
-                       I_c, F0_c, F1_c):
+def subsystem_backward(kd, bodies, w, law, active, out):
     """One subsystem's pass 2, shared by the fused controller and the joint nodes: Eq. (25)
-    over its links (the children's contributions already in I_1, F0, F1), its joint's law
-    (Eq. 40, or Eq. 50 when law_pd; g: the gains row), and its contribution to the parent body,
-    added to I_c, F0_c, F1_c. Returns the commanded joint acceleration."""
-    hybrid_backward_kernel(kd, bodies, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S)
+    over its links (the children's contributions already in w.I_1, w.F0, w.F1), its joint's law
+    (JointLaw: Eq. 40, or Eq. 50), and its contribution to the parent body, added to out (a
+    HybridOutbound). Returns the commanded joint acceleration."""
+    hybrid_backward_kernel(kd, bodies, w)
     t = bodies[0]
-    if law_pd:
-        qdd_cmd = qdd_d - (g[0] * x1 + g[1] * x2) / _joint_inertia(kd.axis, I_1, t)        # Eq. (50)
+    g = law.g
+    if law.pd:
+        qdd_cmd = law.qdd_d - (g[0] * law.x1 + g[1] * law.x2) / _joint_inertia(kd.axis, w.I_1, t)        # Eq. (50)
     else:
-        qdd_cmd = ft_acceleration_scalar(x1, x2, qdd_d, g[0], g[1], g[2], g[3], g[4], g[5], g[6])    # Eq. (40)
-    hybrid_contribution_kernel(kd, t, X, I_1, F0, F1, qdd_cmd, active, I_c, F0_c, F1_c, S)
+        qdd_cmd = ft_acceleration_scalar(law.x1, law.x2, law.qdd_d, g[0], g[1], g[2], g[3], g[4], g[5], g[6])  # Eq. (40)
+    hybrid_contribution_kernel(kd, t, w, qdd_cmd, active, out)
     return qdd_cmd
 
 
@@ -294,46 +317,60 @@ class BusRoot:
 
     def __init__(self, I_b):
         self.I_b = np.ascontiguousarray(I_b, dtype=np.float64)
-        self._ws = (np.zeros((6, 6)), np.zeros(6), np.zeros(6))
+        self.work = root_work()
 
     def accelerations(self, V_b, u_b, children):
         """V_b: measured bus twist [w; v]; u_b: bus wrench [force; torque] (generalized, Eq. 45);
         children: the HybridOutbound messages of the subsystems on the bus. Returns (a0, a1)."""
-        I_c, F0_c, F1_c = np.zeros((6, 6)), np.zeros(6), np.zeros(6)
+        c = hybrid_outbound()
         for msg in children:
-            I_c += msg.I_1
-            F0_c += msg.F0
-            F1_c += msg.F1
-        a0, a1 = np.zeros(6), np.zeros(6)
+            c.I_1[:] += msg.I_1
+            c.F0[:] += msg.F0
+            c.F1[:] += msg.F1
         bus_root_kernel(self.I_b, np.ascontiguousarray(V_b, dtype=np.float64), np.ascontiguousarray(u_b, dtype=np.float64),
-                        I_c, F0_c, F1_c, *self._ws, a0, a1)
-        return a0, a1
+                        c, self.work)
+        return self.work.a0.copy(), self.work.a1.copy()
+
+
+class RootWork(NamedTuple):
+    """bus_root_kernel's arrays: its result V_b' = a0 + u_C a1 and its scratch."""
+    a0: np.ndarray              # (6,)
+    a1: np.ndarray              # (6,)
+    Lb: np.ndarray              # (6, 6) the Cholesky factor of I_1b
+    F0b: np.ndarray             # (6,) V x* (I_b V)
+    Wb: np.ndarray              # (6,) I_b V, then the right-hand side
+
+
+def root_work():
+    z = np.zeros
+    return RootWork(z(6), z(6), z((6, 6)), z(6), z(6))
 
 
 @njit(borrow=True, inline="always")     # the fused kernel's inner loop calls it
-def bus_root_kernel(I_b, V_b, u_b, I_c, F0_c, F1_c, Lb, F0b, Wb, a0, a1):
+def bus_root_kernel(I_b, V_b, u_b, c, rw):
     """The bus as the root: I_1b V_b' = u_b - F_TXb (Eq. 21 at the root), affine in u_C:
-    V_b' = a0 + u_C a1. I_c, F0_c, F1_c: the children's contributions, overwritten (I_c becomes
-    I_1b = I_b + I_c, Lb its Cholesky factor); F0b, Wb: scratch."""
+    V_b' = rw.a0 + u_C rw.a1. c: the children's contributions (a HybridOutbound), overwritten
+    (c.I_1 becomes I_1b = I_b + I_c); rw: a RootWork."""
+    I_c, F0_c, F1_c, F0b, Wb = c.I_1, c.F0, c.F1, rw.F0b, rw.Wb
     for r in range(6):
-        for c in range(6):
-            I_c[r, c] += I_b[r, c]
+        for cc in range(6):
+            I_c[r, cc] += I_b[r, cc]
     mv6(I_b, V_b, Wb)
     F0b[:] = 0.0
     crf_add(V_b, Wb, F0b)               # V x* (I_b V)
     for r in range(3):                  # u_b is [force; torque], spatial wrenches [moment; force]
         Wb[r] = u_b[3 + r] - F0b[r] - F0_c[r]
         Wb[3 + r] = u_b[r] - F0b[3 + r] - F0_c[3 + r]
-    cholesky_into(I_c, Lb)              # the bus's articulated inertia is SPD
-    cholesky_solve_into(Lb, Wb, a0)
+    cholesky_into(I_c, rw.Lb)           # the bus's articulated inertia is SPD
+    cholesky_solve_into(rw.Lb, Wb, rw.a0)
     for r in range(6):
         F1_c[r] = -F1_c[r]
-    cholesky_solve_into(Lb, F1_c, a1)
+    cholesky_solve_into(rw.Lb, F1_c, rw.a1)
 
 
 # --- the whole bus-rooted step in one compiled call (offline runner) ------------------------
 #
-# The five subsystems' own kernel data stacked (sprbm_sim.subsystem.stack: each keeps its body 0,
+# The subsystems' own kernel data stacked (sprbm_sim.subsystem.stack: each keeps its body 0,
 # the body it hangs from), run in the node graph's order with the same per-body kernels as the
 # joint processes: pass 1 root -> end, pass 2 end -> root, the bus root, pass 3 root -> end; what
 # crosses from one subsystem to the next is copied from its parent's row into its body 0, as a
@@ -342,46 +379,43 @@ def bus_root_kernel(I_b, V_b, u_b, I_c, F0_c, F1_c, Lb, F0b, Wb, a0, a1):
 
 
 class FusedWorkspace(NamedTuple):
-    """fused_bus_rooted_kernel's arrays (nb: the stack's rows); it allocates nothing."""
-    X: np.ndarray               # (nb, 6, 6) Eq. (8)
-    V: np.ndarray               # (nb, 6) twists
-    V_t: np.ndarray             # (nb, 6) Eq. (13)
-    I_1: np.ndarray             # (nb, 6, 6) articulated inertias, Eq. (25)
-    F0: np.ndarray              # (nb, 6) articulated bias, the part without u_C
-    F1: np.ndarray              # (nb, 6) its part per unit u_C
-    a0: np.ndarray              # (nb, 6) predicted accelerations, a0 + u_C a1
-    a1: np.ndarray
-    f_ext: np.ndarray           # (nb, 6) the F/T readings as body wrenches (Eq. 17)
-    S: np.ndarray               # SCRATCH_SHAPE: the passes' scratch
-    B: np.ndarray               # (2, 6, 6) the bus root: I_1b, its Cholesky factor
-    b6: np.ndarray              # (7, 6) the bus root: F0_c, F1_c, two scratch rows, V_b, a0_b, a1_b
-    js: np.ndarray              # (4, ns) per joint: x1, x2, q_d'', commanded q''
+    """fused_bus_rooted_kernel's arrays; it allocates nothing."""
+    work: PassWork              # the stack's rows (motor_w: the stacked wrenches per unit u_C)
+    root: RootWork              # the bus root
+    bus: HybridOutbound         # the subsystems on the bus: their contributions, summed
+    V_b: np.ndarray             # (6,) the bus's navigation twist, [omega; v]
+    x1: np.ndarray              # (ns,) each joint's angle error,
+    x2: np.ndarray              # rate error,
+    qdd_d: np.ndarray           # desired and
+    qdd_cmd: np.ndarray         # commanded acceleration
     zv: np.ndarray              # (nv_s,) zero joint accelerations
     angles: np.ndarray          # (ne,) each cut entry's encoder angle
-    s3: np.ndarray              # (10, 3)
+    s3: np.ndarray              # (FT_ROWS, 3)
     all_cuts: np.ndarray        # (ne,) True: every F/T sensor is read, whichever motors work
 
 
-def fused_workspace(st):
-    """A FusedWorkspace for the Stack st (sprbm_sim.subsystem.stack)."""
+def fused_workspace(st, motor_w):
+    """A FusedWorkspace for the Stack st (sprbm_sim.subsystem.stack) and the stacked wrenches per
+    unit u_C of the working C motors."""
     nb, ns = st.kd.parent.shape[0], st.n_bodies.shape[0]
     nv, ne = int(st.v_off[-1]), int(st.e_off[-1])
     z = np.zeros
-    return FusedWorkspace(z((nb, 6, 6)), z((nb, 6)), z((nb, 6)), z((nb, 6, 6)), z((nb, 6)), z((nb, 6)), z((nb, 6)),
-                          z((nb, 6)), z((nb, 6)), z(SCRATCH_SHAPE), z((2, 6, 6)), z((7, 6)), z((4, ns)), z(nv),
-                          z(ne), z((10, 3)), np.ones(ne, dtype=np.bool_))
+    return FusedWorkspace(pass_work(nb, np.ascontiguousarray(motor_w, dtype=np.float64)), root_work(),
+                          hybrid_outbound(), z(6), z(ns), z(ns), z(ns), z(ns), z(nv), z(ne), z((FT_ROWS, 3)),
+                          np.ones(ne, dtype=np.bool_))
 
 
 @njit(borrow=True)
-def fused_bus_rooted_kernel(st, law_pd, gains, r, des, motor_w, u_b, I_b, w, out_parts):
+def fused_bus_rooted_kernel(st, law_pd, gains, r, des, u_b, I_b, fw, out_parts):
     """out_parts[s] = (u0, u1) of subsystem s (for the passive one: (u_C, 0)). st: the Stack;
     law_pd (ns,): Eq. (50) instead of Eq. (40); gains (ns, 7): each law's gains row; r: the
     stacked SensorReadings (the F/T readings' constraint part, the Gamma_S directions, is taken
-    here); des (ns, 3): each joint's desired angle, rate and acceleration; motor_w: the stacked
-    wrenches per unit u_C; I_b: the bus's spatial inertia; w: a FusedWorkspace."""
+    here); des (ns, 3): each joint's desired angle, rate and acceleration; I_b: the bus's spatial
+    inertia; fw: a FusedWorkspace."""
     kd = st.kd
     ns = st.n_bodies.shape[0]
-    X, V, V_t, I_1, F0, F1, a0, a1, S = w.X, w.V, w.V_t, w.I_1, w.F0, w.F1, w.a0, w.a1, w.S
+    w = fw.work
+    I_1, F0, F1, a0, a1 = w.I_1, w.F0, w.F1, w.a0, w.a1
     for s in range(ns):                 # every row the passes read: the subsystems' own links
         for i in range(st.n_bodies[s]):
             b = st.bodies[s, i]
@@ -392,44 +426,44 @@ def fused_bus_rooted_kernel(st, law_pd, gains, r, des, motor_w, u_b, I_b, w, out
                 for c in range(6):
                     I_1[b, a, c] = 0.0
     for e in range(st.cut_q.shape[0]):
-        w.angles[e] = r.q[st.cut_q[e]]
-    ft_body_wrenches_kernel(kd, r.ft, w.angles, w.all_cuts, w.f_ext, w.s3)
-    x1, x2, qdd_d, qdd_cmd = w.js[0], w.js[1], w.js[2], w.js[3]
+        fw.angles[e] = r.q[st.cut_q[e]]
+    ft_body_wrenches_kernel(kd, r.ft, fw.angles, fw.all_cuts, w.f_ext, fw.s3)
+    x1, x2, qdd_d, qdd_cmd = fw.x1, fw.x2, fw.qdd_d, fw.qdd_cmd
     for s in range(ns):
         x1[s] = r.q[st.joint_q[s]] - des[s, 0]
         x2[s] = r.v[st.joint_v[s]] - des[s, 1]
         qdd_d[s] = des[s, 2]
-    Vb, a0b, a1b = w.b6[4], w.b6[5], w.b6[6]
+    Vb = fw.V_b
     for k in range(3):                  # the bus's navigation twist, [omega; v]
         Vb[k] = r.bus_v[3 + k]
         Vb[3 + k] = r.bus_v[k]
-    # pass 1, root -> end: twists (zv: zero joint accelerations); a0 as V_0,d's unused scratch
+    # pass 1, root -> end: twists (zv: zero joint accelerations)
     for k in range(ns):
         s = st.order[k]
         g, pa = st.ghost[s], st.attach[s]
         for i in range(6):
-            V[g, i] = Vb[i] if pa < 0 else V[pa, i]
-            V_t[g, i] = 0.0 if pa < 0 else V_t[pa, i]
+            w.V[g, i] = Vb[i] if pa < 0 else w.V[pa, i]
+            w.V_t[g, i] = 0.0 if pa < 0 else w.V_t[pa, i]
         bodies = st.bodies[s, :st.n_bodies[s]]
-        local_transforms(kd, bodies, r.q, X, S)
-        inbound_kernel(kd, bodies, X, r.v, w.zv, V, V_t, a0, S)
+        local_transforms(kd, bodies, r.q, w.X, w.S)
+        inbound_kernel(kd, bodies, r.v, fw.zv, w)
     # pass 2, end -> root; the subsystems on the bus hand their contributions to the bus root
-    I_c, F0_c, F1_c = w.B[0], w.b6[0], w.b6[1]
-    I_c[:, :] = 0.0
-    F0_c[:] = 0.0
-    F1_c[:] = 0.0
+    bus = fw.bus
+    bus.I_1[:, :] = 0.0
+    bus.F0[:] = 0.0
+    bus.F1[:] = 0.0
     for kk in range(ns - 1, -1, -1):
         s = st.order[kk]
         bodies = st.bodies[s, :st.n_bodies[s]]
         pa = st.attach[s]
+        law = JointLaw(law_pd[s], gains[s], x1[s], x2[s], qdd_d[s])
         if pa >= 0:
-            qdd_cmd[s] = subsystem_backward(kd, bodies, X, V, V_t, w.f_ext, motor_w, I_1, F0, F1, S, law_pd[s],
-                                            gains[s], x1[s], x2[s], qdd_d[s], st.active[s], I_1[pa], F0[pa], F1[pa])
+            qdd_cmd[s] = subsystem_backward(kd, bodies, w, law, st.active[s], HybridOutbound(I_1[pa], F0[pa], F1[pa]))
         else:
-            qdd_cmd[s] = subsystem_backward(kd, bodies, X, V, V_t, w.f_ext, motor_w, I_1, F0, F1, S, law_pd[s],
-                                            gains[s], x1[s], x2[s], qdd_d[s], st.active[s], I_c, F0_c, F1_c)
-    bus_root_kernel(I_b, Vb, u_b, I_c, F0_c, F1_c, w.B[1], w.b6[2], w.b6[3], a0b, a1b)
+            qdd_cmd[s] = subsystem_backward(kd, bodies, w, law, st.active[s], bus)
+    bus_root_kernel(I_b, Vb, u_b, bus, fw.root)
     # pass 3, root -> end
+    a0b, a1b = fw.root.a0, fw.root.a1
     for k in range(ns):
         s = st.order[k]
         g, pa = st.ghost[s], st.attach[s]
@@ -437,7 +471,7 @@ def fused_bus_rooted_kernel(st, law_pd, gains, r, des, motor_w, u_b, I_b, w, out
             a0[g, i] = a0b[i] if pa < 0 else a0[pa, i]
             a1[g, i] = a1b[i] if pa < 0 else a1[pa, i]
         bodies = st.bodies[s, :st.n_bodies[s]]
-        r0, r1 = hybrid_forward_kernel(kd, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd[s], st.active[s], S)
+        r0, r1 = hybrid_forward_kernel(kd, bodies, w, qdd_cmd[s], st.active[s])
         if st.active[s]:
             out_parts[s, 0] = r0
             out_parts[s, 1] = r1

@@ -22,12 +22,13 @@ from sprbm_sim._jit import njit
 from sprbm_sim.closure import cut_angles_kernel
 from sprbm_sim.kinematics import forward_kinematics
 from sprbm_sim.model import KernelData
-from sprbm_sim.subsystem import SubsystemError, SubsystemModel
-from sprbm_sim.topology import topology
+from sprbm_sim.subsystem import SubsystemModel
+from sprbm_sim.topology import BUS, topology
 
 from .laws import FiniteTimeGains, PDGains, gain_table
-from .bus_rooted import BusRoot, HybridOutbound, hybrid_forward_kernel, subsystem_backward_with_children
-from .recursion import SCRATCH_SHAPE, ft_body_wrenches_kernel, subsystem_inbound
+from .bus_rooted import (BusRoot, ChildPasses, HybridOutbound, JointLaw, hybrid_forward_kernel,
+                         subsystem_backward_with_children)
+from .recursion import FT_ROWS, PassWork, ft_body_wrenches_kernel, pass_work, subsystem_inbound
 
 
 def alive_cut_mask(model, failed):
@@ -39,11 +40,12 @@ def alive_cut_mask(model, failed):
     if unknown:
         raise ValueError(f"unknown motor(s) {', '.join(unknown)}; motors are {', '.join(model.motors)}")
     alive = np.array([c not in failed for c in model.cut_names])
-    if not alive.any():
-        raise ValueError("all three C motors failed: theta_12B is unactuated")
+    if topo.cut_motors and all(c in failed for c in topo.cut_motors):
+        raise ValueError(f"every cut-joint motor ({', '.join(topo.cut_motors)}) failed: "
+                         f"{', '.join(topo.passive) or 'the passive joint'} is unactuated")
     lost = [j for j in topo.joints if topo.actuated[j] and j in failed]
     if lost:
-        raise ValueError(f"a failed motor at #{', #'.join(lost)} leaves its joint unactuated")
+        raise ValueError(f"a failed motor at {', '.join(lost)} leaves its joint unactuated")
     return failed, alive
 
 
@@ -79,19 +81,15 @@ class JointCore:
         self.gains_row = np.ascontiguousarray(gains, dtype=np.float64)
         self.bodies = np.arange(1, sub.n + 1, dtype=np.int64)
         self.attach = {c: int(b) for c, b in zip(sub.children, sub.child_attach)}
-        nb = sub.n + 1
-        z = np.zeros
-        self.X, self.V, self.V_t, self.Vd0 = z((nb, 6, 6)), z((nb, 6)), z((nb, 6)), z((nb, 6))
-        self.I_1, self.F0, self.F1, self.a0, self.a1 = z((nb, 6, 6)), z((nb, 6)), z((nb, 6)), z((nb, 6)), z((nb, 6))
-        self.wrenches, self._f_work, self._m_work = z((nb, 6)), z((nb, 6)), z((nb, 6))
-        self.S = z(SCRATCH_SHAPE)
-        self._s3 = np.empty((10, 3))
-        self._no_qdd = z(sub.nv)
+        self.work = pass_work(sub.n + 1)        # f_ext: its own F/T readings' wrenches; motor_w: its C motors'
+        self._wt = tuple(self.work)
+        self._s3 = np.empty((FT_ROWS, 3))
+        self._no_qdd = np.zeros(sub.nv)
         self._all = np.ones(len(sub.cuts), dtype=np.bool_)
         self._enc = sub.encoders
         n = len(self.children)
-        self._cb = np.array([self.attach[c] for c in self.children], dtype=np.int64).reshape(n)
-        self._cI, self._cF0, self._cF1 = z((n, 6, 6)), z((n, 6)), z((n, 6))
+        self._children = ChildPasses(np.array([self.attach[c] for c in self.children], dtype=np.int64).reshape(n),
+                                     np.zeros((n, 6, 6)), np.zeros((n, 6)), np.zeros((n, 6)))
         self.q = self.v = None
         self.qdd_cmd = 0.0
         self.set_failed(failed_motors)
@@ -104,7 +102,11 @@ class JointCore:
 
     def set_failed(self, failed):
         """The working C motors of its own cuts (names of failed motors; others are ignored)."""
-        self.motor_w = self.sub.motor_wrenches(failed)
+        self.work.motor_w[:] = self.sub.motor_wrenches(failed)
+
+    @property
+    def motor_w(self):
+        return self.work.motor_w
 
     # pass 1 ---------------------------------------------------------------------------------
     def measure(self, q, v, desired):
@@ -124,13 +126,18 @@ class JointCore:
         if not len(self.sub.cuts):
             return
         ft_own_wrenches(self._kdt, np.ascontiguousarray(ft, dtype=np.float64), self.q[self._enc], self._all,
-                        self.wrenches, self._s3)
+                        self.work.f_ext, self._s3)
+
+    @property
+    def wrenches(self):
+        return self.work.f_ext
 
     def inbound(self, V_parent, V_t_parent):
         """Pass 1 at this joint; returns {child joint: (V, V_t)} of each child's attach link."""
         f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
-        inbound_entry(self._kdt, self.bodies, 0, f(V_parent), f(V_t_parent), _ZERO6, self.q, self.v, self._no_qdd, self.X, self.V, self.V_t, self.Vd0, self.S)
-        return {c: (self.V[b].copy(), self.V_t[b].copy()) for c, b in self.attach.items()}
+        inbound_entry(self._kdt, self.bodies, f(V_parent), f(V_t_parent), self.q, self.v, self._no_qdd, self._wt)
+        V, V_t = self.work.V, self.work.V_t
+        return {c: (V[b].copy(), V_t[b].copy()) for c, b in self.attach.items()}
 
     # pass 2 ---------------------------------------------------------------------------------
     def backward(self, child_msgs):
@@ -139,36 +146,35 @@ class JointCore:
         missing = [c for c in self.children if c not in child_msgs]
         if missing:
             raise ValueError(f"subsystem {self.joint}: no pass-2 message from {', '.join(missing)}")
+        ch = self._children
         for k, c in enumerate(self.children):
             m = child_msgs[c]
-            self._cI[k], self._cF0[k], self._cF1[k] = m.I_1, m.F0, m.F1
-        I_c, F0_c, F1_c = np.zeros((6, 6)), np.zeros(6), np.zeros(6)
-        self.qdd_cmd = backward_entry(
-            self._kdt, self.bodies, self.wrenches, self.motor_w, self._cb, self._cI, self._cF0, self._cF1, self.X,
-            self.V, self.V_t, self._f_work, self._m_work, self.I_1, self.F0, self.F1, self.S, self.law == "pd",
-            self.gains_row, float(self.x1), float(self.x2), float(self.qdd_d), self.active, I_c, F0_c, F1_c)
-        return HybridOutbound(I_c, F0_c, F1_c)
+            ch.I_1[k], ch.F0[k], ch.F1[k] = m.I_1, m.F0, m.F1
+        out = HybridOutbound(np.zeros((6, 6)), np.zeros(6), np.zeros(6))
+        law = JointLaw(self.law == "pd", self.gains_row, float(self.x1), float(self.x2), float(self.qdd_d))
+        self.qdd_cmd = backward_entry(self._kdt, self.bodies, self._wt, ch, law, self.active, out)
+        return out
 
     # pass 3 ---------------------------------------------------------------------------------
     def forward(self, a0_parent, a1_parent):
         """Pass 3: returns ({child joint: (a0, a1)}, torque part) where the torque part is
         (u0, u1) (u = u0 + u_C u1) for a motor joint, or (u_C, 0) for the passive #12B."""
-        self.a0[0], self.a1[0] = a0_parent, a1_parent
-        r0, r1 = forward_entry(self._kdt, self.bodies, self.X, self.I_1, self.F0, self.F1, self.a0, self.a1,
-                                       self.qdd_cmd, self.active, self.S)
-        out = {c: (self.a0[b].copy(), self.a1[b].copy()) for c, b in self.attach.items()}
+        a0, a1 = self.work.a0, self.work.a1
+        a0[0], a1[0] = a0_parent, a1_parent
+        r0, r1 = forward_entry(self._kdt, self.bodies, self._wt, self.qdd_cmd, self.active)
+        out = {c: (a0[b].copy(), a1[b].copy()) for c, b in self.attach.items()}
         if not self.active:
             return out, ((self.qdd_cmd - r0) / r1, 0.0)
         return out, (r0, r1)
 
 
 _ZERO6 = np.zeros(6)
-_ZERO6.flags.writeable = False
 
 
 # A joint process's entry points into the passes' kernels. numba unboxes a NamedTuple argument (a
-# subsystem's KernelData) about twice as slowly as a plain tuple of the same arrays, and a joint
-# process makes four of these calls a step: they take the plain tuple and rebuild the named one.
+# subsystem's KernelData, its PassWork) about twice as slowly as a plain tuple of the same arrays,
+# and a joint process makes four of these calls a step: they take plain tuples and rebuild the
+# named ones.
 
 @njit(borrow=True)
 def ft_own_wrenches(kdt, ft, angles, mask, out, s3):
@@ -179,45 +185,41 @@ def ft_own_wrenches(kdt, ft, angles, mask, out, s3):
 
 
 @njit(borrow=True)
-def inbound_entry(kdt, bodies, parent_body, V_p, V_t_p, Vd0_p, q, v, qdd_d, X, V, V_t, Vd0, S):
-    subsystem_inbound(KernelData(*kdt), bodies, parent_body, V_p, V_t_p, Vd0_p, q, v, qdd_d, X, V, V_t, Vd0, S)
+def inbound_entry(kdt, bodies, V_p, V_t_p, q, v, qdd_d, wt):
+    subsystem_inbound(KernelData(*kdt), bodies, 0, V_p, V_t_p, _ZERO6, q, v, qdd_d, PassWork(*wt))
 
 
 @njit(borrow=True)
-def backward_entry(kdt, bodies, f_ext_all, motor_all, child_bodies, child_I, child_F0, child_F1, X, V, V_t, f_ext,
-                   motor_w, I_1, F0, F1, S, law_pd, g, x1, x2, qdd_d, active, I_c, F0_c, F1_c):
-    return subsystem_backward_with_children(KernelData(*kdt), bodies, f_ext_all, motor_all, child_bodies, child_I,
-                                            child_F0, child_F1, X, V, V_t, f_ext, motor_w, I_1, F0, F1, S, law_pd, g,
-                                            x1, x2, qdd_d, active, I_c, F0_c, F1_c)
+def backward_entry(kdt, bodies, wt, ch, law, active, out):
+    return subsystem_backward_with_children(KernelData(*kdt), bodies, PassWork(*wt), ch, law, active, out)
 
 
 @njit(borrow=True)
-def forward_entry(kdt, bodies, X, I_1, F0, F1, a0, a1, qdd_cmd, active, S):
-    return hybrid_forward_kernel(KernelData(*kdt), bodies, X, I_1, F0, F1, a0, a1, qdd_cmd, active, S)
+def forward_entry(kdt, bodies, wt, qdd_cmd, active):
+    return hybrid_forward_kernel(KernelData(*kdt), bodies, PassWork(*wt), qdd_cmd, active)
 
 
-def cut_angles_of(model, q):
-    """The C1-C3 angles from the joint states by one kinematics pass."""
-    from sprbm_sim.api import Scratch
-    ws, _ = Scratch.get(model)
+def cut_angles_of(model, q, data=None):
+    """The cut joints' angles from the joint states by one kinematics pass (data: the model's
+    Data, a new one when None)."""
+    ws = (model.create_data() if data is None else data).ws
     out = np.zeros(model.nc)
-    cut_angles_from_q(model.kd, np.ascontiguousarray(q, dtype=np.float64), ws["R"], ws["p"], ws["Rrel"], ws["X"], out,
-                      ws["s3"])
+    cut_angles_from_q(model.kd, np.ascontiguousarray(q, dtype=np.float64), ws, out)
     return out
 
 
 @njit(borrow=True)
-def cut_angles_from_q(kd, q, R, p, Rrel, X, out, s3):
-    forward_kinematics(kd, q, R, p, Rrel, X)
-    cut_angles_kernel(kd, R, out, s3)
+def cut_angles_from_q(kd, q, ws, out):
+    forward_kinematics(kd, q, ws.R, ws.p, ws.Rrel, ws.X)
+    cut_angles_kernel(kd, ws.R, out, ws.s3)
 
 
 class BusRootCore:
     """The bus node's share: the bus twist for pass 1, the root of pass 2, the start of pass 3.
-    It holds the bus's own parameters only (SubsystemModel "bus")."""
+    It holds the bus's own parameters only (SubsystemModel of the bus)."""
 
     def __init__(self, bus: SubsystemModel):
-        if not isinstance(bus, SubsystemModel) or bus.joint != "bus":
+        if not isinstance(bus, SubsystemModel) or bus.joint != BUS:
             raise TypeError("BusRootCore takes the bus's SubsystemModel (SubsystemModel.from_model(model, 'bus'))")
         self.bus = bus
         self.root = BusRoot(bus.kernel_data().I_body[1])
@@ -234,34 +236,21 @@ class BusRootCore:
 
 def motor_sources(model):
     """For each motor of u_M: the row of its joint among the subsystems (-1 for a C motor), and
-    its cut index (-1 for a tree motor); the tables of combine_torques_kernel."""
+    its cut index (-1 for a tree motor); allocation.AllocationData's tables."""
     joints = topology(model).joints
     part = np.array([joints.index(n) if n in joints else -1 for n in model.motors], dtype=np.int64)
     cut = np.array([model.cut_names.index(n) if n in model.cut_names else -1 for n in model.motors], dtype=np.int64)
     return part, cut
 
 
-@njit(borrow=True)
-def combine_torques_kernel(parts, motor_part, motor_cut, alive_cuts, u_M):
-    """u_M from the joints' torque parts (rows in the subsystems' order; the passive #12B's row,
-    the last, is (u_C, 0)): a tree motor gives u0 + u_C u1, a working C motor u_C, a failed one 0."""
-    u_C = parts[parts.shape[0] - 1, 0]
-    for k in range(u_M.shape[0]):
-        if motor_part[k] >= 0:
-            u_M[k] = parts[motor_part[k], 0] + u_C * parts[motor_part[k], 1]
-        elif alive_cuts[motor_cut[k]]:
-            u_M[k] = u_C
-        else:
-            u_M[k] = 0.0
-
-
 def combine_torques(model, parts, failed_motors=()):
     """The allocator's step for the bus-rooted controller: u_M from the joints' torque parts.
-    parts: {joint: (u0, u1)} for #1, #11, #21, #31 and {"12B": (u_C, 0)}."""
-    _, alive = alive_cut_mask(model, failed_motors)
+    parts: {joint: (u0, u1)} for the motor joints and {passive joint: (u_C, 0)}."""
+    from .allocation import allocate_into, allocation_data
+    al = allocation_data("recursion", model, failed_motors)
     table = np.array([parts[j] for j in topology(model).joints], dtype=float)
     u_M = np.zeros(len(model.motors))
-    combine_torques_kernel(table, *motor_sources(model), alive, u_M)
+    allocate_into(al, np.zeros((table.shape[0], len(model.motors))), 0, np.zeros(table.shape[0]), table, u_M)
     return u_M
 
 

@@ -64,10 +64,11 @@ def ft_acceleration_scalar(x1, x2, qdd_d, K_a1, K_a2, nu, K_z1, K_z2, lam_sig, d
     return qdd_d + alpha_dot - x1 - K_z1 * np.sign(z2) * abs(z2) ** nu - K_z2 * np.sign(z2)   # Eq. (40)
 
 
-def gain_table(ft_gains: FiniteTimeGains, n=5):
-    """The finite-time gains as one (n, 7) array for the compiled loops:
-    (K_a1, K_a2, nu, K_z1, K_z2, lambda_sig, Delta_sig) per joint."""
+def gain_table(ft_gains: FiniteTimeGains):
+    """The finite-time gains as one (n, 7) array for the compiled loops, a row per joint:
+    (K_a1, K_a2, nu, K_z1, K_z2, lambda_sig, Delta_sig)."""
     g = ft_gains
+    n = len(g.K_a1)
     out = np.zeros((n, 7))
     for i in range(n):
         out[i] = (g.K_a1[i], g.K_a2[i], g.nu, g.K_z1[i], g.K_z2[i], g.lam_sig, g.delta_sig)

@@ -30,10 +30,9 @@ from std_msgs.msg import String
 from sprbm_interfaces.msg import (ForwardRecursion, InboundRecursion, JointTorque, MechanismState, MotorMap,
                                   MotorTorques, OutboundRecursion, SubsystemParameters, SubsystemSensors)
 
-from sprbm_control.interface import Desired, Measurement
+from sprbm_control.interface import step_input, step_output
 from sprbm_control.registry import controller_class, names as controller_names
-from sprbm_control.distributed import (BusRootCore, JointCore, alive_cut_mask, combine_torques_kernel, gains_row,
-                                       motor_sources, warm_up_core)
+from sprbm_control.distributed import BusRootCore, JointCore, gains_row, warm_up_core
 from sprbm_control.bus_rooted import HybridOutbound
 from sprbm_sim.spatial import quat_to_rot
 from sprbm_sim.subsystem import SubsystemError, SubsystemModel
@@ -201,7 +200,7 @@ class SensorReader:
 def bus_state_of(od, dt):
     """(step, bus_q (7), bus_v (6)) of a nav_msgs/Odometry (the object or its serialized bytes):
     position, quaternion [w, x, y, z], and the twist [v_b; omega_b] in the bus frame
-    (child_frame_id b); the state is None if non-finite or unreadable."""
+    (child_frame_id: the bus body); the state is None if non-finite or unreadable."""
     if isinstance(od, (bytes, bytearray, memoryview)):
         try:
             (sec, nsec), bq, bv = cdr.odometry(od)
@@ -307,7 +306,7 @@ class JointControllerNode(Node):
             self.core = JointCore(self.sub, law, gains_row(law, index, **_gain_kwargs(self.law, c["gains"])), c["failed"])
             warm_up_core(self.core)
             p2 = [f"out{ch}" for ch in self.core.children]
-            self._p1_keys = frozenset(["sens", "bus" if self.core.parent is None else "in"])
+            self._p1_keys = frozenset(["sens", BUS if self.core.parent is None else "in"])
             self._p2_keys = frozenset(p2 + ["sens"])
             if self.core.parent is None:
                 subs.append(data_subscription(self, Odometry, T.BUS_STATE, self._on_bus, raw=True))
@@ -365,7 +364,7 @@ class JointControllerNode(Node):
         if st is None:
             self.diag.report("bad message", f"bus navigation state for step {k}: non-finite or unreadable, dropped")
             return
-        self._accept(k, "bus", st[1])
+        self._accept(k, BUS, st[1])
 
     def _on_in(self, msg):
         if not finite(msg.twist, msg.accel_nonlinear, sizes=(6, 6)):
@@ -410,7 +409,7 @@ class JointControllerNode(Node):
             if not d.keys() >= self._p1_keys:
                 return
             core.measure(q, v, des)
-            V, V_t = BusRootCore.twist(d["bus"]) if core.parent is None else d["in"]
+            V, V_t = BusRootCore.twist(d[BUS]) if core.parent is None else d["in"]
             for ch, (Vc, Vtc) in core.inbound(V, V_t).items():
                 m = self.loan_in[ch].take()
                 m.header.stamp, m.step, m.twist, m.accel_nonlinear = st, k, Vc, Vtc
@@ -475,7 +474,7 @@ class BusControllerNode(Node):
         self.u_b = self.stamp = None
         subs = [data_subscription(self, Odometry, T.BUS_STATE, self._on_bus, raw=True)]
         self.pub_wb = data_publisher(self, WrenchStamped, T.BUS_WRENCH)
-        self.loan_wb = Loan(self.pub_wb, WrenchStamped, frame_id="b")
+        self.loan_wb = Loan(self.pub_wb, WrenchStamped, frame_id=bus.bodies[0])
         pubs = [self.pub_wb]
         if self.recursive:
             self.children = list(bus.children)
@@ -540,32 +539,32 @@ class BusControllerNode(Node):
 
 
 class AllocatorNode(Node):
-    """u_I (or the recursion's torque parts) to the seven motors u_M. It reads the joints'
-    torques only (and, for cft, the centralized node's G_IM of the step)."""
+    """u_I (or the recursion's torque parts) to the motors u_M, by the controller's declared
+    allocation (allocation.allocate_into, as the offline loop). It reads the joints' torques
+    only (and, for a centralized controller, its node's G_IM of the step)."""
 
     def __init__(self, name="allocator", **overrides):
         super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
-        from sprbm_control.allocation import Allocator
+        from sprbm_control.allocation import allocation_table
         c = _common(self)
         nominal = c["nominal"]
         self.dt, self.law, self.kind = c["dt"], c["law"], c["graph"]
+        self.mode = controller_class(self.law).allocation
         self.joints = topology(nominal).joints
         self.motors, self.cut_names = nominal.motors, nominal.cut_names
         self.failed = list(c["failed"])
         self._model = nominal                   # the motors and cut joints, for failed_motors checks
-        self.alloc = Allocator(nominal, self.failed)
-        self.motor_sources = motor_sources(nominal)
-        self.alive_cuts = alive_cut_mask(nominal, self.failed)[1]
+        self.table = None
+        if self.mode == "desired":              # Eq. (5) along the desired motion, tabulated before the run
+            self.table = allocation_table(nominal, _closed_plan(nominal, c["sc"]).q)
+        self.al = self._allocation(self.failed)
         self.diag = Diagnostics(self, name)
         self.buf = _StepBuffer()
         self.sent = -1
         subs = [data_subscription(self, JointTorque, T.JOINT_TORQUE, self._on_tau)]
-        if self.kind == "centralized":
+        if self.mode == "measured":
             subs.append(data_subscription(self, MotorMap, T.MOTOR_MAP, self._on_map))
-        if self.kind == "distributed":
-            from sprbm_control.allocation import allocation_table
-            # Eq. (5) along the desired motion, tabulated before the run (allocation.py)
-            self.table = allocation_table(nominal, _closed_plan(nominal, c["sc"]).q, self.alloc.alive)
+        self._A = np.zeros((len(self.joints), len(self.motors)))
         self._warm_up()
         self.pub = data_publisher(self, MotorTorques, T.MOTOR_TORQUES)
         self.loan = Loan(self.pub, MotorTorques, names=list(self.motors))
@@ -574,31 +573,27 @@ class AllocatorNode(Node):
         self.add_on_set_parameters_callback(self._on_params)
         self.ready = Readiness(self, [self.pub], subs)
 
+    def _allocation(self, failed):
+        """The AllocationData of this controller's mode for the failed motors (ValueError when they
+        leave a joint unactuated)."""
+        from sprbm_control.allocation import allocation_data
+        return allocation_data(self.mode, self._model, failed, table=self.table)
+
     def _warm_up(self):
-        """Run this law's allocation kernel once (JIT compile or cache load)."""
-        from sprbm_control.allocation import allocate_from_table, allocate_kernel
+        """Run the allocation kernel once (JIT compile or cache load)."""
+        from sprbm_control.allocation import allocate_into
         nj, nm = len(self.joints), len(self.motors)
-        u_M = np.zeros(nm)
-        if self.kind == "recursive":
-            combine_torques_kernel(np.ones((nj, 2)), *self.motor_sources, self.alive_cuts, u_M)
-        elif self.kind == "distributed":
-            allocate_from_table(self.table.P, 0, np.zeros(nj), u_M)
-        else:
-            allocate_kernel(np.eye(nj, nm), np.ones(nm, dtype=np.bool_), np.zeros(nj), u_M)
+        allocate_into(self.al, np.eye(nj, nm), 0, np.zeros(nj), np.ones((nj, 2)), np.zeros(nm))
 
     def _on_params(self, params):
         for p in params:
             if p.name == "failed_motors":
                 failed = [f for f in p.value if f]
                 try:
-                    alive = alive_cut_mask(self._model, failed)[1]
-                    self.alloc.set_failed(failed)
-                    if self.kind == "distributed":
-                        from sprbm_control.allocation import with_motors
-                        self.table = with_motors(self.table, self.alloc.alive)
+                    al = self._allocation(failed)
                 except ValueError as exc:
                     return SetParametersResult(successful=False, reason=str(exc))
-                self.failed, self.alive_cuts = failed, alive
+                self.failed, self.al = failed, al
                 self.pub_failed.publish(String(data=",".join(failed)))
                 self.get_logger().info(f"failed motors now: {failed or 'none'}")
         return SetParametersResult(successful=True)
@@ -627,22 +622,17 @@ class AllocatorNode(Node):
         self._put(int(msg.step), msg.joint, (float(msg.torque), float(msg.torque_per_uc)))
 
     def update(self):
-        from sprbm_control.allocation import allocate_kernel
+        from sprbm_control.allocation import allocate_into
         d, k = self.buf.data, self.buf.k
         if self.sent == k or not all(j in d for j in self.joints):
             return
+        if self.mode == "measured" and "map" not in d:
+            return
+        parts = np.array([d[j] for j in self.joints])
         u_M = np.zeros(len(self.motors))
-        if self.kind == "recursive":
-            combine_torques_kernel(np.array([d[j] for j in self.joints]), *self.motor_sources, self.alive_cuts, u_M)
-        elif self.kind == "distributed":
-            from sprbm_control.allocation import allocate_from_table
-            allocate_from_table(self.table.P, k, np.array([d[j][0] for j in self.joints]), u_M)
-        else:
-            if "map" not in d:
-                return
-            if not allocate_kernel(d["map"], self.alloc.alive, np.array([d[j][0] for j in self.joints]), u_M):
-                self.diag.report("allocation failure", f"step {k}: the working motors do not span the joints", level=2)
-                return
+        if not allocate_into(self.al, d.get("map", self._A), k, np.ascontiguousarray(parts[:, 0]), parts, u_M):
+            self.diag.report("allocation failure", f"step {k}: the working motors do not span the joints", level=2)
+            return
         m = self.loan.take()
         m.header.stamp, m.step, m.torque, m.failed = stamp_of(k, self.dt), k, as_sequence(u_M), list(self.failed)
         self.pub.publish(m)
@@ -654,7 +644,7 @@ class CentralizedControllerNode(Node):
     place of the five joint controllers. Centralized: it reads the whole state (the ground truth
     /sprbm/mechanism_state) and holds the whole nominal model, and sends the allocator the step's
     G_IM of Eq. (5) with the five torques. A controller that needs this step's bus wrench
-    (needs_bus_wrench: the fair `cft`) steps once both the state and /sprbm/bus_wrench of the
+    (it reads "bus_wrench": the fair `cft`) steps once both the state and /sprbm/bus_wrench of the
     step have arrived."""
 
     def __init__(self, name="centralized_controller", **overrides):
@@ -673,7 +663,9 @@ class CentralizedControllerNode(Node):
                                                       **_gain_kwargs(self.controller, c["gains"])).configure(self.plan)
         self.motor_map = motor_map(self.model)
         self._A = np.zeros((len(self.joints), len(self.model.motors)))
-        self.needs_u_b = bool(getattr(self.ctrl, "needs_bus_wrench", False))
+        self.needs_u_b = "bus_wrench" in self.ctrl.reads
+        self._data = self.model.create_data()           # G_IM's workspace
+        self._inp, self._out = step_input(self.model), step_output(self.model)
         self._step(0, self.plan.q0, np.zeros(self.model.nv))     # JIT warm-up before the handshake
         self.diag = Diagnostics(self, name)
         self.last = -1
@@ -692,15 +684,17 @@ class CentralizedControllerNode(Node):
         self.ready = Readiness(self, [self.pub, self.pub_map], subs)
 
     def _step(self, k, q, v, u_b=None):
-        """u_I of step k and, in self._A, the G_IM of Eq. (5) at q."""
-        from sprbm_control.allocation import G_IM_kernel, _closure_terms
-        des = Desired(*self.plan.sparse_at(k), self.plan.independent_at(k))
-        if u_b is None and self.needs_u_b:
-            u_b = np.zeros(6)                                   # the warm-up step
-        u = self.ctrl.update(Measurement(k, k * self.dt, q, v, np.zeros((self.model.nc, 6))), des, u_b)
-        G, J_axis = _closure_terms(self.model, q)
+        """u_I of step k (the controller's own step, as offline) and, in self._A, the G_IM of
+        Eq. (5) at q."""
+        from sprbm_control.allocation import G_IM_kernel, closure_terms
+        f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
+        des_q, des_v, des_a = self.plan.sparse_at(k)
+        inp = self._inp._replace(k=int(k), q=f(q), v=f(v), des_q=des_q, des_v=des_v, des_a=des_a,
+                                 joints=f(self.plan.independent_at(k)), u_b=np.zeros(6) if u_b is None else f(u_b))
+        self.ctrl.step(inp, self._out)
+        G, J_axis = closure_terms(self.model, q, self._data)
         G_IM_kernel(G, J_axis, *self.motor_map, self._A)
-        return u
+        return self._out.u_I
 
     def _on_mech(self, msg):
         k = int(msg.step)

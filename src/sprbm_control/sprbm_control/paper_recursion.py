@@ -20,7 +20,7 @@ from sprbm_sim._jit import njit
 from sprbm_sim.kinematics import crf_mul, joint_subspace
 from sprbm_sim.topology import topology
 
-from .recursion import SCRATCH_SHAPE, subsystem_inbound
+from .recursion import pass_work, subsystem_inbound
 
 
 @njit
@@ -106,11 +106,8 @@ class Subsystem:
                 raise ValueError(f"subsystem {joint}: body {m.body_names[b]} is not connected inside it")
         self.cut_bodies = [b for b in self.bodies if b in set(m.cut_a.tolist()) | set(m.cut_b.tolist())]
         nb = m.nb
-        self.X = np.zeros((nb, 6, 6))
-        self.S = np.zeros(SCRATCH_SHAPE)
-        self.V = np.zeros((nb, 6))
-        self.V_t = np.zeros((nb, 6))
-        self.Vd0 = np.zeros((nb, 6))
+        self.work = pass_work(nb)               # the inbound pass's X, V, V_t, Vd0 (recursion.PassWork)
+        self.X, self.V, self.V_t, self.Vd0 = self.work.X, self.work.V, self.work.V_t, self.work.Vd0
         self.I_1 = np.zeros((nb, 6, 6))
         self.F_TX = np.zeros((nb, 6))
         self.f_ext = np.zeros((nb, 6))
@@ -122,8 +119,7 @@ class Subsystem:
 
     def inbound_arrays(self, q, v, qdd_d, V_p, V_t_p, Vd0_p):
         """inbound() with the message's three 6-vectors as arguments (float64, contiguous)."""
-        subsystem_inbound(self.kd, self.bodies, self.parent_body, V_p, V_t_p, Vd0_p, q, v, qdd_d, self.X, self.V,
-                          self.V_t, self.Vd0, self.S)
+        subsystem_inbound(self.kd, self.bodies, self.parent_body, V_p, V_t_p, Vd0_p, q, v, qdd_d, self.work)
 
     def message_for(self, body):
         b = int(body)

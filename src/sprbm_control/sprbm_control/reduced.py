@@ -12,16 +12,13 @@ class ReducedModel:
     coordinates, from the nominal model: G^T M G, G^T (F_t + M c) (one compiled call)."""
 
     def __init__(self, model_nominal):
-        from sprbm_sim.kinematics import support_matrix
-        from sprbm_sim.plant import make_data
         self.model = model_nominal
-        self.data = make_data(model_nominal)
-        self.support = support_matrix(model_nominal)
+        self.data = model_nominal.create_data()
 
     def terms(self, q, v):
         from sprbm_sim.plant import ST_OK
-        m, d = self.model, self.data
-        st = reduced_terms_kernel(m.kd, self.support, m.independent_v, m.dependent_v,
+        m, d = self.model, self.data.ws
+        st = reduced_terms_kernel(m.kd, self.data.support, m.independent_v, m.dependent_v,
                                   np.ascontiguousarray(q, dtype=np.float64), np.ascontiguousarray(v, dtype=np.float64), d)
         if st != ST_OK:
             raise ValueError(f"the nominal model's reduced dynamics failed at this state (status {st})")

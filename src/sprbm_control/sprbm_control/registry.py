@@ -1,18 +1,26 @@
-"""The controllers by name: the one list that the runner, the compiled loop, sprbm-experiment,
-the bench, the nodes, the composed graph and start_graph.sh read (docs/controllers.md).
+"""The controllers by name: the one list that the runner, sprbm-experiment, the studies, the
+bench, the nodes, the composed graph and start_graph.sh read (docs/controllers.md).
 
 Every module of the package sprbm_control.controllers is imported once, on the first look-up;
 each registers its controller classes with @register("name"). Adding a controller is adding a
-file there (and its test): nothing else names it.
+file there (and its test): nothing else names it. A controller kept outside the source tree is a
+file in a folder of SPRBM_CONTROLLER_PATH (folders separated by os.pathsep, as PYTHONPATH),
+imported the same way; every process of a run (the nodes started by start_graph.sh, the studies'
+workers) inherits the variable.
 """
 from __future__ import annotations
 
+import glob
 import importlib
+import importlib.util
+import os
 import pkgutil
 import sys
 
+PATH_VARIABLE = "SPRBM_CONTROLLER_PATH"
 _REGISTRY = {}
 _LOADED = False
+_FOLDERS = set()            # the SPRBM_CONTROLLER_PATH folders imported so far
 
 
 def register(name):
@@ -28,13 +36,39 @@ def register(name):
 
 
 def _load():
+    """Import the package's controllers once, and every SPRBM_CONTROLLER_PATH folder not yet
+    imported (the variable is read at each look-up)."""
     global _LOADED
-    if _LOADED:
+    if not _LOADED:
+        _LOADED = True
+        from . import controllers
+        for info in sorted(pkgutil.iter_modules(controllers.__path__), key=lambda i: i.name):
+            importlib.import_module(f"{controllers.__name__}.{info.name}")
+    for folder in [f for f in os.environ.get(PATH_VARIABLE, "").split(os.pathsep) if f]:
+        folder = os.path.abspath(folder)
+        if folder in _FOLDERS:
+            continue
+        if not os.path.isdir(folder):
+            raise ValueError(f"{PATH_VARIABLE}: {folder} is not a folder")
+        _FOLDERS.add(folder)
+        for path in sorted(glob.glob(os.path.join(folder, "*.py"))):
+            _import_file(path)
+
+
+def _import_file(path):
+    """Import a controller file of SPRBM_CONTROLLER_PATH as a module of its own (its name: the file
+    name under sprbm_control.plugins), so that its @register runs once."""
+    name = f"sprbm_control.plugins.{os.path.splitext(os.path.basename(path))[0]}"
+    if name in sys.modules:
         return
-    _LOADED = True
-    from . import controllers
-    for info in sorted(pkgutil.iter_modules(controllers.__path__), key=lambda i: i.name):
-        importlib.import_module(f"{controllers.__name__}.{info.name}")
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    try:
+        spec.loader.exec_module(module)
+    except Exception:
+        del sys.modules[name]
+        raise
 
 
 def names():

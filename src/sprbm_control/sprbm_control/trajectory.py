@@ -145,9 +145,12 @@ class DesiredTrajectory:
     def __init__(self, model, scenario: Scenario, table=True):
         import sprbm_sim as ss
         self.model, self.sc = model, scenario
+        self.data = model.create_data()
         from sprbm_sim.scenario import STAGES
-        from sprbm_sim.topology import topology
-        joints = scenario.independent_joints or topology(model).joints
+        from sprbm_sim.topology import BUS, topology
+        topo = topology(model)
+        joints = scenario.independent_joints or topo.joints
+        base = topo.children[BUS]                    # the rotational base: the subsystem on the bus
         stages = tuple(scenario.stages)
         T = scenario.t_track / len(stages)           # each stage the same planner over its share
         legs = [(STAGES[s] if len(stages) > 1 else (scenario.start_state, scenario.end_state)) for s in stages]
@@ -156,13 +159,13 @@ class DesiredTrajectory:
             parts, x = [], None
             for i, (a, b) in enumerate(legs):
                 x0 = model.states[a][j] if x is None else x
-                x = scenario.theta1_end if j == "1" else model.states[b][j]      # theta_1 held after stage 1
+                x = scenario.theta1_end if j in base else model.states[b][j]     # theta_1 held after stage 1
                 parts.append(Poly434(x0, x, T, t0=i * T, n_segments=scenario.n_segments))
             self.profiles.append(parts[0] if len(parts) == 1 else Chain(parts))
         # the bus turns to its end attitude during the first stage and holds it
         self.att = [Poly434(a0, a1, T, n_segments=scenario.n_segments)
                     for a0, a1 in zip(scenario.attitude_start, scenario.attitude_end)]
-        self.q0 = ss.table2_state(model, scenario.start_state)
+        self.q0 = ss.table2_state(model, scenario.start_state, data=self.data)
         n = int(round(scenario.duration / scenario.dt)) + 1
         self.t = np.arange(n) * scenario.dt
         self.ind_q = np.array([model.q_idx[model.body(j)] for j in joints])
@@ -205,19 +208,16 @@ class DesiredTrajectory:
         return (np.ascontiguousarray(A), Om, Om_dot, np.zeros((n, 3)), np.zeros((n, 3)), np.zeros((n, 3)))
 
     def _build(self, ss):
-        from sprbm_sim.kinematics import support_matrix
-        from sprbm_sim.plant import make_data
         m = self.model
         n = len(self.t)
         k_end = min(int(round(self.sc.t_track / self.sc.dt)), n - 1)
-        prof = np.array([p.table(self.t[:k_end + 1]) for p in self.profiles])          # (5, 3, k_end + 1)
+        prof = np.array([p.table(self.t[:k_end + 1]) for p in self.profiles])          # (nj, 3, k_end + 1)
         self.q = np.zeros((n, m.nq))
         self.v = np.zeros((n, m.nv))
         self.a = np.zeros((n, m.nv))
-        st, k = desired_motion_kernel(m.kd, support_matrix(m), m.independent_v, m.dependent_v,
-                                      self.ind_q.astype(np.int64), self.q0.copy(),
-                                      np.ascontiguousarray(prof[:, 0].T), np.ascontiguousarray(prof[:, 1].T),
-                                      np.ascontiguousarray(prof[:, 2].T), make_data(m), self.q, self.v, self.a)
+        data = self.data
+        st, k = desired_motion_kernel(data.pm, self.ind_q.astype(np.int64), self.q0.copy(),
+                                      np.ascontiguousarray(prof.transpose(1, 2, 0)), data.ws, self.q, self.v, self.a)
         if st != 0:
             raise ss.ClosureError(self.t[k], f"the desired motion does not close at t = {self.t[k]:.3f} s "
                                   f"({'singular' if st == 2 else 'no closed configuration'})")
@@ -260,23 +260,25 @@ class DesiredTrajectory:
 
 
 def _constraint_bias(model, q, v):
-    from sprbm_sim.api import Scratch
+    """gamma = J' v at (q, v) (the slow path of desired_motion_kernel's accelerations, for tests)."""
     from sprbm_sim.closure import closure_bias_kernel
     from sprbm_sim.kinematics import body_twists, forward_kinematics
-    ws, _ = Scratch.get(model)
-    forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
-    body_twists(model.kd, ws["X"], v, ws["V"], ws["V_t"])
-    gam = np.zeros(5 * model.nc)
-    closure_bias_kernel(model.kd, ws["R"], ws["p"], ws["V"], ws["V_t"], gam, ws["s3"])
-    return gam
+    ws = model.create_data().ws
+    forward_kinematics(model.kd, q, ws.R, ws.p, ws.Rrel, ws.X)
+    body_twists(model.kd, ws.X, v, ws.V, ws.V_t)
+    closure_bias_kernel(model.kd, ws)
+    return ws.gam.copy()
 
 
 @njit
-def desired_motion_kernel(kd, support, ind, dep, ind_q, q, th, thd, thdd, d, Q, V, A):
-    """The desired motion of every joint at the instants of th (rows): the independent joints
-    from the profiles, the dependent ones from the closure (Newton from the previous instant),
-    their speeds from Eq. (27), v = G q_I, and their accelerations from J v' + J' v = 0.
-    Returns (status, row): 0 when every row closed."""
+def desired_motion_kernel(pm, ind_q, q, prof, d, Q, V, A):
+    """The desired motion of every joint at the instants of prof (3, n, nj: the independent
+    joints' angles, rates and accelerations): the independent joints from the profiles, the
+    dependent ones from the closure (Newton from the previous instant), their speeds from
+    Eq. (27), v = G q_I, and their accelerations from J v' + J' v = 0. Returns (status, row): 0
+    when every row closed."""
+    kd, support, ind, dep = pm.kd, pm.support, pm.ind, pm.dep
+    th, thd, thdd = prof[0], prof[1], prof[2]
     nI = ind.shape[0]
     vI = np.zeros(nI)
     aI = np.zeros(nI)
@@ -285,8 +287,7 @@ def desired_motion_kernel(kd, support, ind, dep, ind_q, q, th, thd, thdd, d, Q, 
             q[ind_q[i]] = th[k, i]
             vI[6 + i] = thd[k, i]
             aI[6 + i] = thdd[k, i]
-        it, res = newton_closure(kd, support, dep, q, 1e-12, 50, d.R, d.p, d.Rrel, d.X, d.W, d.L, d.J, d.e,
-                                 d.J_axis, d.JDT, d.N, d.LN, d.qn, d.dv, d.dx, d.tmp, d.s3)
+        it, res = newton_closure(kd, support, dep, q, 1e-12, 50, d)
         if it < 0 or factor_dependent(d.J, dep, d.JDT, d.N, d.LN) <= 0.0:
             return 2, k
         if res > 1e-10:
@@ -301,7 +302,7 @@ def desired_motion_kernel(kd, support, ind, dep, ind_q, q, th, thd, thdd, d, Q, 
             V[k, r] = acc
             A[k, r] = acc2
         body_twists(kd, d.X, V[k], d.V, d.V_t)
-        closure_bias_kernel(kd, d.R, d.p, d.V, d.V_t, d.gam, d.s3)
+        closure_bias_kernel(kd, d)
         dependent_solve(d.JDT, d.LN, d.gam, d.col, d.tmp)
         for r in range(dep.shape[0]):
             A[k, dep[r]] += d.col[r]

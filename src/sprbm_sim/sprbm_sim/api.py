@@ -11,38 +11,33 @@ from .kinematics import (FREE, REVOLUTE, SPHERICAL, body_jacobian_columns, body_
                          forward_kinematics, support_matrix)
 from .model import ModelError
 from .configuration import neutral_configuration, set_bus_pose, set_joint  # noqa: F401  (public API)
-from .plant import ClosureError, Plant, make_workspace
+from .plant import ClosureError, Plant
 
 
 # -- configuration helpers (configuration.py) ------------------------------------------
 
-def reference_configuration(model):
+def reference_configuration(model, data=None):
     """The model file's assembled configuration (bus at the origin): the crown derived from its
     geometry (`reference_state: {crown: STATE}`, sprbm_sim/reference.py) or given joint by joint."""
     if not model.reference:
         raise ModelError(f"{model.path}: reference_state: missing (needed to find the assembly branch)")
     if "crown" in model.reference:
         from .reference import crown
-        return solve_closure(model, crown(model, model.reference["crown"]))
+        return solve_closure(model, crown(model, model.reference["crown"]), data=data)
     q = neutral_configuration(model)
     for name, val in model.reference.items():
         set_joint(model, q, name, val)
-    return solve_closure(model, q)
+    return solve_closure(model, q, data=data)
 
 
 # -- kinematics ----------------------------------------------------------------------------
 
-class Scratch:
-    """Workspace cache per model (the Data of the Model/Data split)."""
-    _by_model = {}
+# Every function below takes an optional `data` (model.create_data(), sprbm_sim/data.py): the
+# workspace it computes in. Pass one to reuse it over many calls; without one each call makes its
+# own. Results are copies, never views of the workspace.
 
-    @classmethod
-    def get(cls, model):
-        hit = cls._by_model.get(id(model))
-        if hit is None or hit[0] is not model:
-            hit = (model, make_workspace(model), support_matrix(model))
-            cls._by_model[id(model)] = hit
-        return hit[1], hit[2]
+def _data(model, data):
+    return model.create_data() if data is None else data
 
 
 def _check_q(model, q):
@@ -63,25 +58,25 @@ def _check_v(model, v):
     return v
 
 
-def kinematics(model, q):
+def kinematics(model, q, data=None):
     """Body poses: (R (nb,3,3) body->inertial, p (nb,3) origins, X (nb,6,6) of Eq. (8))."""
     q = _check_q(model, q)
-    ws, _ = Scratch.get(model)
-    forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
-    return ws["R"].copy(), ws["p"].copy(), ws["X"].copy()
+    ws = _data(model, data).ws
+    forward_kinematics(model.kd, q, ws.R, ws.p, ws.Rrel, ws.X)
+    return ws.R.copy(), ws.p.copy(), ws.X.copy()
 
 
-def body_velocities(model, q, v):
+def body_velocities(model, q, v, data=None):
     """Body twists V_j (Eq. 8) and nonlinear accelerations V_jt (Eq. 13), body frames."""
     q, v = _check_q(model, q), _check_v(model, v)
-    ws, _ = Scratch.get(model)
-    forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
-    body_twists(model.kd, ws["X"], v, ws["V"], ws["V_t"])
-    return ws["V"].copy(), ws["V_t"].copy()
+    ws = _data(model, data).ws
+    forward_kinematics(model.kd, q, ws.R, ws.p, ws.Rrel, ws.X)
+    body_twists(model.kd, ws.X, v, ws.V, ws.V_t)
+    return ws.V.copy(), ws.V_t.copy()
 
 
-def _cut_frames(model, q):
-    R, p, _ = kinematics(model, q)
+def _cut_frames(model, q, data=None):
+    R, p, _ = kinematics(model, q, data)
     out = []
     for c in range(model.nc):
         a, b = model.cut_a[c], model.cut_b[c]
@@ -90,14 +85,14 @@ def _cut_frames(model, q):
     return out
 
 
-def joint_angle(model, q, name):
+def joint_angle(model, q, name, data=None):
     """A revolute joint's angle in the paper's convention (Table II): a tree joint's coordinate,
     or a cut joint's angle (side b relative to side a about the axis, in [0, 2 pi))."""
     q = _check_q(model, q)
     name = str(name).lstrip("#")
     if name in model.cut_names:
         c = model.cut_names.index(name)
-        Ra, _, Rb, _ = _cut_frames(model, q)[c]
+        Ra, _, Rb, _ = _cut_frames(model, q, data)[c]
         n = model.cut_axis[c]
         t1 = model.cut_t[c, 0]
         Rrel = Ra.T @ Rb
@@ -109,12 +104,12 @@ def joint_angle(model, q, name):
     return float(q[model.q_idx[i]])
 
 
-def joint_rate(model, q, v, name):
+def joint_rate(model, q, v, name, data=None):
     name = str(name).lstrip("#")
     v = _check_v(model, v)
     if name in model.cut_names:
         c = model.cut_names.index(name)
-        _, _, J_axis = _closure(model, q)
+        _, _, J_axis = _closure(model, q, data)
         return float(J_axis[c] @ v)
     i = model.body(name)
     return float(v[model.v_idx[i]])
@@ -122,25 +117,25 @@ def joint_rate(model, q, v, name):
 
 # -- dynamics ------------------------------------------------------------------------------
 
-def mass_matrix(model, q):
+def mass_matrix(model, q, data=None):
     """M of Eq. (14), (25, 25), velocity order of Eqs. (1)-(2)."""
     q = _check_q(model, q)
-    ws, _ = Scratch.get(model)
-    forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
-    mass_matrix_kernel(model.kd, ws["X"], ws["M"], ws["Ic"])
-    return ws["M"].copy()
+    ws = _data(model, data).ws
+    forward_kinematics(model.kd, q, ws.R, ws.p, ws.Rrel, ws.X)
+    mass_matrix_kernel(model.kd, ws.X, ws.M, ws.Ic)
+    return ws.M.copy()
 
 
-def bias_force(model, q, v, f_ext=None):
+def bias_force(model, q, v, f_ext=None, data=None):
     """F_t of Eq. (14) (25,): Coriolis/centrifugal generalized forces (zero gravity), minus
     the generalized forces of optional external body wrenches f_ext (nb, 6)."""
     q, v = _check_q(model, q), _check_v(model, v)
-    ws, _ = Scratch.get(model)
-    forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
-    body_twists(model.kd, ws["X"], v, ws["V"], ws["V_t"])
+    ws = _data(model, data).ws
+    forward_kinematics(model.kd, q, ws.R, ws.p, ws.Rrel, ws.X)
+    body_twists(model.kd, ws.X, v, ws.V, ws.V_t)
     f = np.zeros((model.nb, 6)) if f_ext is None else np.asarray(f_ext, dtype=float)
     h = np.zeros(model.nv)
-    bias_kernel(model.kd, ws["X"], ws["V"], ws["V_t"], f, h, ws["fb"])
+    bias_kernel(model.kd, ws.X, ws.V, ws.V_t, f, h, ws.fb)
     return h
 
 
@@ -151,26 +146,27 @@ class Articulated:
     F_TX: np.ndarray    # (nb, 6) articulated nonlinear wrenches of Eq. (25)
 
 
-def articulated_dynamics(model, q, v, F_A, f_ext=None):
+def articulated_dynamics(model, q, v, F_A, f_ext=None, data=None):
     """The open tree's accelerations by the recursion of Eqs. (15)-(25)."""
     q, v = _check_q(model, q), _check_v(model, v)
     F_A = np.asarray(F_A, dtype=float)
-    ws, _ = Scratch.get(model)
-    forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
-    body_twists(model.kd, ws["X"], v, ws["V"], ws["V_t"])
+    ws = _data(model, data).ws
+    forward_kinematics(model.kd, q, ws.R, ws.p, ws.Rrel, ws.X)
+    body_twists(model.kd, ws.X, v, ws.V, ws.V_t)
     f = np.zeros((model.nb, 6)) if f_ext is None else np.asarray(f_ext, dtype=float)
     qdd = np.zeros(model.nv)
     I_1 = np.zeros((model.nb, 6, 6))
     F_TX = np.zeros((model.nb, 6))
-    articulated_kernel(model.kd, ws["X"], ws["V"], ws["V_t"], F_A, f, qdd, I_1, F_TX)
+    articulated_kernel(model.kd, ws.X, ws.V, ws.V_t, F_A, f, qdd, I_1, F_TX)
     return Articulated(qdd, I_1, F_TX)
 
 
-def system_momentum(model, q, v):
+def system_momentum(model, q, v, data=None):
     """(6,) total linear momentum and angular momentum about the inertial origin, inertial frame."""
     q, v = _check_q(model, q), _check_v(model, v)
-    R, p, _ = kinematics(model, q)
-    V, _ = body_velocities(model, q, v)
+    data = _data(model, data)
+    R, p, _ = kinematics(model, q, data)
+    V, _ = body_velocities(model, q, v, data)
     lin = np.zeros(3)
     ang = np.zeros(3)
     for i in range(model.nb):
@@ -181,70 +177,69 @@ def system_momentum(model, q, v):
     return np.concatenate([lin, ang])
 
 
-def kinetic_energy(model, q, v):
+def kinetic_energy(model, q, v, data=None):
     v = _check_v(model, v)
-    return 0.5 * float(v @ mass_matrix(model, q) @ v)
+    return 0.5 * float(v @ mass_matrix(model, q, data) @ v)
 
 
 # -- closure -------------------------------------------------------------------------------
 
-def _closure(model, q):
+def _closure(model, q, data=None):
     q = _check_q(model, q)
-    ws, sup = Scratch.get(model)
-    forward_kinematics(model.kd, q, ws["R"], ws["p"], ws["Rrel"], ws["X"])
-    body_jacobian_columns(model.kd, q, ws["R"], ws["p"], ws["W"], ws["L"])
-    closure_kernel(model.kd, ws["R"], ws["p"], ws["W"], ws["L"], sup, ws["J"], ws["e"], ws["J_axis"], ws["s3"])
-    return ws["e"].copy(), ws["J"].copy(), ws["J_axis"].copy()
+    data = _data(model, data)
+    ws = data.ws
+    forward_kinematics(model.kd, q, ws.R, ws.p, ws.Rrel, ws.X)
+    body_jacobian_columns(model.kd, q, ws.R, ws.p, ws.W, ws.L)
+    closure_kernel(model.kd, data.support, ws)
+    return ws.e.copy(), ws.J.copy(), ws.J_axis.copy()
 
 
-def closure_residual(model, q):
+def closure_residual(model, q, data=None):
     """(15,) position-level closure equations at C1-C3 (zero when the loops are closed)."""
-    return _closure(model, q)[0]
+    return _closure(model, q, data)[0]
 
 
-def closure_jacobian(model, q):
+def closure_jacobian(model, q, data=None):
     """(15, 25) velocity-level closure equations: J v = 0 on the constrained motion."""
-    return _closure(model, q)[1]
+    return _closure(model, q, data)[1]
 
 
-def closure_rank(model, q, tol=1e-8):
-    s = np.linalg.svd(closure_jacobian(model, q), compute_uv=False)
+def closure_rank(model, q, tol=1e-8, data=None):
+    s = np.linalg.svd(closure_jacobian(model, q, data), compute_uv=False)
     return int(np.sum(s > tol * s[0])), s
 
 
-def independent_map(model, q):
+def independent_map(model, q, data=None):
     """G (25 x 11): v = G q_I (Eq. 27, bus speeds included); rows of q_I are identity."""
-    _, J, _ = _closure(model, q)
+    _, J, _ = _closure(model, q, data)
     G = np.zeros((model.nv, len(model.independent_v)))
     independent_map_kernel(J, model.independent_v, model.dependent_v, G)
     return G
 
 
-def G_thetaI(model, q):
+def G_thetaI(model, q, data=None):
     """q_theta = G_thetaI q_thetaI of Eq. (27): the 19 joint rates from the 5 independent
     joint rates (bus speeds excluded; they do not enter the closure)."""
-    G = independent_map(model, q)
+    G = independent_map(model, q, data)
     return G[6:, 6:]
 
 
-def velocity_from_independent(model, q, qI_dot):
+def velocity_from_independent(model, q, qI_dot, data=None):
     qI_dot = np.asarray(qI_dot, dtype=float)
     n = len(model.independent_v)
     if qI_dot.shape != (n,):
         raise ValueError(f"qI_dot: expected the {n} independent speeds of Eq. (3), got shape {qI_dot.shape}")
-    return independent_map(model, q) @ qI_dot
+    return independent_map(model, q, data) @ qI_dot
 
 
-def solve_closure(model, q, tol=1e-12, max_iter=50):
+def solve_closure(model, q, tol=1e-12, max_iter=50, data=None):
     """Close the loops: Newton on the dependent coordinates, independent ones held.
     Raises ClosureError when no closed configuration is found near q (for instance a loop
     whose geometry is not a mobile Bricard) or SingularConfigurationError."""
     from .plant import SingularConfigurationError
     q = _check_q(model, q).copy()
-    ws, sup = Scratch.get(model)
-    it, res, sig = solve_closure_kernel(model.kd, sup, model.dependent_v, q, tol, max_iter,
-                                        ws["R"], ws["p"], ws["Rrel"], ws["X"], ws["W"], ws["L"],
-                                        ws["J"], ws["e"], ws["J_axis"])
+    data = _data(model, data)
+    it, res, sig = solve_closure_kernel(model.kd, data.support, model.dependent_v, q, tol, max_iter, data.ws)
     if sig < 1e-10:
         raise SingularConfigurationError(0.0, f"dependent block is singular (sigma_min {sig:.2e})")
     if res > max(tol, 1e-10):
@@ -262,25 +257,27 @@ def independent_values(model, q):
     return np.array([q[model.q_idx[model.body(n)]] for n in model.independent[1:]])
 
 
-def move_independent(model, q, target, steps=40):
+def move_independent(model, q, target, steps=40, data=None):
     """Continuation from closed configuration q to the independent joint values ``target``
     (dict joint -> angle), re-closing at every step, so the assembly branch is kept."""
-    q = solve_closure(model, q)
+    data = _data(model, data)
+    q = solve_closure(model, q, data=data)
     start = {n: q[model.q_idx[model.body(n)]] for n in target}
     for s in np.linspace(0.0, 1.0, steps + 1)[1:]:
         for n, val in target.items():
             q[model.q_idx[model.body(n)]] = (1 - s) * start[n] + s * float(val)
-        q = solve_closure(model, q)
+        q = solve_closure(model, q, data=data)
     return q
 
 
-def table2_state(model, name, bus_position=(0.0, 0.0, 0.0), bus_quaternion=(1.0, 0.0, 0.0, 0.0)):
+def table2_state(model, name, bus_position=(0.0, 0.0, 0.0), bus_quaternion=(1.0, 0.0, 0.0, 0.0), data=None):
     """The closed configuration (29,) at a Table II state: "flexion", "max_extension_1",
     "max_extension_2" (or any state of the model file's ``states``)."""
     if name not in model.states:
         raise KeyError(f"unknown state {name!r}; known: {', '.join(model.states)}")
-    q = reference_configuration(model)
-    q = move_independent(model, q, model.states[name])
+    data = _data(model, data)
+    q = reference_configuration(model, data)
+    q = move_independent(model, q, model.states[name], data=data)
     return set_bus_pose(model, q, bus_position, bus_quaternion)
 
 

@@ -49,15 +49,20 @@ def _fail(msg):
 def table2_rows(model):
     """Our dependent joints at each Table II state beside the paper's (list of dicts)."""
     from . import api
+    from .reference import legs
+    from .topology import topology
+    leg, passive = legs(model), topology(model).passive
+    data = model.create_data()
     rows = []
     for name in model.states:
-        q = api.table2_state(model, name)
-        th2 = [api.joint_angle(model, q, j) for j in ("12", "22", "32")]
-        C = [api.joint_angle(model, q, c) for c in model.cut_names]
-        Q = [q[model.q_idx[model.body(b)]:model.q_idx[model.body(b)] + 4].tolist() for b in ("12A", "22A", "32A")]
-        rank, s = api.closure_rank(model, q)
+        q = api.table2_state(model, name, data=data)
+        th2 = [api.joint_angle(model, q, lg.middle) for lg in leg]
+        C = [api.joint_angle(model, q, c, data) for c in model.cut_names]
+        Q = [q[model.q_idx[model.body(lg.spherical)]:model.q_idx[model.body(lg.spherical)] + 4].tolist() for lg in leg]
+        rank, s = api.closure_rank(model, q, data=data)
         paper = model.paper_dependent.get(name, {})
-        rows.append(dict(state=name, independent=model.states[name], theta_i2=th2,
+        st = model.states[name]
+        rows.append(dict(state=name, independent=st, theta_i1=st[leg[0].top], theta_B=st[passive[0]], theta_i2=th2,
                          paper_theta_i2=paper.get("theta_i2"), C=C, Q_iA=Q, paper_Q_iA=paper.get("Q_iA"),
                          rank=rank, sigma_14=float(s[13]), residual=float(np.abs(api.closure_residual(model, q)).max())))
     return rows
@@ -72,7 +77,7 @@ def format_table2(rows):
         th = r["theta_i2"]
         p = r["paper_theta_i2"]
         diff = max(abs(t - p) for t in th) if p is not None else float("nan")
-        out.append(f"| {r['state']} | {r['independent']['11']:.4f} | {r['independent']['12B']:.4f} | "
+        out.append(f"| {r['state']} | {r['theta_i1']:.4f} | {r['theta_B']:.4f} | "
                    f"{th[0]:.4f} {th[1]:.4f} {th[2]:.4f} | {p if p is not None else '-'} | {diff:.1e} | "
                    f"{r['C'][0]:.4f} {r['C'][1]:.4f} {r['C'][2]:.4f} | {r['rank']} | {r['residual']:.1e} |")
     out += ["", "Spherical-joint quaternions Q_iA (w, x, y, z; iA relative to i2; equal on the three legs):", ""]

@@ -9,27 +9,92 @@ axes about t1 and t2 (perpendicular to the axis n), then the 3 components of the
 the two cut-frame origins. The matching velocity rows are the relative twist of body b's point
 at the joint with respect to body a's, projected on Gamma_S (Eq. 59): [t1.w, t2.w, v].
 """
+from typing import NamedTuple
+
 import numpy as np
 
 from ._jit import njit
 from .fastmath import cholesky_into, cholesky_solve_into, cross3, dot3, mm3, mtv3, mv3
 from .kinematics import body_jacobian_columns, forward_kinematics, integrate_config
 
+# The closure kernels allocate nothing (they compile with borrow=True, _jit.njit): their 3x3
+# blocks and 3-vectors are named views (the *Slots below) of the caller's scratch s3
+# (PlantData.s3, S3_ROWS x 3).
+S3_ROWS = 24
 
-# s3: the caller's (24, 3) scratch of 3-vectors and 3x3 blocks (PlantData.s3), so that the
-# closure kernels allocate nothing and compile with borrow=True (_jit.njit).
+
+class ClosureSlots(NamedTuple):
+    Rca: np.ndarray             # (3, 3) the cut frame on side a, inertial
+    Rcb: np.ndarray             # (3, 3) the cut frame on side b
+    Pa: np.ndarray              # the cut frames' origins
+    Pb: np.ndarray
+    t3: np.ndarray              # a 3-vector of work
+    nbw: np.ndarray             # side b's axis, inertial
+    nba: np.ndarray             # side b's axis in side a's cut frame
+    cr: np.ndarray              # the axes' misalignment n x n_b
+    t1w: np.ndarray             # t1, t2, n of side a, inertial
+    t2w: np.ndarray
+    nw: np.ndarray
+    vP: np.ndarray              # a column's velocity of the cut point, inertial and in side a's frame
+    vPa: np.ndarray
+
+
+@njit(inline="always")
+def closure_slots(s3):
+    return ClosureSlots(s3[0:3], s3[3:6], s3[6], s3[7], s3[8], s3[9], s3[10], s3[11], s3[12], s3[13], s3[14],
+                        s3[15], s3[16])
+
+
+class BiasSlots(NamedTuple):
+    Rca: np.ndarray             # (3, 3) the cut frame on side a, inertial
+    Pa: np.ndarray              # its origin
+    va: np.ndarray              # side a's material point there: velocity, acceleration, the body's
+    aa: np.ndarray              # angular velocity and acceleration (inertial)
+    wa: np.ndarray
+    ala: np.ndarray
+    vb: np.ndarray              # side b's likewise
+    ab: np.ndarray
+    wb: np.ndarray
+    alb: np.ndarray
+    r: np.ndarray               # work 3-vectors
+    tmp: np.ndarray
+    tmp2: np.ndarray
+    tw: np.ndarray              # t1 or t2, inertial
+    d: np.ndarray               # the points' relative acceleration
+
+
+@njit(inline="always")
+def bias_slots(s3):
+    return BiasSlots(s3[0:3], s3[3], s3[4], s3[5], s3[6], s3[7], s3[8], s3[9], s3[10], s3[11], s3[12], s3[13],
+                     s3[14], s3[15], s3[16])
+
+
+class AngleSlots(NamedTuple):
+    Ra: np.ndarray              # (3, 3) the two cut frames, inertial
+    Rb: np.ndarray
+    tb: np.ndarray              # side b's t1, inertial
+    u: np.ndarray               # ... in side a's cut frame
+    cr: np.ndarray              # t1 x u
+
+
+@njit(inline="always")
+def angle_slots(s3):
+    return AngleSlots(s3[0:3], s3[3:6], s3[6], s3[7], s3[8])
+
 
 @njit(borrow=True)
-def closure_kernel(kd, R, p, W, L, support, J, e, J_axis, s3):
-    """Residual e (5 nc), Jacobian J (5 nc x nv), and J_axis (nc x nv), the rate of each cut
-    joint's own angle (the direction in which a cut-joint motor acts)."""
+def closure_kernel(kd, support, d):
+    """Residual d.e (5 nc), Jacobian d.J (5 nc x nv), and d.J_axis (nc x nv), the rate of each
+    cut joint's own angle (the direction in which a cut-joint motor acts), from the body poses
+    and Jacobian columns of d (a PlantData)."""
     cut_a, cut_b, cut_R_a, cut_p_a, cut_R_b, cut_p_b, cut_axis, cut_t = (
         kd.cut_a, kd.cut_b, kd.cut_R_a, kd.cut_p_a, kd.cut_R_b, kd.cut_p_b, kd.cut_axis, kd.cut_t)
+    R, p, W, L, J, e, J_axis = d.R, d.p, d.W, d.L, d.J, d.e, d.J_axis
     nc = cut_a.shape[0]
     nv = W.shape[0]
-    Rca, Rcb = s3[0:3], s3[3:6]
-    Pa, Pb, t3, nbw, nba, cr, t1w, t2w, nw, vP, vPa = (s3[6], s3[7], s3[8], s3[9], s3[10], s3[11], s3[12], s3[13],
-                                                         s3[14], s3[15], s3[16])
+    w = closure_slots(d.s3)
+    Rca, Rcb, Pa, Pb, t3, nbw, nba, cr, t1w, t2w, nw, vP, vPa = (w.Rca, w.Rcb, w.Pa, w.Pb, w.t3, w.nbw, w.nba, w.cr,
+                                                                 w.t1w, w.t2w, w.nw, w.vP, w.vPa)
     for c in range(nc):
         a, b = cut_a[c], cut_b[c]
         mm3(R[a], cut_R_a[c], Rca)
@@ -102,13 +167,15 @@ def _point_motion(R, p, V, V_t, P, vel_w, acc_w, w_w, al_w, r, tmp, tmp2):
 
 
 @njit(borrow=True)
-def closure_bias_kernel(kd, R, p, V, V_t, gam, s3):
-    """gamma = J' v, the velocity-product part of the constraint acceleration (for
-    J v' + gamma = 0), valid on the constraint manifold (J v = 0)."""
+def closure_bias_kernel(kd, ws):
+    """ws.gam = J' v, the velocity-product part of the constraint acceleration (for
+    J v' + gamma = 0), valid on the constraint manifold (J v = 0), from the poses and twists of
+    ws (a PlantData)."""
     cut_a, cut_b, cut_R_a, cut_p_a, cut_t = kd.cut_a, kd.cut_b, kd.cut_R_a, kd.cut_p_a, kd.cut_t
-    Rca = s3[0:3]
-    Pa, va, aa, wa, ala, vb, ab, wb, alb = s3[3], s3[4], s3[5], s3[6], s3[7], s3[8], s3[9], s3[10], s3[11]
-    r, tmp, tmp2, tw, d = s3[12], s3[13], s3[14], s3[15], s3[16]
+    R, p, V, V_t, gam = ws.R, ws.p, ws.V, ws.V_t, ws.gam
+    w = bias_slots(ws.s3)
+    Rca, Pa, va, aa, wa, ala, vb, ab, wb, alb = w.Rca, w.Pa, w.va, w.aa, w.wa, w.ala, w.vb, w.ab, w.wb, w.alb
+    r, tmp, tmp2, tw, d = w.r, w.tmp, w.tmp2, w.tw, w.d
     for c in range(cut_a.shape[0]):
         a, b = cut_a[c], cut_b[c]
         mm3(R[a], cut_R_a[c], Rca)
@@ -134,13 +201,15 @@ def closure_bias_kernel(kd, R, p, V, V_t, gam, s3):
 
 
 @njit(borrow=True)
-def closure_at(kd, support, q, R, p, Rrel, X, W, L, J, e, J_axis, s3):
-    forward_kinematics(kd, q, R, p, Rrel, X)
-    body_jacobian_columns(kd, q, R, p, W, L)
-    closure_kernel(kd, R, p, W, L, support, J, e, J_axis, s3)
+def closure_at(kd, support, q, d):
+    """The kinematics at q and the closure's residual and Jacobians into d (a PlantData);
+    returns max |e|."""
+    forward_kinematics(kd, q, d.R, d.p, d.Rrel, d.X)
+    body_jacobian_columns(kd, q, d.R, d.p, d.W, d.L)
+    closure_kernel(kd, support, d)
     res = 0.0
-    for k in range(e.shape[0]):
-        res = max(res, abs(e[k]))
+    for k in range(d.e.shape[0]):
+        res = max(res, abs(d.e[k]))
     return res
 
 
@@ -179,14 +248,14 @@ def dependent_solve(JDT, LN, rhs, out, tmp):
 
 
 @njit(borrow=True)
-def newton_closure(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e, J_axis,
-                   JDT, N, LN, qn, dv, dx, tmp, s3):
+def newton_closure(kd, support, dep, q, tol, max_iter, d):
     """Newton on the dependent coordinates with the independent ones held: least squares
     (J_D^T J_D) dx = -J_D^T e, with a backtracking line search; one kinematics pass per
-    iteration, no allocation. On return the workspace holds the kinematics and J at q (not
+    iteration, no allocation (d: a PlantData). On return d holds the kinematics and J at q (not
     yet factored). Returns (iterations, max |e|); iterations -1: J_D lost rank."""
     nd = dep.shape[0]
-    res = closure_at(kd, support, q, R, p, Rrel, X, W, L, J, e, J_axis, s3)
+    J, e, JDT, N, LN, qn, dv, dx, tmp = d.J, d.e, d.JDT, d.N, d.LN, d.qn, d.dv, d.dx, d.tmp
+    res = closure_at(kd, support, q, d)
     it = 0
     while res >= tol and it < max_iter:
         if factor_dependent(J, dep, JDT, N, LN) <= 0.0:
@@ -198,7 +267,7 @@ def newton_closure(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e
             for k in range(nd):
                 dv[dep[k]] = step * dx[k]
             integrate_config(kd, q, dv, qn)
-            res_new = closure_at(kd, support, qn, R, p, Rrel, X, W, L, J, e, J_axis, s3)
+            res_new = closure_at(kd, support, qn, d)
             if res_new < res or step < 1e-6:
                 break
             step *= 0.5
@@ -213,21 +282,18 @@ def newton_closure(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e
 
 
 @njit
-def closure_scratch(q, J, dep):
+def closure_scratch(J, dep):
     nd = dep.shape[0]
-    return (np.empty((nd, J.shape[0])), np.empty((nd, nd)), np.zeros((nd, nd)), np.empty_like(q),
-            np.zeros(J.shape[1]), np.empty(nd), np.empty(nd), np.empty((24, 3)))
+    return np.empty((nd, J.shape[0])), np.empty((nd, nd)), np.zeros((nd, nd)), np.empty(nd), np.empty(nd)
 
 
 @njit
-def solve_closure_kernel(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e, J_axis):
-    """newton_closure with its own scratch, for one-off calls. Returns (iterations, max |e|,
-    smallest singular value of J_D at the final q)."""
-    JDT, N, LN, qn, dv, dx, tmp, s3 = closure_scratch(q, J, dep)
-    it, res = newton_closure(kd, support, dep, q, tol, max_iter, R, p, Rrel, X, W, L, J, e, J_axis,
-                             JDT, N, LN, qn, dv, dx, tmp, s3)
-    factor_dependent(J, dep, JDT, N, LN)
-    ev = np.linalg.eigvalsh(N)
+def solve_closure_kernel(kd, support, dep, q, tol, max_iter, d):
+    """newton_closure for one-off calls. Returns (iterations, max |e|, smallest singular value
+    of J_D at the final q)."""
+    it, res = newton_closure(kd, support, dep, q, tol, max_iter, d)
+    factor_dependent(d.J, dep, d.JDT, d.N, d.LN)
+    ev = np.linalg.eigvalsh(d.N)
     return it, res, np.sqrt(max(ev[0], 0.0))
 
 
@@ -261,7 +327,7 @@ def independent_map_factored(J, ind, dep, JDT, LN, G, col, tmp):
 @njit
 def independent_map_kernel(J, ind, dep, G):
     """independent_map_factored with its own scratch."""
-    JDT, N, LN, _, _, dx, tmp, _ = closure_scratch(np.empty(1), J, dep)
+    JDT, N, LN, dx, tmp = closure_scratch(J, dep)
     factor_dependent(J, dep, JDT, N, LN)
     independent_map_factored(J, ind, dep, JDT, LN, G, dx, tmp)
 
@@ -269,10 +335,10 @@ def independent_map_kernel(J, ind, dep, G):
 @njit(borrow=True)
 def cut_angles_kernel(kd, R, out, s3):
     """Each cut joint's angle (side b's cut frame relative to side a's, about the axis, in
-    [0, 2 pi)) from the body rotations of a forward-kinematics pass (s3: (24, 3) scratch)."""
+    [0, 2 pi)) from the body rotations of a forward-kinematics pass (s3: (S3_ROWS, 3) scratch)."""
     cut_a, cut_b, cut_R_a, cut_R_b, cut_axis, cut_t = kd.cut_a, kd.cut_b, kd.cut_R_a, kd.cut_R_b, kd.cut_axis, kd.cut_t
-    Ra, Rb = s3[0:3], s3[3:6]
-    tb, u, cr = s3[6], s3[7], s3[8]
+    w = angle_slots(s3)
+    Ra, Rb, tb, u, cr = w.Ra, w.Rb, w.tb, w.u, w.cr
     for c in range(cut_a.shape[0]):
         mm3(R[cut_a[c]], cut_R_a[c], Ra)
         mm3(R[cut_b[c]], cut_R_b[c], Rb)

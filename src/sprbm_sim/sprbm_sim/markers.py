@@ -4,6 +4,7 @@ Foxglove's 3D panel shows the mechanism moving. Drawn from drawing.py, like the 
 from __future__ import annotations
 
 from . import drawing, topics as T
+from .topology import BUS
 
 
 class MarkerPublisher:
@@ -44,7 +45,7 @@ def marker_array(model, q, stamp):
     for pa, _ in drawing.cut_points(model, q).values():
         cuts.points.append(Point(x=float(pa[0]), y=float(pa[1]), z=float(pa[2])))
     corners, edges = drawing.bus_box(model, q)
-    bus = marker(3, Marker.LINE_LIST, "bus", (0.25, 0.4, 0.7), 0.01)
+    bus = marker(3, Marker.LINE_LIST, BUS, (0.25, 0.4, 0.7), 0.01)
     for i, j in edges:
         for c in (corners[i], corners[j]):
             bus.points.append(Point(x=float(c[0]), y=float(c[1]), z=float(c[2])))

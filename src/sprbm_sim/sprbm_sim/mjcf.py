@@ -37,8 +37,8 @@ def to_mjcf(model, timestep=1e-3, stiff=True):
     eqs = []
     for c in range(model.nc):
         name = model.cut_names[c]
-        for side, body, R, p in (("a", model.cut_a[c], model.cut_R_a[c], model.cut_p_a[c]),
-                                 ("b", model.cut_b[c], model.cut_R_b[c], model.cut_p_b[c])):
+        for side, body, R, p in zip("ab", (model.cut_a[c], model.cut_b[c]), (model.cut_R_a[c], model.cut_R_b[c]),
+                                    (model.cut_p_a[c], model.cut_p_b[c])):
             n = R @ model.cut_axis[c]
             for k in (0, 1):
                 sites[int(body)].append((f"{name}_{side}{k}", p + k * CONNECT_SPACING * n))

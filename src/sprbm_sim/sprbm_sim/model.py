@@ -1,7 +1,8 @@
 """The immutable SPRBM model (Pinocchio's Model): topology, joints, placements, inertias.
 
 Read from a YAML file (default: ``models/sprbm.yaml``) and validated; every error names the
-file and the key. Algorithms never change a Model; they take it plus a workspace.
+file and the key. Algorithms never change a Model; they take it and a Data (model.create_data(),
+sprbm_sim/data.py) that the caller makes and keeps.
 """
 from __future__ import annotations
 
@@ -151,27 +152,28 @@ class Model:
             stack.extend(reversed(children[i]))
         return tuple(order)
 
-    @property
+    @cached_property
     def kd(self):
-        """The arrays the numba kernels take, by name (KernelData)."""
-        return _kernel_data(self)
+        """The arrays the numba kernels take, by name (KernelData), built once per model and
+        held by it (they die with it)."""
+        i = lambda a: np.ascontiguousarray(a, dtype=np.int64)
+        f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
+        return KernelData(i(self.parent), i(self.jtype), i(self.q_idx), i(self.v_idx), f(self.R_place),
+                          f(self.p_place), f(self.axis), f(self.I_body), i(self.cut_a), i(self.cut_b),
+                          f(self.cut_R_a), f(self.cut_p_a), f(self.cut_R_b), f(self.cut_p_b), f(self.cut_axis),
+                          f(self.cut_t))
 
+    @cached_property
+    def topology(self):
+        """The subsystems (sprbm_sim.topology.Topology), derived once per model."""
+        from .topology import build_topology
+        return build_topology(self)
 
-_KD_CACHE = {}
-
-
-def _kernel_data(m):
-    key = id(m)
-    hit = _KD_CACHE.get(key)
-    if hit is not None and hit[0] is m:
-        return hit[1]
-    i = lambda a: np.ascontiguousarray(a, dtype=np.int64)
-    f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
-    kd = KernelData(i(m.parent), i(m.jtype), i(m.q_idx), i(m.v_idx), f(m.R_place), f(m.p_place), f(m.axis),
-                    f(m.I_body), i(m.cut_a), i(m.cut_b), f(m.cut_R_a), f(m.cut_p_a), f(m.cut_R_b), f(m.cut_p_b),
-                    f(m.cut_axis), f(m.cut_t))
-    _KD_CACHE[key] = (m, kd)
-    return kd
+    def create_data(self):
+        """A new Data for this model (Pinocchio's model.createData()): the workspace every
+        algorithm writes, made by the caller, once per run (sprbm_sim.data)."""
+        from .data import Data
+        return Data(self)
 
 
 # -- loading and validation ---------------------------------------------------------------
@@ -389,7 +391,7 @@ def _build(path, raw, scale, body_scale=None, com_offset=None):
         where = f"cut_joints[{cname}]"
         if _need(path, c, "type", where) != "revolute":
             raise _err(path, f"{where}.type", "only revolute cut joints are supported")
-        for side, store_b, store_R, store_p in (("a", ca, cRa, cpa), ("b", cb, cRb, cpb)):
+        for side, store_b, store_R, store_p in zip("ab", (ca, cb), (cRa, cRb), (cpa, cpb)):
             bname = str(_need(path, c, f"body_{side}", where))
             if bname not in names:
                 raise _err(path, f"{where}.body_{side}", f"unknown body {bname!r}")

@@ -68,7 +68,7 @@ class SimulatorNode(Node):
         self.layout.read(warm, self.readings)       # JIT warm-up of the sensors' kernel
         self.pub_clock = data_publisher(self, Clock, T.CLOCK)
         self.pub_bus = data_publisher(self, Odometry, T.BUS_STATE)
-        self.loan_bus = Loan(self.pub_bus, Odometry, frame_id="world", child_frame_id="b")
+        self.loan_bus = Loan(self.pub_bus, Odometry, frame_id="world", child_frame_id=self.model.body_names[0])
         self.pub_sensors, self.loan_sensors = [], []
         for sub in self.layout.subsystems:
             pub = data_publisher(self, SubsystemSensors, T.sensors(sub.joint))
@@ -283,7 +283,7 @@ class SimulatorNode(Node):
             pub.publish(m)
         if wanted(self.pub_mech):
             ms = self.loan_mech.take()
-            ms.header.stamp, ms.step, ms.q, ms.v = st, self.k, as_sequence(p.q), as_sequence(p.data.v)
+            ms.header.stamp, ms.step, ms.q, ms.v = st, self.k, as_sequence(p.q), as_sequence(p.ws.v)
             self.pub_mech.publish(ms)
         if wanted(self.pub_clock):
             self.pub_clock.publish(Clock(clock=st))

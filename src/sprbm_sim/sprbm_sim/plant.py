@@ -13,11 +13,12 @@ from __future__ import annotations
 
 import math
 from collections import namedtuple
+from typing import NamedTuple
 
 import numpy as np
 
 from ._jit import njit
-from .closure import (closure_at, closure_bias_kernel, cut_angles_kernel, dependent_solve, factor_dependent,
+from .closure import (S3_ROWS, closure_at, closure_bias_kernel, cut_angles_kernel, dependent_solve, factor_dependent,
                       independent_map_factored, newton_closure)
 from .dynamics import bias_kernel, mass_matrix_kernel
 from .fastmath import cholesky_into, cholesky_solve_into, smallest_eigenvalue
@@ -83,15 +84,10 @@ def make_data(model):
         vdot=nv, qdot=nq, tau=nv, JDT=(nd, 5 * nc), N=(nd, nd), LN=(nd, nd), qn=nq, dv=nv, dx=nd, tmp=nd, col=nd,
         sv=nd, sy=nd, warm=1, trivial=nI, GT=(nI, nv), MGT=(nI, nv), Mr=(nI, nI), LM=(nI, nI), F=nI, c=nv, aI=nI, rhs=nI, q0=nq, v0=nI,
         qs=nq, vs=nI, kq=(4, nq), kv=(4, nI), q_eval=nq, v_eval=nI,
-        s3=(24, 3), Ic=(nb + 3, 6, 6), fb=(nb + 3, 6), LC=(nI - 6, nI - 6), rb=nI, vr=nI, bs=nv, lam=5 * nc)
+        s3=(S3_ROWS, 3), Ic=(nb + 3, 6, 6), fb=(nb + 3, 6), LC=(nI - 6, nI - 6), rb=nI, vr=nI, bs=nv, lam=5 * nc)
     arrays = {k: np.zeros(shapes[k]) for k in DATA_FIELDS}
     arrays["sv"][:] = sv
     return PlantData(**arrays)
-
-
-def make_workspace(model):
-    """The same arrays as a dict, for the one-off helpers of api.py."""
-    return make_data(model)._asdict()
 
 
 def motor_map(model):
@@ -147,12 +143,11 @@ def dynamics_terms(kd, support, ind, dep, q, vI, project, d):
     if not (_all_finite(q) and _all_finite(vI)):
         return ST_NONFINITE, 0.0, 0.0
     if project:
-        it, res = newton_closure(kd, support, dep, q, CLOSURE_TOL, 25, d.R, d.p, d.Rrel, d.X, d.W, d.L, d.J,
-                                 d.e, d.J_axis, d.JDT, d.N, d.LN, d.qn, d.dv, d.dx, d.tmp, d.s3)
+        it, res = newton_closure(kd, support, dep, q, CLOSURE_TOL, 25, d)
         if it < 0:
             return ST_SINGULAR, res, 0.0
     else:
-        res = closure_at(kd, support, q, d.R, d.p, d.Rrel, d.X, d.W, d.L, d.J, d.e, d.J_axis, d.s3)
+        res = closure_at(kd, support, q, d)
     if factor_dependent(d.J, dep, d.JDT, d.N, d.LN) <= 0.0:
         return ST_SINGULAR, res, 0.0
     sig = np.nan                 # checked where the state is closed; RK4's stages lie between
@@ -174,7 +169,7 @@ def dynamics_terms(kd, support, ind, dep, q, vI, project, d):
             acc += d.G[r, k] * vI[k]
         d.v[r] = acc
     body_twists(kd, d.X, d.v, d.V, d.V_t)
-    closure_bias_kernel(kd, d.R, d.p, d.V, d.V_t, d.gam, d.s3)
+    closure_bias_kernel(kd, d)
     mass_matrix_kernel(kd, d.X, d.M, d.Ic)
     d.f_ext[:, :] = 0.0
     bias_kernel(kd, d.X, d.V, d.V_t, d.f_ext, d.h, d.fb)
@@ -228,11 +223,33 @@ def dynamics_terms(kd, support, ind, dep, q, vI, project, d):
     return ST_OK, res, sig
 
 
+class PlantModel(NamedTuple):
+    """The model's side of an evaluation (Data.pm): the tree, the closure's partition of Eqs. (3)-(4),
+    the motors of Eq. (5)."""
+    kd: KernelData
+    support: np.ndarray         # (nb, nv) kinematics.support_matrix
+    ind: np.ndarray             # the independent speeds q_I (Model.independent_v)
+    dep: np.ndarray             # the dependent ones (Model.dependent_v)
+    motor_v: np.ndarray         # motor_map: each motor's speed (tree joint) or -1
+    motor_c: np.ndarray         # ... or its cut joint, else -1
+
+
+class PlantInputs(NamedTuple):
+    """What acts on the plant over one step (rk4_kernel): u_M and the bus wrench held
+    (zero-order hold), the disturbance and the bus-held diagnostic's prescribed bus accelerations
+    at the step's start, middle and end."""
+    u_M: np.ndarray             # (n_motors,)
+    bus_wrench: np.ndarray      # (6,) [force; torque], bus frame
+    dist: np.ndarray            # (3, 6) the disturbance on the bus at t, t + dt/2, t + dt
+    bus_held: bool              # the bus's accelerations prescribed (a diagnostic plant)
+    a_bus: np.ndarray           # (3, 6) its q_b' at t, t + dt/2, t + dt
+
+
 @njit(borrow=True)
-def accelerations(motor_v, motor_c, u_M, bus_wrench, dist, bus_held, a_bus, d):
+def accelerations(pm, u_M, bus_wrench, dist, bus_held, a_bus, d):
     """The input-dependent rest of an evaluation: tau of Eq. (14), then Mr q_I'' = G^T tau - F
     into d.aI and v' = G q_I'' + c into d.vdot. Returns a status."""
-    generalized_force(d.J_axis, motor_v, motor_c, u_M, bus_wrench, dist, d.tau)
+    generalized_force(d.J_axis, pm.motor_v, pm.motor_c, u_M, bus_wrench, dist, d.tau)
     nv, nI = d.G.shape
     for a in range(nI):
         acc = -d.F[a]
@@ -262,15 +279,15 @@ def accelerations(motor_v, motor_c, u_M, bus_wrench, dist, bus_held, a_bus, d):
 
 
 @njit(borrow=True)
-def rhs_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, dist, bus_held, a_bus, d):
+def rhs_kernel(pm, q, vI, u_M, bus_wrench, dist, bus_held, a_bus, d):
     """One evaluation of the constrained dynamics at (q, vI); q is closed in place. Leaves
     q_I'' in d.aI, v' in d.vdot, q' in d.qdot; returns (status, residual, sigma_min).
     bus_held: the bus's accelerations are prescribed (a_bus, its q_b'), a diagnostic plant in
     which the bus follows its desired motion exactly whatever the arm does."""
-    st, res, sig = dynamics_terms(kd, support, ind, dep, q, vI, True, d)
+    st, res, sig = dynamics_terms(pm.kd, pm.support, pm.ind, pm.dep, q, vI, True, d)
     if st != ST_OK:
         return st, res, sig
-    return accelerations(motor_v, motor_c, u_M, bus_wrench, dist, bus_held, a_bus, d), res, sig
+    return accelerations(pm, u_M, bus_wrench, dist, bus_held, a_bus, d), res, sig
 
 
 @njit(borrow=True)
@@ -285,10 +302,9 @@ def reduced_terms_kernel(kd, support, ind, dep, q, v, d):
 
 
 @njit(borrow=True)
-def rk4_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, d0, dmid, d1, dt,
-               bus_held, ab0, abm, ab1, d):
-    """One RK4 step of length dt with u_M and the bus wrench held (zero-order hold) and the
-    disturbance sampled at the stage times. Updates q and vI in place; returns (status,
+def rk4_kernel(pm, q, vI, inp, dt, d):
+    """One RK4 step of length dt with the inputs inp (PlantInputs: u_M and the bus wrench held,
+    the disturbance sampled at the stage times). Updates q and vI in place; returns (status,
     residual, sigma_min) of the end point.
 
     Coordinate partitioning with projection: the stages are evaluated at the predicted
@@ -296,13 +312,15 @@ def rk4_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, 
     speeds are always consistent, v = G vI), and the end point is closed by Newton. Stage 0
     reuses d's input-independent terms when d's last closed evaluation was at (q, vI) exactly
     (dynamics_terms records it; an in-place edit of the state or a failed evaluation voids it). On
-    return d holds the full evaluation at the new state with the held inputs and d1: what the
-    sensors read, and a fresh stage 0 for the next step."""
+    return d holds the full evaluation at the new state with the held inputs and inp.dist[2]: what
+    the sensors read, and a fresh stage 0 for the next step."""
+    kd = pm.kd
     for k in range(q.shape[0]):
         d.q0[k] = q[k]
     for k in range(vI.shape[0]):
         d.v0[k] = vI[k]
     coef = (0.0, 0.5, 0.5, 1.0)
+    sample = (0, 1, 1, 2)        # the stage times' row of inp.dist and inp.a_bus
     fresh = True                 # d holds the closed evaluation at (q, vI) (NaN never equal)
     for k in range(q.shape[0]):
         if q[k] != d.q_eval[k]:
@@ -313,7 +331,7 @@ def rk4_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, 
     for s in range(4):
         if s == 0:
             if not fresh:
-                st, res, sig = dynamics_terms(kd, support, ind, dep, q, vI, True, d)
+                st, res, sig = dynamics_terms(kd, pm.support, pm.ind, pm.dep, q, vI, True, d)
                 if st != ST_OK:
                     return st, res, sig
                 for k in range(q.shape[0]):
@@ -325,12 +343,10 @@ def rk4_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, 
             normalize_quaternions(kd, d.qs)
             for k in range(vI.shape[0]):
                 d.vs[k] = d.v0[k] + h * d.kv[s - 1, k]
-            st, res, sig = dynamics_terms(kd, support, ind, dep, d.qs, d.vs, False, d)
+            st, res, sig = dynamics_terms(kd, pm.support, pm.ind, pm.dep, d.qs, d.vs, False, d)
             if st != ST_OK:
                 return st, res, sig
-        dist = d0 if s == 0 else (dmid if s < 3 else d1)
-        a_bus = ab0 if s == 0 else (abm if s < 3 else ab1)
-        st = accelerations(motor_v, motor_c, u_M, bus_wrench, dist, bus_held, a_bus, d)
+        st = accelerations(pm, inp.u_M, inp.bus_wrench, inp.dist[sample[s]], inp.bus_held, inp.a_bus[sample[s]], d)
         if st != ST_OK:
             return st, 0.0, 0.0
         for k in range(q.shape[0]):
@@ -342,7 +358,7 @@ def rk4_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, 
     normalize_quaternions(kd, q)
     for k in range(vI.shape[0]):
         vI[k] = d.v0[k] + dt / 6.0 * (d.kv[0, k] + 2 * d.kv[1, k] + 2 * d.kv[2, k] + d.kv[3, k])
-    return rhs_kernel(kd, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, d1, bus_held, ab1, d)
+    return rhs_kernel(pm, q, vI, inp.u_M, inp.bus_wrench, inp.dist[2], inp.bus_held, inp.a_bus[2], d)
 
 
 @njit(borrow=True)
@@ -388,19 +404,22 @@ def sensor_wrenches_kernel(kd, dep, motor_c, u_M, d, out):
 
 # Python's entry points to the kernels the plant calls every step. numba unboxes a NamedTuple
 # argument (the model's KernelData, the PlantData) about twice as slowly as a plain tuple of the
-# same arrays, so the Plant passes plain tuples and these rebuild the named ones inside.
+# same arrays, so the Plant passes plain tuples (Plant._pmt, Plant._dt) and these rebuild the
+# named ones inside.
 
 @njit(borrow=True)
-def rhs_entry(kdt, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, dist, bus_held, a_bus, dt_):
-    return rhs_kernel(KernelData(*kdt), support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, dist, bus_held,
-                      a_bus, PlantData(*dt_))
+def _pm(pmt):
+    return PlantModel(KernelData(*pmt[0]), pmt[1], pmt[2], pmt[3], pmt[4], pmt[5])
 
 
 @njit(borrow=True)
-def rk4_entry(kdt, support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, d0, dmid, d1, dt, bus_held, ab0, abm,
-              ab1, dt_):
-    return rk4_kernel(KernelData(*kdt), support, ind, dep, motor_v, motor_c, q, vI, u_M, bus_wrench, d0, dmid, d1, dt,
-                      bus_held, ab0, abm, ab1, PlantData(*dt_))
+def rhs_entry(pmt, q, vI, u_M, bus_wrench, dist, bus_held, a_bus, dt_):
+    return rhs_kernel(_pm(pmt), q, vI, u_M, bus_wrench, dist, bus_held, a_bus, PlantData(*dt_))
+
+
+@njit(borrow=True)
+def rk4_entry(pmt, q, vI, u_M, bus_wrench, dist, bus_held, a_bus, dt, dt_):
+    return rk4_kernel(_pm(pmt), q, vI, PlantInputs(u_M, bus_wrench, dist, bus_held, a_bus), dt, PlantData(*dt_))
 
 
 @njit(borrow=True)
@@ -414,7 +433,6 @@ def cut_angles_entry(kdt, R, out, s3):
 
 
 _ZERO6 = np.zeros(6)
-_ZERO6.flags.writeable = False
 
 
 def _as_wrench(value, name):
@@ -432,16 +450,15 @@ class Plant:
     State: ``q`` (29: configuration, dependent part kept closed) and ``qI_dot`` (11: the
     independent speeds of Eq. 3). ``v`` (25) is the full velocity of Eqs. (1)-(2)."""
 
-    def __init__(self, model, q, qI_dot=None, t=0.0, bus_motion=None):
+    def __init__(self, model, q, qI_dot=None, t=0.0, bus_motion=None, data=None):
         self.model = model
-        self.kd = model.kd
-        self.support = support_matrix(model)
-        self.ind = model.independent_v
-        self.dep = model.dependent_v
-        self.motor_v, self.motor_c = motor_map(model)
-        self.data = make_data(model)
-        self.ws = self.data._asdict()            # the same arrays, by name
-        self._kdt, self._dt = tuple(self.kd), tuple(self.data)      # the entry points' plain tuples
+        self.data = model.create_data() if data is None else data        # Pinocchio's Data (sprbm_sim/data.py)
+        self.pm = self.data.pm
+        self.kd, self.support, self.ind, self.dep, self.motor_v, self.motor_c = self.pm
+        self.ws = self.data.ws                   # the evaluation's arrays (PlantData), by name
+        # the entry points' plain tuples
+        self._kdt, self._dt = tuple(self.kd), tuple(self.ws)
+        self._pmt = (self._kdt,) + tuple(self.pm)[1:]
         q = np.array(q, dtype=float).copy()
         if q.shape != (model.nq,):
             raise ValueError(f"q: expected {model.nq} coordinates, got shape {q.shape}")
@@ -497,11 +514,11 @@ class Plant:
         """Re-solve the closure at the current state and fill the workspace (M, G, v, v', ...)."""
         dist = _ZERO6 if disturbance is None else _as_wrench(disturbance, "disturbance")
         held, a_bus = self._bus_args(self.t)
-        st, res, sig = rhs_entry(self._kdt, self.support, self.ind, self.dep, self.motor_v, self.motor_c,
-                                 self._q, self._qI_dot, self.u_M, self.bus_wrench, dist, held, a_bus, self._dt)
+        st, res, sig = rhs_entry(self._pmt, self._q, self._qI_dot, self.u_M, self.bus_wrench, dist, held, a_bus,
+                                 self._dt)
         self.check_status(st, res, sig)
         self.residual, self.sigma_min = res, sig
-        return self.data.aI.copy()
+        return self.ws.aI.copy()
 
     def step(self, dt, u_M=None, bus_wrench=None, disturbance=None):
         """Advance by dt with u_M and bus_wrench held; ``disturbance`` is a 6-vector or a
@@ -522,9 +539,8 @@ class Plant:
         held, ab0 = self._bus_args(self.t)
         _, abm = self._bus_args(self.t + 0.5 * dt)
         _, ab1 = self._bus_args(self.t + dt)
-        st, res, sig = rk4_entry(self._kdt, self.support, self.ind, self.dep, self.motor_v, self.motor_c,
-                                 self._q, self._qI_dot, self.u_M, self.bus_wrench, d0, dm, d1, float(dt),
-                                 held, ab0, abm, ab1, self._dt)
+        st, res, sig = rk4_entry(self._pmt, self._q, self._qI_dot, self.u_M, self.bus_wrench, np.array([d0, dm, d1]),
+                                 held, np.array([ab0, abm, ab1]), float(dt), self._dt)
         self.check_status(st, res, sig)
         self.t += dt
         self.residual, self.sigma_min = res, sig
@@ -535,21 +551,20 @@ class Plant:
         qs = np.array(q, dtype=float).copy()
         vs = np.array(qI_dot, dtype=float).copy()
         dist = _as_wrench(disturbance, "disturbance")
-        st, res, sig = rhs_kernel(self.kd, self.support, self.ind, self.dep, self.motor_v, self.motor_c,
-                                  qs, vs, self.u_M, self.bus_wrench, dist, *self._bus_args(self.t), self.data)
+        st, res, sig = rhs_kernel(self.pm, qs, vs, self.u_M, self.bus_wrench, dist, *self._bus_args(self.t), self.ws)
         self.check_status(st, res, sig)
-        qdot, a = self.data.qdot.copy(), self.data.aI.copy()
+        qdot, a = self.ws.qdot.copy(), self.ws.aI.copy()
         self.evaluate()  # restore the workspace to the plant's own state
         return qdot, a, qs
 
     # -- outputs ------------------------------------------------------------------------
     @property
     def v(self):
-        return self.data.v.copy()
+        return self.ws.v.copy()
 
     @property
     def vdot(self):
-        return self.data.vdot.copy()
+        return self.ws.vdot.copy()
 
     def cut_wrenches(self):
         """What the six-axis F/T sensors at C1-C3 read: the wrench that side a exerts on side
@@ -562,7 +577,7 @@ class Plant:
 
     def constraint_multipliers(self):
         """The 15 closure multipliers (minimum norm): M v' + F_t = tau + J^T lambda."""
-        d = self.data
+        d = self.ws
         lam = np.zeros(d.J.shape[0])
         constraint_multipliers_kernel(d.JDT, d.LN, self.dep, d.M @ d.vdot + d.h - d.tau, lam, np.zeros(len(self.dep)))
         return lam
@@ -570,12 +585,12 @@ class Plant:
     def cut_angles(self):
         """The C1-C3 encoder angles (paper convention) at the current state."""
         out = np.zeros(self.model.nc)
-        cut_angles_entry(self._kdt, self.data.R, out, self.data.s3)
+        cut_angles_entry(self._kdt, self.ws.R, out, self.ws.s3)
         return out
 
     def independent_forces(self, u_M):
         """u_I = G_IM u_M (Eq. 5) at the current state, from the plant's own G and cut axes."""
-        d = self.data
+        d = self.ws
         tau = np.zeros(self.model.nv)
         generalized_force(d.J_axis, self.motor_v, self.motor_c, np.asarray(u_M, dtype=float),
                           np.zeros(6), np.zeros(6), tau)
@@ -584,7 +599,7 @@ class Plant:
     def encoders(self):
         """Angle and rate at each driven joint (order of u_M), from the current workspace."""
         cut = self.cut_angles()
-        v = self.data.v
+        v = self.ws.v
         ang = np.empty(len(self.model.motors))
         rate = np.empty(len(self.model.motors))
         for k in range(len(self.model.motors)):
@@ -593,7 +608,7 @@ class Plant:
                 rate[k] = v[self.motor_v[k]]
             else:
                 ang[k] = cut[self.motor_c[k]]
-                rate[k] = self.data.J_axis[self.motor_c[k]] @ v
+                rate[k] = self.ws.J_axis[self.motor_c[k]] @ v
         return ang, rate
 
     @property

@@ -11,12 +11,55 @@ frames, the legs' radius, height and lengths from the joint placements.
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from .configuration import neutral_configuration, set_joint
-from .kinematics import forward_kinematics
+from .kinematics import REVOLUTE, SPHERICAL, forward_kinematics
 from .model import ModelError
 from .spatial import rot_to_quat
+
+
+class Leg(NamedTuple):
+    """One leg of the SPRBM's family, by body name, read off the tree: the actuated joint on the
+    rotational base (#i1), the one after it (#i2), the spherical joint (S_i, link iA) and the
+    Bricard joint at its centre (#iB)."""
+    top: str
+    middle: str
+    spherical: str
+    bricard: str
+
+
+def base_body(model):
+    """The rotational base: the link of the subsystem that hangs from the bus."""
+    from .topology import BUS, topology
+    topo = topology(model)
+    on_bus = topo.children[BUS]
+    if len(on_bus) != 1:
+        raise ModelError(f"{model.path}: reference_state: crown needs one subsystem on the bus, found {len(on_bus)}")
+    return topo.bodies[on_bus[0]][0]
+
+
+def legs(model):
+    """The legs (Leg) in body order: each actuated joint on the base, then the unique chain
+    revolute -> spherical -> revolute below it."""
+    children = {i: [j for j in range(model.nb) if model.parent[j] == i] for i in range(model.nb)}
+    base = model.body(base_body(model))
+    out = []
+    for t in children[base]:
+        chain, b = [t], t
+        for want in (REVOLUTE, SPHERICAL, REVOLUTE):
+            nxt = [c for c in children[b] if model.jtype[c] == want]
+            if len(nxt) != 1:
+                raise ModelError(f"{model.path}: reference_state: crown needs the SPRBM's legs (below "
+                                 f"{model.body_names[t]}: revolute, spherical, revolute)")
+            b = nxt[0]
+            chain.append(b)
+        out.append(Leg(*(model.body_names[i] for i in chain)))
+    if len(out) != 3:
+        raise ModelError(f"{model.path}: reference_state: crown needs three legs on the base, found {len(out)}")
+    return out
 
 
 def _Rz(t):
@@ -54,10 +97,8 @@ def crown(model, state):
         raise ModelError(f"{model.path}: reference_state.crown: unknown state {state!r}")
     st = model.states[state]
     a, alpha = bricard_geometry(model)
-    try:
-        p11, p12, pS = (model.p_place[model.body(b)] for b in ("11", "12", "12A"))
-    except KeyError as exc:
-        raise ModelError(f"{model.path}: reference_state: crown needs the SPRBM's legs ({exc})") from None
+    base, leg = base_body(model), legs(model)
+    p11, p12, pS = (model.p_place[model.body(b)] for b in leg[0][:3])
     r1, h1 = float(np.hypot(p11[0], p11[1])), float(p11[2])        # #i1 on the base: radius, height
     l1, l2 = float(np.linalg.norm(p12)), float(np.linalg.norm(pS))  # links i1, i2
     # the crown: theta_A = theta_C, cos theta = cos alpha / (1 + cos alpha) (DH angle)
@@ -78,7 +119,7 @@ def crown(model, state):
     rho = np.linalg.norm(x)
     x /= rho
     RB = np.array([x, np.cross(n, x), n])                  # Bricard coordinates -> base coordinates
-    theta_i1 = float(st["11"])
+    theta_i1 = float(st[leg[0].top])
     E = np.array([r1 + l1 * np.cos(theta_i1), h1 + l1 * np.sin(theta_i1)])
     if l2 < abs(rho - E[0]):
         raise ModelError(f"{model.path}: reference_state: the legs (links {l1:g}, {l2:g} m) cannot reach the "
@@ -86,16 +127,16 @@ def crown(model, state):
     zS = E[1] + np.sqrt(l2 ** 2 - (rho - E[0]) ** 2)
     theta_i2 = np.mod(np.arctan2(zS - E[1], rho - E[0]) - theta_i1 - np.pi, 2 * np.pi)
     q = neutral_configuration(model)
-    set_joint(model, q, "1", st.get("1", 0.0))
-    for leg in "123":
-        set_joint(model, q, leg + "1", theta_i1)
-        set_joint(model, q, leg + "2", theta_i2)
-        set_joint(model, q, leg + "2B", theta_12B)
+    set_joint(model, q, base, st.get(base, 0.0))
+    for lg in leg:
+        set_joint(model, q, lg.top, theta_i1)
+        set_joint(model, q, lg.middle, theta_i2)
+        set_joint(model, q, lg.bricard, theta_12B)
     nb = model.nb
     R, p, Rrel, X = np.zeros((nb, 3, 3)), np.zeros((nb, 3)), np.zeros((nb, 3, 3)), np.zeros((nb, 6, 6))
     forward_kinematics(model.kd, q, R, p, Rrel, X)
-    base_R = R[model.body("1")]
-    for leg, k in zip("123", (0, 2, 4)):
-        R_i2 = R[model.body(leg + "2")]
-        set_joint(model, q, leg + "2A", rot_to_quat(R_i2.T @ base_R @ RB @ F[k][:3, :3]))
+    base_R = R[model.body(base)]
+    for lg, k in zip(leg, (0, 2, 4)):
+        R_i2 = R[model.body(lg.middle)]
+        set_joint(model, q, lg.spherical, rot_to_quat(R_i2.T @ base_R @ RB @ F[k][:3, :3]))
     return q

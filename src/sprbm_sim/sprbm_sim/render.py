@@ -6,6 +6,8 @@ import shutil
 
 import numpy as np
 
+from .kinematics import SPHERICAL
+
 from . import drawing
 
 VIEW = dict(elev=18, azim=-60)     # a fixed camera that shows the Bricard opening
@@ -36,12 +38,14 @@ def _cylinder(ax, a, b, r, color, n=12):
 
 def draw(ax, model, q, title=None, labels=True):
     """Draw one configuration on a 3D axis; returns the joint points it drew (for tests)."""
-    colors = {"1": "#888888"}
+    from .reference import base_body, legs
+    colors = {base_body(model): "#888888"}
+    bricard = {n for lg in legs(model) for n in (lg.spherical, lg.bricard)}
     corners, edges = drawing.bus_box(model, q)
     for i, j in edges:
         ax.plot(*np.array([corners[i], corners[j]]).T, color="#4060a0", lw=1.2)
     for name, a, b, r in drawing.link_cylinders(model, q):
-        c = colors.get(name, "#d08030" if name.endswith(("A", "B")) else "#50a050")
+        c = colors.get(name, "#d08030" if name in bricard else "#50a050")
         _cylinder(ax, a, b, r, c)
     pts = drawing.joint_points(model, q)
     P = np.array(list(pts.values()))
@@ -53,7 +57,7 @@ def draw(ax, model, q, title=None, labels=True):
         if labels:
             ax.text(*(pa + [0, 0, 0.03]), name, color="red", fontsize=8)
     if labels:
-        for s in ("S1", "S2", "S3"):
+        for s in (model.joint_names[i] for i in range(model.nb) if model.jtype[i] == SPHERICAL):
             ax.text(*(pts[s] + [0, 0, 0.03]), s, color="purple", fontsize=8)
     allp = np.vstack([corners, P] + [np.array([a, b]) for _, a, b, _ in drawing.link_cylinders(model, q)])
     c = 0.5 * (allp.max(0) + allp.min(0))

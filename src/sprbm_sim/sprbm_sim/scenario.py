@@ -34,7 +34,7 @@ class Scenario:
     # (sequences or arrays of numbers)
     body_scale: tuple = None                     # (nb,) the nominal model's per-body mass/inertia factors
     com_offset: tuple = None                     # (nb, 3) m, the nominal model's centre-of-mass offsets
-    initial_offset: tuple = None                 # (5,) rad, the plant's initial independent-joint angles
+    initial_offset: tuple = None                 # (nj,) rad, the plant's initial independent-joint angles
     ft_noise: float = 0.0                        # std of the F/T readings' noise, N m and N
     encoder_noise: float = 0.0                   # std of the encoders' noise, rad and rad/s
     noise_seed: int = 0

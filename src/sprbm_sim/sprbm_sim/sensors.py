@@ -13,7 +13,8 @@ nav_msgs/Odometry; in the bus-rooted recursion #1 needs its twist, the bus contr
 SensorReadings holds all subsystems' readings stacked in the order of the subsystems (the
 layout of subsystem.stack), so one array set serves the offline loops, and a subsystem's slice
 is what the simulator publishes to its joint process. gather_readings_kernel fills it from the
-plant's state: the simulator node, runner.control_step and the compiled loop call it.
+plant's state: the simulator node and the closed loop (sprbm_bringup/closed_loop.py) call it;
+a run's layout is its Data's (model.create_data().layout).
 """
 from __future__ import annotations
 
@@ -87,7 +88,7 @@ class SensorLayout:
         """The readings of every subsystem and of the bus at the plant's current state (its cut
         angles and F/T readings, when the caller has them already)."""
         out = self.empty() if out is None else out
-        d = plant.data
+        d = plant.ws
         angles = plant.cut_angles() if cut_angles is None else cut_angles
         ft = plant.cut_wrenches() if cut_wrenches is None else cut_wrenches
         gather_entry(self._lay_t, plant.q, d.v, angles, d.J_axis, ft, tuple(out))
@@ -98,17 +99,6 @@ class SensorLayout:
         and v: SubsystemModel.encoders)."""
         return (readings.q[self.q_off[s]:self.q_off[s + 1]], readings.v[self.v_off[s]:self.v_off[s + 1]],
                 readings.ft[self.e_off[s]:self.e_off[s + 1]])
-
-
-_LAYOUTS = {}
-
-
-def layout_of(model):
-    """The SensorLayout of `model`, built once per model object."""
-    hit = _LAYOUTS.get(id(model))
-    if hit is None or hit[0] is not model:
-        hit = _LAYOUTS[id(model)] = (model, SensorLayout(model))
-    return hit[1]
 
 
 @njit(borrow=True)

@@ -27,7 +27,8 @@ def inbound(to):
 
 
 def outbound(to):
-    return f"{NS}/out/{'bus' if to in (None, 'bus') else 'j' + to}"   # OutboundRecursion (pass 2)
+    from .topology import BUS
+    return f"{NS}/out/{BUS if to in (None, BUS) else 'j' + to}"     # OutboundRecursion (pass 2)
 
 
 def forward(to):

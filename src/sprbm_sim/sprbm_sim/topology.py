@@ -25,19 +25,20 @@ class Topology:
     cuts: dict             # joint -> indices of the cut joints at its links
     actuated: dict         # joint -> a motor sits on the joint
     order: tuple           # root -> end: every subsystem after its parent
+    passive: tuple         # the joints no motor sits on (the Bricard's #12B: its loop's C motors move it)
+    cut_motors: tuple      # the motors on cut joints (the C motors), in the order of u_M
 
     def index(self, joint):
         return self.joints.index(joint)
 
 
-_CACHE = {}
-
-
 def topology(model) -> Topology:
-    """The subsystems of `model` (cached per model object)."""
-    hit = _CACHE.get(id(model))
-    if hit is not None and hit[0] is model:
-        return hit[1]
+    """The subsystems of `model` (model.topology: derived once, held by the model)."""
+    return model.topology
+
+
+def build_topology(model) -> Topology:
+    """The subsystems of `model`, derived from its tree, its independent joints and its motors."""
     names = model.body_names
     root = names[0]
     joints = tuple(j for j in model.independent if j != root)
@@ -61,9 +62,9 @@ def topology(model) -> Topology:
     while frontier:
         order += frontier
         frontier = [c for j in frontier for c in children[j]]
-    topo = Topology(joints, bodies, parent, parent_body, children, cuts, actuated, tuple(order))
-    _CACHE[id(model)] = (model, topo)
-    return topo
+    passive = tuple(j for j in joints if not actuated[j])
+    cut_motors = tuple(m for m in model.motors if m in model.cut_names)
+    return Topology(joints, bodies, parent, parent_body, children, cuts, actuated, tuple(order), passive, cut_motors)
 
 
 def main(argv=None):

@@ -339,8 +339,7 @@ def _check(doc):
     named = {k: 1.0 for k in list(fixed) + [a.name for a in axes] if _is_gain(k)}
     for c in ctrls:
         try:
-            controller_kwargs(controller_class(c), {**file_gains, **{k: np.full(5, 1.0) if k != "nu" else 0.8
-                                                                   for k in named}}, c)
+            controller_kwargs(controller_class(c), {**file_gains, **{k: 1.0 if k != "nu" else 0.8 for k in named}}, c)
         except GainsError as exc:
             where = next((f"axes.{k}" for k in named if k in str(exc)), "gains")
             raise SpecError(f"{where}: {exc}") from None

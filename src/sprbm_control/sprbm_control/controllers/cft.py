@@ -18,27 +18,39 @@ coordinates first). Three readings of how the bus enters, one kernel (cft_kernel
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from sprbm_sim._jit import njit
 from sprbm_sim.fastmath import cholesky_into, cholesky_solve_into
+from sprbm_sim.plant import PlantData, PlantModel, reduced_terms_kernel
 
-from ..interface import Controller, Desired, Measurement, independent_errors
-from ..laws import FiniteTimeGains, finite_time_acceleration
-from ..reduced import ReducedModel
+from ..interface import KernelController
+from ..laws import FiniteTimeGains, ft_acceleration_table, gain_table
 from ..registry import register
 
 BUS_IGNORED, BUS_FREE, BUS_WRENCH = 0, 1, 2
-SCRATCH_SHAPE = (8, 6)          # cft_kernel's: the right-hand side, q_b'', Mr_bb's Cholesky factor
+
+
+class CFTScratch(NamedTuple):
+    """cft_kernel's arrays (it allocates nothing)."""
+    rhs: np.ndarray             # (6,) Mr_bb q_b'' = rhs
+    qdd_b: np.ndarray           # (6,) the bus's predicted acceleration
+    L: np.ndarray               # (6, 6) Mr_bb's Cholesky factor
+
+
+def cft_scratch():
+    return CFTScratch(np.zeros(6), np.zeros(6), np.zeros((6, 6)))
 
 
 @njit(borrow=True)
 def cft_kernel(Mr, F, a_cmd, u_b, bus_mode, out, S):
     """Eq. (47): out = the independent-joint torques that give the joints the commanded
     accelerations a_cmd on the reduced model (Mr, F), the bus entering by bus_mode (module
-    docstring). S: scratch of SCRATCH_SHAPE."""
+    docstring). S: a CFTScratch."""
     n = out.shape[0]
-    rhs, qdd_b, L = S[0], S[1], S[2:8]
+    rhs, qdd_b, L = S.rhs, S.qdd_b, S.L
     qdd_b[:] = 0.0
     if bus_mode != BUS_IGNORED:
         for r in range(6):          # Mr_bb q_b'' = u_b - F_b - Mr_bI a (u_b = 0: the bus unforced)
@@ -57,33 +69,77 @@ def cft_kernel(Mr, F, a_cmd, u_b, bus_mode, out, S):
         out[i] = acc
 
 
-class CentralizedController(Controller):
+class JointErrors(NamedTuple):
+    """The independent joints' errors of a step from the whole state (Section III-C), and the
+    commanded accelerations of the finite-time bracket: the centralized laws' scratch."""
+    iq: np.ndarray              # (nj,) the independent joints' coordinates
+    iv: np.ndarray              # (nj,) ... and speeds
+    x1: np.ndarray              # (nj,) theta_I - theta_d,I
+    x2: np.ndarray              # (nj,) q_I - q_d,I
+    qdd_d: np.ndarray           # (nj,) q_d,I''
+    a_cmd: np.ndarray           # (nj,) the bracket of Eq. (40) / (47)
+
+
+def joint_errors(model):
+    from sprbm_sim.topology import topology
+    joints = topology(model).joints
+    n = len(joints)
+    i = lambda a: np.array(a, dtype=np.int64)
+    return JointErrors(i([model.q_idx[model.body(j)] for j in joints]), i([model.v_idx[model.body(j)] for j in joints]),
+                       np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n))
+
+
+@njit(borrow=True)
+def finite_time_command(e, gains, inp):
+    """e.x1, e.x2, e.qdd_d of the step from the whole state inp.q, inp.v and the desired
+    motion, and the commanded accelerations e.a_cmd of the finite-time bracket (gains: one row a
+    joint, laws.gain_table)."""
+    for i in range(e.iq.shape[0]):
+        e.x1[i] = inp.q[e.iq[i]] - inp.des_q[e.iq[i]]
+        e.x2[i] = inp.v[e.iv[i]] - inp.des_v[e.iv[i]]
+        e.qdd_d[i] = inp.des_a[e.iv[i]]
+    ft_acceleration_table(e.x1, e.x2, e.qdd_d, gains, e.a_cmd)
+
+
+class CFTData(NamedTuple):
+    pm: PlantModel              # the nominal model (its reduced dynamics, Eq. 46)
+    ws: PlantData               # its workspace
+    e: JointErrors
+    gains: np.ndarray           # (nj, 7) laws.gain_table
+    bus_mode: int               # BUS_IGNORED, BUS_FREE or BUS_WRENCH
+    S: CFTScratch
+
+
+@njit(borrow=True)
+def cft_step(d, inp, out):
+    """Eq. (47) at the measured whole state: out.u_I (NaN where the nominal model's reduced
+    dynamics fail, which the loop stops on)."""
+    finite_time_command(d.e, d.gains, inp)
+    pm = d.pm
+    if reduced_terms_kernel(pm.kd, pm.support, pm.ind, pm.dep, inp.q, inp.v, d.ws) != 0:
+        out.u_I[:] = np.nan
+        return
+    cft_kernel(d.ws.Mr, d.ws.F, d.e.a_cmd, inp.u_b, d.bus_mode, out.u_I, d.S)
+
+
+class CentralizedController(KernelController):
     """CFT (module docstring): the whole state and the nominal model in one place."""
 
-    compiled_kind = "centralized"
+    reads = frozenset({"state", "bus_wrench"})
+    allocation = "measured"
+    kernel = cft_step
     bus_mode = BUS_WRENCH
-    needs_bus_wrench = True         # the graph's centralized node waits for this step's u_b
 
     def __init__(self, model_nominal, failed_motors=(), ft_gains=None):
         super().__init__(model_nominal, failed_motors)
-        self.red = ReducedModel(model_nominal)
         self.g = ft_gains or self.default_gains()
-        self._S = np.zeros(SCRATCH_SHAPE)
+        data = model_nominal.create_data()
+        self.data = CFTData(data.pm, data.ws, joint_errors(model_nominal), gain_table(self.g), int(self.bus_mode),
+                            cft_scratch())
 
     @staticmethod
     def default_gains():
         return FiniteTimeGains.paper()
-
-    def update(self, meas: Measurement, des: Desired, u_b=None):
-        if self.bus_mode == BUS_WRENCH and u_b is None:
-            raise ValueError(f"{self.name}: needs this step's bus wrench u_b")
-        x1, x2, qdd_d = independent_errors(self.model, meas, des)
-        Mr, F, _ = self.red.terms(meas.q, meas.v)
-        a_cmd = finite_time_acceleration(x1, x2, qdd_d, self.g)
-        u = np.zeros(5)
-        ub = np.zeros(6) if u_b is None else np.ascontiguousarray(u_b, dtype=np.float64)
-        cft_kernel(Mr, F, a_cmd, ub, self.bus_mode, u, self._S)
-        return u
 
 
 @register("cft")
@@ -110,8 +166,8 @@ class PaperCFT(CentralizedController):
     reading = ("nu_z in z2 read as nu_alpha (the only exponent defined); M_theta10, F_t,theta1: the joints' "
                "block and rows of the nominal reduced model at the measured state (the bus acceleration "
                "is part of d_theta1)")
+    reads = frozenset({"state"})
     bus_mode = BUS_IGNORED
-    needs_bus_wrench = False
 
     @staticmethod
     def default_gains():

@@ -27,24 +27,25 @@ from typing import NamedTuple
 import numpy as np
 
 from sprbm_sim._jit import njit
-from sprbm_sim.plant import reduced_terms_kernel
+from sprbm_sim.plant import PlantData, PlantModel, reduced_terms_kernel
 
-from ..allocation import allocate_from_table, allocation_table
-from ..interface import Controller, JointPart, independent_errors
-from ..laws import FiniteTimeGains, finite_time_acceleration, ft_acceleration_scalar, gain_table
+from ..interface import DistributedController, JointPart, KernelController
+from ..laws import FiniteTimeGains, ft_acceleration_scalar, gain_table
 from ..reduced import ReducedModel
 from ..registry import register
+from .cft import JointErrors, finite_time_command, joint_errors
 
 
 class DFTSchedule(NamedTuple):
     """What each DFT joint knows before the run, per control step k."""
-    M_ii: np.ndarray            # (n, 5) M_theta10,ii at q_d(k)
-    c: np.ndarray               # (n, 5) F*_i per unit squared rate of joint i at q_d(k)
+    M_ii: np.ndarray            # (n, nj) M_theta10,ii at q_d(k)
+    c: np.ndarray               # (n, nj) F*_i per unit squared rate of joint i at q_d(k)
 
 
 @njit
-def dft_schedule_kernel(kd, support, ind, dep, Q, d, M_ii, c):
+def dft_schedule_kernel(pm, Q, d, M_ii, c):
     """M_ii and c of DFTSchedule at the closed configurations Q (n, nq). Returns (status, row)."""
+    kd, support, ind, dep = pm.kd, pm.support, pm.ind, pm.dep
     n, nj = M_ii.shape
     v = np.zeros(d.v.shape[0])
     for k in range(n):
@@ -67,13 +68,12 @@ def dft_schedule_kernel(kd, support, ind, dep, Q, d, M_ii, c):
 def dft_schedule(model_nominal, Q):
     """The DFTSchedule along the desired configurations Q (n, nq) of the nominal model, computed
     once before a run."""
-    from sprbm_sim.kinematics import support_matrix
-    from sprbm_sim.plant import make_data
     m = model_nominal
     Q = np.ascontiguousarray(Q, dtype=np.float64)
     n, nj = Q.shape[0], len(m.independent_v) - 6
     M_ii, c = np.zeros((n, nj)), np.zeros((n, nj))
-    st, k = dft_schedule_kernel(m.kd, support_matrix(m), m.independent_v, m.dependent_v, Q, make_data(m), M_ii, c)
+    data = m.create_data()
+    st, k = dft_schedule_kernel(data.pm, Q, data.ws, M_ii, c)
     if st != 0:
         raise ValueError(f"DFT schedule: the nominal model's reduced dynamics failed at the desired state of step {k}")
     return DFTSchedule(M_ii, c)
@@ -88,7 +88,6 @@ def dft_law_kernel(k, M_ii, c, gains, x1, x2, qdd_d, rate, out):
         g = gains[i]
         a = ft_acceleration_scalar(x1[i], x2[i], qdd_d[i], g[0], g[1], g[2], g[3], g[4], g[5], g[6])
         out[i] = M_ii[kk, i] * a + c[kk, i] * rate[i] * rate[i]
-
 
 
 class DFTJoint(JointPart):
@@ -107,15 +106,39 @@ class DFTJoint(JointPart):
         return float(self._u[0])
 
 
-@register("dft")
-class DecentralizedController(Controller):
-    """``dft``: Eq. (49) per joint from its own encoder and the schedule, Eq. (32)'s alpha_z
-    (module docstring);
-    u_M by the tabulated Eq. (5). configure(trajectory) tabulates both before the run."""
+class DFTData(NamedTuple):
+    """The whole robot's DFT joints in one compiled step: each joint's own encoder in the stacked
+    readings and its columns of the schedule."""
+    M_ii: np.ndarray            # DFTSchedule's
+    c: np.ndarray
+    gains: np.ndarray           # (nj, 7) laws.gain_table
+    joint_q: np.ndarray         # (nj,) each joint's own angle in the stacked readings
+    joint_v: np.ndarray
+    x1: np.ndarray              # (nj,) scratch: the errors, the desired accelerations, the rates
+    x2: np.ndarray
+    qdd_d: np.ndarray
+    rate: np.ndarray
 
-    graph = "distributed"
-    returns_motor_torques = True
-    compiled_kind = "decentralized"
+
+@njit(borrow=True)
+def dft_step(d, inp, out):
+    """Eq. (49) for every joint from its own encoder (what each DFTJoint computes in its process)."""
+    r = inp.readings
+    for i in range(d.joint_q.shape[0]):
+        d.rate[i] = r.v[d.joint_v[i]]
+        d.x1[i] = r.q[d.joint_q[i]] - inp.joints[i, 0]
+        d.x2[i] = d.rate[i] - inp.joints[i, 1]
+        d.qdd_d[i] = inp.joints[i, 2]
+    dft_law_kernel(inp.k, d.M_ii, d.c, d.gains, d.x1, d.x2, d.qdd_d, d.rate, out.u_I)
+
+
+@register("dft")
+class DecentralizedController(DistributedController):
+    """``dft``: Eq. (49) per joint from its own encoder and the schedule, Eq. (32)'s alpha_z
+    (module docstring); Eq. (5) along the desired motion. configure(trajectory) tabulates the
+    schedule before the run; the offline step runs its joints' parts, or all of them in one
+    compiled call (dft_step, the same law kernel)."""
+
     family, variant = "DFT", "improved"
     changes = (
         ("alpha_z = -K_a1 x1 - K_a2 sig(x1)^nu (Eq. 32's linear term kept)",
@@ -127,25 +150,12 @@ class DecentralizedController(Controller):
     )
 
     def __init__(self, model_nominal, failed_motors=(), ft_gains=None):
-        from sprbm_sim.sensors import SensorLayout
         super().__init__(model_nominal, failed_motors)
         self.g = ft_gains or FiniteTimeGains.paper()
-        self.gains = gain_table(self.g)
-        self.layout = SensorLayout(model_nominal)
-        failed = {str(f).lstrip("#") for f in failed_motors}
-        self.alive = np.array([mo not in failed for mo in model_nominal.motors])
-        self.schedule = self.allocation = None
-        self._key = None
+        self.data = None
 
-    def configure(self, trajectory):
-        """Tabulate the schedule and the allocation along the trajectory's desired
-        configurations (cached per trajectory)."""
-        key = id(trajectory)
-        if self._key != key:
-            self.schedule = dft_schedule(self.model, trajectory.q)
-            self.allocation = allocation_table(self.model, trajectory.q, self.alive)
-            self._key = key
-        return self
+    def part_gains(self):
+        return {"ft_gains": self.g}
 
     @staticmethod
     def joint_part(model_nominal, joint, trajectory, ft_gains=None):
@@ -153,17 +163,22 @@ class DecentralizedController(Controller):
         from sprbm_sim.topology import topology
         return DFTJoint(dft_schedule(model_nominal, trajectory.q), topology(model_nominal).index(joint), ft_gains)
 
-    def update(self, meas, des, u_b=None):
-        if self.schedule is None:
+    def configure(self, trajectory):
+        """The schedule along the trajectory's desired configurations, once, and every joint's part
+        and the compiled step's data from it."""
+        sch = dft_schedule(self.model, trajectory.q)
+        self.parts = [DFTJoint(sch, i, self.g) for i in range(sch.M_ii.shape[1])]
+        self.layout = self.model.create_data().layout
+        lay, n = self.layout, sch.M_ii.shape[1]
+        z = np.zeros
+        self.data = DFTData(sch.M_ii, sch.c, gain_table(self.g), np.ascontiguousarray(lay.joint_q),
+                            np.ascontiguousarray(lay.joint_v), z(n), z(n), z(n), z(n))
+        return self
+
+    def compiled(self):
+        if self.data is None:
             raise RuntimeError("dft: configure(trajectory) first (the schedule is tabulated before the run)")
-        s, lay, r = self.schedule, self.layout, meas.readings
-        theta, rate = r.q[lay.joint_q], r.v[lay.joint_v]          # each joint's own encoder
-        x1, x2, qdd_d = theta - des.joints[:, 0], rate - des.joints[:, 1], des.joints[:, 2]
-        u = np.zeros(len(theta))
-        dft_law_kernel(meas.k, s.M_ii, s.c, self.gains, x1, x2, qdd_d, rate, u)
-        self.motor_torques = np.zeros(len(self.model.motors))
-        allocate_from_table(self.allocation.P, meas.k, u, self.motor_torques)
-        return u
+        return dft_step, self.data
 
 
 @njit
@@ -195,13 +210,33 @@ def dft_coupled_kernel(kd, support, ind, dep, q, v, d, a_cmd, whole, out):
     return 0
 
 
+class DFTPaperData(NamedTuple):
+    pm: PlantModel              # the nominal model
+    ws: PlantData
+    e: JointErrors
+    gains: np.ndarray           # (nj, 7) laws.gain_table
+    whole: bool                 # F*_i the whole i-th entry of F_t (dft-paper-whole)
+
+
+@njit
+def dft_paper_step(d, inp, out):
+    """Eq. (49) as printed at the measured whole state (NaN where the nominal model's reduced
+    dynamics fail, which the loop stops on)."""
+    finite_time_command(d.e, d.gains, inp)
+    pm = d.pm
+    if dft_coupled_kernel(pm.kd, pm.support, pm.ind, pm.dep, inp.q, inp.v, d.ws, d.e.a_cmd, d.whole, out.u_I) != 0:
+        out.u_I[:] = np.nan
+
+
 @register("dft-paper")
-class PaperDFT(Controller):
+class PaperDFT(KernelController):
     """``dft-paper``: Eq. (49) as printed, M_ii and F*_i of the reduced model at the measured
     state of the whole robot (module docstring); u_I, allocated by Eq. (5). It needs the whole
     state: in the graph it runs in the centralized node."""
 
-    compiled_kind = "decentralized_coupled"
+    reads = frozenset({"state"})
+    allocation = "measured"
+    kernel = dft_paper_step
     whole = False
     family, variant = "DFT", "printed"
     reading = ("M_theta10,ii: the diagonal of Eq. (47)'s M_theta10 at the measured state; F*_i (the star: "
@@ -210,24 +245,13 @@ class PaperDFT(Controller):
 
     def __init__(self, model_nominal, failed_motors=(), ft_gains=None):
         super().__init__(model_nominal, failed_motors)
-        self.red = ReducedModel(model_nominal)
         self.g = ft_gains or self.default_gains()
+        data = model_nominal.create_data()
+        self.data = DFTPaperData(data.pm, data.ws, joint_errors(model_nominal), gain_table(self.g), bool(self.whole))
 
     @staticmethod
     def default_gains():
         return FiniteTimeGains.printed()
-
-    def update(self, meas, des, u_b=None):
-        m, red = self.model, self.red
-        x1, x2, qdd_d = independent_errors(m, meas, des)
-        a_cmd = finite_time_acceleration(x1, x2, qdd_d, self.g)
-        u = np.zeros(len(x1))
-        st = dft_coupled_kernel(m.kd, red.support, m.independent_v, m.dependent_v,
-                                np.ascontiguousarray(meas.q, dtype=float), np.ascontiguousarray(meas.v, dtype=float),
-                                red.data, a_cmd, self.whole, u)
-        if st != 0:
-            raise ValueError(f"the nominal model's reduced dynamics failed at this state (status {st})")
-        return u
 
 
 @register("dft-paper-whole")

@@ -5,7 +5,7 @@ the node graph run it).
 u_I = M_theta10 (q_d'' - K_P x1 - K_D x2) + M_theta10,Ib q_b,d'' + F_t,theta1: the error dynamics
 of Eq. (46) made linear and decoupled, x1'' = -K_P x1 - K_D x2, by the nominal reduced model at
 the measured state; in orbit there is no gravity term to feed forward. Centralized: it needs the
-whole state (graph "centralized": one node reads the ground truth).
+whole state (it reads "state": in the graph one node, the centralized one, reads the ground truth).
 """
 from __future__ import annotations
 
@@ -18,7 +18,8 @@ from ..registry import register
 
 @register("jpd")
 class JointPD(Controller):
-    graph = "centralized"
+    reads = frozenset({"state"})        # the whole state: it runs in the graph's centralized node
+    allocation = "measured"             # Eq. (5) at the measured state
 
     def __init__(self, model_nominal, failed_motors=(), K_P=100.0, K_D=20.0):
         super().__init__(model_nominal, failed_motors)
@@ -27,8 +28,8 @@ class JointPD(Controller):
         self.K_D = np.broadcast_to(np.asarray(K_D, dtype=float), (n,)).copy()      # 1/s
         self.red = ReducedModel(model_nominal)
 
-    def update(self, meas, des, u_b=None):
-        x1, x2, qdd_d = independent_errors(self.model, meas, des)
-        Mr, F, _ = self.red.terms(meas.q, meas.v)
+    def step(self, inp, out):
+        x1, x2, qdd_d = independent_errors(self.model, inp)
+        Mr, F, _ = self.red.terms(inp.q, inp.v)
         a = qdd_d - self.K_P * x1 - self.K_D * x2
-        return Mr[6:, 6:] @ a + Mr[6:, :6] @ des.a[:6] + F[6:]
+        out.u_I[:] = Mr[6:, 6:] @ a + Mr[6:, :6] @ inp.des_a[:6] + F[6:]

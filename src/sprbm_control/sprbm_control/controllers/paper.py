@@ -16,10 +16,10 @@ import numpy as np
 
 from sprbm_sim.topology import topology
 
-from ..interface import Controller, Desired, Measurement, independent_errors
+from ..interface import Controller, independent_errors
 from ..laws import FiniteTimeGains, PDGains, finite_time_acceleration
 from ..paper_recursion import Inbound, Subsystem
-from ..recursion import ft_body_wrenches_kernel
+from ..recursion import FT_ROWS, ft_body_wrenches_kernel
 from ..registry import register
 
 
@@ -28,8 +28,8 @@ class RecursiveController(Controller):
     model's kinematics and the F/T readings: offline only (the graph's centralized node reads the
     ground truth, which has no F/T reading)."""
 
-    graph = "offline"
-
+    reads = frozenset({"state", "ft"})       # the whole model's kinematics and every cut's F/T reading: offline
+    allocation = "measured"
     law = "ft"
 
     def __init__(self, model_nominal, law=None, ft_gains=None, pd_gains=None, failed_motors=()):
@@ -80,31 +80,29 @@ class RecursiveController(Controller):
             return u
         return keep
 
-    def update(self, meas: Measurement, des: Desired, u_b=None):
+    def step(self, inp, out):
         m = self.model
-        x1, x2, qdd_d = independent_errors(m, meas, des)
+        x1, x2, qdd_d = independent_errors(m, inp)
         # the bus (root): measured twist, V_t = 0, desired acceleration from the bus trajectory
-        Vb = np.concatenate([meas.v[3:6], meas.v[0:3]])
-        Vd0b = np.concatenate([des.a[3:6], des.a[0:3]])
+        Vb = np.concatenate([inp.v[3:6], inp.v[0:3]])
+        Vd0b = np.concatenate([inp.des_a[3:6], inp.des_a[0:3]])
         msgs = {None: Inbound(Vb, np.zeros(6), Vd0b)}
         for j in self.inbound_order:                                     # root -> end
             s, ps = self.subs[j], self.parent_sub[j]
             msg = msgs[None] if ps is None else self.subs[ps].message_for(s.parent_body)
-            s.inbound(meas.q, meas.v, des.a, msg)
-        from ..distributed import cut_angles_of
-        cut_angles = cut_angles_of(m, meas.q) if meas.cut_angles is None else meas.cut_angles
+            s.inbound(inp.q, inp.v, inp.des_a, msg)
         W = np.zeros((m.nb, 6))
-        ft_body_wrenches_kernel(m.kd, np.ascontiguousarray(meas.ft, dtype=np.float64),
-                                np.ascontiguousarray(cut_angles, dtype=np.float64), np.ones(m.nc, dtype=np.bool_), W,
-                                np.empty((10, 3)))
+        ft_body_wrenches_kernel(m.kd, np.ascontiguousarray(inp.ft, dtype=np.float64),
+                                np.ascontiguousarray(inp.cut_angles, dtype=np.float64), np.ones(m.nc, dtype=np.bool_), W,
+                                np.empty((FT_ROWS, 3)))
         wrenches = {int(b): W[b] for b in set(m.cut_a.tolist()) | set(m.cut_b.tolist())}
-        out, u = {}, {}
+        back, u = {}, {}
         for j in self.outbound_order:                                    # end -> root
             s = self.subs[j]
             i = self.joints.index(j)
-            children = [(self.subs[c].parent_body, out[c]) for c in self.children[j]]
-            u[j], out[j] = s.outbound(wrenches, children, self.joint_law(i, x1[i], x2[i], qdd_d[i]))
-        return np.array([u[j] for j in self.joints])
+            children = [(self.subs[c].parent_body, back[c]) for c in self.children[j]]
+            u[j], back[j] = s.outbound(wrenches, children, self.joint_law(i, x1[i], x2[i], qdd_d[i]))
+        out.u_I[:] = [u[j] for j in self.joints]
 
 
 @register("rft-paper")

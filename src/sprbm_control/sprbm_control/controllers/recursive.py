@@ -2,90 +2,99 @@
 the C motors where they act (docs/control-design.md), on the subsystems' own data (docs/decentralized.md)."""
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
-from sprbm_sim.subsystem import SubsystemModel, stack
-from sprbm_sim.topology import topology
+from sprbm_sim._jit import njit
+from sprbm_sim.subsystem import Stack, SubsystemModel, stack
+from sprbm_sim.topology import BUS, topology
 
-from ..interface import Controller, Desired, Measurement
-from ..bus_rooted import fused_bus_rooted_kernel, fused_workspace
+from ..bus_rooted import FusedWorkspace, fused_bus_rooted_kernel, fused_workspace
+from ..interface import KernelController
 from ..registry import register
 
 
-class BusRootedRecursiveController(Controller):
+class RecursionData(NamedTuple):
+    """The bus-rooted recursion's compiled step data: the subsystems' own models stacked."""
+    st: Stack
+    law_pd: np.ndarray          # (nj,) Eq. (50) instead of Eq. (40)
+    gains: np.ndarray           # (nj, 7) each joint's law row (distributed.gains_row)
+    I_b: np.ndarray             # (6, 6) the bus's spatial inertia (the root)
+    ws: FusedWorkspace          # its work.motor_w: the working C motors' wrenches per unit u_C
+
+
+@njit(borrow=True)
+def recursion_step(d, inp, out):
+    """The bus-rooted recursion's control step (the fused passes): out.parts from the subsystems'
+    readings, each joint's desired motion and this step's bus wrench."""
+    fused_bus_rooted_kernel(d.st, d.law_pd, d.gains, inp.readings, inp.joints, inp.u_b, d.I_b, d.ws, out.parts)
+
+
+class BusRootedRecursiveController(KernelController):
     """The stable recursive controllers ``rft`` and ``rpd`` (docs/control-design.md): the same
     subsystems, laws and communicated quantities as the paper's, with the bus as the root
-    subsystem and the C motors where they act. Built from the five subsystems' own models
+    subsystem and the C motors where they act. Built from the subsystems' own models
     (SubsystemModel, what the joint processes hold), fed their own sensors' readings; fused: the
-    five stacked in one compiled call (bus_rooted.fused_bus_rooted_kernel), else the per-process
-    cores of distributed.py in the graph's order. Returns u_I (the equivalent independent-joint
-    torques, G_IM u_M) and sets ``motor_torques`` (u_M): u_C is common to the working C motors."""
+    subsystems stacked in one compiled call (bus_rooted.fused_bus_rooted_kernel), else the
+    per-process cores of distributed.py in the graph's order. Its step writes each joint's
+    torque parts (u0, u1) (the passive joint's: (u_C, 0)); the allocation combines them (u_C
+    common to the working C motors)."""
 
-    graph = "recursive"
-    returns_motor_torques = True
-    compiled_kind = "recursive"
-
+    reads = frozenset({"readings", "bus_wrench"})
+    allocation = "recursion"
+    kernel = recursion_step
     law = "ft"
 
     def __init__(self, model_nominal, law=None, failed_motors=(), ft_gains=None, pd_gains=None, fused=True):
-        from ..distributed import BusRootCore, JointCore, gains_row
+        from ..distributed import BusRootCore, JointCore, alive_cut_mask, gains_row
         super().__init__(model_nominal, failed_motors)
         m = model_nominal
         self.law = law = law or type(self).law
         self.fused = fused
         self.joints = topology(m).joints
+        self.failed = alive_cut_mask(m, failed_motors)[0]
         self.subsystems = [SubsystemModel.from_model(m, j) for j in self.joints]
-        self.gains = np.array([gains_row(law, i, ft_gains, pd_gains) for i in range(len(self.joints))])
-        self.cores = {j: JointCore(sub, law, self.gains[i], failed_motors) for i, (j, sub) in
+        gains = np.array([gains_row(law, i, ft_gains, pd_gains) for i in range(len(self.joints))])
+        self.cores = {j: JointCore(sub, law, gains[i], self.failed) for i, (j, sub) in
                       enumerate(zip(self.joints, self.subsystems))}
-        self.root = BusRootCore(SubsystemModel.from_model(m, "bus"))
-        self.stack = stack(self.subsystems)
-        self.law_pd = np.array([law == "pd"] * len(self.joints))
-        self.workspace = fused_workspace(self.stack)
-        self.parts = np.zeros((len(self.joints), 2))
-        self.order = [self.joints[s] for s in self.stack.order]
-        self.set_failed(failed_motors)
+        self.root = BusRootCore(SubsystemModel.from_model(m, BUS))
+        st = stack(self.subsystems)
+        # the stacked wrenches per unit u_C: each subsystem's own, one after the other
+        motor_w = np.concatenate([self.cores[j].motor_w for j in self.joints])
+        self.data = RecursionData(st, np.array([law == "pd"] * len(self.joints)), gains, self.root.root.I_b,
+                                  fused_workspace(st, motor_w))
+        self.order = [self.joints[s] for s in st.order]
+        self._layout = None
 
     def set_failed(self, failed):
+        """The working C motors (names of failed motors) of every core and of the stacked data."""
         from ..distributed import alive_cut_mask
-        self.failed, self.alive_cuts = alive_cut_mask(self.model, failed)
+        self.failed = alive_cut_mask(self.model, failed)[0]
         for c in self.cores.values():
             c.set_failed(self.failed)
-        # the stacked wrenches per unit u_C: each subsystem's own, one after the other
-        self.motor_w = np.ascontiguousarray(np.concatenate([self.cores[j].motor_w for j in self.joints]))
+        self.data.ws.work.motor_w[:] = np.concatenate([self.cores[j].motor_w for j in self.joints])
 
-    def update(self, meas: Measurement, des: Desired, u_b=None):
-        from ..allocation import G_IM
-        from ..distributed import combine_torques
-        m = self.model
-        if u_b is None:
-            raise ValueError("the bus-rooted recursion needs the bus wrench u_b of this step")
-        if meas.readings is None or des.joints is None:
-            raise ValueError("the bus-rooted recursion reads the subsystems' sensors (Measurement.readings) "
-                             "and each joint's desired motion (Desired.joints)")
-        parts = self._update_fused(meas, des, u_b) if self.fused else self._update_cores(meas, des, u_b)
-        self.motor_torques = combine_torques(m, parts, self.failed)
-        if meas.independent_forces is not None:        # the runner's cheap G_IM (plant workspace)
-            return meas.independent_forces(self.motor_torques)
-        return G_IM(m, meas.q) @ self.motor_torques
+    def step(self, inp, out):
+        if self.fused:
+            super().step(inp, out)
+        else:
+            self._step_cores(inp, out)
 
-    def _update_fused(self, meas, des, u_b):
-        fused_bus_rooted_kernel(self.stack, self.law_pd, self.gains, meas.readings,
-                                np.ascontiguousarray(des.joints, dtype=np.float64), self.motor_w,
-                                np.ascontiguousarray(u_b, dtype=np.float64), self.root.root.I_b, self.workspace,
-                                self.parts)
-        return {j: (self.parts[i, 0], self.parts[i, 1]) for i, j in enumerate(self.joints)}
+    def compiled(self):
+        return super().compiled() if self.fused else None
 
-    def _update_cores(self, meas, des, u_b):
-        from sprbm_sim.sensors import SensorLayout
-        lay = getattr(self, "_layout", None) or SensorLayout(self.model, self.subsystems)
-        self._layout = lay
-        r = meas.readings
+    def _step_cores(self, inp, out):
+        """The graph's orchestration in one process: the cores' three passes in order."""
+        if self._layout is None:
+            from sprbm_sim.sensors import SensorLayout
+            self._layout = SensorLayout(self.model, self.subsystems)
+        lay, r = self._layout, inp.readings
         x_in = {}
         for j in self.order:                                             # pass 1, root -> end
             core, s = self.cores[j], self.joints.index(j)
             q, v, ft = lay.slice(r, s)
-            core.measure(q, v, des.joints[s])
+            core.measure(q, v, inp.joints[s])
             core.sense(ft)
             V, V_t = self.root.twist(r.bus_v) if core.parent is None else x_in[j]
             x_in.update(core.inbound(V, V_t))
@@ -93,12 +102,11 @@ class BusRootedRecursiveController(Controller):
         for j in reversed(self.order):                                   # pass 2, end -> root
             back[j] = self.cores[j].backward(back)
         roots = [j for j in self.joints if self.cores[j].parent is None]
-        fwd = {j: self.root.accelerations(r.bus_v, u_b, back[j]) for j in roots}
-        parts = {}
+        fwd = {j: self.root.accelerations(r.bus_v, inp.u_b, back[j]) for j in roots}
         for j in self.order:                                             # pass 3, root -> end
-            msgs, parts[j] = self.cores[j].forward(*fwd[j])
+            msgs, part = self.cores[j].forward(*fwd[j])
+            out.parts[self.joints.index(j)] = part
             fwd.update(msgs)
-        return parts
 
 
 _BUS_ROOTED = (

@@ -1,0 +1,87 @@
+"""Rules of the code that a reviewer would otherwise have to check by eye: no joint, body or cut
+name of the model file written in src/ or tools/ (the robot's topology comes from the model
+file), compiled kernels with at most 12 positional parameters (data passed by name), and the
+physics and control packages importable without rclpy."""
+import ast
+import glob
+import os
+import subprocess
+import sys
+
+import sprbm_sim as ss
+from sprbm_sim.topology import BUS
+
+TOP = os.path.join(os.path.dirname(__file__), "..")
+SOURCES = sorted(glob.glob(os.path.join(TOP, "src", "**", "*.py"), recursive=True) +
+                 glob.glob(os.path.join(TOP, "tools", "*.py")))
+
+
+def _string_constants(path):
+    """(line, text) of every string constant of a file that is not a docstring."""
+    tree = ast.parse(open(path).read())
+    docs = set()
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if isinstance(node, (ast.Module, ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)) and body and \
+                isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant):
+            docs.add(id(body[0].value))
+    return [(n.lineno, n.value) for n in ast.walk(tree)
+            if isinstance(n, ast.Constant) and isinstance(n.value, str) and id(n) not in docs]
+
+
+def _model_names(model):
+    """Every name the model file gives a body, a joint, a cut joint or a motor (the topology's
+    role label BUS, "bus", is the code's own name for the root subsystem)."""
+    names = set(model.body_names) | set(model.joint_names) | set(model.cut_names) | set(model.motors)
+    return names - {BUS}
+
+
+def test_no_joint_name_is_written_in_src_or_tools():
+    names = _model_names(ss.load_model())
+    found = [f"{os.path.relpath(p, TOP)}:{line}: {text!r}" for p in SOURCES for line, text in _string_constants(p)
+             if text in names]
+    assert not found, "joint names written in code (read them from the model): " + "; ".join(found)
+
+
+def test_the_name_check_finds_a_name(tmp_path):
+    """The check above can fail: a file with a cut joint's name in it is found."""
+    bad = tmp_path / "bad.py"
+    bad.write_text('"""C1 in a docstring is fine."""\nMOTOR = "C1"\n')
+    names = _model_names(ss.load_model())
+    assert [t for _, t in _string_constants(str(bad)) if t in names] == ["C1"]
+
+
+def test_compiled_kernels_take_at_most_12_positional_parameters():
+    wide = []
+    for path in SOURCES:
+        for node in ast.walk(ast.parse(open(path).read())):
+            if isinstance(node, ast.FunctionDef) and any("njit" in ast.unparse(d) for d in node.decorator_list) \
+                    and len(node.args.args) > 12:
+                wide.append(f"{os.path.relpath(path, TOP)}: {node.name} ({len(node.args.args)})")
+    assert not wide, "kernels with more than 12 positional parameters: " + "; ".join(wide)
+
+
+def test_physics_and_control_import_without_rclpy():
+    """Every module of sprbm_sim and sprbm_control but the ROS adapters imports with rclpy made
+    unimportable (a meta-path hook that refuses it)."""
+    ros = {"sprbm_sim.node", "sprbm_sim.ros", "sprbm_sim.markers", "sprbm_sim.intra_process", "sprbm_control.nodes"}
+    mods = []
+    for pkg in ("sprbm_sim", "sprbm_control"):
+        root = os.path.join(TOP, "src", pkg, pkg)
+        for path in glob.glob(os.path.join(root, "**", "*.py"), recursive=True):
+            rel = os.path.relpath(path, root)[:-3].replace(os.sep, ".")
+            name = pkg if rel == "__init__" else f"{pkg}.{rel.removesuffix('.__init__')}"
+            if name not in ros:
+                mods.append(name)
+    code = ("import sys\n"
+            "class NoRos:\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            "        if name.split('.')[0] in ('rclpy', 'rosidl_runtime_py', 'rclpy_message_converter'):\n"
+            "            raise ImportError('rclpy is not importable here: ' + name)\n"
+            "sys.meta_path.insert(0, NoRos())\n"
+            "import importlib\n"
+            f"for m in {sorted(mods)!r}:\n"
+            "    importlib.import_module(m)\n"
+            "print('ok', len(sys.modules))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0 and r.stdout.startswith("ok"), r.stderr[-2000:]

@@ -206,49 +206,68 @@ def plant_step(k, sp, pl, des, w):
     return rk4_kernel(pl.pm, pl.q, pl.vI, PlantInputs(w.u_M, w.u_b, des.dist[k], sp.bus_held, des.a_bus[k]), sp.dt, pl.d)
 
 
-# The kernels one loop step calls, in order. The compiled loop takes them as first-class functions
-# (function pointers), so that compiling it for one more controller does not compile them again.
-PARTS = (sense_step, bus_step, allocate_step, record_step, plant_step)
+END_ATTITUDE = 4            # observe's: the bus law is undefined (an attitude error of 180 deg)
 
 
-def closed_loop(step, cdata, lp, sense, bus, allocate, record, plant):
-    """Steps lp.spec.k0..k1 of the closed loop (module docstring) with the controller's step
-    step(cdata, inp, out) and the loop's kernels (PARTS); returns the end code (also in
-    lp.work.status with the last step and the plant's status)."""
-    sp, pl, des, sn, al, w, rec = lp.spec, lp.plant, lp.des, lp.sens, lp.alloc, lp.work, lp.rec
-    for k in range(sp.k0, sp.k1 + 1):
-        w.status[1] = k
-        sense(k, pl, sn, w)
-        if not bus(k, lp.bus, sn.rd, des.bus, w):
-            raise ValueError("attitude error of 180 deg: Psi_e is undefined there")
-        c0 = _cycles()
-        step(cdata, StepInput(k, sn.rd, w.q_m, w.v_m, w.ft_m, w.angles_m, des.q[k], des.v[k], des.a[k], des.joints[k],
-                              w.u_b), w.out)
-        if not allocate(k, pl, al, w):
-            w.status[0] = END_ALLOCATION
-            return END_ALLOCATION
-        rec.cycles[k] = _cycles() - c0
-        if record(k, sp, pl, des, w, rec):
-            w.status[0] = END_DIVERGED
-            return END_DIVERGED
-        if k == sp.n:
-            break
-        st, res, sig = plant(k, sp, pl, des, w)
+@njit(borrow=True)
+def observe(k, lp):
+    """Step k's sensors (sense_step) and bus law (bus_step); END_OK, or END_ATTITUDE."""
+    sense_step(k, lp.plant, lp.sens, lp.work)
+    if not bus_step(k, lp.bus, lp.sens.rd, lp.des.bus, lp.work):
+        return END_ATTITUDE
+    return END_OK
+
+
+@njit
+def conclude(k, lp):
+    """After step k's controller step: the allocation (timed with it), the records and the
+    divergence bounds, the plant's RK4 step to k + 1 (none after the run's last step). Returns
+    END_OK to go on, or the end code (with lp.work.status)."""
+    sp, pl, w = lp.spec, lp.plant, lp.work
+    c0 = _cycles()
+    ok = allocate_step(k, pl, lp.alloc, w)
+    lp.rec.cycles[k] += _cycles() - c0
+    if not ok:
+        w.status[0] = END_ALLOCATION
+        return END_ALLOCATION
+    if record_step(k, sp, pl, lp.des, w, lp.rec):
+        w.status[0] = END_DIVERGED
+        return END_DIVERGED
+    if k < sp.n:
+        st, res, sig = plant_step(k, sp, pl, lp.des, w)
         if st != 0:
             w.status[0], w.status[2] = END_PLANT, st
             w.fstatus[0], w.fstatus[1] = res, sig
             return END_PLANT
-    w.status[0] = END_OK
     return END_OK
 
 
-def _signatures(lp):
-    """The numba signatures of the loop's parts (PARTS) for the types of lp."""
-    from numba import typeof, types
-    sp, pl, des, sn, al, w, rec = (typeof(x) for x in (lp.spec, lp.plant, lp.des, lp.sens, lp.alloc, lp.work, lp.rec))
-    i64, b = types.int64, types.boolean
-    return (types.void(i64, pl, sn, w), b(i64, typeof(lp.bus), typeof(lp.sens.rd), typeof(lp.des.bus), w),
-            b(i64, pl, al, w), b(i64, sp, pl, des, w, rec), types.Tuple((i64, types.float64, types.float64))(i64, sp, pl, des, w))
+# The kernels of one loop step around the controller's: observe, then conclude. The compiled loop
+# takes them as first-class functions (function pointers), so that compiling it for one more
+# controller compiles neither of them again.
+PARTS = (observe, conclude)
+
+
+def closed_loop(step, cdata, lp, observe, conclude):
+    """Steps lp.spec.k0..k1 of the closed loop (module docstring) with the controller's step
+    step(cdata, inp, out) and the loop's kernels (PARTS); returns the end code (also in
+    lp.work.status with the last step and the plant's status)."""
+    sp, sn, des, w, rec = lp.spec, lp.sens, lp.des, lp.work, lp.rec
+    for k in range(sp.k0, sp.k1 + 1):
+        w.status[1] = k
+        if observe(k, lp) != END_OK:
+            raise ValueError("attitude error of 180 deg: Psi_e is undefined there")
+        c0 = _cycles()
+        step(cdata, StepInput(k, sn.rd, w.q_m, w.v_m, w.ft_m, w.angles_m, des.q[k], des.v[k], des.a[k], des.joints[k],
+                              w.u_b), w.out)
+        rec.cycles[k] = _cycles() - c0
+        end = conclude(k, lp)
+        if end != END_OK:
+            return end
+        if k == sp.n:
+            break
+    w.status[0] = END_OK
+    return END_OK
 
 
 _COMPILED = {}          # one compiled loop per type of controller data (numba's types, not objects)
@@ -262,15 +281,16 @@ def compiled_loop(kernel, cdata, lp, model):
     from numba import njit as nb_njit, typeof, types
     sig = step_signature(cdata, model)
     kernel.compile(sig.args)
-    part_sigs = _signatures(lp)
-    for f, ps in zip(PARTS, part_sigs):
-        f.compile(ps.args)
     loop_t = typeof(lp)
+    part_sig = types.int64(types.int64, loop_t)
+    for f in PARTS:
+        f.compile(part_sig.args)
     key = (sig, loop_t)
     fn = _COMPILED.get(key)
     if fn is None:
-        fn = _COMPILED[key] = nb_njit(types.int64(types.FunctionType(sig), sig.args[0], loop_t,
-                                                  *(types.FunctionType(ps) for ps in part_sigs)), cache=True)(closed_loop)
+        part_t = types.FunctionType(part_sig)
+        fn = _COMPILED[key] = nb_njit(types.int64(types.FunctionType(sig), sig.args[0], loop_t, part_t, part_t),
+                                      cache=True, _nrt=False)(closed_loop)
     return fn
 
 

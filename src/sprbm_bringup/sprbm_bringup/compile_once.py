@@ -69,19 +69,17 @@ def _timed_runs(cases, dt, model_file):
 
 
 def compile_offline(dt=1e-3, model_file=""):
-    """The offline runner's own kernel, closed_loop.py's whole loop (numba builds one version of it
-    per kind of controller it is given), by a run of one controller of each kind; the seconds it
-    took. Most of its callees are the graph's kernels too."""
+    """The compiled closed loop (closed_loop.py: one version per type of controller data) and
+    every compiled controller step, by a run of each registered controller that has one; the
+    seconds it took. Most of their callees are the graph's kernels too."""
+    from sprbm_control.interface import has_compiled_step
     from sprbm_control.registry import controller_class, names
-    kinds = {}
-    for name in names():
-        kinds.setdefault(getattr(controller_class(name), "compiled_kind", None), name)
-    return _timed_runs([(name, True) for kind, name in kinds.items() if kind is not None], dt, model_file)
+    return _timed_runs([(name, True) for name in names() if has_compiled_step(controller_class(name))], dt, model_file)
 
 
 def compile_python_loop(dt=1e-3, model_file=""):
-    """The kernels that only runner.run's Python loop calls (the reference loop, and the printed
-    recursions'), by runs of rft on it and of rft-paper; the seconds it took."""
+    """The kernels that only the closed loop run by Python calls (the printed recursions'), by runs
+    of rft in it and of rft-paper; the seconds it took."""
     return _timed_runs([("rft", False), ("rft-paper", False)], dt, model_file)
 
 

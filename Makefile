@@ -9,7 +9,7 @@ export MPLBACKEND := Agg
 OUT ?= out
 
 .PHONY: all setup studies-setup test-setup run paper montecarlo montecarlo-paper montecarlo-scatter sweep-boundary \
-	tune test bench faults soak clean
+	tune test test-slow bench faults soak clean
 
 all: run
 
@@ -80,10 +80,20 @@ sweep-boundary: studies-setup
 tune: studies-setup
 	$(VENV)/bin/sprbm-experiment tune --controller rft --out $(OUT)/tune-rft --trials 20 --batch 8 --resume
 
-# The default test run (on a fresh clone, cold kernel cache: about 15 minutes on 2 cores; the long
-# campaigns have targets of their own).
+# The default test run: the kernels compiled once on both cores, the tests that start no graph on
+# two pytest workers, then the graph's tests one at a time (a lockstep graph must not share the
+# cores). The campaigns are make test-slow (CI runs both). README, "Tests" has the measured times.
+PYTEST_WORKERS ?= 2
 test: test-setup
-	$(PY) -m pytest -q tests
+	$(PY) -m sprbm_bringup.compile_once --controller rft --offline
+	$(PY) -m pytest -q -p no:cacheprovider -m "not slow and not graph" -n $(PYTEST_WORKERS) tests
+	$(PY) -m pytest -q -p no:cacheprovider -m "not slow and graph" tests
+
+# The campaigns: the colcon workspace, the bench smoke, the studies' failure cases, the determinism
+# reruns, the cross-host graph, the whole DFT scenario at 10 kHz.
+test-slow: test-setup
+	$(PY) -m sprbm_bringup.compile_once --controller rft --offline
+	$(PY) -m pytest -q -p no:cacheprovider -m slow tests
 
 bench: test-setup
 	$(PY) tools/bench.py --out bench.json
@@ -96,6 +106,9 @@ faults: test-setup
 soak: test-setup
 	$(PY) tools/soak.py --out docs/faults.md
 
+# Everything built: the venv, the build folders, the kernel cache of this source tree (under the
+# user's cache folder), Hypothesis' database. The results in $(OUT)/ are kept.
 clean:
-	rm -rf $(VENV) build bench.json .pytest_cache
+	-test -x $(PY) && $(PY) -c "from sprbm_sim import _jit; print(_jit.cache_root())" | xargs rm -rf
+	rm -rf $(VENV) build install log bench.json .pytest_cache .hypothesis
 	find . -name __pycache__ -type d -prune -exec rm -rf {} +

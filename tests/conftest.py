@@ -72,3 +72,16 @@ def rclpy_context(ros_domain):
 def pytest_configure(config):
     config.addinivalue_line("markers", "slow: a campaign of make test-slow (the colcon workspace, the bench smoke, "
                             "the studies' failure cases, the determinism reruns, the cross-host graph, ...)")
+    config.addinivalue_line("markers", "graph: starts rclpy or the node graph (make test runs these one at a time, "
+                            "after the rest in parallel: a lockstep graph must not share the cores)")
+
+
+GRAPH_FIXTURES = {"rclpy_context", "ros_domain", "procs"}
+
+
+def pytest_collection_modifyitems(config, items):
+    """A test that takes a ROS domain (rclpy_context, ros_domain, procs) starts rclpy or the graph:
+    marked graph."""
+    for item in items:
+        if GRAPH_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.graph)

@@ -8,6 +8,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 BENCH = os.path.join(os.path.dirname(__file__), "..", "tools", "bench.py")
 
 
@@ -17,6 +19,7 @@ KEYS = ("plant_fd_over_pinocchio", "plant_fd_over_pinocchio_runs", "offline_over
         "rss_over_bare_node", "peak_rss_mb")
 
 
+@pytest.mark.slow
 def test_bench_smoke_writes_every_key(tmp_path, ros_domain):
     out = tmp_path / "bench.json"
     r = subprocess.run([sys.executable, BENCH, "--out", str(out), "--run-duration", "0.05", "--mc-sample", "2", "--scaling-sample", "2",
@@ -55,6 +58,7 @@ def _bag_counts(bag):
     return {t: len(m) for t, m in msgs.items()}, [tuple(m.torque) for m in msgs["/sprbm/motor_torques"]]
 
 
+@pytest.mark.slow
 def test_twin_has_the_graphs_messages_and_not_its_computation(tmp_path, ros_domain):
     """Composed, 0.1 s with a bag: the twin's topics and message counts are the graph's; its
     motor torques are the first step's at every step, the graph's change."""

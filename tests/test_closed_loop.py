@@ -35,6 +35,7 @@ def test_paper_rft_runs_with_the_bus_held(model):
     assert np.abs(res.x1).max() < 0.2
 
 
+@pytest.mark.slow
 def test_dft_tracks_the_whole_scenario_at_10khz(model):
     """The decentralized DFT (its own encoder and a schedule tabulated before the run) at its
     slowest stable rate (docs/decentralized.md): the whole 20 s scenario, CFT-like torques."""

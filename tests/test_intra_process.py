@@ -36,11 +36,6 @@ class FakeDDSPublisher:
         self.written.append(msg)
 
 
-class Matched:
-    def __init__(self, n):
-        self.current_count = n
-
-
 def spin(node, max_turns=100):
     """Run the hub's timer while it is armed, as the executor would; returns the turns taken."""
     timer = node.timers[0]
@@ -91,15 +86,20 @@ def test_a_chain_of_callbacks_runs_in_turns_of_the_budget():
 
 
 def test_dds_carries_a_copy_only_while_an_outside_reader_is_matched():
+    """The publisher polls its DDS subscription count on a timer of its node (no matched-event
+    callback, sprbm_sim.ros): a reader is seen from the next poll on, and gone after it leaves."""
     hub, node = IntraProcess(), FakeNode()
-    pub = make(hub, node, "/t")
+    pub = hub.publisher(node).bind(FakeDDSPublisher("/t"), node)
+    poll = node.timers[-1].callback
     assert not pub.observed                        # nobody reads: the sim need not build it
     pub.publish("m0")
     assert pub.pub.written == []
-    pub.on_matched(Matched(1))                     # e.g. ros2 topic echo in another process
+    pub.pub.readers = 1                            # e.g. ros2 topic echo in another process
+    poll()
     assert pub.observed
     pub.publish("m1")
-    pub.on_matched(Matched(0))
+    pub.pub.readers = 0
+    poll()
     pub.publish("m2")
     assert pub.pub.written == ["m1"]
     hub.subscription(node, "/t", lambda m: None)

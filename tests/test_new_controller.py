@@ -73,6 +73,7 @@ def test_composed_graph_equals_offline(rclpy_context, offline, name):
             n.destroy_node()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["mine", "mine-distributed"])
 def test_multiprocess_graph_equals_offline(ros_domain, tmp_path, offline, name):
     from sprbm_bringup.bag_report import read_bag

@@ -49,6 +49,7 @@ def test_the_experiment_runs_on_the_variant(tmp_path, variant):
     assert abs(res["tracking_angle_err"] - np.abs(default.x1).max()) > 1e-9     # another robot's run
 
 
+@pytest.mark.slow
 def test_the_graph_runs_on_the_variant(ros_domain, tmp_path, variant):
     """One process per node, every node given the variant's file: the recorded motor torques are
     the offline run's on the variant."""

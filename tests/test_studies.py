@@ -104,6 +104,7 @@ def test_same_seed_same_table_on_one_worker_and_two(reference, tmp_path):
     assert all(np.isfinite(r["tracking_angle_err"]) and not r["diverged"] for r in a)
 
 
+@pytest.mark.slow
 def test_an_interrupted_sweep_keeps_its_runs_and_resumes_to_the_same_table(tmp_path):
     """Ctrl-C (SIGINT) mid-sweep: exit status 130, a resumable dataset with the finished runs;
     --resume completes it to the table of an uninterrupted sweep."""
@@ -134,6 +135,7 @@ def test_an_interrupted_sweep_keeps_its_runs_and_resumes_to_the_same_table(tmp_p
     assert _table(out) == _table(tmp_path / "whole")
 
 
+@pytest.mark.slow
 def test_a_worker_killed_mid_sweep_loses_and_repeats_no_row(reference, tmp_path):
     """SIGKILL of one LocalCluster worker process while it runs: its runs are done elsewhere (its
     nanny starts it again), every key once, the table the one-worker sweep's."""
@@ -273,6 +275,7 @@ def test_gains_files_reach_the_controller_and_bad_ones_name_the_key(tmp_path, mo
     assert r.returncode == 2 and "holds gains for 'rft'" in r.stderr and len(r.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_the_graph_runs_a_gains_file(tmp_path, ros_domain, model):
     """start_graph.sh --gains: the joint processes run the file's gains; the torques are the
     offline run's with the same gains (and not the default gains' run)."""
@@ -326,6 +329,7 @@ def test_tune_writes_gains_that_the_experiment_accepts(tmp_path):
 
 # -- across machines --------------------------------------------------------------------------
 
+@pytest.mark.slow
 def test_a_sweep_through_a_scheduler_in_another_namespace(reference, tmp_path):
     """A scheduler in one network namespace, a worker in another (a veth pair, 10.214.0.1-2), the
     sweep's client beside the scheduler: the table is the local one's; all removed afterwards."""

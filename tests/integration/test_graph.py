@@ -192,7 +192,8 @@ def test_start_graph_multiprocess_with_bag(ros_domain, tmp_path, offline_half_se
     assert out.stdout.strip() == ""
 
 
-@pytest.mark.parametrize("law, dt, duration", [("rpd", 1e-3, 0.2), ("dft", 1e-4, 0.02)])
+@pytest.mark.parametrize("law, dt, duration", [("rpd", 1e-3, 0.2),
+                                               pytest.param("dft", 1e-4, 0.02, marks=pytest.mark.slow)])
 def test_start_graph_multiprocess_equals_offline(ros_domain, tmp_path, law, dt, duration):
     """One process per node for rpd, and for dft at its stable rate: the recorded motor torques
     are the offline run's at every step."""
@@ -258,6 +259,7 @@ def _graph_argv(duration, timeout, bag):
     return out
 
 
+@pytest.mark.slow
 def test_killed_controller_safe_policy_and_rejoin(rclpy_context, procs, tmp_path):
     """#21 killed mid-run: the simulator times out, applies the safe policy and says so on
     /diagnostics; the other nodes keep running; restarted, #21 rejoins and control resumes."""
@@ -382,6 +384,7 @@ def _payloads(bag):
     return out
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("composed", [False, True])
 def test_identical_reruns_record_identical_payloads(ros_domain, tmp_path, composed):
     """Two lockstep runs with the same inputs record the same bytes on every topic. No field

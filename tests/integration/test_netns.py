@@ -34,6 +34,7 @@ def _namespaces():
     return set(subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout.split())
 
 
+@pytest.mark.slow
 def test_graph_across_three_hosts_equals_offline(ros_domain, tmp_path):
     why = namespaces_unavailable()
     if why:

@@ -19,6 +19,7 @@ def _sourced(ws, command, **env):
                           capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.slow
 def test_colcon_workspace_installs_and_runs_the_graph(tmp_path, ros_domain):
     if shutil.which("colcon", path=os.path.dirname(sys.executable)) is None:
         pytest.skip("colcon is not installed in the venv (requirements.txt has it)")

@@ -8,8 +8,10 @@ BAG: the bag folder. In place, the partial file is kept as BAG/<name>.mcap.parti
 
 What is on disk is a run of complete chunks (each with its schemas, channels and messages; the
 recorder closes one every `flush_period` seconds, docs/faults.md) and perhaps a truncated last
-record. This reads every complete chunk, stops at the first incomplete record, and writes the
-messages again as a closed bag (MCAP with its summary, and metadata.yaml) in the same folder.
+record. This reads every complete record with the mcap library's streaming reader (compressed
+chunks too), stops at the first incomplete one, and writes the messages again as a closed bag
+(MCAP with its summary, and metadata.yaml) in the same folder, with the message definitions and
+the offered QoS profiles that the file itself stores.
 """
 from __future__ import annotations
 
@@ -17,68 +19,55 @@ import os
 import struct
 import sys
 
-MAGIC = b"\x89MCAP0\r\n"
-OP_SCHEMA, OP_CHANNEL, OP_MESSAGE, OP_CHUNK, OP_FOOTER, OP_DATA_END = 0x03, 0x04, 0x05, 0x06, 0x02, 0x0F
-
 
 class RecoverError(Exception):
     pass
 
 
-def _records(buf, pos=0):
-    """(opcode, body) of each complete record from pos; stops at a truncated one."""
-    n = len(buf)
-    while pos + 9 <= n:
-        op = buf[pos]
-        (length,) = struct.unpack_from("<Q", buf, pos + 1)
-        if pos + 9 + length > n:
-            return
-        yield op, buf[pos + 9:pos + 9 + length]
-        pos += 9 + length
-
-
-def _string(body, pos):
-    (n,) = struct.unpack_from("<I", body, pos)
-    return body[pos + 4:pos + 4 + n].decode(), pos + 4 + n
-
-
 def read_partial(path):
-    """{channel id: (topic, msgtype)} and [(channel id, log time, payload)] of the complete chunks
-    of a partial MCAP file (uncompressed chunks, as the recorder writes them)."""
+    """What the complete records of a partial MCAP file hold, read by the mcap library's streaming
+    reader (chunks compressed with lz4 or zstd included): ({schema id: (name, encoding, text)},
+    {channel id: (topic, schema id, metadata)}, [(channel id, log time, payload)]). Reading stops
+    at the first incomplete record, where the recorder was killed."""
+    from mcap.exceptions import McapError
+    from mcap.records import Channel, DataEnd, Footer, Message, Schema
+    from mcap.stream_reader import StreamReader
+    schemas, channels, messages = {}, {}, []
     with open(path, "rb") as fh:
-        buf = fh.read()
-    if not buf.startswith(MAGIC):
-        raise RecoverError(f"{path}: not an MCAP file")
-    channels, messages = {}, []
-    for op, body in _records(buf, len(MAGIC)):
-        if op in (OP_DATA_END, OP_FOOTER):
-            break
-        if op != OP_CHUNK:
-            continue
-        pos = 8 + 8 + 8 + 4                     # start, end, uncompressed size, crc
-        compression, pos = _string(body, pos)
-        if compression:
-            raise RecoverError(f"{path}: compressed chunks ({compression}) are not handled")
-        (size,) = struct.unpack_from("<Q", body, pos)
-        records = body[pos + 8:pos + 8 + size]
-        for rop, rbody in _records(records):
-            if rop == OP_CHANNEL:
-                cid, _schema = struct.unpack_from("<HH", rbody, 0)
-                topic, p = _string(rbody, 4)
-                channels[cid] = topic
-            elif rop == OP_SCHEMA:
-                continue
-            elif rop == OP_MESSAGE:
-                cid, _seq, log_time, _pub = struct.unpack_from("<HIQQ", rbody, 0)
-                messages.append((cid, log_time, bytes(rbody[22:])))
-    return channels, messages
+        try:
+            for rec in StreamReader(fh).records:
+                if isinstance(rec, Schema):
+                    schemas[rec.id] = (rec.name, rec.encoding, rec.data.decode())
+                elif isinstance(rec, Channel):
+                    channels[rec.id] = (rec.topic, rec.schema_id, dict(rec.metadata))
+                elif isinstance(rec, Message):
+                    messages.append((rec.channel_id, rec.log_time, bytes(rec.data)))
+                elif isinstance(rec, (DataEnd, Footer)):
+                    break
+        except McapError as exc:
+            if not schemas and not channels and not messages:
+                raise RecoverError(f"{path}: not an MCAP file ({exc})") from None
+        except (EOFError, struct.error, ValueError, OSError, MemoryError):    # a truncated or damaged last record
+            pass
+    return schemas, channels, messages
+
+
+def _typestore(schemas, bag):
+    """A typestore with the message definitions stored in the file itself (its schemas), so that
+    any bag the recorder wrote is recovered whatever the graph's topics and types were."""
+    from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+    ts = get_typestore(Stores.EMPTY)
+    for name, encoding, text in schemas.values():
+        if encoding != "ros2msg":
+            raise RecoverError(f"{bag}: schema {name} is encoded {encoding!r}, not ros2msg")
+        ts.register(get_types_from_msg(text, name))
+    return ts
 
 
 def recover(bag, out=None):
     """Rewrite BAG (or write OUT) as a closed bag from the complete chunks of BAG's partial MCAP
     file; the number of messages recovered per topic."""
     from rosbags.rosbag2 import StoragePlugin, Writer
-    from .recorder import typestore
     if not os.path.isdir(bag):
         raise RecoverError(f"{bag}: no such bag folder")
     if os.path.exists(os.path.join(bag, "metadata.yaml")):
@@ -99,12 +88,9 @@ def recover(bag, out=None):
         if not os.path.exists(mcap):
             raise RecoverError(f"{bag}: no {name}.mcap in it")
         os.replace(mcap, partial)
-    channels, messages = read_partial(partial)
-    from sprbm_sim import topics as T
-    import sprbm_sim as ss
-    types = dict(T.all_topics(ss.load_model()) + [(T.FAILED_MOTORS, "std_msgs/msg/String"),
-                                                   (T.READY, "std_msgs/msg/String")])
-    ts = typestore()
+    schemas, channels, messages = read_partial(partial)
+    from rosbags.rosbag2.metadata import parse_qos
+    ts = _typestore(schemas, bag)
     tmp = os.path.join(bag, ".recovering")
     if os.path.exists(tmp):
         import shutil
@@ -112,13 +98,17 @@ def recover(bag, out=None):
     writer = Writer(tmp, version=9, storage_plugin=StoragePlugin.MCAP)
     writer.open()
     conns, counts = {}, {}
-    for cid, topic in sorted(channels.items()):
-        if topic not in types:
-            raise RecoverError(f"{bag}: topic {topic} is not one of the graph's")
-        conns[cid] = writer.add_connection(topic, types[topic], typestore=ts)
+    for cid, (topic, sid, meta) in sorted(channels.items()):
+        if sid not in schemas:
+            raise RecoverError(f"{bag}: channel {topic} names schema {sid}, which the file does not hold")
+        conns[cid] = writer.add_connection(topic, schemas[sid][0], typestore=ts,
+                                           offered_qos_profiles=parse_qos(meta.get("offered_qos_profiles", "")))
     for cid, t, data in messages:
+        if cid not in conns:
+            continue                    # a message whose channel record was lost with the file's end
         writer.write(conns[cid], t, data)
-        counts[channels[cid]] = counts.get(channels[cid], 0) + 1
+        topic = channels[cid][0]
+        counts[topic] = counts.get(topic, 0) + 1
     writer.close()
     os.replace(os.path.join(tmp, ".recovering.mcap"), mcap)
     with open(os.path.join(tmp, "metadata.yaml")) as fh:

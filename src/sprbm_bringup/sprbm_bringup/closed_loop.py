@@ -270,28 +270,57 @@ def closed_loop(step, cdata, lp, observe, conclude):
     return END_OK
 
 
-_COMPILED = {}          # one compiled loop per type of controller data (numba's types, not objects)
+_COMPILED = {}          # per controller kernel: its compiled loops (one per type of data and loop)
 
 
 def compiled_loop(kernel, cdata, lp, model):
     """The compiled closed_loop for the controller step `kernel` of data `cdata`: numba compiles
     (or loads from its cache) the loop once per type of controller data and its parts (PARTS)
     once, each behind a function pointer, so that a new controller compiles only the loop's own
-    few lines."""
-    from numba import njit as nb_njit, typeof, types
-    sig = step_signature(cdata, model)
-    kernel.compile(sig.args)
-    loop_t = typeof(lp)
-    part_sig = types.int64(types.int64, loop_t)
-    for f in PARTS:
-        f.compile(part_sig.args)
-    key = (sig, loop_t)
-    fn = _COMPILED.get(key)
-    if fn is None:
-        part_t = types.FunctionType(part_sig)
-        fn = _COMPILED[key] = nb_njit(types.int64(types.FunctionType(sig), sig.args[0], loop_t, part_t, part_t),
-                                      cache=True, _nrt=False)(closed_loop)
+    few lines. Returns a function of (kernel, cdata, lp)."""
+    loops = _COMPILED.setdefault(kernel, [])
+    for fn in loops:
+        if fn.matches(cdata, lp):
+            return fn
+    fn = _Loop(kernel, cdata, lp, model)
+    loops.append(fn)
     return fn
+
+
+class _Loop:
+    """The compiled loops of one controller kernel for one pair of Python classes of its data and
+    of the Loop: numba checks the exact types at each call (in C, no typeof per run), and a call
+    whose types differ (an array of another layout) compiles a variant of its own."""
+
+    def __init__(self, kernel, cdata, lp, model):
+        self.kernel, self.model = kernel, model
+        self.cdata_cls, self.loop_cls = type(cdata), type(lp)
+        self.variants = [self._compile(cdata, lp)]
+
+    def matches(self, cdata, lp):
+        return type(cdata) is self.cdata_cls and type(lp) is self.loop_cls
+
+    def _compile(self, cdata, lp):
+        from numba import njit as nb_njit, typeof, types
+        sig = step_signature(cdata, self.model)
+        self.kernel.compile(sig.args)
+        loop_t = typeof(lp)
+        part_sig = types.int64(types.int64, loop_t)
+        for f in PARTS:
+            f.compile(part_sig.args)
+        part_t = types.FunctionType(part_sig)
+        return nb_njit(types.int64(types.FunctionType(sig), sig.args[0], loop_t, part_t, part_t), cache=True,
+                       _nrt=False)(closed_loop)
+
+    def __call__(self, kernel, cdata, lp):
+        for disp in self.variants:
+            try:
+                return disp(kernel, cdata, lp, *PARTS)
+            except TypeError as exc:
+                if "No matching definition" not in str(exc):
+                    raise
+        self.variants.append(self._compile(cdata, lp))
+        return self.variants[-1](kernel, cdata, lp, *PARTS)
 
 
 def python_step(ctrl, inp, out):
@@ -307,7 +336,7 @@ def run_loop(lp, model, ctrl, compiled=True, chunk=1000, progress=None):
     if form is not None:
         kernel, cdata = form
         fn = compiled_loop(kernel, cdata, lp, model)
-        call = lambda loop: fn(kernel, cdata, loop, *PARTS)
+        call = lambda loop: fn(kernel, cdata, loop)
     else:
         call = lambda loop: closed_loop(python_step, ctrl, loop, *PARTS)
     sp = lp.spec

@@ -128,6 +128,34 @@ def main(argv=None):
     if stamp and os.path.exists(stamp):
         print("kernels: in the cache already")
         return 0
+    with _cache_lock(stamp):                    # another compile_once at work: wait for it, then look again
+        if stamp and os.path.exists(stamp):
+            print("kernels: in the cache already (compiled by another process meanwhile)")
+            return 0
+        return _compile(args, stamp)
+
+
+def _cache_lock(stamp):
+    """An exclusive lock on the kernel cache's folder (a file in it), so that two compile_once
+    started together (make test's pytest workers, two graphs) compile once between them."""
+    import contextlib
+    import fcntl
+    if not stamp:
+        return contextlib.nullcontext()
+    os.makedirs(os.path.dirname(stamp), exist_ok=True)
+
+    @contextlib.contextmanager
+    def held():
+        with open(os.path.join(os.path.dirname(stamp), "compile_once.lock"), "w") as fh:
+            fcntl.flock(fh, fcntl.LOCK_EX)
+            try:
+                yield
+            finally:
+                fcntl.flock(fh, fcntl.LOCK_UN)
+    return held()
+
+
+def _compile(args, stamp):
     from sprbm_sim.ros import ParameterError
     print("kernels: compiling once for every process of the graph (a minute or two on a fresh clone)...", flush=True)
     try:

@@ -12,12 +12,11 @@ import os
 import sys
 import time
 
-from rclpy.event_handler import SubscriptionEventCallbacks
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from sprbm_sim import intra_process, topics as T
-from sprbm_sim.ros import LATCHED_QOS, RECORD_QOS, ParameterError, Readiness, declare, spin_node
+from sprbm_sim.ros import LATCHED_QOS, RECORD_QOS, ParameterError, Readiness, declare, spin_node, subscription
 
 
 def msg_class(type_name):
@@ -67,7 +66,7 @@ class RecorderNode(Node):
         self.conns = {}
         self.counts = {}
         self.warned = set()
-        subs, self.all_subs, self.n_incompatible = [], [], {}
+        subs, self.all_subs, matched = [], [], []
         hub = intra_process.current()
         if hub is not None:             # composed graph: its data topics reach DDS for this node
             hub.dds_always = True
@@ -75,14 +74,14 @@ class RecorderNode(Node):
         for topic, tname in topics + [(T.FAILED_MOTORS, "std_msgs/msg/String"), (T.READY, "std_msgs/msg/String")]:
             self.conns[topic] = self.writer.add_connection(topic, tname, typestore=self.ts)
             qos = LATCHED_QOS if topic in (T.FAILED_MOTORS, T.READY, T.PARAMS) else RECORD_QOS
-            sub = self.create_subscription(msg_class(tname), topic, lambda data, topic=topic: self._on(topic, data),
-                                           qos, raw=True, event_callbacks=SubscriptionEventCallbacks(
-                                               incompatible_qos=lambda info, topic=topic: self._incompatible(topic, info)))
+            sub = subscription(self, msg_class(tname), topic, lambda data, topic=topic: self._on(topic, data), qos,
+                               raw=True)
             self.all_subs.append(sub)
+            matched.append((sub, qos))
             if topic in (T.MECHANISM, T.MOTOR_TORQUES):
                 subs.append(sub)
         self.closed = False
-        self.ready = Readiness(self, [], subs, matched=self.all_subs, incompatible=self.n_incompatible)
+        self.ready = Readiness(self, [], subs, matched=matched, on_incompatible=self._incompatible)
         self.flushed = 0                        # messages on disk as complete chunks
         self.create_timer(self.flush_period, self.flush)
 
@@ -104,8 +103,8 @@ class RecorderNode(Node):
                 return
             self.flushed = sum(self.counts.values())
 
-    def _incompatible(self, topic, info):
-        self.n_incompatible[topic] = int(getattr(info, "total_count", 1))   # they never match (Readiness)
+    def _incompatible(self, topic):
+        """A publisher on `topic` offers a QoS this recorder cannot match (Readiness counts it out)."""
         if topic not in self.warned:
             self.warned.add(topic)
             self.get_logger().error(f"{topic}: a publisher keeps no history for a recorder (volatile), so nothing of "

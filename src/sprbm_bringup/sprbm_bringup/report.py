@@ -218,7 +218,7 @@ def write_report(results, out_dir, extra_notes=()):
             f"with masses × {any_r['mass_ratio']:.4g}; RK4 plant and zero-order-hold control at the step dt "
             f"below; {any_r['duration']:g} s (tracking stage 0-10 s, stable stage after); bus disturbance "
             "5e-3 sin(πt) N and 1e-3 sin(2πt) N·m on every axis.", "",
-            "Two sets (docs/control-design.md): the paper's four controllers **as printed** (`*-paper`, Eqs. 40-50 "
+            "Two sets (docs/control-design.md): the paper's four controllers **as printed** (`*-paper`, Eqs. (40)-(50) "
             "with only the readings the equations force, listed below; `alternative`: another reading of an "
             "ambiguous equation, run beside it) and the **improved** four (`cft`, `dft`, `rpd`, `rft`), every change "
             "listed below. Within the improved set the centralized `cft` and the recursive `rft`/`rpd` have the same "

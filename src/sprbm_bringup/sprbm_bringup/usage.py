@@ -11,7 +11,7 @@ class UsageError(ValueError):
 
 def check_failed_motors(names, model):
     """names (a tuple of motor names), checked against the model: each a motor of it, none twice,
-    and enough left to drive the independent joints (Eq. 5); UsageError says which, without a
+    and enough left to drive the independent joints (Eq. (5)); UsageError says which, without a
     prefix (the caller names its option or key)."""
     bad = [n for n in names if n not in model.motors]
     if bad:
@@ -23,7 +23,7 @@ def check_failed_motors(names, model):
     n_joints = len(topology(model).joints)
     if len(model.motors) - len(names) < n_joints:
         raise UsageError(f"{len(model.motors)} motors drive {n_joints} independent joints, so at most "
-                         f"{len(model.motors) - n_joints} may fail (Eq. 5), got {len(names)}")
+                         f"{len(model.motors) - n_joints} may fail (Eq. (5)), got {len(names)}")
     return names
 
 

@@ -47,7 +47,7 @@ def motor_columns(model, q, J_axis=None):
 
 
 def G_IM(model, q, G=None, data=None):
-    """(nj x n_motors) of Eq. (5) at configuration q (independent joints in the order of Eq. 3)."""
+    """(nj x n_motors) of Eq. (5) at configuration q (independent joints in the order of Eq. (3))."""
     G_q, J_axis = closure_terms(model, q, data)
     G = G_q if G is None else G
     out = np.zeros((len(model.independent_v) - 6, len(model.motors)))
@@ -185,7 +185,7 @@ def with_motors(table, alive):
 
 @njit(borrow=True)
 def allocate_from_table(P, k, u_I, u_M):
-    """u_M = P[k] u_I (Eq. 5 with the tabulated pseudoinverse; held after the table's end)."""
+    """u_M = P[k] u_I (Eq. (5) with the tabulated pseudoinverse; held after the table's end)."""
     kk = min(k, P.shape[0] - 1)
     for m in range(u_M.shape[0]):
         acc = 0.0

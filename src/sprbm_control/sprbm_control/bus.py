@@ -1,6 +1,6 @@
 """Finite-time position and attitude control of the bus, Eqs. (44)-(45).
 
-Frames: v_b, omega_b in the bus frame (Eq. 1); A_e,b the bus attitude (bus -> inertial);
+Frames: v_b, omega_b in the bus frame (Eq. (1)); A_e,b the bus attitude (bus -> inertial);
 A_e,d the desired attitude; Omega_d, Omega_d' the desired angular velocity and acceleration in
 the desired frame. The paper writes omega_e = omega_b - A_b,e Omega_d, but its F_tb carries
 J_b0 A_d,b^T omega_d', i.e. Omega_d in the desired frame; we map it with A_d,b^T = A_b,d (the two

@@ -27,7 +27,7 @@ from .recursion import FT_ROWS, PassWork, ft_body_wrenches_kernel, inbound_kerne
 #    term of Eq. (28) uses them instead of the desired ones (which assume the bus follows its
 #    desired motion). Each joint torque is then Gamma_T^T (I_1 V' + F_TX) at its joint.
 # 2. #12B is passive, as it is in the hardware: the C motors' torque pairs u_C (common to the
-#    working motors, the minimum-norm split of Eq. 5) enter as external wrenches on the cut end
+#    working motors, the minimum-norm split of Eq. (5)) enter as external wrenches on the cut end
 #    bodies, so F_TX and the accelerations are affine in u_C, carried as two parts (F0, F1),
 #    (a0, a1); at #12B the predicted acceleration alpha + beta u_C is set equal to the commanded
 #    one, which fixes u_C; every torque is u0 + u_C u1.
@@ -52,7 +52,7 @@ def _inv3(A, out):
 
 @njit(inline="always")
 def _joint_inertia(axis, I_1, o):
-    """I_q = Gamma_T^T I_1 Gamma_T of body o's revolute joint (Eqs. 19, 24)."""
+    """I_q = Gamma_T^T I_1 Gamma_T of body o's revolute joint (Eq. (19), 24)."""
     Iq = 0.0
     for a in range(3):
         for b in range(3):
@@ -62,7 +62,7 @@ def _joint_inertia(axis, I_1, o):
 
 @njit(inline="always")
 def _project(kd, o, I, PI, IS, Iqi, T):
-    """PI = Gamma_q I (Eq. 20) for body o's joint; IS = I Gamma_T (6 x n), Iqi = I_q^-1; returns n."""
+    """PI = Gamma_q I (Eq. (20)) for body o's joint; IS = I Gamma_T (6 x n), Iqi = I_q^-1; returns n."""
     jtype, axis = kd.jtype, kd.axis
     if jtype[o] == 1:
         for r in range(6):
@@ -105,9 +105,9 @@ def _project_vec(n, IS, Iqi, kd, o, F, out):
 
 @njit(borrow=True)
 def hybrid_backward_kernel(kd, bodies, w):
-    """End -> root over a subsystem's links (Eq. 25) in w (a PassWork): each link's own inertia
+    """End -> root over a subsystem's links (Eq. (25)) in w (a PassWork): each link's own inertia
     and bias (the F/T readings' constraint part and the C motors' wrenches per unit u_C as
-    external wrenches, Eq. 17), its passive joints projected out (Eq. 20). The children's
+    external wrenches, Eq. (17)), its passive joints projected out (Eq. (20)). The children's
     contributions are in w.I_1, w.F0, w.F1 on entry."""
     parent, I_body = kd.parent, kd.I_body
     X, V, V_t, f_ext, motor_w, I_1, F0, F1 = w.X, w.V, w.V_t, w.f_ext, w.motor_w, w.I_1, w.F0, w.F1
@@ -140,7 +140,7 @@ def hybrid_backward_kernel(kd, bodies, w):
 
 
 class HybridOutbound(NamedTuple):
-    """Pass 2's message: a subtree as seen from the body it hangs from (Eq. 25), affine in u_C:
+    """Pass 2's message: a subtree as seen from the body it hangs from (Eq. (25)), affine in u_C:
     its articulated inertia and the two parts of its bias (the kernels add into one)."""
     I_1: np.ndarray             # (6, 6)
     F0: np.ndarray              # (6,)
@@ -153,7 +153,7 @@ def hybrid_outbound():
 
 @njit(borrow=True)
 def hybrid_contribution_kernel(kd, j, w, qdd_cmd, active, out):
-    """What subsystem top joint j hands to the body it hangs from (Eq. 25), added into out (a
+    """What subsystem top joint j hands to the body it hangs from (Eq. (25)), added into out (a
     HybridOutbound): an active joint with its commanded acceleration, the passive one projected."""
     X, I_1, F0, F1 = w.X, w.I_1, w.F0, w.F1
     sl = pass_slots(w.S)
@@ -298,7 +298,7 @@ def subsystem_backward_with_children(kd, bodies, w, ch, law, active, out):
 def subsystem_backward(kd, bodies, w, law, active, out):
     """One subsystem's pass 2, shared by the fused controller and the joint nodes: Eq. (25)
     over its links (the children's contributions already in w.I_1, w.F0, w.F1), its joint's law
-    (JointLaw: Eq. 40, or Eq. 50), and its contribution to the parent body, added to out (a
+    (JointLaw: Eq. (40), or Eq. (50)), and its contribution to the parent body, added to out (a
     HybridOutbound). Returns the commanded joint acceleration."""
     hybrid_backward_kernel(kd, bodies, w)
     t = bodies[0]
@@ -312,15 +312,15 @@ def subsystem_backward(kd, bodies, w, law, active, out):
 
 
 class BusRoot:
-    """The bus as the root subsystem: I_1b V_b' = u_b - F_TXb (Eq. 21 at the root). I_b: the
-    bus's own spatial inertia about its origin (Eq. 56), the only parameter it needs."""
+    """The bus as the root subsystem: I_1b V_b' = u_b - F_TXb (Eq. (21) at the root). I_b: the
+    bus's own spatial inertia about its origin (Eq. (56)), the only parameter it needs."""
 
     def __init__(self, I_b):
         self.I_b = np.ascontiguousarray(I_b, dtype=np.float64)
         self.work = root_work()
 
     def accelerations(self, V_b, u_b, children):
-        """V_b: measured bus twist [w; v]; u_b: bus wrench [force; torque] (generalized, Eq. 45);
+        """V_b: measured bus twist [w; v]; u_b: bus wrench [force; torque] (generalized, Eq. (45));
         children: the HybridOutbound messages of the subsystems on the bus. Returns (a0, a1)."""
         c = hybrid_outbound()
         for msg in children:
@@ -348,7 +348,7 @@ def root_work():
 
 @njit(borrow=True, inline="always")     # the fused kernel's inner loop calls it
 def bus_root_kernel(I_b, V_b, u_b, c, rw):
-    """The bus as the root: I_1b V_b' = u_b - F_TXb (Eq. 21 at the root), affine in u_C:
+    """The bus as the root: I_1b V_b' = u_b - F_TXb (Eq. (21) at the root), affine in u_C:
     V_b' = rw.a0 + u_C rw.a1. c: the children's contributions (a HybridOutbound), overwritten
     (c.I_1 becomes I_1b = I_b + I_c); rw: a RootWork."""
     I_c, F0_c, F1_c, F0b, Wb = c.I_1, c.F0, c.F1, rw.F0b, rw.Wb

@@ -10,7 +10,7 @@ compiled call; the nodes run the cores across processes, turning each call's inp
 into messages. One control step k:
 
   pass 1, root -> end (twists):   bus navigation -> #1 -> #11, #21, #31;  #11 -> #12B
-  pass 2, end -> root (Eq. 25):   #12B -> #11;  #11, #21, #31 -> #1;  #1 -> bus
+  pass 2, end -> root (Eq. (25)):   #12B -> #11;  #11, #21, #31 -> #1;  #1 -> bus
   pass 3, root -> end (accels):   bus -> #1 -> #11, #21, #31;  #11 -> #12B
   torques:                        #1, #11, #21, #31: (u0, u1); #12B: u_C  -> allocator -> u_M
 """
@@ -69,7 +69,7 @@ class JointCore:
             raise TypeError("JointCore takes its subsystem's SubsystemModel (SubsystemModel.from_model or "
                             "the SubsystemParameters it announces)")
         if law not in ("ft", "pd"):
-            raise ValueError(f"unknown law {law!r}: 'ft' (RFT, Eq. 40) or 'pd' (RPD, Eq. 50)")
+            raise ValueError(f"unknown law {law!r}: 'ft' (RFT, Eq. (40)) or 'pd' (RPD, Eq. (50))")
         if gains is None or np.shape(gains) != (7,):
             raise ValueError("gains: the law's row of 7 numbers (distributed.gains_row)")
         self.sub, self.joint, self.law = sub, sub.joint, law

@@ -8,7 +8,7 @@ nominal model (its on_configure), may tabulate what it needs before the run
     "readings"    every subsystem's own sensors and the bus's navigation state (decentralized)
     "state"       the whole state q, v (centralized: one place that sees the whole robot)
     "ft"          the F/T readings and cut angles at the cut joints, beside the whole state
-    "bus_wrench"  this step's bus wrench u_b (Eq. 45)
+    "bus_wrench"  this step's bus wrench u_b (Eq. (45))
 - `allocation`: one of ALLOCATIONS, how its output becomes the motor torques u_M:
     "measured"    Eq. (5) at the measured state, u_M = G_IM(q)^+ u_I
     "desired"     Eq. (5) along the desired motion, tabulated before the run (what a distributed

@@ -2,7 +2,7 @@
 
 Readings of the printed equations (docs/control-design.md):
 - Eq. (32) gives the virtual control both terms, alpha_z = -K_a1 x1 - K_a2 sig(x1)^nu (RFT,
-  Eq. 40: FiniteTimeGains.paper()). Eqs. (47) and (49) print only the sig term, alpha_z =
+  Eq. (40): FiniteTimeGains.paper()). Eq. (47) and (49) print only the sig term, alpha_z =
   -K_alpha sig(x1)^nu (and nu_z for nu_alpha): that is K_a1 = 0, K_a2 = K_alpha
   (FiniteTimeGains.printed(), the `cft-paper` and `dft-paper` gains); the improved `cft` and
   `dft` keep the linear term, which the bounds (35)-(38) need.
@@ -36,7 +36,7 @@ class FiniteTimeGains:
 
     @staticmethod
     def printed(n=5):
-        """Eqs. (47) and (49) as printed: alpha_z = -K_alpha sig(x1)^nu, K_alpha = 15 (no linear
+        """Eq. (47) and (49) as printed: alpha_z = -K_alpha sig(x1)^nu, K_alpha = 15 (no linear
         term: K_a1 = 0), alpha_z' = -nu K_alpha f_ds(x1)^(nu-1) x1', z2 = x2 + K_alpha sig(x1)^nu."""
         g = FiniteTimeGains.paper(n)
         return FiniteTimeGains(K_a1=np.zeros(n), K_a2=g.K_a2, nu=g.nu, K_z1=g.K_z1, K_z2=g.K_z2)
@@ -44,7 +44,7 @@ class FiniteTimeGains:
 
 def finite_time_acceleration(x1, x2, qdd_d, g: FiniteTimeGains, idx=slice(None)):
     """The bracket of Eq. (40) (and of (47), (49)): the commanded joint acceleration
-    q_d'' + alpha_z' - x1 - K_z1 sig(z2)^nu - K_z2 sgn(z2), with z2 = x2 - alpha_z (Eq. 31), for
+    q_d'' + alpha_z' - x1 - K_z1 sig(z2)^nu - K_z2 sgn(z2), with z2 = x2 - alpha_z (Eq. (31)), for
     the joints idx (an index: a scalar; a slice or nothing: an array)."""
     Ka1, Ka2, Kz1, Kz2 = (np.atleast_1d(np.asarray(a)[idx]) for a in (g.K_a1, g.K_a2, g.K_z1, g.K_z2))
     x1, x2, qdd_d = (np.broadcast_to(np.atleast_1d(np.asarray(a, dtype=float)), Ka1.shape) for a in (x1, x2, qdd_d))
@@ -56,7 +56,7 @@ def finite_time_acceleration(x1, x2, qdd_d, g: FiniteTimeGains, idx=slice(None))
 @njit(borrow=True)
 def ft_acceleration_scalar(x1, x2, qdd_d, K_a1, K_a2, nu, K_z1, K_z2, lam_sig, delta_sig):
     """finite_time_acceleration for one joint (compiled; the fused recursion uses it)."""
-    s1 = np.sign(x1) * abs(x1) ** nu
+    s1 = np.sign(x1) * abs(x1) ** nu                                          # sig(x1)^nu, Eq. (33)
     alpha = -K_a1 * x1 - K_a2 * s1                                            # Eq. (32)
     z2 = x2 - alpha                                                           # Eq. (31)
     fd = abs(x1) if abs(x1) >= lam_sig else abs(delta_sig)                    # Eq. (43)

@@ -7,7 +7,7 @@ joint_controller (parameter joint: 1, 11, 21, 31 or 12B; law: a recursive or dis
                  controller, e.g. rft, rpd, dft): reads its own subsystem's sensors, the bus's
                  navigation state (#1, recursive) and its neighbours' pass messages; holds its
                  subsystem's parameters only
-bus_controller   (Eqs. 44-45 on the bus's navigation state, and the root of the bus-rooted
+bus_controller   (Eqs. (44)-(45) on the bus's navigation state, and the root of the bus-rooted
                   recursion for a recursive law)
 allocator        (combine u0 + u_C u1 for a recursive law, Eq. (5) along the desired motion for
                   a distributed one, Eq. (5) with the centralized node's G_IM for a centralized
@@ -40,7 +40,8 @@ from sprbm_sim.topology import BUS, topology
 
 from sprbm_sim import cdr, topics as T
 from sprbm_sim.ros import (LATCHED_QOS, Diagnostics, Loan, ParameterError, Readiness, as_sequence, data_publisher,
-                            data_subscription, declare, finite, spin_node, stamp_of, step_of)
+                            data_subscription, declare, finite, publisher, spin_node, stamp_of, step_of,
+                            subscription)
 
 def _graph(name):
     """The graph kind of a registered controller (ParameterError for an unknown one)."""
@@ -149,7 +150,7 @@ def subsystem_from_message(msg) -> SubsystemModel:
 def _announce(node, sub):
     """Publish the subsystem's parameters once, latched; returns the message."""
     msg = parameters_message(sub)
-    node.pub_params = node.create_publisher(SubsystemParameters, T.PARAMS, LATCHED_QOS)
+    node.pub_params = publisher(node, SubsystemParameters, T.PARAMS, LATCHED_QOS)
     node.pub_params.publish(msg)
     return msg
 
@@ -324,7 +325,7 @@ class JointControllerNode(Node):
             self.loan_out = Loan(self.pub_out, OutboundRecursion, from_joint=self.joint, to_joint=self.core.parent or BUS)
             pubs += list(self.pub_in.values()) + list(self.pub_fwd.values()) + [self.pub_out]
             if self.sub.cut_motor.any():        # only a subsystem with C motors on its cuts needs them
-                self.sub_failed = self.create_subscription(String, T.FAILED_MOTORS, self._on_failed, LATCHED_QOS)
+                self.sub_failed = subscription(self, String, T.FAILED_MOTORS, self._on_failed, LATCHED_QOS)
         else:
             # a distributed controller's part: its own joint's law, with what it tabulates before the
             # run from the nominal model along the desired motion (the DFT: its columns of M_ii, F*)
@@ -568,7 +569,7 @@ class AllocatorNode(Node):
         self._warm_up()
         self.pub = data_publisher(self, MotorTorques, T.MOTOR_TORQUES)
         self.loan = Loan(self.pub, MotorTorques, names=list(self.motors))
-        self.pub_failed = self.create_publisher(String, T.FAILED_MOTORS, LATCHED_QOS)
+        self.pub_failed = publisher(self, String, T.FAILED_MOTORS, LATCHED_QOS)
         self.pub_failed.publish(String(data=",".join(self.failed)))
         self.add_on_set_parameters_callback(self._on_params)
         self.ready = Readiness(self, [self.pub], subs)
@@ -640,7 +641,7 @@ class AllocatorNode(Node):
 
 
 class CentralizedControllerNode(Node):
-    """A centralized controller (parameter controller, default cft: Eqs. 46-47) in one node, in
+    """A centralized controller (parameter controller, default cft: Eqs. (46)-(47)) in one node, in
     place of the five joint controllers. Centralized: it reads the whole state (the ground truth
     /sprbm/mechanism_state) and holds the whole nominal model, and sends the allocator the step's
     G_IM of Eq. (5) with the five torques. A controller that needs this step's bus wrench

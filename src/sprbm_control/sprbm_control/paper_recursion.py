@@ -1,11 +1,11 @@
-"""The paper's recursion, Eqs. (25) and (28), over the five subsystems on the whole model's
+"""The paper's recursion, Eq. (25) and (28), over the five subsystems on the whole model's
 kinematics (the ``*-paper`` controllers), in two passes:
 
 - inbound, root -> end: from the parent body's measured twist V, nonlinear acceleration V_t
-  (Eq. 13) and desired linear-part acceleration V_0,d (Eq. 12 with the desired joint
+  (Eq. (13)) and desired linear-part acceleration V_0,d (Eq. (12) with the desired joint
   accelerations), the same for the subsystem's own bodies: the paper's "relative motion states".
 - outbound, end -> root: the articulated inertia I_1 and nonlinear wrench F_TX of the subsystem's
-  links (Eq. 25; the cut end bodies carry the measured C1-C3 wrench, Eq. 17), the control torque
+  links (Eq. (25); the cut end bodies carry the measured C1-C3 wrench, Eq. (17)), the control torque
   of its joint from the law, and the contribution handed to the parent, r~° (Gamma_q I_1) r~°^T
   and r~° (Gamma_q F_TX + I_1 Gamma_T I_q^-1 u): the "geometry and mass parameters" and the
   "control torques".
@@ -27,7 +27,7 @@ from .recursion import pass_work, subsystem_inbound
 def outbound_kernel(kd, bodies, X, V, V_t, f_ext, I_1, F_TX):
     """End -> root inside the subsystem, Eq. (25). On entry I_1[j], F_TX[j] hold the children's
     contributions (from other subsystems); on exit the top body's entries are complete.
-    Passive joints inside (F_A = 0) are projected out with Gamma_q (Eq. 20)."""
+    Passive joints inside (F_A = 0) are projected out with Gamma_q (Eq. (20))."""
     parent, I_body = kd.parent, kd.I_body
     for j in bodies:
         I_1[j] += I_body[j]
@@ -47,8 +47,9 @@ def outbound_kernel(kd, bodies, X, V, V_t, f_ext, I_1, F_TX):
 
 @njit
 def joint_terms(kd, j, X, I_1, F_TX, Vd0_parent):
-    """At the subsystem's own (revolute) joint: I_q0 (Eq. 24), F_Tx = Gamma_T^T F_TX (Eq. 28)
-    and the desired-acceleration coupling q_d^rd = Gamma_T^T I_1 r~°^T V_0,d(parent) (Eq. 28)."""
+    """At the subsystem's own (revolute) joint: I_q0 (Eq. (24)), F_Tx = Gamma_T^T F_TX (Eq. (28))
+    and the desired-acceleration coupling q_d^rd = Gamma_T^T I_1 r~°^T V_0,d(parent) (Eq. (28)): the
+    terms of the joint's dynamics in the recursion's form, Eq. (26)."""
     s = np.zeros(6)
     s[:3] = kd.axis[j]
     Is = I_1[j] @ s
@@ -57,7 +58,7 @@ def joint_terms(kd, j, X, I_1, F_TX, Vd0_parent):
 
 @njit
 def contribution_kernel(kd, j, X, I_1, F_TX, u):
-    """What the subsystem hands to its parent's body (Eq. 25 with F_A = u at its joint)."""
+    """What the subsystem hands to its parent's body (Eq. (25) with F_A = u at its joint)."""
     s = np.zeros(6)
     s[:3] = kd.axis[j]
     Is = I_1[j] @ s

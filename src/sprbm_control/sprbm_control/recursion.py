@@ -1,11 +1,11 @@
-"""The per-body kernels both recursions run over one subsystem's links (Eqs. 8, 12, 13, 17).
+"""The per-body kernels both recursions run over one subsystem's links (Eq. (8), 12, 13, 17).
 
 A subsystem is an independent joint and the links it carries (sprbm_sim.topology):
   #1: link 1;  #11: 11, 12, 12A;  #21: 21, 22, 22A, 22B;  #31: 31, 32, 32A, 32B;  #12B: 12B.
 The kernels take `kd`, the arrays of Model.kd: the whole model's (the paper's recursion,
 paper_recursion.py), or a subsystem's own (sprbm_sim.subsystem: body 0 is the body it hangs from),
 or several subsystems' stacked (the offline controller). The two recursions built on them:
-paper_recursion.py (the paper's, Eqs. 25, 28) and bus_rooted.py (rft, rpd: docs/control-design.md).
+paper_recursion.py (the paper's, Eq. (25), 28) and bus_rooted.py (rft, rpd: docs/control-design.md).
 Everything is computed with the controller's nominal model (masses x 5/6 in the paper).
 """
 from __future__ import annotations
@@ -23,7 +23,7 @@ SCRATCH_SHAPE = (8, 6, 6)
 
 
 class PassSlots(NamedTuple):
-    PI: np.ndarray              # (6, 6) Gamma_q I (Eq. 20)
+    PI: np.ndarray              # (6, 6) Gamma_q I (Eq. (20))
     prod: np.ndarray            # (6, 6) X^T I X's product
     IS: np.ndarray              # (6, 3) I Gamma_T
     Iqi: np.ndarray             # (3, 3) I_q^-1
@@ -64,7 +64,7 @@ class PassWork(NamedTuple):
     F1: np.ndarray              # (nb, 6) its part per unit u_C
     a0: np.ndarray              # (nb, 6) predicted accelerations, a0 + u_C a1
     a1: np.ndarray
-    f_ext: np.ndarray           # (nb, 6) the F/T readings as body wrenches (Eq. 17)
+    f_ext: np.ndarray           # (nb, 6) the F/T readings as body wrenches (Eq. (17))
     motor_w: np.ndarray         # (nb, 6) the working C motors' wrenches per unit u_C
     S: np.ndarray               # SCRATCH_SHAPE (PassSlots)
 
@@ -96,8 +96,8 @@ def local_transforms(kd, bodies, q, X, S):
 @njit(borrow=True)
 def inbound_kernel(kd, bodies, v, qdd_d, w):
     """Root -> end over the subsystem's bodies (tree order) into w (PassWork: its X already the
-    bodies' Eq. 8); the parent entries of the first body must hold the inbound message.
-    Eqs. (8), (12), (13)."""
+    bodies' Eq. (8)); the parent entries of the first body must hold the inbound message.
+    Eq. (8), (12), (13)."""
     parent, jtype, v_idx, axis = kd.parent, kd.jtype, kd.v_idx, kd.axis
     X, V, V_t, Vd0 = w.X, w.V, w.V_t, w.Vd0
     sl = pass_slots(w.S)
@@ -158,7 +158,7 @@ def ft_slots(s3):
 @njit(borrow=True)
 def ft_body_wrenches_kernel(kd, ft, cut_angles, cut_mask, out, s3):
     """The F/T readings of the cuts in cut_mask as external wrenches on the cut end bodies
-    (Eq. 17), added into out (nb, 6): their constraint part only, i.e. minus the component about
+    (Eq. (17)), added into out (nb, 6): their constraint part only, i.e. minus the component about
     the joint axis (the motor's own torque; the five Gamma_S directions, docs/control-design.md).
     A side whose body is -1 is not in kd (a subsystem's own kd holds one side of each of its
     cuts). s3: the caller's (FT_ROWS, 3) scratch (FtSlots)."""

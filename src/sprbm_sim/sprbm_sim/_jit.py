@@ -23,8 +23,13 @@ def _kernel_cache_dir():
         for path in sorted(glob.glob(os.path.join(folder, "**", "*.py"), recursive=True)):
             with open(path, "rb") as fh:
                 h.update(os.path.relpath(path, folder).encode() + fh.read())
+    return os.path.join(cache_root(), h.hexdigest()[:16])
+
+
+def cache_root():
+    """The folder of every source tree's kernel caches (make clean removes it)."""
     base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-    return os.path.join(base, "sprbm-numba", h.hexdigest()[:16])
+    return os.path.join(base, "sprbm-numba")
 
 
 if "NUMBA_CACHE_DIR" not in os.environ:

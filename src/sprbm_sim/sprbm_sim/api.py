@@ -52,7 +52,7 @@ def _check_q(model, q):
 def _check_v(model, v):
     v = np.asarray(v, dtype=float)
     if v.shape != (model.nv,):
-        raise ValueError(f"v: expected {model.nv} generalized speeds (Eqs. 1-2), got shape {v.shape}")
+        raise ValueError(f"v: expected {model.nv} generalized speeds (Eqs. (1)-(2)), got shape {v.shape}")
     if not np.all(np.isfinite(v)):
         raise ValueError("v: non-finite value")
     return v
@@ -67,7 +67,7 @@ def kinematics(model, q, data=None):
 
 
 def body_velocities(model, q, v, data=None):
-    """Body twists V_j (Eq. 8) and nonlinear accelerations V_jt (Eq. 13), body frames."""
+    """Body twists V_j (Eq. (8)) and nonlinear accelerations V_jt (Eq. (13)), body frames."""
     q, v = _check_q(model, q), _check_v(model, v)
     ws = _data(model, data).ws
     forward_kinematics(model.kd, q, ws.R, ws.p, ws.Rrel, ws.X)
@@ -210,7 +210,7 @@ def closure_rank(model, q, tol=1e-8, data=None):
 
 
 def independent_map(model, q, data=None):
-    """G (25 x 11): v = G q_I (Eq. 27, bus speeds included); rows of q_I are identity."""
+    """G (25 x 11): v = G q_I (Eq. (27), bus speeds included); rows of q_I are identity."""
     _, J, _ = _closure(model, q, data)
     G = np.zeros((model.nv, len(model.independent_v)))
     independent_map_kernel(J, model.independent_v, model.dependent_v, G)
@@ -310,7 +310,7 @@ def simulate(model, q, v, t_end, dt=1e-3, motor_torques=None, bus_wrench=None, d
     motor_torques (7), bus_wrench (6) and disturbance (6): constant arrays or functions
     f(t, q, v). Motor torques and the bus wrench are sampled at the start of each step and
     held (a digital controller); the disturbance is sampled at the RK4 stage times.
-    v is the full velocity (25); only its independent part (Eq. 3) is used, the rest follows.
+    v is the full velocity (25); only its independent part (Eq. (3)) is used, the rest follows.
     method="solve_ivp" is the reference mode: each step is integrated by scipy's DOP853 at
     rtol/atol (same held inputs; the disturbance is then evaluated continuously)."""
     if method not in ("rk4", "solve_ivp"):

@@ -7,7 +7,7 @@ normal equations of the full-column-rank dependent block; never a blind inverse)
 Each cut revolute joint gives 5 rows, in the cut frame on body a: the misalignment of the two
 axes about t1 and t2 (perpendicular to the axis n), then the 3 components of the gap between
 the two cut-frame origins. The matching velocity rows are the relative twist of body b's point
-at the joint with respect to body a's, projected on Gamma_S (Eq. 59): [t1.w, t2.w, v].
+at the joint with respect to body a's, projected on Gamma_S (Eq. (59)): [t1.w, t2.w, v].
 """
 from typing import NamedTuple
 
@@ -299,7 +299,7 @@ def solve_closure_kernel(kd, support, dep, q, tol, max_iter, d):
 
 @njit(borrow=True)
 def independent_map_factored(J, ind, dep, JDT, LN, G, col, tmp):
-    """G (nv x nI) with v = G q_I (Eq. 27 with the bus included), from the factored dependent
+    """G (nv x nI) with v = G q_I (Eq. (27) with the bus included), from the factored dependent
     block: its dependent rows solve J_D q_D = -J_I q_I in the least-squares sense."""
     nd = dep.shape[0]
     nr = J.shape[0]

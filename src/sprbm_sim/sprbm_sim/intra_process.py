@@ -110,8 +110,11 @@ class IntraProcess:
 
 class LocalPublisher:
     """A DDS publisher whose in-process subscribers are served by the hub; the DDS write happens
-    only while an out-of-process reader is matched (counted from the publisher's matched events,
-    since a get_subscription_count() per message costs more than the rest of publish())."""
+    only while an out-of-process reader is matched (its count polled every POLL_S by a timer of
+    the node, since a get_subscription_count() per message costs more than the rest of
+    publish(), and a matched-event callback is what sprbm_sim.ros avoids)."""
+
+    POLL_S = 0.2
 
     def __init__(self, hub):
         self.hub = hub
@@ -120,13 +123,15 @@ class LocalPublisher:
         self.external = 0
         self.last = 0                   # the hub's enqueued count after this publisher's last message
 
-    def bind(self, pub):
+    def bind(self, pub, node=None):
         self.pub, self.topic_name = pub, pub.topic_name
-        self.external = pub.get_subscription_count()
+        self.poll()
+        if node is not None:
+            node.create_timer(self.POLL_S, self.poll)
         return self
 
-    def on_matched(self, info):
-        self.external = int(info.current_count)    # the in-process subscribers have no DDS reader
+    def poll(self):
+        self.external = self.pub.get_subscription_count()    # the in-process subscribers have no DDS reader
 
     def publish(self, msg):
         hub = self.hub

@@ -4,7 +4,7 @@ Every kernel takes ``kd`` (the model's arrays, ``Model.kd``) and writes into pre
 arrays. Body-frame quantities use the paper's [omega; v] ordering (Appendix A).
 Configuration q (29): bus position (inertial) and unit quaternion [w, x, y, z], the revolute
 angles, the spherical quaternions (child relative to parent), in body order. Velocity (25):
-bus [v_b; omega_b] in the bus frame (Eq. 1), then the joint rates of Eq. (2).
+bus [v_b; omega_b] in the bus frame (Eq. (1)), then the joint rates of Eq. (2).
 """
 import numpy as np
 
@@ -17,12 +17,12 @@ FREE, REVOLUTE, SPHERICAL = 0, 1, 2
 
 @njit(borrow=True)
 def joint_subspace(kd, i, S):
-    """Gamma_T of body i's inboard joint (Eq. 59) into S[:, :nv_i]; returns nv_i."""
+    """Gamma_T of body i's inboard joint (Eq. (59)) into S[:, :nv_i]; returns nv_i."""
     jtype, axis = kd.jtype, kd.axis
     S[:, :] = 0.0
     t = jtype[i]
     if t == FREE:
-        # q_b = [v_b; omega_b] (Eq. 1) against a twist [omega; v]: a permutation.
+        # q_b = [v_b; omega_b] (Eq. (1)) against a twist [omega; v]: a permutation.
         for k in range(3):
             S[3 + k, k] = 1.0
             S[k, 3 + k] = 1.0
@@ -66,21 +66,22 @@ def forward_kinematics(kd, q, R, p, Rrel, X):
         lam = parent[i]
         mm3(R[lam], Rrel[i], R[i])
         mv3(R[lam], p_place[i], tmp)
-        for k in range(3):
+        for k in range(3):                 # r_j = r_o(j) + A r_j,o(j): Eq. (6)
             p[i, k] += p[lam, k]
         motion_transform_into(Rrel[i], p_place[i], X[i])
 
 
 @njit(borrow=True)
 def body_twists(kd, X, v, V, V_t):
-    """Eq. (8) forward: V_j = X_j V_c(j) + Gamma_Tj q_j, and the nonlinear acceleration part
-    V_t of Eq. (13) (the body accelerations when every joint acceleration is zero)."""
+    """Eq. (8) forward: V_j = X_j V_c(j) + Gamma_Tj q_j (Eq. (7)'s V_j = J_Vj Gamma_T q, one body
+    at a time), and the nonlinear acceleration part V_t of Eq. (13) (the body accelerations when
+    every joint acceleration is zero: Eq. (10)'s split V_j' = V_j0' + V_jt', Eq. (11))."""
     parent, jtype, v_idx, p_place, axis = kd.parent, kd.jtype, kd.v_idx, kd.p_place, kd.axis
     nb = parent.shape[0]
     for i in range(nb):
         vi = v_idx[i]
         t = jtype[i]
-        if t == FREE:                      # q_b = [v_b; omega_b] against [omega; v]
+        if t == FREE:                      # q_b = [v_b; omega_b] against [omega; v] (Eq. (58)'s q_j)
             vJ = (v[vi + 3], v[vi + 4], v[vi + 5], v[vi], v[vi + 1], v[vi + 2])
         elif t == REVOLUTE:
             vJ = (axis[i, 0] * v[vi], axis[i, 1] * v[vi], axis[i, 2] * v[vi], 0.0, 0.0, 0.0)

@@ -61,7 +61,7 @@ class Model:
     parent: np.ndarray          # (nb,) parent body index, -1 for the root
     jtype: np.ndarray           # (nb,) FREE / REVOLUTE / SPHERICAL
     q_idx: np.ndarray           # (nb,) first configuration coordinate of the inboard joint
-    v_idx: np.ndarray           # (nb,) first velocity coordinate (order of Eqs. 1-2)
+    v_idx: np.ndarray           # (nb,) first velocity coordinate (order of Eqs. (1)-(2))
     R_place: np.ndarray         # (nb, 3, 3) joint frame in the parent frame (rotation)
     p_place: np.ndarray         # (nb, 3)    joint frame origin in the parent frame
     axis: np.ndarray            # (nb, 3)    revolute axis in the joint frame (unit)
@@ -78,9 +78,9 @@ class Model:
     cut_p_b: np.ndarray         # (nc, 3)
     cut_axis: np.ndarray        # (nc, 3) joint axis in the cut frames
     cut_t: np.ndarray           # (nc, 2, 3) the two directions perpendicular to the axis
-    motors: tuple               # names of the driven joints, in the order of u_M (Eq. 5)
+    motors: tuple               # names of the driven joints, in the order of u_M (Eq. (5))
     ft_sensors: tuple           # cut joints carrying six-axis F/T sensors
-    independent: tuple          # bodies whose inboard joint coordinates are independent (Eq. 3)
+    independent: tuple          # bodies whose inboard joint coordinates are independent (Eq. (3))
     states: dict                # named states: {name: {joint: value}} (Table II)
     paper_dependent: dict       # Table II's dependent values, for reports
     reference: dict             # one assembled configuration: {crown: state} (derived) or {joint: value}

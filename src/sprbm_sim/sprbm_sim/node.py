@@ -19,7 +19,7 @@ from array import array
 import numpy as np
 
 from .ros import (LATCHED_QOS, Diagnostics, Loan, as_sequence, data_publisher, data_subscription,  # noqa: I001
-                  declare, finite, spin_node, stamp_of, step_of, wanted)
+                  declare, finite, spin_node, stamp_of, step_of, subscription, wanted)
 
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -87,7 +87,7 @@ class SimulatorNode(Node):
         self.sub_tau = data_subscription(self, MotorTorques, T.MOTOR_TORQUES, self._on_torques)
         self.sub_wb = data_subscription(self, WrenchStamped, T.BUS_WRENCH, self._on_bus_wrench)
         from std_msgs.msg import String
-        self.sub_ready = self.create_subscription(String, T.READY, self._on_ready, LATCHED_QOS)
+        self.sub_ready = subscription(self, String, T.READY, self._on_ready, LATCHED_QOS)
         self.diag = Diagnostics(self, name)
         self.ready_nodes = set()
         self.started = False

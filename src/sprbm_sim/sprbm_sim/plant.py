@@ -448,7 +448,7 @@ class Plant:
     """The true free-floating SPRBM with its sensors.
 
     State: ``q`` (29: configuration, dependent part kept closed) and ``qI_dot`` (11: the
-    independent speeds of Eq. 3). ``v`` (25) is the full velocity of Eqs. (1)-(2)."""
+    independent speeds of Eq. (3)). ``v`` (25) is the full velocity of Eqs. (1)-(2)."""
 
     def __init__(self, model, q, qI_dot=None, t=0.0, bus_motion=None, data=None):
         self.model = model
@@ -589,7 +589,7 @@ class Plant:
         return out
 
     def independent_forces(self, u_M):
-        """u_I = G_IM u_M (Eq. 5) at the current state, from the plant's own G and cut axes."""
+        """u_I = G_IM u_M (Eq. (5)) at the current state, from the plant's own G and cut axes."""
         d = self.ws
         tau = np.zeros(self.model.nv)
         generalized_force(d.J_axis, self.motor_v, self.motor_c, np.asarray(u_M, dtype=float),

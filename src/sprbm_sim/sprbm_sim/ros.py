@@ -46,6 +46,35 @@ LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=History
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+# No QoS-status event callback is registered on any publisher or subscription of the graph (rclpy's
+# default incompatible-QoS handlers included): with the EventsExecutor such a callback is the path
+# of an AB-BA deadlock between the executor's take_event and a Fast DDS receive thread
+# (ros2/rmw_fastrtps#890, fixed upstream in 2026 after the pinned 8.4.3 wheel), which hung a
+# process at its teardown with the GIL held. What the callbacks told is read from the graph instead
+# (Readiness: the publishers' offered QoS; intra_process: a polled subscription count).
+
+def publisher(node, msg_type, topic, qos):
+    """node.create_publisher with no QoS event callback (above)."""
+    from rclpy.event_handler import PublisherEventCallbacks
+    return node.create_publisher(msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+
+
+def subscription(node, msg_type, topic, callback, qos, raw=False):
+    """node.create_subscription with no QoS event callback (above)."""
+    from rclpy.event_handler import SubscriptionEventCallbacks
+    return node.create_subscription(msg_type, topic, callback, qos, raw=raw,
+                                    event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+
+
+def compatible(offered, requested):
+    """Whether a writer offering `offered` (a QoSProfile) matches a reader requesting `requested`:
+    reliable readers need reliable writers, transient-local readers transient-local writers."""
+    if requested.reliability == ReliabilityPolicy.RELIABLE and offered.reliability != ReliabilityPolicy.RELIABLE:
+        return False
+    return not (requested.durability == DurabilityPolicy.TRANSIENT_LOCAL and
+                offered.durability != DurabilityPolicy.TRANSIENT_LOCAL)
+
+
 def recording(node):
     """The node's `record` parameter (declared on first use): whether a recorder is part of the
     graph, so that its data publishers keep a history for it (DATA_PUB_QOS)."""
@@ -60,14 +89,11 @@ def data_publisher(node, msg_type, topic):
     record = recording(node)
     qos = DATA_PUB_QOS if record else DATA_QOS
     hub = intra_process.current()
+    pub = publisher(node, msg_type, topic, qos)
     if hub is None:
-        pub = node.create_publisher(msg_type, topic, qos)
         pub.keeps_history = record
         return pub
-    from rclpy.event_handler import PublisherEventCallbacks
-    local = hub.publisher(node)
-    return local.bind(node.create_publisher(msg_type, topic, qos,
-                                            event_callbacks=PublisherEventCallbacks(matched=local.on_matched)))
+    return hub.publisher(node).bind(pub, node)
 
 
 def data_subscription(node, msg_type, topic, callback, raw=False):
@@ -76,7 +102,7 @@ def data_subscription(node, msg_type, topic, callback, raw=False):
     still the message object; the callback takes both."""
     hub = intra_process.current()
     if hub is None:
-        return node.create_subscription(msg_type, topic, callback, DATA_QOS, raw=raw)
+        return subscription(node, msg_type, topic, callback, DATA_QOS, raw=raw)
     return hub.subscription(node, topic, callback)
 
 
@@ -166,7 +192,7 @@ class Diagnostics:
     def __init__(self, node, name):
         from diagnostic_msgs.msg import DiagnosticArray
         self.node, self.name = node, name
-        self.pub = node.create_publisher(DiagnosticArray, T.DIAGNOSTICS, DATA_PUB_QOS)
+        self.pub = publisher(node, DiagnosticArray, T.DIAGNOSTICS, DATA_PUB_QOS)
         self.counts = {}
 
     def report(self, kind, message, level=1, stamp=None):
@@ -186,30 +212,41 @@ class Readiness:
     """A node is ready once each of its publishers has a subscriber and each subscription a
     publisher (discovery can take 2-3 s here); it then says so on /sprbm/ready (latched).
 
-    `matched` subscriptions (the recorder's) must also have matched, reader side, every publisher
-    the graph shows on their topic, less those of incompatible QoS (`incompatible`, topic -> count):
-    a writer then delivers the first steps live. Without it the recorder depended on the writers'
-    TRANSIENT_LOCAL history, which Fast DDS does not always deliver to a late-joining reader
-    (eProsima/Fast-DDS#3822): a clean-clone CI run recorded 20 of 21 motor-torque messages."""
+    `matched` subscriptions (the recorder's, with their QoS: (subscription, QoSProfile) pairs)
+    must also have matched, reader side, every publisher the graph shows on their topic whose
+    offered QoS they can match (compatible): a writer then delivers the first steps live. Without
+    it the recorder depended on the writers' TRANSIENT_LOCAL history, which Fast DDS does not
+    always deliver to a late-joining reader (eProsima/Fast-DDS#3822): a clean-clone CI run
+    recorded 20 of 21 motor-torque messages. on_incompatible(topic) is called for each topic with
+    a publisher it can never match."""
 
-    def __init__(self, node, pubs, subs, name=None, matched=(), incompatible=None):
+    def __init__(self, node, pubs, subs, name=None, matched=(), on_incompatible=None):
         from std_msgs.msg import String
         self.node, self.pubs, self.subs, self.matched = node, pubs, subs, matched
-        self.incompatible = incompatible if incompatible is not None else {}
+        self.on_incompatible = on_incompatible
         self.name = name or node.get_name()
-        self.pub = node.create_publisher(String, T.READY, LATCHED_QOS)
+        self.pub = publisher(node, String, T.READY, LATCHED_QOS)
         self.done = False
         self.timer = node.create_timer(0.05, self._check)
 
     def _all_matched(self):
-        return all(s.get_publisher_count() + self.incompatible.get(s.topic_name, 0) >=
-                   self.node.count_publishers(s.topic_name) for s in self.matched)
+        """Whether every `matched` reader has matched every compatible publisher (each one looked
+        at, so that on_incompatible hears of every topic)."""
+        done = True
+        for sub, qos in self.matched:
+            offered = [i.qos_profile for i in self.node.get_publishers_info_by_topic(sub.topic_name)]
+            ok = sum(compatible(o, qos) for o in offered)
+            if ok < len(offered) and self.on_incompatible is not None:
+                self.on_incompatible(sub.topic_name)
+            done = done and sub.get_publisher_count() >= ok
+        return done
 
     def _check(self):
         if self.done:
             return
-        if all(p.get_subscription_count() > 0 for p in self.pubs) and \
-                all(self.node.count_publishers(s.topic_name) > 0 for s in self.subs) and self._all_matched():
+        matched = self._all_matched()
+        if matched and all(p.get_subscription_count() > 0 for p in self.pubs) and \
+                all(self.node.count_publishers(s.topic_name) > 0 for s in self.subs):
             from std_msgs.msg import String
             self.pub.publish(String(data=self.name))
             self.done = True

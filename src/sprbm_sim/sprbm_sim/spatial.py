@@ -36,8 +36,9 @@ def A_bar(A):
 def r_tilde(p):
     """Position transformation matrix of Eq. (52): [[U, p^x], [0, U]].
 
-    r_tilde(p) moves a wrench from a point to the point -p from it (Eq. 57: F_j = r~ F_C),
-    r_tilde(p).T moves a twist the other way (V_C = r~^T V_j)."""
+    r_tilde(p) moves a wrench from a point to the point -p from it (Eq. (57): F_j = r~ F_C),
+    r_tilde(p).T moves a twist the other way (V_C = r~^T V_j). They compose as Eq. (54):
+    r~(a) r~(b) = r~(a + b)."""
     out = np.eye(6)
     out[:3, 3:] = skew(p)
     return out

@@ -11,18 +11,34 @@ import numpy as np
 
 from .spec import FAILED, PARAMS, load_spec
 
-_SPECS = {}          # per worker process: the spec (and its model) by digest, built once
+_SPECS = {}          # per worker process: the spec, its model and its desired motions, by digest
 
 
 def _spec_and_model(doc):
+    """(spec, model, {planner fields: DesiredTrajectory}) of the spec doc, built once per worker:
+    the runs of a point share the model and the desired motion (which the mass ratio, the draws
+    and the noise leave alone)."""
     import json
     import sprbm_sim as ss
     key = json.dumps(doc, sort_keys=True)
     hit = _SPECS.get(key)
     if hit is None:
         spec = load_spec(doc)
-        hit = _SPECS[key] = (spec, ss.load_model(spec.config))
+        hit = _SPECS[key] = (spec, ss.load_model(spec.config), {})
     return hit
+
+
+PLANNER = ("start_state", "end_state", "theta1_end", "attitude_start", "attitude_end", "t_track", "duration", "dt",
+           "n_segments", "stages", "independent_joints")
+
+
+def _trajectory(model, sc, trajectories):
+    """The scenario's desired motion (runner.desired_trajectory), once per planner setting."""
+    from ..runner import desired_trajectory
+    key = tuple(getattr(sc, f) for f in PLANNER)
+    if key not in trajectories:
+        trajectories[key] = desired_trajectory(model, sc)
+    return trajectories[key]
 
 
 def _worker():
@@ -80,7 +96,7 @@ def run_one(doc, key, keep_series=False):
     from sprbm_sim import SimulationError
     from ..report import metrics
     from ..runner import run
-    spec, model = _spec_and_model(doc)
+    spec, model, trajectories = _spec_and_model(doc)
     params, draws = spec.parameters(key)
     t0 = time.perf_counter()
     series = None
@@ -88,7 +104,8 @@ def run_one(doc, key, keep_series=False):
         sc = scenario_of(spec, params, draws)
         gains = dict(spec.gains, **{k: params[k] for k in spec.param_names() if k not in PARAMS and k != FAILED})
         failed = tuple(x for x in params[FAILED].split(",") if x)
-        res = run(key[0], sc, model, failed_motors=failed, gains=gains or None)
+        res = run(key[0], sc, model, failed_motors=failed, gains=gains or None,
+                  trajectory=_trajectory(model, sc, trajectories))
         m = metrics(res)
         outcome = dict({k: float(m[k]) for k in RESULTS}, diverged=res.diverged_at is not None,
                        diverged_at=np.nan if res.diverged_at is None else float(res.diverged_at),

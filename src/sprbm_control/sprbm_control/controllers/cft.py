@@ -5,7 +5,7 @@ with alpha_z = -K_alpha sig(x1)^nu. M_theta10, F_t,theta1: the nominal model red
 independent coordinates (reduced.py), Mr [q_b''; q_I''] + F = [u_b; u_I] (the bus's six
 coordinates first). Three readings of how the bus enters, one kernel (cft_kernel's bus_mode):
 
-- ``cft-paper`` (BUS_IGNORED, Eq. 47 as printed): M_theta10 is the joints' block Mr_II and
+- ``cft-paper`` (BUS_IGNORED, Eq. (47) as printed): M_theta10 is the joints' block Mr_II and
   F_t,theta1 the joints' rows F_I; the bus's acceleration is part of the disturbance d_theta1.
 - ``cft-paper-free`` (BUS_FREE, the alternative reading of M_theta10): the joints' inertia of
   the free-floating robot with the bus unforced, Mr_II - Mr_Ib Mr_bb^-1 Mr_bI (and F reduced
@@ -14,7 +14,7 @@ coordinates first). Three readings of how the bus enters, one kernel (cft_kernel
   wrench u_b, the information the bus-rooted ``rft`` has: the bus's recoil
   q_b'' = Mr_bb^-1 (u_b - F_b - Mr_bI a) is predicted and u = Mr_II a + Mr_Ib q_b'' + F_I, so the
   joints get their commanded acceleration a exactly on the nominal model. It also keeps Eq. (32)'s
-  linear term in alpha_z (FiniteTimeGains.paper(), as RFT's Eq. 40 has it).
+  linear term in alpha_z (FiniteTimeGains.paper(), as RFT's Eq. (40) has it).
 """
 from __future__ import annotations
 
@@ -102,7 +102,7 @@ def finite_time_command(e, gains, inp):
 
 
 class CFTData(NamedTuple):
-    pm: PlantModel              # the nominal model (its reduced dynamics, Eq. 46)
+    pm: PlantModel              # the nominal model (its reduced dynamics, Eq. (46))
     ws: PlantData               # its workspace
     e: JointErrors
     gains: np.ndarray           # (nj, 7) laws.gain_table

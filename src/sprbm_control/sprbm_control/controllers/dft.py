@@ -265,7 +265,8 @@ class PaperDFTWhole(PaperDFT):
 
 
 def rate_stability(model_true, model_nominal, Q, ft_gains=None, every=50):
-    """Why Eq. (49) needs a fast control rate on this robot (docs/decentralized.md). Each joint
+    """Why Eq. (49) needs a fast control rate on this robot (docs/decentralized.md), from the
+    decentralized model of Eq. (48), x2' = M_theta10,ii^-1 (u* + d* - F*) - q_d''. Each joint
     scales its rate feedback by its model inertia M_ii; the robot presents the joints' torques
     with the coupled inverse inertia (Mr^-1)_II of the true model (bus recoil included), so the
     rate errors obey x2' = -g A x2 with A = (Mr^-1)_II diag(M_ii) and g = K_a1 + K_a2 nu

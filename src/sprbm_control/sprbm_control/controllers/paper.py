@@ -1,5 +1,5 @@
 """``rft-paper``, ``rpd-paper`` and ``rpd-paper-rd``: the paper's recursive controllers as
-printed, Eqs. (25), (28), (31)-(43) (law 40) and (50), on the whole model's kinematics
+printed, Eq. (25), (28), (31)-(43) (law 40) and (50), on the whole model's kinematics
 (docs/control-design.md: they diverge on the free-floating bus).
 
 Eq. (40): u = I_q0 (q_d'' + alpha_z' - x1 - K_z1 sig(z2)^nu - K_z2 sgn(z2)) + F_Tx + q_d''^rd.
@@ -24,7 +24,7 @@ from ..registry import register
 
 
 class RecursiveController(Controller):
-    """RFT (law "ft", Eq. 40) or RPD (law "pd" or "pd-rd", Eq. 50) over the five subsystems, on the whole
+    """RFT (law "ft", Eq. (40)) or RPD (law "pd" or "pd-rd", Eq. (50)) over the five subsystems, on the whole
     model's kinematics and the F/T readings: offline only (the graph's centralized node reads the
     ground truth, which has no F/T reading)."""
 
@@ -36,7 +36,7 @@ class RecursiveController(Controller):
         super().__init__(model_nominal, failed_motors)
         law = law or type(self).law
         if law not in ("ft", "pd", "pd-rd"):
-            raise ValueError(f"law {law!r}: one of ft (Eq. 40), pd, pd-rd (Eq. 50's two readings)")
+            raise ValueError(f"law {law!r}: one of ft (Eq. (40)), pd, pd-rd (Eq. 50's two readings)")
         self.law = law
         self.terms = {}
         self.ftg = ft_gains or FiniteTimeGains.paper()
@@ -111,7 +111,7 @@ class PaperRFT(RecursiveController):
     reading = ("Eq. (25): the child's term is its articulated inertia I_1 (printed I_o), projected from the "
                "left (Gamma_q I_1); Eq. (43)'s f_ds replaces |x1| inside the derivative of sig(x1)^nu only; "
                "the bus (the root) follows its desired acceleration, the F/T readings' constraint part on "
-               "the cut bodies (Eq. 17); u_12B at #12B, allocated by Eq. (5)")
+               "the cut bodies (Eq. (17)); u_12B at #12B, allocated by Eq. (5)")
     law = "ft"
 
 

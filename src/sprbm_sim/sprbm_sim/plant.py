@@ -404,22 +404,21 @@ def sensor_wrenches_kernel(kd, dep, motor_c, u_M, d, out):
 
 # Python's entry points to the kernels the plant calls every step. numba unboxes a NamedTuple
 # argument (the model's KernelData, the PlantData) about twice as slowly as a plain tuple of the
-# same arrays, so the Plant passes plain tuples (Plant._pmt, Plant._dt) and these rebuild the
+# same arrays, so the Plant passes plain tuples (Plant._kdt, _mt, _dt) and these rebuild the
 # named ones inside.
 
 @njit(borrow=True)
-def _pm(pmt):
-    return PlantModel(KernelData(*pmt[0]), pmt[1], pmt[2], pmt[3], pmt[4], pmt[5])
+def rhs_entry(kdt, mt, q, vI, u_M, bus_wrench, dist, bus_held, a_bus, dt_):
+    """rhs_kernel from plain tuples: kdt KernelData's arrays, mt the rest of the PlantModel."""
+    return rhs_kernel(PlantModel(KernelData(*kdt), *mt), q, vI, u_M, bus_wrench, dist, bus_held, a_bus,
+                      PlantData(*dt_))
 
 
 @njit(borrow=True)
-def rhs_entry(pmt, q, vI, u_M, bus_wrench, dist, bus_held, a_bus, dt_):
-    return rhs_kernel(_pm(pmt), q, vI, u_M, bus_wrench, dist, bus_held, a_bus, PlantData(*dt_))
-
-
-@njit(borrow=True)
-def rk4_entry(pmt, q, vI, u_M, bus_wrench, dist, bus_held, a_bus, dt, dt_):
-    return rk4_kernel(_pm(pmt), q, vI, PlantInputs(u_M, bus_wrench, dist, bus_held, a_bus), dt, PlantData(*dt_))
+def rk4_entry(kdt, mt, q, vI, u_M, bus_wrench, dist, bus_held, a_bus, dt, dt_):
+    """rk4_kernel from plain tuples (rhs_entry)."""
+    return rk4_kernel(PlantModel(KernelData(*kdt), *mt), q, vI, PlantInputs(u_M, bus_wrench, dist, bus_held, a_bus),
+                      dt, PlantData(*dt_))
 
 
 @njit(borrow=True)
@@ -458,7 +457,7 @@ class Plant:
         self.ws = self.data.ws                   # the evaluation's arrays (PlantData), by name
         # the entry points' plain tuples
         self._kdt, self._dt = tuple(self.kd), tuple(self.ws)
-        self._pmt = (self._kdt,) + tuple(self.pm)[1:]
+        self._mt = tuple(self.pm)[1:]
         q = np.array(q, dtype=float).copy()
         if q.shape != (model.nq,):
             raise ValueError(f"q: expected {model.nq} coordinates, got shape {q.shape}")
@@ -514,7 +513,7 @@ class Plant:
         """Re-solve the closure at the current state and fill the workspace (M, G, v, v', ...)."""
         dist = _ZERO6 if disturbance is None else _as_wrench(disturbance, "disturbance")
         held, a_bus = self._bus_args(self.t)
-        st, res, sig = rhs_entry(self._pmt, self._q, self._qI_dot, self.u_M, self.bus_wrench, dist, held, a_bus,
+        st, res, sig = rhs_entry(self._kdt, self._mt, self._q, self._qI_dot, self.u_M, self.bus_wrench, dist, held, a_bus,
                                  self._dt)
         self.check_status(st, res, sig)
         self.residual, self.sigma_min = res, sig
@@ -539,7 +538,7 @@ class Plant:
         held, ab0 = self._bus_args(self.t)
         _, abm = self._bus_args(self.t + 0.5 * dt)
         _, ab1 = self._bus_args(self.t + dt)
-        st, res, sig = rk4_entry(self._pmt, self._q, self._qI_dot, self.u_M, self.bus_wrench, np.array([d0, dm, d1]),
+        st, res, sig = rk4_entry(self._kdt, self._mt, self._q, self._qI_dot, self.u_M, self.bus_wrench, np.array([d0, dm, d1]),
                                  held, np.array([ab0, abm, ab1]), float(dt), self._dt)
         self.check_status(st, res, sig)
         self.t += dt

@@ -40,7 +40,7 @@ def step_input_of(model, plant=None, k=0, des_q=None, des_v=None, des_a=None, jo
     inp = step_input(model)
     f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
     if plant is not None:
-        inp = inp._replace(readings=model.create_data().layout.read(plant), q=f(plant.q), v=f(plant.v),
+        inp = inp._replace(readings=ss.Data(model).layout.read(plant), q=f(plant.q), v=f(plant.v),
                            ft=plant.cut_wrenches(), cut_angles=plant.cut_angles())
     fields = dict(des_q=des_q, des_v=des_v, des_a=des_a, joints=joints, u_b=u_b, **given)
     return inp._replace(k=int(k), **{n: f(x) for n, x in fields.items() if x is not None})
@@ -52,3 +52,19 @@ def controller_step(ctrl, inp):
     out = step_output(ctrl.model)
     ctrl.step(inp, out)
     return out
+
+
+GRAPH_SCRIPT = os.path.join(os.path.dirname(__file__), "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")
+
+
+def graph_run_on(model_path, tmp_path, duration=0.2):
+    """The multi-process rft graph run on a model file (start_graph.sh --model): the bag's
+    messages by topic and the recorded motor torques, (steps, motors). Asserts the script ended well."""
+    from sprbm_bringup.bag_report import read_bag
+    from sprbm_sim import topics as T
+    bag = tmp_path / "bag"
+    r = subprocess.run(["bash", GRAPH_SCRIPT, "--model", str(model_path), "--duration", str(duration), "--bag", str(bag),
+                        "--log-dir", str(tmp_path / "logs")], capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr + r.stdout
+    msgs = read_bag(str(bag))
+    return msgs, np.array([m.torque for m in msgs[T.MOTOR_TORQUES]])

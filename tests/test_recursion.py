@@ -55,7 +55,7 @@ def test_fused_step_equals_the_per_process_cores(model):
     laws and with a failed C motor."""
     from helpers import controller_step, step_input_of
     from sprbm_control.controllers.recursive import BusRootedRecursiveController
-    from sprbm_control.distributed import combine_torques
+    from sprbm_control.allocation import combine_torques
     from sprbm_sim.topology import topology
     rng = np.random.default_rng(31)
     nominal = ss.load_model(scale=5 / 6)
@@ -96,7 +96,7 @@ def _bus_rooted_prediction(model, plant, qdd_true):
     joint is commanded its true acceleration: (u_M, the bus's acceleration [omega'; v'] body)."""
     from helpers import controller_step, step_input_of
     from sprbm_control.controllers.recursive import RPD
-    from sprbm_control.distributed import combine_torques
+    from sprbm_control.allocation import combine_torques
     from sprbm_sim.topology import topology
     joints = topology(model).joints
     iq = [model.q_idx[model.body(j)] for j in joints]

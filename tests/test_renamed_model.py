@@ -15,7 +15,8 @@ from sprbm_bringup.runner import run
 from sprbm_sim.model import DEFAULT_MODEL
 from sprbm_sim.scenario import Scenario
 
-SCRIPT = os.path.join(os.path.dirname(__file__), "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")
+from helpers import graph_run_on
+
 WORDS = ("hull", "turret", "thigh_x", "thigh_y", "thigh_z", "shin_x", "shin_y", "shin_z", "ball_x", "ball_y",
          "ball_z", "ring_x", "ring_y", "ring_z")
 
@@ -100,13 +101,7 @@ def test_the_composed_graph_runs_on_it(rclpy_context, renamed, law):
 
 @pytest.mark.slow
 def test_the_multiprocess_graph_runs_on_it(ros_domain, renamed, tmp_path):
-    from sprbm_bringup.bag_report import read_bag
-    from sprbm_sim import topics as T
     path, other, _ = renamed
-    bag = tmp_path / "bag"
-    r = subprocess.run(["bash", SCRIPT, "--model", path, "--duration", "0.2", "--bag", str(bag),
-                        "--log-dir", str(tmp_path / "logs")], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr + r.stdout
-    u = np.array([m.torque for m in read_bag(str(bag))[T.MOTOR_TORQUES]])
+    _, u = graph_run_on(path, tmp_path)
     off = run("rft", Scenario(duration=0.2), other)
     assert u.shape == off.u_M.shape and np.abs(u - off.u_M).max() < 1e-9

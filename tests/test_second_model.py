@@ -13,8 +13,9 @@ import sprbm_sim as ss
 from sprbm_bringup.runner import run
 from sprbm_sim.scenario import Scenario
 
+from helpers import graph_run_on
+
 VARIANT = os.path.join(os.path.dirname(__file__), "data", "sprbm_long_legs.yaml")
-SCRIPT = os.path.join(os.path.dirname(__file__), "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")
 
 
 @pytest.fixture(scope="module")
@@ -53,15 +54,10 @@ def test_the_experiment_runs_on_the_variant(tmp_path, variant):
 def test_the_graph_runs_on_the_variant(ros_domain, tmp_path, variant):
     """One process per node, every node given the variant's file: the recorded motor torques are
     the offline run's on the variant."""
-    from sprbm_bringup.bag_report import read_bag
     from sprbm_sim import topics as T
-    bag = tmp_path / "bag"
-    r = subprocess.run(["bash", SCRIPT, "--model", VARIANT, "--duration", "0.2", "--bag", str(bag),
-                        "--log-dir", str(tmp_path / "logs")], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr + r.stdout
-    u = np.array([m.torque for m in read_bag(str(bag))[T.MOTOR_TORQUES]])
+    msgs, u = graph_run_on(VARIANT, tmp_path)
     off = run("rft", Scenario(duration=0.2), variant)
     assert u.shape == off.u_M.shape and np.abs(u - off.u_M).max() < 1e-9
-    msgs = read_bag(str(bag))[T.PARAMS]
+    msgs = msgs[T.PARAMS]
     legs = [m.mass[0] for m in msgs if m.joint in ("11", "21", "31")]   # the nominal masses, x 5/6
     assert len(legs) == 3 and np.allclose(legs, 0.7 * 5 / 6)

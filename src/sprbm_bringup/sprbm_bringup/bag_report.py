@@ -68,8 +68,9 @@ def load_run(path, controller="rft", config=None):
     x1, x2, u_M, bus = np.zeros((n, nj)), np.zeros((n, nj)), np.full((n, nm), np.nan), np.zeros((n, 6))
     Q = np.array([mech[k].q for k in steps])
     from sprbm_control.allocation import G_IM
+    from sprbm_sim.data import Data
     u_I = np.full((n, nj), np.nan)
-    data = model.create_data()
+    data = Data(model)
     A_ed = traj.bus_many(np.array(steps) * dt)[0]
     for r, k in enumerate(steps):
         q, v = np.array(mech[k].q), np.array(mech[k].v)

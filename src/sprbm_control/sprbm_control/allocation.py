@@ -14,7 +14,9 @@ from typing import NamedTuple
 import numpy as np
 
 from sprbm_sim._jit import njit
-from sprbm_sim.plant import motor_map, reduced_terms_kernel
+from sprbm_sim.data import Data, motor_map
+from sprbm_sim.plant import reduced_terms_kernel
+from sprbm_sim.topology import topology
 
 
 class AllocationError(ValueError):
@@ -22,10 +24,10 @@ class AllocationError(ValueError):
 
 
 def closure_terms(model, q, data=None):
-    """(G, J_axis) at q in one compiled pass (views of data's workspace; data: model.create_data(),
+    """(G, J_axis) at q in one compiled pass (views of data's workspace; data: Data(model),
     a new one when None)."""
     from sprbm_sim.closure import closure_at, independent_map_kernel
-    data = model.create_data() if data is None else data
+    data = Data(model) if data is None else data
     ws = data.ws
     closure_at(model.kd, data.support, np.ascontiguousarray(q, dtype=np.float64), ws)
     independent_map_kernel(ws.J, model.independent_v, model.dependent_v, ws.G)
@@ -96,7 +98,7 @@ class Allocator:
 
     def __init__(self, model, failed=()):
         self.model = model
-        self.data = model.create_data()
+        self.data = Data(model)
         self.set_failed(failed)
 
     def set_failed(self, failed):
@@ -167,7 +169,7 @@ def allocation_table(model, Q, alive=None):
     Q = np.ascontiguousarray(Q, dtype=np.float64)
     n, nj, nm = Q.shape[0], len(model.independent_v) - 6, len(model.motors)
     A = np.zeros((n, nj, nm))
-    data = model.create_data()
+    data = Data(model)
     st, k = g_im_along_kernel(data.pm, Q, data.ws, A)
     if st != 0:
         raise AllocationError(f"the desired motion's kinematics failed at step {k}")
@@ -220,8 +222,6 @@ def allocation_data(mode, model_nominal, failed_motors=(), desired_q=None, table
     and the failed motors; for "desired" the desired motion desired_q (n, nq), or its
     AllocationTable `table` (allocation_table: a change of the failed motors redoes only the
     pseudoinverses)."""
-    from sprbm_sim.topology import topology
-    from .distributed import alive_cut_mask, motor_sources
     if mode not in MODES:
         raise ValueError(f"allocation {mode!r}: one of {', '.join(MODES)}")
     m = model_nominal
@@ -266,3 +266,40 @@ def allocate_into(al, A, k, u_I, parts, u_M):
         allocate_from_table(al.P, k, u_I, u_M)
         return True
     return allocate_kernel(A, al.alive, u_I, u_M)
+
+
+def alive_cut_mask(model, failed):
+    """(failed motor names, alive mask over the cut joints) after checking `failed` against the
+    whole model (the allocator's check; a joint process checks only its own cuts)."""
+    topo = topology(model)
+    failed = tuple(str(f).lstrip("#") for f in (failed or ()))
+    unknown = [f for f in failed if f not in model.motors]
+    if unknown:
+        raise ValueError(f"unknown motor(s) {', '.join(unknown)}; motors are {', '.join(model.motors)}")
+    alive = np.array([c not in failed for c in model.cut_names])
+    if topo.cut_motors and all(c in failed for c in topo.cut_motors):
+        raise ValueError(f"every cut-joint motor ({', '.join(topo.cut_motors)}) failed: "
+                         f"{', '.join(topo.passive) or 'the passive joint'} is unactuated")
+    lost = [j for j in topo.joints if topo.actuated[j] and j in failed]
+    if lost:
+        raise ValueError(f"a failed motor at {', '.join(lost)} leaves its joint unactuated")
+    return failed, alive
+
+
+def motor_sources(model):
+    """For each motor of u_M: the row of its joint among the subsystems (-1 for a C motor), and
+    its cut index (-1 for a tree motor); allocation.AllocationData's tables."""
+    joints = topology(model).joints
+    part = np.array([joints.index(n) if n in joints else -1 for n in model.motors], dtype=np.int64)
+    cut = np.array([model.cut_names.index(n) if n in model.cut_names else -1 for n in model.motors], dtype=np.int64)
+    return part, cut
+
+
+def combine_torques(model, parts, failed_motors=()):
+    """The allocator's step for the bus-rooted controller: u_M from the joints' torque parts.
+    parts: {joint: (u0, u1)} for the motor joints and {passive joint: (u_C, 0)}."""
+    al = allocation_data("recursion", model, failed_motors)
+    table = np.array([parts[j] for j in topology(model).joints], dtype=float)
+    u_M = np.zeros(len(model.motors))
+    allocate_into(al, np.zeros((table.shape[0], len(model.motors))), 0, np.zeros(table.shape[0]), table, u_M)
+    return u_M

@@ -20,6 +20,7 @@ import numpy as np
 
 from sprbm_sim._jit import njit
 from sprbm_sim.closure import cut_angles_kernel
+from sprbm_sim.data import Data
 from sprbm_sim.kinematics import forward_kinematics
 from sprbm_sim.model import KernelData
 from sprbm_sim.subsystem import SubsystemModel
@@ -29,24 +30,6 @@ from .laws import FiniteTimeGains, PDGains, gain_table
 from .bus_rooted import (BusRoot, ChildPasses, HybridOutbound, JointLaw, hybrid_forward_kernel,
                          subsystem_backward_with_children)
 from .recursion import FT_ROWS, PassWork, ft_body_wrenches_kernel, pass_work, subsystem_inbound
-
-
-def alive_cut_mask(model, failed):
-    """(failed motor names, alive mask over the cut joints) after checking `failed` against the
-    whole model (the allocator's check; a joint process checks only its own cuts)."""
-    topo = topology(model)
-    failed = tuple(str(f).lstrip("#") for f in (failed or ()))
-    unknown = [f for f in failed if f not in model.motors]
-    if unknown:
-        raise ValueError(f"unknown motor(s) {', '.join(unknown)}; motors are {', '.join(model.motors)}")
-    alive = np.array([c not in failed for c in model.cut_names])
-    if topo.cut_motors and all(c in failed for c in topo.cut_motors):
-        raise ValueError(f"every cut-joint motor ({', '.join(topo.cut_motors)}) failed: "
-                         f"{', '.join(topo.passive) or 'the passive joint'} is unactuated")
-    lost = [j for j in topo.joints if topo.actuated[j] and j in failed]
-    if lost:
-        raise ValueError(f"a failed motor at {', '.join(lost)} leaves its joint unactuated")
-    return failed, alive
 
 
 def gains_row(law, index, ft_gains=None, pd_gains=None):
@@ -202,7 +185,7 @@ def forward_entry(kdt, bodies, wt, qdd_cmd, active):
 def cut_angles_of(model, q, data=None):
     """The cut joints' angles from the joint states by one kinematics pass (data: the model's
     Data, a new one when None)."""
-    ws = (model.create_data() if data is None else data).ws
+    ws = (Data(model) if data is None else data).ws
     out = np.zeros(model.nc)
     cut_angles_from_q(model.kd, np.ascontiguousarray(q, dtype=np.float64), ws, out)
     return out
@@ -232,26 +215,6 @@ class BusRootCore:
 
     def accelerations(self, bus_v, u_b, msg_from_1: HybridOutbound):
         return self.root.accelerations(self.twist(bus_v)[0], np.asarray(u_b, dtype=float), [msg_from_1])
-
-
-def motor_sources(model):
-    """For each motor of u_M: the row of its joint among the subsystems (-1 for a C motor), and
-    its cut index (-1 for a tree motor); allocation.AllocationData's tables."""
-    joints = topology(model).joints
-    part = np.array([joints.index(n) if n in joints else -1 for n in model.motors], dtype=np.int64)
-    cut = np.array([model.cut_names.index(n) if n in model.cut_names else -1 for n in model.motors], dtype=np.int64)
-    return part, cut
-
-
-def combine_torques(model, parts, failed_motors=()):
-    """The allocator's step for the bus-rooted controller: u_M from the joints' torque parts.
-    parts: {joint: (u0, u1)} for the motor joints and {passive joint: (u_C, 0)}."""
-    from .allocation import allocate_into, allocation_data
-    al = allocation_data("recursion", model, failed_motors)
-    table = np.array([parts[j] for j in topology(model).joints], dtype=float)
-    u_M = np.zeros(len(model.motors))
-    allocate_into(al, np.zeros((table.shape[0], len(model.motors))), 0, np.zeros(table.shape[0]), table, u_M)
-    return u_M
 
 
 def warm_up_core(core):

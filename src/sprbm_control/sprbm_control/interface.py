@@ -35,6 +35,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from sprbm_sim.data import Data
 from sprbm_sim.sensors import SensorReadings
 from sprbm_sim.topology import topology
 
@@ -67,7 +68,7 @@ def step_input(model, readings=None):
     """A StepInput of zeros sized for `model` (readings: its layout's empty readings, or given)."""
     nj = len(topology(model).joints)
     if readings is None:
-        readings = model.create_data().layout.empty()
+        readings = Data(model).layout.empty()
     z = np.zeros
     return StepInput(0, readings, z(model.nq), z(model.nv), z((model.nc, 6)), z(model.nc), z(model.nq), z(model.nv),
                      z(model.nv), z((nj, 3)), z(6))
@@ -202,7 +203,7 @@ class DistributedController(Controller):
     def configure(self, trajectory):
         joints = topology(self.model).joints
         self.parts = [self.joint_part(self.model, j, trajectory, **self.part_gains()) for j in joints]
-        self.layout = self.model.create_data().layout
+        self.layout = Data(self.model).layout
         return self
 
     def step(self, inp, out):

@@ -34,6 +34,7 @@ from sprbm_control.interface import step_input, step_output
 from sprbm_control.registry import controller_class, names as controller_names
 from sprbm_control.distributed import BusRootCore, JointCore, gains_row, warm_up_core
 from sprbm_control.bus_rooted import HybridOutbound
+from sprbm_sim.data import Data
 from sprbm_sim.spatial import quat_to_rot
 from sprbm_sim.subsystem import SubsystemError, SubsystemModel
 from sprbm_sim.topology import BUS, topology
@@ -650,7 +651,7 @@ class CentralizedControllerNode(Node):
 
     def __init__(self, name="centralized_controller", **overrides):
         super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
-        from sprbm_sim.plant import motor_map
+        from sprbm_sim.data import motor_map
         c = _common(self, need_law=False, gains=True)
         self.controller = declare(self, "controller", "cft", lambda x: x in controller_names(),
                                   f"one of {', '.join(controller_names())}")
@@ -665,7 +666,7 @@ class CentralizedControllerNode(Node):
         self.motor_map = motor_map(self.model)
         self._A = np.zeros((len(self.joints), len(self.model.motors)))
         self.needs_u_b = "bus_wrench" in self.ctrl.reads
-        self._data = self.model.create_data()           # G_IM's workspace
+        self._data = Data(self.model)           # G_IM's workspace
         self._inp, self._out = step_input(self.model), step_output(self.model)
         self._step(0, self.plan.q0, np.zeros(self.model.nv))     # JIT warm-up before the handshake
         self.diag = Diagnostics(self, name)

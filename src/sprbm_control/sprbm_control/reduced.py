@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from sprbm_sim.data import Data
 from sprbm_sim.plant import reduced_terms_kernel
 
 
@@ -13,7 +14,7 @@ class ReducedModel:
 
     def __init__(self, model_nominal):
         self.model = model_nominal
-        self.data = model_nominal.create_data()
+        self.data = Data(model_nominal)
 
     def terms(self, q, v):
         from sprbm_sim.plant import ST_OK

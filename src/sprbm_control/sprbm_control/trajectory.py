@@ -16,6 +16,7 @@ from sprbm_sim._jit import njit
 from sprbm_sim.scenario import Scenario
 from sprbm_sim.closure import (closure_bias_kernel, dependent_solve, factor_dependent, independent_map_factored,
                                newton_closure)
+from sprbm_sim.data import Data
 from sprbm_sim.kinematics import body_twists
 
 
@@ -145,7 +146,7 @@ class DesiredTrajectory:
     def __init__(self, model, scenario: Scenario, table=True):
         import sprbm_sim as ss
         self.model, self.sc = model, scenario
-        self.data = model.create_data()
+        self.data = Data(model)
         from sprbm_sim.scenario import STAGES
         from sprbm_sim.topology import BUS, topology
         topo = topology(model)
@@ -263,7 +264,7 @@ def _constraint_bias(model, q, v):
     """gamma = J' v at (q, v) (the slow path of desired_motion_kernel's accelerations, for tests)."""
     from sprbm_sim.closure import closure_bias_kernel
     from sprbm_sim.kinematics import body_twists, forward_kinematics
-    ws = model.create_data().ws
+    ws = Data(model).ws
     forward_kinematics(model.kd, q, ws.R, ws.p, ws.Rrel, ws.X)
     body_twists(model.kd, ws.X, v, ws.V, ws.V_t)
     closure_bias_kernel(model.kd, ws)

@@ -8,6 +8,7 @@ from .api import (Articulated, G_thetaI, Run, articulated_dynamics, bias_force, 
                   mass_matrix, move_independent, neutral_configuration, reference_configuration,
                   set_bus_pose, set_joint, simulate, solve_closure, system_momentum, table2_state,
                   velocity_from_independent)
+from .data import Data
 from .model import DEFAULT_MODEL, Model, ModelError, load_model
 from .plant import (ClosureError, NonFiniteStateError, Plant, SimulationError,
                     SingularConfigurationError)

@@ -9,6 +9,7 @@ from .closure import closure_kernel, independent_map_kernel, solve_closure_kerne
 from .dynamics import articulated_kernel, bias_kernel, mass_matrix_kernel
 from .kinematics import (FREE, REVOLUTE, SPHERICAL, body_jacobian_columns, body_twists,
                          forward_kinematics, support_matrix)
+from .data import Data
 from .model import ModelError
 from .configuration import neutral_configuration, set_bus_pose, set_joint  # noqa: F401  (public API)
 from .plant import ClosureError, Plant
@@ -32,12 +33,12 @@ def reference_configuration(model, data=None):
 
 # -- kinematics ----------------------------------------------------------------------------
 
-# Every function below takes an optional `data` (model.create_data(), sprbm_sim/data.py): the
+# Every function below takes an optional `data` (Data(model), sprbm_sim/data.py): the
 # workspace it computes in. Pass one to reuse it over many calls; without one each call makes its
 # own. Results are copies, never views of the workspace.
 
 def _data(model, data):
-    return model.create_data() if data is None else data
+    return Data(model) if data is None else data
 
 
 def _check_q(model, q):

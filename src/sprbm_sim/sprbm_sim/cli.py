@@ -49,10 +49,11 @@ def _fail(msg):
 def table2_rows(model):
     """Our dependent joints at each Table II state beside the paper's (list of dicts)."""
     from . import api
+    from .data import Data
     from .reference import legs
     from .topology import topology
     leg, passive = legs(model), topology(model).passive
-    data = model.create_data()
+    data = Data(model)
     rows = []
     for name in model.states:
         q = api.table2_state(model, name, data=data)

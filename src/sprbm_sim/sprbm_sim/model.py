@@ -1,7 +1,7 @@
 """The immutable SPRBM model (Pinocchio's Model): topology, joints, placements, inertias.
 
 Read from a YAML file (default: ``models/sprbm.yaml``) and validated; every error names the
-file and the key. Algorithms never change a Model; they take it and a Data (model.create_data(),
+file and the key. Algorithms never change a Model; they take it and a Data (sprbm_sim.Data(model),
 sprbm_sim/data.py) that the caller makes and keeps.
 """
 from __future__ import annotations
@@ -163,17 +163,13 @@ class Model:
                           f(self.cut_R_a), f(self.cut_p_a), f(self.cut_R_b), f(self.cut_p_b), f(self.cut_axis),
                           f(self.cut_t))
 
-    @cached_property
-    def topology(self):
-        """The subsystems (sprbm_sim.topology.Topology), derived once per model."""
-        from .topology import build_topology
-        return build_topology(self)
-
-    def create_data(self):
-        """A new Data for this model (Pinocchio's model.createData()): the workspace every
-        algorithm writes, made by the caller, once per run (sprbm_sim.data)."""
-        from .data import Data
-        return Data(self)
+    def derived(self, name, build):
+        """What build(model) derives from this model (e.g. topology.topology's subsystems), built
+        on first use and held by the model: it dies with it (no module-level cache)."""
+        memo = self.__dict__.setdefault("_derived", {})
+        if name not in memo:
+            memo[name] = build(self)
+        return memo[name]
 
 
 # -- loading and validation ---------------------------------------------------------------

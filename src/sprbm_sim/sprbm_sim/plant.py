@@ -12,17 +12,17 @@ cut-joint wrenches that the six-axis F/T sensors at C1-C3 read, and the encoder 
 from __future__ import annotations
 
 import math
-from collections import namedtuple
 from typing import NamedTuple
 
 import numpy as np
 
 from ._jit import njit
-from .closure import (S3_ROWS, closure_at, closure_bias_kernel, cut_angles_kernel, dependent_solve, factor_dependent,
+from .closure import (closure_at, closure_bias_kernel, cut_angles_kernel, dependent_solve, factor_dependent,
                       independent_map_factored, newton_closure)
 from .dynamics import bias_kernel, mass_matrix_kernel
 from .fastmath import cholesky_into, cholesky_solve_into, smallest_eigenvalue
 from .kinematics import body_twists, config_rate, normalize_quaternions, support_matrix
+from .data import Data, PlantData, PlantModel
 from .model import KernelData
 
 CLOSURE_TOL = 1e-12
@@ -55,55 +55,6 @@ class SingularConfigurationError(SimulationError):
 
 class NonFiniteStateError(SimulationError):
     """NaN or Inf in the state."""
-
-
-# Pinocchio's Data: every array an evaluation writes, preallocated once per plant. A namedtuple,
-# so that the compiled kernels read the fields by name (d.M, d.G) and Python sees the same arrays.
-DATA_FIELDS = ("R", "p", "Rrel", "X", "W", "L", "J", "e", "J_axis", "G", "V", "V_t", "gam", "M", "h",
-               "f_ext", "v", "vdot", "qdot", "tau",
-               # closure: dependent block, its normal matrix and Cholesky factor, Newton scratch
-               "JDT", "N", "LN", "qn", "dv", "dx", "tmp", "col", "sv", "sy", "warm",
-               # reduced dynamics in the independent coordinates and its factor
-               "trivial", "GT", "MGT", "Mr", "LM", "F", "c", "aI", "rhs",
-               # RK4; the state the workspace was last evaluated at (stage 0's reuse checks it)
-               "q0", "v0", "qs", "vs", "kq", "kv", "q_eval", "v_eval",
-               # scratch of the kernels, which allocate nothing (borrow=True, _jit.njit)
-               "s3", "Ic", "fb", "LC", "rb", "vr", "bs", "lam")
-PlantData = namedtuple("PlantData", DATA_FIELDS)
-
-
-def make_data(model):
-    """Preallocated arrays for the kernels (Pinocchio's Data)."""
-    nb, nv, nc, nq = model.nb, model.nv, model.nc, model.nq
-    nI = len(model.independent_v)
-    nd = nv - nI
-    sv = np.ones(nd) / np.sqrt(nd)
-    shapes = dict(
-        R=(nb, 3, 3), p=(nb, 3), Rrel=(nb, 3, 3), X=(nb, 6, 6), W=(nv, 3), L=(nv, 3), J=(5 * nc, nv), e=5 * nc,
-        J_axis=(nc, nv), G=(nv, nI), V=(nb, 6), V_t=(nb, 6), gam=5 * nc, M=(nv, nv), h=nv, f_ext=(nb, 6), v=nv,
-        vdot=nv, qdot=nq, tau=nv, JDT=(nd, 5 * nc), N=(nd, nd), LN=(nd, nd), qn=nq, dv=nv, dx=nd, tmp=nd, col=nd,
-        sv=nd, sy=nd, warm=1, trivial=nI, GT=(nI, nv), MGT=(nI, nv), Mr=(nI, nI), LM=(nI, nI), F=nI, c=nv, aI=nI, rhs=nI, q0=nq, v0=nI,
-        qs=nq, vs=nI, kq=(4, nq), kv=(4, nI), q_eval=nq, v_eval=nI,
-        s3=(S3_ROWS, 3), Ic=(nb + 3, 6, 6), fb=(nb + 3, 6), LC=(nI - 6, nI - 6), rb=nI, vr=nI, bs=nv, lam=5 * nc)
-    arrays = {k: np.zeros(shapes[k]) for k in DATA_FIELDS}
-    arrays["sv"][:] = sv
-    return PlantData(**arrays)
-
-
-def motor_map(model):
-    """For each motor of u_M: (velocity index, -1) for a tree joint, (-1, cut index) for a cut."""
-    mv, mc = [], []
-    for name in model.motors:
-        if name in model.cut_names:
-            mv.append(-1)
-            mc.append(model.cut_names.index(name))
-        else:
-            i = model.body(name)
-            if model.nv_of(i) != 1:
-                raise ValueError(f"motor at {name!r}: only single-axis joints can carry motors")
-            mv.append(int(model.v_idx[i]))
-            mc.append(-1)
-    return np.array(mv, dtype=np.int64), np.array(mc, dtype=np.int64)
 
 
 @njit(borrow=True)
@@ -221,17 +172,6 @@ def dynamics_terms(kd, support, ind, dep, q, vI, project, d):
         for k in range(vI.shape[0]):
             d.v_eval[k] = vI[k]
     return ST_OK, res, sig
-
-
-class PlantModel(NamedTuple):
-    """The model's side of an evaluation (Data.pm): the tree, the closure's partition of Eqs. (3)-(4),
-    the motors of Eq. (5)."""
-    kd: KernelData
-    support: np.ndarray         # (nb, nv) kinematics.support_matrix
-    ind: np.ndarray             # the independent speeds q_I (Model.independent_v)
-    dep: np.ndarray             # the dependent ones (Model.dependent_v)
-    motor_v: np.ndarray         # motor_map: each motor's speed (tree joint) or -1
-    motor_c: np.ndarray         # ... or its cut joint, else -1
 
 
 class PlantInputs(NamedTuple):
@@ -451,7 +391,7 @@ class Plant:
 
     def __init__(self, model, q, qI_dot=None, t=0.0, bus_motion=None, data=None):
         self.model = model
-        self.data = model.create_data() if data is None else data        # Pinocchio's Data (sprbm_sim/data.py)
+        self.data = Data(model) if data is None else data        # Pinocchio's Data (sprbm_sim/data.py)
         self.pm = self.data.pm
         self.kd, self.support, self.ind, self.dep, self.motor_v, self.motor_c = self.pm
         self.ws = self.data.ws                   # the evaluation's arrays (PlantData), by name

@@ -14,7 +14,7 @@ SensorReadings holds all subsystems' readings stacked in the order of the subsys
 layout of subsystem.stack), so one array set serves the offline loops, and a subsystem's slice
 is what the simulator publishes to its joint process. gather_readings_kernel fills it from the
 plant's state: the simulator node and the closed loop (sprbm_bringup/closed_loop.py) call it;
-a run's layout is its Data's (model.create_data().layout).
+a run's layout is its Data's (Data(model).layout).
 """
 from __future__ import annotations
 

@@ -33,8 +33,8 @@ class Topology:
 
 
 def topology(model) -> Topology:
-    """The subsystems of `model` (model.topology: derived once, held by the model)."""
-    return model.topology
+    """The subsystems of `model`, derived once and held by the model (Model.derived)."""
+    return model.derived("topology", build_topology)
 
 
 def build_topology(model) -> Topology:

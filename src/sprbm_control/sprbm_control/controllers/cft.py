@@ -24,7 +24,8 @@ import numpy as np
 
 from sprbm_sim._jit import njit
 from sprbm_sim.fastmath import cholesky_into, cholesky_solve_into
-from sprbm_sim.plant import PlantData, PlantModel, reduced_terms_kernel
+from sprbm_sim.data import Data, PlantData, PlantModel
+from sprbm_sim.plant import reduced_terms_kernel
 
 from ..interface import KernelController
 from ..laws import FiniteTimeGains, ft_acceleration_table, gain_table
@@ -133,7 +134,7 @@ class CentralizedController(KernelController):
     def __init__(self, model_nominal, failed_motors=(), ft_gains=None):
         super().__init__(model_nominal, failed_motors)
         self.g = ft_gains or self.default_gains()
-        data = model_nominal.create_data()
+        data = Data(model_nominal)
         self.data = CFTData(data.pm, data.ws, joint_errors(model_nominal), gain_table(self.g), int(self.bus_mode),
                             cft_scratch())
 

@@ -27,7 +27,8 @@ from typing import NamedTuple
 import numpy as np
 
 from sprbm_sim._jit import njit
-from sprbm_sim.plant import PlantData, PlantModel, reduced_terms_kernel
+from sprbm_sim.data import Data, PlantData, PlantModel
+from sprbm_sim.plant import reduced_terms_kernel
 
 from ..interface import DistributedController, JointPart, KernelController
 from ..laws import FiniteTimeGains, ft_acceleration_scalar, gain_table
@@ -72,7 +73,7 @@ def dft_schedule(model_nominal, Q):
     Q = np.ascontiguousarray(Q, dtype=np.float64)
     n, nj = Q.shape[0], len(m.independent_v) - 6
     M_ii, c = np.zeros((n, nj)), np.zeros((n, nj))
-    data = m.create_data()
+    data = Data(m)
     st, k = dft_schedule_kernel(data.pm, Q, data.ws, M_ii, c)
     if st != 0:
         raise ValueError(f"DFT schedule: the nominal model's reduced dynamics failed at the desired state of step {k}")
@@ -168,7 +169,7 @@ class DecentralizedController(DistributedController):
         and the compiled step's data from it."""
         sch = dft_schedule(self.model, trajectory.q)
         self.parts = [DFTJoint(sch, i, self.g) for i in range(sch.M_ii.shape[1])]
-        self.layout = self.model.create_data().layout
+        self.layout = Data(self.model).layout
         lay, n = self.layout, sch.M_ii.shape[1]
         z = np.zeros
         self.data = DFTData(sch.M_ii, sch.c, gain_table(self.g), np.ascontiguousarray(lay.joint_q),
@@ -246,7 +247,7 @@ class PaperDFT(KernelController):
     def __init__(self, model_nominal, failed_motors=(), ft_gains=None):
         super().__init__(model_nominal, failed_motors)
         self.g = ft_gains or self.default_gains()
-        data = model_nominal.create_data()
+        data = Data(model_nominal)
         self.data = DFTPaperData(data.pm, data.ws, joint_errors(model_nominal), gain_table(self.g), bool(self.whole))
 
     @staticmethod

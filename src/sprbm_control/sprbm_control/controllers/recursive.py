@@ -47,7 +47,8 @@ class BusRootedRecursiveController(KernelController):
     law = "ft"
 
     def __init__(self, model_nominal, law=None, failed_motors=(), ft_gains=None, pd_gains=None, fused=True):
-        from ..distributed import BusRootCore, JointCore, alive_cut_mask, gains_row
+        from ..allocation import alive_cut_mask
+        from ..distributed import BusRootCore, JointCore, gains_row
         super().__init__(model_nominal, failed_motors)
         m = model_nominal
         self.law = law = law or type(self).law
@@ -69,7 +70,7 @@ class BusRootedRecursiveController(KernelController):
 
     def set_failed(self, failed):
         """The working C motors (names of failed motors) of every core and of the stacked data."""
-        from ..distributed import alive_cut_mask
+        from ..allocation import alive_cut_mask
         self.failed = alive_cut_mask(self.model, failed)[0]
         for c in self.cores.values():
             c.set_failed(self.failed)

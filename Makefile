@@ -84,15 +84,21 @@ tune: studies-setup
 # two pytest workers, then the graph's tests one at a time (a lockstep graph must not share the
 # cores). The campaigns are make test-slow (CI runs both). README, "Tests" has the measured times.
 PYTEST_WORKERS ?= 2
-test: test-setup
-	$(PY) -m sprbm_bringup.compile_once --controller rft --offline
+# The kernels need the packages and the interfaces only: they compile while the studies' and the
+# tests' packages install.
+define compile_beside_setup
+	@$(PY) -m sprbm_bringup.compile_once --controller rft --offline & c=$$!; \
+	$(MAKE) --no-print-directory test-setup || { kill $$c; wait $$c; exit 1; }; wait $$c
+endef
+test: setup
+	$(compile_beside_setup)
 	$(PY) -m pytest -q -p no:cacheprovider -m "not slow and not graph" -n $(PYTEST_WORKERS) tests
 	$(PY) -m pytest -q -p no:cacheprovider -m "not slow and graph" tests
 
 # The campaigns: the colcon workspace, the bench smoke, the studies' failure cases, the determinism
 # reruns, the cross-host graph, the whole DFT scenario at 10 kHz.
-test-slow: test-setup
-	$(PY) -m sprbm_bringup.compile_once --controller rft --offline
+test-slow: setup
+	$(compile_beside_setup)
 	$(PY) -m pytest -q -p no:cacheprovider -m slow tests
 
 bench: test-setup

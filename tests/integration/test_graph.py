@@ -384,6 +384,17 @@ def _payloads(bag):
     return out
 
 
+def _diagnostics(bag):
+    """The "name: message" lines a bag's /diagnostics holds (what a failed rerun test shows)."""
+    from rosbags.rosbag2 import Reader
+    from rosbags.typesys import Stores, get_typestore
+    store = get_typestore(Stores.ROS2_JAZZY)
+    with Reader(str(bag)) as reader:
+        conns = [c for c in reader.connections if c.topic == T.DIAGNOSTICS]
+        return [f"{st.name}: {st.message}" for c, _, raw in reader.messages(connections=conns)
+                for st in store.deserialize_cdr(raw, c.msgtype).status]
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("composed", [False, True])
 def test_identical_reruns_record_identical_payloads(ros_domain, tmp_path, composed):
@@ -400,6 +411,8 @@ def test_identical_reruns_record_identical_payloads(ros_domain, tmp_path, compos
         assert r.returncode == 0, r.stderr + r.stdout
         bags.append(_payloads(bag))
     a, b = bags
+    assert T.DIAGNOSTICS not in a and T.DIAGNOSTICS not in b, \
+        [_diagnostics(tmp_path / f"bag{n}") for n in range(2)]
     assert sorted(a) == sorted(b) and len(a[T.MOTOR_TORQUES]) == 201
     for topic in a:
         assert sorted(a[topic]) == sorted(b[topic]), topic

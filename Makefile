@@ -20,7 +20,7 @@ $(VENV)/.deps: requirements.txt
 	@touch $@
 
 # the studies' engine (Dask distributed, Parquet, Optuna), and the tests' references and tools
-$(VENV)/.studies: $(VENV)/.deps requirements-studies.txt
+$(VENV)/.studies: $(VENV)/.pkgs requirements-studies.txt
 	$(PY) -m pip install -q -r requirements-studies.txt
 	@touch $@
 
@@ -84,21 +84,20 @@ tune: studies-setup
 # two pytest workers, then the graph's tests one at a time (a lockstep graph must not share the
 # cores). The campaigns are make test-slow (CI runs both). README, "Tests" has the measured times.
 PYTEST_WORKERS ?= 2
-# The kernels need the packages and the interfaces only: they compile while the studies' and the
-# tests' packages install.
-define compile_beside_setup
-	@$(PY) -m sprbm_bringup.compile_once --controller rft --offline & c=$$!; \
-	$(MAKE) --no-print-directory test-setup || { kill $$c; wait $$c; exit 1; }; wait $$c
+# The set-up on both cores (the messages build while pip installs the rest), then the kernels.
+define setup_and_compile
+	@$(MAKE) --no-print-directory -j2 test-setup
+	$(PY) -m sprbm_bringup.compile_once --controller rft --offline
 endef
-test: setup
-	$(compile_beside_setup)
+test:
+	$(setup_and_compile)
 	$(PY) -m pytest -q -p no:cacheprovider -m "not slow and not graph" -n $(PYTEST_WORKERS) tests
 	$(PY) -m pytest -q -p no:cacheprovider -m "not slow and graph" tests
 
 # The campaigns: the colcon workspace, the bench smoke, the studies' failure cases, the determinism
 # reruns, the cross-host graph, the whole DFT scenario at 10 kHz.
-test-slow: setup
-	$(compile_beside_setup)
+test-slow:
+	$(setup_and_compile)
 	$(PY) -m pytest -q -p no:cacheprovider -m slow tests
 
 bench: test-setup

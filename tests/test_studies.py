@@ -108,10 +108,12 @@ def test_same_seed_same_table_on_one_worker_and_two(reference, tmp_path):
 def test_an_interrupted_sweep_keeps_its_runs_and_resumes_to_the_same_table(tmp_path):
     """Ctrl-C (SIGINT) mid-sweep: exit status 130, a resumable dataset with the finished runs;
     --resume completes it to the table of an uninterrupted sweep."""
-    doc = dict(SMALL, runs=12, scenario=dict(duration=0.6, dt=1e-4), axes=dict(mass_ratio="uniform(0.5, 1.5)"))
+    doc = dict(SMALL, runs=12, scenario=dict(duration=1.5, dt=1e-4), axes=dict(mass_ratio="uniform(0.5, 1.5)"))
     spec = _write(tmp_path, doc)
     out = tmp_path / "cut"
-    # runs of ~0.4 s, a part written every 0.2 s: the interruption comes after the first part
+    # runs of ~1 s, a part written every 0.2 s: the interruption comes after the first part, with
+    # ~10 s of runs still to go (the workers' start-up, which can take longer than all the runs
+    # of a shorter sweep, comes before the first part)
     p = subprocess.Popen(EXP + ["sweep", spec, "--out", str(out), "--workers", "2", "--no-report",
                                 "--flush-seconds", "0.2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:

@@ -127,15 +127,25 @@ netns_down() {
   for n in "${made_ns[@]}"; do ip netns del "$n" 2>/dev/null; done
   made_ns=()
 }
-stop_all() {
+# SIGINT to every node but the recorder, then (once they are gone, or after 5 s) to the recorder,
+# which takes what has reached it before it closes the bag; SIGKILL to any left after 5 s more.
+in_pass() {   # node $1 (an index) is stopped in pass $2: "rest" (all but the recorder) or "recorder"
+  if [ "${names[$1]}" = recorder ]; then [ "$2" = recorder ]; else [ "$2" = rest ]; fi
+}
+stop_group() {
   local i
-  for i in "${!pids[@]}"; do kill -INT "${pids[$i]}" 2>/dev/null; done
+  for i in "${!pids[@]}"; do in_pass "$i" "$1" && kill -INT "${pids[$i]}" 2>/dev/null; done
   for _ in $(seq 50); do
     local alive=0
-    for i in "${!pids[@]}"; do kill -0 "${pids[$i]}" 2>/dev/null && alive=1; done
+    for i in "${!pids[@]}"; do in_pass "$i" "$1" && kill -0 "${pids[$i]}" 2>/dev/null && alive=1; done
     [ $alive = 0 ] && return
     sleep 0.1
   done
+}
+stop_all() {
+  local i
+  stop_group rest
+  stop_group recorder
   for i in "${!pids[@]}"; do kill -KILL "${pids[$i]}" 2>/dev/null; done
 }
 trap 'stop_all; netns_down' EXIT

@@ -103,6 +103,14 @@ class RecorderNode(Node):
                 return
             self.flushed = sum(self.counts.values())
 
+    # stopped by SIGINT or SIGTERM, the recorder first takes what has reached its readers
+    # (ros.spin_node): start_graph.sh stops it after the other nodes, so that is everything sent
+    drain_seconds = 2.0
+
+    def received(self):
+        """Messages taken so far (what a drain watches)."""
+        return sum(self.counts.values())
+
     def _incompatible(self, topic):
         """A publisher on `topic` offers a QoS this recorder cannot match (Readiness counts it out)."""
         if topic not in self.warned:

@@ -9,6 +9,7 @@ import math
 import os
 import signal
 import sys
+import time
 from array import array
 
 import numpy as np
@@ -281,6 +282,19 @@ def _teardown_watchdog(seconds, code):
     return t
 
 
+def _drain(ex, node, seconds, quiet=0.3):
+    """Take the messages that have reached the node's readers but not its callbacks yet (a
+    recorder stopped right after the last step): spin until `quiet` seconds pass with no new
+    message (node.received()), `seconds` at most."""
+    t_end = time.monotonic() + seconds
+    last, t_last = node.received(), time.monotonic()
+    while rclpy.ok() and time.monotonic() < t_end and time.monotonic() - t_last < quiet:
+        ex.spin_once(timeout_sec=0.05)
+        n = node.received()
+        if n != last:
+            last, t_last = n, time.monotonic()
+
+
 def spin_node(node_factory, args=None):
     """Run one node until it finishes, SIGINT or SIGTERM; exit status 0, or 2 on a bad parameter."""
     rclpy.init(args=args if args is not None else sys.argv)
@@ -311,12 +325,17 @@ def spin_node(node_factory, args=None):
         def on_term(*_):
             stop["flag"] = True
         signal.signal(signal.SIGTERM, on_term)
+        drain = getattr(node, "drain_seconds", 0.0)
+        if drain:                               # SIGINT too leaves the context up, to take what has arrived
+            signal.signal(signal.SIGINT, on_term)
         from rclpy.executors import ExternalShutdownException
         from rclpy.task import Future
         done = getattr(node, "done", None) or Future()     # only the simulator finishes by itself
         try:
             while rclpy.ok() and not stop["flag"] and not getattr(node, "finished", False):
                 ex.spin_until_future_complete(done, timeout_sec=0.1)
+            if drain and stop["flag"]:
+                _drain(ex, node, drain)
         except ExternalShutdownException:       # SIGINT: rclpy shut the context down
             return 0
         code = int(getattr(node, "exit_code", 0))

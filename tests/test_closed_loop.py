@@ -1,4 +1,6 @@
 """Short closed-loop runs per controller, the paper's instability and its fix (docs/control-design.md)."""
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -30,7 +32,7 @@ def test_paper_recursion_tracks_the_first_stage_on_the_free_bus(model, name):
 def test_paper_rft_runs_with_the_bus_held(model):
     """The printed scheme's assumption restored (the bus on its desired motion, a diagnostic
     plant): rft-paper then runs past the 2.1 s where it diverges on the free bus."""
-    res = run("rft-paper", Scenario(duration=2.5), model, bus_held=True)
+    res = run("rft-paper", Scenario(duration=2.5, bus="held"), model)
     assert res.diverged_at is None, res.failure
     assert np.abs(res.x1).max() < 0.2
 
@@ -109,7 +111,7 @@ def test_loop_gain_at_flexion(model):
     sc = Scenario(duration=0.05)
     ref = run("cft", sc, model)
     g_paper = loop_gain_along(model, sc, "rft-paper", ref, [0.02])[0, 1]
-    g_held = loop_gain_along(model, sc, "rft-paper", ref, [0.02], bus_held=True)[0, 1]
+    g_held = loop_gain_along(model, replace(sc, bus="held"), "rft-paper", ref, [0.02])[0, 1]
     g_fixed = loop_gain_along(model, sc, "rft", ref, [0.02])[0, 1]
     assert g_paper > 1.005
     assert g_held < 1.0

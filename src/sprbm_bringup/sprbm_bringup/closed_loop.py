@@ -30,8 +30,9 @@ from sprbm_control.bus import BusLawState, bus_law_into, bus_scratch
 from sprbm_control.interface import StepInput, StepOutput, step_signature
 from sprbm_sim._jit import cycle_counter, njit
 from sprbm_sim.closure import cut_angles_kernel
-from sprbm_sim.fastmath import quat_rot_into
-from sprbm_sim.plant import PlantInputs, generalized_force, rk4_kernel, sensor_wrenches_kernel
+from sprbm_sim.fastmath import lu_solve_into, quat_rot_into
+from sprbm_sim.plant import (RK4_SAMPLE, PlantInputs, accelerations, generalized_force, rk4_begin, rk4_end,
+                             rk4_kernel, rk4_slope, rk4_stage, sensor_wrenches_kernel)
 from sprbm_sim.sensors import add_noise_kernel, gather_readings_kernel
 
 # end codes: 0 ran to the end; 1 divergence bound; 2 the plant stopped (sim status); 3 allocation
@@ -48,6 +49,12 @@ class LoopSpec(NamedTuple):
     max_angle: float            # the divergence bounds (runner.DIVERGED_ANGLE, DIVERGED_TORQUE)
     max_torque: float
     bus_held: bool              # the diagnostic plant whose bus follows its desired motion
+    continuous: bool            # the controller at every RK4 stage (Scenario.timing "continuous")
+    consistent: bool            # the F/T read with this step's torque (Scenario.ft_reading "consistent")
+    sub: int                    # rows of the desired tables per step: 1, or 2 (continuous: the half steps too)
+    alg_tol: float              # the algebraic loop's tolerance on the torques (consistent), N m
+    alg_iters: int              # ... and its Newton iterations at most
+    alg_fresh: bool             # ... its Jacobian by differences at every step (else when the last one falls short)
 
 
 class PlantArgs(NamedTuple):
@@ -59,14 +66,15 @@ class PlantArgs(NamedTuple):
 
 
 class DesiredArgs(NamedTuple):
-    """The desired motion at every step, the disturbance and the bus-held plant's bus
+    """The desired motion at every control instant (every step, and every half step when the
+    control is continuous: LoopSpec.sub rows a step), the disturbance and the bus-held plant's bus
     accelerations at each step's start, middle and end."""
-    q: np.ndarray               # (n + 1, nq)
-    v: np.ndarray               # (n + 1, nv)
-    a: np.ndarray               # (n + 1, nv) (bus entries: its desired q_b')
-    joints: np.ndarray          # (n + 1, nj, 3) each joint's (theta, theta', theta'')
-    bus: tuple                  # (A_ed, Omega_d, Omega_d', r_d, V_d, V_d') per step (DesiredTrajectory.bus_table)
-    dist: np.ndarray            # (n + 1, 3, 6)
+    q: np.ndarray               # (sub n + 1, nq)
+    v: np.ndarray               # (sub n + 1, nv)
+    a: np.ndarray               # (sub n + 1, nv) (bus entries: its desired q_b')
+    joints: np.ndarray          # (sub n + 1, nj, 3) each joint's (theta, theta', theta'')
+    bus: tuple                  # (A_ed, Omega_d, Omega_d', r_d, V_d, V_d') (DesiredTrajectory.bus_table)
+    dist: np.ndarray            # (n + 1, 3, nv) the generalized disturbance (plant.generalized_force)
     a_bus: np.ndarray           # (n + 1, 3, 6)
 
 
@@ -94,6 +102,20 @@ class Work(NamedTuple):
     zero6: np.ndarray           # (6,) zeros (no bus wrench in tau)
     status: np.ndarray          # (3,) int: end code, last step, plant status
     fstatus: np.ndarray         # (2,) the plant's closure residual and sigma_min at a stop
+    alg: tuple                  # AlgebraicWork: the consistent F/T's Newton solve
+
+
+class AlgebraicWork(NamedTuple):
+    """The algebraic loop u = G(u) of the consistent F/T reading: G maps the motor torques that the
+    F/T sensors read to the controller's allocated output (affine for a controller linear in the
+    readings); Newton with its Jacobian by differences."""
+    u: np.ndarray               # (nm,) the iterate
+    g: np.ndarray               # (nm,) G(u)
+    J: np.ndarray               # (nm, nm) dG/du
+    M: np.ndarray               # (nm, nm) I - J, factored in place
+    r: np.ndarray               # (nm,) the right-hand side, then the Newton step
+    piv: np.ndarray             # (nm,) int: the factor's pivots
+    state: np.ndarray           # (4,) int: phase, difference column, iterations, have a Jacobian
 
 
 class Records(NamedTuple):
@@ -107,6 +129,10 @@ class Records(NamedTuple):
     q: np.ndarray
     v: np.ndarray
     cycles: np.ndarray
+    alg_iters: np.ndarray       # (n + 1,) the consistent F/T's Newton iterations (0 when held)
+    alg_residual: np.ndarray    # (n + 1,) max |G(u) - u| at its end, N m
+    alg_J: np.ndarray           # (n + 1 or 1, nm, nm) its Jacobian at each step (kept when consistent)
+    ft: np.ndarray              # (n + 1, nc, 6) the F/T readings the controller read (before noise)
 
 
 class Loop(NamedTuple):
@@ -126,18 +152,19 @@ def _cycles():
 
 
 @njit(borrow=True)
-def sense_step(k, pl, sn, w):
-    """The sensors at the plant's state (its last evaluation, with the inputs held over the last
-    step): the F/T readings, the cut angles, every subsystem's readings and the bus's, the
-    noise of step k on the readings and on the measured whole state."""
+def sense_step(k, q, pl, sn, w):
+    """The sensors at the plant's current evaluation (configuration q: the step's, or an RK4
+    stage's; the F/T readings with the torques w.u_M that its accelerations hold): the F/T
+    readings, the cut angles, every subsystem's readings and the bus's, the noise of step k on
+    the readings and on the measured whole state."""
     pm, d = pl.pm, pl.d
     sensor_wrenches_kernel(pm.kd, pm.dep, pm.motor_c, w.u_M, d, w.ft)
     cut_angles_kernel(pm.kd, d.R, w.angles, d.s3)
-    gather_readings_kernel(sn.lay, pl.q, d.v, w.angles, d.J_axis, w.ft, sn.rd)
+    gather_readings_kernel(sn.lay, q, d.v, w.angles, d.J_axis, w.ft, sn.rd)
     add_noise_kernel(sn.lay, sn.noise, k, sn.rd)
     nz = sn.noise
-    for r in range(pl.q.shape[0]):
-        w.q_m[r] = pl.q[r] + (nz.q[k, r] if nz.on else 0.0)
+    for r in range(q.shape[0]):
+        w.q_m[r] = q[r] + (nz.q[k, r] if nz.on else 0.0)
     for r in range(d.v.shape[0]):
         w.v_m[r] = d.v[r] + (nz.v[k, r] if nz.on else 0.0)
     for c in range(w.ft.shape[0]):
@@ -147,12 +174,13 @@ def sense_step(k, pl, sn, w):
 
 
 @njit(borrow=True)
-def bus_step(k, bus, rd, bus_des, w):
-    """u_b of Eq. (45) from the bus's navigation state (False at a 180 degree attitude error)."""
+def bus_step(row, bus, rd, bus_des, w):
+    """u_b of Eq. (45) from the bus's navigation state, the desired bus of table row `row` (False
+    at a 180 degree attitude error)."""
     quat_rot_into(rd.bus_q[3:7], w.A_eb)
     A_ed, Om_d, Om_dd, r_d, V_d, V_dd = bus_des
     st = BusLawState(rd.bus_q[:3], w.A_eb, rd.bus_v[:3], rd.bus_v[3:6])
-    return bus_law_into(bus, st, (A_ed[k], Om_d[k], Om_dd[k], r_d[k], V_d[k], V_dd[k]), w.u_b, w.wb)
+    return bus_law_into(bus, st, (A_ed[row], Om_d[row], Om_dd[row], r_d[row], V_d[row], V_dd[row]), w.u_b, w.wb)
 
 
 @njit
@@ -179,10 +207,11 @@ def allocate_step(k, pl, al, w):
 def record_step(k, sp, pl, des, w, rec):
     """Step k's records; True when it is past the divergence bounds."""
     d = pl.d
+    row = sp.sub * k
     bad = False
     for i in range(sp.iq.shape[0]):
-        rec.x1[k, i] = pl.q[sp.iq[i]] - des.q[k, sp.iq[i]]
-        rec.x2[k, i] = d.v[sp.iv[i]] - des.v[k, sp.iv[i]]
+        rec.x1[k, i] = pl.q[sp.iq[i]] - des.q[row, sp.iq[i]]
+        rec.x2[k, i] = d.v[sp.iv[i]] - des.v[row, sp.iv[i]]
         rec.u_I[k, i] = w.out.u_I[i]
         if abs(rec.x1[k, i]) > sp.max_angle:
             bad = True
@@ -197,77 +226,212 @@ def record_step(k, sp, pl, des, w, rec):
         rec.q[k, r] = pl.q[r]
     for r in range(d.v.shape[0]):
         rec.v[k, r] = d.v[r]
+    for c in range(w.ft.shape[0]):
+        for j in range(6):
+            rec.ft[k, c, j] = w.ft[c, j]
     return bad
-
-
-@njit(borrow=True)
-def plant_step(k, sp, pl, des, w):
-    """The plant's RK4 step from step k to k + 1 with u_M and u_b held; (status, residual, sigma_min)."""
-    return rk4_kernel(pl.pm, pl.q, pl.vI, PlantInputs(w.u_M, w.u_b, des.dist[k], sp.bus_held, des.a_bus[k]), sp.dt, pl.d)
 
 
 END_ATTITUDE = 4            # observe's: the bus law is undefined (an attitude error of 180 deg)
 
 
 @njit(borrow=True)
-def observe(k, lp):
-    """Step k's sensors (sense_step) and bus law (bus_step); END_OK, or END_ATTITUDE."""
-    sense_step(k, lp.plant, lp.sens, lp.work)
-    if not bus_step(k, lp.bus, lp.sens.rd, lp.des.bus, lp.work):
+def observe(k, s, lp):
+    """Step k's sensors (sense_step) and bus law (bus_step) at the plant's current evaluation:
+    the step's state (s = 0) or RK4 stage s's (continuous control); END_OK, or END_ATTITUDE."""
+    sp, pl = lp.spec, lp.plant
+    sense_step(k, pl.q if s == 0 else pl.d.qs, pl, lp.sens, lp.work)
+    row = sp.sub * k + (RK4_SAMPLE[s] if sp.sub == 2 else 0)
+    if not bus_step(row, lp.bus, lp.sens.rd, lp.des.bus, lp.work):
         return END_ATTITUDE
     return END_OK
 
 
 @njit
-def conclude(k, lp):
-    """After step k's controller step: the allocation (timed with it), the records and the
-    divergence bounds, the plant's RK4 step to k + 1 (none after the run's last step). Returns
-    END_OK to go on, or the end code (with lp.work.status)."""
-    sp, pl, w = lp.spec, lp.plant, lp.work
-    c0 = _cycles()
-    ok = allocate_step(k, pl, lp.alloc, w)
-    lp.rec.cycles[k] += _cycles() - c0
-    if not ok:
-        w.status[0] = END_ALLOCATION
-        return END_ALLOCATION
-    if record_step(k, sp, pl, lp.des, w, lp.rec):
-        w.status[0] = END_DIVERGED
-        return END_DIVERGED
-    if k < sp.n:
-        st, res, sig = plant_step(k, sp, pl, lp.des, w)
-        if st != 0:
-            w.status[0], w.status[2] = END_PLANT, st
-            w.fstatus[0], w.fstatus[1] = res, sig
-            return END_PLANT
+def allocate(k, lp):
+    """allocate_step: END_OK, or END_ALLOCATION."""
+    return END_OK if allocate_step(k, lp.plant, lp.alloc, lp.work) else END_ALLOCATION
+
+
+@njit(borrow=True)
+def record(k, lp):
+    """record_step: END_OK, or END_DIVERGED."""
+    return END_DIVERGED if record_step(k, lp.spec, lp.plant, lp.des, lp.work, lp.rec) else END_OK
+
+
+# plant(k, s, op, lp)'s operations
+STAGE, SLOPE, FINISH, APPLY = 0, 1, 2, 3
+
+
+@njit(borrow=True)
+def plant(k, s, op, lp):
+    """The plant's share of step k at RK4 stage s. STAGE (continuous control, s >= 1): stage s's
+    state and terms, and its accelerations with the last torques (what its sensors read). SLOPE
+    (continuous): stage s's slope with this stage's torques. FINISH: the step's end from the four
+    slopes (continuous), or the whole RK4 step with u_M and u_b held. APPLY: the accelerations at
+    the current evaluation with the torques w.u_M (what the F/T sensors then read). Returns END_OK
+    or END_PLANT (its status in lp.work)."""
+    sp, pl, des, w = lp.spec, lp.plant, lp.des, lp.work
+    inp = PlantInputs(w.u_M, w.u_b, des.dist[k], sp.bus_held, des.a_bus[k])
+    st, res, sig = 0, 0.0, 0.0
+    if op == FINISH:
+        if sp.continuous:
+            st, res, sig = rk4_end(pl.pm, pl.q, pl.vI, inp, sp.dt, pl.d)
+        else:
+            st, res, sig = rk4_kernel(pl.pm, pl.q, pl.vI, inp, sp.dt, pl.d)
+    elif op == SLOPE:
+        if sp.continuous:
+            if s == 0:
+                st, res, sig = rk4_begin(pl.pm, pl.q, pl.vI, pl.d)
+            if st == 0:
+                st = rk4_slope(pl.pm, s, inp, pl.d)
+    else:
+        if op == STAGE:
+            st, res, sig = rk4_stage(pl.pm, s, sp.dt, pl.d)
+        if st == 0:
+            st = accelerations(pl.pm, w.u_M, w.u_b, des.dist[k, RK4_SAMPLE[s]], sp.bus_held,
+                               des.a_bus[k, RK4_SAMPLE[s]], pl.d)
+    if st != 0:
+        w.status[0], w.status[2] = END_PLANT, st
+        w.fstatus[0], w.fstatus[1] = res, sig
+        return END_PLANT
     return END_OK
 
 
-# The kernels of one loop step around the controller's: observe, then conclude. The compiled loop
-# takes them as first-class functions (function pointers), so that compiling it for one more
-# controller compiles neither of them again.
-PARTS = (observe, conclude)
+AGAIN, END_SINGULAR = 5, 6      # algebra's: run the control again; I - dG/du singular
+_PHASE, _COL, _ITERS, _HAVE_J = 0, 1, 2, 3      # AlgebraicWork.state
+_FIRST, _EVAL, _COLUMN = 0, 1, 2                # its phases
 
 
-def closed_loop(step, cdata, lp, observe, conclude):
+@njit(borrow=True)
+def _try(alg, w, j):
+    """Set the torques the F/T sensors read: the iterate, plus a difference on motor j (j >= 0)."""
+    for i in range(alg.u.shape[0]):
+        w.u_M[i] = alg.u[i]
+    if j >= 0:
+        w.u_M[j] += 1e-4 * max(1.0, abs(alg.u[j]))
+
+
+@njit(borrow=True)
+def _newton(alg, w):
+    """The Newton step: solve (I - J) r = g - u in place (LU with partial pivoting), u += r, and
+    the iterate's torques to read next; False when I - J is singular."""
+    n = alg.u.shape[0]
+    for i in range(n):
+        for j in range(n):
+            alg.M[i, j] = (1.0 if i == j else 0.0) - alg.J[i, j]
+        alg.r[i] = alg.g[i] - alg.u[i]
+    if not lu_solve_into(alg.M, alg.r, alg.piv):
+        return False
+    for i in range(n):
+        alg.u[i] += alg.r[i]
+    alg.state[_ITERS] += 1
+    _try(alg, w, -1)
+    return True
+
+
+@njit(borrow=True)
+def algebra(k, s, lp):
+    """After each control evaluation (observe, step, allocate): the consistent F/T reading's
+    algebraic loop u = G(u) (G: the torques the F/T readings of the motor torques u lead to).
+    Newton with dG/du by differences, computed when there is none yet, when the last one did not
+    close the loop in one step, or at every step (LoopSpec.alg_fresh); G is affine for a
+    controller linear in the readings, so one Newton step closes it. Returns END_OK (the
+    torques settled; at once with a held reading), AGAIN (the torques to read are applied: run
+    the control again), END_PLANT or END_SINGULAR."""
+    sp, w, rec = lp.spec, lp.work, lp.rec
+    if not sp.consistent:
+        return END_OK
+    alg = w.alg
+    st, nm = alg.state, alg.u.shape[0]
+    if st[_PHASE] == _FIRST:                # G at the held torques: the first iterate
+        for i in range(nm):
+            alg.u[i] = w.u_M[i]
+        st[_PHASE], st[_ITERS] = _EVAL, 1
+    elif st[_PHASE] == _EVAL:               # G(u): settled, or a Newton step
+        res = 0.0
+        for i in range(nm):
+            alg.g[i] = w.u_M[i]
+            res = max(res, abs(alg.g[i] - alg.u[i]))
+        rec.alg_residual[k] = res
+        if res <= sp.alg_tol or st[_ITERS] > sp.alg_iters:
+            if s == 0:
+                rec.alg_iters[k] = st[_ITERS]
+            st[_PHASE] = _FIRST
+            return END_OK
+        if st[_HAVE_J] == 0 or sp.alg_fresh or st[_ITERS] > 1:
+            st[_PHASE], st[_COL] = _COLUMN, 0
+            _try(alg, w, 0)
+        elif not _newton(alg, w):
+            return END_SINGULAR
+    else:                                   # dG/du_j by a difference
+        j = st[_COL]
+        h = 1e-4 * max(1.0, abs(alg.u[j]))
+        for i in range(nm):
+            alg.J[i, j] = (w.u_M[i] - alg.g[i]) / h
+        if j + 1 < nm:
+            st[_COL] = j + 1
+            _try(alg, w, j + 1)
+        else:
+            st[_HAVE_J], st[_PHASE] = 1, _EVAL
+            if s == 0 and rec.alg_J.shape[0] > 1:
+                for a in range(nm):
+                    for b in range(nm):
+                        rec.alg_J[k, a, b] = alg.J[a, b]
+            if not _newton(alg, w):
+                return END_SINGULAR
+    return AGAIN if plant(k, s, APPLY, lp) == END_OK else END_PLANT
+
+
+def closed_loop(step, cdata, lp, observe, allocate, record, plant, algebra):
     """Steps lp.spec.k0..k1 of the closed loop (module docstring) with the controller's step
     step(cdata, inp, out) and the loop's kernels (PARTS); returns the end code (also in
-    lp.work.status with the last step and the plant's status)."""
+    lp.work.status with the last step and the plant's status).
+
+    Each step: the control at the step's state (observe, step, allocate; again until the
+    algebraic loop of a consistent F/T reading settles), the records, then the plant: the RK4
+    step with the torques held, or, with continuous control, the control again at each RK4
+    stage and each stage's slope with its own torques."""
     sp, sn, des, w, rec = lp.spec, lp.sens, lp.des, lp.work, lp.rec
     for k in range(sp.k0, sp.k1 + 1):
         w.status[1] = k
-        if observe(k, lp) != END_OK:
-            raise ValueError("attitude error of 180 deg: Psi_e is undefined there")
-        c0 = _cycles()
-        step(cdata, StepInput(k, sn.rd, w.q_m, w.v_m, w.ft_m, w.angles_m, des.q[k], des.v[k], des.a[k], des.joints[k],
-                              w.u_b), w.out)
-        rec.cycles[k] = _cycles() - c0
-        end = conclude(k, lp)
-        if end != END_OK:
-            return end
+        for s in range(4 if sp.continuous else 1):
+            if s > 0 and plant(k, s, STAGE, lp) != END_OK:
+                return END_PLANT
+            row = sp.sub * k + (RK4_SAMPLE[s] if sp.sub == 2 else 0)
+            first = s == 0
+            end = AGAIN
+            while end == AGAIN:
+                end = observe(k, s, lp)
+                if end != END_OK:
+                    break
+                c0 = _cycles()
+                step(cdata, StepInput(k, sn.rd, w.q_m, w.v_m, w.ft_m, w.angles_m, des.q[row], des.v[row], des.a[row],
+                                      des.joints[row], w.u_b), w.out)
+                end = allocate(k, lp)
+                if first:
+                    rec.cycles[k] = _cycles() - c0
+                    first = False
+                if end == END_OK:
+                    end = algebra(k, s, lp)
+            if end == END_OK and s == 0:
+                end = record(k, lp)
+                if end == END_OK and k == sp.n:
+                    break
+            if end == END_OK and sp.continuous:
+                end = plant(k, s, SLOPE, lp)
+            if end != END_OK:
+                w.status[0] = end
+                return end
         if k == sp.n:
             break
+        if plant(k, 0, FINISH, lp) != END_OK:
+            return END_PLANT
     w.status[0] = END_OK
     return END_OK
+
+
+PARTS = (observe, allocate, record, plant, algebra)
 
 
 _COMPILED = {}          # per controller kernel: its compiled loops (one per type of data and loop)
@@ -287,6 +451,14 @@ def compiled_loop(kernel, cdata, lp, model):
     return fn
 
 
+def _part_signatures(lp):
+    """The numba signatures of PARTS for the types of lp."""
+    from numba import typeof, types
+    i64, loop_t = types.int64, typeof(lp)
+    return (i64(i64, i64, loop_t), i64(i64, loop_t), i64(i64, loop_t), i64(i64, i64, i64, loop_t),
+            i64(i64, i64, loop_t))
+
+
 class _Loop:
     """The compiled loops of one controller kernel for one pair of Python classes of its data and
     of the Loop: numba checks the exact types at each call (in C, no typeof per run), and a call
@@ -304,13 +476,11 @@ class _Loop:
         from numba import njit as nb_njit, typeof, types
         sig = step_signature(cdata, self.model)
         self.kernel.compile(sig.args)
-        loop_t = typeof(lp)
-        part_sig = types.int64(types.int64, loop_t)
-        for f in PARTS:
-            f.compile(part_sig.args)
-        part_t = types.FunctionType(part_sig)
-        return nb_njit(types.int64(types.FunctionType(sig), sig.args[0], loop_t, part_t, part_t), cache=True,
-                       _nrt=False)(closed_loop)
+        part_sigs = _part_signatures(lp)
+        for f, ps in zip(PARTS, part_sigs):
+            f.compile(ps.args)
+        return nb_njit(types.int64(types.FunctionType(sig), sig.args[0], typeof(lp),
+                                   *(types.FunctionType(ps) for ps in part_sigs)), cache=True, _nrt=False)(closed_loop)
 
     def __call__(self, kernel, cdata, lp):
         for disp in self.variants:
@@ -321,6 +491,10 @@ class _Loop:
                     raise
         self.variants.append(self._compile(cdata, lp))
         return self.variants[-1](kernel, cdata, lp, *PARTS)
+
+
+_RAISED = {END_ATTITUDE: "attitude error of 180 deg: Psi_e is undefined there",
+           END_SINGULAR: "consistent F/T: I - dG/du is singular, the algebraic loop has no solution"}
 
 
 def python_step(ctrl, inp, out):
@@ -351,43 +525,59 @@ def run_loop(lp, model, ctrl, compiled=True, chunk=1000, progress=None):
         if end != END_OK:
             break
         k = k1 + 1
+    if end in _RAISED:
+        raise ValueError(_RAISED[end])
     wall = time.perf_counter() - w0
     cycles = int(_cycles()) - c_start
     per_cycle = wall / cycles if cycles > 0 else np.nan
     return end, int(lp.work.status[1]), lp.rec.cycles * per_cycle, wall
 
 
-def build_loop(sc, traj, plant, nominal, bus, alloc, n, k0=0, bus_held=False, limits=(1.0, 1e3)):
+def build_loop(sc, traj, plant, nominal, bus, alloc, n, k0=0, bus_held=False, limits=(1.0, 1e3), half=None,
+               alg_tol=1e-10, alg_iters=5, alg_fresh=False):
     """The Loop of a run: steps k0..n of the scenario sc with the desired motion traj, on the
     plant (its state is updated in place), the nominal model's bus law `bus` (bus.BusController)
-    and allocation data `alloc` (allocation.allocation_data)."""
+    and allocation data `alloc` (allocation.allocation_data). With continuous control
+    (sc.timing) `half` is the desired motion at half steps (dt / 2), whose rows the stages read."""
     from sprbm_sim.topology import topology
     m = plant.model
     f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
     joints = topology(m).joints
     iq = np.array([m.q_idx[m.body(j)] for j in joints], dtype=np.int64)
     iv = np.array([m.v_idx[m.body(j)] for j in joints], dtype=np.int64)
-    qd, vd, ad = traj.q[:n + 1], traj.v[:n + 1], traj.a[:n + 1].copy()
-    bus_tab = tuple(f(x[:n + 1]) for x in traj.bus_table())
+    continuous = sc.timing == "continuous"
+    if continuous and half is None:
+        raise ValueError("continuous control: build_loop needs the desired motion at half steps (half=)")
+    table, sub = (half, 2) if continuous else (traj, 1)
+    rows = sub * n + 1
+    qd, vd, ad = table.q[:rows], table.v[:rows], table.a[:rows].copy()
+    bus_tab = tuple(f(x[:rows]) for x in table.bus_table())
     ad[:, 3:6] = bus_tab[2]         # the bus's desired q_b' (pitch-only: the same in both frames)
     ts = np.arange(n + 1) * sc.dt
     stages = [ts + c * sc.dt for c in (0.0, 0.5, 1.0)]
-    dist = np.stack([np.asarray(sc.disturbance(t)).T for t in stages], axis=1)
+    dist = np.zeros((n + 1, 3, m.nv))  # the generalized disturbance: on the bus, or on the joints
+    for c, t in enumerate(stages):
+        dist[:, c, :6] = np.asarray(sc.disturbance(t)).T
+        dist[:, c, iv] = sc.joint_disturbance(t, len(joints))
     a_bus = np.zeros((n + 1, 3, 6))
     if bus_held:                    # the bus's desired q_b' = [V_d'; Omega_d'] at the stage times
         for c, t in enumerate(stages):
-            rows = traj.bus_many(t)
-            a_bus[:, c, :3], a_bus[:, c, 3:] = rows[5], rows[2]
+            b = traj.bus_many(t)
+            a_bus[:, c, :3], a_bus[:, c, 3:] = b[5], b[2]
     lay = plant.data.layout
     nm, nj, nc = len(m.motors), len(joints), m.nc
     z = np.zeros
+    alg = AlgebraicWork(z(nm), z(nm), z((nm, nm)), z((nm, nm)), z(nm), np.zeros(nm, dtype=np.int64),
+                        np.zeros(4, dtype=np.int64))
     work = Work(z((nc, 6)), z(nc), z(m.nq), z(m.nv), z((nc, 6)), z(nc), z(6), z((3, 3)), bus_scratch(),
                 StepOutput(z(nj), z((nj, 2))), f(plant.u_M).copy(), z((nj, nm)), z(m.nv), z(6),
-                np.zeros(3, dtype=np.int64), z(2))
+                np.zeros(3, dtype=np.int64), z(2), alg)
+    consistent = sc.ft_reading == "consistent"
     rec = Records(*(np.full((n + 1, d), np.nan) for d in (nj, nj, nj, nm, 6, 6, m.nq, m.nv)),
-                  np.zeros(n + 1, dtype=np.int64))
+                  np.zeros(n + 1, dtype=np.int64), np.zeros(n + 1, dtype=np.int64), z(n + 1),
+                  z((n + 1 if consistent else 1, nm, nm)), z((n + 1, nc, 6)))
     return Loop(LoopSpec(int(k0), int(n), int(n), float(sc.dt), iq, iv, float(limits[0]), float(limits[1]),
-                         bool(bus_held)),
+                         bool(bus_held), continuous, consistent, sub, float(alg_tol), int(alg_iters), bool(alg_fresh)),
                 PlantArgs(plant.pm, plant.ws, plant.q, plant.qI_dot),
-                DesiredArgs(f(qd), f(vd), f(ad), f(traj.independent_table()[:n + 1]), bus_tab, f(dist), f(a_bus)),
+                DesiredArgs(f(qd), f(vd), f(ad), f(table.independent_table()[:rows]), bus_tab, f(dist), f(a_bus)),
                 bus.law, SensorArgs(lay.arrays, lay.empty(), sc.sensor_noise(m, n)), alloc, work, rec)

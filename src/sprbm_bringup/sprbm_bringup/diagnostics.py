@@ -27,11 +27,12 @@ def spectral_radius(A):
     return float(np.max(np.abs(np.linalg.eigvals(A))))
 
 
-def one_step_map(model, sc, traj, stack, q, qI_dot, k, bus_held=False):
+def one_step_map(model, sc, traj, stack, q, qI_dot, k):
     """u_{k-1} (n_motors) -> u_k from the plant state x_{k-1} = (q, qI_dot) at step k-1: one
     plant step with u_{k-1} and step k-1's bus wrench held, then the closed loop's control step k
-    (runner.control_step)."""
+    (runner.control_step); the bus on its desired motion when sc.bus is "held"."""
     from .runner import bus_motion_of, control_step
+    bus_held = sc.bus == "held"
     t = (k - 1) * sc.dt
     probe = ss.Plant(model, q, qI_dot, t=t, bus_motion=bus_motion_of(traj) if bus_held else None)
     u_b = control_step(k - 1, sc, traj, probe, stack)[2]
@@ -43,7 +44,7 @@ def one_step_map(model, sc, traj, stack, q, qI_dot, k, bus_held=False):
     return f
 
 
-def loop_gain_along(model, sc, controller, reference, times, bus_held=False, eps=1e-6):
+def loop_gain_along(model, sc, controller, reference, times, eps=1e-6):
     """Spectral radius of du_k/du_{k-1} for `controller` at the reference run's states at the
     given times (the reference run's torque as the operating point)."""
     from .runner import desired_trajectory, make_stack
@@ -56,7 +57,7 @@ def loop_gain_along(model, sc, controller, reference, times, bus_held=False, eps
             break
         q = reference.q[k - 1]
         vI = reference.v[k - 1][model.independent_v]
-        f = one_step_map(model, sc, traj, stack, q, vI, k, bus_held)
+        f = one_step_map(model, sc, traj, stack, q, vI, k)
         A = jacobian_of_map(f, reference.u_M[k - 1], eps)
         out.append((k * sc.dt, spectral_radius(A)))
     return np.array(out)

@@ -2,8 +2,10 @@
 
   sprbm-experiment paper --out DIR [--controller NAME ...] [--dt S] [--duration S]
                          [--failed-motors C2[,C3]] [--mass-ratio R] [--no-figures]
+                         [--bus held] [--ft-reading consistent] [--timing continuous] ... (the hypotheses)
   sprbm-experiment montecarlo --out DIR [--runs 300] [--seed S] [--workers N] [--resume]
                          [--low 0.5] [--high 1.5] [--controller rft] [--duration S] [--scheduler ADDR]
+  sprbm-experiment reconcile --out DIR [--set LABEL ...] [--dt S] [--duration S] [hypotheses]
   sprbm-experiment sweep SPEC.yaml --out DIR [--scheduler ADDR] [--workers N] [--resume] [--keep-series]
   sprbm-experiment sweep-report DIR
   sprbm-experiment tune --controller rft --out DIR [--trials 20] [--batch 8] [--scheduler ADDR]
@@ -11,6 +13,7 @@
 """
 from __future__ import annotations
 
+import math
 import os
 import sys
 import warnings
@@ -44,7 +47,7 @@ def _stages(text):
 
 
 def _scenario(args, mass_ratio=None):
-    from sprbm_sim.scenario import Scenario
+    from sprbm_sim.scenario import HYPOTHESES, Scenario
     if not (args.dt > 0 and np.isfinite(args.dt)):
         raise UsageError(f"--dt must be a positive number of seconds, got {args.dt}")
     if args.duration is not None and not (args.duration > 0 and np.isfinite(args.duration)):
@@ -53,9 +56,27 @@ def _scenario(args, mass_ratio=None):
     if not (r > 0 and np.isfinite(r)):
         raise UsageError(f"--mass-ratio must be a positive number, got {r}")
     try:
-        return Scenario.of_stages(args.stages, dt=args.dt, duration=args.duration, mass_ratio=r)
+        return Scenario.of_stages(args.stages, dt=args.dt, duration=args.duration, mass_ratio=r,
+                                  **{h: getattr(args, h) for h in HYPOTHESES}).check()
     except ValueError as exc:
         raise UsageError(str(exc)) from None
+
+
+def add_hypotheses(parser):
+    """The simulation's hypotheses (sprbm_sim.scenario.HYPOTHESES) as options, defaults this
+    project's simulation: --bus, --bus-gain, --disturbance-on, --[no-]disturbance-stable, ..."""
+    import argparse
+    from sprbm_sim.scenario import HYPOTHESES, Scenario
+    g = parser.add_argument_group("the simulation's hypotheses (docs/control-design.md, \"Which simulation gives Table III\")")
+    base = Scenario()
+    for name, (kind, what) in HYPOTHESES.items():
+        flag, default = "--" + name.replace("_", "-"), getattr(base, name)
+        if kind is bool:
+            g.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, help=what)
+        elif kind is float:
+            g.add_argument(flag, type=float, default=default, help=what + f" (default {default:g})")
+        else:
+            g.add_argument(flag, choices=kind, default=default, help=what + f" (default {default})")
 
 
 def _failed(text, model):
@@ -136,6 +157,8 @@ def cmd_paper(args):
         notes.append(f"Failed motors in this run: {', '.join(failed)} (the survivors carry u_I).")
     if not args.quick:
         notes += _stability_study(model, sc, names, runs, results, out)
+        if set(printed_controllers().values()) <= set(names):
+            notes += _reconciliation(model, sc, results, out)
     report.write_report(results, out, notes)
     if not args.no_figures:
         report.figures(runs, desired_trajectory(model, sc), out)
@@ -145,16 +168,64 @@ def cmd_paper(args):
     return 0
 
 
+def _reconciliation(model, sc, results, out, sets=None):
+    """Which simulation gives Table III (reconcile.py): the report's section, reconcile.json."""
+    import json
+    from . import reconcile
+    print("which simulation gives Table III (the printed controllers under each hypothesis):", flush=True)
+    sets = sets or reconcile.SETS
+    rows = reconcile.reconcile(model, sc, sets, progress=lambda line: print(line, flush=True))
+    results["reconciliation"] = rows
+    with open(os.path.join(out, "reconcile.json"), "w") as fh:
+        json.dump(rows, fh, indent=2)
+    label, f = reconcile.best(rows)
+    verdict = (f"Closest: **{label}**, every printed controller within a factor {f:.2g} of the paper's tracking error."
+               if label and math.isfinite(f) else
+               "No set runs all four printed controllers through the scenario.")
+    return ["", "## Which simulation gives Table III", "",
+            "The printed controllers under each simulation hypothesis (`--bus`, `--ft-reading`, ...; "
+            "docs/control-design.md): tracking / stable angle error, rad, each with its ratio to the paper's; "
+            "factor: the worst tracking-angle error's factor from the paper's over the four (a set that "
+            "does not touch a controller takes its default run).", "",
+            *reconcile.table(rows, sets), "", verdict]
+
+
+def cmd_reconcile(args):
+    """sprbm-experiment reconcile: the reconciliation table alone (report.md, reconcile.json)."""
+    import sprbm_sim as ss
+    from . import reconcile
+    model = ss.load_model(args.config)
+    sets = reconcile.SETS
+    if args.set:
+        known = dict(reconcile.SETS)
+        bad = [x for x in args.set if x not in known]
+        if bad:
+            raise UsageError(f"--set: unknown {bad[0]!r}; choose from {', '.join(known)}")
+        sets = tuple((x, known[x]) for x in ["default"] + [x for x in args.set if x != "default"])
+    out = _out_dir(args.out)
+    lines = _reconciliation(model, _scenario(args), {}, out, sets)
+    with open(os.path.join(out, "report.md"), "w") as fh:
+        fh.write("\n".join(["# SPRBM: which simulation gives Table III"] + lines[2:]) + "\n")
+    print(f"wrote {os.path.join(out, 'report.md')} and reconcile.json")
+    return 0
+
+
+def printed_controllers():
+    from .reconcile import printed_controllers as pc
+    return pc()
+
+
 def _stability_study(model, sc, names, runs, results, out):
     """The stability study: the paper's recursive controllers with the bus held, the loop-gain diagnostic
     along the scenario, and the slowest rate at which the paper's DFT runs."""
+    from dataclasses import replace
     from . import report
     from .diagnostics import loop_gain_along
     from .runner import run
     notes = ["## Why the paper's recursive controllers diverge on the free bus", ""]
     from .report import set_members
     for n in [x for x in ("rft-paper", "rpd-paper", "rpd-paper-rd") if x in names]:
-        res = run(n, sc, model, bus_held=True)
+        res = run(n, replace(sc, bus="held"), model)
         key = f"{n} (bus held)"
         results[key] = report.metrics(res)
         free = results[n]
@@ -174,7 +245,7 @@ def _stability_study(model, sc, names, runs, results, out):
         for n in [x for x in names if any(x in m.values() for m in members.values())]:
             curves[n] = loop_gain_along(model, sc, n, ref, times)
         for n in [x for x in ("rft-paper",) if x in names]:
-            curves[n + " (bus held)"] = loop_gain_along(model, sc, n, ref, times, bus_held=True)
+            curves[n + " (bus held)"] = loop_gain_along(model, replace(sc, bus="held"), n, ref, times)
         _plot_loop_gain(curves, out)
         notes += ["", "Loop gain: spectral radius of du_k/du_(k-1) through the plant and the sensors "
                   f"(finite differences), at the states of the `{ref.controller}` run over the tracking stage "
@@ -282,11 +353,13 @@ def cmd_montecarlo(args):
         v = getattr(args, name)
         if not (v >= 0 and np.isfinite(v)):
             raise UsageError(f"--{name.replace('_', '-')} must be a non-negative number, got {v}")
+    from sprbm_sim.scenario import HYPOTHESES
     sc = _scenario(args, 1.0)
     try:
         spec = load_spec(montecarlo_spec(args.controller or ["rft"], args.runs, args.seed, args.low, args.high, sc.dt,
                                          args.duration, sc.stages, args.body_scatter, args.com_offset,
-                                         args.initial_offset, args.ft_noise, args.encoder_noise, args.config))
+                                         args.initial_offset, args.ft_noise, args.encoder_noise, args.config,
+                                         {h: getattr(sc, h) for h in HYPOTHESES}))
     except SpecError as exc:
         raise UsageError(str(exc).split(": ", 1)[-1]) from None
     out = _out_dir(args.out)
@@ -312,6 +385,10 @@ def main(argv=None):
     p.add_argument("--no-figures", action="store_true")
     p.add_argument("--quick", action="store_true", help="skip the stability study (bus-held runs, loop gain, DFT rates)")
     p.add_argument("--animate-all", action="store_true", help="an animation of every run (default: rft only)")
+    r = sub.add_parser("reconcile", help="which simulation gives Table III: the printed controllers under each hypothesis")
+    r.add_argument("--out", required=True)
+    r.add_argument("--set", action="append", help="only this set of reconcile.SETS (repeatable; the default runs too)")
+    r.set_defaults(mass_ratio=5 / 6)
     m = sub.add_parser("montecarlo", help="the 300-run Monte Carlo over the mass ratio")
     m.add_argument("--out", required=True)
     m.add_argument("--runs", type=int, default=300)
@@ -332,12 +409,13 @@ def main(argv=None):
                    help="each independent joint's initial angle off the desired start by U(-a, a) rad")
     m.add_argument("--ft-noise", type=float, default=0.0, help="F/T readings' noise, std in N·m and N")
     m.add_argument("--encoder-noise", type=float, default=0.0, help="encoders' noise, std in rad (rad/s for rates)")
-    for q in (p, m):
+    for q in (p, m, r):
         q.add_argument("--dt", type=float, default=1e-3)
         q.add_argument("--duration", type=float, default=None, help="s (default: 10 per stage + 10 stable)")
         q.add_argument("--stages", type=_stages, default=(1,), help="Fig. 6's stages: 1 (the paper's) or 1,2 (then "
                        "lowered to maximum extension 2)")
         q.add_argument("--config", default=None)
+        add_hypotheses(q)
     p.add_argument("--mass-ratio", type=float, default=5 / 6)
     p.add_argument("--gains", default=None, help="a gains file (sprbm-experiment tune writes one) for every controller run")
     m.set_defaults(mass_ratio=5 / 6)
@@ -348,7 +426,7 @@ def main(argv=None):
     try:
         if args.cmd in study_cli.COMMANDS:
             return study_cli.dispatch(args)
-        return cmd_paper(args) if args.cmd == "paper" else cmd_montecarlo(args)
+        return {"paper": cmd_paper, "reconcile": cmd_reconcile, "montecarlo": cmd_montecarlo}[args.cmd](args)
     except (UsageError, ModelError, ValueError) as exc:
         return _fail(str(exc))
     except KeyboardInterrupt:

@@ -40,7 +40,22 @@ def metrics(res):
                 controller_step_median_us=float(np.median(res.ctrl_time) * 1e6),
                 wall_time_s=float(res.wall_time), diverged_at=res.diverged_at, failure=res.failure,
                 peak_motor_torque=float(np.nanmax(np.abs(res.u_M))), dt=sc.dt, duration=sc.duration,
-                mass_ratio=sc.mass_ratio)
+                mass_ratio=sc.mass_ratio, hypotheses=hypotheses_of(sc))
+
+
+def hypotheses_of(sc):
+    """The scenario's simulation hypotheses (sprbm_sim.scenario.HYPOTHESES), {name: setting}."""
+    from sprbm_sim.scenario import HYPOTHESES
+    return {h: (v.item() if isinstance(v, np.generic) else v) for h in HYPOTHESES for v in [getattr(sc, h)]}
+
+
+def hypotheses_text(hyp):
+    """The settings that are not this project's simulation, as "bus held, ft_reading consistent"
+    ("the default simulation" when none)."""
+    from sprbm_sim.scenario import Scenario
+    base = Scenario()
+    diff = [f"{h} {v}" for h, v in hyp.items() if v != getattr(base, h)]
+    return ", ".join(diff) if diff else "the default simulation"
 
 
 def save_timeseries(res, out_dir):
@@ -217,7 +232,9 @@ def write_report(results, out_dir, extra_notes=()):
             f"Model: the default SPRBM (docs/model.md, 'The model file'); plant with Table I masses, controllers "
             f"with masses × {any_r['mass_ratio']:.4g}; RK4 plant and zero-order-hold control at the step dt "
             f"below; {any_r['duration']:g} s (tracking stage 0-10 s, stable stage after); bus disturbance "
-            "5e-3 sin(πt) N and 1e-3 sin(2πt) N·m on every axis.", "",
+            "5e-3 sin(πt) N and 1e-3 sin(2πt) N·m on every axis. Simulation hypotheses "
+            "(docs/control-design.md, 'Which simulation gives Table III'): "
+            f"{hypotheses_text(any_r['hypotheses'])}.", "",
             "Two sets (docs/control-design.md): the paper's four controllers **as printed** (`*-paper`, Eqs. (40)-(50) "
             "with only the readings the equations force, listed below; `alternative`: another reading of an "
             "ambiguous equation, run beside it) and the **improved** four (`cft`, `dft`, `rpd`, `rft`), every change "

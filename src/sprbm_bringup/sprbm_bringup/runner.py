@@ -66,7 +66,17 @@ def bus_motion_of(traj):
 
 def nominal_model(model, sc):
     """The controllers' nominal model of the scenario: the mass ratio, per-body scatter and
-    centre-of-mass offsets on the plant's model file."""
+    centre-of-mass offsets on the plant's model file, on the bodies sc.model_error says (all; the
+    links only, the bus exact; none)."""
+    if sc.model_error == "none":
+        return ss.load_model(model.path)
+    if sc.model_error == "links":               # the bus exact: its own factor undoes the ratio and scatter
+        scale = np.ones(model.nb) if sc.body_scale is None else np.array(sc.body_scale, dtype=float)
+        scale[0] = 1.0 / sc.mass_ratio
+        com = None if sc.com_offset is None else np.array(sc.com_offset, dtype=float)
+        if com is not None:
+            com[0] = 0.0
+        return ss.load_model(model.path, scale=sc.mass_ratio, body_scale=scale, com_offset=com)
     return ss.load_model(model.path, scale=sc.mass_ratio, body_scale=sc.body_scale, com_offset=sc.com_offset)
 
 
@@ -75,12 +85,16 @@ def make_stack(controller, sc, model, failed_motors=(), controller_obj=None, tra
     data). The controller is configured with the trajectory (its tables before the run); its
     torques are allocated by its declaration (allocation.allocation_data). gains: {key: value}
     overrides of the controller's gains (sprbm_control.gains)."""
+    from dataclasses import replace
+    from sprbm_control.bus import BusGains
     nominal = nominal_model(model, sc)
     ctrl = controller_obj or make_controller(controller, nominal, failed_motors, gains)
     if traj is not None:
         ctrl.configure(traj)
     alloc = allocation_data(ctrl.allocation, nominal, failed_motors, None if traj is None else traj.q)
-    return nominal, ctrl, BusController.from_model(nominal), alloc
+    g = BusGains()
+    bus_gains = replace(g, K_b1=g.K_b1 * sc.bus_gain, K_b2=g.K_b2 * sc.bus_gain) if sc.bus_gain != 1.0 else g
+    return nominal, ctrl, BusController.from_model(nominal, bus_gains), alloc
 
 
 def initial_state(model, sc, traj):
@@ -95,25 +109,30 @@ def initial_state(model, sc, traj):
 
 
 def run(controller="rft", scenario: Scenario | None = None, model=None, failed_motors=(), progress=None,
-        controller_obj=None, bus_held=False, compiled=True, gains=None, trajectory=None):
+        controller_obj=None, compiled=True, gains=None, trajectory=None, loop_options=None):
     """Run the scenario with one controller; returns a RunResult (a divergence ends the run early
-    and is recorded, not raised). bus_held: the diagnostic plant whose bus follows its desired
-    motion exactly. compiled: the closed loop compiled when the controller has a compiled step
-    (closed_loop.py); False runs the same loop in Python (the reference). gains: {key: value}
+    and is recorded, not raised); the scenario's hypotheses (sc.bus "held": the plant whose bus
+    follows its desired motion exactly, ...) shape the simulation. compiled: the closed loop
+    compiled when the controller has a compiled step (closed_loop.py); False runs the same loop
+    in Python (the reference). gains: {key: value}
     overrides of the controller's gains (sprbm_control.gains, e.g. a --gains file). trajectory:
-    the scenario's desired motion on `model`, when the caller has it (desired_trajectory)."""
+    the scenario's desired motion on `model`, when the caller has it (desired_trajectory).
+    loop_options: closed_loop.build_loop's settings of the algebraic loop (alg_tol, ...)."""
     from .closed_loop import END_ALLOCATION, END_DIVERGED, END_PLANT, build_loop, run_loop
-    sc = scenario or Scenario()
+    from dataclasses import replace
+    sc = (scenario or Scenario()).check()
     if not (sc.dt > 0):
         raise ValueError(f"dt must be positive, got {sc.dt}")
     if not (sc.duration > 0):
         raise ValueError(f"duration must be positive, got {sc.duration}")
     model = model or ss.load_model()
     traj = trajectory or desired_trajectory(model, sc)
+    half = desired_trajectory(model, replace(sc, dt=sc.dt / 2)) if sc.timing == "continuous" else None
     nominal, ctrl, bus, alloc = make_stack(controller, sc, model, failed_motors, controller_obj, traj, gains)
     plant = ss.Plant(model, initial_state(model, sc, traj))
     n = int(round(sc.duration / sc.dt))
-    lp = build_loop(sc, traj, plant, nominal, bus, alloc, n, bus_held=bus_held, limits=(DIVERGED_ANGLE, DIVERGED_TORQUE))
+    lp = build_loop(sc, traj, plant, nominal, bus, alloc, n, bus_held=sc.bus == "held",
+                    limits=(DIVERGED_ANGLE, DIVERGED_TORQUE), half=half, **(loop_options or {}))
     end, last, ctrl_time, wall = run_loop(lp, model, ctrl, compiled, progress=progress)
     diverged, failure = None, ""
     if end == END_DIVERGED:
@@ -129,8 +148,11 @@ def run(controller="rft", scenario: Scenario | None = None, model=None, failed_m
     rec = lp.rec
     sl = slice(0, last + 1)
     t_arr = np.arange(n + 1) * sc.dt
+    extra = dict(ft=rec.ft[sl])                  # the F/T readings the controller read
+    if sc.ft_reading == "consistent":           # the algebraic loop: how it converged, its Jacobian
+        extra.update(alg_iters=rec.alg_iters[sl], alg_residual=rec.alg_residual[sl], alg_J=rec.alg_J[sl])
     return RunResult(controller, sc, t_arr[sl], rec.x1[sl], rec.x2[sl], rec.u_I[sl], rec.u_M[sl], rec.u_b[sl],
-                     rec.bus_err[sl], ctrl_time[sl], rec.q[sl], rec.v[sl], wall, diverged, failure)
+                     rec.bus_err[sl], ctrl_time[sl], rec.q[sl], rec.v[sl], wall, diverged, failure, extra)
 
 
 def control_step(k, sc, traj, plant, stack, compiled=False):

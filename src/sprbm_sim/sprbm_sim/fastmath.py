@@ -280,3 +280,37 @@ def smallest_eigenvalue(A, L, u, y):
             acc += A[i, k] * u[k]
         lam += u[i] * acc
     return lam
+
+
+@njit(borrow=True)
+def lu_solve_into(A, b, piv):
+    """Solve A x = b in place (A overwritten by its LU factors with partial pivoting, b by x, piv
+    the row order); no allocation. Returns False when A is singular to working precision."""
+    n = A.shape[0]
+    for i in range(n):
+        piv[i] = i
+    for c in range(n):
+        p = c
+        big = abs(A[c, c])
+        for r in range(c + 1, n):
+            if abs(A[r, c]) > big:
+                big, p = abs(A[r, c]), r
+        if big == 0.0:
+            return False
+        if p != c:
+            for j in range(n):
+                A[c, j], A[p, j] = A[p, j], A[c, j]
+            b[c], b[p] = b[p], b[c]
+            piv[c], piv[p] = piv[p], piv[c]
+        for r in range(c + 1, n):
+            f = A[r, c] / A[c, c]
+            A[r, c] = f
+            for j in range(c + 1, n):
+                A[r, j] -= f * A[c, j]
+            b[r] -= f * b[c]
+    for r in range(n - 1, -1, -1):
+        acc = b[r]
+        for j in range(r + 1, n):
+            acc -= A[r, j] * b[j]
+        b[r] = acc / A[r, r]
+    return True

@@ -60,7 +60,9 @@ class NonFiniteStateError(SimulationError):
 @njit(borrow=True)
 def generalized_force(J_axis, motor_v, motor_c, u_M, bus_wrench, dist, tau):
     """tau of Eq. (14) from the inputs: tree motors on their coordinate, cut motors through the
-    rate of their cut angle (a torque pair on the two halves), bus wrenches on q_b."""
+    rate of their cut angle (a torque pair on the two halves), bus wrenches on q_b, and the
+    disturbance: its first 6 entries a wrench on the bus, any more a generalized force on the
+    coordinates after them (a disturbance on the joints)."""
     tau[:] = 0.0
     for k in range(u_M.shape[0]):
         if motor_v[k] >= 0:
@@ -71,7 +73,9 @@ def generalized_force(J_axis, motor_v, motor_c, u_M, bus_wrench, dist, tau):
                 tau[r] += u_M[k] * row[r]
     # bus: q_b = [v_b; omega_b], so [force; torque] in the bus frame are its generalized forces
     for r in range(6):
-        tau[r] += bus_wrench[r] + dist[r]
+        tau[r] += bus_wrench[r]
+    for r in range(dist.shape[0]):
+        tau[r] += dist[r]
 
 
 @njit(borrow=True)
@@ -180,7 +184,7 @@ class PlantInputs(NamedTuple):
     at the step's start, middle and end."""
     u_M: np.ndarray             # (n_motors,)
     bus_wrench: np.ndarray      # (6,) [force; torque], bus frame
-    dist: np.ndarray            # (3, 6) the disturbance on the bus at t, t + dt/2, t + dt
+    dist: np.ndarray            # (3, 6 or nv) the disturbance at t, t + dt/2, t + dt (generalized_force)
     bus_held: bool              # the bus's accelerations prescribed (a diagnostic plant)
     a_bus: np.ndarray           # (3, 6) its q_b' at t, t + dt/2, t + dt
 
@@ -241,26 +245,19 @@ def reduced_terms_kernel(kd, support, ind, dep, q, v, d):
     return st
 
 
-@njit(borrow=True)
-def rk4_kernel(pm, q, vI, inp, dt, d):
-    """One RK4 step of length dt with the inputs inp (PlantInputs: u_M and the bus wrench held,
-    the disturbance sampled at the stage times). Updates q and vI in place; returns (status,
-    residual, sigma_min) of the end point.
+RK4_COEF = (0.0, 0.5, 0.5, 1.0)         # each stage's offset, in steps
+RK4_SAMPLE = (0, 1, 1, 2)               # each stage's row of PlantInputs.dist and a_bus (its time)
 
-    Coordinate partitioning with projection: the stages are evaluated at the predicted
-    configuration as it is (its closure error is second order in the stage length, ~1e-9; the
-    speeds are always consistent, v = G vI), and the end point is closed by Newton. Stage 0
-    reuses d's input-independent terms when d's last closed evaluation was at (q, vI) exactly
-    (dynamics_terms records it; an in-place edit of the state or a failed evaluation voids it). On
-    return d holds the full evaluation at the new state with the held inputs and inp.dist[2]: what
-    the sensors read, and a fresh stage 0 for the next step."""
-    kd = pm.kd
+
+@njit(borrow=True)
+def rk4_begin(pm, q, vI, d):
+    """Stage 0 of an RK4 step from (q, vI): its input-independent terms (d's own when d's last
+    closed evaluation was at (q, vI) exactly: dynamics_terms records it; an in-place edit of the
+    state or a failed evaluation voids it), and q0, v0 kept. Returns (status, residual, sigma_min)."""
     for k in range(q.shape[0]):
         d.q0[k] = q[k]
     for k in range(vI.shape[0]):
         d.v0[k] = vI[k]
-    coef = (0.0, 0.5, 0.5, 1.0)
-    sample = (0, 1, 1, 2)        # the stage times' row of inp.dist and inp.a_bus
     fresh = True                 # d holds the closed evaluation at (q, vI) (NaN never equal)
     for k in range(q.shape[0]):
         if q[k] != d.q_eval[k]:
@@ -268,37 +265,76 @@ def rk4_kernel(pm, q, vI, inp, dt, d):
     for k in range(vI.shape[0]):
         if vI[k] != d.v_eval[k]:
             fresh = False
-    for s in range(4):
-        if s == 0:
-            if not fresh:
-                st, res, sig = dynamics_terms(kd, pm.support, pm.ind, pm.dep, q, vI, True, d)
-                if st != ST_OK:
-                    return st, res, sig
-                for k in range(q.shape[0]):
-                    d.q0[k] = q[k]
-        else:
-            h = coef[s] * dt
-            for k in range(q.shape[0]):
-                d.qs[k] = d.q0[k] + h * d.kq[s - 1, k]
-            normalize_quaternions(kd, d.qs)
-            for k in range(vI.shape[0]):
-                d.vs[k] = d.v0[k] + h * d.kv[s - 1, k]
-            st, res, sig = dynamics_terms(kd, pm.support, pm.ind, pm.dep, d.qs, d.vs, False, d)
-            if st != ST_OK:
-                return st, res, sig
-        st = accelerations(pm, inp.u_M, inp.bus_wrench, inp.dist[sample[s]], inp.bus_held, inp.a_bus[sample[s]], d)
+    if not fresh:
+        st, res, sig = dynamics_terms(pm.kd, pm.support, pm.ind, pm.dep, q, vI, True, d)
         if st != ST_OK:
-            return st, 0.0, 0.0
+            return st, res, sig
         for k in range(q.shape[0]):
-            d.kq[s, k] = d.qdot[k]
-        for k in range(vI.shape[0]):
-            d.kv[s, k] = d.aI[k]
+            d.q0[k] = q[k]
+    return ST_OK, 0.0, 0.0
+
+
+@njit(borrow=True)
+def rk4_stage(pm, s, dt, d):
+    """Stage s >= 1: its state from stage s - 1's slope (d.qs, d.vs, the configuration as predicted:
+    its closure error is second order in the stage length, ~1e-9; the speeds are consistent,
+    v = G vI) and its input-independent terms. Returns (status, residual, sigma_min)."""
+    h = RK4_COEF[s] * dt
+    for k in range(d.qs.shape[0]):
+        d.qs[k] = d.q0[k] + h * d.kq[s - 1, k]
+    normalize_quaternions(pm.kd, d.qs)
+    for k in range(d.vs.shape[0]):
+        d.vs[k] = d.v0[k] + h * d.kv[s - 1, k]
+    return dynamics_terms(pm.kd, pm.support, pm.ind, pm.dep, d.qs, d.vs, False, d)
+
+
+@njit(borrow=True)
+def rk4_slope(pm, s, inp, d):
+    """Stage s's slope with the inputs inp (PlantInputs: its u_M and bus wrench, the disturbance
+    and bus-held rows of its time) into d.kq[s], d.kv[s]. Returns a status."""
+    st = accelerations(pm, inp.u_M, inp.bus_wrench, inp.dist[RK4_SAMPLE[s]], inp.bus_held, inp.a_bus[RK4_SAMPLE[s]], d)
+    if st != ST_OK:
+        return st
+    for k in range(d.qdot.shape[0]):
+        d.kq[s, k] = d.qdot[k]
+    for k in range(d.aI.shape[0]):
+        d.kv[s, k] = d.aI[k]
+    return ST_OK
+
+
+@njit(borrow=True)
+def rk4_end(pm, q, vI, inp, dt, d):
+    """The step's end from the four slopes (into q, vI), closed by Newton, and the full evaluation
+    there with inp and its end-of-step rows: what the sensors read, and a fresh stage 0 for the
+    next step. Returns (status, residual, sigma_min)."""
     for k in range(q.shape[0]):
         q[k] = d.q0[k] + dt / 6.0 * (d.kq[0, k] + 2 * d.kq[1, k] + 2 * d.kq[2, k] + d.kq[3, k])
-    normalize_quaternions(kd, q)
+    normalize_quaternions(pm.kd, q)
     for k in range(vI.shape[0]):
         vI[k] = d.v0[k] + dt / 6.0 * (d.kv[0, k] + 2 * d.kv[1, k] + 2 * d.kv[2, k] + d.kv[3, k])
     return rhs_kernel(pm, q, vI, inp.u_M, inp.bus_wrench, inp.dist[2], inp.bus_held, inp.a_bus[2], d)
+
+
+@njit(borrow=True)
+def rk4_kernel(pm, q, vI, inp, dt, d):
+    """One RK4 step of length dt with the inputs inp (PlantInputs: u_M and the bus wrench held,
+    the disturbance sampled at the stage times): rk4_begin, the four stages' slopes, rk4_end.
+    Updates q and vI in place; returns (status, residual, sigma_min) of the end point.
+
+    Coordinate partitioning with projection: the stages are evaluated at the predicted
+    configuration as it is, and the end point is closed by Newton (rk4_stage, rk4_end)."""
+    st, res, sig = rk4_begin(pm, q, vI, d)
+    if st != ST_OK:
+        return st, res, sig
+    for s in range(4):
+        if s > 0:
+            st, res, sig = rk4_stage(pm, s, dt, d)
+            if st != ST_OK:
+                return st, res, sig
+        st = rk4_slope(pm, s, inp, d)
+        if st != ST_OK:
+            return st, 0.0, 0.0
+    return rk4_end(pm, q, vI, inp, dt, d)
 
 
 @njit(borrow=True)

@@ -38,6 +38,28 @@ class Scenario:
     ft_noise: float = 0.0                        # std of the F/T readings' noise, N m and N
     encoder_noise: float = 0.0                   # std of the encoders' noise, rad and rad/s
     noise_seed: int = 0
+    # The simulation's hypotheses (HYPOTHESES below says what each setting means;
+    # docs/control-design.md, "Which simulation gives Table III"): the defaults are this project's.
+    bus: str = "free"
+    bus_gain: float = 1.0
+    disturbance_on: str = "bus"
+    disturbance_stable: bool = True
+    model_error: str = "all"
+    ft_reading: str = "held"
+    timing: str = "zoh"
+    dft_inertia: str = "reduced"
+
+    def check(self):
+        """self, or a ValueError naming the field with a value outside its choices."""
+        for name, (choices, _) in HYPOTHESES.items():
+            value = getattr(self, name)
+            if isinstance(choices, tuple) and value not in choices:
+                raise ValueError(f"{name}: {value!r} is not one of {', '.join(map(str, choices))}")
+        if not (self.bus_gain > 0):
+            raise ValueError(f"bus_gain: must be positive, got {self.bus_gain}")
+        if not isinstance(self.disturbance_stable, (bool, np.bool_)):
+            raise ValueError(f"disturbance_stable: expected true or false, got {self.disturbance_stable!r}")
+        return self
 
     def sensor_noise(self, model, n):
         """The sensor noise of steps 0..n (sprbm_sim.sensors.SensorNoise), zeros when off."""
@@ -57,7 +79,43 @@ class Scenario:
                    duration=duration, dt=dt, stages=stages, **kw)
 
     def disturbance(self, t):
-        """d_b on the bus, [force; torque] in the bus frame."""
-        f = self.disturbance_force * np.sin(np.pi * t)
-        n = self.disturbance_torque * np.sin(2 * np.pi * t)
+        """d_b on the bus, [force; torque] in the bus frame (Section V), at the time(s) t; zero where
+        disturbance_on is not "bus", and in the stable stage unless disturbance_stable."""
+        t = np.asarray(t, dtype=float)
+        on = self.disturbance_on == "bus"
+        if not self.disturbance_stable:
+            on = on & (t <= self.t_track)
+        f = self.disturbance_force * np.sin(np.pi * t) * on
+        n = self.disturbance_torque * np.sin(2 * np.pi * t) * on
         return np.array([f, f, f, n, n, n])
+
+    def joint_disturbance(self, t, n_joints):
+        """The disturbance torque on each independent joint (disturbance_on "joints"): the paper's
+        torque amplitude times sin(2 pi t), (n_joints,) per time; zero otherwise."""
+        t = np.asarray(t, dtype=float)
+        on = self.disturbance_on == "joints"
+        if not self.disturbance_stable:
+            on = on & (t <= self.t_track)
+        d = self.disturbance_torque * np.sin(2 * np.pi * t) * on
+        return np.multiply.outer(d, np.ones(n_joints)) if d.ndim else np.full(n_joints, float(d))
+
+
+# The simulation's hypotheses: field -> (its settings: a tuple of choices, or a type; what it
+# means). The experiment's options (--bus, --ft-reading, ...) and the studies' axes are made from
+# this table; the first choice, or the dataclass's default, is this project's simulation.
+HYPOTHESES = dict(
+    bus=(("free", "held"), "the bus under Eq. (45) (free), or on its desired motion exactly (held: an ideal bus law)"),
+    bus_gain=(float, "Eq. (45)'s gains K_b1, K_b2 times this (> 1: a stiffer bus law)"),
+    disturbance_on=(("bus", "joints", "none"), "where the disturbance acts: on the bus (Section V), on each "
+                    "independent joint (the torque amplitude), nowhere"),
+    disturbance_stable=(bool, "the disturbance also in the stable stage (after the tracking stage)"),
+    model_error=(("all", "links", "none"), "the controllers' model error (mass ratio, scatter) on all bodies, on "
+                 "the links only (the bus exact), or none"),
+    ft_reading=(("held", "consistent"), "the F/T sensors read with the last step's torques (held), or with this "
+                "step's (consistent: the algebraic loop solved at each step)"),
+    timing=(("zoh", "continuous"), "the controller once a step, its torques held (zoh), or at every RK4 stage "
+            "(continuous)"),
+    dft_inertia=(("reduced", "tree", "free", "flexion"), "the printed DFT's M_theta10,ii: Eq. (47)'s at the "
+                 "measured state (reduced), the open tree's diagonal (tree), the free-floating joint inertia "
+                 "(free), a constant taken at flexion (flexion)"),
+)

@@ -9,7 +9,7 @@ import time
 
 import numpy as np
 
-from .spec import FAILED, PARAMS, load_spec
+from .spec import FAILED, FLAGS, PARAMS, WORDS, load_spec
 
 _SPECS = {}          # per worker process: the spec, its model and its desired motions, by digest
 
@@ -54,7 +54,7 @@ RESULTS = ("tracking_angle_err", "tracking_rate_err", "stable_angle_err", "stabl
 
 def scenario_of(spec, params, draws):
     """The run's Scenario (sprbm_sim.scenario) from its parameters and draws."""
-    from sprbm_sim.scenario import Scenario
+    from sprbm_sim.scenario import HYPOTHESES, Scenario
     base = Scenario()
     return Scenario.of_stages(spec.stages, dt=params["dt"], duration=params["duration"],
                               mass_ratio=params["mass_ratio"], body_scale=draws["body_scale"],
@@ -62,7 +62,8 @@ def scenario_of(spec, params, draws):
                               ft_noise=params["ft_noise"], encoder_noise=params["encoder_noise"],
                               noise_seed=draws["noise_seed"],
                               disturbance_force=base.disturbance_force * params["disturbance"],
-                              disturbance_torque=base.disturbance_torque * params["disturbance"])
+                              disturbance_torque=base.disturbance_torque * params["disturbance"],
+                              **{h: params[h] for h in HYPOTHESES})
 
 
 def key_str(key):
@@ -125,7 +126,8 @@ def schema(spec):
     import pyarrow as pa
     f64, lst = pa.float64(), pa.list_(pa.float64())
     fields = [("key", pa.string()), ("controller", pa.string()), ("point", pa.int64()), ("draw", pa.int64())]
-    fields += [(p, pa.string() if p == FAILED else f64) for p in spec.param_names()]
+    fields += [(p, pa.string() if p == FAILED or p in WORDS else pa.bool_() if p in FLAGS else f64)
+               for p in spec.param_names()]
     fields += [(k, f64) for k in RESULTS]
     fields += [("diverged", pa.bool_()), ("diverged_at", f64), ("failure", pa.string()), ("steps", pa.int64()),
                ("controller_step_us", f64), ("body_scales", lst), ("com_offsets", lst), ("initial_offsets", lst),

@@ -44,6 +44,29 @@ PARAMS = {
 }
 DEFAULTS = dict(dt=1e-3, duration=None, mass_ratio=5 / 6, body_scatter=0.0, com_offset=0.0, initial_offset=0.0,
                 ft_noise=0.0, encoder_noise=0.0, disturbance=1.0)
+
+
+def _hypotheses():
+    """The simulation's hypotheses as parameters too (sprbm_sim.scenario.HYPOTHESES): {name:
+    (check, what it is, help)} and {name: default}; a choice of words, true/false, or a positive
+    number, their defaults this project's simulation."""
+    from sprbm_sim.scenario import HYPOTHESES, Scenario
+    params = {}
+    for name, (kind, what) in HYPOTHESES.items():
+        if kind is bool:
+            params[name] = (lambda x: isinstance(x, bool), "true or false", what)
+        elif kind is float:
+            params[name] = (*_pos, what)
+        else:
+            params[name] = (lambda x, kind=kind: x in kind, "one of " + ", ".join(kind), what)
+    return params, {name: getattr(Scenario(), name) for name in HYPOTHESES}
+
+
+PARAMS.update(_hypotheses()[0])
+DEFAULTS.update(_hypotheses()[1])
+# the parameters whose values are not numbers (the dataset's string and bool columns)
+WORDS = {n for n, v in DEFAULTS.items() if isinstance(v, str)}
+FLAGS = {n for n, v in DEFAULTS.items() if isinstance(v, bool)}
 TOP_KEYS = ("name", "controllers", "seed", "runs", "scenario", "axes", "config", "gains")
 DISTRIBUTIONS = ("uniform", "loguniform", "choice")
 FAILED = "failed_motors"
@@ -186,6 +209,10 @@ def _check_value(name, where, x, model):
             raise SpecError(f"{where}: {str(exc).split(': ', 1)[-1]}") from None
         return v
     check, what = PARAMS[name][0], PARAMS[name][1]
+    if name in WORDS or name in FLAGS:
+        if not check(x):
+            raise SpecError(f"{where}: expected {what}, got {x!r}")
+        return x
     v = _number(where, x)
     if not check(v):
         raise SpecError(f"{where}: expected {what}, got {x!r}")

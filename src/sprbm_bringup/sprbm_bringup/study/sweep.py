@@ -76,11 +76,11 @@ def read_rows(folder):
 
 
 def montecarlo_spec(controllers, runs, seed, low, high, dt, duration, stages, body_scatter=0.0, com_offset=0.0,
-                    initial_offset=0.0, ft_noise=0.0, encoder_noise=0.0, config=None):
+                    initial_offset=0.0, ft_noise=0.0, encoder_noise=0.0, config=None, hypotheses=None):
     """The Monte Carlo of Figs. 16-17 as a spec: the diss-rate drawn U(low, high) per run, the
-    other perturbation switches fixed."""
+    other perturbation switches and the simulation's hypotheses ({name: setting}) fixed."""
     sc = dict(stages=list(stages), dt=dt, body_scatter=body_scatter, com_offset=com_offset,
-              initial_offset=initial_offset, ft_noise=ft_noise, encoder_noise=encoder_noise)
+              initial_offset=initial_offset, ft_noise=ft_noise, encoder_noise=encoder_noise, **(hypotheses or {}))
     if duration is not None:
         sc["duration"] = duration
     doc = dict(name="montecarlo", controllers=list(controllers), seed=int(seed), runs=int(runs), scenario=sc,

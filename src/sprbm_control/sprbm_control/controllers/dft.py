@@ -182,18 +182,40 @@ class DecentralizedController(DistributedController):
         return dft_step, self.data
 
 
+# the printed DFT's readings of M_theta10,ii (Scenario.dft_inertia)
+INERTIA = {"reduced": 0, "tree": 1, "free": 2, "flexion": 3}
+
+
 @njit
-def dft_coupled_kernel(kd, support, ind, dep, q, v, d, a_cmd, whole, out):
+def dft_coupled_kernel(kd, support, ind, dep, q, v, d, a_cmd, whole, inertia, M_const, out):
     """``dft-paper``: u_i = M_theta10,ii (commanded acceleration)_i + F*_t,theta1,i at the
     measured state, F*_i being F_t,theta1's i-th entry at the speeds of joint i alone
-    (v = G e_i q_i); ``whole``: F*_i = F_t,theta1,i (``dft-paper-whole``). Returns a status."""
+    (v = G e_i q_i); ``whole``: F*_i = F_t,theta1,i (``dft-paper-whole``). M_theta10,ii by the
+    reading `inertia` (INERTIA): the diagonal of Eq. (47)'s reduced model at the state, the open
+    tree's mass matrix's diagonal at the state, the free-floating robot's joint inertia
+    Mr_II - Mr_Ib Mr_bb^-1 Mr_bI's diagonal, or M_const (taken at flexion). Returns a status."""
     st = reduced_terms_kernel(kd, support, ind, dep, q, v, d)
     if st != 0:
         return st
     n = out.shape[0]
     M_ii = np.empty(n)
-    for i in range(n):
-        M_ii[i] = d.Mr[6 + i, 6 + i]
+    if inertia == 1:
+        for i in range(n):
+            M_ii[i] = d.M[ind[6 + i], ind[6 + i]]
+    elif inertia == 2:
+        Mbb = d.Mr[:6, :6].copy()
+        for i in range(n):
+            x = np.linalg.solve(Mbb, d.Mr[:6, 6 + i].copy())
+            acc = d.Mr[6 + i, 6 + i]
+            for r in range(6):
+                acc -= d.Mr[6 + i, r] * x[r]
+            M_ii[i] = acc
+    elif inertia == 3:
+        for i in range(n):
+            M_ii[i] = M_const[i]
+    else:
+        for i in range(n):
+            M_ii[i] = d.Mr[6 + i, 6 + i]
     if whole:
         for i in range(n):
             out[i] = M_ii[i] * a_cmd[i] + d.F[6 + i]
@@ -217,6 +239,8 @@ class DFTPaperData(NamedTuple):
     e: JointErrors
     gains: np.ndarray           # (nj, 7) laws.gain_table
     whole: bool                 # F*_i the whole i-th entry of F_t (dft-paper-whole)
+    inertia: int                # the reading of M_theta10,ii (INERTIA)
+    M_const: np.ndarray         # (nj,) M_theta10,ii at flexion (inertia "flexion")
 
 
 @njit
@@ -225,7 +249,8 @@ def dft_paper_step(d, inp, out):
     dynamics fail, which the loop stops on)."""
     finite_time_command(d.e, d.gains, inp)
     pm = d.pm
-    if dft_coupled_kernel(pm.kd, pm.support, pm.ind, pm.dep, inp.q, inp.v, d.ws, d.e.a_cmd, d.whole, out.u_I) != 0:
+    if dft_coupled_kernel(pm.kd, pm.support, pm.ind, pm.dep, inp.q, inp.v, d.ws, d.e.a_cmd, d.whole, d.inertia,
+                          d.M_const, out.u_I) != 0:
         out.u_I[:] = np.nan
 
 
@@ -248,7 +273,20 @@ class PaperDFT(KernelController):
         super().__init__(model_nominal, failed_motors)
         self.g = ft_gains or self.default_gains()
         data = Data(model_nominal)
-        self.data = DFTPaperData(data.pm, data.ws, joint_errors(model_nominal), gain_table(self.g), bool(self.whole))
+        nj = len(data.layout.joint_q)
+        self.data = DFTPaperData(data.pm, data.ws, joint_errors(model_nominal), gain_table(self.g), bool(self.whole),
+                                 INERTIA["reduced"], np.zeros(nj))
+
+    def configure(self, trajectory):
+        """The scenario's reading of M_theta10,ii (Scenario.dft_inertia; "flexion": the reduced
+        model's diagonal at the desired start, the flexion state, taken once)."""
+        reading = getattr(trajectory.sc, "dft_inertia", "reduced")
+        M_const = self.data.M_const
+        if reading == "flexion":
+            Mr = ReducedModel(self.model).terms(trajectory.q[0], np.zeros(self.model.nv))[0]
+            M_const = np.ascontiguousarray(np.diag(Mr)[6:])
+        self.data = self.data._replace(inertia=INERTIA[reading], M_const=M_const)
+        return self
 
     @staticmethod
     def default_gains():

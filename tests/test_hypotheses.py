@@ -130,3 +130,44 @@ def test_the_options_reach_the_scenario(tmp_path, capsys):
                        "--bus-gain", "2"]) == 0
     sc = json.loads((out / "results.json").read_text())["rft"]["hypotheses"]
     assert (sc["bus"], sc["ft_reading"], sc["disturbance_stable"], sc["bus_gain"]) == ("held", "consistent", False, 2.0)
+
+
+def _m(err=None, diverged=None):
+    return dict(tracking_angle_err=err if err is not None else float("nan"), stable_angle_err=float("nan"),
+                diverged_at=diverged)
+
+
+def test_closeness_counts_divergences_first_and_a_set_takes_the_default_run_where_it_does_not_apply():
+    from sprbm_bringup import reconcile
+    from sprbm_bringup.report import PAPER_TABLE_III
+    paper = {f: PAPER_TABLE_III[f.lower()][0] for f in reconcile.PAPER_TABLE_III_FAMILIES}
+    default = dict(CFT=_m(paper["CFT"] * 2), DFT=_m(diverged=0.007), RPD=_m(paper["RPD"] / 3),
+                   RFT=_m(diverged=2.1))
+    bus = dict(CFT=_m(paper["CFT"] * 2), RPD=_m(paper["RPD"] / 3), RFT=_m(paper["RFT"] * 1.5))
+    dft_only = dict(DFT=_m(paper["DFT"] * 5))
+    c = reconcile.closeness(default, default)
+    assert c.diverged == ("DFT", "RFT") and c.factor == pytest.approx(3.0) and c.worst == "RPD"
+    c = reconcile.closeness(bus, default)            # DFT from the default's run: still diverged
+    assert c.diverged == ("DFT",) and c.factor == pytest.approx(3.0)
+    c = reconcile.closeness(dft_only, default)       # the others from the default's runs
+    assert c.diverged == ("RFT",) and c.factor == pytest.approx(5.0) and c.worst == "DFT"
+    label, c = reconcile.best({"default": default, "bus": bus, "dft": dft_only})
+    assert label == "bus"                            # one divergence beats two; then the factor
+    assert reconcile.order(bus, default) == ("CFT < RPD < RFT; DFT diverges", False)   # RFT 1.5x: above RPD / 3
+    assert "diverges at 0.007 s" in "\n".join(reconcile.table({"default": default}))
+
+
+def test_the_reconcile_command_writes_the_table_with_the_default_and_the_sets_asked_for(tmp_path, capsys):
+    import json
+    out = tmp_path / "r"
+    assert experiment(["reconcile", "--out", str(out), "--duration", "0.02", "--set", "bus held"]) == 0
+    rows = json.loads((out / "reconcile.json").read_text())
+    assert list(rows) == ["default", "bus held"]
+    assert set(rows["default"]) == {"CFT", "DFT", "RPD", "RFT"}
+    assert rows["bus held"]["RFT"]["hypotheses"]["bus"] == "held"
+    text = (out / "report.md").read_text()
+    assert "| bus held | bus held |" in text and "Closest: **" in text
+    with pytest.raises(SystemExit):
+        experiment(["reconcile", "--out", str(tmp_path / "x"), "--set"])
+    assert experiment(["reconcile", "--out", str(tmp_path / "y"), "--set", "bus on the moon"]) == 2
+    assert "unknown 'bus on the moon'" in capsys.readouterr().err

@@ -72,7 +72,8 @@ def add_hypotheses(parser):
     for name, (kind, what) in HYPOTHESES.items():
         flag, default = "--" + name.replace("_", "-"), getattr(base, name)
         if kind is bool:
-            g.add_argument(flag, action=argparse.BooleanOptionalAction, default=default, help=what)
+            g.add_argument(flag, action=argparse.BooleanOptionalAction, default=default,
+                           help=what + f" (default {'on' if default else 'off'})")
         elif kind is float:
             g.add_argument(flag, type=float, default=default, help=what + f" (default {default:g})")
         else:
@@ -178,16 +179,12 @@ def _reconciliation(model, sc, results, out, sets=None):
     results["reconciliation"] = rows
     with open(os.path.join(out, "reconcile.json"), "w") as fh:
         json.dump(rows, fh, indent=2)
-    label, f = reconcile.best(rows)
-    verdict = (f"Closest: **{label}**, every printed controller within a factor {f:.2g} of the paper's tracking error."
-               if label and math.isfinite(f) else
-               "No set runs all four printed controllers through the scenario.")
     return ["", "## Which simulation gives Table III", "",
             "The printed controllers under each simulation hypothesis (`--bus`, `--ft-reading`, ...; "
             "docs/control-design.md): tracking / stable angle error, rad, each with its ratio to the paper's; "
-            "factor: the worst tracking-angle error's factor from the paper's over the four (a set that "
-            "does not touch a controller takes its default run).", "",
-            *reconcile.table(rows, sets), "", verdict]
+            "factor: the worst tracking-angle error's factor from the paper's among the controllers that run, "
+            "and those that diverge (a set that does not touch a controller takes its default run).", "",
+            *reconcile.table(rows, sets), "", *reconcile.verdict(rows)]
 
 
 def cmd_reconcile(args):
@@ -422,6 +419,8 @@ def main(argv=None):
     from .study import cli as study_cli
     study_cli.add_parsers(sub)
     args = ap.parse_args(argv)
+    if hasattr(sys.stdout, "reconfigure"):      # progress lines as they come, also into a log file
+        sys.stdout.reconfigure(line_buffering=True)
     from sprbm_sim import ModelError
     try:
         if args.cmd in study_cli.COMMANDS:

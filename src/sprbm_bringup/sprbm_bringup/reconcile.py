@@ -3,20 +3,21 @@ the paper's four printed controllers under each simulation hypothesis (sprbm_sim
 HYPOTHESES) alone and in the combinations that matter, each run's Table III figures beside the
 paper's, and the set that comes closest for all four.
 
-Closeness of a set: the factor by which its worst tracking-angle error misses the paper's,
-max over the four controllers of max(ours / paper, paper / ours); a controller that diverges
-makes the set's factor infinite (its errors are not tracking figures: the table gives when it
-diverged instead)."""
+Closeness of a set: how many of the four diverge (a diverged run's errors are not tracking
+figures: the table gives when it diverged instead), then the factor by which the worst of the
+others' tracking-angle errors misses the paper's, max(ours / paper, paper / ours)."""
 from __future__ import annotations
 
 import math
 import time
 from dataclasses import replace
+from typing import NamedTuple
 
 # each hypothesis alone, then the combinations that matter (docs/control-design.md says why)
 SETS = (
     ("default", {}),
     ("bus held", dict(bus="held")),
+    ("bus law x2", dict(bus_gain=2.0)),
     ("bus law x4", dict(bus_gain=4.0)),
     ("bus law x16", dict(bus_gain=16.0)),
     ("F/T consistent", dict(ft_reading="consistent")),
@@ -31,6 +32,10 @@ SETS = (
     ("DFT M_ii: at flexion", dict(dft_inertia="flexion")),
     ("F/T consistent, continuous", dict(ft_reading="consistent", timing="continuous")),
     ("bus held, F/T consistent", dict(bus="held", ft_reading="consistent")),
+    # the control period is the scenario's, not a hypothesis: the printed DFT runs only below 0.15 ms
+    ("bus law x4, 10 kHz", dict(bus_gain=4.0, dt=1e-4)),
+    ("bus held, 10 kHz", dict(bus="held", dt=1e-4)),
+    ("bus law x4, 10 kHz, DFT M_ii: tree", dict(bus_gain=4.0, dt=1e-4, dft_inertia="tree")),
 )
 # the settings that only one controller family reads (the others' runs would repeat the default)
 ONLY = {"dft_inertia": "DFT"}
@@ -45,8 +50,9 @@ def printed_controllers():
 
 
 def applies(family, settings):
-    """Whether a set changes anything for a controller of `family`."""
-    return all(ONLY.get(h, family) == family for h in settings)
+    """Whether a set changes anything for a controller of `family` (a setting in ONLY changes
+    only its family's)."""
+    return not settings or any(ONLY.get(h, family) == family for h in settings)
 
 
 def run_set(model, sc, settings, controllers, progress=print):
@@ -72,18 +78,33 @@ def factor(ours, paper):
     return max(ours / paper, paper / ours)
 
 
+class Closeness(NamedTuple):
+    diverged: tuple             # the families that diverge
+    factor: float               # the worst factor of the others (1 when none runs)
+    worst: str                  # ... its family ("" when none runs)
+
+    def text(self):
+        f = f"{self.factor:.2g} ({self.worst})" if self.worst else ""
+        d = ", ".join(self.diverged) + (" diverges" if len(self.diverged) == 1 else " diverge") if self.diverged else ""
+        return "; ".join(x for x in (f, d) if x) or "—"
+
+
 def closeness(row, default_row):
-    """The set's factor (module docstring), a family it does not apply to taking the default's
+    """The set's Closeness (module docstring), a family it does not apply to taking the default's
     run; None where a family has no run at all."""
     from .report import PAPER_TABLE_III
-    worst = 1.0
+    diverged, worst, fam_w = [], 1.0, ""
     for fam in PAPER_TABLE_III_FAMILIES:
         m = row.get(fam, default_row.get(fam))
         if m is None:
             return None
-        f = math.inf if m["diverged_at"] is not None else factor(m["tracking_angle_err"], PAPER_TABLE_III[fam.lower()][0])
-        worst = max(worst, f)
-    return worst
+        if m["diverged_at"] is not None:
+            diverged.append(fam)
+            continue
+        f = factor(m["tracking_angle_err"], PAPER_TABLE_III[fam.lower()][0])
+        if f > worst or not fam_w:
+            worst, fam_w = max(worst, f), fam
+    return Closeness(tuple(diverged), worst, fam_w)
 
 
 PAPER_TABLE_III_FAMILIES = ("CFT", "DFT", "RPD", "RFT")
@@ -103,7 +124,7 @@ def _cell(m, paper):
     if m is None:
         return "(as default)"
     if m["diverged_at"] is not None:
-        return f"diverges at {m['diverged_at']:.2f} s"
+        return f"diverges at {m['diverged_at']:.3g} s"
     track, stable = m["tracking_angle_err"], m["stable_angle_err"]
     return (f"{track:.2e} ({track / paper[0]:.2g}×) / {stable:.2e} ({stable / paper[2]:.2g}×)"
             if math.isfinite(stable) else f"{track:.2e} ({track / paper[0]:.2g}×)")
@@ -123,16 +144,58 @@ def table(rows, sets=SETS):
         f = closeness(row, default)
         settings = ", ".join(f"{k} {v}" for k, v in labels.get(label, {}).items()) or "—"
         cells = [_cell(row.get(fam), PAPER_TABLE_III[fam.lower()]) for fam in PAPER_TABLE_III_FAMILIES]
-        out.append(f"| {label} | {settings} | " + " | ".join(cells) + f" | {'—' if f is None else 'diverges' if math.isinf(f) else format(f, '.2g')} |")
+        out.append(f"| {label} | {settings} | " + " | ".join(cells) + f" | {'—' if f is None else f.text()} |")
     return out
 
 
 def best(rows):
-    """(label, factor) of the closest set, or (None, inf) when every set has a divergence."""
+    """(label, Closeness) of the closest set: the fewest divergences, then the smallest factor;
+    (None, None) when no set has a run of every family."""
     default = rows.get("default", {})
     scored = [(closeness(r, default), label) for label, r in rows.items()]
-    scored = [(f, label) for f, label in scored if f is not None]
+    scored = [(c, label) for c, label in scored if c is not None]
     if not scored:
-        return None, math.inf
-    f, label = min(scored)
-    return label, f
+        return None, None
+    c, label = min(scored, key=lambda x: (len(x[0].diverged), x[0].factor))
+    return label, c
+
+
+def order(row, default_row):
+    """Table III's order on a set (tracking angle error; the diverged runs named after it) and
+    whether the paper's CFT < RFT < RPD < DFT holds (a diverged run counting as the largest)."""
+    err = {}
+    for fam in PAPER_TABLE_III_FAMILIES:
+        m = row.get(fam, default_row.get(fam))
+        err[fam] = math.inf if m is None or m["diverged_at"] is not None else m["tracking_angle_err"]
+    holds = err["CFT"] < err["RFT"] < err["RPD"] < err["DFT"]
+    ran = sorted((f for f in err if math.isfinite(err[f])), key=lambda f: err[f])
+    gone = [f for f in PAPER_TABLE_III_FAMILIES if not math.isfinite(err[f])]
+    text = " < ".join(ran) + ("; " if ran and gone else "") + (
+        f"{', '.join(gone)} {'diverges' if len(gone) == 1 else 'diverge'}" if gone else "")
+    return text, holds
+
+
+def timing_order(row, default_row):
+    """Table IV's order on a set: the controller's median time per step, µs, largest first."""
+    tm = {f: row.get(f, default_row.get(f))["controller_step_median_us"] for f in PAPER_TABLE_III_FAMILIES}
+    return " > ".join(f"{f} {tm[f]:.3g}" for f in sorted(tm, key=lambda f: -tm[f]))
+
+
+def verdict(rows):
+    """The reconciliation's conclusion (markdown lines): the closest set, how close, and the
+    paper's orderings under it and under the default."""
+    label, c = best(rows)
+    if label is None:
+        return ["No set has a run of every printed controller."]
+    default = rows.get("default", {})
+    runs = ("every printed controller runs the whole scenario" if not c.diverged else
+            f"{', '.join(c.diverged)} {'diverges' if len(c.diverged) == 1 else 'diverge'} under it")
+    out = [f"Closest: **{label}**: {runs}; the worst tracking-angle error misses the paper's by a factor "
+           f"{c.factor:.3g} ({c.worst})."]
+    for name in dict.fromkeys(("default", label)):
+        o, holds = order(rows[name], default)
+        out.append(f"- {name}: Table III's order CFT < RFT < RPD < DFT {'holds' if holds else 'does not hold'} "
+                   f"(here {o}); Table IV's CFT > RFT > RPD > DFT, by the median controller time per step in "
+                   f"µs: {timing_order(rows[name], default)} (the printed RFT and RPD run in Python, the others "
+                   "compiled).")
+    return out

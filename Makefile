@@ -32,7 +32,8 @@ $(VENV)/.pkgs: $(VENV)/.deps src/sprbm_sim/setup.py src/sprbm_control/setup.py s
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e src/sprbm_sim -e src/sprbm_control -e src/sprbm_bringup
 	@touch $@
 
-$(VENV)/.interfaces: $(VENV)/.deps $(wildcard src/sprbm_interfaces/msg/*.msg) src/sprbm_interfaces/CMakeLists.txt
+$(VENV)/.interfaces: $(VENV)/.deps $(wildcard src/sprbm_interfaces/msg/*.msg) src/sprbm_interfaces/CMakeLists.txt \
+		$(wildcard tools/vendor/tf2_msgs/msg/*.msg) tools/build_interfaces.sh
 	bash tools/build_interfaces.sh
 	@touch $@
 

@@ -1,17 +1,25 @@
 #!/usr/bin/env bash
-# Build src/sprbm_interfaces with plain cmake against the ROS 2 wheels in the venv (no colcon,
-# no apt): generated libraries land in .venv/lib, the Python package in site-packages.
+# Build src/sprbm_interfaces (and tools/vendor/tf2_msgs where the wheels have no tf2_msgs) with
+# plain cmake against the ROS 2 wheels in the venv (no colcon, no apt): generated libraries land
+# in .venv/lib, the Python packages in site-packages.
 set -euo pipefail
 top=$(cd "$(dirname "$0")/.." && pwd)
 venv="$top/.venv"
-build="$top/build/sprbm_interfaces"
 source "$top/tools/wheels_env.sh"
-mkdir -p "$build"
-cmake -S "$top/src/sprbm_interfaces" -B "$build" \
-  -DCMAKE_PREFIX_PATH="$venv" -DCMAKE_INSTALL_PREFIX="$venv" \
-  -DPython3_EXECUTABLE="$py" -DBUILD_TESTING=OFF \
-  -DCMAKE_PROJECT_INCLUDE="$strip_includes" \
-  -DCMAKE_BUILD_TYPE=Release > "$build/configure.log" 2>&1 || { tail -30 "$build/configure.log"; exit 1; }
-cmake --build "$build" -j 2 > "$build/build.log" 2>&1 || { tail -30 "$build/build.log"; exit 1; }
-cmake --install "$build" > "$build/install.log" 2>&1 || { tail -30 "$build/install.log"; exit 1; }
-echo "sprbm_interfaces built into $venv"
+build_pkg() {   # name source-folder
+  local build="$top/build/$1"
+  mkdir -p "$build"
+  cmake -S "$2" -B "$build" \
+    -DCMAKE_PREFIX_PATH="$venv" -DCMAKE_INSTALL_PREFIX="$venv" \
+    -DPython3_EXECUTABLE="$py" -DBUILD_TESTING=OFF \
+    -DCMAKE_PROJECT_INCLUDE="$strip_includes" \
+    -DCMAKE_BUILD_TYPE=Release > "$build/configure.log" 2>&1 || { tail -30 "$build/configure.log"; exit 1; }
+  cmake --build "$build" -j 2 > "$build/build.log" 2>&1 || { tail -30 "$build/build.log"; exit 1; }
+  cmake --install "$build" > "$build/install.log" 2>&1 || { tail -30 "$build/install.log"; exit 1; }
+  echo "$1 built into $venv"
+}
+if ! "$py" -c "import tf2_msgs.msg" 2>/dev/null || [ -f "$venv/share/tf2_msgs/vendored-by-sprbm" ]; then
+  build_pkg tf2_msgs "$top/tools/vendor/tf2_msgs"
+  touch "$venv/share/tf2_msgs/vendored-by-sprbm"
+fi
+build_pkg sprbm_interfaces "$top/src/sprbm_interfaces"

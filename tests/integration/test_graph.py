@@ -15,7 +15,7 @@ from sprbm_sim import topics as T
 
 BIN = os.path.dirname(sys.executable)
 SCRIPT = os.path.join(os.path.dirname(__file__), "..", "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")
-PER_STEP = [T.CLOCK, T.MECHANISM, T.BUS_STATE, T.BUS_WRENCH, T.MOTOR_TORQUES] + \
+PER_STEP = [T.CLOCK, T.MECHANISM, T.BUS_STATE, T.BUS_WRENCH, T.MOTOR_TORQUES, T.JOINT_STATES, T.TF] + \
     [T.sensors(j) for j in ("1", "11", "21", "31", "12B")] + \
     [T.inbound("11"), T.inbound("12B"), T.outbound("bus"), T.outbound("11"), T.forward("1"), T.forward("12B")]
 
@@ -182,6 +182,7 @@ def test_start_graph_multiprocess_with_bag(ros_domain, tmp_path, offline_half_se
     for topic in PER_STEP:
         assert len(msgs[topic]) == 201, topic                  # steps 0..200, one message each
     assert len(msgs[T.MARKERS]) == 11                       # 50 Hz of simulated time: every 20th step
+    _robot_state_matches_the_mechanism(msgs, k=120)
     assert sorted(m.joint for m in msgs[T.PARAMS]) == sorted(["1", "11", "21", "31", "12B", "bus"])
     steps = [int(m.step) for m in msgs[T.MOTOR_TORQUES]]
     assert steps == list(range(201))
@@ -190,6 +191,29 @@ def test_start_graph_multiprocess_with_bag(ros_domain, tmp_path, offline_half_se
     # every process stopped
     out = subprocess.run(["pgrep", "-f", f"bag_path:={bag}"], capture_output=True, text=True)
     assert out.stdout.strip() == ""
+
+
+def _robot_state_matches_the_mechanism(msgs, k):
+    """The bag's robot for ROS 2's tools: one /joint_states and one /tf a step, the URDF and the
+    cut frames once; /tf at step k composes to the body poses of the mechanism state (1e-12)."""
+    import sprbm_sim as ss
+    from sprbm_sim.spatial import quat_to_rot
+    from sprbm_sim.urdf import joint_state_names, to_urdf
+    model = ss.load_model()
+    assert len(msgs[T.ROBOT_DESCRIPTION]) == 1 and msgs[T.ROBOT_DESCRIPTION][0].data == to_urdf(model)
+    assert len(msgs[T.TF_STATIC]) == 1
+    js = msgs[T.JOINT_STATES][k]
+    assert list(js.name) == joint_state_names(model) and len(js.velocity) == len(js.name)
+    q = np.array(msgs[T.MECHANISM][k].q)
+    assert msgs[T.TF][k].transforms[0].header.stamp == msgs[T.MECHANISM][k].header.stamp
+    pose = {"world": (np.eye(3), np.zeros(3))}
+    for ts in list(msgs[T.TF][k].transforms) + list(msgs[T.TF_STATIC][0].transforms):
+        R0, p0 = pose[ts.header.frame_id]
+        t, r = ts.transform.translation, ts.transform.rotation
+        pose[ts.child_frame_id] = (R0 @ quat_to_rot([r.w, r.x, r.y, r.z]), p0 + R0 @ [t.x, t.y, t.z])
+    R, p, _ = ss.kinematics(model, q)
+    for i, name in enumerate(model.body_names):
+        assert np.abs(pose[name][0] - R[i]).max() < 1e-12 and np.abs(pose[name][1] - p[i]).max() < 1e-12, name
 
 
 @pytest.mark.parametrize("law, dt, duration", [("rpd", 1e-3, 0.2),

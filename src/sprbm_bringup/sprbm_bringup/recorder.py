@@ -73,7 +73,7 @@ class RecorderNode(Node):
         topics = T.all_topics(ss.load_model(model_file or None))
         for topic, tname in topics + [(T.FAILED_MOTORS, "std_msgs/msg/String"), (T.READY, "std_msgs/msg/String")]:
             self.conns[topic] = self.writer.add_connection(topic, tname, typestore=self.ts)
-            qos = LATCHED_QOS if topic in (T.FAILED_MOTORS, T.READY, T.PARAMS) else RECORD_QOS
+            qos = LATCHED_QOS if topic in T.LATCHED else RECORD_QOS
             sub = subscription(self, msg_class(tname), topic, lambda data, topic=topic: self._on(topic, data), qos,
                                raw=True)
             self.all_subs.append(sub)

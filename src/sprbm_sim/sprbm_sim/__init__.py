@@ -4,7 +4,7 @@ ROS-free: nothing here imports rclpy (the simulator node lives in sprbm_sim.node
 """
 from .api import (Articulated, G_thetaI, Run, articulated_dynamics, bias_force, body_velocities,
                   closure_jacobian, closure_rank, closure_residual, independent_map,
-                  independent_values, joint_angle, joint_rate, kinematics, kinetic_energy,
+                  independent_values, joint_angle, joint_rate, kinematics, kinetic_energy, mass_properties,
                   mass_matrix, move_independent, neutral_configuration, reference_configuration,
                   set_bus_pose, set_joint, simulate, solve_closure, system_momentum, table2_state,
                   velocity_from_independent)

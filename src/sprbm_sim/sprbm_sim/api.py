@@ -178,6 +178,19 @@ def system_momentum(model, q, v, data=None):
     return np.concatenate([lin, ang])
 
 
+def mass_properties(model, q, data=None):
+    """The whole robot's (mass, centre of mass (3,), inertia about it (3, 3)), inertial frame."""
+    R, p, _ = kinematics(model, q, data)
+    m = float(np.sum(model.mass))
+    c_i = p + np.einsum("iab,ib->ia", R, model.com)          # each body's centre of mass
+    com = model.mass @ c_i / m
+    J = np.zeros((3, 3))
+    for i in range(model.nb):
+        d = c_i[i] - com
+        J += R[i] @ model.J_C[i] @ R[i].T + model.mass[i] * (d @ d * np.eye(3) - np.outer(d, d))
+    return m, com, J
+
+
 def kinetic_energy(model, q, v, data=None):
     v = _check_v(model, v)
     return 0.5 * float(v @ mass_matrix(model, q, data) @ v)

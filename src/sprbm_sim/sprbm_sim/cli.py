@@ -6,8 +6,8 @@
                                             a free motion of the plant (open loop), time series
   sprbm-sim show --state NAME | --all [--config FILE] --out F.png
                                             3D picture of a Table II state (--all: Fig. 6 layout)
-  sprbm-sim export --mjcf F.xml [--timestep S] [--soft] [--config FILE]
-                                            the model as MuJoCo MJCF
+  sprbm-sim export (--mjcf F.xml [--timestep S] [--soft] | --urdf F.urdf) [--config FILE]
+                                            the model as MuJoCo MJCF, or its spanning tree as URDF
 """
 from __future__ import annotations
 
@@ -109,7 +109,9 @@ def main(argv=None):
             p.add_argument("--all", action="store_true")
             p.add_argument("--out", required=True)
         if name == "export":
-            p.add_argument("--mjcf", required=True)
+            form = p.add_mutually_exclusive_group(required=True)
+            form.add_argument("--mjcf", help="write the model as MuJoCo MJCF to this file")
+            form.add_argument("--urdf", help="write the model's spanning tree as URDF to this file (docs/model.md)")
             p.add_argument("--timestep", type=float, default=1e-3,
                            help="MuJoCo timestep, s (the stiff constraints' solref is twice it)")
             p.add_argument("--soft", action="store_true",
@@ -160,12 +162,16 @@ def _show(model, args):
 
 
 def _export(model, args):
-    from .mjcf import to_mjcf
-    text = to_mjcf(model, timestep=args.timestep, stiff=not args.soft)      # bad input before the file
-    _writable(args.mjcf)
-    with open(args.mjcf, "w") as fh:
+    if args.urdf:
+        from .urdf import to_urdf
+        text, path = to_urdf(model), args.urdf
+    else:
+        from .mjcf import to_mjcf
+        text, path = to_mjcf(model, timestep=args.timestep, stiff=not args.soft), args.mjcf   # bad input first
+    _writable(path)
+    with open(path, "w") as fh:
         fh.write(text)
-    print(f"wrote {args.mjcf}")
+    print(f"wrote {path}")
     return 0
 
 

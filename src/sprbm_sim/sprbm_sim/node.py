@@ -26,6 +26,7 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
 from . import topics as T  # noqa: E402
+from .robot_state import RobotStatePublisher  # noqa: E402
 
 # -- the simulator ---------------------------------------------------------------------------
 
@@ -98,6 +99,7 @@ class SimulatorNode(Node):
         self.u_M = None
         self.u_b = None
         self.t_published = None
+        self.robot = RobotStatePublisher(self, self.model, declare(self, "frame_prefix", "", None))
         self.markers = None
         if self.marker_rate > 0:
             try:
@@ -287,6 +289,7 @@ class SimulatorNode(Node):
             self.pub_mech.publish(ms)
         if wanted(self.pub_clock):
             self.pub_clock.publish(Clock(clock=st))
+        self.robot.publish(p.q, p.ws.v, st)
         if self.markers is not None:
             self.markers.maybe_publish(self.k, p.q, st)
 

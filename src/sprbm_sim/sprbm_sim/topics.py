@@ -16,6 +16,12 @@ FAILED_MOTORS = f"{NS}/failed_motors"       # std_msgs/String, comma-separated, 
 READY = f"{NS}/ready"                       # std_msgs/String: a node's name once matched
 PARAMS = f"{NS}/subsystem_parameters"       # sprbm_interfaces/SubsystemParameters, transient local
 MARKERS = f"{NS}/markers"                   # visualization_msgs/MarkerArray
+# the robot for ROS 2's tools (robot_state.py): the names robot_state_publisher and RViz use
+JOINT_STATES = "/joint_states"              # sensor_msgs/JointState, every URDF joint that moves
+TF = "/tf"                                  # tf2_msgs/TFMessage: world -> bus -> every body
+TF_STATIC = "/tf_static"                    # tf2_msgs/TFMessage, transient local: the cut frames
+ROBOT_DESCRIPTION = "/robot_description"    # std_msgs/String, transient local: the URDF
+LATCHED = (FAILED_MOTORS, READY, PARAMS, TF_STATIC, ROBOT_DESCRIPTION)   # transient local, sent once
 
 
 def sensors(joint):
@@ -43,7 +49,9 @@ def all_topics(model):
          (MECHANISM, "sprbm_interfaces/msg/MechanismState"), (BUS_STATE, "nav_msgs/msg/Odometry"),
          (BUS_WRENCH, "geometry_msgs/msg/WrenchStamped"), (MOTOR_TORQUES, "sprbm_interfaces/msg/MotorTorques"),
          (JOINT_TORQUE, "sprbm_interfaces/msg/JointTorque"), (MOTOR_MAP, "sprbm_interfaces/msg/MotorMap"),
-         (MARKERS, "visualization_msgs/msg/MarkerArray"), (PARAMS, "sprbm_interfaces/msg/SubsystemParameters")]
+         (MARKERS, "visualization_msgs/msg/MarkerArray"), (PARAMS, "sprbm_interfaces/msg/SubsystemParameters"),
+         (JOINT_STATES, "sensor_msgs/msg/JointState"), (TF, "tf2_msgs/msg/TFMessage"),
+         (TF_STATIC, "tf2_msgs/msg/TFMessage"), (ROBOT_DESCRIPTION, "std_msgs/msg/String")]
     t += [(sensors(j), "sprbm_interfaces/msg/SubsystemSensors") for j in topo.joints]
     t += [(inbound(j), "sprbm_interfaces/msg/InboundRecursion") for j in topo.joints if topo.parent[j] != BUS]
     t += [(outbound(p), "sprbm_interfaces/msg/OutboundRecursion") for p in (BUS,) + topo.joints if topo.children[p]]

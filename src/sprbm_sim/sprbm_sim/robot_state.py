@@ -1,0 +1,68 @@
+"""The robot for ROS 2's tools, published by the simulator (docs/model.md, "URDF export"):
+robot_description (the URDF of sprbm_sim.urdf, latched, and the simulator's read-only parameter
+of the same name, as robot_state_publisher offers it), /tf_static (each cut's two frames, once,
+latched) and, every step, /joint_states (sensor_msgs/JointState: every URDF joint that moves, a
+spherical joint as its three axes) and /tf (world -> bus and every URDF joint). RViz's RobotModel
+and TF displays and Foxglove's 3D panel show the mechanism from these alone; frame_prefix puts a
+prefix on every frame (two robots in one TF tree), as robot_state_publisher's parameter does.
+"""
+from __future__ import annotations
+
+from . import topics as T
+from . import urdf
+
+
+def _set_transform(ts, t, quat):
+    tr, ro = ts.transform.translation, ts.transform.rotation
+    tr.x, tr.y, tr.z = (float(x) for x in t)
+    ro.w, ro.x, ro.y, ro.z = (float(x) for x in quat)
+
+
+class RobotStatePublisher:
+    """The simulator's share of the robot's standard topics (module docstring)."""
+
+    def __init__(self, node, model, frame_prefix=""):
+        from geometry_msgs.msg import TransformStamped
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import String
+        from tf2_msgs.msg import TFMessage
+        from rcl_interfaces.msg import ParameterDescriptor
+        from .configuration import neutral_configuration
+        from .ros import LATCHED_QOS, data_publisher, publisher, wanted
+        self.model, self.prefix, self.wanted = model, frame_prefix, wanted
+        self.description = urdf.to_urdf(model)
+        node.declare_parameter("robot_description", self.description, ParameterDescriptor(
+            description="the URDF of the model's spanning tree (sprbm-sim export --urdf)", read_only=True))
+        self.pub_description = publisher(node, String, T.ROBOT_DESCRIPTION, LATCHED_QOS)
+        self.pub_description.publish(String(data=self.description))
+        self.pub_static = publisher(node, TFMessage, T.TF_STATIC, LATCHED_QOS)
+        static = TFMessage()
+        for parent, child, t, quat in urdf.static_transforms(model):
+            ts = TransformStamped()
+            ts.header.frame_id, ts.child_frame_id = self.prefix + parent, self.prefix + child
+            _set_transform(ts, t, quat)
+            static.transforms.append(ts)
+        self.pub_static.publish(static)
+        self.pub_joints = data_publisher(node, JointState, T.JOINT_STATES)
+        self.pub_tf = data_publisher(node, TFMessage, T.TF)
+        self.joints = JointState(name=urdf.joint_state_names(model))
+        self.tf = TFMessage()
+        for parent, child, _, _ in urdf.tree_transforms(model, neutral_configuration(model)):
+            ts = TransformStamped()
+            ts.header.frame_id = parent if parent == "world" else self.prefix + parent
+            ts.child_frame_id = self.prefix + child
+            self.tf.transforms.append(ts)
+
+    def publish(self, q, v, stamp):
+        """Step's /joint_states and /tf at (q, v), stamped `stamp`."""
+        if self.wanted(self.pub_joints):
+            js = self.joints
+            js.header.stamp = stamp
+            js.position = urdf.joint_state_positions(self.model, q).tolist()
+            js.velocity = urdf.joint_state_velocities(self.model, q, v).tolist()
+            self.pub_joints.publish(js)
+        if self.wanted(self.pub_tf):
+            for ts, (_, _, t, quat) in zip(self.tf.transforms, urdf.tree_transforms(self.model, q)):
+                ts.header.stamp = stamp
+                _set_transform(ts, t, quat)
+            self.pub_tf.publish(self.tf)

@@ -128,3 +128,23 @@ def test_the_tf_transforms_compose_to_our_body_poses_and_the_joint_rates_to_our_
     integrate_config(model.kd, q, h * v, q2)
     rates = (joint_state_positions(model, q2) - joint_state_positions(model, q)) / h
     assert np.abs(rates - joint_state_velocities(model, q, v)).max() < 1e-5
+
+
+def test_the_rviz_config_and_the_foxglove_layout_show_topics_the_graph_publishes(model):
+    """Both files parse, and every topic they subscribe to is one the graph has (a renamed topic
+    fails here); the RViz view's fixed frame is the TF tree's root."""
+    import json
+    import os
+    import re
+    import yaml
+    from sprbm_sim import topics as T
+    here = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "src", "sprbm_bringup", "config")
+    known = {t for t, _ in T.all_topics(model)}
+    rviz = yaml.safe_load(open(os.path.join(here, "sprbm.rviz")))
+    manager = rviz["Visualization Manager"]
+    assert manager["Global Options"]["Fixed Frame"] == "world"
+    topics = [d[k]["Value"] for d in manager["Displays"] for k in ("Topic", "Description Topic") if k in d]
+    assert T.ROBOT_DESCRIPTION in topics and set(topics) <= known, topics
+    fox = json.load(open(os.path.join(here, "sprbm.foxglove.json")))
+    used = set(re.findall(r'"(/[a-z_/]+)[".]', json.dumps(fox)))
+    assert T.JOINT_STATES in used and used <= known, used - known

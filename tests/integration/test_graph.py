@@ -183,6 +183,11 @@ def test_start_graph_multiprocess_with_bag(ros_domain, tmp_path, offline_half_se
         assert len(msgs[topic]) == 201, topic                  # steps 0..200, one message each
     assert len(msgs[T.MARKERS]) == 11                       # 50 Hz of simulated time: every 20th step
     _robot_state_matches_the_mechanism(msgs, k=120)
+    _bag_is_on_sim_time(bag)
+    # every node's heartbeat on /diagnostics (OK, once a second)
+    beats = {st.name for m in msgs[T.DIAGNOSTICS] for st in m.status if st.level == 0 and st.message == "running"}
+    assert beats >= {"simulator", "bus_controller", "allocator", "recorder"} | \
+        {f"joint_controller_{j}" for j in ("1", "11", "21", "31", "12B")}, beats
     assert sorted(m.joint for m in msgs[T.PARAMS]) == sorted(["1", "11", "21", "31", "12B", "bus"])
     steps = [int(m.step) for m in msgs[T.MOTOR_TORQUES]]
     assert steps == list(range(201))
@@ -191,6 +196,48 @@ def test_start_graph_multiprocess_with_bag(ros_domain, tmp_path, offline_half_se
     # every process stopped
     out = subprocess.run(["pgrep", "-f", f"bag_path:={bag}"], capture_output=True, text=True)
     assert out.stdout.strip() == ""
+
+
+def _bag_is_on_sim_time(bag):
+    """The bag's timeline is simulated time (each message logged at its stamp) and it keeps the
+    offered QoS, so that a replay latches what the graph latched."""
+    from rosbags.interfaces import QosDurability
+    from rosbags.rosbag2 import Reader
+    with Reader(str(bag)) as reader:
+        conns = {c.topic: c for c in reader.connections}
+        times = {}
+        for c, t, _ in reader.messages(connections=[conns[T.MOTOR_TORQUES], conns[T.TF], conns[T.ROBOT_DESCRIPTION]]):
+            times.setdefault(c.topic, []).append(t)
+    assert times[T.MOTOR_TORQUES] == [k * 1_000_000 for k in range(201)]      # dt 1 ms, steps 0..200
+    assert times[T.TF] == times[T.MOTOR_TORQUES]
+    assert times[T.ROBOT_DESCRIPTION] == [0]                                  # before the run: time 0
+    for topic in (T.TF_STATIC, T.ROBOT_DESCRIPTION, T.PARAMS):
+        assert [q.durability for q in conns[topic].ext.offered_qos_profiles] == [QosDurability.TRANSIENT_LOCAL], topic
+    assert [q.durability for q in conns[T.TF].ext.offered_qos_profiles] != [QosDurability.SYSTEM_DEFAULT]
+
+
+def test_every_node_on_sim_time_runs_the_graph_and_a_late_viewer_follows_the_clock(rclpy_context,
+                                                                                     offline_half_second):
+    """use_sim_time on every node (start-up on the steady clock): the offline torques; a node that
+    joins with use_sim_time (as RViz would) has its clock at the run's last /clock."""
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from sprbm_bringup.composed import build_nodes, run_composed
+    sim, nodes = build_nodes("rft", duration=0.1, use_sim_time=True)
+    viewer = Node("viewer", parameter_overrides=[Parameter("use_sim_time", value=True)])
+    try:
+        assert all(n.get_parameter("use_sim_time").value for n in [sim] + nodes)
+        assert run_composed(sim, nodes + [viewer], wall_limit=300) == 0
+        u = np.array([h[1] for h in sim.history])
+        assert len(u) == 101 and np.abs(u - offline_half_second.u_M[:101]).max() < 1e-9
+        import rclpy
+        t_end = time.monotonic() + 10.0                   # the last /clock messages still on their way
+        while viewer.get_clock().now().nanoseconds < 100 * 1_000_000 and time.monotonic() < t_end:
+            rclpy.spin_once(viewer, timeout_sec=0.05)
+        assert viewer.get_clock().now().nanoseconds == 100 * 1_000_000        # step 100's /clock
+    finally:
+        for n in [sim, viewer] + nodes:
+            n.destroy_node()
 
 
 def _robot_state_matches_the_mechanism(msgs, k):
@@ -409,22 +456,22 @@ def _payloads(bag):
 
 
 def _diagnostics(bag):
-    """The "name: message" lines a bag's /diagnostics holds (what a failed rerun test shows)."""
+    """The "name: message (level)" lines a bag's /diagnostics holds (what a failed rerun test shows)."""
     from rosbags.rosbag2 import Reader
     from rosbags.typesys import Stores, get_typestore
     store = get_typestore(Stores.ROS2_JAZZY)
     with Reader(str(bag)) as reader:
         conns = [c for c in reader.connections if c.topic == T.DIAGNOSTICS]
-        return [f"{st.name}: {st.message}" for c, _, raw in reader.messages(connections=conns)
-                for st in store.deserialize_cdr(raw, c.msgtype).status]
+        return [f"{st.name}: {st.message} ({'OK' if st.level == 0 else 'level %d' % st.level})"
+                for c, _, raw in reader.messages(connections=conns) for st in store.deserialize_cdr(raw, c.msgtype).status]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("composed", [False, True])
 def test_identical_reruns_record_identical_payloads(ros_domain, tmp_path, composed):
-    """Two lockstep runs with the same inputs record the same bytes on every topic. No field
-    carries wall-clock time (stamps are k dt; /diagnostics, which could, has nothing to say on a
-    clean run), so nothing is set aside. Compared as a multiset per topic: where several nodes
+    """Two lockstep runs with the same inputs record the same bytes on every topic but
+    /diagnostics, whose heartbeats come once a wall second (there: every status OK, no fault). No
+    other field carries wall-clock time (stamps are k dt). Compared as a multiset per topic: where several nodes
     publish on one topic (the joint torques, the outbound messages to #1, the announcements) the
     order in which their messages meet is DDS's, and every payload names its step and sender."""
     bags = []
@@ -435,8 +482,10 @@ def test_identical_reruns_record_identical_payloads(ros_domain, tmp_path, compos
         assert r.returncode == 0, r.stderr + r.stdout
         bags.append(_payloads(bag))
     a, b = bags
-    assert T.DIAGNOSTICS not in a and T.DIAGNOSTICS not in b, \
-        [_diagnostics(tmp_path / f"bag{n}") for n in range(2)]
+    for n in range(2):
+        lines = _diagnostics(tmp_path / f"bag{n}")
+        assert all(line.endswith(": running (OK)") for line in lines), lines
+    a.pop(T.DIAGNOSTICS, None), b.pop(T.DIAGNOSTICS, None)
     assert sorted(a) == sorted(b) and len(a[T.MOTOR_TORQUES]) == 201
     for topic in a:
         assert sorted(a[topic]) == sorted(b[topic]), topic

@@ -16,12 +16,13 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
 def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, timeout=2.0, marker_rate=0.0,
-                intra_process=True, model_file="", gains_file="", simulator=True, controllers=True):
+                intra_process=True, model_file="", gains_file="", simulator=True, controllers=True, use_sim_time=False):
     """The graph's nodes, built for one executor. intra_process: the data topics go from node to
     node inside the process (sprbm_sim/intra_process.py), DDS only to out-of-process readers;
     False sends everything through DDS, as the multi-process graph does. gains_file: the
     controllers' gains (sprbm_control.gains). simulator=False: (None, the other nodes);
-    controllers=False: without the joint or centralized controllers (compile_once's halves)."""
+    controllers=False: without the joint or centralized controllers (compile_once's halves).
+    use_sim_time: every node's clock follows /clock (ROS 2's parameter of that name)."""
     import sprbm_sim as ss
     from sprbm_control.nodes import AllocatorNode, BusControllerNode, CentralizedControllerNode, JointControllerNode
     from sprbm_sim.intra_process import IntraProcess, composing
@@ -30,6 +31,8 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
     from sprbm_control.registry import graph_of
     with composing(IntraProcess() if intra_process else None):
         common = dict(duration=float(duration), dt=float(dt), record=bool(bag), model_file=str(model_file or ""))
+        if use_sim_time:
+            common["use_sim_time"] = True
         law = dict(law=controller)
         failed = list(failed) or [""]
         gains = dict(gains_file=str(gains_file or ""))
@@ -47,7 +50,8 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
             nodes.append(AllocatorNode(failed_motors=failed, **common, **law))
         if bag:
             from .recorder import RecorderNode
-            nodes.append(RecorderNode(bag_path=bag, model_file=str(model_file or "")))
+            nodes.append(RecorderNode(bag_path=bag, model_file=str(model_file or ""),
+                                      **({"use_sim_time": True} if use_sim_time else {})))
         expected = [n.get_name() for n in nodes]
         if not simulator:
             return None, nodes

@@ -9,19 +9,45 @@ from __future__ import annotations
 import glob
 import importlib
 import os
+import struct
 import sys
-import time
 
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from sprbm_sim import intra_process, topics as T
-from sprbm_sim.ros import LATCHED_QOS, RECORD_QOS, ParameterError, Readiness, declare, spin_node, subscription
+from sprbm_sim.ros import (LATCHED_QOS, RECORD_QOS, Diagnostics, ParameterError, Readiness, declare, spin_node, steady_timer,
+                           subscription)
 
 
 def msg_class(type_name):
     pkg, _, name = type_name.split("/")
     return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+def stamp_offset(ts, tname):
+    """The CDR byte offset of a message's stamp: its first field a Header or a Time (4, after the
+    encapsulation), or a sequence whose elements start with one (8: after its length); None else."""
+    first = lambda t: ts.fielddefs[t][1][0][1] if ts.fielddefs[t][1] else (None, None)
+    stamped = lambda t: t in ("std_msgs/msg/Header", "builtin_interfaces/msg/Time")
+    kind, arg = first(tname)
+    if kind is not None and kind.name == "NAME" and stamped(arg):
+        return 4
+    if kind is not None and kind.name == "SEQUENCE" and arg[0][0].name == "NAME":
+        inner = first(arg[0][1])
+        if inner[0] is not None and inner[0].name == "NAME" and stamped(inner[1]):
+            return 8
+    return None
+
+
+def bag_qos(profile):
+    """rosbags' Qos of an rclpy QoSProfile (the enums share rmw's values; times: rmw's infinite)."""
+    from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
+    inf = QosTime(sec=9223372036, nsec=854775807)
+    return Qos(history=QosHistory(int(profile.history)), depth=int(profile.depth),
+               reliability=QosReliability(int(profile.reliability)), durability=QosDurability(int(profile.durability)),
+               deadline=inf, lifespan=inf, liveliness=QosLiveliness(int(profile.liveliness)),
+               liveliness_lease_duration=inf, avoid_ros_namespace_conventions=False)
 
 
 def typestore():
@@ -71,9 +97,16 @@ class RecorderNode(Node):
         if hub is not None:             # composed graph: its data topics reach DDS for this node
             hub.dds_always = True
         topics = T.all_topics(ss.load_model(model_file or None))
+        self.stamp_at = {}                      # per topic, the CDR offset of its stamp (None: none)
+        self.t_log = 0                          # the latest stamp seen: the log time of a message without one
         for topic, tname in topics + [(T.FAILED_MOTORS, "std_msgs/msg/String"), (T.READY, "std_msgs/msg/String")]:
-            self.conns[topic] = self.writer.add_connection(topic, tname, typestore=self.ts)
             qos = LATCHED_QOS if topic in T.LATCHED else RECORD_QOS
+            # the QoS the graph's publishers offer (latched, or the data topics' with record:=true): a
+            # replay (ros2 bag play) offers it again, so late joiners still get the latched topics
+            self.conns[topic] = self.writer.add_connection(topic, tname, typestore=self.ts,
+                                                           offered_qos_profiles=[bag_qos(qos)])
+            # (the heartbeats on /diagnostics carry their node's clock, wall time without sim time)
+            self.stamp_at[topic] = None if topic == T.DIAGNOSTICS else stamp_offset(self.ts, tname)
             sub = subscription(self, msg_class(tname), topic, lambda data, topic=topic: self._on(topic, data), qos,
                                raw=True)
             self.all_subs.append(sub)
@@ -83,7 +116,8 @@ class RecorderNode(Node):
         self.closed = False
         self.ready = Readiness(self, [], subs, matched=matched, on_incompatible=self._incompatible)
         self.flushed = 0                        # messages on disk as complete chunks
-        self.create_timer(self.flush_period, self.flush)
+        steady_timer(self, self.flush_period, self.flush)
+        self.diag = Diagnostics(self, name)          # its heartbeat (a recorder that stops says so in the log)
 
     def flush(self):
         """Flush policy: every flush_period wall seconds the pending chunk is closed and written
@@ -121,8 +155,14 @@ class RecorderNode(Node):
     def _on(self, topic, data):
         if self.closed:
             return
+        # logged at its stamp (simulated time): the bag's timeline is the run's, as with ros2 bag
+        # record --use-sim-time; a message without a stamp at the latest one seen
+        at = self.stamp_at[topic]
+        if at is not None and len(data) >= at + 8:
+            sec, nsec = struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, at)
+            self.t_log = max(self.t_log, sec * 1_000_000_000 + nsec)
         try:
-            self.writer.write(self.conns[topic], time.time_ns(), data)
+            self.writer.write(self.conns[topic], self.t_log, data)
         except OSError as exc:
             self._failed(exc)
             return

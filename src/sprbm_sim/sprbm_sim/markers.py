@@ -1,6 +1,6 @@
-"""visualization_msgs/MarkerArray of the mechanism in a fixed `world` frame (the PyPI wheels have
-no tf2), published by the simulator at a rate of simulated time, so that a recorded bag opened in
-Foxglove's 3D panel shows the mechanism moving. Drawn from drawing.py, like the pictures."""
+"""visualization_msgs/MarkerArray of the mechanism in the fixed `world` frame (a sketch that needs
+no URDF: robot_state.py publishes the robot itself), published by the simulator at a rate of
+simulated time, so that a recorded bag opened in Foxglove's 3D panel shows the mechanism moving. Drawn from drawing.py, like the pictures."""
 from __future__ import annotations
 
 from . import drawing, topics as T

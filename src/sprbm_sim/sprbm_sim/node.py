@@ -19,7 +19,7 @@ from array import array
 import numpy as np
 
 from .ros import (LATCHED_QOS, Diagnostics, Loan, as_sequence, data_publisher, data_subscription,  # noqa: I001
-                  declare, finite, spin_node, stamp_of, step_of, subscription, wanted)
+                  declare, finite, spin_node, stamp_of, steady_timer, step_of, subscription, wanted)
 
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -113,7 +113,7 @@ class SimulatorNode(Node):
         self.step_wall = np.full(self.n_steps + 1, np.nan)
         self.applied = np.full((self.n_steps + 1, nm + 6), np.nan)
         self.n_done = 0
-        self.timer = self.create_timer(0.01, self._tick)
+        self.timer = steady_timer(self, 0.01, self._tick)
 
     @property
     def finished(self):

@@ -187,14 +187,35 @@ def finite(*arrays, sizes=None):
     return True
 
 
+def steady_timer(node, period, callback):
+    """A timer on the steady clock: start-up, readiness, polling and flushing are wall-time work,
+    which a node with use_sim_time (whose own clock follows /clock, first published once the run
+    has started) must still do before any /clock exists."""
+    from rclpy.clock import Clock, ClockType
+    return node.create_timer(period, callback, clock=Clock(clock_type=ClockType.STEADY_TIME))
+
+
 class Diagnostics:
-    """Counts and publishes faults on /diagnostics (diagnostic_msgs/DiagnosticArray)."""
+    """Counts and publishes faults on /diagnostics (diagnostic_msgs/DiagnosticArray), and the
+    node's status there once every HEARTBEAT_S wall seconds: OK ("running", the fault counts so
+    far as values), so that a monitor tells a quiet node from a dead one."""
+
+    HEARTBEAT_S = 1.0
 
     def __init__(self, node, name):
         from diagnostic_msgs.msg import DiagnosticArray
         self.node, self.name = node, name
         self.pub = publisher(node, DiagnosticArray, T.DIAGNOSTICS, DATA_PUB_QOS)
         self.counts = {}
+        self.heartbeat = steady_timer(node, self.HEARTBEAT_S, self.beat)
+
+    def beat(self):
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+        st = DiagnosticStatus(level=DiagnosticStatus.OK, name=self.name, message="running", hardware_id=self.name,
+                              values=[KeyValue(key=k, value=str(v)) for k, v in sorted(self.counts.items())])
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = self.node.get_clock().now().to_msg()
+        self.pub.publish(arr)
 
     def report(self, kind, message, level=1, stamp=None):
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
@@ -228,7 +249,7 @@ class Readiness:
         self.name = name or node.get_name()
         self.pub = publisher(node, String, T.READY, LATCHED_QOS)
         self.done = False
-        self.timer = node.create_timer(0.05, self._check)
+        self.timer = steady_timer(node, 0.05, self._check)
 
     def _all_matched(self):
         """Whether every `matched` reader has matched every compatible publisher (each one looked

@@ -202,7 +202,7 @@ def to_urdf(model):
     for c in range(model.nc):
         cn = model.cut_names[c]
         a, b = model.body_names[model.cut_a[c]], model.body_names[model.cut_b[c]]
-        for side, body, p, R in (("a", a, model.cut_p_a[c], model.cut_R_a[c]), ("b", b, model.cut_p_b[c], model.cut_R_b[c])):
+        for side, body, p, R in zip("ab", (a, b), (model.cut_p_a[c], model.cut_p_b[c]), (model.cut_R_a[c], model.cut_R_b[c])):
             link(f"{cn}_{side}")
             joint(f"{cn}_{side}_frame", "fixed", body, f"{cn}_{side}", _origin(p, R))
         lines.append(f"  <sprbm:cut_joint name={quoteattr(cn)} type=\"revolute\" link_a={quoteattr(a)} "

@@ -20,7 +20,7 @@ class FakeNode:
     def __init__(self):
         self.timers = []
 
-    def create_timer(self, period, callback):
+    def create_timer(self, period, callback, clock=None):
         self.timers.append(FakeTimer(callback))
         return self.timers[-1]
 

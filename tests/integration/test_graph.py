@@ -66,7 +66,7 @@ def test_in_process_graph_equals_offline_rft(rclpy_context, offline_half_second,
     # the graph report from the bag: the offline run's errors; Table IV says what a bag cannot know
     import json
     from sprbm_bringup.bag_report import main as bag_report
-    assert bag_report([str(bag), "--out", str(tmp_path / "report")]) == 0
+    assert bag_report([str(bag), "--out", str(tmp_path / "report"), "--no-figures"]) == 0   # figures: make run
     res = json.loads((tmp_path / "report" / "results.json").read_text())["rft"]
     assert np.isclose(res["tracking_angle_err"], np.abs(off.x1).max(), rtol=1e-9)
     text = (tmp_path / "report" / "report.md").read_text()
@@ -263,7 +263,9 @@ def _robot_state_matches_the_mechanism(msgs, k):
         assert np.abs(pose[name][0] - R[i]).max() < 1e-12 and np.abs(pose[name][1] - p[i]).max() < 1e-12, name
 
 
-@pytest.mark.parametrize("law, dt, duration", [("rpd", 1e-3, 0.2),
+# (rft's multi-process run equals offline in test_start_graph_multiprocess_with_bag; these others
+# are campaigns of make test-slow)
+@pytest.mark.parametrize("law, dt, duration", [pytest.param("rpd", 1e-3, 0.2, marks=pytest.mark.slow),
                                                pytest.param("dft", 1e-4, 0.02, marks=pytest.mark.slow)])
 def test_start_graph_multiprocess_equals_offline(ros_domain, tmp_path, law, dt, duration):
     """One process per node for rpd, and for dft at its stable rate: the recorded motor torques

@@ -97,6 +97,7 @@ def main(argv=None):
     ap.add_argument("--out", required=True)
     ap.add_argument("--controller", default="rft")
     ap.add_argument("--config", default=None, help="the model file the graph ran (default: the package's)")
+    ap.add_argument("--no-figures", action="store_true", help="the report, results.json and time series only")
     args = ap.parse_args(argv)
     from . import report
     if not os.path.isdir(args.bag) or not os.path.exists(os.path.join(args.bag, "metadata.yaml")):
@@ -117,8 +118,9 @@ def main(argv=None):
                          f"{len(counts)} topics). Controller time is not in a bag: Table IV says 'not measured' (the "
                          "offline report and `make bench` measure it)."])
     report.save_timeseries(res, args.out)
-    report.figures({args.controller: res}, traj, args.out)
-    report.animation(ss_model(), res, args.out)
+    if not args.no_figures:
+        report.figures({args.controller: res}, traj, args.out)
+        report.animation(ss_model(), res, args.out)
     print(f"{args.controller} (from bag): {report.errors_summary(m)}; "
           f"wrote {os.path.join(args.out, 'report.md')}")
     return 0

@@ -157,12 +157,13 @@ class RecorderNode(Node):
             return
         # logged at its stamp (simulated time): the bag's timeline is the run's, as with ros2 bag
         # record --use-sim-time; a message without a stamp at the latest one seen
-        at = self.stamp_at[topic]
+        at, t = self.stamp_at[topic], self.t_log
         if at is not None and len(data) >= at + 8:
             sec, nsec = struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, at)
-            self.t_log = max(self.t_log, sec * 1_000_000_000 + nsec)
+            t = sec * 1_000_000_000 + nsec
+            self.t_log = max(self.t_log, t)
         try:
-            self.writer.write(self.conns[topic], self.t_log, data)
+            self.writer.write(self.conns[topic], t, data)
         except OSError as exc:
             self._failed(exc)
             return

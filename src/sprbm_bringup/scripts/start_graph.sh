@@ -127,15 +127,16 @@ netns_down() {
   for n in "${made_ns[@]}"; do ip netns del "$n" 2>/dev/null; done
   made_ns=()
 }
-# SIGINT to every node but the recorder, then (once they are gone, or after 5 s) to the recorder,
-# which takes what has reached it before it closes the bag; SIGKILL to any left after 5 s more.
+# SIGINT to every node but the recorder, then (once they are gone, or after 8 s) to the recorder,
+# which takes what has reached it before it closes the bag; SIGKILL to any left after 8 s more.
+# (A node whose teardown hangs ends itself after 3 s with its own status: ros.spin_node's watchdog.)
 in_pass() {   # node $1 (an index) is stopped in pass $2: "rest" (all but the recorder) or "recorder"
   if [ "${names[$1]}" = recorder ]; then [ "$2" = recorder ]; else [ "$2" = rest ]; fi
 }
 stop_group() {
   local i
   for i in "${!pids[@]}"; do in_pass "$i" "$1" && kill -INT "${pids[$i]}" 2>/dev/null; done
-  for _ in $(seq 50); do
+  for _ in $(seq 80); do
     local alive=0
     for i in "${!pids[@]}"; do in_pass "$i" "$1" && kill -0 "${pids[$i]}" 2>/dev/null && alive=1; done
     [ $alive = 0 ] && return

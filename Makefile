@@ -46,7 +46,8 @@ test-setup: setup $(VENV)/.testdeps
 # overwritten. DURATION=2 make run for a short one. Table II (the dependent joints solved at its
 # states) is computed meanwhile, on the core the compilation leaves free, and shown at the end.
 DURATION ?= 20
-run: setup
+run:
+	@$(MAKE) --no-print-directory -j2 setup
 	@set -e; stamp=$$(date +%Y%m%d-%H%M%S); dir=$(OUT)/run-$$stamp; mkdir -p $$dir; \
 	$(VENV)/bin/sprbm-sim table2 > $$dir/table2.md 2>&1 & t2=$$!; \
 	bash src/sprbm_bringup/scripts/start_graph.sh --controller rft --duration $(DURATION) --bag $$dir/bag --log-dir $$dir/logs; \

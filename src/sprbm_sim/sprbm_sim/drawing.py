@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import api
+from .model import cylinder_ends
 
 
 def joint_points(model, q):
@@ -29,13 +30,11 @@ def link_cylinders(model, q):
     R, p, _ = api.kinematics(model, q)
     out = []
     for i, name in enumerate(model.body_names):
-        cyl = (model.shapes.get(name) or {}).get("cylinder")
-        if not cyl:
+        cyl = cylinder_ends(model.shapes.get(name))
+        if cyl is None:
             continue
-        axis = np.asarray(cyl.get("axis", [0, 0, 1]), dtype=float)
-        start = np.asarray(cyl.get("from", [0, 0, 0]), dtype=float)
-        end = start + float(cyl["length"]) * axis / np.linalg.norm(axis)
-        out.append((name, p[i] + R[i] @ start, p[i] + R[i] @ end, float(cyl["radius"])))
+        start, end, radius = cyl
+        out.append((name, p[i] + R[i] @ start, p[i] + R[i] @ end, radius))
     return out
 
 

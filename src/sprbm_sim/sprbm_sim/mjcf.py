@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .model import cylinder_ends
 from .spatial import rot_to_quat
 
 CONNECT_SPACING = 0.05
@@ -74,12 +75,10 @@ def to_mjcf(model, timestep=1e-3, stiff=True):
         shape = model.shapes.get(name) or {}
         if "box" in shape:
             lines.append(f'{ind}  <geom type="box" size="{_f(np.asarray(shape["box"]) / 2)}"/>')
-        if "cylinder" in shape:
-            cyl = shape["cylinder"]
-            a = np.asarray(cyl.get("from", [0, 0, 0]), dtype=float)
-            ax = np.asarray(cyl.get("axis", [0, 0, 1]), dtype=float)
-            b = a + float(cyl["length"]) * ax / np.linalg.norm(ax)
-            lines.append(f'{ind}  <geom type="cylinder" size="{cyl["radius"]}" fromto="{_f(a)} {_f(b)}"/>')
+        cyl = cylinder_ends(shape)
+        if cyl is not None:
+            a, b, radius = cyl
+            lines.append(f'{ind}  <geom type="cylinder" size="{radius!r}" fromto="{_f(a)} {_f(b)}"/>')
         for sname, sp in sites[i]:
             lines.append(f'{ind}  <site name="{sname}" pos="{_f(sp)}" size="0.01"/>')
         for j in children[i]:

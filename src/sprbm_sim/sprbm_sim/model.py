@@ -261,6 +261,17 @@ def _parsed(path):
     return copy.deepcopy(_PARSED[key])
 
 
+def cylinder_ends(shape):
+    """(start, end, radius) in the body's frame of a model-file shape's cylinder (from a point,
+    along an axis, a length), or None when the shape has none."""
+    cyl = (shape or {}).get("cylinder")
+    if not cyl:
+        return None
+    start = np.asarray(cyl.get("from", [0, 0, 0]), dtype=float)
+    axis = np.asarray(cyl.get("axis", [0, 0, 1]), dtype=float)
+    return start, start + float(cyl["length"]) * axis / np.linalg.norm(axis), float(cyl["radius"])
+
+
 def load_model(path=None, scale=1.0, body_scale=None, com_offset=None):
     """Load and validate a model file. ``scale`` multiplies every mass and inertia
     (the controllers' nominal model is ``scale=5/6``, Section V); ``body_scale`` (nb,) multiplies

@@ -21,7 +21,7 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
-from .model import REVOLUTE, SPHERICAL
+from .model import REVOLUTE, SPHERICAL, cylinder_ends
 from .spatial import axis_angle, quat_to_rot, rot_to_quat
 
 CUT_NAMESPACE = "urn:sprbm:cut-joints"
@@ -186,12 +186,11 @@ def _shape_visuals(shape):
     out = []
     if "box" in shape:
         out.append(f'<visual><geometry><box size="{_f(shape["box"])}"/></geometry></visual>')
-    if "cylinder" in shape:
-        cyl = shape["cylinder"]
-        a = np.asarray(cyl.get("from", [0, 0, 0]), dtype=float)
-        ax = np.asarray(cyl.get("axis", [0, 0, 1]), dtype=float)
-        ax = ax / np.linalg.norm(ax)
-        length = float(cyl["length"])
+    cyl = cylinder_ends(shape)
+    if cyl is not None:
+        a, b, radius = cyl
+        length = float(np.linalg.norm(b - a))
+        ax = (b - a) / length
         z = np.array([0.0, 0.0, 1.0])
         v, c = np.cross(z, ax), float(z @ ax)
         if np.linalg.norm(v) < 1e-12:                 # along z already (or against it)
@@ -199,7 +198,7 @@ def _shape_visuals(shape):
         else:                                         # Rodrigues: z onto the axis
             K = np.array([[0, -v[2], v[1]], [v[2], 0, -v[0]], [-v[1], v[0], 0]])
             R = np.eye(3) + K + K @ K / (1 + c)
-        out.append(f'<visual>{_origin(a + 0.5 * length * ax, R)}<geometry><cylinder radius="{float(cyl["radius"]):.17g}" '
+        out.append(f'<visual>{_origin((a + b) / 2, R)}<geometry><cylinder radius="{radius:.17g}" '
                    f'length="{length:.17g}"/></geometry></visual>')
     return out
 

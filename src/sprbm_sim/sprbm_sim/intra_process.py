@@ -17,8 +17,8 @@ sub-messages beyond its callback: a publisher may fill it again once `busy` is F
 *publisher* on a data topic does not reach the in-process subscribers (in the composed mode the
 graph's data topics only have in-process publishers). Late in-process subscribers get no history.
 
-ROS-free at import: the hub only calls the node's create_timer (on the steady clock, which it
-imports from rclpy when it has a node) and the DDS publisher's methods
+ROS-free at import: the hub only calls the node's create_timer (ros.steady_timer, imported
+when it has a node) and the DDS publisher's methods
 (sprbm_sim.ros.data_publisher / data_subscription build them).
 """
 from __future__ import annotations
@@ -28,12 +28,6 @@ from collections import deque
 
 _current = None
 
-
-def _steady():
-    """The steady clock for the hub's timers (a node's own clock stops without /clock under
-    use_sim_time; sprbm_sim.ros.steady_timer)."""
-    from rclpy.clock import Clock, ClockType
-    return Clock(clock_type=ClockType.STEADY_TIME)
 
 
 def current():
@@ -72,7 +66,8 @@ class IntraProcess:
 
     def _attach(self, node):
         if self.timer is None:
-            self.timer = node.create_timer(0.0, self._drain, clock=_steady())   # armed only while the queue is not empty
+            from .ros import steady_timer
+            self.timer = steady_timer(node, 0.0, self._drain)      # armed only while the queue is not empty
             self.timer.cancel()
 
     def publisher(self, node):
@@ -135,7 +130,8 @@ class LocalPublisher:
         self.pub, self.topic_name = pub, pub.topic_name
         self.poll()
         if node is not None:
-            node.create_timer(self.POLL_S, self.poll, clock=_steady())
+            from .ros import steady_timer
+            steady_timer(node, self.POLL_S, self.poll)
         return self
 
     def poll(self):

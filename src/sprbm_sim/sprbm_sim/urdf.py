@@ -103,67 +103,22 @@ def joint_state_velocities(model, q, v):
     return np.array(out)
 
 
-def rot_to_quat_many(R):
-    """(n, 4) unit quaternions w x y z (w >= 0) of the rotations R (n, 3, 3), from the largest of
-    the trace and the diagonal (Shepperd's method)."""
-    R = np.asarray(R, dtype=float)
-    d = np.stack([R[:, 0, 0] + R[:, 1, 1] + R[:, 2, 2], R[:, 0, 0], R[:, 1, 1], R[:, 2, 2]], axis=1)
-    pick = np.argmax(d, axis=1)
-    q = np.empty((len(R), 4))
-    for case in range(4):
-        m = pick == case
-        if not m.any():
-            continue
-        r = R[m]
-        if case == 0:
-            s = 2.0 * np.sqrt(1.0 + d[m, 0])
-            q[m] = np.stack([0.25 * s, (r[:, 2, 1] - r[:, 1, 2]) / s, (r[:, 0, 2] - r[:, 2, 0]) / s,
-                             (r[:, 1, 0] - r[:, 0, 1]) / s], axis=1)
-        else:
-            i = case - 1
-            j, k = (i + 1) % 3, (i + 2) % 3
-            s = 2.0 * np.sqrt(1.0 + r[:, i, i] - r[:, j, j] - r[:, k, k])
-            out = np.empty((len(r), 4))
-            out[:, 0] = (r[:, k, j] - r[:, j, k]) / s
-            out[:, 1 + i] = 0.25 * s
-            out[:, 1 + j] = (r[:, j, i] + r[:, i, j]) / s
-            out[:, 1 + k] = (r[:, k, i] + r[:, i, k]) / s
-            q[m] = out
-    q /= np.linalg.norm(q, axis=1)[:, None]
-    q[q[:, 0] < 0] *= -1.0
-    return q
-
-
 def tree_transforms(model, q):
     """The URDF's moving transforms at q, as TF carries them: [(parent frame, child frame,
     translation (3,), rotation quaternion w x y z (4,))], world -> bus first (frame "world"),
     then every URDF joint's (a spherical joint's three)."""
-    names, t, R = [("world", model.body_names[0])], [np.array(q[:3], dtype=float)], [quat_to_rot(q[3:7])]
-    rev = [i for i in range(1, model.nb) if model.jtype[i] == REVOLUTE]
-    # the revolute joints at once: R_place (I + sin(theta) K + (1 - cos(theta)) K^2), K = [axis]x
-    ax = np.asarray(model.axis)[rev]
-    K = np.zeros((len(rev), 3, 3))
-    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -ax[:, 2], ax[:, 1], -ax[:, 0]
-    K -= K.transpose(0, 2, 1)
-    th = np.asarray(q)[np.asarray(model.q_idx)[rev]]
-    R_rev = np.einsum("nab,nbc->nac", np.asarray(model.R_place)[rev],
-                      np.eye(3) + np.sin(th)[:, None, None] * K + (1 - np.cos(th))[:, None, None] * (K @ K))
-    r = 0
+    out = [("world", model.body_names[0], np.array(q[:3], dtype=float), np.array(q[3:7], dtype=float))]
     for i in range(1, model.nb):
         parent, child, jn, k = model.body_names[model.parent[i]], model.body_names[i], model.joint_names[i], model.q_idx[i]
         if model.jtype[i] == REVOLUTE:
-            names.append((parent, child))
-            t.append(model.p_place[i])
-            R.append(R_rev[r])
-            r += 1
+            out.append((parent, child, model.p_place[i].copy(),
+                        rot_to_quat(model.R_place[i] @ axis_angle(model.axis[i], q[k]))))
         elif model.jtype[i] == SPHERICAL:
             a, b, c = spherical_angles(q[k:k + 4])
             x, y = f"{child}_{jn}_x", f"{child}_{jn}_y"
-            names += [(parent, x), (x, y), (y, child)]
-            t += [model.p_place[i], np.zeros(3), np.zeros(3)]
-            R += [model.R_place[i] @ _rx(a, 0), _rx(b, 1), _rx(c, 2)]
-    quats = rot_to_quat_many(np.array(R))
-    return [(p, c, np.array(tr, dtype=float), qu) for (p, c), tr, qu in zip(names, t, quats)]
+            out += [(parent, x, model.p_place[i].copy(), rot_to_quat(model.R_place[i] @ _rx(a, 0))),
+                    (x, y, np.zeros(3), rot_to_quat(_rx(b, 1))), (y, child, np.zeros(3), rot_to_quat(_rx(c, 2)))]
+    return out
 
 
 def static_transforms(model):

@@ -44,14 +44,14 @@ test-setup: setup $(VENV)/.testdeps
 # The main job: the node graph (one process per node) on the paper's scenario with RFT, recorded
 # as a rosbag2 bag, and its report. Each run gets a folder of its own under $(OUT); nothing is
 # overwritten. DURATION=2 make run for a short one. Table II (the dependent joints solved at its
-# states) is computed meanwhile, on the core the compilation leaves free, and shown at the end.
+# states) is computed after the run, from the kernels the graph compiled (~2 s; beside the
+# compilation it compiled its own copy of them, ~27 s of CPU).
 DURATION ?= 20
 run:
 	@$(MAKE) --no-print-directory -j2 setup
 	@set -e; stamp=$$(date +%Y%m%d-%H%M%S); dir=$(OUT)/run-$$stamp; mkdir -p $$dir; \
-	$(VENV)/bin/sprbm-sim table2 > $$dir/table2.md 2>&1 & t2=$$!; \
 	bash src/sprbm_bringup/scripts/start_graph.sh --controller rft --duration $(DURATION) --bag $$dir/bag --log-dir $$dir/logs; \
-	wait $$t2; cat $$dir/table2.md; \
+	$(VENV)/bin/sprbm-sim table2 > $$dir/table2.md 2>&1; cat $$dir/table2.md; \
 	$(VENV)/bin/sprbm-bag-report $$dir/bag --out $$dir/report; \
 	ln -sfn run-$$stamp $(OUT)/latest; echo "main job done: $$dir (also $(OUT)/latest)"
 

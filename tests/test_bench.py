@@ -10,6 +10,8 @@ import sys
 
 import pytest
 
+from sprbm_sim import topics as T
+
 BENCH = os.path.join(os.path.dirname(__file__), "..", "tools", "bench.py")
 
 
@@ -55,7 +57,7 @@ def test_bare_node_anchor(ros_domain):
 def _bag_counts(bag):
     from sprbm_bringup.bag_report import read_bag
     msgs = read_bag(bag)
-    return {t: len(m) for t, m in msgs.items()}, [tuple(m.torque) for m in msgs["/sprbm/motor_torques"]]
+    return {t: len(m) for t, m in msgs.items()}, [tuple(m.torque) for m in msgs[T.MOTOR_TORQUES]]
 
 
 @pytest.mark.slow
@@ -72,5 +74,5 @@ def test_twin_has_the_graphs_messages_and_not_its_computation(tmp_path, ros_doma
         assert r.returncode == 0, r.stderr[-2000:]
         runs[name] = _bag_counts(bag)
     (gc, gt), (tc, tt) = runs["graph"], runs["twin"]
-    assert gc == tc and gc["/sprbm/motor_torques"] == 101
+    assert gc == tc and gc[T.MOTOR_TORQUES] == 101
     assert len(set(tt[1:])) == 1 and len(set(gt[1:])) > 50

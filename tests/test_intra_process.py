@@ -20,6 +20,9 @@ class FakeNode:
     def __init__(self):
         self.timers = []
 
+    def resolve_topic_name(self, topic):
+        return topic
+
     def create_timer(self, period, callback, clock=None):
         self.timers.append(FakeTimer(callback))
         return self.timers[-1]

@@ -9,7 +9,7 @@ import pytest
 import sprbm_sim as ss
 from sprbm_sim import api
 from sprbm_sim.cli import main as sim_cli
-from sprbm_sim.urdf import CUT_NAMESPACE, joint_state_names, joint_state_positions, to_urdf
+from sprbm_sim.urdf import CUT_NAMESPACE, TreeState, to_urdf
 
 STATES = ("flexion", "max_extension_1", "max_extension_2")
 
@@ -26,12 +26,13 @@ def pin_model(model):
 
 def _pin_q(model, pm, q):
     """Pinocchio's configuration for ours: the bus pose on its free flyer (quaternion x y z w),
-    each URDF joint's angle from joint_state_positions (continuous joints: cos, sin)."""
+    each URDF joint's angle from TreeState.positions (continuous joints: cos, sin)."""
     x = pin.neutral(pm)
     root = pm.joints[pm.getJointId("root_joint")]
     x[root.idx_q:root.idx_q + 3] = q[:3]
     x[root.idx_q + 3:root.idx_q + 7] = np.r_[q[4:7], q[3]]
-    for name, angle in zip(joint_state_names(model), joint_state_positions(model, q)):
+    tree = TreeState(model)
+    for name, angle in zip(tree.names, tree.positions(q)):
         j = pm.joints[pm.getJointId(name)]
         assert j.nq == 2, name                       # continuous: (cos, sin)
         x[j.idx_q:j.idx_q + 2] = np.cos(angle), np.sin(angle)
@@ -97,7 +98,7 @@ def test_the_tree_is_a_tree_and_the_cut_joints_are_named_in_it(model):
         assert (el.get("link_a"), el.get("link_b")) == (model.body_names[model.cut_a[c]], model.body_names[model.cut_b[c]])
     # one JointState name per URDF joint that moves
     moving = [j.get("name") for j in root.findall("joint") if j.get("type") == "continuous"]
-    assert sorted(moving) == sorted(joint_state_names(model))
+    assert sorted(moving) == sorted(TreeState(model).names)
 
 
 def test_export_writes_the_urdf_and_refuses_two_forms(tmp_path, capsys):
@@ -111,10 +112,12 @@ def test_export_writes_the_urdf_and_refuses_two_forms(tmp_path, capsys):
 
 def test_the_tf_transforms_compose_to_our_body_poses_and_the_joint_rates_to_our_speeds(model):
     from sprbm_sim.spatial import quat_to_rot
-    from sprbm_sim.urdf import joint_state_velocities, static_transforms, tree_transforms
+    from sprbm_sim.urdf import static_transforms
     q = _state(model, "max_extension_1")
     pose = {"world": (np.eye(3), np.zeros(3))}
-    for parent, child, t, quat in tree_transforms(model, q) + static_transforms(model):
+    tree = TreeState(model)
+    moving = [(parent, child, t, quat) for (parent, child), t, quat in zip(tree.frames, *tree.transforms(q))]
+    for parent, child, t, quat in moving + static_transforms(model):
         R0, p0 = pose[parent]                       # every parent comes before its children
         pose[child] = (R0 @ quat_to_rot(quat), p0 + R0 @ t)
     R, p, _ = api.kinematics(model, q)
@@ -126,8 +129,8 @@ def test_the_tf_transforms_compose_to_our_body_poses_and_the_joint_rates_to_our_
     h = 1e-6
     q2 = np.empty_like(q)
     integrate_config(model.kd, q, h * v, q2)
-    rates = (joint_state_positions(model, q2) - joint_state_positions(model, q)) / h
-    assert np.abs(rates - joint_state_velocities(model, q, v)).max() < 1e-5
+    rates = (tree.positions(q2) - tree.positions(q)) / h
+    assert np.abs(rates - tree.velocities(q, v)).max() < 1e-5
 
 
 def test_the_rviz_config_and_the_foxglove_layout_show_topics_the_graph_publishes(model):
@@ -139,12 +142,12 @@ def test_the_rviz_config_and_the_foxglove_layout_show_topics_the_graph_publishes
     import yaml
     from sprbm_sim import topics as T
     here = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "src", "sprbm_bringup", "config")
-    known = {t for t, _ in T.all_topics(model)}
+    known = {T.resolve(t) for t, _ in T.all_topics(model)}      # as a graph in the root namespace has them
     rviz = yaml.safe_load(open(os.path.join(here, "sprbm.rviz")))
     manager = rviz["Visualization Manager"]
     assert manager["Global Options"]["Fixed Frame"] == "world"
     topics = [d[k]["Value"] for d in manager["Displays"] for k in ("Topic", "Description Topic") if k in d]
-    assert T.ROBOT_DESCRIPTION in topics and set(topics) <= known, topics
+    assert T.resolve(T.ROBOT_DESCRIPTION) in topics and set(topics) <= known, topics
     fox = json.load(open(os.path.join(here, "sprbm.foxglove.json")))
     used = set(re.findall(r'"(/[a-z_/]+)[".]', json.dumps(fox)))
-    assert T.JOINT_STATES in used and used <= known, used - known
+    assert T.resolve(T.JOINT_STATES) in used and used <= known, used - known

@@ -315,7 +315,7 @@ def bench_traffic(duration, controller="rft"):
     graph = subprocess.Popen(["bash", script, "--controller", controller, "--duration", str(duration), "--bag", bag,
                               "--log-dir", os.path.join(d, "logs")], stdout=subprocess.DEVNULL,
                              stderr=subprocess.DEVNULL)
-    once = {T.FAILED_MOTORS, T.READY, T.PARAMS, T.DIAGNOSTICS}
+    once = {T.resolve(t) for t in (T.FAILED_MOTORS, T.READY, T.PARAMS, T.DIAGNOSTICS)}   # the graph runs in /
     rclpy.init()
     subs = {}
     try:
@@ -346,7 +346,7 @@ def bench_traffic(duration, controller="rft"):
                 size[conn.topic] = size.get(conn.topic, 0) + len(raw)
     finally:
         shutil.rmtree(d, ignore_errors=True)           # the run's bag and logs, read
-    steps = count.get(T.MOTOR_TORQUES, 1)
+    steps = count.get(T.resolve(T.MOTOR_TORQUES), 1)
     return {n: dict(messages=sum(count.get(t, 0) for t in ts) / steps, bytes=sum(size.get(t, 0) for t in ts) / steps,
                     topics=sorted(ts)) for n, ts in sorted(subs.items())}
 

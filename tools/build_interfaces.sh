@@ -18,8 +18,10 @@ build_pkg() {   # name source-folder
   cmake --install "$build" > "$build/install.log" 2>&1 || { tail -30 "$build/install.log"; exit 1; }
   echo "$1 built into $venv"
 }
+# the two packages are independent: built side by side (their cmake configure steps are serial)
+tf=""
 if ! "$py" -c "import tf2_msgs.msg" 2>/dev/null || [ -f "$venv/share/tf2_msgs/vendored-by-sprbm" ]; then
-  build_pkg tf2_msgs "$top/tools/vendor/tf2_msgs"
-  touch "$venv/share/tf2_msgs/vendored-by-sprbm"
+  ( build_pkg tf2_msgs "$top/tools/vendor/tf2_msgs" && touch "$venv/share/tf2_msgs/vendored-by-sprbm" ) & tf=$!
 fi
 build_pkg sprbm_interfaces "$top/src/sprbm_interfaces"
+[ -z "$tf" ] || wait "$tf"

@@ -157,9 +157,10 @@ def run_case(name, action, duration, workdir, bin_dir=None, bag_parent=None, lim
                 if not recovered:
                     row["bag"] = f"unreadable: {r.stderr.strip()}"
             if os.path.exists(os.path.join(bag, "metadata.yaml")):
+                from sprbm_sim import topics as T
                 c = _bag_counts(bag)
-                row["bag_torques"] = c.get("/sprbm/motor_torques", 0)
-                row["bag_states"] = c.get("/sprbm/mechanism_state", 0)
+                row["bag_torques"] = c.get(T.MOTOR_TORQUES, 0)
+                row["bag_states"] = c.get(T.MECHANISM, 0)
                 row["bag"] = ("recovered" if recovered else "closed") + \
                     f": {row['bag_states']} states, {row['bag_torques']} motor torques"
     finally:

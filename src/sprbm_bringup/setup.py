@@ -11,8 +11,8 @@ setup(
         ("share/" + package_name, ["package.xml"]),
         # the launch-free start of the graph, where ros2 run looks for a package's executables
         ("lib/" + package_name, ["scripts/start_graph.sh"]),
-        # an RViz config and a Foxglove layout of the robot's standard topics
-        ("share/" + package_name + "/config", ["config/sprbm.rviz", "config/sprbm.foxglove.json"]),
+        # the graph's parameter file, an RViz config and a Foxglove layout of the robot's standard topics
+        ("share/" + package_name + "/config", ["config/sprbm.rviz", "config/sprbm.foxglove.json", "config/sprbm.yaml"]),
     ],
     
     install_requires=["setuptools"],

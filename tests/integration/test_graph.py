@@ -204,10 +204,10 @@ def _bag_is_on_sim_time(bag):
     from rosbags.interfaces import QosDurability
     from rosbags.rosbag2 import Reader
     with Reader(str(bag)) as reader:
-        conns = {c.topic: c for c in reader.connections}
+        conns = {T.graph_name(c.topic, "/"): c for c in reader.connections}
         times = {}
         for c, t, _ in reader.messages(connections=[conns[T.MOTOR_TORQUES], conns[T.TF], conns[T.ROBOT_DESCRIPTION]]):
-            times.setdefault(c.topic, []).append(t)
+            times.setdefault(T.graph_name(c.topic, "/"), []).append(t)
     assert times[T.MOTOR_TORQUES] == [k * 1_000_000 for k in range(201)]      # dt 1 ms, steps 0..200
     assert times[T.TF] == times[T.MOTOR_TORQUES]
     assert times[T.ROBOT_DESCRIPTION] == [0]                                  # before the run: time 0
@@ -245,12 +245,12 @@ def _robot_state_matches_the_mechanism(msgs, k):
     cut frames once; /tf at step k composes to the body poses of the mechanism state (1e-12)."""
     import sprbm_sim as ss
     from sprbm_sim.spatial import quat_to_rot
-    from sprbm_sim.urdf import joint_state_names, to_urdf
+    from sprbm_sim.urdf import TreeState, to_urdf
     model = ss.load_model()
     assert len(msgs[T.ROBOT_DESCRIPTION]) == 1 and msgs[T.ROBOT_DESCRIPTION][0].data == to_urdf(model)
     assert len(msgs[T.TF_STATIC]) == 1
     js = msgs[T.JOINT_STATES][k]
-    assert list(js.name) == joint_state_names(model) and len(js.velocity) == len(js.name)
+    assert list(js.name) == TreeState(model).names and len(js.velocity) == len(js.name)
     q = np.array(msgs[T.MECHANISM][k].q)
     assert msgs[T.TF][k].transforms[0].header.stamp == msgs[T.MECHANISM][k].header.stamp
     pose = {"world": (np.eye(3), np.zeros(3))}
@@ -280,6 +280,97 @@ def test_start_graph_multiprocess_equals_offline(ros_domain, tmp_path, law, dt, 
     u = np.array([m.torque for m in read_bag(str(bag))[T.MOTOR_TORQUES]])
     assert u.shape == off.u_M.shape == (201, 7)
     assert np.abs(u - off.u_M).max() < 1e-9 and np.abs(off.u_M).max() > 1e-3
+
+
+PARAMS_FILE = os.path.join(os.path.dirname(SCRIPT), "..", "config", "sprbm.yaml")
+
+
+def test_by_hand_in_any_order_from_the_parameter_file(ros_domain, procs, tmp_path, offline_half_second):
+    """Each node started alone, as ros2 run starts it, with the shipped parameter file (and a
+    joint process's -r __node:=), in a shuffled order a second apart, the simulator among the
+    first: it learns the graph's nodes from the allocator, says which it still waits for, starts
+    when all are ready, and the run is start_graph.sh's (the offline torques to 1e-9)."""
+    import random
+    from sprbm_bringup.bag_report import read_bag
+    from sprbm_control.graph import controller_nodes
+    bag = tmp_path / "bag"
+    run_args = ["--params-file", PARAMS_FILE, "-p", "duration:=0.2", "-p", "record:=true"]
+    starts = [(n.name, [os.path.join(BIN, n.executable), "--ros-args"] + run_args +
+               (["-r", f"__node:={n.name}"] if n.executable == "joint_controller" else []))
+              for n in controller_nodes("rft", ss.load_model())]
+    starts.append(("recorder", [os.path.join(BIN, "recorder"), "--ros-args"] + run_args + ["-p", f"bag_path:={bag}"]))
+    random.Random(5).shuffle(starts)
+    starts.insert(1, ("simulator", [os.path.join(BIN, "simulator"), "--ros-args"] + run_args))
+    for name, argv in starts:
+        procs.start(name, argv)
+        time.sleep(1.0)
+    sim = procs.p["simulator"]
+    assert sim.wait(timeout=240) == 0
+    procs.stop_all()                                 # SIGINT, as start_graph.sh ends the others
+    log = open(tmp_path / "simulator.log").read()
+    assert "announced by the allocator" in log and "waiting for " in log and "ready: starting" in log, log
+    u = np.array([m.torque for m in read_bag(str(bag))[T.MOTOR_TORQUES]])
+    assert u.shape == (201, 7) and np.abs(u - offline_half_second.u_M[:201]).max() < 1e-9
+
+
+def test_the_parameter_file_names_only_what_its_nodes_declare(rclpy_context, tmp_path):
+    """config/sprbm.yaml: the /** section holds the graph's shared keys (sprbm_sim.topics); every
+    node section names a node of the graph and only parameters that node declares."""
+    import yaml
+    from sprbm_bringup.composed import build_nodes
+    doc = yaml.safe_load(open(PARAMS_FILE))
+    assert set(doc["/**"]["ros__parameters"]) <= set(T.SHARED_PARAMETERS)
+    sim, nodes = build_nodes("rft", duration=0.01, bag=str(tmp_path / "bag"))
+    try:
+        by_name = {n.get_name(): n for n in nodes + [sim]}
+        for section, body in doc.items():
+            if section == "/**":
+                continue
+            node = by_name[section.split("/")[-1]]
+            assert section == f"/**/{node.get_name()}"
+            assert all(node.has_parameter(k) for k in body["ros__parameters"]), section
+        assert {s.split("/")[-1] for s in doc} >= {"simulator", "recorder"}
+    finally:
+        by_name["recorder"].close()
+        for n in nodes + [sim]:
+            n.destroy_node()
+
+
+def test_two_robots_share_a_domain_in_their_namespaces_and_a_remapping_is_honoured(ros_domain, tmp_path,
+                                                                                   offline_half_second):
+    """start_graph.sh --namespace r1 and --namespace r2 (composed graphs) at once in one domain:
+    each robot's topics, clock and TF frames are its own and each has the offline torques; r2's
+    motor torques remapped (--ros-args -r motor_torques:=tau) reach its simulator under the new
+    name only."""
+    from rosbags.rosbag2 import Reader
+    from sprbm_bringup.bag_report import read_bag
+    procs = {}
+    for ns, extra in (("r1", []), ("r2", ["--ros-args", "-r", "motor_torques:=tau"])):
+        procs[ns] = subprocess.Popen(["bash", SCRIPT, "--composed", "--namespace", ns, "--duration", "0.2",
+                                      "--bag", str(tmp_path / ns), "--log-dir", str(tmp_path / f"logs-{ns}")] + extra,
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        out = {ns: p.communicate(timeout=300)[0] for ns, p in procs.items()}
+    finally:
+        for p in procs.values():
+            if p.poll() is None:
+                p.kill()
+                p.wait()
+    for ns, p in procs.items():
+        assert p.returncode == 0, out[ns]
+        with Reader(str(tmp_path / ns)) as reader:
+            topics = {c.topic for c in reader.connections}
+        assert f"/{ns}/mechanism_state" in topics and f"/{ns}/clock" in topics and "/mechanism_state" not in topics
+        assert (f"/{ns}/tau" in topics) == (ns == "r2") and (f"/{ns}/motor_torques" in topics) == (ns == "r1")
+        msgs = read_bag(str(tmp_path / ns))
+        torques = msgs[T.MOTOR_TORQUES if ns == "r1" else "tau"]
+        assert [int(m.step) for m in torques] == list(range(201)) and len(msgs[T.CLOCK]) == 201
+        u = np.array([m.torque for m in torques])
+        assert np.abs(u - offline_half_second.u_M[:201]).max() < 1e-9
+        frames = {ts.child_frame_id for ts in msgs[T.TF][0].transforms}
+        assert all(f.startswith(f"{ns}/") for f in frames) and msgs[T.TF][0].transforms[0].header.frame_id == "world"
+    r = subprocess.run(["bash", SCRIPT, "--namespace", "1bad"], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 2 and "--namespace" in r.stderr
 
 
 def test_start_graph_rejects_bad_options(ros_domain, tmp_path):
@@ -436,9 +527,9 @@ def test_a_recorder_is_ready_once_it_has_matched_every_compatible_publisher(rclp
         while not rec.ready.done and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.05)
         assert rec.ready.done and T.MECHANISM in rec.warned
-        mech = next(s for s in rec.all_subs if s.topic_name == T.MECHANISM)
+        mech = next(s for s in rec.all_subs if s.topic_name == T.resolve(T.MECHANISM))
         assert rec.count_publishers(T.MECHANISM) == 2 and mech.get_publisher_count() == 1
-        torques = next(s for s in rec.all_subs if s.topic_name == T.MOTOR_TORQUES)
+        torques = next(s for s in rec.all_subs if s.topic_name == T.resolve(T.MOTOR_TORQUES))
         assert torques.get_publisher_count() == 1
     finally:
         rec.close()
@@ -499,9 +590,10 @@ def test_identical_reruns_record_identical_payloads(ros_domain, tmp_path, compos
     ("bus_controller", ["-p", "lawz:=rft"], "unknown parameter 'lawz'"),
     ("allocator", ["-p", "failed_motor:=[C2]"], "unknown parameter 'failed_motor'"),
     ("recorder", ["-p", "bag_path:=/nonexistent/x/bag"], "bag_path"),
-    ("centralized_controller", ["-p", "controller:=rft"], "controller"),
+    ("centralized_controller", ["-p", "law:=rft"], "law"),
     ("simulator", ["-p", "dt:=fast"], "dt"),                                # wrong type
     ("simulator", ["-p", "duration:=0.0"], "duration"),                     # out of range
+    ("simulator", ["-p", "progress_every:=-1.0"], "progress_every"),        # outside its descriptor's range
     ("allocator", ["-p", "failed_motors:=[X9]"], "X9"),                      # out of range
     ("joint_controller", ["-p", "joint:=11", "-p", "law:=bogus"], "law"),
 ])
@@ -510,6 +602,65 @@ def test_every_node_rejects_bad_parameters_in_one_line(ros_domain, node, args, w
     r = subprocess.run([os.path.join(BIN, node), "--ros-args"] + args, capture_output=True, text=True, timeout=300)
     err = [ln for ln in r.stderr.strip().splitlines() if "peak RSS" not in ln]
     assert r.returncode == 2 and len(err) == 1 and words in err[0] and "Traceback" not in r.stderr, r.stderr
+
+
+def test_parameters_describe_themselves_and_a_set_is_refused_with_its_reason_or_takes_effect(rclpy_context):
+    """Through rclpy's parameter client, as `ros2 param describe / set` does: every parameter of
+    every node has a description; a read-only one (dt) and an unknown name are refused with their
+    reason and change nothing; a dynamic one out of its range is refused; progress_every,
+    command_timeout and the allocator's failed_motors take effect."""
+    import rclpy
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.parameter import Parameter
+    from rclpy.parameter_client import AsyncParameterClient
+    from sprbm_bringup.composed import build_nodes
+    sim, nodes = build_nodes("rft", duration=0.05)
+    allocator = next(n for n in nodes if n.get_name() == "allocator")
+    client = rclpy.create_node("parameter_client")
+    ex = SingleThreadedExecutor()
+    for n in [sim, client] + nodes:
+        ex.add_node(n)
+
+    def call(future):
+        ex.spin_until_future_complete(future, timeout_sec=20.0)
+        assert future.done()
+        return future.result()
+
+    def set_one(c, name, value):
+        return call(c.set_parameters([Parameter(name, value=value)])).results[0]
+
+    try:
+        clients = {}
+        for n in [sim] + nodes:
+            c = clients[n.get_name()] = AsyncParameterClient(client, n.get_name())
+            assert c.wait_for_services(timeout_sec=20.0), n.get_name()
+            names = call(c.list_parameters()).result.names
+            for d in call(c.describe_parameters(names)).descriptors:
+                assert d.description or d.name in ("use_sim_time", "start_type_description_service"), (n.get_name(), d.name)
+        c = clients["simulator"]
+        d = {d.name: d for d in call(c.describe_parameters(["dt", "progress_every"])).descriptors}
+        assert d["dt"].read_only and not d["progress_every"].read_only
+        assert (d["progress_every"].floating_point_range[0].from_value, d["progress_every"].floating_point_range[0].to_value) == (0.0, 3600.0)
+        r = set_one(c, "dt", 0.5)
+        assert not r.successful and "read-only" in r.reason and sim.dt == 1e-3
+        r = set_one(c, "no_such_parameter", 1.0)
+        assert not r.successful and "undeclared" in r.reason        # (rclpy 7.1.6 leaves the name out)
+        r = set_one(c, "progress_every", -2.0)
+        assert not r.successful and sim.progress_every == 5.0
+        assert set_one(c, "progress_every", 0.25).successful and sim.progress_every == 0.25
+        assert set_one(c, "command_timeout", 7.0).successful and sim.timeout == 7.0
+        c = clients["allocator"]
+        r = set_one(c, "failed_motors", ["X9"])
+        assert not r.successful and "X9" in r.reason and allocator.failed == []
+        assert set_one(c, "failed_motors", ["C2"]).successful and allocator.failed == ["C2"]
+        r = set_one(c, "failed_motors", list(allocator._model.motors))
+        assert not r.successful and r.reason and allocator.failed == ["C2"]
+        r = set_one(clients["joint_controller_11"], "joint", "21")
+        assert not r.successful and "read-only" in r.reason
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        for n in [sim, client] + nodes:
+            n.destroy_node()
 
 
 def _hostile_variants(msg_type, k):
@@ -560,7 +711,8 @@ def test_a_hostile_publisher_on_every_subscribed_topic(rclpy_context, offline_ha
     import sprbm_sim as ss
     sim, nodes = build_nodes("rft", duration=0.5, intra_process=False)
     subscribed = {(s.topic_name, s.msg_type) for n in nodes + [sim] for s in n.subscriptions
-                  if s.topic_name.startswith("/sprbm/") and s.topic_name not in (T.READY, T.FAILED_MOTORS, T.PARAMS)}
+                  if s.topic_name not in T.GLOBAL and s.topic_name not in {T.resolve(t) for t in (T.READY, T.FAILED_MOTORS, T.PARAMS)}
+                  and not s.topic_name.startswith("/parameter_events")}
     bad = rclpy.create_node("hostile_publisher")
     pubs = [(bad.create_publisher(ty, t, DATA_QOS), ty) for t, ty in sorted(subscribed, key=lambda x: x[0])]
     ex = EventsExecutor()

@@ -15,7 +15,7 @@ from sprbm_sim.scenario import Scenario
 from sprbm_sim import topics as T
 
 SCRIPT = os.path.join(os.path.dirname(__file__), "..", "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")
-S = "/sprbm"
+S = ""                  # the namespace the graph runs in (start_graph.sh without --namespace)
 
 # The allowed subscriptions of every node, per controller: its own sensor topic, the bus's
 # navigation state where the law uses it, its neighbours' pass topics and the announcements.
@@ -39,9 +39,9 @@ ALLOWED = {
     "cft": {
         # the one node that may read the ground truth, and says so; the fair cft also reads this
         # step's bus wrench (what rft's bus root has)
-        "centralized_controller": {T.MECHANISM, f"{S}/bus_wrench"},
+        "centralized_controller": {f"{S}/mechanism_state", f"{S}/bus_wrench"},
         "bus_controller": {f"{S}/bus_state"},
-        "allocator": {f"{S}/joint_torque", T.MOTOR_MAP},
+        "allocator": {f"{S}/joint_torque", f"{S}/motor_map"},
         "simulator": {f"{S}/motor_torques", f"{S}/bus_wrench", f"{S}/ready"},
     },
 }
@@ -66,7 +66,7 @@ def _subscriptions(observer, spin, names, want, limit=60.0):
 def _check(seen, law):
     want = ALLOWED[law]
     assert seen == want
-    readers = [n for n, topics in seen.items() if T.MECHANISM in topics]
+    readers = [n for n, topics in seen.items() if T.resolve(T.MECHANISM) in topics]
     assert readers == (["centralized_controller"] if law == "cft" else [])
 
 
@@ -122,7 +122,7 @@ def test_information_audit_composed(rclpy_context, law):
 
 def _run_with_corrupted_ground_truth(law, duration, dt):
     """The composed graph, data topics through DDS, with a hostile node beside the simulator that
-    publishes on /sprbm/mechanism_state, for every step, the next step's state once with NaNs
+    publishes on /mechanism_state, for every step, the next step's state once with NaNs
     and once shifted by 0.1 rad in every joint. Returns the motor torques applied."""
     import rclpy
     from rclpy.experimental import EventsExecutor

@@ -6,6 +6,8 @@ import shutil
 import subprocess
 import sys
 
+from sprbm_sim import topics as T
+
 import pytest
 
 TOP = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
@@ -43,4 +45,4 @@ def test_colcon_workspace_installs_and_runs_the_graph(tmp_path, ros_domain):
                      f"--log-dir {tmp_path / 'logs'} --bag {tmp_path / 'bag'}", NUMBA_DISABLE_JIT="1")
     assert r.returncode == 0 and "done" in r.stdout, r.stdout + r.stderr
     from sprbm_bringup.bag_report import read_bag
-    assert len(read_bag(str(tmp_path / "bag"))["/sprbm/motor_torques"]) == 21
+    assert len(read_bag(str(tmp_path / "bag"))[T.MOTOR_TORQUES]) == 21

@@ -4,7 +4,8 @@
 #
 #   start_graph.sh [--controller NAME] [--duration S] [--dt S] [--bag DIR]
 #                  [--failed-motors LIST] [--timeout S] [--composed [--dds]] [--log-dir DIR] [--stats-file F]
-#                  [--model FILE] [--gains FILE] [--respawn] [--netns]
+#                  [--model FILE] [--gains FILE] [--respawn] [--netns] [--namespace NS]
+#                  [--params-file FILE] [--ros-args ARGS...]
 # NAME: a registered controller (python -m sprbm_control.registry lists them; default rft); its
 # graph kind says which nodes run. --gains: the controllers' gains (a gains file, e.g. from
 # sprbm-experiment tune). --composed: every node in one process and executor, data
@@ -14,10 +15,18 @@
 # multi-process only): the graph spread over three hosts as a spacecraft would spread it over
 # boards: the simulator and recorder, the joint controllers, the bus controller and allocator
 # each in a network namespace of their own, joined by veth pairs to a bridge in a fourth
-# (10.213.0.0/24, no route anywhere else), DDS over UDP on that subnet only; all removed at the end
+# (10.213.0.0/24, no route anywhere else), DDS over UDP on that subnet only; all removed at the end.
+# --namespace NS: every node in /NS (its topics /NS/..., its clock /NS/clock, the simulator's TF
+# frames prefixed NS/), so that two robots share a domain. --ros-args ARGS...: the rest of the
+# line is given to every node (remappings, parameters, --log-level), as ros2 run would.
+# --params-file FILE: the graph's parameter file (default: the package's config/sprbm.yaml); every
+# node gets it, then this script's options, then --ros-args: a later value wins. The nodes are
+# those of the graph's description (python -m sprbm_control.graph CONTROLLER lists them), each
+# started as by hand (docs/node-graph.md, "By hand, and the parameters").
 set -uo pipefail
 
 controller=rft duration=20 dt=0.001 bag="" failed="" timeout=2.0 composed=0 dds=0 logdir="" stats="" model="" gains="" respawn=0 netns=0
+namespace="" extra=() params=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --controller) controller="$2"; shift 2 ;;
@@ -34,6 +43,9 @@ while [ $# -gt 0 ]; do
     --gains) gains="$2"; shift 2 ;;
     --respawn) respawn=1; shift ;;
     --netns) netns=1; shift ;;
+    --namespace) namespace="${2#/}"; shift 2 ;;
+    --params-file) params="$2"; shift 2 ;;
+    --ros-args) shift; extra=("$@"); break ;;
     -h|--help) sed -n '2,/^set -uo/{/^#/s/^# \{0,1\}//p}' "$0"; exit 0 ;;
     *) echo "start_graph.sh: error: unknown option $1" >&2; exit 2 ;;
   esac
@@ -42,6 +54,8 @@ done
 [ $dds = 1 ] && [ $composed = 0 ] && { echo "start_graph.sh: error: --dds goes with --composed (between processes DDS is the only way)" >&2; exit 2; }
 [[ "$duration" =~ ^[0-9]*\.?[0-9]+$ ]] || { echo "start_graph.sh: error: --duration must be a positive number" >&2; exit 2; }
 [[ "$dt" =~ ^[0-9]*\.?[0-9]+(e-?[0-9]+)?$ ]] || { echo "start_graph.sh: error: --dt must be a positive number" >&2; exit 2; }
+[ -z "$namespace" ] || [[ "$namespace" =~ ^[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$ ]] || \
+  { echo "start_graph.sh: error: --namespace must be a ROS 2 namespace (letters, digits, _ and /), got $namespace" >&2; exit 2; }
 if [ -n "$bag" ] && [ -e "$bag" ]; then echo "start_graph.sh: error: bag folder $bag exists already" >&2; exit 2; fi
 
 # DDS stays on loopback, in a domain of this run's own (README, "Network rule").
@@ -54,17 +68,15 @@ export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$(( 10 + $$ % 90 ))}"
 # they were installed for (their first line).
 here=$(cd "$(dirname "$0")" && pwd)
 top=$(cd "$here/../../.." && pwd)
-declare -A pkg_of=([simulator]=sprbm_sim [joint_controller]=sprbm_control [bus_controller]=sprbm_control
-  [allocator]=sprbm_control [centralized_controller]=sprbm_control [recorder]=sprbm_bringup
-  [sprbm-graph-composed]=sprbm_bringup)
+declare -A pkg_of=([simulator]=sprbm_sim [recorder]=sprbm_bringup [sprbm-graph-composed]=sprbm_bringup)
 bin="${SPRBM_BIN:-}"
 [ -z "$bin" ] && [ -x "$top/.venv/bin/python" ] && [ -x "$top/.venv/bin/simulator" ] && bin="$top/.venv/bin"
-node() {  # node NAME: the path of a node's executable
+node() {  # node EXECUTABLE [PACKAGE]: the path of a node's executable
   if [ -n "$bin" ]; then echo "$bin/$1"; return; fi
-  local p prefixes
+  local p prefixes pkg="${2:-${pkg_of[$1]}}"
   IFS=: read -ra prefixes <<< "${AMENT_PREFIX_PATH:-}"
   for p in "${prefixes[@]}"; do
-    [ -x "$p/lib/${pkg_of[$1]}/$1" ] && { echo "$p/lib/${pkg_of[$1]}/$1"; return; }
+    [ -x "$p/lib/$pkg/$1" ] && { echo "$p/lib/$pkg/$1"; return; }
   done
   echo "/nonexistent/$1"
 }
@@ -76,15 +88,20 @@ else
   python=$(head -1 "$sim" | sed 's/^#! *//; s/ .*//')
 fi
 [ -x "$python" ] || { echo "start_graph.sh: error: no python at $python" >&2; exit 2; }
-# the controller's graph kind (centralized, distributed, recursive) from the registry, the joint
-# processes from the model's topology
-kind=$("$python" -m sprbm_control.registry "$controller" 2>&1) || { echo "start_graph.sh: $kind" >&2; exit 2; }
-[ "$kind" = offline ] && { echo "start_graph.sh: error: controller $controller runs offline only (sprbm-experiment)" >&2; exit 2; }
+# the controller's nodes from the graph's description (its kind in the registry, the model's topology)
 [ -z "$model" ] || [ -f "$model" ] || { echo "start_graph.sh: error: no model file $model" >&2; exit 2; }
 [ -z "$model" ] || model=$(cd "$(dirname "$model")" && pwd)/$(basename "$model")
 [ -z "$gains" ] || [ -f "$gains" ] || { echo "start_graph.sh: error: no gains file $gains" >&2; exit 2; }
 [ -z "$gains" ] || gains=$(cd "$(dirname "$gains")" && pwd)/$(basename "$gains")
-joints=$("$python" -m sprbm_sim.topology ${model:+"$model"}) || { echo "start_graph.sh: error: the model's topology: $joints" >&2; exit 2; }
+graph=$("$python" -m sprbm_control.graph "$controller" ${model:+"$model"} 2>&1) || { echo "start_graph.sh: error: ${graph#error: }" >&2; exit 2; }
+# the graph's parameter file: --params-file, else the package's (source tree or install/)
+if [ -z "$params" ]; then
+  for c in "$here/../config/sprbm.yaml" "$here/../../share/sprbm_bringup/config/sprbm.yaml"; do
+    [ -f "$c" ] && { params=$(cd "$(dirname "$c")" && pwd)/sprbm.yaml; break; }
+  done
+fi
+[ -n "$params" ] && [ -f "$params" ] || { echo "start_graph.sh: error: no parameter file ${params:-config/sprbm.yaml}" >&2; exit 2; }
+params=$(cd "$(dirname "$params")" && pwd)/$(basename "$params")
 logdir="${logdir:-$(mktemp -d -t sprbm-graph-XXXXXX)}"
 mkdir -p "$logdir"
 # the kernels compiled once, in one process, before the graph's processes load them
@@ -156,13 +173,16 @@ if [ $netns = 1 ]; then
 fi
 trap 'echo "start_graph.sh: interrupted" >&2; exit 130' INT TERM
 
-common=(-p "duration:=$duration" -p "dt:=$dt")
-[ -n "$model" ] && common+=(-p "model_file:=$model")
-[ -n "$bag" ] && common+=(-p "record:=true")     # the data publishers keep a history for the recorder
-gn=()
-[ -n "$gains" ] && gn=(-p "gains_file:=$gains")    # the controllers' nodes only
-fm=()
-[ -n "$failed" ] && fm=(-p "failed_motors:=[$(echo "$failed" | sed 's/\([^,]*\)/"\1"/g')]")
+# what every node gets on its command line, in this order (a later value wins): the parameter
+# file, its namespace (and the robot's own /clock), the graph's shared parameters from this
+# script's options, the node's own, then the passed-through --ros-args
+pre=(--params-file "$params")
+[ -n "$namespace" ] && pre+=(-r "__ns:=/$namespace" -r "/clock:=clock")
+shared=(-p "duration:=$duration" -p "dt:=$dt" -p "law:=$controller")
+[ -n "$model" ] && shared+=(-p "model_file:=$model")
+[ -n "$bag" ] && shared+=(-p "record:=true")     # the data publishers keep a history for the recorder
+[ -n "$gains" ] && shared+=(-p "gains_file:=$gains")
+[ -n "$failed" ] && shared+=(-p "failed_motors:=[$(echo "$failed" | sed 's/\([^,]*\)/"\1"/g')]")
 
 if [ $composed = 1 ]; then
   args=(--controller "$controller" --duration "$duration" --dt "$dt" --timeout "$timeout")
@@ -172,32 +192,27 @@ if [ $composed = 1 ]; then
   [ -n "$model" ] && args+=(--model "$model")
   [ -n "$gains" ] && args+=(--gains "$gains")
   [ $dds = 1 ] && args+=(--dds)
-  start composed "$(node sprbm-graph-composed)" "${args[@]}"
+  [ -n "$namespace" ] && args+=(--frame-prefix "$namespace/")
+  start composed "$(node sprbm-graph-composed)" "${args[@]}" --ros-args "${pre[@]}" "${extra[@]}"
   sim_pid=${pids[0]}
 else
-  expected=()
   if [ -n "$bag" ]; then
-    start recorder "$(node recorder)" --ros-args -p "bag_path:=$bag" ${model:+-p "model_file:=$model"}; expected+=(recorder)
+    start recorder "$(node recorder)" --ros-args "${pre[@]}" "${shared[@]}" -p "bag_path:=$bag" "${extra[@]}"
   fi
-  start allocator "$(node allocator)" --ros-args "${common[@]}" -p "law:=$controller" "${fm[@]}"; expected+=(allocator)
-  start bus_controller "$(node bus_controller)" --ros-args "${common[@]}" -p "law:=$controller"; expected+=(bus_controller)
-  if [ "$kind" = centralized ]; then
-    start centralized_controller "$(node centralized_controller)" --ros-args "${common[@]}" -p "controller:=$controller" "${fm[@]}" "${gn[@]}"
-    expected+=(centralized_controller)
-  else
-    for j in $joints; do
-      start "joint_controller_$j" "$(node joint_controller)" --ros-args -r "__node:=joint_controller_$j" \
-        "${common[@]}" -p "joint:=$j" -p "law:=$controller" "${fm[@]}" "${gn[@]}"
-      expected+=("joint_controller_$j")
-    done
-  fi
-  list=$(printf '"%s",' "${expected[@]}"); list="[${list%,}]"
-  simargs=(-p "command_timeout:=$timeout" -p "expected_nodes:=$list")
+  # the controller's nodes, as the graph's description lists them (sprbm_control/graph.py); the
+  # simulator learns the same list from the allocator
+  while read -r name pkg exe own; do
+    own_args=()
+    for kv in $own; do own_args+=(-p "$kv"); done
+    start "$name" "$(node "$exe" "$pkg")" --ros-args "${pre[@]}" -r "__node:=$name" "${shared[@]}" "${own_args[@]}" "${extra[@]}"
+  done <<< "$graph"
+  simargs=(-p "command_timeout:=$timeout")
   [ -n "$stats" ] && simargs+=(-p "stats_file:=$stats")
-  start simulator "$(node simulator)" --ros-args "${common[@]}" "${simargs[@]}"
+  [ -n "$namespace" ] && simargs+=(-p "frame_prefix:=$namespace/")
+  start simulator "$(node simulator)" --ros-args "${pre[@]}" "${shared[@]}" "${simargs[@]}" "${extra[@]}"
   sim_pid=${pids[${#pids[@]}-1]}
 fi
-echo "start_graph.sh: ${#pids[@]} process(es), domain $ROS_DOMAIN_ID, logs in $logdir"
+echo "start_graph.sh: ${#pids[@]} process(es), domain $ROS_DOMAIN_ID${namespace:+, namespace /$namespace}, logs in $logdir"
 
 # Wait for the simulator (the end of the scenario); any other process that dies first is a failure.
 # Meanwhile, the simulator's latest progress line (every 5 s of wall time): in place on a

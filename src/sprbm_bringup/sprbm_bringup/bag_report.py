@@ -15,25 +15,33 @@ warnings.filterwarnings("ignore", module="numba")
 
 
 def read_bag(path, topics=None):
-    """{topic: [message]} from a rosbag2 folder (MCAP or sqlite3), of `topics` only (None: all)."""
+    """{topic: [message]} from a rosbag2 folder (MCAP or sqlite3), of `topics` only (None: all);
+    topics by their graph names (sprbm_sim.topics: relative to the robot's namespace, whichever
+    namespace the bag was recorded in)."""
     from rosbags.rosbag2 import Reader
+    from sprbm_sim import topics as T
     from .recorder import typestore
     ts = typestore()
     out = {}
     with Reader(path) as reader:
-        conns = [c for c in reader.connections if topics is None or c.topic in topics]
+        ns = T.namespace_of(c.topic for c in reader.connections)
+        conns = [c for c in reader.connections if topics is None or T.graph_name(c.topic, ns) in topics]
         for conn, _, raw in reader.messages(connections=conns):
-            out.setdefault(conn.topic, []).append(ts.deserialize_cdr(raw, conn.msgtype))
+            out.setdefault(T.graph_name(conn.topic, ns), []).append(ts.deserialize_cdr(raw, conn.msgtype))
     return out
 
 
 def message_counts(path):
-    """{topic: message count} of every topic in a rosbag2 folder (from its index, nothing read)."""
+    """{topic: message count} of every topic in a rosbag2 folder (from its index, nothing read),
+    by graph names as read_bag gives them."""
     from rosbags.rosbag2 import Reader
+    from sprbm_sim import topics as T
     counts = {}
     with Reader(path) as reader:
+        ns = T.namespace_of(c.topic for c in reader.connections)
         for conn in reader.connections:
-            counts[conn.topic] = counts.get(conn.topic, 0) + conn.msgcount
+            name = T.graph_name(conn.topic, ns)
+            counts[name] = counts.get(name, 0) + conn.msgcount
     return counts
 
 

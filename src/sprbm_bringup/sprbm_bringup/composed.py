@@ -16,38 +16,34 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
 def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, timeout=2.0, marker_rate=0.0,
-                intra_process=True, model_file="", gains_file="", simulator=True, controllers=True, use_sim_time=False):
+                intra_process=True, model_file="", gains_file="", simulator=True, controllers=True, use_sim_time=False,
+                frame_prefix=""):
     """The graph's nodes, built for one executor. intra_process: the data topics go from node to
     node inside the process (sprbm_sim/intra_process.py), DDS only to out-of-process readers;
     False sends everything through DDS, as the multi-process graph does. gains_file: the
     controllers' gains (sprbm_control.gains). simulator=False: (None, the other nodes);
     controllers=False: without the joint or centralized controllers (compile_once's halves).
-    use_sim_time: every node's clock follows /clock (ROS 2's parameter of that name)."""
+    use_sim_time: every node's clock follows /clock (ROS 2's parameter of that name). frame_prefix:
+    the simulator's (its TF frames').
+    The nodes take their namespace and remappings from rclpy's context (rclpy.init's --ros-args)."""
     import sprbm_sim as ss
-    from sprbm_control.nodes import AllocatorNode, BusControllerNode, CentralizedControllerNode, JointControllerNode
+    from sprbm_control import nodes as control_nodes
+    from sprbm_control.graph import controller_nodes
     from sprbm_sim.intra_process import IntraProcess, composing
     from sprbm_sim.node import SimulatorNode
-    from sprbm_sim.topology import topology
-    from sprbm_control.registry import graph_of
+    node_class = {"joint_controller": control_nodes.JointControllerNode, "bus_controller": control_nodes.BusControllerNode,
+                  "allocator": control_nodes.AllocatorNode,
+                  "centralized_controller": control_nodes.CentralizedControllerNode}
     with composing(IntraProcess() if intra_process else None):
         common = dict(duration=float(duration), dt=float(dt), record=bool(bag), model_file=str(model_file or ""))
         if use_sim_time:
             common["use_sim_time"] = True
-        law = dict(law=controller)
-        failed = list(failed) or [""]
-        gains = dict(gains_file=str(gains_file or ""))
+        # the graph's shared parameters to every controller node (sprbm_sim.topics.SHARED_PARAMETERS)
+        shared = dict(common, law=controller, failed_motors=list(failed) or [""], gains_file=str(gains_file or ""))
         nodes = []
-        kind = graph_of(controller)
-        if kind == "offline":
-            raise ValueError(f"controller {controller!r} runs offline only (sprbm-experiment), not in the graph")
-        if controllers and kind == "centralized":
-            nodes.append(CentralizedControllerNode(controller=controller, failed_motors=failed, **common, **gains))
-        elif controllers:
-            for j in topology(ss.load_model(model_file or None)).joints:
-                nodes.append(JointControllerNode(joint=j, failed_motors=failed, **common, **law, **gains))
-        if simulator:
-            nodes.append(BusControllerNode(**common, **law))
-            nodes.append(AllocatorNode(failed_motors=failed, **common, **law))
+        for n in controller_nodes(controller, ss.load_model(model_file or None)):   # sprbm_control/graph.py
+            if controllers if n.executable in ("joint_controller", "centralized_controller") else simulator:
+                nodes.append(node_class[n.executable](name=n.name, **shared, **n.parameters))
         if bag:
             from .recorder import RecorderNode
             nodes.append(RecorderNode(bag_path=bag, model_file=str(model_file or ""),
@@ -55,7 +51,8 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
         expected = [n.get_name() for n in nodes]
         if not simulator:
             return None, nodes
-        sim = SimulatorNode(expected_nodes=expected, command_timeout=float(timeout), marker_rate=float(marker_rate), **common)
+        sim = SimulatorNode(expected_nodes=expected, command_timeout=float(timeout), marker_rate=float(marker_rate),
+                            frame_prefix=str(frame_prefix), **common)
         return sim, nodes
 
 
@@ -113,14 +110,18 @@ def main(argv=None):
     ap.add_argument("--gains", default="", help="a gains file (sprbm-experiment tune writes one)")
     ap.add_argument("--dds", action="store_true",
                     help="send the data topics through DDS as the multi-process graph does (no in-process delivery)")
-    args = ap.parse_args(argv)
+    ap.add_argument("--frame-prefix", default="", help="the prefix of the simulator's TF frames (two robots in one TF tree)")
     import rclpy
+    from rclpy.utilities import remove_ros_args
+    argv = sys.argv[1:] if argv is None else list(argv)
+    args = ap.parse_args(remove_ros_args(["sprbm-graph-composed"] + argv)[1:])
     from sprbm_sim.ros import ParameterError
-    rclpy.init()
+    rclpy.init(args=["sprbm-graph-composed"] + argv)     # --ros-args (a namespace, remappings) for every node
     try:
         sim, nodes = build_nodes(args.controller, args.duration, args.dt,
                                  [f for f in args.failed_motors.split(",") if f], args.bag, args.timeout,
-                                 intra_process=not args.dds, model_file=args.model, gains_file=args.gains)
+                                 intra_process=not args.dds, model_file=args.model, gains_file=args.gains,
+                                 frame_prefix=args.frame_prefix)
         t0 = time.monotonic()
         rc = run_composed(sim, nodes)
         wall = time.monotonic() - t0

@@ -78,9 +78,12 @@ class RecorderNode(Node):
         super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
         from rosbags.rosbag2 import StoragePlugin, Writer
         import sprbm_sim as ss
-        self.path = declare(self, "bag_path", "", lambda p: bool(p), "a folder that does not exist yet")
-        model_file = declare(self, "model_file", "", lambda p: p == "" or os.path.isfile(p), "no such file")
-        self.flush_period = declare(self, "flush_period", 0.5, lambda x: x > 0, "positive wall seconds")
+        self.path = declare(self, "bag_path", "", lambda p: bool(p), "a folder that does not exist yet",
+                            description="the rosbag2 folder to write (MCAP)")
+        model_file = declare(self, "model_file", "", lambda p: p == "" or os.path.isfile(p), "no such file",
+                             description="the robot's model file (its topics; empty: the package's sprbm.yaml)")
+        self.flush_period = declare(self, "flush_period", 0.5, lambda x: x > 0, "positive wall seconds",
+                                    description="wall seconds between flushes: what a killed recorder can lose")
         if os.path.exists(self.path):
             raise ParameterError(f"parameter 'bag_path': {self.path} exists already (rosbag2 writes a new folder)")
         parent = os.path.dirname(os.path.abspath(self.path))
@@ -101,14 +104,15 @@ class RecorderNode(Node):
         self.t_log = 0                          # the latest stamp seen: the log time of a message without one
         for topic, tname in topics + [(T.FAILED_MOTORS, "std_msgs/msg/String"), (T.READY, "std_msgs/msg/String")]:
             qos = LATCHED_QOS if topic in T.LATCHED else RECORD_QOS
-            # the QoS the graph's publishers offer (latched, or the data topics' with record:=true): a
-            # replay (ros2 bag play) offers it again, so late joiners still get the latched topics
-            self.conns[topic] = self.writer.add_connection(topic, tname, typestore=self.ts,
+            sub = subscription(self, msg_class(tname), topic, lambda data, topic=topic: self._on(topic, data), qos,
+                               raw=True)
+            # recorded under its full name (the namespace and any remapping applied); the QoS the
+            # graph's publishers offer (latched, or the data topics' with record:=true): a replay
+            # (ros2 bag play) offers it again, so late joiners still get the latched topics
+            self.conns[topic] = self.writer.add_connection(sub.topic_name, tname, typestore=self.ts,
                                                            offered_qos_profiles=[bag_qos(qos)])
             # (the heartbeats on /diagnostics carry their node's clock, wall time without sim time)
             self.stamp_at[topic] = None if topic == T.DIAGNOSTICS else stamp_offset(self.ts, tname)
-            sub = subscription(self, msg_class(tname), topic, lambda data, topic=topic: self._on(topic, data), qos,
-                               raw=True)
             self.all_subs.append(sub)
             matched.append((sub, qos))
             if topic in (T.MECHANISM, T.MOTOR_TORQUES):

@@ -11,7 +11,7 @@ bus_controller   (Eqs. (44)-(45) on the bus's navigation state, and the root of 
                   recursion for a recursive law)
 allocator        (combine u0 + u_C u1 for a recursive law, Eq. (5) along the desired motion for
                   a distributed one, Eq. (5) with the centralized node's G_IM for a centralized
-                  one; failed_motors can change at run time and is announced on /sprbm/failed_motors)
+                  one; failed_motors can change at run time and is announced on /failed_motors)
 centralized_controller (parameter controller: a centralized one, e.g. cft, in place of the five;
                  it alone reads the ground truth)
 """
@@ -23,7 +23,6 @@ import sys
 import numpy as np
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from rcl_interfaces.msg import SetParametersResult
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from std_msgs.msg import String
@@ -52,19 +51,26 @@ def _graph(name):
         raise ParameterError(f"parameter 'law' = {name!r} is invalid: {exc}") from None
 
 
-def _common(node, need_law=True, gains=False):
+def _common(node, need_law=True, gains=False, failed_on_set=None):
     """Parameters shared by the controllers' nodes, validated at start; the nominal model (the
-    node keeps only the part it needs) and the scenario."""
+    node keeps only the part it needs) and the scenario. failed_on_set: failed_motors is dynamic
+    (the allocator's; ros.declare's on_set)."""
     import os
     import sprbm_sim as ss
     from sprbm_sim.scenario import Scenario
-    dt = declare(node, "dt", 1e-3, lambda x: x > 0, "a positive step in seconds")
-    duration = declare(node, "duration", 20.0, lambda x: x > 0, "positive seconds")
-    ratio = declare(node, "mass_ratio", 5.0 / 6.0, lambda x: x > 0, "positive")
-    model_file = declare(node, "model_file", "", lambda p: p == "" or os.path.isfile(p), "no such file")
-    law = declare(node, "law", "rft", lambda x: x in controller_names(), f"one of {', '.join(controller_names())}") \
-        if need_law else None
-    failed = [f for f in declare(node, "failed_motors", [""]) if f]
+    dt = declare(node, "dt", 1e-3, lambda x: x > 0, "a positive step in seconds",
+                 description="the control period (the simulator's step), s")
+    duration = declare(node, "duration", 20.0, lambda x: x > 0, "positive seconds",
+                       description="the scenario's simulated length, s")
+    ratio = declare(node, "mass_ratio", 5.0 / 6.0, lambda x: x > 0, "positive",
+                    description="the nominal model's masses and inertias over the plant's (the model error)")
+    model_file = declare(node, "model_file", "", lambda p: p == "" or os.path.isfile(p), "no such file",
+                         description="the robot's model file (empty: the package's sprbm.yaml)")
+    law = declare(node, "law", "rft", lambda x: x in controller_names(), f"one of {', '.join(controller_names())}",
+                  description="the registered controller") if need_law else None
+    failed = [f for f in declare(node, "failed_motors", [""], description="the failed motors (names, e.g. #21)"
+                                 + ("; a set takes effect at the next step" if failed_on_set else ""),
+                                 on_set=failed_on_set) if f]
     nominal = ss.load_model(model_file or None, scale=ratio)
     unknown = [f for f in failed if f.lstrip("#") not in nominal.motors]
     if unknown:
@@ -72,7 +78,8 @@ def _common(node, need_law=True, gains=False):
     sc = Scenario(dt=dt, duration=duration, mass_ratio=ratio)
     out = dict(dt=dt, nominal=nominal, law=law, failed=failed, sc=sc, graph=_graph(law) if law else None)
     if gains:                   # the controllers' nodes: their gains (a gains file, sprbm_control.gains)
-        out["gains"] = _gains(declare(node, "gains_file", "", lambda p: p == "" or os.path.isfile(p), "no such file"))
+        out["gains"] = _gains(declare(node, "gains_file", "", lambda p: p == "" or os.path.isfile(p), "no such file",
+                                      description="the controllers' gains (sprbm-experiment tune; empty: the defaults)"))
     return out
 
 
@@ -268,14 +275,17 @@ def _too_far(node, what, k):
 
 class JointControllerNode(Node):
     """One independent joint's controller. It holds its own subsystem's parameters (announced on
-    /sprbm/subsystem_parameters; its core is built from that message alone) and its own joint's
+    /subsystem_parameters; its core is built from that message alone) and its own joint's
     desired motion, and reads its own sensors and its neighbours' messages, nothing else."""
 
     def __init__(self, name=None, **overrides):
+        from sprbm_control.graph import JOINT_NODE, joint_of_node
         joint = str(overrides.get("joint", "")) if overrides else ""
-        super().__init__(name or (f"joint_controller_{joint}" if joint else "joint_controller"),
+        super().__init__(name or (JOINT_NODE + joint if joint else "joint_controller"),
                          parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
-        self.joint = declare(self, "joint", "", None, as_str=True)
+        self.joint = declare(self, "joint", "", None, as_str=True,
+                             description="the independent joint this process controls (the model's name, e.g. 11; "
+                             "empty: from the node's name, joint_controller_<joint>)") or joint_of_node(self.get_name())
         c = _common(self, gains=True)
         joints = topology(c["nominal"]).joints
         if self.joint not in joints:
@@ -548,7 +558,7 @@ class AllocatorNode(Node):
     def __init__(self, name="allocator", **overrides):
         super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
         from sprbm_control.allocation import allocation_table
-        c = _common(self)
+        c = _common(self, failed_on_set=self._set_failed)
         nominal = c["nominal"]
         self.dt, self.law, self.kind = c["dt"], c["law"], c["graph"]
         self.mode = controller_class(self.law).allocation
@@ -572,7 +582,10 @@ class AllocatorNode(Node):
         self.loan = Loan(self.pub, MotorTorques, names=list(self.motors))
         self.pub_failed = publisher(self, String, T.FAILED_MOTORS, LATCHED_QOS)
         self.pub_failed.publish(String(data=",".join(self.failed)))
-        self.add_on_set_parameters_callback(self._on_params)
+        # the graph's nodes, for a simulator started by hand (sprbm_control/graph.py)
+        from sprbm_control.graph import controller_nodes
+        self.pub_graph = publisher(self, String, T.GRAPH, LATCHED_QOS)
+        self.pub_graph.publish(String(data=",".join(n.name for n in controller_nodes(self.law, nominal))))
         self.ready = Readiness(self, [self.pub], subs)
 
     def _allocation(self, failed):
@@ -587,18 +600,17 @@ class AllocatorNode(Node):
         nj, nm = len(self.joints), len(self.motors)
         allocate_into(self.al, np.eye(nj, nm), 0, np.zeros(nj), np.ones((nj, 2)), np.zeros(nm))
 
-    def _on_params(self, params):
-        for p in params:
-            if p.name == "failed_motors":
-                failed = [f for f in p.value if f]
-                try:
-                    al = self._allocation(failed)
-                except ValueError as exc:
-                    return SetParametersResult(successful=False, reason=str(exc))
-                self.failed, self.al = failed, al
-                self.pub_failed.publish(String(data=",".join(failed)))
-                self.get_logger().info(f"failed motors now: {failed or 'none'}")
-        return SetParametersResult(successful=True)
+    def _set_failed(self, value):
+        """failed_motors set while running: the allocation without them from the next step, and
+        the news on failed_motors; ValueError (the set refused) if they leave a joint unactuated."""
+        failed = [f for f in value if f]
+        unknown = [f for f in failed if f.lstrip("#") not in self._model.motors]
+        if unknown:
+            raise ValueError(f"failed_motors: unknown motor {unknown[0]!r}")
+        self.al = self._allocation(failed)
+        self.failed = failed
+        self.pub_failed.publish(String(data=",".join(failed)))
+        self.get_logger().info(f"failed motors now: {failed or 'none'}")
 
     def _put(self, k, kind, value):
         if _too_far(self, kind, k):
@@ -644,19 +656,19 @@ class AllocatorNode(Node):
 class CentralizedControllerNode(Node):
     """A centralized controller (parameter controller, default cft: Eqs. (46)-(47)) in one node, in
     place of the five joint controllers. Centralized: it reads the whole state (the ground truth
-    /sprbm/mechanism_state) and holds the whole nominal model, and sends the allocator the step's
+    /mechanism_state) and holds the whole nominal model, and sends the allocator the step's
     G_IM of Eq. (5) with the five torques. A controller that needs this step's bus wrench
-    (it reads "bus_wrench": the fair `cft`) steps once both the state and /sprbm/bus_wrench of the
+    (it reads "bus_wrench": the fair `cft`) steps once both the state and /bus_wrench of the
     step have arrived."""
 
     def __init__(self, name="centralized_controller", **overrides):
         super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
         from sprbm_sim.data import motor_map
         c = _common(self, need_law=False, gains=True)
-        self.controller = declare(self, "controller", "cft", lambda x: x in controller_names(),
-                                  f"one of {', '.join(controller_names())}")
+        self.controller = declare(self, "law", "cft", lambda x: x in controller_names(),
+                                  f"one of {', '.join(controller_names())}", description="the centralized controller")
         if _graph(self.controller) != "centralized":
-            raise ParameterError(f"parameter 'controller' = {self.controller!r}: a {_graph(self.controller)} "
+            raise ParameterError(f"parameter 'law' = {self.controller!r}: a {_graph(self.controller)} "
                                  "controller does not run in the centralized node")
         self.dt, self.model = c["dt"], c["nominal"]
         self.joints = topology(self.model).joints
@@ -672,7 +684,7 @@ class CentralizedControllerNode(Node):
         self.diag = Diagnostics(self, name)
         self.last = -1
         self.pending_state = self.pending_u_b = None        # (k, q, v), (k, u_b) of a step not yet run
-        self.get_logger().info(f"centralized {self.controller}: reads the whole state (/sprbm/mechanism_state, "
+        self.get_logger().info(f"centralized {self.controller}: reads the whole state (/mechanism_state, "
                                "the ground truth)" + (" and this step's bus wrench" if self.needs_u_b else ""))
         sub = data_subscription(self, MechanismState, T.MECHANISM, self._on_mech)
         subs = [sub]

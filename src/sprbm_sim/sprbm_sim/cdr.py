@@ -111,3 +111,61 @@ def subsystem_sensors(data):
     fts, o = _strings(data, o, f)
     ft, o = _doubles(data, o, f)
     return step, sub, names, pos, vel, sph, ori, av, fts, ft
+
+
+class Patched:
+    """A serialized message of fixed layout, rewritten in place: its stamps and doubles at the
+    offsets read from a template (the message serialized once), so that a publisher sends this
+    step's bytes (rclpy's publish takes bytes) without building Python message objects; the
+    simulator's /tf and /joint_states (robot_state.py) are built so, ~20 transforms a step."""
+
+    def __init__(self, template, stamps, doubles, length):
+        if _order(template) is not _LE:
+            raise CDRError("a big-endian template")
+        # the message's own bytes: rclpy's serialize_message can hand over a few bytes more (its
+        # buffer's), which a reader takes for a size mismatch
+        self.buf = bytearray(template[:length])
+        self._u32 = np.frombuffer(self.buf, dtype="<u4", count=len(self.buf) // 4)
+        self._f64 = np.frombuffer(self.buf, dtype="<f8", offset=4, count=(len(self.buf) - 4) // 8)
+        self._sec = np.asarray(stamps, dtype=np.int64) // 4
+        offsets = np.asarray(doubles, dtype=np.int64).ravel()
+        if np.any((offsets - 4) % 8):
+            raise CDRError("a double off its alignment")
+        self._dbl = (offsets - 4) // 8
+
+    def fill(self, sec, nanosec, values):
+        """The message's bytes with every stamp (sec, nanosec) and the doubles `values` (in the
+        order of the template's offsets)."""
+        self._u32[self._sec] = sec
+        self._u32[self._sec + 1] = nanosec
+        self._f64[self._dbl] = values
+        return bytes(self.buf)
+
+
+def tf_message_layout(data):
+    """(stamp offsets (n,), double offsets (n, 7): translation x y z, rotation x y z w, length) of
+    the n transforms of a serialized tf2_msgs/TFMessage (length: where the message ends)."""
+    f = _order(data)
+    n, o = f[0](data, 4)[0], 8
+    stamps, doubles = [], []
+    for _ in range(n):
+        o = _pad(o, 4)
+        stamps.append(o)
+        _, o = _header(data, o, f)
+        _, o = _string(data, o, f)                  # child_frame_id
+        _, o = _doubles(data, o, f, 7)
+        doubles.append(np.arange(o - 56, o, 8))
+    return np.array(stamps, dtype=np.int64), np.array(doubles, dtype=np.int64).reshape(n, 7), o
+
+
+def joint_state_layout(data):
+    """(stamp offset, position offsets, velocity offsets, length) of a serialized
+    sensor_msgs/JointState (length: where the message ends)."""
+    f = _order(data)
+    _, o = _header(data, 4, f)
+    _, o = _strings(data, o, f)
+    out = [np.array([4], dtype=np.int64)]
+    for _ in range(3):                              # position, velocity, effort
+        d, o = _doubles(data, o, f)
+        out.append(np.arange(o - 8 * len(d), o, 8))
+    return out[0], out[1], out[2], o

@@ -77,6 +77,7 @@ class IntraProcess:
 
     def subscription(self, node, topic, callback):
         self._attach(node)
+        topic = node.resolve_topic_name(topic)       # the node's namespace and remapping, as DDS would
         self.callbacks.setdefault(topic, []).append(callback)
         return LocalSubscription(topic)
 

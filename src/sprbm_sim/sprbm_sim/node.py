@@ -41,15 +41,26 @@ class SimulatorNode(Node):
         from nav_msgs.msg import Odometry
         from rosgraph_msgs.msg import Clock
         from sprbm_interfaces.msg import MechanismState, MotorTorques
-        self.dt = declare(self, "dt", 1e-3, lambda x: x > 0, "a positive step in seconds")
-        self.duration = declare(self, "duration", 20.0, lambda x: x > 0, "positive seconds")
-        self.timeout = declare(self, "command_timeout", 2.0, lambda x: x > 0, "positive wall seconds")
-        self.expected = declare(self, "expected_nodes", [""], None)
-        self.model_file = declare(self, "model_file", "", lambda p: p == "" or os.path.isfile(p), "no such file")
-        self.marker_rate = declare(self, "marker_rate", 50.0, lambda x: x >= 0, "Hz of simulated time, 0 = off")
-        self.stats_file = declare(self, "stats_file", "", None)
-        self.progress_every = declare(self, "progress_every", 5.0, lambda x: x >= 0,
-                                      "wall seconds between progress lines, 0 = none")
+        self.dt = declare(self, "dt", 1e-3, lambda x: x > 0, "a positive step in seconds",
+                          description="the plant's integration step and the control period, s")
+        self.duration = declare(self, "duration", 20.0, lambda x: x > 0, "positive seconds",
+                                description="the scenario's simulated length, s")
+        self.timeout = declare(self, "command_timeout", 2.0, None, description="wall seconds the simulator waits for a "
+                               "step's motor torques before it applies the safe policy (zero torque)",
+                               bounds=(1e-3, 3600.0), on_set=lambda v: setattr(self, "timeout", v))
+        self.expected = declare(self, "expected_nodes", [""], None,
+                                description="the graph's node names the simulator waits for before its first step "
+                                "(empty: those the allocator announces on graph_nodes, and the recorder with "
+                                "record:=true)")
+        self.model_file = declare(self, "model_file", "", lambda p: p == "" or os.path.isfile(p), "no such file",
+                                  description="the robot's model file (empty: the package's sprbm.yaml)")
+        self.marker_rate = declare(self, "marker_rate", 50.0, None, "Hz of simulated time, 0 = off",
+                                   description="rate of the visualization markers", bounds=(0.0, 1e6))
+        self.stats_file = declare(self, "stats_file", "", None,
+                                  description="a JSON file for the run's timing figures at the end (empty: none)")
+        self.progress_every = declare(self, "progress_every", 5.0, None, "0 = none",
+                                      description="wall seconds between progress lines", bounds=(0.0, 3600.0),
+                                      on_set=lambda v: setattr(self, "progress_every", v))
         self.expected = [e for e in self.expected if e]
         self.model = ss.load_model(self.model_file or None)
         self.sc = Scenario(dt=self.dt, duration=self.duration)
@@ -89,6 +100,12 @@ class SimulatorNode(Node):
         self.sub_wb = data_subscription(self, WrenchStamped, T.BUS_WRENCH, self._on_bus_wrench)
         from std_msgs.msg import String
         self.sub_ready = subscription(self, String, T.READY, self._on_ready, LATCHED_QOS)
+        # the graph's nodes: given, or announced by the allocator, which knows them from the
+        # controller's kind and the topology (sprbm_control/graph.py); until then and until all are
+        # ready, the simulator says what it waits for
+        self.announced = bool(self.expected)
+        self.sub_graph = subscription(self, String, T.GRAPH, self._on_graph, LATCHED_QOS)
+        self.t_waiting = time.monotonic()
         self.diag = Diagnostics(self, name)
         self.ready_nodes = set()
         self.started = False
@@ -99,7 +116,8 @@ class SimulatorNode(Node):
         self.u_M = None
         self.u_b = None
         self.t_published = None
-        self.robot = RobotStatePublisher(self, self.model, declare(self, "frame_prefix", "", None))
+        self.robot = RobotStatePublisher(self, self.model, declare(self, "frame_prefix", "", None, description=
+                                         "a prefix of every TF frame (two robots in one TF tree), as robot_state_publisher's"))
         self.markers = None
         if self.marker_rate > 0:
             try:
@@ -129,20 +147,45 @@ class SimulatorNode(Node):
     def _on_ready(self, msg):
         self.ready_nodes.add(msg.data)
 
+    def _on_graph(self, msg):
+        if self.announced:
+            return
+        from .ros import recording
+        self.expected = [n for n in msg.data.split(",") if n] + (["recorder"] if recording(self) else [])
+        self.announced = True
+        self.get_logger().info(f"the graph's nodes (announced by the allocator): {', '.join(self.expected)}")
+
+    def _waiting(self):
+        """Every 3 s before the start: which nodes the simulator still waits for."""
+        if time.monotonic() - self.t_waiting < 3.0:
+            return
+        self.t_waiting = time.monotonic()
+        if not self.announced:
+            self.get_logger().info(f"waiting for the allocator's list of the graph's nodes ({self.resolve_topic_name(T.GRAPH)})")
+        else:
+            missing = sorted(set(self.expected) - self.ready_nodes)
+            self.get_logger().info(f"waiting for {', '.join(missing)}" if missing else
+                                   "all nodes ready; waiting for their subscriptions to match")
+
     def _tick(self):
         if not self.started:
+            if not self.announced:
+                self._waiting()
+                return
             # every reader the graph shows on an input topic matched by our writer too (a reader can
             # discover the writer before the writer matches it, and a volatile writer would drop
             # the first steps)
             inputs = [self.pub_bus, self.pub_mech] + self.pub_sensors
             if set(self.expected) <= self.ready_nodes and \
                     all(p.get_subscription_count() >= self.count_subscribers(p.topic_name) for p in inputs) and \
-                    (not self.expected or self.count_publishers(T.MOTOR_TORQUES) > 0):
+                    self.count_publishers(self.resolve_topic_name(T.MOTOR_TORQUES)) > 0:
                 self.started = True
                 self.t_start = self.t_progress = time.monotonic()
                 self.t_start_unix = time.time()         # the bench's start-up figure
                 self.get_logger().info(f"all of {sorted(self.expected)} ready: starting")
                 self.publish_step()
+            else:
+                self._waiting()
             return
         if self.finished or self.t_published is None:
             return

@@ -8,6 +8,9 @@ prefix on every frame (two robots in one TF tree), as robot_state_publisher's pa
 """
 from __future__ import annotations
 
+import numpy as np
+
+from . import cdr
 from . import topics as T
 from . import urdf
 
@@ -27,7 +30,7 @@ class RobotStatePublisher:
         from std_msgs.msg import String
         from tf2_msgs.msg import TFMessage
         from rcl_interfaces.msg import ParameterDescriptor
-        from .configuration import neutral_configuration
+        from rclpy.serialization import serialize_message
         from .ros import LATCHED_QOS, data_publisher, publisher, wanted
         self.model, self.prefix, self.wanted = model, frame_prefix, wanted
         self.description = urdf.to_urdf(model)
@@ -45,24 +48,29 @@ class RobotStatePublisher:
         self.pub_static.publish(static)
         self.pub_joints = data_publisher(node, JointState, T.JOINT_STATES)
         self.pub_tf = data_publisher(node, TFMessage, T.TF)
-        self.joints = JointState(name=urdf.joint_state_names(model))
-        self.tf = TFMessage()
-        for parent, child, _, _ in urdf.tree_transforms(model, neutral_configuration(model)):
+        # the per-step messages, serialized once and rewritten in place (cdr.Patched): ~0.1 ms a
+        # step for both, where building them as message objects took ~0.8 ms
+        self.tree = urdf.TreeState(model)
+        n = len(self.tree.names)
+        data = serialize_message(JointState(name=self.tree.names, position=[0.0] * n, velocity=[0.0] * n))
+        stamp_at, position_at, velocity_at, length = cdr.joint_state_layout(data)
+        self.joints = cdr.Patched(data, stamp_at, np.concatenate([position_at, velocity_at]), length)
+        tf = TFMessage()
+        for parent, child in self.tree.frames:
             ts = TransformStamped()
             ts.header.frame_id = parent if parent == "world" else self.prefix + parent
             ts.child_frame_id = self.prefix + child
-            self.tf.transforms.append(ts)
+            tf.transforms.append(ts)
+        data = serialize_message(tf)
+        self.tf = cdr.Patched(data, *cdr.tf_message_layout(data))
 
     def publish(self, q, v, stamp):
         """Step's /joint_states and /tf at (q, v), stamped `stamp`."""
+        pos = self.tree.positions(q)
         if self.wanted(self.pub_joints):
-            js = self.joints
-            js.header.stamp = stamp
-            js.position = urdf.joint_state_positions(self.model, q).tolist()
-            js.velocity = urdf.joint_state_velocities(self.model, q, v).tolist()
-            self.pub_joints.publish(js)
+            vel = self.tree.velocities(q, v, pos)
+            self.pub_joints.publish(self.joints.fill(stamp.sec, stamp.nanosec, np.concatenate([pos, vel])))
         if self.wanted(self.pub_tf):
-            for ts, (_, _, t, quat) in zip(self.tf.transforms, urdf.tree_transforms(self.model, q)):
-                ts.header.stamp = stamp
-                _set_transform(ts, t, quat)
-            self.pub_tf.publish(self.tf)
+            t, quat = self.tree.transforms(q, pos)
+            values = np.concatenate([t, quat[:, 1:], quat[:, :1]], axis=1)       # TF: x y z w
+            self.pub_tf.publish(self.tf.fill(stamp.sec, stamp.nanosec, values.ravel()))

@@ -81,7 +81,8 @@ def recording(node):
     graph, so that its data publishers keep a history for it (DATA_PUB_QOS)."""
     if node.has_parameter("record"):
         return node.get_parameter("record").value
-    return declare(node, "record", False)
+    return declare(node, "record", False, description="a recorder is part of the graph: the data publishers keep "
+                   "a history for it")
 
 
 def data_publisher(node, msg_type, topic):
@@ -128,29 +129,79 @@ class ParameterError(ValueError):
     pass
 
 
-def declare(node, name, default, check=None, what="", as_str=False):
+def declare(node, name, default, check=None, what="", as_str=False, *, description="", bounds=None, on_set=None):
     """Declare a typed parameter and validate it; a bad value raises ParameterError (one line).
-    as_str: accept any scalar and read it as text (joint:=1 arrives as an integer)."""
-    from rclpy.exceptions import InvalidParameterTypeException
+    as_str: accept any scalar and read it as text (joint:=1 arrives as an integer).
+    description: what `ros2 param describe` shows (with `what`, the valid values). bounds (lo, hi):
+    the inclusive range, in the descriptor and checked. on_set: the parameter is dynamic: a set
+    while running is validated (check, bounds) and then handed to on_set(value), which makes it
+    take effect or raises ValueError to refuse it with its reason; without on_set the parameter is
+    read-only, and rclpy refuses a set with that reason (as it refuses an undeclared name)."""
+    from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
+    from rcl_interfaces.msg import FloatingPointRange, ParameterDescriptor
+    desc = ParameterDescriptor(description=description + (f" ({what})" if what else ""), read_only=on_set is None,
+                               dynamic_typing=as_str or isinstance(default, float))
+    if bounds is not None:
+        lo, hi = bounds
+        desc.floating_point_range = [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+        inner = check
+        check = (lambda x: lo <= x <= hi and (inner is None or inner(x)))
+        what = f"from {lo:g} to {hi:g}" + (f", {what}" if what else "")
     try:
-        if as_str or isinstance(default, float):
-            from rcl_interfaces.msg import ParameterDescriptor
-            p = node.declare_parameter(name, default, ParameterDescriptor(dynamic_typing=True))
-            val = p.value
-            if as_str:
-                val = "" if val is None else str(val)
-            elif isinstance(val, bool) or not isinstance(val, (int, float)):
-                raise ParameterError(f"parameter {name!r} = {val!r}: expected a number")
-            else:
-                val = float(val)      # duration:=2 arrives as an integer
-        else:
-            p = node.declare_parameter(name, default)
-            val = p.value
+        p = node.declare_parameter(name, default, desc)
+        val = _typed(name, p.value, default, as_str)
     except InvalidParameterTypeException as exc:
         raise ParameterError(f"parameter {name!r}: wrong type ({str(exc).split(':')[0]})") from None
+    except InvalidParameterValueException:          # outside the descriptor's range (rclpy's check)
+        given = getattr(node, "_parameter_overrides", {}).get(name)
+        raise ParameterError(f"parameter {name!r} = {getattr(given, 'value', None)!r} is invalid: {what}") from None
     if check is not None and not check(val):
         raise ParameterError(f"parameter {name!r} = {val!r} is invalid{': ' + what if what else ''}")
+    if on_set is not None:
+        _dynamic(node)[name] = (default, as_str, check, what, on_set)
     return val
+
+
+def _typed(name, val, default, as_str):
+    """A parameter's value as its declaration reads it (numbers as float, text as str)."""
+    if as_str:
+        return "" if val is None else str(val)
+    if isinstance(default, float):
+        if isinstance(val, bool) or not isinstance(val, (int, float)):
+            raise ParameterError(f"parameter {name!r} = {val!r}: expected a number")
+        return float(val)      # duration:=2 arrives as an integer
+    return val
+
+
+def _dynamic(node):
+    """The node's dynamic parameters (declare's on_set), and the one set-parameters callback that
+    serves them all, installed with the first."""
+    table = node.__dict__.get("_sprbm_dynamic")
+    if table is None:
+        from rcl_interfaces.msg import SetParametersResult
+        table = node.__dict__["_sprbm_dynamic"] = {}
+
+        def on_parameters(params):
+            todo = []
+            for p in params:
+                if p.name not in table:
+                    continue                    # rclpy's own (use_sim_time) or read-only: refused before this
+                default, as_str, check, what, on_set = table[p.name]
+                try:
+                    val = _typed(p.name, p.value, default, as_str)
+                except ParameterError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
+                if check is not None and not check(val):
+                    return SetParametersResult(successful=False, reason=f"{p.name} = {val!r} is invalid: {what}")
+                todo.append((on_set, val))
+            for on_set, val in todo:
+                try:
+                    on_set(val)
+                except ValueError as exc:
+                    return SetParametersResult(successful=False, reason=str(exc))
+            return SetParametersResult(successful=True)
+        node.add_on_set_parameters_callback(on_parameters)
+    return table
 
 
 _last_stamp = (None, None, None)
@@ -232,7 +283,7 @@ class Diagnostics:
 
 class Readiness:
     """A node is ready once each of its publishers has a subscriber and each subscription a
-    publisher (discovery can take 2-3 s here); it then says so on /sprbm/ready (latched).
+    publisher (discovery can take 2-3 s here); it then says so on /ready (latched).
 
     `matched` subscriptions (the recorder's, with their QoS: (subscription, QoSProfile) pairs)
     must also have matched, reader side, every publisher the graph shows on their topic whose
@@ -276,9 +327,10 @@ class Readiness:
 
 
 def unknown_parameters(node):
-    """The parameters given to a node on its command line (-p name:=value) that it does not
-    declare: rclpy would keep them silently."""
-    return sorted(n for n in getattr(node, "_parameter_overrides", {}) if not node.has_parameter(n))
+    """The parameters given to a node (-p name:=value, a parameter file) that it does not declare,
+    but the graph's shared ones (topics.SHARED_PARAMETERS): rclpy would keep them silently."""
+    return sorted(n for n in getattr(node, "_parameter_overrides", {})
+                  if not node.has_parameter(n) and n not in T.SHARED_PARAMETERS)
 
 
 def _teardown_watchdog(seconds, code):

@@ -3,7 +3,7 @@
 A SubsystemModel carries the parameters of a subsystem's links only (masses, inertias, joint
 placements and axes, its cut-joint frames, where its children attach), nothing of the rest of
 the robot. `from_model` slices it out of a whole Model; a joint process then keeps only the
-slice (and announces it on /sprbm/subsystem_parameters, whose message holds exactly these
+slice (and announces it on /subsystem_parameters, whose message holds exactly these
 fields). `kernel_data` turns it into the arrays the recursion kernels take, in the layout of
 Model.kd with local indices:
   body 0 = the body the subsystem hangs from (its parent's link, or the bus): only its twist and

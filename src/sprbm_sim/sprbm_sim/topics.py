@@ -1,44 +1,86 @@
 """Topic names and types of the node graph (ROS-free, shared by every node, the recorder and the
-bag report). README, "The node graph", and docs/decentralized.md document each one."""
+bag report). README, "The node graph", and docs/decentralized.md document each one.
+
+The robot's topics are relative, so that the node's namespace moves them (`__ns:=/r1` gives
+/r1/mechanism_state: two robots share a domain) and remapping works as in any ROS 2 node. The four
+of ROS 2's conventions stay global, as their tools expect them: /clock (rclpy's time source reads
+it; start_graph.sh --namespace remaps it into the robot's namespace, a simulator per robot), /tf
+and /tf_static (one TF tree; the simulator's frame_prefix parameter keeps two robots' frames
+apart, as robot_state_publisher's does) and /diagnostics. joint_states and robot_description are
+relative, as robot_state_publisher names them.
+"""
 from __future__ import annotations
 
-NS = "/sprbm"
 CLOCK = "/clock"
 DIAGNOSTICS = "/diagnostics"
-MECHANISM = f"{NS}/mechanism_state"         # sprbm_interfaces/MechanismState: the plant's whole q, v
+MECHANISM = "mechanism_state"               # sprbm_interfaces/MechanismState: the plant's whole q, v
                                             # (ground truth: recorder, markers, reports, the centralized node)
-BUS_STATE = f"{NS}/bus_state"               # nav_msgs/Odometry: the bus's navigation sensors
-BUS_WRENCH = f"{NS}/bus_wrench"             # geometry_msgs/WrenchStamped (bus controller -> sim)
-MOTOR_TORQUES = f"{NS}/motor_torques"       # sprbm_interfaces/MotorTorques (allocator -> sim)
-JOINT_TORQUE = f"{NS}/joint_torque"         # sprbm_interfaces/JointTorque (controllers -> allocator)
-MOTOR_MAP = f"{NS}/motor_map"               # sprbm_interfaces/MotorMap (centralized controller -> allocator)
-FAILED_MOTORS = f"{NS}/failed_motors"       # std_msgs/String, comma-separated, transient local
-READY = f"{NS}/ready"                       # std_msgs/String: a node's name once matched
-PARAMS = f"{NS}/subsystem_parameters"       # sprbm_interfaces/SubsystemParameters, transient local
-MARKERS = f"{NS}/markers"                   # visualization_msgs/MarkerArray
+BUS_STATE = "bus_state"                     # nav_msgs/Odometry: the bus's navigation sensors
+BUS_WRENCH = "bus_wrench"                   # geometry_msgs/WrenchStamped (bus controller -> sim)
+MOTOR_TORQUES = "motor_torques"             # sprbm_interfaces/MotorTorques (allocator -> sim)
+JOINT_TORQUE = "joint_torque"               # sprbm_interfaces/JointTorque (controllers -> allocator)
+MOTOR_MAP = "motor_map"                     # sprbm_interfaces/MotorMap (centralized controller -> allocator)
+FAILED_MOTORS = "failed_motors"             # std_msgs/String, comma-separated, transient local
+READY = "ready"                             # std_msgs/String: a node's name once matched
+GRAPH = "graph_nodes"                       # std_msgs/String, transient local: the allocator's list of the
+                                            # controller's nodes (sprbm_control/graph.py), for the simulator
+PARAMS = "subsystem_parameters"             # sprbm_interfaces/SubsystemParameters, transient local
+MARKERS = "markers"                         # visualization_msgs/MarkerArray
 # the robot for ROS 2's tools (robot_state.py): the names robot_state_publisher and RViz use
-JOINT_STATES = "/joint_states"              # sensor_msgs/JointState, every URDF joint that moves
+JOINT_STATES = "joint_states"               # sensor_msgs/JointState, every URDF joint that moves
 TF = "/tf"                                  # tf2_msgs/TFMessage: world -> bus -> every body
 TF_STATIC = "/tf_static"                    # tf2_msgs/TFMessage, transient local: the cut frames
-ROBOT_DESCRIPTION = "/robot_description"    # std_msgs/String, transient local: the URDF
-LATCHED = (FAILED_MOTORS, READY, PARAMS, TF_STATIC, ROBOT_DESCRIPTION)   # transient local, sent once
+ROBOT_DESCRIPTION = "robot_description"     # std_msgs/String, transient local: the URDF
+LATCHED = (FAILED_MOTORS, READY, GRAPH, PARAMS, TF_STATIC, ROBOT_DESCRIPTION)   # transient local, sent once
+# The parameters every node of the graph takes (the parameter file's /** section): a node that
+# does not use one of them ignores it (sprbm_sim.ros.unknown_parameters); any other name a node
+# does not declare ends it
+SHARED_PARAMETERS = ("dt", "duration", "model_file", "law", "record", "failed_motors", "gains_file", "mass_ratio",
+                     "use_sim_time")
+GLOBAL = (CLOCK, DIAGNOSTICS, TF, TF_STATIC)
+
+
+def resolve(name, namespace="/"):
+    """The fully qualified topic of a graph name in a namespace (no remapping)."""
+    if name.startswith("/"):
+        return name
+    return namespace.rstrip("/") + "/" + name
+
+
+def graph_name(topic, namespace):
+    """The graph's name (this module's) of a fully qualified topic recorded in `namespace`:
+    resolve's inverse, which also maps a global topic remapped into the namespace (/r1/clock,
+    start_graph.sh --namespace) back to its global name."""
+    prefix = namespace.rstrip("/") + "/"
+    if topic in GLOBAL or not topic.startswith(prefix):
+        return topic
+    rel = topic[len(prefix):]
+    return "/" + rel if "/" + rel in GLOBAL else rel
+
+
+def namespace_of(topics):
+    """The robot's namespace in a recording: that of its mechanism_state topic ("/" if none)."""
+    for t in topics:
+        if t == "/" + MECHANISM or t.endswith("/" + MECHANISM):
+            return t[:-len(MECHANISM)].rstrip("/") or "/"
+    return "/"
 
 
 def sensors(joint):
-    return f"{NS}/j{joint}/sensors"         # sprbm_interfaces/SubsystemSensors: one subsystem's own sensors
+    return f"j{joint}/sensors"         # sprbm_interfaces/SubsystemSensors: one subsystem's own sensors
 
 
 def inbound(to):
-    return f"{NS}/in/j{to}"                 # sprbm_interfaces/InboundRecursion (pass 1)
+    return f"in/j{to}"                 # sprbm_interfaces/InboundRecursion (pass 1)
 
 
 def outbound(to):
     from .topology import BUS
-    return f"{NS}/out/{BUS if to in (None, BUS) else 'j' + to}"     # OutboundRecursion (pass 2)
+    return f"out/{BUS if to in (None, BUS) else 'j' + to}"     # OutboundRecursion (pass 2)
 
 
 def forward(to):
-    return f"{NS}/fwd/j{to}"                # sprbm_interfaces/ForwardRecursion (pass 3)
+    return f"fwd/j{to}"                # sprbm_interfaces/ForwardRecursion (pass 3)
 
 
 def all_topics(model):
@@ -51,7 +93,8 @@ def all_topics(model):
          (JOINT_TORQUE, "sprbm_interfaces/msg/JointTorque"), (MOTOR_MAP, "sprbm_interfaces/msg/MotorMap"),
          (MARKERS, "visualization_msgs/msg/MarkerArray"), (PARAMS, "sprbm_interfaces/msg/SubsystemParameters"),
          (JOINT_STATES, "sensor_msgs/msg/JointState"), (TF, "tf2_msgs/msg/TFMessage"),
-         (TF_STATIC, "tf2_msgs/msg/TFMessage"), (ROBOT_DESCRIPTION, "std_msgs/msg/String")]
+         (TF_STATIC, "tf2_msgs/msg/TFMessage"), (ROBOT_DESCRIPTION, "std_msgs/msg/String"),
+         (GRAPH, "std_msgs/msg/String")]
     t += [(sensors(j), "sprbm_interfaces/msg/SubsystemSensors") for j in topo.joints]
     t += [(inbound(j), "sprbm_interfaces/msg/InboundRecursion") for j in topo.joints if topo.parent[j] != BUS]
     t += [(outbound(p), "sprbm_interfaces/msg/OutboundRecursion") for p in (BUS,) + topo.joints if topo.children[p]]

@@ -22,7 +22,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from .model import REVOLUTE, SPHERICAL, cylinder_ends
-from .spatial import axis_angle, quat_to_rot, rot_to_quat
+from .spatial import rot_to_quat
 
 CUT_NAMESPACE = "urn:sprbm:cut-joints"
 SPHERICAL_AXES = "xyz"
@@ -42,87 +42,107 @@ def rot_to_rpy(R):
 
 def spherical_angles(quat):
     """(a, b, c) with quat_to_rot(quat) = Rx(a) Ry(b) Rz(c): a spherical joint's three URDF joints
-    (quat w-first, the model's). At b = +-90 deg a and c share one angle (c = 0 there)."""
-    R = quat_to_rot(np.asarray(quat, dtype=float))
-    b = np.arctan2(R[0, 2], np.hypot(R[1, 2], R[2, 2]))
-    if np.hypot(R[1, 2], R[2, 2]) < 1e-12:
-        return np.array([np.arctan2(R[2, 1], R[1, 1]), b, 0.0])
-    return np.array([np.arctan2(-R[1, 2], R[2, 2]), b, np.arctan2(-R[0, 1], R[0, 0])])
-
-
-def joint_state_names(model):
-    """The URDF's moving joints in the model's order: a revolute joint's name, a spherical joint's
-    three (name_x, name_y, name_z); the bus (free) has none."""
-    names = []
-    for i in range(model.nb):
-        if model.jtype[i] == REVOLUTE:
-            names.append(model.joint_names[i])
-        elif model.jtype[i] == SPHERICAL:
-            names += [f"{model.joint_names[i]}_{a}" for a in SPHERICAL_AXES]
-    return names
-
-
-def joint_state_positions(model, q):
-    """The positions of joint_state_names at the configuration q."""
-    out = []
-    for i in range(model.nb):
-        k = model.q_idx[i]
-        if model.jtype[i] == REVOLUTE:
-            out.append(float(q[k]))
-        elif model.jtype[i] == SPHERICAL:
-            out += [float(x) for x in spherical_angles(q[k:k + 4])]
-    return np.array(out)
-
-
-def _rx(a, k):
-    return axis_angle(np.eye(3)[k], a)
+    (quat w-first, the model's; (n, 4) gives (n, 3)). At b = +-90 deg a and c share one angle
+    (c = 0 there)."""
+    w, x, y, z = np.moveaxis(np.asarray(quat, dtype=float), -1, 0)
+    r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)   # fastmath.quat_rot_into's
+    r11, r12 = 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    r21, r22 = 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    cb = np.hypot(r12, r22)
+    gimbal = cb < 1e-12
+    a = np.where(gimbal, np.arctan2(r21, r11), np.arctan2(-r12, r22))
+    return np.stack([a, np.arctan2(r02, cb), np.where(gimbal, 0.0, np.arctan2(-r01, r00))], axis=-1)
 
 
 def spherical_rates(angles, omega):
     """The rates of spherical_angles (a, b, c) for the joint's angular velocity omega (child frame,
-    the model's v of a spherical joint): omega = Rz(c)^T Ry(b)^T (a', 0, 0) + Rz(c)^T (0, b', 0)
-    + (0, 0, c'), solved in closed form. Singular at b = +-90 deg (NaN there)."""
-    a, b, c = angles
-    wx, wy, wz = omega
+    the model's v of a spherical joint; (n, 3) each for n joints): omega = Rz(c)^T Ry(b)^T (a', 0, 0)
+    + Rz(c)^T (0, b', 0) + (0, 0, c'), solved in closed form. Singular at b = +-90 deg (NaN there)."""
+    a, b, c = np.moveaxis(np.asarray(angles, dtype=float), -1, 0)
+    wx, wy, wz = np.moveaxis(np.asarray(omega, dtype=float), -1, 0)
     cb = np.cos(b)
-    if abs(cb) < 1e-12:
-        return np.full(3, np.nan)
-    ad = (wx * np.cos(c) - wy * np.sin(c)) / cb
-    return np.array([ad, wx * np.sin(c) + wy * np.cos(c), wz - np.sin(b) * ad])
+    singular = np.abs(cb) < 1e-12
+    ad = (wx * np.cos(c) - wy * np.sin(c)) / np.where(singular, 1.0, cb)
+    rates = np.stack([ad, wx * np.sin(c) + wy * np.cos(c), wz - np.sin(b) * ad], axis=-1)
+    return np.where(singular[..., None], np.nan, rates)
 
 
-def joint_state_velocities(model, q, v):
-    """The velocities of joint_state_names at (q, v)."""
-    out = []
-    for i in range(model.nb):
-        k, r = model.q_idx[i], model.v_idx[i]
-        if model.jtype[i] == REVOLUTE:
-            out.append(float(v[r]))
-        elif model.jtype[i] == SPHERICAL:
-            out += [float(x) for x in spherical_rates(spherical_angles(q[k:k + 4]), v[r:r + 3])]
-    return np.array(out)
+def _quat_mul_many(a, b):
+    """Hamilton products of (n, 4) w-first quaternions, row by row (spatial.quat_mul's)."""
+    aw, ax, ay, az = a.T
+    bw, bx, by, bz = b.T
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], axis=-1)
 
 
-def tree_transforms(model, q):
-    """The URDF's moving transforms at q, as TF carries them: [(parent frame, child frame,
-    translation (3,), rotation quaternion w x y z (4,))], world -> bus first (frame "world"),
-    then every URDF joint's (a spherical joint's three)."""
-    out = [("world", model.body_names[0], np.array(q[:3], dtype=float), np.array(q[3:7], dtype=float))]
-    for i in range(1, model.nb):
-        parent, child, jn, k = model.body_names[model.parent[i]], model.body_names[i], model.joint_names[i], model.q_idx[i]
-        if model.jtype[i] == REVOLUTE:
-            out.append((parent, child, model.p_place[i].copy(),
-                        rot_to_quat(model.R_place[i] @ axis_angle(model.axis[i], q[k]))))
-        elif model.jtype[i] == SPHERICAL:
-            a, b, c = spherical_angles(q[k:k + 4])
-            x, y = f"{child}_{jn}_x", f"{child}_{jn}_y"
-            out += [(parent, x, model.p_place[i].copy(), rot_to_quat(model.R_place[i] @ _rx(a, 0))),
-                    (x, y, np.zeros(3), rot_to_quat(_rx(b, 1))), (y, child, np.zeros(3), rot_to_quat(_rx(c, 2)))]
-    return out
+class TreeState:
+    """The URDF's joint states and moving transforms of a model, made once by the caller (the
+    simulator, a test) and evaluated at each (q, v) in a few array passes.
+
+    names: the URDF's moving joints in the model's order (a revolute joint's name, a spherical
+    joint's three, name_x, name_y, name_z; the bus, free, has none). frames: the moving transforms
+    as TF carries them, (parent frame, child frame): world -> bus first (frame "world"), then one
+    per name, in the same order: each of them rotates about one axis (the revolute joint's, or x,
+    y, z of a spherical joint's chain) by that name's position, after a fixed placement."""
+
+    def __init__(self, model):
+        self.names, self.frames = [], [("world", model.body_names[0])]
+        rev_slot, rev_q, rev_v, sph_slot, sph_q, sph_v = [], [], [], [], [], []
+        place_q, place_t, axes = [], [], []
+        eye = np.eye(3)
+        for i in range(1, model.nb):
+            parent, child, jn = model.body_names[model.parent[i]], model.body_names[i], model.joint_names[i]
+            slot = len(self.names)
+            if model.jtype[i] == REVOLUTE:
+                self.names.append(jn)
+                self.frames.append((parent, child))
+                rev_slot.append(slot), rev_q.append(model.q_idx[i]), rev_v.append(model.v_idx[i])
+                place_q.append(rot_to_quat(model.R_place[i])), place_t.append(model.p_place[i]), axes.append(model.axis[i])
+            elif model.jtype[i] == SPHERICAL:
+                chain = [parent] + [f"{child}_{jn}_{a}" for a in SPHERICAL_AXES[:2]] + [child]
+                self.names += [f"{jn}_{a}" for a in SPHERICAL_AXES]
+                self.frames += list(zip(chain[:-1], chain[1:]))
+                sph_slot.append(slot), sph_q.append(model.q_idx[i]), sph_v.append(model.v_idx[i])
+                place_q += [rot_to_quat(model.R_place[i]), np.array([1.0, 0, 0, 0]), np.array([1.0, 0, 0, 0])]
+                place_t += [model.p_place[i], np.zeros(3), np.zeros(3)]
+                axes += list(eye)
+        self.rev_slot, self.rev_q, self.rev_v = (np.array(a, dtype=np.int64) for a in (rev_slot, rev_q, rev_v))
+        r3, r4 = np.arange(3), np.arange(4)
+        self.sph_slot = np.array(sph_slot, dtype=np.int64).reshape(-1, 1) + r3
+        self.sph_q = np.array(sph_q, dtype=np.int64).reshape(-1, 1) + r4
+        self.sph_v = np.array(sph_v, dtype=np.int64).reshape(-1, 1) + r3
+        self.place_q = np.array(place_q).reshape(-1, 4)
+        self.place_t = np.array(place_t, dtype=float).reshape(-1, 3)
+        self.axes = np.array(axes, dtype=float).reshape(-1, 3)
+
+    def positions(self, q):
+        """The positions of `names` at the configuration q."""
+        out = np.empty(len(self.names))
+        out[self.rev_slot] = q[self.rev_q]
+        out[self.sph_slot] = spherical_angles(q[self.sph_q])
+        return out
+
+    def velocities(self, q, v, positions=None):
+        """The velocities of `names` at (q, v) (positions: self.positions(q), if at hand)."""
+        out = np.empty(len(self.names))
+        out[self.rev_slot] = v[self.rev_v]
+        pos = self.positions(q) if positions is None else positions
+        out[self.sph_slot] = spherical_rates(pos[self.sph_slot], v[self.sph_v])
+        return out
+
+    def transforms(self, q, positions=None):
+        """The translations (n, 3) and rotations (n, 4, w x y z) of `frames` at q."""
+        pos = self.positions(q) if positions is None else positions
+        half = 0.5 * pos
+        about_axis = np.concatenate([np.cos(half)[:, None], np.sin(half)[:, None] * self.axes], axis=1)
+        t = np.concatenate([np.asarray(q[:3], dtype=float)[None], self.place_t])
+        quat = np.concatenate([np.asarray(q[3:7], dtype=float)[None], _quat_mul_many(self.place_q, about_axis)])
+        return t, quat
 
 
 def static_transforms(model):
-    """The URDF's fixed transforms (each cut's two frames), as tree_transforms gives them."""
+    """The URDF's fixed transforms (each cut's two frames): [(parent frame, child frame,
+    translation (3,), rotation quaternion w x y z (4,))]."""
     out = []
     for c in range(model.nc):
         cn = model.cut_names[c]

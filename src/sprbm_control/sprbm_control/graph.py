@@ -1,0 +1,74 @@
+"""The node graph's description (ROS-free): which nodes a controller's graph runs, with their
+executables and own parameters. One description, read by start_graph.sh (`python -m
+sprbm_control.graph CONTROLLER [MODEL]`), by the composed graph (sprbm_bringup.composed), and by
+the allocator, which announces the list on `graph_nodes` (latched) so that a simulator started by
+hand knows which nodes to wait for (docs/node-graph.md, "By hand, and the parameters").
+
+The controller's graph kind (its registry entry) and the model's topology decide: a
+centralized controller runs in one node, `centralized_controller`; a distributed or recursive one
+runs a `joint_controller_<joint>` process per independent joint of the topology; every graph has
+the `bus_controller` and the `allocator`. The simulator (sprbm_sim) and, with a bag, the recorder
+(sprbm_bringup) are the graph's two other nodes; the parameters every node takes are
+sprbm_sim.topics.SHARED_PARAMETERS (the parameter file's `/**` section).
+"""
+from __future__ import annotations
+
+import sys
+from dataclasses import dataclass, field
+
+from sprbm_sim.topology import topology
+
+from .registry import graph_of
+
+
+JOINT_NODE = "joint_controller_"    # + the joint's name: a joint controller's node name
+
+
+def joint_of_node(name):
+    """The joint a joint controller named `name` controls ("" for another name)."""
+    return name[len(JOINT_NODE):] if name.startswith(JOINT_NODE) else ""
+
+
+@dataclass(frozen=True)
+class GraphNode:
+    name: str                       # the node's name (-r __node:= for the joint processes)
+    package: str
+    executable: str                 # ros2 run <package> <executable>
+    parameters: dict = field(default_factory=dict)    # its own, beyond the shared ones
+
+
+def controller_nodes(controller, model):
+    """The nodes of `controller`'s graph on `model` but the simulator and the recorder, in the
+    order start_graph.sh starts them (ValueError: an unknown controller, or one that runs offline
+    only)."""
+    kind = graph_of(controller)
+    if kind == "offline":
+        raise ValueError(f"controller {controller!r} runs offline only (sprbm-experiment), not in the graph")
+    nodes = [GraphNode("allocator", "sprbm_control", "allocator"),
+             GraphNode("bus_controller", "sprbm_control", "bus_controller")]
+    if kind == "centralized":
+        return nodes + [GraphNode("centralized_controller", "sprbm_control", "centralized_controller")]
+    return nodes + [GraphNode(JOINT_NODE + j, "sprbm_control", "joint_controller", {"joint": j})
+                    for j in topology(model).joints]
+
+
+def main(argv=None):
+    """python -m sprbm_control.graph CONTROLLER [MODEL]: a line per node, `name package
+    executable key:=value...` (exit status 2 and a one-line error for a bad controller)."""
+    import sprbm_sim as ss
+    argv = sys.argv[1:] if argv is None else argv
+    if not argv or len(argv) > 2:
+        print("usage: python -m sprbm_control.graph CONTROLLER [MODEL]", file=sys.stderr)
+        return 2
+    try:
+        nodes = controller_nodes(argv[0], ss.load_model(argv[1] if len(argv) > 1 else None))
+    except (ValueError, OSError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    for n in nodes:
+        print(" ".join([n.name, n.package, n.executable] + [f"{k}:={v}" for k, v in n.parameters.items()]))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

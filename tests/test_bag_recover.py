@@ -53,7 +53,7 @@ def test_a_killed_bag_is_recovered_from_its_complete_chunks(tmp_path, compressio
     counts = recover(bag)
     msgs = read_bag(bag)
     for topic, us in written.items():
-        got = msgs[topic]
+        got = msgs[topic[1:]]               # read_bag: graph names (relative to the robot's namespace, here /)
         assert 0 < len(got) < len(us) and counts[topic] == len(got)
         assert [int(m.step) for m in got] == list(range(len(got)))           # complete chunks, in order
         assert np.array_equal(np.array([m.torque for m in got]), np.array(us[:len(got)]))
@@ -69,7 +69,7 @@ def test_recovery_into_another_folder_leaves_the_bag_alone(tmp_path):
     _killed_bag(bag, "ZSTD")
     before = sorted(os.listdir(bag))
     assert main([bag, "--out", out]) == 0
-    assert sorted(os.listdir(bag)) == before and len(read_bag(out)["/r1/motor_torques"]) > 0
+    assert sorted(os.listdir(bag)) == before and len(read_bag(out)["r1/motor_torques"]) > 0
 
 
 def test_what_is_not_a_killed_bag_is_a_one_line_error(tmp_path):

@@ -339,7 +339,8 @@ def test_the_parameter_file_names_only_what_its_nodes_declare(rclpy_context, tmp
 def test_two_robots_share_a_domain_in_their_namespaces_and_a_remapping_is_honoured(ros_domain, tmp_path,
                                                                                    offline_half_second):
     """start_graph.sh --namespace r1 and --namespace r2 (composed graphs) at once in one domain:
-    each robot's topics, clock and TF frames are its own and each has the offline torques; r2's
+    each robot's topics, clock and TF frames (in the one TF tree) are its own and each has the
+    offline torques; r2's
     motor torques remapped (--ros-args -r motor_torques:=tau) reach its simulator under the new
     name only."""
     from rosbags.rosbag2 import Reader
@@ -367,8 +368,10 @@ def test_two_robots_share_a_domain_in_their_namespaces_and_a_remapping_is_honour
         assert [int(m.step) for m in torques] == list(range(201)) and len(msgs[T.CLOCK]) == 201
         u = np.array([m.torque for m in torques])
         assert np.abs(u - offline_half_second.u_M[:201]).max() < 1e-9
-        frames = {ts.child_frame_id for ts in msgs[T.TF][0].transforms}
-        assert all(f.startswith(f"{ns}/") for f in frames) and msgs[T.TF][0].transforms[0].header.frame_id == "world"
+        # one TF tree (/tf is global): each message is one robot's, its frames under its prefix
+        prefixes = [{ts.child_frame_id.split("/")[0] for ts in m.transforms} for m in msgs[T.TF]]
+        assert all(len(p) == 1 for p in prefixes) and {ns} in prefixes
+        assert all(m.transforms[0].header.frame_id == "world" for m in msgs[T.TF])
     r = subprocess.run(["bash", SCRIPT, "--namespace", "1bad"], capture_output=True, text=True, timeout=30)
     assert r.returncode == 2 and "--namespace" in r.stderr
 
@@ -494,9 +497,9 @@ def test_a_recorder_says_so_when_the_publishers_keep_no_history(rclpy_context, t
         ex.add_node(n)
     try:
         deadline = time.monotonic() + 20.0
-        while T.MECHANISM not in rec.warned and time.monotonic() < deadline:
+        while T.resolve(T.MECHANISM) not in rec.warned and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.05)
-        assert T.MECHANISM in rec.warned
+        assert T.resolve(T.MECHANISM) in rec.warned
     finally:
         rec.close()
         ex.shutdown(timeout_sec=1.0)
@@ -526,7 +529,7 @@ def test_a_recorder_is_ready_once_it_has_matched_every_compatible_publisher(rclp
         deadline = time.monotonic() + 20.0
         while not rec.ready.done and time.monotonic() < deadline:
             ex.spin_once(timeout_sec=0.05)
-        assert rec.ready.done and T.MECHANISM in rec.warned
+        assert rec.ready.done and T.resolve(T.MECHANISM) in rec.warned
         mech = next(s for s in rec.all_subs if s.topic_name == T.resolve(T.MECHANISM))
         assert rec.count_publishers(T.MECHANISM) == 2 and mech.get_publisher_count() == 1
         torques = next(s for s in rec.all_subs if s.topic_name == T.resolve(T.MOTOR_TORQUES))

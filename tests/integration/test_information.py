@@ -28,13 +28,13 @@ ALLOWED = {
         "joint_controller_12B": {f"{S}/j12B/sensors", f"{S}/in/j12B", f"{S}/fwd/j12B", f"{S}/failed_motors"},
         "bus_controller": {f"{S}/bus_state", f"{S}/out/bus"},
         "allocator": {f"{S}/joint_torque"},
-        "simulator": {f"{S}/motor_torques", f"{S}/bus_wrench", f"{S}/ready"},
+        "simulator": {f"{S}/motor_torques", f"{S}/bus_wrench", f"{S}/ready", f"{S}/graph_nodes"},
     },
     "dft": {
         **{f"joint_controller_{j}": {f"{S}/j{j}/sensors"} for j in ("1", "11", "21", "31", "12B")},
         "bus_controller": {f"{S}/bus_state"},
         "allocator": {f"{S}/joint_torque"},
-        "simulator": {f"{S}/motor_torques", f"{S}/bus_wrench", f"{S}/ready"},
+        "simulator": {f"{S}/motor_torques", f"{S}/bus_wrench", f"{S}/ready", f"{S}/graph_nodes"},
     },
     "cft": {
         # the one node that may read the ground truth, and says so; the fair cft also reads this
@@ -42,7 +42,7 @@ ALLOWED = {
         "centralized_controller": {f"{S}/mechanism_state", f"{S}/bus_wrench"},
         "bus_controller": {f"{S}/bus_state"},
         "allocator": {f"{S}/joint_torque", f"{S}/motor_map"},
-        "simulator": {f"{S}/motor_torques", f"{S}/bus_wrench", f"{S}/ready"},
+        "simulator": {f"{S}/motor_torques", f"{S}/bus_wrench", f"{S}/ready", f"{S}/graph_nodes"},
     },
 }
 

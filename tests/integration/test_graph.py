@@ -542,12 +542,12 @@ def test_a_recorder_is_ready_once_it_has_matched_every_compatible_publisher(rclp
 
 
 def _payloads(bag):
-    """{topic: [raw CDR payload, in the order written]} of a bag."""
+    """{topic (graph name): [raw CDR payload, in the order written]} of a bag."""
     from rosbags.rosbag2 import Reader
     out = {}
     with Reader(str(bag)) as reader:
         for conn, _, raw in reader.messages():
-            out.setdefault(conn.topic, []).append(bytes(raw))
+            out.setdefault(T.graph_name(conn.topic, "/"), []).append(bytes(raw))
     return out
 
 

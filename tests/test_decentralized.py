@@ -199,40 +199,35 @@ def test_the_cdr_readers_read_what_rclpy_writes():
         cdr.odometry(b"\x00\x01")
 
 
-def test_a_patched_message_is_byte_for_byte_what_rclpy_serializes():
-    """cdr.Patched (the simulator's /tf and /joint_states): the template rewritten with a step's
-    stamp and values equals the message built as objects and serialized by rclpy (up to the
-    message's end: rclpy can add a few bytes of its buffer), and rosbags, another reader, reads it."""
-    from geometry_msgs.msg import TransformStamped
-    from rclpy.serialization import serialize_message
+def test_a_patched_message_reads_back_in_rclpy_and_is_what_rosbags_writes():
+    """cdr.Patched (the simulator's /tf and /joint_states): the written template rewritten with a
+    step's stamp and values reads back with those values in rclpy, and is byte for byte what
+    rosbags' serializer (another writer, zero padding) writes for the message read back."""
+    from rclpy.serialization import deserialize_message
     from sensor_msgs.msg import JointState
     from tf2_msgs.msg import TFMessage
+    from sprbm_bringup.recorder import typestore
     from sprbm_sim import cdr
+    store = typestore()
     rng = np.random.default_rng(3)
     names = ["a", "bb", "ccc", "dddd", "e"]               # names of every length mod 4: the paddings
-    tf = TFMessage(transforms=[TransformStamped() for _ in names])
-    for ts, n in zip(tf.transforms, names):
-        ts.header.frame_id, ts.child_frame_id = "w" + n, n
-    from sprbm_bringup.recorder import typestore
-    store = typestore()
-    patched = cdr.Patched(serialize_message(tf), *cdr.tf_message_layout(serialize_message(tf)))
+    frames = [("w" + n, n) for n in names]
     values = rng.normal(size=(len(names), 7))
-    for ts, x in zip(tf.transforms, values):
-        ts.header.stamp.sec, ts.header.stamp.nanosec = 7, 999_999_999
-        tr, ro = ts.transform.translation, ts.transform.rotation
-        tr.x, tr.y, tr.z, ro.x, ro.y, ro.z, ro.w = (float(v) for v in x)
-    data = patched.fill(7, 999_999_999, values.ravel())
-    assert data == serialize_message(tf)[:len(data)]
-    back = store.deserialize_cdr(data, "tf2_msgs/msg/TFMessage").transforms
-    assert [t.child_frame_id for t in back] == names and back[4].transform.rotation.w == values[4, 6]
-    js = JointState(name=names, position=[0.0] * 5, velocity=[0.0] * 5)
-    stamp_at, position_at, velocity_at, length = cdr.joint_state_layout(serialize_message(js))
-    patched = cdr.Patched(serialize_message(js), stamp_at, np.concatenate([position_at, velocity_at]), length)
-    js.position, js.velocity = rng.normal(size=5).tolist(), rng.normal(size=5).tolist()
-    js.header.stamp.sec, js.header.stamp.nanosec = 3, 4
-    data = patched.fill(3, 4, np.r_[js.position, js.velocity])
-    assert data == serialize_message(js)[:len(data)]
-    back = store.deserialize_cdr(data, "sensor_msgs/msg/JointState")
-    assert back.velocity.tolist() == js.velocity.tolist() and back.header.stamp.nanosec == 4
+    data = cdr.tf_message(frames).fill(7, 999_999_999, values.ravel())
+    back = deserialize_message(data, TFMessage)
+    assert [(t.header.frame_id, t.child_frame_id) for t in back.transforms] == frames
+    for t, x in zip(back.transforms, values):
+        tr, ro = t.transform.translation, t.transform.rotation
+        assert [tr.x, tr.y, tr.z, ro.x, ro.y, ro.z, ro.w] == x.tolist()
+        assert (t.header.stamp.sec, t.header.stamp.nanosec) == (7, 999_999_999)
+    name = "tf2_msgs/msg/TFMessage"
+    assert bytes(store.serialize_cdr(store.deserialize_cdr(data, name), name)) == data
+    pos, vel = rng.normal(size=5), rng.normal(size=5)
+    data = cdr.joint_state(names).fill(3, 4, np.r_[pos, vel])
+    back = deserialize_message(data, JointState)
+    assert list(back.name) == names and list(back.position) == pos.tolist() and list(back.velocity) == vel.tolist()
+    assert len(back.effort) == 0 and (back.header.stamp.sec, back.header.stamp.nanosec) == (3, 4)
+    name = "sensor_msgs/msg/JointState"
+    assert bytes(store.serialize_cdr(store.deserialize_cdr(data, name), name)) == data
     with pytest.raises(cdr.CDRError, match="alignment"):
-        cdr.Patched(serialize_message(js), stamp_at, position_at + 4, length)
+        cdr.Patched(data, [4], [8])

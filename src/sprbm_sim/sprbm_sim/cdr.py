@@ -115,22 +115,20 @@ def subsystem_sensors(data):
 
 class Patched:
     """A serialized message of fixed layout, rewritten in place: its stamps and doubles at the
-    offsets read from a template (the message serialized once), so that a publisher sends this
-    step's bytes (rclpy's publish takes bytes) without building Python message objects; the
-    simulator's /tf and /joint_states (robot_state.py) are built so, ~20 transforms a step."""
+    offsets its template writer recorded, so that a publisher sends this step's bytes (rclpy's
+    publish takes bytes) without building Python message objects; the simulator's /tf and
+    /joint_states (robot_state.py) are built so, ~20 transforms a step. The templates are written
+    here (tf_message, joint_state), padding zeroed: rclpy's serialize_message leaves its padding
+    bytes as they were in memory, and a message's bytes must be the same in every run."""
 
-    def __init__(self, template, stamps, doubles, length):
-        if _order(template) is not _LE:
-            raise CDRError("a big-endian template")
-        # the message's own bytes: rclpy's serialize_message can hand over a few bytes more (its
-        # buffer's), which a reader takes for a size mismatch
-        self.buf = bytearray(template[:length])
+    def __init__(self, template, stamps, doubles):
+        self.buf = bytearray(template)
         self._u32 = np.frombuffer(self.buf, dtype="<u4", count=len(self.buf) // 4)
         self._f64 = np.frombuffer(self.buf, dtype="<f8", offset=4, count=(len(self.buf) - 4) // 8)
         self._sec = np.asarray(stamps, dtype=np.int64) // 4
         offsets = np.asarray(doubles, dtype=np.int64).ravel()
-        if np.any((offsets - 4) % 8):
-            raise CDRError("a double off its alignment")
+        if np.any((offsets - 4) % 8) or np.any(self._sec * 4 != np.asarray(stamps)):
+            raise CDRError("a field off its alignment")
         self._dbl = (offsets - 4) // 8
 
     def fill(self, sec, nanosec, values):
@@ -142,30 +140,61 @@ class Patched:
         return bytes(self.buf)
 
 
-def tf_message_layout(data):
-    """(stamp offsets (n,), double offsets (n, 7): translation x y z, rotation x y z w, length) of
-    the n transforms of a serialized tf2_msgs/TFMessage (length: where the message ends)."""
-    f = _order(data)
-    n, o = f[0](data, 4)[0], 8
-    stamps, doubles = [], []
-    for _ in range(n):
-        o = _pad(o, 4)
-        stamps.append(o)
-        _, o = _header(data, o, f)
-        _, o = _string(data, o, f)                  # child_frame_id
-        _, o = _doubles(data, o, f, 7)
-        doubles.append(np.arange(o - 56, o, 8))
-    return np.array(stamps, dtype=np.int64), np.array(doubles, dtype=np.int64).reshape(n, 7), o
+class _Writer:
+    """Little-endian XCDR1 with zeroed padding, recording where the stamps and doubles go."""
+
+    def __init__(self):
+        self.b = bytearray(b"\x00\x01\x00\x00")
+        self.stamps, self.double_at = [], []
+
+    def _align(self, n):
+        self.b += bytes((-(len(self.b) - 4)) % n)
+
+    def u32(self, v):
+        self._align(4)
+        self.b += struct.pack("<I", v)
+
+    def string(self, text):
+        data = text.encode() + b"\x00"
+        self.u32(len(data))
+        self.b += data
+
+    def header(self, frame_id):
+        self._align(4)
+        self.stamps.append(len(self.b))
+        self.b += bytes(8)
+        self.string(frame_id)
+
+    def doubles(self, n, sequence):
+        if sequence:
+            self.u32(n)
+        if n:
+            self._align(8)
+        self.double_at.append(np.arange(len(self.b), len(self.b) + 8 * n, 8))
+        self.b += bytes(8 * n)
 
 
-def joint_state_layout(data):
-    """(stamp offset, position offsets, velocity offsets, length) of a serialized
-    sensor_msgs/JointState (length: where the message ends)."""
-    f = _order(data)
-    _, o = _header(data, 4, f)
-    _, o = _strings(data, o, f)
-    out = [np.array([4], dtype=np.int64)]
-    for _ in range(3):                              # position, velocity, effort
-        d, o = _doubles(data, o, f)
-        out.append(np.arange(o - 8 * len(d), o, 8))
-    return out[0], out[1], out[2], o
+def tf_message(frames):
+    """A Patched tf2_msgs/TFMessage of one transform per (parent, child) frame pair; its doubles
+    per transform: translation x y z, rotation x y z w."""
+    w = _Writer()
+    w.u32(len(frames))
+    for parent, child in frames:
+        w.header(parent)
+        w.string(child)
+        w.doubles(7, sequence=False)
+    return Patched(bytes(w.b), w.stamps, np.concatenate(w.double_at))
+
+
+def joint_state(names):
+    """A Patched sensor_msgs/JointState of `names`; its doubles: the positions, then the velocities
+    (no efforts)."""
+    w = _Writer()
+    w.header("")
+    w.u32(len(names))
+    for n in names:
+        w.string(n)
+    w.doubles(len(names), sequence=True)
+    w.doubles(len(names), sequence=True)
+    w.doubles(0, sequence=True)
+    return Patched(bytes(w.b), w.stamps, np.concatenate(w.double_at))

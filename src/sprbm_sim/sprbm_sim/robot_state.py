@@ -30,7 +30,6 @@ class RobotStatePublisher:
         from std_msgs.msg import String
         from tf2_msgs.msg import TFMessage
         from rcl_interfaces.msg import ParameterDescriptor
-        from rclpy.serialization import serialize_message
         from .ros import LATCHED_QOS, data_publisher, publisher, wanted
         self.model, self.prefix, self.wanted = model, frame_prefix, wanted
         self.description = urdf.to_urdf(model)
@@ -48,21 +47,12 @@ class RobotStatePublisher:
         self.pub_static.publish(static)
         self.pub_joints = data_publisher(node, JointState, T.JOINT_STATES)
         self.pub_tf = data_publisher(node, TFMessage, T.TF)
-        # the per-step messages, serialized once and rewritten in place (cdr.Patched): ~0.1 ms a
+        # the per-step messages, written once and rewritten in place (cdr.Patched): ~0.14 ms a
         # step for both, where building them as message objects took ~0.8 ms
         self.tree = urdf.TreeState(model)
-        n = len(self.tree.names)
-        data = serialize_message(JointState(name=self.tree.names, position=[0.0] * n, velocity=[0.0] * n))
-        stamp_at, position_at, velocity_at, length = cdr.joint_state_layout(data)
-        self.joints = cdr.Patched(data, stamp_at, np.concatenate([position_at, velocity_at]), length)
-        tf = TFMessage()
-        for parent, child in self.tree.frames:
-            ts = TransformStamped()
-            ts.header.frame_id = parent if parent == "world" else self.prefix + parent
-            ts.child_frame_id = self.prefix + child
-            tf.transforms.append(ts)
-        data = serialize_message(tf)
-        self.tf = cdr.Patched(data, *cdr.tf_message_layout(data))
+        self.joints = cdr.joint_state(self.tree.names)
+        self.tf = cdr.tf_message([(parent if parent == "world" else self.prefix + parent, self.prefix + child)
+                                  for parent, child in self.tree.frames])
 
     def publish(self, q, v, stamp):
         """Step's /joint_states and /tf at (q, v), stamped `stamp`."""

@@ -108,6 +108,7 @@ class SimulatorNode(Node):
         self.t_waiting = time.monotonic()
         self.diag = Diagnostics(self, name)
         self.ready_nodes = set()
+        self.t_last_ready = 0.0
         self.started = False
         from rclpy.task import Future
         self.done = Future()            # completed when the run ends (executors wait on it)
@@ -144,7 +145,15 @@ class SimulatorNode(Node):
             self.done.set_result(True)
 
     # -- lockstep -------------------------------------------------------------------------
+    # after the last node said ready, this long without another before step 0: a node that joins
+    # late (started by hand) has discovered its peers' writers, but their writers may not have
+    # matched its readers yet, and a volatile writer drops what it sends before (measured: step
+    # 0's torques lost once in a shuffled start)
+    SETTLE_S = 0.5
+
     def _on_ready(self, msg):
+        if msg.data not in self.ready_nodes:
+            self.t_last_ready = time.monotonic()
         self.ready_nodes.add(msg.data)
 
     def _on_graph(self, msg):
@@ -176,7 +185,7 @@ class SimulatorNode(Node):
             # discover the writer before the writer matches it, and a volatile writer would drop
             # the first steps)
             inputs = [self.pub_bus, self.pub_mech] + self.pub_sensors
-            if set(self.expected) <= self.ready_nodes and \
+            if set(self.expected) <= self.ready_nodes and time.monotonic() - self.t_last_ready >= self.SETTLE_S and \
                     all(p.get_subscription_count() >= self.count_subscribers(p.topic_name) for p in inputs) and \
                     self.count_publishers(self.resolve_topic_name(T.MOTOR_TORQUES)) > 0:
                 self.started = True

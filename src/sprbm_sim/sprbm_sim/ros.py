@@ -411,6 +411,10 @@ def spin_node(node_factory, args=None):
                 _drain(ex, node, drain)
         except ExternalShutdownException:       # SIGINT: rclpy shut the context down
             return 0
+        except Exception:                       # noqa: BLE001
+            if not rclpy.ok():                  # ... while a callback published (a heartbeat: RCLError,
+                return 0                        # "publisher's context is invalid"; a --netns run, 2026-12-22)
+            raise
         code = int(getattr(node, "exit_code", 0))
         return code
     except KeyboardInterrupt:

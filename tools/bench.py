@@ -315,7 +315,7 @@ def bench_traffic(duration, controller="rft"):
     graph = subprocess.Popen(["bash", script, "--controller", controller, "--duration", str(duration), "--bag", bag,
                               "--log-dir", os.path.join(d, "logs")], stdout=subprocess.DEVNULL,
                              stderr=subprocess.DEVNULL)
-    once = {T.resolve(t) for t in (T.FAILED_MOTORS, T.READY, T.PARAMS, T.DIAGNOSTICS)}   # the graph runs in /
+    once = {T.resolve(t) for t in (T.FAILED_MOTORS, T.READY, T.GRAPH, T.PARAMS, T.DIAGNOSTICS)}   # the graph runs in /
     rclpy.init()
     subs = {}
     try:

@@ -174,10 +174,14 @@ def test_malformed_messages_are_rejected_and_counted(rclpy_context):
 def test_start_graph_multiprocess_with_bag(ros_domain, tmp_path, offline_half_second):
     from sprbm_bringup.bag_report import read_bag
     bag = tmp_path / "bag"
-    r = subprocess.run(["bash", SCRIPT, "--duration", "0.2", "--bag", str(bag), "--log-dir", str(tmp_path / "logs")],
+    r = subprocess.run(["bash", SCRIPT, "--duration", "0.2", "--bag", str(bag), "--log-dir", str(tmp_path / "logs"),
+                        "--timeout", "3.5", "--stats-file", str(tmp_path / "stats.json")],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr + r.stdout
     assert (bag / "metadata.yaml").exists()
+    # the script's values for the simulator outrank the parameter file's section for it
+    assert "ready: starting (command timeout 3.5 s)" in (tmp_path / "logs" / "simulator.log").read_text()
+    assert (tmp_path / "stats.json").exists()
     msgs = read_bag(str(bag))
     for topic in PER_STEP:
         assert len(msgs[topic]) == 201, topic                  # steps 0..200, one message each

@@ -19,8 +19,11 @@
 # --namespace NS: every node in /NS (its topics /NS/..., its clock /NS/clock, the simulator's TF
 # frames prefixed NS/), so that two robots share a domain. --ros-args ARGS...: the rest of the
 # line is given to every node (remappings, parameters, --log-level), as ros2 run would.
-# --params-file FILE: the graph's parameter file (default: the package's config/sprbm.yaml); every
-# node gets it, then this script's options, then --ros-args: a later value wins. The nodes are
+# --params-file FILE: a parameter file read after the package's config/sprbm.yaml (its values win;
+# a node's own keys go there). Every node gets the package's file, FILE, then this script's
+# options (the simulator's in a file of their own, written to the log folder, since a file's
+# per-node section outranks a plain -p), then --ros-args, which every node gets: only the shared
+# keys of the /** section belong there (another name ends the nodes that do not take it). The nodes are
 # those of the graph's description (python -m sprbm_control.graph CONTROLLER lists them), each
 # started as by hand (docs/node-graph.md, "By hand, and the parameters").
 set -uo pipefail
@@ -93,15 +96,20 @@ fi
 [ -z "$model" ] || model=$(cd "$(dirname "$model")" && pwd)/$(basename "$model")
 [ -z "$gains" ] || [ -f "$gains" ] || { echo "start_graph.sh: error: no gains file $gains" >&2; exit 2; }
 [ -z "$gains" ] || gains=$(cd "$(dirname "$gains")" && pwd)/$(basename "$gains")
-graph=$("$python" -m sprbm_control.graph "$controller" ${model:+"$model"} 2>&1) || { echo "start_graph.sh: error: ${graph#error: }" >&2; exit 2; }
-# the graph's parameter file: --params-file, else the package's (source tree or install/)
-if [ -z "$params" ]; then
-  for c in "$here/../config/sprbm.yaml" "$here/../../share/sprbm_bringup/config/sprbm.yaml"; do
-    [ -f "$c" ] && { params=$(cd "$(dirname "$c")" && pwd)/sprbm.yaml; break; }
-  done
+graph_err=$(mktemp -t sprbm-graph-XXXXXX.err)
+graph=$("$python" -m sprbm_control.graph "$controller" ${model:+"$model"} 2>"$graph_err") || \
+  { echo "start_graph.sh: error: $(sed 's/^error: //' "$graph_err" | tail -1)" >&2; rm -f "$graph_err"; exit 2; }
+rm -f "$graph_err"
+# the graph's parameter file, the package's (source tree or install/), and --params-file after it
+cfg=""
+for c in "$here/../config/sprbm.yaml" "$here/../../share/sprbm_bringup/config/sprbm.yaml"; do
+  [ -f "$c" ] && { cfg=$(cd "$(dirname "$c")" && pwd)/sprbm.yaml; break; }
+done
+[ -n "$cfg" ] || { echo "start_graph.sh: error: no parameter file config/sprbm.yaml beside $here" >&2; exit 2; }
+if [ -n "$params" ]; then
+  [ -f "$params" ] || { echo "start_graph.sh: error: no parameter file $params" >&2; exit 2; }
+  params=$(cd "$(dirname "$params")" && pwd)/$(basename "$params")
 fi
-[ -n "$params" ] && [ -f "$params" ] || { echo "start_graph.sh: error: no parameter file ${params:-config/sprbm.yaml}" >&2; exit 2; }
-params=$(cd "$(dirname "$params")" && pwd)/$(basename "$params")
 logdir="${logdir:-$(mktemp -d -t sprbm-graph-XXXXXX)}"
 mkdir -p "$logdir"
 # the kernels compiled once, in one process, before the graph's processes load them
@@ -160,11 +168,12 @@ stop_group() {
     sleep 0.1
   done
 }
+killed=()
 stop_all() {
   local i
   stop_group rest
   stop_group recorder
-  for i in "${!pids[@]}"; do kill -KILL "${pids[$i]}" 2>/dev/null; done
+  for i in "${!pids[@]}"; do kill -KILL "${pids[$i]}" 2>/dev/null && killed[$i]=1; done
 }
 trap 'stop_all; netns_down' EXIT
 if [ $netns = 1 ]; then
@@ -176,7 +185,8 @@ trap 'echo "start_graph.sh: interrupted" >&2; exit 130' INT TERM
 # what every node gets on its command line, in this order (a later value wins): the parameter
 # file, its namespace (and the robot's own /clock), the graph's shared parameters from this
 # script's options, the node's own, then the passed-through --ros-args
-pre=(--params-file "$params")
+pre=(--params-file "$cfg")
+[ -n "$params" ] && pre+=(--params-file "$params")
 [ -n "$namespace" ] && pre+=(-r "__ns:=/$namespace" -r "/clock:=clock")
 shared=(-p "duration:=$duration" -p "dt:=$dt" -p "law:=$controller")
 [ -n "$model" ] && shared+=(-p "model_file:=$model")
@@ -206,10 +216,13 @@ else
     for kv in $own; do own_args+=(-p "$kv"); done
     start "$name" "$(node "$exe" "$pkg")" --ros-args "${pre[@]}" -r "__node:=$name" "${shared[@]}" "${own_args[@]}" "${extra[@]}"
   done <<< "$graph"
-  simargs=(-p "command_timeout:=$timeout")
-  [ -n "$stats" ] && simargs+=(-p "stats_file:=$stats")
-  [ -n "$namespace" ] && simargs+=(-p "frame_prefix:=$namespace/")
-  start simulator "$(node simulator)" --ros-args "${pre[@]}" "${shared[@]}" "${simargs[@]}" "${extra[@]}"
+  # the simulator's own values from this script's options, in a file read after the others: a
+  # file's per-node section outranks a plain -p whatever the order, a later file's the same section
+  simfile="$logdir/simulator.params.yaml"
+  printf '/**/simulator:\n  ros__parameters:\n    command_timeout: %s\n    frame_prefix: "%s"\n' \
+    "$timeout" "${namespace:+$namespace/}" > "$simfile"
+  [ -n "$stats" ] && printf '    stats_file: "%s"\n' "$stats" >> "$simfile"
+  start simulator "$(node simulator)" --ros-args "${pre[@]}" --params-file "$simfile" "${shared[@]}" "${extra[@]}"
   sim_pid=${pids[${#pids[@]}-1]}
 fi
 echo "start_graph.sh: ${#pids[@]} process(es), domain $ROS_DOMAIN_ID${namespace:+, namespace /$namespace}, logs in $logdir"
@@ -255,6 +268,14 @@ stop_all
 for i in "${!pids[@]}"; do
   [ "${pids[$i]}" = "$sim_pid" ] && continue
   wait "${pids[$i]}" 2>/dev/null; code=$?
+  # a node (not the recorder: its bag closes in its teardown) that printed its statistics, so its
+  # work was done, and then hung in rclpy's teardown until the SIGKILL: said, not a failed run
+  # (docs/faults.md, the finding *A teardown that hangs* under "The table"; its stacks are in its log)
+  if [ $code = 137 ] && [ "${killed[$i]:-0}" = 1 ] && [ $rc = 0 ] && [ "${names[$i]}" != recorder ] && \
+      grep -q "peak RSS" "$logdir/${names[$i]}.log" 2>/dev/null; then
+    echo "start_graph.sh: warning: ${names[$i]} hung in its teardown after its work was done; killed (its log has the stacks)" >&2
+    continue
+  fi
   if [ $code != 0 ] && [ $code != 130 ]; then
     echo "start_graph.sh: ${names[$i]} exited with status $code" >&2; rc=1
   fi

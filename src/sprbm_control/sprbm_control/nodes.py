@@ -12,7 +12,7 @@ bus_controller   (Eqs. (44)-(45) on the bus's navigation state, and the root of 
 allocator        (combine u0 + u_C u1 for a recursive law, Eq. (5) along the desired motion for
                   a distributed one, Eq. (5) with the centralized node's G_IM for a centralized
                   one; failed_motors can change at run time and is announced on /failed_motors)
-centralized_controller (parameter controller: a centralized one, e.g. cft, in place of the five;
+centralized_controller (parameter law: a centralized controller, e.g. cft, in place of the five;
                  it alone reads the ground truth)
 """
 from __future__ import annotations
@@ -654,7 +654,7 @@ class AllocatorNode(Node):
 
 
 class CentralizedControllerNode(Node):
-    """A centralized controller (parameter controller, default cft: Eqs. (46)-(47)) in one node, in
+    """A centralized controller (parameter law, default cft: Eqs. (46)-(47)) in one node, in
     place of the five joint controllers. Centralized: it reads the whole state (the ground truth
     /mechanism_state) and holds the whole nominal model, and sends the allocator the step's
     G_IM of Eq. (5) with the five torques. A controller that needs this step's bus wrench

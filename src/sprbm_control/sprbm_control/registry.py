@@ -106,7 +106,7 @@ def __getattr__(attr):
 
 def main(argv=None):
     """python -m sprbm_control.registry [NAME]: the names, one a line; with NAME, its graph kind
-    (exit status 2 and a one-line error for an unknown one). start_graph.sh asks this."""
+    (exit status 2 and a one-line error for an unknown one)."""
     from sprbm_control import registry          # the imported module (run as __main__, this one is a copy)
     argv = sys.argv[1:] if argv is None else argv
     if not argv:

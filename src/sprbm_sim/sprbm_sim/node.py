@@ -191,7 +191,8 @@ class SimulatorNode(Node):
                 self.started = True
                 self.t_start = self.t_progress = time.monotonic()
                 self.t_start_unix = time.time()         # the bench's start-up figure
-                self.get_logger().info(f"all of {sorted(self.expected)} ready: starting")
+                self.get_logger().info(f"all of {sorted(self.expected)} ready: starting (command timeout "
+                                       f"{self.timeout:g} s)")
                 self.publish_step()
             else:
                 self._waiting()

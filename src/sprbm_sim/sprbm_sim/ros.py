@@ -338,9 +338,12 @@ def _teardown_watchdog(seconds, code):
     printed: start_graph.sh's 5 s grace after SIGINT ran out, SIGKILL, exit 137, a failed run
     (a clean-clone CI run, 2026-12-17; cause not found). If the teardown takes longer than
     `seconds`, this prints every thread's stack (to find the cause next time) and ends the
-    process with the status it was going to have."""
+    process with the status it was going to have. That timer needs the GIL, which a hang in C
+    can hold (seen: no stack printed); faulthandler's own C thread dumps the stacks 2 s later
+    without it, so that such a hang says where it waits."""
     import faulthandler
     import threading
+    faulthandler.dump_traceback_later(seconds + 2.0, exit=False, file=sys.stderr)
 
     def fire():
         print(f"teardown still running after {seconds:g} s: exiting with status {code} (stacks below)",
@@ -352,7 +355,13 @@ def _teardown_watchdog(seconds, code):
     t = threading.Timer(seconds, fire)
     t.daemon = True
     t.start()
-    return t
+
+    class Watchdog:
+        @staticmethod
+        def cancel():
+            t.cancel()
+            faulthandler.cancel_dump_traceback_later()
+    return Watchdog()
 
 
 def _drain(ex, node, seconds, quiet=0.3):

@@ -68,8 +68,8 @@ def build_topology(model) -> Topology:
 
 
 def main(argv=None):
-    """python -m sprbm_sim.topology [MODEL_FILE]: the controlled joints, one a line (start_graph.sh
-    starts a joint process for each)."""
+    """python -m sprbm_sim.topology [MODEL_FILE]: the controlled joints, one a line (a joint
+    process each: sprbm_control/graph.py)."""
     import sys
     from .model import ModelError, load_model
     argv = sys.argv[1:] if argv is None else argv

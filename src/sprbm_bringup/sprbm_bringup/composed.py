@@ -42,7 +42,8 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
         shared = dict(common, law=controller, failed_motors=list(failed) or [""], gains_file=str(gains_file or ""))
         nodes = []
         for n in controller_nodes(controller, ss.load_model(model_file or None)):   # sprbm_control/graph.py
-            if controllers if n.executable in ("joint_controller", "centralized_controller") else simulator:
+            is_controller = n.executable in ("joint_controller", "centralized_controller")
+            if (controllers and is_controller) or (simulator and not is_controller):
                 nodes.append(node_class[n.executable](name=n.name, **shared, **n.parameters))
         if bag:
             from .recorder import RecorderNode

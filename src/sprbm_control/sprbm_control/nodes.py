@@ -68,13 +68,14 @@ def _common(node, need_law=True, gains=False, failed_on_set=None):
                          description="the robot's model file (empty: the package's sprbm.yaml)")
     law = declare(node, "law", "rft", lambda x: x in controller_names(), f"one of {', '.join(controller_names())}",
                   description="the registered controller") if need_law else None
-    failed = [f for f in declare(node, "failed_motors", [""], description="the failed motors (names, e.g. #21)"
+    nominal = ss.load_model(model_file or None, scale=ratio)
+    # the motors' names checked at start and at every set while running (declare's check)
+    failed = [f for f in declare(node, "failed_motors", [""],
+                                 lambda v: all(f.lstrip("#") in nominal.motors for f in v if f),
+                                 f"each one of the model's motors ({', '.join(nominal.motors)})",
+                                 description="the failed motors (names, e.g. C2)"
                                  + ("; a set takes effect at the next step" if failed_on_set else ""),
                                  on_set=failed_on_set) if f]
-    nominal = ss.load_model(model_file or None, scale=ratio)
-    unknown = [f for f in failed if f.lstrip("#") not in nominal.motors]
-    if unknown:
-        raise ParameterError(f"parameter 'failed_motors': unknown motor {unknown[0]!r}")
     sc = Scenario(dt=dt, duration=duration, mass_ratio=ratio)
     out = dict(dt=dt, nominal=nominal, law=law, failed=failed, sc=sc, graph=_graph(law) if law else None)
     if gains:                   # the controllers' nodes: their gains (a gains file, sprbm_control.gains)
@@ -604,9 +605,6 @@ class AllocatorNode(Node):
         """failed_motors set while running: the allocation without them from the next step, and
         the news on failed_motors; ValueError (the set refused) if they leave a joint unactuated."""
         failed = [f for f in value if f]
-        unknown = [f for f in failed if f.lstrip("#") not in self._model.motors]
-        if unknown:
-            raise ValueError(f"failed_motors: unknown motor {unknown[0]!r}")
         self.al = self._allocation(failed)
         self.failed = failed
         self.pub_failed.publish(String(data=",".join(failed)))

@@ -178,14 +178,12 @@ class SimulatorNode(Node):
 
     def _tick(self):
         if not self.started:
-            if not self.announced:
-                self._waiting()
-                return
-            # every reader the graph shows on an input topic matched by our writer too (a reader can
-            # discover the writer before the writer matches it, and a volatile writer would drop
-            # the first steps)
+            # the graph's nodes known and ready, and every reader the graph shows on an input topic
+            # matched by our writer too (a reader can discover the writer before the writer matches
+            # it, and a volatile writer would drop the first steps)
             inputs = [self.pub_bus, self.pub_mech] + self.pub_sensors
-            if set(self.expected) <= self.ready_nodes and time.monotonic() - self.t_last_ready >= self.SETTLE_S and \
+            if self.announced and set(self.expected) <= self.ready_nodes and \
+                    time.monotonic() - self.t_last_ready >= self.SETTLE_S and \
                     all(p.get_subscription_count() >= self.count_subscribers(p.topic_name) for p in inputs) and \
                     self.count_publishers(self.resolve_topic_name(T.MOTOR_TORQUES)) > 0:
                 self.started = True

@@ -31,7 +31,7 @@ class RobotStatePublisher:
         from tf2_msgs.msg import TFMessage
         from rcl_interfaces.msg import ParameterDescriptor
         from .ros import LATCHED_QOS, data_publisher, publisher, wanted
-        self.model, self.prefix, self.wanted = model, frame_prefix, wanted
+        self.prefix, self.wanted = frame_prefix, wanted
         self.description = urdf.to_urdf(model)
         node.declare_parameter("robot_description", self.description, ParameterDescriptor(
             description="the URDF of the model's spanning tree (sprbm-sim export --urdf)", read_only=True))

@@ -53,6 +53,17 @@ def test_show_all_and_animation_files(tmp_path, model, ext1, flexion):
     gif = render.animate(model, np.linspace(0, 1, 6), Q, str(tmp_path / "a.gif"), fps=5)
     g = Image.open(gif)
     assert g.n_frames == 6 and (tmp_path / "a.gif").stat().st_size > 10_000
+    # drawn by two processes (the report's way), the same frames, and each frame its own state
+    render.animate(model, np.linspace(0, 1, 6), Q, str(tmp_path / "b.gif"), fps=5, workers=2)
+    h = Image.open(tmp_path / "b.gif")
+    frames = []
+    for k in range(6):
+        g.seek(k)
+        h.seek(k)
+        a, b = np.asarray(g.convert("RGB")), np.asarray(h.convert("RGB"))
+        assert np.array_equal(a, b), k
+        frames.append(a)
+    assert not np.array_equal(frames[0], frames[5])
 
 
 @pytest.mark.parametrize("args, words", [

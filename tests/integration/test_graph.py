@@ -172,15 +172,22 @@ def test_malformed_messages_are_rejected_and_counted(rclpy_context):
 
 
 def test_start_graph_multiprocess_with_bag(ros_domain, tmp_path, offline_half_second):
+    """make run's graph (--placement paired: the allocator in the simulator's process, the bus
+    controller beside #1, every other joint controller alone) with a bag: every step recorded,
+    the offline torques to 1e-9."""
     from sprbm_bringup.bag_report import read_bag
     bag = tmp_path / "bag"
     r = subprocess.run(["bash", SCRIPT, "--duration", "0.2", "--bag", str(bag), "--log-dir", str(tmp_path / "logs"),
-                        "--timeout", "3.5", "--stats-file", str(tmp_path / "stats.json")],
+                        "--timeout", "3.5", "--stats-file", str(tmp_path / "stats.json"), "--placement", "paired"],
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr + r.stdout
     assert (bag / "metadata.yaml").exists()
+    logs = sorted(p.name for p in (tmp_path / "logs").glob("*.log"))
+    assert logs == ["bus_controller+joint_controller_1.log", "compile_once.log", "joint_controller_11.log",
+                    "joint_controller_12B.log", "joint_controller_21.log", "joint_controller_31.log", "recorder.log",
+                    "simulator+allocator.log"], logs
     # the script's values for the simulator outrank the parameter file's section for it
-    assert "ready: starting (command timeout 3.5 s)" in (tmp_path / "logs" / "simulator.log").read_text()
+    assert "ready: starting (command timeout 3.5 s)" in (tmp_path / "logs" / "simulator+allocator.log").read_text()
     assert (tmp_path / "stats.json").exists()
     msgs = read_bag(str(bag))
     for topic in PER_STEP:
@@ -261,7 +268,7 @@ def _robot_state_matches_the_mechanism(msgs, k):
     for ts in list(msgs[T.TF][k].transforms) + list(msgs[T.TF_STATIC][0].transforms):
         R0, p0 = pose[ts.header.frame_id]
         t, r = ts.transform.translation, ts.transform.rotation
-        pose[ts.child_frame_id] = (R0 @ quat_to_rot([r.w, r.x, r.y, r.z]), p0 + R0 @ [t.x, t.y, t.z])
+        pose[ts.child_frame_id] = (R0 @ quat_to_rot(np.array([r.w, r.x, r.y, r.z])), p0 + R0 @ [t.x, t.y, t.z])
     R, p, _ = ss.kinematics(model, q)
     for i, name in enumerate(model.body_names):
         assert np.abs(pose[name][0] - R[i]).max() < 1e-12 and np.abs(pose[name][1] - p[i]).max() < 1e-12, name
@@ -381,9 +388,15 @@ def test_two_robots_share_a_domain_in_their_namespaces_and_a_remapping_is_honour
 
 
 def test_start_graph_rejects_bad_options(ros_domain, tmp_path):
-    for args in (["--controller", "xyz"], ["--duration", "-1"], ["--bogus"], ["--dds"]):
+    for args, words in ((["--controller", "xyz"], "unknown controller"), (["--duration", "-1"], "--duration"),
+                        (["--bogus"], "unknown option"), (["--dds"], "--dds goes with --composed"),
+                        (["--placement", "tidy"], "unknown placement 'tidy'"),
+                        (["--group", "simulator,nobody"], "no node nobody in rft's graph"),
+                        (["--placement", "paired", "--group", "allocator,joint_controller_11"], "allocator in two groups"),
+                        (["--composed", "--placement", "paired"], "not with --composed"),
+                        (["--recorder-nice", "40"], "--recorder-nice must be 0 to 19")):
         r = subprocess.run(["bash", SCRIPT] + args, capture_output=True, text=True, timeout=30)
-        assert r.returncode == 2 and "error" in r.stderr
+        assert r.returncode == 2 and words in r.stderr, (args, r.stderr)
 
 
 def test_a_node_whose_teardown_hangs_still_exits_with_its_status(ros_domain):

@@ -5,6 +5,7 @@
 #   start_graph.sh [--controller NAME] [--duration S] [--dt S] [--bag DIR]
 #                  [--failed-motors LIST] [--timeout S] [--composed [--dds]] [--log-dir DIR] [--stats-file F]
 #                  [--model FILE] [--gains FILE] [--respawn] [--netns] [--namespace NS]
+#                  [--placement split|paired] [--group NODE,NODE...]... [--recorder-nice N]
 #                  [--params-file FILE] [--ros-args ARGS...]
 # NAME: a registered controller (python -m sprbm_control.registry lists them; default rft); its
 # graph kind says which nodes run. --gains: the controllers' gains (a gains file, e.g. from
@@ -19,6 +20,12 @@
 # --namespace NS: every node in /NS (its topics /NS/..., its clock /NS/clock, the simulator's TF
 # frames prefixed NS/), so that two robots share a domain. --ros-args ARGS...: the rest of the
 # line is given to every node (remappings, parameters, --log-level), as ros2 run would.
+# --placement (multi-process): which nodes share a process, from the graph's description: split
+# (default) every node its own; paired the allocator in the simulator's and the bus controller
+# beside the controller next to the bus (python -m sprbm_control.graph CONTROLLER --placement
+# paired lists them; docs/performance.md, "Placement"). --group A,B (repeatable): these nodes in
+# one process (sprbm-graph-composed --group), over DDS like the others. --recorder-nice N: the
+# recorder's nice value (default 10: control before logging; 0 = as the others).
 # --params-file FILE: a parameter file read after the package's config/sprbm.yaml (its values win;
 # a node's own keys go there). Every node gets the package's file, FILE, then this script's
 # options (the simulator's in a file of their own, written to the log folder, since a file's
@@ -29,7 +36,7 @@
 set -uo pipefail
 
 controller=rft duration=20 dt=0.001 bag="" failed="" timeout=2.0 composed=0 dds=0 logdir="" stats="" model="" gains="" respawn=0 netns=0
-namespace="" extra=() params=""
+namespace="" extra=() params="" groups=() place=split recorder_nice=10
 while [ $# -gt 0 ]; do
   case "$1" in
     --controller) controller="$2"; shift 2 ;;
@@ -48,6 +55,9 @@ while [ $# -gt 0 ]; do
     --netns) netns=1; shift ;;
     --namespace) namespace="${2#/}"; shift 2 ;;
     --params-file) params="$2"; shift 2 ;;
+    --group) groups+=("$2"); shift 2 ;;
+    --placement) place="$2"; shift 2 ;;
+    --recorder-nice) recorder_nice="$2"; shift 2 ;;
     --ros-args) shift; extra=("$@"); break ;;
     -h|--help) sed -n '2,/^set -uo/{/^#/s/^# \{0,1\}//p}' "$0"; exit 0 ;;
     *) echo "start_graph.sh: error: unknown option $1" >&2; exit 2 ;;
@@ -55,6 +65,7 @@ while [ $# -gt 0 ]; do
 done
 [ $netns = 1 ] && [ $composed = 1 ] && { echo "start_graph.sh: error: --netns spreads the processes of the multi-process graph; not with --composed" >&2; exit 2; }
 [ $dds = 1 ] && [ $composed = 0 ] && { echo "start_graph.sh: error: --dds goes with --composed (between processes DDS is the only way)" >&2; exit 2; }
+[[ "$recorder_nice" =~ ^[0-9]+$ ]] && [ "$recorder_nice" -le 19 ] || { echo "start_graph.sh: error: --recorder-nice must be 0 to 19" >&2; exit 2; }
 [[ "$duration" =~ ^[0-9]*\.?[0-9]+$ ]] || { echo "start_graph.sh: error: --duration must be a positive number" >&2; exit 2; }
 [[ "$dt" =~ ^[0-9]*\.?[0-9]+(e-?[0-9]+)?$ ]] || { echo "start_graph.sh: error: --dt must be a positive number" >&2; exit 2; }
 [ -z "$namespace" ] || [[ "$namespace" =~ ^[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$ ]] || \
@@ -99,7 +110,26 @@ fi
 graph_err=$(mktemp -t sprbm-graph-XXXXXX.err)
 graph=$("$python" -m sprbm_control.graph "$controller" ${model:+"$model"} 2>"$graph_err") || \
   { echo "start_graph.sh: error: $(sed 's/^error: //' "$graph_err" | tail -1)" >&2; rm -f "$graph_err"; exit 2; }
+if [ "$place" != split ]; then
+  [ $composed = 1 ] && { echo "start_graph.sh: error: --placement places the nodes of the multi-process graph; not with --composed" >&2; exit 2; }
+  placed=$("$python" -m sprbm_control.graph "$controller" ${model:+"$model"} --placement "$place" 2>"$graph_err") || \
+    { echo "start_graph.sh: error: $(sed 's/^error: //' "$graph_err" | tail -1)" >&2; rm -f "$graph_err"; exit 2; }
+  mapfile -t -O ${#groups[@]} groups <<< "$placed"
+fi
 rm -f "$graph_err"
+# --group: each node of the graph (or the simulator) in one group at most
+declare -A group_of=()
+[ ${#groups[@]} -gt 0 ] && [ $composed = 1 ] && { echo "start_graph.sh: error: --group places nodes of the multi-process graph; not with --composed" >&2; exit 2; }
+for g in "${!groups[@]}"; do
+  IFS=, read -ra members <<< "${groups[$g]}"
+  for m in "${members[@]}"; do
+    if [ "$m" != simulator ] && ! grep -q "^$m " <<< "$graph"; then
+      echo "start_graph.sh: error: --group: no node $m in $controller's graph (simulator, $(cut -d' ' -f1 <<< "$graph" | paste -sd, | sed 's/,/, /g'))" >&2; exit 2
+    fi
+    [ -n "${group_of[$m]:-}" ] && { echo "start_graph.sh: error: --group: node $m in two groups" >&2; exit 2; }
+    group_of[$m]=$g
+  done
+done
 # the graph's parameter file, the package's (source tree or install/), and --params-file after it
 cfg=""
 for c in "$here/../config/sprbm.yaml" "$here/../../share/sprbm_bringup/config/sprbm.yaml"; do
@@ -207,11 +237,12 @@ if [ $composed = 1 ]; then
   sim_pid=${pids[0]}
 else
   if [ -n "$bag" ]; then
-    start recorder "$(node recorder)" --ros-args "${pre[@]}" "${shared[@]}" -p "bag_path:=$bag" "${extra[@]}"
+    start recorder nice -n "$recorder_nice" "$(node recorder)" --ros-args "${pre[@]}" "${shared[@]}" -p "bag_path:=$bag" "${extra[@]}"
   fi
   # the controller's nodes, as the graph's description lists them (sprbm_control/graph.py); the
   # simulator learns the same list from the allocator
   while read -r name pkg exe own; do
+    [ -n "${group_of[$name]:-}" ] && continue      # started with its group below
     own_args=()
     for kv in $own; do own_args+=(-p "$kv"); done
     start "$name" "$(node "$exe" "$pkg")" --ros-args "${pre[@]}" -r "__node:=$name" "${shared[@]}" "${own_args[@]}" "${extra[@]}"
@@ -222,7 +253,23 @@ else
   printf '/**/simulator:\n  ros__parameters:\n    command_timeout: %s\n    frame_prefix: "%s"\n' \
     "$timeout" "${namespace:+$namespace/}" > "$simfile"
   [ -n "$stats" ] && printf '    stats_file: "%s"\n' "$stats" >> "$simfile"
-  start simulator "$(node simulator)" --ros-args "${pre[@]}" --params-file "$simfile" "${shared[@]}" "${extra[@]}"
+  # the groups, each one process named by its nodes (the simulator's last, as the simulator
+  # alone is started last)
+  start_group() {
+    local simargs=()
+    [ "$1" = "$sim_group" ] && simargs=(--params-file "$simfile")
+    start "$(tr , + <<< "${groups[$1]}")" "$(node sprbm-graph-composed)" --controller "$controller" ${model:+--model "$model"} \
+      --group "${groups[$1]}" --ros-args "${pre[@]}" "${simargs[@]}" "${shared[@]}" "${extra[@]}"
+  }
+  sim_group=${group_of[simulator]:-}
+  for g in "${!groups[@]}"; do
+    [ "$g" = "$sim_group" ] || start_group "$g"
+  done
+  if [ -n "$sim_group" ]; then
+    start_group "$sim_group"
+  else
+    start simulator "$(node simulator)" --ros-args "${pre[@]}" --params-file "$simfile" "${shared[@]}" "${extra[@]}"
+  fi
   sim_pid=${pids[${#pids[@]}-1]}
 fi
 echo "start_graph.sh: ${#pids[@]} process(es), domain $ROS_DOMAIN_ID${namespace:+, namespace /$namespace}, logs in $logdir"
@@ -230,7 +277,7 @@ echo "start_graph.sh: ${#pids[@]} process(es), domain $ROS_DOMAIN_ID${namespace:
 # Wait for the simulator (the end of the scenario); any other process that dies first is a failure.
 # Meanwhile, the simulator's latest progress line (every 5 s of wall time): in place on a
 # terminal, one line each otherwise.
-simlog="$logdir/simulator.log"; [ $composed = 1 ] && simlog="$logdir/composed.log"
+simlog="$logdir/${names[${#names[@]}-1]}.log"      # the simulator's process's (composed, a group's)
 rc=0 shown="" tick=0
 while kill -0 "$sim_pid" 2>/dev/null; do
   tick=$((tick + 1))
@@ -261,7 +308,7 @@ while kill -0 "$sim_pid" 2>/dev/null; do
 done
 if [ $rc = 0 ]; then
   wait "$sim_pid"; sim_rc=$?
-  [ $sim_rc = 0 ] || { echo "start_graph.sh: simulator exited with status $sim_rc" >&2; tail -n 5 "$logdir/simulator.log" "$logdir/composed.log" >&2 2>/dev/null; rc=1; }
+  [ $sim_rc = 0 ] || { echo "start_graph.sh: simulator exited with status $sim_rc" >&2; tail -n 5 "$simlog" >&2 2>/dev/null; rc=1; }
 fi
 [ -n "$shown" ] && [ -t 1 ] && echo
 stop_all

@@ -2,9 +2,12 @@
 one executor. Used by `start_graph.sh --composed` and by the in-process tests.
 
   sprbm-graph-composed --controller rft --duration 0.5 [--bag DIR] [--failed-motors C2] [--dds]
+  sprbm-graph-composed --controller rft --group simulator,allocator --ros-args ...
 
 The data topics go from node to node inside the process (sprbm_sim/intra_process.py); --dds
-sends them through DDS instead, as between processes.
+sends them through DDS instead, as between processes. --group: a few nodes of the multi-process
+graph in one process (start_graph.sh --placement / --group), each built as its own executable
+builds it (its parameters from --ros-args), over DDS like the rest of the graph.
 """
 from __future__ import annotations
 
@@ -13,6 +16,13 @@ import sys
 import time
 
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+def _node_classes():
+    """The controller nodes' classes by executable (sprbm_control/graph.py's GraphNode.executable)."""
+    from sprbm_control import nodes as control_nodes
+    return {"joint_controller": control_nodes.JointControllerNode, "bus_controller": control_nodes.BusControllerNode,
+            "allocator": control_nodes.AllocatorNode, "centralized_controller": control_nodes.CentralizedControllerNode}
 
 
 def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, timeout=2.0, marker_rate=0.0,
@@ -27,13 +37,10 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
     the simulator's (its TF frames').
     The nodes take their namespace and remappings from rclpy's context (rclpy.init's --ros-args)."""
     import sprbm_sim as ss
-    from sprbm_control import nodes as control_nodes
     from sprbm_control.graph import controller_nodes
     from sprbm_sim.intra_process import IntraProcess, composing
     from sprbm_sim.node import SimulatorNode
-    node_class = {"joint_controller": control_nodes.JointControllerNode, "bus_controller": control_nodes.BusControllerNode,
-                  "allocator": control_nodes.AllocatorNode,
-                  "centralized_controller": control_nodes.CentralizedControllerNode}
+    node_class = _node_classes()
     with composing(IntraProcess() if intra_process else None):
         common = dict(duration=float(duration), dt=float(dt), record=bool(bag), model_file=str(model_file or ""))
         if use_sim_time:
@@ -55,6 +62,23 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
         sim = SimulatorNode(expected_nodes=expected, command_timeout=float(timeout), marker_rate=float(marker_rate),
                             frame_prefix=str(frame_prefix), **common)
         return sim, nodes
+
+
+def build_group(names, controller, model_file=""):
+    """Some of the graph's nodes, built as their own executables build them (a name, the rest from
+    rclpy's context: --params-file, -p), to run in one process over DDS like the others
+    (start_graph.sh --group: a deployment's placement). names: "simulator" or nodes of the graph's
+    description (ParameterError: another name)."""
+    import sprbm_sim as ss
+    from sprbm_control.graph import controller_nodes
+    from sprbm_sim.node import SimulatorNode
+    from sprbm_sim.ros import ParameterError
+    node_class = _node_classes()
+    graph = {n.name: n for n in controller_nodes(controller, ss.load_model(model_file or None))}
+    unknown = [n for n in names if n != "simulator" and n not in graph]
+    if unknown:
+        raise ParameterError(f"node {unknown[0]!r} is not in {controller}'s graph (simulator, {', '.join(graph)})")
+    return [SimulatorNode() if n == "simulator" else node_class[graph[n].executable](name=n) for n in names]
 
 
 def run_composed(sim, nodes, wall_limit=None):
@@ -112,11 +136,16 @@ def main(argv=None):
     ap.add_argument("--dds", action="store_true",
                     help="send the data topics through DDS as the multi-process graph does (no in-process delivery)")
     ap.add_argument("--frame-prefix", default="", help="the prefix of the simulator's TF frames (two robots in one TF tree)")
+    ap.add_argument("--group", default="", help="only these nodes (comma-separated: simulator and the graph's), their "
+                    "parameters from --ros-args as their own executables take them, over DDS (start_graph.sh --group)")
     import rclpy
     from rclpy.utilities import remove_ros_args
     argv = sys.argv[1:] if argv is None else list(argv)
     args = ap.parse_args(remove_ros_args(["sprbm-graph-composed"] + argv)[1:])
-    from sprbm_sim.ros import ParameterError
+    from sprbm_sim.ros import ParameterError, spin_node
+    if args.group:      # some nodes of the multi-process graph in one process, run as each node's own executable runs
+        return spin_node(lambda: build_group([n for n in args.group.split(",") if n], args.controller, args.model),
+                         ["sprbm-graph-composed"] + argv)
     rclpy.init(args=["sprbm-graph-composed"] + argv)     # --ros-args (a namespace, remappings) for every node
     try:
         sim, nodes = build_nodes(args.controller, args.duration, args.dt,

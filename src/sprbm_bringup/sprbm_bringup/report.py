@@ -327,4 +327,4 @@ def animation(model, res, out_dir, fps=8, max_frames=96):
     if res.q is None or not len(res.q):
         return None
     return animate(model, res.t, res.q, os.path.join(out_dir, f"animation_{res.controller}.gif"),
-                   stage_end=res.scenario.t_track, fps=fps, max_frames=max_frames)
+                   stage_end=res.scenario.t_track, fps=fps, max_frames=max_frames, workers=min(2, os.cpu_count() or 1))

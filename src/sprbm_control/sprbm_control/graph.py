@@ -16,7 +16,7 @@ from __future__ import annotations
 import sys
 from dataclasses import dataclass, field
 
-from sprbm_sim.topology import topology
+from sprbm_sim.topology import BUS, topology
 
 from .registry import graph_of
 
@@ -52,19 +52,52 @@ def controller_nodes(controller, model):
                     for j in topology(model).joints]
 
 
+# Placements: which nodes share a process (a deployment's choice; the torques do not depend on it).
+# split: every node in its own process. paired: the allocator in the simulator's process and the
+# bus controller beside the controller next to the bus (the joint hanging from it, or the
+# centralized controller), every other joint controller in its own: two fewer processes, and the
+# messages between the paired nodes stay inside their process (docs/performance.md, "Placement").
+PLACEMENTS = ("split", "paired")
+
+
+def placement(controller, model, kind="split"):
+    """The groups of node names (the simulator's "simulator" among them) that share a process
+    under placement `kind`; a node in no group runs alone (ValueError: an unknown placement)."""
+    if kind not in PLACEMENTS:
+        raise ValueError(f"unknown placement {kind!r}: one of {', '.join(PLACEMENTS)}")
+    if kind == "split":
+        return []
+    names = [n.name for n in controller_nodes(controller, model)]
+    beside_bus = ("centralized_controller" if "centralized_controller" in names
+                  else JOINT_NODE + topology(model).children[BUS][0])
+    return [("simulator", "allocator"), ("bus_controller", beside_bus)]
+
+
 def main(argv=None):
-    """python -m sprbm_control.graph CONTROLLER [MODEL]: a line per node, `name package
-    executable key:=value...` (exit status 2 and a one-line error for a bad controller)."""
+    """python -m sprbm_control.graph CONTROLLER [MODEL] [--placement KIND]: a line per node, `name
+    package executable key:=value...`; with --placement, a line per group of nodes sharing a
+    process, comma-separated (exit status 2 and a one-line error for bad arguments)."""
     import sprbm_sim as ss
-    argv = sys.argv[1:] if argv is None else argv
+    argv = list(sys.argv[1:] if argv is None else argv)
+    kind = None
+    if "--placement" in argv:
+        i = argv.index("--placement")
+        kind = argv[i + 1] if i + 1 < len(argv) else ""
+        del argv[i:i + 2]
     if not argv or len(argv) > 2:
-        print("usage: python -m sprbm_control.graph CONTROLLER [MODEL]", file=sys.stderr)
+        print("usage: python -m sprbm_control.graph CONTROLLER [MODEL] [--placement split|paired]", file=sys.stderr)
         return 2
     try:
-        nodes = controller_nodes(argv[0], ss.load_model(argv[1] if len(argv) > 1 else None))
+        model = ss.load_model(argv[1] if len(argv) > 1 else None)
+        nodes = controller_nodes(argv[0], model)
+        groups = placement(argv[0], model, kind) if kind is not None else None
     except (ValueError, OSError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    if groups is not None:
+        for g in groups:
+            print(",".join(g))
+        return 0
     for n in nodes:
         print(" ".join([n.name, n.package, n.executable] + [f"{k}:={v}" for k, v in n.parameters.items()]))
     return 0

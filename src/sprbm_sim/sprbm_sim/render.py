@@ -88,35 +88,64 @@ def picture(model, states, out, titles=None):
     return out
 
 
-def animate(model, t, Q, out, stage_end=10.0, fps=10, max_frames=120):
-    """GIF (or MP4 when out ends in .mp4 and ffmpeg exists) of a run, time and stage in the corner."""
+def _frames(model, t, Q, idx, stage_end, dpi=70):
+    """The GIF's frames at the rows idx of Q, each drawn once at the output's resolution
+    (matplotlib's PillowWriter draws every frame twice) and quantized to 128 colours."""
     plt = _mpl()
-    from matplotlib import animation
-    idx = np.unique(np.linspace(0, len(t) - 1, min(max_frames, len(t))).astype(int))
-    fig = plt.figure(figsize=(4.8, 4.8))
+    from PIL import Image
+    fig = plt.figure(figsize=(4.8, 4.8), dpi=dpi)
     ax = fig.add_subplot(111, projection="3d")
+    images = []
+    for i in idx:
+        for a in list(ax.collections) + list(ax.lines) + list(ax.texts):
+            a.remove()          # the axes, their ticks and labels stay (ax.cla() rebuilt them: a third of a frame)
+        _frame(ax, model, t[i], Q[i], stage_end)
+        fig.canvas.draw()
+        images.append(Image.frombuffer("RGBA", fig.canvas.get_width_height(), fig.canvas.buffer_rgba())
+                      .convert("RGB").quantize(colors=128))
+    plt.close(fig)
+    return images
 
-    def frame(k):
-        ax.cla()
-        i = idx[k]
-        draw(ax, model, Q[i], labels=False)
-        stage = "tracking stage" if t[i] <= stage_end else "stable stage"
-        ax.text2D(0.02, 0.95, f"t = {t[i]:5.2f} s  {stage}", transform=ax.transAxes, fontsize=9)
-        return []
+
+def _frame(ax, model, t, q, stage_end):
+    draw(ax, model, q, labels=False)
+    stage = "tracking stage" if t <= stage_end else "stable stage"
+    ax.text2D(0.02, 0.95, f"t = {t:5.2f} s  {stage}", transform=ax.transAxes, fontsize=9)
+
+
+def animate(model, t, Q, out, stage_end=10.0, fps=10, max_frames=120, workers=1):
+    """GIF (or MP4 when out ends in .mp4 and ffmpeg exists) of a run, time and stage in the corner.
+    workers > 1: the GIF's frames drawn by that many processes (this one and workers - 1 spawned:
+    the caller's main module must be import-safe, as a console script's is; a pool that breaks
+    leaves its frames to this process)."""
+    plt = _mpl()
+    idx = np.unique(np.linspace(0, len(t) - 1, min(max_frames, len(t))).astype(int))
     if str(out).endswith(".mp4") and shutil.which("ffmpeg"):
+        from matplotlib import animation
+        fig = plt.figure(figsize=(4.8, 4.8))
+        ax = fig.add_subplot(111, projection="3d")
+
+        def frame(k):
+            ax.cla()
+            _frame(ax, model, t[idx[k]], Q[idx[k]], stage_end)
+            return []
         anim = animation.FuncAnimation(fig, frame, frames=len(idx), blit=False)
         anim.save(out, writer=animation.FFMpegWriter(fps=fps), dpi=70)
+        plt.close(fig)
+        return out
+    parts = [p for p in np.array_split(idx, max(1, int(workers))) if len(p)]
+    if len(parts) == 1:
+        images = _frames(model, t, Q, idx, stage_end)
     else:
-        # a GIF: each frame drawn once at the output's resolution (matplotlib's PillowWriter draws
-        # every frame twice), then one Pillow save
-        from PIL import Image
-        fig.set_dpi(70)
-        images = []
-        for k in range(len(idx)):
-            frame(k)
-            fig.canvas.draw()
-            images.append(Image.frombuffer("RGBA", fig.canvas.get_width_height(), fig.canvas.buffer_rgba())
-                          .convert("RGB").quantize(colors=128))
-        images[0].save(out, save_all=True, append_images=images[1:], duration=int(round(1000 / fps)), loop=0)
-    plt.close(fig)
+        import concurrent.futures as cf
+        import multiprocessing as mp
+        with cf.ProcessPoolExecutor(len(parts) - 1, mp_context=mp.get_context("spawn")) as pool:
+            futures = [pool.submit(_frames, model, t, Q, p, stage_end) for p in parts[1:]]
+            images = _frames(model, t, Q, parts[0], stage_end)
+            for p, f in zip(parts[1:], futures):
+                try:
+                    images += f.result()
+                except cf.process.BrokenProcessPool:
+                    images += _frames(model, t, Q, p, stage_end)
+    images[0].save(out, save_all=True, append_images=images[1:], duration=int(round(1000 / fps)), loop=0)
     return out

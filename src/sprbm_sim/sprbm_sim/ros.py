@@ -378,21 +378,24 @@ def _drain(ex, node, seconds, quiet=0.3):
 
 
 def spin_node(node_factory, args=None):
-    """Run one node until it finishes, SIGINT or SIGTERM; exit status 0, or 2 on a bad parameter."""
+    """Run one node (or the nodes of a process, a list) until the simulator among them finishes,
+    SIGINT or SIGTERM; exit status 0 (the simulator's own), or 2 on a bad parameter."""
     rclpy.init(args=args if args is not None else sys.argv)
-    node = ex = None
+    nodes, ex = [], None
     code = 0
     try:
         try:
-            node = node_factory()
-            unknown = unknown_parameters(node)
-            if unknown:
-                raise ParameterError(f"unknown parameter {unknown[0]!r} for node {node.get_name()} (it takes "
-                                     f"{', '.join(sorted(node._parameters))})")
+            made = node_factory()
+            nodes = list(made) if isinstance(made, (list, tuple)) else [made]
+            for node in nodes:
+                unknown = unknown_parameters(node)
+                if unknown:
+                    raise ParameterError(f"unknown parameter {unknown[0]!r} for node {node.get_name()} (it takes "
+                                         f"{', '.join(sorted(node._parameters))})")
         except ParameterError as exc:
-            if node is not None:
+            for node in nodes:
                 node.destroy_node()
-                node = None
+            nodes = []
             print(f"error: {exc}", file=sys.stderr)
             return 2
         except Exception:
@@ -401,51 +404,59 @@ def spin_node(node_factory, args=None):
             raise
         from rclpy.experimental import EventsExecutor
         ex = EventsExecutor()
-        ex.add_node(node)
+        for node in nodes:
+            ex.add_node(node)
         stop = {"flag": False}
 
         def on_term(*_):
             stop["flag"] = True
         signal.signal(signal.SIGTERM, on_term)
-        drain = getattr(node, "drain_seconds", 0.0)
+        drain = max(getattr(node, "drain_seconds", 0.0) for node in nodes)
         if drain:                               # SIGINT too leaves the context up, to take what has arrived
             signal.signal(signal.SIGINT, on_term)
         from rclpy.executors import ExternalShutdownException
         from rclpy.task import Future
-        done = getattr(node, "done", None) or Future()     # only the simulator finishes by itself
+        sim = next((node for node in nodes if getattr(node, "done", None) is not None), None)
+        done = sim.done if sim is not None else Future()     # only the simulator finishes by itself
+        finished = lambda: any(getattr(node, "finished", False) for node in nodes)     # noqa: E731  (or a failed recorder)
         try:
-            while rclpy.ok() and not stop["flag"] and not getattr(node, "finished", False):
+            while rclpy.ok() and not stop["flag"] and not finished():
                 ex.spin_until_future_complete(done, timeout_sec=0.1)
             if drain and stop["flag"]:
-                _drain(ex, node, drain)
+                for node in nodes:
+                    if getattr(node, "drain_seconds", 0.0):
+                        _drain(ex, node, drain)
         except ExternalShutdownException:       # SIGINT: rclpy shut the context down
             return 0
         except Exception:                       # noqa: BLE001
             if not rclpy.ok():                  # ... while a callback published (a heartbeat: RCLError,
                 return 0                        # "publisher's context is invalid"; a --netns run, 2026-12-22)
             raise
-        code = int(getattr(node, "exit_code", 0))
+        code = max(int(getattr(node, "exit_code", 0)) for node in nodes)
         return code
     except KeyboardInterrupt:
         return 0
     finally:
         watchdog = None
-        if node is not None:
+        if nodes:
             import resource
             ru = resource.getrusage(resource.RUSAGE_SELF)
-            print(f"{node.get_name()}: peak RSS {ru.ru_maxrss / 1024:.0f} MB, CPU {ru.ru_utime + ru.ru_stime:.2f} s",
-                  file=sys.stderr, flush=True)
-            close = getattr(node, "close", None)
-            if close:
-                close()                         # the node's own files (a bag, stats) first
+            print(f"{','.join(node.get_name() for node in nodes)}: peak RSS {ru.ru_maxrss / 1024:.0f} MB, "
+                  f"CPU {ru.ru_utime + ru.ru_stime:.2f} s", file=sys.stderr, flush=True)
+            for node in nodes:
+                close = getattr(node, "close", None)
+                if close:
+                    close()                     # the node's own files (a bag, stats) first
             watchdog = _teardown_watchdog(3.0, code)
-            if ex is not None:                  # the executor lets go of the node before it is destroyed
+            if ex is not None:                  # the executor lets go of the nodes before they are destroyed
                 try:
-                    ex.remove_node(node)
+                    for node in nodes:
+                        ex.remove_node(node)
                     ex.shutdown(timeout_sec=1.0)
                 except Exception:               # noqa: BLE001  (a context SIGINT shut down already)
                     pass
-            node.destroy_node()
+            for node in nodes:
+                node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
         if watchdog is not None:

@@ -13,21 +13,19 @@ OUT ?= out
 
 all: run
 
-# --no-compile: pip would byte-compile every module of every wheel (11-14 s of the main job's
-# set-up here); Python compiles the modules it imports on their first use instead.
 $(VENV)/.deps: requirements.txt
 	@test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q --no-compile -r requirements.txt
+	$(PY) -m pip install -q -r requirements.txt
 	@touch $@
 
 # the studies' engine (Dask distributed, Parquet, Optuna), and the tests' references and tools
 $(VENV)/.studies: $(VENV)/.pkgs requirements-studies.txt
-	$(PY) -m pip install -q --no-compile -r requirements-studies.txt
+	$(PY) -m pip install -q -r requirements-studies.txt
 	@touch $@
 
 $(VENV)/.testdeps: $(VENV)/.studies requirements-test.txt
-	$(PY) -m pip install -q --no-compile -r requirements-test.txt
+	$(PY) -m pip install -q -r requirements-test.txt
 	@touch $@
 
 $(VENV)/.pkgs: $(VENV)/.deps src/sprbm_sim/setup.py src/sprbm_control/setup.py src/sprbm_bringup/setup.py
@@ -47,15 +45,15 @@ test-setup: setup $(VENV)/.testdeps
 # process, the bus controller beside #1: --placement paired) on the paper's scenario with RFT, recorded
 # as a rosbag2 bag, and its report. Each run gets a folder of its own under $(OUT); nothing is
 # overwritten. DURATION=2 make run for a short one. Table II (the dependent joints solved at its
-# states) is computed after the run, from the kernels the graph compiled (~2 s; beside the
-# compilation it compiled its own copy of them, ~27 s of CPU).
+# states) is computed after the run, beside the report, from the kernels the graph compiled (~2 s;
+# beside the compilation it compiled its own copy of them, ~27 s of CPU).
 DURATION ?= 20
 run:
 	@$(MAKE) --no-print-directory -j2 setup
 	@set -e; stamp=$$(date +%Y%m%d-%H%M%S); dir=$(OUT)/run-$$stamp; mkdir -p $$dir; \
 	bash src/sprbm_bringup/scripts/start_graph.sh --controller rft --duration $(DURATION) --placement paired --bag $$dir/bag --log-dir $$dir/logs; \
-	$(VENV)/bin/sprbm-sim table2 > $$dir/table2.md 2>&1; cat $$dir/table2.md; \
-	$(VENV)/bin/sprbm-bag-report $$dir/bag --out $$dir/report; \
+	$(VENV)/bin/sprbm-sim table2 > $$dir/table2.md 2>&1 & t2=$$!; \
+	$(VENV)/bin/sprbm-bag-report $$dir/bag --out $$dir/report; wait $$t2; cat $$dir/table2.md; \
 	ln -sfn run-$$stamp $(OUT)/latest; echo "main job done: $$dir (also $(OUT)/latest)"
 
 # The offline comparison of all controllers (Tables III-IV, Figs. 7-15, stability study).

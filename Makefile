@@ -13,10 +13,17 @@ OUT ?= out
 
 all: run
 
+# pip installs without byte-compiling (its one-core pass over every wheel took ~11 s of the main
+# job's set-up); .bytecode compiles them on both cores while the messages build. Not skipped:
+# with PYTHONDONTWRITEBYTECODE set, every process would compile its imports from source each time.
 $(VENV)/.deps: requirements.txt
 	@test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q -r requirements.txt
+	$(PY) -m pip install -q --no-compile -r requirements.txt
+	@touch $@
+
+$(VENV)/.bytecode: $(VENV)/.deps
+	$(PY) -m compileall -q -j 2 $$($(PY) -c "import sysconfig; print(sysconfig.get_paths()['purelib'])") > /dev/null || true
 	@touch $@
 
 # the studies' engine (Dask distributed, Parquet, Optuna), and the tests' references and tools
@@ -37,7 +44,7 @@ $(VENV)/.interfaces: $(VENV)/.deps $(wildcard src/sprbm_interfaces/msg/*.msg) sr
 	bash tools/build_interfaces.sh
 	@touch $@
 
-setup: $(VENV)/.pkgs $(VENV)/.interfaces
+setup: $(VENV)/.pkgs $(VENV)/.interfaces $(VENV)/.bytecode
 studies-setup: setup $(VENV)/.studies
 test-setup: setup $(VENV)/.testdeps
 

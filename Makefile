@@ -8,22 +8,15 @@ export ROS_DOMAIN_ID ?= 37
 export MPLBACKEND := Agg
 OUT ?= out
 
-.PHONY: all setup studies-setup test-setup run paper montecarlo montecarlo-paper montecarlo-scatter sweep-boundary \
+.PHONY: all setup studies-setup test-setup plant-kernels run paper montecarlo montecarlo-paper montecarlo-scatter sweep-boundary \
 	tune test test-slow bench faults soak clean
 
 all: run
 
-# pip installs without byte-compiling (its one-core pass over every wheel took ~11 s of the main
-# job's set-up); .bytecode compiles them on both cores while the messages build. Not skipped:
-# with PYTHONDONTWRITEBYTECODE set, every process would compile its imports from source each time.
 $(VENV)/.deps: requirements.txt
 	@test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
-	$(PY) -m pip install -q --no-compile -r requirements.txt
-	@touch $@
-
-$(VENV)/.bytecode: $(VENV)/.deps
-	$(PY) -m compileall -q -j 2 $$($(PY) -c "import sysconfig; print(sysconfig.get_paths()['purelib'])") > /dev/null || true
+	$(PY) -m pip install -q -r requirements.txt
 	@touch $@
 
 # the studies' engine (Dask distributed, Parquet, Optuna), and the tests' references and tools
@@ -44,9 +37,16 @@ $(VENV)/.interfaces: $(VENV)/.deps $(wildcard src/sprbm_interfaces/msg/*.msg) sr
 	bash tools/build_interfaces.sh
 	@touch $@
 
-setup: $(VENV)/.pkgs $(VENV)/.interfaces $(VENV)/.bytecode
+setup: $(VENV)/.pkgs $(VENV)/.interfaces
 studies-setup: setup $(VENV)/.studies
 test-setup: setup $(VENV)/.testdeps
+
+# The simulator's plant kernels compiled without ROS as soon as the packages are installed, beside
+# the test tools' install and the messages' build (make test; ~100 s on a cold cache, a few
+# seconds on a warm one). Not in make run: there the graph's compilation compiles them in its
+# second process beside the controllers' part, and waiting for them first would be longer.
+plant-kernels: $(VENV)/.pkgs
+	$(PY) -m sprbm_bringup.compile_once --part plant
 
 # The main job: the node graph (a process per joint controller; the allocator in the simulator's
 # process, the bus controller beside #1: --placement paired) on the paper's scenario with RFT, recorded
@@ -96,7 +96,7 @@ tune: studies-setup
 PYTEST_WORKERS ?= 2
 # The set-up on both cores (the messages build while pip installs the rest), then the kernels.
 define setup_and_compile
-	@$(MAKE) --no-print-directory -j2 test-setup
+	@$(MAKE) --no-print-directory -j2 test-setup plant-kernels
 	$(PY) -m sprbm_bringup.compile_once --controller rft --offline
 endef
 test:

@@ -85,3 +85,19 @@ def test_physics_and_control_import_without_rclpy():
             "print('ok', len(sys.modules))\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert r.returncode == 0 and r.stdout.startswith("ok"), r.stderr[-2000:]
+
+
+def test_the_plants_kernels_compile_without_ros():
+    """compile_once --part plant (make run and make test start it beside the messages' build)
+    runs with rclpy made unimportable, and warms what the simulator's start warms."""
+    code = ("import sys\n"
+            "class NoRos:\n"
+            "    def find_spec(self, name, path=None, target=None):\n"
+            "        if name.split('.')[0] in ('rclpy', 'rosidl_runtime_py') or name.endswith('_msgs') \\\n"
+            "                or name.startswith('sprbm_interfaces'):\n"
+            "            raise ImportError('not importable here: ' + name)\n"
+            "sys.meta_path.insert(0, NoRos())\n"
+            "from sprbm_bringup import compile_once\n"
+            "sys.exit(compile_once.main(['--part', 'plant']))\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
+    assert r.returncode == 0 and "kernels: the plant's in" in r.stdout, r.stdout + r.stderr[-2000:]

@@ -66,3 +66,16 @@ def test_quaternions():
     P = sp.quat_exp(rng.standard_normal(3))
     assert np.allclose(sp.quat_to_rot(sp.quat_mul(Q, P)), R @ sp.quat_to_rot(P), atol=1e-14)
     assert np.allclose(sp.axis_angle(np.array([0, 0, 1.0]), 0.3), sp.rpy_to_rot([0, 0, 0.3]))
+
+
+def test_the_array_quaternion_product_is_the_kernels_row_by_row():
+    """quat_mul_many (numpy, the URDF joint states' passes) against the compiled quat_mul on each
+    row."""
+    rng = np.random.default_rng(5)
+    A = np.array([sp.quat_exp(rng.standard_normal(3)) for _ in range(6)])
+    B = np.array([sp.quat_exp(rng.standard_normal(3)) for _ in range(6)])
+    AB = sp.quat_mul_many(A, B)
+    assert AB.shape == (6, 4)
+    for i in range(6):
+        assert np.abs(AB[i] - sp.quat_mul(A[i], B[i])).max() < 1e-15
+    assert np.abs(sp.quat_mul_many(A[0], B[0]) - sp.quat_mul(A[0], B[0])).max() < 1e-15    # one pair: (4,)

@@ -14,9 +14,10 @@ class Procs:
         self.logdir = logdir
         self.p = {}
 
-    def start(self, name, argv):
+    def start(self, name, argv, env=None):
         log = open(os.path.join(self.logdir, f"{name}.log"), "w")
-        self.p[name] = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=os.environ.copy())
+        self.p[name] = subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT,
+                                        env=os.environ.copy() if env is None else env)
         return self.p[name]
 
     def kill(self, name, sig=signal.SIGKILL):

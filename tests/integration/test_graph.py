@@ -197,8 +197,8 @@ def test_start_graph_multiprocess_with_bag(ros_domain, tmp_path, offline_half_se
     _bag_is_on_sim_time(bag)
     # every node's heartbeat on /diagnostics (OK, once a second)
     beats = {st.name for m in msgs[T.DIAGNOSTICS] for st in m.status if st.level == 0 and st.message == "running"}
-    assert beats >= {"simulator", "bus_controller", "allocator", "recorder"} | \
-        {f"joint_controller_{j}" for j in ("1", "11", "21", "31", "12B")}, beats
+    assert beats >= {"/simulator", "/bus_controller", "/allocator", "/recorder"} | \
+        {f"/joint_controller_{j}" for j in ("1", "11", "21", "31", "12B")}, beats
     assert sorted(m.joint for m in msgs[T.PARAMS]) == sorted(["1", "11", "21", "31", "12B", "bus"])
     steps = [int(m.step) for m in msgs[T.MOTOR_TORQUES]]
     assert steps == list(range(201))
@@ -383,6 +383,9 @@ def test_two_robots_share_a_domain_in_their_namespaces_and_a_remapping_is_honour
         prefixes = [{ts.child_frame_id.split("/")[0] for ts in m.transforms} for m in msgs[T.TF]]
         assert all(len(p) == 1 for p in prefixes) and {ns} in prefixes
         assert all(m.transforms[0].header.frame_id == "world" for m in msgs[T.TF])
+        # /diagnostics is global too: each status named by its node's full name, so the robots' differ
+        beats = {st.name for m in msgs[T.DIAGNOSTICS] for st in m.status if st.message == "running"}
+        assert f"/{ns}/simulator" in beats and all(b.startswith(("/r1/", "/r2/")) for b in beats), beats
     r = subprocess.run(["bash", SCRIPT, "--namespace", "1bad"], capture_output=True, text=True, timeout=30)
     assert r.returncode == 2 and "--namespace" in r.stderr
 
@@ -418,6 +421,35 @@ def test_a_node_whose_teardown_hangs_still_exits_with_its_status(ros_domain):
     assert r.returncode == 3, r.stderr
     assert "teardown still running after 3 s: exiting with status 3" in r.stderr and "destroy_node" in r.stderr
     assert took < 20
+
+
+@pytest.mark.slow
+def test_a_node_hung_after_its_work_is_a_warning_not_a_failed_run(ros_domain, tmp_path):
+    """start_graph.sh with a bus controller that, once its work is done and its statistics
+    printed, stops dead (SIGSTOP: nothing of it runs, its watchdog neither, as in the hang that
+    held the GIL): it is killed after the grace, said as a warning, and the run succeeds; a node
+    that dies before its statistics still fails the run."""
+    venv = os.path.dirname(sys.executable)
+    for case, after in (("hung", "os.kill(os.getpid(), signal.SIGSTOP)"), ("died", None)):
+        bin_dir = tmp_path / f"bin-{case}"
+        bin_dir.mkdir()
+        (bin_dir / "python").write_text(f'#!/bin/sh\nexec "{sys.executable}" "$@"\n')
+        for exe in ("simulator", "recorder", "joint_controller", "allocator", "centralized_controller",
+                    "sprbm-graph-composed"):
+            (bin_dir / exe).write_text(f'#!/bin/sh\nexec "{os.path.join(venv, exe)}" "$@"\n')
+        body = (f"code = bus_controller_main()\n{after}\nsys.exit(code)\n" if after else
+                "os.kill(os.getpid(), signal.SIGKILL)\n")
+        (bin_dir / "bus_controller").write_text(f"#!{sys.executable}\nimport os, signal, sys\n"
+                                                "from sprbm_control.nodes import bus_controller_main\n" + body)
+        for exe in bin_dir.iterdir():
+            exe.chmod(0o755)
+        r = subprocess.run(["bash", SCRIPT, "--duration", "0.1", "--log-dir", str(tmp_path / f"logs-{case}")],
+                           capture_output=True, text=True, timeout=300, env=dict(os.environ, SPRBM_BIN=str(bin_dir)))
+        if case == "hung":
+            assert r.returncode == 0, r.stderr + r.stdout
+            assert "warning: bus_controller hung in its teardown after its work was done; killed" in r.stderr, r.stderr
+        else:
+            assert r.returncode != 0 and "bus_controller exited early" in r.stderr, r.stderr
 
 
 def test_bad_parameter_is_a_one_line_error(ros_domain):
@@ -622,6 +654,31 @@ def test_every_node_rejects_bad_parameters_in_one_line(ros_domain, node, args, w
     r = subprocess.run([os.path.join(BIN, node), "--ros-args"] + args, capture_output=True, text=True, timeout=300)
     err = [ln for ln in r.stderr.strip().splitlines() if "peak RSS" not in ln]
     assert r.returncode == 2 and len(err) == 1 and words in err[0] and "Traceback" not in r.stderr, r.stderr
+
+
+def test_a_set_of_several_dynamic_parameters_is_all_or_nothing(rclpy_context):
+    """Two dynamic parameters set together, the second refused by its node: the first's effect
+    is undone (rclpy keeps neither value), and a set that is accepted takes both."""
+    from rclpy.node import Node
+    from rclpy.parameter import Parameter
+    from sprbm_sim.ros import declare
+    node = Node("atomic_params")
+    seen = {}
+
+    def refuse_odd(v):
+        if int(v) % 2:
+            raise ValueError(f"b = {v} is odd")
+        seen["b"] = v
+    try:
+        declare(node, "a", 1.0, description="a", on_set=lambda v: seen.__setitem__("a", v))
+        declare(node, "b", 2.0, description="b", on_set=refuse_odd)
+        r = node.set_parameters_atomically([Parameter("a", value=5.0), Parameter("b", value=3.0)])
+        assert not r.successful and "b = 3.0 is odd" in r.reason
+        assert seen == {"a": 1.0} and node.get_parameter("a").value == 1.0      # a's effect undone
+        r = node.set_parameters_atomically([Parameter("a", value=5.0), Parameter("b", value=4.0)])
+        assert r.successful and seen == {"a": 5.0, "b": 4.0}
+    finally:
+        node.destroy_node()
 
 
 def test_parameters_describe_themselves_and_a_set_is_refused_with_its_reason_or_takes_effect(rclpy_context):

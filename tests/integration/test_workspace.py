@@ -5,6 +5,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 
 from sprbm_sim import topics as T
 
@@ -21,8 +22,18 @@ def _sourced(ws, command, **env):
                           capture_output=True, text=True, timeout=300)
 
 
+def _sourced_env(ws, **env):
+    """The environment after sourcing the workspace (the venv's left out), for Popen."""
+    base = dict(HOME=os.environ.get("HOME", "/tmp"), PATH="/usr/bin:/bin",
+                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=os.environ["ROS_DOMAIN_ID"], **env)
+    r = subprocess.run(["bash", "-c", "source install/setup.bash && env -0"], cwd=ws, env=base, capture_output=True,
+                       timeout=60)
+    assert r.returncode == 0, r.stderr
+    return dict(kv.split("=", 1) for kv in r.stdout.decode().split("\0") if "=" in kv)
+
+
 @pytest.mark.slow
-def test_colcon_workspace_installs_and_runs_the_graph(tmp_path, ros_domain):
+def test_colcon_workspace_installs_and_runs_the_graph(tmp_path, ros_domain, procs):
     if shutil.which("colcon", path=os.path.dirname(sys.executable)) is None:
         pytest.skip("colcon is not installed in the venv (requirements.txt has it)")
     ws = tmp_path / "ws"
@@ -46,3 +57,32 @@ def test_colcon_workspace_installs_and_runs_the_graph(tmp_path, ros_domain):
     assert r.returncode == 0 and "done" in r.stdout, r.stdout + r.stderr
     from sprbm_bringup.bag_report import read_bag
     assert len(read_bag(str(tmp_path / "bag"))[T.MOTOR_TORQUES]) == 21
+    # by hand from install/, each node as ros2 run starts it (its executable under
+    # install/<pkg>/lib/<pkg>/, the installed parameter file), one by one in a shuffled order a
+    # second apart: the run is the offline one
+    import random
+    import numpy as np
+    import sprbm_sim as ss
+    from sprbm_bringup.runner import run
+    from sprbm_control.graph import controller_nodes
+    from sprbm_sim.scenario import Scenario
+    env = _sourced_env(ws, NUMBA_DISABLE_JIT="1")
+    cfg = ws / "install" / "sprbm_bringup" / "share" / "sprbm_bringup" / "config" / "sprbm.yaml"
+    bag = tmp_path / "bag-by-hand"
+    run_args = ["--params-file", str(cfg), "-p", "duration:=0.02", "-p", "record:=true"]
+    exe = lambda pkg, name: str(ws / "install" / pkg / "lib" / pkg / name)     # noqa: E731
+    starts = [(n.name, [exe(n.package, n.executable), "--ros-args"] + run_args +
+               (["-r", f"__node:={n.name}"] if n.executable == "joint_controller" else []))
+              for n in controller_nodes("rft", ss.load_model())]
+    starts.append(("recorder", [exe("sprbm_bringup", "recorder"), "--ros-args"] + run_args + ["-p", f"bag_path:={bag}"]))
+    random.Random(7).shuffle(starts)
+    starts.insert(2, ("simulator", [exe("sprbm_sim", "simulator"), "--ros-args"] + run_args))
+    for name, argv in starts:
+        procs.start(name, argv, env=env)
+        time.sleep(1.0)
+    assert procs.p["simulator"].wait(timeout=240) == 0, open(tmp_path / "simulator.log").read()[-2000:]
+    procs.stop_all()
+    assert "ready: starting" in open(tmp_path / "simulator.log").read()
+    u = np.array([m.torque for m in read_bag(str(bag))[T.MOTOR_TORQUES]])
+    off = run("rft", Scenario(duration=0.02, dt=1e-3), ss.load_model())
+    assert u.shape == off.u_M.shape == (21, 7) and np.abs(u - off.u_M).max() < 1e-9

@@ -14,20 +14,27 @@ import numpy as np
 warnings.filterwarnings("ignore", module="numba")
 
 
+def _by_graph_name(reader):
+    """[(graph name, connection)] of an open rosbag2 Reader: each topic by its name relative to
+    the robot's namespace (sprbm_sim.topics), whichever namespace the bag was recorded in."""
+    from sprbm_sim import topics as T
+    ns = T.namespace_of(c.topic for c in reader.connections)
+    return [(T.graph_name(c.topic, ns), c) for c in reader.connections]
+
+
 def read_bag(path, topics=None):
     """{topic: [message]} from a rosbag2 folder (MCAP or sqlite3), of `topics` only (None: all);
     topics by their graph names (sprbm_sim.topics: relative to the robot's namespace, whichever
     namespace the bag was recorded in)."""
     from rosbags.rosbag2 import Reader
-    from sprbm_sim import topics as T
     from .recorder import typestore
     ts = typestore()
     out = {}
     with Reader(path) as reader:
-        ns = T.namespace_of(c.topic for c in reader.connections)
-        conns = [c for c in reader.connections if topics is None or T.graph_name(c.topic, ns) in topics]
+        named = {c.id: name for name, c in _by_graph_name(reader) if topics is None or name in topics}
+        conns = [c for c in reader.connections if c.id in named]
         for conn, _, raw in reader.messages(connections=conns):
-            out.setdefault(T.graph_name(conn.topic, ns), []).append(ts.deserialize_cdr(raw, conn.msgtype))
+            out.setdefault(named[conn.id], []).append(ts.deserialize_cdr(raw, conn.msgtype))
     return out
 
 
@@ -35,12 +42,9 @@ def message_counts(path):
     """{topic: message count} of every topic in a rosbag2 folder (from its index, nothing read),
     by graph names as read_bag gives them."""
     from rosbags.rosbag2 import Reader
-    from sprbm_sim import topics as T
     counts = {}
     with Reader(path) as reader:
-        ns = T.namespace_of(c.topic for c in reader.connections)
-        for conn in reader.connections:
-            name = T.graph_name(conn.topic, ns)
+        for name, conn in _by_graph_name(reader):
             counts[name] = counts.get(name, 0) + conn.msgcount
     return counts
 

@@ -8,6 +8,12 @@ simulator's part (with the bus controller and the allocator) compiles in a secon
 meanwhile.
 
   python -m sprbm_bringup.compile_once --controller rft [--model FILE] [--dt S] [--offline]
+  python -m sprbm_bringup.compile_once --part plant
+
+--part plant compiles the simulator's plant and sensor kernels without ROS (sprbm_sim.warm_up,
+as the simulator's start calls it): make run and make test start it as soon as the packages are
+installed, beside the messages' build, so that the graph's compilation finds the longest of its
+parts in the cache (docs/performance.md, "Start-up: one compilation").
 
 --offline adds the offline runner's kernel (closed_loop.py), compiled in the second process
 while this one builds the whole graph: the test session starts with it (tests/conftest.py).
@@ -68,6 +74,17 @@ def _timed_runs(cases, dt, model_file):
     return time.monotonic() - t0
 
 
+def compile_plant(dt=1e-3, model_file=""):
+    """The simulator's plant and sensor kernels (no rclpy, no messages needed); the seconds it took."""
+    import sprbm_sim as ss
+    from sprbm_sim.scenario import Scenario
+    t0 = time.monotonic()
+    model = ss.load_model(model_file or None)
+    sc = Scenario(dt=dt, duration=10 * dt)
+    ss.warm_up(model, sc.start_configuration(model), dt, sc.disturbance)
+    return time.monotonic() - t0
+
+
 def compile_offline(dt=1e-3, model_file=""):
     """The compiled closed loop (closed_loop.py: one version per type of controller data) and
     every compiled controller step, by a run of each registered controller that has one; the
@@ -110,13 +127,17 @@ def main(argv=None):
     ap.add_argument("--controller", default="rft")
     ap.add_argument("--dt", type=float, default=1e-3)
     ap.add_argument("--model", default="")
-    ap.add_argument("--part", default="", choices=("", "simulator", "controllers", "all", "offline"),
+    ap.add_argument("--part", default="", choices=("", "plant", "simulator", "controllers", "all", "offline"),
                     help="one part only, no stamp (default: all of it, on two processes when there are two cores)")
     ap.add_argument("--offline", action="store_true",
                     help="the offline runner's kernel too (runner.run, the experiment's runs; the tests compile it first)")
     args = ap.parse_args(argv)
     if args.part == "offline":
         compile_offline(args.dt, args.model)
+        return 0
+    if args.part == "plant":
+        if os.environ.get("NUMBA_DISABLE_JIT", "0") in ("", "0"):
+            print(f"kernels: the plant's in {compile_plant(args.dt, args.model):.1f} s", flush=True)
         return 0
     if args.part:
         compile_graph(args.controller, args.dt, args.model, args.part)

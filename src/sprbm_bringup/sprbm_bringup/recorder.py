@@ -121,7 +121,7 @@ class RecorderNode(Node):
         self.ready = Readiness(self, [], subs, matched=matched, on_incompatible=self._incompatible)
         self.flushed = 0                        # messages on disk as complete chunks
         steady_timer(self, self.flush_period, self.flush)
-        self.diag = Diagnostics(self, name)          # its heartbeat (a recorder that stops says so in the log)
+        self.diag = Diagnostics(self)          # its heartbeat (a recorder that stops says so in the log)
 
     def flush(self):
         """Flush policy: every flush_period wall seconds the pending chunk is closed and written

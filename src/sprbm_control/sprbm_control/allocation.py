@@ -23,6 +23,16 @@ class AllocationError(ValueError):
     pass
 
 
+def failed_motor_names(model, failed):
+    """The failed motors as the model names them (a leading '#' dropped), each checked to be one
+    of its motors (AllocationError: the first that is not)."""
+    failed = tuple(str(f).lstrip("#") for f in (failed or ()))
+    unknown = [f for f in failed if f not in model.motors]
+    if unknown:
+        raise AllocationError(f"unknown motor {unknown[0]!r}; motors are {', '.join(model.motors)}")
+    return failed
+
+
 def closure_terms(model, q, data=None):
     """(G, J_axis) at q in one compiled pass (views of data's workspace; data: Data(model),
     a new one when None)."""
@@ -102,10 +112,7 @@ class Allocator:
         self.set_failed(failed)
 
     def set_failed(self, failed):
-        failed = tuple(str(f).lstrip("#") for f in (failed or ()))
-        unknown = [f for f in failed if f not in self.model.motors]
-        if unknown:
-            raise AllocationError(f"unknown motor(s) {', '.join(unknown)}; motors are {', '.join(self.model.motors)}")
+        failed = failed_motor_names(self.model, failed)
         self.failed = failed
         self.alive = np.array([m not in failed for m in self.model.motors])
 
@@ -272,10 +279,7 @@ def alive_cut_mask(model, failed):
     """(failed motor names, alive mask over the cut joints) after checking `failed` against the
     whole model (the allocator's check; a joint process checks only its own cuts)."""
     topo = topology(model)
-    failed = tuple(str(f).lstrip("#") for f in (failed or ()))
-    unknown = [f for f in failed if f not in model.motors]
-    if unknown:
-        raise ValueError(f"unknown motor(s) {', '.join(unknown)}; motors are {', '.join(model.motors)}")
+    failed = failed_motor_names(model, failed)
     alive = np.array([c not in failed for c in model.cut_names])
     if topo.cut_motors and all(c in failed for c in topo.cut_motors):
         raise ValueError(f"every cut-joint motor ({', '.join(topo.cut_motors)}) failed: "

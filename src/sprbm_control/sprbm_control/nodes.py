@@ -304,7 +304,7 @@ class JointControllerNode(Node):
         self.sub = subsystem_from_message(self.params)
         self.desired = np.ascontiguousarray(plan.independent_table()[:, index, :])    # (n, 3): its own joint
         self.reader = SensorReader(self.sub)
-        self.diag = Diagnostics(self, self.get_name())
+        self.diag = Diagnostics(self)
         self.buf = _StepBuffer()
         self.passes = 0                         # of this step's recursion passes (1-3), done
         self.stamp = None                       # this step's one Time, shared by its messages
@@ -482,7 +482,7 @@ class BusControllerNode(Node):
         eye, z = np.eye(3), np.zeros(3)
         u_b = self.bus.update(z, eye, z, z, self._bus_desired(0))
         self.root.accelerations(np.zeros(6), u_b, HybridOutbound(np.eye(6), np.zeros(6), np.zeros(6)))
-        self.diag = Diagnostics(self, name)
+        self.diag = Diagnostics(self)
         self.buf = _StepBuffer()
         self.u_b = self.stamp = None
         subs = [data_subscription(self, Odometry, T.BUS_STATE, self._on_bus, raw=True)]
@@ -571,7 +571,7 @@ class AllocatorNode(Node):
         if self.mode == "desired":              # Eq. (5) along the desired motion, tabulated before the run
             self.table = allocation_table(nominal, _closed_plan(nominal, c["sc"]).q)
         self.al = self._allocation(self.failed)
-        self.diag = Diagnostics(self, name)
+        self.diag = Diagnostics(self)
         self.buf = _StepBuffer()
         self.sent = -1
         subs = [data_subscription(self, JointTorque, T.JOINT_TORQUE, self._on_tau)]
@@ -679,7 +679,7 @@ class CentralizedControllerNode(Node):
         self._data = Data(self.model)           # G_IM's workspace
         self._inp, self._out = step_input(self.model), step_output(self.model)
         self._step(0, self.plan.q0, np.zeros(self.model.nv))     # JIT warm-up before the handshake
-        self.diag = Diagnostics(self, name)
+        self.diag = Diagnostics(self)
         self.last = -1
         self.pending_state = self.pending_u_b = None        # (k, q, v), (k, u_b) of a step not yet run
         self.get_logger().info(f"centralized {self.controller}: reads the whole state (/mechanism_state, "

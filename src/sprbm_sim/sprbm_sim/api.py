@@ -389,3 +389,17 @@ def _reference_step(plant, dt, u_M, bus_wrench, dist_fn, rtol, atol):
     plant.qI_dot = sol.y[nq:, -1].copy()
     plant.t += dt
     plant.evaluate(dist_fn(plant.t))
+
+
+def warm_up(model, q0, dt, disturbance):
+    """A throwaway plant's first step from q0, its cut wrenches and its sensor readings: every
+    kernel the simulator's step calls, compiled or loaded from numba's cache, before the
+    simulator's readiness handshake (and by compile_once's ROS-free part, beside the messages'
+    build). Returns the model's SensorLayout."""
+    from .sensors import SensorLayout
+    warm = Plant(model, q0)
+    warm.step(dt, np.zeros(len(model.motors)), np.zeros(6), disturbance)
+    warm.cut_wrenches()
+    layout = SensorLayout(model)
+    layout.read(warm, layout.empty())
+    return layout

@@ -64,20 +64,13 @@ class SimulatorNode(Node):
         self.expected = [e for e in self.expected if e]
         self.model = ss.load_model(self.model_file or None)
         self.sc = Scenario(dt=self.dt, duration=self.duration)
-        from sprbm_sim.spatial import euler_zyx_to_rot, rot_to_quat
-        q0 = ss.table2_state(self.model, self.sc.start_state)
-        q0 = ss.set_bus_pose(self.model, q0, (0, 0, 0), rot_to_quat(euler_zyx_to_rot(self.sc.attitude_start)))
-        warm = ss.Plant(self.model, q0)             # JIT warm-up before the readiness handshake
-        warm.step(self.dt, np.zeros(len(self.model.motors)), np.zeros(6), self.sc.disturbance)
-        warm.cut_wrenches()
+        q0 = self.sc.start_configuration(self.model)
+        self.layout = ss.warm_up(self.model, q0, self.dt, self.sc.disturbance)    # the kernels, before the handshake
         self.plant = ss.Plant(self.model, q0)
         self.k = 0
         self.n_steps = int(round(self.duration / self.dt))
         from sprbm_interfaces.msg import SubsystemSensors
-        from .sensors import SensorLayout
-        self.layout = SensorLayout(self.model)
         self.readings = self.layout.empty()
-        self.layout.read(warm, self.readings)       # JIT warm-up of the sensors' kernel
         self.pub_clock = data_publisher(self, Clock, T.CLOCK)
         self.pub_bus = data_publisher(self, Odometry, T.BUS_STATE)
         self.loan_bus = Loan(self.pub_bus, Odometry, frame_id="world", child_frame_id=self.model.body_names[0])
@@ -106,7 +99,7 @@ class SimulatorNode(Node):
         self.announced = bool(self.expected)
         self.sub_graph = subscription(self, String, T.GRAPH, self._on_graph, LATCHED_QOS)
         self.t_waiting = time.monotonic()
-        self.diag = Diagnostics(self, name)
+        self.diag = Diagnostics(self)
         self.ready_nodes = set()
         self.t_last_ready = 0.0
         self.started = False

@@ -193,12 +193,17 @@ def _dynamic(node):
                     return SetParametersResult(successful=False, reason=str(exc))
                 if check is not None and not check(val):
                     return SetParametersResult(successful=False, reason=f"{p.name} = {val!r} is invalid: {what}")
-                todo.append((on_set, val))
-            for on_set, val in todo:
+                todo.append((p.name, on_set, val))
+            done = []
+            for name, on_set, val in todo:
                 try:
                     on_set(val)
                 except ValueError as exc:
+                    # all or nothing, as rclpy keeps none of the values: the ones applied go back
+                    for prev, undo in reversed(done):
+                        undo(_typed(prev, node.get_parameter(prev).value, table[prev][0], table[prev][1]))
                     return SetParametersResult(successful=False, reason=str(exc))
+                done.append((name, on_set))
             return SetParametersResult(successful=True)
         node.add_on_set_parameters_callback(on_parameters)
     return table
@@ -249,13 +254,15 @@ def steady_timer(node, period, callback):
 class Diagnostics:
     """Counts and publishes faults on /diagnostics (diagnostic_msgs/DiagnosticArray), and the
     node's status there once every HEARTBEAT_S wall seconds: OK ("running", the fault counts so
-    far as values), so that a monitor tells a quiet node from a dead one."""
+    far as values), so that a monitor tells a quiet node from a dead one. Each status is named by
+    the node's fully qualified name (/r1/simulator: /diagnostics is global, and two robots in
+    their namespaces share it)."""
 
     HEARTBEAT_S = 1.0
 
-    def __init__(self, node, name):
+    def __init__(self, node):
         from diagnostic_msgs.msg import DiagnosticArray
-        self.node, self.name = node, name
+        self.node, self.name = node, node.get_fully_qualified_name()
         self.pub = publisher(node, DiagnosticArray, T.DIAGNOSTICS, DATA_PUB_QOS)
         self.counts = {}
         self.heartbeat = steady_timer(node, self.HEARTBEAT_S, self.beat)

@@ -61,6 +61,14 @@ class Scenario:
             raise ValueError(f"disturbance_stable: expected true or false, got {self.disturbance_stable!r}")
         return self
 
+    def start_configuration(self, model):
+        """The simulator's q0: the start state of Table II, the bus at the origin turned to
+        attitude_start."""
+        from .api import set_bus_pose, table2_state
+        from .spatial import euler_zyx_to_rot, rot_to_quat
+        q0 = table2_state(model, self.start_state)
+        return set_bus_pose(model, q0, (0, 0, 0), rot_to_quat(euler_zyx_to_rot(self.attitude_start)))
+
     def sensor_noise(self, model, n):
         """The sensor noise of steps 0..n (sprbm_sim.sensors.SensorNoise), zeros when off."""
         from .sensors import sensor_noise

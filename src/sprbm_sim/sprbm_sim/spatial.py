@@ -153,6 +153,15 @@ def quat_mul(a, b):
     return out
 
 
+def quat_mul_many(a, b):
+    """quat_mul row by row, for (n, 4) w-first quaternions (numpy: the URDF joint states'
+    array passes)."""
+    aw, ax, ay, az = np.moveaxis(np.asarray(a, dtype=float), -1, 0)
+    bw, bx, by, bz = np.moveaxis(np.asarray(b, dtype=float), -1, 0)
+    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], axis=-1)
+
+
 @njit
 def quat_exp(phi):
     """Unit quaternion of the rotation vector phi."""

@@ -22,7 +22,7 @@ from xml.sax.saxutils import quoteattr
 import numpy as np
 
 from .model import REVOLUTE, SPHERICAL, cylinder_ends
-from .spatial import rot_to_quat
+from .spatial import quat_mul_many, rot_to_quat
 
 CUT_NAMESPACE = "urn:sprbm:cut-joints"
 SPHERICAL_AXES = "xyz"
@@ -46,8 +46,8 @@ def spherical_angles(quat):
     (c = 0 there)."""
     w, x, y, z = np.moveaxis(np.asarray(quat, dtype=float), -1, 0)
     r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)   # fastmath.quat_rot_into's
-    r11, r12 = 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
-    r21, r22 = 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    r11, r12 = 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)                              # (the 7 entries needed;
+    r21, r22 = 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)                              # a whole R costs 30 % more)
     cb = np.hypot(r12, r22)
     gimbal = cb < 1e-12
     a = np.where(gimbal, np.arctan2(r21, r11), np.arctan2(-r12, r22))
@@ -65,14 +65,6 @@ def spherical_rates(angles, omega):
     ad = (wx * np.cos(c) - wy * np.sin(c)) / np.where(singular, 1.0, cb)
     rates = np.stack([ad, wx * np.sin(c) + wy * np.cos(c), wz - np.sin(b) * ad], axis=-1)
     return np.where(singular[..., None], np.nan, rates)
-
-
-def _quat_mul_many(a, b):
-    """Hamilton products of (n, 4) w-first quaternions, row by row (spatial.quat_mul's)."""
-    aw, ax, ay, az = a.T
-    bw, bx, by, bz = b.T
-    return np.stack([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
-                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw], axis=-1)
 
 
 class TreeState:
@@ -136,7 +128,7 @@ class TreeState:
         half = 0.5 * pos
         about_axis = np.concatenate([np.cos(half)[:, None], np.sin(half)[:, None] * self.axes], axis=1)
         t = np.concatenate([np.asarray(q[:3], dtype=float)[None], self.place_t])
-        quat = np.concatenate([np.asarray(q[3:7], dtype=float)[None], _quat_mul_many(self.place_q, about_axis)])
+        quat = np.concatenate([np.asarray(q[3:7], dtype=float)[None], quat_mul_many(self.place_q, about_axis)])
         return t, quat
 
 

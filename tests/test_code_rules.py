@@ -8,6 +8,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 import sprbm_sim as ss
 from sprbm_sim.topology import BUS
 
@@ -87,9 +89,10 @@ def test_physics_and_control_import_without_rclpy():
     assert r.returncode == 0 and r.stdout.startswith("ok"), r.stderr[-2000:]
 
 
+@pytest.mark.skipif(os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"), reason="numba is disabled: nothing compiles")
 def test_the_plants_kernels_compile_without_ros():
-    """compile_once --part plant (make run and make test start it beside the messages' build)
-    runs with rclpy made unimportable, and warms what the simulator's start warms."""
+    """compile_once --part plant (make test starts it beside the test tools' install) runs with
+    rclpy and every message package made unimportable."""
     code = ("import sys\n"
             "class NoRos:\n"
             "    def find_spec(self, name, path=None, target=None):\n"

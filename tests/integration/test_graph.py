@@ -397,7 +397,10 @@ def test_start_graph_rejects_bad_options(ros_domain, tmp_path):
                         (["--group", "simulator,nobody"], "no node nobody in rft's graph"),
                         (["--placement", "paired", "--group", "allocator,joint_controller_11"], "allocator in two groups"),
                         (["--composed", "--placement", "paired"], "not with --composed"),
-                        (["--recorder-nice", "40"], "--recorder-nice must be 0 to 19")):
+                        (["--recorder-nice", "40"], "--recorder-nice must be 0 to 19"),
+                        (["--group", ""], "--group: no node named"),
+                        (["--group", "joint.*"], "no node joint.* in rft's graph"),
+                        (["--netns", "--placement", "paired"], "not with --group or --placement")):
         r = subprocess.run(["bash", SCRIPT] + args, capture_output=True, text=True, timeout=30)
         assert r.returncode == 2 and words in r.stderr, (args, r.stderr)
 
@@ -425,31 +428,37 @@ def test_a_node_whose_teardown_hangs_still_exits_with_its_status(ros_domain):
 
 @pytest.mark.slow
 def test_a_node_hung_after_its_work_is_a_warning_not_a_failed_run(ros_domain, tmp_path):
-    """start_graph.sh with a bus controller that, once its work is done and its statistics
-    printed, stops dead (SIGSTOP: nothing of it runs, its watchdog neither, as in the hang that
-    held the GIL): it is killed after the grace, said as a warning, and the run succeeds; a node
-    that dies before its statistics still fails the run."""
+    """start_graph.sh with a bus controller that stops dead (SIGSTOP: nothing of it runs, its
+    watchdog neither, as in the hang that held the GIL) once its work is done and its statistics
+    printed: killed after the grace, said as a warning, the run a success. Stopped dead just
+    before its statistics, the same kill is a failed run."""
     venv = os.path.dirname(sys.executable)
-    for case, after in (("hung", "os.kill(os.getpid(), signal.SIGSTOP)"), ("died", None)):
+    stop = "os.kill(os.getpid(), signal.SIGSTOP)"
+    cases = {"after": f"code = bus_controller_main()\n{stop}\nsys.exit(code)\n",
+             # spin_node reads its resource usage just before printing the statistics
+             "before": f"import resource\nresource.getrusage = lambda *a: {stop}\nsys.exit(bus_controller_main())\n"}
+    for case, body in cases.items():
         bin_dir = tmp_path / f"bin-{case}"
         bin_dir.mkdir()
         (bin_dir / "python").write_text(f'#!/bin/sh\nexec "{sys.executable}" "$@"\n')
         for exe in ("simulator", "recorder", "joint_controller", "allocator", "centralized_controller",
                     "sprbm-graph-composed"):
             (bin_dir / exe).write_text(f'#!/bin/sh\nexec "{os.path.join(venv, exe)}" "$@"\n')
-        body = (f"code = bus_controller_main()\n{after}\nsys.exit(code)\n" if after else
-                "os.kill(os.getpid(), signal.SIGKILL)\n")
         (bin_dir / "bus_controller").write_text(f"#!{sys.executable}\nimport os, signal, sys\n"
                                                 "from sprbm_control.nodes import bus_controller_main\n" + body)
         for exe in bin_dir.iterdir():
             exe.chmod(0o755)
         r = subprocess.run(["bash", SCRIPT, "--duration", "0.1", "--log-dir", str(tmp_path / f"logs-{case}")],
                            capture_output=True, text=True, timeout=300, env=dict(os.environ, SPRBM_BIN=str(bin_dir)))
-        if case == "hung":
-            assert r.returncode == 0, r.stderr + r.stdout
+        log = (tmp_path / f"logs-{case}" / "bus_controller.log").read_text()
+        if case == "after":
+            assert r.returncode == 0 and "peak RSS" in log, r.stderr + r.stdout
             assert "warning: bus_controller hung in its teardown after its work was done; killed" in r.stderr, r.stderr
         else:
-            assert r.returncode != 0 and "bus_controller exited early" in r.stderr, r.stderr
+            assert "peak RSS" not in log, log
+            assert "stats: steps 101" in (tmp_path / f"logs-{case}" / "simulator.log").read_text()     # the run ran
+            assert r.returncode == 1 and "bus_controller exited with status 137" in r.stderr, r.stderr
+            assert "warning" not in r.stderr, r.stderr
 
 
 def test_bad_parameter_is_a_one_line_error(ros_domain):

@@ -24,12 +24,9 @@ def _sourced(ws, command, **env):
 
 def _sourced_env(ws, **env):
     """The environment after sourcing the workspace (the venv's left out), for Popen."""
-    base = dict(HOME=os.environ.get("HOME", "/tmp"), PATH="/usr/bin:/bin",
-                ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=os.environ["ROS_DOMAIN_ID"], **env)
-    r = subprocess.run(["bash", "-c", "source install/setup.bash && env -0"], cwd=ws, env=base, capture_output=True,
-                       timeout=60)
+    r = _sourced(ws, "env -0", **env)
     assert r.returncode == 0, r.stderr
-    return dict(kv.split("=", 1) for kv in r.stdout.decode().split("\0") if "=" in kv)
+    return dict(kv.split("=", 1) for kv in r.stdout.split("\0") if "=" in kv)
 
 
 @pytest.mark.slow

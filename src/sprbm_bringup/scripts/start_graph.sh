@@ -107,23 +107,29 @@ fi
 [ -z "$model" ] || model=$(cd "$(dirname "$model")" && pwd)/$(basename "$model")
 [ -z "$gains" ] || [ -f "$gains" ] || { echo "start_graph.sh: error: no gains file $gains" >&2; exit 2; }
 [ -z "$gains" ] || gains=$(cd "$(dirname "$gains")" && pwd)/$(basename "$gains")
-graph_err=$(mktemp -t sprbm-graph-XXXXXX.err)
-graph=$("$python" -m sprbm_control.graph "$controller" ${model:+"$model"} 2>"$graph_err") || \
-  { echo "start_graph.sh: error: $(sed 's/^error: //' "$graph_err" | tail -1)" >&2; rm -f "$graph_err"; exit 2; }
+describe() {  # describe ARGS...: the graph's description (python -m sprbm_control.graph), or exit 2 with its error
+  local err out
+  err=$(mktemp -t sprbm-graph-XXXXXX.err)
+  out=$("$python" -m sprbm_control.graph "$controller" ${model:+"$model"} "$@" 2>"$err") || \
+    { echo "start_graph.sh: error: $(sed 's/^error: //' "$err" | tail -1)" >&2; rm -f "$err"; exit 2; }
+  rm -f "$err"
+  printf '%s\n' "$out"
+}
+graph=$(describe) || exit 2
 if [ "$place" != split ]; then
   [ $composed = 1 ] && { echo "start_graph.sh: error: --placement places the nodes of the multi-process graph; not with --composed" >&2; exit 2; }
-  placed=$("$python" -m sprbm_control.graph "$controller" ${model:+"$model"} --placement "$place" 2>"$graph_err") || \
-    { echo "start_graph.sh: error: $(sed 's/^error: //' "$graph_err" | tail -1)" >&2; rm -f "$graph_err"; exit 2; }
+  placed=$(describe --placement "$place") || exit 2
   mapfile -t -O ${#groups[@]} groups <<< "$placed"
 fi
-rm -f "$graph_err"
 # --group: each node of the graph (or the simulator) in one group at most
 declare -A group_of=()
 [ ${#groups[@]} -gt 0 ] && [ $composed = 1 ] && { echo "start_graph.sh: error: --group places nodes of the multi-process graph; not with --composed" >&2; exit 2; }
+[ ${#groups[@]} -gt 0 ] && [ $netns = 1 ] && { echo "start_graph.sh: error: --netns places every node on its host; not with --group or --placement" >&2; exit 2; }
 for g in "${!groups[@]}"; do
   IFS=, read -ra members <<< "${groups[$g]}"
+  [ ${#members[@]} -gt 0 ] || { echo "start_graph.sh: error: --group: no node named" >&2; exit 2; }
   for m in "${members[@]}"; do
-    if [ "$m" != simulator ] && ! grep -q "^$m " <<< "$graph"; then
+    if [ "$m" != simulator ] && ! awk -v m="$m" '$1 == m { found = 1 } END { exit !found }' <<< "$graph"; then
       echo "start_graph.sh: error: --group: no node $m in $controller's graph (simulator, $(cut -d' ' -f1 <<< "$graph" | paste -sd, | sed 's/,/, /g'))" >&2; exit 2
     fi
     [ -n "${group_of[$m]:-}" ] && { echo "start_graph.sh: error: --group: node $m in two groups" >&2; exit 2; }

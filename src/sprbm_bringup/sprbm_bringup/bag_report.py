@@ -33,6 +33,8 @@ def read_bag(path, topics=None):
     with Reader(path) as reader:
         named = {c.id: name for name, c in _by_graph_name(reader) if topics is None or name in topics}
         conns = [c for c in reader.connections if c.id in named]
+        if not conns:                       # (rosbags reads an empty list as no filter at all)
+            return out
         for conn, _, raw in reader.messages(connections=conns):
             out.setdefault(named[conn.id], []).append(ts.deserialize_cdr(raw, conn.msgtype))
     return out

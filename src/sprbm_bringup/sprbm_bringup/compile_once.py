@@ -11,9 +11,9 @@ meanwhile.
   python -m sprbm_bringup.compile_once --part plant
 
 --part plant compiles the simulator's plant and sensor kernels without ROS (sprbm_sim.warm_up,
-as the simulator's start calls it): make run and make test start it as soon as the packages are
-installed, beside the messages' build, so that the graph's compilation finds the longest of its
-parts in the cache (docs/performance.md, "Start-up: one compilation").
+as the simulator's start calls it): make test starts it as soon as the packages are installed,
+beside the test tools' install and the messages' build, so that its compilation finds the
+longest of its parts in the cache (docs/performance.md, "Start-up: one compilation").
 
 --offline adds the offline runner's kernel (closed_loop.py), compiled in the second process
 while this one builds the whole graph: the test session starts with it (tests/conftest.py).

@@ -74,6 +74,8 @@ def build_group(names, controller, model_file=""):
     from sprbm_sim.node import SimulatorNode
     from sprbm_sim.ros import ParameterError
     node_class = _node_classes()
+    if not names:
+        raise ParameterError("--group: no node named")
     graph = {n.name: n for n in controller_nodes(controller, ss.load_model(model_file or None))}
     unknown = [n for n in names if n != "simulator" and n not in graph]
     if unknown:
@@ -136,14 +138,15 @@ def main(argv=None):
     ap.add_argument("--dds", action="store_true",
                     help="send the data topics through DDS as the multi-process graph does (no in-process delivery)")
     ap.add_argument("--frame-prefix", default="", help="the prefix of the simulator's TF frames (two robots in one TF tree)")
-    ap.add_argument("--group", default="", help="only these nodes (comma-separated: simulator and the graph's), their "
-                    "parameters from --ros-args as their own executables take them, over DDS (start_graph.sh --group)")
+    ap.add_argument("--group", default=None, help="only these nodes (comma-separated: simulator and the graph's), their "
+                    "parameters from --ros-args as their own executables take them, over DDS (start_graph.sh --group); "
+                    "of this command's options only --controller and --model are read then")
     import rclpy
     from rclpy.utilities import remove_ros_args
     argv = sys.argv[1:] if argv is None else list(argv)
     args = ap.parse_args(remove_ros_args(["sprbm-graph-composed"] + argv)[1:])
     from sprbm_sim.ros import ParameterError, spin_node
-    if args.group:      # some nodes of the multi-process graph in one process, run as each node's own executable runs
+    if args.group is not None:      # some nodes of the multi-process graph in one process, run as each node's own executable runs
         return spin_node(lambda: build_group([n for n in args.group.split(",") if n], args.controller, args.model),
                          ["sprbm-graph-composed"] + argv)
     rclpy.init(args=["sprbm-graph-composed"] + argv)     # --ros-args (a namespace, remappings) for every node

@@ -68,8 +68,13 @@ def placement(controller, model, kind="split"):
     if kind == "split":
         return []
     names = [n.name for n in controller_nodes(controller, model)]
-    beside_bus = ("centralized_controller" if "centralized_controller" in names
-                  else JOINT_NODE + topology(model).children[BUS][0])
+    on_bus = topology(model).children.get(BUS, ())
+    if "centralized_controller" in names:
+        beside_bus = "centralized_controller"
+    elif on_bus:
+        beside_bus = JOINT_NODE + on_bus[0]
+    else:
+        raise ValueError("placement paired: no subsystem of the model hangs from the bus")
     return [("simulator", "allocator"), ("bus_controller", beside_bus)]
 
 

@@ -201,7 +201,10 @@ def _dynamic(node):
                 except ValueError as exc:
                     # all or nothing, as rclpy keeps none of the values: the ones applied go back
                     for prev, undo in reversed(done):
-                        undo(_typed(prev, node.get_parameter(prev).value, table[prev][0], table[prev][1]))
+                        try:
+                            undo(_typed(prev, node.get_parameter(prev).value, table[prev][0], table[prev][1]))
+                        except ValueError as again:     # the old value refused now: said, not raised
+                            node.get_logger().error(f"{prev}: its old value could not be restored: {again}")
                     return SetParametersResult(successful=False, reason=str(exc))
                 done.append((name, on_set))
             return SetParametersResult(successful=True)
@@ -456,11 +459,14 @@ def spin_node(node_factory, args=None):
                     close()                     # the node's own files (a bag, stats) first
             watchdog = _teardown_watchdog(3.0, code)
             if ex is not None:                  # the executor lets go of the nodes before they are destroyed
-                try:
-                    for node in nodes:
+                for node in nodes:
+                    try:
                         ex.remove_node(node)
+                    except Exception:           # noqa: BLE001  (a context SIGINT shut down already)
+                        pass
+                try:
                     ex.shutdown(timeout_sec=1.0)
-                except Exception:               # noqa: BLE001  (a context SIGINT shut down already)
+                except Exception:               # noqa: BLE001
                     pass
             for node in nodes:
                 node.destroy_node()

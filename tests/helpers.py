@@ -61,7 +61,7 @@ def graph_run_on(model_path, tmp_path, duration=0.2):
     """The multi-process rft graph run on a model file (start_graph.sh --model): the bag's
     messages by topic and the recorded motor torques, (steps, motors). Asserts the script ended well."""
     from sprbm_bringup.bag_report import read_bag
-    from sprbm_sim import topics as T
+    from sprbm_sim.ros import topics as T
     bag = tmp_path / "bag"
     r = subprocess.run(["bash", GRAPH_SCRIPT, "--model", str(model_path), "--duration", str(duration), "--bag", str(bag),
                         "--log-dir", str(tmp_path / "logs")], capture_output=True, text=True, timeout=300)

@@ -10,7 +10,7 @@ import sys
 
 import pytest
 
-from sprbm_sim import topics as T
+from sprbm_sim.ros import topics as T
 
 BENCH = os.path.join(os.path.dirname(__file__), "..", "tools", "bench.py")
 

@@ -63,17 +63,30 @@ def test_compiled_kernels_take_at_most_12_positional_parameters():
     assert not wide, "kernels with more than 12 positional parameters: " + "; ".join(wide)
 
 
+def test_no_kernel_in_the_ros_adapters():
+    """The kernel cache's key leaves the `ros` subpackages out (sprbm_sim/_jit.py): that is sound
+    only while none of their modules compiles a kernel."""
+    found = []
+    for pkg in ("sprbm_sim", "sprbm_control"):
+        for path in glob.glob(os.path.join(TOP, "src", pkg, pkg, "ros", "*.py")):
+            tree = ast.parse(open(path).read())
+            names = {a.asname or a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) for a in n.names}
+            if {"njit", "_jit"} & names or "numba" in open(path).read():
+                found.append(os.path.relpath(path, TOP))
+    assert glob.glob(os.path.join(TOP, "src", "sprbm_sim", "sprbm_sim", "ros", "simulator.py"))
+    assert not found, "kernels in the ROS adapters (the kernel cache would not see their changes): " + ", ".join(found)
+
+
 def test_physics_and_control_import_without_rclpy():
-    """Every module of sprbm_sim and sprbm_control but the ROS adapters imports with rclpy made
-    unimportable (a meta-path hook that refuses it)."""
-    ros = {"sprbm_sim.node", "sprbm_sim.ros", "sprbm_sim.markers", "sprbm_sim.intra_process", "sprbm_control.nodes"}
+    """Every module of sprbm_sim and sprbm_control outside their `ros` subpackages imports with
+    rclpy made unimportable (a meta-path hook that refuses it)."""
     mods = []
     for pkg in ("sprbm_sim", "sprbm_control"):
         root = os.path.join(TOP, "src", pkg, pkg)
         for path in glob.glob(os.path.join(root, "**", "*.py"), recursive=True):
             rel = os.path.relpath(path, root)[:-3].replace(os.sep, ".")
             name = pkg if rel == "__init__" else f"{pkg}.{rel.removesuffix('.__init__')}"
-            if name not in ros:
+            if rel.split(".")[0] != "ros":
                 mods.append(name)
     code = ("import sys\n"
             "class NoRos:\n"

@@ -88,7 +88,7 @@ def test_a_core_built_from_its_announced_parameters_alone(model, monkeypatch):
     from rclpy.serialization import deserialize_message, serialize_message
     from sprbm_control.allocation import allocate_into, allocation_data
     from sprbm_control.distributed import BusRootCore, JointCore, gains_row
-    from sprbm_control.nodes import parameters_message, subsystem_from_message
+    from sprbm_control.ros.nodes import parameters_message, subsystem_from_message
     from sprbm_interfaces.msg import SubsystemParameters
     ref = dict(np.load(REFERENCE))
     nominal = ss.load_model(scale=5 / 6)
@@ -150,7 +150,7 @@ def test_a_core_built_from_its_announced_parameters_alone(model, monkeypatch):
 
 
 def test_bad_subsystem_parameters_are_one_line_errors(model):
-    from sprbm_control.nodes import parameters_message, subsystem_from_message
+    from sprbm_control.ros.nodes import parameters_message, subsystem_from_message
     msg = parameters_message(SubsystemModel.from_model(model, "21"))
     msg.mass = msg.mass[:-1]
     with pytest.raises(SubsystemError, match="mass has 3 numbers, expected 4"):
@@ -172,7 +172,7 @@ def test_the_cdr_readers_read_what_rclpy_writes():
     from nav_msgs.msg import Odometry
     from rclpy.serialization import serialize_message
     from sprbm_interfaces.msg import SubsystemSensors
-    from sprbm_sim import cdr
+    from sprbm_sim.ros import cdr
     od = Odometry()
     od.header.stamp.sec, od.header.stamp.nanosec = 12, 345_000_000
     od.header.frame_id, od.child_frame_id = "world", "bus_frame_with_a_longer_name"
@@ -207,7 +207,7 @@ def test_a_patched_message_reads_back_in_rclpy_and_is_what_rosbags_writes():
     from sensor_msgs.msg import JointState
     from tf2_msgs.msg import TFMessage
     from sprbm_bringup.recorder import typestore
-    from sprbm_sim import cdr
+    from sprbm_sim.ros import cdr
     store = typestore()
     rng = np.random.default_rng(3)
     names = ["a", "bb", "ccc", "dddd", "e"]               # names of every length mod 4: the paddings

@@ -1,8 +1,8 @@
-"""The composed graph's in-process delivery (sprbm_sim/intra_process.py), without rclpy: a fake
+"""The composed graph's in-process delivery (sprbm_sim/ros/intra_process.py), without rclpy: a fake
 node's timer stands for the executor."""
 import pytest
 
-from sprbm_sim.intra_process import IntraProcess, composing, current
+from sprbm_sim.ros.intra_process import IntraProcess, composing, current
 
 
 class FakeTimer:
@@ -90,7 +90,7 @@ def test_a_chain_of_callbacks_runs_in_turns_of_the_budget():
 
 def test_dds_carries_a_copy_only_while_an_outside_reader_is_matched():
     """The publisher polls its DDS subscription count on a timer of its node (no matched-event
-    callback, sprbm_sim.ros): a reader is seen from the next poll on, and gone after it leaves."""
+    callback, sprbm_sim.ros.common): a reader is seen from the next poll on, and gone after it leaves."""
     hub, node = IntraProcess(), FakeNode()
     pub = hub.publisher(node).bind(FakeDDSPublisher("/t"), node)
     poll = node.timers[-1].callback
@@ -168,7 +168,7 @@ def test_a_loaned_message_is_filled_again_only_once_every_subscriber_has_it():
     """Loan.take() reuses the publisher's message when the hub has handed the last one to every
     subscriber, and builds a new one while a delivery is pending: what a subscriber was given
     is never changed under it."""
-    from sprbm_sim.intra_process import Loan
+    from sprbm_sim.ros.intra_process import Loan
     hub, node = IntraProcess(), FakeNode()
     pub, got = make(hub, node, "/loan"), []
     hub.subscription(node, "/loan", lambda m: got.append((m, m.step)))
@@ -190,7 +190,7 @@ def test_a_loaned_message_is_filled_again_only_once_every_subscriber_has_it():
 
 
 def test_a_dds_publisher_lends_its_message_at_once():
-    from sprbm_sim.intra_process import Loan
+    from sprbm_sim.ros.intra_process import Loan
     pub = FakeDDSPublisher("/t", readers=1)       # serializes inside publish(): no `busy`
     loan = Loan(pub, Msg)
     m = loan.take()

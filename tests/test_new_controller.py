@@ -10,7 +10,7 @@ import pytest
 
 import sprbm_sim as ss
 from sprbm_bringup.runner import run
-from sprbm_sim import topics as T
+from sprbm_sim.ros import topics as T
 from sprbm_sim.scenario import Scenario
 
 DOC = os.path.join(os.path.dirname(__file__), "..", "docs", "controllers.md")

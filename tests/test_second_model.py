@@ -54,7 +54,7 @@ def test_the_experiment_runs_on_the_variant(tmp_path, variant):
 def test_the_graph_runs_on_the_variant(ros_domain, tmp_path, variant):
     """One process per node, every node given the variant's file: the recorded motor torques are
     the offline run's on the variant."""
-    from sprbm_sim import topics as T
+    from sprbm_sim.ros import topics as T
     msgs, u = graph_run_on(VARIANT, tmp_path)
     off = run("rft", Scenario(duration=0.2), variant)
     assert u.shape == off.u_M.shape and np.abs(u - off.u_M).max() < 1e-9

@@ -284,7 +284,7 @@ def test_the_graph_runs_a_gains_file(tmp_path, ros_domain, model):
     from sprbm_bringup.bag_report import read_bag
     from sprbm_bringup.runner import run
     from sprbm_control.gains import dump_gains
-    from sprbm_sim import topics as T
+    from sprbm_sim.ros import topics as T
     from sprbm_sim.scenario import Scenario
     g = dict(K_a1=30.0, K_a2=5.0, nu=0.7)
     dump_gains(g, tmp_path / "g.yaml", controller="rft")

@@ -140,7 +140,7 @@ def test_the_rviz_config_and_the_foxglove_layout_show_topics_the_graph_publishes
     import os
     import re
     import yaml
-    from sprbm_sim import topics as T
+    from sprbm_sim.ros import topics as T
     here = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "src", "sprbm_bringup", "config")
     known = {T.resolve(t) for t, _ in T.all_topics(model)}      # as a graph in the root namespace has them
     rviz = yaml.safe_load(open(os.path.join(here, "sprbm.rviz")))

@@ -80,7 +80,7 @@ def test_bad_input_is_a_one_line_error(tmp_path, args, words):
 
 def test_markers_are_drawn_from_the_same_geometry(model, ext1):
     pytest.importorskip("visualization_msgs")
-    from sprbm_sim.markers import marker_array
+    from sprbm_sim.ros.markers import marker_array
     from builtin_interfaces.msg import Time
     arr = marker_array(model, ext1, Time())
     links = arr.markers[0]

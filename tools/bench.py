@@ -308,7 +308,7 @@ def bench_traffic(duration, controller="rft"):
     import rclpy
     from rclpy.experimental import EventsExecutor
     from rosbags.rosbag2 import Reader
-    from sprbm_sim import topics as T
+    from sprbm_sim.ros import topics as T
     script = os.path.join(os.path.dirname(__file__), "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")
     d = tempfile.mkdtemp(prefix="sprbm-traffic-")
     bag = os.path.join(d, "bag")

@@ -157,7 +157,7 @@ def run_case(name, action, duration, workdir, bin_dir=None, bag_parent=None, lim
                 if not recovered:
                     row["bag"] = f"unreadable: {r.stderr.strip()}"
             if os.path.exists(os.path.join(bag, "metadata.yaml")):
-                from sprbm_sim import topics as T
+                from sprbm_sim.ros import topics as T
                 c = _bag_counts(bag)
                 row["bag_torques"] = c.get(T.MOTOR_TORQUES, 0)
                 row["bag_states"] = c.get(T.MECHANISM, 0)
@@ -211,7 +211,7 @@ def slow_bin(folder, kind, delay_ms):
 
 def slow_node_main(kind, delay_ms, argv):
     """One node whose update() sleeps delay_ms first (the slow-node fault)."""
-    from sprbm_control import nodes
+    from sprbm_control.ros import nodes
     cls = {"joint_controller": nodes.JointControllerNode, "bus_controller": nodes.BusControllerNode,
            "allocator": nodes.AllocatorNode}[kind]
     real = cls.update

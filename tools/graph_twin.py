@@ -51,8 +51,9 @@ def _after_init(cls, patch):
 
 def install():
     """Turn the node classes of this process into their twins (before any node is built)."""
-    from sprbm_control import allocation, nodes
-    from sprbm_sim import node as sim_node
+    from sprbm_control import allocation
+    from sprbm_control.ros import nodes
+    from sprbm_sim.ros import simulator as sim_node
 
     def simulator(n):
         first_result(n.plant, "step")
@@ -85,12 +86,12 @@ def node_main(kind, argv):
         return 2
     install()
     if kind == "simulator":
-        from sprbm_sim.node import main
+        from sprbm_sim.ros.simulator import main
         return main([f"twin_{kind}"] + argv)
     if kind == "composed":
         from sprbm_bringup.composed import main
         return main(argv)
-    from sprbm_control import nodes
+    from sprbm_control.ros import nodes
     return getattr(nodes, f"{kind}_main")([f"twin_{kind}"] + argv)
 
 

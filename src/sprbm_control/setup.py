@@ -15,5 +15,5 @@ setup(
     zip_safe=False,
     description="Controllers of the paper's Sections IV-V: bus law, RFT, CFT, DFT, RPD, allocation (ROS-free core + controller nodes)",
     license="Apache-2.0",
-    entry_points={"console_scripts": ['joint_controller = sprbm_control.nodes:joint_controller_main', 'bus_controller = sprbm_control.nodes:bus_controller_main', 'allocator = sprbm_control.nodes:allocator_main', 'centralized_controller = sprbm_control.nodes:centralized_controller_main']},
+    entry_points={"console_scripts": ['joint_controller = sprbm_control.ros.nodes:joint_controller_main', 'bus_controller = sprbm_control.ros.nodes:bus_controller_main', 'allocator = sprbm_control.ros.nodes:allocator_main', 'centralized_controller = sprbm_control.ros.nodes:centralized_controller_main']},
 )

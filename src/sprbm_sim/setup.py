@@ -15,5 +15,5 @@ setup(
     zip_safe=False,
     description="The SPRBM model, its recursive multibody dynamics and the closed-loop free-floating plant (ROS-free core + simulator node)",
     license="Apache-2.0",
-    entry_points={"console_scripts": ['sprbm-sim = sprbm_sim.cli:main', 'simulator = sprbm_sim.node:main']},
+    entry_points={"console_scripts": ['sprbm-sim = sprbm_sim.cli:main', 'simulator = sprbm_sim.ros.simulator:main']},
 )

@@ -11,7 +11,7 @@ import pytest
 import sprbm_sim as ss
 from sprbm_bringup.runner import run
 from sprbm_sim.scenario import Scenario
-from sprbm_sim import topics as T
+from sprbm_sim.ros import topics as T
 
 BIN = os.path.dirname(sys.executable)
 SCRIPT = os.path.join(os.path.dirname(__file__), "..", "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")
@@ -28,7 +28,7 @@ def offline_half_second():
 def test_stamps_are_exact_and_one_per_step():
     """stamp_of keeps the last step's Time for the next message of that step, and any other step
     (an earlier one too, as a late or stale message needs) gets its own exact stamp."""
-    from sprbm_sim.ros import stamp_of, step_of
+    from sprbm_sim.ros.common import stamp_of, step_of
     a = stamp_of(1234, 1e-3)
     assert (a.sec, a.nanosec) == (1, 234_000_000)
     assert stamp_of(1234, 1e-3) is a
@@ -100,7 +100,7 @@ def test_a_reader_that_matches_late_still_records_every_step(rclpy_context):
     import rclpy
     from rclpy.experimental import EventsExecutor
     from sprbm_interfaces.msg import MechanismState
-    from sprbm_sim.ros import DATA_PUB_QOS, DATA_QOS, RECORD_QOS
+    from sprbm_sim.ros.common import DATA_PUB_QOS, DATA_QOS, RECORD_QOS
     node = rclpy.create_node("late_reader_test")
     pub = node.create_publisher(MechanismState, T.MECHANISM, DATA_PUB_QOS)
     ex = EventsExecutor()
@@ -126,7 +126,7 @@ def test_malformed_messages_are_rejected_and_counted(rclpy_context):
     from sprbm_bringup.composed import build_nodes
     from rclpy.experimental import EventsExecutor
     from sprbm_interfaces.msg import JointTorque, MotorTorques, SubsystemSensors
-    from sprbm_sim.ros import DATA_QOS
+    from sprbm_sim.ros.common import DATA_QOS
     # an outside publisher reaches the nodes over DDS, as in the multi-process graph; the composed
     # graph's in-process delivery (intra_process.py) serves in-process publishers only
     sim, nodes = build_nodes("rft", duration=0.3, intra_process=False)
@@ -325,7 +325,7 @@ def test_by_hand_in_any_order_from_the_parameter_file(ros_domain, procs, tmp_pat
 
 
 def test_the_parameter_file_names_only_what_its_nodes_declare(rclpy_context, tmp_path):
-    """config/sprbm.yaml: the /** section holds the graph's shared keys (sprbm_sim.topics); every
+    """config/sprbm.yaml: the /** section holds the graph's shared keys (sprbm_sim.ros.topics); every
     node section names a node of the graph and only parameters that node declares."""
     import yaml
     from sprbm_bringup.composed import build_nodes
@@ -411,7 +411,7 @@ def test_a_node_whose_teardown_hangs_still_exits_with_its_status(ros_domain):
     instead of waiting for start_graph.sh's SIGKILL."""
     code = ("import sys, time\n"
             "from rclpy.node import Node\n"
-            "from sprbm_sim.ros import spin_node\n"
+            "from sprbm_sim.ros.common import spin_node\n"
             "class Stuck(Node):\n"
             "    finished = True\n"
             "    exit_code = 3\n"
@@ -445,7 +445,7 @@ def test_a_node_hung_after_its_work_is_a_warning_not_a_failed_run(ros_domain, tm
                     "sprbm-graph-composed"):
             (bin_dir / exe).write_text(f'#!/bin/sh\nexec "{os.path.join(venv, exe)}" "$@"\n')
         (bin_dir / "bus_controller").write_text(f"#!{sys.executable}\nimport os, signal, sys\n"
-                                                "from sprbm_control.nodes import bus_controller_main\n" + body)
+                                                "from sprbm_control.ros.nodes import bus_controller_main\n" + body)
         for exe in bin_dir.iterdir():
             exe.chmod(0o755)
         r = subprocess.run(["bash", SCRIPT, "--duration", "0.1", "--log-dir", str(tmp_path / f"logs-{case}")],
@@ -492,7 +492,7 @@ def test_killed_controller_safe_policy_and_rejoin(rclpy_context, procs, tmp_path
     from rclpy.experimental import EventsExecutor
     from diagnostic_msgs.msg import DiagnosticArray
     from sprbm_interfaces.msg import MotorTorques
-    from sprbm_sim.ros import DATA_QOS
+    from sprbm_sim.ros.common import DATA_QOS
     from sprbm_bringup.bag_report import read_bag
     bag = tmp_path / "bag"
     argv = dict(_graph_argv(3.0, 0.3, bag))
@@ -545,7 +545,7 @@ def test_a_recorder_says_so_when_the_publishers_keep_no_history(rclpy_context, t
     from rclpy.experimental import EventsExecutor
     from sprbm_bringup.recorder import RecorderNode
     from sprbm_interfaces.msg import MechanismState
-    from sprbm_sim.ros import data_publisher
+    from sprbm_sim.ros.common import data_publisher
     import rclpy
     pub_node = rclpy.create_node("volatile_publisher")
     data_publisher(pub_node, MechanismState, T.MECHANISM)          # record defaults to false
@@ -572,7 +572,7 @@ def test_a_recorder_is_ready_once_it_has_matched_every_compatible_publisher(rclp
     from rclpy.experimental import EventsExecutor
     from sprbm_bringup.recorder import RecorderNode
     from sprbm_interfaces.msg import MechanismState, MotorTorques
-    from sprbm_sim.ros import DATA_PUB_QOS, data_publisher
+    from sprbm_sim.ros.common import DATA_PUB_QOS, data_publisher
     import rclpy
     pub_node = rclpy.create_node("recorded_publishers")
     for typ, topic in ((MechanismState, T.MECHANISM), (MotorTorques, T.MOTOR_TORQUES)):
@@ -670,7 +670,7 @@ def test_a_set_of_several_dynamic_parameters_is_all_or_nothing(rclpy_context):
     is undone (rclpy keeps neither value), and a set that is accepted takes both."""
     from rclpy.node import Node
     from rclpy.parameter import Parameter
-    from sprbm_sim.ros import declare
+    from sprbm_sim.ros.common import declare
     node = Node("atomic_params")
     seen = {}
 
@@ -793,7 +793,7 @@ def test_a_hostile_publisher_on_every_subscribed_topic(rclpy_context, offline_ha
     import rclpy
     from rclpy.experimental import EventsExecutor
     from sprbm_bringup.composed import build_nodes
-    from sprbm_sim.ros import DATA_QOS
+    from sprbm_sim.ros.common import DATA_QOS
     import sprbm_sim as ss
     sim, nodes = build_nodes("rft", duration=0.5, intra_process=False)
     subscribed = {(s.topic_name, s.msg_type) for n in nodes + [sim] for s in n.subscriptions
@@ -825,7 +825,7 @@ def test_a_hostile_publisher_on_every_subscribed_topic(rclpy_context, offline_ha
         u = np.array([h[1] for h in sim.history])[:k_clean]
         assert np.abs(u - offline_half_second.u_M[:len(u)]).max() < 1e-9
         assert dropped >= len(pubs) and timeouts == 0
-        assert all(len(n.buf.future) < 10 for n in nodes if hasattr(n, "buf"))
+        assert all(len(n.ports.step.future) < 10 for n in nodes + [sim] if hasattr(n, "ports"))
     finally:
         ex.shutdown(timeout_sec=1.0)
         for n in [sim, bad] + nodes:

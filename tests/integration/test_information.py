@@ -12,7 +12,7 @@ import pytest
 import sprbm_sim as ss
 from sprbm_bringup.runner import run
 from sprbm_sim.scenario import Scenario
-from sprbm_sim import topics as T
+from sprbm_sim.ros import topics as T
 
 SCRIPT = os.path.join(os.path.dirname(__file__), "..", "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")
 S = ""                  # the namespace the graph runs in (start_graph.sh without --namespace)
@@ -128,7 +128,7 @@ def _run_with_corrupted_ground_truth(law, duration, dt):
     from rclpy.experimental import EventsExecutor
     from sprbm_bringup.composed import build_nodes
     from sprbm_interfaces.msg import MechanismState, SubsystemSensors
-    from sprbm_sim.ros import DATA_QOS
+    from sprbm_sim.ros.common import DATA_QOS
     sim, nodes = build_nodes(law, duration=duration, dt=dt, intra_process=False)
     bad = rclpy.create_node("hostile_publisher")
     pub = bad.create_publisher(MechanismState, T.MECHANISM, DATA_QOS)

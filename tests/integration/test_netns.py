@@ -11,7 +11,7 @@ import pytest
 import sprbm_sim as ss
 from helpers import namespaces_unavailable
 from sprbm_bringup.runner import run
-from sprbm_sim import topics as T
+from sprbm_sim.ros import topics as T
 from sprbm_sim.scenario import Scenario
 
 SCRIPT = os.path.join(os.path.dirname(__file__), "..", "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")

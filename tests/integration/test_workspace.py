@@ -7,7 +7,7 @@ import subprocess
 import sys
 import time
 
-from sprbm_sim import topics as T
+from sprbm_sim.ros import topics as T
 
 import pytest
 
@@ -45,7 +45,7 @@ def test_colcon_workspace_installs_and_runs_the_graph(tmp_path, ros_domain, proc
     r = _sourced(ws, "install/sprbm_control/lib/sprbm_control/joint_controller --ros-args -p joint:=99")
     assert r.returncode == 2 and "parameter 'joint'" in r.stderr and len(r.stderr.strip().splitlines()) == 1
     py = open(ws / "install" / "sprbm_sim" / "lib" / "sprbm_sim" / "simulator").readline()[2:].strip()
-    r = _sourced(ws, f"{py} -c 'import sprbm_control.nodes as n; print(n.__file__)'")
+    r = _sourced(ws, f"{py} -c 'import sprbm_control.ros.nodes as n; print(n.__file__)'")
     assert r.stdout.strip().startswith(str(ws / "install")), r.stdout + r.stderr
     # the script from install/ finds the nodes on the sourced workspace (numba off: the install
     # copies' kernels would need a cold compile of their own, numba caching by source path)

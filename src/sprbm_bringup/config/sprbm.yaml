@@ -1,7 +1,7 @@
 # The SPRBM graph's parameters: every node takes this file (start_graph.sh passes it to each;
 # by hand: <node> --ros-args --params-file config/sprbm.yaml [-r __node:=joint_controller_<j>]: a
 # joint controller named so controls joint <j>, unless its own `joint` parameter says otherwise).
-# The /** section holds the keys the graph shares (sprbm_sim.topics.SHARED_PARAMETERS: a node
+# The /** section holds the keys the graph shares (sprbm_sim.ros.topics.SHARED_PARAMETERS: a node
 # ignores those it does not use); a section per node its own. The sections match in any
 # namespace (/**/<node>). `ros2 param describe <node> <name>` says what each one does.
 /**:

@@ -16,15 +16,15 @@ warnings.filterwarnings("ignore", module="numba")
 
 def _by_graph_name(reader):
     """[(graph name, connection)] of an open rosbag2 Reader: each topic by its name relative to
-    the robot's namespace (sprbm_sim.topics), whichever namespace the bag was recorded in."""
-    from sprbm_sim import topics as T
+    the robot's namespace (sprbm_sim.ros.topics), whichever namespace the bag was recorded in."""
+    from sprbm_sim.ros import topics as T
     ns = T.namespace_of(c.topic for c in reader.connections)
     return [(T.graph_name(c.topic, ns), c) for c in reader.connections]
 
 
 def read_bag(path, topics=None):
     """{topic: [message]} from a rosbag2 folder (MCAP or sqlite3), of `topics` only (None: all);
-    topics by their graph names (sprbm_sim.topics: relative to the robot's namespace, whichever
+    topics by their graph names (sprbm_sim.ros.topics: relative to the robot's namespace, whichever
     namespace the bag was recorded in)."""
     from rosbags.rosbag2 import Reader
     from .recorder import typestore
@@ -55,7 +55,7 @@ def load_run(path, controller="rft", config=None):
     """Rebuild a RunResult from the bag: joint errors from the mechanism states against the
     scenario's desired motion, torques from the allocator's messages."""
     import sprbm_sim as ss
-    from sprbm_sim import topics as T
+    from sprbm_sim.ros import topics as T
     from sprbm_control.bus import attitude_error
     from sprbm_control.trajectory import DesiredTrajectory
     from sprbm_sim.scenario import Scenario

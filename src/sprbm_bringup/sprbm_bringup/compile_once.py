@@ -177,7 +177,7 @@ def _cache_lock(stamp):
 
 
 def _compile(args, stamp):
-    from sprbm_sim.ros import ParameterError
+    from sprbm_sim.ros.common import ParameterError
     print("kernels: compiling once for every process of the graph (a minute or two on a fresh clone)...", flush=True)
     try:
         if (os.cpu_count() or 1) >= 2:

@@ -4,7 +4,7 @@ one executor. Used by `start_graph.sh --composed` and by the in-process tests.
   sprbm-graph-composed --controller rft --duration 0.5 [--bag DIR] [--failed-motors C2] [--dds]
   sprbm-graph-composed --controller rft --group simulator,allocator --ros-args ...
 
-The data topics go from node to node inside the process (sprbm_sim/intra_process.py); --dds
+The data topics go from node to node inside the process (sprbm_sim/ros/intra_process.py); --dds
 sends them through DDS instead, as between processes. --group: a few nodes of the multi-process
 graph in one process (start_graph.sh --placement / --group), each built as its own executable
 builds it (its parameters from --ros-args), over DDS like the rest of the graph.
@@ -20,7 +20,7 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 def _node_classes():
     """The controller nodes' classes by executable (sprbm_control/graph.py's GraphNode.executable)."""
-    from sprbm_control import nodes as control_nodes
+    from sprbm_control.ros import nodes as control_nodes
     return {"joint_controller": control_nodes.JointControllerNode, "bus_controller": control_nodes.BusControllerNode,
             "allocator": control_nodes.AllocatorNode, "centralized_controller": control_nodes.CentralizedControllerNode}
 
@@ -29,7 +29,7 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
                 intra_process=True, model_file="", gains_file="", simulator=True, controllers=True, use_sim_time=False,
                 frame_prefix=""):
     """The graph's nodes, built for one executor. intra_process: the data topics go from node to
-    node inside the process (sprbm_sim/intra_process.py), DDS only to out-of-process readers;
+    node inside the process (sprbm_sim/ros/intra_process.py), DDS only to out-of-process readers;
     False sends everything through DDS, as the multi-process graph does. gains_file: the
     controllers' gains (sprbm_control.gains). simulator=False: (None, the other nodes);
     controllers=False: without the joint or centralized controllers (compile_once's halves).
@@ -38,14 +38,14 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
     The nodes take their namespace and remappings from rclpy's context (rclpy.init's --ros-args)."""
     import sprbm_sim as ss
     from sprbm_control.graph import controller_nodes
-    from sprbm_sim.intra_process import IntraProcess, composing
-    from sprbm_sim.node import SimulatorNode
+    from sprbm_sim.ros.intra_process import IntraProcess, composing
+    from sprbm_sim.ros.simulator import SimulatorNode
     node_class = _node_classes()
     with composing(IntraProcess() if intra_process else None):
         common = dict(duration=float(duration), dt=float(dt), record=bool(bag), model_file=str(model_file or ""))
         if use_sim_time:
             common["use_sim_time"] = True
-        # the graph's shared parameters to every controller node (sprbm_sim.topics.SHARED_PARAMETERS)
+        # the graph's shared parameters to every controller node (sprbm_sim.ros.topics.SHARED_PARAMETERS)
         shared = dict(common, law=controller, failed_motors=list(failed) or [""], gains_file=str(gains_file or ""))
         nodes = []
         for n in controller_nodes(controller, ss.load_model(model_file or None)):   # sprbm_control/graph.py
@@ -71,8 +71,8 @@ def build_group(names, controller, model_file=""):
     description (ParameterError: another name)."""
     import sprbm_sim as ss
     from sprbm_control.graph import controller_nodes
-    from sprbm_sim.node import SimulatorNode
-    from sprbm_sim.ros import ParameterError
+    from sprbm_sim.ros.simulator import SimulatorNode
+    from sprbm_sim.ros.common import ParameterError
     node_class = _node_classes()
     if not names:
         raise ParameterError("--group: no node named")
@@ -145,7 +145,7 @@ def main(argv=None):
     from rclpy.utilities import remove_ros_args
     argv = sys.argv[1:] if argv is None else list(argv)
     args = ap.parse_args(remove_ros_args(["sprbm-graph-composed"] + argv)[1:])
-    from sprbm_sim.ros import ParameterError, spin_node
+    from sprbm_sim.ros.common import ParameterError, spin_node
     if args.group is not None:      # some nodes of the multi-process graph in one process, run as each node's own executable runs
         return spin_node(lambda: build_group([n for n in args.group.split(",") if n], args.controller, args.model),
                          ["sprbm-graph-composed"] + argv)

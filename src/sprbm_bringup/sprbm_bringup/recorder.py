@@ -15,8 +15,8 @@ import sys
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 
-from sprbm_sim import intra_process, topics as T
-from sprbm_sim.ros import (LATCHED_QOS, RECORD_QOS, Diagnostics, ParameterError, Readiness, declare, spin_node, steady_timer,
+from sprbm_sim.ros import intra_process, topics as T
+from sprbm_sim.ros.common import (LATCHED_QOS, RECORD_QOS, Diagnostics, ParameterError, Readiness, declare, spin_node, steady_timer,
                            subscription)
 
 

@@ -9,7 +9,7 @@ centralized controller runs in one node, `centralized_controller`; a distributed
 runs a `joint_controller_<joint>` process per independent joint of the topology; every graph has
 the `bus_controller` and the `allocator`. The simulator (sprbm_sim) and, with a bag, the recorder
 (sprbm_bringup) are the graph's two other nodes; the parameters every node takes are
-sprbm_sim.topics.SHARED_PARAMETERS (the parameter file's `/**` section).
+sprbm_sim.ros.topics.SHARED_PARAMETERS (the parameter file's `/**` section).
 """
 from __future__ import annotations
 

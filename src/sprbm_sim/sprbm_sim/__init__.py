@@ -1,6 +1,6 @@
 """sprbm_sim: the SPRBM model, its recursive multibody dynamics and the closed-loop plant.
 
-ROS-free: nothing here imports rclpy (the simulator node lives in sprbm_sim.node).
+ROS-free: nothing here imports rclpy (the simulator node lives in sprbm_sim.ros.simulator).
 """
 from .api import (Articulated, G_thetaI, Run, articulated_dynamics, bias_force, body_velocities,
                   closure_jacobian, closure_rank, closure_residual, independent_map,

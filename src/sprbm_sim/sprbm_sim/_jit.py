@@ -3,7 +3,9 @@
 numba's cache does not notice when a kernel's callee in another file changes, so the cache lives
 in a folder keyed by a hash of every source file of sprbm_sim and sprbm_control (subpackages
 included, so the controllers' files too): changed
-code can never run stale machine code. NUMBA_CACHE_DIR set by the user wins.
+code can never run stale machine code. The ROS adapters (the `ros` subpackages) are left out:
+no kernel lives there or calls into them (a test holds them to it), so editing a node does not
+recompile the plant. NUMBA_CACHE_DIR set by the user wins.
 NUMBA_DISABLE_JIT=1 runs every kernel as plain Python (slow, for debugging).
 """
 import glob
@@ -21,6 +23,8 @@ def _kernel_cache_dir():
         folders += list(spec.submodule_search_locations)
     for folder in folders:
         for path in sorted(glob.glob(os.path.join(folder, "**", "*.py"), recursive=True)):
+            if os.path.relpath(path, folder).split(os.sep)[0] == "ros":
+                continue
             with open(path, "rb") as fh:
                 h.update(os.path.relpath(path, folder).encode() + fh.read())
     return os.path.join(cache_root(), h.hexdigest()[:16])

@@ -1,4 +1,4 @@
-"""The simulator node (with sprbm_sim/ros.py, the package's only rclpy imports).
+"""The simulator node (with sprbm_sim/ros/common.py, the package's only rclpy imports).
 
 simulator: owns the plant. Publishes step k's sensor readings (the bus's navigation state, then
 each subsystem's own sensors on its own topic, sprbm_sim.sensors), the ground-truth mechanism
@@ -18,8 +18,8 @@ from array import array
 
 import numpy as np
 
-from .ros import (LATCHED_QOS, Diagnostics, Loan, as_sequence, data_publisher, data_subscription,  # noqa: I001
-                  declare, finite, spin_node, stamp_of, steady_timer, step_of, subscription, wanted)
+from .common import (LATCHED_QOS, Diagnostics, Loan, Ports, as_sequence, declare, finite,  # noqa: I001
+                     spin_node, stamp_of, steady_timer, step_of, subscription, wanted)
 
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
@@ -71,12 +71,15 @@ class SimulatorNode(Node):
         self.n_steps = int(round(self.duration / self.dt))
         from sprbm_interfaces.msg import SubsystemSensors
         self.readings = self.layout.empty()
-        self.pub_clock = data_publisher(self, Clock, T.CLOCK)
-        self.pub_bus = data_publisher(self, Odometry, T.BUS_STATE)
+        self.diag = Diagnostics(self)
+        # the simulator sets the step itself (publish_step) and takes that step's commands only
+        self.ports = io = Ports(self, opens=(), ahead=0, stale="stale command")
+        self.pub_clock = io.output(Clock, T.CLOCK)
+        self.pub_bus = io.output(Odometry, T.BUS_STATE)
         self.loan_bus = Loan(self.pub_bus, Odometry, frame_id="world", child_frame_id=self.model.body_names[0])
         self.pub_sensors, self.loan_sensors = [], []
         for sub in self.layout.subsystems:
-            pub = data_publisher(self, SubsystemSensors, T.sensors(sub.joint))
+            pub = io.output(SubsystemSensors, T.sensors(sub.joint))
             self.pub_sensors.append(pub)
             self.loan_sensors.append(Loan(pub, SubsystemSensors, init=_sensor_names(sub), subsystem=sub.joint,
                                           spherical=[sub.joint_names[k] for k in sub.spherical],
@@ -87,10 +90,10 @@ class SimulatorNode(Node):
         self.sensor_slices = [(f8 * lay.q_off[s], f8 * (lay.q_off[s] + lay.n_joints[s]), f8 * lay.q_off[s + 1],
                                f8 * lay.v_off[s], f8 * (lay.v_off[s] + lay.n_joints[s]), f8 * lay.v_off[s + 1],
                                f8 * 6 * lay.e_off[s], f8 * 6 * lay.e_off[s + 1]) for s in range(len(lay.subsystems))]
-        self.pub_mech = data_publisher(self, MechanismState, T.MECHANISM)
+        self.pub_mech = io.output(MechanismState, T.MECHANISM)
         self.loan_mech = Loan(self.pub_mech, MechanismState)
-        self.sub_tau = data_subscription(self, MotorTorques, T.MOTOR_TORQUES, self._on_torques)
-        self.sub_wb = data_subscription(self, WrenchStamped, T.BUS_WRENCH, self._on_bus_wrench)
+        io.input(MotorTorques, T.MOTOR_TORQUES, self._read_torques, "u_M", "motor torques")
+        io.input(WrenchStamped, T.BUS_WRENCH, self._read_bus_wrench, "u_b", "bus wrench")
         from std_msgs.msg import String
         self.sub_ready = subscription(self, String, T.READY, self._on_ready, LATCHED_QOS)
         # the graph's nodes: given, or announced by the allocator, which knows them from the
@@ -99,7 +102,6 @@ class SimulatorNode(Node):
         self.announced = bool(self.expected)
         self.sub_graph = subscription(self, String, T.GRAPH, self._on_graph, LATCHED_QOS)
         self.t_waiting = time.monotonic()
-        self.diag = Diagnostics(self)
         self.ready_nodes = set()
         self.t_last_ready = 0.0
         self.started = False
@@ -107,8 +109,6 @@ class SimulatorNode(Node):
         self.done = Future()            # completed when the run ends (executors wait on it)
         self._finished = False
         self.exit_code = 0
-        self.u_M = None
-        self.u_b = None
         self.t_published = None
         self.robot = RobotStatePublisher(self, self.model, declare(self, "frame_prefix", "", None, description=
                                          "a prefix of every TF frame (two robots in one TF tree), as robot_state_publisher's"))
@@ -152,7 +152,7 @@ class SimulatorNode(Node):
     def _on_graph(self, msg):
         if self.announced:
             return
-        from .ros import recording
+        from .common import recording
         self.expected = [n for n in msg.data.split(",") if n] + (["recorder"] if recording(self) else [])
         self.announced = True
         self.get_logger().info(f"the graph's nodes (announced by the allocator): {', '.join(self.expected)}")
@@ -194,57 +194,44 @@ class SimulatorNode(Node):
             self.t_progress = time.monotonic()
             self.get_logger().info(self.progress())
         if time.monotonic() - self.t_published > self.timeout:
-            missing = [n for n, v in (("motor torques", self.u_M), ("bus wrench", self.u_b)) if v is None]
+            d = self.ports.step.data
+            missing = [n for n, key in (("motor torques", "u_M"), ("bus wrench", "u_b")) if key not in d]
             self.diag.report("command timeout", f"step {self.k}: no {' and no '.join(missing)} after "
                              f"{self.timeout:g} s; safe policy: motors at zero torque"
-                             + (", bus wrench kept" if self.u_b is not None else ", bus wrench zero"),
+                             + (", bus wrench kept" if "u_b" in d else ", bus wrench zero"),
                              level=2, stamp=stamp_of(self.k, self.dt))
-            self.u_M = np.zeros(len(self.model.motors))
-            if self.u_b is None:
-                self.u_b = np.zeros(6)
+            d["u_M"] = np.zeros(len(self.model.motors))
+            d.setdefault("u_b", np.zeros(6))
             self.update()
 
-    def _on_torques(self, msg):
-        k = int(msg.step)
-        if k != self.k or self.u_M is not None:
-            self.diag.report("stale command", f"motor torques for step {k} at step {self.k}: discarded")
-            return
-        if not finite(msg.torque, sizes=(len(self.model.motors),)):
-            self.diag.report("bad message", f"motor torques for step {k}: wrong size or non-finite, dropped")
-            return
-        self.u_M = np.array(msg.torque, dtype=float)
-        self._maybe_step()
+    def _read_torques(self, msg):
+        ok = finite(msg.torque, sizes=(len(self.model.motors),))
+        return int(msg.step), (np.array(msg.torque, dtype=float) if ok else None)
 
-    def _on_bus_wrench(self, msg):
-        k = step_of(msg.header.stamp, self.dt)
-        if k != self.k or self.u_b is not None:
-            self.diag.report("stale command", f"bus wrench for step {k} at step {self.k}: discarded")
-            return
-        w = [msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z,
-             msg.wrench.torque.x, msg.wrench.torque.y, msg.wrench.torque.z]
-        if not finite(w):
-            self.diag.report("bad message", f"bus wrench for step {k}: non-finite, dropped")
-            return
-        self.u_b = np.array(w)
-        self._maybe_step()
-
-    def _maybe_step(self):
-        if self.u_M is not None and self.u_b is not None:
-            self.update()
+    def _read_bus_wrench(self, msg):
+        f, mo = msg.wrench.force, msg.wrench.torque
+        w = np.array([f.x, f.y, f.z, mo.x, mo.y, mo.z])
+        return step_of(msg.header.stamp, self.dt), (w if finite(w) else None)
 
     def update(self):
+        """Step k once its motor torques and bus wrench are both in."""
+        d = self.ports.step.data
+        if "u_M" in d and "u_b" in d:
+            self._integrate(d["u_M"], d["u_b"])
+
+    def _integrate(self, u_M, u_b):
         """One cycle: integrate step k with its commands, then publish step k+1 (or finish)."""
         import sprbm_sim as ss
-        nm = len(self.u_M)
+        nm = len(u_M)
         self.step_wall[self.n_done] = time.monotonic() - self.t_published
-        self.applied[self.n_done, :nm], self.applied[self.n_done, nm:] = self.u_M, self.u_b
+        self.applied[self.n_done, :nm], self.applied[self.n_done, nm:] = u_M, u_b
         self.n_done += 1
         if self.k >= self.n_steps:          # the last state's commands are recorded, not applied
             self.finished = True
             self._write_stats()
             return
         try:
-            self.plant.step(self.dt, self.u_M, self.u_b, disturbance=self.sc.disturbance)
+            self.plant.step(self.dt, u_M, u_b, disturbance=self.sc.disturbance)
         except ss.SimulationError as exc:
             self.diag.report("plant failure", str(exc), level=2)
             self.get_logger().error(str(exc))
@@ -305,7 +292,7 @@ class SimulatorNode(Node):
         the ground truth and /clock, which no controller in the graph needs to start."""
         p = self.plant
         st = stamp_of(self.k, self.dt)
-        self.u_M = self.u_b = None
+        self.ports.step.start(self.k)
         self.t_published = time.monotonic()
         r = self.layout.read(p, self.readings)
         if wanted(self.pub_bus):

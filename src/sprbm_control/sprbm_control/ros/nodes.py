@@ -38,10 +38,9 @@ from sprbm_sim.spatial import quat_to_rot
 from sprbm_sim.subsystem import SubsystemError, SubsystemModel
 from sprbm_sim.topology import BUS, topology
 
-from sprbm_sim import cdr, topics as T
-from sprbm_sim.ros import (LATCHED_QOS, Diagnostics, Loan, ParameterError, Readiness, as_sequence, data_publisher,
-                            data_subscription, declare, finite, publisher, spin_node, stamp_of, step_of,
-                            subscription)
+from sprbm_sim.ros import cdr, topics as T
+from sprbm_sim.ros.common import (LATCHED_QOS, Diagnostics, Loan, ParameterError, Ports, as_sequence, declare,
+                                   finite, publisher, spin_node, stamp_of, step_of, subscription)
 
 def _graph(name):
     """The graph kind of a registered controller (ParameterError for an unknown one)."""
@@ -86,7 +85,7 @@ def _common(node, need_law=True, gains=False, failed_on_set=None):
 
 def _gains(path):
     """(values, controller named) of the gains file (sprbm_control.gains), ({}, None) for none."""
-    from .gains import GainsError, load_gains
+    from sprbm_control.gains import GainsError, load_gains
     if not path:
         return {}, None
     try:
@@ -97,7 +96,7 @@ def _gains(path):
 
 def _gain_kwargs(name, gains):
     """The constructor arguments that give controller `name` the node's gains file."""
-    from .gains import GainsError, controller_kwargs
+    from sprbm_control.gains import GainsError, controller_kwargs
     values, made_for = gains
     if made_for is not None and made_for != name:
         raise ParameterError(f"parameter 'gains_file': the file's gains are for {made_for!r}, this node runs {name!r}")
@@ -231,47 +230,30 @@ def bus_state_of(od, dt):
     return k, (np.array(bq), np.array(bv))
 
 
-# A node's inputs may run ahead of it by a few steps in lockstep, by up to one step per command
-# timeout while it is frozen; a message further ahead than this is dropped as bad (a hostile or
-# broken publisher would otherwise move the node to a step the graph never reaches). A node
-# that has seen no step yet (started, or started again) takes whichever comes.
-AHEAD = 1000
+# -- the inputs' readers: message -> (step, value), value None for a malformed one -------------
+
+def _read_in(msg):
+    ok = finite(msg.twist, msg.accel_nonlinear, sizes=(6, 6))
+    # a fixed-size field is an array of its own in every message (the setter and DDS build a
+    # new one; no reader writes into it): no copy
+    return int(msg.step), ((msg.twist, msg.accel_nonlinear) if ok else None)
 
 
-class _StepBuffer:
-    """Inputs of the current step, keyed by kind; older steps are stale, newer ones wait."""
-
-    def __init__(self):
-        self.k = -1
-        self.data = {}
-        self.future = {}
-
-    def too_far(self, k):
-        return self.k >= 0 and k > self.k + AHEAD
-
-    def put(self, k, kind, value):
-        """Returns 'stale', 'now' or 'later' (callers drop steps too far ahead first: _too_far)."""
-        if k < self.k:
-            return "stale"
-        if k > self.k:
-            self.future.setdefault(k, {})[kind] = value
-            return "later"
-        self.data[kind] = value
-        return "now"
-
-    def start(self, k):
-        self.k = k
-        self.data = self.future.pop(k, {})
-        self.future = {s: d for s, d in self.future.items() if s > k}
+def _read_fwd(msg):
+    ok = finite(msg.accel, msg.accel_per_uc, sizes=(6, 6))
+    return int(msg.step), ((msg.accel, msg.accel_per_uc) if ok else None)
 
 
-def _too_far(node, what, k):
-    """Whether step k is too far ahead of the node's step buffer (AHEAD); if so, it is reported
-    on the node's diagnostics as a bad message and the caller drops it."""
-    if not node.buf.too_far(k):
-        return False
-    node.diag.report("bad message", f"{what} for step {k} at step {node.buf.k}: too far ahead, dropped")
-    return True
+def _outbound_reader(children):
+    """The reader of the outbound passes from `children` (a pass from another joint is malformed)."""
+    def read(msg):
+        ok = msg.from_joint in children and finite(msg.i_1, msg.f_tx, msg.f_tx_per_uc, sizes=(36, 6, 6))
+        return int(msg.step), (HybridOutbound(msg.i_1.reshape(6, 6), msg.f_tx, msg.f_tx_per_uc) if ok else None)
+    return read
+
+
+def _outbound_kind(msg):
+    return "out" + msg.from_joint
 
 
 class JointControllerNode(Node):
@@ -305,15 +287,14 @@ class JointControllerNode(Node):
         self.desired = np.ascontiguousarray(plan.independent_table()[:, index, :])    # (n, 3): its own joint
         self.reader = SensorReader(self.sub)
         self.diag = Diagnostics(self)
-        self.buf = _StepBuffer()
+        self.ports = io = Ports(self, opens=("sens",))      # its own sensors start each step
+        self.k = -1                             # the step update() works on
         self.passes = 0                         # of this step's recursion passes (1-3), done
         self.stamp = None                       # this step's one Time, shared by its messages
         self.recursive = c["graph"] == "recursive"
-        pubs, subs = [], []
-        subs.append(data_subscription(self, SubsystemSensors, T.sensors(self.joint), self._on_sensors, raw=True))
-        self.pub_tau = data_publisher(self, JointTorque, T.JOINT_TORQUE)
+        io.input(SubsystemSensors, T.sensors(self.joint), self.reader.read, "sens", "sensors", raw=True)
+        self.pub_tau = io.output(JointTorque, T.JOINT_TORQUE)
         self.loan_tau = Loan(self.pub_tau, JointTorque, joint=self.joint)
-        pubs.append(self.pub_tau)
         if self.recursive:
             law = controller_class(self.law).law
             self.core = JointCore(self.sub, law, gains_row(law, index, **_gain_kwargs(self.law, c["gains"])), c["failed"])
@@ -322,20 +303,20 @@ class JointControllerNode(Node):
             self._p1_keys = frozenset(["sens", BUS if self.core.parent is None else "in"])
             self._p2_keys = frozenset(p2 + ["sens"])
             if self.core.parent is None:
-                subs.append(data_subscription(self, Odometry, T.BUS_STATE, self._on_bus, raw=True))
+                io.input(Odometry, T.BUS_STATE, self._read_bus, BUS, "bus navigation state", raw=True)
             else:
-                subs.append(data_subscription(self, InboundRecursion, T.inbound(self.joint), self._on_in))
-            subs.append(data_subscription(self, ForwardRecursion, T.forward(self.joint), self._on_fwd))
+                io.input(InboundRecursion, T.inbound(self.joint), _read_in, "in", "inbound")
+            io.input(ForwardRecursion, T.forward(self.joint), _read_fwd, "fwd", "forward")
             if self.core.children:
-                subs.append(data_subscription(self, OutboundRecursion, T.outbound(self.joint), self._on_out))
-            self.pub_in = {ch: data_publisher(self, InboundRecursion, T.inbound(ch)) for ch in self.core.children}
-            self.pub_fwd = {ch: data_publisher(self, ForwardRecursion, T.forward(ch)) for ch in self.core.children}
-            self.pub_out = data_publisher(self, OutboundRecursion, T.outbound(self.core.parent))
+                io.input(OutboundRecursion, T.outbound(self.joint), _outbound_reader(self.core.children),
+                         _outbound_kind, "outbound")
+            self.pub_in = {ch: io.output(InboundRecursion, T.inbound(ch)) for ch in self.core.children}
+            self.pub_fwd = {ch: io.output(ForwardRecursion, T.forward(ch)) for ch in self.core.children}
+            self.pub_out = io.output(OutboundRecursion, T.outbound(self.core.parent))
             self.loan_in = {ch: Loan(p, InboundRecursion, from_joint=self.joint, to_joint=ch) for ch, p in self.pub_in.items()}
             self.loan_fwd = {ch: Loan(p, ForwardRecursion, from_joint=self.joint, to_joint=ch)
                              for ch, p in self.pub_fwd.items()}
             self.loan_out = Loan(self.pub_out, OutboundRecursion, from_joint=self.joint, to_joint=self.core.parent or BUS)
-            pubs += list(self.pub_in.values()) + list(self.pub_fwd.values()) + [self.pub_out]
             if self.sub.cut_motor.any():        # only a subsystem with C motors on its cuts needs them
                 self.sub_failed = subscription(self, String, T.FAILED_MOTORS, self._on_failed, LATCHED_QOS)
         else:
@@ -343,62 +324,11 @@ class JointControllerNode(Node):
             # run from the nominal model along the desired motion (the DFT: its columns of M_ii, F*)
             self.part = controller_class(self.law).joint_part(c["nominal"], self.joint, _closed_plan(c["nominal"], c["sc"]),
                                                               **_gain_kwargs(self.law, c["gains"]))
-        self.ready = Readiness(self, pubs, subs)
+        self.ready = io.readiness()
 
-    # -- inputs -----------------------------------------------------------------------------
-    def _accept(self, k, kind, value):
-        if _too_far(self, kind, k):
-            return
-        r = self.buf.put(k, kind, value)
-        if r == "stale":
-            self.diag.report("stale message", f"{kind} for step {k} at step {self.buf.k}: dropped")
-        elif r == "now":
-            self.update()
-
-    def _on_sensors(self, msg):
-        k, reading = self.reader.read(msg)
-        if reading is None:
-            self.diag.report("bad message", f"sensors for step {k}: names, sizes or values do not fit "
-                             f"subsystem {self.joint}, dropped")
-            return
-        if k < self.buf.k or (k == self.buf.k and "sens" in self.buf.data):
-            self.diag.report("stale message", f"sensors for step {k} at step {self.buf.k}: dropped")
-            return
-        if _too_far(self, "sensors", k):
-            return
-        if k > self.buf.k:
-            self.buf.start(k)
-            self.passes, self.stamp = 0, stamp_of(k, self.dt)
-        self.buf.data["sens"] = reading
-        self.update()
-
-    def _on_bus(self, msg):
+    def _read_bus(self, msg):
         k, st = bus_state_of(msg, self.dt)
-        if st is None:
-            self.diag.report("bad message", f"bus navigation state for step {k}: non-finite or unreadable, dropped")
-            return
-        self._accept(k, BUS, st[1])
-
-    def _on_in(self, msg):
-        if not finite(msg.twist, msg.accel_nonlinear, sizes=(6, 6)):
-            self.diag.report("bad message", f"inbound for step {msg.step}: wrong size or non-finite, dropped")
-            return
-        # a fixed-size field is an array of its own in every message (the setter and DDS build a
-        # new one; no reader writes into it): no copy
-        self._accept(int(msg.step), "in", (msg.twist, msg.accel_nonlinear))
-
-    def _on_out(self, msg):
-        if msg.from_joint not in self.core.children or not finite(msg.i_1, msg.f_tx, msg.f_tx_per_uc, sizes=(36, 6, 6)):
-            self.diag.report("bad message", f"outbound for step {msg.step} from {msg.from_joint!r}: rejected")
-            return
-        self._accept(int(msg.step), f"out{msg.from_joint}",
-                     HybridOutbound(msg.i_1.reshape(6, 6), msg.f_tx, msg.f_tx_per_uc))
-
-    def _on_fwd(self, msg):
-        if not finite(msg.accel, msg.accel_per_uc, sizes=(6, 6)):
-            self.diag.report("bad message", f"forward for step {msg.step}: wrong size or non-finite, dropped")
-            return
-        self._accept(int(msg.step), "fwd", (msg.accel, msg.accel_per_uc))
+        return k, (None if st is None else st[1])
 
     def _on_failed(self, msg):
         failed = [f for f in msg.data.split(",") if f]
@@ -407,7 +337,9 @@ class JointControllerNode(Node):
 
     # -- one control step, as far as the inputs allow -----------------------------------------
     def update(self):
-        d, k = self.buf.data, self.buf.k
+        d, k = self.ports.step.data, self.ports.step.k
+        if k != self.k:                         # a new step (its sensors opened it)
+            self.k, self.passes, self.stamp = k, 0, stamp_of(k, self.dt)
         if self.passes == 3 or "sens" not in d:
             return
         st = self.stamp
@@ -419,7 +351,7 @@ class JointControllerNode(Node):
             return
         core = self.core
         if self.passes == 0:
-            if not d.keys() >= self._p1_keys:
+            if not self.ports.step.has(self._p1_keys):
                 return
             core.measure(q, v, des)
             V, V_t = BusRootCore.twist(d[BUS]) if core.parent is None else d["in"]
@@ -429,7 +361,7 @@ class JointControllerNode(Node):
                 self.pub_in[ch].publish(m)
             self.passes = 1
         if self.passes == 1:
-            if not d.keys() >= self._p2_keys:
+            if not self.ports.step.has(self._p2_keys):
                 return
             core.sense(ft)
             o = core.backward({ch: d["out" + ch] for ch in core.children})
@@ -483,66 +415,42 @@ class BusControllerNode(Node):
         u_b = self.bus.update(z, eye, z, z, self._bus_desired(0))
         self.root.accelerations(np.zeros(6), u_b, HybridOutbound(np.eye(6), np.zeros(6), np.zeros(6)))
         self.diag = Diagnostics(self)
-        self.buf = _StepBuffer()
+        self.ports = io = Ports(self, opens=(BUS,))          # the navigation state starts each step
+        self.k = -1
         self.u_b = self.stamp = None
-        subs = [data_subscription(self, Odometry, T.BUS_STATE, self._on_bus, raw=True)]
-        self.pub_wb = data_publisher(self, WrenchStamped, T.BUS_WRENCH)
+        io.input(Odometry, T.BUS_STATE, self._read_bus, BUS, "bus navigation state", raw=True)
+        self.pub_wb = io.output(WrenchStamped, T.BUS_WRENCH)
         self.loan_wb = Loan(self.pub_wb, WrenchStamped, frame_id=bus.bodies[0])
-        pubs = [self.pub_wb]
         if self.recursive:
             self.children = list(bus.children)
-            subs.append(data_subscription(self, OutboundRecursion, T.outbound(BUS), self._on_out))
-            self.pub_fwd = {ch: data_publisher(self, ForwardRecursion, T.forward(ch)) for ch in self.children}
+            self._outs = frozenset("out" + ch for ch in self.children)
+            io.input(OutboundRecursion, T.outbound(BUS), _outbound_reader(self.children), _outbound_kind, "outbound")
+            self.pub_fwd = {ch: io.output(ForwardRecursion, T.forward(ch)) for ch in self.children}
             self.loan_fwd = {ch: Loan(p, ForwardRecursion, from_joint=BUS, to_joint=ch) for ch, p in self.pub_fwd.items()}
-            pubs += list(self.pub_fwd.values())
-        self.ready = Readiness(self, pubs, subs)
+        self.ready = io.readiness()
         self.sent_fwd = -1
 
     def _bus_desired(self, k):
         k = min(k, len(self.bus_table[0]) - 1)
         return tuple(x[k] for x in self.bus_table)
 
-    def _on_bus(self, msg):
-        k, state = bus_state_of(msg, self.dt)
-        if state is None:
-            self.diag.report("bad message", f"bus navigation state for step {k}: non-finite, rejected")
-            return
-        if k <= self.buf.k:
-            self.diag.report("stale message", f"bus navigation state for step {k} at step {self.buf.k}: dropped")
-            return
-        if _too_far(self, "bus navigation state", k):
-            return
-        self.buf.start(k)
-        bq, bv = state
-        self.bus_v = bv
-        self.u_b = self.bus.update(bq[:3], quat_to_rot(bq[3:7]), bv[:3], bv[3:6], self._bus_desired(k))
-        w = self.loan_wb.take()
-        w.header.stamp = self.stamp = stamp_of(k, self.dt)
-        f, mo = w.wrench.force, w.wrench.torque
-        (f.x, f.y, f.z, mo.x, mo.y, mo.z) = self.u_b.tolist()
-        self.pub_wb.publish(w)
-        self.update()
-
-    def _on_out(self, msg):
-        if msg.from_joint not in self.children or not finite(msg.i_1, msg.f_tx, msg.f_tx_per_uc, sizes=(36, 6, 6)):
-            self.diag.report("bad message", f"outbound for step {msg.step} from {msg.from_joint!r}: rejected")
-            return
-        if _too_far(self, "outbound", int(msg.step)):
-            return
-        r = self.buf.put(int(msg.step), f"out{msg.from_joint}",
-                         HybridOutbound(msg.i_1.reshape(6, 6), msg.f_tx, msg.f_tx_per_uc))
-        if r == "stale":
-            self.diag.report("stale message", f"outbound for step {msg.step} at step {self.buf.k}: dropped")
-        elif r == "now":
-            self.update()
+    def _read_bus(self, msg):
+        return bus_state_of(msg, self.dt)
 
     def update(self):
-        k, d = self.buf.k, self.buf.data
-        if not self.recursive or self.sent_fwd == k or self.u_b is None:
+        k, d = self.ports.step.k, self.ports.step.data
+        if k != self.k:                         # the step's bus wrench as soon as its state is in
+            self.k = k
+            bq, bv = d[BUS]
+            self.u_b = self.bus.update(bq[:3], quat_to_rot(bq[3:7]), bv[:3], bv[3:6], self._bus_desired(k))
+            w = self.loan_wb.take()
+            w.header.stamp = self.stamp = stamp_of(k, self.dt)
+            f, mo = w.wrench.force, w.wrench.torque
+            (f.x, f.y, f.z, mo.x, mo.y, mo.z) = self.u_b.tolist()
+            self.pub_wb.publish(w)
+        if not self.recursive or self.sent_fwd == k or not self.ports.step.has(self._outs):
             return
-        if not all(f"out{ch}" in d for ch in self.children):
-            return
-        a0, a1 = self.root.root.accelerations(BusRootCore.twist(self.bus_v)[0], self.u_b,
+        a0, a1 = self.root.root.accelerations(BusRootCore.twist(d[BUS][1])[0], self.u_b,
                                               [d[f"out{ch}"] for ch in self.children])
         for ch in self.children:
             m = self.loan_fwd[ch].take()
@@ -572,14 +480,16 @@ class AllocatorNode(Node):
             self.table = allocation_table(nominal, _closed_plan(nominal, c["sc"]).q)
         self.al = self._allocation(self.failed)
         self.diag = Diagnostics(self)
-        self.buf = _StepBuffer()
+        self.ports = io = Ports(self)           # whichever input of a step comes first starts it
         self.sent = -1
-        subs = [data_subscription(self, JointTorque, T.JOINT_TORQUE, self._on_tau)]
+        io.input(JointTorque, T.JOINT_TORQUE, self._read_tau, _joint_of, "joint torque")
+        self._needs = frozenset(self.joints)
         if self.mode == "measured":
-            subs.append(data_subscription(self, MotorMap, T.MOTOR_MAP, self._on_map))
+            io.input(MotorMap, T.MOTOR_MAP, self._read_map, "map", "motor map")
+            self._needs |= {"map"}
         self._A = np.zeros((len(self.joints), len(self.motors)))
         self._warm_up()
-        self.pub = data_publisher(self, MotorTorques, T.MOTOR_TORQUES)
+        self.pub = io.output(MotorTorques, T.MOTOR_TORQUES)
         self.loan = Loan(self.pub, MotorTorques, names=list(self.motors))
         self.pub_failed = publisher(self, String, T.FAILED_MOTORS, LATCHED_QOS)
         self.pub_failed.publish(String(data=",".join(self.failed)))
@@ -587,7 +497,7 @@ class AllocatorNode(Node):
         from sprbm_control.graph import controller_nodes
         self.pub_graph = publisher(self, String, T.GRAPH, LATCHED_QOS)
         self.pub_graph.publish(String(data=",".join(n.name for n in controller_nodes(self.law, nominal))))
-        self.ready = Readiness(self, [self.pub], subs)
+        self.ready = io.readiness()
 
     def _allocation(self, failed):
         """The AllocationData of this controller's mode for the failed motors (ValueError when they
@@ -610,35 +520,19 @@ class AllocatorNode(Node):
         self.pub_failed.publish(String(data=",".join(failed)))
         self.get_logger().info(f"failed motors now: {failed or 'none'}")
 
-    def _put(self, k, kind, value):
-        if _too_far(self, kind, k):
-            return
-        if k > self.buf.k:
-            self.buf.start(k)
-        if self.buf.put(k, kind, value) == "stale":
-            self.diag.report("stale message", f"{kind} for step {k} at step {self.buf.k}: dropped")
-        else:
-            self.update()
-
-    def _on_map(self, msg):
+    def _read_map(self, msg):
         nj, nm = len(self.joints), len(self.motors)
-        if (msg.rows, msg.cols) != (nj, nm) or not finite(msg.matrix, sizes=(nj * nm,)):
-            self.diag.report("bad message", f"motor map for step {msg.step}: wrong size or non-finite, rejected")
-            return
-        self._put(int(msg.step), "map", np.array(msg.matrix).reshape(nj, nm))
+        ok = (msg.rows, msg.cols) == (nj, nm) and finite(msg.matrix, sizes=(nj * nm,))
+        return int(msg.step), (np.array(msg.matrix).reshape(nj, nm) if ok else None)
 
-    def _on_tau(self, msg):
-        if msg.joint not in self.joints or not finite([msg.torque, msg.torque_per_uc]):
-            self.diag.report("bad message", f"joint torque for step {msg.step} from {msg.joint!r}: rejected")
-            return
-        self._put(int(msg.step), msg.joint, (float(msg.torque), float(msg.torque_per_uc)))
+    def _read_tau(self, msg):
+        ok = msg.joint in self.joints and finite([msg.torque, msg.torque_per_uc])
+        return int(msg.step), ((float(msg.torque), float(msg.torque_per_uc)) if ok else None)
 
     def update(self):
         from sprbm_control.allocation import allocate_into
-        d, k = self.buf.data, self.buf.k
-        if self.sent == k or not all(j in d for j in self.joints):
-            return
-        if self.mode == "measured" and "map" not in d:
+        d, k = self.ports.step.data, self.ports.step.k
+        if self.sent == k or not self.ports.step.has(self._needs):
             return
         parts = np.array([d[j] for j in self.joints])
         u_M = np.zeros(len(self.motors))
@@ -649,6 +543,10 @@ class AllocatorNode(Node):
         m.header.stamp, m.step, m.torque, m.failed = stamp_of(k, self.dt), k, as_sequence(u_M), list(self.failed)
         self.pub.publish(m)
         self.sent = k
+
+
+def _joint_of(msg):
+    return msg.joint
 
 
 class CentralizedControllerNode(Node):
@@ -680,20 +578,21 @@ class CentralizedControllerNode(Node):
         self._inp, self._out = step_input(self.model), step_output(self.model)
         self._step(0, self.plan.q0, np.zeros(self.model.nv))     # JIT warm-up before the handshake
         self.diag = Diagnostics(self)
+        self.ports = io = Ports(self)           # the state or the bus wrench starts a step
         self.last = -1
-        self.pending_state = self.pending_u_b = None        # (k, q, v), (k, u_b) of a step not yet run
         self.get_logger().info(f"centralized {self.controller}: reads the whole state (/mechanism_state, "
                                "the ground truth)" + (" and this step's bus wrench" if self.needs_u_b else ""))
-        sub = data_subscription(self, MechanismState, T.MECHANISM, self._on_mech)
-        subs = [sub]
+        io.input(MechanismState, T.MECHANISM, self._read_state, "state", "mechanism state")
+        self._needs = frozenset(["state"])
         if self.needs_u_b:
-            subs.append(data_subscription(self, WrenchStamped, T.BUS_WRENCH, self._on_wrench))
-        self.pub = data_publisher(self, JointTorque, T.JOINT_TORQUE)
-        self.pub_map = data_publisher(self, MotorMap, T.MOTOR_MAP)
+            io.input(WrenchStamped, T.BUS_WRENCH, self._read_wrench, "u_b", "bus wrench")
+            self._needs |= {"u_b"}
+        self.pub = io.output(JointTorque, T.JOINT_TORQUE)
+        self.pub_map = io.output(MotorMap, T.MOTOR_MAP)
         # one loan per joint: each is refilled a step later, once its last message is delivered
         self.loans = [Loan(self.pub, JointTorque, joint=j) for j in self.joints]
         self.loan_map = Loan(self.pub_map, MotorMap, rows=len(self.joints), cols=len(self.model.motors))
-        self.ready = Readiness(self, [self.pub, self.pub_map], subs)
+        self.ready = io.readiness()
 
     def _step(self, k, q, v, u_b=None):
         """u_I of step k (the controller's own step, as offline) and, in self._A, the G_IM of
@@ -708,46 +607,23 @@ class CentralizedControllerNode(Node):
         G_IM_kernel(G, J_axis, *self.motor_map, self._A)
         return self._out.u_I
 
-    def _on_mech(self, msg):
-        k = int(msg.step)
-        if k <= self.last or not finite(msg.q, msg.v, sizes=(self.model.nq, self.model.nv)):
-            self.diag.report("bad message", f"mechanism state for step {k}: stale or malformed, dropped")
-            return
-        if self.needs_u_b:
-            if self.pending_state is not None and self.pending_state[0] >= k:
-                self.diag.report("bad message", f"mechanism state for step {k}: a second one, dropped")
-                return                              # the first state of a step counts, as without u_b
-            self.pending_state = (k, np.array(msg.q), np.array(msg.v))
-            self._try_step()
-            return
-        self.last = k
-        self._publish(k, self._step(k, np.array(msg.q), np.array(msg.v)))
+    def _read_state(self, msg):
+        ok = finite(msg.q, msg.v, sizes=(self.model.nq, self.model.nv))
+        return int(msg.step), ((np.array(msg.q), np.array(msg.v)) if ok else None)
 
-    def _on_wrench(self, msg):
-        k = step_of(msg.header.stamp, self.dt)
+    def _read_wrench(self, msg):
         f, mo = msg.wrench.force, msg.wrench.torque
         u_b = np.array([f.x, f.y, f.z, mo.x, mo.y, mo.z])
-        if k <= self.last or not finite(u_b):
-            self.diag.report("bad message", f"bus wrench for step {k}: stale or malformed, dropped")
-            return
-        self.pending_u_b = (k, u_b)
-        self._try_step()
+        return step_of(msg.header.stamp, self.dt), (u_b if finite(u_b) else None)
 
-    def _try_step(self):
-        """Step k once its state and its bus wrench are both in (an older half is dropped)."""
-        s, w = self.pending_state, self.pending_u_b
-        if s is None or w is None:
+    def update(self):
+        """Step k once its state (and, for a controller that reads it, its bus wrench) is in."""
+        k, d = self.ports.step.k, self.ports.step.data
+        if self.last == k or not self.ports.step.has(self._needs):
             return
-        if s[0] != w[0]:
-            if s[0] < w[0]:
-                self.pending_state = None
-            else:
-                self.pending_u_b = None
-            return
-        k = s[0]
-        self.pending_state = self.pending_u_b = None
         self.last = k
-        self._publish(k, self._step(k, s[1], s[2], w[1]))
+        q, v = d["state"]
+        self._publish(k, self._step(k, q, v, d.get("u_b")))
 
     def _publish(self, k, u):
         st = stamp_of(k, self.dt)

@@ -75,7 +75,7 @@ def inbound(to):
 
 
 def outbound(to):
-    from .topology import BUS
+    from ..topology import BUS
     return f"out/{BUS if to in (None, BUS) else 'j' + to}"     # OutboundRecursion (pass 2)
 
 
@@ -85,7 +85,7 @@ def forward(to):
 
 def all_topics(model):
     """(topic, type name) of every topic the graph of `model` uses, for the recorder."""
-    from .topology import BUS, topology
+    from ..topology import BUS, topology
     topo = topology(model)
     t = [(CLOCK, "rosgraph_msgs/msg/Clock"), (DIAGNOSTICS, "diagnostic_msgs/msg/DiagnosticArray"),
          (MECHANISM, "sprbm_interfaces/msg/MechanismState"), (BUS_STATE, "nav_msgs/msg/Odometry"),

@@ -3,14 +3,15 @@ no URDF: robot_state.py publishes the robot itself), published by the simulator 
 simulated time, so that a recorded bag opened in Foxglove's 3D panel shows the mechanism moving. Drawn from drawing.py, like the pictures."""
 from __future__ import annotations
 
-from . import drawing, topics as T
-from .topology import BUS
+from .. import drawing
+from . import topics as T
+from ..topology import BUS
 
 
 class MarkerPublisher:
     def __init__(self, node, model, rate_hz, dt):
         from visualization_msgs.msg import MarkerArray
-        from .ros import data_publisher, wanted
+        from .common import data_publisher, wanted
         self.wanted = wanted
         self.model = model
         self.every = max(1, int(round(1.0 / (rate_hz * dt)))) if rate_hz > 0 else 0

@@ -100,7 +100,7 @@ def data_publisher(node, msg_type, topic):
 
 def data_subscription(node, msg_type, topic, callback, raw=False):
     """A subscription to a data topic (DATA_QOS), or to the composed graph's hub. raw: a DDS
-    subscription hands the callback the serialized bytes (read with sprbm_sim.cdr), the hub
+    subscription hands the callback the serialized bytes (read with sprbm_sim.ros.cdr), the hub
     still the message object; the callback takes both."""
     hub = intra_process.current()
     if hub is None:
@@ -334,6 +334,99 @@ class Readiness:
             self.pub.publish(String(data=self.name))
             self.done = True
             self.timer.cancel()
+
+
+# A node's inputs may run ahead of it by a few steps in lockstep, by up to one step per command
+# timeout while it is frozen; a message further ahead than this is dropped as bad (a hostile or
+# broken publisher would otherwise move the node to a step the graph never reaches). A node
+# that has seen no step yet (started, or started again) takes whichever comes.
+AHEAD = 1000
+
+
+class StepInputs:
+    """The one step synchronisation of every node of the graph: the inputs of the node's current
+    step k, by kind (data). A message of an older step, or a second one of a kind within a step,
+    is stale: dropped and counted. One of a later step waits for that step (future) or, from an
+    input that `opens` steps (None: any input), starts it, with what already waits for it. One
+    more than `ahead` steps ahead is dropped as bad. The simulator, which sets the step itself
+    (start), takes its current step's commands only (ahead=0)."""
+
+    def __init__(self, diag, opens=None, ahead=AHEAD, stale="stale message"):
+        self.diag, self.opens, self.ahead, self.stale = diag, opens, ahead, stale
+        self.k = -1
+        self.data = {}
+        self.future = {}
+
+    def start(self, k):
+        self.k = k
+        self.data = self.future.pop(k, {})
+        self.future = {s: d for s, d in self.future.items() if s > k}
+
+    def receive(self, k, kind, value, what=None):
+        """Files one input of step k; True when the current step's inputs changed (the node's
+        update() runs)."""
+        what = what or kind
+        if k < self.k or (k == self.k and kind in self.data) or (self.ahead == 0 and k != self.k):
+            self.diag.report(self.stale, f"{what} for step {k} at step {self.k}: dropped")
+            return False
+        if k > self.k:
+            if self.k >= 0 and k > self.k + self.ahead:
+                self.diag.report("bad message", f"{what} for step {k} at step {self.k}: too far ahead, dropped")
+                return False
+            if self.opens is not None and kind not in self.opens:
+                waiting = self.future.setdefault(k, {})
+                if kind in waiting:
+                    self.diag.report(self.stale, f"{what} for step {k}: a second one, dropped")
+                else:
+                    waiting[kind] = value
+                return False
+            self.start(k)
+        self.data[kind] = value
+        return True
+
+    def has(self, kinds):
+        """Whether every one of `kinds` is in for the current step."""
+        return self.data.keys() >= kinds
+
+
+class Ports:
+    """What a node reads and writes, declared (Drake's input and output ports, ros2_control's
+    state and command interfaces): each input a data subscription whose reader turns a message
+    into (step, value), value None for a malformed one, filed under its kind (a name, or a
+    function of the message) in the node's one StepInputs; each output a data publisher. The
+    node's update() runs whenever an input of its current step arrives and does what its inputs
+    allow; readiness() waits for every declared port. The node needs its `diag` first."""
+
+    def __init__(self, node, opens=None, ahead=AHEAD, stale="stale message"):
+        self.node = node
+        self.step = StepInputs(node.diag, opens, ahead, stale)
+        self.inputs, self.outputs = [], []
+
+    def input(self, msg_type, topic, read, kind, what, raw=False):
+        node, step = self.node, self.step
+
+        def on_message(msg):
+            k, value = read(msg)
+            if value is None:
+                node.diag.report("bad message", f"{what} for step {k}: malformed or not for this node, dropped")
+            elif step.receive(k, kind if isinstance(kind, str) else kind(msg), value, what):
+                node.update()
+        sub = data_subscription(node, msg_type, topic, on_message, raw=raw)
+        self.inputs.append(sub)
+        return sub
+
+    def output(self, msg_type, topic):
+        pub = data_publisher(self.node, msg_type, topic)
+        self.outputs.append(pub)
+        return pub
+
+    def readiness(self, **kw):
+        return Readiness(self.node, self.outputs, self.inputs, **kw)
+
+    def describe(self):
+        """'reads a, b; writes c' by topic, as the node resolves them (for its start-up line)."""
+        return (f"reads {', '.join(s.topic_name for s in self.inputs)}; "
+                f"writes {', '.join(p.topic_name for p in self.outputs)}")
 
 
 def unknown_parameters(node):

@@ -66,7 +66,7 @@ class IntraProcess:
 
     def _attach(self, node):
         if self.timer is None:
-            from .ros import steady_timer
+            from .common import steady_timer
             self.timer = steady_timer(node, 0.0, self._drain)      # armed only while the queue is not empty
             self.timer.cancel()
 
@@ -116,7 +116,7 @@ class LocalPublisher:
     """A DDS publisher whose in-process subscribers are served by the hub; the DDS write happens
     only while an out-of-process reader is matched (its count polled every POLL_S by a timer of
     the node, since a get_subscription_count() per message costs more than the rest of
-    publish(), and a matched-event callback is what sprbm_sim.ros avoids)."""
+    publish(), and a matched-event callback is what sprbm_sim.ros.common avoids)."""
 
     POLL_S = 0.2
 
@@ -131,7 +131,7 @@ class LocalPublisher:
         self.pub, self.topic_name = pub, pub.topic_name
         self.poll()
         if node is not None:
-            from .ros import steady_timer
+            from .common import steady_timer
             steady_timer(node, self.POLL_S, self.poll)
         return self
 
@@ -148,7 +148,7 @@ class LocalPublisher:
     @property
     def busy(self):
         """Whether a subscriber has yet to get the last message (which must then not be changed:
-        sprbm_sim.intra_process.Loan). The callback that is running has got it."""
+        sprbm_sim.ros.intra_process.Loan). The callback that is running has got it."""
         return self.hub.delivered < self.last
 
     def get_subscription_count(self):

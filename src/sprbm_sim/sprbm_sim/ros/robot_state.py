@@ -12,7 +12,7 @@ import numpy as np
 
 from . import cdr
 from . import topics as T
-from . import urdf
+from .. import urdf
 
 
 def _set_transform(ts, t, quat):
@@ -30,7 +30,7 @@ class RobotStatePublisher:
         from std_msgs.msg import String
         from tf2_msgs.msg import TFMessage
         from rcl_interfaces.msg import ParameterDescriptor
-        from .ros import LATCHED_QOS, data_publisher, publisher, wanted
+        from .common import LATCHED_QOS, data_publisher, publisher, wanted
         self.prefix, self.wanted = frame_prefix, wanted
         self.description = urdf.to_urdf(model)
         node.declare_parameter("robot_description", self.description, ParameterDescriptor(

@@ -27,14 +27,15 @@ def _node_classes():
 
 def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, timeout=2.0, marker_rate=0.0,
                 intra_process=True, model_file="", gains_file="", simulator=True, controllers=True, use_sim_time=False,
-                frame_prefix=""):
+                frame_prefix="", autostart=True):
     """The graph's nodes, built for one executor. intra_process: the data topics go from node to
     node inside the process (sprbm_sim/ros/intra_process.py), DDS only to out-of-process readers;
     False sends everything through DDS, as the multi-process graph does. gains_file: the
     controllers' gains (sprbm_control.gains). simulator=False: (None, the other nodes);
     controllers=False: without the joint or centralized controllers (compile_once's halves).
     use_sim_time: every node's clock follows /clock (ROS 2's parameter of that name). frame_prefix:
-    the simulator's (its TF frames').
+    the simulator's (its TF frames'). autostart=False: the managed nodes wait unconfigured for a
+    lifecycle manager (sprbm_sim.ros.common.ManagedNode).
     The nodes take their namespace and remappings from rclpy's context (rclpy.init's --ros-args)."""
     import sprbm_sim as ss
     from sprbm_control.graph import controller_nodes
@@ -45,6 +46,8 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
         common = dict(duration=float(duration), dt=float(dt), record=bool(bag), model_file=str(model_file or ""))
         if use_sim_time:
             common["use_sim_time"] = True
+        if not autostart:
+            common["autostart"] = False
         # the graph's shared parameters to every controller node (sprbm_sim.ros.topics.SHARED_PARAMETERS)
         shared = dict(common, law=controller, failed_motors=list(failed) or [""], gains_file=str(gains_file or ""))
         nodes = []

@@ -16,7 +16,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from sprbm_sim.ros import intra_process, topics as T
-from sprbm_sim.ros.common import (LATCHED_QOS, RECORD_QOS, Diagnostics, ParameterError, Readiness, declare, spin_node, steady_timer,
+from sprbm_sim.ros.common import (LATCHED_QOS, RECORD_QOS, Diagnostics, ParameterError, QuietEvents, Readiness, declare, spin_node, steady_timer,
                            subscription)
 
 
@@ -73,7 +73,7 @@ def typestore():
     return ts
 
 
-class RecorderNode(Node):
+class RecorderNode(QuietEvents, Node):
     def __init__(self, name="recorder", **overrides):
         super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
         from rosbags.rosbag2 import StoragePlugin, Writer

@@ -21,8 +21,6 @@ import math
 import sys
 
 import numpy as np
-from rclpy.node import Node
-from rclpy.parameter import Parameter
 from geometry_msgs.msg import WrenchStamped
 from nav_msgs.msg import Odometry
 from std_msgs.msg import String
@@ -39,7 +37,7 @@ from sprbm_sim.subsystem import SubsystemError, SubsystemModel
 from sprbm_sim.topology import BUS, topology
 
 from sprbm_sim.ros import cdr, topics as T
-from sprbm_sim.ros.common import (LATCHED_QOS, Diagnostics, Loan, ParameterError, Ports, as_sequence, declare,
+from sprbm_sim.ros.common import (LATCHED_QOS, Diagnostics, Loan, ManagedNode, ParameterError, Ports, as_sequence, declare,
                                    finite, publisher, spin_node, stamp_of, step_of, subscription)
 
 def _graph(name):
@@ -256,16 +254,18 @@ def _outbound_kind(msg):
     return "out" + msg.from_joint
 
 
-class JointControllerNode(Node):
+class JointControllerNode(ManagedNode):
     """One independent joint's controller. It holds its own subsystem's parameters (announced on
     /subsystem_parameters; its core is built from that message alone) and its own joint's
     desired motion, and reads its own sensors and its neighbours' messages, nothing else."""
 
     def __init__(self, name=None, **overrides):
-        from sprbm_control.graph import JOINT_NODE, joint_of_node
+        from sprbm_control.graph import JOINT_NODE
         joint = str(overrides.get("joint", "")) if overrides else ""
-        super().__init__(name or (JOINT_NODE + joint if joint else "joint_controller"),
-                         parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        super().__init__(name or (JOINT_NODE + joint if joint else "joint_controller"), overrides)
+
+    def configure(self):
+        from sprbm_control.graph import joint_of_node
         self.joint = declare(self, "joint", "", None, as_str=True,
                              description="the independent joint this process controls (the model's name, e.g. 11; "
                              "empty: from the node's name, joint_controller_<joint>)") or joint_of_node(self.get_name())
@@ -324,7 +324,6 @@ class JointControllerNode(Node):
             # run from the nominal model along the desired motion (the DFT: its columns of M_ii, F*)
             self.part = controller_class(self.law).joint_part(c["nominal"], self.joint, _closed_plan(c["nominal"], c["sc"]),
                                                               **_gain_kwargs(self.law, c["gains"]))
-        self.ready = io.readiness()
 
     def _read_bus(self, msg):
         k, st = bus_state_of(msg, self.dt)
@@ -394,13 +393,15 @@ def publish_torque(loan, stamp, k, torque, torque_per_uc):
     loan.pub.publish(m)
 
 
-class BusControllerNode(Node):
+class BusControllerNode(ManagedNode):
     """Eqs. (44)-(45) on the bus's navigation state; for rft / rpd also the root of the
     recursion (pass 2 -> pass 3): the bus's articulated equation with this step's u_b. It holds
     the bus's own parameters only (nominal mass and inertia)."""
 
     def __init__(self, name="bus_controller", **overrides):
-        super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        super().__init__(name, overrides)
+
+    def configure(self):
         from sprbm_control.bus import BusController
         c = _common(self)
         self.dt, self.law = c["dt"], c["law"]
@@ -427,7 +428,6 @@ class BusControllerNode(Node):
             io.input(OutboundRecursion, T.outbound(BUS), _outbound_reader(self.children), _outbound_kind, "outbound")
             self.pub_fwd = {ch: io.output(ForwardRecursion, T.forward(ch)) for ch in self.children}
             self.loan_fwd = {ch: Loan(p, ForwardRecursion, from_joint=BUS, to_joint=ch) for ch, p in self.pub_fwd.items()}
-        self.ready = io.readiness()
         self.sent_fwd = -1
 
     def _bus_desired(self, k):
@@ -459,13 +459,15 @@ class BusControllerNode(Node):
         self.sent_fwd = k
 
 
-class AllocatorNode(Node):
+class AllocatorNode(ManagedNode):
     """u_I (or the recursion's torque parts) to the motors u_M, by the controller's declared
     allocation (allocation.allocate_into, as the offline loop). It reads the joints' torques
     only (and, for a centralized controller, its node's G_IM of the step)."""
 
     def __init__(self, name="allocator", **overrides):
-        super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        super().__init__(name, overrides)
+
+    def configure(self):
         from sprbm_control.allocation import allocation_table
         c = _common(self, failed_on_set=self._set_failed)
         nominal = c["nominal"]
@@ -497,7 +499,6 @@ class AllocatorNode(Node):
         from sprbm_control.graph import controller_nodes
         self.pub_graph = publisher(self, String, T.GRAPH, LATCHED_QOS)
         self.pub_graph.publish(String(data=",".join(n.name for n in controller_nodes(self.law, nominal))))
-        self.ready = io.readiness()
 
     def _allocation(self, failed):
         """The AllocationData of this controller's mode for the failed motors (ValueError when they
@@ -549,7 +550,7 @@ def _joint_of(msg):
     return msg.joint
 
 
-class CentralizedControllerNode(Node):
+class CentralizedControllerNode(ManagedNode):
     """A centralized controller (parameter law, default cft: Eqs. (46)-(47)) in one node, in
     place of the five joint controllers. Centralized: it reads the whole state (the ground truth
     /mechanism_state) and holds the whole nominal model, and sends the allocator the step's
@@ -558,7 +559,9 @@ class CentralizedControllerNode(Node):
     step have arrived."""
 
     def __init__(self, name="centralized_controller", **overrides):
-        super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        super().__init__(name, overrides)
+
+    def configure(self):
         from sprbm_sim.data import motor_map
         c = _common(self, need_law=False, gains=True)
         self.controller = declare(self, "law", "cft", lambda x: x in controller_names(),
@@ -592,7 +595,6 @@ class CentralizedControllerNode(Node):
         # one loan per joint: each is refilled a step later, once its last message is delivered
         self.loans = [Loan(self.pub, JointTorque, joint=j) for j in self.joints]
         self.loan_map = Loan(self.pub_map, MotorMap, rows=len(self.joints), cols=len(self.model.motors))
-        self.ready = io.readiness()
 
     def _step(self, k, q, v, u_b=None):
         """u_I of step k (the controller's own step, as offline) and, in self._A, the G_IM of

@@ -19,6 +19,7 @@ if os.environ.get("ROS_AUTOMATIC_DISCOVERY_RANGE") != "LOCALHOST":
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 
 import rclpy  # noqa: E402
+from rclpy.lifecycle import LifecycleNode  # noqa: E402
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 
 from builtin_interfaces.msg import Time  # noqa: E402
@@ -47,24 +48,15 @@ LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=History
                          durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-# No QoS-status event callback is registered on any publisher or subscription of the graph (rclpy's
-# default incompatible-QoS handlers included): with the EventsExecutor such a callback is the path
-# of an AB-BA deadlock between the executor's take_event and a Fast DDS receive thread
-# (ros2/rmw_fastrtps#890, fixed upstream in 2026 after the pinned 8.4.3 wheel), which hung a
-# process at its teardown with the GIL held. What the callbacks told is read from the graph instead
-# (Readiness: the publishers' offered QoS; intra_process: a polled subscription count).
+# No QoS-status event callback is registered on any publisher or subscription of the graph: the
+# nodes' classes see to it (QuietEvents, below), for rclpy's own entities too.
 
 def publisher(node, msg_type, topic, qos):
-    """node.create_publisher with no QoS event callback (above)."""
-    from rclpy.event_handler import PublisherEventCallbacks
-    return node.create_publisher(msg_type, topic, qos, event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+    return node.create_publisher(msg_type, topic, qos)
 
 
 def subscription(node, msg_type, topic, callback, qos, raw=False):
-    """node.create_subscription with no QoS event callback (above)."""
-    from rclpy.event_handler import SubscriptionEventCallbacks
-    return node.create_subscription(msg_type, topic, callback, qos, raw=raw,
-                                    event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
+    return node.create_subscription(msg_type, topic, callback, qos, raw=raw)
 
 
 def compatible(offered, requested):
@@ -148,7 +140,8 @@ def declare(node, name, default, check=None, what="", as_str=False, *, descripti
         check = (lambda x: lo <= x <= hi and (inner is None or inner(x)))
         what = f"from {lo:g} to {hi:g}" + (f", {what}" if what else "")
     try:
-        p = node.declare_parameter(name, default, desc)
+        # declared by an earlier configure (a managed node cleaned up and configured again): its value now
+        p = node.get_parameter(name) if node.has_parameter(name) else node.declare_parameter(name, default, desc)
         val = _typed(name, p.value, default, as_str)
     except InvalidParameterTypeException as exc:
         raise ParameterError(f"parameter {name!r}: wrong type ({str(exc).split(':')[0]})") from None
@@ -272,7 +265,8 @@ class Diagnostics:
 
     def beat(self):
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-        st = DiagnosticStatus(level=DiagnosticStatus.OK, name=self.name, message="running", hardware_id=self.name,
+        state = "running" if getattr(self.node, "active", True) else "inactive"     # a managed node's state
+        st = DiagnosticStatus(level=DiagnosticStatus.OK, name=self.name, message=state, hardware_id=self.name,
                               values=[KeyValue(key=k, value=str(v)) for k, v in sorted(self.counts.items())])
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.node.get_clock().now().to_msg()
@@ -334,6 +328,11 @@ class Readiness:
             self.pub.publish(String(data=self.name))
             self.done = True
             self.timer.cancel()
+
+    def close(self):
+        """The handshake stopped (a managed node deactivated)."""
+        self.node.destroy_timer(self.timer)
+        self.node.destroy_publisher(self.pub)
 
 
 # A node's inputs may run ahead of it by a few steps in lockstep, by up to one step per command
@@ -406,6 +405,8 @@ class Ports:
         node, step = self.node, self.step
 
         def on_message(msg):
+            if not (node.active or node.takes_inputs_inactive):
+                return                          # a managed node, inactive: its inputs are not let through
             k, value = read(msg)
             if value is None:
                 node.diag.report("bad message", f"{what} for step {k}: malformed or not for this node, dropped")
@@ -427,6 +428,142 @@ class Ports:
         """'reads a, b; writes c' by topic, as the node resolves them (for its start-up line)."""
         return (f"reads {', '.join(s.topic_name for s in self.inputs)}; "
                 f"writes {', '.join(p.topic_name for p in self.outputs)}")
+
+
+class QuietEvents:
+    """A node mixin: its publishers and subscriptions register no QoS-status event callback.
+    rclpy registers two by default on each (incompatible QoS, incompatible type: a log line),
+    and under the EventsExecutor every registered event is a path into a lock-order deadlock of
+    the pinned rmw_fastrtps (8.4.3): its set_on_new_event_callback and take_event hold the event
+    mutex while they call into the DataReader/DataWriter, whose receive thread holds the reader's
+    mutex while it waits for the event mutex (fixed upstream in ros2/rmw_fastrtps#890, not in
+    this wheel; docs/faults.md, "A teardown that hangs"). An incompatible QoS shows instead as a
+    readiness that never comes (the simulator says which node it waits for) and, for the
+    recorder, as its log line from the graph's offered QoS (Readiness.on_incompatible)."""
+
+    def create_publisher(self, *args, event_callbacks=None, **kw):
+        from rclpy.event_handler import PublisherEventCallbacks
+        return super().create_publisher(
+            *args, event_callbacks=event_callbacks or PublisherEventCallbacks(use_default_callbacks=False), **kw)
+
+    def create_subscription(self, *args, event_callbacks=None, **kw):
+        from rclpy.event_handler import SubscriptionEventCallbacks
+        return super().create_subscription(
+            *args, event_callbacks=event_callbacks or SubscriptionEventCallbacks(use_default_callbacks=False), **kw)
+
+
+class ManagedNode(QuietEvents, LifecycleNode):
+    """A node of the graph as a managed (lifecycle) node, as ros2_control's controllers are.
+    Unconfigured once constructed (its `autostart` parameter declared); configure builds it (the
+    subclass's configure(): its parameters, its part of the model, its core and tables, the
+    kernels' warm-up, its ports); activate lets its inputs through and starts its readiness
+    handshake (it says ready on /ready once active and matched: the simulator's start waits for
+    that); deactivate drops its inputs again and stops its handshake (a deactivated controller's
+    commands stop: after command_timeout the simulator applies the safe policy; a deactivated
+    simulator pauses between steps); cleanup destroys what configure made, back to
+    unconfigured. autostart (default): the node configures and activates itself at start, as
+    under a lifecycle manager with autostart, so that `ros2 run` and start_graph.sh need none;
+    autostart:=false: it waits unconfigured for a manager (`ros2 lifecycle set /NODE configure`).
+    A configure that fails (a bad parameter) leaves the node unconfigured with its reason logged,
+    or, with autostart, ends the constructor with that error (spin_node: exit status 2)."""
+
+    takes_inputs_inactive = False       # the simulator keeps its step's commands while paused
+
+    def __init__(self, name, overrides):
+        from rclpy.parameter import Parameter
+        super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        self.active = False
+        self.configured = False
+        self.configure_error = None
+        self.ports = self.ready = None
+        self._made = set()
+        self.autostart = declare(self, "autostart", True, description="configure and activate at start (no "
+                                 "lifecycle manager); false: wait unconfigured for ros2 lifecycle set")
+        if self.autostart:
+            from rclpy.lifecycle import TransitionCallbackReturn
+            if self.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                raise self.configure_error
+            self.trigger_activate()
+
+    # what a subclass provides
+    def configure(self):
+        raise NotImplementedError
+
+    def on_activated(self):
+        """Called once active (the simulator: resumes)."""
+
+    # the transitions
+    def _entities(self):
+        return (set(self.publishers) | set(self.subscriptions) | set(self.timers) | set(self.clients)
+                | set(self.services))
+
+    def _destroy(self, entities):
+        import rclpy.client
+        import rclpy.publisher
+        import rclpy.service
+        import rclpy.subscription
+        import rclpy.timer
+        for e in entities:
+            for kind, destroy in ((rclpy.publisher.Publisher, self.destroy_publisher),
+                                  (rclpy.subscription.Subscription, self.destroy_subscription),
+                                  (rclpy.timer.Timer, self.destroy_timer), (rclpy.client.Client, self.destroy_client),
+                                  (rclpy.service.Service, self.destroy_service)):
+                if isinstance(e, kind):
+                    destroy(e)
+                    break
+
+    def on_configure(self, state):
+        from rclpy.lifecycle import TransitionCallbackReturn
+        before = self._entities()
+        self.hub = intra_process.current()
+        try:
+            self.configure()
+            unknown = unknown_parameters(self)
+            if unknown:
+                raise ParameterError(f"unknown parameter {unknown[0]!r} for node {self.get_name()} (it takes "
+                                     f"{', '.join(sorted(self._parameters))})")
+        except Exception as exc:                # noqa: BLE001 - said, and the node stays unconfigured
+            self.configure_error = exc
+            self._destroy(self._entities() - before)
+            if not self.autostart:
+                self.get_logger().error(f"configure failed: {exc}")
+            return TransitionCallbackReturn.FAILURE
+        self._made = self._entities() - before
+        self.configured, self.configure_error = True, None
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state):
+        from rclpy.lifecycle import TransitionCallbackReturn
+        self.active = True
+        if self.ports is not None and getattr(self, "handshake", True):
+            self.ready = self.ports.readiness()
+        if not self.autostart:
+            self.get_logger().info(f"active: {self.ports.describe()}" if self.ports else "active")
+        self.on_activated()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_deactivate(self, state):
+        from rclpy.lifecycle import TransitionCallbackReturn
+        self.active = False
+        if self.ready is not None:
+            self.ready.close()
+            self.ready = None
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_cleanup(self, state):
+        from rclpy.lifecycle import TransitionCallbackReturn
+        if self.hub is not None:
+            self.get_logger().error("cleanup: a node of a composed graph keeps its in-process subscriptions; "
+                                    "stop the process instead")
+            return TransitionCallbackReturn.FAILURE
+        self._destroy(self._made)
+        self._made, self.ports, self.configured = set(), None, False
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state):
+        from rclpy.lifecycle import TransitionCallbackReturn
+        self.active = False
+        return TransitionCallbackReturn.SUCCESS
 
 
 def unknown_parameters(node):
@@ -491,6 +628,8 @@ def spin_node(node_factory, args=None):
             made = node_factory()
             nodes = list(made) if isinstance(made, (list, tuple)) else [made]
             for node in nodes:
+                if isinstance(node, ManagedNode):
+                    continue                    # checked at its configure
                 unknown = unknown_parameters(node)
                 if unknown:
                     raise ParameterError(f"unknown parameter {unknown[0]!r} for node {node.get_name()} (it takes "

@@ -18,11 +18,9 @@ from array import array
 
 import numpy as np
 
-from .common import (LATCHED_QOS, Diagnostics, Loan, Ports, as_sequence, declare, finite,  # noqa: I001
+from .common import (LATCHED_QOS, Diagnostics, Loan, ManagedNode, Ports, as_sequence, declare, finite,  # noqa: I001
                      spin_node, stamp_of, steady_timer, step_of, subscription, wanted)
 
-from rclpy.node import Node  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
 from . import topics as T  # noqa: E402
@@ -30,11 +28,22 @@ from .robot_state import RobotStatePublisher  # noqa: E402
 
 # -- the simulator ---------------------------------------------------------------------------
 
-class SimulatorNode(Node):
-    """Owns the plant; lockstep with the controllers (module docstring)."""
+class SimulatorNode(ManagedNode):
+    """Owns the plant; lockstep with the controllers (module docstring). A managed node: inactive,
+    it pauses between steps (its step's commands are kept), and goes on when activated again."""
+
+    handshake = False                   # it waits for the others' handshakes, and says none itself
+    takes_inputs_inactive = True
 
     def __init__(self, name="simulator", **overrides):
-        super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+        from rclpy.task import Future
+        self.done = Future()            # completed when the run ends (executors wait on it)
+        self._finished = False
+        self.exit_code = 0
+        self.started = False
+        super().__init__(name, overrides)
+
+    def configure(self):
         import sprbm_sim as ss
         from sprbm_sim.scenario import Scenario
         from geometry_msgs.msg import WrenchStamped
@@ -105,10 +114,6 @@ class SimulatorNode(Node):
         self.ready_nodes = set()
         self.t_last_ready = 0.0
         self.started = False
-        from rclpy.task import Future
-        self.done = Future()            # completed when the run ends (executors wait on it)
-        self._finished = False
-        self.exit_code = 0
         self.t_published = None
         self.robot = RobotStatePublisher(self, self.model, declare(self, "frame_prefix", "", None, description=
                                          "a prefix of every TF frame (two robots in one TF tree), as robot_state_publisher's"))
@@ -169,7 +174,14 @@ class SimulatorNode(Node):
             self.get_logger().info(f"waiting for {', '.join(missing)}" if missing else
                                    "all nodes ready; waiting for their subscriptions to match")
 
+    def on_activated(self):
+        if self.started and not self.finished:  # resumed: the step's command timeout starts again
+            self.t_published = time.monotonic()
+            self.update()
+
     def _tick(self):
+        if not self.active:
+            return
         if not self.started:
             # the graph's nodes known and ready, and every reader the graph shows on an input topic
             # matched by our writer too (a reader can discover the writer before the writer matches
@@ -216,7 +228,7 @@ class SimulatorNode(Node):
     def update(self):
         """Step k once its motor torques and bus wrench are both in."""
         d = self.ports.step.data
-        if "u_M" in d and "u_b" in d:
+        if self.active and "u_M" in d and "u_b" in d:
             self._integrate(d["u_M"], d["u_b"])
 
     def _integrate(self, u_M, u_b):

@@ -8,7 +8,6 @@
   <license>Apache-2.0</license>
   <exec_depend>geometry_msgs</exec_depend>
   <exec_depend>nav_msgs</exec_depend>
-  <exec_depend>rclpy</exec_depend>
   <exec_depend>sprbm_interfaces</exec_depend>
   <exec_depend>sprbm_sim</exec_depend>
   <exec_depend>std_msgs</exec_depend>

@@ -6,7 +6,7 @@
 #                  [--failed-motors LIST] [--timeout S] [--composed [--dds]] [--log-dir DIR] [--stats-file F]
 #                  [--model FILE] [--gains FILE] [--respawn] [--netns] [--namespace NS]
 #                  [--placement split|paired] [--group NODE,NODE...]... [--recorder-nice N]
-#                  [--params-file FILE] [--ros-args ARGS...]
+#                  [--realtime] [--history FILE] [--params-file FILE] [--ros-args ARGS...]
 # NAME: a registered controller (python -m sprbm_control.registry lists them; default rft); its
 # graph kind says which nodes run. --gains: the controllers' gains (a gains file, e.g. from
 # sprbm-experiment tune). --composed: every node in one process and executor, data
@@ -26,6 +26,12 @@
 # paired lists them; docs/performance.md, "Placement"). --group A,B (repeatable): these nodes in
 # one process (sprbm-graph-composed --group), over DDS like the others. --recorder-nice N: the
 # recorder's nice value (default 10: control before logging; 0 = as the others).
+# --realtime: free-running, as it would fly: the simulator integrates on the wall clock and every
+# controller runs on its own timer at the control period on the newest messages (default
+# lockstep: every step waits for its commands); --timeout is then the age (wall s) past which a
+# command gives way to the safe policy (default 0.1 s; docs/node-graph.md, "Free-running").
+# --history FILE: the simulator writes the run's history there at the end (.npz: per step q,
+# the commands applied, their age).
 # --params-file FILE: a parameter file read after the package's config/sprbm.yaml (its values win;
 # a node's own keys go there). Every node gets the package's file, FILE, then this script's
 # options (the simulator's in a file of their own, written to the log folder, since a file's
@@ -35,7 +41,7 @@
 # started as by hand (docs/node-graph.md, "By hand, and the parameters").
 set -uo pipefail
 
-controller=rft duration=20 dt=0.001 bag="" failed="" timeout=2.0 composed=0 dds=0 logdir="" stats="" model="" gains="" respawn=0 netns=0
+controller=rft duration=20 dt=0.001 bag="" failed="" timeout="" realtime=0 history="" composed=0 dds=0 logdir="" stats="" model="" gains="" respawn=0 netns=0
 namespace="" extra=() params="" groups=() place=split recorder_nice=10
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -46,6 +52,8 @@ while [ $# -gt 0 ]; do
     --failed-motors) failed="$2"; shift 2 ;;
     --timeout) timeout="$2"; shift 2 ;;
     --composed) composed=1; shift ;;
+    --realtime) realtime=1; shift ;;
+    --history) history="$2"; shift 2 ;;
     --dds) dds=1; shift ;;
     --log-dir) logdir="$2"; shift 2 ;;
     --stats-file) stats="$2"; shift 2 ;;
@@ -63,6 +71,7 @@ while [ $# -gt 0 ]; do
     *) echo "start_graph.sh: error: unknown option $1" >&2; exit 2 ;;
   esac
 done
+[ -z "$timeout" ] && { [ $realtime = 1 ] && timeout=0.1 || timeout=2.0; }
 [ $netns = 1 ] && [ $composed = 1 ] && { echo "start_graph.sh: error: --netns spreads the processes of the multi-process graph; not with --composed" >&2; exit 2; }
 [ $dds = 1 ] && [ $composed = 0 ] && { echo "start_graph.sh: error: --dds goes with --composed (between processes DDS is the only way)" >&2; exit 2; }
 [[ "$recorder_nice" =~ ^[0-9]+$ ]] && [ "$recorder_nice" -le 19 ] || { echo "start_graph.sh: error: --recorder-nice must be 0 to 19" >&2; exit 2; }
@@ -229,15 +238,18 @@ shared=(-p "duration:=$duration" -p "dt:=$dt" -p "law:=$controller")
 [ -n "$bag" ] && shared+=(-p "record:=true")     # the data publishers keep a history for the recorder
 [ -n "$gains" ] && shared+=(-p "gains_file:=$gains")
 [ -n "$failed" ] && shared+=(-p "failed_motors:=[$(echo "$failed" | sed 's/\([^,]*\)/"\1"/g')]")
+[ $realtime = 1 ] && shared+=(-p "realtime:=true")
 
 if [ $composed = 1 ]; then
   args=(--controller "$controller" --duration "$duration" --dt "$dt" --timeout "$timeout")
   [ -n "$bag" ] && args+=(--bag "$bag")
   [ -n "$failed" ] && args+=(--failed-motors "$failed")
   [ -n "$stats" ] && args+=(--stats-file "$stats")
+  [ -n "$history" ] && args+=(--history "$history")
   [ -n "$model" ] && args+=(--model "$model")
   [ -n "$gains" ] && args+=(--gains "$gains")
   [ $dds = 1 ] && args+=(--dds)
+  [ $realtime = 1 ] && args+=(--realtime)
   [ -n "$namespace" ] && args+=(--frame-prefix "$namespace/")
   start composed "$(node sprbm-graph-composed)" "${args[@]}" --ros-args "${pre[@]}" "${extra[@]}"
   sim_pid=${pids[0]}
@@ -259,6 +271,7 @@ else
   printf '/**/simulator:\n  ros__parameters:\n    command_timeout: %s\n    frame_prefix: "%s"\n' \
     "$timeout" "${namespace:+$namespace/}" > "$simfile"
   [ -n "$stats" ] && printf '    stats_file: "%s"\n' "$stats" >> "$simfile"
+  [ -n "$history" ] && printf '    history_file: "%s"\n' "$history" >> "$simfile"
   # the groups, each one process named by its nodes (the simulator's last, as the simulator
   # alone is started last)
   start_group() {

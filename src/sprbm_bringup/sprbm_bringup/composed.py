@@ -27,7 +27,7 @@ def _node_classes():
 
 def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, timeout=2.0, marker_rate=0.0,
                 intra_process=True, model_file="", gains_file="", simulator=True, controllers=True, use_sim_time=False,
-                frame_prefix="", autostart=True):
+                frame_prefix="", autostart=True, realtime=False):
     """The graph's nodes, built for one executor. intra_process: the data topics go from node to
     node inside the process (sprbm_sim/ros/intra_process.py), DDS only to out-of-process readers;
     False sends everything through DDS, as the multi-process graph does. gains_file: the
@@ -35,7 +35,8 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
     controllers=False: without the joint or centralized controllers (compile_once's halves).
     use_sim_time: every node's clock follows /clock (ROS 2's parameter of that name). frame_prefix:
     the simulator's (its TF frames'). autostart=False: the managed nodes wait unconfigured for a
-    lifecycle manager (sprbm_sim.ros.common.ManagedNode).
+    lifecycle manager (sprbm_sim.ros.common.ManagedNode). realtime: free-running on the wall
+    clock (docs/node-graph.md, "Free-running").
     The nodes take their namespace and remappings from rclpy's context (rclpy.init's --ros-args)."""
     import sprbm_sim as ss
     from sprbm_control.graph import controller_nodes
@@ -48,6 +49,8 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
             common["use_sim_time"] = True
         if not autostart:
             common["autostart"] = False
+        if realtime:
+            common["realtime"] = True
         # the graph's shared parameters to every controller node (sprbm_sim.ros.topics.SHARED_PARAMETERS)
         shared = dict(common, law=controller, failed_motors=list(failed) or [""], gains_file=str(gains_file or ""))
         nodes = []
@@ -140,6 +143,8 @@ def main(argv=None):
     ap.add_argument("--gains", default="", help="a gains file (sprbm-experiment tune writes one)")
     ap.add_argument("--dds", action="store_true",
                     help="send the data topics through DDS as the multi-process graph does (no in-process delivery)")
+    ap.add_argument("--realtime", action="store_true", help="free-running on the wall clock (default: lockstep)")
+    ap.add_argument("--history", default="", help="an .npz file for the run's history (per step q, the commands, their age)")
     ap.add_argument("--frame-prefix", default="", help="the prefix of the simulator's TF frames (two robots in one TF tree)")
     ap.add_argument("--group", default=None, help="only these nodes (comma-separated: simulator and the graph's), their "
                     "parameters from --ros-args as their own executables take them, over DDS (start_graph.sh --group); "
@@ -157,13 +162,16 @@ def main(argv=None):
         sim, nodes = build_nodes(args.controller, args.duration, args.dt,
                                  [f for f in args.failed_motors.split(",") if f], args.bag, args.timeout,
                                  intra_process=not args.dds, model_file=args.model, gains_file=args.gains,
-                                 frame_prefix=args.frame_prefix)
+                                 frame_prefix=args.frame_prefix, realtime=args.realtime)
+        sim.history_file = args.history
         t0 = time.monotonic()
         rc = run_composed(sim, nodes)
         wall = time.monotonic() - t0
         st = sim.stats()
-        print(f"composed graph: {sim.k} steps in {wall:.1f} s, real-time factor {st['rtf']:.3f}, "
-              f"step p50 {st['step_p50_ms']:.2f} ms, p99 {st['step_p99_ms']:.2f} ms")
+        print(f"composed graph: {sim.k} steps in {wall:.1f} s, real-time factor {st['rtf']:.3f}, " +
+              (f"command age p50 {st['command_age_p50']:g}, p99 {st['command_age_p99']:g}, max "
+               f"{st['command_age_max']} steps; {st['late_steps']} late steps" if sim.realtime else
+               f"step p50 {st['step_p50_ms']:.2f} ms, p99 {st['step_p99_ms']:.2f} ms"))
         if args.stats_file:
             import json
             with open(args.stats_file, "w") as fh:

@@ -302,6 +302,7 @@ class JointControllerNode(ManagedNode):
             p2 = [f"out{ch}" for ch in self.core.children]
             self._p1_keys = frozenset(["sens", BUS if self.core.parent is None else "in"])
             self._p2_keys = frozenset(p2 + ["sens"])
+            self._p3_keys = frozenset(["fwd"])
             if self.core.parent is None:
                 io.input(Odometry, T.BUS_STATE, self._read_bus, BUS, "bus navigation state", raw=True)
             else:
@@ -341,41 +342,71 @@ class JointControllerNode(ManagedNode):
             self.k, self.passes, self.stamp = k, 0, stamp_of(k, self.dt)
         if self.passes == 3 or "sens" not in d:
             return
-        st = self.stamp
-        q, v, ft = d["sens"]
-        des = self.desired[min(k, len(self.desired) - 1)]
         if not self.recursive:                  # a distributed law: its own sensors and tables only
-            publish_torque(self.loan_tau, st, k, float(self.part.update(k, q, v, ft, des)), 0.0)
+            self._distributed(k, d)
             self.passes = 3
             return
+        for n, (keys, run) in enumerate(self._passes):
+            if self.passes > n:
+                continue
+            if not self.ports.step.has(keys):
+                return
+            run(k, d)
+            self.passes = n + 1
+
+    def tick(self):
+        """realtime: the three passes at once on the newest messages (each from whatever step it
+        came), once new sensors are in; a pass whose input has not come yet waits for the next
+        tick (counted), and the last torque holds."""
+        inp = self.ports.step
+        if "sens" not in inp.data or inp.steps["sens"] == self.k:
+            return
+        self.k = k = inp.steps["sens"]
+        self.stamp = stamp_of(k, self.dt)
+        if not self.recursive:
+            self._distributed(k, inp.data)
+            return 0
+        for keys, run in self._passes:
+            if not inp.has(keys):
+                self.diag.count("input missing")
+                return None
+            run(k, inp.data)
+        return inp.age(k, self._p1_keys | self._p2_keys | self._p3_keys)
+
+    @property
+    def _passes(self):
+        return ((self._p1_keys, self._inbound), (self._p2_keys, self._outbound), (self._p3_keys, self._forward))
+
+    def _distributed(self, k, d):
+        q, v, ft = d["sens"]
+        des = self.desired[min(k, len(self.desired) - 1)]
+        publish_torque(self.loan_tau, self.stamp, k, float(self.part.update(k, q, v, ft, des)), 0.0)
+
+    def _inbound(self, k, d):                   # pass 1, root -> end: the twists
         core = self.core
-        if self.passes == 0:
-            if not self.ports.step.has(self._p1_keys):
-                return
-            core.measure(q, v, des)
-            V, V_t = BusRootCore.twist(d[BUS]) if core.parent is None else d["in"]
-            for ch, (Vc, Vtc) in core.inbound(V, V_t).items():
-                m = self.loan_in[ch].take()
-                m.header.stamp, m.step, m.twist, m.accel_nonlinear = st, k, Vc, Vtc
-                self.pub_in[ch].publish(m)
-            self.passes = 1
-        if self.passes == 1:
-            if not self.ports.step.has(self._p2_keys):
-                return
-            core.sense(ft)
-            o = core.backward({ch: d["out" + ch] for ch in core.children})
-            m = self.loan_out.take()
-            m.header.stamp, m.step, m.i_1, m.f_tx, m.f_tx_per_uc = st, k, o.I_1.ravel(), o.F0, o.F1
-            self.pub_out.publish(m)
-            self.passes = 2
-        if "fwd" in d:
-            msgs, (u0, u1) = core.forward(*d["fwd"])
-            for ch, (a0, a1) in msgs.items():
-                m = self.loan_fwd[ch].take()
-                m.header.stamp, m.step, m.accel, m.accel_per_uc = st, k, a0, a1
-                self.pub_fwd[ch].publish(m)
-            publish_torque(self.loan_tau, st, k, float(u0), float(u1))
-            self.passes = 3
+        q, v, _ = d["sens"]
+        core.measure(q, v, self.desired[min(k, len(self.desired) - 1)])
+        V, V_t = BusRootCore.twist(d[BUS]) if core.parent is None else d["in"]
+        for ch, (Vc, Vtc) in core.inbound(V, V_t).items():
+            m = self.loan_in[ch].take()
+            m.header.stamp, m.step, m.twist, m.accel_nonlinear = self.stamp, k, Vc, Vtc
+            self.pub_in[ch].publish(m)
+
+    def _outbound(self, k, d):                  # pass 2, end -> root (Eq. (25))
+        core = self.core
+        core.sense(d["sens"][2])
+        o = core.backward({ch: d["out" + ch] for ch in core.children})
+        m = self.loan_out.take()
+        m.header.stamp, m.step, m.i_1, m.f_tx, m.f_tx_per_uc = self.stamp, k, o.I_1.ravel(), o.F0, o.F1
+        self.pub_out.publish(m)
+
+    def _forward(self, k, d):                   # pass 3, root -> end: the accelerations, the torque
+        msgs, (u0, u1) = self.core.forward(*d["fwd"])
+        for ch, (a0, a1) in msgs.items():
+            m = self.loan_fwd[ch].take()
+            m.header.stamp, m.step, m.accel, m.accel_per_uc = self.stamp, k, a0, a1
+            self.pub_fwd[ch].publish(m)
+        publish_torque(self.loan_tau, self.stamp, k, float(u0), float(u1))
 
 
 def _closed_plan(nominal, sc):
@@ -440,16 +471,37 @@ class BusControllerNode(ManagedNode):
     def update(self):
         k, d = self.ports.step.k, self.ports.step.data
         if k != self.k:                         # the step's bus wrench as soon as its state is in
-            self.k = k
-            bq, bv = d[BUS]
-            self.u_b = self.bus.update(bq[:3], quat_to_rot(bq[3:7]), bv[:3], bv[3:6], self._bus_desired(k))
-            w = self.loan_wb.take()
-            w.header.stamp = self.stamp = stamp_of(k, self.dt)
-            f, mo = w.wrench.force, w.wrench.torque
-            (f.x, f.y, f.z, mo.x, mo.y, mo.z) = self.u_b.tolist()
-            self.pub_wb.publish(w)
+            self._wrench(k, d[BUS])
         if not self.recursive or self.sent_fwd == k or not self.ports.step.has(self._outs):
             return
+        self._forward(k, d)
+
+    def tick(self):
+        """realtime: the bus wrench on the newest navigation state, once a new one is in, and the
+        root's forward pass on the newest outbound passes."""
+        inp = self.ports.step
+        if BUS not in inp.data or inp.steps[BUS] == self.k:
+            return
+        self._wrench(inp.steps[BUS], inp.data[BUS])
+        if not self.recursive:
+            return 0
+        if not inp.has(self._outs):
+            self.diag.count("input missing")
+            return None
+        self._forward(self.k, inp.data)
+        return inp.age(self.k, self._outs)
+
+    def _wrench(self, k, state):                # Eqs. (44)-(45)
+        self.k = k
+        bq, bv = state
+        self.u_b = self.bus.update(bq[:3], quat_to_rot(bq[3:7]), bv[:3], bv[3:6], self._bus_desired(k))
+        w = self.loan_wb.take()
+        w.header.stamp = self.stamp = stamp_of(k, self.dt)
+        f, mo = w.wrench.force, w.wrench.torque
+        (f.x, f.y, f.z, mo.x, mo.y, mo.z) = self.u_b.tolist()
+        self.pub_wb.publish(w)
+
+    def _forward(self, k, d):
         a0, a1 = self.root.root.accelerations(BusRootCore.twist(d[BUS][1])[0], self.u_b,
                                               [d[f"out{ch}"] for ch in self.children])
         for ch in self.children:
@@ -531,10 +583,25 @@ class AllocatorNode(ManagedNode):
         return int(msg.step), ((float(msg.torque), float(msg.torque_per_uc)) if ok else None)
 
     def update(self):
-        from sprbm_control.allocation import allocate_into
         d, k = self.ports.step.data, self.ports.step.k
         if self.sent == k or not self.ports.step.has(self._needs):
             return
+        self._allocate(k, d)
+
+    def tick(self):
+        """realtime: the newest torque of every joint (and map), from whichever steps they came,
+        as step k = the newest of them, once one is new."""
+        inp = self.ports.step
+        if not inp.has(self._needs):
+            return
+        k = max(inp.steps[j] for j in self.joints)
+        if k == self.sent:
+            return None
+        self._allocate(k, inp.data)
+        return inp.age(k, self._needs)
+
+    def _allocate(self, k, d):
+        from sprbm_control.allocation import allocate_into
         parts = np.array([d[j] for j in self.joints])
         u_M = np.zeros(len(self.motors))
         if not allocate_into(self.al, d.get("map", self._A), k, np.ascontiguousarray(parts[:, 0]), parts, u_M):
@@ -621,8 +688,18 @@ class CentralizedControllerNode(ManagedNode):
     def update(self):
         """Step k once its state (and, for a controller that reads it, its bus wrench) is in."""
         k, d = self.ports.step.k, self.ports.step.data
-        if self.last == k or not self.ports.step.has(self._needs):
-            return
+        if self.last != k and self.ports.step.has(self._needs):
+            self._run(k, d)
+
+    def tick(self):
+        """realtime: a step on the newest state (and bus wrench), once a new state is in."""
+        inp = self.ports.step
+        if not inp.has(self._needs) or inp.steps["state"] == self.last:
+            return None
+        self._run(inp.steps["state"], inp.data)
+        return inp.age(self.last, self._needs)
+
+    def _run(self, k, d):
         self.last = k
         q, v = d["state"]
         self._publish(k, self._step(k, q, v, d.get("u_b")))

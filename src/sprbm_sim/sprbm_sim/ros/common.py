@@ -272,6 +272,11 @@ class Diagnostics:
         arr.header.stamp = self.node.get_clock().now().to_msg()
         self.pub.publish(arr)
 
+    def count(self, kind, n=1):
+        """Counted without a message of its own (a free-running node's misses, up to one a
+        period): the heartbeat carries the counts."""
+        self.counts[kind] = self.counts.get(kind, 0) + n
+
     def report(self, kind, message, level=1, stamp=None):
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
         self.counts[kind] = self.counts.get(kind, 0) + 1
@@ -388,6 +393,32 @@ class StepInputs:
         return self.data.keys() >= kinds
 
 
+class LatestInputs:
+    """The free-running mode's inputs (realtime:=true): the newest message of each kind, with its
+    step (steps) and its arrival on the steady clock (t); one not newer than the newest of its
+    kind is stale. Nothing runs on arrival: the node's own timer runs its tick() every control
+    period on what has come, as a robot's computers do."""
+
+    def __init__(self, diag, stale="stale message"):
+        self.diag, self.stale = diag, stale
+        self.data, self.steps, self.t = {}, {}, {}
+
+    def receive(self, k, kind, value, what=None):
+        if k <= self.steps.get(kind, -1):
+            self.diag.count(self.stale)
+            return False
+        self.data[kind], self.steps[kind], self.t[kind] = value, k, time.monotonic()
+        return False
+
+    def has(self, kinds):
+        return self.data.keys() >= kinds
+
+    def age(self, k, kinds):
+        """How many steps the oldest of `kinds` is behind step k (what a free-running step at k
+        really knows: a pass message may come from a step before its sender's sensors)."""
+        return max(k - self.steps[kind] for kind in kinds)
+
+
 class Ports:
     """What a node reads and writes, declared (Drake's input and output ports, ros2_control's
     state and command interfaces): each input a data subscription whose reader turns a message
@@ -398,7 +429,8 @@ class Ports:
 
     def __init__(self, node, opens=None, ahead=AHEAD, stale="stale message"):
         self.node = node
-        self.step = StepInputs(node.diag, opens, ahead, stale)
+        self.step = (LatestInputs(node.diag, stale) if getattr(node, "realtime", False)
+                     else StepInputs(node.diag, opens, ahead, stale))
         self.inputs, self.outputs = [], []
 
     def input(self, msg_type, topic, read, kind, what, raw=False):
@@ -430,6 +462,51 @@ class Ports:
                 f"writes {', '.join(p.topic_name for p in self.outputs)}")
 
 
+class TickTimer:
+    """A free-running node's clock (realtime:=true): its tick() every `period` on the steady clock,
+    as ros2_control's update loop; per tick the compute time and the interval since the tick
+    before, from the node's first step on (the ticks before its first inputs come are idle). A
+    miss: a tick whose compute outlasts the period, or that comes two periods or more after the
+    one before (a period skipped); counted on the node's diagnostics ("deadline miss").
+    summary(): the figures (ms) for the node's log and stats."""
+
+    def __init__(self, node, period, tick):
+        self.node, self.period, self.tick = node, period, tick
+        self.compute, self.interval, self.ages = [], [], []
+        self.t_last = None
+        self.timer = steady_timer(node, period, self._fire)
+
+    def _fire(self):
+        t = time.perf_counter()
+        gap = t - self.t_last if self.t_last is not None else self.period
+        self.t_last = t
+        age = self.tick()                       # the oldest input's age in steps, when it stepped
+        c = time.perf_counter() - t
+        if age is not None:
+            self.ages.append(age)
+        elif not self.ages:
+            return
+        self.compute.append(c)
+        self.interval.append(gap)
+        if c > self.period or gap >= 2 * self.period:
+            self.node.diag.count("deadline miss")
+
+    def summary(self):
+        c, g = np.array(self.compute) * 1e3, np.array(self.interval) * 1e3
+        if not len(c):
+            return dict(ticks=0)
+        p, a = self.period * 1e3, np.array(self.ages)
+        ages = dict(input_age_p50=float(np.percentile(a, 50)), input_age_p99=float(np.percentile(a, 99)),
+                    input_age_max=int(a.max())) if len(a) else {}
+        return dict(ticks=len(c), misses=int(((c > p) | (g >= 2 * p)).sum()), **ages,
+                    compute_p50_ms=float(np.percentile(c, 50)), compute_p99_ms=float(np.percentile(c, 99)),
+                    compute_max_ms=float(c.max()), interval_p50_ms=float(np.percentile(g, 50)),
+                    interval_p99_ms=float(np.percentile(g, 99)), interval_max_ms=float(g.max()))
+
+    def close(self):
+        self.node.destroy_timer(self.timer)
+
+
 class QuietEvents:
     """A node mixin: its publishers and subscriptions register no QoS-status event callback.
     rclpy registers two by default on each (incompatible QoS, incompatible type: a log line),
@@ -437,8 +514,8 @@ class QuietEvents:
     the pinned rmw_fastrtps (8.4.3): its set_on_new_event_callback and take_event hold the event
     mutex while they call into the DataReader/DataWriter, whose receive thread holds the reader's
     mutex while it waits for the event mutex (fixed upstream in ros2/rmw_fastrtps#890, not in
-    this wheel; docs/faults.md, "A teardown that hangs"). An incompatible QoS shows instead as a
-    readiness that never comes (the simulator says which node it waits for) and, for the
+    this wheel; docs/faults.md, the finding *A teardown that hangs*). An incompatible QoS shows
+    instead as a readiness that never comes (the simulator says which node it waits for) and, for the
     recorder, as its log line from the graph's offered QoS (Readiness.on_incompatible)."""
 
     def create_publisher(self, *args, event_callbacks=None, **kw):
@@ -475,7 +552,8 @@ class ManagedNode(QuietEvents, LifecycleNode):
         self.active = False
         self.configured = False
         self.configure_error = None
-        self.ports = self.ready = None
+        self.ports = self.ready = self.ticks = None
+        self.realtime = False
         self._made = set()
         self.autostart = declare(self, "autostart", True, description="configure and activate at start (no "
                                  "lifecycle manager); false: wait unconfigured for ros2 lifecycle set")
@@ -491,6 +569,17 @@ class ManagedNode(QuietEvents, LifecycleNode):
 
     def on_activated(self):
         """Called once active (the simulator: resumes)."""
+
+    def tick(self):
+        """realtime:=true: one control period's work on the newest inputs (TickTimer); returns the
+        age in steps of the oldest input it used, or None when it did not step."""
+
+    def close(self):
+        """At the process's end (spin_node): a free-running node's timing in its log."""
+        if self.ticks is not None:
+            t = self.ticks.summary()
+            self.get_logger().info("timing: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
+                                                          for k, v in t.items()))
 
     # the transitions
     def _entities(self):
@@ -517,6 +606,8 @@ class ManagedNode(QuietEvents, LifecycleNode):
         before = self._entities()
         self.hub = intra_process.current()
         try:
+            self.realtime = declare(self, "realtime", False, description="free-running: the node runs its step on "
+                                    "its own timer every control period on the newest messages (false: lockstep)")
             self.configure()
             unknown = unknown_parameters(self)
             if unknown:
@@ -537,6 +628,8 @@ class ManagedNode(QuietEvents, LifecycleNode):
         self.active = True
         if self.ports is not None and getattr(self, "handshake", True):
             self.ready = self.ports.readiness()
+        if self.realtime and self.ticks is None:
+            self.ticks = TickTimer(self, self.dt, self.tick)
         if not self.autostart:
             self.get_logger().info(f"active: {self.ports.describe()}" if self.ports else "active")
         self.on_activated()
@@ -548,6 +641,9 @@ class ManagedNode(QuietEvents, LifecycleNode):
         if self.ready is not None:
             self.ready.close()
             self.ready = None
+        if self.ticks is not None:
+            self.ticks.close()
+            self.ticks = None
         return TransitionCallbackReturn.SUCCESS
 
     def on_cleanup(self, state):

@@ -67,6 +67,9 @@ class SimulatorNode(ManagedNode):
                                    description="rate of the visualization markers", bounds=(0.0, 1e6))
         self.stats_file = declare(self, "stats_file", "", None,
                                   description="a JSON file for the run's timing figures at the end (empty: none)")
+        self.history_file = declare(self, "history_file", "", None, description="an .npz file for the run's "
+                                    "history at the end: per step the configuration q, the commands applied and "
+                                    "(free-running) their age (empty: none)")
         self.progress_every = declare(self, "progress_every", 5.0, None, "0 = none",
                                       description="wall seconds between progress lines", bounds=(0.0, 3600.0),
                                       on_set=lambda v: setattr(self, "progress_every", v))
@@ -129,6 +132,9 @@ class SimulatorNode(ManagedNode):
         nm = len(self.model.motors)
         self.step_wall = np.full(self.n_steps + 1, np.nan)
         self.applied = np.full((self.n_steps + 1, nm + 6), np.nan)
+        self.command_age = np.full(self.n_steps + 1, -1, dtype=np.int64)     # realtime: steps, -1 none yet
+        self.q_history = np.full((self.n_steps + 1, self.model.nq), np.nan)
+        self.late_steps = 0
         self.n_done = 0
         self.timer = steady_timer(self, 0.01, self._tick)
 
@@ -139,6 +145,8 @@ class SimulatorNode(ManagedNode):
     @finished.setter
     def finished(self, value):
         self._finished = bool(value)
+        if value and getattr(self, "t_end", None) is None:
+            self.t_end = time.monotonic()       # the run's wall time stops here (stats)
         if value and not self.done.done():
             self.done.set_result(True)
 
@@ -175,7 +183,7 @@ class SimulatorNode(ManagedNode):
                                    "all nodes ready; waiting for their subscriptions to match")
 
     def on_activated(self):
-        if self.started and not self.finished:  # resumed: the step's command timeout starts again
+        if self.started and not self.finished and not self.realtime:  # resumed: the step's command timeout starts again
             self.t_published = time.monotonic()
             self.update()
 
@@ -205,7 +213,7 @@ class SimulatorNode(ManagedNode):
         if self.progress_every and time.monotonic() - self.t_progress >= self.progress_every:
             self.t_progress = time.monotonic()
             self.get_logger().info(self.progress())
-        if time.monotonic() - self.t_published > self.timeout:
+        if not self.realtime and time.monotonic() - self.t_published > self.timeout:
             d = self.ports.step.data
             missing = [n for n, key in (("motor torques", "u_M"), ("bus wrench", "u_b")) if key not in d]
             self.diag.report("command timeout", f"step {self.k}: no {' and no '.join(missing)} after "
@@ -228,15 +236,48 @@ class SimulatorNode(ManagedNode):
     def update(self):
         """Step k once its motor torques and bus wrench are both in."""
         d = self.ports.step.data
-        if self.active and "u_M" in d and "u_b" in d:
+        if self.active and not self.realtime and "u_M" in d and "u_b" in d:
             self._integrate(d["u_M"], d["u_b"])
 
-    def _integrate(self, u_M, u_b):
+    def tick(self):
+        """realtime: the plant on the wall clock. Every step due by now (step k at k dt after the
+        start) is integrated with the newest commands, held from step to step; a command older
+        than command_timeout (wall seconds since it arrived) gives way to the safe policy (zero
+        torque, zero bus wrench), counted. Then the newest step's sensors go out. A tick that
+        integrates more than one step is catching up: the extra steps are counted late."""
+        if not self.started or self.finished:
+            return None
+        due = min(self.n_steps + 1, int((time.monotonic() - self.t_start) / self.dt))
+        n = 0
+        while self.k < due and not self.finished:
+            self._integrate(*self._newest_commands(), publish=False)
+            n += 1
+        if n > 1:
+            self.late_steps += n - 1
+            self.diag.count("late step", n - 1)
+        if n and not self.finished:
+            self.publish_step()
+        return int(self.command_age[self.n_done - 1]) if n else None
+
+    def _newest_commands(self):
+        """realtime: (u_M, u_b) for this step, the newest received or the safe policy's; records the
+        motor command's age in steps."""
+        inp, now = self.ports.step, time.monotonic()
+        fresh = lambda key: key in inp.data and now - inp.t[key] <= self.timeout    # noqa: E731
+        if "u_M" in inp.steps:
+            self.command_age[self.n_done] = self.k - inp.steps["u_M"]
+        if not fresh("u_M") and "u_M" in inp.data:
+            self.diag.count("command timeout")
+        u_M = inp.data["u_M"] if fresh("u_M") else np.zeros(len(self.model.motors))
+        return u_M, (inp.data["u_b"] if fresh("u_b") else np.zeros(6))
+
+    def _integrate(self, u_M, u_b, publish=True):
         """One cycle: integrate step k with its commands, then publish step k+1 (or finish)."""
         import sprbm_sim as ss
         nm = len(u_M)
         self.step_wall[self.n_done] = time.monotonic() - self.t_published
         self.applied[self.n_done, :nm], self.applied[self.n_done, nm:] = u_M, u_b
+        self.q_history[self.n_done] = self.plant.q
         self.n_done += 1
         if self.k >= self.n_steps:          # the last state's commands are recorded, not applied
             self.finished = True
@@ -250,7 +291,8 @@ class SimulatorNode(ManagedNode):
             self.finished, self.exit_code = True, 1
             return
         self.k += 1
-        self.publish_step()
+        if publish:
+            self.publish_step()
 
     @property
     def history(self):
@@ -260,7 +302,8 @@ class SimulatorNode(ManagedNode):
 
     def stats(self):
         """Real-time factor and per-step latency (publish of step k to its last command)."""
-        wall = time.monotonic() - getattr(self, "t_start", time.monotonic())
+        end = getattr(self, "t_end", None) or time.monotonic()
+        wall = end - getattr(self, "t_start", end)
         lat = self.step_wall[:self.n_done] * 1e3
         return dict(steps=self.n_done, sim_time_s=self.k * self.dt, wall_s=wall,
                     rtf=(self.k * self.dt / wall) if wall > 0 else float("nan"),
@@ -269,7 +312,22 @@ class SimulatorNode(ManagedNode):
                     step_p999_ms=float(np.percentile(lat, 99.9)) if len(lat) else float("nan"),
                     step_max_ms=float(lat.max()) if len(lat) else float("nan"),
                     timeouts=self.diag.counts.get("command timeout", 0),
-                    started_unix=getattr(self, "t_start_unix", None), interrupted=getattr(self, "interrupted", False))
+                    started_unix=getattr(self, "t_start_unix", None), interrupted=getattr(self, "interrupted", False),
+                    **(self._realtime_stats() if self.realtime else {}))
+
+    def _realtime_stats(self):
+        """The free-running run's figures: the motor command's age when applied (steps: the step
+        integrated minus the step of the sensors it was computed from), the steps without a
+        command yet or past command_timeout, the late steps, and the simulator's own ticks."""
+        age = self.command_age[:self.n_done]
+        got = age[age >= 0]
+        out = dict(mode="realtime", no_command_steps=int((age < 0).sum()), late_steps=int(self.late_steps),
+                   command_age_p50=float(np.percentile(got, 50)) if len(got) else float("nan"),
+                   command_age_p99=float(np.percentile(got, 99)) if len(got) else float("nan"),
+                   command_age_max=int(got.max()) if len(got) else -1)
+        if self.ticks is not None:
+            out.update({f"tick_{k}": v for k, v in self.ticks.summary().items()})
+        return out
 
     def progress(self):
         """One line: simulated time, real-time factor, ETA, timeouts so far (start_graph.sh
@@ -296,6 +354,10 @@ class SimulatorNode(ManagedNode):
             import json
             with open(self.stats_file, "w") as fh:
                 json.dump(st, fh)
+        if self.history_file:
+            n, nm = self.n_done, len(self.model.motors)
+            np.savez(self.history_file, dt=self.dt, q=self.q_history[:n], u_M=self.applied[:n, :nm],
+                     u_b=self.applied[:n, nm:], command_age=self.command_age[:n])
 
     def publish_step(self):
         """Step k's sensors, the controllers' inputs first (each publish costs ~100 us of DDS work
@@ -304,7 +366,8 @@ class SimulatorNode(ManagedNode):
         the ground truth and /clock, which no controller in the graph needs to start."""
         p = self.plant
         st = stamp_of(self.k, self.dt)
-        self.ports.step.start(self.k)
+        if not self.realtime:
+            self.ports.step.start(self.k)
         self.t_published = time.monotonic()
         r = self.layout.read(p, self.readings)
         if wanted(self.pub_bus):

@@ -35,7 +35,7 @@ LATCHED = (FAILED_MOTORS, READY, GRAPH, PARAMS, TF_STATIC, ROBOT_DESCRIPTION)   
 # The parameters every node of the graph takes (the parameter file's /** section): a node that
 # does not use one of them ignores it (sprbm_sim.ros.unknown_parameters); any other name a node
 # does not declare ends it
-SHARED_PARAMETERS = ("dt", "duration", "model_file", "law", "record", "failed_motors", "gains_file", "mass_ratio",
+SHARED_PARAMETERS = ("dt", "duration", "model_file", "law", "record", "failed_motors", "gains_file", "mass_ratio", "realtime",
                      "use_sim_time")
 GLOBAL = (CLOCK, DIAGNOSTICS, TF, TF_STATIC)
 

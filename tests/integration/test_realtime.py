@@ -1,0 +1,67 @@
+"""The free-running graph (realtime:=true): the simulator on the wall clock, every controller on
+its own timer on the newest messages; misses counted, the safe policy when commands grow old."""
+import numpy as np
+import pytest
+
+import sprbm_sim as ss
+from sprbm_bringup.runner import run
+from sprbm_sim.scenario import Scenario
+
+DT = 0.004
+
+
+@pytest.fixture
+def free_running(rclpy_context):
+    """run(duration, **build_nodes options): a free-running composed rft graph run to its end;
+    (simulator, nodes, stats); the nodes destroyed after the test."""
+    from sprbm_bringup.composed import build_nodes, run_composed
+    made = []
+
+    def run_graph(duration, **kw):
+        sim, nodes = build_nodes("rft", duration=duration, dt=DT, realtime=True, **kw)
+        made.extend([sim] + nodes)
+        assert run_composed(sim, nodes, wall_limit=60 + 5 * duration) == 0
+        return sim, nodes, sim.stats()
+    yield run_graph
+    for n in made:
+        n.destroy_node()
+
+
+def test_the_free_running_simulator_keeps_the_wall_clock_and_the_controllers_track(free_running):
+    """1 s at a 4 ms period: simulated time within 1 % of the wall time since the start, every
+    step integrated with a command once the first has come (its age a few steps at most), every
+    node ticking and its inputs' ages counted, and the robot where the lockstep run at the same
+    period puts it within 1e-2 rad after 1 s (measured: 2e-3; the torques differ more, up to
+    0.16 N m of 0.2: the recursion's passes are pipelined over the nodes' ticks)."""
+    sim, nodes, st = free_running(1.0, timeout=0.1)
+    assert st["mode"] == "realtime" and st["steps"] == 251
+    assert 0.99 <= st["rtf"] <= 1.01, st
+    assert st["no_command_steps"] < 25 and st["command_age_max"] <= 10, st
+    off = run("rft", Scenario(duration=1.0, dt=DT), ss.load_model())
+    u = np.array([h[1] for h in sim.history])
+    assert u.shape == off.u_M.shape and np.isfinite(u).all()
+    assert np.abs(sim.plant.q - off.q[-1]).max() < 1e-2
+    assert np.abs(sim.plant.q - off.q[0]).max() > 1e-2         # ... and it has moved
+    for n in nodes:
+        t = n.ticks.summary()
+        assert t["ticks"] > 200 and 0 <= t["input_age_p50"] <= t["input_age_max"] <= 50, (n.get_name(), t)
+
+
+def test_a_node_slower_than_its_period_counts_misses_and_the_simulator_falls_back(free_running, monkeypatch):
+    """The allocator made three periods slow at every tick: it counts its deadline misses, the
+    simulator's motor commands grow older than command_timeout (5 ms) and the safe policy takes
+    those steps (counted), and the run still ends on the wall clock: no hang. (In one executor
+    the slow node delays every node's ticks: the composed graph's nature.)"""
+    import time
+    from sprbm_control.ros.nodes import AllocatorNode
+    tick = AllocatorNode.tick
+
+    def slow(self):
+        time.sleep(3 * DT)
+        return tick(self)
+    monkeypatch.setattr(AllocatorNode, "tick", slow)
+    sim, nodes, st = free_running(0.5, timeout=0.005)
+    alloc = next(n for n in nodes if n.get_name() == "allocator")
+    assert alloc.diag.counts.get("deadline miss", 0) > 20
+    assert sim.diag.counts.get("command timeout", 0) > 10
+    assert st["steps"] == 126 and st["rtf"] > 0.9, st

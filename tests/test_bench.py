@@ -62,8 +62,9 @@ def _bag_counts(bag):
 
 @pytest.mark.slow
 def test_twin_has_the_graphs_messages_and_not_its_computation(tmp_path, ros_domain):
-    """Composed, 0.1 s with a bag: the twin's topics and message counts are the graph's; its
-    motor torques are the first step's at every step, the graph's change."""
+    """Composed, 0.1 s with a bag: the twin's topics and message counts are the graph's (but
+    /diagnostics, whose heartbeats come once a wall second: a run's count is its wall time's);
+    its motor torques are the first step's at every step, the graph's change."""
     script = os.path.join(os.path.dirname(BENCH), "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")
     twin = os.path.join(os.path.dirname(BENCH), "graph_twin.py")
     runs = {}
@@ -74,5 +75,6 @@ def test_twin_has_the_graphs_messages_and_not_its_computation(tmp_path, ros_doma
         assert r.returncode == 0, r.stderr[-2000:]
         runs[name] = _bag_counts(bag)
     (gc, gt), (tc, tt) = runs["graph"], runs["twin"]
+    assert gc.pop(T.DIAGNOSTICS) > 0 and tc.pop(T.DIAGNOSTICS) > 0
     assert gc == tc and gc[T.MOTOR_TORQUES] == 101
     assert len(set(tt[1:])) == 1 and len(set(gt[1:])) > 50

@@ -825,7 +825,7 @@ def test_a_hostile_publisher_on_every_subscribed_topic(rclpy_context, offline_ha
         u = np.array([h[1] for h in sim.history])[:k_clean]
         assert np.abs(u - offline_half_second.u_M[:len(u)]).max() < 1e-9
         assert dropped >= len(pubs) and timeouts == 0
-        assert all(len(n.ports.step.future) < 10 for n in nodes + [sim] if hasattr(n, "ports"))
+        assert all(len(n.ports.step.future) < 10 for n in nodes if hasattr(n, "ports"))
     finally:
         ex.shutdown(timeout_sec=1.0)
         for n in [sim, bad] + nodes:

@@ -76,7 +76,10 @@ def test_managed_nodes_run_the_graph_through_their_states(rclpy_context):
         assert len(list(jc.publishers)) < made[0] and jc.ports is None
         assert m.set(jc.get_name(), "configure") and m.state(jc.get_name()) == "inactive"
         assert (len(list(jc.publishers)), len(list(jc.subscriptions))) == made
-        m.set("simulator", "activate")
+        for t in ("cleanup", "configure"):     # the simulator too (its robot_description stays declared)
+            assert m.set("simulator", t), t
+        assert m.state("simulator") == "inactive" and sim.ports is not None
+        assert m.set("simulator", "activate")
         for n in nodes:
             if n is not jc:
                 assert m.set(n.get_name(), "activate")

@@ -62,6 +62,8 @@ def test_a_node_slower_than_its_period_counts_misses_and_the_simulator_falls_bac
     monkeypatch.setattr(AllocatorNode, "tick", slow)
     sim, nodes, st = free_running(0.5, timeout=0.005)
     alloc = next(n for n in nodes if n.get_name() == "allocator")
-    assert alloc.diag.counts.get("deadline miss", 0) > 20
+    t = alloc.ticks.summary()
+    assert t["misses"] >= 10 and t["misses"] >= 0.8 * t["ticks"], t        # every tick outlasts the period
+    assert alloc.diag.counts.get("deadline miss", 0) == t["misses"]
     assert sim.diag.counts.get("command timeout", 0) > 10
     assert st["steps"] == 126 and st["rtf"] > 0.9, st

@@ -137,7 +137,8 @@ def main(argv=None):
     ap.add_argument("--dt", type=float, default=1e-3)
     ap.add_argument("--bag", default=None)
     ap.add_argument("--failed-motors", default="")
-    ap.add_argument("--timeout", type=float, default=2.0)
+    ap.add_argument("--timeout", type=float, default=None,
+                    help="the simulator's command_timeout, wall s (default 2; 0.1 with --realtime)")
     ap.add_argument("--model", default="", help="a model file (default: the package's sprbm.yaml)")
     ap.add_argument("--stats-file", default="")
     ap.add_argument("--gains", default="", help="a gains file (sprbm-experiment tune writes one)")
@@ -159,8 +160,9 @@ def main(argv=None):
                          ["sprbm-graph-composed"] + argv)
     rclpy.init(args=["sprbm-graph-composed"] + argv)     # --ros-args (a namespace, remappings) for every node
     try:
+        timeout = args.timeout if args.timeout is not None else (0.1 if args.realtime else 2.0)
         sim, nodes = build_nodes(args.controller, args.duration, args.dt,
-                                 [f for f in args.failed_motors.split(",") if f], args.bag, args.timeout,
+                                 [f for f in args.failed_motors.split(",") if f], args.bag, timeout,
                                  intra_process=not args.dds, model_file=args.model, gains_file=args.gains,
                                  frame_prefix=args.frame_prefix, realtime=args.realtime)
         sim.history_file = args.history

@@ -6,6 +6,7 @@ readable bag with every message received until then; a crash of another node doe
 """
 from __future__ import annotations
 
+import collections
 import glob
 import importlib
 import os
@@ -16,8 +17,8 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 
 from sprbm_sim.ros import intra_process, topics as T
-from sprbm_sim.ros.common import (LATCHED_QOS, RECORD_QOS, Diagnostics, ParameterError, QuietEvents, Readiness, declare, spin_node, steady_timer,
-                           subscription)
+from sprbm_sim.ros.common import (LATCHED_QOS, RECORD_DEPTH, RECORD_QOS, Diagnostics, ParameterError, QuietEvents,
+                                   Readiness, declare, spin_node, steady_timer, subscription)
 
 
 def msg_class(type_name):
@@ -101,6 +102,13 @@ class RecorderNode(QuietEvents, Node):
             hub.dds_always = True
         topics = T.all_topics(ss.load_model(model_file or None))
         self.stamp_at = {}                      # per topic, the CDR offset of its stamp (None: none)
+        # per stamped topic, the recent payloads (their hashes): a DDS writer that matches the
+        # recorder's reader again sends its whole history again (TRANSIENT_LOCAL, up to
+        # RECORD_DEPTH samples), which the reader takes as new. A stamped payload names its step
+        # (and its sender), so the same bytes twice are one message delivered twice: dropped and
+        # counted (seen in a CI run: 184 of j1/sensors' 201 messages recorded twice)
+        self.recent = {}
+        self.duplicates = 0
         self.t_log = 0                          # the latest stamp seen: the log time of a message without one
         for topic, tname in topics + [(T.FAILED_MOTORS, "std_msgs/msg/String"), (T.READY, "std_msgs/msg/String")]:
             qos = LATCHED_QOS if topic in T.LATCHED else RECORD_QOS
@@ -163,6 +171,8 @@ class RecorderNode(QuietEvents, Node):
         # record --use-sim-time; a message without a stamp at the latest one seen
         at, t = self.stamp_at[topic], self.t_log
         if at is not None and len(data) >= at + 8:
+            if self._seen(topic, data):
+                return
             sec, nsec = struct.unpack_from("<iI" if data[1] == 1 else ">iI", data, at)
             t = sec * 1_000_000_000 + nsec
             self.t_log = max(self.t_log, t)
@@ -172,6 +182,21 @@ class RecorderNode(QuietEvents, Node):
             self._failed(exc)
             return
         self.counts[topic] = self.counts.get(topic, 0) + 1
+
+    def _seen(self, topic, data):
+        """Whether this stamped payload was recorded on `topic` among its last 2 RECORD_DEPTH
+        messages (a history delivered again); if so it is counted as a duplicate."""
+        seen, order = self.recent.setdefault(topic, (set(), collections.deque()))
+        key = hash(bytes(data))
+        if key in seen:
+            self.duplicates += 1
+            self.diag.count("duplicate dropped")
+            return True
+        seen.add(key)
+        order.append(key)
+        if len(order) > 2 * RECORD_DEPTH:
+            seen.discard(order.popleft())
+        return False
 
     def _failed(self, exc):
         """A write that fails (a full disk): say so once, stop recording, end the process with
@@ -183,6 +208,9 @@ class RecorderNode(QuietEvents, Node):
                                 f"{self.flushed} messages on disk (sprbm-bag-recover reads them back)")
 
     def close(self):
+        if self.duplicates:
+            self.get_logger().warn(f"{self.duplicates} messages delivered twice (a publisher's history sent again "
+                                   "on a new match) were recorded once")
         if not self.closed:
             self.closed = True
             self.writer.close()

@@ -1,4 +1,4 @@
-"""The controllers' nodes (the package's only rclpy import): thin adapters between messages and
+"""The controllers' nodes (the package's only ROS node code): thin adapters between messages and
 the ROS-free cores of distributed.py, dft.py and controllers.py (docs/decentralized.md has, per
 node, what it reads and sends).
 
@@ -37,8 +37,8 @@ from sprbm_sim.subsystem import SubsystemError, SubsystemModel
 from sprbm_sim.topology import BUS, topology
 
 from sprbm_sim.ros import cdr, topics as T
-from sprbm_sim.ros.common import (LATCHED_QOS, Diagnostics, Loan, ManagedNode, ParameterError, Ports, as_sequence, declare,
-                                   finite, publisher, spin_node, stamp_of, step_of, subscription)
+from sprbm_sim.ros.common import (LATCHED_QOS, Diagnostics, Loan, ManagedNode, ParameterError, Ports, as_sequence,
+                                   declare, finite, publisher, spin_node, stamp_of, subscription, wrench_of)
 
 def _graph(name):
     """The graph kind of a registered controller (ParameterError for an unknown one)."""
@@ -51,7 +51,7 @@ def _graph(name):
 def _common(node, need_law=True, gains=False, failed_on_set=None):
     """Parameters shared by the controllers' nodes, validated at start; the nominal model (the
     node keeps only the part it needs) and the scenario. failed_on_set: failed_motors is dynamic
-    (the allocator's; ros.declare's on_set)."""
+    (the allocator's; common.declare's on_set)."""
     import os
     import sprbm_sim as ss
     from sprbm_sim.scenario import Scenario
@@ -681,9 +681,7 @@ class CentralizedControllerNode(ManagedNode):
         return int(msg.step), ((np.array(msg.q), np.array(msg.v)) if ok else None)
 
     def _read_wrench(self, msg):
-        f, mo = msg.wrench.force, msg.wrench.torque
-        u_b = np.array([f.x, f.y, f.z, mo.x, mo.y, mo.z])
-        return step_of(msg.header.stamp, self.dt), (u_b if finite(u_b) else None)
+        return wrench_of(msg, self.dt)
 
     def update(self):
         """Step k once its state (and, for a controller that reads it, its bus wrench) is in."""

@@ -3,7 +3,7 @@
 rclpy turns every message it takes into Python objects, sub-message by sub-message: a
 nav_msgs/Odometry costs ~70 us to deserialize here, a SubsystemSensors ~45 us, while the
 controllers need a few numbers of each. A subscription made with raw=True hands over the CDR
-bytes instead (sprbm_sim.ros.data_subscription), and these readers take the fields at their
+bytes instead (sprbm_sim.ros.common.data_subscription), and these readers take the fields at their
 offsets in about a fifth of that. The layout is the ROS 2 default, XCDR1: a 4-byte
 encapsulation header (its second byte 1: little-endian, 0: big-endian), then each field aligned
 to its own size, counted from the end of that header. Tested against rclpy's serialization.

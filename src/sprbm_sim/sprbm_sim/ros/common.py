@@ -225,6 +225,19 @@ def step_of(stamp, dt):
     return int(round((stamp.sec + stamp.nanosec * 1e-9) / dt))
 
 
+def figures(d):
+    """A node's figures as one log line ("name value, ..."; floats to 4 digits)."""
+    return ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}" for k, v in d.items())
+
+
+def wrench_of(msg, dt):
+    """(step, [f; m] (6)) of a geometry_msgs/WrenchStamped, the wrench None when non-finite (a
+    Ports reader)."""
+    f, mo = msg.wrench.force, msg.wrench.torque
+    w = np.array([f.x, f.y, f.z, mo.x, mo.y, mo.z])
+    return step_of(msg.header.stamp, dt), (w if finite(w) else None)
+
+
 def finite(*arrays, sizes=None):
     """Every number finite (and each array of the given size). A sum is NaN or inf as soon as
     one entry is (or when finite entries near 1e308 overflow it, which no reading of ours
@@ -266,8 +279,13 @@ class Diagnostics:
     def beat(self):
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
         state = "running" if getattr(self.node, "active", True) else "inactive"     # a managed node's state
+        values = dict(sorted(self.counts.items()))
+        ticks = getattr(self.node, "ticks", None)
+        if ticks is not None:                   # free-running: its timing so far (ms; ages in steps)
+            values.update(ticks.summary())
         st = DiagnosticStatus(level=DiagnosticStatus.OK, name=self.name, message=state, hardware_id=self.name,
-                              values=[KeyValue(key=k, value=str(v)) for k, v in sorted(self.counts.items())])
+                              values=[KeyValue(key=k, value=f"{v:.4g}" if isinstance(v, float) else str(v))
+                                      for k, v in values.items()])
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = self.node.get_clock().now().to_msg()
         self.pub.publish(arr)
@@ -399,15 +417,20 @@ class LatestInputs:
     kind is stale. Nothing runs on arrival: the node's own timer runs its tick() every control
     period on what has come, as a robot's computers do."""
 
-    def __init__(self, diag, stale="stale message"):
-        self.diag, self.stale = diag, stale
+    def __init__(self, diag, stale="stale message", ahead=AHEAD):
+        self.diag, self.stale, self.ahead = diag, stale, ahead
         self.data, self.steps, self.t = {}, {}, {}
+        self.k = -1                             # the newest step of any kind
 
     def receive(self, k, kind, value, what=None):
         if k <= self.steps.get(kind, -1):
             self.diag.count(self.stale)
             return False
+        if self.k >= 0 and k > self.k + self.ahead:     # as StepInputs: a forged far step would silence the input
+            self.diag.report("bad message", f"{what or kind} for step {k} at step {self.k}: too far ahead, dropped")
+            return False
         self.data[kind], self.steps[kind], self.t[kind] = value, k, time.monotonic()
+        self.k = max(self.k, k)
         return False
 
     def has(self, kinds):
@@ -429,7 +452,7 @@ class Ports:
 
     def __init__(self, node, opens=None, ahead=AHEAD, stale="stale message"):
         self.node = node
-        self.step = (LatestInputs(node.diag, stale) if getattr(node, "realtime", False)
+        self.step = (LatestInputs(node.diag, stale, max(ahead, AHEAD)) if getattr(node, "realtime", False)
                      else StepInputs(node.diag, opens, ahead, stale))
         self.inputs, self.outputs = [], []
 
@@ -472,9 +495,16 @@ class TickTimer:
 
     def __init__(self, node, period, tick):
         self.node, self.period, self.tick = node, period, tick
-        self.compute, self.interval, self.ages = [], [], []
+        self.compute, self.interval, self.ages, self.missed = [], [], [], []
         self.t_last = None
         self.timer = steady_timer(node, period, self._fire)
+
+    def pause(self):
+        self.timer.cancel()
+
+    def resume(self):
+        self.t_last = None                      # the pause is no interval
+        self.timer.reset()
 
     def _fire(self):
         t = time.perf_counter()
@@ -488,17 +518,18 @@ class TickTimer:
             return
         self.compute.append(c)
         self.interval.append(gap)
-        if c > self.period or gap >= 2 * self.period:
+        self.missed.append(c > self.period or gap >= 2 * self.period)
+        if self.missed[-1]:
             self.node.diag.count("deadline miss")
 
     def summary(self):
         c, g = np.array(self.compute) * 1e3, np.array(self.interval) * 1e3
         if not len(c):
             return dict(ticks=0)
-        p, a = self.period * 1e3, np.array(self.ages)
+        a = np.array(self.ages)
         ages = dict(input_age_p50=float(np.percentile(a, 50)), input_age_p99=float(np.percentile(a, 99)),
                     input_age_max=int(a.max())) if len(a) else {}
-        return dict(ticks=len(c), misses=int(((c > p) | (g >= 2 * p)).sum()), **ages,
+        return dict(ticks=len(c), misses=int(sum(self.missed)), **ages,
                     compute_p50_ms=float(np.percentile(c, 50)), compute_p99_ms=float(np.percentile(c, 99)),
                     compute_max_ms=float(c.max()), interval_p50_ms=float(np.percentile(g, 50)),
                     interval_p99_ms=float(np.percentile(g, 99)), interval_max_ms=float(g.max()))
@@ -555,6 +586,7 @@ class ManagedNode(QuietEvents, LifecycleNode):
         self.ports = self.ready = self.ticks = None
         self.realtime = False
         self._made = set()
+        self.hub = intra_process.current()      # a composed graph's, for a configure that comes later
         self.autostart = declare(self, "autostart", True, description="configure and activate at start (no "
                                  "lifecycle manager); false: wait unconfigured for ros2 lifecycle set")
         if self.autostart:
@@ -570,6 +602,9 @@ class ManagedNode(QuietEvents, LifecycleNode):
     def on_activated(self):
         """Called once active (the simulator: resumes)."""
 
+    def on_deactivated(self):
+        """Called once inactive (the simulator: pauses)."""
+
     def tick(self):
         """realtime:=true: one control period's work on the newest inputs (TickTimer); returns the
         age in steps of the oldest input it used, or None when it did not step."""
@@ -577,9 +612,7 @@ class ManagedNode(QuietEvents, LifecycleNode):
     def close(self):
         """At the process's end (spin_node): a free-running node's timing in its log."""
         if self.ticks is not None:
-            t = self.ticks.summary()
-            self.get_logger().info("timing: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
-                                                          for k, v in t.items()))
+            self.get_logger().info("timing: " + figures(self.ticks.summary()))
 
     # the transitions
     def _entities(self):
@@ -604,11 +637,11 @@ class ManagedNode(QuietEvents, LifecycleNode):
     def on_configure(self, state):
         from rclpy.lifecycle import TransitionCallbackReturn
         before = self._entities()
-        self.hub = intra_process.current()
         try:
             self.realtime = declare(self, "realtime", False, description="free-running: the node runs its step on "
                                     "its own timer every control period on the newest messages (false: lockstep)")
-            self.configure()
+            with intra_process.composing(self.hub):
+                self.configure()
             unknown = unknown_parameters(self)
             if unknown:
                 raise ParameterError(f"unknown parameter {unknown[0]!r} for node {self.get_name()} (it takes "
@@ -628,8 +661,11 @@ class ManagedNode(QuietEvents, LifecycleNode):
         self.active = True
         if self.ports is not None and getattr(self, "handshake", True):
             self.ready = self.ports.readiness()
-        if self.realtime and self.ticks is None:
-            self.ticks = TickTimer(self, self.dt, self.tick)
+        if self.realtime:
+            if self.ticks is None:
+                self.ticks = TickTimer(self, self.dt, self.tick)
+            else:
+                self.ticks.resume()
         if not self.autostart:
             self.get_logger().info(f"active: {self.ports.describe()}" if self.ports else "active")
         self.on_activated()
@@ -642,8 +678,8 @@ class ManagedNode(QuietEvents, LifecycleNode):
             self.ready.close()
             self.ready = None
         if self.ticks is not None:
-            self.ticks.close()
-            self.ticks = None
+            self.ticks.pause()
+        self.on_deactivated()
         return TransitionCallbackReturn.SUCCESS
 
     def on_cleanup(self, state):
@@ -652,8 +688,10 @@ class ManagedNode(QuietEvents, LifecycleNode):
             self.get_logger().error("cleanup: a node of a composed graph keeps its in-process subscriptions; "
                                     "stop the process instead")
             return TransitionCallbackReturn.FAILURE
+        if self.ticks is not None:
+            self.ticks.close()
         self._destroy(self._made)
-        self._made, self.ports, self.configured = set(), None, False
+        self._made, self.ports, self.ticks, self.configured = set(), None, None, False
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state):

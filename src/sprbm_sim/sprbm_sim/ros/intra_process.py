@@ -17,9 +17,9 @@ sub-messages beyond its callback: a publisher may fill it again once `busy` is F
 *publisher* on a data topic does not reach the in-process subscribers (in the composed mode the
 graph's data topics only have in-process publishers). Late in-process subscribers get no history.
 
-ROS-free at import: the hub only calls the node's create_timer (ros.steady_timer, imported
+ROS-free at import: the hub only calls the node's create_timer (common.steady_timer, imported
 when it has a node) and the DDS publisher's methods
-(sprbm_sim.ros.data_publisher / data_subscription build them).
+(sprbm_sim.ros.common.data_publisher / data_subscription build them).
 """
 from __future__ import annotations
 

@@ -33,8 +33,9 @@ class RobotStatePublisher:
         from .common import LATCHED_QOS, data_publisher, publisher, wanted
         self.prefix, self.wanted = frame_prefix, wanted
         self.description = urdf.to_urdf(model)
-        node.declare_parameter("robot_description", self.description, ParameterDescriptor(
-            description="the URDF of the model's spanning tree (sprbm-sim export --urdf)", read_only=True))
+        if not node.has_parameter("robot_description"):     # (a managed node configured again: declared)
+            node.declare_parameter("robot_description", self.description, ParameterDescriptor(
+                description="the URDF of the model's spanning tree (sprbm-sim export --urdf)", read_only=True))
         self.pub_description = publisher(node, String, T.ROBOT_DESCRIPTION, LATCHED_QOS)
         self.pub_description.publish(String(data=self.description))
         self.pub_static = publisher(node, TFMessage, T.TF_STATIC, LATCHED_QOS)

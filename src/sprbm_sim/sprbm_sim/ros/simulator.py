@@ -18,8 +18,8 @@ from array import array
 
 import numpy as np
 
-from .common import (LATCHED_QOS, Diagnostics, Loan, ManagedNode, Ports, as_sequence, declare, finite,  # noqa: I001
-                     spin_node, stamp_of, steady_timer, step_of, subscription, wanted)
+from .common import (LATCHED_QOS, Diagnostics, Loan, ManagedNode, Ports, as_sequence, declare, figures,  # noqa: I001
+                     finite, spin_node, stamp_of, steady_timer, subscription, wanted, wrench_of)
 
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
@@ -132,7 +132,8 @@ class SimulatorNode(ManagedNode):
         nm = len(self.model.motors)
         self.step_wall = np.full(self.n_steps + 1, np.nan)
         self.applied = np.full((self.n_steps + 1, nm + 6), np.nan)
-        self.command_age = np.full(self.n_steps + 1, -1, dtype=np.int64)     # realtime: steps, -1 none yet
+        self.command_age = np.full(self.n_steps + 1, -1, dtype=np.int64)     # realtime: steps, -1 none (fresh)
+        self.t_rt0 = self.t_paused = None       # realtime: the steps' time origin; when it paused
         self.q_history = np.full((self.n_steps + 1, self.model.nq), np.nan)
         self.late_steps = 0
         self.n_done = 0
@@ -183,9 +184,17 @@ class SimulatorNode(ManagedNode):
                                    "all nodes ready; waiting for their subscriptions to match")
 
     def on_activated(self):
-        if self.started and not self.finished and not self.realtime:  # resumed: the step's command timeout starts again
-            self.t_published = time.monotonic()
-            self.update()
+        if not self.started or self.finished:
+            return
+        if self.realtime:                       # resumed: the wall clock's steps go on from where they paused
+            if self.t_rt0 is not None and self.t_paused is not None:
+                self.t_rt0 += time.monotonic() - self.t_paused
+            return
+        self.t_published = time.monotonic()     # resumed: the step's command timeout starts again
+        self.update()
+
+    def on_deactivated(self):
+        self.t_paused = time.monotonic()
 
     def _tick(self):
         if not self.active:
@@ -229,9 +238,7 @@ class SimulatorNode(ManagedNode):
         return int(msg.step), (np.array(msg.torque, dtype=float) if ok else None)
 
     def _read_bus_wrench(self, msg):
-        f, mo = msg.wrench.force, msg.wrench.torque
-        w = np.array([f.x, f.y, f.z, mo.x, mo.y, mo.z])
-        return step_of(msg.header.stamp, self.dt), (w if finite(w) else None)
+        return wrench_of(msg, self.dt)
 
     def update(self):
         """Step k once its motor torques and bus wrench are both in."""
@@ -241,13 +248,18 @@ class SimulatorNode(ManagedNode):
 
     def tick(self):
         """realtime: the plant on the wall clock. Every step due by now (step k at k dt after the
-        start) is integrated with the newest commands, held from step to step; a command older
-        than command_timeout (wall seconds since it arrived) gives way to the safe policy (zero
-        torque, zero bus wrench), counted. Then the newest step's sensors go out. A tick that
-        integrates more than one step is catching up: the extra steps are counted late."""
+        first tick after the start, counted from half a period before it, so that the ticks fall
+        between the steps' instants and their jitter moves none) is integrated with the newest
+        commands, held from step to step; a motor command older than command_timeout (wall seconds
+        since it arrived) gives way to the safe policy, zero torque (counted), and so does an old
+        bus wrench. Then the newest step's sensors go out. A tick that integrates more than one
+        step is catching up: the extra steps are counted late. Returns the applied command's age
+        (TickTimer's input age)."""
         if not self.started or self.finished:
             return None
-        due = min(self.n_steps + 1, int((time.monotonic() - self.t_start) / self.dt))
+        if self.t_rt0 is None:
+            self.t_rt0 = time.monotonic() - 0.5 * self.dt
+        due = min(self.n_steps + 1, int((time.monotonic() - self.t_rt0) / self.dt))
         n = 0
         while self.k < due and not self.finished:
             self._integrate(*self._newest_commands(), publish=False)
@@ -257,16 +269,17 @@ class SimulatorNode(ManagedNode):
             self.diag.count("late step", n - 1)
         if n and not self.finished:
             self.publish_step()
-        return int(self.command_age[self.n_done - 1]) if n else None
+        age = int(self.command_age[self.n_done - 1]) if n else -1
+        return age if age >= 0 else None
 
     def _newest_commands(self):
         """realtime: (u_M, u_b) for this step, the newest received or the safe policy's; records the
-        motor command's age in steps."""
+        motor command's age in steps (-1: none yet, or past command_timeout)."""
         inp, now = self.ports.step, time.monotonic()
         fresh = lambda key: key in inp.data and now - inp.t[key] <= self.timeout    # noqa: E731
-        if "u_M" in inp.steps:
+        if fresh("u_M"):
             self.command_age[self.n_done] = self.k - inp.steps["u_M"]
-        if not fresh("u_M") and "u_M" in inp.data:
+        elif "u_M" in inp.data:
             self.diag.count("command timeout")
         u_M = inp.data["u_M"] if fresh("u_M") else np.zeros(len(self.model.motors))
         return u_M, (inp.data["u_b"] if fresh("u_b") else np.zeros(6))
@@ -317,8 +330,9 @@ class SimulatorNode(ManagedNode):
 
     def _realtime_stats(self):
         """The free-running run's figures: the motor command's age when applied (steps: the step
-        integrated minus the step of the sensors it was computed from), the steps without a
-        command yet or past command_timeout, the late steps, and the simulator's own ticks."""
+        integrated minus the newest sensor step among the joint torques it was allocated from),
+        the steps without a fresh command (none yet, or past command_timeout), the late steps, and
+        the simulator's own ticks."""
         age = self.command_age[:self.n_done]
         got = age[age >= 0]
         out = dict(mode="realtime", no_command_steps=int((age < 0).sum()), late_steps=int(self.late_steps),
@@ -348,8 +362,7 @@ class SimulatorNode(ManagedNode):
 
     def _write_stats(self):
         st = self.stats()
-        self.get_logger().info("stats: " + ", ".join(f"{k} {v:.4g}" if isinstance(v, float) else f"{k} {v}"
-                                                     for k, v in st.items()))
+        self.get_logger().info("stats: " + figures(st))
         if self.stats_file:
             import json
             with open(self.stats_file, "w") as fh:

@@ -33,10 +33,10 @@ TF_STATIC = "/tf_static"                    # tf2_msgs/TFMessage, transient loca
 ROBOT_DESCRIPTION = "robot_description"     # std_msgs/String, transient local: the URDF
 LATCHED = (FAILED_MOTORS, READY, GRAPH, PARAMS, TF_STATIC, ROBOT_DESCRIPTION)   # transient local, sent once
 # The parameters every node of the graph takes (the parameter file's /** section): a node that
-# does not use one of them ignores it (sprbm_sim.ros.unknown_parameters); any other name a node
+# does not use one of them ignores it (sprbm_sim.ros.common.unknown_parameters); any other name a node
 # does not declare ends it
-SHARED_PARAMETERS = ("dt", "duration", "model_file", "law", "record", "failed_motors", "gains_file", "mass_ratio", "realtime",
-                     "use_sim_time")
+SHARED_PARAMETERS = ("dt", "duration", "model_file", "law", "record", "failed_motors", "gains_file", "mass_ratio",
+                     "realtime", "autostart", "use_sim_time")
 GLOBAL = (CLOCK, DIAGNOSTICS, TF, TF_STATIC)
 
 

@@ -58,9 +58,9 @@ DURATION ?= 20
 run:
 	@$(MAKE) --no-print-directory -j2 setup
 	@set -e; stamp=$$(date +%Y%m%d-%H%M%S); dir=$(OUT)/run-$$stamp; mkdir -p $$dir; \
-	bash src/sprbm_bringup/scripts/start_graph.sh --controller rft --duration $(DURATION) --placement paired --bag $$dir/bag --log-dir $$dir/logs; \
+	bash src/sprbm_bringup/scripts/start_graph.sh --controller rft --duration $(DURATION) --placement paired --bag $$dir/bag --log-dir $$dir/logs --stats-file $$dir/stats.json; \
 	$(VENV)/bin/sprbm-sim table2 > $$dir/table2.md 2>&1 & t2=$$!; \
-	$(VENV)/bin/sprbm-bag-report $$dir/bag --out $$dir/report || { wait $$t2; exit 1; }; wait $$t2; cat $$dir/table2.md; \
+	$(VENV)/bin/sprbm-bag-report $$dir/bag --out $$dir/report --stats $$dir/stats.json || { wait $$t2; exit 1; }; wait $$t2; cat $$dir/table2.md; \
 	ln -sfn run-$$stamp $(OUT)/latest; echo "main job done: $$dir (also $(OUT)/latest)"
 
 # The offline comparison of all controllers (Tables III-IV, Figs. 7-15, stability study).

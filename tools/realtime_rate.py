@@ -60,7 +60,8 @@ def one(period, duration, composed):
     return dict(period=period, composed=composed, rtf=st["rtf"], worst_miss=max(misses.values()),
                 worst_node=max(misses, key=misses.get), late_steps=st["late_steps"],
                 no_command=st["no_command_steps"], age_p50=st["command_age_p50"], age_p99=st["command_age_p99"],
-                age_max=st["command_age_max"], err=err, err_lockstep=err_lockstep)
+                age_max=st["command_age_max"], err=err, err_lockstep=err_lockstep,
+                sim_tick=(st.get("tick_compute_p50_ms", float("nan")), st.get("tick_compute_p99_ms", float("nan"))))
 
 
 def main(argv=None):
@@ -70,9 +71,9 @@ def main(argv=None):
     ap.add_argument("--composed", default="0.001,0.0015,0.002")
     a = ap.parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
-    print("| graph | period ms | real-time factor | worst node's misses | command age p50 / p99 / max (steps) "
-          "| late steps | max tracking error, rad (lockstep) |")
-    print("|---|---|---|---|---|---|---|")
+    print("| graph | period ms | real-time factor | worst node's misses | simulator's tick p50 / p99, ms "
+          "| command age p50 / p99 / max (steps) | late steps | max tracking error, rad (lockstep) |")
+    print("|---|---|---|---|---|---|---|---|")
     for composed, periods in ((False, a.multi), (True, a.composed)):
         for p in [float(x) for x in periods.split(",") if x]:
             r = one(p, a.duration, composed)
@@ -81,6 +82,7 @@ def main(argv=None):
                 print(f"| {name} | {p * 1e3:g} | failed: {r['failed'].splitlines()[-1] if r['failed'] else '?'} |")
             else:
                 print(f"| {name} | {p * 1e3:g} | {r['rtf']:.4f} | {100 * r['worst_miss']:.1f} % ({r['worst_node']}) | "
+                      f"{r['sim_tick'][0]:.2f} / {r['sim_tick'][1]:.2f} | "
                       f"{r['age_p50']:g} / {r['age_p99']:g} / {r['age_max']} | {r['late_steps']} | "
                       f"{r['err']:.3g} ({r['err_lockstep']:.3g}) |", flush=True)
     return 0

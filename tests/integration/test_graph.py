@@ -47,6 +47,8 @@ def test_in_process_graph_equals_offline_rft(rclpy_context, offline_half_second,
     sim, nodes = build_nodes("rft", duration=0.5, bag=str(bag))
     try:
         assert run_composed(sim, nodes, wall_limit=300) == 0
+        import json
+        (tmp_path / "stats.json").write_text(json.dumps(sim.stats()))
         u_graph = np.array([h[1] for h in sim.history])
         u_b = np.array([h[2] for h in sim.history])
         off = offline_half_second
@@ -64,13 +66,17 @@ def test_in_process_graph_equals_offline_rft(rclpy_context, offline_half_second,
     assert [int(m.step) for m in msgs[T.MOTOR_TORQUES]] == list(range(501))
     assert np.abs(np.array([m.torque for m in msgs[T.MOTOR_TORQUES]]) - off.u_M).max() < 1e-9
     # the graph report from the bag: the offline run's errors; Table IV says what a bag cannot know
-    import json
     from sprbm_bringup.bag_report import main as bag_report
-    assert bag_report([str(bag), "--out", str(tmp_path / "report"), "--no-figures"]) == 0   # figures: make run
+    assert bag_report([str(bag), "--out", str(tmp_path / "report"), "--no-figures",
+                       "--stats", str(tmp_path / "stats.json")]) == 0   # figures: make run
     res = json.loads((tmp_path / "report" / "results.json").read_text())["rft"]
     assert np.isclose(res["tracking_angle_err"], np.abs(off.x1).max(), rtol=1e-9)
     text = (tmp_path / "report" / "report.md").read_text()
     assert "| rft | not measured | not measured |" in text and "| 0.00 | 0 |" not in text
+    # ... and the run's own figures: the simulator's stats, and every node's last heartbeat
+    assert "The run: 501 steps of 0.5 s simulated" in text and "0 command timeouts" in text
+    assert "Lockstep: from a step's sensors to its last command" in text
+    assert "| /allocator | running | none |" in text and "| /simulator | running |" in text
 
 
 @pytest.mark.parametrize("law, dt, duration", [("rpd", 1e-3, 0.3), ("dft", 1e-4, 0.03), ("cft", 1e-3, 0.3)])

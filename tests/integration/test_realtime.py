@@ -67,3 +67,51 @@ def test_a_node_slower_than_its_period_counts_misses_and_the_simulator_falls_bac
     assert alloc.diag.counts.get("deadline miss", 0) == t["misses"]
     assert sim.diag.counts.get("command timeout", 0) > 10
     assert st["steps"] == 126 and st["rtf"] > 0.9, st
+
+
+@pytest.mark.slow
+def test_a_killed_controller_leaves_the_free_running_rest_on_time(rclpy_context, procs, tmp_path):
+    """Multi-process, free-running at 8 ms (the rate that holds here, docs/performance.md): #21
+    killed 1 s into a 4 s run. The simulator stays on the wall clock to the end, the allocator
+    goes on sending (with #21's last torque held), and the other nodes keep their period."""
+    import json
+    import os
+    import sys
+    import time
+    import rclpy
+    from rclpy.experimental import EventsExecutor
+    from sprbm_interfaces.msg import MotorTorques
+    from sprbm_sim.ros import topics as T
+    from sprbm_sim.ros.common import DATA_QOS
+    b = os.path.dirname(sys.executable)
+    common = ["-p", "duration:=4.0", "-p", "dt:=0.008", "-p", "realtime:=true"]
+    names = ["allocator", "bus_controller"] + [f"joint_controller_{j}" for j in ("1", "11", "21", "31", "12B")]
+    for n in names:
+        exe = "joint_controller" if n.startswith("joint_") else n
+        procs.start(n, [os.path.join(b, exe), "--ros-args", "-r", f"__node:={n}"] + common)
+    stats = tmp_path / "stats.json"
+    procs.start("simulator", [os.path.join(b, "simulator"), "--ros-args"] + common +
+                ["-p", "command_timeout:=0.1", "-p", f"stats_file:={stats}",
+                 "-p", f"expected_nodes:=[{','.join(repr(n) for n in names)}]"])
+    watch = rclpy.create_node("watcher")
+    steps = []
+    watch.create_subscription(MotorTorques, T.MOTOR_TORQUES, lambda m: steps.append(int(m.step)), DATA_QOS)
+    ex = EventsExecutor()
+    ex.add_node(watch)
+    try:
+        t0 = time.monotonic()
+        while len(steps) < 125:                 # 1 s of commands
+            ex.spin_once(timeout_sec=0.05)
+            assert time.monotonic() - t0 < 120, "the graph did not start"
+        procs.kill("joint_controller_21")
+        killed_at = steps[-1]
+        while procs.p["simulator"].poll() is None:
+            ex.spin_once(timeout_sec=0.05)
+            assert time.monotonic() - t0 < 180, "the run did not end"
+        st = json.load(open(stats))
+        assert procs.p["simulator"].returncode == 0 and st["steps"] == 501
+        assert 0.99 <= st["rtf"] <= 1.01, st
+        assert max(steps) > killed_at + 300 and st["command_age_max"] <= 10, st
+    finally:
+        ex.shutdown(timeout_sec=1.0)
+        watch.destroy_node()

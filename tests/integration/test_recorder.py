@@ -29,3 +29,34 @@ def test_a_stamped_message_delivered_twice_is_recorded_once(rclpy_context, tmp_p
     msgs = read_bag(tmp_path / "bag")
     assert [m.step for m in msgs[T.JOINT_TORQUE]] == [0, 1, 2]
     assert [m.data for m in msgs[T.FAILED_MOTORS]] == ["C2", "C2"]
+
+
+def test_the_bag_report_tables_each_nodes_last_heartbeat(rclpy_context, tmp_path):
+    """Heartbeats recorded (a fault status between them): the report's node table has each node's
+    last heartbeat, its counts and, free-running, its timing columns; a fault's own status is no
+    row."""
+    from rclpy.serialization import serialize_message
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from sprbm_bringup.bag_report import node_status, status_lines
+    from sprbm_bringup.recorder import RecorderNode
+    from sprbm_sim.ros import topics as T
+    rec = RecorderNode(bag_path=str(tmp_path / "bag"))
+
+    def beat(name, message, **values):
+        return serialize_message(DiagnosticArray(status=[DiagnosticStatus(
+            name=name, message=message, values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])]))
+    try:
+        rec._on(T.DIAGNOSTICS, beat("/allocator", "running", ticks=10, misses=0))
+        rec._on(T.DIAGNOSTICS, beat("/allocator: stale message", "joint torque for step 3 at step 4: dropped"))
+        rec._on(T.DIAGNOSTICS, beat("/allocator", "running", **{"stale message": 1, "ticks": 250, "misses": 2,
+                                                                "recent_compute_p99_ms": 0.06}))
+        rec._on(T.DIAGNOSTICS, beat("/simulator", "running"))
+    finally:
+        rec.close()
+        rec.destroy_node()
+    st = node_status(tmp_path / "bag")
+    assert set(st) == {"/allocator", "/simulator"} and st["/allocator"][1]["ticks"] == "250"
+    lines = status_lines(st)
+    row = next(x for x in lines if x.startswith("| /allocator"))
+    assert "stale message 1" in row and "| 250 | 2 | 0.06 |" in row
+    assert any(x.startswith("| /simulator | running | none |") for x in lines)

@@ -99,6 +99,60 @@ def load_run(path, controller="rft", config=None):
     return res, counts, traj
 
 
+TIMING = ("ticks", "misses", "recent_compute_p99_ms", "recent_compute_max_ms", "recent_input_age_max")
+
+
+def node_status(path):
+    """Each node's last heartbeat in the bag (/diagnostics, about once a wall second: its state,
+    its fault counts and, free-running, its timing so far; sprbm_sim.ros.common.Diagnostics):
+    {node's full name: (state, {key: value})}."""
+    from sprbm_sim.ros import topics as T
+    last = {}
+    for m in read_bag(path, (T.DIAGNOSTICS,)).get(T.DIAGNOSTICS, []):
+        for st in m.status:
+            if st.message in ("running", "inactive") and ": " not in st.name:
+                last[st.name] = (st.message, {kv.key: kv.value for kv in st.values})
+    return last
+
+
+def status_lines(status):
+    """The report's table of the run's nodes from node_status: faults counted, and for a
+    free-running run the timing columns (TIMING)."""
+    if not status:
+        return ["The bag has no heartbeat of the nodes (/diagnostics)."]
+    timed = any("ticks" in v for _, v in status.values())
+    cols = TIMING if timed else ()
+    out = ["The run's nodes, from their last heartbeat in the bag (up to a second before the end)"
+           + (": free-running, its ticks and misses so far, its last 500 ticks' compute (ms) and oldest input "
+              "(steps)." if timed else "."), "",
+           "| node | state | counted | " + " | ".join(cols) + (" |" if cols else "|"),
+           "|---|---|---|" + "---|" * len(cols)]
+    for name, (state, v) in sorted(status.items()):
+        counted = ", ".join(f"{k} {x}" for k, x in v.items() if k not in TIMING) or "none"
+        out.append(f"| {name} | {state} | {counted} | " + " | ".join(v.get(k, "-") for k in cols) + (" |" if cols else "|"))
+    return out
+
+
+def run_lines(stats, counts, bag):
+    """The run's own figures: the simulator's stats (start_graph.sh --stats-file: real-time
+    factor, the step's latency in lockstep, timeouts; free-running, the command ages and late
+    steps), and the messages and bag bytes per step."""
+    n = max(1, int(stats.get("steps", 0)))
+    size = sum(os.path.getsize(os.path.join(bag, f)) for f in os.listdir(bag) if f.endswith(".mcap"))
+    out = [f"The run: {stats.get('steps')} steps of {stats.get('sim_time_s', float('nan')):g} s simulated in "
+           f"{stats.get('wall_s', float('nan')):.1f} s of wall time (real-time factor {stats.get('rtf', float('nan')):.3f}), "
+           f"{stats.get('timeouts', 0)} command timeouts (steps on the safe policy); "
+           f"{sum(counts.values()) / n:.1f} messages and {size / n / 1e3:.1f} kB of bag a step."]
+    if stats.get("mode") == "realtime":
+        out.append(f"Free-running: the motor command applied {stats['command_age_p50']:g} / {stats['command_age_p99']:g} "
+                   f"/ {stats['command_age_max']} steps old (p50 / p99 / max), {stats['no_command_steps']} steps "
+                   f"without a fresh command, {stats['late_steps']} steps integrated late.")
+    else:
+        out.append(f"Lockstep: from a step's sensors to its last command {stats['step_p50_ms']:.2f} / "
+                   f"{stats['step_p99_ms']:.2f} / {stats['step_max_ms']:.2f} ms (p50 / p99 / max).")
+    return out
+
+
 def ss_model():
     import sprbm_sim as ss
     return ss.load_model()
@@ -112,6 +166,8 @@ def main(argv=None):
     ap.add_argument("--controller", default="rft")
     ap.add_argument("--config", default=None, help="the model file the graph ran (default: the package's)")
     ap.add_argument("--no-figures", action="store_true", help="the report, results.json and time series only")
+    ap.add_argument("--stats", default=None, help="the simulator's stats of the run (start_graph.sh --stats-file): "
+                    "its real-time factor, latency, timeouts in the report")
     args = ap.parse_args(argv)
     from . import report
     if not os.path.isdir(args.bag) or not os.path.exists(os.path.join(args.bag, "metadata.yaml")):
@@ -120,6 +176,11 @@ def main(argv=None):
     try:
         os.makedirs(args.out, exist_ok=True)
         res, counts, traj = load_run(args.bag, args.controller, args.config)
+        stats = None
+        if args.stats:
+            import json
+            with open(args.stats) as fh:
+                stats = json.load(fh)
     except (OSError, ValueError) as exc:
         print(f"sprbm-bag-report: error: {exc}", file=sys.stderr)
         return 2
@@ -130,7 +191,9 @@ def main(argv=None):
     report.write_report({args.controller: m}, args.out,
                         [f"Source: the bag {os.path.abspath(args.bag)} ({sum(counts.values())} messages on "
                          f"{len(counts)} topics). Controller time is not in a bag: Table IV says 'not measured' (the "
-                         "offline report and `make bench` measure it)."])
+                         "offline report and `make bench` measure it).", ""]
+                        + (run_lines(stats, counts, args.bag) + [""] if stats else [])
+                        + status_lines(node_status(args.bag)))
     report.save_timeseries(res, args.out)
     if not args.no_figures:
         report.figures({args.controller: res}, traj, args.out)

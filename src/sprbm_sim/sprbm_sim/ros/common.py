@@ -281,8 +281,8 @@ class Diagnostics:
         state = "running" if getattr(self.node, "active", True) else "inactive"     # a managed node's state
         values = dict(sorted(self.counts.items()))
         ticks = getattr(self.node, "ticks", None)
-        if ticks is not None:                   # free-running: its timing so far (ms; ages in steps)
-            values.update(ticks.summary())
+        if ticks is not None:                   # free-running: its timing (ms; ages in steps), cheaply
+            values.update(ticks.recent())
         st = DiagnosticStatus(level=DiagnosticStatus.OK, name=self.name, message=state, hardware_id=self.name,
                               values=[KeyValue(key=k, value=f"{v:.4g}" if isinstance(v, float) else str(v))
                                       for k, v in values.items()])
@@ -495,7 +495,8 @@ class TickTimer:
 
     def __init__(self, node, period, tick):
         self.node, self.period, self.tick = node, period, tick
-        self.compute, self.interval, self.ages, self.missed = [], [], [], []
+        self.compute, self.interval, self.ages = [], [], []
+        self.misses = 0
         self.t_last = None
         self.timer = steady_timer(node, period, self._fire)
 
@@ -518,8 +519,8 @@ class TickTimer:
             return
         self.compute.append(c)
         self.interval.append(gap)
-        self.missed.append(c > self.period or gap >= 2 * self.period)
-        if self.missed[-1]:
+        if c > self.period or gap >= 2 * self.period:
+            self.misses += 1
             self.node.diag.count("deadline miss")
 
     def summary(self):
@@ -529,10 +530,23 @@ class TickTimer:
         a = np.array(self.ages)
         ages = dict(input_age_p50=float(np.percentile(a, 50)), input_age_p99=float(np.percentile(a, 99)),
                     input_age_max=int(a.max())) if len(a) else {}
-        return dict(ticks=len(c), misses=int(sum(self.missed)), **ages,
+        return dict(ticks=len(c), misses=self.misses, **ages,
                     compute_p50_ms=float(np.percentile(c, 50)), compute_p99_ms=float(np.percentile(c, 99)),
                     compute_max_ms=float(c.max()), interval_p50_ms=float(np.percentile(g, 50)),
                     interval_p99_ms=float(np.percentile(g, 99)), interval_max_ms=float(g.max()))
+
+    def recent(self, window=500):
+        """The heartbeat's figures: the counts so far and the last `window` ticks' p99 and max
+        (cheap: in a composed graph every node's heartbeat runs in the one executor, and
+        percentiles over a whole run's ticks there once cost a period now and then)."""
+        if not self.compute:
+            return dict(ticks=0)
+        c = np.array(self.compute[-window:]) * 1e3
+        out = dict(ticks=len(self.compute), misses=self.misses, recent_compute_p99_ms=float(np.percentile(c, 99)),
+                   recent_compute_max_ms=float(c.max()))
+        if self.ages:
+            out["recent_input_age_max"] = int(max(self.ages[-window:]))
+        return out
 
     def close(self):
         self.node.destroy_timer(self.timer)
@@ -751,6 +765,29 @@ def _drain(ex, node, seconds, quiet=0.3):
             last, t_last = n, time.monotonic()
 
 
+def _recording(nodes):
+    """The data publishers of `nodes` that keep a history for a recorder (record:=true)."""
+    return [p for node in nodes for p in list(node.publishers) if getattr(p, "keeps_history", False)]
+
+
+def _wait_acked(pubs, seconds):
+    """Before a writer's process ends, its samples that the recorder has not acknowledged yet
+    (reliable delivery resends them until it does): at most `seconds` in all. A writer that ends
+    first takes them with it: a clean clone's determinism rerun, its machine loaded, recorded the
+    simulator's sensors and /clock and two controllers' outbound passes to step 63 of 200 only,
+    every other topic whole (2026-12-24; docs/faults.md, "The table")."""
+    from rclpy.duration import Duration
+    t_end = time.monotonic() + seconds
+    for pub in pubs:
+        left = t_end - time.monotonic()
+        if left <= 0:
+            return
+        try:
+            pub.wait_for_all_acked(Duration(seconds=left))
+        except Exception:                       # noqa: BLE001  (a context already shut down)
+            return
+
+
 def spin_node(node_factory, args=None):
     """Run one node (or the nodes of a process, a list) until the simulator among them finishes,
     SIGINT or SIGTERM; exit status 0 (the simulator's own), or 2 on a bad parameter."""
@@ -788,8 +825,9 @@ def spin_node(node_factory, args=None):
             stop["flag"] = True
         signal.signal(signal.SIGTERM, on_term)
         drain = max(getattr(node, "drain_seconds", 0.0) for node in nodes)
-        if drain:                               # SIGINT too leaves the context up, to take what has arrived
-            signal.signal(signal.SIGINT, on_term)
+        recorded = _recording(nodes)
+        if drain or recorded:                   # SIGINT too leaves the context up: to take what has arrived
+            signal.signal(signal.SIGINT, on_term)       # (the recorder), to have it acknowledged (a writer)
         from rclpy.executors import ExternalShutdownException
         from rclpy.task import Future
         sim = next((node for node in nodes if getattr(node, "done", None) is not None), None)
@@ -823,6 +861,8 @@ def spin_node(node_factory, args=None):
                 close = getattr(node, "close", None)
                 if close:
                     close()                     # the node's own files (a bag, stats) first
+            if ex is not None and rclpy.ok():
+                _wait_acked(_recording(nodes), 2.0)
             watchdog = _teardown_watchdog(3.0, code)
             if ex is not None:                  # the executor lets go of the nodes before they are destroyed
                 for node in nodes:

@@ -257,8 +257,10 @@ class SimulatorNode(ManagedNode):
         (TickTimer's input age)."""
         if not self.started or self.finished:
             return None
-        if self.t_rt0 is None:
-            self.t_rt0 = time.monotonic() - 0.5 * self.dt
+        if self.t_rt0 is None:                  # the free-running clock starts here (the run's wall time too)
+            now = time.monotonic()
+            self.first_tick_lag = now - self.t_start
+            self.t_rt0, self.t_start = now - 0.5 * self.dt, now
         due = min(self.n_steps + 1, int((time.monotonic() - self.t_rt0) / self.dt))
         n = 0
         while self.k < due and not self.finished:
@@ -336,6 +338,7 @@ class SimulatorNode(ManagedNode):
         age = self.command_age[:self.n_done]
         got = age[age >= 0]
         out = dict(mode="realtime", no_command_steps=int((age < 0).sum()), late_steps=int(self.late_steps),
+                   first_tick_lag_ms=1e3 * getattr(self, "first_tick_lag", float("nan")),
                    command_age_p50=float(np.percentile(got, 50)) if len(got) else float("nan"),
                    command_age_p99=float(np.percentile(got, 99)) if len(got) else float("nan"),
                    command_age_max=int(got.max()) if len(got) else -1)

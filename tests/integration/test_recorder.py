@@ -60,3 +60,6 @@ def test_the_bag_report_tables_each_nodes_last_heartbeat(rclpy_context, tmp_path
     row = next(x for x in lines if x.startswith("| /allocator"))
     assert "stale message 1" in row and "| 250 | 2 | 0.06 |" in row
     assert any(x.startswith("| /simulator | running | none |") for x in lines)
+    assert len({x.count("|") for x in lines if x.startswith("|")}) == 1           # one column count
+    plain = status_lines({"/simulator": ("running", {})})
+    assert plain[-1] == "| /simulator | running | none |" and plain[-2] == "|---|---|---|"

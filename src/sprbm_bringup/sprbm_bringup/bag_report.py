@@ -125,11 +125,10 @@ def status_lines(status):
     out = ["The run's nodes, from their last heartbeat in the bag (up to a second before the end)"
            + (": free-running, its ticks and misses so far, its last 500 ticks' compute (ms) and oldest input "
               "(steps)." if timed else "."), "",
-           "| node | state | counted | " + " | ".join(cols) + (" |" if cols else "|"),
-           "|---|---|---|" + "---|" * len(cols)]
+           "| " + " | ".join(("node", "state", "counted") + cols) + " |", "|---" * (3 + len(cols)) + "|"]
     for name, (state, v) in sorted(status.items()):
         counted = ", ".join(f"{k} {x}" for k, x in v.items() if k not in TIMING) or "none"
-        out.append(f"| {name} | {state} | {counted} | " + " | ".join(v.get(k, "-") for k in cols) + (" |" if cols else "|"))
+        out.append("| " + " | ".join([name, state, counted] + [v.get(k, "-") for k in cols]) + " |")
     return out
 
 

@@ -2,6 +2,8 @@
 (docs/studies.md). Resumable; Ctrl-C keeps every finished run."""
 from __future__ import annotations
 
+import signal
+import threading
 import time
 
 import numpy as np
@@ -35,17 +37,28 @@ def run_sweep(spec, out, engine="dask", scheduler=None, workers=None, resume=Fal
     eng = client_engine
     interrupted = False
     n = 0
+    stop, previous = [], None
     try:
         if eng is None:
             eng = Engine(engine, scheduler, workers, log)
+        # Ctrl-C as a flag, read after each run, and installed once the engine has started (a
+        # KeyboardInterrupt raised inside the engine's waiting was once swallowed there: a sweep
+        # interrupted after its first part ran to its end, status 0, in a clean clone's test-slow)
+        if threading.current_thread() is threading.main_thread():
+            previous = signal.signal(signal.SIGINT, lambda *_: stop.append(True))
         for job, res in eng.map_unordered(run_one, jobs):
             row = res if isinstance(res, dict) else failure_row(spec, job[1], res)
             ds.add(row)
             n += 1
             prog.update(diverged=row["diverged"], failed=row["steps"] == 0)
+            if stop:
+                interrupted = True
+                break
     except KeyboardInterrupt:
         interrupted = True
     finally:
+        if previous is not None:
+            signal.signal(signal.SIGINT, previous)
         ds.flush()
         prog.close()
         if eng is not None and client_engine is None:

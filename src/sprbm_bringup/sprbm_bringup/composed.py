@@ -27,7 +27,7 @@ def _node_classes():
 
 def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, timeout=2.0, marker_rate=0.0,
                 intra_process=True, model_file="", gains_file="", simulator=True, controllers=True, use_sim_time=False,
-                frame_prefix="", autostart=True, realtime=False):
+                frame_prefix="", autostart=True, realtime=False, history_file=""):
     """The graph's nodes, built for one executor. intra_process: the data topics go from node to
     node inside the process (sprbm_sim/ros/intra_process.py), DDS only to out-of-process readers;
     False sends everything through DDS, as the multi-process graph does. gains_file: the
@@ -36,7 +36,7 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
     use_sim_time: every node's clock follows /clock (ROS 2's parameter of that name). frame_prefix:
     the simulator's (its TF frames'). autostart=False: the managed nodes wait unconfigured for a
     lifecycle manager (sprbm_sim.ros.common.ManagedNode). realtime: free-running on the wall
-    clock (docs/node-graph.md, "Free-running").
+    clock (docs/node-graph.md, "Free-running"). history_file: the simulator's (an .npz of the run).
     The nodes take their namespace and remappings from rclpy's context (rclpy.init's --ros-args)."""
     import sprbm_sim as ss
     from sprbm_control.graph import controller_nodes
@@ -66,7 +66,7 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
         if not simulator:
             return None, nodes
         sim = SimulatorNode(expected_nodes=expected, command_timeout=float(timeout), marker_rate=float(marker_rate),
-                            frame_prefix=str(frame_prefix), **common)
+                            frame_prefix=str(frame_prefix), history_file=str(history_file or ""), **common)
         return sim, nodes
 
 
@@ -164,8 +164,7 @@ def main(argv=None):
         sim, nodes = build_nodes(args.controller, args.duration, args.dt,
                                  [f for f in args.failed_motors.split(",") if f], args.bag, timeout,
                                  intra_process=not args.dds, model_file=args.model, gains_file=args.gains,
-                                 frame_prefix=args.frame_prefix, realtime=args.realtime)
-        sim.history_file = args.history
+                                 frame_prefix=args.frame_prefix, realtime=args.realtime, history_file=args.history)
         t0 = time.monotonic()
         rc = run_composed(sim, nodes)
         wall = time.monotonic() - t0

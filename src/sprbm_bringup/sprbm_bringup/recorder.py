@@ -18,7 +18,7 @@ from rclpy.parameter import Parameter
 
 from sprbm_sim.ros import intra_process, topics as T
 from sprbm_sim.ros.common import (LATCHED_QOS, RECORD_DEPTH, RECORD_QOS, Diagnostics, ParameterError, QuietEvents,
-                                   Readiness, declare, spin_node, steady_timer, subscription)
+                                   Readiness, declare, spin_node, steady_timer)
 
 
 def msg_class(type_name):
@@ -108,12 +108,11 @@ class RecorderNode(QuietEvents, Node):
         # (and its sender), so the same bytes twice are one message delivered twice: dropped and
         # counted (seen in a CI run: 184 of j1/sensors' 201 messages recorded twice)
         self.recent = {}
-        self.duplicates = 0
         self.t_log = 0                          # the latest stamp seen: the log time of a message without one
         for topic, tname in topics + [(T.FAILED_MOTORS, "std_msgs/msg/String"), (T.READY, "std_msgs/msg/String")]:
             qos = LATCHED_QOS if topic in T.LATCHED else RECORD_QOS
-            sub = subscription(self, msg_class(tname), topic, lambda data, topic=topic: self._on(topic, data), qos,
-                               raw=True)
+            sub = self.create_subscription(msg_class(tname), topic, lambda data, topic=topic: self._on(topic, data),
+                                           qos, raw=True)
             # recorded under its full name (the namespace and any remapping applied); the QoS the
             # graph's publishers offer (latched, or the data topics' with record:=true): a replay
             # (ros2 bag play) offers it again, so late joiners still get the latched topics
@@ -183,13 +182,17 @@ class RecorderNode(QuietEvents, Node):
             return
         self.counts[topic] = self.counts.get(topic, 0) + 1
 
+    @property
+    def duplicates(self):
+        """Stamped messages delivered twice and recorded once (its diagnostics' count)."""
+        return self.diag.counts.get("duplicate dropped", 0)
+
     def _seen(self, topic, data):
         """Whether this stamped payload was recorded on `topic` among its last 2 RECORD_DEPTH
         messages (a history delivered again); if so it is counted as a duplicate."""
         seen, order = self.recent.setdefault(topic, (set(), collections.deque()))
         key = hash(bytes(data))
         if key in seen:
-            self.duplicates += 1
             self.diag.count("duplicate dropped")
             return True
         seen.add(key)

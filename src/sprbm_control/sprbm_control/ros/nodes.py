@@ -38,7 +38,7 @@ from sprbm_sim.topology import BUS, topology
 
 from sprbm_sim.ros import cdr, topics as T
 from sprbm_sim.ros.common import (LATCHED_QOS, Diagnostics, Loan, ManagedNode, ParameterError, Ports, as_sequence,
-                                   declare, finite, publisher, spin_node, stamp_of, subscription, wrench_of)
+                                   declare, finite, spin_node, stamp_of, wrench_of)
 
 def _graph(name):
     """The graph kind of a registered controller (ParameterError for an unknown one)."""
@@ -156,7 +156,7 @@ def subsystem_from_message(msg) -> SubsystemModel:
 def _announce(node, sub):
     """Publish the subsystem's parameters once, latched; returns the message."""
     msg = parameters_message(sub)
-    node.pub_params = publisher(node, SubsystemParameters, T.PARAMS, LATCHED_QOS)
+    node.pub_params = node.create_publisher(SubsystemParameters, T.PARAMS, LATCHED_QOS)
     node.pub_params.publish(msg)
     return msg
 
@@ -319,7 +319,7 @@ class JointControllerNode(ManagedNode):
                              for ch, p in self.pub_fwd.items()}
             self.loan_out = Loan(self.pub_out, OutboundRecursion, from_joint=self.joint, to_joint=self.core.parent or BUS)
             if self.sub.cut_motor.any():        # only a subsystem with C motors on its cuts needs them
-                self.sub_failed = subscription(self, String, T.FAILED_MOTORS, self._on_failed, LATCHED_QOS)
+                self.sub_failed = self.create_subscription(String, T.FAILED_MOTORS, self._on_failed, LATCHED_QOS)
         else:
             # a distributed controller's part: its own joint's law, with what it tabulates before the
             # run from the nominal model along the desired motion (the DFT: its columns of M_ii, F*)
@@ -545,11 +545,11 @@ class AllocatorNode(ManagedNode):
         self._warm_up()
         self.pub = io.output(MotorTorques, T.MOTOR_TORQUES)
         self.loan = Loan(self.pub, MotorTorques, names=list(self.motors))
-        self.pub_failed = publisher(self, String, T.FAILED_MOTORS, LATCHED_QOS)
+        self.pub_failed = self.create_publisher(String, T.FAILED_MOTORS, LATCHED_QOS)
         self.pub_failed.publish(String(data=",".join(self.failed)))
         # the graph's nodes, for a simulator started by hand (sprbm_control/graph.py)
         from sprbm_control.graph import controller_nodes
-        self.pub_graph = publisher(self, String, T.GRAPH, LATCHED_QOS)
+        self.pub_graph = self.create_publisher(String, T.GRAPH, LATCHED_QOS)
         self.pub_graph.publish(String(data=",".join(n.name for n in controller_nodes(self.law, nominal))))
 
     def _allocation(self, failed):

@@ -51,13 +51,6 @@ LATCHED_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=History
 # No QoS-status event callback is registered on any publisher or subscription of the graph: the
 # nodes' classes see to it (QuietEvents, below), for rclpy's own entities too.
 
-def publisher(node, msg_type, topic, qos):
-    return node.create_publisher(msg_type, topic, qos)
-
-
-def subscription(node, msg_type, topic, callback, qos, raw=False):
-    return node.create_subscription(msg_type, topic, callback, qos, raw=raw)
-
 
 def compatible(offered, requested):
     """Whether a writer offering `offered` (a QoSProfile) matches a reader requesting `requested`:
@@ -83,7 +76,7 @@ def data_publisher(node, msg_type, topic):
     record = recording(node)
     qos = DATA_PUB_QOS if record else DATA_QOS
     hub = intra_process.current()
-    pub = publisher(node, msg_type, topic, qos)
+    pub = node.create_publisher(msg_type, topic, qos)
     if hub is None:
         pub.keeps_history = record
         return pub
@@ -96,7 +89,7 @@ def data_subscription(node, msg_type, topic, callback, raw=False):
     still the message object; the callback takes both."""
     hub = intra_process.current()
     if hub is None:
-        return subscription(node, msg_type, topic, callback, DATA_QOS, raw=raw)
+        return node.create_subscription(msg_type, topic, callback, DATA_QOS, raw=raw)
     return hub.subscription(node, topic, callback)
 
 
@@ -272,7 +265,7 @@ class Diagnostics:
     def __init__(self, node):
         from diagnostic_msgs.msg import DiagnosticArray
         self.node, self.name = node, node.get_fully_qualified_name()
-        self.pub = publisher(node, DiagnosticArray, T.DIAGNOSTICS, DATA_PUB_QOS)
+        self.pub = node.create_publisher(DiagnosticArray, T.DIAGNOSTICS, DATA_PUB_QOS)
         self.counts = {}
         self.heartbeat = steady_timer(node, self.HEARTBEAT_S, self.beat)
 
@@ -297,7 +290,7 @@ class Diagnostics:
 
     def report(self, kind, message, level=1, stamp=None):
         from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-        self.counts[kind] = self.counts.get(kind, 0) + 1
+        self.count(kind)
         st = DiagnosticStatus(level=bytes([level]), name=f"{self.name}: {kind}", message=message,
                               hardware_id=self.name,
                               values=[KeyValue(key=k, value=str(v)) for k, v in sorted(self.counts.items())])
@@ -325,7 +318,7 @@ class Readiness:
         self.node, self.pubs, self.subs, self.matched = node, pubs, subs, matched
         self.on_incompatible = on_incompatible
         self.name = name or node.get_name()
-        self.pub = publisher(node, String, T.READY, LATCHED_QOS)
+        self.pub = node.create_publisher(String, T.READY, LATCHED_QOS)
         self.done = False
         self.timer = steady_timer(node, 0.05, self._check)
 
@@ -417,8 +410,8 @@ class LatestInputs:
     kind is stale. Nothing runs on arrival: the node's own timer runs its tick() every control
     period on what has come, as a robot's computers do."""
 
-    def __init__(self, diag, stale="stale message", ahead=AHEAD):
-        self.diag, self.stale, self.ahead = diag, stale, ahead
+    def __init__(self, diag, stale="stale message"):
+        self.diag, self.stale = diag, stale
         self.data, self.steps, self.t = {}, {}, {}
         self.k = -1                             # the newest step of any kind
 
@@ -426,7 +419,7 @@ class LatestInputs:
         if k <= self.steps.get(kind, -1):
             self.diag.count(self.stale)
             return False
-        if self.k >= 0 and k > self.k + self.ahead:     # as StepInputs: a forged far step would silence the input
+        if self.k >= 0 and k > self.k + AHEAD:  # as StepInputs: a forged far step would silence the input
             self.diag.report("bad message", f"{what or kind} for step {k} at step {self.k}: too far ahead, dropped")
             return False
         self.data[kind], self.steps[kind], self.t[kind] = value, k, time.monotonic()
@@ -452,7 +445,7 @@ class Ports:
 
     def __init__(self, node, opens=None, ahead=AHEAD, stale="stale message"):
         self.node = node
-        self.step = (LatestInputs(node.diag, stale, max(ahead, AHEAD)) if getattr(node, "realtime", False)
+        self.step = (LatestInputs(node.diag, stale) if getattr(node, "realtime", False)
                      else StepInputs(node.diag, opens, ahead, stale))
         self.inputs, self.outputs = [], []
 
@@ -590,12 +583,12 @@ class ManagedNode(QuietEvents, LifecycleNode):
     or, with autostart, ends the constructor with that error (spin_node: exit status 2)."""
 
     takes_inputs_inactive = False       # the simulator keeps its step's commands while paused
+    handshake = True                    # says ready on /ready (the simulator waits for the others')
 
     def __init__(self, name, overrides):
         from rclpy.parameter import Parameter
         super().__init__(name, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
         self.active = False
-        self.configured = False
         self.configure_error = None
         self.ports = self.ready = self.ticks = None
         self.realtime = False
@@ -667,13 +660,13 @@ class ManagedNode(QuietEvents, LifecycleNode):
                 self.get_logger().error(f"configure failed: {exc}")
             return TransitionCallbackReturn.FAILURE
         self._made = self._entities() - before
-        self.configured, self.configure_error = True, None
+        self.configure_error = None
         return TransitionCallbackReturn.SUCCESS
 
     def on_activate(self, state):
         from rclpy.lifecycle import TransitionCallbackReturn
         self.active = True
-        if self.ports is not None and getattr(self, "handshake", True):
+        if self.ports is not None and self.handshake:
             self.ready = self.ports.readiness()
         if self.realtime:
             if self.ticks is None:
@@ -705,7 +698,7 @@ class ManagedNode(QuietEvents, LifecycleNode):
         if self.ticks is not None:
             self.ticks.close()
         self._destroy(self._made)
-        self._made, self.ports, self.ticks, self.configured = set(), None, None, False
+        self._made, self.ports, self.ticks = set(), None, None
         return TransitionCallbackReturn.SUCCESS
 
     def on_shutdown(self, state):
@@ -792,7 +785,7 @@ def spin_node(node_factory, args=None):
     """Run one node (or the nodes of a process, a list) until the simulator among them finishes,
     SIGINT or SIGTERM; exit status 0 (the simulator's own), or 2 on a bad parameter."""
     rclpy.init(args=args if args is not None else sys.argv)
-    nodes, ex = [], None
+    nodes, ex, recorded = [], None, []
     code = 0
     try:
         try:
@@ -862,7 +855,7 @@ def spin_node(node_factory, args=None):
                 if close:
                     close()                     # the node's own files (a bag, stats) first
             if ex is not None and rclpy.ok():
-                _wait_acked(_recording(nodes), 2.0)
+                _wait_acked(recorded, 2.0)
             watchdog = _teardown_watchdog(3.0, code)
             if ex is not None:                  # the executor lets go of the nodes before they are destroyed
                 for node in nodes:

@@ -30,15 +30,15 @@ class RobotStatePublisher:
         from std_msgs.msg import String
         from tf2_msgs.msg import TFMessage
         from rcl_interfaces.msg import ParameterDescriptor
-        from .common import LATCHED_QOS, data_publisher, publisher, wanted
+        from .common import LATCHED_QOS, data_publisher, wanted
         self.prefix, self.wanted = frame_prefix, wanted
         self.description = urdf.to_urdf(model)
         if not node.has_parameter("robot_description"):     # (a managed node configured again: declared)
             node.declare_parameter("robot_description", self.description, ParameterDescriptor(
                 description="the URDF of the model's spanning tree (sprbm-sim export --urdf)", read_only=True))
-        self.pub_description = publisher(node, String, T.ROBOT_DESCRIPTION, LATCHED_QOS)
+        self.pub_description = node.create_publisher(String, T.ROBOT_DESCRIPTION, LATCHED_QOS)
         self.pub_description.publish(String(data=self.description))
-        self.pub_static = publisher(node, TFMessage, T.TF_STATIC, LATCHED_QOS)
+        self.pub_static = node.create_publisher(TFMessage, T.TF_STATIC, LATCHED_QOS)
         static = TFMessage()
         for parent, child, t, quat in urdf.static_transforms(model):
             ts = TransformStamped()

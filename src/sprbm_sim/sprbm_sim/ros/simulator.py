@@ -19,7 +19,7 @@ from array import array
 import numpy as np
 
 from .common import (LATCHED_QOS, Diagnostics, Loan, ManagedNode, Ports, as_sequence, declare, figures,  # noqa: I001
-                     finite, spin_node, stamp_of, steady_timer, subscription, wanted, wrench_of)
+                     finite, spin_node, stamp_of, steady_timer, wanted, wrench_of)
 
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
@@ -107,12 +107,12 @@ class SimulatorNode(ManagedNode):
         io.input(MotorTorques, T.MOTOR_TORQUES, self._read_torques, "u_M", "motor torques")
         io.input(WrenchStamped, T.BUS_WRENCH, self._read_bus_wrench, "u_b", "bus wrench")
         from std_msgs.msg import String
-        self.sub_ready = subscription(self, String, T.READY, self._on_ready, LATCHED_QOS)
+        self.sub_ready = self.create_subscription(String, T.READY, self._on_ready, LATCHED_QOS)
         # the graph's nodes: given, or announced by the allocator, which knows them from the
         # controller's kind and the topology (sprbm_control/graph.py); until then and until all are
         # ready, the simulator says what it waits for
         self.announced = bool(self.expected)
-        self.sub_graph = subscription(self, String, T.GRAPH, self._on_graph, LATCHED_QOS)
+        self.sub_graph = self.create_subscription(String, T.GRAPH, self._on_graph, LATCHED_QOS)
         self.t_waiting = time.monotonic()
         self.ready_nodes = set()
         self.t_last_ready = 0.0
@@ -134,7 +134,8 @@ class SimulatorNode(ManagedNode):
         self.applied = np.full((self.n_steps + 1, nm + 6), np.nan)
         self.command_age = np.full(self.n_steps + 1, -1, dtype=np.int64)     # realtime: steps, -1 none (fresh)
         self.t_rt0 = self.t_paused = None       # realtime: the steps' time origin; when it paused
-        self.q_history = np.full((self.n_steps + 1, self.model.nq), np.nan)
+        # the configurations, for history_file only (a 20 s run's are ~5 MB)
+        self.q_history = np.full((self.n_steps + 1, self.model.nq), np.nan) if self.history_file else None
         self.late_steps = 0
         self.n_done = 0
         self.timer = steady_timer(self, 0.01, self._tick)
@@ -292,7 +293,8 @@ class SimulatorNode(ManagedNode):
         nm = len(u_M)
         self.step_wall[self.n_done] = time.monotonic() - self.t_published
         self.applied[self.n_done, :nm], self.applied[self.n_done, nm:] = u_M, u_b
-        self.q_history[self.n_done] = self.plant.q
+        if self.q_history is not None:
+            self.q_history[self.n_done] = self.plant.q
         self.n_done += 1
         if self.k >= self.n_steps:          # the last state's commands are recorded, not applied
             self.finished = True

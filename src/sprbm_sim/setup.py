@@ -10,7 +10,7 @@ setup(
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
     ],
-    package_data={'sprbm_sim': ['models/*.yaml']},
+    package_data={'sprbm_sim': ['models/*.yaml', 'scenarios/*.yaml']},
     install_requires=["setuptools"],
     zip_safe=False,
     description="The SPRBM model, its recursive multibody dynamics and the closed-loop free-floating plant (ROS-free core + simulator node)",

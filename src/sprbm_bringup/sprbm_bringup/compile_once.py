@@ -75,13 +75,17 @@ def _timed_runs(cases, dt, model_file):
 
 
 def compile_plant(dt=1e-3, model_file=""):
-    """The simulator's plant and sensor kernels (no rclpy, no messages needed); the seconds it took."""
+    """The simulator's plant and sensor kernels and the capture's contact kernels (no rclpy, no
+    messages needed); the seconds it took."""
     import sprbm_sim as ss
+    from sprbm_sim import contact
     from sprbm_sim.scenario import Scenario
     t0 = time.monotonic()
     model = ss.load_model(model_file or None)
     sc = Scenario(dt=dt, duration=10 * dt)
-    ss.warm_up(model, sc.start_configuration(model), dt, sc.disturbance)
+    q0 = sc.start_configuration(model)
+    ss.warm_up(model, q0, dt, sc.disturbance)
+    contact.warm_up(model, q0, dt)
     return time.monotonic() - t0
 
 

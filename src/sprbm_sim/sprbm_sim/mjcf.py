@@ -14,6 +14,8 @@ both. Hinge angles and ball quaternions are the same numbers as ours.
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from .model import cylinder_ends
@@ -29,8 +31,23 @@ def _f(v):
     return " ".join(f"{float(x):.17g}" for x in np.ravel(v))
 
 
-def to_mjcf(model, timestep=1e-3, stiff=True):
-    """The MJCF text. stiff=False keeps MuJoCo's default soft equality constraints."""
+class CaptureExport(NamedTuple):
+    """What to_mjcf adds for a capture scene (sprbm_sim.contact): the target as a free body and
+    a contact pair between it and each link's capsule. MuJoCo's contact is a soft constraint
+    with a linear spring: solref's direct form (-stiffness, -damping) sets the reference
+    acceleration -b r' - k r of the pair, so its force is m_eff d (k delta + b delta'), m_eff
+    the pair's effective mass along the normal and d solimp's impedance (fixed here)."""
+    cm: object                   # contact.ContactModel
+    y: np.ndarray                # the target's state (contact.Y_P, Y_Q, Y_V, Y_W)
+    stiffness: float             # solref's k, 1/s^2
+    damping: float = 0.0         # solref's b, 1/s
+    impedance: float = 0.9999    # solimp's d at every depth
+    condim: int = 1              # 1: frictionless; 3: with friction (cm.friction)
+
+
+def to_mjcf(model, timestep=1e-3, stiff=True, capture=None):
+    """The MJCF text. stiff=False keeps MuJoCo's default soft equality constraints; capture (a
+    CaptureExport) adds a target and its contact pairs."""
     if not (np.isfinite(timestep) and timestep > 0):
         raise ValueError(f"timestep must be a positive number, got {timestep}")
     children = {i: [j for j in range(model.nb) if model.parent[j] == i] for i in range(model.nb)}
@@ -79,6 +96,10 @@ def to_mjcf(model, timestep=1e-3, stiff=True):
         if cyl is not None:
             a, b, radius = cyl
             lines.append(f'{ind}  <geom type="cylinder" size="{radius!r}" fromto="{_f(a)} {_f(b)}"/>')
+        if capture is not None and i in capture.cm.body:
+            j = list(capture.cm.body).index(i)
+            lines.append(f'{ind}  <geom name="contact_{name}" type="capsule" size="{_f(capture.cm.r[j])}" '
+                         f'fromto="{_f(capture.cm.a[j])} {_f(capture.cm.b[j])}"/>')
         for sname, sp in sites[i]:
             lines.append(f'{ind}  <site name="{sname}" pos="{_f(sp)}" size="0.01"/>')
         for j in children[i]:
@@ -86,8 +107,32 @@ def to_mjcf(model, timestep=1e-3, stiff=True):
         lines.append(f"{ind}</body>")
 
     body(0, 2)
-    lines += ["  </worldbody>", "  <equality>"] + eqs + ["  </equality>", "</mujoco>"]
+    if capture is not None:
+        lines += _target_lines(capture)
+    lines += ["  </worldbody>", "  <equality>"] + eqs + ["  </equality>"]
+    if capture is not None:
+        lines.append("  <contact>")
+        imp = _f([capture.impedance, capture.impedance, 0.001, 0.5, 2.0])
+        mu = capture.cm.friction
+        for i in capture.cm.body:
+            lines.append(f'    <pair geom1="target" geom2="contact_{model.body_names[i]}" condim="{capture.condim}" '
+                         f'friction="{_f([mu, mu, 0.005, 0.0001, 0.0001])}" '
+                         f'solref="{_f([-capture.stiffness, -capture.damping])}" solimp="{imp}"/>')
+        lines.append("  </contact>")
+    lines.append("</mujoco>")
     return "\n".join(lines) + "\n"
+
+
+def _target_lines(capture):
+    from .contact import Y_P, Y_Q
+    cm, y = capture.cm, capture.y
+    J = np.diag(cm.J)
+    return [f'    <body name="target" pos="{_f(y[Y_P:Y_P + 3])}" quat="{_f(y[Y_Q:Y_Q + 4])}">',
+            '      <freejoint name="target"/>',
+            f'      <inertial pos="0 0 0" mass="{_f(cm.mass)}" diaginertia="{_f(J)}"/>',
+            f'      <geom name="target" type="capsule" size="{_f(cm.radius)}" '
+            f'fromto="{_f([0, 0, -cm.half_length, 0, 0, cm.half_length])}"/>',
+            '    </body>']
 
 
 def velocity_map(model, q):

@@ -84,7 +84,7 @@ class Model:
     states: dict                # named states: {name: {joint: value}} (Table II)
     paper_dependent: dict       # Table II's dependent values, for reports
     reference: dict             # one assembled configuration: {crown: state} (derived) or {joint: value}
-    shapes: dict                # body name -> drawing hints (not used by the physics)
+    shapes: dict                # body name -> its shape: drawings, exports, and the contact's capsules (contact.py)
     raw: dict = field(repr=False, default_factory=dict)
 
     # -- sizes -------------------------------------------------------------------------

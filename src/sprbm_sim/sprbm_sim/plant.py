@@ -303,15 +303,21 @@ def rk4_slope(pm, s, inp, d):
 
 
 @njit(borrow=True)
-def rk4_end(pm, q, vI, inp, dt, d):
-    """The step's end from the four slopes (into q, vI), closed by Newton, and the full evaluation
-    there with inp and its end-of-step rows: what the sensors read, and a fresh stage 0 for the
-    next step. Returns (status, residual, sigma_min)."""
+def rk4_combine(pm, q, vI, dt, d):
+    """The step's end from the four slopes, into q and vI (not yet closed)."""
     for k in range(q.shape[0]):
         q[k] = d.q0[k] + dt / 6.0 * (d.kq[0, k] + 2 * d.kq[1, k] + 2 * d.kq[2, k] + d.kq[3, k])
     normalize_quaternions(pm.kd, q)
     for k in range(vI.shape[0]):
         vI[k] = d.v0[k] + dt / 6.0 * (d.kv[0, k] + 2 * d.kv[1, k] + 2 * d.kv[2, k] + d.kv[3, k])
+
+
+@njit(borrow=True)
+def rk4_end(pm, q, vI, inp, dt, d):
+    """The step's end from the four slopes (into q, vI), closed by Newton, and the full evaluation
+    there with inp and its end-of-step rows: what the sensors read, and a fresh stage 0 for the
+    next step. Returns (status, residual, sigma_min)."""
+    rk4_combine(pm, q, vI, dt, d)
     return rhs_kernel(pm, q, vI, inp.u_M, inp.bus_wrench, inp.dist[2], inp.bus_held, inp.a_bus[2], d)
 
 
@@ -498,6 +504,15 @@ class Plant:
     def step(self, dt, u_M=None, bus_wrench=None, disturbance=None):
         """Advance by dt with u_M and bus_wrench held; ``disturbance`` is a 6-vector or a
         function of t giving one (sampled at the RK4 stage times)."""
+        u_M, bus_wrench, dist, held, a_bus = self._step_inputs(dt, u_M, bus_wrench, disturbance)
+        st, res, sig = rk4_entry(self._kdt, self._mt, self._q, self._qI_dot, u_M, bus_wrench, dist, held, a_bus,
+                                 float(dt), self._dt)
+        self.check_status(st, res, sig)
+        self.t += dt
+        self.residual, self.sigma_min = res, sig
+
+    def _step_inputs(self, dt, u_M, bus_wrench, disturbance):
+        """A step's checked inputs (PlantInputs' fields), held as the plant's u_M and bus wrench."""
         if not (dt > 0 and np.isfinite(dt)):
             raise ValueError(f"dt must be a positive number, got {dt}")
         u_M = np.zeros(len(self.model.motors)) if u_M is None else np.asarray(u_M, dtype=float).reshape(-1)
@@ -514,11 +529,7 @@ class Plant:
         held, ab0 = self._bus_args(self.t)
         _, abm = self._bus_args(self.t + 0.5 * dt)
         _, ab1 = self._bus_args(self.t + dt)
-        st, res, sig = rk4_entry(self._kdt, self._mt, self._q, self._qI_dot, self.u_M, self.bus_wrench, np.array([d0, dm, d1]),
-                                 held, np.array([ab0, abm, ab1]), float(dt), self._dt)
-        self.check_status(st, res, sig)
-        self.t += dt
-        self.residual, self.sigma_min = res, sig
+        return self.u_M, self.bus_wrench, np.array([d0, dm, d1]), held, np.array([ab0, abm, ab1])
 
     def derivative(self, q, qI_dot, disturbance=None):
         """(q', qI'') at an arbitrary state with the held inputs, leaving the plant's state

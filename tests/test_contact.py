@@ -196,3 +196,38 @@ def test_an_impact_agrees_with_mujoco(model, ext2):
     assert np.linalg.norm(ours[:3]) > 0.1 * np.linalg.norm(start[:3])      # the impact took momentum
     assert np.linalg.norm(mj[:3] - ours[:3]) <= 0.1 * np.linalg.norm(ours[:3])
     assert np.linalg.norm(mj[3:] - ours[3:]) <= 0.1 * np.linalg.norm(ours[3:])
+
+
+def test_the_clamp_closes_the_loop_onto_the_target_at_three_points(model, ext2):
+    """Fig. 6's fourth state from the target's size: the Bricard's passive joint turned from
+    maximum extension 2 until the loop holds the target, whose axis lies along the net port's;
+    there at least three loop capsules touch it (to 0.1 mm) and none overlaps it."""
+    target, law = ct.load_capture()
+    cm = ct.contact_model(model, target, law)
+    clamp = ct.clamp_state(model, ext2, cm)
+    i = model.body(clamp.joint)
+    assert clamp.joint in model.independent and clamp.joint not in model.motors     # the passive joint
+    assert abs(clamp.angle - ext2[model.q_idx[i]]) > 0.05                # the loop moved
+    assert abs(clamp.gap) < 1e-5
+    assert np.abs(ss.closure_residual(model, clamp.q)).max() < 1e-10
+    # the target at the clamp: its surface distances to the loop's capsules
+    from sprbm_sim.spatial import rot_to_quat
+    z = clamp.axis
+    x = np.cross([0.0, 1.0, 0.0], z)
+    x /= np.linalg.norm(x)
+    Rt = np.column_stack([x, np.cross(z, x), z])
+    placed = target._replace(position=clamp.position, quaternion=rot_to_quat(Rt),
+                             velocity=np.zeros(3), angular_velocity=np.zeros(3))
+    scene = ct.CaptureScene(model, clamp.q, placed._replace(radius=placed.radius - 2e-4), law)
+    gaps = -scene.cd.depth - 2e-4
+    loop = {int(b) for b in np.concatenate([model.cut_a, model.cut_b])}
+    in_loop = np.array([b in loop for b in scene.cm.body])
+    assert gaps[in_loop].min() > -1e-5
+    assert np.sum(gaps[in_loop] < 1e-4) >= 3
+
+
+def test_a_target_too_wide_for_the_port_is_refused(model, ext2):
+    target, law = ct.load_capture()
+    cm = ct.contact_model(model, target._replace(radius=0.3), law)
+    with pytest.raises(ValueError, match="does not pass through the open net port"):
+        ct.clamp_state(model, ext2, cm)

@@ -64,7 +64,7 @@ def reference(tmp_path_factory):
     (dict(controllers=["rft", "nope"]), "controllers: unknown controller 'nope'"),
     (dict(runs=0), "runs: expected a positive integer"),
     (dict(repeat=3), "unknown key 'repeat'"),
-    (dict(scenario=dict(stages=[2])), "scenario.stages: expected [1] or [1, 2]"),
+    (dict(scenario=dict(stages=[2])), "scenario.stages: expected [1], [1, 2] or [1, 2, 3]"),
 ])
 def test_a_bad_spec_is_one_line_naming_the_key_before_any_work(tmp_path, capsys, change, words):
     """sprbm-experiment sweep (its main, in this process): exit status 2, one line on stderr that

@@ -30,6 +30,7 @@ from sprbm_control.bus import BusLawState, bus_law_into, bus_scratch
 from sprbm_control.interface import StepInput, StepOutput, step_signature
 from sprbm_sim._jit import cycle_counter, njit
 from sprbm_sim.closure import cut_angles_kernel
+from sprbm_sim.contact import _with_contact, capture_step_kernel
 from sprbm_sim.fastmath import lu_solve_into, quat_rot_into
 from sprbm_sim.plant import (RK4_SAMPLE, PlantInputs, accelerations, generalized_force, rk4_begin, rk4_end,
                              rk4_kernel, rk4_slope, rk4_stage, sensor_wrenches_kernel)
@@ -144,6 +145,28 @@ class Loop(NamedTuple):
     alloc: tuple                # allocation.AllocationData
     work: Work
     rec: Records
+
+
+class CaptureArgs(NamedTuple):
+    """A capture run's target and contact (sprbm_sim.contact), and their records."""
+    cm: tuple                   # contact.ContactModel
+    cd: tuple                   # contact.ContactData: the last evaluation's contact
+    y: np.ndarray               # (13,) the target's state, in place
+    y_rec: np.ndarray           # (n + 1, 13) the target's state at each step
+    force: np.ndarray           # (n + 1, nk, 3) each capsule's contact force on the target (ground truth)
+
+
+class CaptureLoop(NamedTuple):
+    """Loop's fields and the capture's: the loop with capture_plant for its plant part."""
+    spec: LoopSpec
+    plant: PlantArgs
+    des: DesiredArgs
+    bus: tuple
+    sens: SensorArgs
+    alloc: tuple
+    work: Work
+    rec: Records
+    capture: CaptureArgs
 
 
 @njit
@@ -298,6 +321,34 @@ def plant(k, s, op, lp):
     return END_OK
 
 
+@njit(borrow=True)
+def capture_plant(k, s, op, lp):
+    """plant() with the target and the contact (a CaptureLoop; the control once a step): FINISH,
+    the step of robot and target (contact.capture_step_kernel: sub-steps near contact) with u_M
+    and u_b held, and the records of the target's state and the contact forces at its end; APPLY,
+    the accelerations at the current evaluation with w.u_M, the contact's force beside the
+    disturbance. Returns END_OK or END_PLANT."""
+    sp, pl, des, w, cp = lp.spec, lp.plant, lp.des, lp.work, lp.capture
+    st, res, sig = 0, 0.0, 0.0
+    if op == FINISH:
+        inp = PlantInputs(w.u_M, w.u_b, des.dist[k], sp.bus_held, des.a_bus[k])
+        st, res, sig, _ = capture_step_kernel(pl.pm, cp.cm, pl.q, pl.vI, cp.y, inp, sp.dt, pl.d, cp.cd)
+        if st == 0:
+            for r in range(cp.y.shape[0]):
+                cp.y_rec[k + 1, r] = cp.y[r]
+            for j in range(cp.force.shape[1]):
+                for r in range(3):
+                    cp.force[k + 1, j, r] = cp.cd.force[j, r]
+    else:
+        _with_contact(des.dist[k, RK4_SAMPLE[s]], cp.cd.tau_c, cp.cd.dist3[0])
+        st = accelerations(pl.pm, w.u_M, w.u_b, cp.cd.dist3[0], sp.bus_held, des.a_bus[k, RK4_SAMPLE[s]], pl.d)
+    if st != 0:
+        w.status[0], w.status[2] = END_PLANT, st
+        w.fstatus[0], w.fstatus[1] = res, sig
+        return END_PLANT
+    return END_OK
+
+
 AGAIN, END_SINGULAR = 5, 6      # algebra's: run the control again; I - dG/du singular
 _PHASE, _COL, _ITERS, _HAVE_J = 0, 1, 2, 3      # AlgebraicWork.state
 _FIRST, _EVAL, _COLUMN = 0, 1, 2                # its phases
@@ -432,6 +483,12 @@ def closed_loop(step, cdata, lp, observe, allocate, record, plant, algebra):
 
 
 PARTS = (observe, allocate, record, plant, algebra)
+CAPTURE_PARTS = (observe, allocate, record, capture_plant, algebra)
+
+
+def parts_of(lp):
+    """The loop's parts for lp: a CaptureLoop's plant is capture_plant."""
+    return CAPTURE_PARTS if isinstance(lp, CaptureLoop) else PARTS
 
 
 _COMPILED = {}          # per controller kernel: its compiled loops (one per type of data and loop)
@@ -467,6 +524,7 @@ class _Loop:
     def __init__(self, kernel, cdata, lp, model):
         self.kernel, self.model = kernel, model
         self.cdata_cls, self.loop_cls = type(cdata), type(lp)
+        self.parts = parts_of(lp)
         self.variants = [self._compile(cdata, lp)]
 
     def matches(self, cdata, lp):
@@ -477,7 +535,7 @@ class _Loop:
         sig = step_signature(cdata, self.model)
         self.kernel.compile(sig.args)
         part_sigs = _part_signatures(lp)
-        for f, ps in zip(PARTS, part_sigs):
+        for f, ps in zip(self.parts, part_sigs):
             f.compile(ps.args)
         return nb_njit(types.int64(types.FunctionType(sig), sig.args[0], typeof(lp),
                                    *(types.FunctionType(ps) for ps in part_sigs)), cache=True, _nrt=False)(closed_loop)
@@ -485,12 +543,12 @@ class _Loop:
     def __call__(self, kernel, cdata, lp):
         for disp in self.variants:
             try:
-                return disp(kernel, cdata, lp, *PARTS)
+                return disp(kernel, cdata, lp, *self.parts)
             except TypeError as exc:
                 if "No matching definition" not in str(exc):
                     raise
         self.variants.append(self._compile(cdata, lp))
-        return self.variants[-1](kernel, cdata, lp, *PARTS)
+        return self.variants[-1](kernel, cdata, lp, *self.parts)
 
 
 _RAISED = {END_ATTITUDE: "attitude error of 180 deg: Psi_e is undefined there",
@@ -512,7 +570,7 @@ def run_loop(lp, model, ctrl, compiled=True, chunk=1000, progress=None):
         fn = compiled_loop(kernel, cdata, lp, model)
         call = lambda loop: fn(kernel, cdata, loop)
     else:
-        call = lambda loop: closed_loop(python_step, ctrl, loop, *PARTS)
+        call = lambda loop: closed_loop(python_step, ctrl, loop, *parts_of(loop))
     sp = lp.spec
     c_start = int(_cycles())
     w0 = time.perf_counter()
@@ -534,11 +592,12 @@ def run_loop(lp, model, ctrl, compiled=True, chunk=1000, progress=None):
 
 
 def build_loop(sc, traj, plant, nominal, bus, alloc, n, k0=0, bus_held=False, limits=(1.0, 1e3), half=None,
-               alg_tol=1e-10, alg_iters=5, alg_fresh=False):
+               alg_tol=1e-10, alg_iters=5, alg_fresh=False, capture=None):
     """The Loop of a run: steps k0..n of the scenario sc with the desired motion traj, on the
     plant (its state is updated in place), the nominal model's bus law `bus` (bus.BusController)
     and allocation data `alloc` (allocation.allocation_data). With continuous control
-    (sc.timing) `half` is the desired motion at half steps (dt / 2), whose rows the stages read."""
+    (sc.timing) `half` is the desired motion at half steps (dt / 2), whose rows the stages read.
+    capture: a contact.CaptureScene whose plant is `plant` (a CaptureLoop: target and contact)."""
     from sprbm_sim.topology import topology
     m = plant.model
     f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
@@ -546,6 +605,8 @@ def build_loop(sc, traj, plant, nominal, bus, alloc, n, k0=0, bus_held=False, li
     iq = np.array([m.q_idx[m.body(j)] for j in joints], dtype=np.int64)
     iv = np.array([m.v_idx[m.body(j)] for j in joints], dtype=np.int64)
     continuous = sc.timing == "continuous"
+    if capture is not None and continuous:
+        raise ValueError("timing continuous: not with a capture (the contact's sub-steps run with the torques held)")
     if continuous and half is None:
         raise ValueError("continuous control: build_loop needs the desired motion at half steps (half=)")
     table, sub = (half, 2) if continuous else (traj, 1)
@@ -576,8 +637,17 @@ def build_loop(sc, traj, plant, nominal, bus, alloc, n, k0=0, bus_held=False, li
     rec = Records(*(np.full((n + 1, d), np.nan) for d in (nj, nj, nj, nm, 6, 6, m.nq, m.nv)),
                   np.zeros(n + 1, dtype=np.int64), np.zeros(n + 1, dtype=np.int64), z(n + 1),
                   z((n + 1 if consistent else 1, nm, nm)), z((n + 1, nc, 6)))
-    return Loop(LoopSpec(int(k0), int(n), int(n), float(sc.dt), iq, iv, float(limits[0]), float(limits[1]),
-                         bool(bus_held), continuous, consistent, sub, float(alg_tol), int(alg_iters), bool(alg_fresh)),
-                PlantArgs(plant.pm, plant.ws, plant.q, plant.qI_dot),
-                DesiredArgs(f(qd), f(vd), f(ad), f(table.independent_table()[:rows]), bus_tab, f(dist), f(a_bus)),
-                bus.law, SensorArgs(lay.arrays, lay.empty(), sc.sensor_noise(m, n)), alloc, work, rec)
+    parts = (LoopSpec(int(k0), int(n), int(n), float(sc.dt), iq, iv, float(limits[0]), float(limits[1]),
+                      bool(bus_held), continuous, consistent, sub, float(alg_tol), int(alg_iters), bool(alg_fresh)),
+             PlantArgs(plant.pm, plant.ws, plant.q, plant.qI_dot),
+             DesiredArgs(f(qd), f(vd), f(ad), f(table.independent_table()[:rows]), bus_tab, f(dist), f(a_bus)),
+             bus.law, SensorArgs(lay.arrays, lay.empty(), sc.sensor_noise(m, n)), alloc, work, rec)
+    if capture is None:
+        return Loop(*parts)
+    if capture.plant is not plant:
+        raise ValueError("build_loop: capture must be the scene of this plant")
+    y_rec = np.full((n + 1, capture.y.shape[0]), np.nan)
+    y_rec[k0] = capture.y
+    force = np.zeros((n + 1, capture.cd.force.shape[0], 3))
+    force[k0] = capture.cd.force
+    return CaptureLoop(*parts, CaptureArgs(capture.cm, capture.cd, capture.y, y_rec, force))

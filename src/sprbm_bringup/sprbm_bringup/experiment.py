@@ -43,7 +43,7 @@ def _stages(text):
     try:
         return tuple(int(x) for x in str(text).split(","))
     except ValueError:
-        raise UsageError(f"--stages: expected 1 or 1,2, got {text!r}") from None
+        raise UsageError(f"--stages: expected 1, 1,2 or 1,2,3, got {text!r}") from None
 
 
 def _scenario(args, mass_ratio=None):
@@ -56,7 +56,10 @@ def _scenario(args, mass_ratio=None):
     if not (r > 0 and np.isfinite(r)):
         raise UsageError(f"--mass-ratio must be a positive number, got {r}")
     try:
-        return Scenario.of_stages(args.stages, dt=args.dt, duration=args.duration, mass_ratio=r,
+        if args.capture:
+            from sprbm_sim.contact import load_capture
+            load_capture(args.capture)             # its errors now, naming the key
+        return Scenario.of_stages(args.stages, dt=args.dt, duration=args.duration, mass_ratio=r, capture=args.capture,
                                   **{h: getattr(args, h) for h in HYPOTHESES}).check()
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -409,8 +412,11 @@ def main(argv=None):
     for q in (p, m, r):
         q.add_argument("--dt", type=float, default=1e-3)
         q.add_argument("--duration", type=float, default=None, help="s (default: 10 per stage + 10 stable)")
-        q.add_argument("--stages", type=_stages, default=(1,), help="Fig. 6's stages: 1 (the paper's) or 1,2 (then "
-                       "lowered to maximum extension 2)")
+        q.add_argument("--stages", type=_stages, default=(1,), help="Fig. 6's stages: 1 (the paper's), 1,2 (then "
+                       "to maximum extension 2) or 1,2,3 (then the capture: the loop closed onto a target, "
+                       "with contact)")
+        q.add_argument("--capture", default="", help="a capture file (target and contact; default with stage 3: "
+                       "sprbm_sim/scenarios/stage3.yaml)")
         q.add_argument("--config", default=None)
         add_hypotheses(q)
     p.add_argument("--mass-ratio", type=float, default=5 / 6)

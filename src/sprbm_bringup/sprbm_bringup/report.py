@@ -40,7 +40,21 @@ def metrics(res):
                 controller_step_median_us=float(np.median(res.ctrl_time) * 1e6),
                 wall_time_s=float(res.wall_time), diverged_at=res.diverged_at, failure=res.failure,
                 peak_motor_torque=float(np.nanmax(np.abs(res.u_M))), dt=sc.dt, duration=sc.duration,
-                mass_ratio=sc.mass_ratio, hypotheses=hypotheses_of(sc))
+                mass_ratio=sc.mass_ratio, hypotheses=hypotheses_of(sc), capture=capture_metrics(res))
+
+
+def capture_metrics(res):
+    """A capture run's figures (None without a target): the first contact's time, the capsules in
+    contact at the end, the peak contact force on one capsule (ground truth), the target's drift
+    and its speed at the end."""
+    if "contact_force" not in res.extra:
+        return None
+    F = np.linalg.norm(res.extra["contact_force"], axis=2)          # (N, capsules), N
+    y = res.extra["target"]
+    on = np.flatnonzero(F.max(axis=1) > 0.0)
+    return dict(first_contact_s=float(res.t[on[0]]) if on.size else None, touching_at_end=int((F[-1] > 0.0).sum()),
+                peak_contact_force_N=float(F.max()), target_drift_m=float(np.linalg.norm(y[-1, :3] - y[0, :3])),
+                target_speed_end=float(np.linalg.norm(y[-1, 7:10])))
 
 
 def hypotheses_of(sc):
@@ -69,7 +83,10 @@ def errors_summary(m):
     tracking stage has no stable-stage error."""
     st = m["stable_angle_err"]
     stable = f"{st:.2e} rad" if np.isfinite(st) else "none (the run ends within the tracking stage)"
-    return f"tracking {m['tracking_angle_err']:.2e} rad, stable {stable}"
+    cap = m.get("capture")
+    held = "" if not cap else (f", capture: {cap['touching_at_end']} contacts at the end, peak "
+                               f"{cap['peak_contact_force_N']:.3g} N, target drift {cap['target_drift_m'] * 1e3:.2g} mm")
+    return f"tracking {m['tracking_angle_err']:.2e} rad, stable {stable}{held}"
 
 
 def _num(x, fmt, missing="not measured"):

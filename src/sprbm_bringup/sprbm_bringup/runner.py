@@ -18,6 +18,7 @@ from sprbm_control.allocation import allocation_data
 from sprbm_control.bus import BusController
 from sprbm_control.registry import make_controller
 from sprbm_control.trajectory import DesiredTrajectory
+from sprbm_sim.contact import CaptureScene, scenario_capture
 from sprbm_sim.scenario import Scenario
 from sprbm_sim.topology import topology
 
@@ -45,8 +46,12 @@ class RunResult:
     extra: dict = field(default_factory=dict)
 
     def arrays(self):
-        return dict(t=self.t, x1=self.x1, x2=self.x2, u_I=self.u_I, u_M=self.u_M, u_b=self.u_b,
-                    bus_err=self.bus_err, ctrl_time=self.ctrl_time)
+        out = dict(t=self.t, x1=self.x1, x2=self.x2, u_I=self.u_I, u_M=self.u_M, u_b=self.u_b,
+                   bus_err=self.bus_err, ctrl_time=self.ctrl_time)
+        for key in ("target", "contact_force"):          # a capture's (closed_loop.CaptureArgs)
+            if key in self.extra:
+                out[key] = self.extra[key]
+        return out
 
 
 def desired_trajectory(model, scenario):
@@ -129,10 +134,16 @@ def run(controller="rft", scenario: Scenario | None = None, model=None, failed_m
     traj = trajectory or desired_trajectory(model, sc)
     half = desired_trajectory(model, replace(sc, dt=sc.dt / 2)) if sc.timing == "continuous" else None
     nominal, ctrl, bus, alloc = make_stack(controller, sc, model, failed_motors, controller_obj, traj, gains)
-    plant = ss.Plant(model, initial_state(model, sc, traj))
+    capture = scenario_capture(model, sc)        # a target and contact (Fig. 6's stage 3), or None
+    scene = None
+    if capture is None:
+        plant = ss.Plant(model, initial_state(model, sc, traj))
+    else:
+        scene = CaptureScene(model, initial_state(model, sc, traj), capture[0], capture[1])
+        plant = scene.plant
     n = int(round(sc.duration / sc.dt))
     lp = build_loop(sc, traj, plant, nominal, bus, alloc, n, bus_held=sc.bus == "held",
-                    limits=(DIVERGED_ANGLE, DIVERGED_TORQUE), half=half, **(loop_options or {}))
+                    limits=(DIVERGED_ANGLE, DIVERGED_TORQUE), half=half, capture=scene, **(loop_options or {}))
     end, last, ctrl_time, wall = run_loop(lp, model, ctrl, compiled, progress=progress)
     diverged, failure = None, ""
     if end == END_DIVERGED:
@@ -149,6 +160,8 @@ def run(controller="rft", scenario: Scenario | None = None, model=None, failed_m
     sl = slice(0, last + 1)
     t_arr = np.arange(n + 1) * sc.dt
     extra = dict(ft=rec.ft[sl])                  # the F/T readings the controller read
+    if scene is not None:                        # the target's state, the contact forces on it (truth)
+        extra.update(target=lp.capture.y_rec[sl], contact_force=lp.capture.force[sl])
     if sc.ft_reading == "consistent":           # the algebraic loop: how it converged, its Jacobian
         extra.update(alg_iters=rec.alg_iters[sl], alg_residual=rec.alg_residual[sl], alg_J=rec.alg_J[sl])
     return RunResult(controller, sc, t_arr[sl], rec.x1[sl], rec.x2[sl], rec.u_I[sl], rec.u_M[sl], rec.u_b[sl],

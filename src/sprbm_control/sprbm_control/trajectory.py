@@ -155,12 +155,14 @@ class DesiredTrajectory:
         stages = tuple(scenario.stages)
         T = scenario.t_track / len(stages)           # each stage the same planner over its share
         legs = [(STAGES[s] if len(stages) > 1 else (scenario.start_state, scenario.end_state)) for s in stages]
+        from sprbm_sim.contact import scenario_states
+        states = scenario_states(model, scenario)  # the model file's, and stage 3's clamp
         self.profiles = []
         for j in joints:
             parts, x = [], None
             for i, (a, b) in enumerate(legs):
-                x0 = model.states[a][j] if x is None else x
-                x = scenario.theta1_end if j in base else model.states[b][j]     # theta_1 held after stage 1
+                x0 = states[a][j] if x is None else x
+                x = scenario.theta1_end if j in base else states[b][j]     # theta_1 held after stage 1
                 parts.append(Poly434(x0, x, T, t0=i * T, n_segments=scenario.n_segments))
             self.profiles.append(parts[0] if len(parts) == 1 else Chain(parts))
         # the bus turns to its end attitude during the first stage and holds it

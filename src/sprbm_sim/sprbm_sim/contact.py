@@ -21,7 +21,7 @@ its potential k delta^(n+1) / (n+1).
 Integration (capture_rk4_kernel): the robot's RK4 (the plant's own stages, plant.rk4_stage,
 rk4_slope) and the target's in one step, the contact evaluated at every stage from the stage's
 kinematics; a step that starts with a pair within `margin` of touching is split into `substeps`
-(CaptureScene.step): a contact lasts tens of milliseconds at these stiffnesses, a few 1 ms
+(capture_step_kernel): a contact lasts tens of milliseconds at these stiffnesses, a few 1 ms
 steps, which RK4 would resolve with errors of a few per cent in the exchanged impulse.
 
 Model/Data as the plant's: ContactModel (the capsules, the target's inertia and size, the law's
@@ -44,6 +44,8 @@ from .plant import (RK4_COEF, RK4_SAMPLE, ST_OK, Plant, PlantInputs, acceleratio
                     rk4_combine, rk4_slope, rk4_stage)
 
 DEFAULT_CAPTURE = os.path.join(os.path.dirname(__file__), "scenarios", "capture.yaml")
+# Fig. 6's third stage: the target waiting at the clamp's pose (placement: clamp)
+STAGE3_CAPTURE = os.path.join(os.path.dirname(__file__), "scenarios", "stage3.yaml")
 
 # the target's state y: position (inertial), attitude quaternion (w-first, target to inertial),
 # velocity of its centre (inertial), angular velocity (target frame)
@@ -66,19 +68,22 @@ class ContactModel(NamedTuple):
     damping: float              # c, s / m
     friction: float             # mu
     slip_speed: float           # v_s, m / s
+    substeps: int               # the RK4 steps a step is split into near contact
+    margin: float               # m: the gap under which it is
 
 
 # what the contact kernels write (contact_data): per capsule the overlap, the contact point and
 # the force on the target; the robot's generalized contact force, the target's wrench, RK4's
 # target stages
-CONTACT_FIELDS = ("depth", "point", "force", "tau_c", "wrench", "dist3", "y0", "ys", "ky", "Rt", "w3")
+CONTACT_FIELDS = ("depth", "point", "force", "tau_c", "wrench", "dist3", "y0", "ys", "ky", "Rt", "w3",
+                  "sub_dist", "sub_abus", "nsub")
 ContactData = namedtuple("ContactData", CONTACT_FIELDS)
 
 
 def contact_data(model, cm):
     nk = cm.body.shape[0]
     shapes = dict(depth=nk, point=(nk, 3), force=(nk, 3), tau_c=model.nv, wrench=6, dist3=(3, model.nv), y0=NY,
-                  ys=NY, ky=(4, NY), Rt=(3, 3), w3=(6, 3))
+                  ys=NY, ky=(4, NY), Rt=(3, 3), w3=(6, 3), sub_dist=(3, model.nv), sub_abus=(3, 6), nsub=1)
     return ContactData(**{k: np.zeros(shapes[k]) for k in CONTACT_FIELDS})
 
 
@@ -280,6 +285,37 @@ def capture_rk4_kernel(pm, cm, q, vI, y, inp, dt, d, cd):
     return capture_rhs_kernel(pm, cm, q, vI, y, inp, 2, d, cd)
 
 
+@njit(borrow=True)
+def capture_step_kernel(pm, cm, q, vI, y, inp, dt, d, cd):
+    """One step of robot and target of length dt with inp (PlantInputs: u_M and the bus wrench
+    held, the disturbance (3, nv) and bus-held rows at the step's start, middle and end): one
+    capture_rk4_kernel, or cm.substeps of them when the last evaluation (cd) has a pair within
+    cm.margin of touching, each with the disturbance's rows at its own times (the quadratic through
+    the step's three). Leaves the number of steps taken in cd.nsub; returns capture_rk4_kernel's
+    (status, residual, sigma_min, pairs in contact)."""
+    gap = 1e300
+    for j in range(cd.depth.shape[0]):
+        gap = min(gap, -cd.depth[j])
+    n = cm.substeps if gap < cm.margin else 1
+    cd.nsub[0] = n
+    if n == 1:
+        return capture_rk4_kernel(pm, cm, q, vI, y, inp, dt, d, cd)
+    sub = PlantInputs(inp.u_M, inp.bus_wrench, cd.sub_dist, inp.bus_held, cd.sub_abus)
+    st, res, sig, touching = 0, 0.0, 0.0, 0
+    for j in range(n):
+        for c in range(3):                      # the sub-step's start, middle and end
+            tau = (j + 0.5 * c) / n
+            L0, L1, L2 = 2.0 * (tau - 0.5) * (tau - 1.0), -4.0 * tau * (tau - 1.0), 2.0 * tau * (tau - 0.5)
+            for r in range(cd.sub_dist.shape[1]):
+                cd.sub_dist[c, r] = L0 * inp.dist[0, r] + L1 * inp.dist[1, r] + L2 * inp.dist[2, r]
+            for r in range(6):
+                cd.sub_abus[c, r] = L0 * inp.a_bus[0, r] + L1 * inp.a_bus[1, r] + L2 * inp.a_bus[2, r]
+        st, res, sig, touching = capture_rk4_kernel(pm, cm, q, vI, y, sub, dt / n, d, cd)
+        if st != ST_OK:
+            return st, res, sig, touching
+    return st, res, sig, touching
+
+
 # -- the capture file -----------------------------------------------------------------------
 
 # key -> (default or None when required, how many numbers (0: one), a check or None, its unit and meaning)
@@ -304,6 +340,9 @@ CONTACT_KEYS = {
 }
 
 
+PLACEMENTS = ("inertial", "clamp")
+
+
 class Target(NamedTuple):
     mass: float
     inertia: np.ndarray
@@ -313,6 +352,7 @@ class Target(NamedTuple):
     quaternion: np.ndarray
     velocity: np.ndarray
     angular_velocity: np.ndarray
+    placement: str = "inertial"   # "clamp": position and quaternion relative to the clamp's pose (place)
 
     def state(self):
         """y (13,): position, quaternion, velocity, angular velocity (Y_P, Y_Q, Y_V, Y_W)."""
@@ -369,13 +409,12 @@ def load_capture(source=None):
     """(Target, ContactLaw) from a capture file (YAML, or its parsed mapping; default:
     scenarios/capture.yaml) with sections `target` and `contact`. A bad value raises a one-line
     ValueError naming its key."""
-    import yaml
+    from .cli import read_mapping
     where = "capture"
     if source is None or isinstance(source, (str, os.PathLike)):
         path = DEFAULT_CAPTURE if source is None else os.fspath(source)
         where = os.path.basename(path)
-        with open(path) as fh:
-            raw = yaml.safe_load(fh)
+        raw = read_mapping(path, ValueError, "sections target and contact")
     else:
         raw = source
     if not isinstance(raw, dict):
@@ -385,7 +424,11 @@ def load_capture(source=None):
         raise ValueError(f"{where}: {unknown[0]}: unknown section (known: target, contact)")
     if "target" not in raw:
         raise ValueError(f"{where}: target: missing section")
-    target = Target(**_section(where, raw["target"], TARGET_KEYS, "target"))
+    tgt = dict(raw["target"]) if isinstance(raw["target"], dict) else raw["target"]
+    placement = tgt.pop("placement", "inertial") if isinstance(tgt, dict) else "inertial"
+    if placement not in PLACEMENTS:
+        raise ValueError(f"{where}: target.placement: {placement!r} is not one of {', '.join(PLACEMENTS)}")
+    target = Target(**_section(where, tgt, TARGET_KEYS, "target"), placement=placement)
     return target, ContactLaw(**_section(where, raw.get("contact"), CONTACT_KEYS, "contact"))
 
 
@@ -402,15 +445,16 @@ def contact_model(model, target, law):
     J = np.diag(target.inertia)
     return ContactModel(np.array(body, dtype=np.int64), np.array(a).reshape(-1, 3), np.array(b).reshape(-1, 3),
                         np.array(r, dtype=float), target.mass, J, np.linalg.inv(J), target.radius,
-                        0.5 * target.length, law.stiffness, law.exponent, law.damping, law.friction, law.slip_speed)
+                        0.5 * target.length, law.stiffness, law.exponent, law.damping, law.friction, law.slip_speed,
+                        int(law.substeps), float(law.margin))
 
 
 # Python's entry points (plain tuples, as the plant's: plant.rk4_entry)
 
 @njit(borrow=True)
-def capture_rk4_entry(kdt, mt, cm, q, vI, y, inp, dt, dt_, cdt):
-    return capture_rk4_kernel(PlantModel(KernelData(*kdt), *mt), cm, q, vI, y, PlantInputs(*inp), dt,
-                              PlantData(*dt_), ContactData(*cdt))
+def capture_step_entry(kdt, mt, cm, q, vI, y, inp, dt, dt_, cdt):
+    return capture_step_kernel(PlantModel(KernelData(*kdt), *mt), cm, q, vI, y, PlantInputs(*inp), dt,
+                               PlantData(*dt_), ContactData(*cdt))
 
 
 @njit(borrow=True)
@@ -422,8 +466,9 @@ def capture_rhs_entry(kdt, mt, cm, q, vI, y, inp, dt_, cdt):
 class CaptureScene:
     """The robot (a Plant) and a free-floating target with contact between them.
 
-    ``step(dt, u_M, bus_wrench, disturbance)`` as Plant.step; a step that starts with a pair
-    within the law's margin of touching is split into its substeps. ``y`` is the target's state
+    ``step(dt, u_M, bus_wrench, disturbance)`` as Plant.step (the disturbance sampled at the
+    step's start, middle and end); a step that starts with a pair within the law's margin of
+    touching is split into its substeps. ``y`` is the target's state
     (Y_P, Y_Q, Y_V, Y_W); ``cd`` the contact of the last evaluation (ContactData)."""
 
     def __init__(self, model, q, target, law, qI_dot=None, t=0.0, data=None):
@@ -460,17 +505,18 @@ class CaptureScene:
         return float(-self.cd.depth.max())
 
     def step(self, dt, u_M=None, bus_wrench=None, disturbance=None):
+        """Plant.step's step with the target and the contact (capture_step_kernel: sub-steps near
+        contact); returns the number of RK4 steps it took."""
         p = self.plant
-        n = self.law.substeps if self.gap() < self.law.margin else 1
-        h = dt / n
-        for _ in range(n):
-            u, bw, dist, held, a_bus = p._step_inputs(h, u_M, bus_wrench, disturbance)
-            st, res, sig, self.n_contacts = capture_rk4_entry(p._kdt, p._mt, self.cm, p._q, p._qI_dot, self.y,
-                                                              (u, bw, dist, held, a_bus), float(h), p._dt, self._cdt)
-            p.check_status(st, res, sig)
-            p.t += h
-            p.residual, p.sigma_min = res, sig
-        return n
+        u, bw, dist, held, a_bus = p._step_inputs(dt, u_M, bus_wrench, disturbance)
+        rows = np.zeros((3, self.model.nv))
+        rows[:, :dist.shape[1]] = dist
+        st, res, sig, self.n_contacts = capture_step_entry(p._kdt, p._mt, self.cm, p._q, p._qI_dot, self.y,
+                                                           (u, bw, rows, held, a_bus), float(dt), p._dt, self._cdt)
+        p.check_status(st, res, sig)
+        p.t += dt
+        p.residual, p.sigma_min = res, sig
+        return int(self.cd.nsub[0])
 
     # -- what is conserved --------------------------------------------------------------
     def target_momentum(self):
@@ -503,3 +549,144 @@ def warm_up(model, q0, dt):
     target, law = load_capture()
     far = target._replace(position=np.asarray(target.position) + np.array([0.0, 0.0, 100.0]))
     CaptureScene(model, q0, far, law).step(dt)
+
+
+# -- the clamp (Fig. 6's fourth state) -------------------------------------------------------
+
+class Clamp(NamedTuple):
+    """The Bricard closed onto the target (clamp_state): the loop's passive joint's angle, the
+    closed configuration there, and the target's pose in it."""
+    joint: str                  # the Bricard's independent joint (the passive one: topology.passive)
+    angle: float                # its angle at the clamp, rad
+    q: np.ndarray               # (nq,) the closed configuration
+    position: np.ndarray        # the target's centre (inertial), its axis along the port's
+    axis: np.ndarray            # the net port's axis: the loop's normal, inertial (unit)
+    gap: float                  # the largest fit's clearance left at the clamp (~0), m
+
+
+def _port(model, q, cm):
+    """The net port at q: the centre and normal of the loop's inner ends (the capsules of the
+    passive joint's loop: the bodies its cut joints join), and those capsules' world segments."""
+    from .api import kinematics
+    loop = sorted({int(b) for b in np.concatenate([model.cut_a, model.cut_b])})
+    R, p, _ = kinematics(model, q)
+    segs = [(p[i] + R[i] @ cm.a[j], p[i] + R[i] @ cm.b[j], cm.r[j]) for j, i in enumerate(cm.body) if i in loop]
+    ends = np.array([e for a, b, _ in segs for e in (a, b)])
+    centre = ends.mean(axis=0)
+    _, _, vt = np.linalg.svd(ends - centre)
+    normal = vt[2] if vt[2] @ (centre - p[0]) > 0 else -vt[2]     # pointing away from the bus
+    return centre, normal, segs
+
+
+def _fit(cm, centre, normal, segs, depth):
+    """The largest clearance of the target, its axis along the normal with its lower end `depth`
+    below the port's centre, over the offsets of its axis in the port's plane: (clearance, its
+    centre). The clearance is the smallest distance between the target's capsule and a loop
+    capsule, surfaces, maximized over the offset (Nelder-Mead)."""
+    from scipy.optimize import minimize
+    u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
+    u /= np.linalg.norm(u)
+    w = np.cross(normal, u)
+    L = 2 * cm.half_length
+
+    def clearance(x):
+        c0 = centre + x[0] * u + x[1] * w - depth * normal
+        c1 = c0 + L * normal
+        gaps = []
+        for a, b, r in segs:
+            s, t = closest_points(a, b, c0, c1)
+            gaps.append(np.linalg.norm(a + s * (b - a) - c0 - t * (c1 - c0)) - r - cm.radius)
+        return min(gaps)
+    res = minimize(lambda x: -clearance(x), np.zeros(2), method="Nelder-Mead",
+                   options=dict(xatol=1e-7, fatol=1e-10, maxiter=400))
+    x = res.x
+    return clearance(x), centre + x[0] * u + x[1] * w - depth * normal + cm.half_length * normal
+
+
+def clamp_state(model, q_open, cm, depth=None, tol=1e-6):
+    """Fig. 6's fourth state: from the open configuration q_open (maximum extension 2), the
+    Bricard's passive joint turned (by continuation, the other independent joints held) until
+    the loop holds the target: the largest clearance between the target, its axis along the
+    net port's normal and inserted `depth` (default: a quarter of its length) through the
+    port, and the loop's links falls to zero (bisection on the angle). ValueError when the
+    target does not pass through the open port, or the loop cannot close onto it."""
+    from .api import move_independent
+    from .topology import topology
+    joint = topology(model).passive[0]
+    qi = model.q_idx[model.body(joint)]
+    depth = 0.5 * cm.half_length if depth is None else depth
+
+    def fit(angle):
+        q = move_independent(model, q_open, {joint: angle})
+        centre, normal, segs = _port(model, q, cm)
+        g, pos = _fit(cm, centre, normal, segs, depth)
+        return g, q, pos, normal
+    a0 = float(q_open[qi])
+    g0 = fit(a0)[0]
+    if g0 <= 0:
+        raise ValueError(f"target: radius {cm.radius} m does not pass through the open net port "
+                         f"(clearance {g0 * 1e3:.1f} mm at {joint} = {a0:.4f} rad)")
+    # the way the port closes: the direction in which the clearance falls
+    sign = -1.0 if fit(a0 - 0.02)[0] < fit(a0 + 0.02)[0] else 1.0
+    free, step = a0, 0.05             # free: the target clear; shut: the loop through it
+    while True:
+        shut = free + sign * step
+        if abs(shut - a0) > 1.5:
+            raise ValueError(f"target: the loop does not close onto a {cm.radius} m target within 1.5 rad of {joint}")
+        if fit(shut)[0] <= 0:
+            break
+        free = shut
+    while abs(shut - free) > tol:
+        mid = 0.5 * (free + shut)
+        if fit(mid)[0] > 0:
+            free = mid
+        else:
+            shut = mid
+    g, q, pos, normal = fit(free)
+    return Clamp(joint, free, q, pos, normal, g)
+
+
+def place(target, clamp):
+    """The target in the inertial frame: as given (placement "inertial"), or (placement "clamp")
+    its position an offset from the clamp's centre in the port's frame (z along the port's axis)
+    and its attitude turned by the port's frame."""
+    if target.placement == "inertial":
+        return target
+    from .spatial import quat_mul, rot_to_quat
+    z = clamp.axis
+    x = np.cross([0.0, 1.0, 0.0], z) if abs(z[1]) < 0.9 else np.cross(z, [1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    R = np.column_stack([x, np.cross(z, x), z])
+    return target._replace(position=clamp.position + R @ target.position,
+                           quaternion=quat_mul(rot_to_quat(R), target.quaternion), placement="inertial")
+
+
+def scenario_capture(model, sc):
+    """A scenario's capture (Scenario.capture; stage 3 without one: STAGE3_CAPTURE), or None:
+    (Target in the inertial frame, ContactLaw, Clamp or None). The clamp, Fig. 6's fourth
+    state, is derived from maximum extension 2 (scenario.STAGES[3]'s start) and the target's
+    size once per model and file (Model.derived)."""
+    from .api import table2_state
+    from .scenario import STAGES
+    path = sc.capture or (STAGE3_CAPTURE if 3 in tuple(sc.stages) else "")
+    if not path:
+        return None
+    target, law = load_capture(path)
+    clamp = None
+    if 3 in tuple(sc.stages) or target.placement == "clamp":
+        cm = contact_model(model, target, law)
+        key = ("clamp", os.path.abspath(path), os.stat(path).st_mtime_ns)
+        clamp = model.derived(key, lambda m: clamp_state(m, table2_state(m, STAGES[3][0]), cm))
+    return place(target, clamp) if clamp is not None else target, law, clamp
+
+
+def scenario_states(model, sc):
+    """The named states a scenario's desired motion goes through: the model file's, and with
+    stage 3 "clamp" (STAGES[3]'s end: maximum extension 2 with the Bricard's passive joint at
+    the clamp's angle)."""
+    from .scenario import STAGES
+    if 3 not in tuple(sc.stages):
+        return model.states
+    clamp = scenario_capture(model, sc)[2]
+    start, end = STAGES[3]
+    return {**model.states, end: {**model.states[start], clamp.joint: clamp.angle}}

@@ -8,8 +8,10 @@ from dataclasses import dataclass
 import numpy as np
 
 
-# Fig. 6's stages: (from, to) of Table II; the paper runs stage 1 only
-STAGES = {1: ("flexion", "max_extension_1"), 2: ("max_extension_1", "max_extension_2")}
+# Fig. 6's stages: (from, to) of Table II; the paper runs stage 1 only, and leaves out the third
+# (the capture: the loop closed onto the target)
+STAGES = {1: ("flexion", "max_extension_1"), 2: ("max_extension_1", "max_extension_2"),
+          3: ("max_extension_2", "clamp")}      # "clamp": derived from the target (contact.clamp_state)
 
 
 @dataclass
@@ -30,6 +32,8 @@ class Scenario:
     n_segments: int = 5
     stages: tuple = (1,)                         # Fig. 6's stages in a row (STAGES), t_track / len each
     independent_joints: tuple = None             # the model's subsystems (sprbm_sim.topology) when None
+    capture: str = ""                            # a capture file (sprbm_sim.contact): a target and contact;
+                                                 # with stage 3 and none, contact.STAGE3_CAPTURE
     # the Monte Carlo's perturbations (sprbm-experiment montecarlo; None: none)
     # (sequences or arrays of numbers)
     body_scale: tuple = None                     # (nb,) the nominal model's per-body mass/inertia factors
@@ -80,7 +84,7 @@ class Scenario:
         planner, then a 10 s stable stage (duration: 10 s per stage + 10 s unless given)."""
         stages = tuple(int(x) for x in stages)
         if not stages or stages != tuple(range(1, len(stages) + 1)) or stages[-1] not in STAGES:
-            raise ValueError(f"stages: expected 1 or 1,2 (Fig. 6's stages in order), got {','.join(map(str, stages))}")
+            raise ValueError(f"stages: expected 1, 1,2 or 1,2,3 (Fig. 6's stages in order), got {','.join(map(str, stages))}")
         t_track = 10.0 * len(stages)
         duration = t_track + 10.0 if duration is None else duration
         return cls(start_state=STAGES[stages[0]][0], end_state=STAGES[stages[-1]][1], t_track=t_track,

@@ -334,7 +334,7 @@ def _check(doc):
     if isinstance(stages, int):
         stages = [stages]
     if not isinstance(stages, list) or tuple(stages) != tuple(range(1, len(stages) + 1)) or stages[-1] not in STAGES:
-        raise SpecError(f"scenario.stages: expected [1] or [1, 2] (Fig. 6's stages in order), got {sc.get('stages')!r}")
+        raise SpecError(f"scenario.stages: expected [1], [1, 2] or [1, 2, 3] (Fig. 6's stages in order), got {sc.get('stages')!r}")
     fixed = {}
     for k, v in sc.items():
         if k == "stages":

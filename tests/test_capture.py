@@ -73,3 +73,17 @@ def test_the_experiment_runs_stages_1_2_3_and_refuses_a_bad_capture_file(tmp_pat
     assert "target.mass: must be positive" in capsys.readouterr().err
     with pytest.raises(ValueError, match="1,2,3"):
         Scenario.of_stages((1, 3))
+    for hypothesis in (dict(timing="continuous"), dict(ft_reading="consistent")):   # refused before any work
+        with pytest.raises(ValueError, match="not supported with a capture"):
+            Scenario.of_stages((1, 2, 3), **hypothesis).check()
+
+
+def test_stage3_clamps_where_the_run_reaches_maximum_extension_2(model):
+    """The clamp is derived at stage 3's desired start (the base at theta1_end, the bus at its
+    desired pose): the target waits there, its axis along the port's at that pose."""
+    sc = Scenario.of_stages((1, 2, 3))
+    target, _, clamp = ct.scenario_capture(model, sc)
+    from sprbm_sim.topology import BUS, topology
+    i = model.body(topology(model).children[BUS][0])
+    assert np.isclose(clamp.q[model.q_idx[i]], sc.theta1_end)
+    assert np.allclose(target.position, clamp.position)

@@ -157,7 +157,7 @@ def test_an_impact_agrees_with_mujoco(model, ext2):
     capsule pairs): a linear, undamped, frictionless contact (n = 1, c = 0, mu = 0) whose
     MuJoCo stiffness per unit mass is ours over the pair's effective mass at the onset. The
     onset within one 1 ms step; the target's momentum change (linear, and angular about its
-    centre) after the impact within 10 %."""
+    centre) after the impact within 2 % (the issue asks 10 %)."""
     mujoco = pytest.importorskip("mujoco")
     from sprbm_sim.mjcf import CaptureExport, to_mjcf, velocity_map
     K = 2000.0
@@ -194,8 +194,8 @@ def test_an_impact_agrees_with_mujoco(model, ext2):
     ours = momenta(scene.y[0:3], scene.y[3:7], scene.y[7:10], scene.y[10:13]) - start
     mj = momenta(d.qpos[nq:nq + 3], d.qpos[nq + 3:nq + 7], d.qvel[nv:nv + 3], d.qvel[nv + 3:nv + 6]) - start
     assert np.linalg.norm(ours[:3]) > 0.1 * np.linalg.norm(start[:3])      # the impact took momentum
-    assert np.linalg.norm(mj[:3] - ours[:3]) <= 0.1 * np.linalg.norm(ours[:3])
-    assert np.linalg.norm(mj[3:] - ours[3:]) <= 0.1 * np.linalg.norm(ours[3:])
+    assert np.linalg.norm(mj[:3] - ours[:3]) <= 0.02 * np.linalg.norm(ours[:3])     # issue: 10 %; measured 0.8 %
+    assert np.linalg.norm(mj[3:] - ours[3:]) <= 0.02 * np.linalg.norm(ours[3:])
 
 
 def test_the_clamp_closes_the_loop_onto_the_target_at_three_points(model, ext2):
@@ -210,14 +210,18 @@ def test_the_clamp_closes_the_loop_onto_the_target_at_three_points(model, ext2):
     assert abs(clamp.angle - ext2[model.q_idx[i]]) > 0.05                # the loop moved
     assert abs(clamp.gap) < 1e-5
     assert np.abs(ss.closure_residual(model, clamp.q)).max() < 1e-10
-    # the target at the clamp: its surface distances to the loop's capsules
-    from sprbm_sim.spatial import rot_to_quat
-    z = clamp.axis
-    x = np.cross([0.0, 1.0, 0.0], z)
-    x /= np.linalg.norm(x)
-    Rt = np.column_stack([x, np.cross(z, x), z])
-    placed = target._replace(position=clamp.position, quaternion=rot_to_quat(Rt),
-                             velocity=np.zeros(3), angular_velocity=np.zeros(3))
+    # the target at the clamp (contact.place, as stage 3 puts it): its surface distances to the loop's
+    at_clamp = target._replace(placement="clamp", position=np.zeros(3), quaternion=np.array([1.0, 0, 0, 0]),
+                               velocity=np.zeros(3), angular_velocity=np.zeros(3))
+    placed = ct.place(at_clamp, clamp)
+    assert np.allclose(placed.position, clamp.position, atol=1e-15)
+    from sprbm_sim.spatial import quat_to_rot
+    assert np.allclose(quat_to_rot(placed.quaternion)[:, 2], clamp.axis, atol=1e-12)     # its axis the port's
+    offset = ct.place(at_clamp._replace(position=np.array([0.01, -0.02, 0.03])), clamp)
+    d = offset.position - clamp.position
+    assert np.isclose(d @ clamp.axis, 0.03) and np.isclose(np.linalg.norm(d), np.linalg.norm([0.01, 0.02, 0.03]))
+    with pytest.raises(ValueError, match="placement clamp: place it first"):
+        ct.CaptureScene(model, clamp.q, at_clamp, law)
     scene = ct.CaptureScene(model, clamp.q, placed._replace(radius=placed.radius - 2e-4), law)
     gaps = -scene.cd.depth - 2e-4
     loop = {int(b) for b in np.concatenate([model.cut_a, model.cut_b])}

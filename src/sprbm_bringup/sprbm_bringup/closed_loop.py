@@ -321,13 +321,15 @@ def plant(k, s, op, lp):
     return END_OK
 
 
+ST_UNSUPPORTED = 9              # capture_plant's status for an operation it does not have
+
+
 @njit(borrow=True)
 def capture_plant(k, s, op, lp):
-    """plant() with the target and the contact (a CaptureLoop; the control once a step): FINISH,
-    the step of robot and target (contact.capture_step_kernel: sub-steps near contact) with u_M
-    and u_b held, and the records of the target's state and the contact forces at its end; APPLY,
-    the accelerations at the current evaluation with w.u_M, the contact's force beside the
-    disturbance. Returns END_OK or END_PLANT."""
+    """plant() with the target and the contact (a CaptureLoop: the control once a step, the F/T
+    read with the torques held, as Scenario.check requires): FINISH, the step of robot and
+    target (contact.capture_step_kernel: sub-steps near contact) with u_M and u_b held, and the
+    records of the target's state and the contact forces at its end. Returns END_OK or END_PLANT."""
     sp, pl, des, w, cp = lp.spec, lp.plant, lp.des, lp.work, lp.capture
     st, res, sig = 0, 0.0, 0.0
     if op == FINISH:
@@ -339,9 +341,8 @@ def capture_plant(k, s, op, lp):
             for j in range(cp.force.shape[1]):
                 for r in range(3):
                     cp.force[k + 1, j, r] = cp.cd.force[j, r]
-    else:
-        _with_contact(des.dist[k, RK4_SAMPLE[s]], cp.cd.tau_c, cp.cd.dist3[0])
-        st = accelerations(pl.pm, w.u_M, w.u_b, cp.cd.dist3[0], sp.bus_held, des.a_bus[k, RK4_SAMPLE[s]], pl.d)
+    else:                        # the other operations are continuous control's and the consistent F/T's
+        st = ST_UNSUPPORTED
     if st != 0:
         w.status[0], w.status[2] = END_PLANT, st
         w.fstatus[0], w.fstatus[1] = res, sig
@@ -605,8 +606,8 @@ def build_loop(sc, traj, plant, nominal, bus, alloc, n, k0=0, bus_held=False, li
     iq = np.array([m.q_idx[m.body(j)] for j in joints], dtype=np.int64)
     iv = np.array([m.v_idx[m.body(j)] for j in joints], dtype=np.int64)
     continuous = sc.timing == "continuous"
-    if capture is not None and continuous:
-        raise ValueError("timing continuous: not with a capture (the contact's sub-steps run with the torques held)")
+    if capture is not None and (continuous or sc.ft_reading != "held"):
+        raise ValueError("a capture runs with timing zoh and ft_reading held only (Scenario.check)")
     if continuous and half is None:
         raise ValueError("continuous control: build_loop needs the desired motion at half steps (half=)")
     table, sub = (half, 2) if continuous else (traj, 1)

@@ -56,10 +56,11 @@ def _scenario(args, mass_ratio=None):
     if not (r > 0 and np.isfinite(r)):
         raise UsageError(f"--mass-ratio must be a positive number, got {r}")
     try:
-        if args.capture:
+        capture = getattr(args, "capture", "")
+        if capture:
             from sprbm_sim.contact import load_capture
-            load_capture(args.capture)             # its errors now, naming the key
-        return Scenario.of_stages(args.stages, dt=args.dt, duration=args.duration, mass_ratio=r, capture=args.capture,
+            load_capture(capture)                  # its errors now, naming the key
+        return Scenario.of_stages(args.stages, dt=args.dt, duration=args.duration, mass_ratio=r, capture=capture,
                                   **{h: getattr(args, h) for h in HYPOTHESES}).check()
     except ValueError as exc:
         raise UsageError(str(exc)) from None
@@ -415,10 +416,11 @@ def main(argv=None):
         q.add_argument("--stages", type=_stages, default=(1,), help="Fig. 6's stages: 1 (the paper's), 1,2 (then "
                        "to maximum extension 2) or 1,2,3 (then the capture: the loop closed onto a target, "
                        "with contact)")
-        q.add_argument("--capture", default="", help="a capture file (target and contact; default with stage 3: "
-                       "sprbm_sim/scenarios/stage3.yaml)")
+
         q.add_argument("--config", default=None)
         add_hypotheses(q)
+    p.add_argument("--capture", default="", help="a capture file (target and contact; default with stage 3: "
+                   "sprbm_sim/scenarios/stage3.yaml)")
     p.add_argument("--mass-ratio", type=float, default=5 / 6)
     p.add_argument("--gains", default=None, help="a gains file (sprbm-experiment tune writes one) for every controller run")
     m.set_defaults(mass_ratio=5 / 6)

@@ -69,7 +69,8 @@ class ContactModel(NamedTuple):
     friction: float             # mu
     slip_speed: float           # v_s, m / s
     substeps: int               # the RK4 steps a step is split into near contact
-    margin: float               # m: the gap under which it is
+    margin: float               # m: the gap under which it is (a pair closing faster than margin / dt,
+                                # 10 m/s at the defaults, could pass it within one step unsplit)
 
 
 # what the contact kernels write (contact_data): per capsule the overlap, the contact point and
@@ -376,7 +377,8 @@ def _section(where, raw, keys, name):
         raise ValueError(f"{where}: {name}: expected a mapping, got {type(raw).__name__}")
     unknown = sorted(set(raw) - set(keys))
     if unknown:
-        raise ValueError(f"{where}: {name}.{unknown[0]}: unknown key (known: {', '.join(keys)})")
+        known = list(keys) + (["placement"] if name == "target" else [])
+        raise ValueError(f"{where}: {name}.{unknown[0]}: unknown key (known: {', '.join(known)})")
     out = {}
     for key, (default, n, check, unit) in keys.items():
         label = f"{where}: {name}.{key}"
@@ -472,6 +474,9 @@ class CaptureScene:
     (Y_P, Y_Q, Y_V, Y_W); ``cd`` the contact of the last evaluation (ContactData)."""
 
     def __init__(self, model, q, target, law, qI_dot=None, t=0.0, data=None):
+        if target.placement != "inertial":
+            raise ValueError(f"target: placement {target.placement}: place it first (contact.place with the clamp; "
+                             "scenario_capture does)")
         self.model = model
         self.law = law
         self.target = target
@@ -666,8 +671,6 @@ def scenario_capture(model, sc):
     (Target in the inertial frame, ContactLaw, Clamp or None). The clamp, Fig. 6's fourth
     state, is derived from maximum extension 2 (scenario.STAGES[3]'s start) and the target's
     size once per model and file (Model.derived)."""
-    from .api import table2_state
-    from .scenario import STAGES
     path = sc.capture or (STAGE3_CAPTURE if 3 in tuple(sc.stages) else "")
     if not path:
         return None
@@ -675,9 +678,22 @@ def scenario_capture(model, sc):
     clamp = None
     if 3 in tuple(sc.stages) or target.placement == "clamp":
         cm = contact_model(model, target, law)
-        key = ("clamp", os.path.abspath(path), os.stat(path).st_mtime_ns)
-        clamp = model.derived(key, lambda m: clamp_state(m, table2_state(m, STAGES[3][0]), cm))
+        key = ("clamp", os.path.abspath(path), os.stat(path).st_mtime_ns, sc.theta1_end, tuple(sc.attitude_end))
+        clamp = model.derived(key, lambda m: clamp_state(m, _stage3_start(m, sc), cm))
     return place(target, clamp) if clamp is not None else target, law, clamp
+
+
+def _stage3_start(model, sc):
+    """Stage 3's desired start: maximum extension 2 (STAGES[3]'s start) with the base joint at
+    theta1_end (held there after stage 1: trajectory.DesiredTrajectory) and the bus at its desired
+    pose (the origin, attitude_end)."""
+    from .api import move_independent, set_bus_pose, table2_state
+    from .scenario import STAGES
+    from .spatial import euler_zyx_to_rot, rot_to_quat
+    from .topology import BUS, topology
+    q = table2_state(model, STAGES[3][0])
+    q = move_independent(model, q, {j: sc.theta1_end for j in topology(model).children[BUS]})
+    return set_bus_pose(model, q, (0.0, 0.0, 0.0), rot_to_quat(euler_zyx_to_rot(sc.attitude_end)))
 
 
 def scenario_states(model, sc):

@@ -63,6 +63,11 @@ class Scenario:
             raise ValueError(f"bus_gain: must be positive, got {self.bus_gain}")
         if not isinstance(self.disturbance_stable, (bool, np.bool_)):
             raise ValueError(f"disturbance_stable: expected true or false, got {self.disturbance_stable!r}")
+        if self.capture or 3 in tuple(self.stages):      # the contact's sub-steps hold the step's torques
+            for name, plain in (("timing", "zoh"), ("ft_reading", "held")):
+                if getattr(self, name) != plain:
+                    raise ValueError(f"{name}: {getattr(self, name)} is not supported with a capture (stage 3 or "
+                                     f"capture), only {plain}")
         return self
 
     def start_configuration(self, model):

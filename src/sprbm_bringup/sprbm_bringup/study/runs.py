@@ -29,7 +29,7 @@ def _spec_and_model(doc):
 
 
 PLANNER = ("start_state", "end_state", "theta1_end", "attitude_start", "attitude_end", "t_track", "duration", "dt",
-           "n_segments", "stages", "independent_joints")
+           "n_segments", "stages", "independent_joints", "capture")
 
 
 def _trajectory(model, sc, trajectories):

@@ -91,11 +91,22 @@ def compile_plant(dt=1e-3, model_file=""):
 
 def compile_offline(dt=1e-3, model_file=""):
     """The compiled closed loop (closed_loop.py: one version per type of controller data) and
-    every compiled controller step, by a run of each registered controller that has one; the
-    seconds it took. Most of their callees are the graph's kernels too."""
+    every compiled controller step, by a run of each registered controller that has one, and the
+    capture's loop (closed_loop.CaptureLoop, stage 3) by an rft run of it; the seconds it took.
+    Most of their callees are the graph's kernels too."""
+    import sprbm_sim as ss
     from sprbm_control.interface import has_compiled_step
     from sprbm_control.registry import controller_class, names
-    return _timed_runs([(name, True) for name in names() if has_compiled_step(controller_class(name))], dt, model_file)
+    from sprbm_sim.scenario import STAGES, Scenario
+    from .runner import run
+    t = _timed_runs([(name, True) for name in names() if has_compiled_step(controller_class(name))], dt, model_file)
+    t0 = time.monotonic()
+    model = ss.load_model(model_file or None)
+    start, end = STAGES[3]
+    if start in model.states:
+        run("rft", Scenario(start_state=start, end_state=end, stages=(3,), t_track=1.0,
+                            duration=3 * dt, dt=dt, theta1_end=0.0, attitude_start=(0.0, 0.0, 0.0)), model)
+    return t + time.monotonic() - t0
 
 
 def compile_python_loop(dt=1e-3, model_file=""):

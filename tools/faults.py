@@ -99,9 +99,13 @@ def run_case(name, action, duration, workdir, bin_dir=None, bag_parent=None, lim
     if bin_dir:
         env["SPRBM_BIN"] = bin_dir
     t0 = time.monotonic()
+    # SIGINT back to its default in the script: a campaign started in the background of a shell
+    # without job control inherits SIGINT ignored, and bash cannot trap a signal ignored on entry
+    # (the slow allocator's stop then never began: 2026-12-24, docs/faults.md)
     proc = subprocess.Popen(["bash", SCRIPT, "--duration", str(duration), "--timeout", "1.0", "--respawn",
                              "--bag", bag, "--log-dir", logdir, "--stats-file", stats],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     row = dict(case=name)
     try:
         if not _wait_started(logdir):

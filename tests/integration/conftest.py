@@ -26,16 +26,21 @@ class Procs:
         proc.wait(timeout=10)
 
     def stop_all(self):
-        for proc in self.p.values():
-            if proc.poll() is None:
-                proc.send_signal(signal.SIGINT)
-        deadline = time.monotonic() + 10
-        for proc in self.p.values():
-            try:
-                proc.wait(timeout=max(0.1, deadline - time.monotonic()))
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        """SIGINT as start_graph.sh stops a graph: every process but the recorder first, then
+        (once they are gone) the recorder, so that the writers' last samples reach the bag; a
+        process not gone within 10 s of its SIGINT is killed."""
+        rest = {n: p for n, p in self.p.items() if n != "recorder"}
+        for group in (rest, {n: p for n, p in self.p.items() if n == "recorder"}):
+            for proc in group.values():
+                if proc.poll() is None:
+                    proc.send_signal(signal.SIGINT)
+            deadline = time.monotonic() + 10
+            for proc in group.values():
+                try:
+                    proc.wait(timeout=max(0.1, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    proc.kill()
+                    proc.wait()
 
 
 @pytest.fixture

@@ -156,17 +156,8 @@ class CaptureArgs(NamedTuple):
     force: np.ndarray           # (n + 1, nk, 3) each capsule's contact force on the target (ground truth)
 
 
-class CaptureLoop(NamedTuple):
-    """Loop's fields and the capture's: the loop with capture_plant for its plant part."""
-    spec: LoopSpec
-    plant: PlantArgs
-    des: DesiredArgs
-    bus: tuple
-    sens: SensorArgs
-    alloc: tuple
-    work: Work
-    rec: Records
-    capture: CaptureArgs
+# Loop's fields and the capture's: the loop with capture_plant for its plant part
+CaptureLoop = NamedTuple("CaptureLoop", [*Loop.__annotations__.items(), ("capture", CaptureArgs)])
 
 
 @njit
@@ -314,6 +305,13 @@ def plant(k, s, op, lp):
         if st == 0:
             st = accelerations(pl.pm, w.u_M, w.u_b, des.dist[k, RK4_SAMPLE[s]], sp.bus_held,
                                des.a_bus[k, RK4_SAMPLE[s]], pl.d)
+    return _plant_end(w, st, res, sig)
+
+
+@njit(borrow=True)
+def _plant_end(w, st, res, sig):
+    """A plant part's end code: END_OK, or END_PLANT with the plant's status, closure residual and
+    sigma_min kept in w."""
     if st != 0:
         w.status[0], w.status[2] = END_PLANT, st
         w.fstatus[0], w.fstatus[1] = res, sig
@@ -343,11 +341,7 @@ def capture_plant(k, s, op, lp):
                     cp.force[k + 1, j, r] = cp.cd.force[j, r]
     else:                        # the other operations are continuous control's and the consistent F/T's
         st = ST_UNSUPPORTED
-    if st != 0:
-        w.status[0], w.status[2] = END_PLANT, st
-        w.fstatus[0], w.fstatus[1] = res, sig
-        return END_PLANT
-    return END_OK
+    return _plant_end(w, st, res, sig)
 
 
 AGAIN, END_SINGULAR = 5, 6      # algebra's: run the control again; I - dG/du singular
@@ -606,8 +600,8 @@ def build_loop(sc, traj, plant, nominal, bus, alloc, n, k0=0, bus_held=False, li
     iq = np.array([m.q_idx[m.body(j)] for j in joints], dtype=np.int64)
     iv = np.array([m.v_idx[m.body(j)] for j in joints], dtype=np.int64)
     continuous = sc.timing == "continuous"
-    if capture is not None and (continuous or sc.ft_reading != "held"):
-        raise ValueError("a capture runs with timing zoh and ft_reading held only (Scenario.check)")
+    if capture is not None:
+        sc.check()                      # a capture's timing and F/T reading (Scenario.check)
     if continuous and half is None:
         raise ValueError("continuous control: build_loop needs the desired motion at half steps (half=)")
     table, sub = (half, 2) if continuous else (traj, 1)

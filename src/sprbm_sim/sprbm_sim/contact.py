@@ -117,6 +117,15 @@ def closest_points(p1, q1, p2, q2):
     return s, t
 
 
+@njit(inline="always")
+def _point_column(d, k, P):
+    """Column k of the point P's Jacobian, inertial: L[k] + W[k] x P (Eq. (9)'s columns,
+    kinematics.body_jacobian_columns), as three scalars."""
+    return (d.L[k, 0] + d.W[k, 1] * P[2] - d.W[k, 2] * P[1],
+            d.L[k, 1] + d.W[k, 2] * P[0] - d.W[k, 0] * P[2],
+            d.L[k, 2] + d.W[k, 0] * P[1] - d.W[k, 1] * P[0])
+
+
 @njit(borrow=True)
 def contact_kernel(cm, support, d, y, cd):
     """The contact forces at the robot's evaluation d (its kinematics d.R, d.p, Jacobian columns
@@ -169,9 +178,10 @@ def contact_kernel(cm, support, d, y, cd):
         for k in range(d.v.shape[0]):
             if support[i, k]:
                 vk = d.v[k]
-                vr[0] -= (d.L[k, 0] + d.W[k, 1] * P[2] - d.W[k, 2] * P[1]) * vk
-                vr[1] -= (d.L[k, 1] + d.W[k, 2] * P[0] - d.W[k, 0] * P[2]) * vk
-                vr[2] -= (d.L[k, 2] + d.W[k, 0] * P[1] - d.W[k, 1] * P[0]) * vk
+                j0, j1, j2 = _point_column(d, k, P)
+                vr[0] -= j0 * vk
+                vr[1] -= j1 * vk
+                vr[2] -= j2 * vk
         vn = vr[0] * nx + vr[1] * ny + vr[2] * nz          # -delta'
         fn = cm.stiffness * depth ** cm.exponent * (1.0 - cm.damping * vn)
         if fn < 0.0:
@@ -189,9 +199,8 @@ def contact_kernel(cm, support, d, y, cd):
         cd.wrench[5] += (P[0] - pt[0]) * F[1] - (P[1] - pt[1]) * F[0]
         for k in range(d.v.shape[0]):          # tau_c = J_P^T (-F)
             if support[i, k]:
-                cd.tau_c[k] -= ((d.L[k, 0] + d.W[k, 1] * P[2] - d.W[k, 2] * P[1]) * F[0]
-                                + (d.L[k, 1] + d.W[k, 2] * P[0] - d.W[k, 0] * P[2]) * F[1]
-                                + (d.L[k, 2] + d.W[k, 0] * P[1] - d.W[k, 1] * P[0]) * F[2])
+                j0, j1, j2 = _point_column(d, k, P)
+                cd.tau_c[k] -= j0 * F[0] + j1 * F[1] + j2 * F[2]
     return n_touch
 
 
@@ -518,9 +527,7 @@ class CaptureScene:
         rows[:, :dist.shape[1]] = dist
         st, res, sig, self.n_contacts = capture_step_entry(p._kdt, p._mt, self.cm, p._q, p._qI_dot, self.y,
                                                            (u, bw, rows, held, a_bus), float(dt), p._dt, self._cdt)
-        p.check_status(st, res, sig)
-        p.t += dt
-        p.residual, p.sigma_min = res, sig
+        p._stepped(dt, st, res, sig)
         return int(self.cd.nsub[0])
 
     # -- what is conserved --------------------------------------------------------------
@@ -589,9 +596,8 @@ def _fit(cm, centre, normal, segs, depth):
     centre). The clearance is the smallest distance between the target's capsule and a loop
     capsule, surfaces, maximized over the offset (Nelder-Mead)."""
     from scipy.optimize import minimize
-    u = np.cross(normal, [1.0, 0.0, 0.0] if abs(normal[0]) < 0.9 else [0.0, 1.0, 0.0])
-    u /= np.linalg.norm(u)
-    w = np.cross(normal, u)
+    R = port_frame(normal)
+    u, w = R[:, 0], R[:, 1]
     L = 2 * cm.half_length
 
     def clearance(x):
@@ -651,6 +657,15 @@ def clamp_state(model, q_open, cm, depth=None, tol=1e-6):
     return Clamp(joint, free, q, pos, normal, g)
 
 
+def port_frame(axis):
+    """The net port's frame (3, 3): its columns x, y and the port's axis z (unit), x the inertial
+    y axis crossed with z (the inertial frame itself for an axis along the inertial z)."""
+    z = np.asarray(axis, dtype=float)
+    x = np.cross([0.0, 1.0, 0.0], z) if abs(z[1]) < 0.9 else np.cross(z, [1.0, 0.0, 0.0])
+    x /= np.linalg.norm(x)
+    return np.column_stack([x, np.cross(z, x), z])
+
+
 def place(target, clamp):
     """The target in the inertial frame: as given (placement "inertial"), or (placement "clamp")
     its position an offset from the clamp's centre in the port's frame (z along the port's axis)
@@ -658,10 +673,7 @@ def place(target, clamp):
     if target.placement == "inertial":
         return target
     from .spatial import quat_mul, rot_to_quat
-    z = clamp.axis
-    x = np.cross([0.0, 1.0, 0.0], z) if abs(z[1]) < 0.9 else np.cross(z, [1.0, 0.0, 0.0])
-    x /= np.linalg.norm(x)
-    R = np.column_stack([x, np.cross(z, x), z])
+    R = port_frame(clamp.axis)
     return target._replace(position=clamp.position + R @ target.position,
                            quaternion=quat_mul(rot_to_quat(R), target.quaternion), placement="inertial")
 
@@ -671,9 +683,9 @@ def scenario_capture(model, sc):
     (Target in the inertial frame, ContactLaw, Clamp or None). The clamp, Fig. 6's fourth
     state, is derived from maximum extension 2 (scenario.STAGES[3]'s start) and the target's
     size once per model and file (Model.derived)."""
-    path = sc.capture or (STAGE3_CAPTURE if 3 in tuple(sc.stages) else "")
-    if not path:
+    if not sc.captures:
         return None
+    path = sc.capture or STAGE3_CAPTURE
     target, law = load_capture(path)
     clamp = None
     if 3 in tuple(sc.stages) or target.placement == "clamp":

@@ -507,6 +507,10 @@ class Plant:
         u_M, bus_wrench, dist, held, a_bus = self._step_inputs(dt, u_M, bus_wrench, disturbance)
         st, res, sig = rk4_entry(self._kdt, self._mt, self._q, self._qI_dot, u_M, bus_wrench, dist, held, a_bus,
                                  float(dt), self._dt)
+        self._stepped(dt, st, res, sig)
+
+    def _stepped(self, dt, st, res, sig):
+        """After a step's kernel (its status st, residual, sigma_min): raise its error, or advance t."""
         self.check_status(st, res, sig)
         self.t += dt
         self.residual, self.sigma_min = res, sig

@@ -63,12 +63,17 @@ class Scenario:
             raise ValueError(f"bus_gain: must be positive, got {self.bus_gain}")
         if not isinstance(self.disturbance_stable, (bool, np.bool_)):
             raise ValueError(f"disturbance_stable: expected true or false, got {self.disturbance_stable!r}")
-        if self.capture or 3 in tuple(self.stages):      # the contact's sub-steps hold the step's torques
+        if self.captures:                       # the contact's sub-steps hold the step's torques
             for name, plain in (("timing", "zoh"), ("ft_reading", "held")):
                 if getattr(self, name) != plain:
                     raise ValueError(f"{name}: {getattr(self, name)} is not supported with a capture (stage 3 or "
                                      f"capture), only {plain}")
         return self
+
+    @property
+    def captures(self):
+        """A target and contact in the run: a capture file, or stage 3 (contact.STAGE3_CAPTURE)."""
+        return bool(self.capture) or 3 in tuple(self.stages)
 
     def start_configuration(self, model):
         """The simulator's q0: the start state of Table II, the bus at the origin turned to

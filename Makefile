@@ -8,7 +8,7 @@ export ROS_DOMAIN_ID ?= 37
 export MPLBACKEND := Agg
 OUT ?= out
 
-.PHONY: all setup studies-setup test-setup plant-kernels run paper montecarlo montecarlo-paper montecarlo-scatter sweep-boundary \
+.PHONY: all setup studies-setup test-setup plant-kernels run paper montecarlo montecarlo-paper montecarlo-scatter sweep-boundary sweep-capture \
 	tune test test-slow bench faults soak clean
 
 all: run
@@ -86,6 +86,9 @@ montecarlo-scatter: studies-setup
 # four controllers; about 40 minutes on 2 cores, resumable) and a gain tuning of rft.
 sweep-boundary: studies-setup
 	$(VENV)/bin/sprbm-experiment sweep src/sprbm_bringup/studies/boundary.yaml --out $(OUT)/boundary --resume
+
+sweep-capture: studies-setup
+	$(VENV)/bin/sprbm-experiment sweep src/sprbm_bringup/studies/capture.yaml --out $(OUT)/capture --resume
 
 tune: studies-setup
 	$(VENV)/bin/sprbm-experiment tune --controller rft --out $(OUT)/tune-rft --trials 20 --batch 8 --resume

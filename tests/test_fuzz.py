@@ -85,7 +85,7 @@ BAD = {
     "float>=0": st.sampled_from(["-1e-9", "-3", "nan", "inf", "abc", ""]),
     "frac": st.sampled_from(["-0.1", "1.0", "1.5", "nan", "inf", "q"]),
     "int>0": st.sampled_from(["0", "-2", "1.5", "x", ""]),
-    "stages": st.sampled_from(["", "0", "3", "1,1", "2,1", "a", "1,,2", "-1"]),
+    "stages": st.sampled_from(["", "0", "2,3", "1,1", "2,1", "a", "1,,2", "-1"]),
     "controller": st.text(alphabet="abcxyz-_!", min_size=1, max_size=6).filter(lambda s: not s.startswith("-")),
     "motors": st.sampled_from(["X9", "C1,C1", "1,11,21,31,C1,C2,C3", ",,", "c2"]),
     "file": st.sampled_from(["/nonexistent.yaml", "/etc", "/dev/null"]),

@@ -64,7 +64,7 @@ def reference(tmp_path_factory):
     (dict(controllers=["rft", "nope"]), "controllers: unknown controller 'nope'"),
     (dict(runs=0), "runs: expected a positive integer"),
     (dict(repeat=3), "unknown key 'repeat'"),
-    (dict(scenario=dict(stages=[2])), "scenario.stages: expected [1], [1, 2] or [1, 2, 3]"),
+    (dict(scenario=dict(stages=[2])), "scenario.stages: expected [1], [1, 2], [1, 2, 3]"),
 ])
 def test_a_bad_spec_is_one_line_naming_the_key_before_any_work(tmp_path, capsys, change, words):
     """sprbm-experiment sweep (its main, in this process): exit status 2, one line on stderr that
@@ -383,3 +383,28 @@ def test_a_sweep_through_a_scheduler_in_another_namespace(reference, tmp_path):
         for ns in (a, b):
             subprocess.run(["ip", "netns", "del", ns], capture_output=True)
     assert not {a, b} & set(subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout.split())
+
+
+@pytest.mark.slow
+def test_a_capture_study_reports_its_envelope(tmp_path):
+    """Stage 3 alone over the target's spin and tumble: every row has the capture's figures, the
+    report its envelope (the fraction captured per cell, the highest spin captured); a bad
+    target axis is refused before any work."""
+    doc = dict(name="cap", controllers=["rft"], seed=0, runs=1,
+               scenario=dict(stages=[3], t_track=1.0, duration=4.0, clamp_squeeze=0.02),
+               axes=dict(target_spin=[0.2, 0.5], target_tumble=[0, 90]))
+    spec = _write(tmp_path, doc)
+    _sweep(spec, tmp_path / "o", "--workers", "1", "--engine", "processes")
+    rows = read_rows(str(tmp_path / "o"))
+    assert len(rows) == 4 and all(r["steps"] == 4001 for r in rows)
+    assert all(np.isfinite(r["peak_contact_force_N"]) and r["touching_at_end"] >= 3 for r in rows)
+    axial = [r for r in rows if r["target_tumble"] == 0]
+    assert all(r["spin_reduction"] > 0.9 and r["captured"] for r in axial)        # gripped and stopped
+    rep = tmp_path / "o" / "report"
+    assert (rep / "capture_target_spin_target_tumble.png").stat().st_size > 10_000
+    text = (rep / "report.md").read_text()
+    assert "## The capture envelope" in text and "| `rft` | 4 |" in text
+    with pytest.raises(SpecError, match="axes.target_tumble"):
+        load_spec(dict(doc, axes=dict(target_tumble=[0, 200])))
+    with pytest.raises(SpecError, match="scenario.stages"):
+        load_spec(dict(doc, scenario=dict(stages=[2, 3])))

@@ -89,6 +89,30 @@ def test_markers_are_drawn_from_the_same_geometry(model, ext1):
     assert len(arr.markers[2].points) == 3                # C1-C3
 
 
+def test_markers_show_the_target_and_the_contact_forces(model):
+    """A capture scene's markers: the target as a cylinder at its pose and size, a line per
+    touching capsule from its contact point along its force."""
+    pytest.importorskip("visualization_msgs")
+    from sprbm_sim import contact as ct
+    from sprbm_sim.api import table2_state
+    from sprbm_sim.ros.markers import CONTACT_SCALE, marker_array
+    from builtin_interfaces.msg import Time
+    target, law = ct.load_capture(ct.DEFAULT_CAPTURE)
+    scene = ct.CaptureScene(model, table2_state(model, "max_extension_2"), target, law)
+    while scene.n_contacts == 0:
+        scene.step(1e-3)
+    arr = marker_array(model, scene.plant.q, Time(), scene)
+    cyl, lines = arr.markers[4], arr.markers[5]
+    p, o = cyl.pose.position, cyl.pose.orientation
+    assert np.allclose([p.x, p.y, p.z, o.w, o.x, o.y, o.z], scene.y[:7])
+    assert np.allclose([cyl.scale.x, cyl.scale.z], [2 * target.radius, target.length])
+    touching = np.flatnonzero(scene.cd.depth > 0)
+    assert len(lines.points) == 2 * len(touching) > 0
+    j = touching[0]
+    a, b = lines.points[0], lines.points[1]
+    assert np.allclose([b.x - a.x, b.y - a.y, b.z - a.z], CONTACT_SCALE * scene.cd.force[j])
+
+
 def test_mjcf_export_against_mujoco(tmp_path, model):
     mujoco = pytest.importorskip("mujoco")
     from sprbm_sim.mjcf import velocity_map

@@ -16,6 +16,7 @@ rosidl_generate_interfaces(${PROJECT_NAME}
   "msg/SubsystemParameters.msg"
   "msg/SubsystemSensors.msg"
   "msg/MotorMap.msg"
+  "msg/ContactState.msg"
   DEPENDENCIES std_msgs sensor_msgs
 )
 

@@ -79,6 +79,28 @@ def test_in_process_graph_equals_offline_rft(rclpy_context, offline_half_second,
     assert "| /allocator | running | none |" in text and "| /simulator | running |" in text
 
 
+def test_the_graph_runs_the_capture_as_offline(rclpy_context):
+    """Stage 3 in the composed graph with the default capture file's target thrown onto the
+    links (first contact at 0.15 s): the simulator integrates the target and the contact, every
+    node plans the same clamp, and the torques and the target's state equal the offline run's."""
+    from sprbm_bringup.composed import build_nodes, run_composed
+    from sprbm_sim import contact as ct
+    sc = Scenario.of_stages((3,), t_track=1.0, duration=0.3, capture=ct.DEFAULT_CAPTURE)
+    off = run("rft", sc, ss.load_model())
+    assert np.abs(off.extra["contact_force"]).max() > 1e-3                  # the contact acted
+    sim, nodes = build_nodes("rft", duration=0.3, stages="3", t_track=1.0, capture=ct.DEFAULT_CAPTURE)
+    try:
+        assert run_composed(sim, nodes, wall_limit=300) == 0
+        u_graph = np.array([h[1] for h in sim.history])
+        assert len(u_graph) == len(off.u_M) == 301
+        assert np.abs(u_graph - off.u_M).max() < 1e-9
+        assert np.abs(sim.scene.y - off.extra["target"][-1]).max() < 1e-9
+        assert not sim.diag.counts
+    finally:
+        for n in [sim] + nodes:
+            n.destroy_node()
+
+
 @pytest.mark.parametrize("law, dt, duration", [("rpd", 1e-3, 0.3), ("dft", 1e-4, 0.03), ("cft", 1e-3, 0.3)])
 def test_in_process_graph_equals_offline(rclpy_context, law, dt, duration):
     """rpd, dft at its stable rate (docs/decentralized.md), and the centralized CFT (five

@@ -6,7 +6,8 @@
 #                  [--failed-motors LIST] [--timeout S] [--composed [--dds]] [--log-dir DIR] [--stats-file F]
 #                  [--model FILE] [--gains FILE] [--respawn] [--netns] [--namespace NS]
 #                  [--placement split|paired] [--group NODE,NODE...]... [--recorder-nice N]
-#                  [--realtime] [--history FILE] [--params-file FILE] [--ros-args ARGS...]
+#                  [--realtime] [--history FILE] [--params-file FILE] [--stages LIST] [--t-track S]
+#                  [--capture FILE] [--ros-args ARGS...]
 # NAME: a registered controller (python -m sprbm_control.registry lists them; default rft); its
 # graph kind says which nodes run. --gains: the controllers' gains (a gains file, e.g. from
 # sprbm-experiment tune). --composed: every node in one process and executor, data
@@ -30,6 +31,11 @@
 # controller runs on its own timer at the control period on the newest messages (default
 # lockstep: every step waits for its commands); --timeout is then the age (wall s) past which a
 # command gives way to the safe policy (default 0.1 s; docs/node-graph.md, "Free-running").
+# --stages LIST: Fig. 6's stages (1, 1,2, 1,2,3, or 3: the capture alone; default 1), --t-track S
+# the tracking stage's end (default 10 s per stage), --capture FILE a capture file (a target and
+# the contact; stage 3 without one: the package's stage-3 target), as sprbm-experiment's options:
+# with a capture the simulator integrates the target and the contact and publishes target_state
+# and contact_state (the ground truth).
 # --history FILE: the simulator writes the run's history there at the end (.npz: per step q,
 # the commands applied, their age).
 # --params-file FILE: a parameter file read after the package's config/sprbm.yaml (its values win;
@@ -42,7 +48,7 @@
 set -uo pipefail
 
 controller=rft duration=20 dt=0.001 bag="" failed="" timeout="" realtime=0 history="" composed=0 dds=0 logdir="" stats="" model="" gains="" respawn=0 netns=0
-namespace="" extra=() params="" groups=() place=split recorder_nice=10
+namespace="" extra=() params="" groups=() place=split recorder_nice=10 stages=1 t_track=0 capture=""
 while [ $# -gt 0 ]; do
   case "$1" in
     --controller) controller="$2"; shift 2 ;;
@@ -66,6 +72,9 @@ while [ $# -gt 0 ]; do
     --group) groups+=("$2"); shift 2 ;;
     --placement) place="$2"; shift 2 ;;
     --recorder-nice) recorder_nice="$2"; shift 2 ;;
+    --stages) stages="$2"; shift 2 ;;
+    --t-track) t_track="$2"; shift 2 ;;
+    --capture) capture="$2"; shift 2 ;;
     --ros-args) shift; extra=("$@"); break ;;
     -h|--help) sed -n '2,/^set -uo/{/^#/s/^# \{0,1\}//p}' "$0"; exit 0 ;;
     *) echo "start_graph.sh: error: unknown option $1" >&2; exit 2 ;;
@@ -77,6 +86,9 @@ done
 [[ "$recorder_nice" =~ ^[0-9]+$ ]] && [ "$recorder_nice" -le 19 ] || { echo "start_graph.sh: error: --recorder-nice must be 0 to 19" >&2; exit 2; }
 [[ "$duration" =~ ^[0-9]*\.?[0-9]+$ ]] || { echo "start_graph.sh: error: --duration must be a positive number" >&2; exit 2; }
 [[ "$dt" =~ ^[0-9]*\.?[0-9]+(e-?[0-9]+)?$ ]] || { echo "start_graph.sh: error: --dt must be a positive number" >&2; exit 2; }
+[[ "$stages" =~ ^(1|1,2|1,2,3|3)$ ]] || { echo "start_graph.sh: error: --stages must be 1, 1,2, 1,2,3 or 3" >&2; exit 2; }
+[[ "$t_track" =~ ^[0-9]*\.?[0-9]+$ ]] || { echo "start_graph.sh: error: --t-track must be a non-negative number" >&2; exit 2; }
+[ -z "$capture" ] || [ -f "$capture" ] || { echo "start_graph.sh: error: --capture: no such file $capture" >&2; exit 2; }
 [ -z "$namespace" ] || [[ "$namespace" =~ ^[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$ ]] || \
   { echo "start_graph.sh: error: --namespace must be a ROS 2 namespace (letters, digits, _ and /), got $namespace" >&2; exit 2; }
 if [ -n "$bag" ] && [ -e "$bag" ]; then echo "start_graph.sh: error: bag folder $bag exists already" >&2; exit 2; fi
@@ -239,6 +251,10 @@ shared=(-p "duration:=$duration" -p "dt:=$dt" -p "law:=$controller")
 [ -n "$gains" ] && shared+=(-p "gains_file:=$gains")
 [ -n "$failed" ] && shared+=(-p "failed_motors:=[$(echo "$failed" | sed 's/\([^,]*\)/"\1"/g')]")
 [ $realtime = 1 ] && shared+=(-p "realtime:=true")
+# the scenario's stages and capture: every node plans the same desired motion from them
+scen=(-p "stages:=$stages" -p "t_track:=$t_track")
+[ -n "$capture" ] && scen+=(-p "capture:=$(readlink -f "$capture")")
+shared+=("${scen[@]}")
 
 if [ $composed = 1 ]; then
   args=(--controller "$controller" --duration "$duration" --dt "$dt" --timeout "$timeout")
@@ -251,7 +267,7 @@ if [ $composed = 1 ]; then
   [ $dds = 1 ] && args+=(--dds)
   [ $realtime = 1 ] && args+=(--realtime)
   [ -n "$namespace" ] && args+=(--frame-prefix "$namespace/")
-  start composed "$(node sprbm-graph-composed)" "${args[@]}" --ros-args "${pre[@]}" "${extra[@]}"
+  start composed "$(node sprbm-graph-composed)" "${args[@]}" --ros-args "${pre[@]}" "${scen[@]}" "${extra[@]}"
   sim_pid=${pids[0]}
 else
   if [ -n "$bag" ]; then

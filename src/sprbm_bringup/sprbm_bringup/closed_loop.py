@@ -154,6 +154,7 @@ class CaptureArgs(NamedTuple):
     y: np.ndarray               # (13,) the target's state, in place
     y_rec: np.ndarray           # (n + 1, 13) the target's state at each step
     force: np.ndarray           # (n + 1, nk, 3) each capsule's contact force on the target (ground truth)
+    tau_c: np.ndarray           # (n + 1, nv) the robot's generalized contact force, J^T f_c (ground truth)
 
 
 # Loop's fields and the capture's: the loop with capture_plant for its plant part
@@ -339,6 +340,8 @@ def capture_plant(k, s, op, lp):
             for j in range(cp.force.shape[1]):
                 for r in range(3):
                     cp.force[k + 1, j, r] = cp.cd.force[j, r]
+            for r in range(cp.tau_c.shape[1]):
+                cp.tau_c[k + 1, r] = cp.cd.tau_c[r]
     else:                        # the other operations are continuous control's and the consistent F/T's
         st = ST_UNSUPPORTED
     return _plant_end(w, st, res, sig)
@@ -645,4 +648,6 @@ def build_loop(sc, traj, plant, nominal, bus, alloc, n, k0=0, bus_held=False, li
     y_rec[k0] = capture.y
     force = np.zeros((n + 1, capture.cd.force.shape[0], 3))
     force[k0] = capture.cd.force
-    return CaptureLoop(*parts, CaptureArgs(capture.cm, capture.cd, capture.y, y_rec, force))
+    tau_c = np.zeros((n + 1, m.nv))
+    tau_c[k0] = capture.cd.tau_c
+    return CaptureLoop(*parts, CaptureArgs(capture.cm, capture.cd, capture.y, y_rec, force, tau_c))

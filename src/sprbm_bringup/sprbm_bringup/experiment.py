@@ -43,7 +43,7 @@ def _stages(text):
     try:
         return tuple(int(x) for x in str(text).split(","))
     except ValueError:
-        raise UsageError(f"--stages: expected 1, 1,2 or 1,2,3, got {text!r}") from None
+        raise UsageError(f"--stages: expected 1, 1,2, 1,2,3 or 3 (the capture alone), got {text!r}") from None
 
 
 def _scenario(args, mass_ratio=None):
@@ -414,8 +414,8 @@ def main(argv=None):
         q.add_argument("--dt", type=float, default=1e-3)
         q.add_argument("--duration", type=float, default=None, help="s (default: 10 per stage + 10 stable)")
         q.add_argument("--stages", type=_stages, default=(1,), help="Fig. 6's stages: 1 (the paper's), 1,2 (then "
-                       "to maximum extension 2) or 1,2,3 (then the capture: the loop closed onto a target, "
-                       "with contact)")
+                       "to maximum extension 2), 1,2,3 (then the capture: the loop closed onto a target, "
+                       "with contact) or 3 (the capture alone, from maximum extension 2)")
 
         q.add_argument("--config", default=None)
         add_hypotheses(q)

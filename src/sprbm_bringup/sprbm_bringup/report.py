@@ -43,18 +43,50 @@ def metrics(res):
                 mass_ratio=sc.mass_ratio, hypotheses=hypotheses_of(sc), capture=capture_metrics(res))
 
 
+# the capture's success (docs/studies.md, "The capture envelope"): caged (at least CAGED_CONTACTS
+# capsules touching at the end), the target's rate relative to the bus down by SPIN_REDUCTION within
+# DETUMBLE_WINDOW of the first contact, no capsule's contact force over the link bearing limit
+# (contact.LINK_FORCE_LIMIT), no motor over CAPTURE_TORQUE
+CAGED_CONTACTS, SPIN_REDUCTION, DETUMBLE_WINDOW, CAPTURE_TORQUE = 3, 0.9, 10.0, 1.0     # -, -, s, N m
+
+
+def relative_rate(res):
+    """(N,) |the target's angular velocity - the bus's|, inertial, rad/s (a capture run)."""
+    from sprbm_sim.spatial import quat_to_rot
+    y = res.extra["target"]
+    w = np.array([quat_to_rot(y[k, 3:7]) @ y[k, 10:13] - quat_to_rot(res.q[k, 3:7]) @ res.v[k, 3:6]
+                  for k in range(len(y))])
+    return np.linalg.norm(w, axis=1)
+
+
 def capture_metrics(res):
     """A capture run's figures (None without a target): the first contact's time, the capsules in
     contact at the end, the peak contact force on one capsule (ground truth), the target's drift
-    and its speed at the end."""
+    and its speed at the end; its rate relative to the bus at the first contact and its reduction
+    at the end of the detumbling window, the time it took to fall by SPIN_REDUCTION (detumble_s,
+    from the first contact; None if it did not), and whether the capture succeeded (captured)."""
+    from sprbm_sim.contact import LINK_FORCE_LIMIT
     if "contact_force" not in res.extra:
         return None
     F = np.linalg.norm(res.extra["contact_force"], axis=2)          # (N, capsules), N
     y = res.extra["target"]
     on = np.flatnonzero(F.max(axis=1) > 0.0)
-    return dict(first_contact_s=float(res.t[on[0]]) if on.size else None, touching_at_end=int((F[-1] > 0.0).sum()),
+    w = relative_rate(res)
+    k0 = int(on[0]) if on.size else 0
+    w0 = float(w[k0])
+    window = res.t <= res.t[k0] + DETUMBLE_WINDOW
+    w_end = float(w[window][-1])
+    down = np.flatnonzero(w[k0:] <= (1.0 - SPIN_REDUCTION) * w0) if w0 > 0 else np.array([0])
+    detumble = float(res.t[k0 + down[0]] - res.t[k0]) if down.size and on.size else None
+    reduction = 1.0 - w_end / w0 if w0 > 0 else 1.0
+    touching = int((F[-1] > 0.0).sum())
+    captured = bool(on.size and res.diverged_at is None and touching >= CAGED_CONTACTS
+                    and detumble is not None and detumble <= DETUMBLE_WINDOW and F.max() <= LINK_FORCE_LIMIT
+                    and np.nanmax(np.abs(res.u_M)) <= CAPTURE_TORQUE)
+    return dict(first_contact_s=float(res.t[on[0]]) if on.size else None, touching_at_end=touching,
                 peak_contact_force_N=float(F.max()), target_drift_m=float(np.linalg.norm(y[-1, :3] - y[0, :3])),
-                target_speed_end=float(np.linalg.norm(y[-1, 7:10])))
+                target_speed_end=float(np.linalg.norm(y[-1, 7:10])), relative_rate_start=w0,
+                spin_reduction=float(reduction), detumble_s=detumble, captured=captured)
 
 
 def hypotheses_of(sc):

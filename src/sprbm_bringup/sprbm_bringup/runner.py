@@ -48,7 +48,7 @@ class RunResult:
     def arrays(self):
         out = dict(t=self.t, x1=self.x1, x2=self.x2, u_I=self.u_I, u_M=self.u_M, u_b=self.u_b,
                    bus_err=self.bus_err, ctrl_time=self.ctrl_time)
-        for key in ("target", "contact_force"):          # a capture's (closed_loop.CaptureArgs)
+        for key in ("target", "contact_force", "contact_tau", "contact_estimate"):   # a capture's, an observer's
             if key in self.extra:
                 out[key] = self.extra[key]
         return out
@@ -161,7 +161,8 @@ def run(controller="rft", scenario: Scenario | None = None, model=None, failed_m
     t_arr = np.arange(n + 1) * sc.dt
     extra = dict(ft=rec.ft[sl])                  # the F/T readings the controller read
     if scene is not None:                        # the target's state, the contact forces on it (truth)
-        extra.update(target=lp.capture.y_rec[sl], contact_force=lp.capture.force[sl])
+        extra.update(target=lp.capture.y_rec[sl], contact_force=lp.capture.force[sl], contact_tau=lp.capture.tau_c[sl])
+    extra.update({key: a[sl] for key, a in ctrl.records().items()})   # the controller's own (Controller.records)
     if sc.ft_reading == "consistent":           # the algebraic loop: how it converged, its Jacobian
         extra.update(alg_iters=rec.alg_iters[sl], alg_residual=rec.alg_residual[sl], alg_J=rec.alg_J[sl])
     return RunResult(controller, sc, t_arr[sl], rec.x1[sl], rec.x2[sl], rec.u_I[sl], rec.u_M[sl], rec.u_b[sl],

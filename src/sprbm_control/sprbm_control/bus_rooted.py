@@ -412,10 +412,19 @@ def fused_bus_rooted_kernel(st, law_pd, gains, r, des, u_b, I_b, fw, out_parts):
     stacked SensorReadings (the F/T readings' constraint part, the Gamma_S directions, is taken
     here); des (ns, 3): each joint's desired angle, rate and acceleration; I_b: the bus's spatial
     inertia; fw: a FusedWorkspace."""
+    fused_inbound(st, r, fw)
+    fused_outbound(st, law_pd, gains, r, des, u_b, I_b, fw, out_parts)
+
+
+@njit(borrow=True)
+def fused_inbound(st, r, fw):
+    """Pass 1 of fused_bus_rooted_kernel, root -> end: the rows cleared, the F/T readings'
+    constraint part as body wrenches, the twists from the bus's navigation twist and the
+    subsystems' own encoders (fw.work's X, V, V_t: what the momentum observer reads too)."""
     kd = st.kd
     ns = st.n_bodies.shape[0]
     w = fw.work
-    I_1, F0, F1, a0, a1 = w.I_1, w.F0, w.F1, w.a0, w.a1
+    I_1, F0, F1 = w.I_1, w.F0, w.F1
     for s in range(ns):                 # every row the passes read: the subsystems' own links
         for i in range(st.n_bodies[s]):
             b = st.bodies[s, i]
@@ -428,11 +437,6 @@ def fused_bus_rooted_kernel(st, law_pd, gains, r, des, u_b, I_b, fw, out_parts):
     for e in range(st.cut_q.shape[0]):
         fw.angles[e] = r.q[st.cut_q[e]]
     ft_body_wrenches_kernel(kd, r.ft, fw.angles, fw.all_cuts, w.f_ext, fw.s3)
-    x1, x2, qdd_d, qdd_cmd = fw.x1, fw.x2, fw.qdd_d, fw.qdd_cmd
-    for s in range(ns):
-        x1[s] = r.q[st.joint_q[s]] - des[s, 0]
-        x2[s] = r.v[st.joint_v[s]] - des[s, 1]
-        qdd_d[s] = des[s, 2]
     Vb = fw.V_b
     for k in range(3):                  # the bus's navigation twist, [omega; v]
         Vb[k] = r.bus_v[3 + k]
@@ -447,6 +451,23 @@ def fused_bus_rooted_kernel(st, law_pd, gains, r, des, u_b, I_b, fw, out_parts):
         bodies = st.bodies[s, :st.n_bodies[s]]
         local_transforms(kd, bodies, r.q, w.X, w.S)
         inbound_kernel(kd, bodies, r.v, fw.zv, w)
+
+
+@njit(borrow=True)
+def fused_outbound(st, law_pd, gains, r, des, u_b, I_b, fw, out_parts):
+    """Passes 2 and 3 of fused_bus_rooted_kernel after fused_inbound: each joint's law on its
+    errors to des (ns, 3), the articulated terms end -> root, the bus root, the predicted
+    accelerations root -> end and the torque parts."""
+    kd = st.kd
+    ns = st.n_bodies.shape[0]
+    w = fw.work
+    I_1, F0, F1, a0, a1 = w.I_1, w.F0, w.F1, w.a0, w.a1
+    Vb = fw.V_b
+    x1, x2, qdd_d, qdd_cmd = fw.x1, fw.x2, fw.qdd_d, fw.qdd_cmd
+    for s in range(ns):
+        x1[s] = r.q[st.joint_q[s]] - des[s, 0]
+        x2[s] = r.v[st.joint_v[s]] - des[s, 1]
+        qdd_d[s] = des[s, 2]
     # pass 2, end -> root; the subsystems on the bus hand their contributions to the bus root
     bus = fw.bus
     bus.I_1[:, :] = 0.0

@@ -23,7 +23,8 @@ kernel(data, inp, out) is a numba function with the one signature of step_signat
 compiled closed loop calls it (sprbm_bringup/closed_loop.py) and so does step(). Where it runs in
 the node graph (`graph`) follows from the declaration:
 - "recursive"   (allocation "recursion"): the recursion's cores in the joint processes (rft, rpd)
-- "offline"     (reads "ft"): no node has every cut's F/T readings beside the state (the paper's recursion)
+- "offline"     (reads "ft"): no node has every cut's F/T readings beside the state (the paper's recursion);
+                or a controller that says so (offline_only: its nodes are not written yet)
 - "centralized" (reads "state"): one node reads the whole state (cft, jpd)
 - "distributed" (reads "readings" only): a JointPart in each joint process (dft; DistributedController)
 A controller registers itself under its name with sprbm_control.registry.register.
@@ -136,6 +137,11 @@ class Controller:
         """(kernel, data) of the compiled step, or None (the loop then runs step() from Python)."""
         return None
 
+    def records(self):
+        """{name: (n, ...) array}: what the controller recorded at each step of the run (its
+        estimates), which the run's results carry beside the loop's records (default: none)."""
+        return {}
+
 
 def has_compiled_step(cls):
     """Whether a controller class provides a compiled form of its step (overrides compiled())."""
@@ -144,6 +150,8 @@ def has_compiled_step(cls):
 
 def graph_kind(cls):
     """Where a controller class runs in the node graph, from its declaration (module docstring)."""
+    if getattr(cls, "offline_only", False):
+        return "offline"
     if cls.allocation == "recursion":
         return "recursive"
     if "ft" in cls.reads:               # no node has every cut's F/T readings in one place

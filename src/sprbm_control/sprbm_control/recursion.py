@@ -156,10 +156,11 @@ def ft_slots(s3):
 
 
 @njit(borrow=True)
-def ft_body_wrenches_kernel(kd, ft, cut_angles, cut_mask, out, s3):
+def ft_body_wrenches_kernel(kd, ft, cut_angles, cut_mask, out, s3, whole=False):
     """The F/T readings of the cuts in cut_mask as external wrenches on the cut end bodies
     (Eq. (17)), added into out (nb, 6): their constraint part only, i.e. minus the component about
-    the joint axis (the motor's own torque; the five Gamma_S directions, docs/control-design.md).
+    the joint axis (the motor's own torque; the five Gamma_S directions, docs/control-design.md),
+    or, `whole`, the whole reading (the observer's momentum balance, observer.py).
     A side whose body is -1 is not in kd (a subsystem's own kd holds one side of each of its
     cuts). s3: the caller's (FT_ROWS, 3) scratch (FtSlots)."""
     cut_a, cut_b, cut_R_a, cut_p_a, cut_R_b, cut_p_b, cut_axis = kd.cut_a, kd.cut_b, kd.cut_R_a, kd.cut_p_a, kd.cut_R_b, kd.cut_p_b, kd.cut_axis
@@ -168,7 +169,7 @@ def ft_body_wrenches_kernel(kd, ft, cut_angles, cut_mask, out, s3):
     for c in range(cut_a.shape[0]):
         if not cut_mask[c]:
             continue
-        mn = ft[c, 0] * cut_axis[c, 0] + ft[c, 1] * cut_axis[c, 1] + ft[c, 2] * cut_axis[c, 2]
+        mn = 0.0 if whole else ft[c, 0] * cut_axis[c, 0] + ft[c, 1] * cut_axis[c, 1] + ft[c, 2] * cut_axis[c, 2]
         for k in range(3):
             Wm[k] = ft[c, k] - mn * cut_axis[c, k]
             Wf[k] = ft[c, 3 + k]

@@ -47,6 +47,10 @@ DEFAULT_CAPTURE = os.path.join(os.path.dirname(__file__), "scenarios", "capture.
 # Fig. 6's third stage: the target waiting at the clamp's pose (placement: clamp)
 STAGE3_CAPTURE = os.path.join(os.path.dirname(__file__), "scenarios", "stage3.yaml")
 
+# the links' bearing limit: the contact force one capsule may take, N (the compliant capture's
+# limiter, controllers/compliant.py, and the capture's success, report.capture_metrics)
+LINK_FORCE_LIMIT = 20.0
+
 # the target's state y: position (inertial), attitude quaternion (w-first, target to inertial),
 # velocity of its centre (inertial), angular velocity (target frame)
 Y_P, Y_Q, Y_V, Y_W, NY = 0, 3, 7, 10, 13
@@ -687,12 +691,26 @@ def scenario_capture(model, sc):
         return None
     path = sc.capture or STAGE3_CAPTURE
     target, law = load_capture(path)
+    target = moved_target(target, sc)
     clamp = None
     if 3 in tuple(sc.stages) or target.placement == "clamp":
         cm = contact_model(model, target, law)
         key = ("clamp", os.path.abspath(path), os.stat(path).st_mtime_ns, sc.theta1_end, tuple(sc.attitude_end))
         clamp = model.derived(key, lambda m: clamp_state(m, _stage3_start(m, sc), cm))
     return place(target, clamp) if clamp is not None else target, law, clamp
+
+
+def moved_target(target, sc):
+    """The target with the scenario's spin, tumble and offset (Scenario.target_spin,
+    target_tumble, target_offset): its angular velocity target_spin about the axis target_tumble
+    degrees from its own axis (z) towards its x, its position moved target_offset along x of
+    its placement's frame (the port's, placement clamp)."""
+    if sc.target_spin is not None:
+        a = np.radians(sc.target_tumble)
+        target = target._replace(angular_velocity=sc.target_spin * np.array([np.sin(a), 0.0, np.cos(a)]))
+    if sc.target_offset:
+        target = target._replace(position=np.asarray(target.position, dtype=float) + [sc.target_offset, 0.0, 0.0])
+    return target
 
 
 def _stage3_start(model, sc):
@@ -711,10 +729,12 @@ def _stage3_start(model, sc):
 def scenario_states(model, sc):
     """The named states a scenario's desired motion goes through: the model file's, and with
     stage 3 "clamp" (STAGES[3]'s end: maximum extension 2 with the Bricard's passive joint at
-    the clamp's angle)."""
+    the clamp's angle, turned Scenario.clamp_squeeze further the way the loop closes: a grip
+    with preload)."""
     from .scenario import STAGES
     if 3 not in tuple(sc.stages):
         return model.states
     clamp = scenario_capture(model, sc)[2]
     start, end = STAGES[3]
-    return {**model.states, end: {**model.states[start], clamp.joint: clamp.angle}}
+    closing = np.sign(clamp.angle - model.states[start][clamp.joint])         # the way the loop closes
+    return {**model.states, end: {**model.states[start], clamp.joint: clamp.angle + closing * sc.clamp_squeeze}}

@@ -34,6 +34,12 @@ class Scenario:
     independent_joints: tuple = None             # the model's subsystems (sprbm_sim.topology) when None
     capture: str = ""                            # a capture file (sprbm_sim.contact): a target and contact;
                                                  # with stage 3 and none, contact.STAGE3_CAPTURE
+    # the capture file's target moved and spun (the capture envelope's axes, studies/capture.yaml)
+    target_spin: float = None                    # rad/s, its angular rate (None: the file's angular velocity)
+    target_tumble: float = 0.0                   # deg, its spin axis from its own axis (90: end over end)
+    target_offset: float = 0.0                   # m, its centre moved along the port's x (approach offset)
+    clamp_squeeze: float = 0.0                   # rad: the clamp's passive joint commanded this far past the
+                                                 # contact (a grip with preload; contact.scenario_states)
     # the Monte Carlo's perturbations (sprbm-experiment montecarlo; None: none)
     # (sequences or arrays of numbers)
     body_scale: tuple = None                     # (nb,) the nominal model's per-body mass/inertia factors
@@ -63,6 +69,10 @@ class Scenario:
             raise ValueError(f"bus_gain: must be positive, got {self.bus_gain}")
         if not isinstance(self.disturbance_stable, (bool, np.bool_)):
             raise ValueError(f"disturbance_stable: expected true or false, got {self.disturbance_stable!r}")
+        for name in ("target_spin", "target_tumble", "target_offset", "clamp_squeeze"):
+            value = getattr(self, name)
+            if value is not None and not np.isfinite(value):
+                raise ValueError(f"{name}: expected a finite number, got {value!r}")
         if self.captures:                       # the contact's sub-steps hold the step's torques
             for name, plain in (("timing", "zoh"), ("ft_reading", "held")):
                 if getattr(self, name) != plain:
@@ -89,13 +99,18 @@ class Scenario:
         return sensor_noise(model, n, self.ft_noise, self.encoder_noise, self.noise_seed)
 
     @classmethod
-    def of_stages(cls, stages, dt=1e-3, duration=None, **kw):
+    def of_stages(cls, stages, dt=1e-3, duration=None, t_track=None, **kw):
         """The scenario through Fig. 6's stages in a row (e.g. (1, 2)), 10 s each with the same
-        planner, then a 10 s stable stage (duration: 10 s per stage + 10 s unless given)."""
+        planner, then a 10 s stable stage (t_track: 10 s per stage, duration: t_track + 10 s,
+        unless given). (3,): the capture alone, from maximum extension 2 with the base joint at 0
+        and the bus at rest at its desired pose, unless kw says otherwise."""
         stages = tuple(int(x) for x in stages)
-        if not stages or stages != tuple(range(1, len(stages) + 1)) or stages[-1] not in STAGES:
-            raise ValueError(f"stages: expected 1, 1,2 or 1,2,3 (Fig. 6's stages in order), got {','.join(map(str, stages))}")
-        t_track = 10.0 * len(stages)
+        if not stages or (stages != (3,) and stages != tuple(range(1, len(stages) + 1))) or stages[-1] not in STAGES:
+            raise ValueError(f"stages: expected 1, 1,2 or 1,2,3 (Fig. 6's stages in order) or 3 (the capture alone), "
+                             f"got {','.join(map(str, stages))}")
+        if stages == (3,):
+            kw = dict(dict(theta1_end=0.0, attitude_start=cls.attitude_end), **kw)
+        t_track = 10.0 * len(stages) if t_track is None else t_track
         duration = t_track + 10.0 if duration is None else duration
         return cls(start_state=STAGES[stages[0]][0], end_state=STAGES[stages[-1]][1], t_track=t_track,
                    duration=duration, dt=dt, stages=stages, **kw)

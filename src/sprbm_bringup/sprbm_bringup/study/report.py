@@ -221,6 +221,10 @@ def write_report(folder, out=None):
                 good = [f"{xs[i]:g}" for i in range(len(xs)) if bad[i] < 0.5]
                 cellsx.append(", ".join(good) if good else "none")
             lines.append(f"| {y:g} | " + " | ".join(cellsx) + " |")
+    if 3 in (doc.get("scenario") or {}).get("stages", [1]) and rows and "captured" in rows[0]:
+        name, cap_lines = capture_section(rows, doc, ctrls, out)
+        figs.append(name)
+        lines += cap_lines
     if "mass_ratio" in (doc.get("axes") or {}) and not isinstance(doc["axes"]["mass_ratio"], list) and rows:
         write_montecarlo(folder, out, rows, doc, quiet=True)
         lines += ["", "Monte Carlo over the mass ratio (diss-rate): Figs. 16-17 and `summary.md` in this folder."]
@@ -233,6 +237,79 @@ def write_report(folder, out=None):
     with open(path, "w") as fh:
         fh.write("\n".join(lines) + "\n")
     return path
+
+
+CAPTURED = 0.9                  # a cell is captured when this fraction of its runs is
+
+
+def capture_section(rows, doc, controllers, out):
+    """A capture study's part of the report (docs/studies.md, "The capture envelope"): per
+    controller, the fraction of runs captured (report.capture_metrics) per cell of the first two
+    grid axes, the median peak contact force written in each, the boundary of CAPTURED drawn;
+    and per value of the first axis, the fraction captured over its draws and the other axes,
+    the highest value captured in CAPTURED of them, and the median peak force. Returns
+    (figure name, report lines)."""
+    from ..report import CAGED_CONTACTS, CAPTURE_TORQUE, DETUMBLE_WINDOW, SPIN_REDUCTION
+    from sprbm_sim.contact import LINK_FORCE_LIMIT
+    plt = _plt()
+    grids = [a for a, k in _varied(doc) if k == "grid" and a != "failed_motors"]
+    x_axis = grids[0]
+    y_axis = grids[1] if len(grids) > 1 else None
+    xs = list(doc["axes"][x_axis])
+    ys = list(doc["axes"][y_axis]) if y_axis else [None]
+    n = len(controllers)
+    fig, axs = plt.subplots(1, n, figsize=(4.6 * n, 3.8), squeeze=False)
+    per_x = {}
+    for k, c in enumerate(controllers):
+        rc = [r for r in rows if r["controller"] == c]
+        frac, force = (np.full((len(ys), len(xs)), np.nan) for _ in range(2))
+        for j, y in enumerate(ys):
+            for i, x in enumerate(xs):
+                cell = [r for r in rc if r[x_axis] == x and (y_axis is None or r[y_axis] == y)]
+                if cell:
+                    frac[j, i] = np.mean([bool(r["captured"]) for r in cell])
+                    f = [r["peak_contact_force_N"] for r in cell if np.isfinite(r["peak_contact_force_N"])]
+                    force[j, i] = np.median(f) if f else np.nan
+        per_x[c] = []
+        for i, x in enumerate(xs):
+            cell = [r for r in rc if r[x_axis] == x]
+            f = [r["peak_contact_force_N"] for r in cell if np.isfinite(r["peak_contact_force_N"])]
+            per_x[c].append((np.mean([bool(r["captured"]) for r in cell]) if cell else np.nan,
+                             np.median(f) if f else np.nan))
+        ax = axs[0][k]
+        img = ax.imshow(frac, origin="lower", aspect="auto", vmin=0, vmax=1, cmap="RdYlGn")
+        for j in range(len(ys)):
+            for i in range(len(xs)):
+                if np.isfinite(force[j, i]):
+                    ax.text(i, j, f"{force[j, i]:.2g}", ha="center", va="center", fontsize=7)
+        for (a, b) in boundary_edges(np.where(frac >= CAPTURED, 0.0, 1.0)):
+            ax.plot([a[0], b[0]], [a[1], b[1]], color="k", lw=2.2)
+        ax.set_xticks(range(len(xs)), [f"{v:g}" for v in xs], fontsize=7)
+        ax.set_yticks(range(len(ys)), [f"{v:g}" if v is not None else "" for v in ys], fontsize=7)
+        ax.set(xlabel=x_axis, ylabel=y_axis or "", title=c)
+        fig.colorbar(img, ax=ax, label="fraction captured")
+    fig.suptitle(f"captured (colour) and the median peak contact force on one link, N (numbers); black: the "
+                 f"boundary of {CAPTURED:.0%} captured", fontsize=8)
+    fig.tight_layout()
+    name = f"capture_{x_axis}" + (f"_{y_axis}" if y_axis else "") + ".png"
+    fig.savefig(os.path.join(out, name), dpi=90)
+    plt.close(fig)
+    lines = ["", "## The capture envelope", "",
+             f"A run is captured when it ends with at least {CAGED_CONTACTS} links touching the target, the "
+             f"target's rate relative to the bus falls by {SPIN_REDUCTION:.0%} within {DETUMBLE_WINDOW:g} s of the "
+             f"first contact, no link's contact force passes {LINK_FORCE_LIMIT:g} N and no motor "
+             f"{CAPTURE_TORQUE:g} N m. `{name}`: the fraction captured per cell, the median peak force in it.", "",
+             f"| controller | runs | captured | highest `{x_axis}` captured in {CAPTURED:.0%} | " +
+             " | ".join(f"`{x_axis}` {x:g}: captured, peak N" for x in xs) + " |",
+             "|---|---|---|---|" + "---|" * len(xs)]
+    for c in controllers:
+        rc = [r for r in rows if r["controller"] == c]
+        ok = [x for x, (f, _) in zip(xs, per_x[c]) if f >= CAPTURED]
+        best = max(ok) if ok else None
+        lines.append(f"| `{c}` | {len(rc)} | {sum(bool(r['captured']) for r in rc)} | "
+                     f"{'none' if best is None else f'{best:g}'} | " +
+                     " | ".join(f"{f:.0%}, {p:.3g}" for f, p in per_x[c]) + " |")
+    return name, lines
 
 
 def _mc_ranges(meta):

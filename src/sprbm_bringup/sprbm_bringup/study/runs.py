@@ -29,7 +29,7 @@ def _spec_and_model(doc):
 
 
 PLANNER = ("start_state", "end_state", "theta1_end", "attitude_start", "attitude_end", "t_track", "duration", "dt",
-           "n_segments", "stages", "independent_joints", "capture")
+           "n_segments", "stages", "independent_joints", "capture", "clamp_squeeze")
 
 
 def _trajectory(model, sc, trajectories):
@@ -50,13 +50,17 @@ def _worker():
 
 
 RESULTS = ("tracking_angle_err", "tracking_rate_err", "stable_angle_err", "stable_rate_err", "peak_motor_torque")
+# a capture's (report.capture_metrics; NaN, or False, without a target)
+CAPTURE = ("peak_contact_force_N", "touching_at_end", "spin_reduction", "detumble_s")
 
 
 def scenario_of(spec, params, draws):
     """The run's Scenario (sprbm_sim.scenario) from its parameters and draws."""
     from sprbm_sim.scenario import HYPOTHESES, Scenario
     base = Scenario()
-    return Scenario.of_stages(spec.stages, dt=params["dt"], duration=params["duration"],
+    return Scenario.of_stages(spec.stages, dt=params["dt"], duration=params["duration"], t_track=params["t_track"],
+                              target_spin=params["target_spin"], target_tumble=params["target_tumble"],
+                              target_offset=params["target_offset"], clamp_squeeze=params["clamp_squeeze"],
                               mass_ratio=params["mass_ratio"], body_scale=draws["body_scale"],
                               com_offset=draws["com_offset"], initial_offset=draws["initial_offset"],
                               ft_noise=params["ft_noise"], encoder_noise=params["encoder_noise"],
@@ -77,8 +81,10 @@ def row_of(spec, key, params, draws, **outcome):
     from sprbm_sim.scenario import Scenario
     controller, point, draw = key
     params = dict(params)
-    if params["duration"] is None:
-        params["duration"] = Scenario.of_stages(spec.stages).duration
+    if params["duration"] is None or params["t_track"] is None:
+        sc = Scenario.of_stages(spec.stages, t_track=params["t_track"])
+        params["duration"] = sc.duration if params["duration"] is None else params["duration"]
+        params["t_track"] = sc.t_track
     return dict(key=key_str(key), controller=controller, point=int(point), draw=int(draw), **params,
                 body_scales=draws["body_scale"], initial_offsets=draws["initial_offset"],
                 com_offsets=None if draws["com_offset"] is None else np.asarray(draws["com_offset"]).ravel().tolist(),
@@ -87,8 +93,8 @@ def row_of(spec, key, params, draws, **outcome):
 
 def failed_outcome(failure):
     """The outcome fields of a run that could not be made: no results, its failure."""
-    return dict({k: np.nan for k in RESULTS}, diverged=True, diverged_at=0.0, failure=failure, steps=0,
-                controller_step_us=np.nan)
+    return dict({k: np.nan for k in RESULTS + CAPTURE}, captured=False, diverged=True, diverged_at=0.0,
+                failure=failure, steps=0, controller_step_us=np.nan)
 
 
 def run_one(doc, key, keep_series=False):
@@ -108,7 +114,10 @@ def run_one(doc, key, keep_series=False):
         res = run(key[0], sc, model, failed_motors=failed, gains=gains or None,
                   trajectory=_trajectory(model, sc, trajectories))
         m = metrics(res)
-        outcome = dict({k: float(m[k]) for k in RESULTS}, diverged=res.diverged_at is not None,
+        cap = m["capture"] or {}
+        outcome = dict({k: float(m[k]) for k in RESULTS},
+                       **{k: np.nan if cap.get(k) is None else float(cap[k]) for k in CAPTURE},
+                       captured=bool(cap.get("captured", False)), diverged=res.diverged_at is not None,
                        diverged_at=np.nan if res.diverged_at is None else float(res.diverged_at),
                        failure=res.failure or "", steps=int(len(res.t)), controller_step_us=float(m["controller_step_us"]))
         series = res.arrays() if keep_series else None
@@ -128,7 +137,7 @@ def schema(spec):
     fields = [("key", pa.string()), ("controller", pa.string()), ("point", pa.int64()), ("draw", pa.int64())]
     fields += [(p, pa.string() if p == FAILED or p in WORDS else pa.bool_() if p in FLAGS else f64)
                for p in spec.param_names()]
-    fields += [(k, f64) for k in RESULTS]
+    fields += [(k, f64) for k in RESULTS + CAPTURE] + [("captured", pa.bool_())]
     fields += [("diverged", pa.bool_()), ("diverged_at", f64), ("failure", pa.string()), ("steps", pa.int64()),
                ("controller_step_us", f64), ("body_scales", lst), ("com_offsets", lst), ("initial_offsets", lst),
                ("noise_seed", pa.int64()), ("wall_time_s", f64), ("worker", pa.string()), ("finished_unix", f64)]

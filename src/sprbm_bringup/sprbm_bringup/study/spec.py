@@ -41,9 +41,18 @@ PARAMS = {
     "ft_noise": (*_nonneg, "F/T readings' noise, std in N m and N"),
     "encoder_noise": (*_nonneg, "encoders' noise, std in rad (rad/s for rates)"),
     "disturbance": (*_nonneg, "the bus disturbance's amplitude, times the paper's (5e-3 N, 1e-3 N m)"),
+    "t_track": (*_pos, "the tracking stage's end, s (default: 10 s per stage)"),
+    # the capture's target (stage 3; Scenario.target_spin, target_tumble, target_offset)
+    "target_spin": (*_nonneg, "the target's angular rate, rad/s (default: the capture file's)"),
+    "target_tumble": (lambda x: 0 <= x <= 180, "a number of degrees in [0, 180]",
+                      "the target's spin axis from its own axis, deg (90: end over end)"),
+    "target_offset": (lambda x: abs(x) < 1.0, "a number of metres under 1 in size",
+                      "the target's centre moved along the net port's x, m (the approach offset)"),
+    "clamp_squeeze": (*_nonneg, "the clamp commanded this far past the contact, rad (a grip with preload)"),
 }
 DEFAULTS = dict(dt=1e-3, duration=None, mass_ratio=5 / 6, body_scatter=0.0, com_offset=0.0, initial_offset=0.0,
-                ft_noise=0.0, encoder_noise=0.0, disturbance=1.0)
+                ft_noise=0.0, encoder_noise=0.0, disturbance=1.0, t_track=None, target_spin=None, target_tumble=0.0,
+                target_offset=0.0, clamp_squeeze=0.0)
 
 
 def _hypotheses():
@@ -333,8 +342,10 @@ def _check(doc):
     stages = sc.get("stages", [1])
     if isinstance(stages, int):
         stages = [stages]
-    if not isinstance(stages, list) or tuple(stages) != tuple(range(1, len(stages) + 1)) or stages[-1] not in STAGES:
-        raise SpecError(f"scenario.stages: expected [1], [1, 2] or [1, 2, 3] (Fig. 6's stages in order), got {sc.get('stages')!r}")
+    if not isinstance(stages, list) or (tuple(stages) != (3,) and tuple(stages) != tuple(range(1, len(stages) + 1))) \
+            or stages[-1] not in STAGES:
+        raise SpecError(f"scenario.stages: expected [1], [1, 2], [1, 2, 3] (Fig. 6's stages in order) or [3] (the "
+                        f"capture alone), got {sc.get('stages')!r}")
     fixed = {}
     for k, v in sc.items():
         if k == "stages":

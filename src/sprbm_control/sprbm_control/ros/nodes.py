@@ -38,7 +38,7 @@ from sprbm_sim.topology import BUS, topology
 
 from sprbm_sim.ros import cdr, topics as T
 from sprbm_sim.ros.common import (LATCHED_QOS, Diagnostics, Loan, ManagedNode, ParameterError, Ports, as_sequence,
-                                   declare, finite, spin_node, stamp_of, wrench_of)
+                                   declare, declare_scenario, finite, spin_node, stamp_of, wrench_of)
 
 def _graph(name):
     """The graph kind of a registered controller (ParameterError for an unknown one)."""
@@ -54,7 +54,6 @@ def _common(node, need_law=True, gains=False, failed_on_set=None):
     (the allocator's; common.declare's on_set)."""
     import os
     import sprbm_sim as ss
-    from sprbm_sim.scenario import Scenario
     dt = declare(node, "dt", 1e-3, lambda x: x > 0, "a positive step in seconds",
                  description="the control period (the simulator's step), s")
     duration = declare(node, "duration", 20.0, lambda x: x > 0, "positive seconds",
@@ -73,7 +72,7 @@ def _common(node, need_law=True, gains=False, failed_on_set=None):
                                  description="the failed motors (names, e.g. C2)"
                                  + ("; a set takes effect at the next step" if failed_on_set else ""),
                                  on_set=failed_on_set) if f]
-    sc = Scenario(dt=dt, duration=duration, mass_ratio=ratio)
+    sc = declare_scenario(node, dt, duration, ratio)
     out = dict(dt=dt, nominal=nominal, law=law, failed=failed, sc=sc, graph=_graph(law) if law else None)
     if gains:                   # the controllers' nodes: their gains (a gains file, sprbm_control.gains)
         out["gains"] = _gains(declare(node, "gains_file", "", lambda p: p == "" or os.path.isfile(p), "no such file",

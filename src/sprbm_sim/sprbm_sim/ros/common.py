@@ -114,6 +114,30 @@ class ParameterError(ValueError):
     pass
 
 
+def declare_scenario(node, dt, duration, mass_ratio=5.0 / 6.0):
+    """The run's Scenario from the shared parameters stages, t_track and capture beside dt,
+    duration and the mass ratio (as sprbm-experiment's --stages, --capture): every node of the
+    graph declares them, so that all plan the same desired motion (stage 3's clamp comes from
+    the capture file's target). ParameterError (one line) for a bad value."""
+    from sprbm_sim.scenario import Scenario
+    stages = declare(node, "stages", ",".join(map(str, Scenario.stages)), None, as_str=True,
+                     description="Fig. 6's stages in a row",
+                     what="1, 1,2, 1,2,3, or 3: the capture alone")
+    t_track = declare(node, "t_track", 0.0, lambda x: x >= 0, "seconds; 0: 10 s per stage",
+                      description="the tracking stage's end, s")
+    capture = declare(node, "capture", "", lambda p: p == "" or os.path.isfile(p), "no such file",
+                      description="a capture file: the target and the contact (empty: none, or stage 3's default)")
+    try:
+        st = tuple(int(x) for x in str(stages).split(",") if x.strip())
+        if capture:
+            from sprbm_sim.contact import load_capture
+            load_capture(capture)                   # its errors now, naming the key
+        return Scenario.of_stages(st, dt=dt, duration=duration, t_track=t_track or None, mass_ratio=mass_ratio,
+                                  capture=capture).check()
+    except ValueError as exc:
+        raise ParameterError(f"parameter 'stages' = {stages!r} or 'capture' = {capture!r} is invalid: {exc}") from None
+
+
 def declare(node, name, default, check=None, what="", as_str=False, *, description="", bounds=None, on_set=None):
     """Declare a typed parameter and validate it; a bad value raises ParameterError (one line).
     as_str: accept any scalar and read it as text (joint:=1 arrives as an integer).

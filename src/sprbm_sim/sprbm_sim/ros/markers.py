@@ -1,11 +1,15 @@
 """visualization_msgs/MarkerArray of the mechanism in the fixed `world` frame (a sketch that needs
 no URDF: robot_state.py publishes the robot itself), published by the simulator at a rate of
-simulated time, so that a recorded bag opened in Foxglove's 3D panel shows the mechanism moving. Drawn from drawing.py, like the pictures."""
+simulated time, so that a recorded bag opened in Foxglove's 3D panel shows the mechanism moving. Drawn from drawing.py, like the pictures.
+A capture adds the target (a cylinder) and each contact's force on it (a line from the contact
+point, CONTACT_SCALE m per N)."""
 from __future__ import annotations
 
 from .. import drawing
 from . import topics as T
 from ..topology import BUS
+
+CONTACT_SCALE = 0.05            # m of a contact line per N of force
 
 
 class MarkerPublisher:
@@ -17,12 +21,14 @@ class MarkerPublisher:
         self.every = max(1, int(round(1.0 / (rate_hz * dt)))) if rate_hz > 0 else 0
         self.pub = data_publisher(node, MarkerArray, T.MARKERS)
 
-    def maybe_publish(self, k, q, stamp):
+    def maybe_publish(self, k, q, stamp, scene=None):
         if self.every and k % self.every == 0 and self.wanted(self.pub):
-            self.pub.publish(marker_array(self.model, q, stamp))
+            self.pub.publish(marker_array(self.model, q, stamp, scene))
 
 
-def marker_array(model, q, stamp):
+def marker_array(model, q, stamp, scene=None):
+    """The mechanism at q (links, joints, cut joints, the bus box) and, with a capture scene
+    (contact.CaptureScene), the target and the contact forces on it."""
     from geometry_msgs.msg import Point
     from std_msgs.msg import ColorRGBA
     from visualization_msgs.msg import Marker, MarkerArray
@@ -50,4 +56,19 @@ def marker_array(model, q, stamp):
     for i, j in edges:
         for c in (corners[i], corners[j]):
             bus.points.append(Point(x=float(c[0]), y=float(c[1]), z=float(c[2])))
-    return MarkerArray(markers=[links, joints, cuts, bus])
+    out = [links, joints, cuts, bus]
+    if scene is not None:
+        y, cd, cm = scene.y, scene.cd, scene.cm
+        target = marker(4, Marker.CYLINDER, "target", (0.8, 0.55, 0.2), 2.0 * cm.radius)
+        target.scale.z = 2.0 * cm.half_length               # the cylinder's axis: its own z, as the target's
+        p, o = target.pose.position, target.pose.orientation
+        p.x, p.y, p.z = (float(v) for v in y[0:3])
+        o.w, o.x, o.y, o.z = (float(v) for v in y[3:7])
+        forces = marker(5, Marker.LINE_LIST, "contacts", (0.9, 0.1, 0.6), 0.01)
+        for j in range(cd.depth.shape[0]):
+            if cd.depth[j] > 0.0:
+                a, b = cd.point[j], cd.point[j] + CONTACT_SCALE * cd.force[j]
+                forces.points += [Point(x=float(a[0]), y=float(a[1]), z=float(a[2])),
+                                  Point(x=float(b[0]), y=float(b[1]), z=float(b[2]))]
+        out += [target, forces]
+    return MarkerArray(markers=out)

@@ -18,8 +18,8 @@ from array import array
 
 import numpy as np
 
-from .common import (LATCHED_QOS, Diagnostics, Loan, ManagedNode, Ports, as_sequence, declare, figures,  # noqa: I001
-                     finite, spin_node, stamp_of, steady_timer, wanted, wrench_of)
+from .common import (LATCHED_QOS, Diagnostics, Loan, ManagedNode, Ports, as_sequence, declare,  # noqa: I001
+                     declare_scenario, figures, finite, spin_node, stamp_of, steady_timer, wanted, wrench_of)
 
 from rosgraph_msgs.msg import Clock  # noqa: E402
 
@@ -45,11 +45,11 @@ class SimulatorNode(ManagedNode):
 
     def configure(self):
         import sprbm_sim as ss
-        from sprbm_sim.scenario import Scenario
         from geometry_msgs.msg import WrenchStamped
         from nav_msgs.msg import Odometry
         from rosgraph_msgs.msg import Clock
-        from sprbm_interfaces.msg import MechanismState, MotorTorques
+        from sprbm_interfaces.msg import ContactState, MechanismState, MotorTorques
+        from sprbm_sim import contact
         self.dt = declare(self, "dt", 1e-3, lambda x: x > 0, "a positive step in seconds",
                           description="the plant's integration step and the control period, s")
         self.duration = declare(self, "duration", 20.0, lambda x: x > 0, "positive seconds",
@@ -75,10 +75,17 @@ class SimulatorNode(ManagedNode):
                                       on_set=lambda v: setattr(self, "progress_every", v))
         self.expected = [e for e in self.expected if e]
         self.model = ss.load_model(self.model_file or None)
-        self.sc = Scenario(dt=self.dt, duration=self.duration)
+        self.sc = declare_scenario(self, self.dt, self.duration)
         q0 = self.sc.start_configuration(self.model)
         self.layout = ss.warm_up(self.model, q0, self.dt, self.sc.disturbance)    # the kernels, before the handshake
-        self.plant = ss.Plant(self.model, q0)
+        # a capture (stage 3, or a capture file): the target and the contact beside the robot,
+        # the plant's step contact.capture_step_kernel's, as offline (closed_loop.capture_plant)
+        self.scene = None
+        capture = contact.scenario_capture(self.model, self.sc)
+        if capture is not None:
+            contact.warm_up(self.model, q0, self.dt)
+            self.scene = contact.CaptureScene(self.model, q0, capture[0], capture[1])
+        self.plant = ss.Plant(self.model, q0) if self.scene is None else self.scene.plant
         self.k = 0
         self.n_steps = int(round(self.duration / self.dt))
         from sprbm_interfaces.msg import SubsystemSensors
@@ -104,6 +111,12 @@ class SimulatorNode(ManagedNode):
                                f8 * 6 * lay.e_off[s], f8 * 6 * lay.e_off[s + 1]) for s in range(len(lay.subsystems))]
         self.pub_mech = io.output(MechanismState, T.MECHANISM)
         self.loan_mech = Loan(self.pub_mech, MechanismState)
+        if self.scene is not None:          # the target and the contact: ground truth
+            self.pub_target = io.output(Odometry, T.TARGET_STATE)
+            self.loan_target = Loan(self.pub_target, Odometry, frame_id="world", child_frame_id="target")
+            self.pub_contact = io.output(ContactState, T.CONTACT)
+            self.loan_contact = Loan(self.pub_contact, ContactState, frame_id="world",
+                                     body=[self.model.body_names[i] for i in self.scene.cm.body])
         io.input(MotorTorques, T.MOTOR_TORQUES, self._read_torques, "u_M", "motor torques")
         io.input(WrenchStamped, T.BUS_WRENCH, self._read_bus_wrench, "u_b", "bus wrench")
         from std_msgs.msg import String
@@ -301,7 +314,7 @@ class SimulatorNode(ManagedNode):
             self._write_stats()
             return
         try:
-            self.plant.step(self.dt, u_M, u_b, disturbance=self.sc.disturbance)
+            (self.plant if self.scene is None else self.scene).step(self.dt, u_M, u_b, disturbance=self.sc.disturbance)
         except ss.SimulationError as exc:
             self.diag.report("plant failure", str(exc), level=2)
             self.get_logger().error(str(exc))
@@ -411,11 +424,34 @@ class SimulatorNode(ManagedNode):
             ms = self.loan_mech.take()
             ms.header.stamp, ms.step, ms.q, ms.v = st, self.k, as_sequence(p.q), as_sequence(p.ws.v)
             self.pub_mech.publish(ms)
+        if self.scene is not None:
+            self._publish_capture(st)
         if wanted(self.pub_clock):
             self.pub_clock.publish(Clock(clock=st))
         self.robot.publish(p.q, p.ws.v, st)
         if self.markers is not None:
-            self.markers.maybe_publish(self.k, p.q, st)
+            self.markers.maybe_publish(self.k, p.q, st, self.scene)
+
+    def _publish_capture(self, st):
+        """The target's state (its pose, its twist in its own frame, as Odometry's child frame
+        has it) and each capsule's contact (ContactState), at step k: the ground truth."""
+        from sprbm_sim.spatial import quat_to_rot
+        y, cd = self.scene.y, self.scene.cd
+        if wanted(self.pub_target):
+            od = self.loan_target.take()
+            od.header.stamp = st
+            pos, ori = od.pose.pose.position, od.pose.pose.orientation
+            lin, ang = od.twist.twist.linear, od.twist.twist.angular
+            (pos.x, pos.y, pos.z, ori.w, ori.x, ori.y, ori.z) = y[:7].tolist()
+            (lin.x, lin.y, lin.z) = (quat_to_rot(y[3:7]).T @ y[7:10]).tolist()
+            (ang.x, ang.y, ang.z) = y[10:13].tolist()
+            self.pub_target.publish(od)
+        if wanted(self.pub_contact):
+            m = self.loan_contact.take()
+            m.header.stamp, m.step = st, self.k
+            m.depth, m.point, m.force = as_sequence(cd.depth), as_sequence(cd.point.ravel()), as_sequence(cd.force.ravel())
+            m.generalized_force = as_sequence(cd.tau_c)
+            self.pub_contact.publish(m)
 
 
 def _sensor_names(sub):

@@ -26,6 +26,9 @@ GRAPH = "graph_nodes"                       # std_msgs/String, transient local: 
                                             # controller's nodes (sprbm_control/graph.py), for the simulator
 PARAMS = "subsystem_parameters"             # sprbm_interfaces/SubsystemParameters, transient local
 MARKERS = "markers"                         # visualization_msgs/MarkerArray
+# a capture's (stage 3, or a capture file): the target and the contact, ground truth
+TARGET_STATE = "target_state"               # nav_msgs/Odometry: the target's pose, twist in its own frame
+CONTACT = "contact_state"                   # sprbm_interfaces/ContactState: each capsule's contact
 # the robot for ROS 2's tools (robot_state.py): the names robot_state_publisher and RViz use
 JOINT_STATES = "joint_states"               # sensor_msgs/JointState, every URDF joint that moves
 TF = "/tf"                                  # tf2_msgs/TFMessage: world -> bus -> every body
@@ -36,7 +39,7 @@ LATCHED = (FAILED_MOTORS, READY, GRAPH, PARAMS, TF_STATIC, ROBOT_DESCRIPTION)   
 # does not use one of them ignores it (sprbm_sim.ros.common.unknown_parameters); any other name a node
 # does not declare ends it
 SHARED_PARAMETERS = ("dt", "duration", "model_file", "law", "record", "failed_motors", "gains_file", "mass_ratio",
-                     "realtime", "autostart", "use_sim_time")
+                     "realtime", "autostart", "use_sim_time", "stages", "t_track", "capture")
 GLOBAL = (CLOCK, DIAGNOSTICS, TF, TF_STATIC)
 
 
@@ -94,7 +97,8 @@ def all_topics(model):
          (MARKERS, "visualization_msgs/msg/MarkerArray"), (PARAMS, "sprbm_interfaces/msg/SubsystemParameters"),
          (JOINT_STATES, "sensor_msgs/msg/JointState"), (TF, "tf2_msgs/msg/TFMessage"),
          (TF_STATIC, "tf2_msgs/msg/TFMessage"), (ROBOT_DESCRIPTION, "std_msgs/msg/String"),
-         (GRAPH, "std_msgs/msg/String")]
+         (GRAPH, "std_msgs/msg/String"), (TARGET_STATE, "nav_msgs/msg/Odometry"),
+         (CONTACT, "sprbm_interfaces/msg/ContactState")]
     t += [(sensors(j), "sprbm_interfaces/msg/SubsystemSensors") for j in topo.joints]
     t += [(inbound(j), "sprbm_interfaces/msg/InboundRecursion") for j in topo.joints if topo.parent[j] != BUS]
     t += [(outbound(p), "sprbm_interfaces/msg/OutboundRecursion") for p in (BUS,) + topo.joints if topo.children[p]]

@@ -69,7 +69,6 @@ def test_the_estimate_follows_the_contact_force_of_an_impact(model, frictionless
     assert np.abs(true[before]).max() == 0.0 and np.abs(est[before]).max() < 1e-3 * peak
 
 
-@pytest.mark.slow
 def test_the_estimate_with_friction_and_the_papers_model_error(model):
     """The default target (friction 0.3) and the controllers' model at 5/6 of the masses: the
     estimate inherits the model's error in the links' inertia (docs/control-design.md: peak

@@ -385,7 +385,6 @@ def test_a_sweep_through_a_scheduler_in_another_namespace(reference, tmp_path):
     assert not {a, b} & set(subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout.split())
 
 
-@pytest.mark.slow
 def test_a_capture_study_reports_its_envelope(tmp_path):
     """Stage 3 alone over the target's spin and tumble: every row has the capture's figures, the
     report its envelope (the fraction captured per cell, the highest spin captured); a bad

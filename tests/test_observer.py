@@ -59,12 +59,12 @@ def frictionless(tmp_path_factory):
 
 def test_the_estimate_follows_the_contact_force_of_an_impact(model, frictionless):
     """With the exact model: every joint's peak within 10 % of the contact's peak and a delay
-    of at most 10 ms (docs/control-design.md: 2.3 % and 1 ms measured)."""
+    of at most 10 ms (docs/control-design.md: 8.6 % at most and 0 ms measured; held here to 2 ms)."""
     true, est = _estimate_run(model, _impact_scenario(frictionless, "none"))
     peak, peak_err, delay = _errors(true, est)
     assert peak > 0.3                                   # N m: the impact reaches the joints
     assert np.all(peak_err <= 0.10), peak_err
-    assert delay <= 10
+    assert delay <= 2                                   # steps of 1 ms
     before = slice(0, 140)                              # before the first contact at 0.149 s
     assert np.abs(true[before]).max() == 0.0 and np.abs(est[before]).max() < 1e-3 * peak
 
@@ -75,8 +75,8 @@ def test_the_estimate_with_friction_and_the_papers_model_error(model):
     errors up to 21 %, against 10 % with the exact model)."""
     exact = _errors(*_estimate_run(model, _impact_scenario(ct.DEFAULT_CAPTURE, "none")))
     paper = _errors(*_estimate_run(model, _impact_scenario(ct.DEFAULT_CAPTURE, "all")))
-    assert exact[1].max() <= 0.12 and exact[2] <= 10
-    assert paper[1].max() <= 0.25 and paper[2] <= 10
+    assert exact[1].max() <= 0.12 and exact[2] <= 2
+    assert paper[1].max() <= 0.25 and paper[2] <= 2
     assert paper[1].max() > exact[1].max()              # the model error shows
 
 

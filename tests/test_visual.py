@@ -89,6 +89,23 @@ def test_markers_are_drawn_from_the_same_geometry(model, ext1):
     assert len(arr.markers[2].points) == 3                # C1-C3
 
 
+def test_the_animation_draws_a_captures_target(model):
+    """drawing.target_axis: the target's axis, its length, about its centre along its own z; a
+    frame with the target differs from the same frame without it."""
+    from sprbm_sim import contact as ct
+    target, _ = ct.load_capture(ct.DEFAULT_CAPTURE)
+    y = target.state()
+    a, b = drawing.target_axis(y, 0.5 * target.length)
+    assert np.isclose(np.linalg.norm(b - a), target.length) and np.allclose(0.5 * (a + b), y[:3])
+    assert np.allclose((b - a) / target.length, [1.0, 0.0, 0.0], atol=1e-9)       # the file's: along x
+    Y = np.array([y, y])
+    ext2 = ss.table2_state(model, "max_extension_2")        # where the file places the target, in view
+    plain = render._frames(model, np.zeros(2), np.array([ext2, ext2]), [0], 10.0)[0]
+    with_target = render._frames(model, np.zeros(2), np.array([ext2, ext2]), [0], 10.0,
+                                 target=(Y, target.radius, 0.5 * target.length))[0]
+    assert np.abs(np.asarray(plain.convert("L"), dtype=float) - np.asarray(with_target.convert("L"), dtype=float)).max() > 50
+
+
 def test_markers_show_the_target_and_the_contact_forces(model):
     """A capture scene's markers: the target as a cylinder at its pose and size, a line per
     touching capsule from its contact point along its force."""

@@ -47,7 +47,7 @@
 # started as by hand (docs/node-graph.md, "By hand, and the parameters").
 set -uo pipefail
 
-controller=rft duration=20 dt=0.001 bag="" failed="" timeout="" realtime=0 history="" composed=0 dds=0 logdir="" stats="" model="" gains="" respawn=0 netns=0
+controller=rft duration="" dt=0.001 bag="" failed="" timeout="" realtime=0 history="" composed=0 dds=0 logdir="" stats="" model="" gains="" respawn=0 netns=0
 namespace="" extra=() params="" groups=() place=split recorder_nice=10 stages=1 t_track=0 capture=""
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -84,6 +84,9 @@ done
 [ $netns = 1 ] && [ $composed = 1 ] && { echo "start_graph.sh: error: --netns spreads the processes of the multi-process graph; not with --composed" >&2; exit 2; }
 [ $dds = 1 ] && [ $composed = 0 ] && { echo "start_graph.sh: error: --dds goes with --composed (between processes DDS is the only way)" >&2; exit 2; }
 [[ "$recorder_nice" =~ ^[0-9]+$ ]] && [ "$recorder_nice" -le 19 ] || { echo "start_graph.sh: error: --recorder-nice must be 0 to 19" >&2; exit 2; }
+# the default duration: the tracking stage (t_track, or 10 s per stage) and a 10 s stable stage
+[ -z "$duration" ] && duration=$(awk -v t="${t_track:-0}" -v n="$(echo "${stages:-1}" | tr ',' '\n' | wc -l)" \
+  'BEGIN { print (t > 0 ? t : 10 * n) + 10 }')
 [[ "$duration" =~ ^[0-9]*\.?[0-9]+$ ]] || { echo "start_graph.sh: error: --duration must be a positive number" >&2; exit 2; }
 [[ "$dt" =~ ^[0-9]*\.?[0-9]+(e-?[0-9]+)?$ ]] || { echo "start_graph.sh: error: --dt must be a positive number" >&2; exit 2; }
 [[ "$stages" =~ ^(1|1,2|1,2,3|3)$ ]] || { echo "start_graph.sh: error: --stages must be 1, 1,2, 1,2,3 or 3" >&2; exit 2; }

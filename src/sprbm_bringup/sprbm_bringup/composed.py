@@ -27,7 +27,7 @@ def _node_classes():
 
 def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, timeout=2.0, marker_rate=0.0,
                 intra_process=True, model_file="", gains_file="", simulator=True, controllers=True, use_sim_time=False,
-                frame_prefix="", autostart=True, realtime=False, history_file="", stages=None, t_track=0.0, capture=""):
+                frame_prefix="", autostart=True, realtime=False, history_file="", stages=None, t_track=None, capture=None):
     """The graph's nodes, built for one executor. intra_process: the data topics go from node to
     node inside the process (sprbm_sim/ros/intra_process.py), DDS only to out-of-process readers;
     False sends everything through DDS, as the multi-process graph does. gains_file: the
@@ -37,8 +37,8 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
     the simulator's (its TF frames'). autostart=False: the managed nodes wait unconfigured for a
     lifecycle manager (sprbm_sim.ros.common.ManagedNode). realtime: free-running on the wall
     clock (docs/node-graph.md, "Free-running"). history_file: the simulator's (an .npz of the run).
-    stages (e.g. "1,2,3"; None: the default, Scenario's), t_track, capture: the scenario's (every
-    node's; sprbm_sim.ros.common.declare_scenario).
+    stages (e.g. "1,2,3"), t_track, capture: the scenario's (every node's;
+    sprbm_sim.ros.common.declare_scenario); None leaves them to the nodes' parameters (--ros-args).
     The nodes take their namespace and remappings from rclpy's context (rclpy.init's --ros-args)."""
     import sprbm_sim as ss
     from sprbm_control.graph import controller_nodes
@@ -46,10 +46,10 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
     from sprbm_sim.ros.simulator import SimulatorNode
     node_class = _node_classes()
     with composing(IntraProcess() if intra_process else None):
-        common = dict(duration=float(duration), dt=float(dt), record=bool(bag), model_file=str(model_file or ""),
-                      t_track=float(t_track), capture=str(capture or ""))
-        if stages is not None:
-            common["stages"] = str(stages)
+        common = dict(duration=float(duration), dt=float(dt), record=bool(bag), model_file=str(model_file or ""))
+        for key, value in (("stages", stages), ("t_track", t_track), ("capture", capture)):
+            if value is not None:           # given: every node's (else its --ros-args' or its default)
+                common[key] = float(value) if key == "t_track" else str(value)
         if use_sim_time:
             common["use_sim_time"] = True
         if not autostart:

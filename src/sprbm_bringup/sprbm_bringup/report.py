@@ -43,10 +43,10 @@ def metrics(res):
                 mass_ratio=sc.mass_ratio, hypotheses=hypotheses_of(sc), capture=capture_metrics(res))
 
 
-# the capture's success (docs/studies.md, "The capture envelope"): caged (at least CAGED_CONTACTS
-# capsules touching at the end), the target's rate relative to the bus down by SPIN_REDUCTION within
-# DETUMBLE_WINDOW of the first contact, no capsule's contact force over the link bearing limit
-# (contact.LINK_FORCE_LIMIT), no motor over CAPTURE_TORQUE
+# the capture's success (docs/studies.md, "The capture envelope"; capture_success): caged (at least
+# CAGED_CONTACTS capsules touching at the end), the target's rate relative to the bus down by
+# SPIN_REDUCTION DETUMBLE_WINDOW after the first contact, no capsule's contact force over the link
+# bearing limit (contact.LINK_FORCE_LIMIT), no motor over CAPTURE_TORQUE
 CAGED_CONTACTS, SPIN_REDUCTION, DETUMBLE_WINDOW, CAPTURE_TORQUE = 3, 0.9, 10.0, 1.0     # -, -, s, N m
 
 
@@ -59,13 +59,22 @@ def relative_rate(res):
     return np.linalg.norm(w, axis=1)
 
 
+def capture_success(touching_at_end, spin_reduction, peak_contact_force_N, peak_motor_torque, diverged):
+    """The capture's success from a run's figures (capture_metrics', or a study row's): caged, its
+    rate relative to the bus down by SPIN_REDUCTION at the end of the detumbling window, no link
+    over the bearing limit, no motor over CAPTURE_TORQUE."""
+    from sprbm_sim.contact import LINK_FORCE_LIMIT
+    return bool(not diverged and touching_at_end >= CAGED_CONTACTS and spin_reduction >= SPIN_REDUCTION
+                and peak_contact_force_N <= LINK_FORCE_LIMIT and peak_motor_torque <= CAPTURE_TORQUE)
+
+
 def capture_metrics(res):
     """A capture run's figures (None without a target): the first contact's time, the capsules in
     contact at the end, the peak contact force on one capsule (ground truth), the target's drift
     and its speed at the end; its rate relative to the bus at the first contact and its reduction
-    at the end of the detumbling window, the time it took to fall by SPIN_REDUCTION (detumble_s,
-    from the first contact; None if it did not), and whether the capture succeeded (captured)."""
-    from sprbm_sim.contact import LINK_FORCE_LIMIT
+    at the end of the detumbling window (or of the run, if sooner), the time it first fell by
+    SPIN_REDUCTION (detumble_s, from the first contact; None if it did not), and whether the
+    capture succeeded (captured, capture_success)."""
     if "contact_force" not in res.extra:
         return None
     F = np.linalg.norm(res.extra["contact_force"], axis=2)          # (N, capsules), N
@@ -80,9 +89,8 @@ def capture_metrics(res):
     detumble = float(res.t[k0 + down[0]] - res.t[k0]) if down.size and on.size else None
     reduction = 1.0 - w_end / w0 if w0 > 0 else 1.0
     touching = int((F[-1] > 0.0).sum())
-    captured = bool(on.size and res.diverged_at is None and touching >= CAGED_CONTACTS
-                    and detumble is not None and detumble <= DETUMBLE_WINDOW and F.max() <= LINK_FORCE_LIMIT
-                    and np.nanmax(np.abs(res.u_M)) <= CAPTURE_TORQUE)
+    captured = bool(on.size) and capture_success(touching, reduction, float(F.max()), float(np.nanmax(np.abs(res.u_M))),
+                                                 res.diverged_at is not None)
     return dict(first_contact_s=float(res.t[on[0]]) if on.size else None, touching_at_end=touching,
                 peak_contact_force_N=float(F.max()), target_drift_m=float(np.linalg.norm(y[-1, :3] - y[0, :3])),
                 target_speed_end=float(np.linalg.norm(y[-1, 7:10])), relative_rate_start=w0,
@@ -371,9 +379,15 @@ def _save(fig, out_dir, name):
 
 
 def animation(model, res, out_dir, fps=8, max_frames=96):
-    """A GIF of the run (a few MB for 20 s), time and stage in the corner."""
+    """A GIF of the run (a few MB for 20 s), time and stage in the corner; a capture's target beside."""
     from sprbm_sim.render import animate
     if res.q is None or not len(res.q):
         return None
+    target = None
+    if "target" in res.extra:                   # a capture: the target beside the robot
+        from sprbm_sim.contact import scenario_capture
+        tg = scenario_capture(model, res.scenario)[0]
+        target = (res.extra["target"], tg.radius, 0.5 * tg.length)
     return animate(model, res.t, res.q, os.path.join(out_dir, f"animation_{res.controller}.gif"),
-                   stage_end=res.scenario.t_track, fps=fps, max_frames=max_frames, workers=min(2, os.cpu_count() or 1))
+                   stage_end=res.scenario.t_track, fps=fps, max_frames=max_frames, workers=min(2, os.cpu_count() or 1),
+                   target=target)

@@ -253,6 +253,13 @@ def allocation_data(mode, model_nominal, failed_motors=(), desired_q=None, table
                           np.ascontiguousarray(alive_cuts, dtype=np.bool_), int(passive))
 
 
+@njit(inline="always")
+def combined_torque(parts, passive, row):
+    """The recursion's torque of the motor joint of parts' row `row`: u0 + u_C u1, u_C the passive
+    joint's part (Eq. (5) with the C motors where they act, docs/control-design.md)."""
+    return parts[row, 0] + parts[passive, 0] * parts[row, 1]
+
+
 @njit
 def allocate_into(al, A, k, u_I, parts, u_M):
     """u_M of step k by the mode of al (AllocationData): MEASURED u_M = A_alive^+ u_I with A =
@@ -263,7 +270,7 @@ def allocate_into(al, A, k, u_I, parts, u_M):
         u_C = parts[al.passive, 0]
         for m in range(u_M.shape[0]):
             if al.motor_part[m] >= 0:
-                u_M[m] = parts[al.motor_part[m], 0] + u_C * parts[al.motor_part[m], 1]
+                u_M[m] = combined_torque(parts, al.passive, al.motor_part[m])
             elif al.alive_cuts[al.motor_cut[m]]:
                 u_M[m] = u_C
             else:

@@ -38,8 +38,9 @@ from typing import NamedTuple
 import numpy as np
 
 from sprbm_sim._jit import njit
-from sprbm_sim.fastmath import mv6, x_tf_into
+from sprbm_sim.fastmath import crf_add, mv6, x_tf_into
 
+from .allocation import combined_torque
 from .recursion import FT_ROWS, ft_body_wrenches_kernel
 
 DEFAULT_GAIN = 500.0            # K_O, 1/s: a 2 ms lag
@@ -111,13 +112,12 @@ def subtree_momenta(st, w, r, ow):
             for a in range(6):
                 b[lam, a] += t6[a]
         j1 = st.bodies[s, 0]
-        S, V, H = kd.axis[j1], w.V[j1], h[j1]
-        # S^T (V x* H): the angular rows of [w x n + v x f; w x f]
-        c0 = V[1] * H[2] - V[2] * H[1] + V[4] * H[5] - V[5] * H[4]
-        c1 = V[2] * H[0] - V[0] * H[2] + V[5] * H[3] - V[3] * H[5]
-        c2 = V[0] * H[1] - V[1] * H[0] + V[3] * H[4] - V[4] * H[3]
+        S, H = kd.axis[j1], h[j1]
+        for a in range(6):
+            t6[a] = 0.0
+        crf_add(w.V[j1], H, t6)                                         # V_1 x* H_i
         ow.p[s] = S[0] * H[0] + S[1] * H[1] + S[2] * H[2]
-        ow.beta[s] = S[0] * (b[j1, 0] - c0) + S[1] * (b[j1, 1] - c1) + S[2] * (b[j1, 2] - c2)
+        ow.beta[s] = S[0] * (b[j1, 0] - t6[0]) + S[1] * (b[j1, 1] - t6[1]) + S[2] * (b[j1, 2] - t6[2])
         pa, g = st.attach[s], st.ghost[s]
         if pa >= 0:                                                     # the message to the parent
             for a in range(6):
@@ -146,13 +146,9 @@ def observer_update(ow, gain, dt):
 
 
 @njit(borrow=True)
-def held_torques(st, parts, ow):
-    """Each joint's motor torque from this step's torque parts, held over the next step: u0 + u_C
-    u1 at a motor joint (allocation's "recursion"), 0 at the passive one (its C motors act through
-    the cuts, which the F/T sensors read whole)."""
-    u_C = 0.0
+def held_torques(st, parts, passive, ow):
+    """Each joint's motor torque from this step's torque parts, held over the next step: the
+    allocation's u0 + u_C u1 at a motor joint (allocation.combined_torque), 0 at the passive one
+    (its C motors act through the cuts, which the F/T sensors read whole)."""
     for s in range(st.n_bodies.shape[0]):
-        if not st.active[s]:
-            u_C = parts[s, 0]
-    for s in range(st.n_bodies.shape[0]):
-        ow.tau[s] = parts[s, 0] + u_C * parts[s, 1] if st.active[s] else 0.0
+        ow.tau[s] = combined_torque(parts, passive, s) if st.active[s] else 0.0

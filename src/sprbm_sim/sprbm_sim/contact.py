@@ -578,6 +578,7 @@ class Clamp(NamedTuple):
     position: np.ndarray        # the target's centre (inertial), its axis along the port's
     axis: np.ndarray            # the net port's axis: the loop's normal, inertial (unit)
     gap: float                  # the largest fit's clearance left at the clamp (~0), m
+    closing: float              # +1 or -1: the way the joint turns to close the loop
 
 
 def _port(model, q, cm):
@@ -658,7 +659,7 @@ def clamp_state(model, q_open, cm, depth=None, tol=1e-6):
         else:
             shut = mid
     g, q, pos, normal = fit(free)
-    return Clamp(joint, free, q, pos, normal, g)
+    return Clamp(joint, free, q, pos, normal, g, sign)
 
 
 def port_frame(axis):
@@ -736,5 +737,4 @@ def scenario_states(model, sc):
         return model.states
     clamp = scenario_capture(model, sc)[2]
     start, end = STAGES[3]
-    closing = np.sign(clamp.angle - model.states[start][clamp.joint])         # the way the loop closes
-    return {**model.states, end: {**model.states[start], clamp.joint: clamp.angle + closing * sc.clamp_squeeze}}
+    return {**model.states, end: {**model.states[start], clamp.joint: clamp.angle + clamp.closing * sc.clamp_squeeze}}

@@ -46,3 +46,11 @@ def bus_box(model, q):
     corners = p[0] + (signs * size / 2) @ R[0].T
     edges = [(i, j) for i in range(8) for j in range(i + 1, 8) if np.sum(signs[i] != signs[j]) == 1]
     return corners, edges
+
+
+def target_axis(y, half_length):
+    """(start, end) of a capture target's axis, inertial, from its state y (contact.Y_P, Y_Q:
+    position, quaternion w-first; its axis the target frame's z)."""
+    from .spatial import quat_to_rot
+    c, z = np.asarray(y[0:3], dtype=float), quat_to_rot(np.asarray(y[3:7], dtype=float))[:, 2]
+    return c - half_length * z, c + half_length * z

@@ -88,9 +88,10 @@ def picture(model, states, out, titles=None):
     return out
 
 
-def _frames(model, t, Q, idx, stage_end, dpi=70):
+def _frames(model, t, Q, idx, stage_end, dpi=70, target=None):
     """The GIF's frames at the rows idx of Q, each drawn once at the output's resolution
-    (matplotlib's PillowWriter draws every frame twice) and quantized to 128 colours."""
+    (matplotlib's PillowWriter draws every frame twice) and quantized to 128 colours; target:
+    animate's."""
     plt = _mpl()
     from PIL import Image
     fig = plt.figure(figsize=(4.8, 4.8), dpi=dpi)
@@ -99,7 +100,7 @@ def _frames(model, t, Q, idx, stage_end, dpi=70):
     for i in idx:
         for a in list(ax.collections) + list(ax.lines) + list(ax.texts):
             a.remove()          # the axes, their ticks and labels stay (ax.cla() rebuilt them: a third of a frame)
-        _frame(ax, model, t[i], Q[i], stage_end)
+        _frame(ax, model, t[i], Q[i], stage_end, _target_row(target, i))
         fig.canvas.draw()
         images.append(Image.frombuffer("RGBA", fig.canvas.get_width_height(), fig.canvas.buffer_rgba())
                       .convert("RGB").quantize(colors=128))
@@ -107,14 +108,22 @@ def _frames(model, t, Q, idx, stage_end, dpi=70):
     return images
 
 
-def _frame(ax, model, t, q, stage_end):
+def _target_row(target, i):
+    return None if target is None else (target[0][i], target[1], target[2])
+
+
+def _frame(ax, model, t, q, stage_end, target=None):
     draw(ax, model, q, labels=False)
+    if target is not None:                      # (its state y, radius, half length)
+        a, b = drawing.target_axis(target[0], target[2])
+        _cylinder(ax, a, b, target[1], (0.85, 0.55, 0.2), n=16)
     stage = "tracking stage" if t <= stage_end else "stable stage"
     ax.text2D(0.02, 0.95, f"t = {t:5.2f} s  {stage}", transform=ax.transAxes, fontsize=9)
 
 
-def animate(model, t, Q, out, stage_end=10.0, fps=10, max_frames=120, workers=1):
+def animate(model, t, Q, out, stage_end=10.0, fps=10, max_frames=120, workers=1, target=None):
     """GIF (or MP4 when out ends in .mp4 and ffmpeg exists) of a run, time and stage in the corner.
+    target: a capture's (Y (N, 13) its state at each row, radius, half length), drawn beside.
     workers > 1: the GIF's frames drawn by that many processes (this one and workers - 1 spawned:
     the caller's main module must be import-safe, as a console script's is; a pool that breaks
     leaves its frames to this process)."""
@@ -127,7 +136,7 @@ def animate(model, t, Q, out, stage_end=10.0, fps=10, max_frames=120, workers=1)
 
         def frame(k):
             ax.cla()
-            _frame(ax, model, t[idx[k]], Q[idx[k]], stage_end)
+            _frame(ax, model, t[idx[k]], Q[idx[k]], stage_end, _target_row(target, idx[k]))
             return []
         anim = animation.FuncAnimation(fig, frame, frames=len(idx), blit=False)
         anim.save(out, writer=animation.FFMpegWriter(fps=fps), dpi=70)
@@ -135,17 +144,17 @@ def animate(model, t, Q, out, stage_end=10.0, fps=10, max_frames=120, workers=1)
         return out
     parts = [p for p in np.array_split(idx, max(1, int(workers))) if len(p)]
     if len(parts) == 1:
-        images = _frames(model, t, Q, idx, stage_end)
+        images = _frames(model, t, Q, idx, stage_end, target=target)
     else:
         import concurrent.futures as cf
         import multiprocessing as mp
         with cf.ProcessPoolExecutor(len(parts) - 1, mp_context=mp.get_context("spawn")) as pool:
-            futures = [pool.submit(_frames, model, t, Q, p, stage_end) for p in parts[1:]]
-            images = _frames(model, t, Q, parts[0], stage_end)
+            futures = [pool.submit(_frames, model, t, Q, p, stage_end, target=target) for p in parts[1:]]
+            images = _frames(model, t, Q, parts[0], stage_end, target=target)
             for p, f in zip(parts[1:], futures):
                 try:
                     images += f.result()
                 except cf.process.BrokenProcessPool:
-                    images += _frames(model, t, Q, p, stage_end)
+                    images += _frames(model, t, Q, p, stage_end, target=target)
     images[0].save(out, save_all=True, append_images=images[1:], duration=int(round(1000 / fps)), loop=0)
     return out

@@ -71,8 +71,17 @@ class Scenario:
             raise ValueError(f"disturbance_stable: expected true or false, got {self.disturbance_stable!r}")
         for name in ("target_spin", "target_tumble", "target_offset", "clamp_squeeze"):
             value = getattr(self, name)
-            if value is not None and not np.isfinite(value):
-                raise ValueError(f"{name}: expected a finite number, got {value!r}")
+            if value is None or (name != "target_spin" and value == 0.0):
+                continue
+            if not np.isfinite(value) or (name in ("target_spin", "clamp_squeeze") and value < 0):
+                raise ValueError(f"{name}: expected a finite{' non-negative' if name != 'target_offset' else ''} "
+                                 f"number, got {value!r}")
+            if not self.captures:
+                raise ValueError(f"{name}: moves a capture's target or clamp; this scenario has none (stage 3 or capture)")
+            if name == "clamp_squeeze" and 3 not in tuple(self.stages):
+                raise ValueError("clamp_squeeze: the clamp is stage 3's end; this scenario does not run stage 3")
+        if self.target_tumble and self.target_spin is None:
+            raise ValueError("target_tumble: turns the axis of target_spin, which is not given")
         if self.captures:                       # the contact's sub-steps hold the step's torques
             for name, plain in (("timing", "zoh"), ("ft_reading", "held")):
                 if getattr(self, name) != plain:

@@ -221,7 +221,7 @@ def write_report(folder, out=None):
                 good = [f"{xs[i]:g}" for i in range(len(xs)) if bad[i] < 0.5]
                 cellsx.append(", ".join(good) if good else "none")
             lines.append(f"| {y:g} | " + " | ".join(cellsx) + " |")
-    if 3 in (doc.get("scenario") or {}).get("stages", [1]) and rows and "captured" in rows[0]:
+    if 3 in (doc.get("scenario") or {}).get("stages", [1]) and rows and "captured" in rows[0] and grids:
         name, cap_lines = capture_section(rows, doc, ctrls, out)
         figs.append(name)
         lines += cap_lines
@@ -249,9 +249,13 @@ def capture_section(rows, doc, controllers, out):
     and per value of the first axis, the fraction captured over its draws and the other axes,
     the highest value captured in CAPTURED of them, and the median peak force. Returns
     (figure name, report lines)."""
-    from ..report import CAGED_CONTACTS, CAPTURE_TORQUE, DETUMBLE_WINDOW, SPIN_REDUCTION
+    from ..report import CAGED_CONTACTS, CAPTURE_TORQUE, DETUMBLE_WINDOW, SPIN_REDUCTION, capture_success
     from sprbm_sim.contact import LINK_FORCE_LIMIT
     plt = _plt()
+
+    def captured(r):                # from the row's figures: the criterion as it is now, whatever the row's run had
+        return r["steps"] > 0 and capture_success(r["touching_at_end"], r["spin_reduction"], r["peak_contact_force_N"],
+                                                  r["peak_motor_torque"], r["diverged"])
     grids = [a for a, k in _varied(doc) if k == "grid" and a != "failed_motors"]
     x_axis = grids[0]
     y_axis = grids[1] if len(grids) > 1 else None
@@ -267,14 +271,14 @@ def capture_section(rows, doc, controllers, out):
             for i, x in enumerate(xs):
                 cell = [r for r in rc if r[x_axis] == x and (y_axis is None or r[y_axis] == y)]
                 if cell:
-                    frac[j, i] = np.mean([bool(r["captured"]) for r in cell])
+                    frac[j, i] = np.mean([captured(r) for r in cell])
                     f = [r["peak_contact_force_N"] for r in cell if np.isfinite(r["peak_contact_force_N"])]
                     force[j, i] = np.median(f) if f else np.nan
         per_x[c] = []
         for i, x in enumerate(xs):
             cell = [r for r in rc if r[x_axis] == x]
             f = [r["peak_contact_force_N"] for r in cell if np.isfinite(r["peak_contact_force_N"])]
-            per_x[c].append((np.mean([bool(r["captured"]) for r in cell]) if cell else np.nan,
+            per_x[c].append((np.mean([captured(r) for r in cell]) if cell else np.nan,
                              np.median(f) if f else np.nan))
         ax = axs[0][k]
         img = ax.imshow(frac, origin="lower", aspect="auto", vmin=0, vmax=1, cmap="RdYlGn")
@@ -296,8 +300,8 @@ def capture_section(rows, doc, controllers, out):
     plt.close(fig)
     lines = ["", "## The capture envelope", "",
              f"A run is captured when it ends with at least {CAGED_CONTACTS} links touching the target, the "
-             f"target's rate relative to the bus falls by {SPIN_REDUCTION:.0%} within {DETUMBLE_WINDOW:g} s of the "
-             f"first contact, no link's contact force passes {LINK_FORCE_LIMIT:g} N and no motor "
+             f"target's rate relative to the bus is down by {SPIN_REDUCTION:.0%} {DETUMBLE_WINDOW:g} s after the "
+             f"first contact (or at the run's end), no link's contact force passes {LINK_FORCE_LIMIT:g} N and no motor "
              f"{CAPTURE_TORQUE:g} N m. `{name}`: the fraction captured per cell, the median peak force in it.", "",
              f"| controller | runs | captured | highest `{x_axis}` captured in {CAPTURED:.0%} | " +
              " | ".join(f"`{x_axis}` {x:g}: captured, peak N" for x in xs) + " |",
@@ -306,7 +310,7 @@ def capture_section(rows, doc, controllers, out):
         rc = [r for r in rows if r["controller"] == c]
         ok = [x for x, (f, _) in zip(xs, per_x[c]) if f >= CAPTURED]
         best = max(ok) if ok else None
-        lines.append(f"| `{c}` | {len(rc)} | {sum(bool(r['captured']) for r in rc)} | "
+        lines.append(f"| `{c}` | {len(rc)} | {sum(captured(r) for r in rc)} | "
                      f"{'none' if best is None else f'{best:g}'} | " +
                      " | ".join(f"{f:.0%}, {p:.3g}" for f, p in per_x[c]) + " |")
     return name, lines

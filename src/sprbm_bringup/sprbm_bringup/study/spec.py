@@ -364,6 +364,10 @@ def _check(doc):
             fixed[k] = _check_value(k, f"axes.{k}", v, model)
         else:
             axes.append(a)
+    moved = [k for k in ("target_spin", "target_tumble", "target_offset", "clamp_squeeze")
+             if k in fixed or any(a.name == k for a in axes)]
+    if moved and 3 not in stages:
+        raise SpecError(f"scenario.{moved[0]}: moves the capture's target or clamp; scenario.stages must include 3")
     gains_file = doc.get("gains")          # a gains file, or (the normal form) its values
     file_gains = {}
     try:

@@ -14,7 +14,9 @@ carries, at the desired start), the damping falls as D_i tau_lim,i / |r_i| (A2):
 way faster the harder it is pushed. Everything a joint reads is its own (its estimate, its
 admittance's state, its own limit): decentralized as rft. (A1) is integrated semi-implicitly at
 the control step; the observer and the admittance advance once per control step (a repeated call
-at the same step, the consistent F/T's algebraic loop, reuses them).
+at the same step reuses them: the consistent F/T's algebraic loop then reads the first iterate's
+estimate, continuous control the step's start; the torque held over the step is the last call's).
+It is meant for the capture's zero-order hold with the F/T read with the held torques.
 """
 from __future__ import annotations
 
@@ -45,13 +47,21 @@ class Compliance:
     feedback: float = 0.0       # kappa of (A4): the estimate's share added to a motor joint's torque
     on: bool = True             # False: the estimate only (the stiff rft's torques)
 
-    def table(self, n):
-        """(n, 3) rows (M, D, K), checked."""
-        rows = np.stack([np.broadcast_to(np.asarray(getattr(self, k), dtype=float), (n,)) for k in "MDK"], axis=1)
+    def table(self, n, dt):
+        """(n, 3) rows (M, D, K), checked, with the observer's gain against the step dt."""
+        cols = []
+        for k in "MDK":
+            a = np.asarray(getattr(self, k), dtype=float)
+            if a.ndim > 1 or (a.ndim == 1 and len(a) != n):
+                raise ValueError(f"compliance: {k}: expected a number or a list of {n}, got {getattr(self, k)!r}")
+            cols.append(np.broadcast_to(a, (n,)))
+        rows = np.stack(cols, axis=1)
         if not np.all(np.isfinite(rows)) or np.any(rows[:, 0] <= 0) or np.any(rows[:, 1:] < 0):
             raise ValueError("compliance: M must be positive, D and K non-negative, per joint")
         if not (self.force_limit > 0 and self.observer_gain > 0):
             raise ValueError("compliance: force_limit and observer_gain must be positive")
+        if self.observer_gain * dt > 1.0:                # (O2)'s pole 1 - K_O dt: past 1, it rings; past 2, unstable
+            raise ValueError(f"compliance: observer_gain {self.observer_gain:g} /s times the step {dt:g} s passes 1")
         return np.ascontiguousarray(rows)
 
 
@@ -69,6 +79,7 @@ class CompliantData(NamedTuple):
     e: np.ndarray               # (nj, 3) each joint's offset, its rate and acceleration
     des: np.ndarray             # (nj, 3) the desired motion rft tracks
     k_last: np.ndarray          # (1,) int: the step the observer last advanced at
+    passive: int                # the passive joint's row (its part carries u_C)
     est: np.ndarray             # (n, nj) the estimate at each step (the run's record)
 
 
@@ -111,7 +122,7 @@ def compliant_step(d, inp, out):
         for i in range(d.r.shape[0]):                                   # (A4)
             if rec.st.active[i]:
                 out.parts[i, 0] += d.feedback * d.r[i]
-    held_torques(rec.st, out.parts, d.ow)
+    held_torques(rec.st, out.parts, d.passive, d.ow)
 
 
 def lever_arms(model, q, joints):
@@ -159,13 +170,14 @@ class CompliantRFT(RFT):
         """The limits at the desired start and the estimate's record for the run's steps."""
         c = self.compliance
         joints = topology(self.model).joints
-        adm = c.table(len(joints))
+        adm = c.table(len(joints), float(trajectory.sc.dt))
         limit = c.force_limit * lever_arms(self.model, trajectory.q[0], joints)
         z = np.zeros
         self.data_c = CompliantData(self.data, observer_work(self.data.st), float(c.observer_gain),
                                     float(trajectory.sc.dt), adm, limit, bool(c.on), float(c.deadband),
                                     float(c.feedback), z(len(joints)), z((len(joints), 3)),
                                     z((len(joints), 3)), np.full(1, -1, dtype=np.int64),
+                                    int(joints.index(topology(self.model).passive[0])),
                                     np.full((len(trajectory.q), len(joints)), np.nan))
         return self
 

@@ -129,13 +129,17 @@ def declare_scenario(node, dt, duration, mass_ratio=5.0 / 6.0):
                       description="a capture file: the target and the contact (empty: none, or stage 3's default)")
     try:
         st = tuple(int(x) for x in str(stages).split(",") if x.strip())
+        sc = Scenario.of_stages(st, dt=dt, duration=duration, t_track=t_track or None, mass_ratio=mass_ratio)
+    except ValueError as exc:
+        raise ParameterError(f"parameter 'stages' = {stages!r} is invalid: {exc}") from None
+    try:
         if capture:
             from sprbm_sim.contact import load_capture
             load_capture(capture)                   # its errors now, naming the key
-        return Scenario.of_stages(st, dt=dt, duration=duration, t_track=t_track or None, mass_ratio=mass_ratio,
-                                  capture=capture).check()
+        from dataclasses import replace
+        return replace(sc, capture=capture).check()
     except ValueError as exc:
-        raise ParameterError(f"parameter 'stages' = {stages!r} or 'capture' = {capture!r} is invalid: {exc}") from None
+        raise ParameterError(f"parameter 'capture' = {capture!r} is invalid: {exc}") from None
 
 
 def declare(node, name, default, check=None, what="", as_str=False, *, description="", bounds=None, on_set=None):

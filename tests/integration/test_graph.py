@@ -199,6 +199,31 @@ def test_malformed_messages_are_rejected_and_counted(rclpy_context):
             n.destroy_node()
 
 
+def test_start_graph_runs_the_capture_with_a_bag(ros_domain, tmp_path):
+    """start_graph.sh --stages 3 --capture, one process per node, with a bag: the motor torques
+    equal the offline run's, and the bag has the target's state and the contact (ground truth)
+    at every step, as the offline run has them."""
+    from sprbm_bringup.bag_report import read_bag
+    from sprbm_sim import contact as ct
+    sc = Scenario.of_stages((3,), t_track=1.0, duration=0.25, capture=ct.DEFAULT_CAPTURE)
+    off = run("rft", sc, ss.load_model())
+    bag = tmp_path / "bag"
+    r = subprocess.run(["bash", SCRIPT, "--stages", "3", "--t-track", "1", "--capture", ct.DEFAULT_CAPTURE,
+                        "--duration", "0.25", "--bag", str(bag), "--log-dir", str(tmp_path / "logs"), "--timeout", "3.5"],
+                       capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr + r.stdout
+    msgs = read_bag(str(bag))
+    u = np.array([m.torque for m in sorted(msgs[T.MOTOR_TORQUES], key=lambda m: m.step)])
+    assert u.shape == off.u_M.shape and np.abs(u - off.u_M).max() < 1e-9
+    assert len(msgs[T.TARGET_STATE]) == len(msgs[T.CONTACT]) == 251
+    last = msgs[T.TARGET_STATE][-1].pose.pose
+    y = off.extra["target"][-1]
+    assert np.abs(np.array([last.position.x, last.position.y, last.position.z, last.orientation.w,
+                            last.orientation.x, last.orientation.y, last.orientation.z]) - y[:7]).max() < 1e-9
+    force = np.array([np.reshape(m.force, (-1, 3)) for m in sorted(msgs[T.CONTACT], key=lambda m: m.step)])
+    assert np.abs(force).max() > 1e-3 and np.abs(force - off.extra["contact_force"]).max() < 1e-9
+
+
 def test_start_graph_multiprocess_with_bag(ros_domain, tmp_path, offline_half_second):
     """make run's graph (--placement paired: the allocator in the simulator's process, the bus
     controller beside #1, every other joint controller alone) with a bag: every step recorded,

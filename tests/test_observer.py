@@ -99,7 +99,7 @@ def test_the_momentum_balance_holds_through_a_contact(model):
         scene._evaluate()
         r = lay.read(scene.plant)
         fused_inbound(st, r, ws)
-        subtree_momenta(st, ws.work, r, ow)
+        subtree_momenta(st, ws, r, ow)
         return ow.p.copy(), ow.beta.copy(), scene.cd.tau_c[iv].copy()
     p1, b1, c1 = measure()
     h = 1e-6
@@ -123,7 +123,7 @@ def test_a_subsystem_reads_only_its_subtree(model):
     def pb(readings):
         ow = observer_work(st)
         fused_inbound(st, readings, ws)
-        subtree_momenta(st, ws.work, readings, ow)
+        subtree_momenta(st, ws, readings, ow)
         return ow.p.copy(), ow.beta.copy()
     r = lay.read(plant)
     p0, b0 = pb(r)

@@ -102,10 +102,8 @@ def compile_offline(dt=1e-3, model_file=""):
     t = _timed_runs([(name, True) for name in names() if has_compiled_step(controller_class(name))], dt, model_file)
     t0 = time.monotonic()
     model = ss.load_model(model_file or None)
-    start, end = STAGES[3]
-    if start in model.states:
-        run("rft", Scenario(start_state=start, end_state=end, stages=(3,), t_track=1.0,
-                            duration=3 * dt, dt=dt, theta1_end=0.0, attitude_start=(0.0, 0.0, 0.0)), model)
+    if STAGES[3][0] in model.states:
+        run("rft", Scenario.of_stages((3,), t_track=1.0, duration=3 * dt, dt=dt), model)
     return t + time.monotonic() - t0
 
 

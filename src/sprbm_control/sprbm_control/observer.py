@@ -41,7 +41,7 @@ from sprbm_sim._jit import njit
 from sprbm_sim.fastmath import crf_add, mv6, x_tf_into
 
 from .allocation import combined_torque
-from .recursion import FT_ROWS, ft_body_wrenches_kernel
+from .recursion import ft_body_wrenches_kernel
 
 DEFAULT_GAIN = 500.0            # K_O, 1/s: a 2 ms lag
 
@@ -49,8 +49,7 @@ DEFAULT_GAIN = 500.0            # K_O, 1/s: a 2 ms lag
 class ObserverWork(NamedTuple):
     """The observer's state and scratch over a Stack's rows (observer_work)."""
     h: np.ndarray               # (nb, 6) each row's subtree momentum, its frame
-    b: np.ndarray               # (nb, 6) ... and its F/T wrenches, carried in likewise
-    f: np.ndarray               # (nb, 6) the whole F/T readings as body wrenches
+    b: np.ndarray               # (nb, 6) ... and its F/T readings (whole) as wrenches, carried in likewise
     t6: np.ndarray              # (6,) a carried wrench
     p: np.ndarray               # (ns,) p_i of (O1), this step
     beta: np.ndarray            # (ns,) beta_i of (O1), this step
@@ -60,46 +59,36 @@ class ObserverWork(NamedTuple):
     r: np.ndarray               # (ns,) the estimate of tau_c,i
     tau: np.ndarray             # (ns,) each joint's motor torque held over the step that follows
     started: np.ndarray         # (1,) int: 0 before the first step
-    angles: np.ndarray          # (ne,) the cut entries' encoder angles
-    all_cuts: np.ndarray        # (ne,) every F/T sensor is read
-    s3: np.ndarray              # (FT_ROWS, 3)
 
 
 def observer_work(st):
     """An ObserverWork for the Stack st (sprbm_sim.subsystem.stack)."""
-    nb, ns, ne = st.kd.parent.shape[0], st.n_bodies.shape[0], int(st.e_off[-1])
+    nb, ns = st.kd.parent.shape[0], st.n_bodies.shape[0]
     z = np.zeros
-    return ObserverWork(z((nb, 6)), z((nb, 6)), z((nb, 6)), z(6), z(ns), z(ns), z(ns), z(ns), z(ns), z(ns), z(ns),
-                        np.zeros(1, dtype=np.int64), z(ne), np.ones(ne, dtype=np.bool_), z((FT_ROWS, 3)))
+    return ObserverWork(z((nb, 6)), z((nb, 6)), z(6), z(ns), z(ns), z(ns), z(ns), z(ns), z(ns), z(ns),
+                        np.zeros(1, dtype=np.int64))
 
 
 @njit(borrow=True)
-def subtree_momenta(st, w, r, ow):
-    """p_i and beta_i of (O1) for every subsystem of the Stack st at the readings r, w being the
-    PassWork after pass 1 (its X and V: bus_rooted.fused_inbound). End -> root: each subsystem
-    carries its links' rows into body 1, then hands body 1's row, carried to the link it hangs
-    from, to its parent (the message)."""
-    kd = st.kd
-    h, b, f, t6 = ow.h, ow.b, ow.f, ow.t6
+def subtree_momenta(st, fw, r, ow):
+    """p_i and beta_i of (O1) for every subsystem of the Stack st at the readings r, fw being the
+    FusedWorkspace after pass 1 (its rows' X and V, the cut entries' encoder angles:
+    bus_rooted.fused_inbound). End -> root: each subsystem carries its links' rows into body 1,
+    then hands body 1's row, carried to the link it hangs from, to its parent (the message)."""
+    kd, w = st.kd, fw.work
+    h, b, t6 = ow.h, ow.b, ow.t6
     ns = st.n_bodies.shape[0]
     for s in range(ns):
         g = st.ghost[s]
         for a in range(6):
             h[g, a] = 0.0
             b[g, a] = 0.0
-            f[g, a] = 0.0
-        for i in range(st.n_bodies[s]):
-            for a in range(6):
-                f[st.bodies[s, i], a] = 0.0
-    for e in range(st.cut_q.shape[0]):
-        ow.angles[e] = r.q[st.cut_q[e]]
-    ft_body_wrenches_kernel(kd, r.ft, ow.angles, ow.all_cuts, f, ow.s3, True)
-    for s in range(ns):
         for i in range(st.n_bodies[s]):
             j = st.bodies[s, i]
             mv6(kd.I_body[j], w.V[j], h[j])                            # I_k V_k
             for a in range(6):
-                b[j, a] = f[j, a]
+                b[j, a] = 0.0
+    ft_body_wrenches_kernel(kd, r.ft, fw.angles, fw.all_cuts, b, fw.s3, True)
     for kk in range(ns - 1, -1, -1):
         s = st.order[kk]
         for i in range(st.n_bodies[s] - 1, -1, -1):

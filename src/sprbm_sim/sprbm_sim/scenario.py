@@ -14,6 +14,13 @@ STAGES = {1: ("flexion", "max_extension_1"), 2: ("max_extension_1", "max_extensi
           3: ("max_extension_2", "clamp")}      # "clamp": derived from the target (contact.clamp_state)
 
 
+def valid_stages(stages):
+    """Fig. 6's stages a scenario can run: in order from the first (1; 1, 2; 1, 2, 3), or the
+    third alone (the capture, from maximum extension 2)."""
+    stages = tuple(stages)
+    return bool(stages) and (stages == (3,) or stages == tuple(range(1, len(stages) + 1))) and stages[-1] in STAGES
+
+
 @dataclass
 class Scenario:
     """The paper's scenario (Section V); every field has the paper's value as default."""
@@ -114,7 +121,7 @@ class Scenario:
         unless given). (3,): the capture alone, from maximum extension 2 with the base joint at 0
         and the bus at rest at its desired pose, unless kw says otherwise."""
         stages = tuple(int(x) for x in stages)
-        if not stages or (stages != (3,) and stages != tuple(range(1, len(stages) + 1))) or stages[-1] not in STAGES:
+        if not valid_stages(stages):
             raise ValueError(f"stages: expected 1, 1,2 or 1,2,3 (Fig. 6's stages in order) or 3 (the capture alone), "
                              f"got {','.join(map(str, stages))}")
         if stages == (3,):

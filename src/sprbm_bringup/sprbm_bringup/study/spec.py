@@ -306,7 +306,7 @@ def _check(doc):
     import sprbm_sim as ss
     from sprbm_control.gains import GainsError, check_gains, controller_kwargs, load_gains
     from sprbm_control.registry import controller_class, names
-    from sprbm_sim.scenario import STAGES
+    from sprbm_sim.scenario import valid_stages
     unknown = [k for k in doc if k not in TOP_KEYS]
     if unknown:
         raise SpecError(f"unknown key {unknown[0]!r}; a spec has {', '.join(TOP_KEYS)}")
@@ -342,8 +342,7 @@ def _check(doc):
     stages = sc.get("stages", [1])
     if isinstance(stages, int):
         stages = [stages]
-    if not isinstance(stages, list) or (tuple(stages) != (3,) and tuple(stages) != tuple(range(1, len(stages) + 1))) \
-            or stages[-1] not in STAGES:
+    if not isinstance(stages, list) or not valid_stages(stages):
         raise SpecError(f"scenario.stages: expected [1], [1, 2], [1, 2, 3] (Fig. 6's stages in order) or [3] (the "
                         f"capture alone), got {sc.get('stages')!r}")
     fixed = {}

@@ -103,7 +103,7 @@ def compliant_step(d, inp, out):
     rec = d.rec
     fused_inbound(rec.st, inp.readings, rec.ws)
     if inp.k != d.k_last[0]:                    # once per control step
-        subtree_momenta(rec.st, rec.ws.work, inp.readings, d.ow)
+        subtree_momenta(rec.st, rec.ws, inp.readings, d.ow)
         observer_update(d.ow, d.gain, d.dt)
         for i in range(d.r.shape[0]):                                   # (A3)
             x = d.ow.r[i]
@@ -116,7 +116,7 @@ def compliant_step(d, inp, out):
         d.k_last[0] = inp.k
     for i in range(d.des.shape[0]):
         for c in range(3):
-            d.des[i, c] = inp.joints[i, c] + (d.e[i, c] if d.on else 0.0)
+            d.des[i, c] = inp.joints[i, c] + d.e[i, c]                  # e stays 0 when off
     fused_outbound(rec.st, rec.law_pd, rec.gains, inp.readings, d.des, inp.u_b, rec.I_b, rec.ws, out.parts)
     if d.on:
         for i in range(d.r.shape[0]):                                   # (A4)
@@ -129,18 +129,16 @@ def lever_arms(model, q, joints):
     """l_i of (A2): for each joint, the largest distance from its axis to the surface of a link it
     carries (the model file's cylinders, their radius added) at the configuration q."""
     from sprbm_sim.api import kinematics
+    from sprbm_sim.kinematics import support_matrix
     from sprbm_sim.model import cylinder_ends
     R, p, _ = kinematics(model, q)
-    parent = np.asarray(model.parent)
+    carried = support_matrix(model)                     # (nb, nv): speed k moves body b
     out = np.zeros(len(joints))
     for s, j in enumerate(joints):
         i = model.body(j)
         o, a = p[i], R[i] @ model.axis[i]
         for b in range(model.nb):
-            k = b
-            while k > i:                                # b is carried by joint i
-                k = int(parent[k])
-            cyl = cylinder_ends(model.shapes.get(model.body_names[b])) if k == i else None
+            cyl = cylinder_ends(model.shapes.get(model.body_names[b])) if carried[b, model.v_idx[i]] else None
             if cyl is None:
                 continue
             for end in cyl[:2]:

@@ -9,7 +9,7 @@ export MPLBACKEND := Agg
 OUT ?= out
 
 .PHONY: all setup studies-setup test-setup plant-kernels run paper montecarlo montecarlo-paper montecarlo-scatter sweep-boundary sweep-capture \
-	tune test test-slow bench faults soak clean
+	tune test test-slow bench faults soak clean step-kernels
 
 all: run
 
@@ -47,6 +47,11 @@ test-setup: setup $(VENV)/.testdeps
 # second process beside the controllers' part, and waiting for them first would be longer.
 plant-kernels: $(VENV)/.pkgs
 	$(PY) -m sprbm_bringup.compile_once --part plant
+
+# Every compiled controller's step and closed loop (no plant kernel among them), beside the plant's
+# (make test; ~2 min on a cold cache). The parts of the loop, which call the plant, come after both.
+step-kernels: $(VENV)/.pkgs
+	$(PY) -m sprbm_bringup.compile_once --part steps
 
 # The main job: the node graph (a process per joint controller; the allocator in the simulator's
 # process, the bus controller beside #1: --placement paired) on the paper's scenario with RFT, recorded
@@ -99,7 +104,7 @@ tune: studies-setup
 PYTEST_WORKERS ?= 2
 # The set-up on both cores (the messages build while pip installs the rest), then the kernels.
 define setup_and_compile
-	@$(MAKE) --no-print-directory -j2 test-setup plant-kernels
+	@$(MAKE) --no-print-directory -j2 plant-kernels step-kernels test-setup
 	$(PY) -m sprbm_bringup.compile_once --controller rft --offline
 endef
 test:

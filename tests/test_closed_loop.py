@@ -20,13 +20,14 @@ def test_tracks_from_flexion_through_the_first_stage(model, name):
     assert np.abs(res.u_M).max() < 1.0
 
 
-@pytest.mark.xfail(strict=True, reason="the paper's recursion on the free bus: the sampled loop through the F/T "
-                   "readings has gain above 1 (test_loop_gain_at_flexion); rft-paper diverges at 2.1 s, rpd-paper "
-                   "and rpd-paper-rd at 1.19 s (docs/control-design.md)")
-@pytest.mark.parametrize("name", ["rft-paper", "rpd-paper", "rpd-paper-rd"])
-def test_paper_recursion_tracks_the_first_stage_on_the_free_bus(model, name):
-    res = run(name, Scenario(duration=3.0), model)
-    assert res.diverged_at is None, res.failure
+@pytest.mark.parametrize("name, t_div", [("rft-paper", 2.12), ("rpd-paper", 1.19), ("rpd-paper-rd", 1.19)])
+def test_paper_recursion_diverges_on_the_free_bus_when_the_docs_say(model, name, t_div):
+    """The paper's recursion on the free bus: the sampled loop through the F/T readings has gain
+    above 1 (test_loop_gain_at_flexion), and the run diverges at the time docs/control-design.md
+    gives (rft-paper 2.12 s, rpd-paper and rpd-paper-rd 1.19 s), not before, not never."""
+    res = run(name, Scenario(duration=t_div + 0.3), model)
+    assert res.diverged_at is not None, f"{name} no longer diverges: docs/control-design.md says it does"
+    assert abs(res.diverged_at - t_div) < 0.01, res.diverged_at
 
 
 def test_paper_rft_runs_with_the_bus_held(model):
@@ -49,12 +50,15 @@ def test_dft_tracks_the_whole_scenario_at_10khz(model):
     assert np.abs(res.u_M).max() < 1.0
 
 
-@pytest.mark.xfail(strict=True, reason="at flexion the DFT's rate feedback, scaled by the diagonal inertia, is "
-                   "unstable above dt = 0.15 ms (dft.rate_stability; docs/decentralized.md)")
-@pytest.mark.parametrize("name, dt", [("dft", 1e-3), ("dft-paper", 1e-3), ("dft-paper-whole", 1e-3), ("dft", 5e-4)])
-def test_dft_tracks_at_a_slow_rate(model, name, dt):
+@pytest.mark.parametrize("name, dt, t_div", [("dft", 1e-3, 0.007), ("dft-paper", 1e-3, 0.007),
+                                            ("dft-paper-whole", 1e-3, None), ("dft", 5e-4, 0.005)])
+def test_dft_diverges_at_a_slow_rate_when_the_docs_say(model, name, dt, t_div):
+    """At flexion the DFT's rate feedback, scaled by the diagonal inertia, is unstable above dt =
+    0.15 ms (dft.rate_stability): at 1 and 0.5 ms the run diverges within the first few
+    milliseconds (docs/decentralized.md: 7 ms and 5 ms)."""
     res = run(name, Scenario(duration=0.3, dt=dt), model)
-    assert res.diverged_at is None
+    assert res.diverged_at is not None, f"{name} at dt = {dt} no longer diverges"
+    assert res.diverged_at < 0.05 if t_div is None else abs(res.diverged_at - t_div) < 1.5 * dt, res.diverged_at
 
 
 def test_dft_paper_tracks_at_10khz(model):

@@ -103,9 +103,10 @@ def test_physics_and_control_import_without_rclpy():
 
 
 @pytest.mark.skipif(os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"), reason="numba is disabled: nothing compiles")
-def test_the_plants_kernels_compile_without_ros():
-    """compile_once --part plant (make test starts it beside the test tools' install) runs with
-    rclpy and every message package made unimportable."""
+@pytest.mark.parametrize("part, says", [("plant", "kernels: the plant's in"), ("steps", "kernels: the controllers' steps in")])
+def test_the_setup_time_kernels_compile_without_ros(part, says):
+    """compile_once --part plant and --part steps (make test starts them beside the test tools'
+    install and the messages' build) run with rclpy and every message package made unimportable."""
     code = ("import sys\n"
             "class NoRos:\n"
             "    def find_spec(self, name, path=None, target=None):\n"
@@ -114,6 +115,6 @@ def test_the_plants_kernels_compile_without_ros():
             "            raise ImportError('not importable here: ' + name)\n"
             "sys.meta_path.insert(0, NoRos())\n"
             "from sprbm_bringup import compile_once\n"
-            "sys.exit(compile_once.main(['--part', 'plant']))\n")
+            f"sys.exit(compile_once.main(['--part', '{part}']))\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0 and "kernels: the plant's in" in r.stdout, r.stdout + r.stderr[-2000:]
+    assert r.returncode == 0 and says in r.stdout, r.stdout + r.stderr[-2000:]

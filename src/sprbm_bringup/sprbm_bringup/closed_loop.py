@@ -250,7 +250,7 @@ def record_step(k, sp, pl, des, w, rec):
 END_ATTITUDE = 4            # observe's: the bus law is undefined (an attitude error of 180 deg)
 
 
-@njit(borrow=True)
+@njit(borrow=True, first_class=True)
 def observe(k, s, lp):
     """Step k's sensors (sense_step) and bus law (bus_step) at the plant's current evaluation:
     the step's state (s = 0) or RK4 stage s's (continuous control); END_OK, or END_ATTITUDE."""
@@ -262,13 +262,13 @@ def observe(k, s, lp):
     return END_OK
 
 
-@njit
+@njit(first_class=True)
 def allocate(k, lp):
     """allocate_step: END_OK, or END_ALLOCATION."""
     return END_OK if allocate_step(k, lp.plant, lp.alloc, lp.work) else END_ALLOCATION
 
 
-@njit(borrow=True)
+@njit(borrow=True, first_class=True)
 def record(k, lp):
     """record_step: END_OK, or END_DIVERGED."""
     return END_DIVERGED if record_step(k, lp.spec, lp.plant, lp.des, lp.work, lp.rec) else END_OK
@@ -278,7 +278,7 @@ def record(k, lp):
 STAGE, SLOPE, FINISH, APPLY = 0, 1, 2, 3
 
 
-@njit(borrow=True)
+@njit(borrow=True, first_class=True)
 def plant(k, s, op, lp):
     """The plant's share of step k at RK4 stage s. STAGE (continuous control, s >= 1): stage s's
     state and terms, and its accelerations with the last torques (what its sensors read). SLOPE
@@ -323,7 +323,7 @@ def _plant_end(w, st, res, sig):
 ST_UNSUPPORTED = 9              # capture_plant's status for an operation it does not have
 
 
-@njit(borrow=True)
+@njit(borrow=True, first_class=True)
 def capture_plant(k, s, op, lp):
     """plant() with the target and the contact (a CaptureLoop: the control once a step, the F/T
     read with the torques held, as Scenario.check requires): FINISH, the step of robot and
@@ -379,7 +379,7 @@ def _newton(alg, w):
     return True
 
 
-@njit(borrow=True)
+@njit(borrow=True, first_class=True)
 def algebra(k, s, lp):
     """After each control evaluation (observe, step, allocate): the consistent F/T reading's
     algebraic loop u = G(u) (G: the torques the F/T readings of the motor torques u lead to).
@@ -514,6 +514,18 @@ def _part_signatures(lp):
             i64(i64, i64, loop_t))
 
 
+def compile_loop(cdata, lp, model):
+    """The compiled closed_loop for a controller step of data `cdata` and the Loop lp (numba
+    compiles it or loads it from its cache). It needs the types only: neither the step nor the
+    loop's parts (PARTS) is compiled here (_Loop compiles them before its first call), so
+    compile_once compiles every controller's loop in one process, the steps in another."""
+    from numba import njit as nb_njit, typeof, types
+    sig = step_signature(cdata, model)
+    return nb_njit(types.int64(types.FunctionType(sig), sig.args[0], typeof(lp),
+                               *(types.FunctionType(ps) for ps in _part_signatures(lp))),
+                   cache=True, _nrt=False, no_cfunc_wrapper=True)(closed_loop)
+
+
 class _Loop:
     """The compiled loops of one controller kernel for one pair of Python classes of its data and
     of the Loop: numba checks the exact types at each call (in C, no typeof per run), and a call
@@ -529,14 +541,14 @@ class _Loop:
         return type(cdata) is self.cdata_cls and type(lp) is self.loop_cls
 
     def _compile(self, cdata, lp):
-        from numba import njit as nb_njit, typeof, types
-        sig = step_signature(cdata, self.model)
-        self.kernel.compile(sig.args)
         part_sigs = _part_signatures(lp)
         for f, ps in zip(self.parts, part_sigs):
             f.compile(ps.args)
-        return nb_njit(types.int64(types.FunctionType(sig), sig.args[0], typeof(lp),
-                                   *(types.FunctionType(ps) for ps in part_sigs)), cache=True, _nrt=False)(closed_loop)
+        if getattr(self.kernel, "targetoptions", {}).get("no_cfunc_wrapper"):
+            raise ValueError(f"{self.kernel.py_func.__qualname__}: a controller's step is passed to the closed loop as a "
+                             "function pointer: compile it with sprbm_sim._jit.njit(first_class=True) or numba's njit")
+        self.kernel.compile(step_signature(cdata, self.model).args)
+        return compile_loop(cdata, lp, self.model)
 
     def __call__(self, kernel, cdata, lp):
         for disp in self.variants:

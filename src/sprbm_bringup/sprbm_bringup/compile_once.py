@@ -8,15 +8,18 @@ simulator's part (with the bus controller and the allocator) compiles in a secon
 meanwhile.
 
   python -m sprbm_bringup.compile_once --controller rft [--model FILE] [--dt S] [--offline]
-  python -m sprbm_bringup.compile_once --part plant
+  python -m sprbm_bringup.compile_once --part plant|steps
 
 --part plant compiles the simulator's plant and sensor kernels without ROS (sprbm_sim.warm_up,
-as the simulator's start calls it): make test starts it as soon as the packages are installed,
-beside the test tools' install and the messages' build, so that its compilation finds the
-longest of its parts in the cache (docs/performance.md, "Start-up: one compilation").
+as the simulator's start calls it), then the offline runner's closed loops (their types only);
+--part steps every compiled controller's step (no plant kernel among them): make test starts
+both as soon as the packages are installed, beside the test tools' install and the messages'
+build, so that its compilation finds most of its kernels in the cache (docs/performance.md,
+"Start-up: one compilation").
 
---offline adds the offline runner's kernel (closed_loop.py), compiled in the second process
-while this one builds the whole graph: the test session starts with it (tests/conftest.py).
+--offline adds the offline runner's kernels (closed_loop.py): its loops' parts in the second
+process while this one builds the capture's loop and the whole graph; the test session starts
+with it (tests/conftest.py).
 """
 from __future__ import annotations
 
@@ -89,22 +92,74 @@ def compile_plant(dt=1e-3, model_file=""):
     return time.monotonic() - t0
 
 
-def compile_offline(dt=1e-3, model_file=""):
-    """The compiled closed loop (closed_loop.py: one version per type of controller data) and
-    every compiled controller step, by a run of each registered controller that has one, and the
-    capture's loop (closed_loop.CaptureLoop, stage 3) by an rft run of it; the seconds it took.
-    Most of their callees are the graph's kernels too."""
-    import sprbm_sim as ss
+def _compiled_controllers():
     from sprbm_control.interface import has_compiled_step
     from sprbm_control.registry import controller_class, names
+    return [name for name in names() if has_compiled_step(controller_class(name))]
+
+
+def _capture_scenario(model, dt):
+    """Stage 3 alone, three steps (the capture's loop, closed_loop.CaptureLoop), or None for a
+    model without the clamp configuration."""
     from sprbm_sim.scenario import STAGES, Scenario
-    from .runner import run
-    t = _timed_runs([(name, True) for name in names() if has_compiled_step(controller_class(name))], dt, model_file)
+    return Scenario.of_stages((3,), t_track=1.0, duration=3 * dt, dt=dt) if STAGES[3][0] in model.states else None
+
+
+def compile_steps(dt=1e-3, model_file=""):
+    """Every compiled controller's step, after every controller's configuration (its tables), by
+    the run's stack without a plant or a step run (--part steps: make test compiles it beside the
+    plant's kernels); the seconds it took."""
+    import sprbm_sim as ss
+    from sprbm_control.interface import step_signature
+    from sprbm_sim.scenario import Scenario
+    from .runner import desired_trajectory, make_stack
     t0 = time.monotonic()
     model = ss.load_model(model_file or None)
-    if STAGES[3][0] in model.states:
-        run("rft", Scenario.of_stages((3,), t_track=1.0, duration=3 * dt, dt=dt), model)
-    return t + time.monotonic() - t0
+    sc = Scenario(duration=3 * dt, dt=dt)
+    traj = desired_trajectory(model, sc)
+    ctrls = [make_stack(name, sc, model, traj=traj)[1] for name in _compiled_controllers()]
+    for ctrl in ctrls:
+        kernel, cdata = ctrl.compiled()
+        kernel.compile(step_signature(cdata, model).args)
+    return time.monotonic() - t0
+
+
+def compile_loops(dt=1e-3, model_file=""):
+    """Every compiled controller's closed loop and the capture's (closed_loop.compile_loop: the
+    types only, neither the steps nor the loop's parts); --part plant compiles them after the
+    plant's kernels, which the runs' data need. The seconds it took."""
+    import sprbm_sim as ss
+    from sprbm_sim.scenario import Scenario
+    from .closed_loop import compile_loop
+    from .runner import prepare
+    t0 = time.monotonic()
+    model = ss.load_model(model_file or None)
+    preps = [prepare(name, Scenario(duration=3 * dt, dt=dt), model) for name in _compiled_controllers()]
+    sc = _capture_scenario(model, dt)
+    preps += [prepare("rft", sc, model)] if sc is not None else []
+    for pr in preps:
+        compile_loop(pr.ctrl.compiled()[1], pr.lp, model)
+    return time.monotonic() - t0
+
+
+def compile_offline(dt=1e-3, model_file=""):
+    """The compiled closed loop (closed_loop.py: one version per type of controller data) with
+    its parts and every compiled controller step, by a run of each registered controller that has
+    one; the seconds it took. Most of their callees are the graph's kernels too."""
+    return _timed_runs([(name, True) for name in _compiled_controllers()], dt, model_file)
+
+
+def compile_capture(dt=1e-3, model_file=""):
+    """The capture's loop (closed_loop.CaptureLoop, stage 3) and its parts, by an rft run of it;
+    the seconds it took."""
+    import sprbm_sim as ss
+    from .runner import run
+    t0 = time.monotonic()
+    model = ss.load_model(model_file or None)
+    sc = _capture_scenario(model, dt)
+    if sc is not None:
+        run("rft", sc, model)
+    return time.monotonic() - t0
 
 
 def compile_python_loop(dt=1e-3, model_file=""):
@@ -115,14 +170,18 @@ def compile_python_loop(dt=1e-3, model_file=""):
 
 def compile_split(controller, dt, model_file, offline=False):
     """compile_graph on two cores: the simulator's part in a second process while this one builds
-    the controllers' (about equal halves); with offline, the offline runner's kernel in the second
-    process and the whole graph here. The seconds it took."""
+    the controllers' (about equal halves). With offline: the offline runner's loops and their
+    parts in the second process (compile_offline), and here the capture's loop (compile_capture),
+    the whole graph and the Python loop's kernels, which share none of the loops' parts but the
+    Python loop's (it comes last). The seconds it took."""
     import subprocess
     t0 = time.monotonic()
     cmd = [sys.executable, "-m", "sprbm_bringup.compile_once", "--part", "offline" if offline else "simulator",
            "--controller", controller, "--dt", repr(dt)] + (["--model", model_file] if model_file else [])
     child = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
+        if offline:
+            compile_capture(dt, model_file)
         compile_graph(controller, dt, model_file, part="all" if offline else "controllers")
         if offline:
             compile_python_loop(dt, model_file)
@@ -140,7 +199,7 @@ def main(argv=None):
     ap.add_argument("--controller", default="rft")
     ap.add_argument("--dt", type=float, default=1e-3)
     ap.add_argument("--model", default="")
-    ap.add_argument("--part", default="", choices=("", "plant", "simulator", "controllers", "all", "offline"),
+    ap.add_argument("--part", default="", choices=("", "plant", "steps", "simulator", "controllers", "all", "offline"),
                     help="one part only, no stamp (default: all of it, on two processes when there are two cores)")
     ap.add_argument("--offline", action="store_true",
                     help="the offline runner's kernel too (runner.run, the experiment's runs; the tests compile it first)")
@@ -148,9 +207,14 @@ def main(argv=None):
     if args.part == "offline":
         compile_offline(args.dt, args.model)
         return 0
-    if args.part == "plant":
-        if os.environ.get("NUMBA_DISABLE_JIT", "0") in ("", "0"):
-            print(f"kernels: the plant's in {compile_plant(args.dt, args.model):.1f} s", flush=True)
+    if args.part in ("plant", "steps") and os.environ.get("NUMBA_DISABLE_JIT", "0") in ("", "0"):
+        if args.part == "plant":
+            print(f"kernels: the plant's in {compile_plant(args.dt, args.model):.1f} s, "
+                  f"the closed loops' in {compile_loops(args.dt, args.model):.1f} s", flush=True)
+        else:
+            print(f"kernels: the controllers' steps in {compile_steps(args.dt, args.model):.1f} s", flush=True)
+        return 0
+    if args.part in ("plant", "steps"):
         return 0
     if args.part:
         compile_graph(args.controller, args.dt, args.model, args.part)
@@ -198,7 +262,8 @@ def _compile(args, stamp):
         else:
             took = compile_graph(args.controller, args.dt, args.model)
             if args.offline:
-                took += compile_offline(args.dt, args.model) + compile_python_loop(args.dt, args.model)
+                took += (compile_offline(args.dt, args.model) + compile_capture(args.dt, args.model)
+                         + compile_python_loop(args.dt, args.model))
     except (ParameterError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -113,17 +113,25 @@ def initial_state(model, sc, traj):
     return q0
 
 
-def run(controller="rft", scenario: Scenario | None = None, model=None, failed_motors=(), progress=None,
-        controller_obj=None, compiled=True, gains=None, trajectory=None, loop_options=None):
-    """Run the scenario with one controller; returns a RunResult (a divergence ends the run early
-    and is recorded, not raised); the scenario's hypotheses (sc.bus "held": the plant whose bus
-    follows its desired motion exactly, ...) shape the simulation. compiled: the closed loop
-    compiled when the controller has a compiled step (closed_loop.py); False runs the same loop
-    in Python (the reference). gains: {key: value}
-    overrides of the controller's gains (sprbm_control.gains, e.g. a --gains file). trajectory:
-    the scenario's desired motion on `model`, when the caller has it (desired_trajectory).
-    loop_options: closed_loop.build_loop's settings of the algebraic loop (alg_tol, ...)."""
-    from .closed_loop import END_ALLOCATION, END_DIVERGED, END_PLANT, build_loop, run_loop
+@dataclass
+class PreparedRun:
+    """A run's data before its first step (prepare): the checked scenario, its model, the
+    controller, the plant (a capture's scene, or None) and the closed loop's data."""
+    controller: str
+    scenario: Scenario
+    model: object
+    ctrl: object
+    plant: object
+    scene: object
+    n: int
+    lp: tuple
+
+
+def prepare(controller="rft", scenario: Scenario | None = None, model=None, failed_motors=(),
+            controller_obj=None, gains=None, trajectory=None, loop_options=None):
+    """run()'s data, built and checked, without a step run (run's arguments; compile_once
+    compiles a controller's loop from it)."""
+    from .closed_loop import build_loop
     from dataclasses import replace
     sc = (scenario or Scenario()).check()
     if not (sc.dt > 0):
@@ -144,6 +152,22 @@ def run(controller="rft", scenario: Scenario | None = None, model=None, failed_m
     n = int(round(sc.duration / sc.dt))
     lp = build_loop(sc, traj, plant, nominal, bus, alloc, n, bus_held=sc.bus == "held",
                     limits=(DIVERGED_ANGLE, DIVERGED_TORQUE), half=half, capture=scene, **(loop_options or {}))
+    return PreparedRun(controller, sc, model, ctrl, plant, scene, n, lp)
+
+
+def run(controller="rft", scenario: Scenario | None = None, model=None, failed_motors=(), progress=None,
+        controller_obj=None, compiled=True, gains=None, trajectory=None, loop_options=None):
+    """Run the scenario with one controller; returns a RunResult (a divergence ends the run early
+    and is recorded, not raised); the scenario's hypotheses (sc.bus "held": the plant whose bus
+    follows its desired motion exactly, ...) shape the simulation. compiled: the closed loop
+    compiled when the controller has a compiled step (closed_loop.py); False runs the same loop
+    in Python (the reference). gains: {key: value}
+    overrides of the controller's gains (sprbm_control.gains, e.g. a --gains file). trajectory:
+    the scenario's desired motion on `model`, when the caller has it (desired_trajectory).
+    loop_options: closed_loop.build_loop's settings of the algebraic loop (alg_tol, ...)."""
+    from .closed_loop import END_ALLOCATION, END_DIVERGED, END_PLANT, run_loop
+    pr = prepare(controller, scenario, model, failed_motors, controller_obj, gains, trajectory, loop_options)
+    sc, model, ctrl, plant, scene, n, lp = pr.scenario, pr.model, pr.ctrl, pr.plant, pr.scene, pr.n, pr.lp
     end, last, ctrl_time, wall = run_loop(lp, model, ctrl, compiled, progress=progress)
     diverged, failure = None, ""
     if end == END_DIVERGED:

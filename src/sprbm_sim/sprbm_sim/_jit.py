@@ -50,8 +50,13 @@ BORROW_FASTMATH = {"contract", "reassoc", "nsz", "arcp"}
 try:
     from numba import njit as _njit
 
-    def njit(fn=None, *, borrow=False, **kw):
-        """borrow=True: a kernel that allocates nothing and keeps no reference to its arguments
+    def njit(fn=None, *, borrow=False, first_class=False, **kw):
+        """first_class=True: a kernel passed to another as a function pointer (a controller's
+        step and the closed loop's parts, closed_loop.py), which needs numba's C-callable
+        wrapper; every other kernel is compiled without it (no_cfunc_wrapper), which takes ~1 s
+        of compilation off each kernel of the plant's and the loop's large tuples.
+
+        borrow=True: a kernel that allocates nothing and keeps no reference to its arguments
         after it returns (it only reads and writes arrays its caller holds) is compiled without
         the runtime's reference counting (numba's _nrt=False). numba otherwise increments and
         decrements, atomically, the count of every array argument, tuple field and view at
@@ -60,6 +65,8 @@ try:
         compile, so the promise is checked. Such kernels (and what they call) also get
         BORROW_FASTMATH."""
         kw.setdefault("cache", True)
+        if not first_class:
+            kw.setdefault("no_cfunc_wrapper", True)
         if borrow:
             kw["_nrt"] = False
             kw.setdefault("fastmath", BORROW_FASTMATH)
@@ -67,7 +74,7 @@ try:
             return lambda f: _njit(**kw)(f)
         return _njit(**kw)(fn)
 except ImportError:  # pragma: no cover - numba is pinned in requirements.txt
-    def njit(fn=None, *, borrow=False, **kw):
+    def njit(fn=None, *, borrow=False, first_class=False, **kw):
         if fn is None:
             return lambda f: f
         return fn

@@ -111,7 +111,7 @@ class CFTData(NamedTuple):
     S: CFTScratch
 
 
-@njit(borrow=True)
+@njit(borrow=True, first_class=True)
 def cft_step(d, inp, out):
     """Eq. (47) at the measured whole state: out.u_I (NaN where the nominal model's reduced
     dynamics fail, which the loop stops on)."""

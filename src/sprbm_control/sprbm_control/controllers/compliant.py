@@ -96,7 +96,7 @@ def admittance_kernel(adm, limit, r, dt, e):
         e[i, 0] += dt * e[i, 1]
 
 
-@njit(borrow=True)
+@njit(borrow=True, first_class=True)
 def compliant_step(d, inp, out):
     """rft's passes with the observer after pass 1 and, when on, the admittance's offsets on each
     joint's desired motion before pass 2."""

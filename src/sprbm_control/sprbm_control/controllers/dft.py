@@ -121,7 +121,7 @@ class DFTData(NamedTuple):
     rate: np.ndarray
 
 
-@njit(borrow=True)
+@njit(borrow=True, first_class=True)
 def dft_step(d, inp, out):
     """Eq. (49) for every joint from its own encoder (what each DFTJoint computes in its process)."""
     r = inp.readings
@@ -243,7 +243,7 @@ class DFTPaperData(NamedTuple):
     M_const: np.ndarray         # (nj,) M_theta10,ii at flexion (inertia "flexion")
 
 
-@njit
+@njit(first_class=True)
 def dft_paper_step(d, inp, out):
     """Eq. (49) as printed at the measured whole state (NaN where the nominal model's reduced
     dynamics fail, which the loop stops on)."""

@@ -24,7 +24,7 @@ class RecursionData(NamedTuple):
     ws: FusedWorkspace          # its work.motor_w: the working C motors' wrenches per unit u_C
 
 
-@njit(borrow=True)
+@njit(borrow=True, first_class=True)
 def recursion_step(d, inp, out):
     """The bus-rooted recursion's control step (the fused passes): out.parts from the subsystems'
     readings, each joint's desired motion and this step's bus wrench."""

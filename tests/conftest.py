@@ -74,6 +74,8 @@ def pytest_configure(config):
                             "the studies' failure cases, the determinism reruns, the cross-host graph, ...)")
     config.addinivalue_line("markers", "graph: starts rclpy or the node graph (make test runs these one at a time, "
                             "after the rest in parallel: a lockstep graph must not share the cores)")
+    config.addinivalue_line("markers", "no_graph: takes a ROS domain but runs no graph (a node or script that refuses "
+                            "its input at start, a node that never spins): runs with the tests in parallel")
 
 
 GRAPH_FIXTURES = {"rclpy_context", "ros_domain", "procs"}
@@ -81,7 +83,7 @@ GRAPH_FIXTURES = {"rclpy_context", "ros_domain", "procs"}
 
 def pytest_collection_modifyitems(config, items):
     """A test that takes a ROS domain (rclpy_context, ros_domain, procs) starts rclpy or the graph:
-    marked graph."""
+    marked graph, unless it says it runs none (no_graph)."""
     for item in items:
-        if GRAPH_FIXTURES & set(getattr(item, "fixturenames", ())):
+        if GRAPH_FIXTURES & set(getattr(item, "fixturenames", ())) and item.get_closest_marker("no_graph") is None:
             item.add_marker(pytest.mark.graph)

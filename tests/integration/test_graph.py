@@ -443,6 +443,7 @@ def test_two_robots_share_a_domain_in_their_namespaces_and_a_remapping_is_honour
     assert r.returncode == 2 and "--namespace" in r.stderr
 
 
+@pytest.mark.no_graph
 def test_start_graph_rejects_bad_options(ros_domain, tmp_path):
     for args, words in ((["--controller", "xyz"], "unknown controller"), (["--duration", "-1"], "--duration"),
                         (["--bogus"], "unknown option"), (["--dds"], "--dds goes with --composed"),
@@ -458,6 +459,7 @@ def test_start_graph_rejects_bad_options(ros_domain, tmp_path):
         assert r.returncode == 2 and words in r.stderr, (args, r.stderr)
 
 
+@pytest.mark.no_graph
 def test_a_node_whose_teardown_hangs_still_exits_with_its_status(ros_domain):
     """spin_node ends a process whose rclpy teardown hangs (here destroy_node never returns)
     about 3 s after it began, with the status it was going to have and the stacks on stderr,
@@ -514,6 +516,7 @@ def test_a_node_hung_after_its_work_is_a_warning_not_a_failed_run(ros_domain, tm
             assert "warning" not in r.stderr, r.stderr
 
 
+@pytest.mark.no_graph
 def test_bad_parameter_is_a_one_line_error(ros_domain):
     r = subprocess.run([os.path.join(BIN, "joint_controller"), "--ros-args", "-p", "joint:=42"],
                        capture_output=True, text=True, timeout=60)
@@ -698,6 +701,7 @@ def test_identical_reruns_record_identical_payloads(ros_domain, tmp_path, compos
         assert sorted(a[topic]) == sorted(b[topic]), topic
 
 
+@pytest.mark.no_graph
 @pytest.mark.parametrize("node, args, words", [
     ("simulator", ["-p", "no_such_parameter:=1"], "unknown parameter 'no_such_parameter'"),
     ("joint_controller", ["-p", "joint:=11", "-p", "gain:=2.0"], "unknown parameter 'gain'"),

@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 
 from sprbm_control.allocation import MEASURED, RECURSION, G_IM_kernel, allocate_into
-from sprbm_control.bus import BusLawState, bus_law_into, bus_scratch
+from sprbm_control.bus import BusDesired, BusLawState, bus_law_into, bus_scratch
 from sprbm_control.interface import StepInput, StepOutput, step_signature
 from sprbm_sim._jit import cycle_counter, njit
 from sprbm_sim.closure import cut_angles_kernel
@@ -195,7 +195,7 @@ def bus_step(row, bus, rd, bus_des, w):
     quat_rot_into(rd.bus_q[3:7], w.A_eb)
     A_ed, Om_d, Om_dd, r_d, V_d, V_dd = bus_des
     st = BusLawState(rd.bus_q[:3], w.A_eb, rd.bus_v[:3], rd.bus_v[3:6])
-    return bus_law_into(bus, st, (A_ed[row], Om_d[row], Om_dd[row], r_d[row], V_d[row], V_dd[row]), w.u_b, w.wb)
+    return bus_law_into(bus, st, BusDesired(A_ed[row], Om_d[row], Om_dd[row], r_d[row], V_d[row], V_dd[row]), w.u_b, w.wb)
 
 
 @njit
@@ -304,9 +304,19 @@ def plant(k, s, op, lp):
         if op == STAGE:
             st, res, sig = rk4_stage(pl.pm, s, sp.dt, pl.d)
         if st == 0:
-            st = accelerations(pl.pm, w.u_M, w.u_b, des.dist[k, RK4_SAMPLE[s]], sp.bus_held,
-                               des.a_bus[k, RK4_SAMPLE[s]], pl.d)
+            st = _accelerations(k, s, lp)
     return _plant_end(w, st, res, sig)
+
+
+@njit(borrow=True)
+def _accelerations(k, s, lp):
+    """The accelerations at the plant's current evaluation (step k, RK4 stage s) with the torques
+    w.u_M, which the F/T sensors then read (plant's APPLY, and algebra's trial torques); the
+    plant's status. A function of its own so that algebra need not call plant with a constant
+    operation, which numba would compile as a version of plant of its own."""
+    pl, des, w = lp.plant, lp.des, lp.work
+    return accelerations(pl.pm, w.u_M, w.u_b, des.dist[k, RK4_SAMPLE[s]], lp.spec.bus_held,
+                         des.a_bus[k, RK4_SAMPLE[s]], pl.d)
 
 
 @njit(borrow=True)
@@ -429,7 +439,7 @@ def algebra(k, s, lp):
                         rec.alg_J[k, a, b] = alg.J[a, b]
             if not _newton(alg, w):
                 return END_SINGULAR
-    return AGAIN if plant(k, s, APPLY, lp) == END_OK else END_PLANT
+    return AGAIN if _plant_end(w, _accelerations(k, s, lp), 0.0, 0.0) == END_OK else END_PLANT
 
 
 def closed_loop(step, cdata, lp, observe, allocate, record, plant, algebra):

@@ -11,11 +11,11 @@ meanwhile.
   python -m sprbm_bringup.compile_once --part plant|steps
 
 --part plant compiles the simulator's plant and sensor kernels without ROS (sprbm_sim.warm_up,
-as the simulator's start calls it), then the offline runner's closed loops (their types only);
---part steps every compiled controller's step (no plant kernel among them): make test starts
-both as soon as the packages are installed, beside the test tools' install and the messages'
-build, so that its compilation finds most of its kernels in the cache (docs/performance.md,
-"Start-up: one compilation").
+as the simulator's start calls it), then the capture's closed loop (its types only); --part
+steps every compiled controller's step (no plant kernel among them), then their closed loops:
+make test starts both as soon as the packages are installed, beside the test tools' install and
+the messages' build, so that its compilation finds most of its kernels in the cache
+(docs/performance.md, "Start-up: one compilation").
 
 --offline adds the offline runner's kernels (closed_loop.py): its loops' parts in the second
 process while this one builds the capture's loop and the whole graph; the test session starts
@@ -124,19 +124,23 @@ def compile_steps(dt=1e-3, model_file=""):
     return time.monotonic() - t0
 
 
-def compile_loops(dt=1e-3, model_file=""):
-    """Every compiled controller's closed loop and the capture's (closed_loop.compile_loop: the
-    types only, neither the steps nor the loop's parts); --part plant compiles them after the
-    plant's kernels, which the runs' data need. The seconds it took."""
+def compile_loops(dt=1e-3, model_file="", capture=False):
+    """Every compiled controller's closed loop, or (capture) the capture's
+    (closed_loop.compile_loop: the types only, neither the steps nor the loop's parts). The runs'
+    data need the plant's closure kernels, and the capture's its contact kernels: --part steps
+    compiles the first after the steps (by then the plant's closure is in the cache), --part
+    plant the capture's after the plant. The seconds it took."""
     import sprbm_sim as ss
     from sprbm_sim.scenario import Scenario
     from .closed_loop import compile_loop
     from .runner import prepare
     t0 = time.monotonic()
     model = ss.load_model(model_file or None)
-    preps = [prepare(name, Scenario(duration=3 * dt, dt=dt), model) for name in _compiled_controllers()]
-    sc = _capture_scenario(model, dt)
-    preps += [prepare("rft", sc, model)] if sc is not None else []
+    if capture:
+        sc = _capture_scenario(model, dt)
+        preps = [prepare("rft", sc, model)] if sc is not None else []
+    else:
+        preps = [prepare(name, Scenario(duration=3 * dt, dt=dt), model) for name in _compiled_controllers()]
     for pr in preps:
         compile_loop(pr.ctrl.compiled()[1], pr.lp, model)
     return time.monotonic() - t0
@@ -210,9 +214,10 @@ def main(argv=None):
     if args.part in ("plant", "steps") and os.environ.get("NUMBA_DISABLE_JIT", "0") in ("", "0"):
         if args.part == "plant":
             print(f"kernels: the plant's in {compile_plant(args.dt, args.model):.1f} s, "
-                  f"the closed loops' in {compile_loops(args.dt, args.model):.1f} s", flush=True)
+                  f"the capture's loop in {compile_loops(args.dt, args.model, capture=True):.1f} s", flush=True)
         else:
-            print(f"kernels: the controllers' steps in {compile_steps(args.dt, args.model):.1f} s", flush=True)
+            print(f"kernels: the controllers' steps in {compile_steps(args.dt, args.model):.1f} s, "
+                  f"their closed loops in {compile_loops(args.dt, args.model):.1f} s", flush=True)
         return 0
     if args.part in ("plant", "steps"):
         return 0

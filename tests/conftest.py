@@ -49,6 +49,34 @@ def kernels_compiled():
     assert r.returncode == 0, r.stdout + r.stderr
 
 
+@pytest.fixture(autouse=True)
+def compile_log(request):
+    """With SPRBM_COMPILE_LOG=FILE, every numba compilation a test pays (a kernel missing from
+    the cache after compile_once) is appended to FILE: the test, the seconds, the function; what
+    compile_once should compile first (docs/performance.md, "The test run's compilation")."""
+    path = os.environ.get("SPRBM_COMPILE_LOG")
+    if not path or os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"):
+        yield
+        return
+    from numba.core import event
+    with event.install_recorder("numba:compile") as rec:
+        yield
+    depth, lines = 0, []
+    for ts, ev in rec.buffer:
+        if ev.is_start:
+            depth += 1
+            if depth == 1:
+                t0, disp = ts, (ev.data or {}).get("dispatcher")
+        else:
+            depth -= 1
+            if depth == 0:
+                name = f"{disp.py_func.__module__}.{disp.py_func.__qualname__}" if disp is not None else "?"
+                lines.append(f"{request.node.nodeid}\t{ts - t0:.1f}\t{name}\n")
+    if lines:
+        with open(path, "a") as fh:
+            fh.writelines(lines)
+
+
 @pytest.fixture
 def ros_domain(monkeypatch):
     """A ROS_DOMAIN_ID of the test's own, DDS on loopback."""

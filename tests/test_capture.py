@@ -71,6 +71,10 @@ def test_the_experiment_runs_stages_1_2_3_and_refuses_a_bad_capture_file(tmp_pat
     assert experiment_main(["paper", "--controller", "rft", "--stages", "1,2,3", "--capture", str(bad),
                             "--out", str(tmp_path / "out")]) == 2
     assert "target.mass: must be positive" in capsys.readouterr().err
+    for args, says in ((["--target-tumble", "200"], "target_tumble: expected a number from 0 to 180, got 200.0"),
+                       (["--clamp-squeeze", "0.02"], "clamp_squeeze: moves a capture's target or clamp")):
+        assert experiment_main(["paper", "--controller", "rft", "--out", str(tmp_path / "out")] + args) == 2
+        assert says in capsys.readouterr().err
     with pytest.raises(ValueError, match="1,2,3"):
         Scenario.of_stages((1, 3))
     for hypothesis in (dict(timing="continuous"), dict(ft_reading="consistent")):   # refused before any work

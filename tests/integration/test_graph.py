@@ -79,16 +79,23 @@ def test_in_process_graph_equals_offline_rft(rclpy_context, offline_half_second,
     assert "| /allocator | running | none |" in text and "| /simulator | running |" in text
 
 
-def test_the_graph_runs_the_capture_as_offline(rclpy_context):
+@pytest.mark.parametrize("target", [{}, dict(target_spin=0.5, target_tumble=90.0, target_offset=0.01,
+                                              clamp_squeeze=0.02)])
+def test_the_graph_runs_the_capture_as_offline(rclpy_context, target):
     """Stage 3 in the composed graph with the default capture file's target thrown onto the
-    links (first contact at 0.15 s): the simulator integrates the target and the contact, every
-    node plans the same clamp, and the torques and the target's state equal the offline run's."""
+    links (first contact at 0.15 s), as the file has it or spun end over end, moved and gripped
+    with preload as a study's draw sets it (the shared parameters of
+    sprbm_sim.scenario.TARGET_SETTINGS): the simulator integrates the target and the contact,
+    every node plans the same clamp, and the torques and the target's state equal the offline
+    run's."""
     from sprbm_bringup.composed import build_nodes, run_composed
     from sprbm_sim import contact as ct
-    sc = Scenario.of_stages((3,), t_track=1.0, duration=0.3, capture=ct.DEFAULT_CAPTURE)
+    sc = Scenario.of_stages((3,), t_track=1.0, duration=0.3, capture=ct.DEFAULT_CAPTURE, **target)
     off = run("rft", sc, ss.load_model())
     assert np.abs(off.extra["contact_force"]).max() > 1e-3                  # the contact acted
-    sim, nodes = build_nodes("rft", duration=0.3, stages="3", t_track=1.0, capture=ct.DEFAULT_CAPTURE)
+    if target:                                                              # the target spins at 0.5 rad/s
+        assert abs(np.linalg.norm(off.extra["target"][0, 10:13]) - 0.5) < 1e-12
+    sim, nodes = build_nodes("rft", duration=0.3, stages="3", t_track=1.0, capture=ct.DEFAULT_CAPTURE, target=target)
     try:
         assert run_composed(sim, nodes, wall_limit=300) == 0
         u_graph = np.array([h[1] for h in sim.history])
@@ -714,6 +721,8 @@ def test_identical_reruns_record_identical_payloads(ros_domain, tmp_path, compos
     ("simulator", ["-p", "progress_every:=-1.0"], "progress_every"),        # outside its descriptor's range
     ("allocator", ["-p", "failed_motors:=[X9]"], "X9"),                      # out of range
     ("joint_controller", ["-p", "joint:=11", "-p", "law:=bogus"], "law"),
+    ("simulator", ["-p", "target_tumble:=200.0"], "target_tumble"),          # outside its descriptor's range
+    ("joint_controller", ["-p", "joint:=11", "-p", "clamp_squeeze:=0.02"], "clamp_squeeze"),   # no stage 3
 ])
 def test_every_node_rejects_bad_parameters_in_one_line(ros_domain, node, args, words):
     """Wrong type, out of range, unknown name: exit status 2, one line naming it, no traceback."""

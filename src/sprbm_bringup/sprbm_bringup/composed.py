@@ -27,7 +27,8 @@ def _node_classes():
 
 def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, timeout=2.0, marker_rate=0.0,
                 intra_process=True, model_file="", gains_file="", simulator=True, controllers=True, use_sim_time=False,
-                frame_prefix="", autostart=True, realtime=False, history_file="", stages=None, t_track=None, capture=None):
+                frame_prefix="", autostart=True, realtime=False, history_file="", stages=None, t_track=None, capture=None,
+                target=None):
     """The graph's nodes, built for one executor. intra_process: the data topics go from node to
     node inside the process (sprbm_sim/ros/intra_process.py), DDS only to out-of-process readers;
     False sends everything through DDS, as the multi-process graph does. gains_file: the
@@ -37,7 +38,8 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
     the simulator's (its TF frames'). autostart=False: the managed nodes wait unconfigured for a
     lifecycle manager (sprbm_sim.ros.common.ManagedNode). realtime: free-running on the wall
     clock (docs/node-graph.md, "Free-running"). history_file: the simulator's (an .npz of the run).
-    stages (e.g. "1,2,3"), t_track, capture: the scenario's (every node's;
+    stages (e.g. "1,2,3"), t_track, capture, target ({name: value} of
+    sprbm_sim.scenario.TARGET_SETTINGS): the scenario's (every node's;
     sprbm_sim.ros.common.declare_scenario); None leaves them to the nodes' parameters (--ros-args).
     The nodes take their namespace and remappings from rclpy's context (rclpy.init's --ros-args)."""
     import sprbm_sim as ss
@@ -50,6 +52,7 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
         for key, value in (("stages", stages), ("t_track", t_track), ("capture", capture)):
             if value is not None:           # given: every node's (else its --ros-args' or its default)
                 common[key] = float(value) if key == "t_track" else str(value)
+        common.update({key: float(value) for key, value in (target or {}).items()})
         if use_sim_time:
             common["use_sim_time"] = True
         if not autostart:

@@ -47,7 +47,7 @@ def _stages(text):
 
 
 def _scenario(args, mass_ratio=None):
-    from sprbm_sim.scenario import HYPOTHESES, Scenario
+    from sprbm_sim.scenario import HYPOTHESES, TARGET_SETTINGS, Scenario
     if not (args.dt > 0 and np.isfinite(args.dt)):
         raise UsageError(f"--dt must be a positive number of seconds, got {args.dt}")
     if args.duration is not None and not (args.duration > 0 and np.isfinite(args.duration)):
@@ -60,8 +60,9 @@ def _scenario(args, mass_ratio=None):
         if capture:
             from sprbm_sim.contact import load_capture
             load_capture(capture)                  # its errors now, naming the key
+        target = {k: getattr(args, k) for k in TARGET_SETTINGS if hasattr(args, k)}
         return Scenario.of_stages(args.stages, dt=args.dt, duration=args.duration, mass_ratio=r, capture=capture,
-                                  **{h: getattr(args, h) for h in HYPOTHESES}).check()
+                                  **target, **{h: getattr(args, h) for h in HYPOTHESES}).check()
     except ValueError as exc:
         raise UsageError(str(exc)) from None
 
@@ -421,6 +422,9 @@ def main(argv=None):
         add_hypotheses(q)
     p.add_argument("--capture", default="", help="a capture file (target and contact; default with stage 3: "
                    "sprbm_sim/scenarios/stage3.yaml)")
+    from sprbm_sim.scenario import TARGET_SETTINGS, Scenario
+    for name, (lo, hi, what) in TARGET_SETTINGS.items():     # the capture's target and clamp, as a study sets them
+        p.add_argument("--" + name.replace("_", "-"), type=float, default=getattr(Scenario, name), help=what)
     p.add_argument("--mass-ratio", type=float, default=5 / 6)
     p.add_argument("--gains", default=None, help="a gains file (sprbm-experiment tune writes one) for every controller run")
     m.set_defaults(mass_ratio=5 / 6)

@@ -10,6 +10,22 @@ import numpy as np
 
 # Fig. 6's stages: (from, to) of Table II; the paper runs stage 1 only, and leaves out the third
 # (the capture: the loop closed onto the target)
+# The capture's settings (stage 3): name -> (lowest, highest, what it is, with its unit). Scenario
+# .check, the study spec's parameters and the graph's (sprbm_sim.ros.common.declare_scenario)
+# read them here. 0 (target_spin: None) leaves the capture file's target and clamp as they are.
+TARGET_SETTINGS = {
+    "target_spin": (0.0, np.inf, "the target's angular rate, rad/s (default: the capture file's)"),
+    "target_tumble": (0.0, 180.0, "the target's spin axis from its own axis, deg (90: end over end)"),
+    "target_offset": (-1.0, 1.0, "the target's centre moved along the net port's x, m (the approach offset)"),
+    "clamp_squeeze": (0.0, np.inf, "the clamp commanded this far past the contact, rad (a grip with preload)"),
+}
+
+
+def setting_range(lo, hi):
+    """The words for a number from lo to hi (a TARGET_SETTINGS range)."""
+    return f"a number from {lo:g} to {hi:g}" if np.isfinite(hi) else f"a number of at least {lo:g}"
+
+
 STAGES = {1: ("flexion", "max_extension_1"), 2: ("max_extension_1", "max_extension_2"),
           3: ("max_extension_2", "clamp")}      # "clamp": derived from the target (contact.clamp_state)
 
@@ -76,13 +92,12 @@ class Scenario:
             raise ValueError(f"bus_gain: must be positive, got {self.bus_gain}")
         if not isinstance(self.disturbance_stable, (bool, np.bool_)):
             raise ValueError(f"disturbance_stable: expected true or false, got {self.disturbance_stable!r}")
-        for name in ("target_spin", "target_tumble", "target_offset", "clamp_squeeze"):
+        for name, (lo, hi, _) in TARGET_SETTINGS.items():
             value = getattr(self, name)
             if value is None or (name != "target_spin" and value == 0.0):
                 continue
-            if not np.isfinite(value) or (name in ("target_spin", "clamp_squeeze") and value < 0):
-                raise ValueError(f"{name}: expected a finite{' non-negative' if name != 'target_offset' else ''} "
-                                 f"number, got {value!r}")
+            if not (np.isfinite(value) and lo <= value <= hi):
+                raise ValueError(f"{name}: expected {setting_range(lo, hi)}, got {value!r}")
             if not self.captures:
                 raise ValueError(f"{name}: moves a capture's target or clamp; this scenario has none (stage 3 or capture)")
             if name == "clamp_squeeze" and 3 not in tuple(self.stages):

@@ -27,6 +27,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from sprbm_sim.scenario import TARGET_SETTINGS, setting_range
+
 # the parameters a spec may set (scenario) or vary (axes): name -> (check, what it is)
 _pos = (lambda x: x > 0, "a positive number")
 _nonneg = (lambda x: x >= 0, "a non-negative number")
@@ -42,14 +44,10 @@ PARAMS = {
     "encoder_noise": (*_nonneg, "encoders' noise, std in rad (rad/s for rates)"),
     "disturbance": (*_nonneg, "the bus disturbance's amplitude, times the paper's (5e-3 N, 1e-3 N m)"),
     "t_track": (*_pos, "the tracking stage's end, s (default: 10 s per stage)"),
-    # the capture's target (stage 3; Scenario.target_spin, target_tumble, target_offset)
-    "target_spin": (*_nonneg, "the target's angular rate, rad/s (default: the capture file's)"),
-    "target_tumble": (lambda x: 0 <= x <= 180, "a number of degrees in [0, 180]",
-                      "the target's spin axis from its own axis, deg (90: end over end)"),
-    "target_offset": (lambda x: abs(x) < 1.0, "a number of metres under 1 in size",
-                      "the target's centre moved along the net port's x, m (the approach offset)"),
-    "clamp_squeeze": (*_nonneg, "the clamp commanded this far past the contact, rad (a grip with preload)"),
 }
+# the capture's target and clamp (stage 3), with their ranges (sprbm_sim.scenario.TARGET_SETTINGS)
+PARAMS.update({name: ((lambda lo, hi: lambda x: lo <= x <= hi)(lo, hi), setting_range(lo, hi), what)
+               for name, (lo, hi, what) in TARGET_SETTINGS.items()})
 DEFAULTS = dict(dt=1e-3, duration=None, mass_ratio=5 / 6, body_scatter=0.0, com_offset=0.0, initial_offset=0.0,
                 ft_noise=0.0, encoder_noise=0.0, disturbance=1.0, t_track=None, target_spin=None, target_tumble=0.0,
                 target_offset=0.0, clamp_squeeze=0.0)
@@ -363,8 +361,7 @@ def _check(doc):
             fixed[k] = _check_value(k, f"axes.{k}", v, model)
         else:
             axes.append(a)
-    moved = [k for k in ("target_spin", "target_tumble", "target_offset", "clamp_squeeze")
-             if k in fixed or any(a.name == k for a in axes)]
+    moved = [k for k in TARGET_SETTINGS if k in fixed or any(a.name == k for a in axes)]
     if moved and 3 not in stages:
         raise SpecError(f"scenario.{moved[0]}: moves the capture's target or clamp; scenario.stages must include 3")
     gains_file = doc.get("gains")          # a gains file, or (the normal form) its values

@@ -115,11 +115,15 @@ class ParameterError(ValueError):
 
 
 def declare_scenario(node, dt, duration, mass_ratio=5.0 / 6.0):
-    """The run's Scenario from the shared parameters stages, t_track and capture beside dt,
-    duration and the mass ratio (as sprbm-experiment's --stages, --capture): every node of the
-    graph declares them, so that all plan the same desired motion (stage 3's clamp comes from
-    the capture file's target). ParameterError (one line) for a bad value."""
-    from sprbm_sim.scenario import Scenario
+    """The run's Scenario from the shared parameters stages, t_track, capture and the capture's
+    target settings (sprbm_sim.scenario.TARGET_SETTINGS: target_spin, target_tumble,
+    target_offset, clamp_squeeze, as a study's draw sets them) beside dt, duration and the mass
+    ratio (as sprbm-experiment's --stages, --capture): every node of the graph declares them, so
+    that all plan the same desired motion (stage 3's clamp comes from the capture file's target).
+    ParameterError (one line, naming the parameter) for a bad value."""
+    from dataclasses import replace
+    import numpy as np
+    from sprbm_sim.scenario import TARGET_SETTINGS, Scenario, setting_range
     stages = declare(node, "stages", ",".join(map(str, Scenario.stages)), None, as_str=True,
                      description="Fig. 6's stages in a row",
                      what="1, 1,2, 1,2,3, or 3: the capture alone")
@@ -127,6 +131,16 @@ def declare_scenario(node, dt, duration, mass_ratio=5.0 / 6.0):
                       description="the tracking stage's end, s")
     capture = declare(node, "capture", "", lambda p: p == "" or os.path.isfile(p), "no such file",
                       description="a capture file: the target and the contact (empty: none, or stage 3's default)")
+    target = {}
+    for name, (lo, hi, what) in TARGET_SETTINGS.items():
+        if name == "target_spin":       # negative: the capture file's angular velocity (Scenario's None)
+            value = declare(node, name, -1.0, lambda x: np.isfinite(x), "a finite number; negative: the file's",
+                            description=what)
+            target[name] = None if value < 0 else value
+        elif np.isfinite(hi):
+            target[name] = declare(node, name, 0.0, description=what, bounds=(lo, hi))
+        else:
+            target[name] = declare(node, name, 0.0, lambda x, lo=lo: x >= lo, setting_range(lo, hi), description=what)
     try:
         st = tuple(int(x) for x in str(stages).split(",") if x.strip())
         sc = Scenario.of_stages(st, dt=dt, duration=duration, t_track=t_track or None, mass_ratio=mass_ratio)
@@ -136,10 +150,14 @@ def declare_scenario(node, dt, duration, mass_ratio=5.0 / 6.0):
         if capture:
             from sprbm_sim.contact import load_capture
             load_capture(capture)                   # its errors now, naming the key
-        from dataclasses import replace
-        return replace(sc, capture=capture).check()
+        sc = replace(sc, capture=capture).check()
     except ValueError as exc:
         raise ParameterError(f"parameter 'capture' = {capture!r} is invalid: {exc}") from None
+    try:
+        return replace(sc, **target).check()
+    except ValueError as exc:               # Scenario.check names the setting first
+        name = str(exc).split(":")[0]
+        raise ParameterError(f"parameter {name!r} = {target.get(name)!r} is invalid: {exc}") from None
 
 
 def declare(node, name, default, check=None, what="", as_str=False, *, description="", bounds=None, on_set=None):
@@ -791,22 +809,30 @@ def _recording(nodes):
     return [p for node in nodes for p in list(node.publishers) if getattr(p, "keeps_history", False)]
 
 
+# How long a writer's process waits, as it ends, for the recorder to acknowledge its samples: less
+# than start_graph.sh's 8 s between its SIGINT and SIGKILL. 2 s was once too short: in a clean
+# clone's test run the recorder (at nice 10, beside seven processes tearing down on two cores) had
+# not taken the simulator's last 11 sensor samples of three joints when their writer ended.
+ACK_WAIT = 6.0
+
+
 def _wait_acked(pubs, seconds):
     """Before a writer's process ends, its samples that the recorder has not acknowledged yet
     (reliable delivery resends them until it does): at most `seconds` in all. A writer that ends
     first takes them with it: a clean clone's determinism rerun, its machine loaded, recorded the
     simulator's sensors and /clock and two controllers' outbound passes to step 63 of 200 only,
-    every other topic whole (2026-12-24; docs/faults.md, "The table")."""
+    every other topic whole (2026-12-24; docs/faults.md, "The table"). Returns the topics still
+    not acknowledged (their last samples may be missing from the bag: said, not silent)."""
     from rclpy.duration import Duration
     t_end = time.monotonic() + seconds
+    late = []
     for pub in pubs:
-        left = t_end - time.monotonic()
-        if left <= 0:
-            return
         try:
-            pub.wait_for_all_acked(Duration(seconds=left))
+            if not pub.wait_for_all_acked(Duration(seconds=max(0.0, t_end - time.monotonic()))):
+                late.append(pub.topic_name)
         except Exception:                       # noqa: BLE001  (a context already shut down)
-            return
+            return late
+    return late
 
 
 def spin_node(node_factory, args=None):
@@ -883,7 +909,11 @@ def spin_node(node_factory, args=None):
                 if close:
                     close()                     # the node's own files (a bag, stats) first
             if ex is not None and rclpy.ok():
-                _wait_acked(recorded, 2.0)
+                late = _wait_acked(recorded, ACK_WAIT)
+                if late:
+                    print(f"{nodes[0].get_name()}: warning: the recorder had not acknowledged every sample of "
+                          f"{', '.join(late)} after {ACK_WAIT:g} s: the bag may lack their last steps",
+                          file=sys.stderr, flush=True)
             watchdog = _teardown_watchdog(3.0, code)
             if ex is not None:                  # the executor lets go of the nodes before they are destroyed
                 for node in nodes:

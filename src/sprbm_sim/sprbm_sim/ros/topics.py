@@ -11,6 +11,8 @@ relative, as robot_state_publisher names them.
 """
 from __future__ import annotations
 
+from sprbm_sim.scenario import TARGET_SETTINGS
+
 CLOCK = "/clock"
 DIAGNOSTICS = "/diagnostics"
 MECHANISM = "mechanism_state"               # sprbm_interfaces/MechanismState: the plant's whole q, v
@@ -39,7 +41,7 @@ LATCHED = (FAILED_MOTORS, READY, GRAPH, PARAMS, TF_STATIC, ROBOT_DESCRIPTION)   
 # does not use one of them ignores it (sprbm_sim.ros.common.unknown_parameters); any other name a node
 # does not declare ends it
 SHARED_PARAMETERS = ("dt", "duration", "model_file", "law", "record", "failed_motors", "gains_file", "mass_ratio",
-                     "realtime", "autostart", "use_sim_time", "stages", "t_track", "capture")
+                     "realtime", "autostart", "use_sim_time", "stages", "t_track", "capture") + tuple(TARGET_SETTINGS)
 GLOBAL = (CLOCK, DIAGNOSTICS, TF, TF_STATIC)
 
 

@@ -102,7 +102,9 @@ tune: studies-setup
 # two pytest workers, then the graph's tests one at a time (a lockstep graph must not share the
 # cores). The campaigns are make test-slow (CI runs both). README, "Tests" has the measured times.
 PYTEST_WORKERS ?= 2
-# The set-up on both cores (the messages build while pip installs the rest), then the kernels.
+# Round one on both cores: the plant's kernels, the controllers' steps and loops, the messages'
+# build and the test tools' install side by side; round two: the loops' parts and the graph's
+# kernels (docs/performance.md, "The test run's compilation").
 define setup_and_compile
 	@$(MAKE) --no-print-directory -j2 plant-kernels step-kernels test-setup
 	$(PY) -m sprbm_bringup.compile_once --controller rft --offline

@@ -15,7 +15,7 @@ as the simulator's start calls it), then the capture's closed loop (its types on
 steps every compiled controller's step (no plant kernel among them), then their closed loops:
 make test starts both as soon as the packages are installed, beside the test tools' install and
 the messages' build, so that its compilation finds most of its kernels in the cache
-(docs/performance.md, "Start-up: one compilation").
+(docs/performance.md, "The test run's compilation").
 
 --offline adds the offline runner's kernels (closed_loop.py): its loops' parts in the second
 process while this one builds the capture's loop and the whole graph; the test session starts
@@ -175,9 +175,9 @@ def compile_python_loop(dt=1e-3, model_file=""):
 def compile_split(controller, dt, model_file, offline=False):
     """compile_graph on two cores: the simulator's part in a second process while this one builds
     the controllers' (about equal halves). With offline: the offline runner's loops and their
-    parts in the second process (compile_offline), and here the capture's loop (compile_capture),
-    the whole graph and the Python loop's kernels, which share none of the loops' parts but the
-    Python loop's (it comes last). The seconds it took."""
+    parts in the second process (compile_offline), and here the capture's loop and its parts
+    (compile_capture), the whole graph, and last the Python loop's runs, whose parts the other
+    process has put in the cache by then. The seconds it took."""
     import subprocess
     t0 = time.monotonic()
     cmd = [sys.executable, "-m", "sprbm_bringup.compile_once", "--part", "offline" if offline else "simulator",

@@ -180,3 +180,19 @@ def test_the_second_stage_desired_motion(model):
     assert np.abs(mid[1:, 1]).min() > 1e-3 and mid[0, 1] == 0.0
     with pytest.raises(ValueError, match="stages"):
         Scenario.of_stages((2,))
+
+
+def test_a_step_compiled_without_its_c_wrapper_is_refused_by_name(model):
+    """The closed loop takes a controller's step as a function pointer: a step written with
+    sprbm_sim._jit.njit but without first_class=True (no C-callable wrapper) is refused with its
+    name and the fix, before anything compiles or runs."""
+    from sprbm_bringup.closed_loop import _Loop
+    from sprbm_bringup.runner import prepare
+    from sprbm_sim._jit import njit
+
+    @njit(borrow=True)
+    def plain_step(data, inp, out):
+        out.u_I[0] = 0.0
+    pr = prepare("cft", Scenario(duration=0.003), model)
+    with pytest.raises(ValueError, match="plain_step.*first_class=True"):
+        _Loop(plain_step, pr.ctrl.compiled()[1], pr.lp, model)

@@ -119,8 +119,9 @@ def compile_steps(dt=1e-3, model_file=""):
     traj = desired_trajectory(model, sc)
     ctrls = [make_stack(name, sc, model, traj=traj)[1] for name in _compiled_controllers()]
     for ctrl in ctrls:
-        kernel, cdata = ctrl.compiled()
-        kernel.compile(step_signature(cdata, model).args)
+        form = ctrl.compiled()              # None: this configuration runs in Python
+        if form is not None:
+            form[0].compile(step_signature(form[1], model).args)
     return time.monotonic() - t0
 
 
@@ -142,7 +143,9 @@ def compile_loops(dt=1e-3, model_file="", capture=False):
     else:
         preps = [prepare(name, Scenario(duration=3 * dt, dt=dt), model) for name in _compiled_controllers()]
     for pr in preps:
-        compile_loop(pr.ctrl.compiled()[1], pr.lp, model)
+        form = pr.ctrl.compiled()
+        if form is not None:
+            compile_loop(form[1], pr.lp, model)
     return time.monotonic() - t0
 
 

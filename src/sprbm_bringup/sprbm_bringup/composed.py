@@ -52,7 +52,7 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
         for key, value in (("stages", stages), ("t_track", t_track), ("capture", capture)):
             if value is not None:           # given: every node's (else its --ros-args' or its default)
                 common[key] = float(value) if key == "t_track" else str(value)
-        common.update({key: float(value) for key, value in (target or {}).items()})
+        common.update({key: float(value) for key, value in (target or {}).items() if value is not None})
         if use_sim_time:
             common["use_sim_time"] = True
         if not autostart:

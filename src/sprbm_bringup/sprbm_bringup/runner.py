@@ -116,7 +116,7 @@ def initial_state(model, sc, traj):
 @dataclass
 class PreparedRun:
     """A run's data before its first step (prepare): the checked scenario, its model, the
-    controller, the plant (a capture's scene, or None) and the closed loop's data."""
+    controller, the plant, the capture's scene (or None) and the closed loop's data."""
     controller: str
     scenario: Scenario
     model: object

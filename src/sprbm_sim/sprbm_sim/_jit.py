@@ -47,8 +47,33 @@ if "NUMBA_CACHE_DIR" not in os.environ:
 # finiteness checks), which those flags would let the compiler delete.
 BORROW_FASTMATH = {"contract", "reassoc", "nsz", "arcp"}
 
+def _lock_cache_saves():
+    """numba saves a kernel's cache index by read, modify, write, without a lock: two processes
+    that compile two versions of one kernel at once (compile_once's two, pytest's workers, the
+    graph's nodes on a cold cache) can lose an entry or point it at the other's data file. Each
+    save here holds an exclusive lock on a file beside that index."""
+    import fcntl
+    from numba.core import caching
+    cls = getattr(caching, "IndexDataCacheFile", None)
+    if cls is None or getattr(cls.save, "locked", False):
+        return
+    plain = cls.save
+
+    def save(self, key, data):
+        os.makedirs(self._cache_path, exist_ok=True)
+        with open(self._index_path + ".lock", "w") as fh:
+            fcntl.flock(fh, fcntl.LOCK_EX)
+            try:
+                return plain(self, key, data)
+            finally:
+                fcntl.flock(fh, fcntl.LOCK_UN)
+    save.locked = True
+    cls.save = save
+
+
 try:
     from numba import njit as _njit
+    _lock_cache_saves()
 
     def njit(fn=None, *, borrow=False, first_class=False, **kw):
         """first_class=True: a kernel passed to another as a function pointer (a controller's

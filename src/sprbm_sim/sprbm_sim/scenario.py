@@ -8,8 +8,6 @@ from dataclasses import dataclass
 import numpy as np
 
 
-# Fig. 6's stages: (from, to) of Table II; the paper runs stage 1 only, and leaves out the third
-# (the capture: the loop closed onto the target)
 # The capture's settings (stage 3): name -> (lowest, highest, what it is, with its unit). Scenario
 # .check, the study spec's parameters and the graph's (sprbm_sim.ros.common.declare_scenario)
 # read them here. 0 (target_spin: None) leaves the capture file's target and clamp as they are.
@@ -26,6 +24,8 @@ def setting_range(lo, hi):
     return f"a number from {lo:g} to {hi:g}" if np.isfinite(hi) else f"a number of at least {lo:g}"
 
 
+# Fig. 6's stages: (from, to) of Table II; the paper runs stage 1 only, and leaves out the third
+# (the capture: the loop closed onto the target)
 STAGES = {1: ("flexion", "max_extension_1"), 2: ("max_extension_1", "max_extension_2"),
           3: ("max_extension_2", "clamp")}      # "clamp": derived from the target (contact.clamp_state)
 

@@ -810,7 +810,7 @@ def _recording(nodes):
 
 
 # How long a writer's process waits, as it ends, for the recorder to acknowledge its samples: less
-# than start_graph.sh's 8 s between its SIGINT and SIGKILL. 2 s was once too short: in a clean
+# than the 8 s start_graph.sh gives the writers between their SIGINT and the recorder's. 2 s was once too short: in a clean
 # clone's test run the recorder (at nice 10, beside seven processes tearing down on two cores) had
 # not taken the simulator's last 11 sensor samples of three joints when their writer ended.
 ACK_WAIT = 6.0

@@ -134,14 +134,16 @@ def compile_loops(dt=1e-3, model_file="", capture=False):
     import sprbm_sim as ss
     from sprbm_sim.scenario import Scenario
     from .closed_loop import compile_loop
-    from .runner import prepare
+    from .runner import desired_trajectory, prepare
     t0 = time.monotonic()
     model = ss.load_model(model_file or None)
     if capture:
         sc = _capture_scenario(model, dt)
         preps = [prepare("rft", sc, model)] if sc is not None else []
     else:
-        preps = [prepare(name, Scenario(duration=3 * dt, dt=dt), model) for name in _compiled_controllers()]
+        sc = Scenario(duration=3 * dt, dt=dt)
+        traj = desired_trajectory(model, sc)        # one desired motion for every controller's run
+        preps = [prepare(name, sc, model, trajectory=traj) for name in _compiled_controllers()]
     for pr in preps:
         form = pr.ctrl.compiled()
         if form is not None:

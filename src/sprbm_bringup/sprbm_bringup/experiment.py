@@ -423,7 +423,7 @@ def main(argv=None):
     p.add_argument("--capture", default="", help="a capture file (target and contact; default with stage 3: "
                    "sprbm_sim/scenarios/stage3.yaml)")
     from sprbm_sim.scenario import TARGET_SETTINGS, Scenario
-    for name, (lo, hi, what) in TARGET_SETTINGS.items():     # the capture's target and clamp, as a study sets them
+    for name, (_, _, what) in TARGET_SETTINGS.items():       # the capture's target and clamp, as a study sets them
         p.add_argument("--" + name.replace("_", "-"), type=float, default=getattr(Scenario, name), help=what)
     p.add_argument("--mass-ratio", type=float, default=5 / 6)
     p.add_argument("--gains", default=None, help="a gains file (sprbm-experiment tune writes one) for every controller run")

@@ -46,7 +46,7 @@ PARAMS = {
     "t_track": (*_pos, "the tracking stage's end, s (default: 10 s per stage)"),
 }
 # the capture's target and clamp (stage 3), with their ranges (sprbm_sim.scenario.TARGET_SETTINGS)
-PARAMS.update({name: ((lambda lo, hi: lambda x: lo <= x <= hi)(lo, hi), setting_range(lo, hi), what)
+PARAMS.update({name: (lambda x, lo=lo, hi=hi: lo <= x <= hi, setting_range(lo, hi), what)
                for name, (lo, hi, what) in TARGET_SETTINGS.items()})
 DEFAULTS = dict(dt=1e-3, duration=None, mass_ratio=5 / 6, body_scatter=0.0, com_offset=0.0, initial_offset=0.0,
                 ft_noise=0.0, encoder_noise=0.0, disturbance=1.0, t_track=None, target_spin=None, target_tumble=0.0,

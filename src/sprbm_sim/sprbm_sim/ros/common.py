@@ -810,9 +810,10 @@ def _recording(nodes):
 
 
 # How long a writer's process waits, as it ends, for the recorder to acknowledge its samples: less
-# than the 8 s start_graph.sh gives the writers between their SIGINT and the recorder's. 2 s was once too short: in a clean
-# clone's test run the recorder (at nice 10, beside seven processes tearing down on two cores) had
-# not taken the simulator's last 11 sensor samples of three joints when their writer ended.
+# than the 8 s start_graph.sh gives the writers between their SIGINT and the recorder's. 2 s was
+# once too short: in a clean clone's test run the recorder (at nice 10, beside seven processes
+# tearing down on two cores) had not taken the simulator's last 11 sensor samples of three joints
+# when their writer ended.
 ACK_WAIT = 6.0
 
 

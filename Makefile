@@ -8,7 +8,7 @@ export ROS_DOMAIN_ID ?= 37
 export MPLBACKEND := Agg
 OUT ?= out
 
-.PHONY: all setup studies-setup test-setup plant-kernels run paper montecarlo montecarlo-paper montecarlo-scatter sweep-boundary sweep-capture \
+.PHONY: all setup studies-setup test-setup plant-kernels run paper montecarlo montecarlo-paper montecarlo-scatter sweep-boundary sweep-delay sweep-capture \
 	tune test test-slow bench faults soak clean step-kernels
 
 all: run
@@ -91,6 +91,10 @@ montecarlo-scatter: studies-setup
 # four controllers; about 40 minutes on 2 cores, resumable) and a gain tuning of rft.
 sweep-boundary: studies-setup
 	$(VENV)/bin/sprbm-experiment sweep src/sprbm_bringup/studies/boundary.yaml --out $(OUT)/boundary --resume
+
+# The cost of message delay and jitter to tracking, on the free-running graph's model (docs/delay.md).
+sweep-delay: studies-setup
+	$(VENV)/bin/sprbm-experiment sweep src/sprbm_bringup/studies/delay.yaml --out $(OUT)/delay --resume
 
 sweep-capture: studies-setup
 	$(VENV)/bin/sprbm-experiment sweep src/sprbm_bringup/studies/capture.yaml --out $(OUT)/capture --resume

@@ -60,17 +60,17 @@ def install():
         first_result(n.layout, "read")
 
     def joint(n):
-        if n.recursive:
-            first_result(n.core, "measure", "inbound", "sense", "backward", "forward")
+        if n.comp.recursive:
+            first_result(n.comp.core, "measure", "inbound", "sense", "backward", "forward")
         else:
-            first_result(n.part, "update")
+            first_result(n.comp.part, "update")
 
     def bus(n):
-        first_result(n.bus, "update")
-        first_result(n.root.root, "accelerations")
+        first_result(n.comp.law, "update")
+        first_result(n.comp.root.root, "accelerations")
 
     def centralized(n):
-        first_result(n, "_step")
+        first_result(n.comp, "step")
 
     _after_init(sim_node.SimulatorNode, simulator)
     _after_init(nodes.JointControllerNode, joint)

@@ -803,10 +803,10 @@ def test_parameters_describe_themselves_and_a_set_is_refused_with_its_reason_or_
         assert set_one(c, "command_timeout", 7.0).successful and sim.timeout == 7.0
         c = clients["allocator"]
         r = set_one(c, "failed_motors", ["X9"])
-        assert not r.successful and "X9" in r.reason and allocator.failed == []
-        assert set_one(c, "failed_motors", ["C2"]).successful and allocator.failed == ["C2"]
-        r = set_one(c, "failed_motors", list(allocator._model.motors))
-        assert not r.successful and r.reason and allocator.failed == ["C2"]
+        assert not r.successful and "X9" in r.reason and allocator.comp.failed == []
+        assert set_one(c, "failed_motors", ["C2"]).successful and allocator.comp.failed == ["C2"]
+        r = set_one(c, "failed_motors", list(allocator.motors))
+        assert not r.successful and r.reason and allocator.comp.failed == ["C2"]
         r = set_one(clients["joint_controller_11"], "joint", "21")
         assert not r.successful and "read-only" in r.reason
     finally:

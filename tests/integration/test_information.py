@@ -112,7 +112,9 @@ def test_information_audit_composed(rclpy_context, law):
         _check(seen, law)
         for n in nodes:
             if n.get_name().startswith("joint_controller"):
-                held = list(vars(n).values()) + (list(vars(n.core).values()) if hasattr(n, "core") else [])
+                comp = n.comp                   # its component (sprbm_control.components), its core
+                held = list(vars(n).values()) + list(vars(comp).values()) + \
+                    (list(vars(comp.core).values()) if comp.recursive else [])
                 assert not any(isinstance(x, Model) for x in held), n.get_name()
     finally:
         ex.shutdown(timeout_sec=1.0)

@@ -47,6 +47,24 @@ def test_the_free_running_simulator_keeps_the_wall_clock_and_the_controllers_tra
         assert t["ticks"] > 200 and 0 <= t["input_age_p50"] <= t["input_age_max"] <= 50, (n.get_name(), t)
 
 
+def test_the_delay_model_replays_a_free_running_run_to_its_torques(free_running, tmp_path):
+    """1 s at 4 ms with every node's tick log (tick_log): the delay model's recorded schedule (the
+    same components, the ticks in their order, each on the steps it saw; sprbm_bringup.delayed)
+    applies the run's motor torques at every step to 1e-6 (measured: identical), though the run
+    is not lockstep's; a log that lost the allocator's later ticks is refused, naming the step."""
+    from sprbm_bringup.delayed import replay
+    sim, nodes, st = free_running(1.0, timeout=0.1, tick_log=str(tmp_path))
+    r = replay(str(tmp_path), "rft", Scenario(duration=1.0, dt=DT))
+    assert r["u_M"].shape == r["u_M_run"].shape == (251, 7) and np.isfinite(r["u_M"]).all()
+    assert np.abs(r["u_M"] - r["u_M_run"]).max() < 1e-6
+    off = run("rft", Scenario(duration=1.0, dt=DT), ss.load_model())
+    assert np.abs(r["u_M_run"] - off.u_M).max() > 1e-3          # the pipelined passes: not lockstep
+    z = dict(np.load(tmp_path / "allocator.npz"))
+    np.savez(tmp_path / "allocator.npz", keys=z["keys"], t=z["t"][:100], steps=z["steps"][:100])
+    with pytest.raises(ValueError, match="applied u_M of step .* which no replayed tick sent"):
+        replay(str(tmp_path), "rft", Scenario(duration=1.0, dt=DT))
+
+
 def test_a_node_slower_than_its_period_counts_misses_and_the_simulator_falls_back(free_running, monkeypatch):
     """The allocator made three periods slow at every tick: it counts its deadline misses, the
     simulator's motor commands grow older than command_timeout (5 ms) and the safe policy takes
@@ -115,3 +133,20 @@ def test_a_killed_controller_leaves_the_free_running_rest_on_time(rclpy_context,
     finally:
         ex.shutdown(timeout_sec=1.0)
         watch.destroy_node()
+
+
+@pytest.mark.slow
+def test_the_delay_model_replays_a_multiprocess_free_running_run(ros_domain, tmp_path):
+    """start_graph.sh --realtime --tick-log at 8 ms for 2 s, eight processes on their own
+    timers: the replay applies the run's motor torques at every step to 1e-6 (measured:
+    identical), though eight clocks, not one executor, ordered the ticks."""
+    import subprocess
+    from helpers import GRAPH_SCRIPT
+    from sprbm_bringup.delayed import replay
+    r = subprocess.run(["bash", GRAPH_SCRIPT, "--realtime", "--dt", "0.008", "--duration", "2", "--tick-log",
+                        str(tmp_path / "ticks"), "--log-dir", str(tmp_path / "logs")], capture_output=True, text=True,
+                       timeout=300)
+    assert r.returncode == 0, r.stderr + r.stdout
+    rep = replay(str(tmp_path / "ticks"), "rft", Scenario(duration=2.0, dt=0.008))
+    assert rep["u_M"].shape == (251, 7) and np.isfinite(rep["u_M"]).all()
+    assert np.abs(rep["u_M"] - rep["u_M_run"]).max() < 1e-6 and np.abs(rep["u_M_run"]).max() > 1e-2

@@ -6,7 +6,7 @@
 #                  [--failed-motors LIST] [--timeout S] [--composed [--dds]] [--log-dir DIR] [--stats-file F]
 #                  [--model FILE] [--gains FILE] [--respawn] [--netns] [--namespace NS]
 #                  [--placement split|paired] [--group NODE,NODE...]... [--recorder-nice N]
-#                  [--realtime] [--history FILE] [--params-file FILE] [--stages LIST] [--t-track S]
+#                  [--realtime [--tick-log DIR]] [--history FILE] [--params-file FILE] [--stages LIST] [--t-track S]
 #                  [--capture FILE] [--ros-args ARGS...]
 # NAME: a registered controller (python -m sprbm_control.registry lists them; default rft); its
 # graph kind says which nodes run. --gains: the controllers' gains (a gains file, e.g. from
@@ -31,6 +31,9 @@
 # controller runs on its own timer at the control period on the newest messages (default
 # lockstep: every step waits for its commands); --timeout is then the age (wall s) past which a
 # command gives way to the safe policy (default 0.1 s; docs/node-graph.md, "Free-running").
+# --tick-log DIR (with --realtime): every node writes its tick log there at the end (made if
+# missing; per tick the step of each input it used), which the delay model replays
+# (sprbm_bringup.delayed.replay, docs/delay.md).
 # --stages LIST: Fig. 6's stages (1, 1,2, 1,2,3, or 3: the capture alone; default 1), --t-track S
 # the tracking stage's end (default 10 s per stage), --capture FILE a capture file (a target and
 # the contact; stage 3 without one: the package's stage-3 target), as sprbm-experiment's options:
@@ -47,7 +50,7 @@
 # started as by hand (docs/node-graph.md, "By hand, and the parameters").
 set -uo pipefail
 
-controller=rft duration="" dt=0.001 bag="" failed="" timeout="" realtime=0 history="" composed=0 dds=0 logdir="" stats="" model="" gains="" respawn=0 netns=0
+controller=rft duration="" dt=0.001 bag="" failed="" timeout="" realtime=0 ticklog="" history="" composed=0 dds=0 logdir="" stats="" model="" gains="" respawn=0 netns=0
 namespace="" extra=() params="" groups=() place=split recorder_nice=10 stages=1 t_track=0 capture=""
 while [ $# -gt 0 ]; do
   case "$1" in
@@ -60,6 +63,7 @@ while [ $# -gt 0 ]; do
     --composed) composed=1; shift ;;
     --realtime) realtime=1; shift ;;
     --history) history="$2"; shift 2 ;;
+    --tick-log) ticklog="$2"; shift 2 ;;
     --dds) dds=1; shift ;;
     --log-dir) logdir="$2"; shift 2 ;;
     --stats-file) stats="$2"; shift 2 ;;
@@ -81,6 +85,8 @@ while [ $# -gt 0 ]; do
   esac
 done
 [ -z "$timeout" ] && { [ $realtime = 1 ] && timeout=0.1 || timeout=2.0; }
+[ -n "$ticklog" ] && [ $realtime = 0 ] && { echo "start_graph.sh: error: --tick-log goes with --realtime (lockstep ticks are the steps)" >&2; exit 2; }
+if [ -n "$ticklog" ]; then mkdir -p "$ticklog" || exit 2; ticklog=$(readlink -f "$ticklog"); fi
 [ $netns = 1 ] && [ $composed = 1 ] && { echo "start_graph.sh: error: --netns spreads the processes of the multi-process graph; not with --composed" >&2; exit 2; }
 [ $dds = 1 ] && [ $composed = 0 ] && { echo "start_graph.sh: error: --dds goes with --composed (between processes DDS is the only way)" >&2; exit 2; }
 [[ "$recorder_nice" =~ ^[0-9]+$ ]] && [ "$recorder_nice" -le 19 ] || { echo "start_graph.sh: error: --recorder-nice must be 0 to 19" >&2; exit 2; }
@@ -254,6 +260,7 @@ shared=(-p "duration:=$duration" -p "dt:=$dt" -p "law:=$controller")
 [ -n "$gains" ] && shared+=(-p "gains_file:=$gains")
 [ -n "$failed" ] && shared+=(-p "failed_motors:=[$(echo "$failed" | sed 's/\([^,]*\)/"\1"/g')]")
 [ $realtime = 1 ] && shared+=(-p "realtime:=true")
+[ -n "$ticklog" ] && shared+=(-p "tick_log:=$ticklog")
 # the scenario's stages and capture: every node plans the same desired motion from them
 scen=(-p "stages:=$stages" -p "t_track:=$t_track")
 [ -n "$capture" ] && scen+=(-p "capture:=$(readlink -f "$capture")")
@@ -269,6 +276,7 @@ if [ $composed = 1 ]; then
   [ -n "$gains" ] && args+=(--gains "$gains")
   [ $dds = 1 ] && args+=(--dds)
   [ $realtime = 1 ] && args+=(--realtime)
+  [ -n "$ticklog" ] && args+=(--tick-log "$ticklog")
   [ -n "$namespace" ] && args+=(--frame-prefix "$namespace/")
   start composed "$(node sprbm-graph-composed)" "${args[@]}" --ros-args "${pre[@]}" "${scen[@]}" "${extra[@]}"
   sim_pid=${pids[0]}

@@ -28,7 +28,7 @@ def _node_classes():
 def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, timeout=2.0, marker_rate=0.0,
                 intra_process=True, model_file="", gains_file="", simulator=True, controllers=True, use_sim_time=False,
                 frame_prefix="", autostart=True, realtime=False, history_file="", stages=None, t_track=None, capture=None,
-                target=None):
+                target=None, tick_log=""):
     """The graph's nodes, built for one executor. intra_process: the data topics go from node to
     node inside the process (sprbm_sim/ros/intra_process.py), DDS only to out-of-process readers;
     False sends everything through DDS, as the multi-process graph does. gains_file: the
@@ -38,6 +38,8 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
     the simulator's (its TF frames'). autostart=False: the managed nodes wait unconfigured for a
     lifecycle manager (sprbm_sim.ros.common.ManagedNode). realtime: free-running on the wall
     clock (docs/node-graph.md, "Free-running"). history_file: the simulator's (an .npz of the run).
+    tick_log: free-running, a folder for every node's tick log (sprbm_sim.ticklog; the delay
+    model replays it, sprbm_bringup.delayed.replay).
     stages (e.g. "1,2,3"), t_track, capture, target ({name: value} of
     sprbm_sim.scenario.TARGET_SETTINGS): the scenario's (every node's;
     sprbm_sim.ros.common.declare_scenario); None leaves them to the nodes' parameters (--ros-args).
@@ -59,6 +61,8 @@ def build_nodes(controller="rft", duration=20.0, dt=1e-3, failed=(), bag=None, t
             common["autostart"] = False
         if realtime:
             common["realtime"] = True
+        if tick_log:
+            common["tick_log"] = str(tick_log)
         # the graph's shared parameters to every controller node (sprbm_sim.ros.topics.SHARED_PARAMETERS)
         shared = dict(common, law=controller, failed_motors=list(failed) or [""], gains_file=str(gains_file or ""))
         nodes = []
@@ -153,6 +157,8 @@ def main(argv=None):
     ap.add_argument("--dds", action="store_true",
                     help="send the data topics through DDS as the multi-process graph does (no in-process delivery)")
     ap.add_argument("--realtime", action="store_true", help="free-running on the wall clock (default: lockstep)")
+    ap.add_argument("--tick-log", default="", help="with --realtime: a folder for every node's tick log (the delay "
+                    "model replays it, sprbm_bringup.delayed)")
     ap.add_argument("--history", default="", help="an .npz file for the run's history (per step q, the commands, their age)")
     ap.add_argument("--frame-prefix", default="", help="the prefix of the simulator's TF frames (two robots in one TF tree)")
     ap.add_argument("--group", default=None, help="only these nodes (comma-separated: simulator and the graph's), their "
@@ -166,13 +172,19 @@ def main(argv=None):
     if args.group is not None:      # some nodes of the multi-process graph in one process, run as each node's own executable runs
         return spin_node(lambda: build_group([n for n in args.group.split(",") if n], args.controller, args.model),
                          ["sprbm-graph-composed"] + argv)
+    if args.tick_log and not args.realtime:
+        print("error: --tick-log goes with --realtime (lockstep ticks are the steps)", file=sys.stderr)
+        return 2
+    if args.tick_log:
+        os.makedirs(args.tick_log, exist_ok=True)
     rclpy.init(args=["sprbm-graph-composed"] + argv)     # --ros-args (a namespace, remappings) for every node
     try:
         timeout = args.timeout if args.timeout is not None else (0.1 if args.realtime else 2.0)
         sim, nodes = build_nodes(args.controller, args.duration, args.dt,
                                  [f for f in args.failed_motors.split(",") if f], args.bag, timeout,
                                  intra_process=not args.dds, model_file=args.model, gains_file=args.gains,
-                                 frame_prefix=args.frame_prefix, realtime=args.realtime, history_file=args.history)
+                                 frame_prefix=args.frame_prefix, realtime=args.realtime, history_file=args.history,
+                                 tick_log=args.tick_log)
         t0 = time.monotonic()
         rc = run_composed(sim, nodes)
         wall = time.monotonic() - t0

@@ -111,8 +111,15 @@ def run_one(doc, key, keep_series=False):
         sc = scenario_of(spec, params, draws)
         gains = dict(spec.gains, **{k: params[k] for k in spec.param_names() if k not in PARAMS and k != FAILED})
         failed = tuple(x for x in params[FAILED].split(",") if x)
-        res = run(key[0], sc, model, failed_motors=failed, gains=gains or None,
-                  trajectory=_trajectory(model, sc, trajectories))
+        if params["schedule"] == "free":        # the free-running graph's model, its message delays
+            from sprbm_control.gains import controller_kwargs
+            from sprbm_control.registry import controller_class
+            from ..delayed import delays_of, run_delayed
+            kw = controller_kwargs(controller_class(key[0]), gains, key[0]) if gains else None
+            res = run_delayed(key[0], sc, delays_of(params, draws["noise_seed"]), model, kw, failed)
+        else:
+            res = run(key[0], sc, model, failed_motors=failed, gains=gains or None,
+                      trajectory=_trajectory(model, sc, trajectories))
         m = metrics(res)
         cap = m["capture"] or {}
         outcome = dict({k: float(m[k]) for k in RESULTS},

@@ -48,9 +48,18 @@ PARAMS = {
 # the capture's target and clamp (stage 3), with their ranges (sprbm_sim.scenario.TARGET_SETTINGS)
 PARAMS.update({name: (lambda x, lo=lo, hi=hi: lo <= x <= hi, setting_range(lo, hi), what)
                for name, (lo, hi, what) in TARGET_SETTINGS.items()})
+# the free-running graph's model (sprbm_bringup.delayed): the schedule, the delays per message class
+from ..delayed import DELAY_PARAMS, SCHEDULES  # noqa: E402
+PARAMS["schedule"] = (lambda x: x in SCHEDULES, "one of " + ", ".join(SCHEDULES),
+                      "lockstep (the offline loop, as the lockstep graph) or free (the free-running graph's model, "
+                      "with the delays below: docs/delay.md)")
+PARAMS.update({name: (lambda x: x >= 0 and float(x).is_integer(), "a whole number of steps >= 0",
+                      "schedule free: 0..this many steps more per message, drawn per run" if field == "jitter" else
+                      f"schedule free: the delay of {field if field == 'every class' else 'the ' + field}, steps")
+               for name, field in DELAY_PARAMS.items()})
 DEFAULTS = dict(dt=1e-3, duration=None, mass_ratio=5 / 6, body_scatter=0.0, com_offset=0.0, initial_offset=0.0,
                 ft_noise=0.0, encoder_noise=0.0, disturbance=1.0, t_track=None, target_spin=None, target_tumble=0.0,
-                target_offset=0.0, clamp_squeeze=0.0)
+                target_offset=0.0, clamp_squeeze=0.0, schedule="lockstep", **{name: 0.0 for name in DELAY_PARAMS})
 
 
 def _hypotheses():
@@ -361,6 +370,15 @@ def _check(doc):
             fixed[k] = _check_value(k, f"axes.{k}", v, model)
         else:
             axes.append(a)
+    delayed = [k for k in DELAY_PARAMS if k in fixed or any(a.name == k for a in axes)]
+    free = fixed.get("schedule") == "free" or any(a.name == "schedule" for a in axes)
+    if delayed and not free:
+        raise SpecError(f"scenario.{delayed[0]}: a message delay needs scenario.schedule: free")
+    if free:
+        from sprbm_control.registry import controller_class
+        offline = [c for c in ctrls if controller_class(c).graph == "offline"]
+        if offline:
+            raise SpecError(f"controllers: {offline[0]} runs offline only, not in the graph (schedule free)")
     moved = [k for k in TARGET_SETTINGS if k in fixed or any(a.name == k for a in axes)]
     if moved and 3 not in stages:
         raise SpecError(f"scenario.{moved[0]}: moves the capture's target or clamp; scenario.stages must include 3")

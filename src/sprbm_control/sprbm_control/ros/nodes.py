@@ -27,12 +27,8 @@ from std_msgs.msg import String
 from sprbm_interfaces.msg import (ForwardRecursion, InboundRecursion, JointTorque, MechanismState, MotorMap,
                                   MotorTorques, OutboundRecursion, SubsystemParameters, SubsystemSensors)
 
-from sprbm_control.interface import step_input, step_output
 from sprbm_control.registry import controller_class, names as controller_names
-from sprbm_control.distributed import BusRootCore, JointCore, gains_row, warm_up_core
 from sprbm_control.bus_rooted import HybridOutbound
-from sprbm_sim.data import Data
-from sprbm_sim.spatial import quat_to_rot
 from sprbm_sim.subsystem import SubsystemError, SubsystemModel
 from sprbm_sim.topology import BUS, topology
 
@@ -101,13 +97,6 @@ def _gain_kwargs(name, gains):
         return controller_kwargs(controller_class(name), values, name)
     except GainsError as exc:
         raise ParameterError(f"parameter 'gains_file': {exc}") from None
-
-
-def _plan(nominal, sc):
-    """The mission plan (desired motion of every independent joint and of the bus), known before
-    the run; built from the model file's Table II states."""
-    from sprbm_control.trajectory import DesiredTrajectory
-    return DesiredTrajectory(nominal, sc, table=False)
 
 
 # -- SubsystemParameters <-> SubsystemModel --------------------------------------------------
@@ -264,6 +253,7 @@ class JointControllerNode(ManagedNode):
         super().__init__(name or (JOINT_NODE + joint if joint else "joint_controller"), overrides)
 
     def configure(self):
+        from sprbm_control.components import JointComponent, Plans
         from sprbm_control.graph import joint_of_node
         self.joint = declare(self, "joint", "", None, as_str=True,
                              description="the independent joint this process controls (the model's name, e.g. 11; "
@@ -277,142 +267,71 @@ class JointControllerNode(ManagedNode):
                                  "controllers" + (" (the centralized_controller node runs it)" if c["graph"] == "centralized"
                                                   else ""))
         self.dt, self.law = c["dt"], c["law"]
-        index = joints.index(self.joint)
-        plan = _plan(c["nominal"], c["sc"])
         # the slice of the model file this process holds, announced; the core is built from the
         # announced message alone (no other subsystem's parameters in this process)
         self.params = _announce(self, SubsystemModel.from_model(c["nominal"], self.joint))
         self.sub = subsystem_from_message(self.params)
-        self.desired = np.ascontiguousarray(plan.independent_table()[:, index, :])    # (n, 3): its own joint
+        self.comp = comp = JointComponent(self.sub, c["nominal"], Plans(c["nominal"], c["sc"]), self.law,
+                                          _gain_kwargs(self.law, c["gains"]), c["failed"])
         self.reader = SensorReader(self.sub)
-        self.diag = Diagnostics(self)
+        self.diag = comp.diag = Diagnostics(self)
         self.ports = io = Ports(self, opens=("sens",))      # its own sensors start each step
-        self.k = -1                             # the step update() works on
-        self.passes = 0                         # of this step's recursion passes (1-3), done
-        self.stamp = None                       # this step's one Time, shared by its messages
-        self.recursive = c["graph"] == "recursive"
         io.input(SubsystemSensors, T.sensors(self.joint), self.reader.read, "sens", "sensors", raw=True)
         self.pub_tau = io.output(JointTorque, T.JOINT_TORQUE)
         self.loan_tau = Loan(self.pub_tau, JointTorque, joint=self.joint)
-        if self.recursive:
-            law = controller_class(self.law).law
-            self.core = JointCore(self.sub, law, gains_row(law, index, **_gain_kwargs(self.law, c["gains"])), c["failed"])
-            warm_up_core(self.core)
-            p2 = [f"out{ch}" for ch in self.core.children]
-            self._p1_keys = frozenset(["sens", BUS if self.core.parent is None else "in"])
-            self._p2_keys = frozenset(p2 + ["sens"])
-            self._p3_keys = frozenset(["fwd"])
-            if self.core.parent is None:
+        if comp.recursive:
+            core = comp.core
+            if core.parent is None:
                 io.input(Odometry, T.BUS_STATE, self._read_bus, BUS, "bus navigation state", raw=True)
             else:
                 io.input(InboundRecursion, T.inbound(self.joint), _read_in, "in", "inbound")
             io.input(ForwardRecursion, T.forward(self.joint), _read_fwd, "fwd", "forward")
-            if self.core.children:
-                io.input(OutboundRecursion, T.outbound(self.joint), _outbound_reader(self.core.children),
+            if core.children:
+                io.input(OutboundRecursion, T.outbound(self.joint), _outbound_reader(core.children),
                          _outbound_kind, "outbound")
-            self.pub_in = {ch: io.output(InboundRecursion, T.inbound(ch)) for ch in self.core.children}
-            self.pub_fwd = {ch: io.output(ForwardRecursion, T.forward(ch)) for ch in self.core.children}
-            self.pub_out = io.output(OutboundRecursion, T.outbound(self.core.parent))
+            self.pub_in = {ch: io.output(InboundRecursion, T.inbound(ch)) for ch in core.children}
+            self.pub_fwd = {ch: io.output(ForwardRecursion, T.forward(ch)) for ch in core.children}
+            self.pub_out = io.output(OutboundRecursion, T.outbound(core.parent))
             self.loan_in = {ch: Loan(p, InboundRecursion, from_joint=self.joint, to_joint=ch) for ch, p in self.pub_in.items()}
             self.loan_fwd = {ch: Loan(p, ForwardRecursion, from_joint=self.joint, to_joint=ch)
                              for ch, p in self.pub_fwd.items()}
-            self.loan_out = Loan(self.pub_out, OutboundRecursion, from_joint=self.joint, to_joint=self.core.parent or BUS)
+            self.loan_out = Loan(self.pub_out, OutboundRecursion, from_joint=self.joint, to_joint=core.parent or BUS)
             if self.sub.cut_motor.any():        # only a subsystem with C motors on its cuts needs them
                 self.sub_failed = self.create_subscription(String, T.FAILED_MOTORS, self._on_failed, LATCHED_QOS)
-        else:
-            # a distributed controller's part: its own joint's law, with what it tabulates before the
-            # run from the nominal model along the desired motion (the DFT: its columns of M_ii, F*)
-            self.part = controller_class(self.law).joint_part(c["nominal"], self.joint, _closed_plan(c["nominal"], c["sc"]),
-                                                              **_gain_kwargs(self.law, c["gains"]))
 
     def _read_bus(self, msg):
-        k, st = bus_state_of(msg, self.dt)
-        return k, (None if st is None else st[1])
+        return bus_state_of(msg, self.dt)
 
     def _on_failed(self, msg):
         failed = [f for f in msg.data.split(",") if f]
-        self.core.set_failed(failed)
+        self.comp.core.set_failed(failed)
         self.get_logger().info(f"failed motors now: {failed or 'none'}")
 
-    # -- one control step, as far as the inputs allow -----------------------------------------
     def update(self):
-        d, k = self.ports.step.data, self.ports.step.k
-        if k != self.k:                         # a new step (its sensors opened it)
-            self.k, self.passes, self.stamp = k, 0, stamp_of(k, self.dt)
-        if self.passes == 3 or "sens" not in d:
-            return
-        if not self.recursive:                  # a distributed law: its own sensors and tables only
-            self._distributed(k, d)
-            self.passes = 3
-            return
-        for n, (keys, run) in enumerate(self._passes):
-            if self.passes > n:
-                continue
-            if not self.ports.step.has(keys):
-                return
-            run(k, d)
-            self.passes = n + 1
+        """lockstep: the component's passes as far as the step's inputs allow."""
+        self.comp.update(self.ports.step, self._emit)
 
     def tick(self):
-        """realtime: the three passes at once on the newest messages (each from whatever step it
-        came), once new sensors are in; a pass whose input has not come yet waits for the next
-        tick (counted), and the last torque holds."""
-        inp = self.ports.step
-        if "sens" not in inp.data or inp.steps["sens"] == self.k:
+        """realtime: the component's three passes on the newest messages (components.JointComponent)."""
+        return self.comp.tick(self.ports.step, self._emit)
+
+    def _emit(self, kind, to, k, value):        # the component's outputs as messages
+        st = stamp_of(k, self.dt)
+        if kind == "tau":
+            publish_torque(self.loan_tau, st, k, *value)
             return
-        self.k = k = inp.steps["sens"]
-        self.stamp = stamp_of(k, self.dt)
-        if not self.recursive:
-            self._distributed(k, inp.data)
-            return 0
-        for keys, run in self._passes:
-            if not inp.has(keys):
-                self.diag.count("input missing")
-                return None
-            run(k, inp.data)
-        return inp.age(k, self._p1_keys | self._p2_keys | self._p3_keys)
-
-    @property
-    def _passes(self):
-        return ((self._p1_keys, self._inbound), (self._p2_keys, self._outbound), (self._p3_keys, self._forward))
-
-    def _distributed(self, k, d):
-        q, v, ft = d["sens"]
-        des = self.desired[min(k, len(self.desired) - 1)]
-        publish_torque(self.loan_tau, self.stamp, k, float(self.part.update(k, q, v, ft, des)), 0.0)
-
-    def _inbound(self, k, d):                   # pass 1, root -> end: the twists
-        core = self.core
-        q, v, _ = d["sens"]
-        core.measure(q, v, self.desired[min(k, len(self.desired) - 1)])
-        V, V_t = BusRootCore.twist(d[BUS]) if core.parent is None else d["in"]
-        for ch, (Vc, Vtc) in core.inbound(V, V_t).items():
-            m = self.loan_in[ch].take()
-            m.header.stamp, m.step, m.twist, m.accel_nonlinear = self.stamp, k, Vc, Vtc
-            self.pub_in[ch].publish(m)
-
-    def _outbound(self, k, d):                  # pass 2, end -> root (Eq. (25))
-        core = self.core
-        core.sense(d["sens"][2])
-        o = core.backward({ch: d["out" + ch] for ch in core.children})
-        m = self.loan_out.take()
-        m.header.stamp, m.step, m.i_1, m.f_tx, m.f_tx_per_uc = self.stamp, k, o.I_1.ravel(), o.F0, o.F1
-        self.pub_out.publish(m)
-
-    def _forward(self, k, d):                   # pass 3, root -> end: the accelerations, the torque
-        msgs, (u0, u1) = self.core.forward(*d["fwd"])
-        for ch, (a0, a1) in msgs.items():
-            m = self.loan_fwd[ch].take()
-            m.header.stamp, m.step, m.accel, m.accel_per_uc = self.stamp, k, a0, a1
-            self.pub_fwd[ch].publish(m)
-        publish_torque(self.loan_tau, self.stamp, k, float(u0), float(u1))
-
-
-def _closed_plan(nominal, sc):
-    """The mission plan with every joint's desired configuration (closure solved), for the
-    schedules tabulated before the run (DFT)."""
-    from sprbm_control.trajectory import DesiredTrajectory
-    return DesiredTrajectory(nominal, sc)
+        if kind == "in":
+            m = self.loan_in[to].take()
+            m.header.stamp, m.step, (m.twist, m.accel_nonlinear) = st, k, value
+            self.pub_in[to].publish(m)
+        elif kind == "out":
+            m = self.loan_out.take()
+            m.header.stamp, m.step, m.i_1, m.f_tx, m.f_tx_per_uc = st, k, value.I_1.ravel(), value.F0, value.F1
+            self.pub_out.publish(m)
+        else:                                   # fwd
+            m = self.loan_fwd[to].take()
+            m.header.stamp, m.step, (m.accel, m.accel_per_uc) = st, k, value
+            self.pub_fwd[to].publish(m)
 
 
 def publish_torque(loan, stamp, k, torque, torque_per_uc):
@@ -432,82 +351,44 @@ class BusControllerNode(ManagedNode):
         super().__init__(name, overrides)
 
     def configure(self):
-        from sprbm_control.bus import BusController
+        from sprbm_control.components import BusComponent, Plans
         c = _common(self)
         self.dt, self.law = c["dt"], c["law"]
-        self.bus_table = _plan(c["nominal"], c["sc"]).bus_table()
         self.params = _announce(self, SubsystemModel.from_model(c["nominal"], BUS))
         bus = subsystem_from_message(self.params)
-        self.bus = BusController(float(bus.mass[0]), bus.J_C[0].copy())
-        self.root = BusRootCore(bus)
-        self.recursive = c["graph"] == "recursive"
-        # JIT warm-up (compile or cache load) before the readiness handshake
-        eye, z = np.eye(3), np.zeros(3)
-        u_b = self.bus.update(z, eye, z, z, self._bus_desired(0))
-        self.root.accelerations(np.zeros(6), u_b, HybridOutbound(np.eye(6), np.zeros(6), np.zeros(6)))
-        self.diag = Diagnostics(self)
+        self.comp = comp = BusComponent(bus, Plans(c["nominal"], c["sc"]), c["graph"] == "recursive")
+        self.diag = comp.diag = Diagnostics(self)
         self.ports = io = Ports(self, opens=(BUS,))          # the navigation state starts each step
-        self.k = -1
-        self.u_b = self.stamp = None
         io.input(Odometry, T.BUS_STATE, self._read_bus, BUS, "bus navigation state", raw=True)
         self.pub_wb = io.output(WrenchStamped, T.BUS_WRENCH)
         self.loan_wb = Loan(self.pub_wb, WrenchStamped, frame_id=bus.bodies[0])
-        if self.recursive:
-            self.children = list(bus.children)
-            self._outs = frozenset("out" + ch for ch in self.children)
-            io.input(OutboundRecursion, T.outbound(BUS), _outbound_reader(self.children), _outbound_kind, "outbound")
-            self.pub_fwd = {ch: io.output(ForwardRecursion, T.forward(ch)) for ch in self.children}
+        if comp.recursive:
+            io.input(OutboundRecursion, T.outbound(BUS), _outbound_reader(comp.children), _outbound_kind, "outbound")
+            self.pub_fwd = {ch: io.output(ForwardRecursion, T.forward(ch)) for ch in comp.children}
             self.loan_fwd = {ch: Loan(p, ForwardRecursion, from_joint=BUS, to_joint=ch) for ch, p in self.pub_fwd.items()}
-        self.sent_fwd = -1
-
-    def _bus_desired(self, k):
-        k = min(k, len(self.bus_table[0]) - 1)
-        return tuple(x[k] for x in self.bus_table)
 
     def _read_bus(self, msg):
         return bus_state_of(msg, self.dt)
 
     def update(self):
-        k, d = self.ports.step.k, self.ports.step.data
-        if k != self.k:                         # the step's bus wrench as soon as its state is in
-            self._wrench(k, d[BUS])
-        if not self.recursive or self.sent_fwd == k or not self.ports.step.has(self._outs):
-            return
-        self._forward(k, d)
+        self.comp.update(self.ports.step, self._emit)
 
     def tick(self):
-        """realtime: the bus wrench on the newest navigation state, once a new one is in, and the
-        root's forward pass on the newest outbound passes."""
-        inp = self.ports.step
-        if BUS not in inp.data or inp.steps[BUS] == self.k:
-            return
-        self._wrench(inp.steps[BUS], inp.data[BUS])
-        if not self.recursive:
-            return 0
-        if not inp.has(self._outs):
-            self.diag.count("input missing")
-            return None
-        self._forward(self.k, inp.data)
-        return inp.age(self.k, self._outs)
+        """realtime: the component's bus wrench and root pass on the newest messages."""
+        return self.comp.tick(self.ports.step, self._emit)
 
-    def _wrench(self, k, state):                # Eqs. (44)-(45)
-        self.k = k
-        bq, bv = state
-        self.u_b = self.bus.update(bq[:3], quat_to_rot(bq[3:7]), bv[:3], bv[3:6], self._bus_desired(k))
-        w = self.loan_wb.take()
-        w.header.stamp = self.stamp = stamp_of(k, self.dt)
-        f, mo = w.wrench.force, w.wrench.torque
-        (f.x, f.y, f.z, mo.x, mo.y, mo.z) = self.u_b.tolist()
-        self.pub_wb.publish(w)
-
-    def _forward(self, k, d):
-        a0, a1 = self.root.root.accelerations(BusRootCore.twist(d[BUS][1])[0], self.u_b,
-                                              [d[f"out{ch}"] for ch in self.children])
-        for ch in self.children:
-            m = self.loan_fwd[ch].take()
-            m.header.stamp, m.step, m.accel, m.accel_per_uc = self.stamp, k, a0, a1
-            self.pub_fwd[ch].publish(m)
-        self.sent_fwd = k
+    def _emit(self, kind, to, k, value):
+        st = stamp_of(k, self.dt)
+        if kind == "u_b":
+            w = self.loan_wb.take()
+            w.header.stamp = st
+            f, mo = w.wrench.force, w.wrench.torque
+            (f.x, f.y, f.z, mo.x, mo.y, mo.z) = value.tolist()
+            self.pub_wb.publish(w)
+        else:                                   # fwd
+            m = self.loan_fwd[to].take()
+            m.header.stamp, m.step, (m.accel, m.accel_per_uc) = st, k, value
+            self.pub_fwd[to].publish(m)
 
 
 class AllocatorNode(ManagedNode):
@@ -519,58 +400,32 @@ class AllocatorNode(ManagedNode):
         super().__init__(name, overrides)
 
     def configure(self):
-        from sprbm_control.allocation import allocation_table
+        from sprbm_control.components import AllocatorComponent, Plans
         c = _common(self, failed_on_set=self._set_failed)
         nominal = c["nominal"]
         self.dt, self.law, self.kind = c["dt"], c["law"], c["graph"]
-        self.mode = controller_class(self.law).allocation
-        self.joints = topology(nominal).joints
-        self.motors, self.cut_names = nominal.motors, nominal.cut_names
-        self.failed = list(c["failed"])
-        self._model = nominal                   # the motors and cut joints, for failed_motors checks
-        self.table = None
-        if self.mode == "desired":              # Eq. (5) along the desired motion, tabulated before the run
-            self.table = allocation_table(nominal, _closed_plan(nominal, c["sc"]).q)
-        self.al = self._allocation(self.failed)
-        self.diag = Diagnostics(self)
+        self.joints, self.motors = topology(nominal).joints, nominal.motors
+        self.comp = comp = AllocatorComponent(nominal, Plans(nominal, c["sc"]), self.law, c["failed"])
+        self.diag = comp.diag = Diagnostics(self)
         self.ports = io = Ports(self)           # whichever input of a step comes first starts it
-        self.sent = -1
         io.input(JointTorque, T.JOINT_TORQUE, self._read_tau, _joint_of, "joint torque")
-        self._needs = frozenset(self.joints)
-        if self.mode == "measured":
+        if comp.mode == "measured":
             io.input(MotorMap, T.MOTOR_MAP, self._read_map, "map", "motor map")
-            self._needs |= {"map"}
-        self._A = np.zeros((len(self.joints), len(self.motors)))
-        self._warm_up()
         self.pub = io.output(MotorTorques, T.MOTOR_TORQUES)
         self.loan = Loan(self.pub, MotorTorques, names=list(self.motors))
         self.pub_failed = self.create_publisher(String, T.FAILED_MOTORS, LATCHED_QOS)
-        self.pub_failed.publish(String(data=",".join(self.failed)))
+        self.pub_failed.publish(String(data=",".join(comp.failed)))
         # the graph's nodes, for a simulator started by hand (sprbm_control/graph.py)
         from sprbm_control.graph import controller_nodes
         self.pub_graph = self.create_publisher(String, T.GRAPH, LATCHED_QOS)
         self.pub_graph.publish(String(data=",".join(n.name for n in controller_nodes(self.law, nominal))))
 
-    def _allocation(self, failed):
-        """The AllocationData of this controller's mode for the failed motors (ValueError when they
-        leave a joint unactuated)."""
-        from sprbm_control.allocation import allocation_data
-        return allocation_data(self.mode, self._model, failed, table=self.table)
-
-    def _warm_up(self):
-        """Run the allocation kernel once (JIT compile or cache load)."""
-        from sprbm_control.allocation import allocate_into
-        nj, nm = len(self.joints), len(self.motors)
-        allocate_into(self.al, np.eye(nj, nm), 0, np.zeros(nj), np.ones((nj, 2)), np.zeros(nm))
-
     def _set_failed(self, value):
         """failed_motors set while running: the allocation without them from the next step, and
         the news on failed_motors; ValueError (the set refused) if they leave a joint unactuated."""
-        failed = [f for f in value if f]
-        self.al = self._allocation(failed)
-        self.failed = failed
-        self.pub_failed.publish(String(data=",".join(failed)))
-        self.get_logger().info(f"failed motors now: {failed or 'none'}")
+        self.comp.set_failed(value)
+        self.pub_failed.publish(String(data=",".join(self.comp.failed)))
+        self.get_logger().info(f"failed motors now: {self.comp.failed or 'none'}")
 
     def _read_map(self, msg):
         nj, nm = len(self.joints), len(self.motors)
@@ -582,34 +437,16 @@ class AllocatorNode(ManagedNode):
         return int(msg.step), ((float(msg.torque), float(msg.torque_per_uc)) if ok else None)
 
     def update(self):
-        d, k = self.ports.step.data, self.ports.step.k
-        if self.sent == k or not self.ports.step.has(self._needs):
-            return
-        self._allocate(k, d)
+        self.comp.update(self.ports.step, self._emit)
 
     def tick(self):
-        """realtime: the newest torque of every joint (and map), from whichever steps they came,
-        as step k = the newest of them, once one is new."""
-        inp = self.ports.step
-        if not inp.has(self._needs):
-            return
-        k = max(inp.steps[j] for j in self.joints)
-        if k == self.sent:
-            return None
-        self._allocate(k, inp.data)
-        return inp.age(k, self._needs)
+        """realtime: the component's allocation of the newest torques."""
+        return self.comp.tick(self.ports.step, self._emit)
 
-    def _allocate(self, k, d):
-        from sprbm_control.allocation import allocate_into
-        parts = np.array([d[j] for j in self.joints])
-        u_M = np.zeros(len(self.motors))
-        if not allocate_into(self.al, d.get("map", self._A), k, np.ascontiguousarray(parts[:, 0]), parts, u_M):
-            self.diag.report("allocation failure", f"step {k}: the working motors do not span the joints", level=2)
-            return
+    def _emit(self, kind, to, k, u_M):          # u_M
         m = self.loan.take()
-        m.header.stamp, m.step, m.torque, m.failed = stamp_of(k, self.dt), k, as_sequence(u_M), list(self.failed)
+        m.header.stamp, m.step, m.torque, m.failed = stamp_of(k, self.dt), k, as_sequence(u_M), list(self.comp.failed)
         self.pub.publish(m)
-        self.sent = k
 
 
 def _joint_of(msg):
@@ -628,7 +465,7 @@ class CentralizedControllerNode(ManagedNode):
         super().__init__(name, overrides)
 
     def configure(self):
-        from sprbm_sim.data import motor_map
+        from sprbm_control.components import CentralizedComponent, Plans
         c = _common(self, need_law=False, gains=True)
         self.controller = declare(self, "law", "cft", lambda x: x in controller_names(),
                                   f"one of {', '.join(controller_names())}", description="the centralized controller")
@@ -637,43 +474,21 @@ class CentralizedControllerNode(ManagedNode):
                                  "controller does not run in the centralized node")
         self.dt, self.model = c["dt"], c["nominal"]
         self.joints = topology(self.model).joints
-        self.plan = _closed_plan(self.model, c["sc"])
-        self.ctrl = controller_class(self.controller)(self.model, failed_motors=c["failed"],
-                                                      **_gain_kwargs(self.controller, c["gains"])).configure(self.plan)
-        self.motor_map = motor_map(self.model)
-        self._A = np.zeros((len(self.joints), len(self.model.motors)))
-        self.needs_u_b = "bus_wrench" in self.ctrl.reads
-        self._data = Data(self.model)           # G_IM's workspace
-        self._inp, self._out = step_input(self.model), step_output(self.model)
-        self._step(0, self.plan.q0, np.zeros(self.model.nv))     # JIT warm-up before the handshake
-        self.diag = Diagnostics(self)
+        self.comp = comp = CentralizedComponent(self.model, Plans(self.model, c["sc"]), self.controller,
+                                                _gain_kwargs(self.controller, c["gains"]), c["failed"])
+        self.diag = comp.diag = Diagnostics(self)
         self.ports = io = Ports(self)           # the state or the bus wrench starts a step
-        self.last = -1
+        needs_u_b = "u_b" in comp.reads
         self.get_logger().info(f"centralized {self.controller}: reads the whole state (/mechanism_state, "
-                               "the ground truth)" + (" and this step's bus wrench" if self.needs_u_b else ""))
+                               "the ground truth)" + (" and this step's bus wrench" if needs_u_b else ""))
         io.input(MechanismState, T.MECHANISM, self._read_state, "state", "mechanism state")
-        self._needs = frozenset(["state"])
-        if self.needs_u_b:
+        if needs_u_b:
             io.input(WrenchStamped, T.BUS_WRENCH, self._read_wrench, "u_b", "bus wrench")
-            self._needs |= {"u_b"}
         self.pub = io.output(JointTorque, T.JOINT_TORQUE)
         self.pub_map = io.output(MotorMap, T.MOTOR_MAP)
         # one loan per joint: each is refilled a step later, once its last message is delivered
-        self.loans = [Loan(self.pub, JointTorque, joint=j) for j in self.joints]
+        self.loans = {j: Loan(self.pub, JointTorque, joint=j) for j in self.joints}
         self.loan_map = Loan(self.pub_map, MotorMap, rows=len(self.joints), cols=len(self.model.motors))
-
-    def _step(self, k, q, v, u_b=None):
-        """u_I of step k (the controller's own step, as offline) and, in self._A, the G_IM of
-        Eq. (5) at q."""
-        from sprbm_control.allocation import G_IM_kernel, closure_terms
-        f = lambda a: np.ascontiguousarray(a, dtype=np.float64)
-        des_q, des_v, des_a = self.plan.sparse_at(k)
-        inp = self._inp._replace(k=int(k), q=f(q), v=f(v), des_q=des_q, des_v=des_v, des_a=des_a,
-                                 joints=f(self.plan.independent_at(k)), u_b=np.zeros(6) if u_b is None else f(u_b))
-        self.ctrl.step(inp, self._out)
-        G, J_axis = closure_terms(self.model, q, self._data)
-        G_IM_kernel(G, J_axis, *self.motor_map, self._A)
-        return self._out.u_I
 
     def _read_state(self, msg):
         ok = finite(msg.q, msg.v, sizes=(self.model.nq, self.model.nv))
@@ -684,30 +499,20 @@ class CentralizedControllerNode(ManagedNode):
 
     def update(self):
         """Step k once its state (and, for a controller that reads it, its bus wrench) is in."""
-        k, d = self.ports.step.k, self.ports.step.data
-        if self.last != k and self.ports.step.has(self._needs):
-            self._run(k, d)
+        self.comp.update(self.ports.step, self._emit)
 
     def tick(self):
-        """realtime: a step on the newest state (and bus wrench), once a new state is in."""
-        inp = self.ports.step
-        if not inp.has(self._needs) or inp.steps["state"] == self.last:
-            return None
-        self._run(inp.steps["state"], inp.data)
-        return inp.age(self.last, self._needs)
+        """realtime: the component's step on the newest state (and bus wrench)."""
+        return self.comp.tick(self.ports.step, self._emit)
 
-    def _run(self, k, d):
-        self.last = k
-        q, v = d["state"]
-        self._publish(k, self._step(k, q, v, d.get("u_b")))
-
-    def _publish(self, k, u):
+    def _emit(self, kind, to, k, value):
         st = stamp_of(k, self.dt)
-        m = self.loan_map.take()
-        m.header.stamp, m.step, m.matrix = st, k, as_sequence(self._A)
+        if kind == "tau":
+            publish_torque(self.loans[to], st, k, *value)
+            return
+        m = self.loan_map.take()                # map
+        m.header.stamp, m.step, m.matrix = st, k, as_sequence(value)
         self.pub_map.publish(m)
-        for i, loan in enumerate(self.loans):
-            publish_torque(loan, st, k, float(u[i]), 0.0)
 
 
 def joint_controller_main(args=None):

@@ -537,6 +537,10 @@ class TickTimer:
         self.compute, self.interval, self.ages = [], [], []
         self.misses = 0
         self.t_last = None
+        # tick_log: per tick that sees new inputs, its start on the steady clock and the step of
+        # each input (what the delay model replays: sprbm_bringup.delayed.replay)
+        self.log = [] if getattr(node, "tick_log", "") and node.logs_ticks else None
+        self._seen = None
         self.timer = steady_timer(node, period, self._fire)
 
     def pause(self):
@@ -550,6 +554,9 @@ class TickTimer:
         t = time.perf_counter()
         gap = t - self.t_last if self.t_last is not None else self.period
         self.t_last = t
+        if self.log is not None and self.node.ports.step.steps != self._seen:
+            self._seen = dict(self.node.ports.step.steps)
+            self.log.append((time.monotonic(), self._seen))
         age = self.tick()                       # the oldest input's age in steps, when it stepped
         c = time.perf_counter() - t
         if age is not None:
@@ -586,6 +593,12 @@ class TickTimer:
         if self.ages:
             out["recent_input_age_max"] = int(max(self.ages[-window:]))
         return out
+
+    def write_log(self, folder):
+        """The tick log as <folder>/<node>.npz (sprbm_sim.ticklog)."""
+        from sprbm_sim.ticklog import write_tick_log
+        if self.log is not None:
+            write_tick_log(folder, self.node.get_name(), self.log)
 
     def close(self):
         self.node.destroy_timer(self.timer)
@@ -629,6 +642,7 @@ class ManagedNode(QuietEvents, LifecycleNode):
     or, with autostart, ends the constructor with that error (spin_node: exit status 2)."""
 
     takes_inputs_inactive = False       # the simulator keeps its step's commands while paused
+    logs_ticks = True                   # tick_log: its TickTimer's (the simulator writes its own record)
     handshake = True                    # says ready on /ready (the simulator waits for the others')
 
     def __init__(self, name, overrides):
@@ -637,7 +651,7 @@ class ManagedNode(QuietEvents, LifecycleNode):
         self.active = False
         self.configure_error = None
         self.ports = self.ready = self.ticks = None
-        self.realtime = False
+        self.realtime, self.tick_log = False, ""
         self._made = set()
         self.hub = intra_process.current()      # a composed graph's, for a configure that comes later
         self.autostart = declare(self, "autostart", True, description="configure and activate at start (no "
@@ -663,9 +677,12 @@ class ManagedNode(QuietEvents, LifecycleNode):
         age in steps of the oldest input it used, or None when it did not step."""
 
     def close(self):
-        """At the process's end (spin_node): a free-running node's timing in its log."""
+        """At the process's end (spin_node): a free-running node's timing in its log, its tick log
+        (tick_log)."""
         if self.ticks is not None:
             self.get_logger().info("timing: " + figures(self.ticks.summary()))
+            if self.tick_log:
+                self.ticks.write_log(self.tick_log)
 
     # the transitions
     def _entities(self):
@@ -693,6 +710,9 @@ class ManagedNode(QuietEvents, LifecycleNode):
         try:
             self.realtime = declare(self, "realtime", False, description="free-running: the node runs its step on "
                                     "its own timer every control period on the newest messages (false: lockstep)")
+            self.tick_log = declare(self, "tick_log", "", lambda p: p == "" or os.path.isdir(p), "no such folder",
+                                    description="free-running: a folder for the node's tick log at the end (<node>.npz: "
+                                    "per tick the step of each input; the delay model replays it; empty: none)")
             with intra_process.composing(self.hub):
                 self.configure()
             unknown = unknown_parameters(self)

@@ -34,6 +34,7 @@ class SimulatorNode(ManagedNode):
 
     handshake = False                   # it waits for the others' handshakes, and says none itself
     takes_inputs_inactive = True
+    logs_ticks = False                  # tick_log: the applied commands' steps instead (_write_stats)
 
     def __init__(self, name="simulator", **overrides):
         from rclpy.task import Future
@@ -146,6 +147,8 @@ class SimulatorNode(ManagedNode):
         self.step_wall = np.full(self.n_steps + 1, np.nan)
         self.applied = np.full((self.n_steps + 1, nm + 6), np.nan)
         self.command_age = np.full(self.n_steps + 1, -1, dtype=np.int64)     # realtime: steps, -1 none (fresh)
+        # realtime: the steps of the commands applied (-1: none, or past command_timeout), for tick_log
+        self.command_step = np.full((self.n_steps + 1, 2), -1, dtype=np.int64)
         self.t_rt0 = self.t_paused = None       # realtime: the steps' time origin; when it paused
         # the configurations, for history_file only (a 20 s run's are ~5 MB)
         self.q_history = np.full((self.n_steps + 1, self.model.nq), np.nan) if self.history_file else None
@@ -295,8 +298,11 @@ class SimulatorNode(ManagedNode):
         fresh = lambda key: key in inp.data and now - inp.t[key] <= self.timeout    # noqa: E731
         if fresh("u_M"):
             self.command_age[self.n_done] = self.k - inp.steps["u_M"]
+            self.command_step[self.n_done, 0] = inp.steps["u_M"]
         elif "u_M" in inp.data:
             self.diag.count("command timeout")
+        if fresh("u_b"):
+            self.command_step[self.n_done, 1] = inp.steps["u_b"]
         u_M = inp.data["u_M"] if fresh("u_M") else np.zeros(len(self.model.motors))
         return u_M, (inp.data["u_b"] if fresh("u_b") else np.zeros(6))
 
@@ -385,8 +391,12 @@ class SimulatorNode(ManagedNode):
             import json
             with open(self.stats_file, "w") as fh:
                 json.dump(st, fh)
+        n, nm = self.n_done, len(self.model.motors)
+        if self.realtime and self.tick_log:     # the applied commands' steps: what the delay model replays
+            from sprbm_sim.ticklog import write_simulator_log
+            write_simulator_log(self.tick_log, u_M_step=self.command_step[:n, 0], u_b_step=self.command_step[:n, 1],
+                                u_M=self.applied[:n, :nm], u_b=self.applied[:n, nm:])
         if self.history_file:
-            n, nm = self.n_done, len(self.model.motors)
             np.savez(self.history_file, dt=self.dt, q=self.q_history[:n], u_M=self.applied[:n, :nm],
                      u_b=self.applied[:n, nm:], command_age=self.command_age[:n])
 

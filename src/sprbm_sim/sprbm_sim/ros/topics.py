@@ -41,7 +41,7 @@ LATCHED = (FAILED_MOTORS, READY, GRAPH, PARAMS, TF_STATIC, ROBOT_DESCRIPTION)   
 # does not use one of them ignores it (sprbm_sim.ros.common.unknown_parameters); any other name a node
 # does not declare ends it
 SHARED_PARAMETERS = ("dt", "duration", "model_file", "law", "record", "failed_motors", "gains_file", "mass_ratio",
-                     "realtime", "autostart", "use_sim_time", "stages", "t_track", "capture") + tuple(TARGET_SETTINGS)
+                     "realtime", "tick_log", "autostart", "use_sim_time", "stages", "t_track", "capture") + tuple(TARGET_SETTINGS)
 GLOBAL = (CLOCK, DIAGNOSTICS, TF, TF_STATIC)
 
 

@@ -76,6 +76,8 @@ def test_what_the_model_does_not_run_is_refused_by_name(bad, words):
     (dict(scenario=dict(schedule="free"), controllers=["rft-paper"]), "rft-paper runs offline only"),
     (dict(scenario=dict(schedule="free", delay_jitter=0.5)), "a whole number of steps"),
     (dict(scenario=dict(schedule="async")), "one of lockstep, free"),
+    (dict(scenario=dict(schedule="free", ft_noise=1e-3)), "graph's scenario, which has no ft_noise"),
+    (dict(scenario=dict(schedule="free"), axes=dict(delay="uniform(0, 8)")), "a grid or choice"),
 ])
 def test_a_study_spec_with_a_bad_delay_names_it(change, words):
     doc = dict(name="d", controllers=["rft"], seed=0, runs=1, scenario=dict(duration=0.01), axes=dict(dt=[1e-3, 2e-3]))

@@ -5,8 +5,8 @@ here.
 
 Two schedules drive the same components:
 - modelled (run_delayed, Delays): every step k the simulator's sensors of step k go out, each
-  controller node ticks once (the bus's, the joints' root to end, a centralized one, the
-  allocator last) on the newest message of each input that has arrived (LatestInputs' rule: one
+  controller node ticks once (the bus's, the joints' root to end in the topology's order, a
+  centralized one, the allocator last) on the newest message of each input that has arrived (LatestInputs' rule: one
   not newer than the newest of its kind is stale), and the plant integrates step k with the
   newest commands that have arrived (held; zero before the first). A message sent at step k of
   class c arrives at step k + d_c + j, j drawn per message from 0..jitter (seeded): d = 0 is the
@@ -29,6 +29,7 @@ import numpy as np
 import sprbm_sim as ss
 from sprbm_control.bus_rooted import HybridOutbound
 from sprbm_control.components import SENSOR_INPUTS, Plans, build_components, routes
+from sprbm_control.graph import JOINT_NODE
 from sprbm_sim.topology import BUS, topology
 
 CLASSES = ("sensors", "passes", "torques")
@@ -142,11 +143,14 @@ class GraphModel:
         self.nominal = ss.load_model(self.model.path, scale=sc.mass_ratio)
         self.plans = Plans(self.nominal, sc)
         comps = build_components(law, self.nominal, sc, gain_kwargs, failed, plans=self.plans)
-        joints = topology(self.nominal).joints
-        order = ["bus_controller"] + [n for n in comps if n.startswith("joint_controller_")]
-        order.sort(key=lambda n: joints.index(n[len("joint_controller_"):]) if n.startswith("joint_") else -1)
+        topo = topology(self.nominal)
+        joints = topo.joints
+        # the modelled schedule's tick order: the bus's, the joints' root to end, a centralized
+        # controller's, the allocator last
+        root_to_end = {JOINT_NODE + j: i for i, j in enumerate(topo.order)}
+        order = ["bus_controller"] + sorted((n for n in comps if n in root_to_end), key=root_to_end.get)
         order += [n for n in comps if n not in order and n != "allocator"] + ["allocator"]
-        self.comps = {n: comps[n] for n in order}       # the modelled schedule's tick order
+        self.comps = {n: comps[n] for n in order}
         q0 = sc.start_configuration(self.model)
         self.layout = ss.warm_up(self.model, q0, sc.dt, sc.disturbance)
         capture = contact.scenario_capture(self.model, sc)
@@ -236,7 +240,7 @@ def run_delayed(law="rft", sc=None, delays=Delays(), model=None, gain_kwargs=Non
         u_b = sim.data.get("u_b", np.zeros(6))
         rec["age"][k] = k - sim.steps["u_M"] if "u_M" in sim.steps else -1
         rec["u_M"][k], rec["u_b"][k] = u_M, u_b
-        if np.max(np.abs(rec["x1"][k])) > DIVERGED_ANGLE or np.max(np.abs(u_M)) > DIVERGED_TORQUE:
+        if not (np.max(np.abs(rec["x1"][k])) <= DIVERGED_ANGLE and np.max(np.abs(u_M)) <= DIVERGED_TORQUE):   # NaN too
             diverged, failure, last = k * sc.dt, "error or torque past the divergence bound", k
             break
         if k == n:
@@ -268,14 +272,17 @@ def load_tick_logs(folder, names):
 
 def replay(folder, law="rft", sc=None, model=None, gain_kwargs=None, failed=()):
     """The recorded schedule (module docstring): the run's ticks replayed in their order on the
-    same plant. Returns {u_M: (n, nm) the motor torques applied per step, replayed; u_M_run: the
-    run's; q: the replayed configurations}; ValueError when the log names an input step no
-    replayed tick produced (a log of another run, or a lost entry)."""
+    same plant, up to the last step whose sensors went out (a run stopped early too). Returns
+    {u_M: (n, nm) the motor torques applied per step, replayed; u_M_run: the run's; q: the
+    replayed configurations}; ValueError when the log names an input step no replayed tick
+    produced (a log of another run, or a lost entry). Not in the log, so not replayed: a
+    failed_motors set while running (the run's start value is replayed)."""
     from sprbm_sim.scenario import Scenario
     g = GraphModel(law, sc or Scenario(), model, gain_kwargs, failed)
     events, simrec = load_tick_logs(folder, list(g.comps))
     m_step, b_step = simrec["u_M_step"], simrec["u_b_step"]
-    n_done = len(m_step)
+    n_done = len(m_step)                        # the steps recorded (integrated, and the end's)
+    last = int(simrec["last_step"])             # the last step whose sensors went out
     nm = len(g.model.motors)
     store = {}                                  # (node, kind) -> {step: value}
 
@@ -292,14 +299,14 @@ def replay(folder, law="rft", sc=None, model=None, gain_kwargs=None, failed=()):
         except KeyError:
             raise ValueError(f"tick log: step {k} applied {key} of step {step}, which no replayed tick sent") from None
     applied = np.full((n_done, nm), np.nan)
-    q = np.full((n_done, g.model.nq), np.nan)
+    q = np.full((last + 1, g.model.nq), np.nan)
     k = 0
     q[0] = g.plant.q
     publish_sensors(0)
 
     def advance(to):
         nonlocal k
-        while k < min(to, n_done - 1):
+        while k < min(to, last):
             applied[k] = command("u_M", k)
             g.integrate(applied[k], command("u_b", k))
             k += 1
@@ -318,6 +325,7 @@ def replay(folder, law="rft", sc=None, model=None, gain_kwargs=None, failed=()):
             for node, key in routes(kind, _joint, to):
                 store.setdefault((node, key), {})[tag] = _copy(value)
         g.comps[name].tick(Snapshot(data, steps), emit)
-    advance(n_done - 1)
-    applied[n_done - 1] = command("u_M", n_done - 1)
+    advance(last)
+    if n_done > last:                           # a finished run: the end's command, recorded, not applied
+        applied[last] = command("u_M", last)
     return dict(u_M=applied, u_M_run=simrec["u_M"][:n_done], q=q)

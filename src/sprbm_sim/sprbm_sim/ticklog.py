@@ -4,7 +4,8 @@ logged tick's start on the steady clock (time.monotonic, one clock for every pro
 machine), steps (n, K) the step of each input it saw then (-1: none yet). A tick is logged when
 its inputs differ from the last logged tick's. The simulator's <folder>/simulator.npz has, per
 integrated step, u_M_step and u_b_step (the steps of the commands applied, -1: none or past
-command_timeout) and u_M, u_b (the commands applied)."""
+command_timeout) and u_M, u_b (the commands applied; a finished run's last row is the end's,
+recorded, not integrated), and last_step (the last step whose sensors went out)."""
 import os
 
 import numpy as np

@@ -278,6 +278,8 @@ def _axis(name, raw, model):
         kind, args = parsed
         if kind not in DISTRIBUTIONS:
             raise SpecError(f"{where}: unknown distribution {kind!r}; one of {', '.join(DISTRIBUTIONS)}")
+        if name in DELAY_PARAMS and kind != "choice":
+            raise SpecError(f"{where}: a delay is a whole number of steps: a grid or choice(...), not {kind}()")
         if kind == "choice":
             if not args or args == [""]:
                 raise SpecError(f"{where}: choice() needs at least one value")
@@ -374,7 +376,14 @@ def _check(doc):
     free = fixed.get("schedule") == "free" or any(a.name == "schedule" for a in axes)
     if delayed and not free:
         raise SpecError(f"scenario.{delayed[0]}: a message delay needs scenario.schedule: free")
-    if free:
+    if free:                            # the graph's scenario: no perturbation the graph does not run
+        graph_takes = {"dt", "duration", "t_track", "mass_ratio", "schedule", FAILED} | set(DELAY_PARAMS) | \
+            set(TARGET_SETTINGS)
+        moved = [k for k in list(fixed) + [a.name for a in axes] if k in PARAMS and k not in graph_takes
+                 and (k not in fixed or fixed[k] != DEFAULTS[k])]
+        if moved:
+            raise SpecError(f"scenario.{moved[0]}: the free-running model runs the graph's scenario, which has no "
+                            f"{moved[0]} (schedule free)")
         from sprbm_control.registry import controller_class
         offline = [c for c in ctrls if controller_class(c).graph == "offline"]
         if offline:

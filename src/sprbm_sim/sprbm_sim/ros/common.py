@@ -551,12 +551,12 @@ class TickTimer:
         self.timer.reset()
 
     def _fire(self):
+        if self.log is not None and self.node.ports.step.steps != self._seen:     # before the tick's timing
+            self._seen = dict(self.node.ports.step.steps)
+            self.log.append((time.monotonic(), self._seen))
         t = time.perf_counter()
         gap = t - self.t_last if self.t_last is not None else self.period
         self.t_last = t
-        if self.log is not None and self.node.ports.step.steps != self._seen:
-            self._seen = dict(self.node.ports.step.steps)
-            self.log.append((time.monotonic(), self._seen))
         age = self.tick()                       # the oldest input's age in steps, when it stepped
         c = time.perf_counter() - t
         if age is not None:

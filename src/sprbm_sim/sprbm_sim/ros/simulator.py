@@ -325,6 +325,7 @@ class SimulatorNode(ManagedNode):
             self.diag.report("plant failure", str(exc), level=2)
             self.get_logger().error(str(exc))
             self.finished, self.exit_code = True, 1
+            self._write_stats()                 # how far it got, and the tick log's record
             return
         self.k += 1
         if publish:
@@ -395,7 +396,7 @@ class SimulatorNode(ManagedNode):
         if self.realtime and self.tick_log:     # the applied commands' steps: what the delay model replays
             from sprbm_sim.ticklog import write_simulator_log
             write_simulator_log(self.tick_log, u_M_step=self.command_step[:n, 0], u_b_step=self.command_step[:n, 1],
-                                u_M=self.applied[:n, :nm], u_b=self.applied[:n, nm:])
+                                u_M=self.applied[:n, :nm], u_b=self.applied[:n, nm:], last_step=self.k)
         if self.history_file:
             np.savez(self.history_file, dt=self.dt, q=self.q_history[:n], u_M=self.applied[:n, :nm],
                      u_b=self.applied[:n, nm:], command_age=self.command_age[:n])

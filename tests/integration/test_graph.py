@@ -65,14 +65,18 @@ def test_in_process_graph_equals_offline_rft(rclpy_context, offline_half_second,
         assert len(msgs[topic]) == 501, topic
     assert [int(m.step) for m in msgs[T.MOTOR_TORQUES]] == list(range(501))
     assert np.abs(np.array([m.torque for m in msgs[T.MOTOR_TORQUES]]) - off.u_M).max() < 1e-9
-    # the graph report from the bag: the offline run's errors; Table IV says what a bag cannot know
+    # the graph report from the bag: the offline run's errors; Table IV from the nodes' heartbeats
     from sprbm_bringup.bag_report import main as bag_report
     assert bag_report([str(bag), "--out", str(tmp_path / "report"), "--no-figures",
                        "--stats", str(tmp_path / "stats.json")]) == 0   # figures: make run
     res = json.loads((tmp_path / "report" / "results.json").read_text())["rft"]
     assert np.isclose(res["tracking_angle_err"], np.abs(off.x1).max(), rtol=1e-9)
     text = (tmp_path / "report" / "report.md").read_text()
-    assert "| rft | not measured | not measured |" in text and "| 0.00 | 0 |" not in text
+    import re
+    row = re.search(r"\| rft \| not measured \| ([0-9.]+) \|", text)        # Table IV: the controller nodes' sum
+    nodes_said = re.search(r"the sum of the (\d) controller nodes' mean computation a step", text)
+    assert row and 10 < float(row.group(1)) < 1e5 and nodes_said and nodes_said.group(1) == "7", text[:2000]
+    assert np.isclose(float(row.group(1)), res["controller_step_us"], rtol=1e-3)
     # ... and the run's own figures: the simulator's stats, and every node's last heartbeat
     assert "The run: 501 steps of 0.5 s simulated" in text and "0 command timeouts" in text
     assert "Lockstep: from a step's sensors to its last command" in text

@@ -100,6 +100,19 @@ def load_run(path, controller="rft", config=None):
 
 
 TIMING = ("ticks", "misses", "recent_compute_p99_ms", "recent_compute_max_ms", "recent_input_age_max")
+# a controller node's own computation (sprbm_sim.ros.common.ComputeClock), µs a step
+COMPUTE = ("compute_steps", "compute_mean_us", "recent_compute_p50_us", "recent_compute_p99_us")
+NOT_CONTROLLERS = ("simulator", "recorder")
+
+
+def controller_compute(status):
+    """{node: its mean computation a step, µs} of the controller nodes (all but the simulator and
+    the recorder) that say it in their last heartbeat, from node_status."""
+    out = {}
+    for name, (_, v) in status.items():
+        if name.rsplit("/", 1)[-1] not in NOT_CONTROLLERS and "compute_mean_us" in v:
+            out[name] = float(v["compute_mean_us"])
+    return out
 
 
 def node_status(path):
@@ -121,13 +134,16 @@ def status_lines(status):
     if not status:
         return ["The bag has no heartbeat of the nodes (/diagnostics)."]
     timed = any("ticks" in v for _, v in status.values())
-    cols = TIMING if timed else ()
+    computed = any("compute_steps" in v for _, v in status.values())
+    cols = (TIMING if timed else ()) + (COMPUTE if computed else ())
     out = ["The run's nodes, from their last heartbeat in the bag (up to a second before the end)"
-           + (": free-running, its ticks and misses so far, its last 500 ticks' compute (ms) and oldest input "
-              "(steps)." if timed else "."), "",
+           + (": free-running, its ticks and misses so far, its last 500 ticks' compute (ms, publishing included) "
+              "and oldest input (steps)" if timed else "")
+           + ("; a controller node's own computation a step (µs, its messages' building and publishing left out): "
+              "its steps so far, their mean, the last 500 steps' p50 and p99" if computed else "") + ".", "",
            "| " + " | ".join(("node", "state", "counted") + cols) + " |", "|---" * (3 + len(cols)) + "|"]
     for name, (state, v) in sorted(status.items()):
-        counted = ", ".join(f"{k} {x}" for k, x in v.items() if k not in TIMING) or "none"
+        counted = ", ".join(f"{k} {x}" for k, x in v.items() if k not in TIMING + COMPUTE) or "none"
         out.append("| " + " | ".join([name, state, counted] + [v.get(k, "-") for k in cols]) + " |")
     return out
 
@@ -184,15 +200,24 @@ def main(argv=None):
         print(f"sprbm-bag-report: error: {exc}", file=sys.stderr)
         return 2
     m = report.metrics(res)
-    # a bag holds what the nodes sent, not how long they computed: Table IV says "not measured"
-    m.update(source=os.path.abspath(args.bag), messages=counts, controller_time_s=None, controller_step_us=None,
-             controller_step_median_us=None, wall_time_s=None)
+    # Table IV from the controller nodes' heartbeats: the sum of their mean computation a step
+    # (their messages left out); "not measured" when the bag has none (an older graph's)
+    status = node_status(args.bag)
+    compute = controller_compute(status)
+    step_us = sum(compute.values()) if compute else None
+    m.update(source=os.path.abspath(args.bag), messages=counts, controller_time_s=None, controller_step_us=step_us,
+             controller_step_median_us=step_us, wall_time_s=None)
+    timing = (f"Controller time (Table IV): {step_us:.1f} µs a step, the sum of the {len(compute)} controller nodes' "
+              "mean computation a step from their last heartbeat (" + ", ".join(f"{n.rsplit('/', 1)[-1]} {u:.1f}"
+                                                                                for n, u in sorted(compute.items()))
+              + "; the bus controller's with its law), their messages' building and publishing left out; the "
+              "offline run's figure is one process's step without the bus law." if compute else "Controller time: no controller node's heartbeat in the bag says it: Table IV "
+              "says 'not measured' (the offline report and `make bench` measure it).")
     report.write_report({args.controller: m}, args.out,
                         [f"Source: the bag {os.path.abspath(args.bag)} ({sum(counts.values())} messages on "
-                         f"{len(counts)} topics). Controller time is not in a bag: Table IV says 'not measured' (the "
-                         "offline report and `make bench` measure it).", ""]
+                         f"{len(counts)} topics). {timing}", ""]
                         + (run_lines(stats, counts, args.bag) + [""] if stats else [])
-                        + status_lines(node_status(args.bag)))
+                        + status_lines(status))
     report.save_timeseries(res, args.out)
     if not args.no_figures:
         report.figures({args.controller: res}, traj, args.out)

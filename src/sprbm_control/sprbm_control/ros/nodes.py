@@ -33,8 +33,8 @@ from sprbm_sim.subsystem import SubsystemError, SubsystemModel
 from sprbm_sim.topology import BUS, topology
 
 from sprbm_sim.ros import cdr, topics as T
-from sprbm_sim.ros.common import (LATCHED_QOS, Diagnostics, Loan, ManagedNode, ParameterError, Ports, as_sequence,
-                                   declare, declare_scenario, finite, spin_node, stamp_of, wrench_of)
+from sprbm_sim.ros.common import (LATCHED_QOS, ComputeClock, Diagnostics, Loan, ManagedNode, ParameterError, Ports,
+                                   as_sequence, declare, declare_scenario, finite, spin_node, stamp_of, wrench_of)
 
 def _graph(name):
     """The graph kind of a registered controller (ParameterError for an unknown one)."""
@@ -275,6 +275,7 @@ class JointControllerNode(ManagedNode):
                                           _gain_kwargs(self.law, c["gains"]), c["failed"])
         self.reader = SensorReader(self.sub)
         self.diag = comp.diag = Diagnostics(self)
+        self.compute = ComputeClock()     # its own computation per step (the heartbeat, Table IV)
         self.ports = io = Ports(self, opens=("sens",))      # its own sensors start each step
         io.input(SubsystemSensors, T.sensors(self.joint), self.reader.read, "sens", "sensors", raw=True)
         self.pub_tau = io.output(JointTorque, T.JOINT_TORQUE)
@@ -309,11 +310,11 @@ class JointControllerNode(ManagedNode):
 
     def update(self):
         """lockstep: the component's passes as far as the step's inputs allow."""
-        self.comp.update(self.ports.step, self._emit)
+        self.compute.run(self.comp.update, self.ports.step, self._emit, self.ports.step.k)
 
     def tick(self):
         """realtime: the component's three passes on the newest messages (components.JointComponent)."""
-        return self.comp.tick(self.ports.step, self._emit)
+        return self.compute.run(self.comp.tick, self.ports.step, self._emit)
 
     def _emit(self, kind, to, k, value):        # the component's outputs as messages
         st = stamp_of(k, self.dt)
@@ -358,6 +359,7 @@ class BusControllerNode(ManagedNode):
         bus = subsystem_from_message(self.params)
         self.comp = comp = BusComponent(bus, Plans(c["nominal"], c["sc"]), c["graph"] == "recursive")
         self.diag = comp.diag = Diagnostics(self)
+        self.compute = ComputeClock()     # its own computation per step (the heartbeat, Table IV)
         self.ports = io = Ports(self, opens=(BUS,))          # the navigation state starts each step
         io.input(Odometry, T.BUS_STATE, self._read_bus, BUS, "bus navigation state", raw=True)
         self.pub_wb = io.output(WrenchStamped, T.BUS_WRENCH)
@@ -371,11 +373,11 @@ class BusControllerNode(ManagedNode):
         return bus_state_of(msg, self.dt)
 
     def update(self):
-        self.comp.update(self.ports.step, self._emit)
+        self.compute.run(self.comp.update, self.ports.step, self._emit, self.ports.step.k)
 
     def tick(self):
         """realtime: the component's bus wrench and root pass on the newest messages."""
-        return self.comp.tick(self.ports.step, self._emit)
+        return self.compute.run(self.comp.tick, self.ports.step, self._emit)
 
     def _emit(self, kind, to, k, value):
         st = stamp_of(k, self.dt)
@@ -407,6 +409,7 @@ class AllocatorNode(ManagedNode):
         self.joints, self.motors = topology(nominal).joints, nominal.motors
         self.comp = comp = AllocatorComponent(nominal, Plans(nominal, c["sc"]), self.law, c["failed"])
         self.diag = comp.diag = Diagnostics(self)
+        self.compute = ComputeClock()     # its own computation per step (the heartbeat, Table IV)
         self.ports = io = Ports(self)           # whichever input of a step comes first starts it
         io.input(JointTorque, T.JOINT_TORQUE, self._read_tau, _joint_of, "joint torque")
         if comp.mode == "measured":
@@ -437,11 +440,11 @@ class AllocatorNode(ManagedNode):
         return int(msg.step), ((float(msg.torque), float(msg.torque_per_uc)) if ok else None)
 
     def update(self):
-        self.comp.update(self.ports.step, self._emit)
+        self.compute.run(self.comp.update, self.ports.step, self._emit, self.ports.step.k)
 
     def tick(self):
         """realtime: the component's allocation of the newest torques."""
-        return self.comp.tick(self.ports.step, self._emit)
+        return self.compute.run(self.comp.tick, self.ports.step, self._emit)
 
     def _emit(self, kind, to, k, u_M):          # u_M
         m = self.loan.take()
@@ -477,6 +480,7 @@ class CentralizedControllerNode(ManagedNode):
         self.comp = comp = CentralizedComponent(self.model, Plans(self.model, c["sc"]), self.controller,
                                                 _gain_kwargs(self.controller, c["gains"]), c["failed"])
         self.diag = comp.diag = Diagnostics(self)
+        self.compute = ComputeClock()     # its own computation per step (the heartbeat, Table IV)
         self.ports = io = Ports(self)           # the state or the bus wrench starts a step
         needs_u_b = "u_b" in comp.reads
         self.get_logger().info(f"centralized {self.controller}: reads the whole state (/mechanism_state, "
@@ -499,11 +503,11 @@ class CentralizedControllerNode(ManagedNode):
 
     def update(self):
         """Step k once its state (and, for a controller that reads it, its bus wrench) is in."""
-        self.comp.update(self.ports.step, self._emit)
+        self.compute.run(self.comp.update, self.ports.step, self._emit, self.ports.step.k)
 
     def tick(self):
         """realtime: the component's step on the newest state (and bus wrench)."""
-        return self.comp.tick(self.ports.step, self._emit)
+        return self.compute.run(self.comp.tick, self.ports.step, self._emit)
 
     def _emit(self, kind, to, k, value):
         st = stamp_of(k, self.dt)

@@ -322,6 +322,9 @@ class Diagnostics:
         ticks = getattr(self.node, "ticks", None)
         if ticks is not None:                   # free-running: its timing (ms; ages in steps), cheaply
             values.update(ticks.recent())
+        compute = getattr(self.node, "compute", None)
+        if compute is not None:                 # a controller node's own computation (µs)
+            values.update(compute.recent())
         st = DiagnosticStatus(level=DiagnosticStatus.OK, name=self.name, message=state, hardware_id=self.name,
                               values=[KeyValue(key=k, value=f"{v:.4g}" if isinstance(v, float) else str(v))
                                       for k, v in values.items()])
@@ -604,6 +607,58 @@ class TickTimer:
         self.node.destroy_timer(self.timer)
 
 
+class ComputeClock:
+    """A controller node's own computation per step: its component's update() or tick()
+    (sprbm_control.components) with the messages' building and publishing left out (the time of
+    its emit calls subtracted), summed over a step's calls in lockstep (an update per arriving
+    input), per tick that stepped when free-running. The heartbeat carries its mean over the run
+    so far and its last `window` steps' p50 / p99 (µs, recent()); the node's log at its end the
+    whole run's (summary()); the bag report's Table IV adds the controller nodes' means."""
+
+    def __init__(self):
+        self.totals = array("d")                # seconds a step, the steps finished
+        self.k, self.acc, self.emitted = None, 0.0, 0.0
+
+    def run(self, call, inp, emit, k=None):
+        """call(inp, emit) timed; k: the step it works on (lockstep), None for a tick."""
+        def timed(*args):
+            t = time.perf_counter()
+            emit(*args)
+            self.emitted += time.perf_counter() - t
+        self.emitted = 0.0
+        t0 = time.perf_counter()
+        out = call(inp, timed)
+        c = time.perf_counter() - t0 - self.emitted
+        if k is None:
+            if out is not None:                 # a tick that stepped
+                self.totals.append(c)
+        else:
+            if k != self.k:
+                if self.k is not None:
+                    self.totals.append(self.acc)
+                self.k, self.acc = k, 0.0
+            self.acc += c
+        return out
+
+    def recent(self, window=500):
+        n = len(self.totals)
+        if not n:
+            return {}
+        last = np.frombuffer(self.totals, dtype=np.float64)[-window:] * 1e6
+        return dict(compute_steps=n, compute_mean_us=float(sum(self.totals)) / n * 1e6,
+                    recent_compute_p50_us=float(np.percentile(last, 50)),
+                    recent_compute_p99_us=float(np.percentile(last, 99)))
+
+    def summary(self):
+        a = np.frombuffer(self.totals, dtype=np.float64) * 1e6
+        if self.k is not None and self.acc:     # the step under way at the end
+            a = np.append(a, self.acc * 1e6)
+        if not len(a):
+            return dict(compute_steps=0)
+        return dict(compute_steps=len(a), compute_mean_us=float(a.mean()), compute_p50_us=float(np.percentile(a, 50)),
+                    compute_p99_us=float(np.percentile(a, 99)), compute_max_us=float(a.max()))
+
+
 class QuietEvents:
     """A node mixin: its publishers and subscriptions register no QoS-status event callback.
     rclpy registers two by default on each (incompatible QoS, incompatible type: a log line),
@@ -683,6 +738,8 @@ class ManagedNode(QuietEvents, LifecycleNode):
             self.get_logger().info("timing: " + figures(self.ticks.summary()))
             if self.tick_log:
                 self.ticks.write_log(self.tick_log)
+        if getattr(self, "compute", None) is not None:
+            self.get_logger().info("compute: " + figures(self.compute.summary()))
 
     # the transitions
     def _entities(self):

@@ -26,6 +26,7 @@ def test_bench_smoke_writes_every_key(tmp_path, ros_domain):
     out = tmp_path / "bench.json"
     r = subprocess.run([sys.executable, BENCH, "--out", str(out), "--run-duration", "0.05", "--mc-sample", "2", "--scaling-sample", "2",
                         "--anchor-repeats", "1", "--graph-duration", "0.2", "--graph-repeats", "1", "--warm-start",
+                        "--realtime-duration", "0.5",
                         "--skip", "extras"],
                        capture_output=True, text=True, timeout=900)
     assert r.returncode == 0, r.stderr[-2000:]
@@ -35,6 +36,8 @@ def test_bench_smoke_writes_every_key(tmp_path, ros_domain):
     assert "startup_over_compile" in res and res["startup"]["startup_s"] > 0
     assert len(res["plant_fd_over_pinocchio_runs"]) == 3 and len(res["graph_over_twin_runs"]) == 1
     assert res["mujoco_run"]["final_gap_rad"] < 1e-6         # MuJoCo ran the same steps as ours
+    rt = res["realtime"]                                       # the free-running rows, each run's figures
+    assert len(rt) == 4 and all("failed" not in r and 0.9 < r["rtf"] < 1.1 for r in rt), rt
     from sprbm_control.interface import has_compiled_step
     from sprbm_control.registry import controller_class, names
     want = {n for n in names() if has_compiled_step(controller_class(n)) or controller_class(n).family}

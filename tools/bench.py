@@ -351,6 +351,34 @@ def bench_traffic(duration, controller="rft"):
                     topics=sorted(ts)) for n, ts in sorted(subs.items())}
 
 
+# the free-running graph's rows: at the goal periods (docs/performance.md, "Free-running": at most
+# 1 % missed deadlines, multi-process at 4 ms, composed at 1 ms) and at the shortest periods that
+# held here (8 ms, 2.5 ms)
+REALTIME = (("multi-process", False, 0.004, True), ("multi-process", False, 0.008, False),
+            ("composed", True, 0.001, True), ("composed", True, 0.0025, False))
+
+
+def bench_realtime(res, duration):
+    """The rft graph free-running (tools/realtime_rate.py's run) at each REALTIME period: per run
+    its real-time factor, the worst node's share of missed deadlines, the applied command's age
+    and the tracking error against lockstep at the same period; rows, and res["realtime"]."""
+    import realtime_rate
+    rows, runs = [], []
+    for name, composed, period, goal in REALTIME:
+        r = realtime_rate.one(period, duration, composed)
+        runs.append(dict(r, graph=name))
+        label = f"free-running {name} rft at {period * 1e3:g} ms, {duration:g} s"
+        if "failed" in r:
+            rows.append((label, "failed: " + (r["failed"].splitlines() or ["?"])[-1], "<= 1 % missed" if goal else ""))
+            continue
+        rows.append((f"{label}: worst node's missed deadlines (real-time factor; command age p50 / p99 / max, steps; "
+                     "max tracking error, lockstep's)",
+                     f"{100 * r['worst_miss']:.1f} % {r['worst_node']} ({r['rtf']:.4f}; {r['age_p50']:g} / {r['age_p99']:g} / "
+                     f"{r['age_max']}; {r['err']:.2g} rad, {r['err_lockstep']:.2g})", "<= 1 % missed" if goal else ""))
+    res["realtime"] = runs
+    return rows
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser()
     ap.add_argument("--out", default="bench.json")
@@ -362,8 +390,10 @@ def main(argv=None):
     ap.add_argument("--anchor-repeats", type=int, default=3, help="pairs of each ratio against an anchor")
     ap.add_argument("--warm-start", action="store_true",
                     help="start the graph on the current kernel cache (no cold start, no startup_over_compile)")
-    ap.add_argument("--skip", default="", help="comma-separated: runs, montecarlo, graph, extras (the graph rows without a target, "
-                    "and the traffic count)")
+    ap.add_argument("--realtime-duration", type=float, default=20.0,
+                    help="simulated seconds of each free-running run (the real-time rows)")
+    ap.add_argument("--skip", default="", help="comma-separated: runs, montecarlo, graph, realtime, extras (the graph rows "
+                    "without a target, and the traffic count)")
     args = ap.parse_args(argv)
     for flag in ("graph_repeats", "anchor_repeats"):
         if getattr(args, flag) < 1:
@@ -519,6 +549,8 @@ def main(argv=None):
             res["graph_received_per_step"] = traffic
             for n, t in traffic.items():
                 rows.append((f"graph (rft): {n} receives per step", f"{t['messages']:.0f} messages, {t['bytes']:.0f} bytes", ""))
+    if "realtime" not in skip:
+        rows += bench_realtime(res, args.realtime_duration)
     res["peak_rss_mb"] = bench_offline_rss(args.run_duration)
     res["bench_process_peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     rows.append(("peak RSS, offline runs (a fresh process, the four controllers)", f"{res['peak_rss_mb']:.0f} MB", ""))

@@ -12,13 +12,13 @@ DT = 0.004
 
 @pytest.fixture
 def free_running(rclpy_context):
-    """run(duration, **build_nodes options): a free-running composed rft graph run to its end;
-    (simulator, nodes, stats); the nodes destroyed after the test."""
+    """run(duration, law="rft", **build_nodes options): a free-running composed graph run to its
+    end; (simulator, nodes, stats); the nodes destroyed after the test."""
     from sprbm_bringup.composed import build_nodes, run_composed
     made = []
 
-    def run_graph(duration, **kw):
-        sim, nodes = build_nodes("rft", duration=duration, dt=DT, realtime=True, **kw)
+    def run_graph(duration, law="rft", **kw):
+        sim, nodes = build_nodes(law, duration=duration, dt=DT, realtime=True, **kw)
         made.extend([sim] + nodes)
         assert run_composed(sim, nodes, wall_limit=60 + 5 * duration) == 0
         return sim, nodes, sim.stats()
@@ -28,19 +28,21 @@ def free_running(rclpy_context):
 
 
 def test_the_free_running_simulator_keeps_the_wall_clock_and_the_controllers_track(free_running):
-    """1 s at a 4 ms period: simulated time within 1 % of the wall time since the start, every
+    """cft, 1 s at a 4 ms period: simulated time within 1 % of the wall time since the start, every
     step integrated with a command once the first has come (its age a few steps at most), every
     node ticking and its inputs' ages counted, and the robot where the lockstep run at the same
-    period puts it within 1e-2 rad after 1 s (measured: 2e-3; the torques differ more, up to
-    0.16 N m of 0.2: the recursion's passes are pipelined over the nodes' ticks)."""
-    sim, nodes, st = free_running(1.0, timeout=0.1)
+    period puts it within 1e-4 rad after 1 s (measured: 3.4e-6, its commands one step old). (cft bears 4 steps of delay on every message;
+    rft's tracking here depends on the run's timing, as docs/delay.md measures: a steady command
+    age of 2 steps makes it diverge, and 1 run in 7 here ended 0.12 rad off. Its free-running
+    run is checked through the replay below, exact whatever the timing.)"""
+    sim, nodes, st = free_running(1.0, law="cft", timeout=0.1)
     assert st["mode"] == "realtime" and st["steps"] == 251
     assert 0.99 <= st["rtf"] <= 1.01, st
     assert st["no_command_steps"] < 25 and st["command_age_max"] <= 10, st
-    off = run("rft", Scenario(duration=1.0, dt=DT), ss.load_model())
+    off = run("cft", Scenario(duration=1.0, dt=DT), ss.load_model())
     u = np.array([h[1] for h in sim.history])
     assert u.shape == off.u_M.shape and np.isfinite(u).all()
-    assert np.abs(sim.plant.q - off.q[-1]).max() < 1e-2
+    assert np.abs(sim.plant.q - off.q[-1]).max() < 1e-4
     assert np.abs(sim.plant.q - off.q[0]).max() > 1e-2         # ... and it has moved
     for n in nodes:
         t = n.ticks.summary()

@@ -69,15 +69,21 @@ def test_the_bag_report_tables_each_nodes_last_heartbeat(rclpy_context, tmp_path
 
 
 def test_a_nodes_compute_clock_leaves_its_messages_out_and_sums_a_step():
-    """ComputeClock (the heartbeat's and Table IV's figure): a call whose emit takes 30 ms and
-    which computes nothing else counts under 5 ms; a step's two calls of 10 ms each count as one
-    20 ms step (lockstep); a tick counts only when it stepped (not None)."""
+    """ComputeClock (the heartbeat's and Table IV's figure, the thread's CPU time): a call whose
+    emit computes 30 ms and which computes nothing else counts under 5 ms; a step's two calls of
+    10 ms of computation each count as one 20 ms step (lockstep), and a 50 ms sleep in a call
+    adds nothing; a tick counts only when it stepped (not None)."""
     import time
     from sprbm_sim.ros.common import ComputeClock
+
+    def busy(s):
+        t = time.thread_time()
+        while time.thread_time() - t < s:
+            pass
     c = ComputeClock()
-    c.run(lambda inp, emit: emit(), None, lambda: time.sleep(0.03), k=0)
-    c.run(lambda inp, emit: time.sleep(0.01), None, None, k=1)
-    c.run(lambda inp, emit: time.sleep(0.01), None, None, k=1)
+    c.run(lambda inp, emit: emit(), None, lambda: busy(0.03), k=0)
+    c.run(lambda inp, emit: busy(0.01), None, None, k=1)
+    c.run(lambda inp, emit: (busy(0.01), time.sleep(0.05)), None, None, k=1)
     s = c.summary()
     assert s["compute_steps"] == 2 and c.totals[0] < 5e-3 and 19e3 <= s["compute_max_us"] < 40e3, s
     t = ComputeClock()

@@ -613,7 +613,9 @@ class ComputeClock:
     its emit calls subtracted), summed over a step's calls in lockstep (an update per arriving
     input), per tick that stepped when free-running. The heartbeat carries its mean over the run
     so far and its last `window` steps' p50 / p99 (µs, recent()); the node's log at its end the
-    whole run's (summary()); the bag report's Table IV adds the controller nodes' means."""
+    whole run's (summary()); the bag report's Table IV adds the controller nodes' means. The
+    thread's CPU time (time.thread_time), so that a process waiting for a core, as eight do on
+    two, does not count the wait as computation."""
 
     def __init__(self):
         self.totals = array("d")                # seconds a step, the steps finished
@@ -622,13 +624,13 @@ class ComputeClock:
     def run(self, call, inp, emit, k=None):
         """call(inp, emit) timed; k: the step it works on (lockstep), None for a tick."""
         def timed(*args):
-            t = time.perf_counter()
+            t = time.thread_time()
             emit(*args)
-            self.emitted += time.perf_counter() - t
+            self.emitted += time.thread_time() - t
         self.emitted = 0.0
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         out = call(inp, timed)
-        c = time.perf_counter() - t0 - self.emitted
+        c = time.thread_time() - t0 - self.emitted
         if k is None:
             if out is not None:                 # a tick that stepped
                 self.totals.append(c)

@@ -58,6 +58,19 @@ def test_jitter_is_drawn_per_message_from_the_seed():
     assert np.array_equal(a.u_M, b.u_M) and not np.array_equal(a.u_M, c.u_M)
 
 
+def test_what_rft_does_not_bear_is_its_ft_readings_late():
+    """rft with its sensors 2 steps late diverges within 0.4 s (at 0.21 s); with the same
+    encoders and rates late but its F/T readings as of each step it ticks (the model's
+    diagnostic), it tracks as without delay: the loop that breaks is the one the C motors close
+    through the F/T sensors (docs/delay.md)."""
+    sc = replace(SC, duration=0.4)
+    late = run_delayed("rft", sc, Delays(sensors=2))
+    fresh = run_delayed("rft", sc, Delays(sensors=2, ft_fresh=True))
+    none = run_delayed("rft", sc, Delays())
+    assert late.diverged_at is not None and late.diverged_at < 0.3, late.diverged_at
+    assert fresh.diverged_at is None and np.abs(fresh.x1).max() < 2 * np.abs(none.x1).max()
+
+
 @pytest.mark.parametrize("bad, words", [
     (dict(delays=Delays(sensors=-1)), "delay sensors"),
     (dict(delays=Delays(passes=1.5)), "delay passes"),

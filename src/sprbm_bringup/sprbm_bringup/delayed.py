@@ -42,12 +42,15 @@ SIMULATOR = "simulator"
 class Delays:
     """Steps of delay per message class (sensors: the simulator's to the controllers; passes:
     the recursion's between the controllers; torques: the joints' to the allocator, the commands
-    to the simulator), and a jitter: 0..jitter steps more per message, drawn with `seed`."""
+    to the simulator), and a jitter: 0..jitter steps more per message, drawn with `seed`.
+    ft_fresh: a diagnostic no graph has: each joint's F/T readings as of the step it ticks, its
+    encoders and rates as delayed (which part of a late reading costs what, docs/delay.md)."""
     sensors: int = 0
     passes: int = 0
     torques: int = 0
     jitter: int = 0
     seed: int = 0
+    ft_fresh: bool = False
 
     def check(self):
         for name in ("sensors", "passes", "torques", "jitter"):
@@ -225,13 +228,18 @@ def run_delayed(law="rft", sc=None, delays=Delays(), model=None, gain_kwargs=Non
         rec["q"][k], rec["v"][k] = p.q, p.ws.v
         rec["x1"][k], rec["x2"][k] = p.q[g.iq] - d[:, 0], p.ws.v[g.iv] - d[:, 1]
         lat = lag["sensors"]
+        now = {}
         for name, kind, value in g.sensor_messages():
             inbox[name].post(k + lat + jitter(), kind, k, value)
+            now[(name, kind)] = value
         tc = time.perf_counter()
         emit = sender(k)
         for name, comp in g.comps.items():
             box = inbox[name]
             box.deliver(k)
+            if delays.ft_fresh and "sens" in box.data:         # the diagnostic: this step's F/T readings
+                q, v, _ = box.data["sens"]
+                box.data["sens"] = (q, v, now[(name, "sens")][2])
             comp.tick(box, lambda kind, to, tag, value, _j=g.sender[name]: emit(kind, to, tag, value, _j))
         rec["ctrl"][k] = time.perf_counter() - tc
         sim = inbox[SIMULATOR]

@@ -58,11 +58,10 @@ def test_jitter_is_drawn_per_message_from_the_seed():
     assert np.array_equal(a.u_M, b.u_M) and not np.array_equal(a.u_M, c.u_M)
 
 
-def test_what_rft_does_not_bear_is_its_ft_readings_late():
+def test_rft_bears_late_sensors_when_its_ft_readings_are_fresh():
     """rft with its sensors 2 steps late diverges within 0.4 s (at 0.21 s); with the same
     encoders and rates late but its F/T readings as of each step it ticks (the model's
-    diagnostic), it tracks as without delay: the loop that breaks is the one the C motors close
-    through the F/T sensors (docs/delay.md)."""
+    diagnostic, ft_fresh), it tracks as without delay (docs/delay.md: the F/T readings' loop)."""
     sc = replace(SC, duration=0.4)
     late = run_delayed("rft", sc, Delays(sensors=2))
     fresh = run_delayed("rft", sc, Delays(sensors=2, ft_fresh=True))

@@ -365,7 +365,10 @@ def bench_realtime(res, duration):
     import realtime_rate
     rows, runs = [], []
     for name, composed, period, goal in REALTIME:
-        r = realtime_rate.one(period, duration, composed)
+        try:
+            r = realtime_rate.one(period, duration, composed)
+        except Exception as exc:                # noqa: BLE001 - a row that says so, the bench goes on
+            r = dict(period=period, composed=composed, failed=repr(exc))
         runs.append(dict(r, graph=name))
         label = f"free-running {name} rft at {period * 1e3:g} ms, {duration:g} s"
         if "failed" in r:

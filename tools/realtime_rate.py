@@ -10,6 +10,7 @@ import argparse
 import json
 import os
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
@@ -57,6 +58,7 @@ def one(period, duration, composed):
     if "tick_ticks" in st:
         misses["simulator"] = st["tick_misses"] / max(1, st["tick_ticks"])
     err, err_lockstep = tracking(f"{d}/history.npz", duration, period)
+    shutil.rmtree(d, ignore_errors=True)
     return dict(period=period, composed=composed, rtf=st["rtf"], worst_miss=max(misses.values()),
                 worst_node=max(misses, key=misses.get), late_steps=st["late_steps"],
                 no_command=st["no_command_steps"], age_p50=st["command_age_p50"], age_p99=st["command_age_p99"],

@@ -76,7 +76,9 @@ def test_in_process_graph_equals_offline_rft(rclpy_context, offline_half_second,
     row = re.search(r"\| rft \| not measured \| ([0-9.]+) \|", text)        # Table IV: the controller nodes' sum
     nodes_said = re.search(r"the sum of the (\d) controller nodes' mean computation a step", text)
     assert row and 10 < float(row.group(1)) < 1e5 and nodes_said and nodes_said.group(1) == "7", text[:2000]
-    assert np.isclose(float(row.group(1)), res["controller_step_us"], rtol=1e-3)
+    cells = [line.split("|") for line in text.splitlines() if line.startswith("| /")]
+    means = [float(c[5]) for c in cells if c[1].strip() not in ("/simulator", "/recorder")]   # compute_mean_us
+    assert len(means) == 7 and np.isclose(float(row.group(1)), sum(means), rtol=1e-3), (row.group(1), means)
     # ... and the run's own figures: the simulator's stats, and every node's last heartbeat
     assert "The run: 501 steps of 0.5 s simulated" in text and "0 command timeouts" in text
     assert "Lockstep: from a step's sensors to its last command" in text

@@ -206,7 +206,7 @@ def main(argv=None):
     compute = controller_compute(status)
     step_us = sum(compute.values()) if compute else None
     m.update(source=os.path.abspath(args.bag), messages=counts, controller_time_s=None, controller_step_us=step_us,
-             controller_step_median_us=step_us, wall_time_s=None)
+             controller_step_median_us=None, wall_time_s=None)      # a sum of means, no median
     timing = (f"Controller time (Table IV): {step_us:.1f} µs a step, the sum of the {len(compute)} controller nodes' "
               "mean computation a step from their last heartbeat (" + ", ".join(f"{n.rsplit('/', 1)[-1]} {u:.1f}"
                                                                                 for n, u in sorted(compute.items()))

@@ -130,7 +130,8 @@ def errors_summary(m):
 
 
 def _num(x, fmt, missing="not measured"):
-    """x formatted, or `missing` (a bag has no controller timing; "—": no figure to give)."""
+    """x formatted, or `missing` (a figure the source has not: a bag's controller time without the
+    nodes' heartbeats, its median; "—": no figure to give)."""
     if x is None or (isinstance(x, float) and not np.isfinite(x)):
         return missing
     return format(x, fmt)

@@ -620,6 +620,7 @@ class ComputeClock:
     def __init__(self):
         self.totals = array("d")                # seconds a step, the steps finished
         self.k, self.acc, self.emitted = None, 0.0, 0.0
+        self.total = 0.0                        # their sum (the heartbeat's mean, not a sum a beat)
 
     def run(self, call, inp, emit, k=None):
         """call(inp, emit) timed; k: the step it works on (lockstep), None for a tick."""
@@ -634,10 +635,12 @@ class ComputeClock:
         if k is None:
             if out is not None:                 # a tick that stepped
                 self.totals.append(c)
+                self.total += c
         else:
             if k != self.k:
                 if self.k is not None:
                     self.totals.append(self.acc)
+                    self.total += self.acc
                 self.k, self.acc = k, 0.0
             self.acc += c
         return out
@@ -647,7 +650,7 @@ class ComputeClock:
         if not n:
             return {}
         last = np.frombuffer(self.totals, dtype=np.float64)[-window:] * 1e6
-        return dict(compute_steps=n, compute_mean_us=float(sum(self.totals)) / n * 1e6,
+        return dict(compute_steps=n, compute_mean_us=self.total / n * 1e6,
                     recent_compute_p50_us=float(np.percentile(last, 50)),
                     recent_compute_p99_us=float(np.percentile(last, 99)))
 

@@ -61,6 +61,15 @@ def test_the_delay_model_replays_a_free_running_run_to_its_torques(free_running,
     assert np.abs(r["u_M"] - r["u_M_run"]).max() < 1e-6
     off = run("rft", Scenario(duration=1.0, dt=DT), ss.load_model())
     assert np.abs(r["u_M_run"] - off.u_M).max() > 1e-3          # the pipelined passes: not lockstep
+    # every tick that stepped is in its node's log, with its input age; the bag report's table
+    # and histograms of them
+    from sprbm_bringup.bag_report import tick_lines
+    from sprbm_sim.ticklog import read_tick_timing
+    for n in nodes:
+        compute, age = read_tick_timing(str(tmp_path), n.get_name())
+        assert list(age) == n.ticks.ages and len(age) > 200 and (compute > 0).all(), n.get_name()
+    lines = tick_lines(str(tmp_path), str(tmp_path))
+    assert sum(line.startswith("| joint_controller_") for line in lines) == 5 and (tmp_path / "tick_histograms.png").exists()
     z = dict(np.load(tmp_path / "allocator.npz"))
     np.savez(tmp_path / "allocator.npz", keys=z["keys"], t=z["t"][:100], steps=z["steps"][:100])
     with pytest.raises(ValueError, match="applied u_M of step .* which no replayed tick sent"):

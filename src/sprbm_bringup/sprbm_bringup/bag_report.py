@@ -1,7 +1,7 @@
 """sprbm-bag-report BAG --out DIR: Table III's row, figures and time series from a recorded bag
 (the same metrics and figures as the offline experiment), computed from what the graph sent.
 
-  sprbm-bag-report BAG --out DIR [--controller NAME] [--config MODEL_FILE]
+  sprbm-bag-report BAG --out DIR [--controller NAME] [--config MODEL_FILE] [--stats FILE] [--tick-log DIR]
 """
 from __future__ import annotations
 
@@ -168,6 +168,47 @@ def run_lines(stats, counts, bag):
     return out
 
 
+def tick_lines(folder, out=None):
+    """A free-running run's tick logs (start_graph.sh --realtime --tick-log DIR; sprbm_sim.ticklog):
+    per node, over the ticks that stepped, the compute time and the age of the oldest input used,
+    p50 / p99 / max, as report lines; with `out`, their histograms there (tick_histograms.png)."""
+    from sprbm_sim.ticklog import read_tick_timing
+    names = sorted(f[:-4] for f in os.listdir(folder) if f.endswith(".npz") and f != "simulator.npz")
+    if not names:
+        return [f"No tick log in {folder}."]
+    rows, data = [], {}
+    for name in names:
+        c, a = read_tick_timing(folder, name)
+        if not len(c):
+            rows.append(f"| {name} | 0 | - | - |")
+            continue
+        c = c * 1e3
+        data[name] = (c, a)
+        p = lambda x, q: float(np.percentile(x, q))       # noqa: E731
+        rows.append(f"| {name} | {len(c)} | {p(c, 50):.3f} / {p(c, 99):.3f} / {c.max():.3f} | "
+                    f"{p(a, 50):g} / {p(a, 99):g} / {a.max()} |")
+    lines = ["The nodes' ticks, from the run's tick logs (each tick that stepped: its compute, publishing "
+             "included, and the age of the oldest input it used" + ("; histograms: tick_histograms.png" if out else "")
+             + ").", "", "| node | ticks | compute ms p50 / p99 / max | oldest input, steps p50 / p99 / max |",
+             "|---|---|---|---|"] + rows
+    if out and data:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4))
+        for name, (c, a) in data.items():
+            ax1.hist(c, bins=np.logspace(np.log10(max(c.min(), 1e-3)), np.log10(c.max() + 1e-9), 40),
+                     histtype="step", label=name)
+            ax2.hist(a, bins=np.arange(a.max() + 2) - 0.5, histtype="step", label=name)
+        ax1.set(xscale="log", yscale="log", xlabel="tick compute, ms", ylabel="ticks")
+        ax2.set(yscale="log", xlabel="oldest input used, steps", ylabel="ticks")
+        ax1.legend(fontsize=7)
+        fig.tight_layout()
+        fig.savefig(os.path.join(out, "tick_histograms.png"), dpi=90)
+        plt.close(fig)
+    return lines
+
+
 def ss_model():
     import sprbm_sim as ss
     return ss.load_model()
@@ -183,10 +224,15 @@ def main(argv=None):
     ap.add_argument("--no-figures", action="store_true", help="the report, results.json and time series only")
     ap.add_argument("--stats", default=None, help="the simulator's stats of the run (start_graph.sh --stats-file): "
                     "its real-time factor, latency, timeouts in the report")
+    ap.add_argument("--tick-log", default=None, help="a free-running run's tick logs (start_graph.sh --tick-log): "
+                    "each node's tick compute and input ages, p50 / p99 / max and histograms")
     args = ap.parse_args(argv)
     from . import report
     if not os.path.isdir(args.bag) or not os.path.exists(os.path.join(args.bag, "metadata.yaml")):
         print(f"sprbm-bag-report: error: {args.bag} is not a rosbag2 folder (no metadata.yaml)", file=sys.stderr)
+        return 2
+    if args.tick_log is not None and not os.path.isdir(args.tick_log):
+        print(f"sprbm-bag-report: error: --tick-log: no such folder {args.tick_log}", file=sys.stderr)
         return 2
     try:
         os.makedirs(args.out, exist_ok=True)
@@ -217,7 +263,9 @@ def main(argv=None):
                         [f"Source: the bag {os.path.abspath(args.bag)} ({sum(counts.values())} messages on "
                          f"{len(counts)} topics). {timing}", ""]
                         + (run_lines(stats, counts, args.bag) + [""] if stats else [])
-                        + status_lines(status))
+                        + status_lines(status)
+                        + (["", *tick_lines(args.tick_log, None if args.no_figures else args.out)] if args.tick_log
+                           else []))
     report.save_timeseries(res, args.out)
     if not args.no_figures:
         report.figures({args.controller: res}, traj, args.out)

@@ -554,14 +554,18 @@ class TickTimer:
         self.timer.reset()
 
     def _fire(self):
+        entry = None
         if self.log is not None and self.node.ports.step.steps != self._seen:     # before the tick's timing
             self._seen = dict(self.node.ports.step.steps)
-            self.log.append((time.monotonic(), self._seen))
+            entry = [time.monotonic(), self._seen, float("nan"), -1]
+            self.log.append(entry)
         t = time.perf_counter()
         gap = t - self.t_last if self.t_last is not None else self.period
         self.t_last = t
         age = self.tick()                       # the oldest input's age in steps, when it stepped
         c = time.perf_counter() - t
+        if entry is not None:                   # the logged tick's compute and, when it stepped, age
+            entry[2], entry[3] = c, -1 if age is None else age
         if age is not None:
             self.ages.append(age)
         elif not self.ages:

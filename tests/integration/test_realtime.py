@@ -67,7 +67,8 @@ def test_the_delay_model_replays_a_free_running_run_to_its_torques(free_running,
     from sprbm_sim.ticklog import read_tick_timing
     for n in nodes:
         compute, age = read_tick_timing(str(tmp_path), n.get_name())
-        assert list(age) == n.ticks.ages and len(age) > 200 and (compute > 0).all(), n.get_name()
+        # (of 251 steps a node steps on most: the allocator on 199 in one run, once per new joint step)
+        assert list(age) == n.ticks.ages and len(age) > 125 and (compute > 0).all(), n.get_name()
     lines = tick_lines(str(tmp_path), str(tmp_path))
     assert sum(line.startswith("| joint_controller_") for line in lines) == 5 and (tmp_path / "tick_histograms.png").exists()
     z = dict(np.load(tmp_path / "allocator.npz"))

@@ -65,6 +65,9 @@ class Delays:
 DELAY_PARAMS = {"delay": "every class", "delay_sensors": "sensors", "delay_passes": "passes",
                 "delay_torques": "torques", "delay_jitter": "jitter"}
 SCHEDULES = ("lockstep", "free")
+# what the graph's nodes take of a scenario beside its stages and capture (declare_scenario): the
+# Scenario fields and study parameters of these names, and the capture's target settings
+GRAPH_SETTINGS = ("dt", "duration", "t_track", "mass_ratio")
 
 
 def delays_of(params, seed=0):
@@ -80,8 +83,7 @@ def graph_scenario(sc):
     declare_scenario), nothing else (ValueError naming the first other setting moved)."""
     from dataclasses import fields, replace
     from sprbm_sim.scenario import TARGET_SETTINGS, Scenario
-    ref = replace(Scenario.of_stages(sc.stages, dt=sc.dt, duration=sc.duration, t_track=sc.t_track,
-                                     mass_ratio=sc.mass_ratio), capture=sc.capture,
+    ref = replace(Scenario.of_stages(sc.stages, **{k: getattr(sc, k) for k in GRAPH_SETTINGS}), capture=sc.capture,
                   noise_seed=sc.noise_seed, **{k: getattr(sc, k) for k in TARGET_SETTINGS})   # the seed: moot without noise
     for f in fields(sc):
         a, b = getattr(sc, f.name), getattr(ref, f.name)
@@ -209,12 +211,14 @@ def run_delayed(law="rft", sc=None, delays=Delays(), model=None, gain_kwargs=Non
     jitter = (lambda: int(rng.integers(0, delays.jitter + 1))) if delays.jitter else (lambda: 0)  # noqa: E731
     inbox = {name: Inbox() for name in list(g.comps) + [SIMULATOR]}
 
-    def sender(k):
-        def emit(kind, to, tag, value, joint=None):
-            for node, key in routes(kind, joint, to):
+    def emitter(name):
+        """The emit of node `name`: its outputs posted to their readers, to arrive after their delay."""
+        def emit(kind, to, tag, value):
+            for node, key in routes(kind, g.sender[name], to):
                 if node in inbox:
                     inbox[node].post(k + lag[CLASS_OF[kind]] + jitter(), key, tag, _copy(value))
         return emit
+    emits = {name: emitter(name) for name in g.comps}
     table = g.plans.open.independent_table()
     rec = dict(x1=np.zeros((n + 1, len(g.iq))), x2=np.zeros((n + 1, len(g.iq))), u_M=np.zeros((n + 1, nm)),
                u_b=np.zeros((n + 1, 6)), q=np.zeros((n + 1, g.model.nq)), v=np.zeros((n + 1, g.model.nv)),
@@ -227,20 +231,18 @@ def run_delayed(law="rft", sc=None, delays=Delays(), model=None, gain_kwargs=Non
         d = table[min(k, len(table) - 1)]
         rec["q"][k], rec["v"][k] = p.q, p.ws.v
         rec["x1"][k], rec["x2"][k] = p.q[g.iq] - d[:, 0], p.ws.v[g.iv] - d[:, 1]
-        lat = lag["sensors"]
-        now = {}
-        for name, kind, value in g.sensor_messages():
-            inbox[name].post(k + lat + jitter(), kind, k, value)
-            now[(name, kind)] = value
+        sensors = g.sensor_messages()
+        for name, kind, value in sensors:
+            inbox[name].post(k + lag["sensors"] + jitter(), kind, k, value)
+        now = {name: value for name, kind, value in sensors if kind == "sens"} if delays.ft_fresh else None
         tc = time.perf_counter()
-        emit = sender(k)
         for name, comp in g.comps.items():
             box = inbox[name]
             box.deliver(k)
-            if delays.ft_fresh and "sens" in box.data:         # the diagnostic: this step's F/T readings
+            if now is not None and "sens" in box.data:          # the diagnostic: this step's F/T readings
                 q, v, _ = box.data["sens"]
-                box.data["sens"] = (q, v, now[(name, "sens")][2])
-            comp.tick(box, lambda kind, to, tag, value, _j=g.sender[name]: emit(kind, to, tag, value, _j))
+                box.data["sens"] = (q, v, now[name][2])
+            comp.tick(box, emits[name])
         rec["ctrl"][k] = time.perf_counter() - tc
         sim = inbox[SIMULATOR]
         sim.deliver(k)

@@ -49,7 +49,7 @@ PARAMS = {
 PARAMS.update({name: (lambda x, lo=lo, hi=hi: lo <= x <= hi, setting_range(lo, hi), what)
                for name, (lo, hi, what) in TARGET_SETTINGS.items()})
 # the free-running graph's model (sprbm_bringup.delayed): the schedule, the delays per message class
-from ..delayed import DELAY_PARAMS, SCHEDULES  # noqa: E402
+from ..delayed import DELAY_PARAMS, GRAPH_SETTINGS, SCHEDULES  # noqa: E402
 PARAMS["schedule"] = (lambda x: x in SCHEDULES, "one of " + ", ".join(SCHEDULES),
                       "lockstep (the offline loop, as the lockstep graph) or free (the free-running graph's model, "
                       "with the delays below: docs/delay.md)")
@@ -372,23 +372,21 @@ def _check(doc):
             fixed[k] = _check_value(k, f"axes.{k}", v, model)
         else:
             axes.append(a)
-    delayed = [k for k in DELAY_PARAMS if k in fixed or any(a.name == k for a in axes)]
+    named = list(fixed) + [a.name for a in axes]          # what the spec sets or varies, in its order
+    delayed = [k for k in DELAY_PARAMS if k in named]
     free = fixed.get("schedule") == "free" or any(a.name == "schedule" for a in axes)
     if delayed and not free:
         raise SpecError(f"scenario.{delayed[0]}: a message delay needs scenario.schedule: free")
     if free:                            # the graph's scenario: no perturbation the graph does not run
-        graph_takes = {"dt", "duration", "t_track", "mass_ratio", "schedule", FAILED} | set(DELAY_PARAMS) | \
-            set(TARGET_SETTINGS)
-        moved = [k for k in list(fixed) + [a.name for a in axes] if k in PARAMS and k not in graph_takes
-                 and (k not in fixed or fixed[k] != DEFAULTS[k])]
+        graph_takes = set(GRAPH_SETTINGS) | set(TARGET_SETTINGS) | set(DELAY_PARAMS) | {"schedule", FAILED}
+        moved = [k for k in named if k in PARAMS and k not in graph_takes and (k not in fixed or fixed[k] != DEFAULTS[k])]
         if moved:
             raise SpecError(f"scenario.{moved[0]}: the free-running model runs the graph's scenario, which has no "
                             f"{moved[0]} (schedule free)")
-        from sprbm_control.registry import controller_class
         offline = [c for c in ctrls if controller_class(c).graph == "offline"]
         if offline:
             raise SpecError(f"controllers: {offline[0]} runs offline only, not in the graph (schedule free)")
-    moved = [k for k in TARGET_SETTINGS if k in fixed or any(a.name == k for a in axes)]
+    moved = [k for k in TARGET_SETTINGS if k in named]
     if moved and 3 not in stages:
         raise SpecError(f"scenario.{moved[0]}: moves the capture's target or clamp; scenario.stages must include 3")
     gains_file = doc.get("gains")          # a gains file, or (the normal form) its values

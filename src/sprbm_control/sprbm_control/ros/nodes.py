@@ -291,11 +291,11 @@ class JointControllerNode(ManagedNode):
                 io.input(OutboundRecursion, T.outbound(self.joint), _outbound_reader(core.children),
                          _outbound_kind, "outbound")
             self.pub_in = {ch: io.output(InboundRecursion, T.inbound(ch)) for ch in core.children}
-            self.pub_fwd = {ch: io.output(ForwardRecursion, T.forward(ch)) for ch in core.children}
+            pub_fwd = {ch: io.output(ForwardRecursion, T.forward(ch)) for ch in core.children}
             self.pub_out = io.output(OutboundRecursion, T.outbound(core.parent))
             self.loan_in = {ch: Loan(p, InboundRecursion, from_joint=self.joint, to_joint=ch) for ch, p in self.pub_in.items()}
             self.loan_fwd = {ch: Loan(p, ForwardRecursion, from_joint=self.joint, to_joint=ch)
-                             for ch, p in self.pub_fwd.items()}
+                             for ch, p in pub_fwd.items()}
             self.loan_out = Loan(self.pub_out, OutboundRecursion, from_joint=self.joint, to_joint=core.parent or BUS)
             if self.sub.cut_motor.any():        # only a subsystem with C motors on its cuts needs them
                 self.sub_failed = self.create_subscription(String, T.FAILED_MOTORS, self._on_failed, LATCHED_QOS)
@@ -330,9 +330,15 @@ class JointControllerNode(ManagedNode):
             m.header.stamp, m.step, m.i_1, m.f_tx, m.f_tx_per_uc = st, k, value.I_1.ravel(), value.F0, value.F1
             self.pub_out.publish(m)
         else:                                   # fwd
-            m = self.loan_fwd[to].take()
-            m.header.stamp, m.step, (m.accel, m.accel_per_uc) = st, k, value
-            self.pub_fwd[to].publish(m)
+            publish_forward(self.loan_fwd[to], st, k, value)
+
+
+def publish_forward(loan, stamp, k, accel):
+    """One ForwardRecursion of step k (pass 3, to one child: its (a0, a1)), filled into `loan` and
+    published by the loan's publisher (a joint's and the bus's pass 3)."""
+    m = loan.take()
+    m.header.stamp, m.step, (m.accel, m.accel_per_uc) = stamp, k, accel
+    loan.pub.publish(m)
 
 
 def publish_torque(loan, stamp, k, torque, torque_per_uc):
@@ -366,8 +372,8 @@ class BusControllerNode(ManagedNode):
         self.loan_wb = Loan(self.pub_wb, WrenchStamped, frame_id=bus.bodies[0])
         if comp.recursive:
             io.input(OutboundRecursion, T.outbound(BUS), _outbound_reader(comp.children), _outbound_kind, "outbound")
-            self.pub_fwd = {ch: io.output(ForwardRecursion, T.forward(ch)) for ch in comp.children}
-            self.loan_fwd = {ch: Loan(p, ForwardRecursion, from_joint=BUS, to_joint=ch) for ch, p in self.pub_fwd.items()}
+            self.loan_fwd = {ch: Loan(io.output(ForwardRecursion, T.forward(ch)), ForwardRecursion, from_joint=BUS,
+                                      to_joint=ch) for ch in comp.children}
 
     def _read_bus(self, msg):
         return bus_state_of(msg, self.dt)
@@ -388,9 +394,7 @@ class BusControllerNode(ManagedNode):
             (f.x, f.y, f.z, mo.x, mo.y, mo.z) = value.tolist()
             self.pub_wb.publish(w)
         else:                                   # fwd
-            m = self.loan_fwd[to].take()
-            m.header.stamp, m.step, (m.accel, m.accel_per_uc) = st, k, value
-            self.pub_fwd[to].publish(m)
+            publish_forward(self.loan_fwd[to], st, k, value)
 
 
 class AllocatorNode(ManagedNode):

@@ -778,7 +778,8 @@ class ManagedNode(QuietEvents, LifecycleNode):
                                     "its own timer every control period on the newest messages (false: lockstep)")
             self.tick_log = declare(self, "tick_log", "", lambda p: p == "" or os.path.isdir(p), "no such folder",
                                     description="free-running: a folder for the node's tick log at the end (<node>.npz: "
-                                    "per tick the step of each input; the delay model replays it; empty: none)")
+                                    "per tick the step of each input, its compute and age; sprbm_sim.ticklog; the "
+                                    "delay model replays it; empty: none)")
             with intra_process.composing(self.hub):
                 self.configure()
             unknown = unknown_parameters(self)

@@ -41,17 +41,20 @@ setup: $(VENV)/.pkgs $(VENV)/.interfaces
 studies-setup: setup $(VENV)/.studies
 test-setup: setup $(VENV)/.testdeps
 
-# The simulator's plant kernels compiled without ROS as soon as the packages are installed, beside
-# the test tools' install and the messages' build (make test; ~100 s on a cold cache, a few
-# seconds on a warm one). Not in make run: there the graph's compilation compiles them in its
+# The simulator's plant kernels compiled without ROS as soon as the packages are installed, then
+# the capture's and every controller's closed loop (their types only), beside the controllers'
+# steps (make test; ~3.5 min on a cold cache, a few seconds on a warm one). Not in make run: there the graph's compilation compiles them in its
 # second process beside the controllers' part, and waiting for them first would be longer.
 plant-kernels: $(VENV)/.pkgs
 	$(PY) -m sprbm_bringup.compile_once --part plant
 
-# Every compiled controller's step and closed loop (no plant kernel among them), beside the plant's
-# (make test; ~2 min on a cold cache). The parts of the loop, which call the plant, come after both.
+# Every compiled controller's step (no plant kernel among them), beside the plant's (make test;
+# ~2 min on a cold cache), then the test tools' install and the messages' build in the same job
+# slot: the plant's process goes on with every closed loop, and the two end about together. The
+# parts of the loop, which call the plant, come after both.
 step-kernels: $(VENV)/.pkgs
 	$(PY) -m sprbm_bringup.compile_once --part steps
+	@$(MAKE) --no-print-directory test-setup
 
 # The main job: the node graph (a process per joint controller; the allocator in the simulator's
 # process, the bus controller beside #1: --placement paired) on the paper's scenario with RFT, recorded
@@ -102,21 +105,22 @@ sweep-capture: studies-setup
 tune: studies-setup
 	$(VENV)/bin/sprbm-experiment tune --controller rft --out $(OUT)/tune-rft --trials 20 --batch 8 --resume
 
-# The default test run: the kernels compiled once on both cores, the tests that start no graph on
-# two pytest workers, then the graph's tests one at a time (a lockstep graph must not share the
-# cores). The campaigns are make test-slow (CI runs both). README, "Tests" has the measured times.
+# The default test run: the kernels compiled once on both cores, the tests on two pytest workers
+# (the composed graphs' too, each worker in ROS domains of its own), then those marked alone one
+# at a time (a multi-process graph, a free-running one: they must not share the cores). The
+# campaigns are make test-slow (CI runs both). README, "Tests" has the measured times.
 PYTEST_WORKERS ?= 2
-# Round one on both cores: the plant's kernels, the controllers' steps and loops, the messages'
-# build and the test tools' install side by side; round two: the loops' parts and the graph's
+# Round one on both cores: the plant's kernels and every closed loop beside the controllers' steps,
+# the messages' build and the test tools' install; round two: the loops' parts and the graph's
 # kernels (docs/performance.md, "The test run's compilation").
 define setup_and_compile
-	@$(MAKE) --no-print-directory -j2 plant-kernels step-kernels test-setup
+	@$(MAKE) --no-print-directory -j2 plant-kernels step-kernels
 	$(PY) -m sprbm_bringup.compile_once --controller rft --offline
 endef
 test:
 	$(setup_and_compile)
-	$(PY) -m pytest -q -p no:cacheprovider -m "not slow and not graph" -n $(PYTEST_WORKERS) tests
-	$(PY) -m pytest -q -p no:cacheprovider -m "not slow and graph" tests
+	$(PY) -m pytest -q -p no:cacheprovider -m "not slow and not alone" -n $(PYTEST_WORKERS) tests
+	$(PY) -m pytest -q -p no:cacheprovider -m "not slow and alone" tests
 
 # The campaigns: the colcon workspace, the bench smoke, the studies' failure cases, the determinism
 # reruns, the cross-host graph, the whole DFT scenario at 10 kHz.

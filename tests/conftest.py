@@ -1,9 +1,7 @@
-import itertools
 import os
 import sys
 import warnings
 
-import numpy as np
 import pytest
 
 # DDS on loopback, in a domain of the test run's own (README, "Network rule").
@@ -14,6 +12,7 @@ sys.path.insert(0, os.path.dirname(__file__))
 warnings.filterwarnings("ignore", module="numba")
 
 import sprbm_sim as ss  # noqa: E402
+from helpers import next_domain  # noqa: E402
 
 
 @pytest.fixture(scope="session")
@@ -31,7 +30,6 @@ def ext1(model):
     return ss.table2_state(model, "max_extension_1")
 
 
-_domains = itertools.count(20 + os.getpid() % 30)
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -43,7 +41,7 @@ def kernels_compiled():
     import subprocess
     if os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"):
         return
-    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=str(next(_domains)))
+    env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_DOMAIN_ID=next_domain())
     r = subprocess.run([sys.executable, "-m", "sprbm_bringup.compile_once", "--controller", "rft", "--offline"],
                        capture_output=True, text=True, env=env, timeout=1200)
     assert r.returncode == 0, r.stdout + r.stderr
@@ -80,7 +78,7 @@ def compile_log(request):
 @pytest.fixture
 def ros_domain(monkeypatch):
     """A ROS_DOMAIN_ID of the test's own, DDS on loopback."""
-    dom = str(next(_domains))
+    dom = next_domain()
     monkeypatch.setenv("ROS_DOMAIN_ID", dom)
     monkeypatch.setenv("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     return dom
@@ -100,18 +98,13 @@ def rclpy_context(ros_domain):
 def pytest_configure(config):
     config.addinivalue_line("markers", "slow: a campaign of make test-slow (the colcon workspace, the bench smoke, "
                             "the studies' failure cases, the determinism reruns, the cross-host graph, ...)")
-    config.addinivalue_line("markers", "graph: starts rclpy or the node graph (make test runs these one at a time, "
-                            "after the rest in parallel: a lockstep graph must not share the cores)")
-    config.addinivalue_line("markers", "no_graph: takes a ROS domain but runs no graph (a node or script that refuses "
-                            "its input at start, a node that never spins): runs with the tests in parallel")
-
-
-GRAPH_FIXTURES = {"rclpy_context", "ros_domain", "procs"}
+    config.addinivalue_line("markers", "alone: needs the two cores to itself, a multi-process graph or a free-running "
+                            "one on the wall clock (make test runs these one at a time, after the rest on two "
+                            "workers: a lockstep graph's processes must not share the cores)")
 
 
 def pytest_collection_modifyitems(config, items):
-    """A test that takes a ROS domain (rclpy_context, ros_domain, procs) starts rclpy or the graph:
-    marked graph, unless it says it runs none (no_graph)."""
+    """A test that starts processes by hand (procs) starts a multi-process graph: marked alone."""
     for item in items:
-        if GRAPH_FIXTURES & set(getattr(item, "fixturenames", ())) and item.get_closest_marker("no_graph") is None:
-            item.add_marker(pytest.mark.graph)
+        if "procs" in getattr(item, "fixturenames", ()):
+            item.add_marker(pytest.mark.alone)

@@ -1,10 +1,28 @@
 """Helpers shared by the tests."""
+import itertools
 import os
 import subprocess
 
 import numpy as np
 
 import sprbm_sim as ss
+
+
+def _domain_range():
+    """Each pytest process's ROS domains, 70 of its own: xdist's worker gwN from 20 + 70 N (its
+    tests run beside the other worker's, over DDS too), a process without workers from 160."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    return 20 + 70 * int(worker[2:]) if worker.startswith("gw") and worker[2:].isdigit() else 160
+
+
+_domain_base, _domain_count = _domain_range(), itertools.count(os.getpid() % 10)
+
+
+def next_domain():
+    """The next domain of this process's range (after the last one, its first again: this
+    process's earlier tests are over); the pid moves the start, so that a second test run beside
+    this one rarely meets it."""
+    return str(_domain_base + next(_domain_count) % 70)
 
 
 def random_configuration(model, rng, base=None, spread=0.4):

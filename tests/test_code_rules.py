@@ -63,6 +63,56 @@ def test_compiled_kernels_take_at_most_12_positional_parameters():
     assert not wide, "kernels with more than 12 positional parameters: " + "; ".join(wide)
 
 
+TESTS = sorted(glob.glob(os.path.join(TOP, "tests", "**", "*.py"), recursive=True))
+
+
+def _is_kernel(fn):
+    return any("njit" in ast.unparse(d) for d in fn.decorator_list)
+
+
+def _python_calls_of_inner_kernels(paths, inner):
+    """(where, name) of every call of a kernel named in `inner` from a function that is not a
+    kernel itself (module level included)."""
+    found = []
+
+    def visit(node, in_kernel, path):
+        for ch in ast.iter_child_nodes(node):
+            k = _is_kernel(ch) if isinstance(ch, (ast.FunctionDef, ast.AsyncFunctionDef)) else in_kernel
+            if isinstance(ch, ast.Call) and not in_kernel:
+                f = ch.func
+                name = f.id if isinstance(f, ast.Name) else f.attr if isinstance(f, ast.Attribute) else None
+                if name in inner:
+                    found.append((f"{os.path.relpath(path, TOP)}:{ch.lineno}", name))
+            visit(ch, k, path)
+    for path in paths:
+        visit(ast.parse(open(path).read()), False, path)
+    return found
+
+
+def test_no_python_code_calls_a_kernel_compiled_for_kernels_only():
+    """A kernel compiled with njit(inner=True) has no Python wrapper (sprbm_sim._jit): no call of
+    one from Python code in src/, tools/ or tests/, and a call at run time is refused by name."""
+    inner = {n.name for p in SOURCES for n in ast.walk(ast.parse(open(p).read()))
+             if isinstance(n, ast.FunctionDef) and any("inner=True" in ast.unparse(d) for d in n.decorator_list)}
+    assert {"rk4_kernel", "dynamics_terms", "cft_kernel"} <= inner
+    found = _python_calls_of_inner_kernels(SOURCES + TESTS, inner)
+    assert not found, "Python calls of kernels compiled for kernels only (call an entry point): " + \
+        "; ".join(f"{w} {n}" for w, n in found)
+    import numpy as np
+    from sprbm_sim import plant
+    with pytest.raises(TypeError, match="sprbm_sim.plant.rk4_combine is compiled for calls from other kernels only"):
+        getattr(plant, "rk4_combine")(None, np.zeros(3), np.zeros(3), 1e-3, None)   # by getattr: not a call site
+
+
+def test_the_inner_call_check_finds_a_call(tmp_path):
+    """The check above can fail: a Python function calling an inner kernel is found, a kernel
+    calling it is not."""
+    bad = tmp_path / "bad.py"
+    bad.write_text("@njit(inner=True)\ndef k(x):\n    return x\n\n@njit\ndef j(x):\n    return k(x)\n\n"
+                   "def py(x):\n    return mod.k(x)\n")
+    assert [n for _, n in _python_calls_of_inner_kernels([str(bad)], {"k"})] == ["k"]
+
+
 def test_no_kernel_in_the_ros_adapters():
     """The kernel cache's key leaves the `ros` subpackages out (sprbm_sim/_jit.py): that is sound
     only while none of their modules compiles a kernel."""
@@ -105,7 +155,7 @@ def test_physics_and_control_import_without_rclpy():
 @pytest.mark.skipif(os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"), reason="numba is disabled: nothing compiles")
 @pytest.mark.parametrize("part, says", [("plant", "kernels: the plant's in"), ("steps", "kernels: the controllers' steps in")])
 def test_the_setup_time_kernels_compile_without_ros(part, says):
-    """compile_once --part plant and --part steps (make test starts them beside the test tools'
+    """compile_once --part plant and --part steps (make test starts them before the test tools'
     install and the messages' build) run with rclpy and every message package made unimportable."""
     code = ("import sys\n"
             "class NoRos:\n"

@@ -2,7 +2,6 @@
 the Monte Carlo's resume and reproducibility (short horizons; the full runs are `make paper` /
 `make montecarlo`)."""
 import json
-import os
 import subprocess
 import sys
 
@@ -104,7 +103,6 @@ def test_montecarlo_switches_change_the_runs_and_are_listed(tmp_path, model):
     """Each switch of `montecarlo` reaches the run: per-body scatter and CoM offsets of the
     controllers' model, the plant's initial offset, F/T and encoder noise; the summary states
     the ranges and lists the worst runs; two controllers see the same draws."""
-    import numpy as np
     base = ["montecarlo", "--duration", "0.3", "--seed", "2", "--workers", "1", "--runs", "1", "--engine", "processes"]
     plain, pert = tmp_path / "plain", tmp_path / "pert"
     r = subprocess.run(EXP + base + ["--out", str(plain)], capture_output=True, text=True, timeout=600)

@@ -6,7 +6,6 @@ import io
 import os
 import contextlib
 
-import pytest
 import yaml
 
 from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402  (requirements.txt)

@@ -2,7 +2,6 @@
 and motor has another name runs the experiment and the node graph with no code change, and gives
 the default model's numbers (only the names differ)."""
 import json
-import os
 import subprocess
 import sys
 

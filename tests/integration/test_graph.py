@@ -212,17 +212,20 @@ def test_malformed_messages_are_rejected_and_counted(rclpy_context):
             n.destroy_node()
 
 
-def test_start_graph_runs_the_capture_with_a_bag(ros_domain, tmp_path):
-    """start_graph.sh --stages 3 --capture, one process per node, with a bag: the motor torques
-    equal the offline run's, and the bag has the target's state and the contact (ground truth)
-    at every step, as the offline run has them."""
+@pytest.mark.parametrize("how", [pytest.param(["--composed"], id="composed"),
+                                 pytest.param([], id="multiprocess", marks=[pytest.mark.slow, pytest.mark.alone])])
+def test_start_graph_runs_the_capture_with_a_bag(ros_domain, tmp_path, how):
+    """start_graph.sh --stages 3 --capture with a bag, composed (make test) and one process per
+    node (make test-slow): the motor torques equal the offline run's, and the bag has the
+    target's state and the contact (ground truth) at every step, as the offline run has them."""
     from sprbm_bringup.bag_report import read_bag
     from sprbm_sim import contact as ct
     sc = Scenario.of_stages((3,), t_track=1.0, duration=0.25, capture=ct.DEFAULT_CAPTURE)
     off = run("rft", sc, ss.load_model())
     bag = tmp_path / "bag"
     r = subprocess.run(["bash", SCRIPT, "--stages", "3", "--t-track", "1", "--capture", ct.DEFAULT_CAPTURE,
-                        "--duration", "0.25", "--bag", str(bag), "--log-dir", str(tmp_path / "logs"), "--timeout", "3.5"],
+                        "--duration", "0.25", "--bag", str(bag), "--log-dir", str(tmp_path / "logs"), "--timeout", "3.5"]
+                       + how,
                        capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr + r.stdout
     msgs = read_bag(str(bag))
@@ -237,24 +240,22 @@ def test_start_graph_runs_the_capture_with_a_bag(ros_domain, tmp_path):
     assert np.abs(force).max() > 1e-3 and np.abs(force - off.extra["contact_force"]).max() < 1e-9
 
 
-def test_start_graph_multiprocess_with_bag(ros_domain, tmp_path, offline_half_second):
+@pytest.mark.alone
+def test_start_graph_multiprocess_with_bag(paired_graph_run, offline_half_second):
     """make run's graph (--placement paired: the allocator in the simulator's process, the bus
     controller beside #1, every other joint controller alone) with a bag: every step recorded,
     the offline torques to 1e-9."""
     from sprbm_bringup.bag_report import read_bag
-    bag = tmp_path / "bag"
-    r = subprocess.run(["bash", SCRIPT, "--duration", "0.2", "--bag", str(bag), "--log-dir", str(tmp_path / "logs"),
-                        "--timeout", "3.5", "--stats-file", str(tmp_path / "stats.json"), "--placement", "paired"],
-                       capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr + r.stdout
+    run_, bag, logdir = paired_graph_run, paired_graph_run["bag"], paired_graph_run["logs"]
+    assert run_["returncode"] == 0, run_["output"]
     assert (bag / "metadata.yaml").exists()
-    logs = sorted(p.name for p in (tmp_path / "logs").glob("*.log"))
+    logs = sorted(p.name for p in logdir.glob("*.log"))
     assert logs == ["bus_controller+joint_controller_1.log", "compile_once.log", "joint_controller_11.log",
                     "joint_controller_12B.log", "joint_controller_21.log", "joint_controller_31.log", "recorder.log",
                     "simulator+allocator.log"], logs
     # the script's values for the simulator outrank the parameter file's section for it
-    assert "ready: starting (command timeout 3.5 s)" in (tmp_path / "logs" / "simulator+allocator.log").read_text()
-    assert (tmp_path / "stats.json").exists()
+    assert "ready: starting (command timeout 3.5 s)" in (logdir / "simulator+allocator.log").read_text()
+    assert run_["stats"].exists()
     msgs = read_bag(str(bag))
     for topic in PER_STEP:
         assert len(msgs[topic]) == 201, topic                  # steps 0..200, one message each
@@ -364,7 +365,7 @@ PARAMS_FILE = os.path.join(os.path.dirname(SCRIPT), "..", "config", "sprbm.yaml"
 
 def test_by_hand_in_any_order_from_the_parameter_file(ros_domain, procs, tmp_path, offline_half_second):
     """Each node started alone, as ros2 run starts it, with the shipped parameter file (and a
-    joint process's -r __node:=), in a shuffled order a second apart, the simulator among the
+    joint process's -r __node:=), in a shuffled order 0.3 s apart, the simulator among the
     first: it learns the graph's nodes from the allocator, says which it still waits for, starts
     when all are ready, and the run is start_graph.sh's (the offline torques to 1e-9)."""
     import random
@@ -380,7 +381,7 @@ def test_by_hand_in_any_order_from_the_parameter_file(ros_domain, procs, tmp_pat
     starts.insert(1, ("simulator", [os.path.join(BIN, "simulator"), "--ros-args"] + run_args))
     for name, argv in starts:
         procs.start(name, argv)
-        time.sleep(1.0)
+        time.sleep(0.3)
     sim = procs.p["simulator"]
     assert sim.wait(timeout=240) == 0
     procs.stop_all()                                 # SIGINT, as start_graph.sh ends the others
@@ -456,7 +457,6 @@ def test_two_robots_share_a_domain_in_their_namespaces_and_a_remapping_is_honour
     assert r.returncode == 2 and "--namespace" in r.stderr
 
 
-@pytest.mark.no_graph
 def test_start_graph_rejects_bad_options(ros_domain, tmp_path):
     for args, words in ((["--controller", "xyz"], "unknown controller"), (["--duration", "-1"], "--duration"),
                         (["--bogus"], "unknown option"), (["--dds"], "--dds goes with --composed"),
@@ -472,7 +472,6 @@ def test_start_graph_rejects_bad_options(ros_domain, tmp_path):
         assert r.returncode == 2 and words in r.stderr, (args, r.stderr)
 
 
-@pytest.mark.no_graph
 def test_a_node_whose_teardown_hangs_still_exits_with_its_status(ros_domain):
     """spin_node ends a process whose rclpy teardown hangs (here destroy_node never returns)
     about 3 s after it began, with the status it was going to have and the stacks on stderr,
@@ -529,7 +528,6 @@ def test_a_node_hung_after_its_work_is_a_warning_not_a_failed_run(ros_domain, tm
             assert "warning" not in r.stderr, r.stderr
 
 
-@pytest.mark.no_graph
 def test_bad_parameter_is_a_one_line_error(ros_domain):
     r = subprocess.run([os.path.join(BIN, "joint_controller"), "--ros-args", "-p", "joint:=42"],
                        capture_output=True, text=True, timeout=60)
@@ -714,7 +712,6 @@ def test_identical_reruns_record_identical_payloads(ros_domain, tmp_path, compos
         assert sorted(a[topic]) == sorted(b[topic]), topic
 
 
-@pytest.mark.no_graph
 @pytest.mark.parametrize("node, args, words", [
     ("simulator", ["-p", "no_such_parameter:=1"], "unknown parameter 'no_such_parameter'"),
     ("joint_controller", ["-p", "joint:=11", "-p", "gain:=2.0"], "unknown parameter 'gain'"),
@@ -866,7 +863,6 @@ def test_a_hostile_publisher_on_every_subscribed_topic(rclpy_context, offline_ha
     from rclpy.experimental import EventsExecutor
     from sprbm_bringup.composed import build_nodes
     from sprbm_sim.ros.common import DATA_QOS
-    import sprbm_sim as ss
     sim, nodes = build_nodes("rft", duration=0.5, intra_process=False)
     subscribed = {(s.topic_name, s.msg_type) for n in nodes + [sim] for s in n.subscriptions
                   if s.topic_name not in T.GLOBAL and s.topic_name not in {T.resolve(t) for t in (T.READY, T.FAILED_MOTORS, T.PARAMS)}

@@ -1,9 +1,6 @@
 """What each node of the graph knows (docs/decentralized.md): its subscriptions read by
 introspection against the allowed sets, the ground truth corrupted without effect on the
 decentralized controllers, and no joint process holding the whole model."""
-import os
-import signal
-import subprocess
 import time
 
 import numpy as np
@@ -14,7 +11,6 @@ from sprbm_bringup.runner import run
 from sprbm_sim.scenario import Scenario
 from sprbm_sim.ros import topics as T
 
-SCRIPT = os.path.join(os.path.dirname(__file__), "..", "..", "src", "sprbm_bringup", "scripts", "start_graph.sh")
 S = ""                  # the namespace the graph runs in (start_graph.sh without --namespace)
 
 # The allowed subscriptions of every node, per controller: its own sensor topic, the bus's
@@ -70,28 +66,14 @@ def _check(seen, law):
     assert readers == (["centralized_controller"] if law == "cft" else [])
 
 
-def test_information_audit_multiprocess(rclpy_context, tmp_path):
-    """rft, one process per node (the main job's graph): every node's subscriptions are exactly
-    its allowed set; no controller reads the ground truth."""
-    import rclpy
-    from rclpy.experimental import EventsExecutor
-    graph = subprocess.Popen(["bash", SCRIPT, "--duration", "60", "--log-dir", str(tmp_path / "logs")],
-                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
-    obs = rclpy.create_node("information_audit")
-    ex = EventsExecutor()
-    ex.add_node(obs)
-    try:
-        seen = _subscriptions(obs, lambda: ex.spin_once(timeout_sec=0.1), list(ALLOWED["rft"]), ALLOWED["rft"], 120)
-        _check(seen, "rft")
-    finally:
-        ex.shutdown(timeout_sec=1.0)
-        obs.destroy_node()
-        os.killpg(graph.pid, signal.SIGINT)        # start_graph.sh stops its processes by PID
-        try:
-            graph.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            os.killpg(graph.pid, signal.SIGKILL)
-            graph.wait()
+@pytest.mark.alone
+def test_information_audit_multiprocess(paired_graph_run):
+    """rft, one process per node (the main job's graph, the run that test_graph's bag test reads):
+    every node's subscriptions, all it subscribed over the run, are exactly its allowed set; no
+    controller reads the ground truth."""
+    assert paired_graph_run["returncode"] == 0, paired_graph_run["output"]
+    seen = paired_graph_run["seen"]
+    _check({n: seen.get(n, set()) for n in ALLOWED["rft"]}, "rft")
 
 
 @pytest.mark.parametrize("law", ["dft", "cft"])

@@ -8,6 +8,7 @@ from sprbm_bringup.runner import run
 from sprbm_sim.scenario import Scenario
 
 DT = 0.004
+pytestmark = pytest.mark.alone          # on the wall clock: the cores to itself
 
 
 @pytest.fixture

@@ -166,7 +166,7 @@ def _cycles():
     return cycle_counter()
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def sense_step(k, q, pl, sn, w):
     """The sensors at the plant's current evaluation (configuration q: the step's, or an RK4
     stage's; the F/T readings with the torques w.u_M that its accelerations hold): the F/T
@@ -188,7 +188,7 @@ def sense_step(k, q, pl, sn, w):
             w.ft_m[c, i] = w.ft[c, i] + (nz.ft[k, c, i] if nz.on else 0.0)
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def bus_step(row, bus, rd, bus_des, w):
     """u_b of Eq. (45) from the bus's navigation state, the desired bus of table row `row` (False
     at a 180 degree attitude error)."""
@@ -218,7 +218,7 @@ def allocate_step(k, pl, al, w):
     return True
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def record_step(k, sp, pl, des, w, rec):
     """Step k's records; True when it is past the divergence bounds."""
     d = pl.d
@@ -308,7 +308,7 @@ def plant(k, s, op, lp):
     return _plant_end(w, st, res, sig)
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def _accelerations(k, s, lp):
     """The accelerations at the plant's current evaluation (step k, RK4 stage s) with the torques
     w.u_M, which the F/T sensors then read (plant's APPLY, and algebra's trial torques); the
@@ -319,7 +319,7 @@ def _accelerations(k, s, lp):
                          des.a_bus[k, RK4_SAMPLE[s]], pl.d)
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def _plant_end(w, st, res, sig):
     """A plant part's end code: END_OK, or END_PLANT with the plant's status, closure residual and
     sigma_min kept in w."""
@@ -362,7 +362,7 @@ _PHASE, _COL, _ITERS, _HAVE_J = 0, 1, 2, 3      # AlgebraicWork.state
 _FIRST, _EVAL, _COLUMN = 0, 1, 2                # its phases
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def _try(alg, w, j):
     """Set the torques the F/T sensors read: the iterate, plus a difference on motor j (j >= 0)."""
     for i in range(alg.u.shape[0]):
@@ -371,7 +371,7 @@ def _try(alg, w, j):
         w.u_M[j] += 1e-4 * max(1.0, abs(alg.u[j]))
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def _newton(alg, w):
     """The Newton step: solve (I - J) r = g - u in place (LU with partial pivoting), u += r, and
     the iterate's torques to read next; False when I - J is singular."""

@@ -11,11 +11,12 @@ meanwhile.
   python -m sprbm_bringup.compile_once --part plant|steps
 
 --part plant compiles the simulator's plant and sensor kernels without ROS (sprbm_sim.warm_up,
-as the simulator's start calls it), then the capture's closed loop (its types only); --part
-steps every compiled controller's step (no plant kernel among them), then their closed loops:
-make test starts both as soon as the packages are installed, beside the test tools' install and
-the messages' build, so that its compilation finds most of its kernels in the cache
-(docs/performance.md, "The test run's compilation").
+as the simulator's start calls it), then the capture's closed loop and every compiled
+controller's (their types only); --part steps every compiled controller's step (no plant kernel
+among them): make test starts both as soon as the packages are installed, and the test tools'
+install and the messages' build after the steps, so that the two processes end together and its
+compilation finds most of its kernels in the cache (docs/performance.md, "The test run's
+compilation").
 
 --offline adds the offline runner's kernels (closed_loop.py): its loops' parts in the second
 process while this one builds the capture's loop and the whole graph; the test session starts
@@ -128,9 +129,9 @@ def compile_steps(dt=1e-3, model_file=""):
 def compile_loops(dt=1e-3, model_file="", capture=False):
     """Every compiled controller's closed loop, or (capture) the capture's
     (closed_loop.compile_loop: the types only, neither the steps nor the loop's parts). The runs'
-    data need the plant's closure kernels, and the capture's its contact kernels: --part steps
-    compiles the first after the steps (by then the plant's closure is in the cache), --part
-    plant the capture's after the plant. The seconds it took."""
+    data need the plant's closure kernels, the capture's its contact kernels, and the
+    controllers' configurations their table kernels: --part plant compiles both after the plant,
+    by when --part steps, beside it, has compiled the configurations. The seconds it took."""
     import sprbm_sim as ss
     from sprbm_sim.scenario import Scenario
     from .closed_loop import compile_loop
@@ -219,10 +220,10 @@ def main(argv=None):
     if args.part in ("plant", "steps") and os.environ.get("NUMBA_DISABLE_JIT", "0") in ("", "0"):
         if args.part == "plant":
             print(f"kernels: the plant's in {compile_plant(args.dt, args.model):.1f} s, "
-                  f"the capture's loop in {compile_loops(args.dt, args.model, capture=True):.1f} s", flush=True)
+                  f"the capture's loop in {compile_loops(args.dt, args.model, capture=True):.1f} s, "
+                  f"the controllers' closed loops in {compile_loops(args.dt, args.model):.1f} s", flush=True)
         else:
-            print(f"kernels: the controllers' steps in {compile_steps(args.dt, args.model):.1f} s, "
-                  f"their closed loops in {compile_loops(args.dt, args.model):.1f} s", flush=True)
+            print(f"kernels: the controllers' steps in {compile_steps(args.dt, args.model):.1f} s", flush=True)
         return 0
     if args.part in ("plant", "steps"):
         return 0

@@ -379,8 +379,15 @@ def _save(fig, out_dir, name):
     return path
 
 
+# Every run's GIF plays at one speed: a frame every 1/4.8 s of the run (the 20 s paper run's 96
+# frames), 8 frames a second, so 1.67 times the run's speed; at least 8 frames, at most 96.
+FRAMES_PER_RUN_SECOND = 96 / 20
+
+
 def animation(model, res, out_dir, fps=8, max_frames=96):
-    """A GIF of the run (a few MB for 20 s), time and stage in the corner; a capture's target beside."""
+    """A GIF of the run (a few MB for 20 s), time and stage in the corner; a capture's target beside.
+    Its frames FRAMES_PER_RUN_SECOND of the run's length, drawn by two processes from 48 frames on
+    (a second process costs about as much as a few frames)."""
     from sprbm_sim.render import animate
     if res.q is None or not len(res.q):
         return None
@@ -389,6 +396,7 @@ def animation(model, res, out_dir, fps=8, max_frames=96):
         from sprbm_sim.contact import scenario_capture
         tg = scenario_capture(model, res.scenario)[0]
         target = (res.extra["target"], tg.radius, 0.5 * tg.length)
+    frames = int(min(max_frames, max(8, np.ceil((res.t[-1] - res.t[0]) * FRAMES_PER_RUN_SECOND))))
     return animate(model, res.t, res.q, os.path.join(out_dir, f"animation_{res.controller}.gif"),
-                   stage_end=res.scenario.t_track, fps=fps, max_frames=max_frames, workers=min(2, os.cpu_count() or 1),
-                   target=target)
+                   stage_end=res.scenario.t_track, fps=fps, max_frames=frames,
+                   workers=min(2 if frames >= 48 else 1, os.cpu_count() or 1), target=target)

@@ -192,7 +192,7 @@ def with_motors(table, alive):
     return table._replace(P=P)
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def allocate_from_table(P, k, u_I, u_M):
     """u_M = P[k] u_I (Eq. (5) with the tabulated pseudoinverse; held after the table's end)."""
     kk = min(k, P.shape[0] - 1)

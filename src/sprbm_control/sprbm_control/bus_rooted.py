@@ -103,7 +103,7 @@ def _project_vec(n, IS, Iqi, kd, o, F, out):
             out[r] = F[r] - (IS[r, 0] * y0 + IS[r, 1] * y1 + IS[r, 2] * y2)
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def hybrid_backward_kernel(kd, bodies, w):
     """End -> root over a subsystem's links (Eq. (25)) in w (a PassWork): each link's own inertia
     and bias (the F/T readings' constraint part and the C motors' wrenches per unit u_C as
@@ -151,7 +151,7 @@ def hybrid_outbound():
     return HybridOutbound(np.zeros((6, 6)), np.zeros(6), np.zeros(6))
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def hybrid_contribution_kernel(kd, j, w, qdd_cmd, active, out):
     """What subsystem top joint j hands to the body it hangs from (Eq. (25)), added into out (a
     HybridOutbound): an active joint with its commanded acceleration, the passive one projected."""
@@ -183,7 +183,7 @@ def hybrid_contribution_kernel(kd, j, w, qdd_cmd, active, out):
             out.F1[r] += xf[r]
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def hybrid_forward_kernel(kd, bodies, w, qdd_cmd, active):
     """Root -> end: predicted accelerations (affine in u_C) into w.a0, w.a1, the parent body's
     rows holding the forward message. For an active top joint returns its torque (u0, u1); for a
@@ -273,7 +273,7 @@ class JointLaw(NamedTuple):
     qdd_d: float
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def subsystem_backward_with_children(kd, bodies, w, ch, law, active, out):
     """A joint process's pass 2 in one compiled call: its links' rows cleared, the children's
     contributions (ChildPasses ch) put in place, then subsystem_backward into out."""
@@ -405,7 +405,7 @@ def fused_workspace(st, motor_w):
                           np.ones(ne, dtype=np.bool_))
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def fused_bus_rooted_kernel(st, law_pd, gains, r, des, u_b, I_b, fw, out_parts):
     """out_parts[s] = (u0, u1) of subsystem s (for the passive one: (u_C, 0)). st: the Stack;
     law_pd (ns,): Eq. (50) instead of Eq. (40); gains (ns, 7): each law's gains row; r: the
@@ -436,7 +436,7 @@ def fused_inbound(st, r, fw):
                     I_1[b, a, c] = 0.0
     for e in range(st.cut_q.shape[0]):
         fw.angles[e] = r.q[st.cut_q[e]]
-    ft_body_wrenches_kernel(kd, r.ft, fw.angles, fw.all_cuts, w.f_ext, fw.s3)
+    ft_body_wrenches_kernel(kd, r.ft, fw.angles, fw.all_cuts, w.f_ext, fw.s3, bool(False))
     Vb = fw.V_b
     for k in range(3):                  # the bus's navigation twist, [omega; v]
         Vb[k] = r.bus_v[3 + k]
@@ -453,7 +453,7 @@ def fused_inbound(st, r, fw):
         inbound_kernel(kd, bodies, r.v, fw.zv, w)
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def fused_outbound(st, law_pd, gains, r, des, u_b, I_b, fw, out_parts):
     """Passes 2 and 3 of fused_bus_rooted_kernel after fused_inbound: each joint's law on its
     errors to des (ns, 3), the articulated terms end -> root, the bus root, the predicted

@@ -164,7 +164,7 @@ def ft_own_wrenches(kdt, ft, angles, mask, out, s3):
     """out (n + 1, 6): the wrenches of a subsystem's own cut F/T readings on its own links (the
     constraint part, docs/control-design.md), at the C-motor encoder angles."""
     out[:, :] = 0.0
-    ft_body_wrenches_kernel(KernelData(*kdt), ft, angles, mask, out, s3)
+    ft_body_wrenches_kernel(KernelData(*kdt), ft, angles, mask, out, s3, bool(False))
 
 
 @njit(borrow=True)

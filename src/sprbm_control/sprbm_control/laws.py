@@ -75,7 +75,7 @@ def gain_table(ft_gains: FiniteTimeGains):
     return out
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def ft_acceleration_table(x1, x2, qdd_d, gains, out):
     """The bracket of Eq. (40) for every joint, gains from gain_table (compiled loops)."""
     for i in range(out.shape[0]):

@@ -88,7 +88,7 @@ def subtree_momenta(st, fw, r, ow):
             mv6(kd.I_body[j], w.V[j], h[j])                            # I_k V_k
             for a in range(6):
                 b[j, a] = 0.0
-    ft_body_wrenches_kernel(kd, r.ft, fw.angles, fw.all_cuts, b, fw.s3, True)
+    ft_body_wrenches_kernel(kd, r.ft, fw.angles, fw.all_cuts, b, fw.s3, bool(True))
     for kk in range(ns - 1, -1, -1):
         s = st.order[kk]
         for i in range(st.n_bodies[s] - 1, -1, -1):
@@ -114,7 +114,7 @@ def subtree_momenta(st, fw, r, ow):
                 b[pa, a] += b[g, a]
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def observer_update(ow, gain, dt):
     """(O2) at this step from p and beta (subtree_momenta) and the torques held over the step
     that ends here (ow.tau): ow.r, the estimate of each joint's tau_c. The first step starts it
@@ -134,7 +134,7 @@ def observer_update(ow, gain, dt):
         ow.beta_last[s] = ow.beta[s]
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def held_torques(st, parts, passive, ow):
     """Each joint's motor torque from this step's torque parts, held over the next step: the
     allocation's u0 + u_C u1 at a motor joint (allocation.combined_torque), 0 at the passive one

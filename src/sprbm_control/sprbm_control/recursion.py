@@ -76,7 +76,7 @@ def pass_work(nb, motor_w=None):
                     z((nb, 6)), z((nb, 6)), z((nb, 6)), z((nb, 6)) if motor_w is None else motor_w, z(SCRATCH_SHAPE))
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def local_transforms(kd, bodies, q, X, S):
     """X_j of Eq. (8) for the subsystem's bodies, from their own joint coordinates only.
     S: the caller's scratch (SCRATCH_SHAPE; no allocation in the passes)."""
@@ -93,7 +93,7 @@ def local_transforms(kd, bodies, q, X, S):
         motion_transform_into(Rr, p_place[j], X[j])
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def inbound_kernel(kd, bodies, v, qdd_d, w):
     """Root -> end over the subsystem's bodies (tree order) into w (PassWork: its X already the
     bodies' Eq. (8)); the parent entries of the first body must hold the inbound message.
@@ -156,7 +156,7 @@ def ft_slots(s3):
 
 
 @njit(borrow=True)
-def ft_body_wrenches_kernel(kd, ft, cut_angles, cut_mask, out, s3, whole=False):
+def ft_body_wrenches_kernel(kd, ft, cut_angles, cut_mask, out, s3, whole):
     """The F/T readings of the cuts in cut_mask as external wrenches on the cut end bodies
     (Eq. (17)), added into out (nb, 6): their constraint part only, i.e. minus the component about
     the joint axis (the motor's own torque; the five Gamma_S directions, docs/control-design.md),

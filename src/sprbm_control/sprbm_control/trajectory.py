@@ -290,7 +290,7 @@ def desired_motion_kernel(pm, ind_q, q, prof, d, Q, V, A):
             q[ind_q[i]] = th[k, i]
             vI[6 + i] = thd[k, i]
             aI[6 + i] = thdd[k, i]
-        it, res = newton_closure(kd, support, dep, q, 1e-12, 50, d)
+        it, res = newton_closure(kd, support, dep, q, 1e-12, np.int64(50), d)
         if it < 0 or factor_dependent(d.J, dep, d.JDT, d.N, d.LN) <= 0.0:
             return 2, k
         if res > 1e-10:

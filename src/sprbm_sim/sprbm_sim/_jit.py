@@ -75,7 +75,19 @@ try:
     from numba import njit as _njit
     _lock_cache_saves()
 
-    def njit(fn=None, *, borrow=False, first_class=False, **kw):
+    from numba.core.registry import CPUDispatcher as _CPUDispatcher
+
+    class KernelOnly(_CPUDispatcher):
+        """A kernel compiled for calls from other kernels only (njit(inner=True)): numba's
+        Python wrapper, which unboxes every argument for a call from Python, is not built (for
+        a kernel of the plant's or the loop's large tuples most of its compilation), so a call
+        from Python, which would jump into a missing wrapper, is refused here."""
+
+        def __call__(self, *args, **kws):
+            raise TypeError(f"{self.py_func.__module__}.{self.py_func.__qualname__} is compiled for calls "
+                            "from other kernels only (sprbm_sim._jit.njit(inner=True)): call its entry point")
+
+    def njit(fn=None, *, borrow=False, first_class=False, inner=False, **kw):
         """first_class=True: a kernel passed to another as a function pointer (a controller's
         step and the closed loop's parts, closed_loop.py), which needs numba's C-callable
         wrapper; every other kernel is compiled without it (no_cfunc_wrapper), which takes ~1 s
@@ -88,18 +100,33 @@ try:
         every call; with the kd and PlantData tuples (16 and 59 arrays) that was most of the hot
         kernels' time (docs/performance.md). An allocation inside such a kernel fails to
         compile, so the promise is checked. Such kernels (and what they call) also get
-        BORROW_FASTMATH."""
+        BORROW_FASTMATH.
+
+        A literal argument in a call from one kernel to another (True, 25) is typed as that
+        literal, and numba compiles a version of the callee for each: a callee called with
+        several passes a value instead (bool(True), np.int64(25); dynamics_terms' and
+        newton_closure's callers), one version, ~15 s of compilation less each.
+
+        inner=True: a kernel that only other kernels call (never Python: a test in
+        tests/test_code_rules.py reads every call site) is compiled without numba's Python
+        wrapper either (KernelOnly), a third of the plant's compilation."""
         kw.setdefault("cache", True)
         if not first_class:
             kw.setdefault("no_cfunc_wrapper", True)
         if borrow:
             kw["_nrt"] = False
             kw.setdefault("fastmath", BORROW_FASTMATH)
-        if fn is None:
-            return lambda f: _njit(**kw)(f)
-        return _njit(**kw)(fn)
+
+        def make(f):
+            if inner:
+                kw["no_cpython_wrapper"] = True
+            d = _njit(**kw)(f)
+            if inner and isinstance(d, _CPUDispatcher):     # NUMBA_DISABLE_JIT: the function itself
+                d.__class__ = KernelOnly
+            return d
+        return make if fn is None else make(fn)
 except ImportError:  # pragma: no cover - numba is pinned in requirements.txt
-    def njit(fn=None, *, borrow=False, first_class=False, **kw):
+    def njit(fn=None, *, borrow=False, first_class=False, inner=False, **kw):
         if fn is None:
             return lambda f: f
         return fn

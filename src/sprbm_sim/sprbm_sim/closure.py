@@ -213,7 +213,7 @@ def closure_at(kd, support, q, d):
     return res
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def factor_dependent(J, dep, JDT, N, LN):
     """JDT = J[:, dep]^T (14 x 15: the dependent block J_D stored by columns, so that its
     products run along rows), N = J_D^T J_D and its Cholesky factor LN: the normal equations of
@@ -234,7 +234,7 @@ def factor_dependent(J, dep, JDT, N, LN):
     return cholesky_into(N, LN)
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def dependent_solve(JDT, LN, rhs, out, tmp):
     """out = -(J_D^T J_D)^-1 J_D^T rhs: the least-squares dependent part for a constraint
     right-hand side (the 15th, redundant row is consistent)."""
@@ -247,7 +247,7 @@ def dependent_solve(JDT, LN, rhs, out, tmp):
     cholesky_solve_into(LN, tmp, out)
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def newton_closure(kd, support, dep, q, tol, max_iter, d):
     """Newton on the dependent coordinates with the independent ones held: least squares
     (J_D^T J_D) dx = -J_D^T e, with a backtracking line search; one kinematics pass per
@@ -297,7 +297,7 @@ def solve_closure_kernel(kd, support, dep, q, tol, max_iter, d):
     return it, res, np.sqrt(max(ev[0], 0.0))
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def independent_map_factored(J, ind, dep, JDT, LN, G, col, tmp):
     """G (nv x nI) with v = G q_I (Eq. (27) with the bus included), from the factored dependent
     block: its dependent rows solve J_D q_D = -J_I q_I in the least-squares sense."""
@@ -332,7 +332,7 @@ def independent_map_kernel(J, ind, dep, G):
     independent_map_factored(J, ind, dep, JDT, LN, G, dx, tmp)
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def cut_angles_kernel(kd, R, out, s3):
     """Each cut joint's angle (side b's cut frame relative to side a's, about the axis, in
     [0, 2 pi)) from the body rotations of a forward-kinematics pass (s3: (S3_ROWS, 3) scratch)."""

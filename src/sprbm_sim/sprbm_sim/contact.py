@@ -130,7 +130,7 @@ def _point_column(d, k, P):
             d.L[k, 2] + d.W[k, 0] * P[1] - d.W[k, 1] * P[0])
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def contact_kernel(cm, support, d, y, cd):
     """The contact forces at the robot's evaluation d (its kinematics d.R, d.p, Jacobian columns
     d.W, d.L and velocity d.v, as the plant's dynamics_terms leaves them) and the target's state
@@ -208,7 +208,7 @@ def contact_kernel(cm, support, d, y, cd):
     return n_touch
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def target_rate(cm, y, wrench, Rt, out):
     """The target's state rate (Newton-Euler of a free rigid body; Rt its attitude's matrix):
     p' = v, Q' = Q (x) [0, w] / 2, m v' = f, J w' = Rt^T n - w x J w."""
@@ -239,7 +239,7 @@ def _normalize_target(y):
         y[Y_Q + k] /= n
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def _with_contact(dist, tau_c, out):
     """out = the disturbance row dist (a bus wrench, or a generalized force on the first
     coordinates: plant.generalized_force) plus the generalized contact force."""
@@ -249,13 +249,13 @@ def _with_contact(dist, tau_c, out):
         out[k] += dist[k]
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def capture_rhs_kernel(pm, cm, q, vI, y, inp, row, d, cd):
     """One evaluation of robot and target with contact at (q, vI, y), q closed in place, with
     inp's row `row` of the disturbance and bus-held rows (plant.rhs_kernel with the contact's
     generalized force beside the disturbance). Leaves the robot's rates in d, the contact in cd
     and the target's rate in cd.ky[0]; returns (status, residual, sigma_min, pairs in contact)."""
-    st, res, sig = dynamics_terms(pm.kd, pm.support, pm.ind, pm.dep, q, vI, True, d)
+    st, res, sig = dynamics_terms(pm.kd, pm.support, pm.ind, pm.dep, q, vI, bool(True), d)
     if st != ST_OK:
         return st, res, sig, 0
     n = contact_kernel(cm, pm.support, d, y, cd)
@@ -265,7 +265,7 @@ def capture_rhs_kernel(pm, cm, q, vI, y, inp, row, d, cd):
     return st, res, sig, n
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def capture_rk4_kernel(pm, cm, q, vI, y, inp, dt, d, cd):
     """One RK4 step of robot and target (plant.rk4_kernel's stages, the target's beside them),
     the contact evaluated at every stage's kinematics; q, vI, y updated in place. Returns
@@ -299,7 +299,7 @@ def capture_rk4_kernel(pm, cm, q, vI, y, inp, dt, d, cd):
     return capture_rhs_kernel(pm, cm, q, vI, y, inp, 2, d, cd)
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def capture_step_kernel(pm, cm, q, vI, y, inp, dt, d, cd):
     """One step of robot and target of length dt with inp (PlantInputs: u_M and the bus wrench
     held, the disturbance (3, nv) and bus-held rows at the step's start, middle and end): one

@@ -282,7 +282,7 @@ def smallest_eigenvalue(A, L, u, y):
     return lam
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def lu_solve_into(A, b, piv):
     """Solve A x = b in place (A overwritten by its LU factors with partial pivoting, b by x, piv
     the row order); no allocation. Returns False when A is singular to working precision."""

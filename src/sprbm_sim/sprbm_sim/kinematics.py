@@ -15,7 +15,7 @@ from .fastmath import (axis_angle_into, crf_add, crm_add, cross3, mm3, motion_tr
 FREE, REVOLUTE, SPHERICAL = 0, 1, 2
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def joint_subspace(kd, i, S):
     """Gamma_T of body i's inboard joint (Eq. (59)) into S[:, :nv_i]; returns nv_i."""
     jtype, axis = kd.jtype, kd.axis
@@ -186,7 +186,7 @@ def _quat_step_into(Q, phi, r):
     r[0], r[1], r[2], r[3] = r0 / n, r1 / n, r2 / n, r3 / n
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def config_rate(kd, q, v, qdot):
     """Time derivative of the configuration vector for velocity v (quaternion kinematics
     Q' = Q (x) [0, w/2] with w in the child/bus frame; bus position rate R_b v_b)."""

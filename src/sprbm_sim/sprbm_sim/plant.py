@@ -78,7 +78,7 @@ def generalized_force(J_axis, motor_v, motor_c, u_M, bus_wrench, dist, tau):
         tau[r] += dist[r]
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def _all_finite(x):
     for k in range(x.shape[0]):
         if not np.isfinite(x[k]):
@@ -86,7 +86,7 @@ def _all_finite(x):
     return True
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def dynamics_terms(kd, support, ind, dep, q, vI, project, d):
     """Everything of one evaluation that does not depend on the inputs, into d: the closure
     (Newton on the dependent coordinates when project, else the kinematics at q as it is), G of
@@ -98,7 +98,7 @@ def dynamics_terms(kd, support, ind, dep, q, vI, project, d):
     if not (_all_finite(q) and _all_finite(vI)):
         return ST_NONFINITE, 0.0, 0.0
     if project:
-        it, res = newton_closure(kd, support, dep, q, CLOSURE_TOL, 25, d)
+        it, res = newton_closure(kd, support, dep, q, CLOSURE_TOL, np.int64(25), d)   # a value: _jit.njit
         if it < 0:
             return ST_SINGULAR, res, 0.0
     else:
@@ -228,7 +228,7 @@ def rhs_kernel(pm, q, vI, u_M, bus_wrench, dist, bus_held, a_bus, d):
     q_I'' in d.aI, v' in d.vdot, q' in d.qdot; returns (status, residual, sigma_min).
     bus_held: the bus's accelerations are prescribed (a_bus, its q_b'), a diagnostic plant in
     which the bus follows its desired motion exactly whatever the arm does."""
-    st, res, sig = dynamics_terms(pm.kd, pm.support, pm.ind, pm.dep, q, vI, True, d)
+    st, res, sig = dynamics_terms(pm.kd, pm.support, pm.ind, pm.dep, q, vI, bool(True), d)
     if st != ST_OK:
         return st, res, sig
     return accelerations(pm, u_M, bus_wrench, dist, bus_held, a_bus, d), res, sig
@@ -241,7 +241,7 @@ def reduced_terms_kernel(kd, support, ind, dep, q, v, d):
     v's independent part. Returns the status."""
     for k in range(ind.shape[0]):
         d.vr[k] = v[ind[k]]
-    st, _, _ = dynamics_terms(kd, support, ind, dep, q, d.vr, False, d)
+    st, _, _ = dynamics_terms(kd, support, ind, dep, q, d.vr, bool(False), d)
     return st
 
 
@@ -249,7 +249,7 @@ RK4_COEF = (0.0, 0.5, 0.5, 1.0)         # each stage's offset, in steps
 RK4_SAMPLE = (0, 1, 1, 2)               # each stage's row of PlantInputs.dist and a_bus (its time)
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def rk4_begin(pm, q, vI, d):
     """Stage 0 of an RK4 step from (q, vI): its input-independent terms (d's own when d's last
     closed evaluation was at (q, vI) exactly: dynamics_terms records it; an in-place edit of the
@@ -266,7 +266,7 @@ def rk4_begin(pm, q, vI, d):
         if vI[k] != d.v_eval[k]:
             fresh = False
     if not fresh:
-        st, res, sig = dynamics_terms(pm.kd, pm.support, pm.ind, pm.dep, q, vI, True, d)
+        st, res, sig = dynamics_terms(pm.kd, pm.support, pm.ind, pm.dep, q, vI, bool(True), d)
         if st != ST_OK:
             return st, res, sig
         for k in range(q.shape[0]):
@@ -274,7 +274,7 @@ def rk4_begin(pm, q, vI, d):
     return ST_OK, 0.0, 0.0
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def rk4_stage(pm, s, dt, d):
     """Stage s >= 1: its state from stage s - 1's slope (d.qs, d.vs, the configuration as predicted:
     its closure error is second order in the stage length, ~1e-9; the speeds are consistent,
@@ -285,10 +285,10 @@ def rk4_stage(pm, s, dt, d):
     normalize_quaternions(pm.kd, d.qs)
     for k in range(d.vs.shape[0]):
         d.vs[k] = d.v0[k] + h * d.kv[s - 1, k]
-    return dynamics_terms(pm.kd, pm.support, pm.ind, pm.dep, d.qs, d.vs, False, d)
+    return dynamics_terms(pm.kd, pm.support, pm.ind, pm.dep, d.qs, d.vs, bool(False), d)
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def rk4_slope(pm, s, inp, d):
     """Stage s's slope with the inputs inp (PlantInputs: its u_M and bus wrench, the disturbance
     and bus-held rows of its time) into d.kq[s], d.kv[s]. Returns a status."""
@@ -302,7 +302,7 @@ def rk4_slope(pm, s, inp, d):
     return ST_OK
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def rk4_combine(pm, q, vI, dt, d):
     """The step's end from the four slopes, into q and vI (not yet closed)."""
     for k in range(q.shape[0]):
@@ -312,7 +312,7 @@ def rk4_combine(pm, q, vI, dt, d):
         vI[k] = d.v0[k] + dt / 6.0 * (d.kv[0, k] + 2 * d.kv[1, k] + 2 * d.kv[2, k] + d.kv[3, k])
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def rk4_end(pm, q, vI, inp, dt, d):
     """The step's end from the four slopes (into q, vI), closed by Newton, and the full evaluation
     there with inp and its end-of-step rows: what the sensors read, and a fresh stage 0 for the
@@ -321,7 +321,7 @@ def rk4_end(pm, q, vI, inp, dt, d):
     return rhs_kernel(pm, q, vI, inp.u_M, inp.bus_wrench, inp.dist[2], inp.bus_held, inp.a_bus[2], d)
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def rk4_kernel(pm, q, vI, inp, dt, d):
     """One RK4 step of length dt with the inputs inp (PlantInputs: u_M and the bus wrench held,
     the disturbance sampled at the stage times): rk4_begin, the four stages' slopes, rk4_end.
@@ -358,7 +358,7 @@ def constraint_multipliers_kernel(JDT, LN, dep, b, out, tmp):
         out[r] = acc
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def sensor_wrenches_kernel(kd, dep, motor_c, u_M, d, out):
     """The F/T readings at C1-C3 from the evaluation in d (see Plant.cut_wrenches) into out
     (nc, 6): the constraint wrench [t1 l1 + t2 l2; l3..l5] plus each C motor's torque about its

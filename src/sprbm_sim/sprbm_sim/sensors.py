@@ -162,7 +162,7 @@ def sensor_noise(model, n, ft_std=0.0, encoder_std=0.0, seed=0):
     return SensorNoise(q, v, cut, ft, bool(on))
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def add_noise_kernel(lay, noise, k, out):
     """Adds step k's sensor noise to gathered readings (each stacked reading the noise of the
     physical sensor it comes from)."""

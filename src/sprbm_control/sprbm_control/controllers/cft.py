@@ -45,7 +45,7 @@ def cft_scratch():
     return CFTScratch(np.zeros(6), np.zeros(6), np.zeros((6, 6)))
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def cft_kernel(Mr, F, a_cmd, u_b, bus_mode, out, S):
     """Eq. (47): out = the independent-joint torques that give the joints the commanded
     accelerations a_cmd on the reduced model (Mr, F), the bus entering by bus_mode (module
@@ -90,7 +90,7 @@ def joint_errors(model):
                        np.zeros(n), np.zeros(n), np.zeros(n), np.zeros(n))
 
 
-@njit(borrow=True)
+@njit(borrow=True, inner=True)
 def finite_time_command(e, gains, inp):
     """e.x1, e.x2, e.qdd_d of the step from the whole state inp.q, inp.v and the desired
     motion, and the commanded accelerations e.a_cmd of the finite-time bracket (gains: one row a

@@ -94,7 +94,7 @@ class RecursiveController(Controller):
         W = np.zeros((m.nb, 6))
         ft_body_wrenches_kernel(m.kd, np.ascontiguousarray(inp.ft, dtype=np.float64),
                                 np.ascontiguousarray(inp.cut_angles, dtype=np.float64), np.ones(m.nc, dtype=np.bool_), W,
-                                np.empty((FT_ROWS, 3)))
+                                np.empty((FT_ROWS, 3)), False)
         wrenches = {int(b): W[b] for b in set(m.cut_a.tolist()) | set(m.cut_b.tolist())}
         back, u = {}, {}
         for j in self.outbound_order:                                    # end -> root

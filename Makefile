@@ -41,20 +41,21 @@ setup: $(VENV)/.pkgs $(VENV)/.interfaces
 studies-setup: setup $(VENV)/.studies
 test-setup: setup $(VENV)/.testdeps
 
-# The simulator's plant kernels compiled without ROS as soon as the packages are installed, then
-# the capture's and every controller's closed loop (their types only), beside the controllers'
-# steps (make test; ~3.5 min on a cold cache, a few seconds on a warm one). Not in make run: there the graph's compilation compiles them in its
+# The simulator's plant kernels compiled without ROS as soon as the packages are installed (first
+# those the controllers' configurations share), then the closed loops (their types only) that
+# step-kernels, beside it, has not taken yet (make test; ~3 min on a cold cache, a few seconds warm). Not in make run: there the graph's compilation compiles them in its
 # second process beside the controllers' part, and waiting for them first would be longer.
 plant-kernels: $(VENV)/.pkgs
 	$(PY) -m sprbm_bringup.compile_once --part plant
 
-# Every compiled controller's step (no plant kernel among them), beside the plant's (make test;
-# ~2 min on a cold cache), then the test tools' install and the messages' build in the same job
-# slot: the plant's process goes on with every closed loop, and the two end about together. The
-# parts of the loop, which call the plant, come after both.
+# Beside plant-kernels: the test tools' install and the messages' build (~80 s on a fresh clone),
+# then every compiled controller's step (no plant kernel among them; their configurations find
+# the kernels they share with the plant in the cache by then) and the closed loops plant-kernels
+# has not taken, so that the two job slots end about together. The loops' parts, which call the
+# plant, come after.
 step-kernels: $(VENV)/.pkgs
-	$(PY) -m sprbm_bringup.compile_once --part steps
 	@$(MAKE) --no-print-directory test-setup
+	$(PY) -m sprbm_bringup.compile_once --part steps
 
 # The main job: the node graph (a process per joint controller; the allocator in the simulator's
 # process, the bus controller beside #1: --placement paired) on the paper's scenario with RFT, recorded
@@ -110,9 +111,9 @@ tune: studies-setup
 # at a time (a multi-process graph, a free-running one: they must not share the cores). The
 # campaigns are make test-slow (CI runs both). README, "Tests" has the measured times.
 PYTEST_WORKERS ?= 2
-# Round one on both cores: the plant's kernels and every closed loop beside the controllers' steps,
-# the messages' build and the test tools' install; round two: the loops' parts and the graph's
-# kernels (docs/performance.md, "The test run's compilation").
+# Round one on both cores: the plant's kernels beside the messages' build, the test tools' install
+# and the controllers' steps, then the closed loops shared between them; round two: the loops'
+# parts and the graph's kernels (docs/performance.md, "The test run's compilation").
 define setup_and_compile
 	@$(MAKE) --no-print-directory -j2 plant-kernels step-kernels
 	$(PY) -m sprbm_bringup.compile_once --controller rft --offline

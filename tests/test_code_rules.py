@@ -155,8 +155,9 @@ def test_physics_and_control_import_without_rclpy():
 @pytest.mark.skipif(os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"), reason="numba is disabled: nothing compiles")
 @pytest.mark.parametrize("part, says", [("plant", "kernels: the plant's in"), ("steps", "kernels: the controllers' steps in")])
 def test_the_setup_time_kernels_compile_without_ros(part, says):
-    """compile_once --part plant and --part steps (make test starts them before the test tools'
-    install and the messages' build) run with rclpy and every message package made unimportable."""
+    """compile_once --part plant and --part steps (make test starts the first beside the test
+    tools' install and the messages' build, the second after them) run with rclpy and every
+    message package made unimportable."""
     code = ("import sys\n"
             "class NoRos:\n"
             "    def find_spec(self, name, path=None, target=None):\n"

@@ -366,8 +366,9 @@ PARAMS_FILE = os.path.join(os.path.dirname(SCRIPT), "..", "config", "sprbm.yaml"
 def test_by_hand_in_any_order_from_the_parameter_file(ros_domain, procs, tmp_path, offline_half_second):
     """Each node started alone, as ros2 run starts it, with the shipped parameter file (and a
     joint process's -r __node:=), in a shuffled order 0.3 s apart, the simulator among the
-    first: it learns the graph's nodes from the allocator, says which it still waits for, starts
-    when all are ready, and the run is start_graph.sh's (the offline torques to 1e-9)."""
+    first and the last held back until the simulator waits: it learns the graph's nodes from the
+    allocator, says which it still waits for, starts when all are ready, and the run is
+    start_graph.sh's (the offline torques to 1e-9)."""
     import random
     from sprbm_bringup.bag_report import read_bag
     from sprbm_control.graph import controller_nodes
@@ -379,14 +380,21 @@ def test_by_hand_in_any_order_from_the_parameter_file(ros_domain, procs, tmp_pat
     starts.append(("recorder", [os.path.join(BIN, "recorder"), "--ros-args"] + run_args + ["-p", f"bag_path:={bag}"]))
     random.Random(5).shuffle(starts)
     starts.insert(1, ("simulator", [os.path.join(BIN, "simulator"), "--ros-args"] + run_args))
-    for name, argv in starts:
+    for name, argv in starts[:-1]:
         procs.start(name, argv)
         time.sleep(0.3)
+    deadline = time.monotonic() + 120             # the last node held back until the simulator waits for it
+    import re
+    while not re.search(r"waiting for (?!the allocator)", open(tmp_path / "simulator.log").read()) and \
+            time.monotonic() < deadline:
+        time.sleep(0.2)
+    procs.start(*starts[-1])
     sim = procs.p["simulator"]
     assert sim.wait(timeout=240) == 0
     procs.stop_all()                                 # SIGINT, as start_graph.sh ends the others
     log = open(tmp_path / "simulator.log").read()
-    assert "announced by the allocator" in log and "waiting for " in log and "ready: starting" in log, log
+    assert "announced by the allocator" in log and re.search(rf"waiting for [^\n]*{starts[-1][0]}", log) and \
+        "ready: starting" in log, log
     u = np.array([m.torque for m in read_bag(str(bag))[T.MOTOR_TORQUES]])
     assert u.shape == (201, 7) and np.abs(u - offline_half_second.u_M[:201]).max() < 1e-9
 

@@ -11,12 +11,14 @@ meanwhile.
   python -m sprbm_bringup.compile_once --part plant|steps
 
 --part plant compiles the simulator's plant and sensor kernels without ROS (sprbm_sim.warm_up,
-as the simulator's start calls it), then the capture's closed loop and every compiled
-controller's (their types only); --part steps every compiled controller's step (no plant kernel
-among them): make test starts both as soon as the packages are installed, and the test tools'
-install and the messages' build after the steps, so that the two processes end together and its
-compilation finds most of its kernels in the cache (docs/performance.md, "The test run's
-compilation").
+as the simulator's start calls it; first those the controllers' configurations share), then
+the closed loops (their types only); --part steps every compiled controller's step (no plant
+kernel among them), then the closed loops: each part compiles the loops the other has not taken
+yet (compile_loops), so both end about together whichever finishes first. make test starts
+the plant's as soon as the packages are installed, and the steps' after the test tools' install
+and the messages' build, so that the configurations find the shared kernels in the cache, the two
+processes end about together, and the test run's compilation finds most of its kernels in the
+cache (docs/performance.md, "The test run's compilation").
 
 --offline adds the offline runner's kernels (closed_loop.py): its loops' parts in the second
 process while this one builds the capture's loop and the whole graph; the test session starts
@@ -80,14 +82,21 @@ def _timed_runs(cases, dt, model_file):
 
 def compile_plant(dt=1e-3, model_file=""):
     """The simulator's plant and sensor kernels and the capture's contact kernels (no rclpy, no
-    messages needed); the seconds it took."""
+    messages needed); first those that the controllers' configurations share with the plant (the
+    closure, the desired motion, the reduced dynamics), which --part steps then finds in the
+    cache; the seconds it took."""
+    import numpy as np
     import sprbm_sim as ss
+    from sprbm_control.reduced import ReducedModel
     from sprbm_sim import contact
     from sprbm_sim.scenario import Scenario
+    from .runner import desired_trajectory
     t0 = time.monotonic()
     model = ss.load_model(model_file or None)
     sc = Scenario(dt=dt, duration=10 * dt)
     q0 = sc.start_configuration(model)
+    desired_trajectory(model, sc)
+    ReducedModel(model).terms(q0, np.zeros(model.nv))
     ss.warm_up(model, q0, dt, sc.disturbance)
     contact.warm_up(model, q0, dt)
     return time.monotonic() - t0
@@ -126,30 +135,56 @@ def compile_steps(dt=1e-3, model_file=""):
     return time.monotonic() - t0
 
 
-def compile_loops(dt=1e-3, model_file="", capture=False):
-    """Every compiled controller's closed loop, or (capture) the capture's
-    (closed_loop.compile_loop: the types only, neither the steps nor the loop's parts). The runs'
-    data need the plant's closure kernels, the capture's its contact kernels, and the
-    controllers' configurations their table kernels: --part plant compiles both after the plant,
-    by when --part steps, beside it, has compiled the configurations. The seconds it took."""
+def _take(item, model_file, dt):
+    """True for the first process that asks for `item` (a closed loop to compile) in this kernel
+    cache for this model and step: a file of its own in the cache folder, created exclusively.
+    Without a cache folder, always True."""
+    import hashlib
+    from sprbm_sim import _jit  # noqa: F401  (sets NUMBA_CACHE_DIR)
+    folder = os.environ.get("NUMBA_CACHE_DIR", "")
+    if not folder:
+        return True
+    key = hashlib.sha256(f"{item}|{os.path.abspath(model_file) if model_file else ''}|{dt!r}".encode()).hexdigest()[:12]
+    os.makedirs(folder, exist_ok=True)
+    try:
+        os.close(os.open(os.path.join(folder, f"loop-{key}.taken"), os.O_CREAT | os.O_EXCL | os.O_WRONLY))
+        return True
+    except FileExistsError:
+        return False
+
+
+def compile_loops(dt=1e-3, model_file=""):
+    """The closed loops (closed_loop.compile_loop: the types only, neither the steps nor the
+    loop's parts) of every compiled controller, then the capture's, shared between --part plant
+    and --part steps: each process, once its own part is done, takes the loops that the other has
+    not taken yet (_take), so that the two end about together whichever finishes first. A run's
+    data need the plant's closure kernels and the controllers' configurations their table
+    kernels (both in the cache by then), the capture's its contact kernels (last: the plant's
+    part has compiled them by then). Returns (the seconds it took, the loops it compiled)."""
     import sprbm_sim as ss
     from sprbm_sim.scenario import Scenario
     from .closed_loop import compile_loop
     from .runner import desired_trajectory, prepare
-    t0 = time.monotonic()
+    t0, done = time.monotonic(), 0
     model = ss.load_model(model_file or None)
-    if capture:
-        sc = _capture_scenario(model, dt)
-        preps = [prepare("rft", sc, model)] if sc is not None else []
-    else:
-        sc = Scenario(duration=3 * dt, dt=dt)
-        traj = desired_trajectory(model, sc)        # one desired motion for every controller's run
-        preps = [prepare(name, sc, model, trajectory=traj) for name in _compiled_controllers()]
-    for pr in preps:
+    traj = None
+    for item in _compiled_controllers() + ["capture"]:
+        if not _take(item, model_file, dt):
+            continue
+        if item == "capture":
+            sc = _capture_scenario(model, dt)
+            if sc is None:
+                continue
+            pr = prepare("rft", sc, model)
+        else:
+            sc = Scenario(duration=3 * dt, dt=dt)
+            traj = traj if traj is not None else desired_trajectory(model, sc)   # one desired motion for all
+            pr = prepare(item, sc, model, trajectory=traj)
         form = pr.ctrl.compiled()
         if form is not None:
             compile_loop(form[1], pr.lp, model)
-    return time.monotonic() - t0
+            done += 1
+    return time.monotonic() - t0, done
 
 
 def compile_offline(dt=1e-3, model_file=""):
@@ -219,11 +254,11 @@ def main(argv=None):
         return 0
     if args.part in ("plant", "steps") and os.environ.get("NUMBA_DISABLE_JIT", "0") in ("", "0"):
         if args.part == "plant":
-            print(f"kernels: the plant's in {compile_plant(args.dt, args.model):.1f} s, "
-                  f"the capture's loop in {compile_loops(args.dt, args.model, capture=True):.1f} s, "
-                  f"the controllers' closed loops in {compile_loops(args.dt, args.model):.1f} s", flush=True)
+            what = f"the plant's in {compile_plant(args.dt, args.model):.1f} s"
         else:
-            print(f"kernels: the controllers' steps in {compile_steps(args.dt, args.model):.1f} s", flush=True)
+            what = f"the controllers' steps in {compile_steps(args.dt, args.model):.1f} s"
+        loops, n = compile_loops(args.dt, args.model)
+        print(f"kernels: {what}, {n} closed loops in {loops:.1f} s (the other part, beside, the rest)", flush=True)
         return 0
     if args.part in ("plant", "steps"):
         return 0

@@ -256,8 +256,8 @@ def _parsed(path):
     st = os.stat(path)
     key = (os.path.abspath(path), st.st_size, st.st_mtime_ns)
     if key not in _PARSED:
-        with open(path) as fh:
-            _PARSED[key] = yaml.safe_load(fh)
+        with open(path) as fh:       # libyaml's loader where PyYAML has it: ten times as fast
+            _PARSED[key] = yaml.load(fh, Loader=getattr(yaml, "CSafeLoader", yaml.SafeLoader))
     return copy.deepcopy(_PARSED[key])
 
 

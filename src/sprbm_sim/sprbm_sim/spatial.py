@@ -1,8 +1,11 @@
 """Spatial vector algebra of the paper's Appendix A, Eqs. (51)-(59).
 
 Conventions (the paper's): a twist is V = [omega; v], a wrench is F = [n; f], both
-expressed in a body-fixed frame. All functions work on plain numpy arrays and compile
-with numba (``njit``); the kernels in kinematics/dynamics call them in loops.
+expressed in a body-fixed frame. All functions work on plain numpy arrays. The matrices of
+Eqs. (51)-(57) (skew ... cross_force) are plain numpy, built in Python (the model's inertias at
+load time: loading a model compiles or loads no kernel, so a process that only reads a model,
+the graph's description, starts without numba's ~0.7 s target set-up); the rotations below
+compile with numba (``njit``) for the kernels that call them in loops.
 """
 import numpy as np
 
@@ -10,7 +13,6 @@ from ._jit import njit
 from .fastmath import axis_angle_into, quat_rot_into
 
 
-@njit
 def skew(p):
     """p^x of Eq. (53)."""
     S = np.zeros((3, 3))
@@ -23,7 +25,6 @@ def skew(p):
     return S
 
 
-@njit
 def A_bar(A):
     """Extended coordinate transformation of Eq. (51): blockdiag(A, A)."""
     out = np.zeros((6, 6))
@@ -32,7 +33,6 @@ def A_bar(A):
     return out
 
 
-@njit
 def r_tilde(p):
     """Position transformation matrix of Eq. (52): [[U, p^x], [0, U]].
 
@@ -44,7 +44,6 @@ def r_tilde(p):
     return out
 
 
-@njit
 def inertia_at_com(m, J_C):
     """I_C of Eq. (55): blockdiag(J_C, m U)."""
     out = np.zeros((6, 6))
@@ -54,21 +53,18 @@ def inertia_at_com(m, J_C):
     return out
 
 
-@njit
 def inertia_at_origin(m, r_C, J_C):
     """I_j of Eq. (56): r~_C I_C r~_C^T = [[J_j, S^x], [-S^x, m U]] with S = m r_C."""
     rt = r_tilde(r_C)
     return rt @ inertia_at_com(m, J_C) @ rt.T
 
 
-@njit
 def motion_transform(A, r):
     """A_bar(A)^T r_tilde(r)^T of Eq. (8): maps a twist in F_c (at O_c) to F_j (at O_j),
     where A turns F_j coordinates into F_c coordinates and r is O_j relative to O_c in F_c."""
     return A_bar(A).T @ r_tilde(r).T
 
 
-@njit
 def cross_motion(V):
     """Spatial cross product for twists, V x (6x6), [omega; v] ordering."""
     out = np.zeros((6, 6))
@@ -79,7 +75,6 @@ def cross_motion(V):
     return out
 
 
-@njit
 def cross_force(V):
     """Spatial cross product for wrenches, V x* = -(V x)^T."""
     return -cross_motion(V).T

@@ -25,6 +25,20 @@ def next_domain():
     return str(_domain_base + next(_domain_count) % 70)
 
 
+def run_cli(main, argv):
+    """A console script's main(argv) in this process, as its entry point runs it (its imports
+    and kernels already loaded here, a process's start-up saved): (exit status, stdout, stderr)."""
+    import contextlib
+    import io
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
+        try:
+            rc = main(argv)
+        except SystemExit as exc:          # argparse
+            rc = exc.code
+    return rc, out.getvalue(), err.getvalue()
+
+
 def random_configuration(model, rng, base=None, spread=0.4):
     """A random (open-tree) configuration: every angle perturbed, quaternions kept unit."""
     q = ss.neutral_configuration(model) if base is None else base.copy()

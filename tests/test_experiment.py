@@ -2,12 +2,16 @@
 the Monte Carlo's resume and reproducibility (short horizons; the full runs are `make paper` /
 `make montecarlo`)."""
 import json
-import subprocess
-import sys
 
 import pytest
 
-EXP = [sys.executable, "-m", "sprbm_bringup.experiment"]
+from helpers import run_cli
+from sprbm_bringup.experiment import main as experiment_main
+
+
+def exp(args):
+    """sprbm-experiment ARGS in this process: (exit status, stdout, stderr)."""
+    return run_cli(experiment_main, [str(a) for a in args])
 
 
 @pytest.mark.parametrize("args, words", [
@@ -19,8 +23,8 @@ EXP = [sys.executable, "-m", "sprbm_bringup.experiment"]
 ])
 def test_bad_input_one_line_error(tmp_path, args, words):
     args = [a.format(tmp=tmp_path) for a in args]
-    r = subprocess.run(EXP + args, capture_output=True, text=True, timeout=120)
-    assert r.returncode != 0 and words in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    rc, _, err = exp(args)
+    assert rc != 0 and words in err and len(err.strip().splitlines()) == 1, err
 
 
 def test_paper_command_writes_report_data_and_figures(tmp_path, model):
@@ -33,9 +37,8 @@ def test_paper_command_writes_report_data_and_figures(tmp_path, model):
     from sprbm_sim.scenario import Scenario
     out = tmp_path / "paper"
     names = ("cft-paper", "cft", "rft")
-    r = subprocess.run(EXP + ["paper", "--out", str(out), "--duration", "1.0", "--quick"]
-                       + [a for n in names for a in ("--controller", n)], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
+    rc, _, err = exp(["paper", "--out", out, "--duration", "1.0", "--quick"] + [a for n in names for a in ("--controller", n)])
+    assert rc == 0, err
     res = json.loads((out / "results.json").read_text())
     for name in names:
         ref = metrics(run(name, Scenario(duration=1.0), model, compiled=False))
@@ -59,21 +62,21 @@ def test_montecarlo_is_reproducible_and_resumes(tmp_path):
     from sprbm_bringup.study.sweep import read_rows
     a, b = tmp_path / "a", tmp_path / "b"
     base = ["montecarlo", "--duration", "0.03", "--seed", "7", "--workers", "1", "--engine", "processes"]
-    r = subprocess.run(EXP + base + ["--runs", "3", "--out", str(a)], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    r = subprocess.run(EXP + base + ["--runs", "3", "--out", str(b)], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    r = subprocess.run(EXP + base + ["--runs", "3", "--out", str(b), "--resume"], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    assert "3 done already, 0 to go" in r.stdout
+    rc, _, err = exp(base + ["--runs", "3", "--out", a])
+    assert rc == 0, err
+    rc, _, err = exp(base + ["--runs", "3", "--out", b])
+    assert rc == 0, err
+    rc, out, err = exp(base + ["--runs", "3", "--out", b, "--resume"])
+    assert rc == 0, err
+    assert "3 done already, 0 to go" in out, out
     ra, rb = read_rows(str(a)), read_rows(str(b))
     assert [x["key"] for x in ra] == ["rft/0/0", "rft/0/1", "rft/0/2"] == [x["key"] for x in rb]
     for x, y in zip(ra, rb):                          # same seed, same diss-rate, same result
         assert x["mass_ratio"] == y["mass_ratio"] and x["tracking_angle_err"] == y["tracking_angle_err"]
     assert len({x["mass_ratio"] for x in ra}) == 3 and all(0.5 <= x["mass_ratio"] <= 1.5 for x in ra)
     # without --resume a folder with runs is not overwritten
-    r = subprocess.run(EXP + base + ["--runs", "3", "--out", str(b)], capture_output=True, text=True, timeout=300)
-    assert r.returncode == 2 and "--resume" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    rc, _, err = exp(base + ["--runs", "3", "--out", b])
+    assert rc == 2 and "--resume" in err and len(err.strip().splitlines()) == 1, err
     assert (b / "fig16_diss_rate.png").exists() and (b / "fig17_montecarlo.png").exists() and (b / "summary.md").exists()
 
 
@@ -105,13 +108,11 @@ def test_montecarlo_switches_change_the_runs_and_are_listed(tmp_path, model):
     the ranges and lists the worst runs; two controllers see the same draws."""
     base = ["montecarlo", "--duration", "0.3", "--seed", "2", "--workers", "1", "--runs", "1", "--engine", "processes"]
     plain, pert = tmp_path / "plain", tmp_path / "pert"
-    r = subprocess.run(EXP + base + ["--out", str(plain)], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
-    r = subprocess.run(EXP + base + ["--out", str(pert), "--body-scatter", "0.2", "--com-offset", "0.005",
-                                     "--initial-offset", "0.001", "--ft-noise", "1e-3", "--encoder-noise", "1e-5",
-                                     "--controller", "rft", "--controller", "cft"],
-                       capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
+    rc, _, err = exp(base + ["--out", plain])
+    assert rc == 0, err
+    rc, _, err = exp(base + ["--out", pert, "--body-scatter", "0.2", "--com-offset", "0.005", "--initial-offset", "0.001",
+                             "--ft-noise", "1e-3", "--encoder-noise", "1e-5", "--controller", "rft", "--controller", "cft"])
+    assert rc == 0, err
     from sprbm_bringup.study.sweep import read_rows
     p0 = read_rows(str(plain))[0]
     recs = {x["controller"]: x for x in read_rows(str(pert))}
@@ -124,19 +125,17 @@ def test_montecarlo_switches_change_the_runs_and_are_listed(tmp_path, model):
                   "Worst runs", "## cft"):
         assert words in text, words
     assert (pert / "fig17_montecarlo_rft.png").exists() and (pert / "fig17_montecarlo_cft.png").exists()
-    r = subprocess.run(EXP + base + ["--out", str(tmp_path / "x"), "--body-scatter", "1.5"],
-                       capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and "--body-scatter" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    rc, _, err = exp(base + ["--out", tmp_path / "x", "--body-scatter", "1.5"])
+    assert rc == 2 and "--body-scatter" in err and len(err.strip().splitlines()) == 1, err
 
 
 def test_paper_command_runs_the_second_stage(tmp_path):
     """--stages 1,2: Fig. 6's stages 1 and 2 in a row (30 s: 20 s tracking, 10 s stable)."""
     out = tmp_path / "s12"
-    r = subprocess.run(EXP + ["paper", "--out", str(out), "--stages", "1,2", "--controller", "rft", "--quick",
-                              "--no-figures"], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
+    rc, _, err = exp(["paper", "--out", out, "--stages", "1,2", "--controller", "rft", "--quick", "--no-figures"])
+    assert rc == 0, err
     res = json.loads((out / "results.json").read_text())["rft"]
     assert res["duration"] == 30.0 and res["diverged_at"] is None
     assert 1e-6 < res["tracking_angle_err"] < 1e-3 and res["stable_angle_err"] < 1e-4
-    r = subprocess.run(EXP + ["paper", "--out", str(out), "--stages", "2"], capture_output=True, text=True, timeout=120)
-    assert r.returncode == 2 and "stages" in r.stderr and len(r.stderr.strip().splitlines()) == 1
+    rc, _, err = exp(["paper", "--out", out, "--stages", "2"])
+    assert rc == 2 and "stages" in err and len(err.strip().splitlines()) == 1, err

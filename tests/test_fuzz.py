@@ -2,14 +2,13 @@
 command line (Hypothesis, 200 cases each). Bad input must give a one-line error that names
 what is wrong and a non-zero exit status, never a traceback."""
 import copy
-import io
 import os
-import contextlib
 
 import yaml
 
 from hypothesis import HealthCheck, given, settings, strategies as st  # noqa: E402  (requirements.txt)
 
+from helpers import run_cli  # noqa: E402
 from sprbm_sim.model import DEFAULT_MODEL  # noqa: E402
 
 with open(DEFAULT_MODEL) as fh:
@@ -45,13 +44,8 @@ def _mutated(path, value, delete):
 
 
 def _run(main, argv):
-    err = io.StringIO()
-    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
-        try:
-            rc = main(argv)
-        except SystemExit as exc:          # argparse
-            rc = exc.code
-    return rc, err.getvalue()
+    rc, _, err = run_cli(main, argv)
+    return rc, err
 
 
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])

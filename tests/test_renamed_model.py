@@ -2,8 +2,6 @@
 and motor has another name runs the experiment and the node graph with no code change, and gives
 the default model's numbers (only the names differ)."""
 import json
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -14,7 +12,7 @@ from sprbm_bringup.runner import run
 from sprbm_sim.model import DEFAULT_MODEL
 from sprbm_sim.scenario import Scenario
 
-from helpers import graph_run_on
+from helpers import graph_run_on, run_cli
 
 WORDS = ("hull", "turret", "thigh_x", "thigh_y", "thigh_z", "shin_x", "shin_y", "shin_z", "ball_x", "ball_y",
          "ball_z", "ring_x", "ring_y", "ring_z")
@@ -70,14 +68,14 @@ def test_offline_runs_give_the_default_models_numbers(renamed, model, name, dt, 
 
 def test_table2_and_the_experiment_run_on_it(renamed, tmp_path):
     path, other, _ = renamed
-    r = subprocess.run([sys.executable, "-m", "sprbm_sim.cli", "table2", "--config", path], capture_output=True,
-                       text=True, timeout=300)
-    assert r.returncode == 0, r.stderr
-    assert "| flexion | 0.2713 | 4.0226 |" in r.stdout
-    r = subprocess.run([sys.executable, "-m", "sprbm_bringup.experiment", "paper", "--out", str(tmp_path / "p"),
-                        "--config", path, "--controller", "rft", "--duration", "0.3", "--quick", "--no-figures"],
-                       capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
+    from sprbm_bringup.experiment import main as experiment_main
+    from sprbm_sim.cli import main as cli_main
+    rc, out, err = run_cli(cli_main, ["table2", "--config", path])
+    assert rc == 0, err
+    assert "| flexion | 0.2713 | 4.0226 |" in out
+    rc, _, err = run_cli(experiment_main, ["paper", "--out", str(tmp_path / "p"), "--config", path, "--controller", "rft",
+                                           "--duration", "0.3", "--quick", "--no-figures"])
+    assert rc == 0, err
     res = json.loads((tmp_path / "p" / "results.json").read_text())["rft"]
     assert abs(res["tracking_angle_err"] - np.abs(run("rft", Scenario(duration=0.3), other).x1).max()) < 1e-12
 

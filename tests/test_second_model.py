@@ -3,8 +3,6 @@ and inertias) runs the experiment and the node graph with no code change: the to
 reference configuration and every subsystem's parameters come from the file."""
 import json
 import os
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -13,7 +11,7 @@ import sprbm_sim as ss
 from sprbm_bringup.runner import run
 from sprbm_sim.scenario import Scenario
 
-from helpers import graph_run_on
+from helpers import graph_run_on, run_cli
 
 VARIANT = os.path.join(os.path.dirname(__file__), "data", "sprbm_long_legs.yaml")
 
@@ -38,10 +36,10 @@ def test_the_variant_is_another_robot(variant, model):
 
 
 def test_the_experiment_runs_on_the_variant(tmp_path, variant):
-    r = subprocess.run([sys.executable, "-m", "sprbm_bringup.experiment", "paper", "--out", str(tmp_path / "p"),
-                        "--config", VARIANT, "--controller", "rft", "--duration", "1.0", "--quick", "--no-figures"],
-                       capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0, r.stderr
+    from sprbm_bringup.experiment import main as experiment_main
+    rc, _, err = run_cli(experiment_main, ["paper", "--out", str(tmp_path / "p"), "--config", VARIANT, "--controller", "rft",
+                                           "--duration", "1.0", "--quick", "--no-figures"])
+    assert rc == 0, err
     res = json.loads((tmp_path / "p" / "results.json").read_text())["rft"]
     offline = run("rft", Scenario(duration=1.0), variant)
     default = run("rft", Scenario(duration=1.0), ss.load_model())

@@ -1,14 +1,13 @@
 """Pictures, animations, markers and MJCF export: the geometry behind the pictures,
 files written, and MuJoCo as an independent reader of the export."""
-import subprocess
-import sys
 
 import numpy as np
 import pytest
 
 import sprbm_sim as ss
 from sprbm_sim import drawing, render
-from helpers import random_configuration
+from helpers import random_configuration, run_cli
+from sprbm_sim.cli import main as cli_main
 
 
 def test_drawn_joint_points_are_the_kinematics_joint_positions(model, flexion):
@@ -40,9 +39,8 @@ def test_links_have_their_lengths(model, ext1):
 
 def test_show_all_and_animation_files(tmp_path, model, ext1, flexion):
     out = tmp_path / "fig6.png"
-    r = subprocess.run([sys.executable, "-m", "sprbm_sim.cli", "show", "--all", "--out", str(out)],
-                       capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
+    rc, _, err = run_cli(cli_main, ["show", "--all", "--out", str(out)])
+    assert rc == 0, err
     assert out.stat().st_size > 30_000
     from PIL import Image
     img = Image.open(out)
@@ -73,9 +71,10 @@ def test_show_all_and_animation_files(tmp_path, model, ext1, flexion):
     (["export", "--mjcf", "m.xml", "--timestep", "0"], "timestep must be a positive number"),
     (["show", "--state", "flexion", "--config", "/nonexistent.yaml", "--out", "x.png"], "file not found"),
 ])
-def test_bad_input_is_a_one_line_error(tmp_path, args, words):
-    r = subprocess.run([sys.executable, "-m", "sprbm_sim.cli"] + args, capture_output=True, text=True, cwd=tmp_path)
-    assert r.returncode != 0 and words in r.stderr and len(r.stderr.strip().splitlines()) == 1
+def test_bad_input_is_a_one_line_error(tmp_path, monkeypatch, args, words):
+    monkeypatch.chdir(tmp_path)
+    rc, _, err = run_cli(cli_main, args)
+    assert rc != 0 and words in err and len(err.strip().splitlines()) == 1, err
 
 
 def test_markers_are_drawn_from_the_same_geometry(model, ext1):
@@ -134,8 +133,8 @@ def test_mjcf_export_against_mujoco(tmp_path, model):
     mujoco = pytest.importorskip("mujoco")
     from sprbm_sim.mjcf import velocity_map
     out = tmp_path / "sprbm.xml"
-    r = subprocess.run([sys.executable, "-m", "sprbm_sim.cli", "export", "--mjcf", str(out)], capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
+    rc, _, err = run_cli(cli_main, ["export", "--mjcf", str(out)])
+    assert rc == 0, err
     mm = mujoco.MjModel.from_xml_path(str(out))
     d = mujoco.MjData(mm)
     assert (mm.nq, mm.nv, mm.neq) == (29, 25, 6) and np.allclose(mm.opt.gravity, 0)

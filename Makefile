@@ -43,15 +43,16 @@ test-setup: setup $(VENV)/.testdeps
 
 # The simulator's plant kernels compiled without ROS as soon as the packages are installed (first
 # those the controllers' configurations share), then the closed loops (their types only) that
-# step-kernels, beside it, has not taken yet (make test; ~3 min on a cold cache, a few seconds warm). Not in make run: there the graph's compilation compiles them in its
-# second process beside the controllers' part, and waiting for them first would be longer.
+# step-kernels, beside it, is not at (make test; ~3 min on a cold cache, a few seconds warm). Not
+# in make run: there the graph's compilation compiles them in its second process beside the
+# controllers' part, and waiting for them first would be longer.
 plant-kernels: $(VENV)/.pkgs
 	$(PY) -m sprbm_bringup.compile_once --part plant
 
 # Beside plant-kernels: the test tools' install and the messages' build (~80 s on a fresh clone),
 # then every compiled controller's step (no plant kernel among them; their configurations find
 # the kernels they share with the plant in the cache by then) and the closed loops plant-kernels
-# has not taken, so that the two job slots end about together. The loops' parts, which call the
+# is not at, so that the two job slots end about together. The loops' parts, which call the
 # plant, come after.
 step-kernels: $(VENV)/.pkgs
 	@$(MAKE) --no-print-directory test-setup

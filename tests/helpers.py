@@ -9,20 +9,25 @@ import sprbm_sim as ss
 
 
 def _domain_range():
-    """Each pytest process's ROS domains, 70 of its own: xdist's worker gwN from 20 + 70 N (its
-    tests run beside the other worker's, over DDS too), a process without workers from 160."""
+    """This pytest process's ROS domains, a block of its own within 1-100 (ROS 2's safe range on
+    Linux: above 101 a domain's ports can meet the ephemeral ones): xdist's N workers the first N
+    blocks (their tests run side by side, over DDS too), a process without workers the last.
+    (first domain, block size)."""
+    workers = int(os.environ.get("PYTEST_XDIST_WORKER_COUNT", "0") or 0)
     worker = os.environ.get("PYTEST_XDIST_WORKER", "")
-    return 20 + 70 * int(worker[2:]) if worker.startswith("gw") and worker[2:].isdigit() else 160
+    index = int(worker[2:]) if worker.startswith("gw") and worker[2:].isdigit() else workers
+    size = 100 // (workers + 1)
+    return 1 + size * index, size
 
 
-_domain_base, _domain_count = _domain_range(), itertools.count(os.getpid() % 10)
+(_domain_base, _domain_size), _domain_count = _domain_range(), itertools.count(os.getpid() % 10)
 
 
 def next_domain():
-    """The next domain of this process's range (after the last one, its first again: this
+    """The next domain of this process's block (after the last one, its first again: this
     process's earlier tests are over); the pid moves the start, so that a second test run beside
     this one rarely meets it."""
-    return str(_domain_base + next(_domain_count) % 70)
+    return str(_domain_base + next(_domain_count) % _domain_size)
 
 
 def run_cli(main, argv):
@@ -34,8 +39,12 @@ def run_cli(main, argv):
     with contextlib.redirect_stderr(err), contextlib.redirect_stdout(out):
         try:
             rc = main(argv)
-        except SystemExit as exc:          # argparse
-            rc = exc.code
+        except SystemExit as exc:          # argparse, or a sys.exit in main: the status a process would have
+            if exc.code is None or isinstance(exc.code, int):
+                rc = exc.code or 0
+            else:
+                print(exc.code, file=err)
+                rc = 1
     return rc, out.getvalue(), err.getvalue()
 
 

@@ -89,6 +89,7 @@ def _python_calls_of_inner_kernels(paths, inner):
     return found
 
 
+@pytest.mark.skipif(os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"), reason="numba is disabled: no kernel is compiled")
 def test_no_python_code_calls_a_kernel_compiled_for_kernels_only():
     """A kernel compiled with njit(inner=True) has no Python wrapper (sprbm_sim._jit): no call of
     one from Python code in src/, tools/ or tests/, and a call at run time is refused by name."""

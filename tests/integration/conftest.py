@@ -70,9 +70,13 @@ def paired_graph_run(tmp_path_factory):
     env = dict(os.environ, ROS_DOMAIN_ID=dom, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST")
     ctx = rclpy.Context()
     ctx.init(domain_id=int(dom))
-    obs = rclpy.create_node("graph_observer", context=ctx)
-    ex = EventsExecutor(context=ctx)
-    ex.add_node(obs)
+    try:
+        obs = rclpy.create_node("graph_observer", context=ctx)
+        ex = EventsExecutor(context=ctx)
+        ex.add_node(obs)
+    except Exception:
+        ctx.try_shutdown()
+        raise
     bag, logs, stats = tmp / "bag", tmp / "logs", tmp / "stats.json"
     graph = subprocess.Popen(["bash", SCRIPT, "--duration", "0.2", "--bag", str(bag), "--log-dir", str(logs),
                               "--timeout", "3.5", "--stats-file", str(stats), "--placement", "paired"],

@@ -68,9 +68,10 @@ def _check(seen, law):
 
 @pytest.mark.alone
 def test_information_audit_multiprocess(paired_graph_run):
-    """rft, one process per node (the main job's graph, the run that test_graph's bag test reads):
-    every node's subscriptions, all it subscribed over the run, are exactly its allowed set; no
-    controller reads the ground truth."""
+    """rft, multi-process (the main job's graph, --placement paired, the run that test_graph's bag
+    test reads; subscriptions are a node's whatever process holds it): every node's
+    subscriptions, all it subscribed over the run, are exactly its allowed set; no controller
+    reads the ground truth."""
     assert paired_graph_run["returncode"] == 0, paired_graph_run["output"]
     seen = paired_graph_run["seen"]
     _check({n: seen.get(n, set()) for n in ALLOWED["rft"]}, "rft")

@@ -13,8 +13,8 @@ meanwhile.
 --part plant compiles the simulator's plant and sensor kernels without ROS (sprbm_sim.warm_up,
 as the simulator's start calls it; first those the controllers' configurations share), then
 the closed loops (their types only); --part steps every compiled controller's step (no plant
-kernel among them), then the closed loops: each part compiles the loops the other has not taken
-yet (compile_loops), so both end about together whichever finishes first. make test starts
+kernel among them), then the closed loops: each part compiles the loops the other is not at
+(compile_loops), so both end about together whichever finishes first. make test starts
 the plant's as soon as the packages are installed, and the steps' after the test tools' install
 and the messages' build, so that the configurations find the shared kernels in the cache, the two
 processes end about together, and the test run's compilation finds most of its kernels in the
@@ -135,56 +135,69 @@ def compile_steps(dt=1e-3, model_file=""):
     return time.monotonic() - t0
 
 
-def _take(item, model_file, dt):
-    """True for the first process that asks for `item` (a closed loop to compile) in this kernel
-    cache for this model and step: a file of its own in the cache folder, created exclusively.
-    Without a cache folder, always True."""
+def _claim(item, model_file, dt, held):
+    """True when this process may compile `item` (a closed loop) now: an exclusive lock, taken
+    without waiting, on a file of its own in the kernel cache folder (keyed like _stamp, with the
+    model and the step), kept in `held` until compile_loops returns, so that the other part,
+    beside, skips the item meanwhile. A process that dies lets go of its locks; a part that comes
+    after the other has finished takes the item again and finds it in numba's cache (a load, not
+    a compilation). Without a cache folder, always True."""
+    import fcntl
     import hashlib
+    import importlib.util
     from sprbm_sim import _jit  # noqa: F401  (sets NUMBA_CACHE_DIR)
     folder = os.environ.get("NUMBA_CACHE_DIR", "")
     if not folder:
         return True
-    key = hashlib.sha256(f"{item}|{os.path.abspath(model_file) if model_file else ''}|{dt!r}".encode()).hexdigest()[:12]
+    where = [str(importlib.util.find_spec(p).submodule_search_locations) for p in ("sprbm_sim", "sprbm_control")]
+    key = "|".join([item, os.path.abspath(model_file) if model_file else "", repr(dt)] + where)
     os.makedirs(folder, exist_ok=True)
+    fh = open(os.path.join(folder, f"loop-{hashlib.sha256(key.encode()).hexdigest()[:12]}.lock"), "w")
     try:
-        os.close(os.open(os.path.join(folder, f"loop-{key}.taken"), os.O_CREAT | os.O_EXCL | os.O_WRONLY))
-        return True
-    except FileExistsError:
+        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:                            # the other part has it
+        fh.close()
         return False
+    held.append(fh)
+    return True
 
 
 def compile_loops(dt=1e-3, model_file=""):
     """The closed loops (closed_loop.compile_loop: the types only, neither the steps nor the
     loop's parts) of every compiled controller, then the capture's, shared between --part plant
-    and --part steps: each process, once its own part is done, takes the loops that the other has
-    not taken yet (_take), so that the two end about together whichever finishes first. A run's
-    data need the plant's closure kernels and the controllers' configurations their table
-    kernels (both in the cache by then), the capture's its contact kernels (last: the plant's
-    part has compiled them by then). Returns (the seconds it took, the loops it compiled)."""
+    and --part steps: each process, once its own part is done, takes the loops that the other is
+    not at (_claim), so that the two end about together whichever finishes first. A run's data
+    need the plant's closure kernels and the controllers' configurations their table kernels
+    (both in the cache by then), the capture's its contact kernels (last: the plant's part has
+    compiled them by then). Returns (the seconds it took, the loops it took)."""
     import sprbm_sim as ss
     from sprbm_sim.scenario import Scenario
     from .closed_loop import compile_loop
     from .runner import desired_trajectory, prepare
-    t0, done = time.monotonic(), 0
+    t0, taken, held = time.monotonic(), 0, []
     model = ss.load_model(model_file or None)
     traj = None
-    for item in _compiled_controllers() + ["capture"]:
-        if not _take(item, model_file, dt):
-            continue
-        if item == "capture":
-            sc = _capture_scenario(model, dt)
-            if sc is None:
+    try:
+        for item in _compiled_controllers() + ["capture"]:
+            if not _claim(item, model_file, dt, held):
                 continue
-            pr = prepare("rft", sc, model)
-        else:
-            sc = Scenario(duration=3 * dt, dt=dt)
-            traj = traj if traj is not None else desired_trajectory(model, sc)   # one desired motion for all
-            pr = prepare(item, sc, model, trajectory=traj)
-        form = pr.ctrl.compiled()
-        if form is not None:
-            compile_loop(form[1], pr.lp, model)
-            done += 1
-    return time.monotonic() - t0, done
+            taken += 1
+            if item == "capture":
+                sc = _capture_scenario(model, dt)
+                if sc is None:
+                    continue
+                pr = prepare("rft", sc, model)
+            else:
+                sc = Scenario(duration=3 * dt, dt=dt)
+                traj = traj if traj is not None else desired_trajectory(model, sc)   # one desired motion for all
+                pr = prepare(item, sc, model, trajectory=traj)
+            form = pr.ctrl.compiled()
+            if form is not None:
+                compile_loop(form[1], pr.lp, model)
+    finally:
+        for fh in held:                         # closing a file lets go of its lock
+            fh.close()
+    return time.monotonic() - t0, taken
 
 
 def compile_offline(dt=1e-3, model_file=""):

@@ -53,21 +53,21 @@ def test_the_name_check_finds_a_name(tmp_path):
     assert [t for _, t in _string_constants(str(bad)) if t in names] == ["C1"]
 
 
+def _is_kernel(fn):
+    return any("njit" in ast.unparse(d) for d in fn.decorator_list)
+
+
 def test_compiled_kernels_take_at_most_12_positional_parameters():
     wide = []
     for path in SOURCES:
         for node in ast.walk(ast.parse(open(path).read())):
-            if isinstance(node, ast.FunctionDef) and any("njit" in ast.unparse(d) for d in node.decorator_list) \
+            if isinstance(node, ast.FunctionDef) and _is_kernel(node) \
                     and len(node.args.args) > 12:
                 wide.append(f"{os.path.relpath(path, TOP)}: {node.name} ({len(node.args.args)})")
     assert not wide, "kernels with more than 12 positional parameters: " + "; ".join(wide)
 
 
 TESTS = sorted(glob.glob(os.path.join(TOP, "tests", "**", "*.py"), recursive=True))
-
-
-def _is_kernel(fn):
-    return any("njit" in ast.unparse(d) for d in fn.decorator_list)
 
 
 def _python_calls_of_inner_kernels(paths, inner):

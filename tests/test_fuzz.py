@@ -43,11 +43,6 @@ def _mutated(path, value, delete):
     return raw
 
 
-def _run(main, argv):
-    rc, _, err = run_cli(main, argv)
-    return rc, err
-
-
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(path=st.sampled_from(PATHS), value=JUNK, delete=st.booleans())
 def test_a_damaged_model_file_is_a_one_line_error_naming_the_key(tmp_path, path, value, delete):
@@ -55,7 +50,7 @@ def test_a_damaged_model_file_is_a_one_line_error_naming_the_key(tmp_path, path,
     raw = _mutated(path, value, delete)
     f = tmp_path / "m.yaml"
     f.write_text(yaml.safe_dump(raw))
-    rc, err = _run(main, ["check", "--config", str(f)])
+    rc, _, err = run_cli(main, ["check", "--config", str(f)])
     if rc == 0:
         return                                  # the value happened to be a valid one
     assert "Traceback" not in err and len(err.strip().splitlines()) == 1, err
@@ -98,7 +93,7 @@ def test_a_bad_experiment_option_is_a_one_line_error(tmp_path, case):
     from sprbm_bringup.experiment import main
     cmd, opt, value = case
     out = tmp_path / f"out-{abs(hash(case))}"
-    rc, err = _run(main, [cmd, "--out", str(out), f"{opt}={value}"])
+    rc, _, err = run_cli(main, [cmd, "--out", str(out), f"{opt}={value}"])
     assert rc not in (0, None), (case, err)
     assert "Traceback" not in err, err
     lines = err.strip().splitlines()

@@ -33,19 +33,26 @@ import time
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
 
-def _stamp(controller, model_file):
-    """A file in the kernel cache saying this graph's kernels are in it. The cache folder is
-    keyed by the sources' hash (sprbm_sim/_jit.py: a code change starts a new one) and numba keys
-    its entries by each source file's path, so the stamp names the packages' folders too (the
-    source tree and a colcon workspace's install/ copy share a folder, not entries)."""
+def _cache_file(kind, suffix, *parts):
+    """A file of this source tree's kernel cache folder named by `parts` (None without a cache
+    folder). The cache folder is keyed by the sources' hash (sprbm_sim/_jit.py: a code change
+    starts a new one) and numba keys its entries by each source file's path, so the name hashes
+    the packages' folders too (the source tree and a colcon workspace's install/ copy share a
+    folder, not entries)."""
     import hashlib
     import importlib.util
     from sprbm_sim import _jit  # noqa: F401  (sets NUMBA_CACHE_DIR)
     folder = os.environ.get("NUMBA_CACHE_DIR", "")
+    if not folder:
+        return None
     where = [str(importlib.util.find_spec(p).submodule_search_locations) for p in ("sprbm_sim", "sprbm_control")]
-    key = hashlib.sha256("|".join([controller, os.path.abspath(model_file) if model_file else ""] + where).encode())
-    key = key.hexdigest()[:12]
-    return os.path.join(folder, f"graph-{key}.compiled") if folder else None
+    key = hashlib.sha256("|".join(list(parts) + where).encode()).hexdigest()[:12]
+    return os.path.join(folder, f"{kind}-{key}{suffix}")
+
+
+def _stamp(controller, model_file):
+    """A file in the kernel cache saying this graph's kernels are in it (_cache_file)."""
+    return _cache_file("graph", ".compiled", controller, os.path.abspath(model_file) if model_file else "")
 
 
 def compile_graph(controller="rft", dt=1e-3, model_file="", part="all"):
@@ -137,22 +144,17 @@ def compile_steps(dt=1e-3, model_file=""):
 
 def _claim(item, model_file, dt, held):
     """True when this process may compile `item` (a closed loop) now: an exclusive lock, taken
-    without waiting, on a file of its own in the kernel cache folder (keyed like _stamp, with the
-    model and the step), kept in `held` until compile_loops returns, so that the other part,
-    beside, skips the item meanwhile. A process that dies lets go of its locks; a part that comes
-    after the other has finished takes the item again and finds it in numba's cache (a load, not
-    a compilation). Without a cache folder, always True."""
+    without waiting, on a file of its own in the kernel cache folder (_cache_file, with the model
+    and the step), kept in `held` until compile_loops returns, so that the other part, beside,
+    skips the item meanwhile. A process that dies lets go of its locks; a part that comes after
+    the other has finished takes the item again and finds it in numba's cache (a load, not a
+    compilation). Without a cache folder, always True."""
     import fcntl
-    import hashlib
-    import importlib.util
-    from sprbm_sim import _jit  # noqa: F401  (sets NUMBA_CACHE_DIR)
-    folder = os.environ.get("NUMBA_CACHE_DIR", "")
-    if not folder:
+    path = _cache_file("loop", ".lock", item, os.path.abspath(model_file) if model_file else "", repr(dt))
+    if path is None:
         return True
-    where = [str(importlib.util.find_spec(p).submodule_search_locations) for p in ("sprbm_sim", "sprbm_control")]
-    key = "|".join([item, os.path.abspath(model_file) if model_file else "", repr(dt)] + where)
-    os.makedirs(folder, exist_ok=True)
-    fh = open(os.path.join(folder, f"loop-{hashlib.sha256(key.encode()).hexdigest()[:12]}.lock"), "w")
+    os.makedirs(os.path.dirname(path), exist_ok=True)
+    fh = open(path, "w")
     try:
         fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
     except OSError:                            # the other part has it

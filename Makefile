@@ -13,14 +13,21 @@ OUT ?= out
 
 all: run
 
-$(VENV)/.deps: requirements.txt
+# The core's requirements and the packages first (what the kernels' compilation imports), then the
+# rest: make test compiles the plant's kernels beside the rest's install (plant-kernels). One pip at
+# a time in the venv.
+$(VENV)/.core: requirements-core.txt
 	@test -x $(PY) || python3 -m venv $(VENV)
 	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q -r requirements-core.txt
+	@touch $@
+
+$(VENV)/.deps: $(VENV)/.pkgs requirements.txt
 	$(PY) -m pip install -q -r requirements.txt
 	@touch $@
 
 # the studies' engine (Dask distributed, Parquet, Optuna), and the tests' references and tools
-$(VENV)/.studies: $(VENV)/.pkgs requirements-studies.txt
+$(VENV)/.studies: $(VENV)/.deps requirements-studies.txt
 	$(PY) -m pip install -q -r requirements-studies.txt
 	@touch $@
 
@@ -28,7 +35,7 @@ $(VENV)/.testdeps: $(VENV)/.studies requirements-test.txt
 	$(PY) -m pip install -q -r requirements-test.txt
 	@touch $@
 
-$(VENV)/.pkgs: $(VENV)/.deps src/sprbm_sim/setup.py src/sprbm_control/setup.py src/sprbm_bringup/setup.py
+$(VENV)/.pkgs: $(VENV)/.core src/sprbm_sim/setup.py src/sprbm_control/setup.py src/sprbm_bringup/setup.py
 	$(PY) -m pip install -q --no-deps --no-build-isolation -e src/sprbm_sim -e src/sprbm_control -e src/sprbm_bringup
 	@touch $@
 
@@ -37,7 +44,7 @@ $(VENV)/.interfaces: $(VENV)/.deps $(wildcard src/sprbm_interfaces/msg/*.msg) sr
 	bash tools/build_interfaces.sh
 	@touch $@
 
-setup: $(VENV)/.pkgs $(VENV)/.interfaces
+setup: $(VENV)/.deps $(VENV)/.interfaces
 studies-setup: setup $(VENV)/.studies
 test-setup: setup $(VENV)/.testdeps
 
@@ -49,7 +56,8 @@ test-setup: setup $(VENV)/.testdeps
 plant-kernels: $(VENV)/.pkgs
 	$(PY) -m sprbm_bringup.compile_once --part plant
 
-# Beside plant-kernels: the test tools' install and the messages' build (~80 s on a fresh clone),
+# Beside plant-kernels: the rest's install (requirements.txt, the studies' and the tests'), the
+# messages' build (their C and Python parts only: tools/build_interfaces.sh),
 # then every compiled controller's step (no plant kernel among them; their configurations find
 # the kernels they share with the plant in the cache by then) and the closed loops plant-kernels
 # is not at, so that the two job slots end about together. The loops' parts, which call the

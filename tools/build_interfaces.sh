@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Build src/sprbm_interfaces (and tools/vendor/tf2_msgs where the wheels have no tf2_msgs) with
 # plain cmake against the ROS 2 wheels in the venv (no colcon, no apt): generated libraries land
-# in .venv/lib, the Python packages in site-packages.
+# in .venv/lib, the Python packages in site-packages. Only what Python uses: the C type supports
+# and the Python bindings (SPRBM_INTERFACES_PYTHON_ONLY; the colcon workspace builds the C++ ones too).
 set -euo pipefail
 top=$(cd "$(dirname "$0")/.." && pwd)
 venv="$top/.venv"
@@ -11,7 +12,7 @@ build_pkg() {   # name source-folder
   mkdir -p "$build"
   cmake -S "$2" -B "$build" \
     -DCMAKE_PREFIX_PATH="$venv" -DCMAKE_INSTALL_PREFIX="$venv" \
-    -DPython3_EXECUTABLE="$py" -DBUILD_TESTING=OFF \
+    -DPython3_EXECUTABLE="$py" -DBUILD_TESTING=OFF -DSPRBM_INTERFACES_PYTHON_ONLY=ON \
     -DCMAKE_PROJECT_INCLUDE="$strip_includes" \
     -DCMAKE_BUILD_TYPE=Release > "$build/configure.log" 2>&1 || { tail -30 "$build/configure.log"; exit 1; }
   cmake --build "$build" -j 2 > "$build/build.log" 2>&1 || { tail -30 "$build/build.log"; exit 1; }

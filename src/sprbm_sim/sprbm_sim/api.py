@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .closure import closure_kernel, independent_map_kernel, solve_closure_kernel
-from .dynamics import articulated_kernel, bias_kernel, mass_matrix_kernel
+from .dynamics import articulated_pass, bias_kernel, mass_matrix_kernel
 from .kinematics import (FREE, REVOLUTE, SPHERICAL, body_jacobian_columns, body_twists,
                          forward_kinematics, support_matrix)
 from .data import Data
@@ -158,7 +158,7 @@ def articulated_dynamics(model, q, v, F_A, f_ext=None, data=None):
     qdd = np.zeros(model.nv)
     I_1 = np.zeros((model.nb, 6, 6))
     F_TX = np.zeros((model.nb, 6))
-    articulated_kernel(model.kd, ws.X, ws.V, ws.V_t, F_A, f, qdd, I_1, F_TX)
+    articulated_pass(model.kd, ws.X, ws.V, ws.V_t, F_A, f, qdd, I_1, F_TX)
     return Articulated(qdd, I_1, F_TX)
 
 

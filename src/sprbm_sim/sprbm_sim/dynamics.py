@@ -1,8 +1,9 @@
 """Open-tree dynamics: Eq. (14) M q'' = F_A - F_t, and the paper's recursive form, Eqs. (15)-(25).
 
 ``mass_matrix_kernel`` (composite bodies) and ``bias_kernel`` (Newton-Euler with zero joint
-accelerations) give M and F_t of Eq. (14). ``articulated_kernel`` is the recursion of
-Eqs. (15)-(25) as the paper writes it, the one the recursive controller uses: the end->root
+accelerations) give M and F_t of Eq. (14). ``articulated_pass`` is the recursion of
+Eqs. (15)-(25) as the paper writes it, on the open tree (plain numpy: the reference that the
+recursive controllers' per-subsystem passes and the tests check against): the end->root
 pass builds I_1j (articulated inertia) and F_TXj (articulated nonlinear wrench) with the
 projector Gamma_qj, the root->end pass gives the joint accelerations of Eq. (23).
 
@@ -17,7 +18,8 @@ import numpy as np
 
 from ._jit import njit
 from .fastmath import crf_add, mv6, x_tf_into, xt_i_x_add
-from .kinematics import FREE, REVOLUTE, SPHERICAL, crf_mul, joint_subspace
+from .kinematics import FREE, REVOLUTE, SPHERICAL, joint_subspace
+from .spatial import cross_force
 
 
 @njit(inline="always")
@@ -119,23 +121,25 @@ def bias_kernel(kd, X, V, V_t, f_ext, h, f):
                 f[lam, k] += tmp[k]
 
 
-@njit
-def articulated_kernel(kd, X, V, V_t, F_A, f_ext, qdd, I_1, F_TX):
+def articulated_pass(kd, X, V, V_t, F_A, f_ext, qdd, I_1, F_TX):
     """Eqs. (15)-(25). End->root: I_1j and F_TXj (Eq. (25)); root->end: Eq. (23).
 
     F_A: generalized active forces (order of Eqs. (1)-(2)); f_ext: external wrench on each body
     at its origin in its frame (for a cut end body, the measured cut wrench of Eq. (17)).
-    Writes the accelerations qdd and leaves I_1, F_TX for inspection."""
+    Writes the accelerations qdd and leaves I_1, F_TX for inspection. Plain numpy: the open
+    tree's reference (api.articulated_dynamics, the tests' check of the plant's recursions),
+    called a few times per use, where compiling it cost ~18 s a process."""
     parent, v_idx, I_body = kd.parent, kd.v_idx, kd.I_body
+    subspace = getattr(joint_subspace, "py_func", joint_subspace)    # the kernel's own Python
     nb = parent.shape[0]
     S = np.zeros((6, 6))
     for j in range(nb):
         # each body's Newton-Euler equation, Eq. (15); an end body's I_1, F_TX are its own, Eq. (16)-(17)
         I_1[j] = I_body[j]
         # X_j + I_j V_jt of Eq. (17) and Eq. (25); an external wrench enters with the opposite sign
-        F_TX[j] = crf_mul(V[j], I_body[j] @ V[j]) + I_body[j] @ V_t[j] - f_ext[j]
+        F_TX[j] = cross_force(V[j]) @ (I_body[j] @ V[j]) + I_body[j] @ V_t[j] - f_ext[j]
     for o in range(nb - 1, 0, -1):
-        n = joint_subspace(kd, o, S)
+        n = subspace(kd, o, S)
         G = S[:, :n]
         vo = v_idx[o]
         IG = I_1[o] @ G
@@ -147,7 +151,7 @@ def articulated_kernel(kd, X, V, V_t, F_A, f_ext, qdd, I_1, F_TX):
         F_TX[j] += X[o].T @ (Gamma_q @ F_TX[o] + IG @ (I_q_inv @ F_A[vo:vo + n]))  # Eq. (25)
     Vdot0 = np.zeros((nb, 6))
     for j in range(nb):
-        n = joint_subspace(kd, j, S)
+        n = subspace(kd, j, S)
         G = S[:, :n]
         vj = v_idx[j]
         lam = parent[j]

@@ -114,6 +114,57 @@ def test_the_inner_call_check_finds_a_call(tmp_path):
     assert [n for _, n in _python_calls_of_inner_kernels([str(bad)], {"k"})] == ["k"]
 
 
+_LINK_ONLY_MODULE = """
+import numpy as np
+from sprbm_sim._jit import njit
+
+@njit(inner=True)
+def square_into(x, out):
+    for i in range(x.shape[0]):
+        out[i] = x[i] * x[i]
+
+@njit
+def first(x):
+    out = np.empty_like(x)
+    square_into(x, out)
+    return out
+
+@njit
+def second(x):          # compiled in the second process only, against the cached inner kernel
+    out = np.empty_like(x)
+    square_into(x, out)
+    return out + 1.0
+"""
+
+_LINK_ONLY_RUN = """
+import sys, numpy as np
+sys.path.insert(0, sys.argv[1])
+import linkonly as m
+x = np.arange(4.0)
+f = m.first if sys.argv[2] == "first" else m.second
+y = f(x)
+lib = m.square_into.overloads[m.square_into.signatures[0]].library
+print(type(lib).__name__, lib.get_pointer_to_function("anything"), y.tolist())
+"""
+
+
+@pytest.mark.skipif(os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"), reason="numba is disabled")
+def test_an_inner_kernel_is_linked_into_its_callers_and_cached_for_linking(tmp_path):
+    """An inner kernel's library has no machine code of its own (sprbm_sim._jit's link-only
+    pipeline: its callers' optimize and emit it); its cache entry, the IR to link, serves a caller
+    compiled in a later process, with the same numbers."""
+    import subprocess
+    import sys
+    (tmp_path / "linkonly.py").write_text(_LINK_ONLY_MODULE)
+    (tmp_path / "run.py").write_text(_LINK_ONLY_RUN)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    out = [subprocess.run([sys.executable, str(tmp_path / "run.py"), str(tmp_path), which], env=env,
+                          capture_output=True, text=True, check=True).stdout.split(None, 2) for which in ("first", "second")]
+    assert out[0] == ["LinkOnlyLibrary", "0", "[0.0, 1.0, 4.0, 9.0]\n"]
+    assert out[1] == ["LinkOnlyLibrary", "0", "[1.0, 2.0, 5.0, 10.0]\n"]    # the inner kernel from the cache
+    assert glob.glob(str(tmp_path / "cache" / "**" / "linkonly.square_into-*.nbc"), recursive=True)
+
+
 def test_no_kernel_in_the_ros_adapters():
     """The kernel cache's key leaves the `ros` subpackages out (sprbm_sim/_jit.py): that is sound
     only while none of their modules compiles a kernel."""

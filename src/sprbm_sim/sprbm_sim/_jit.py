@@ -71,9 +71,78 @@ def _lock_cache_saves():
     cls.save = save
 
 
+def _link_only_pipeline():
+    """numba's compiler for the inner kernels (njit(inner=True)), whose code is only ever linked
+    into their callers. numba finalizes every compiled function's library on its own: it links
+    the callees' code in, optimizes the whole module and emits its machine code, and a caller then
+    links that module again, optimizes it again with its own and emits it all again, so a kernel
+    deep in the plant's chain (closure -> dynamics -> RK4 stage -> RK4 step -> capture step) is
+    optimized and emitted once per level above it. An inner kernel's library here only links its
+    callees' IR: its caller, at the top of the chain (an entry point or a function pointer, which
+    numba finalizes as usual), optimizes and emits the chain once. Cached as the IR to link
+    (bitcode) instead of machine code; a Python call is refused anyway (KernelOnly)."""
+    import llvmlite.binding as ll
+    from numba.core import codegen, compiler
+
+    class _NoEnv:
+        """The codegen of a link-only library: an environment (numba's per-function object for
+        calls back into Python) is set where the code runs, in the caller's library."""
+        def __init__(self, cg):
+            self._cg = cg
+
+        def __getattr__(self, name):
+            return getattr(self._cg, name)
+
+        def set_env(self, env_name, env):
+            pass
+
+    class LinkOnlyLibrary(codegen.JITCodeLibrary):
+        @property
+        def codegen(self):
+            return _NoEnv(self._codegen)
+
+        def finalize(self):
+            codegen.require_global_compiler_lock()
+            self._raise_if_finalized()
+            seen = set()
+            for library in self._linking_libraries:
+                if library not in seen:
+                    self._reload_init.update(library._reload_init)
+                    seen.add(library)
+                    self._final_module.link_in(library._get_module_for_linking(), preserve=True)
+            self._finalized = True
+
+        def get_pointer_to_function(self, name):
+            return 0                    # never run on its own: no machine code
+
+        def serialize_using_object_code(self):
+            self._ensure_finalized()
+            return (self.name, "link-only", self._get_module_for_linking().as_bitcode())
+
+    plain_unserialize = codegen.JITCodeLibrary._unserialize.__func__
+
+    def _unserialize(cls, cg, state):
+        name, kind, data = state
+        if kind != "link-only":
+            return plain_unserialize(cls, cg, state)
+        lib = LinkOnlyLibrary(cg, name)
+        lib._shared_module = ll.parse_bitcode(data)
+        lib._finalized = True
+        return lib
+    codegen.JITCodeLibrary._unserialize = classmethod(_unserialize)
+
+    class LinkOnlyCompiler(compiler.Compiler):
+        def compile_extra(self, func):
+            if self.state.library is None:
+                self.state.library = LinkOnlyLibrary(self.state.targetctx.codegen(), func.__qualname__)
+            return super().compile_extra(func)
+    return LinkOnlyCompiler
+
+
 try:
     from numba import njit as _njit
     _lock_cache_saves()
+    _LINK_ONLY = _link_only_pipeline()
 
     from numba.core.registry import CPUDispatcher as _CPUDispatcher
 
@@ -109,7 +178,9 @@ try:
 
         inner=True: a kernel that only other kernels call (never Python: a test in
         tests/test_code_rules.py reads every call site) is compiled without numba's Python
-        wrapper either (KernelOnly), a third of the plant's compilation."""
+        wrapper either (KernelOnly), a third of the plant's compilation, and by the link-only
+        pipeline (_link_only_pipeline: no machine code of its own; its callers optimize and
+        emit it), a quarter of the rest."""
         kw.setdefault("cache", True)
         if not first_class:
             kw.setdefault("no_cfunc_wrapper", True)
@@ -120,6 +191,7 @@ try:
         def make(f):
             if inner:
                 kw["no_cpython_wrapper"] = True
+                kw["pipeline_class"] = _LINK_ONLY
             d = _njit(**kw)(f)
             if inner and isinstance(d, _CPUDispatcher):     # NUMBA_DISABLE_JIT: the function itself
                 d.__class__ = KernelOnly

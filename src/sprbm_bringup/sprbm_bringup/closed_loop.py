@@ -198,7 +198,7 @@ def bus_step(row, bus, rd, bus_des, w):
     return bus_law_into(bus, st, BusDesired(A_ed[row], Om_d[row], Om_dd[row], r_d[row], V_d[row], V_dd[row]), w.u_b, w.wb)
 
 
-@njit
+@njit(inner=True)
 def allocate_step(k, pl, al, w):
     """u_M by the controller's allocation (allocate_into, as the graph's allocator); for
     "recursion" also u_I = G_IM u_M at the state, for the records. False: the working motors no

@@ -164,14 +164,21 @@ def _claim(item, model_file, dt, held):
     return True
 
 
+# The controllers whose capture loop (stage 3: closed_loop.CaptureLoop) is compiled ahead: rft's
+# (the experiment's, the studies', the graph's) and the compliant rft's (the capture's own
+# controller: its tests and the envelope study). Another controller's compiles on its first capture.
+CAPTURE_CONTROLLERS = ("rft", "rft-compliant")
+
+
 def compile_loops(dt=1e-3, model_file=""):
     """The closed loops (closed_loop.compile_loop: the types only, neither the steps nor the
-    loop's parts) of every compiled controller, then the capture's, shared between --part plant
-    and --part steps: each process, once its own part is done, takes the loops that the other is
-    not at (_claim), so that the two end about together whichever finishes first. A run's data
-    need the plant's closure kernels and the controllers' configurations their table kernels
-    (both in the cache by then), the capture's its contact kernels (last: the plant's part has
-    compiled them by then). Returns (the seconds it took, the loops it took)."""
+    loop's parts) of every compiled controller, then the captures' (CAPTURE_CONTROLLERS), shared
+    between --part plant and --part steps: each process, once its own part is done, takes the
+    loops that the other is not at (_claim), so that the two end about together whichever
+    finishes first. A run's data need the plant's closure kernels and the controllers'
+    configurations their table kernels (both in the cache by then), the captures' their contact
+    kernels (last: the plant's part has compiled them by then). Returns (the seconds it took,
+    the loops it took)."""
     import sprbm_sim as ss
     from sprbm_sim.scenario import Scenario
     from .closed_loop import compile_loop
@@ -180,15 +187,15 @@ def compile_loops(dt=1e-3, model_file=""):
     model = ss.load_model(model_file or None)
     traj = None
     try:
-        for item in _compiled_controllers() + ["capture"]:
+        for item in _compiled_controllers() + [f"capture:{c}" for c in CAPTURE_CONTROLLERS]:
             if not _claim(item, model_file, dt, held):
                 continue
             taken += 1
-            if item == "capture":
+            if item.startswith("capture:"):
                 sc = _capture_scenario(model, dt)
                 if sc is None:
                     continue
-                pr = prepare("rft", sc, model)
+                pr = prepare(item.split(":", 1)[1], sc, model)
             else:
                 sc = Scenario(duration=3 * dt, dt=dt)
                 traj = traj if traj is not None else desired_trajectory(model, sc)   # one desired motion for all

@@ -281,7 +281,7 @@ def newton_closure(kd, support, dep, q, tol, max_iter, d):
     return it, res
 
 
-@njit
+@njit(inner=True)
 def closure_scratch(J, dep):
     nd = dep.shape[0]
     return np.empty((nd, J.shape[0])), np.empty((nd, nd)), np.zeros((nd, nd)), np.empty(nd), np.empty(nd)
@@ -350,7 +350,7 @@ def cut_angles_kernel(kd, R, out, s3):
         out[c] = ang % (2 * np.pi)
 
 
-@njit
+@njit(inner=True)
 def min_norm_multipliers(J, b):
     """The minimum-norm lambda with J^T lambda = b (b in the range of J^T): through the
     eigen-decomposition of J J^T, dropping the Bricard's redundant direction."""

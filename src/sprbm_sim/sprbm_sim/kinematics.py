@@ -101,7 +101,7 @@ def body_twists(kd, X, v, V, V_t):
             crm_add(V[i], vJ, V_t[i])
 
 
-@njit
+@njit(inner=True)
 def crf_mul(V, f):
     """V x* f for wrenches, as a new array (fastmath.crf_add)."""
     out = np.zeros(6)

@@ -186,7 +186,7 @@ class DecentralizedController(DistributedController):
 INERTIA = {"reduced": 0, "tree": 1, "free": 2, "flexion": 3}
 
 
-@njit
+@njit(inner=True)
 def dft_coupled_kernel(kd, support, ind, dep, q, v, d, a_cmd, whole, inertia, M_const, out):
     """``dft-paper``: u_i = M_theta10,ii (commanded acceleration)_i + F*_t,theta1,i at the
     measured state, F*_i being F_t,theta1's i-th entry at the speeds of joint i alone

@@ -352,7 +352,9 @@ class Diagnostics:
 
 class Readiness:
     """A node is ready once each of its publishers has a subscriber and each subscription a
-    publisher (discovery can take 2-3 s here); it then says so on /ready (latched).
+    publisher (discovery can take 2-3 s here), and, with a recorder in the graph, each of its
+    history-keeping writers has matched the recorder (_recorder_matched); it then says so on
+    /ready (latched).
 
     `matched` subscriptions (the recorder's, with their QoS: (subscription, QoSProfile) pairs)
     must also have matched, reader side, every publisher the graph shows on their topic whose
@@ -383,10 +385,27 @@ class Readiness:
             done = done and sub.get_publisher_count() >= ok
         return done
 
+    def _recorder_matched(self):
+        """With a recorder in the graph (record:=true), whether each data writer that keeps a
+        history has matched, writer side, every reader the graph shows on its topic, a
+        TRANSIENT_LOCAL one (the recorder's) among them: it then delivers its first steps to the
+        recorder live. Reader-side matching alone (the recorder's `matched`) was not enough: a
+        writer that had not yet matched the recorder's reader published step 0 to the others only
+        and left it to its history, which Fast DDS did not replay (a graph started by hand
+        recorded 200 of 201 motor-torque messages, step 0 missing)."""
+        for p in self.pubs:
+            if not getattr(p, "keeps_history", False):
+                continue
+            readers = self.node.get_subscriptions_info_by_topic(p.topic_name)
+            if not any(r.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for r in readers) or \
+                    p.get_subscription_count() < len(readers):
+                return False
+        return True
+
     def _check(self):
         if self.done:
             return
-        matched = self._all_matched()
+        matched = self._all_matched() and self._recorder_matched()
         if matched and all(p.get_subscription_count() > 0 for p in self.pubs) and \
                 all(self.node.count_publishers(s.topic_name) > 0 for s in self.subs):
             from std_msgs.msg import String

@@ -5,15 +5,16 @@
   controller's step (interface.StepInput -> StepOutput) -> allocation (5), by the controller's
   declaration (allocation.allocate_into) -> the plant's RK4 step with u_M and u_b held.
 
-It is one function, closed_loop(step, cdata, lp), written once: numba compiles it for a
+It is one function, closed_loop(step, cdata, lp, cap), written once: numba compiles it for a
 controller with a compiled step (step(cdata, inp, out) passed as a first-class function of the
 one signature interface.step_signature, so the loop names no controller and reads none of its
 internals; one compiled loop per type of controller data, cached on disk), and Python runs the
 same function for a controller written in Python (step = the controller's own step method), the
 reference the tests hold the compiled loop to. Every piece of work in it is a kernel the node
 graph calls too: the simulator's sensors and RK4, the bus node's law, the controllers' steps,
-the allocator's allocate_into. runner.run builds the loop's data (Loop) and calls it in chunks,
-reporting progress between them.
+the allocator's allocate_into. runner.run builds the loop's data (Loop; a capture's CaptureLoop,
+which closed_loop takes split: its Loop, and cap its target's and contact's data) and calls it
+in chunks, reporting progress between them.
 
 Timing inside the loop: the controller's share of each step (its step and the allocation) is
 read from the CPU's time-stamp counter and converted to seconds with the run's own wall clock.
@@ -274,18 +275,18 @@ def record(k, lp):
     return END_DIVERGED if record_step(k, lp.spec, lp.plant, lp.des, lp.work, lp.rec) else END_OK
 
 
-# plant(k, s, op, lp)'s operations
+# plant(k, s, op, lp, cap)'s operations
 STAGE, SLOPE, FINISH, APPLY = 0, 1, 2, 3
 
 
 @njit(borrow=True, first_class=True)
-def plant(k, s, op, lp):
+def plant(k, s, op, lp, cap):
     """The plant's share of step k at RK4 stage s. STAGE (continuous control, s >= 1): stage s's
     state and terms, and its accelerations with the last torques (what its sensors read). SLOPE
     (continuous): stage s's slope with this stage's torques. FINISH: the step's end from the four
     slopes (continuous), or the whole RK4 step with u_M and u_b held. APPLY: the accelerations at
     the current evaluation with the torques w.u_M (what the F/T sensors then read). Returns END_OK
-    or END_PLANT (its status in lp.work)."""
+    or END_PLANT (its status in lp.work). cap: capture_plant's (NO_CAPTURE here, unread)."""
     sp, pl, des, w = lp.spec, lp.plant, lp.des, lp.work
     inp = PlantInputs(w.u_M, w.u_b, des.dist[k], sp.bus_held, des.a_bus[k])
     st, res, sig = 0, 0.0, 0.0
@@ -334,12 +335,12 @@ ST_UNSUPPORTED = 9              # capture_plant's status for an operation it doe
 
 
 @njit(borrow=True, first_class=True)
-def capture_plant(k, s, op, lp):
-    """plant() with the target and the contact (a CaptureLoop: the control once a step, the F/T
+def capture_plant(k, s, op, lp, cap):
+    """plant() with the target and the contact (cap: a CaptureLoop's CaptureArgs; the control once a step, the F/T
     read with the torques held, as Scenario.check requires): FINISH, the step of robot and
     target (contact.capture_step_kernel: sub-steps near contact) with u_M and u_b held, and the
     records of the target's state and the contact forces at its end. Returns END_OK or END_PLANT."""
-    sp, pl, des, w, cp = lp.spec, lp.plant, lp.des, lp.work, lp.capture
+    sp, pl, des, w, cp = lp.spec, lp.plant, lp.des, lp.work, cap
     st, res, sig = 0, 0.0, 0.0
     if op == FINISH:
         inp = PlantInputs(w.u_M, w.u_b, des.dist[k], sp.bus_held, des.a_bus[k])
@@ -442,7 +443,7 @@ def algebra(k, s, lp):
     return AGAIN if _plant_end(w, _accelerations(k, s, lp), 0.0, 0.0) == END_OK else END_PLANT
 
 
-def closed_loop(step, cdata, lp, observe, allocate, record, plant, algebra):
+def closed_loop(step, cdata, lp, cap, observe, allocate, record, plant, algebra):
     """Steps lp.spec.k0..k1 of the closed loop (module docstring) with the controller's step
     step(cdata, inp, out) and the loop's kernels (PARTS); returns the end code (also in
     lp.work.status with the last step and the plant's status).
@@ -455,7 +456,7 @@ def closed_loop(step, cdata, lp, observe, allocate, record, plant, algebra):
     for k in range(sp.k0, sp.k1 + 1):
         w.status[1] = k
         for s in range(4 if sp.continuous else 1):
-            if s > 0 and plant(k, s, STAGE, lp) != END_OK:
+            if s > 0 and plant(k, s, STAGE, lp, cap) != END_OK:
                 return END_PLANT
             row = sp.sub * k + (RK4_SAMPLE[s] if sp.sub == 2 else 0)
             first = s == 0
@@ -478,13 +479,13 @@ def closed_loop(step, cdata, lp, observe, allocate, record, plant, algebra):
                 if end == END_OK and k == sp.n:
                     break
             if end == END_OK and sp.continuous:
-                end = plant(k, s, SLOPE, lp)
+                end = plant(k, s, SLOPE, lp, cap)
             if end != END_OK:
                 w.status[0] = end
                 return end
         if k == sp.n:
             break
-        if plant(k, 0, FINISH, lp) != END_OK:
+        if plant(k, 0, FINISH, lp, cap) != END_OK:
             return END_PLANT
     w.status[0] = END_OK
     return END_OK
@@ -492,6 +493,18 @@ def closed_loop(step, cdata, lp, observe, allocate, record, plant, algebra):
 
 PARTS = (observe, allocate, record, plant, algebra)
 CAPTURE_PARTS = (observe, allocate, record, capture_plant, algebra)
+
+
+NO_CAPTURE = np.zeros(0)      # a plain loop's capture argument (plant does not read it)
+
+
+def split(lp):
+    """(the Loop, the capture's data) of lp, as closed_loop takes them: a CaptureLoop's Loop
+    fields are a Loop like any other, so a capture's loop runs the plain loop's compiled parts
+    (observe, allocate, record, algebra) and only its plant part (capture_plant) is its own."""
+    if isinstance(lp, CaptureLoop):
+        return Loop(*lp[:len(Loop._fields)]), lp.capture
+    return lp, NO_CAPTURE
 
 
 def parts_of(lp):
@@ -517,10 +530,12 @@ def compiled_loop(kernel, cdata, lp, model):
 
 
 def _part_signatures(lp):
-    """The numba signatures of PARTS for the types of lp."""
+    """The numba signatures of PARTS for the types of lp (split: the Loop's, the plant's with the
+    capture's data too)."""
     from numba import typeof, types
-    i64, loop_t = types.int64, typeof(lp)
-    return (i64(i64, i64, loop_t), i64(i64, loop_t), i64(i64, loop_t), i64(i64, i64, i64, loop_t),
+    core, cap = split(lp)
+    i64, loop_t, cap_t = types.int64, typeof(core), typeof(cap)
+    return (i64(i64, i64, loop_t), i64(i64, loop_t), i64(i64, loop_t), i64(i64, i64, i64, loop_t, cap_t),
             i64(i64, i64, loop_t))
 
 
@@ -531,7 +546,8 @@ def compile_loop(cdata, lp, model):
     compile_once compiles every controller's loop in one process, the steps in another."""
     from numba import njit as nb_njit, typeof, types
     sig = step_signature(cdata, model)
-    return nb_njit(types.int64(types.FunctionType(sig), sig.args[0], typeof(lp),
+    core, cap = split(lp)
+    return nb_njit(types.int64(types.FunctionType(sig), sig.args[0], typeof(core), typeof(cap),
                                *(types.FunctionType(ps) for ps in _part_signatures(lp))),
                    cache=True, _nrt=False, no_cfunc_wrapper=True)(closed_loop)
 
@@ -563,12 +579,12 @@ class _Loop:
     def __call__(self, kernel, cdata, lp):
         for disp in self.variants:
             try:
-                return disp(kernel, cdata, lp, *self.parts)
+                return disp(kernel, cdata, *split(lp), *self.parts)
             except TypeError as exc:
                 if "No matching definition" not in str(exc):
                     raise
         self.variants.append(self._compile(cdata, lp))
-        return self.variants[-1](kernel, cdata, lp, *self.parts)
+        return self.variants[-1](kernel, cdata, *split(lp), *self.parts)
 
 
 _RAISED = {END_ATTITUDE: "attitude error of 180 deg: Psi_e is undefined there",
@@ -590,7 +606,7 @@ def run_loop(lp, model, ctrl, compiled=True, chunk=1000, progress=None):
         fn = compiled_loop(kernel, cdata, lp, model)
         call = lambda loop: fn(kernel, cdata, loop)
     else:
-        call = lambda loop: closed_loop(python_step, ctrl, loop, *parts_of(loop))
+        call = lambda loop: closed_loop(python_step, ctrl, *split(loop), *parts_of(loop))
     sp = lp.spec
     c_start = int(_cycles())
     w0 = time.perf_counter()

@@ -53,6 +53,10 @@ def test_the_name_check_finds_a_name(tmp_path):
     assert [t for _, t in _string_constants(str(bad)) if t in names] == ["C1"]
 
 
+# the tests of compiled kernels: none is compiled with NUMBA_DISABLE_JIT=1
+needs_jit = pytest.mark.skipif(os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"), reason="numba is disabled")
+
+
 def _is_kernel(fn):
     return any("njit" in ast.unparse(d) for d in fn.decorator_list)
 
@@ -89,7 +93,7 @@ def _python_calls_of_inner_kernels(paths, inner):
     return found
 
 
-@pytest.mark.skipif(os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"), reason="numba is disabled: no kernel is compiled")
+@needs_jit
 def test_no_python_code_calls_a_kernel_compiled_for_kernels_only():
     """A kernel compiled with njit(inner=True) has no Python wrapper (sprbm_sim._jit): no call of
     one from Python code in src/, tools/ or tests/, and a call at run time is refused by name."""
@@ -148,7 +152,7 @@ print(type(lib).__name__, lib.get_pointer_to_function("anything"), y.tolist())
 """
 
 
-@pytest.mark.skipif(os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"), reason="numba is disabled")
+@needs_jit
 def test_an_inner_kernel_is_linked_into_its_callers_and_cached_for_linking(tmp_path):
     """An inner kernel's library has no machine code of its own (sprbm_sim._jit's link-only
     pipeline: its callers' optimize and emit it); its cache entry, the IR to link, serves a caller
@@ -204,7 +208,7 @@ def test_physics_and_control_import_without_rclpy():
     assert r.returncode == 0 and r.stdout.startswith("ok"), r.stderr[-2000:]
 
 
-@pytest.mark.skipif(os.environ.get("NUMBA_DISABLE_JIT", "0") not in ("", "0"), reason="numba is disabled: nothing compiles")
+@needs_jit
 @pytest.mark.parametrize("part, says", [("plant", "kernels: the plant's in"), ("steps", "kernels: the controllers' steps in")])
 def test_the_setup_time_kernels_compile_without_ros(part, says):
     """compile_once --part plant and --part steps (make test starts the first beside the test

@@ -31,7 +31,7 @@ from sprbm_control.bus import BusDesired, BusLawState, bus_law_into, bus_scratch
 from sprbm_control.interface import StepInput, StepOutput, step_signature
 from sprbm_sim._jit import cycle_counter, njit
 from sprbm_sim.closure import cut_angles_kernel
-from sprbm_sim.contact import _with_contact, capture_step_kernel
+from sprbm_sim.contact import capture_step_kernel
 from sprbm_sim.fastmath import lu_solve_into, quat_rot_into
 from sprbm_sim.plant import (RK4_SAMPLE, PlantInputs, accelerations, generalized_force, rk4_begin, rk4_end,
                              rk4_kernel, rk4_slope, rk4_stage, sensor_wrenches_kernel)
@@ -336,10 +336,11 @@ ST_UNSUPPORTED = 9              # capture_plant's status for an operation it doe
 
 @njit(borrow=True, first_class=True)
 def capture_plant(k, s, op, lp, cap):
-    """plant() with the target and the contact (cap: a CaptureLoop's CaptureArgs; the control once a step, the F/T
-    read with the torques held, as Scenario.check requires): FINISH, the step of robot and
-    target (contact.capture_step_kernel: sub-steps near contact) with u_M and u_b held, and the
-    records of the target's state and the contact forces at its end. Returns END_OK or END_PLANT."""
+    """plant() with the target and the contact (cap: a CaptureLoop's CaptureArgs; the control
+    once a step, the F/T read with the torques held, as Scenario.check requires): FINISH, the
+    step of robot and target (contact.capture_step_kernel: sub-steps near contact) with u_M and
+    u_b held, and the records of the target's state and the contact forces at its end. Returns
+    END_OK or END_PLANT."""
     sp, pl, des, w, cp = lp.spec, lp.plant, lp.des, lp.work, cap
     st, res, sig = 0, 0.0, 0.0
     if op == FINISH:

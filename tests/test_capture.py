@@ -55,12 +55,13 @@ def test_a_target_that_never_touches_changes_nothing(model, tmp_path):
 
 
 def test_the_experiment_runs_stages_1_2_3_and_refuses_a_bad_capture_file(tmp_path, capsys):
-    """sprbm-experiment paper --stages 1,2,3: the 40 s scenario through the capture, its figures in
+    """sprbm-experiment paper --stages 1,2,3: the scenario through the capture (to 2 s into the
+    stable stage, the 40 s scenario's first 32 s: the contact comes at 29.8 s), its figures in
     the log line and results.json, the target and the contact forces in the time series."""
     import json
     out = tmp_path / "out"
     assert experiment_main(["paper", "--controller", "rft", "--stages", "1,2,3", "--quick", "--no-figures",
-                            "--out", str(out)]) == 0
+                            "--duration", "32", "--out", str(out)]) == 0
     assert "capture: " in capsys.readouterr().out
     cap = json.loads((out / "results.json").read_text())["rft"]["capture"]
     assert cap["first_contact_s"] > 20.0 and cap["touching_at_end"] >= 3       # in stage 3, held

@@ -167,9 +167,9 @@ def test_without_compliance_the_torques_are_rfts(model):
 def test_a_grip_with_preload_stops_a_spinning_target(model):
     """Stage 3 alone, the target spinning about its own axis at 0.5 rad/s: the clamp at zero
     clearance leaves it spinning; commanded 0.02 rad past the contact, the loop grips it and its
-    rate relative to the bus falls by 90 % within 10 s (docs/control-design.md: 1.3 s)."""
+    rate relative to the bus falls by 90 % within 4 s (docs/control-design.md: 1.3 s)."""
     from sprbm_bringup.report import capture_metrics
-    base = dict(t_track=2.0, duration=6.0, target_spin=0.5, target_tumble=0.0)
+    base = dict(t_track=2.0, duration=4.0, target_spin=0.5, target_tumble=0.0)
     loose = capture_metrics(run("rft-compliant", Scenario.of_stages((3,), **base), model))
     grip = capture_metrics(run("rft-compliant", Scenario.of_stages((3,), clamp_squeeze=0.02, **base), model))
     assert loose["relative_rate_start"] > 0.45 and loose["spin_reduction"] < 0.1

@@ -390,12 +390,12 @@ def test_a_capture_study_reports_its_envelope(tmp_path):
     report its envelope (the fraction captured per cell, the highest spin captured); a bad
     target axis is refused before any work."""
     doc = dict(name="cap", controllers=["rft"], seed=0, runs=1,
-               scenario=dict(stages=[3], t_track=1.0, duration=3.0, clamp_squeeze=0.02),
+               scenario=dict(stages=[3], t_track=1.0, duration=2.0, clamp_squeeze=0.02),
                axes=dict(target_spin=[0.2, 0.5], target_tumble=[0, 90]))
     spec = _write(tmp_path, doc)
     _sweep(spec, tmp_path / "o", "--workers", "1", "--engine", "processes")
     rows = read_rows(str(tmp_path / "o"))
-    assert len(rows) == 4 and all(r["steps"] == 3001 for r in rows)
+    assert len(rows) == 4 and all(r["steps"] == 2001 for r in rows)
     assert all(np.isfinite(r["peak_contact_force_N"]) and r["touching_at_end"] >= 3 for r in rows)
     axial = [r for r in rows if r["target_tumble"] == 0]
     assert all(r["spin_reduction"] > 0.9 and r["captured"] for r in axial)        # gripped and stopped

@@ -496,6 +496,74 @@ PARTS = (observe, allocate, record, plant, algebra)
 CAPTURE_PARTS = (observe, allocate, record, capture_plant, algebra)
 
 
+# -- the compiled loop's entry: the loop's data by address -------------------------------------
+# numba builds, for every compiled version of a function called from Python, a wrapper that
+# unboxes each argument at each call; for the Loop (nested tuples of ~100 arrays) it was 9 s of
+# each closed loop's 15 s of compilation, once per type of controller data. The compiled loop's
+# entry, closed_loop_at, takes the Loop and the capture's data instead as the addresses of two
+# byte buffers that stash wrote them to (stash: compiled once per type of Loop, whatever the
+# controller), and closed_loop_at reads them back (_loop_at, _capture_at: their types from the
+# parts' signatures, which name them) and runs closed_loop compiled for kernels (_closed_loop).
+# The buffers hold the arrays' addresses, not the arrays: the Loop must outlive the call
+# (_Loop.__call__ holds it), and a buffer is read as the type it was written as (_Loop checks
+# the types before each call: another type compiles another version).
+
+def _make_addressing():
+    """(stash, loop_at, capture_at), or three None without numba."""
+    try:
+        from numba import types
+        from numba.core.extending import intrinsic
+    except ImportError:  # pragma: no cover - numba is pinned in requirements-core.txt
+        return None, None, None
+
+    def load(context, builder, sig, args):
+        return builder.load(builder.inttoptr(args[1], context.get_value_type(sig.return_type).as_pointer()))
+
+    @intrinsic
+    def loop_at(typingctx, part, addr):
+        """The Loop at addr, of the type of observe's (the part's) third argument."""
+        return part.signature.args[2](part, addr), load
+
+    @intrinsic
+    def capture_at(typingctx, part, addr):
+        """The capture's data at addr, of the type of plant's (the part's) fifth argument."""
+        return part.signature.args[4](part, addr), load
+
+    @intrinsic
+    def store(typingctx, value, addr):
+        def codegen(context, builder, sig, args):
+            builder.store(args[0], builder.inttoptr(args[1], context.get_value_type(sig.args[0]).as_pointer()))
+            return context.get_dummy_value()
+        return types.void(value, addr), codegen
+
+    @njit(borrow=True)
+    def stash(value, addr):
+        """Write value, as compiled code holds it, to the buffer at addr (value_size(its type) bytes)."""
+        store(value, addr)
+
+    return stash, loop_at, capture_at
+
+
+stash, _loop_at, _capture_at = _make_addressing()
+
+
+def value_size(t):
+    """The bytes compiled code holds a value of numba type t in (stash's buffer)."""
+    from numba.core.registry import cpu_target
+    ctx = cpu_target.target_context
+    return ctx.get_abi_sizeof(ctx.get_value_type(t))
+
+
+_closed_loop = njit(inner=True, _nrt=False)(closed_loop)      # closed_loop_at's: no wrapper of its own
+
+
+def closed_loop_at(step, cdata, lp_at, cap_at, observe, allocate, record, plant, algebra):
+    """closed_loop with the Loop and the capture's data read at the addresses lp_at and cap_at
+    (stash wrote them there): the compiled loop's entry from Python (_Loop)."""
+    return _closed_loop(step, cdata, _loop_at(observe, lp_at), _capture_at(plant, cap_at),
+                        observe, allocate, record, plant, algebra)
+
+
 NO_CAPTURE = np.zeros(0)      # a plain loop's capture argument (plant does not read it)
 
 
@@ -541,33 +609,38 @@ def _part_signatures(lp):
 
 
 def compile_loop(cdata, lp, model):
-    """The compiled closed_loop for a controller step of data `cdata` and the Loop lp (numba
-    compiles it or loads it from its cache). It needs the types only: neither the step nor the
-    loop's parts (PARTS) is compiled here (_Loop compiles them before its first call), so
-    compile_once compiles every controller's loop in one process, the steps in another."""
+    """The compiled closed loop (closed_loop_at) for a controller step of data `cdata` and the
+    Loop lp, and stash for lp's types (numba compiles them or loads them from its cache). It
+    needs the types only: neither the step nor the loop's parts (PARTS) is compiled here (_Loop
+    compiles them before its first call), so compile_once compiles every controller's loop in
+    one process, the steps in another."""
     from numba import njit as nb_njit, typeof, types
     sig = step_signature(cdata, model)
-    core, cap = split(lp)
-    return nb_njit(types.int64(types.FunctionType(sig), sig.args[0], typeof(core), typeof(cap),
+    for value in split(lp):
+        stash.compile((typeof(value), types.intp))
+    return nb_njit(types.int64(types.FunctionType(sig), sig.args[0], types.intp, types.intp,
                                *(types.FunctionType(ps) for ps in _part_signatures(lp))),
-                   cache=True, _nrt=False, no_cfunc_wrapper=True)(closed_loop)
+                   cache=True, _nrt=False, no_cfunc_wrapper=True)(closed_loop_at)
 
 
 class _Loop:
     """The compiled loops of one controller kernel for one pair of Python classes of its data and
-    of the Loop: numba checks the exact types at each call (in C, no typeof per run), and a call
+    of the Loop: numba checks the controller data's exact type at each call (in C, no typeof per
+    run), this the Loop's and the capture's (closed_loop_at reads them by address), and a call
     whose types differ (an array of another layout) compiles a variant of its own."""
 
     def __init__(self, kernel, cdata, lp, model):
         self.kernel, self.model = kernel, model
         self.cdata_cls, self.loop_cls = type(cdata), type(lp)
         self.parts = parts_of(lp)
-        self.variants = [self._compile(cdata, lp)]
+        self.variants = []            # (the Loop's and the capture's numba types, their sizes, the loop)
+        self._compile(cdata, lp)
 
     def matches(self, cdata, lp):
         return type(cdata) is self.cdata_cls and type(lp) is self.loop_cls
 
     def _compile(self, cdata, lp):
+        from numba import typeof
         part_sigs = _part_signatures(lp)
         for f, ps in zip(self.parts, part_sigs):
             f.compile(ps.args)
@@ -575,17 +648,27 @@ class _Loop:
             raise ValueError(f"{self.kernel.py_func.__qualname__}: a controller's step is passed to the closed loop as a "
                              "function pointer: compile it with sprbm_sim._jit.njit(first_class=True) or numba's njit")
         self.kernel.compile(step_signature(cdata, self.model).args)
-        return compile_loop(cdata, lp, self.model)
+        kinds = tuple(typeof(v) for v in split(lp))
+        self.variants.append((kinds, tuple(value_size(t) for t in kinds), compile_loop(cdata, lp, self.model)))
 
     def __call__(self, kernel, cdata, lp):
-        for disp in self.variants:
-            try:
-                return disp(kernel, cdata, *split(lp), *self.parts)
-            except TypeError as exc:
-                if "No matching definition" not in str(exc):
-                    raise
-        self.variants.append(self._compile(cdata, lp))
-        return self.variants[-1](kernel, cdata, *split(lp), *self.parts)
+        from numba import typeof
+        values = split(lp)                           # held until the loop returns (the buffers point into them)
+        kinds = tuple(typeof(v) for v in values)
+        for _ in range(2):
+            for vkinds, sizes, disp in self.variants:
+                if vkinds != kinds:
+                    continue
+                bufs = [np.empty(n, np.uint8) for n in sizes]
+                for v, b in zip(values, bufs):
+                    stash(v, b.ctypes.data)
+                try:
+                    return disp(kernel, cdata, bufs[0].ctypes.data, bufs[1].ctypes.data, *self.parts)
+                except TypeError as exc:
+                    if "No matching definition" not in str(exc):
+                        raise
+            self._compile(cdata, lp)
+        raise TypeError(f"{self.kernel.py_func.__qualname__}: no compiled loop for these types")
 
 
 _RAISED = {END_ATTITUDE: "attitude error of 180 deg: Psi_e is undefined there",

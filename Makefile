@@ -9,7 +9,7 @@ export MPLBACKEND := Agg
 OUT ?= out
 
 .PHONY: all setup studies-setup test-setup plant-kernels run paper montecarlo montecarlo-paper montecarlo-scatter sweep-boundary sweep-delay sweep-capture \
-	tune test test-slow bench faults soak clean step-kernels
+	tune test test-slow bench faults soak clean step-kernels graph-kernels-simulator graph-kernels-controllers
 
 all: run
 
@@ -50,9 +50,7 @@ test-setup: setup $(VENV)/.testdeps
 
 # The simulator's plant kernels compiled without ROS as soon as the packages are installed (first
 # those the controllers' configurations share), then the closed loops (their types only) that
-# step-kernels, beside it, is not at (make test; ~3 min on a cold cache, a few seconds warm). Not
-# in make run: there the graph's compilation compiles them in its second process beside the
-# controllers' part, and waiting for them first would be longer.
+# step-kernels, beside it, is not at (make test; ~3 min on a cold cache, a few seconds warm).
 plant-kernels: $(VENV)/.pkgs
 	$(PY) -m sprbm_bringup.compile_once --part plant
 
@@ -66,6 +64,12 @@ step-kernels: $(VENV)/.pkgs
 	@$(MAKE) --no-print-directory test-setup
 	$(PY) -m sprbm_bringup.compile_once --part steps
 
+# make run's kernels without ROS as soon as the packages are installed, beside the rest's install
+# and the messages' build: the simulator node's and the controller nodes' in two processes (about
+# a minute each on a cold cache); the graph's compilation (start_graph.sh) then finds them cached.
+graph-kernels-simulator graph-kernels-controllers: graph-kernels-%: $(VENV)/.pkgs
+	$(PY) -m sprbm_bringup.compile_once --part graph-$* --controller rft
+
 # The main job: the node graph (a process per joint controller; the allocator in the simulator's
 # process, the bus controller beside #1: --placement paired) on the paper's scenario with RFT, recorded
 # as a rosbag2 bag, and its report. Each run gets a folder of its own under $(OUT); nothing is
@@ -74,7 +78,7 @@ step-kernels: $(VENV)/.pkgs
 # beside the compilation it compiled its own copy of them, ~27 s of CPU).
 DURATION ?= 20
 run:
-	@$(MAKE) --no-print-directory -j2 setup
+	@$(MAKE) --no-print-directory -j3 setup graph-kernels-simulator graph-kernels-controllers
 	@set -e; stamp=$$(date +%Y%m%d-%H%M%S); dir=$(OUT)/run-$$stamp; mkdir -p $$dir; \
 	bash src/sprbm_bringup/scripts/start_graph.sh --controller rft --duration $(DURATION) --placement paired --bag $$dir/bag --log-dir $$dir/logs --stats-file $$dir/stats.json; \
 	$(VENV)/bin/sprbm-sim table2 > $$dir/table2.md 2>&1 & t2=$$!; \

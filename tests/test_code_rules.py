@@ -209,10 +209,13 @@ def test_physics_and_control_import_without_rclpy():
 
 
 @needs_jit
-@pytest.mark.parametrize("part, says", [("plant", "kernels: the plant's in"), ("steps", "kernels: the controllers' steps in")])
+@pytest.mark.parametrize("part, says", [("plant", "kernels: the plant's in"), ("steps", "kernels: the controllers' steps in"),
+                                        ("graph-simulator", "kernels: graph-simulator (without ROS) in"),
+                                        ("graph-controllers", "kernels: graph-controllers (without ROS) in")])
 def test_the_setup_time_kernels_compile_without_ros(part, says):
     """compile_once --part plant and --part steps (make test starts the first beside the test
-    tools' install and the messages' build, the second after them) run with rclpy and every
+    tools' install and the messages' build, the second after them), and make run's --part
+    graph-simulator and graph-controllers (beside the rest's install), run with rclpy and every
     message package made unimportable."""
     code = ("import sys\n"
             "class NoRos:\n"

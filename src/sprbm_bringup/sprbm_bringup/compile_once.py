@@ -9,6 +9,7 @@ meanwhile.
 
   python -m sprbm_bringup.compile_once --controller rft [--model FILE] [--dt S] [--offline]
   python -m sprbm_bringup.compile_once --part plant|steps
+  python -m sprbm_bringup.compile_once --part graph-simulator|graph-controllers [--controller rft]
 
 --part plant compiles the simulator's plant and sensor kernels without ROS (sprbm_sim.warm_up,
 as the simulator's start calls it; first those the controllers' configurations share), then
@@ -19,6 +20,10 @@ the plant's as soon as the packages are installed, and the steps' after the test
 and the messages' build, so that the configurations find the shared kernels in the cache, the two
 processes end about together, and the test run's compilation finds most of its kernels in the
 cache (docs/performance.md, "The test run's compilation").
+
+--part graph-simulator and --part graph-controllers compile the graph's kernels without ROS,
+the simulator node's and the controller nodes' (compile_graph_kernels): make run starts them as
+soon as the packages are installed, beside the rest's install and the messages' build.
 
 --offline adds the offline runner's kernels (closed_loop.py): its loops' parts in the second
 process while this one builds the capture's loop and the whole graph; the test session starts
@@ -106,6 +111,26 @@ def compile_plant(dt=1e-3, model_file=""):
     ReducedModel(model).terms(q0, np.zeros(model.nv))
     ss.warm_up(model, q0, dt, sc.disturbance)
     contact.warm_up(model, q0, dt)
+    return time.monotonic() - t0
+
+
+def compile_graph_kernels(controller="rft", dt=1e-3, model_file="", part="graph-simulator"):
+    """compile_graph's kernels without ROS (no rclpy, no messages needed): "graph-simulator" the
+    simulator node's (sprbm_sim.warm_up, as its configure calls it), "graph-controllers" the
+    controller nodes' (their components, sprbm_control.components.build_components, as the nodes
+    build them, the shared plan's desired motion included). make run compiles them in two
+    processes beside the rest's install, so that the graph's compilation then finds them in the
+    cache; the seconds it took."""
+    import sprbm_sim as ss
+    from sprbm_sim.scenario import Scenario
+    t0 = time.monotonic()
+    model = ss.load_model(model_file or None)
+    sc = Scenario(duration=10 * dt, dt=dt)
+    if part == "graph-simulator":
+        ss.warm_up(model, sc.start_configuration(model), dt, sc.disturbance)
+    else:
+        from sprbm_control.components import build_components
+        build_components(controller, ss.load_model(model.path, scale=sc.mass_ratio), sc)
     return time.monotonic() - t0
 
 
@@ -266,7 +291,8 @@ def main(argv=None):
     ap.add_argument("--controller", default="rft")
     ap.add_argument("--dt", type=float, default=1e-3)
     ap.add_argument("--model", default="")
-    ap.add_argument("--part", default="", choices=("", "plant", "steps", "simulator", "controllers", "all", "offline"),
+    ap.add_argument("--part", default="", choices=("", "plant", "steps", "simulator", "controllers", "all", "offline",
+                                                   "graph-simulator", "graph-controllers"),
                     help="one part only, no stamp (default: all of it, on two processes when there are two cores)")
     ap.add_argument("--offline", action="store_true",
                     help="the offline runner's kernel too (runner.run, the experiment's runs; the tests compile it first)")
@@ -283,6 +309,10 @@ def main(argv=None):
         print(f"kernels: {what}, {n} closed loops in {loops:.1f} s (the other part, beside, the rest)", flush=True)
         return 0
     if args.part in ("plant", "steps"):
+        return 0
+    if args.part.startswith("graph-"):
+        took = compile_graph_kernels(args.controller, args.dt, args.model, args.part)
+        print(f"kernels: {args.part} (without ROS) in {took:.1f} s", flush=True)
         return 0
     if args.part:
         compile_graph(args.controller, args.dt, args.model, args.part)

@@ -26,6 +26,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from numba import types as nb_types
+from numba.core.extending import intrinsic, lower_builtin, type_callable
+
 from sprbm_control.allocation import MEASURED, RECURSION, G_IM_kernel, allocate_into
 from sprbm_control.bus import BusDesired, BusLawState, bus_law_into, bus_scratch
 from sprbm_control.interface import StepInput, StepOutput, step_signature
@@ -447,12 +450,14 @@ def algebra(k, s, lp):
 def closed_loop(step, cdata, lp, cap, observe, allocate, record, plant, algebra):
     """Steps lp.spec.k0..k1 of the closed loop (module docstring) with the controller's step
     step(cdata, inp, out) and the loop's kernels (PARTS); returns the end code (also in
-    lp.work.status with the last step and the plant's status).
+    lp.work.status with the last step and the plant's status). Compiled, lp and cap are the
+    addresses stash wrote them to (_Loop).
 
     Each step: the control at the step's state (observe, step, allocate; again until the
     algebraic loop of a consistent F/T reading settles), the records, then the plant: the RK4
     step with the torques held, or, with continuous control, the control again at each RK4
     stage and each stage's slope with its own torques."""
+    lp, cap = _loop_of(observe, lp), _capture_of(plant, cap)     # compiled: read at their addresses
     sp, sn, des, w, rec = lp.spec, lp.sens, lp.des, lp.work, lp.rec
     for k in range(sp.k0, sp.k1 + 1):
         w.status[1] = k
@@ -499,52 +504,27 @@ CAPTURE_PARTS = (observe, allocate, record, capture_plant, algebra)
 # -- the compiled loop's entry: the loop's data by address -------------------------------------
 # numba builds, for every compiled version of a function called from Python, a wrapper that
 # unboxes each argument at each call; for the Loop (nested tuples of ~100 arrays) it was 9 s of
-# each closed loop's 15 s of compilation, once per type of controller data. The compiled loop's
-# entry, closed_loop_at, takes the Loop and the capture's data instead as the addresses of two
-# byte buffers that stash wrote them to (stash: compiled once per type of Loop, whatever the
-# controller), and closed_loop_at reads them back (_loop_at, _capture_at: their types from the
-# parts' signatures, which name them) and runs closed_loop compiled for kernels (_closed_loop).
-# The buffers hold the arrays' addresses, not the arrays: the Loop must outlive the call
-# (_Loop.__call__ holds it), and a buffer is read as the type it was written as (_Loop checks
-# the types before each call: another type compiles another version).
+# each closed loop's 15 s of compilation, once per type of controller data. The compiled loop
+# takes the Loop and the capture's data instead as the addresses of two byte buffers that stash
+# wrote them to (stash: compiled once per type of Loop, whatever the controller), and its first
+# line reads them back (_loop_of, _capture_of: in Python the values themselves; compiled, a load
+# of the type the parts' signatures name). The buffers hold the arrays' addresses, not the
+# arrays: the Loop must outlive the call (_Loop.__call__ holds it), and a buffer is read as the
+# type it was written as (_Loop checks the types before each call: another type compiles
+# another version).
 
-def _make_addressing():
-    """(stash, loop_at, capture_at), or three None without numba."""
-    try:
-        from numba import types
-        from numba.core.extending import intrinsic
-    except ImportError:  # pragma: no cover - numba is pinned in requirements-core.txt
-        return None, None, None
-
-    def load(context, builder, sig, args):
-        return builder.load(builder.inttoptr(args[1], context.get_value_type(sig.return_type).as_pointer()))
-
-    @intrinsic
-    def loop_at(typingctx, part, addr):
-        """The Loop at addr, of the type of observe's (the part's) third argument."""
-        return part.signature.args[2](part, addr), load
-
-    @intrinsic
-    def capture_at(typingctx, part, addr):
-        """The capture's data at addr, of the type of plant's (the part's) fifth argument."""
-        return part.signature.args[4](part, addr), load
-
-    @intrinsic
-    def store(typingctx, value, addr):
-        def codegen(context, builder, sig, args):
-            builder.store(args[0], builder.inttoptr(args[1], context.get_value_type(sig.args[0]).as_pointer()))
-            return context.get_dummy_value()
-        return types.void(value, addr), codegen
-
-    @njit(borrow=True)
-    def stash(value, addr):
-        """Write value, as compiled code holds it, to the buffer at addr (value_size(its type) bytes)."""
-        store(value, addr)
-
-    return stash, loop_at, capture_at
+@intrinsic
+def _store(typingctx, value, addr):
+    def codegen(context, builder, sig, args):
+        builder.store(args[0], builder.inttoptr(args[1], context.get_value_type(sig.args[0]).as_pointer()))
+        return context.get_dummy_value()
+    return nb_types.void(value, addr), codegen
 
 
-stash, _loop_at, _capture_at = _make_addressing()
+@njit(borrow=True)
+def stash(value, addr):
+    """Write value, as compiled code holds it, to the buffer at addr (value_size(its type) bytes)."""
+    _store(value, addr)
 
 
 def value_size(t):
@@ -554,17 +534,41 @@ def value_size(t):
     return ctx.get_abi_sizeof(ctx.get_value_type(t))
 
 
-_closed_loop = njit(inner=True, _nrt=False)(closed_loop)      # closed_loop_at's: no wrapper of its own
+def _loop_of(observe, lp):
+    """The Loop lp is: lp itself, or (in the compiled loop's entry) the Loop at the address lp,
+    of the type of observe's third argument."""
+    return lp
 
 
-def closed_loop_at(step, cdata, lp_at, cap_at, observe, allocate, record, plant, algebra):
-    """closed_loop with the Loop and the capture's data read at the addresses lp_at and cap_at
-    (stash wrote them there): the compiled loop's entry from Python (_Loop)."""
-    return _closed_loop(step, cdata, _loop_at(observe, lp_at), _capture_at(plant, cap_at),
-                        observe, allocate, record, plant, algebra)
+def _capture_of(plant, cap):
+    """The capture's data cap is: cap itself, or (compiled, cap an address) the data at cap, of
+    the type of plant's fifth argument."""
+    return cap
 
 
-NO_CAPTURE = np.zeros(0)      # a plain loop's capture argument (plant does not read it)
+def _typed_at(position):
+    """numba's typing of _loop_of or _capture_of: with an address, the type of the part's argument
+    at `position` (their own compiled code: a load, _load_at, no function of its own)."""
+    def typing(context):
+        def typer(part, addr):
+            if isinstance(part, nb_types.FunctionType) and isinstance(addr, nb_types.Integer):
+                return part.signature.args[position]
+            return None
+        return typer
+    return typing
+
+
+def _load_at(context, builder, sig, args):
+    return builder.load(builder.inttoptr(args[1], context.get_value_type(sig.return_type).as_pointer()))
+
+
+type_callable(_loop_of)(_typed_at(2))
+type_callable(_capture_of)(_typed_at(4))
+lower_builtin(_loop_of, nb_types.FunctionType, nb_types.Integer)(_load_at)
+lower_builtin(_capture_of, nb_types.FunctionType, nb_types.Integer)(_load_at)
+
+
+NO_CAPTURE = np.int64(0)      # a plain loop's capture argument (plant does not read it)
 
 
 def split(lp):
@@ -609,24 +613,24 @@ def _part_signatures(lp):
 
 
 def compile_loop(cdata, lp, model):
-    """The compiled closed loop (closed_loop_at) for a controller step of data `cdata` and the
-    Loop lp, and stash for lp's types (numba compiles them or loads them from its cache). It
-    needs the types only: neither the step nor the loop's parts (PARTS) is compiled here (_Loop
-    compiles them before its first call), so compile_once compiles every controller's loop in
-    one process, the steps in another."""
+    """The compiled closed loop (closed_loop, its Loop and capture by address) for a controller
+    step of data `cdata` and the Loop lp, and stash for lp's types (numba compiles them or loads
+    them from its cache). It needs the types only: neither the step nor the loop's parts (PARTS)
+    is compiled here (_Loop compiles them before its first call), so compile_once compiles every
+    controller's loop in one process, the steps in another."""
     from numba import njit as nb_njit, typeof, types
     sig = step_signature(cdata, model)
     for value in split(lp):
         stash.compile((typeof(value), types.intp))
     return nb_njit(types.int64(types.FunctionType(sig), sig.args[0], types.intp, types.intp,
                                *(types.FunctionType(ps) for ps in _part_signatures(lp))),
-                   cache=True, _nrt=False, no_cfunc_wrapper=True)(closed_loop_at)
+                   cache=True, _nrt=False, no_cfunc_wrapper=True)(closed_loop)
 
 
 class _Loop:
     """The compiled loops of one controller kernel for one pair of Python classes of its data and
     of the Loop: numba checks the controller data's exact type at each call (in C, no typeof per
-    run), this the Loop's and the capture's (closed_loop_at reads them by address), and a call
+    run), this the Loop's and the capture's (the loop reads them by address), and a call
     whose types differ (an array of another layout) compiles a variant of its own."""
 
     def __init__(self, kernel, cdata, lp, model):

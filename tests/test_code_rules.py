@@ -209,14 +209,15 @@ def test_physics_and_control_import_without_rclpy():
 
 
 @needs_jit
-@pytest.mark.parametrize("part, says", [("plant", "kernels: the plant's in"), ("steps", "kernels: the controllers' steps in"),
-                                        ("graph-simulator", "kernels: graph-simulator (without ROS) in"),
-                                        ("graph-controllers", "kernels: graph-controllers (without ROS) in")])
-def test_the_setup_time_kernels_compile_without_ros(part, says):
+def test_the_setup_time_kernels_compile_without_ros():
     """compile_once --part plant and --part steps (make test starts the first beside the test
     tools' install and the messages' build, the second after them), and make run's --part
     graph-simulator and graph-controllers (beside the rest's install), run with rclpy and every
-    message package made unimportable."""
+    message package made unimportable (one process for the four: what each needs must be
+    importable without ROS, whatever the others imported)."""
+    parts = {"plant": "kernels: the plant's in", "steps": "kernels: the controllers' steps in",
+             "graph-simulator": "kernels: graph-simulator (without ROS) in",
+             "graph-controllers": "kernels: graph-controllers (without ROS) in"}
     code = ("import sys\n"
             "class NoRos:\n"
             "    def find_spec(self, name, path=None, target=None):\n"
@@ -225,6 +226,8 @@ def test_the_setup_time_kernels_compile_without_ros(part, says):
             "            raise ImportError('not importable here: ' + name)\n"
             "sys.meta_path.insert(0, NoRos())\n"
             "from sprbm_bringup import compile_once\n"
-            f"sys.exit(compile_once.main(['--part', '{part}']))\n")
+            f"for part in {list(parts)!r}:\n"
+            "    assert compile_once.main(['--part', part]) == 0, part\n")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600)
-    assert r.returncode == 0 and says in r.stdout, r.stdout + r.stderr[-2000:]
+    assert r.returncode == 0, r.stdout + r.stderr[-2000:]
+    assert all(says in r.stdout for says in parts.values()), r.stdout

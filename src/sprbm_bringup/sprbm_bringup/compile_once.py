@@ -234,11 +234,52 @@ def compile_loops(dt=1e-3, model_file=""):
     return time.monotonic() - t0, taken
 
 
+def compile_parts(dt=1e-3, model_file="", reverse=False):
+    """The closed loops' parts (closed_loop.PARTS, and the capture's capture_plant) by their
+    signatures, shared between compile_once --offline's two processes as compile_loops shares
+    the loops: each takes, in its own order (reverse: the other end), the parts that the other is
+    not at (_claim), then waits for the other's (a blocking lock) and loads them, so that no part
+    compiles twice and each process's runs after it find them all in the cache. The seconds it
+    took."""
+    import fcntl
+    import sprbm_sim as ss
+    from .closed_loop import CAPTURE_PARTS, PARTS, _part_signatures
+    from .runner import prepare
+    from sprbm_sim.scenario import Scenario
+    t0 = time.monotonic()
+    model = ss.load_model(model_file or None)
+    lp = prepare("rft", Scenario(duration=3 * dt, dt=dt), model).lp
+    items = [(p, sig) for p, sig in zip(PARTS, _part_signatures(lp))]
+    sc = _capture_scenario(model, dt)
+    if sc is not None:
+        cap = prepare("rft", sc, model).lp
+        items.append((CAPTURE_PARTS[3], _part_signatures(cap)[3]))
+    waiting, held = [], []
+    try:
+        for part, sig in (items[::-1] if reverse else items):
+            name = "part:" + part.py_func.__name__
+            if _claim(name, model_file, dt, held):
+                part.compile(sig.args)
+                held.pop().close()
+            else:
+                waiting.append((name, part, sig))
+        for name, part, sig in waiting:       # the other's: wait until it has them, then load them
+            path = _cache_file("loop", ".lock", name, os.path.abspath(model_file) if model_file else "", repr(dt))
+            with open(path, "w") as fh:
+                fcntl.flock(fh, fcntl.LOCK_EX)
+                part.compile(sig.args)
+    finally:
+        for fh in held:
+            fh.close()
+    return time.monotonic() - t0
+
+
 def compile_offline(dt=1e-3, model_file=""):
     """The compiled closed loop (closed_loop.py: one version per type of controller data) with
-    its parts and every compiled controller step, by a run of each registered controller that has
-    one; the seconds it took. Most of their callees are the graph's kernels too."""
-    return _timed_runs([(name, True) for name in _compiled_controllers()], dt, model_file)
+    its parts (compile_parts, shared with the other process) and every compiled controller step,
+    by a run of each registered controller that has one; the seconds it took. Most of their
+    callees are the graph's kernels too."""
+    return compile_parts(dt, model_file) + _timed_runs([(name, True) for name in _compiled_controllers()], dt, model_file)
 
 
 def compile_capture(dt=1e-3, model_file=""):
@@ -262,20 +303,21 @@ def compile_python_loop(dt=1e-3, model_file=""):
 
 def compile_split(controller, dt, model_file, offline=False):
     """compile_graph on two cores: the simulator's part in a second process while this one builds
-    the controllers' (about equal halves). With offline: the offline runner's loops and their
-    parts in the second process (compile_offline), and here the capture's loop and its parts
-    (compile_capture), the whole graph, and last the Python loop's runs, whose parts the other
-    process has put in the cache by then. The seconds it took."""
+    the controllers' (about equal halves). With offline: the offline runner's loops' parts and
+    runs in the second process (compile_offline), and here the whole graph, then the parts from
+    the other end (compile_parts: each process compiles those the other is not at), then the
+    capture's loop (compile_capture) and the Python loop's runs, which find the parts in the cache
+    by then. The seconds it took."""
     import subprocess
     t0 = time.monotonic()
     cmd = [sys.executable, "-m", "sprbm_bringup.compile_once", "--part", "offline" if offline else "simulator",
            "--controller", controller, "--dt", repr(dt)] + (["--model", model_file] if model_file else [])
     child = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
-        if offline:
-            compile_capture(dt, model_file)
         compile_graph(controller, dt, model_file, part="all" if offline else "controllers")
         if offline:
+            compile_parts(dt, model_file, reverse=True)
+            compile_capture(dt, model_file)
             compile_python_loop(dt, model_file)
     finally:
         _, err = child.communicate()

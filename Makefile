@@ -48,16 +48,20 @@ setup: $(VENV)/.deps $(VENV)/.interfaces
 studies-setup: setup $(VENV)/.studies
 test-setup: setup $(VENV)/.testdeps
 
-# Without ROS, as soon as the packages are installed, beside the rest's install (test-setup):
-# the simulator's plant kernels, then the closed loops (their types only) that step-kernels is
-# not at (make test; ~3 min on a cold cache, a few seconds warm); and every compiled
-# controller's step (no plant kernel among them), then the loops plant-kernels is not at, so
-# that the two end about together. Both begin with the kernels the controllers' configurations
-# share with the plant (one compiles them, the other waits). The loops' parts come after.
+# The simulator's plant kernels compiled without ROS as soon as the packages are installed (first
+# those the controllers' configurations share), then the closed loops (their types only) that
+# step-kernels, beside it, is not at (make test; ~3 min on a cold cache, a few seconds warm).
 plant-kernels: $(VENV)/.pkgs
 	$(PY) -m sprbm_bringup.compile_once --part plant
 
+# Beside plant-kernels: the rest's install (requirements.txt, the studies' and the tests'), the
+# messages' build (their C and Python parts only: tools/build_interfaces.sh),
+# then every compiled controller's step (no plant kernel among them; their configurations find
+# the kernels they share with the plant in the cache by then) and the closed loops plant-kernels
+# is not at, so that the two job slots end about together. The loops' parts, which call the
+# plant, come after.
 step-kernels: $(VENV)/.pkgs
+	@$(MAKE) --no-print-directory test-setup
 	$(PY) -m sprbm_bringup.compile_once --part steps
 
 # make run's kernels without ROS as soon as the packages are installed, beside the rest's install
@@ -120,11 +124,11 @@ tune: studies-setup
 # at a time (a multi-process graph, a free-running one: they must not share the cores). The
 # campaigns are make test-slow (CI runs both). README, "Tests" has the measured times.
 PYTEST_WORKERS ?= 2
-# Round one: the plant's kernels and the controllers' steps beside the rest's install (the messages'
-# build, the test tools), then the closed loops shared between them; round two: the loops'
+# Round one on both cores: the plant's kernels beside the messages' build, the test tools' install
+# and the controllers' steps, then the closed loops shared between them; round two: the loops'
 # parts and the graph's kernels (docs/performance.md, "The test run's compilation").
 define setup_and_compile
-	@$(MAKE) --no-print-directory -j3 plant-kernels step-kernels test-setup
+	@$(MAKE) --no-print-directory -j2 plant-kernels step-kernels
 	$(PY) -m sprbm_bringup.compile_once --controller rft --offline
 endef
 test:

@@ -12,14 +12,14 @@ meanwhile.
   python -m sprbm_bringup.compile_once --part graph-simulator|graph-controllers [--controller rft]
 
 --part plant compiles the simulator's plant and sensor kernels without ROS (sprbm_sim.warm_up,
-as the simulator's start calls it), then the closed loops (their types only); --part steps
-every compiled controller's step (no plant kernel among them), then the closed loops: both
-begin with the kernels the controllers' configurations share with the plant (compile_shared:
-one compiles them, the other waits), and each part compiles the loops the other is not at
-(compile_loops), so both end about together whichever finishes first. make test starts both as
-soon as the packages are installed, beside the rest's install and the messages' build, so that
-the test run's compilation finds most of its kernels in the cache (docs/performance.md, "The
-test run's compilation").
+as the simulator's start calls it; first those the controllers' configurations share), then
+the closed loops (their types only); --part steps every compiled controller's step (no plant
+kernel among them), then the closed loops: each part compiles the loops the other is not at
+(compile_loops), so both end about together whichever finishes first. make test starts
+the plant's as soon as the packages are installed, and the steps' after the test tools' install
+and the messages' build, so that the configurations find the shared kernels in the cache, the two
+processes end about together, and the test run's compilation finds most of its kernels in the
+cache (docs/performance.md, "The test run's compilation").
 
 --part graph-simulator and --part graph-controllers compile the graph's kernels without ROS,
 the simulator node's and the controller nodes' (compile_graph_kernels): make run starts them as
@@ -92,57 +92,25 @@ def _timed_runs(cases, dt, model_file):
     return time.monotonic() - t0
 
 
-def _locked(name, model_file, dt):
-    """An exclusive lock, waited for, on a file of its own in the kernel cache folder
-    (_cache_file, with the model and the step; no lock without a cache folder): the parts of make
-    test's compilation wait so for kernels that another process is compiling, then load them."""
-    import contextlib
-    import fcntl
-    path = _cache_file("loop", ".lock", name, os.path.abspath(model_file) if model_file else "", repr(dt))
-    if path is None:
-        return contextlib.nullcontext()
-
-    @contextlib.contextmanager
-    def held():
-        os.makedirs(os.path.dirname(path), exist_ok=True)
-        with open(path, "w") as fh:
-            fcntl.flock(fh, fcntl.LOCK_EX)
-            yield
-    return held()
-
-
-def compile_shared(model, dt=1e-3, model_file=""):
-    """The kernels that the controllers' configurations share with the plant (the closure, the
-    desired motion, the reduced dynamics), under a lock (_locked): make test starts --part plant
-    and --part steps together, and both begin here; the first to take the lock compiles them, the
-    other waits and loads them."""
-    import numpy as np
-    from sprbm_control.reduced import ReducedModel
-    from sprbm_sim.scenario import Scenario
-    from .runner import desired_trajectory
-    with _locked("shared", model_file, dt):
-        sc = Scenario(dt=dt, duration=10 * dt)
-        q0 = sc.start_configuration(model)
-        desired_trajectory(model, sc)
-        ReducedModel(model).terms(q0, np.zeros(model.nv))
-
-
 def compile_plant(dt=1e-3, model_file=""):
     """The simulator's plant and sensor kernels and the capture's contact kernels (no rclpy, no
-    messages needed), after those that the controllers' configurations share with the plant
-    (compile_shared), under a lock that compile_loops waits for (a loop's data need the plant's
-    kernels); the seconds it took."""
+    messages needed); first those that the controllers' configurations share with the plant (the
+    closure, the desired motion, the reduced dynamics), which --part steps then finds in the
+    cache; the seconds it took."""
+    import numpy as np
     import sprbm_sim as ss
+    from sprbm_control.reduced import ReducedModel
     from sprbm_sim import contact
     from sprbm_sim.scenario import Scenario
+    from .runner import desired_trajectory
     t0 = time.monotonic()
     model = ss.load_model(model_file or None)
-    with _locked("plant", model_file, dt):
-        compile_shared(model, dt, model_file)
-        sc = Scenario(dt=dt, duration=10 * dt)
-        q0 = sc.start_configuration(model)
-        ss.warm_up(model, q0, dt, sc.disturbance)
-        contact.warm_up(model, q0, dt)
+    sc = Scenario(dt=dt, duration=10 * dt)
+    q0 = sc.start_configuration(model)
+    desired_trajectory(model, sc)
+    ReducedModel(model).terms(q0, np.zeros(model.nv))
+    ss.warm_up(model, q0, dt, sc.disturbance)
+    contact.warm_up(model, q0, dt)
     return time.monotonic() - t0
 
 
@@ -182,14 +150,13 @@ def _capture_scenario(model, dt):
 def compile_steps(dt=1e-3, model_file=""):
     """Every compiled controller's step, after every controller's configuration (its tables), by
     the run's stack without a plant or a step run (--part steps: make test compiles it beside the
-    plant's kernels, after the kernels they share, compile_shared); the seconds it took."""
+    plant's kernels); the seconds it took."""
     import sprbm_sim as ss
     from sprbm_control.interface import step_signature
     from sprbm_sim.scenario import Scenario
     from .runner import desired_trajectory, make_stack
     t0 = time.monotonic()
     model = ss.load_model(model_file or None)
-    compile_shared(model, dt, model_file)
     sc = Scenario(duration=3 * dt, dt=dt)
     traj = desired_trajectory(model, sc)
     ctrls = [make_stack(name, sc, model, traj=traj)[1] for name in _compiled_controllers()]
@@ -244,8 +211,6 @@ def compile_loops(dt=1e-3, model_file=""):
     t0, taken, held = time.monotonic(), 0, []
     model = ss.load_model(model_file or None)
     traj = None
-    with _locked("plant", model_file, dt):     # the plant's kernels, if --part plant is at them: wait
-        pass
     try:
         for item in _compiled_controllers() + [f"capture:{c}" for c in CAPTURE_CONTROLLERS]:
             if not _claim(item, model_file, dt, held):
@@ -276,6 +241,7 @@ def compile_parts(dt=1e-3, model_file="", reverse=False):
     not at (_claim), then waits for the other's (a blocking lock) and loads them, so that no part
     compiles twice and each process's runs after it find them all in the cache. The seconds it
     took."""
+    import fcntl
     import sprbm_sim as ss
     from .closed_loop import CAPTURE_PARTS, PARTS, _part_signatures
     from .runner import prepare
@@ -298,7 +264,9 @@ def compile_parts(dt=1e-3, model_file="", reverse=False):
             else:
                 waiting.append((name, part, sig))
         for name, part, sig in waiting:       # the other's: wait until it has them, then load them
-            with _locked(name, model_file, dt):
+            path = _cache_file("loop", ".lock", name, os.path.abspath(model_file) if model_file else "", repr(dt))
+            with open(path, "w") as fh:
+                fcntl.flock(fh, fcntl.LOCK_EX)
                 part.compile(sig.args)
     finally:
         for fh in held:

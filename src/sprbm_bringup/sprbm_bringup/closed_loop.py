@@ -645,6 +645,7 @@ class _Loop:
 
     def _compile(self, cdata, lp):
         from numba import typeof
+        from numba._dispatcher import compute_fingerprint
         part_sigs = _part_signatures(lp)
         for f, ps in zip(self.parts, part_sigs):
             f.compile(ps.args)
@@ -652,13 +653,14 @@ class _Loop:
             raise ValueError(f"{self.kernel.py_func.__qualname__}: a controller's step is passed to the closed loop as a "
                              "function pointer: compile it with sprbm_sim._jit.njit(first_class=True) or numba's njit")
         self.kernel.compile(step_signature(cdata, self.model).args)
-        kinds = tuple(typeof(v) for v in split(lp))
-        self.variants.append((kinds, tuple(value_size(t) for t in kinds), compile_loop(cdata, lp, self.model)))
+        values = split(lp)
+        self.variants.append((tuple(compute_fingerprint(v) for v in values),
+                              tuple(value_size(typeof(v)) for v in values), compile_loop(cdata, lp, self.model)))
 
     def __call__(self, kernel, cdata, lp):
-        from numba import typeof
+        from numba._dispatcher import compute_fingerprint
         values = split(lp)                           # held until the loop returns (the buffers point into them)
-        kinds = tuple(typeof(v) for v in values)
+        kinds = tuple(compute_fingerprint(v) for v in values)    # numba's type key, in C: ~30 us, typeof 2.6 ms
         for _ in range(2):
             for vkinds, sizes, disp in self.variants:
                 if vkinds != kinds:

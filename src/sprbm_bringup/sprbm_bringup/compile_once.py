@@ -167,13 +167,13 @@ def compile_steps(dt=1e-3, model_file=""):
     return time.monotonic() - t0
 
 
-def _claim(item, model_file, dt, held):
-    """True when this process may compile `item` (a closed loop) now: an exclusive lock, taken
-    without waiting, on a file of its own in the kernel cache folder (_cache_file, with the model
-    and the step), kept in `held` until compile_loops returns, so that the other part, beside,
-    skips the item meanwhile. A process that dies lets go of its locks; a part that comes after
-    the other has finished takes the item again and finds it in numba's cache (a load, not a
-    compilation). Without a cache folder, always True."""
+def _claim(item, model_file, dt, held, wait=False):
+    """True when this process may compile `item` (a closed loop or a loop's part) now: an
+    exclusive lock, taken without waiting (wait: waited for), on a file of its own in the kernel
+    cache folder (_cache_file, with the model and the step), kept in `held` until the caller lets
+    go of it, so that the other part, beside, skips the item meanwhile. A process that dies lets
+    go of its locks; a part that comes after the other has finished takes the item again and
+    finds it in numba's cache (a load, not a compilation). Without a cache folder, always True."""
     import fcntl
     path = _cache_file("loop", ".lock", item, os.path.abspath(model_file) if model_file else "", repr(dt))
     if path is None:
@@ -181,7 +181,7 @@ def _claim(item, model_file, dt, held):
     os.makedirs(os.path.dirname(path), exist_ok=True)
     fh = open(path, "w")
     try:
-        fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        fcntl.flock(fh, fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
     except OSError:                            # the other part has it
         fh.close()
         return False
@@ -241,7 +241,6 @@ def compile_parts(dt=1e-3, model_file="", reverse=False):
     not at (_claim), then waits for the other's (a blocking lock) and loads them, so that no part
     compiles twice and each process's runs after it find them all in the cache. The seconds it
     took."""
-    import fcntl
     import sprbm_sim as ss
     from .closed_loop import CAPTURE_PARTS, PARTS, _part_signatures
     from .runner import prepare
@@ -254,20 +253,22 @@ def compile_parts(dt=1e-3, model_file="", reverse=False):
     if sc is not None:
         cap = prepare("rft", sc, model).lp
         items.append((CAPTURE_PARTS[3], _part_signatures(cap)[3]))
-    waiting, held = [], []
+    held = []
+
+    def compiled(part, sig, wait):
+        """Whether this process compiled (or loaded) part: not when the other is at it (unless wait)."""
+        mark = len(held)
+        if not _claim("part:" + part.py_func.__name__, model_file, dt, held, wait=wait):
+            return False
+        part.compile(sig.args)
+        for fh in held[mark:]:                  # let go: the other may load it now
+            fh.close()
+        del held[mark:]
+        return True
     try:
-        for part, sig in (items[::-1] if reverse else items):
-            name = "part:" + part.py_func.__name__
-            if _claim(name, model_file, dt, held):
-                part.compile(sig.args)
-                held.pop().close()
-            else:
-                waiting.append((name, part, sig))
-        for name, part, sig in waiting:       # the other's: wait until it has them, then load them
-            path = _cache_file("loop", ".lock", name, os.path.abspath(model_file) if model_file else "", repr(dt))
-            with open(path, "w") as fh:
-                fcntl.flock(fh, fcntl.LOCK_EX)
-                part.compile(sig.args)
+        waiting = [(part, sig) for part, sig in (items[::-1] if reverse else items) if not compiled(part, sig, False)]
+        for part, sig in waiting:               # the other's: wait until it has them, then load them
+            compiled(part, sig, True)
     finally:
         for fh in held:
             fh.close()
